@@ -1,0 +1,1 @@
+"""One module per ``donuts`` sub-command: each defines ``add_arguments(parser)`` and ``run(args)``."""

@@ -1,0 +1,1 @@
+"""Demonstrations and calibration experiments (not part of the installed package)."""

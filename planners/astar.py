@@ -1,0 +1,203 @@
+"""A* search over collective configurations, shared by the Oracle and the A*-based controller.
+
+Paper section 5.1 (Oracle) and 5.2 (controller); the original's search loop is described in
+SPEC 6.1. Nodes are configurations, edges single-module moves of cost 1.
+
+Heuristics, expressed in module moves as the original does ("4 moves per module diameter",
+SPEC 6.1), with D the Euclidean distance to the (current) goal in R units:
+
+* h0 = 4 N D_min / botDiam   (paper h0 = N D_min: D_min = closest module)
+* h1 = 4 N D_COM / botDiam   (paper h1 = N D_COM)
+* h2 = C h1                  (paper h2 = C N D_COM, the controller, C = 0.7)
+
+These are not admissible (one move shifts the COM by at most 1.035/N), as SPEC 6.1 shows;
+the paper calls them admissible. We keep the original scaling so that b* and the evaluated-state
+counts are comparable, and document the discrepancy (docs/kinematics.md).
+
+Redundancy penalty (Eq. 4-5): P = alpha * sum_i p(x_i), p = 1 for 2 connections and 2 for 1
+(N >= 6; for N < 6 only chain ends, p = 1), as Eq. 4 states; the paper's prose reverses it.
+
+Duplicate detection treats modules as anonymous: the key is the sorted list of centres rounded
+to 0.01 R, so two configurations that differ only by which module sits where are the same state.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .geometry import BOT_DIAM
+from .world import Collective, Move
+
+MOVES_PER_DIAMETER: float = 4.0
+"""The original's conversion of distance to moves (SPEC 6.1)."""
+
+DEFAULT_STATE_CAP: int = 7000
+"""The paper aborts runs exceeding ~7,000 states (section 5)."""
+
+
+def config_key(centers: np.ndarray) -> bytes:
+    """Anonymous-module key of a configuration: sorted centres rounded to 0.01 R."""
+    q = np.rint(centers * 100.0).astype(np.int64)
+    order = np.lexsort((q[:, 1], q[:, 0]))
+    return q[order].tobytes()
+
+
+def h_com(centers: np.ndarray, goal: np.ndarray, scale: float = 1.0) -> float:
+    """h1 (scale = 1) or h2 (scale = C): 4 N D_COM / botDiam, in moves."""
+    n = len(centers)
+    d = float(np.hypot(*(centers.mean(axis=0) - goal)))
+    return scale * MOVES_PER_DIAMETER * n * d / BOT_DIAM
+
+
+def h_min(centers: np.ndarray, goal: np.ndarray, scale: float = 1.0) -> float:
+    """h0: 4 N D_min / botDiam, in moves (D_min = the module closest to the goal)."""
+    n = len(centers)
+    d = float(np.min(np.hypot(*(centers - goal).T)))
+    return scale * MOVES_PER_DIAMETER * n * d / BOT_DIAM
+
+
+def redundancy_penalty(degrees: np.ndarray, alpha: float) -> float:
+    """Eq. 4-5: P = alpha * sum p(x_i), p(2) = 1 and p(1) = 2 for N >= 6; p(1) = 1 for N < 6."""
+    if alpha == 0:
+        return 0.0
+    if len(degrees) >= 6:
+        p = np.where(degrees == 1, 2, np.where(degrees == 2, 1, 0))
+    else:
+        p = (degrees == 1).astype(int)
+    return float(alpha * p.sum())
+
+
+@dataclass(order=True)
+class _Entry:
+    f: float
+    tie: int
+    g: int = field(compare=False)
+    node: int = field(compare=False)
+
+
+@dataclass
+class SearchResult:
+    """Outcome of one A* search."""
+
+    moves: list[Move]
+    found: bool
+    evaluated_states: int
+    expansions: int
+    max_open: int
+    final: Collective
+    open_sizes: list[int] = field(default_factory=list)
+    """Open-list size after each expansion (paper Figs. 9B-D)."""
+    reason: str | None = None
+
+
+def astar(
+    root: Collective,
+    goal: np.ndarray,
+    heuristic: Callable[[np.ndarray, np.ndarray], float],
+    is_goal: Callable[[np.ndarray], bool],
+    alpha: float = 0.0,
+    state_cap: int = DEFAULT_STATE_CAP,
+    frozen: frozenset[int] = frozenset(),
+) -> SearchResult:
+    """A* from ``root`` until a generated child satisfies ``is_goal(centers)``.
+
+    Args:
+        heuristic: h(centers, goal) in moves.
+        is_goal: goal test on a child's centres, applied when the child is generated (as the
+            original does; the root itself is not tested).
+        alpha: redundancy penalty coefficient (Eq. 4-5).
+        state_cap: abort when more than this many states have been evaluated (generated,
+            duplicates included, the root counting as one).
+        frozen: module ids that may not move (the controller's intermediate-goal module).
+
+    Returns the move sequence to the first goal child, or, if the search gives up, to the
+    evaluated state closest to the goal (smallest COM distance + farthest-module distance, as the
+    original returns when its open list empties).
+    """
+    nodes: list[tuple[Collective | None, int, Move | None, np.ndarray]] = []  # (state, parent, move, centers)
+    nodes.append((root, -1, None, root.centers))
+    best_g: dict[bytes, int] = {config_key(root.centers): 0}
+    tie = itertools.count()
+    open_heap: list[_Entry] = []
+
+    def f_of(centers: np.ndarray, g: int, degrees: np.ndarray) -> float:
+        return g + heuristic(centers, goal) + redundancy_penalty(degrees, alpha)
+
+    heapq.heappush(open_heap, _Entry(f_of(root.centers, 0, root.degrees()), next(tie), 0, 0))
+    evaluated = 1
+    expansions = 0
+    max_open = 1
+    open_sizes: list[int] = []
+
+    def closeness(idx: int) -> float:
+        c = nodes[idx][3]
+        d = np.hypot(*(c - goal).T)
+        return float(np.hypot(*(c.mean(axis=0) - goal)) + d.max())
+
+    best_seen = 0
+
+    def path_to(idx: int) -> list[Move]:
+        out: list[Move] = []
+        while idx > 0:
+            _, parent, mv, _ = nodes[idx]
+            out.append(mv)  # type: ignore[arg-type]
+            idx = parent
+        return out[::-1]
+
+    def materialise(idx: int) -> Collective:
+        state, parent, mv, _ = nodes[idx]
+        if state is None:
+            state = materialise(parent).after(mv, check=False)  # type: ignore[arg-type]
+            nodes[idx] = (state, parent, mv, state.centers)
+        return state
+
+    reason = None
+    while open_heap:
+        entry = heapq.heappop(open_heap)
+        key = config_key(nodes[entry.node][3])
+        if best_g.get(key, entry.g) < entry.g:
+            continue  # a cheaper copy of this configuration was found after this one was queued
+        state = materialise(entry.node)
+        expansions += 1
+        for mv in state.legal_moves():
+            if mv.module in frozen:
+                continue
+            evaluated += 1
+            child_centers = state.centers.copy()
+            child_centers[mv.module] = state.projected_center(mv)
+            g = entry.g + 1
+            ck = config_key(child_centers)
+            if best_g.get(ck, g + 1) <= g:
+                if evaluated > state_cap:
+                    break
+                continue
+            best_g[ck] = g
+            nodes.append((None, entry.node, mv, child_centers))
+            idx = len(nodes) - 1
+            if is_goal(child_centers):
+                final = materialise(idx)
+                return SearchResult(path_to(idx), True, evaluated, expansions, max(max_open, len(open_heap)),
+                                    final, open_sizes)
+            if closeness(idx) < closeness(best_seen):
+                best_seen = idx
+            if alpha:
+                degrees = materialise(idx).degrees()
+            else:
+                degrees = np.zeros(0, dtype=int)
+            heapq.heappush(open_heap, _Entry(f_of(child_centers, g, degrees), next(tie), g, idx))
+            if evaluated > state_cap:
+                break
+        max_open = max(max_open, len(open_heap))
+        open_sizes.append(len(open_heap))
+        if evaluated > state_cap:
+            reason = f"state cap of {state_cap} evaluated states reached"
+            break
+    else:
+        reason = "search space exhausted"
+    final = materialise(best_seen)
+    return SearchResult(path_to(best_seen), False, evaluated, expansions, max_open, final, open_sizes, reason)

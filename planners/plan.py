@@ -1,0 +1,162 @@
+"""Plans: what a planner returns, and the plan file, the contract with the physics executor.
+
+Plan file (JSON), schema ``donuts-plan/1`` (documented in docs/plan_schema.md)::
+
+    {"schema": "donuts-plan/1",
+     "scenario": {"name", "modules": [[x, y], ...], "goal": [x, y], "obstacles": [...]},
+     "planner": "faf1", "params": {...}, "seed": 0,
+     "converged": true, "gave_up": null | "reason",
+     "moves": [{"module": i, "pivot": j, "direction": "cw" | "ccw"}, ...],
+     "centers": [[[x, y], ...] per move],      # module centres after each move
+     "evaluated_states": int | null, "effective_branching": float | null,
+     "moves_per_module": [int, ...], "final_com_distance_R": float, "stats": {...}}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import PlanError, ScenarioError
+from .geometry import R
+from .scenarios import Scenario, scenario_from_json
+from .world import Collective, Move
+
+SCHEMA = "donuts-plan/1"
+CONVERGENCE_RADIUS: float = 2 * R
+"""The paper's convergence test (section 5.1): the collective's COM within 2R of the goal."""
+
+
+def com_distance(col: Collective, goal: np.ndarray) -> float:
+    return float(np.hypot(*(col.com() - goal)))
+
+
+def converged(col: Collective, goal: np.ndarray, radius: float = CONVERGENCE_RADIUS) -> bool:
+    return com_distance(col, goal) <= radius
+
+
+@dataclass
+class PlanResult:
+    """A planner's output: the moves, the state after each, and how the search went."""
+
+    planner: str
+    params: dict[str, Any]
+    seed: int
+    converged: bool
+    moves: list[Move] = field(default_factory=list)
+    centers: list[np.ndarray] = field(default_factory=list)
+    evaluated_states: int | None = None
+    effective_branching: float | None = None
+    gave_up: str | None = None
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def moves_per_module(self, n: int) -> list[int]:
+        counts = np.zeros(n, dtype=int)
+        for mv in self.moves:
+            counts[mv.module] += 1
+        return counts.tolist()
+
+
+class Trace:
+    """Applies moves to a collective and records them (used by every planner)."""
+
+    def __init__(self, col: Collective):
+        self.col = col
+        self.moves: list[Move] = []
+        self.centers: list[np.ndarray] = []
+
+    def step(self, move: Move) -> None:
+        self.col.apply(move)
+        self.moves.append(move)
+        self.centers.append(self.col.centers.copy())
+
+
+def effective_branching_factor(n_states: int, depth: int) -> float | None:
+    """b* solving 1 + b + b^2 + ... + b^depth = n_states (paper section 5.1).
+
+    ``depth`` is the number of moves of the solution (the original counts the root too, SPEC 6.8;
+    we follow the paper's definition).
+    """
+    if depth <= 0 or n_states <= depth + 1:
+        return 1.0 if depth > 0 and n_states == depth + 1 else None
+    from scipy.optimize import brentq
+
+    def total(b: float) -> float:
+        return sum(b**k for k in range(depth + 1)) - n_states
+
+    # b^depth < n_states bounds the root from above and keeps b**k finite.
+    upper = float(n_states) ** (1.0 / depth) + 1e-9
+    return float(brentq(total, 1.0, upper, xtol=1e-12))
+
+
+def plan_to_json(scenario: Scenario, result: PlanResult) -> dict[str, Any]:
+    col = scenario.collective()
+    for mv in result.moves:
+        col.apply(mv, check=False)
+    final = com_distance(col, scenario.goal) if result.moves else com_distance(scenario.collective(), scenario.goal)
+    ebf = result.effective_branching
+    return {
+        "schema": SCHEMA,
+        "scenario": scenario.to_json(),
+        "planner": result.planner,
+        "params": result.params,
+        "seed": int(result.seed),
+        "converged": bool(result.converged),
+        "gave_up": result.gave_up,
+        "moves": [mv.to_json() for mv in result.moves],
+        "centers": [np.round(c, 6).tolist() for c in result.centers],
+        "evaluated_states": result.evaluated_states,
+        "effective_branching": None if ebf is None or not math.isfinite(ebf) else round(ebf, 6),
+        "moves_per_module": result.moves_per_module(scenario.n),
+        "final_com_distance_R": round(final, 6),
+        "stats": result.stats,
+    }
+
+
+def load_plan(path: str | Path, check_moves: bool = True) -> tuple[Scenario, list[Move], dict[str, Any]]:
+    """Read a plan file; refuse a malformed plan, an unknown schema or an illegal move (PlanError)."""
+    path = Path(path)
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PlanError(f"cannot read plan {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise PlanError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return parse_plan(obj, str(path), check_moves)
+
+
+def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tuple[Scenario, list[Move], dict[str, Any]]:
+    if not isinstance(obj, dict):
+        raise PlanError(f"{source}: a plan must be a JSON object")
+    schema = obj.get("schema")
+    if schema != SCHEMA:
+        raise PlanError(f"{source}: unknown plan schema {schema!r} (expected {SCHEMA!r})")
+    for key in ("scenario", "moves"):
+        if key not in obj:
+            raise PlanError(f"{source}: missing {key!r}")
+    try:
+        scenario = scenario_from_json(obj["scenario"], f"{source}: scenario").validate()
+    except ScenarioError as exc:
+        raise PlanError(str(exc)) from None
+    if not isinstance(obj["moves"], list):
+        raise PlanError(f"{source}: 'moves' must be a list")
+    moves: list[Move] = []
+    for i, raw in enumerate(obj["moves"]):
+        try:
+            mv = Move.from_json(raw)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PlanError(f"{source}: move {i} is malformed ({exc})") from None
+        moves.append(mv)
+    if check_moves:
+        col = scenario.collective()
+        for i, mv in enumerate(moves):
+            reason = col.block_reason(mv)
+            if reason is not None:
+                raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: {reason}")
+            col.apply(mv, check=False)
+    return scenario, moves, obj

@@ -1,0 +1,351 @@
+"""Scenarios: the paper's test scenarios TS1-TS3 (section 5) for any N, and scenario files.
+
+A scenario file is JSON, lengths in units of R::
+
+    {"name": "optional", "modules": [[x, y], ...], "goal": [x, y],
+     "obstacles": [[[x, y], ...], ...]}
+
+The original simulator's configuration files (``{"modules": [{"center": [x, y]}, ...]}``, as in
+``configuration_1.json``) load too; without a ``goal`` the goal is placed by the default rule
+(:func:`default_goal`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioError
+from .geometry import BOT_DIAM, OVERLAP_REFUSE_DIST, R, UNIT
+from .obstacles import ObstacleField
+from .world import Collective
+
+SCENARIO_KINDS = ("ts1", "ts2", "ts3")
+
+
+@dataclass
+class Scenario:
+    """Module centres, goal (light source) and obstacles, in R units."""
+
+    modules: np.ndarray
+    goal: np.ndarray
+    obstacles: list[np.ndarray] = field(default_factory=list)
+    name: str = "scenario"
+
+    def __post_init__(self) -> None:
+        self.modules = np.asarray(self.modules, dtype=float)
+        self.goal = np.asarray(self.goal, dtype=float)
+        self.obstacles = [np.asarray(o, dtype=float) for o in self.obstacles]
+
+    @property
+    def n(self) -> int:
+        return len(self.modules)
+
+    def field(self) -> ObstacleField:
+        return ObstacleField(self.obstacles)
+
+    def collective(self) -> Collective:
+        return Collective(self.modules, self.field())
+
+    def validate(self) -> "Scenario":
+        """Refuse bad input with one clear line (raises ScenarioError); returns self."""
+        validate_scenario(self)
+        return self
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "modules": np.round(self.modules, 6).tolist(),
+            "goal": np.round(self.goal, 6).tolist(),
+            "obstacles": [np.round(o, 6).tolist() for o in self.obstacles],
+        }
+
+    @staticmethod
+    def from_json(obj: object, source: str = "scenario") -> "Scenario":
+        return scenario_from_json(obj, source)
+
+
+# ----------------------------------------------------------------- validation
+def validate_scenario(sc: Scenario) -> None:
+    mods = sc.modules
+    if mods.ndim != 2 or mods.shape[1] != 2:
+        raise ScenarioError("'modules' must be a list of [x, y] pairs")
+    if len(mods) < 2:
+        raise ScenarioError(f"a collective needs at least 2 modules, got {len(mods)}")
+    if not np.all(np.isfinite(mods)):
+        bad = int(np.flatnonzero(~np.isfinite(mods).all(axis=1))[0])
+        raise ScenarioError(f"module {bad} has a non-finite coordinate")
+    if sc.goal.shape != (2,) or not np.all(np.isfinite(sc.goal)):
+        raise ScenarioError("'goal' must be a finite [x, y] pair")
+    from scipy.spatial import cKDTree
+
+    pairs = sorted(cKDTree(mods).query_pairs(OVERLAP_REFUSE_DIST))
+    if pairs:
+        a, b = pairs[0]
+        d = float(np.hypot(*(mods[a] - mods[b])))
+        raise ScenarioError(f"modules {a} and {b} overlap (centre distance {d:.3f} R < {OVERLAP_REFUSE_DIST} R)")
+    field_ = sc.field()  # validates the polygons
+    hit = field_.contains_point(sc.goal)
+    if hit is not None:
+        raise ScenarioError(f"the goal {sc.goal.tolist()} lies inside obstacle {hit}")
+    for i, c in enumerate(mods):
+        hit = field_.overlapping_disc(c)
+        if hit is not None:
+            raise ScenarioError(f"module {i} overlaps obstacle {hit}")
+    col = Collective(mods, field_)
+    if not col.is_connected():
+        lonely = [i for i in range(col.n) if col.degree(i) == 0]
+        detail = f" (module {lonely[0]} touches no other)" if lonely else ""
+        raise ScenarioError(f"the collective is not connected{detail}")
+
+
+def _as_xy_list(value: object, what: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{what} must be numbers") from None
+    return arr
+
+
+def scenario_from_json(obj: object, source: str = "scenario") -> Scenario:
+    if not isinstance(obj, dict):
+        raise ScenarioError(f"{source}: a scenario must be a JSON object")
+    if "modules" not in obj:
+        raise ScenarioError(f"{source}: missing 'modules'")
+    raw = obj["modules"]
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{source}: 'modules' must be a list")
+    if raw and isinstance(raw[0], dict):  # the original simulator's configuration format
+        try:
+            raw = [m["center"] for m in raw]
+        except (KeyError, TypeError):
+            raise ScenarioError(f"{source}: every module record needs a 'center'") from None
+    mods = _as_xy_list(raw, f"{source}: 'modules'")
+    if mods.ndim != 2 or (mods.size and mods.shape[1] != 2):
+        raise ScenarioError(f"{source}: 'modules' must be a list of [x, y] pairs")
+    if "goal" in obj:
+        goal = _as_xy_list(obj["goal"], f"{source}: 'goal'")
+    else:
+        goal = default_goal(mods) if len(mods) and np.all(np.isfinite(mods)) else np.array([np.nan, np.nan])
+    obstacles_raw = obj.get("obstacles", [])
+    if not isinstance(obstacles_raw, list):
+        raise ScenarioError(f"{source}: 'obstacles' must be a list of polygons")
+    obstacles = []
+    for i, poly in enumerate(obstacles_raw):
+        arr = _as_xy_list(poly, f"{source}: obstacle {i}")
+        if arr.ndim != 2 or arr.shape[-1] != 2 or len(arr) < 3:
+            raise ScenarioError(f"{source}: obstacle {i} must be a list of at least 3 [x, y] vertices")
+        obstacles.append(arr)
+    name = obj.get("name", Path(source).stem if source else "scenario")
+    return Scenario(mods, goal, obstacles, str(name))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raises ScenarioError with one clear line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror}") from None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return scenario_from_json(obj, str(path)).validate()
+
+
+def save_scenario(sc: Scenario, path: str | Path) -> None:
+    from .fileio import atomic_write_json
+
+    atomic_write_json(path, sc.to_json())
+
+
+# ------------------------------------------------------------------ generators
+def default_goal(modules: np.ndarray, distance: float | None = None) -> np.ndarray:
+    """Goal straight up-right (45 degrees) of the COM, ``N * 2R`` away by default.
+
+    The paper: ten modules start "10 module diameters (20R) from the goal". The original code uses
+    N * botDiam (19.81 for N = 10, SPEC 1.7); we follow the paper's 2R per module.
+    """
+    modules = np.asarray(modules, dtype=float)
+    if distance is None:
+        distance = len(modules) * 2 * R
+    return modules.mean(axis=0) + distance / math.sqrt(2.0) * np.array([1.0, 1.0])
+
+
+def double_row(n: int) -> np.ndarray:
+    """The original FixedBotConfig cluster, filled row by row from the bottom (SPEC 5.2).
+
+    Two rows (``ceil(n/2)`` slots each) for TS1; the 5x2 double row for n = 10. Horizontal pitch
+    207/104 R, odd rows shifted by botDiam/2 * 61/60, row pitch sqrt(3); recentred on the COM.
+    """
+    if n < 2:
+        raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
+    nx = math.ceil(n / 2)
+    pts = []
+    for j in range(2):
+        for i in range(nx):
+            if len(pts) < n:
+                pts.append((207 / 104 * i + (j % 2) * (BOT_DIAM / 2) * (61 / 60), math.sqrt(3) * j))
+    arr = np.round(np.array(pts), 4)
+    return arr - np.round(arr.mean(axis=0), 4)
+
+
+def ts1(n: int = 10) -> Scenario:
+    """TS1: the double-row cluster, goal 2R*N away at 45 degrees, no obstacles."""
+    mods = double_row(n)
+    return Scenario(mods, default_goal(mods), [], f"ts1-n{n}")
+
+
+def random_configuration(n: int, rng: np.random.Generator, faithful_window: bool = True) -> np.ndarray:
+    """TS2 configurations, made the way the original RandomBotInitialConfig makes them (SPEC 5.3).
+
+    A self-avoiding random walk on the 12 connector directions with step botDiam, each new module
+    attached to the previously added one. A placement direction r (0..11) is rejected unless the
+    previous module's connectors in a three-wide window are free (the original's off-by-one window
+    r-2, r-1, r with ``faithful_window``; the centred window r-1, r, r+1 otherwise) and the
+    candidate is at least botDiam from every module. Where the original would loop forever (the walk
+    end enclosed), we attach to the most recent module that still has a valid placement.
+    """
+    if n < 2:
+        raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
+    centers = [np.zeros(2)]
+    # Occupied-connector bookkeeping without recomputing connections: a module's connector k is
+    # occupied when a module sits at direction k within the connection box.
+    cells: dict[tuple[int, int], list[int]] = {(0, 0): [0]}
+
+    def key(p: np.ndarray) -> tuple[int, int]:
+        return (int(math.floor(p[0] / 2.0)), int(math.floor(p[1] / 2.0)))
+
+    def near(p: np.ndarray, radius: float) -> list[int]:
+        kx, ky = key(p)
+        out = []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for idx in cells.get((kx + dx, ky + dy), ()):
+                    if np.hypot(*(centers[idx] - p)) < radius:
+                        out.append(idx)
+        return out
+
+    def occupied(idx: int, k: int) -> bool:
+        pt = centers[idx] + UNIT[k % 12]
+        for o in near(centers[idx], 2.3):
+            if o != idx and np.any(np.all(np.abs(centers[o] + UNIT - pt) <= 0.05, axis=1)):
+                return True
+        return False
+
+    def try_place(prev: int) -> np.ndarray | None:
+        for r in rng.permutation(12):
+            window = (r - 2, r - 1, r) if faithful_window else (r - 1, r, r + 1)
+            if any(occupied(prev, k) for k in window):
+                continue
+            cand = centers[prev] + BOT_DIAM * UNIT[r]
+            if near(cand, BOT_DIAM - 1e-9):
+                continue
+            return cand
+        return None
+
+    prev = 0
+    while len(centers) < n:
+        cand = try_place(prev)
+        back = len(centers) - 1
+        while cand is None:
+            back -= 1
+            if back < 0:
+                raise ScenarioError("random configuration generator got stuck")  # pragma: no cover
+            cand = try_place(back)
+        centers.append(cand)
+        cells.setdefault(key(cand), []).append(len(centers) - 1)
+        prev = len(centers) - 1
+    return np.array(centers)
+
+
+def ts2(n: int = 10, seed: int = 0) -> Scenario:
+    """TS2: a seeded random connected configuration, goal 2R*N away at 45 degrees."""
+    rng = np.random.default_rng(seed)
+    mods = random_configuration(n, rng)
+    return Scenario(mods, default_goal(mods), [], f"ts2-n{n}-s{seed}")
+
+
+def random_obstacles(
+    modules: np.ndarray, goal: np.ndarray, count: int, rng: np.random.Generator, max_tries: int = 100000
+) -> list[np.ndarray]:
+    """Random 12-gons inscribed in a unit circle, placed as RandomObstacleGeneration does (SPEC 5.4).
+
+    Centre uniform in [-L, L]^2 with L = |goal| + 7.5 (the [INTENDED] limits); resampled until no
+    vertex lies within 1.5 botDiam of a module centre, above the goal, below the start COM, farther
+    than N*botDiam/2 sideways from the COM or beyond goal.x + N*botDiam. We also refuse a polygon
+    containing the goal (the original did not check).
+    """
+    # For N < 10 the band of a 10-module scenario is used, otherwise five unit obstacles with a
+    # 1.5 botDiam clearance cannot fit between a tiny collective and its nearby goal.
+    n = max(len(modules), 10)
+    com = modules.mean(axis=0)
+    top = max(goal[1], com[1] + n * 2 * R / math.sqrt(2.0))
+    lim = np.abs(goal) + 7.5
+    out: list[np.ndarray] = []
+    from shapely.geometry import Point, Polygon
+
+    for _ in range(count):
+        for _try in range(max_tries):
+            angles = np.sort(rng.uniform(0.0, 2 * math.pi, 12))
+            verts = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            centre = rng.uniform(-lim, lim)
+            verts = verts + centre
+            d = np.hypot(*(verts[:, None, :] - modules[None, :, :]).transpose(2, 0, 1))
+            if np.any(d < 1.5 * BOT_DIAM):
+                continue
+            if np.any(verts[:, 1] > top) or np.any(verts[:, 1] < com[1]):
+                continue
+            if np.any(np.abs(verts[:, 0] - com[0]) > n * BOT_DIAM / 2):
+                continue
+            if np.any(verts[:, 0] > goal[0] + n * BOT_DIAM):
+                continue
+            if Polygon(verts).buffer(0).contains(Point(goal)):
+                continue
+            out.append(np.round(verts, 6))
+            break
+        else:
+            raise ScenarioError(f"could not place obstacle {len(out)} within the TS3 constraints")
+    return out
+
+
+def ts3(n: int = 10, seed: int = 0, n_obstacles: int = 5) -> Scenario:
+    """TS3: the TS1 cluster plus ``n_obstacles`` seeded random obstacles between it and the goal."""
+    rng = np.random.default_rng(seed)
+    mods = double_row(n)
+    goal = default_goal(mods)
+    return Scenario(mods, goal, random_obstacles(mods, goal, n_obstacles, rng), f"ts3-n{n}-s{seed}")
+
+
+def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0) -> Scenario:
+    """Build ``ts1|ts2|ts3`` (with ``n`` modules, default 10) or load a scenario file, validated."""
+    kind = kind_or_path.lower()
+    if kind in SCENARIO_KINDS:
+        if n is not None and n < 2:
+            raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
+        n = 10 if n is None else n
+        sc = {"ts1": lambda: ts1(n), "ts2": lambda: ts2(n, seed), "ts3": lambda: ts3(n, seed)}[kind]()
+        return sc.validate()
+    if n is not None:
+        raise ScenarioError("--modules applies to ts1|ts2|ts3 only, not to a scenario file")
+    return load_scenario(kind_or_path)
+
+
+__all__ = [
+    "Scenario",
+    "default_goal",
+    "double_row",
+    "load_scenario",
+    "make_scenario",
+    "random_configuration",
+    "random_obstacles",
+    "save_scenario",
+    "ts1",
+    "ts2",
+    "ts3",
+]

@@ -1,0 +1,70 @@
+"""The `donuts plan` command: plan files and the refusal of bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from donuts_mj.cli import main
+from planners.plan import SCHEMA, load_plan
+
+KEYS = {"schema", "scenario", "planner", "params", "seed", "converged", "moves", "centers",
+        "evaluated_states", "effective_branching", "moves_per_module"}
+
+
+def test_plan_file_schema(tmp_path):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--state-cap", "20000", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert KEYS <= set(doc)
+    assert doc["schema"] == SCHEMA and doc["converged"] is True
+    assert len(doc["centers"]) == len(doc["moves"]) and len(doc["centers"][0]) == 10
+    assert sum(doc["moves_per_module"]) == len(doc["moves"])
+    assert set(doc["moves"][0]) == {"module", "pivot", "direction"}
+    assert doc["moves"][0]["direction"] in ("cw", "ccw")
+    scenario, moves, _ = load_plan(out)  # replays every move, so every move is legal
+    assert len(moves) == len(doc["moves"]) and scenario.n == 10
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--scenario", "ts1", "--modules", "1"], "at least 2 modules"),
+    (["--scenario", "nope.json"], "cannot read scenario"),
+    (["--scenario", "ts1", "--state-cap", "0"], "state-cap"),
+    (["--scenario", "ts1", "--C", "0.7"], "does not apply"),
+])
+def test_bad_arguments_exit_nonzero_without_output(tmp_path, capsys, argv, words):
+    out = tmp_path / "plan.json"
+    rc = main(["plan", *argv, "--planner", "oracle", "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0]
+    assert not out.exists()
+
+
+def test_console_script_runs(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"modules": [[0, 0], [0.3, 0]], "goal": [5, 5]}))
+    out = tmp_path / "plan.json"
+    proc = subprocess.run([sys.executable, "-m", "donuts_mj.cli", "plan", "--scenario", str(bad), "--planner",
+                           "oracle", "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "overlap" in proc.stderr and not out.exists()
+
+
+def test_tampered_plan_refused(tmp_path):
+    from planners.errors import PlanError
+
+    out = tmp_path / "plan.json"
+    main(["plan", "--scenario", "ts1", "--planner", "oracle", "--state-cap", "200", "--out", str(out)])
+    doc = json.loads(out.read_text())
+    doc["schema"] = "donuts-plan/99"
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    with pytest.raises(PlanError, match="unknown plan schema"):
+        load_plan(tmp_path / "s.json")
+    doc["schema"] = SCHEMA
+    doc["moves"].insert(0, {"module": 4, "pivot": 0, "direction": "cw"})  # 4 does not touch 0
+    (tmp_path / "m.json").write_text(json.dumps(doc))
+    with pytest.raises(PlanError, match="move 0 .* illegal"):
+        load_plan(tmp_path / "m.json")
