@@ -103,6 +103,7 @@ def astar(
     alpha: float = 0.0,
     state_cap: int = DEFAULT_STATE_CAP,
     frozen: frozenset[int] = frozenset(),
+    cap_on: str = "evaluated",
 ) -> SearchResult:
     """A* from ``root`` until a generated child satisfies ``is_goal(centers)``.
 
@@ -114,6 +115,9 @@ def astar(
         state_cap: abort when more than this many states have been evaluated (generated,
             duplicates included, the root counting as one).
         frozen: module ids that may not move (the controller's intermediate-goal module).
+        cap_on: what the state cap counts: ``"evaluated"`` (generated states, the reading of
+            SPEC 6.1) or ``"expanded"`` (states taken off the open list; the paper's "converged
+            within the allotted number of expanded states", section 5.1).
 
     Returns the move sequence to the first goal child, or, if the search gives up, to the
     evaluated state closest to the goal (smallest COM distance + farthest-module distance, as the
@@ -134,12 +138,12 @@ def astar(
     max_open = 1
     open_sizes: list[int] = []
 
-    def closeness(idx: int) -> float:
-        c = nodes[idx][3]
-        d = np.hypot(*(c - goal).T)
-        return float(np.hypot(*(c.mean(axis=0) - goal)) + d.max())
+    def closeness(centers: np.ndarray) -> float:
+        rel = centers - goal
+        return float(np.sqrt((rel.mean(axis=0) ** 2).sum()) + np.sqrt((rel**2).sum(axis=1).max()))
 
     best_seen = 0
+    best_close = closeness(root.centers)
 
     def path_to(idx: int) -> list[Move]:
         out: list[Move] = []
@@ -155,6 +159,13 @@ def astar(
             state = materialise(parent).after(mv, check=False)  # type: ignore[arg-type]
             nodes[idx] = (state, parent, mv, state.centers)
         return state
+
+    if cap_on not in ("evaluated", "expanded"):
+        raise ValueError(f"cap_on must be 'evaluated' or 'expanded', not {cap_on!r}")
+    by_expansions = cap_on == "expanded"
+
+    def over_cap() -> bool:
+        return (expansions if by_expansions else evaluated) > state_cap
 
     reason = None
     while open_heap:
@@ -173,7 +184,7 @@ def astar(
             g = entry.g + 1
             ck = config_key(child_centers)
             if best_g.get(ck, g + 1) <= g:
-                if evaluated > state_cap:
+                if over_cap():
                     break
                 continue
             best_g[ck] = g
@@ -183,19 +194,20 @@ def astar(
                 final = materialise(idx)
                 return SearchResult(path_to(idx), True, evaluated, expansions, max(max_open, len(open_heap)),
                                     final, open_sizes)
-            if closeness(idx) < closeness(best_seen):
-                best_seen = idx
+            close = closeness(child_centers)
+            if close < best_close:
+                best_seen, best_close = idx, close
             if alpha:
                 degrees = materialise(idx).degrees()
             else:
                 degrees = np.zeros(0, dtype=int)
             heapq.heappush(open_heap, _Entry(f_of(child_centers, g, degrees), next(tie), g, idx))
-            if evaluated > state_cap:
+            if over_cap():
                 break
         max_open = max(max_open, len(open_heap))
         open_sizes.append(len(open_heap))
-        if evaluated > state_cap:
-            reason = f"state cap of {state_cap} evaluated states reached"
+        if over_cap():
+            reason = f"state cap of {state_cap} {cap_on} states reached"
             break
     else:
         reason = "search space exhausted"

@@ -2,7 +2,8 @@
 
 All modules may move; the search stops when a generated state has its COM within 2R of the
 goal. Heuristic h1 = N D_COM (default) or h0 = N D_min, both in moves (see planners.astar).
-The search gives up after ``state_cap`` evaluated states (the paper's ~7,000), and then says so.
+The search gives up after ``state_cap`` evaluated states (the paper's ~7,000), and then says so;
+``cap_on="expanded"`` counts expanded states instead (the other reading of the paper's text).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ def plan_oracle(
     state_cap: int = DEFAULT_STATE_CAP,
     convergence_radius: float = CONVERGENCE_RADIUS,
     alpha: float = 0.0,
+    cap_on: str = "evaluated",
 ) -> PlanResult:
     """Plan ``scenario`` with the Oracle. Deterministic (the seed is recorded, not used)."""
     if heuristic not in HEURISTICS:
@@ -35,15 +37,15 @@ def plan_oracle(
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - goal))) <= convergence_radius
 
-    res = astar(root, goal, partial(HEURISTICS[heuristic]), is_goal, alpha=alpha, state_cap=state_cap)
+    res = astar(root, goal, partial(HEURISTICS[heuristic]), is_goal, alpha=alpha, state_cap=state_cap, cap_on=cap_on)
     trace = Trace(scenario.collective())
     for mv in res.moves:
         trace.step(mv)
     b_star = effective_branching_factor(res.evaluated_states, len(res.moves)) if res.found else None
     return PlanResult(
         planner="oracle" if heuristic == "h1" else "oracle-h0",
-        params={"heuristic": heuristic, "state_cap": state_cap, "convergence_radius": convergence_radius,
-                "alpha": alpha},
+        params={"heuristic": heuristic, "state_cap": state_cap, "cap_on": cap_on,
+                "convergence_radius": convergence_radius, "alpha": alpha},
         seed=seed,
         converged=res.found,
         moves=trace.moves,

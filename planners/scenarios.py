@@ -231,12 +231,21 @@ def random_configuration(n: int, rng: np.random.Generator, faithful_window: bool
                         out.append(idx)
         return out
 
-    def occupied(idx: int, k: int) -> bool:
-        pt = centers[idx] + UNIT[k % 12]
+    # occ[i][k]: connector k of module i touches another module (kept up to date on placement)
+    occ: list[list[bool]] = [[False] * 12]
+
+    def mark_contacts(idx: int) -> None:
+        pts = centers[idx] + UNIT
         for o in near(centers[idx], 2.3):
-            if o != idx and np.any(np.all(np.abs(centers[o] + UNIT - pt) <= 0.05, axis=1)):
-                return True
-        return False
+            if o == idx:
+                continue
+            close = np.all(np.abs(pts[:, None, :] - (centers[o] + UNIT)[None, :, :]) <= 0.05, axis=2)
+            for k, q in zip(*np.nonzero(close)):
+                occ[idx][int(k)] = True
+                occ[o][int(q)] = True
+
+    def occupied(idx: int, k: int) -> bool:
+        return occ[idx][k % 12]
 
     def try_place(prev: int) -> np.ndarray | None:
         for r in rng.permutation(12):
@@ -259,8 +268,10 @@ def random_configuration(n: int, rng: np.random.Generator, faithful_window: bool
                 raise ScenarioError("random configuration generator got stuck")  # pragma: no cover
             cand = try_place(back)
         centers.append(cand)
+        occ.append([False] * 12)
         cells.setdefault(key(cand), []).append(len(centers) - 1)
         prev = len(centers) - 1
+        mark_contacts(prev)
     return np.array(centers)
 
 

@@ -37,8 +37,6 @@ from .geometry import (
     R,
     STEP_RAD,
     UNIT,
-    distance_to_arc,
-    opposite,
 )
 from .obstacles import ObstacleField
 
@@ -49,6 +47,9 @@ FREE: int = -1
 
 _SEARCH_RADIUS = 2 * R + 2 * CONNECT_TOL + 0.2
 """Centre distance within which two modules can possibly touch (R units)."""
+
+_BRUTE_FORCE_N = 48
+"""Below this many modules, neighbour queries scan all centres instead of building a KD-tree."""
 
 
 @dataclass(frozen=True, order=True)
@@ -158,6 +159,10 @@ class Collective:
         return self._tree
 
     def _near(self, i: int, radius: float) -> list[int]:
+        """Modules (other than i) whose centres lie within ``radius`` of module i's centre."""
+        if self.n <= _BRUTE_FORCE_N:  # a KD-tree costs more to build than a scan of a few modules
+            d2 = ((self.centers - self.centers[i]) ** 2).sum(axis=1)
+            return [j for j in np.flatnonzero(d2 < radius * radius).tolist() if j != i]
         return [j for j in self._kdtree().query_ball_point(self.centers[i], radius) if j != i]
 
     def _detect(self, i: int, candidates: Sequence[int]) -> None:
@@ -215,8 +220,11 @@ class Collective:
     # ----------------------------------------------------------------- moves
     def pivot_connector(self, module: int, pivot: int) -> int | None:
         """The connector of ``module`` touching ``pivot`` (the last such, as the original)."""
-        ks = np.flatnonzero(self.nb[module] == pivot)
-        return int(ks[-1]) if len(ks) else None
+        row = self.nb[module].tolist()
+        for k in range(N_CONNECTORS - 1, -1, -1):
+            if row[k] == pivot:
+                return k
+        return None
 
     def _arc(self, move: Move) -> tuple[float, float]:
         """Polar angles of the mover about its pivot before and after the move."""
@@ -243,8 +251,8 @@ class Collective:
             return "mover does not touch the pivot"
         # Property 2: the five connectors on the leading side are free. CW about the pivot moves
         # the centre toward decreasing angle, so the leading half holds connectors a+1 .. a+5.
-        lead = [(a + d * s) % N_CONNECTORS for s in range(1, 6)]
-        if np.any(self.nb[m, lead] != FREE):
+        row = self.nb[m].tolist()
+        if any(row[(a + d * s) % N_CONNECTORS] != FREE for s in range(1, 6)):
             return "a connection on the leading side (property 2)"
         # Property 3: the rest of the collective stays connected without the mover.
         if self.articulation_points()[m]:
@@ -254,12 +262,14 @@ class Collective:
         # The mover's current neighbours are all on its trailing side (property 2) and it moves
         # away from them; they are left out, since a mover placed at botDiam (1.981 R) would
         # otherwise "collide" with them at the 2R start of its arc.
-        skip = set(self.nb[m].tolist())
+        skip = set(row)
         others = [o for o in self._near(j, 2 * R + COLLISION_DIST + 0.1) if o != m and o not in skip]
         if others:
-            dist = distance_to_arc(self.centers[others], pivot_c, 2 * R, a0, a1)
-            if np.any(dist < COLLISION_DIST):
-                return "collision with a module along the path"
+            px, py = float(pivot_c[0]), float(pivot_c[1])
+            for o in others:
+                ox, oy = self.centers[o].tolist()
+                if _arc_distance(ox - px, oy - py, 2 * R, a0, a1) < COLLISION_DIST:
+                    return "collision with a module along the path"
         if self.obstacles.blocks_sweep(pivot_c, a0, a1) is not None:
             return "collision with an obstacle along the path"
         return None
@@ -331,6 +341,19 @@ class Collective:
 
     def iter_moves(self) -> Iterator[Move]:
         yield from self.legal_moves()
+
+
+def _arc_distance(x: float, y: float, radius: float, a0: float, a1: float) -> float:
+    """Distance from (x, y) to the arc of ``radius`` about the origin between angles a0 and a1.
+
+    Scalar twin of :func:`planners.geometry.distance_to_arc` (tested against it) for the hot path.
+    """
+    lo, span = (a0, a1 - a0) if a1 >= a0 else (a1, a0 - a1)
+    ang = (math.atan2(y, x) - lo) % (2.0 * math.pi)
+    if ang <= span:
+        return abs(math.hypot(x, y) - radius)
+    return min(math.hypot(x - radius * math.cos(a0), y - radius * math.sin(a0)),
+               math.hypot(x - radius * math.cos(a1), y - radius * math.sin(a1)))
 
 
 def _articulation_points(nb: np.ndarray) -> np.ndarray:

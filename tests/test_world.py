@@ -144,3 +144,20 @@ def test_copy_is_independent():
     other.apply(other.legal_moves()[0])
     assert not np.allclose(col.centers, other.centers)
     assert len(col.legal_moves()) == 20
+
+
+def test_scalar_arc_distance_matches_vectorised():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from planners.geometry import distance_to_arc
+    from planners.world import _arc_distance
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.floats(-5, 5), st.floats(-5, 5), st.floats(-7, 7), st.sampled_from([-1, 1]))
+    def check(x, y, a0, d):
+        a1 = a0 - d * math.pi / 6
+        ref = distance_to_arc(np.array([[x, y]]), np.zeros(2), 2.0, a0, a1)[0]
+        assert _arc_distance(x, y, 2.0, a0, a1) == pytest.approx(ref, abs=1e-9)
+
+    check()

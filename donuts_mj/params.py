@@ -1,0 +1,328 @@
+"""Physical parameters of a DONUT module and of its simulation, read from a TOML profile.
+
+A profile (``models/profiles/<name>.toml``) is a set of tables (geometry, mass, stiffness,
+friction, numerics, sep). Every constant is written ``key = { value = ..., source = "..." }`` so
+that the file itself says where each number comes from; :func:`load_profile` keeps the sources in
+``Profile.sources`` (dotted key -> text).
+
+Everything is SI; the unit is in the field name. ``Profile.validate`` refuses a value outside its
+physical range with a :class:`~planners.errors.DonutsError` that names the dotted field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from planners.errors import DonutsError
+
+#: Number of SEPs (and rigid zones / ring segments) per module, fixed by the hardware (paper 3.1).
+N_SEGMENTS = 12
+
+
+class ProfileError(DonutsError):
+    """A parameter profile is malformed or has a value outside its physical range."""
+
+
+@dataclass(frozen=True)
+class Geometry:
+    radius_m: float = 0.023
+    board_height_m: float = 0.012
+    capsule_radius_m: float = 0.003
+    capsule_half_angle_deg: float = 7.0
+    sep_length_m: float = 0.0125
+    sep_rod_diameter_m: float = 0.003175
+    end_cap_width_m: float = 0.004
+    end_cap_thickness_m: float = 0.0015
+    foot_radius_m: float = 0.001
+
+    @property
+    def hinge_radius_m(self) -> float:
+        """Radius of the polygon vertices (flexible zones) whose chord midpoints lie at R."""
+        return self.radius_m / math.cos(math.pi / N_SEGMENTS)
+
+    @property
+    def pitch_m(self) -> float:
+        """Length of one rigid zone's chord between two flexible zones."""
+        return 2.0 * self.radius_m * math.tan(math.pi / N_SEGMENTS)
+
+
+@dataclass(frozen=True)
+class Masses:
+    module_without_battery_kg: float = 0.0209
+    sep_kg: float = 0.00095
+    battery_kg: float = 0.0045
+    with_battery: bool = True
+    battery_size_m: tuple[float, float, float] = (0.045, 0.012, 0.008)
+
+    @property
+    def board_kg(self) -> float:
+        """Board, electronics and everything that is not an SEP (paper: 20.9 g - 12 x 0.95 g)."""
+        return self.module_without_battery_kg - N_SEGMENTS * self.sep_kg
+
+    @property
+    def total_kg(self) -> float:
+        return self.module_without_battery_kg + (self.battery_kg if self.with_battery else 0.0)
+
+
+@dataclass(frozen=True)
+class Stiffness:
+    hinge_Nm_per_rad: float = 0.00448
+    hinge_damping_Nms_per_rad: float = 4.0e-5
+    stop_enabled: bool = True
+    stop_timeconst_s: float = 0.01
+    stop_dmin: float = 0.5
+    stop_width_rad: float = 0.05
+
+
+@dataclass(frozen=True)
+class Friction:
+    table: float = 0.3
+    module: float = 0.3
+    obstacle: float = 0.3
+    table_model: str = "feet"
+
+
+@dataclass(frozen=True)
+class Numerics:
+    timestep_s: float = 0.001
+    integrator: str = "implicitfast"
+    solver: str = "Newton"
+    cone: str = "pyramidal"
+    iterations: int = 50
+    ls_iterations: int = 20
+    tolerance: float = 1e-8
+    contact_timeconst_s: float = 0.005
+    contact_dampratio: float = 1.0
+    contact_solimp: tuple[float, float, float] = (0.99, 0.999, 0.0005)
+    max_speed_m_per_s: float = 2.0
+    max_spin_rad_per_s: float = 200.0
+
+
+_SECTIONS: dict[str, type] = {
+    "geometry": Geometry,
+    "mass": Masses,
+    "stiffness": Stiffness,
+    "friction": Friction,
+    "numerics": Numerics,
+}
+
+_INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
+_SOLVERS = ("PGS", "CG", "Newton")
+_CONES = ("pyramidal", "elliptic")
+_TABLE_MODELS = ("feet", "frictionloss")
+
+
+@dataclass(frozen=True)
+class Profile:
+    """All physical constants of one module type and of the simulation (SI units)."""
+
+    name: str = "nominal"
+    geometry: Geometry = field(default_factory=Geometry)
+    mass: Masses = field(default_factory=Masses)
+    stiffness: Stiffness = field(default_factory=Stiffness)
+    friction: Friction = field(default_factory=Friction)
+    numerics: Numerics = field(default_factory=Numerics)
+    #: The [sep] table as read, passed to ``donuts_mj.sep.SEPParams(**sep)`` by :meth:`sep_params`.
+    sep: Mapping[str, Any] = field(default_factory=dict)
+    #: dotted key -> where the number comes from (paper section, datasheet, calibrated, assumed).
+    sources: Mapping[str, str] = field(default_factory=dict, compare=False)
+
+    def sep_params(self) -> Any:
+        """The SEP force-law parameters as ``donuts_mj.sep.SEPParams`` (imported lazily)."""
+        from donuts_mj.sep import SEPParams  # lazy: sep.py is owned by another module
+
+        try:
+            params = SEPParams(**dict(self.sep))
+        except TypeError as exc:
+            raise ProfileError(f"profile {self.name!r}: [sep] table does not fit SEPParams: {exc}") from exc
+        if hasattr(params, "validate"):
+            params.validate()
+        return params
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> "Profile":
+        """A copy with dotted keys replaced, e.g. ``{"friction.table": 0.2}``; validated."""
+        changes: dict[str, dict[str, Any]] = {}
+        sep = dict(self.sep)
+        for key, value in overrides.items():
+            section, _, name = key.partition(".")
+            if section == "sep" and name:
+                sep[name] = _coerce(key, sep.get(name, 0.0), value)
+                continue
+            if section not in _SECTIONS or not name:
+                raise ProfileError(f"unknown parameter {key!r} (expected section.field, sections: "
+                                   f"{', '.join([*_SECTIONS, 'sep'])})")
+            cls = _SECTIONS[section]
+            names = {f.name for f in dataclasses.fields(cls)}
+            if name not in names:
+                raise ProfileError(f"unknown parameter {key!r}; {section} has: {', '.join(sorted(names))}")
+            changes.setdefault(section, {})[name] = _coerce(key, getattr(getattr(self, section), name), value)
+        new = dataclasses.replace(
+            self,
+            sep=sep,
+            **{s: dataclasses.replace(getattr(self, s), **kv) for s, kv in changes.items()},
+        )
+        new.validate()
+        return new
+
+    def validate(self) -> None:
+        """Raise :class:`ProfileError` naming the first field outside its physical range."""
+        g, m, s, f, n = self.geometry, self.mass, self.stiffness, self.friction, self.numerics
+        positive = {
+            "geometry.radius_m": g.radius_m,
+            "geometry.board_height_m": g.board_height_m,
+            "geometry.capsule_radius_m": g.capsule_radius_m,
+            "geometry.capsule_half_angle_deg": g.capsule_half_angle_deg,
+            "geometry.sep_length_m": g.sep_length_m,
+            "geometry.sep_rod_diameter_m": g.sep_rod_diameter_m,
+            "geometry.end_cap_width_m": g.end_cap_width_m,
+            "geometry.end_cap_thickness_m": g.end_cap_thickness_m,
+            "geometry.foot_radius_m": g.foot_radius_m,
+            "mass.module_without_battery_kg": m.module_without_battery_kg,
+            "mass.sep_kg": m.sep_kg,
+            "mass.battery_kg": m.battery_kg,
+            "stiffness.hinge_Nm_per_rad": s.hinge_Nm_per_rad,
+            "stiffness.stop_timeconst_s": s.stop_timeconst_s,
+            "stiffness.stop_width_rad": s.stop_width_rad,
+            "numerics.timestep_s": n.timestep_s,
+            "numerics.tolerance": n.tolerance,
+            "numerics.contact_timeconst_s": n.contact_timeconst_s,
+            "numerics.contact_dampratio": n.contact_dampratio,
+            "numerics.max_speed_m_per_s": n.max_speed_m_per_s,
+            "numerics.max_spin_rad_per_s": n.max_spin_rad_per_s,
+        }
+        for key, value in positive.items():
+            _require(key, value, value > 0.0, "must be > 0")
+        for i, size in enumerate(m.battery_size_m):
+            _require(f"mass.battery_size_m[{i}]", size, size > 0.0, "must be > 0")
+        nonneg = {
+            "stiffness.hinge_damping_Nms_per_rad": s.hinge_damping_Nms_per_rad,
+            "friction.table": f.table,
+            "friction.module": f.module,
+            "friction.obstacle": f.obstacle,
+        }
+        for key, value in nonneg.items():
+            _require(key, value, value >= 0.0, "must be >= 0")
+        for key, value in {"friction.table": f.table, "friction.module": f.module,
+                           "friction.obstacle": f.obstacle}.items():
+            _require(key, value, value <= 3.0, "must be <= 3 (no real surface pair has mu > 3)")
+        _require("mass.module_without_battery_kg", m.module_without_battery_kg, m.board_kg > 0.0,
+                 f"must exceed {N_SEGMENTS} x mass.sep_kg = {N_SEGMENTS * m.sep_kg:g} kg")
+        _require("geometry.capsule_half_angle_deg", g.capsule_half_angle_deg,
+                 g.capsule_half_angle_deg < 180.0 / N_SEGMENTS, f"must be < {180 / N_SEGMENTS:g} deg")
+        _require("geometry.sep_length_m", g.sep_length_m, g.sep_length_m < g.radius_m,
+                 "must be shorter than geometry.radius_m (SEPs are mounted radially)")
+        _require("geometry.capsule_radius_m", g.capsule_radius_m, g.capsule_radius_m < 0.5 * g.radius_m,
+                 "must be < R/2")
+        _require("stiffness.stop_dmin", s.stop_dmin, 0.0 < s.stop_dmin < 0.95, "must be in (0, 0.95)")
+        _require("numerics.iterations", n.iterations, n.iterations >= 1, "must be >= 1")
+        _require("numerics.ls_iterations", n.ls_iterations, n.ls_iterations >= 1, "must be >= 1")
+        _require("numerics.integrator", n.integrator, n.integrator in _INTEGRATORS,
+                 f"must be one of {_INTEGRATORS}")
+        _require("numerics.solver", n.solver, n.solver in _SOLVERS, f"must be one of {_SOLVERS}")
+        _require("numerics.cone", n.cone, n.cone in _CONES, f"must be one of {_CONES}")
+        _require("friction.table_model", f.table_model, f.table_model in _TABLE_MODELS,
+                 f"must be one of {_TABLE_MODELS}")
+        # Soft contacts need their time constant to span at least two steps (MuJoCo's own rule).
+        _require("numerics.contact_timeconst_s", n.contact_timeconst_s,
+                 n.contact_timeconst_s >= 2.0 * n.timestep_s, "must be >= 2 x numerics.timestep_s")
+        _require("stiffness.stop_timeconst_s", s.stop_timeconst_s,
+                 s.stop_timeconst_s >= 2.0 * n.timestep_s, "must be >= 2 x numerics.timestep_s")
+        d0, d1, width = n.contact_solimp
+        _require("numerics.contact_solimp", n.contact_solimp, 0.0 < d0 <= d1 < 1.0 and width > 0.0,
+                 "must be [dmin, dmax, width] with 0 < dmin <= dmax < 1, width > 0")
+
+
+def _require(key: str, value: Any, ok: bool, rule: str) -> None:
+    if not ok:
+        raise ProfileError(f"parameter {key} = {value!r} {rule}")
+
+
+def _coerce(key: str, current: Any, value: Any) -> Any:
+    """Convert an override (often a string from the command line) to the type of the field."""
+    try:
+        if isinstance(current, bool):
+            if isinstance(value, str):
+                if value.lower() in ("true", "1", "yes"):
+                    return True
+                if value.lower() in ("false", "0", "no"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        if isinstance(current, int):
+            return int(value)
+        if isinstance(current, float):
+            return float(value)
+        if isinstance(current, tuple):
+            items = value.split(",") if isinstance(value, str) else list(value)
+            return tuple(float(v) for v in items)
+        return str(value)
+    except (TypeError, ValueError) as exc:
+        raise ProfileError(f"parameter {key}: cannot read {value!r} as {type(current).__name__}") from exc
+
+
+def profile_from_mapping(raw: Mapping[str, Any], name: str = "custom") -> Profile:
+    """Build and validate a :class:`Profile` from the parsed TOML (``{section: {key: {value, source}}}``)."""
+    sources: dict[str, str] = {}
+    sections: dict[str, Any] = {}
+    for section, table in raw.items():
+        if not isinstance(table, Mapping):
+            raise ProfileError(f"profile {name!r}: top-level key {section!r} must be a table")
+        values: dict[str, Any] = {}
+        for key, entry in table.items():
+            dotted = f"{section}.{key}"
+            if not (isinstance(entry, Mapping) and "value" in entry and "source" in entry):
+                raise ProfileError(f"profile {name!r}: {dotted} must be {{ value = ..., source = \"...\" }}")
+            if not str(entry["source"]).strip():
+                raise ProfileError(f"profile {name!r}: {dotted} has an empty source")
+            values[key] = entry["value"]
+            sources[dotted] = str(entry["source"])
+        sections[section] = values
+    unknown = set(sections) - set(_SECTIONS) - {"sep"}
+    if unknown:
+        raise ProfileError(f"profile {name!r}: unknown section(s) {sorted(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for section, cls in _SECTIONS.items():
+        values = sections.get(section, {})
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        for key in values:
+            if key not in known:
+                raise ProfileError(f"profile {name!r}: unknown parameter {section}.{key}")
+        defaults = cls()
+        kwargs[section] = cls(**{k: _coerce(f"{section}.{k}", getattr(defaults, k), v) for k, v in values.items()})
+    profile = Profile(name=name, sep=dict(sections.get("sep", {})), sources=sources, **kwargs)
+    profile.validate()
+    return profile
+
+
+def load_profile(name_or_path: str | Path = "nominal") -> Profile:
+    """Read ``models/profiles/<name>.toml`` (installed as ``donuts_mj.models``) or a TOML file path."""
+    text_path = Path(name_or_path)
+    if text_path.suffix == ".toml" or text_path.exists():
+        if not text_path.is_file():
+            raise ProfileError(f"profile file {str(text_path)!r} not found")
+        data = text_path.read_bytes()
+        name = text_path.stem
+    else:
+        name = str(name_or_path)
+        res = resources.files("donuts_mj.models").joinpath("profiles", f"{name}.toml")
+        if not res.is_file():
+            available = sorted(p.name[:-5] for p in resources.files("donuts_mj.models").joinpath("profiles").iterdir()
+                               if p.name.endswith(".toml"))
+            raise ProfileError(f"unknown profile {name!r}; available: {', '.join(available)}")
+        data = res.read_bytes()
+    try:
+        raw = tomllib.loads(data.decode("utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"profile {name!r} is not valid TOML: {exc}") from exc
+    return profile_from_mapping(raw, name=name)

@@ -1,0 +1,20 @@
+"""python -m experiments.calibrate_charges --out DIR [--quick]: the charges calibration (same as `donuts calibrate charges`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from donuts_mj.cli import main as donuts_main
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m experiments.calibrate_charges", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    parser.add_argument("--quick", action="store_true", help="coarse settings, finishes in seconds")
+    args = parser.parse_args(argv)
+    return donuts_main(["calibrate", "charges", "--out", args.out] + (["--quick"] if args.quick else []))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
