@@ -2,7 +2,8 @@
 
 Usage:
   python benchmarks/bench_physics.py [--sizes 1 2 5 10 20 50] [--seconds 1.0] [--set key=value ...]
-  python benchmarks/bench_physics.py --numerics     # dt / integrator sweep on a 2-module test
+  python benchmarks/bench_physics.py --numerics [--cases pull cluster5 switch] [--json F]
+      # dt / integrator / solver sweep on three cases (see bench_numerics)
 
 Speed: N modules hex-packed and touching (neighbours 2R apart, connectors facing), every bonded
 SEP on (+1 for connectors 0-5, -1 for 6-11, so every facing pair attracts; the rest off), settled for 0.2 s, then timed
@@ -14,14 +15,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
-from donuts_mj.builder import Layout, build_collective, module_centres_m
+from donuts_mj.builder import Layout, build_collective, module_centres_m, module_orientations_rad
 from donuts_mj.params import Profile, load_profile
-from donuts_mj.sep import SEPBank
+from donuts_mj.sep import NORTH, SEPBank
 from donuts_mj.sim import PhysicsInstability, Simulation
 
 
@@ -37,8 +40,8 @@ def hex_cluster(n: int) -> np.ndarray:
     return pts[order[:n]]
 
 
-def make_sim(n: int, profile: Profile, magnets: bool = True) -> Simulation:
-    centres = hex_cluster(n)
+def make_sim(n: int, profile: Profile, magnets: bool = True, centres: np.ndarray | None = None) -> Simulation:
+    centres = hex_cluster(n) if centres is None else np.asarray(centres, dtype=float)
     col = build_collective(Layout.of(centres), profile)
     data = col.make_data()
     bank = None
@@ -74,58 +77,119 @@ def bench_speed(sizes: list[int], profile: Profile, seconds: float) -> list[dict
     return rows
 
 
-def bench_numerics(profile: Profile) -> list[dict]:
-    """Two touching modules, magnets on, for 2 s: stability, drift and cost per dt / integrator.
+NUMERICS_CASES = ("pull", "cluster5", "switch")
+PAIR_R = np.array([[0.0, 0.0], [2.0, 0.0]])  # module 1 to the right of module 0, touching
 
-    Accuracy: distance between the module centres compared with a reference run at dt = 0.25 ms
-    (RK4 is not used: MuJoCo's RK4 ignores implicit damping and is 4x the cost).
-    """
-    def run(dt: float, integrator: str, cone: str = "pyramidal", solver: str = "Newton") -> dict:
-        tc = max(profile.numerics.contact_timeconst_s, 2 * dt)
-        p = profile.with_overrides({"numerics.timestep_s": dt, "numerics.integrator": integrator,
-                                    "numerics.cone": cone, "numerics.solver": solver,
-                                    "numerics.contact_timeconst_s": tc,
-                                    "stiffness.stop_timeconst_s": max(profile.stiffness.stop_timeconst_s, 2 * dt)})
-        sim = make_sim(2, p)
-        # perturb: push module 1 sideways for 0.1 s, then let the magnets pull it back
-        b = sim.handles.root_body[1]
-        steps = int(round(2.0 / dt))
-        gap, t0 = [], time.perf_counter()
-        try:
-            for k in range(steps):
-                sim.data.xfrc_applied[b, 1] = 0.3 if k * dt < 0.1 else 0.0
+
+def _numerics_case(case: str, p: Profile) -> tuple[Simulation, float, Any]:
+    """(simulation, simulated seconds, per-step driver) of one representative case."""
+    if case == "pull":
+        # magnet-bonded pair; module 1 pushed sideways (0.3 N, 0.1 s), then pulled away (0.1 N)
+        sim = make_sim(2, p, centres=PAIR_R)
+        body = sim.handles.root_body[1]
+
+        def drive(t: float) -> None:
+            sim.data.xfrc_applied[body, :2] = (0.0, 0.3) if t < 0.1 else (0.1, 0.0)
+        return sim, 1.0, drive
+    if case == "cluster5":
+        # five bonded modules at rest with every facing magnet on: contacts plus 1/r^4 pulls
+        return make_sim(5, p), 0.5, None
+    if case == "switch":
+        # a primitive-like switch: module 1's contact SEP goes S -> N over five ramped 75 ms
+        # charges (0.375 s) from t = 0.05 s; the facing pair turns from attracting to repelling
+        levels = np.zeros((2, 12))
+        levels[0, 0], levels[1, 6] = 1.0, -1.0
+        col = build_collective(Layout.of(PAIR_R), p)
+        bank = SEPBank(2, p.sep_params(), initial_levels=levels, ramp=True)
+        bank.schedule(0.05, 1, 6, NORTH, count=5)
+        return Simulation(col.model, col.make_data(), p, bank, handles=col.handles), 0.6, None
+    raise ValueError(case)
+
+
+def _numerics_run(case: str, profile: Profile, overrides: dict) -> dict:
+    p = profile.with_overrides(overrides)
+    sim, seconds, drive = _numerics_case(case, p)
+    dt = p.numerics.timestep_s
+    steps = int(round(seconds / dt))
+    row = {"case": case, **{k.split(".")[-1]: v for k, v in overrides.items()}}
+    ok, why = True, ""
+    t0 = time.perf_counter()
+    try:
+        if drive is None:
+            sim.step(steps)
+        else:
+            for _ in range(steps):
+                drive(sim.time)
                 sim.step(1)
-                if k % max(1, int(round(0.01 / dt))) == 0:
-                    c = module_centres_m(sim.data, sim.handles)
-                    gap.append(float(np.linalg.norm(c[1] - c[0])))
-            ok = True
-        except PhysicsInstability as exc:
-            ok = False
-            gap.append(float("nan"))
-            print(f"  unstable: {exc}", file=sys.stderr)
-        wall = time.perf_counter() - t0
-        return {"dt_ms": dt * 1e3, "integrator": integrator, "cone": cone, "solver": solver, "stable": ok,
-                "gap_mm": np.array(gap) * 1e3, "steps_per_s": round(len(gap) and steps / wall, 1),
-                "real_time_factor": round(steps * dt / wall, 2)}
+    except PhysicsInstability as exc:
+        ok, why = False, f"blew up at t = {exc.time_s:.3f} s"
+    wall = time.perf_counter() - t0
+    done = int(round(sim.time / dt))
+    row.update({"stable": ok, "note": why, "steps_per_s": round(done / wall, 1) if wall > 0 else None,
+                "real_time_factor": round(done * dt / wall, 3) if wall > 0 else None})
+    if ok:
+        row["centres_m"] = module_centres_m(sim.data, sim.handles).copy()
+        row["thetas_rad"] = module_orientations_rad(sim.data, sim.handles).copy()
+        d = sim.data
+        # kinetic energy left at the end (J): spurious energy a resting/settled case should not have
+        row["kinetic_J"] = float(0.5 * d.qvel @ _mass_times(sim, d.qvel))
+    return row
 
-    ref = run(0.00025, "implicitfast")
-    rows = []
-    for integrator in ("implicitfast", "implicit", "Euler"):
-        for dt in (0.0005, 0.001, 0.002, 0.003):
-            r = run(dt, integrator)
-            rows.append(r)
-    for cone, solver in (("elliptic", "Newton"), ("pyramidal", "CG")):
-        rows.append(run(profile.numerics.timestep_s, "implicitfast", cone, solver))
+
+def _mass_times(sim: Simulation, v: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    out = np.zeros_like(v)
+    mujoco.mj_mulM(sim.model, sim.data, out, v)
+    return out
+
+
+def numerics_grid(profile: Profile) -> list[dict]:
+    """The sweep: dt x integrator with Newton, then solvers and iteration caps at 1 and 0.5 ms."""
+    grid = []
+    for integrator in ("implicitfast", "implicit", "Euler", "RK4"):
+        for dt in (0.00025, 0.0005, 0.001, 0.002):
+            grid.append({"numerics.timestep_s": dt, "numerics.integrator": integrator})
+    for dt in (0.0005, 0.001):
+        for solver in ("CG", "PGS"):
+            grid.append({"numerics.timestep_s": dt, "numerics.integrator": "implicitfast",
+                         "numerics.solver": solver})
+    for it in (3, 5, 10):
+        grid.append({"numerics.timestep_s": 0.001, "numerics.integrator": "implicitfast",
+                     "numerics.iterations": it})
+    grid.append({"numerics.timestep_s": 0.001, "numerics.integrator": "implicitfast", "numerics.tolerance": 1e-6})
+    return grid
+
+
+def bench_numerics(profile: Profile, cases: tuple[str, ...] = NUMERICS_CASES) -> list[dict]:
+    """Stability, accuracy against a dt = 0.25 ms implicitfast/Newton reference, and cost.
+
+    Accuracy: after the case's simulated time, the largest difference of a module centre (mm)
+    and orientation (deg) from the reference. The stepper writes the SEP forces between
+    ``mj_step1`` and ``mj_step2``; MuJoCo's RK4 cannot run in that split (its four stages need
+    the forces at each stage), so an "RK4" row shows what that split actually integrates.
+    """
+    ref_over = {"numerics.timestep_s": 0.00025, "numerics.integrator": "implicitfast"}
     out = []
-    for r in rows:
-        n = min(len(r["gap_mm"]), len(ref["gap_mm"]))
-        err = float(np.nanmax(np.abs(r["gap_mm"][:n] - ref["gap_mm"][:n]))) if r["stable"] else float("nan")
-        row = {k: v for k, v in r.items() if k != "gap_mm"}
-        row["final_gap_mm"] = round(float(r["gap_mm"][-1]), 3)
-        row["max_gap_error_mm_vs_0.25ms"] = round(err, 3)
-        out.append(row)
-        print(json.dumps(row), flush=True)
-    print(json.dumps({"reference_final_gap_mm": round(float(ref["gap_mm"][-1]), 3)}))
+    for case in cases:
+        ref = _numerics_run(case, profile, ref_over)
+        if not ref["stable"]:
+            raise SystemExit(f"reference run of {case} blew up: {ref['note']}")
+        for over in numerics_grid(profile):
+            r = ref if over == ref_over else _numerics_run(case, profile, over)
+            row = {k: v for k, v in r.items() if k not in ("centres_m", "thetas_rad")}
+            row.setdefault("solver", profile.numerics.solver)
+            row.setdefault("iterations", profile.numerics.iterations)
+            if r["stable"]:
+                row["pose_err_mm"] = round(float(np.abs(r["centres_m"] - ref["centres_m"]).max() * 1e3), 4)
+                dth = np.angle(np.exp(1j * (r["thetas_rad"] - ref["thetas_rad"])))
+                row["turn_err_deg"] = round(float(np.degrees(np.abs(dth).max())), 3)
+                row["kinetic_J"] = float(f"{r['kinetic_J']:.3g}")
+                if case != "cluster5":
+                    row["final_gap_mm"] = round(float((np.linalg.norm(r["centres_m"][1] - r["centres_m"][0])
+                                                       - 2 * profile.geometry.radius_m) * 1e3), 3)
+            out.append(row)
+            print(json.dumps(row), flush=True)
     return out
 
 
@@ -135,15 +199,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=1.0, help="simulated seconds per size")
     parser.add_argument("--profile", default="nominal")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--numerics", action="store_true", help="dt / integrator sweep instead")
+    parser.add_argument("--numerics", action="store_true", help="dt / integrator / solver sweep instead")
+    parser.add_argument("--cases", nargs="+", default=list(NUMERICS_CASES), choices=NUMERICS_CASES)
+    parser.add_argument("--json", help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
     profile = load_profile(args.profile)
     if args.set:
         profile = profile.with_overrides(dict(s.split("=", 1) for s in args.set))
     if args.numerics:
-        bench_numerics(profile)
+        rows = bench_numerics(profile, tuple(args.cases))
     else:
-        bench_speed(args.sizes, profile, args.seconds)
+        rows = bench_speed(args.sizes, profile, args.seconds)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"load_average": os.getloadavg(), "rows": rows}, fh, indent=1)
     return 0
 
 

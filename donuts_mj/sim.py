@@ -82,7 +82,8 @@ class Simulation:
         self._site = h.sep_site.reshape(-1)
         self._body = h.sep_body.reshape(-1)
         self._owner = np.repeat(np.arange(h.n_modules), N_SEGMENTS)
-        self._warn_seen = np.array([data.warning[w].number for w in _FATAL_WARNINGS])
+        self._fatal = np.array([int(w) for w in _FATAL_WARNINGS])
+        self._warn_seen = np.asarray(data.warning.number)[self._fatal].copy()
         n = profile.numerics
         self._max_speed = n.max_speed_m_per_s
         self._max_spin = n.max_spin_rad_per_s
@@ -95,6 +96,28 @@ class Simulation:
         self.last_sep_force_N = np.zeros((h.n_modules * N_SEGMENTS, 2))
         # wrench (force, torque) the magnets last wrote on each SEP's segment body
         self._applied = np.zeros((h.n_modules * N_SEGMENTS, 6))
+        # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.sep.SEPForceField);
+        # same force law as donuts_mj.sep.sep_forces, which stays the reference.
+        self._field = None
+        if sep_bank is not None:
+            from donuts_mj.sep import SEPForceField  # lazy: only runs with magnets
+
+            self._field = SEPForceField(self._owner, self._sep_params)
+        self._field_version = -1
+        self._bank_key: tuple[Any, Any] = (None, None)  # (bank, bank.version) levels were read at
+        self._level = np.zeros(h.n_modules * N_SEGMENTS)
+        self._any_on = False
+        self._xy_idx = (3 * self._site[:, None] + np.arange(2)).reshape(-1, 2)
+        self._nrm_idx = (9 * self._site[:, None] + np.array([0, 3])).reshape(-1, 2)
+        # Planar model (only slides and z hinges): torques about x and y move no dof, so the
+        # magnets' x/y torques (from the SEP plane's height above a COM) are left out exactly.
+        jt = model.jnt_type
+        hinge = jt == mujoco.mjtJoint.mjJNT_HINGE
+        z_axis = np.all(np.abs(model.jnt_axis[:, :2]) < 1e-12, axis=1)
+        self._planar = bool(np.all((jt == mujoco.mjtJoint.mjJNT_SLIDE) | (hinge & z_axis)))
+        self._rows = np.zeros(0, dtype=int)  # SEP rows the magnets last wrote to
+        self._rows_body = np.zeros(0, dtype=int)
+        self._wrench = np.zeros((0, 6))  # wrench last written on those rows' bodies
 
     @property
     def time(self) -> float:
@@ -102,69 +125,85 @@ class Simulation:
         return float(self.data.time)
 
     # -- magnets -------------------------------------------------------------------------------
+    def _clear_sep_forces(self) -> None:
+        """Take back every magnet wrench written so far, keeping any force the user applied."""
+        if len(self._rows):
+            self.data.xfrc_applied[self._rows_body] -= self._wrench
+            self.last_sep_force_N[self._rows] = 0.0
+            self._applied[self._rows] = 0.0
+        self._rows = np.zeros(0, dtype=int)
+        self._rows_body = np.zeros(0, dtype=int)
+        self._wrench = np.zeros((0, 6))
+
     def _apply_sep_forces(self) -> None:
         bank = self.sep_bank
         if bank is None:
             return
-        from donuts_mj.sep import sep_forces  # lazy: only runs with magnets
-
         d = self.data
         bank.advance(d.time)
-        level = np.asarray(bank.levels, dtype=float).reshape(-1)
-        xfrc = d.xfrc_applied
-        # Take back what the magnets wrote last step, keeping any force the user applied.
-        xfrc[self._body] -= self._applied
-        self._applied[:] = 0.0
-        self.last_sep_force_N[:] = 0.0
-        if not np.any(level):
-            return
-        pos3 = d.site_xpos[self._site]
-        pos = pos3[:, :2]
-        # Only modules with a neighbour in reach take part (cheap module-level prefilter).
-        n_mod = self.handles.n_modules
-        centres = pos.reshape(n_mod, N_SEGMENTS, 2).mean(axis=1)
-        if n_mod > 1:
-            dist = np.linalg.norm(centres[:, None, :] - centres[None, :, :], axis=-1)
-            np.fill_diagonal(dist, np.inf)
-            active = level.reshape(n_mod, N_SEGMENTS).any(axis=1)
-            near = dist < self._reach_m
-            # a module takes part if it is near a module where either of the two has an on SEP
-            part = (near & (active[:, None] | active[None, :])).any(axis=1)
+        version = getattr(bank, "version", None)
+        key = self._bank_key
+        if version is None or key[0] is not bank or key[1] != version:
+            self._level = np.asarray(bank.levels, dtype=float).reshape(-1)
+            self._any_on = bool(self._level.any())
+            changed = None  # compare: a new bank may have the same levels
+            self._bank_key = (bank, version)
         else:
-            part = np.zeros(1, dtype=bool)
-        if not part.any():
+            changed = False
+        level = self._level
+        if not self._any_on:
+            if len(self._rows):
+                self._clear_sep_forces()
             return
-        rows = np.nonzero(np.repeat(part, N_SEGMENTS))[0]
-        xmat = d.site_xmat[self._site[rows]]
-        normal = xmat[:, [0, 3]]  # site x axis = outward SEP normal, in the plane
-        force, torque = sep_forces(pos[rows], normal, level[rows], self._owner[rows], self._sep_params)
-        self.last_sep_force_N[rows] = force
-        body = self._body[rows]
-        # xfrc_applied acts at the body's centre of mass: move the force from the SEP face there.
-        arm = pos3[rows] - d.xipos[body]
-        fx, fy = force[:, 0], force[:, 1]
-        # torque of the in-plane force about the COM (arm x F), plus the SEP's own z torque
-        w = self._applied[rows]
-        w[:, 0] = fx
-        w[:, 1] = fy
-        w[:, 3] = -arm[:, 2] * fy
-        w[:, 4] = arm[:, 2] * fx
-        w[:, 5] = arm[:, 0] * fy - arm[:, 1] * fx + torque
+        pos = d.site_xpos.reshape(-1)[self._xy_idx]  # (M, 2) SEP face points
+        normal = d.site_xmat.reshape(-1)[self._nrm_idx]  # site x axis = outward SEP normal
+        field = self._field
+        rows, force, torque_dip, dip = field.evaluate(pos, normal, level, level_changed=changed)
+        if field.version != self._field_version:  # the rows that take part changed
+            self._clear_sep_forces()
+            self._field_version = field.version
+            self._rows = rows
+            self._rows_body = self._body[rows]
+            self._wrench = np.zeros((len(rows), 6))
+        if not len(rows):
+            return
+        body = self._rows_body
+        # xfrc_applied acts at the body's centre of mass: move each force there from the SEP's
+        # dipole point (where torque_dip is taken); z arm from the SEP face (in-plane forces).
+        com = d.xipos[body]
+        arm = dip - com[:, :2]
+        w = np.zeros((len(rows), 6))
+        w[:, :2] = force
+        w[:, 5] = arm[:, 0] * force[:, 1] - arm[:, 1] * force[:, 0] + torque_dip
+        if not self._planar:  # x/y torques of the in-plane force about a COM off the SEP plane
+            arm_z = d.site_xpos[self._site[rows], 2] - com[:, 2]
+            w[:, 3] = -arm_z * force[:, 1]
+            w[:, 4] = arm_z * force[:, 0]
+        d.xfrc_applied[body] += w - self._wrench
+        self._wrench = w
         self._applied[rows] = w
-        xfrc[body] += w
+        self.last_sep_force_N[rows] = force
 
     # -- stepping ------------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps; raise :class:`PhysicsInstability` on a blow-up."""
         m, d = self.model, self.data
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        apply = self._apply_sep_forces if self.sep_bank is not None else None
+        warning, fatal, limit = d.warning, self._fatal, self._vel_limit
+        qvel, qpos = d.qvel, d.qpos
         for _ in range(n):
             t0 = d.time
-            mujoco.mj_step1(m, d)
-            if d.warning[mujoco.mjtWarning.mjWARN_BADQVEL].number or d.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number:
+            step1(m, d)
+            if (warning.number[fatal] > self._warn_seen).any():
                 self._check(t0)  # MuJoCo has just reset the state: report before the magnets see it
-            self._apply_sep_forces()
-            mujoco.mj_step2(m, d)
-            self._check(t0)
+            if apply is not None:
+                apply()
+            step2(m, d)
+            # fast guard: NaN fails "<=", so one comparison catches non-finite and too fast
+            if not ((np.abs(qvel) <= limit).all() and np.isfinite(qpos.sum())
+                    and not (warning.number[fatal] > self._warn_seen).any()):
+                self._check(t0)
 
     def run_until(self, t_end_s: float) -> None:
         steps = int(round((t_end_s - self.time) / self.model.opt.timestep))
@@ -173,12 +212,12 @@ class Simulation:
 
     def _check(self, t0: float) -> None:
         d = self.data
-        counts = np.array([d.warning[w].number for w in _FATAL_WARNINGS])
+        counts = np.asarray(d.warning.number)[self._fatal]
         if np.any(counts > self._warn_seen):
             k = int(np.argmax(counts > self._warn_seen))
             dof = int(d.warning[_FATAL_WARNINGS[k]].lastinfo)
             module = self._module_of_dof(dof)
-            self._warn_seen = counts
+            self._warn_seen = counts.copy()
             raise PhysicsInstability(
                 f"simulation unstable at t = {t0:.4f} s: MuJoCo {_FATAL_WARNINGS[k].name} "
                 f"(dof {dof}, module {module}); MuJoCo reset the state", t0, module)

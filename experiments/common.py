@@ -3,23 +3,44 @@
 from __future__ import annotations
 
 import argparse
+import contextvars
+import dataclasses
 import csv
 import io
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from donuts_mj.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
+from planners.errors import DonutsError
 from planners.fileio import atomic_write_json, atomic_write_text
+
+# The arguments last parsed by an experiment's parser (base_parser) in this context, so that
+# run_trials() called without ``args=`` still honours --out, --workers, --scheduler and --resume.
+_PARSED_ARGS: contextvars.ContextVar[argparse.Namespace | None] = contextvars.ContextVar(
+    "experiments_parsed_args", default=None)
+
+
+class ExperimentParser(argparse.ArgumentParser):
+    """An ArgumentParser that remembers its parsed namespace for :func:`run_trials`."""
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        ns, rest = super().parse_known_args(args, namespace)
+        _PARSED_ARGS.set(ns)
+        return ns, rest
 
 
 def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=description)
+    """--out, --quick, --seed, and the sweep runner's --workers, --scheduler and --resume."""
+    p = ExperimentParser(description=description)
     p.add_argument("--out", type=Path, default=Path(default_out), help=f"output folder (default {default_out})")
     p.add_argument("--quick", action="store_true", help="a small, fast variant (used by the tests)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the study")
+    add_runner_arguments(p)
     return p
 
 
@@ -64,20 +85,66 @@ def progress(items: Iterable[Any], total: int, label: str) -> Iterable[Any]:
 
 
 def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[dict[str, Any]], label: str,
-               partial_path: Path | None = None) -> list[dict[str, Any]]:
-    """Run independent trials in order; each result row merges the trial's parameters and outputs.
+               partial_path: Path | None = None, *, args: argparse.Namespace | None = None,
+               out_dir: Path | None = None, options: RunnerOptions | None = None, seed: int | None = None,
+               on_error: str = "raise") -> list[dict[str, Any]]:
+    """Run independent trials with the sweep runner; one row per trial, in trial order.
 
-    With ``partial_path``, the rows finished so far are rewritten there after every trial, so an
-    interrupted study keeps what it finished.
+    Each row merges the trial's parameters and outputs, plus ``wall_time_s``. The trials run on
+    local worker processes (``--workers``, default all cores) or a Dask cluster (``--scheduler``);
+    every finished trial is appended at once to ``OUT/LABEL.trials.csv``, so a killed study
+    continues with ``--resume`` (trials that raised are run again then).
+
+    Args:
+        fn: ``fn(params) -> dict``; module-level functions pickle, lambdas travel by cloudpickle.
+        trials: the parameter dicts (JSON-able).
+        label: the study name: progress label and results-store stem.
+        partial_path: if given, the rows finished so far are also rewritten there after every trial
+            (the old interface; the results store supersedes it).
+        args: the parsed arguments (``--out``, ``--seed``, ``--workers``, ``--scheduler``,
+            ``--resume``); default: the namespace last parsed by a :func:`base_parser` parser.
+        out_dir: folder of the results store (default ``args.out``; else ``partial_path``'s folder;
+            else a temporary folder, which cannot be resumed).
+        options: runner options, overriding those from ``args``.
+        seed: sweep seed (default ``args.seed``, else 0); the trials do not receive it.
+        on_error: ``"raise"`` (default): after the sweep, raise a DonutsError if any trial failed;
+            ``"keep"``: return error rows too (``status`` and ``error`` instead of outputs).
     """
-    rows: list[dict[str, Any]] = []
-    for params in progress(trials, len(trials), label):
-        t0 = time.monotonic()
-        out = fn(params)
-        rows.append({**params, **out, "wall_time_s": round(time.monotonic() - t0, 4)})
-        if partial_path is not None:
-            write_csv(partial_path, rows)
-    return rows
+    if on_error not in ("raise", "keep"):
+        raise ValueError(f"on_error must be 'raise' or 'keep', not {on_error!r}")
+    ns = args if args is not None else _PARSED_ARGS.get()
+    if out_dir is None and ns is not None and getattr(ns, "out", None) is not None:
+        out_dir = Path(ns.out)
+    if out_dir is None and partial_path is not None:
+        out_dir = Path(partial_path).parent
+    if seed is None:
+        seed = int(getattr(ns, "seed", 0) or 0) if ns is not None else 0
+    if options is None:
+        options = RunnerOptions.from_args(ns) if ns is not None else RunnerOptions()
+    # A study re-runs its failed trials on --resume (they are bugs to fix, not outcomes).
+    options = dataclasses.replace(options, retry_errors=True)
+
+    def write_partial(_: TrialResult, done: Mapping[int, TrialResult]) -> None:
+        write_csv(partial_path, [done[i].row() for i in sorted(done) if done[i].ok])
+
+    def go(folder: Path) -> list[TrialResult]:
+        sweep = Sweep(fn, list(trials), Path(folder), name=label, sweep_seed=abs(seed), pass_seed=False)
+        run = sweep.run(options, label=label, on_result=write_partial if partial_path is not None else None)
+        if run.summary.missing:
+            raise DonutsError(f"{label}: {run.summary.missing} trials did not run; rerun with --resume")
+        bad = run.errors
+        if bad and on_error == "raise":
+            raise DonutsError(f"{label}: {len(bad)} of {len(trials)} trials failed (first: trial {bad[0].index}: "
+                              f"{bad[0].error}); the others are saved in {sweep.store_path}: fix the cause and "
+                              "rerun with --resume to run the failed ones again")
+        return list(run.results)
+
+    if out_dir is None:
+        with tempfile.TemporaryDirectory(prefix=f"{label}-") as tmp:
+            results = go(Path(tmp))
+    else:
+        results = go(Path(out_dir))
+    return [r.row() for r in results]
 
 
 def load_rows(path: Path) -> list[dict[str, str]]:

@@ -100,6 +100,7 @@ class Collective:
         self.nb = np.full((n, N_CONNECTORS), FREE, dtype=np.int64)
         self._tree: cKDTree | None = None
         self._art: np.ndarray | None = None
+        self._cut: dict[int, bool] = {}
         self._rebuild_connections()
 
     # ------------------------------------------------------------------ basics
@@ -115,6 +116,7 @@ class Collective:
         new.obstacles = self.obstacles
         new._tree = None
         new._art = self._art  # invalidated by apply(); shared read-only until then
+        new._cut = self._cut
         return new
 
     def com(self) -> np.ndarray:
@@ -186,6 +188,7 @@ class Collective:
         self.nb[:] = FREE
         self._tree = None
         self._art = None
+        self._cut = {}
         if self.n < 2:
             return
         pairs = self._kdtree().query_pairs(_SEARCH_RADIUS)
@@ -216,6 +219,22 @@ class Collective:
         if self._art is None:
             self._art = _articulation_points(self.nb)
         return self._art
+
+    def is_cut_vertex(self, i: int) -> bool:
+        """Whether removing module ``i`` disconnects the collective (property 3).
+
+        Small collectives use the cached articulation points of the whole graph. Large ones run a
+        local test per module: breadth-first searches from each of i's neighbours, avoiding i,
+        expanded in turn until they all meet (not a cut vertex) or one group runs out of modules
+        (a cut vertex). Its cost is that of the smallest side, usually a few modules, instead of
+        a full graph traversal after every move.
+        """
+        if self.n <= _BRUTE_FORCE_N:
+            return bool(self.articulation_points()[i])
+        hit = self._cut.get(i)
+        if hit is None:
+            hit = self._cut[i] = _separates(self.nb, i)
+        return hit
 
     # ----------------------------------------------------------------- moves
     def pivot_connector(self, module: int, pivot: int) -> int | None:
@@ -255,7 +274,7 @@ class Collective:
         if any(row[(a + d * s) % N_CONNECTORS] != FREE for s in range(1, 6)):
             return "a connection on the leading side (property 2)"
         # Property 3: the rest of the collective stays connected without the mover.
-        if self.articulation_points()[m]:
+        if self.is_cut_vertex(m):
             return "moving would split the collective (property 3)"
         a0, a1 = self._arc(move)
         pivot_c = self.centers[j]
@@ -279,7 +298,7 @@ class Collective:
 
     def moves_of(self, module: int) -> list[Move]:
         """All legal moves of ``module``: for each pivot connector (in connector order), CW then CCW."""
-        if self.articulation_points()[module]:
+        if self.is_cut_vertex(module):
             return []
         out: list[Move] = []
         seen_pivots: set[int] = set()
@@ -331,6 +350,7 @@ class Collective:
         self.id_at[m] = (self.id_at[m] + move.direction) % N_CONNECTORS
         self._tree = None
         self._art = None
+        self._cut = {}
         self._detect(m, self._near(m, _SEARCH_RADIUS))
 
     def after(self, move: Move, check: bool = True) -> "Collective":
@@ -354,6 +374,60 @@ def _arc_distance(x: float, y: float, radius: float, a0: float, a1: float) -> fl
         return abs(math.hypot(x, y) - radius)
     return min(math.hypot(x - radius * math.cos(a0), y - radius * math.sin(a0)),
                math.hypot(x - radius * math.cos(a1), y - radius * math.sin(a1)))
+
+
+def _separates(nb: np.ndarray, v: int) -> bool:
+    """Whether removing ``v`` splits its neighbours into different components (local search).
+
+    One breadth-first search per neighbour of v, never entering v, expanded one module at a time
+    in turn; searches that meet are merged (union-find). All merged: v is not a cut vertex. A
+    group whose frontier empties before meeting the others: v separates it from them.
+    """
+    starts = sorted({int(j) for j in nb[v] if j != FREE})
+    if len(starts) <= 1:
+        return False
+    parent = list(range(len(starts)))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    owner = {s: k for k, s in enumerate(starts)}
+    owner[v] = -1
+    queues: dict[int, list[int]] = {k: [s] for k, s in enumerate(starts)}
+    heads: dict[int, int] = {k: 0 for k in queues}
+    groups = len(starts)
+    while True:
+        for g in list(queues):
+            if g not in queues:
+                continue  # merged away during this round
+            q = queues[g]
+            if heads[g] >= len(q):
+                return True  # this group is exhausted without reaching the others
+            u = q[heads[g]]
+            heads[g] += 1
+            for w in nb[u]:
+                w = int(w)
+                if w == FREE or w == v:
+                    continue
+                o = owner.get(w)
+                if o is None:
+                    owner[w] = g
+                    q.append(w)
+                    continue
+                a, b = find(o), find(g)
+                if a != b:
+                    parent[a] = b
+                    # move a's pending frontier into b
+                    queues[b].extend(queues[a][heads[a]:])
+                    del queues[a], heads[a]
+                    groups -= 1
+                    if groups == 1:
+                        return False
+                    g = b
+                    q = queues[b]
 
 
 def _articulation_points(nb: np.ndarray) -> np.ndarray:

@@ -161,3 +161,19 @@ def test_scalar_arc_distance_matches_vectorised():
         assert _arc_distance(x, y, 2.0, a0, a1) == pytest.approx(ref, abs=1e-9)
 
     check()
+
+
+def test_local_cut_vertex_test_matches_tarjan():
+    from planners.scenarios import ts2
+    from planners.world import _articulation_points, _separates
+
+    rng = np.random.default_rng(0)
+    for seed in range(25):
+        col = ts2(int(rng.integers(3, 60)), seed).collective()
+        for _ in range(5):
+            art = _articulation_points(col.nb)
+            assert [_separates(col.nb, i) for i in range(col.n)] == art.tolist()
+            moves = col.legal_moves()
+            if not moves:
+                break
+            col.apply(moves[int(rng.integers(len(moves)))])

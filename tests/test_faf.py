@@ -1,0 +1,190 @@
+"""Tests of the farthest-first controllers (paper 5.3): planners.faf, planners.perimeter, Fig. 13B."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planners.faf import plan_faf0, plan_faf1
+from planners.geometry import COLLISION_DIST, R
+from planners.perimeter import FrozenRest, perimeter_trace
+from planners.registry import get_planner
+from planners.scenarios import Scenario, ts1, ts2, ts3
+from planners.world import CCW, CW, FREE, Collective
+
+FAF = ("faf0", "faf1", "faf1-i", "faf1-ii")
+
+
+def replay(sc: Scenario, res) -> Collective:
+    """Replay a plan, asserting every move is legal and every recorded state matches."""
+    col = sc.collective()
+    assert len(res.centers) == len(res.moves)
+    for i, mv in enumerate(res.moves):
+        reason = col.block_reason(mv)
+        assert reason is None, f"move {i} {mv} illegal: {reason}"
+        col.apply(mv, check=False)
+        np.testing.assert_allclose(col.centers, res.centers[i], atol=1e-12)
+    return col
+
+
+def assert_no_overlap(sc: Scenario, res) -> None:
+    col = sc.collective()
+    field = col.obstacles
+    for i, mv in enumerate(res.moves):
+        col.apply(mv, check=False)
+        c = col.centers
+        d = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        assert d.min() >= COLLISION_DIST - 1e-9, f"overlap after move {i}"
+        assert field.overlapping_disc(c[mv.module]) is None, f"mover inside an obstacle after move {i}"
+        assert col.is_connected()
+
+
+@pytest.fixture(scope="module")
+def ts1_plans():
+    sc = ts1(10)
+    return sc, {name: get_planner(name)(sc, seed=0) for name in FAF}
+
+
+@pytest.mark.parametrize("name", FAF)
+def test_reaches_goal_on_ts1(ts1_plans, name):
+    sc, plans = ts1_plans
+    res = plans[name]
+    assert res.converged, res.gave_up
+    assert res.gave_up is None
+    assert res.planner == name
+    col = replay(sc, res)
+    assert np.hypot(*(col.com() - sc.goal)) <= 2 * R
+
+
+def test_faf1_needs_fewer_moves_than_faf0(ts1_plans):
+    _, plans = ts1_plans
+    assert len(plans["faf1"].moves) < len(plans["faf0"].moves)
+
+
+@pytest.mark.parametrize("name", ["faf1", "faf0"])
+def test_deterministic_per_seed(name):
+    sc = ts2(10, 4)
+    fn = get_planner(name)
+    a = fn(sc, seed=7, max_moves=150, light_noise=0.05)
+    b = fn(sc, seed=7, max_moves=150, light_noise=0.05)
+    assert a.moves == b.moves
+    assert a.stats == b.stats
+
+
+def test_stochastic_seed_matters_and_plans_stay_legal():
+    sc = ts3(10, 2)
+    runs = [plan_faf1(sc, seed=s, max_moves=200) for s in range(3)]
+    for r in runs:
+        replay(sc, r)
+    assert len({tuple(r.moves) for r in runs}) > 1
+    assert sum(r.stats["random_moves"] for r in runs) > 0
+
+
+def test_gives_up_after_max_moves():
+    res = plan_faf1(ts1(10), variant="i", max_moves=20)
+    assert not res.converged and len(res.moves) == 20
+    assert res.gave_up.startswith("max_moves")
+
+
+def test_unknown_variant():
+    with pytest.raises(ValueError, match="variant"):
+        plan_faf1(ts1(4), variant="iii")
+
+
+# ------------------------------------------------------------------ perimeter trace
+def chain(n: int) -> np.ndarray:
+    return np.array([[2.0 * i, 0.0] for i in range(n)])
+
+
+def test_perimeter_trace_straight_chain():
+    col = Collective(chain(3))
+    # Mover 0 about pivot 1 (1's connector 6 faces it); goal connector 3 (north) of module 2.
+    cw = perimeter_trace(col.nb, 0, 1, CW, 2, 3)
+    assert cw.reached
+    assert cw.entries == [(1, 6), (1, 5), (1, 4), (1, 3), (1, 2), (1, 1), (2, 6), (2, 5), (2, 4), (2, 3)]
+    ccw = perimeter_trace(col.nb, 0, 1, CCW, 2, 3)
+    assert ccw.reached
+    assert ccw.entries == [(1, 6), (1, 7), (1, 8), (1, 9), (1, 10), (1, 11), (2, 6), (2, 7), (2, 8), (2, 9),
+                           (2, 10), (2, 11), (2, 0), (2, 1), (2, 2), (2, 3)]
+    assert cw.rank() == {1: 5, 2: 9}
+
+
+def test_perimeter_trace_comes_back_to_the_mover():
+    col = Collective(chain(3))
+    # A target that is not on the boundary walk (the mover's own connector): the walk goes all
+    # the way round and stops in front of the mover.
+    tr = perimeter_trace(col.nb, 0, 1, CW, 0, 3)
+    assert not tr.reached
+    assert tr.entries[-1] == (1, 7)
+    assert len(tr.entries) == 24
+    assert all(mod != 0 for mod, _ in tr.entries)
+
+
+def test_projection_finds_the_shortcut_and_counts_moves():
+    # Mover 0 at the west end of a chain of 4; target: module 3's north connector.
+    sc = Scenario(chain(4), np.array([6.0, 4.0]))
+    col = sc.collective()
+    from planners.faf import plan_sequences
+
+    projs = plan_sequences(col, 0, col.moves_of(0), 3, 3)
+    cw, ccw = projs[CW], projs[CCW]
+    assert cw.reached and not cw.untenable
+    # Rolling over the top of the chain: 4 moves about module 1, then 2 about module 2 ... the
+    # projection must need fewer moves than the trace has entries (the shortcut at every hand-over).
+    assert cw.best_step < len(cw.trace.entries)
+    assert cw.key() < ccw.key()
+    # The projected moves are exactly the legal moves the world accepts.
+    for piv in cw.pivots:
+        mv = type(col.moves_of(0)[0])(0, piv, CW)
+        assert col.block_reason(mv) is None
+        col.apply(mv)
+    assert col.nb[3, 3] == 0
+
+
+def test_frozen_rest_contacts_match_the_world():
+    for sc in (ts1(10), ts2(12, 3)):
+        col = sc.collective()
+        for mv in col.legal_moves():
+            after = col.after(mv)
+            m = mv.module
+            row, qs = FrozenRest(col, m).contacts(*after.centers[m])
+            assert row == after.nb[m].tolist()
+            world_qs = {int(o): [int(k) for k in np.flatnonzero(after.nb[o] == m)] for o in set(row) - {FREE}}
+            assert {o: sorted(v) for o, v in qs.items()} == world_qs
+
+
+# ------------------------------------------------------------------ properties
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(3, 15), seed=st.integers(0, 10_000), name=st.sampled_from(FAF), plan_seed=st.integers(0, 99))
+def test_property_ts2_moves_legal_no_overlap(n, seed, name, plan_seed):
+    sc = ts2(n, seed)
+    res = get_planner(name)(sc, seed=plan_seed, max_moves=60)
+    replay(sc, res)
+    assert_no_overlap(sc, res)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), name=st.sampled_from(FAF))
+def test_property_ts3_moves_legal_no_overlap(seed, name):
+    sc = ts3(10, seed)
+    res = get_planner(name)(sc, seed=seed, max_moves=80)
+    replay(sc, res)
+    assert_no_overlap(sc, res)
+
+
+# ------------------------------------------------------------------ experiment
+def test_fig13b_quick(tmp_path):
+    from experiments.fig13b_obstacles import main
+
+    assert main(["--quick", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for v in ("faf1-i", "faf1-ii", "faf1"):
+        assert summary[v]["runs"] == 2
+    assert (tmp_path / "fig13b.png").stat().st_size > 1000
+    rows = (tmp_path / "runs.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6
