@@ -18,6 +18,8 @@ from planners.errors import DonutsError
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan a scenario with one of the paper's planners and write a plan JSON"),
     "calibrate": ("calibrate", "run a calibration experiment (stiffness, magnet, charges)"),
+    "primitive": ("primitive", "run a motion primitive physically (Monte Carlo) and classify the outcomes"),
+    "tune": ("tune", "search SEP, friction and schedule parameters for reliable gear-like motion"),
 }
 
 

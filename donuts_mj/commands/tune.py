@@ -1,0 +1,59 @@
+"""donuts tune [--trials K] [--popsize P] [--generations G] [--runs DIR] [--resume] [--profile-out FILE]
+
+Searches SEP strength, module and table friction, module mass and the gear-like switching schedule
+for the most reliable gear-like move (``donuts_mj.tune``: scipy differential evolution on the
+Monte Carlo success rate, common random numbers, one resumable sweep per generation), then writes
+the best as a named parameter profile (default ``models/profiles/gear-tuned.toml`` plus its
+schedule ``gear-tuned.schedule.json``), which ``donuts primitive gear --profile gear-tuned`` loads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from planners.errors import DonutsError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from donuts_mj.sweep import add_runner_arguments
+
+    parser.add_argument("--trials", type=int, default=6, metavar="K", help="Monte Carlo trials per candidate")
+    parser.add_argument("--popsize", type=int, default=1, help="differential evolution popsize multiplier (x 6 parameters)")
+    parser.add_argument("--generations", type=int, default=2, help="generations after the initial population")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--reading", default="roll", choices=("roll", "same-sep", "translate"))
+    parser.add_argument("--runs", default="runs/tune", metavar="DIR", help="results stores (one per generation)")
+    parser.add_argument("--profile-out", default=None, metavar="FILE",
+                        help="where to write the tuned profile (default models/profiles/gear-tuned.toml)")
+    parser.add_argument("--out", default=None, metavar="FILE.json", help="every evaluation and the best, as JSON")
+    add_runner_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from donuts_mj.sweep import RunnerOptions
+    from donuts_mj.tune import noise_band, run_tune, write_profile
+
+    if args.trials < 1 or args.popsize < 1 or args.generations < 0:
+        raise DonutsError("--trials and --popsize must be >= 1, --generations >= 0")
+    res = run_tune(args.runs, trials=args.trials, popsize=args.popsize, maxiter=args.generations, seed=args.seed,
+                   reading=args.reading, options=RunnerOptions.from_args(args))
+    lo, hi = noise_band(res.best_rate, args.trials)
+    rates = sorted({round(e["success_rate"], 3) for e in res.evaluations})
+    print(f"tune: {len(res.evaluations)} candidates x {args.trials} trials in {res.generations} generations")
+    print(f"  best: {res.best_rate:.0%} success on {args.trials} common trials (binomial 95 % CI {lo:.0%}-{hi:.0%}: "
+          f"differences between candidates smaller than this band are noise)")
+    print(f"  best parameters: {json.dumps(res.best_params)}")
+    print(f"  distinct candidate rates: {rates}")
+    dest = Path(args.profile_out) if args.profile_out else Path(__file__).resolve().parents[2] / "models" / "profiles" / "gear-tuned.toml"
+    note = f"DE seed {args.seed}, {len(res.evaluations)} candidates x {args.trials} trials, best {res.best_rate:.0%}"
+    write_profile(dest, {**res.best_params}, note)
+    print(f"  wrote {dest} and {dest.with_suffix('.schedule.json')}")
+    if args.out:
+        from planners.fileio import atomic_write_json
+
+        atomic_write_json(args.out, {"best": res.best_params, "best_rate": res.best_rate, "trials": args.trials,
+                                     "ci95_of_best": [lo, hi], "evaluations": res.evaluations})
+        print(f"  wrote {args.out}")
+    return 0

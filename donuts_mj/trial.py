@@ -1,0 +1,401 @@
+"""Running a motion primitive physically: the pivot + mover scene, one trial, its class, Monte Carlo.
+
+Scene: pivot module 0 at the origin, mover module 1 at 2R on +x (pivot SEP 0 touches mover SEP 6),
+both with orientation 0, on the table. The move goes CCW about the pivot (see
+``donuts_mj.primitives``). How the pivot is held (paper 3.2 assumes "connected to many other
+modules keeping it relatively stationary"):
+
+* ``fixed``: every body of the pivot (root and its 12 rigid zones) welded to the world: a rigid,
+  immovable pivot (the paper's assumption taken literally);
+* ``back``: the root and the seven rigid zones facing away from the mover (SEPs 3..9) welded; the
+  half that meets the mover stays flexible (a module held by neighbours behind it);
+* ``cluster``: three more modules bonded behind the pivot (at 120, 180, 240 deg, pivot SEPs 4, 6, 8
+  north against their south SEPs), everything free on the table (the paper's picture, physically);
+* ``free``: the pivot alone and free on the table (a control: nothing holds it).
+
+Classification of one trial against the kinematic expectation (``planners.world``: the mover centre
+at 2R from the pivot, 30 deg further CCW; the orientation the reading gives), after the schedule and
+a settling time, with the pivot's actual centre as reference:
+
+* ``detached``: the centres are more than 2.25 R apart (a gap of 5.75 mm: no magnet bond holds);
+* ``success``: orbit within +-7.5 deg of the target (a quarter pitch, 3 mm along the arc) and the
+  orientation change within +-15 deg (half a pitch) of the reading's, so the expected SEP pair faces.
+  For on-axis rotation the target is orbit 0 and a turn of one pitch, 30 +- 15 deg in either sense
+  (the sense found is reported);
+* ``spun``: spun in place: orbit within +-7.5 deg of 0, turned by more than 15 deg;
+* ``slid``: slid off: still attached, but the orbit is more than 7.5 deg from both 0 and the target
+  (or at the target with the wrong orientation);
+* ``other``: anything else: no motion (orbit and turn small), or a physics blow-up (``error``).
+
+Monte Carlo: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
+(seeded by ``donuts_mj.sweep.trial_seed``): F_max ~ N(1.11, 0.15) N (paper 3.1), k_s ~ N(28.01,
+2.85) N/m (paper 3.3; the hinge stiffness scales with it), table and module friction x U(0.8, 1.2),
+module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). The success rate carries a
+95 % Wilson interval (``scipy.stats.binomtest``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from donuts_mj.builder import Layout, build_collective, module_handles, sep_positions_m
+from donuts_mj.params import N_SEGMENTS, Profile, load_profile
+from donuts_mj.primitives import MOVER, PIVOT, Primitive, build
+from donuts_mj.sep import SEPBank, sep_forces
+from donuts_mj.sim import PhysicsInstability, Simulation
+from planners.errors import DonutsError
+
+HOLDS = ("fixed", "back", "cluster", "free")
+OUTCOMES = ("success", "spun", "slid", "detached", "other")
+ORBIT_TOL_DEG = 7.5
+TURN_TOL_DEG = 15.0
+DETACH_R = 2.25
+SAMPLE_S = 0.01  # s, trace sampling period
+NOMINAL_KS = 28.01  # N/m, paper 3.3
+KS_SD = 2.85
+FMAX_SD = 0.15  # N, paper 3.1
+PIVOT_ID, MOVER_ID = 0, 1
+
+
+# ------------------------------------------------------------------------------------------------
+# Parameters -> profile
+# ------------------------------------------------------------------------------------------------
+
+def trial_profile(params: Mapping[str, Any], rng: np.random.Generator | None) -> tuple[Profile, dict[str, float]]:
+    """The profile of one trial: base profile, --set overrides, mass scale, and (if ``rng``) the spread."""
+    base = load_profile(params.get("profile", "nominal"))
+    ov: dict[str, Any] = dict(params.get("overrides", {}))
+    prof = base.with_overrides(ov) if ov else base
+    scale = float(params.get("mass_scale", 1.0))
+    drawn: dict[str, float] = {}
+    if rng is not None and params.get("spread", True):
+        fmax = float(np.clip(rng.normal(float(prof.sep.get("pull_at_contact_N", 1.11)), FMAX_SD), 0.6, 1.6))
+        ks = float(np.clip(rng.normal(NOMINAL_KS, KS_SD), 18.0, 38.0))
+        ft = float(rng.uniform(0.8, 1.2))
+        fm = float(rng.uniform(0.8, 1.2))
+        ms = float(np.clip(rng.normal(1.0, 0.02), 0.9, 1.1))
+        drawn = {"pull_at_contact_N": fmax, "k_s_N_per_m": ks, "table_friction_x": ft,
+                 "module_friction_x": fm, "mass_x": ms}
+        scale *= ms
+        prof = prof.with_overrides({
+            "sep.pull_at_contact_N": fmax,
+            "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * ks / NOMINAL_KS,
+            "friction.table": prof.friction.table * ft,
+            "friction.module": prof.friction.module * fm,
+        })
+    if scale != 1.0:
+        m = prof.mass
+        prof = prof.with_overrides({
+            "mass.module_without_battery_kg": m.module_without_battery_kg * scale,
+            "mass.sep_kg": m.sep_kg * scale,
+            "mass.battery_kg": m.battery_kg * scale,
+        })
+    return prof, drawn
+
+
+def profile_schedule(profile: str) -> dict[str, Any]:
+    """The schedule saved next to a tuned profile (``NAME.schedule.json``), or {}."""
+    import json
+    from importlib import resources
+    from pathlib import Path
+
+    p = Path(profile)
+    if p.suffix == ".toml":
+        side = p.with_suffix(".schedule.json")
+        return json.loads(side.read_text()) if side.is_file() else {}
+    res = resources.files("donuts_mj.models").joinpath("profiles", f"{profile}.schedule.json")
+    return json.loads(res.read_text()) if res.is_file() else {}
+
+
+def primitive_of(params: Mapping[str, Any]) -> Primitive:
+    """The primitive of a trial; a tuned profile's saved schedule fills in variant and time_scale."""
+    params = dict(params)
+    if params.get("primitive", "gear") == "gear":
+        sched = profile_schedule(str(params.get("profile", "nominal")))
+        for key in ("variant", "reading", "time_scale"):
+            if params.get(key) is None and sched.get(key) is not None:
+                params[key] = sched[key]
+    prim = build(params.get("primitive", "gear"), params.get("reading"), params.get("variant"))
+    ts = float(params.get("time_scale", 1.0))
+    ramp = params.get("ramp")
+    settle = params.get("settle_s")
+    if ts != 1.0 or ramp is not None or settle is not None:
+        prim = prim.scaled(ts, settle_s=None if settle is None else float(settle),
+                           ramp=None if ramp is None else bool(ramp))
+    return prim
+
+
+# ------------------------------------------------------------------------------------------------
+# Scene
+# ------------------------------------------------------------------------------------------------
+
+@dataclass
+class Scene:
+    sim: Simulation
+    profile: Profile
+    primitive: Primitive
+    mover_bodies: np.ndarray
+    mover_body_mass: np.ndarray
+    hold: str
+
+
+def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, start_deg: float = 0.0) -> Scene:
+    hold = params.get("hold", "fixed")
+    if hold not in HOLDS:
+        raise DonutsError(f"unknown pivot hold {hold!r}; choose one of {', '.join(HOLDS)}")
+    a = math.radians(start_deg)
+    centres = [[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]]
+    thetas = [0.0, a]
+    if hold == "cluster":
+        for deg in (120.0, 180.0, 240.0):
+            centres.append([2.0 * math.cos(math.radians(deg)), 2.0 * math.sin(math.radians(deg))])
+            thetas.append(0.0)
+    col = build_collective(Layout.of(centres, thetas), profile, compile=False)
+    spec = col.spec
+    if hold in ("fixed", "back"):
+        segs = range(N_SEGMENTS) if hold == "fixed" else range(3, 10)
+        for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
+            spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                              name1=name, name2="world", solref=[0.002, 1.0])
+    model = spec.compile()
+    handles = module_handles(model, profile.geometry.radius_m)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    n = handles.n_modules
+    levels = np.zeros((n, N_SEGMENTS))
+    lv = prim.initial_levels()
+    levels[PIVOT_ID] = lv[PIVOT]
+    levels[MOVER_ID] = lv[MOVER]
+    if hold == "cluster":
+        for k, (psep, nsep) in enumerate(((4, 10), (6, 0), (8, 2))):
+            levels[PIVOT_ID, psep] = 1.0
+            levels[2 + k, nsep] = -1.0
+    bank = SEPBank(n, profile.sep_params(), levels, ramp=prim.ramp)
+    for e in prim.events:
+        bank.schedule(e.time_s, MOVER_ID if e.role == MOVER else PIVOT_ID, e.seps, e.kind, e.count)
+    sim = Simulation(model, data, profile, bank, handles)
+    bodies = np.nonzero(handles.body_module == MOVER_ID)[0]
+    return Scene(sim, profile, prim, bodies, model.body_mass[bodies].copy(), hold)
+
+
+# ------------------------------------------------------------------------------------------------
+# One trial
+# ------------------------------------------------------------------------------------------------
+
+def _relative(sim: Simulation) -> tuple[np.ndarray, float, float]:
+    """(mover - pivot) centre vector (m), its polar angle and the mover's orientation (rad)."""
+    h = sim.handles
+    sep = sep_positions_m(sim.data, h)
+    c = sep.mean(axis=1)
+    rel = sep[MOVER_ID] - c[MOVER_ID]
+    ang = np.arctan2(rel[:, 1], rel[:, 0]) - (2 * math.pi / N_SEGMENTS) * np.arange(N_SEGMENTS)
+    theta = math.atan2(np.sin(ang).mean(), np.cos(ang).mean())
+    v = c[MOVER_ID] - c[PIVOT_ID]
+    return v, math.atan2(v[1], v[0]), theta
+
+
+def _unwrap(prev: float, new: float) -> float:
+    return prev + (new - prev + math.pi) % (2 * math.pi) - math.pi
+
+
+def _torques(sim: Simulation) -> dict[str, float]:
+    """Magnet torque on the mover about its own centre and about the contact point (N m)."""
+    h, d = sim.handles, sim.data
+    pos = sep_positions_m(d, h).reshape(-1, 2)
+    normal = d.site_xmat[h.sep_site.reshape(-1)][:, [0, 3]]
+    level = np.asarray(sim.sep_bank.levels).reshape(-1)
+    owner = np.repeat(np.arange(h.n_modules), N_SEGMENTS)
+    F, tau = sep_forces(pos, normal, level, owner, sim._sep_params)
+    rows = slice(MOVER_ID * N_SEGMENTS, (MOVER_ID + 1) * N_SEGMENTS)
+    c = pos.reshape(h.n_modules, N_SEGMENTS, 2).mean(axis=1)
+    cm, cp = c[MOVER_ID], c[PIVOT_ID]
+    contact = cp + (cm - cp) * 0.5
+    f, t, p = F[rows], tau[rows], pos[rows]
+
+    def about(o: np.ndarray) -> float:
+        r = p - o
+        return float(np.sum(r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]) + t.sum())
+
+    u = (cm - cp) / max(np.linalg.norm(cm - cp), 1e-12)
+    ftot = f.sum(axis=0)
+    return {"tau_own_Nm": about(cm), "tau_contact_Nm": about(contact),
+            "f_radial_N": float(ftot @ u), "f_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0])}
+
+
+def inertia_about_centre(sim: Simulation, module: int = MOVER_ID) -> tuple[float, float]:
+    """(I_o, m): z inertia of a module about its centre (kg m^2) and its mass (kg), from the model."""
+    m, d, h = sim.model, sim.data, sim.handles
+    bodies = np.nonzero(h.body_module == module)[0]
+    c = sep_positions_m(d, h)[module].mean(axis=0)
+    I = 0.0
+    mass = 0.0
+    for b in bodies:
+        mb = float(m.body_mass[b])
+        R = d.ximat[b].reshape(3, 3)
+        Iz = float((R @ np.diag(m.body_inertia[b]) @ R.T)[2, 2])
+        r2 = float(np.sum((d.xipos[b][:2] - c) ** 2))
+        I += Iz + mb * r2
+        mass += mb
+    return I, mass
+
+
+def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
+    """One physical trial of a primitive; returns the outcome class and the measured end state.
+
+    ``params`` (JSON-able): primitive, reading, variant, profile, overrides {dotted: value},
+    mass_scale, load_N (compressive load on the mover toward the pivot centre), hold, spread
+    (bool, manufacturing spread drawn from ``seed``), time_scale, ramp, settle_s, trace (bool:
+    return a sampled time series, with magnet torques).
+    """
+    rng = np.random.default_rng(seed)
+    profile, drawn = trial_profile(params, rng)
+    prim = primitive_of(params)
+    start_deg = float(rng.normal(0.0, 0.5)) if params.get("spread", True) else 0.0
+    scene = build_scene(params, profile, prim, start_deg)
+    sim = scene.sim
+    load = float(params.get("load_N", 0.0))
+    trace = bool(params.get("trace", False))
+    w = scene.mover_body_mass / scene.mover_body_mass.sum()
+    xf = sim.data.xfrc_applied
+    user = np.zeros((len(scene.mover_bodies), 3))
+    chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
+    v, phi0, th0 = _relative(sim)
+    phi, th = phi0, th0
+    series: list[dict[str, float]] = []
+    pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
+    err = ""
+    t_end = min(prim.duration_s, float(params.get("t_end_s", math.inf)))
+    max_gap = 0.0
+    t0 = time.perf_counter()
+    try:
+        while sim.time < t_end - 1e-9:
+            if load:
+                u = -v / max(np.linalg.norm(v), 1e-12)
+                new = np.zeros_like(user)
+                new[:, 0] = load * w * u[0]
+                new[:, 1] = load * w * u[1]
+                xf[scene.mover_bodies, :3] += new - user
+                user = new
+            if trace:
+                row = {"t": sim.time, "orbit_deg": math.degrees(phi - phi0), "turn_deg": math.degrees(th - th0),
+                       "dist_R": float(np.linalg.norm(v) / profile.geometry.radius_m)}
+                row.update(_torques(sim))
+                lv = sim.sep_bank.levels
+                row["levels_pivot"] = lv[PIVOT_ID].round(3).tolist()
+                row["levels_mover"] = lv[MOVER_ID].round(3).tolist()
+                row["qvel_yaw_mover"] = float(_mover_yaw_rate(sim))
+                series.append(row)
+            sim.step(chunk)
+            v, p_new, t_new = _relative(sim)
+            phi, th = _unwrap(phi, p_new), _unwrap(th, t_new)
+            max_gap = max(max_gap, float(np.linalg.norm(v)) / profile.geometry.radius_m - 2.0)
+    except PhysicsInstability as exc:
+        err = str(exc)
+    wall = time.perf_counter() - t0
+    R = profile.geometry.radius_m
+    dist_R = float(np.linalg.norm(v) / R)
+    orbit = math.degrees(phi - phi0)
+    turn = math.degrees(th - th0)
+    outcome = classify(prim, orbit, turn, dist_R, bool(err))
+    state = sim.module_state()
+    touching = [(k, l) for (i, k, j, l) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
+    out: dict[str, Any] = {
+        "outcome": outcome, "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
+        "max_gap_R": round(max_gap, 4), "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
+        "contacts": touching, "expected_contact": list(prim.expected_contact),
+        "charges_mover": prim.charges()[MOVER], "charges_pivot": prim.charges()[PIVOT],
+        "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), "error": err, **drawn,
+    }
+    if trace:
+        I_o, m = inertia_about_centre(sim)
+        out["trace"] = series
+        out["I_o_kgm2"] = I_o
+        out["mass_kg"] = m
+        out["I_contact_kgm2"] = I_o + m * R * R
+    return out
+
+
+def _mover_yaw_rate(sim: Simulation) -> float:
+    j = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_JOINT, f"m{MOVER_ID:02d}_root_yaw")
+    return float(sim.data.qvel[sim.model.jnt_dofadr[j]]) if j >= 0 else 0.0
+
+
+def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, error: bool = False) -> str:
+    """The outcome class (see the module docstring for the tolerances)."""
+    if error or not all(map(math.isfinite, (orbit_deg, turn_deg, dist_R))):
+        return "other"
+    if dist_R > DETACH_R:
+        return "detached"
+    at_start = abs(orbit_deg) <= ORBIT_TOL_DEG
+    if prim.name == "rotation":
+        if at_start and abs(abs(turn_deg) - prim.expected_turn_deg) <= TURN_TOL_DEG:
+            return "success"
+    elif abs(orbit_deg - prim.expected_orbit_deg) <= ORBIT_TOL_DEG and \
+            abs(turn_deg - prim.expected_turn_deg) <= TURN_TOL_DEG:
+        return "success"
+    if at_start:
+        return "spun" if abs(turn_deg) > TURN_TOL_DEG else "other"
+    return "slid"
+
+
+# ------------------------------------------------------------------------------------------------
+# Monte Carlo
+# ------------------------------------------------------------------------------------------------
+
+def wilson_ci(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of k successes in n trials (scipy.stats.binomtest)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Summary of per-trial outcome dicts: trials, success_rate, ci95, counts per class, means."""
+    n = len(results)
+    counts = {c: 0 for c in OUTCOMES}
+    for r in results:
+        counts[r.get("outcome", "other") if r.get("outcome") in counts else "other"] += 1
+    k = counts["success"]
+    lo, hi = wilson_ci(k, n)
+    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else float("nan"),
+                           "ci95": [lo, hi], "counts": counts}
+    for key in ("orbit_deg", "turn_deg", "dist_R", "sim_wall_s"):
+        vals = [float(r[key]) for r in results if key in r and r[key] is not None]
+        if vals:
+            out[f"mean_{key}"] = float(np.mean(vals))
+    return out
+
+
+def trial_params(primitive: str = "gear", *, reading: str | None = None, variant: str | None = None,
+                 profile: str = "nominal", overrides: Mapping[str, Any] | None = None, load_N: float = 0.0,
+                 mass_scale: float = 1.0, hold: str = "fixed", spread: bool = True, **extra: Any) -> dict[str, Any]:
+    """A JSON-able parameter dict for :func:`run_trial` (None values dropped)."""
+    p = {"primitive": primitive, "reading": reading, "variant": variant, "profile": str(profile),
+         "overrides": dict(overrides or {}), "load_N": float(load_N), "mass_scale": float(mass_scale),
+         "hold": hold, "spread": bool(spread), **extra}
+    return {k: v for k, v in p.items() if v is not None}
+
+
+def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: Any, *, name: str = "trials",
+                options: Any = None, label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """``trials`` runs of :func:`run_trial` through ``donuts_mj.sweep.Sweep`` (resumable store in out_dir)."""
+    from donuts_mj.sweep import Sweep
+
+    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
+    run = sweep.run(options, label=label)
+    rows = []
+    for r in run.results:
+        if r.ok:
+            rows.append({"trial": r.index, "seed": r.seed, **(r.result or {})})
+        else:
+            rows.append({"trial": r.index, "seed": r.seed, "outcome": "other", "error": r.error})
+    return rows, summarise(rows)

@@ -1,0 +1,184 @@
+"""Search SEP, friction, mass and schedule parameters for the most reliable gear-like move.
+
+Optimiser: ``scipy.optimize.differential_evolution`` (derivative-free, global, bounded), with
+``updating="deferred"`` and a map-like ``workers`` that evaluates one whole generation as one
+``donuts_mj.sweep.Sweep`` (``NAME = gen000, gen001, ...`` in the run folder). Every candidate is
+scored on the SAME K trial seeds (common random numbers: the manufacturing spread and start
+jitter are identical across candidates, so differences between candidates are not seed noise).
+The objective is ``-(success rate) + 0.01 * total_charges / 11`` (fewer charges break ties).
+
+Resumable: the optimiser is seeded, so a rerun proposes the same candidates; each generation's
+store is resumed and finished trials are not run again.
+
+Search space (bounds, and why they are physically plausible; ``docs/primitives.md``):
+
+=================== ============= ================================================================
+parameter           range         reason
+=================== ============= ================================================================
+sep.pull_at_contact 0.8 - 2.0 N   paper Fig. 3A: 0.5-1.1 N for 25-100 turns of 40 AWG; a thicker
+                                  rod or more turns with a larger bank reach ~2 N (its own limit:
+                                  Alnico 5 saturation)
+friction.module     0.1 - 1.2     bare PCB/steel ~0.2-0.4; rubber or silicone friction tape ~1
+friction.table      0.1 - 0.6     smooth laminate / glass ~0.1-0.2, PCB on paper or wood ~0.4-0.6
+mass_scale          0.5 - 1.0     paper 3.2: "approximately half the weight removed"; no heavier
+time_scale          0.5 - 3.0     spacing of the schedule's steps (each pulse stays 75 ms)
+variant             4 choices     sequential, sync, repel, sync-repel (donuts_mj.primitives.gear)
+=================== ============= ================================================================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from donuts_mj.primitives import GEAR_VARIANTS, build
+from planners.errors import DonutsError
+
+SPACE: tuple[tuple[str, float, float], ...] = (
+    ("sep.pull_at_contact_N", 0.8, 2.0),
+    ("friction.module", 0.1, 1.2),
+    ("friction.table", 0.1, 0.6),
+    ("mass_scale", 0.5, 1.0),
+    ("time_scale", 0.5, 3.0),
+    ("variant", 0.0, len(GEAR_VARIANTS) - 1e-6),
+)
+
+
+def decode(x: Sequence[float], reading: str = "roll") -> dict[str, Any]:
+    """A decision vector -> trial parameters (see :data:`SPACE`)."""
+    v = {name: float(val) for (name, _, _), val in zip(SPACE, x)}
+    variant = GEAR_VARIANTS[int(math.floor(v["variant"]))]
+    return {"primitive": "gear", "reading": reading, "variant": variant,
+            "overrides": {"sep.pull_at_contact_N": round(v["sep.pull_at_contact_N"], 4),
+                          "friction.module": round(v["friction.module"], 4),
+                          "friction.table": round(v["friction.table"], 4)},
+            "mass_scale": round(v["mass_scale"], 4), "time_scale": round(v["time_scale"], 4),
+            "hold": "fixed", "spread": True, "load_N": 0.0, "profile": "nominal"}
+
+
+def tune_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
+    """A trial of :func:`donuts_mj.trial.run_trial` on its common seed ``params['mc_seed']``."""
+    from donuts_mj.trial import run_trial
+
+    p = dict(params)
+    s = int(p.pop("mc_seed", seed))
+    p.pop("candidate", None)
+    out = run_trial(p, s)
+    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R", "error")}
+
+
+@dataclass
+class TuneResult:
+    best_x: list[float]
+    best_params: dict[str, Any]
+    best_rate: float
+    evaluations: list[dict[str, Any]]
+    generations: int
+
+
+def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter: int = 2, seed: int = 0,
+             reading: str = "roll", options: Any = None, log: Callable[[str], None] | None = None) -> TuneResult:
+    """Run the search; every generation is one resumable Sweep in ``out_dir``."""
+    from scipy.optimize import differential_evolution
+
+    from donuts_mj.sweep import RunnerOptions, Sweep, trial_seed
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    base = options or RunnerOptions()
+    existing = sorted(out.glob("gen*.trials.csv"))
+    if existing and not base.resume:
+        raise DonutsError(f"{out} already holds {len(existing)} tuning generation(s): pass --resume to continue, "
+                          "or choose another --runs folder")
+    opts = RunnerOptions(workers=base.workers, scheduler=base.scheduler, resume=True, progress=base.progress)
+    seeds = [trial_seed(seed, k) for k in range(trials)]
+    evaluations: list[dict[str, Any]] = []
+    gen = [0]
+
+    def evaluate_generation(_func: Any, xs: Any) -> list[float]:
+        xs = [np.asarray(x, dtype=float) for x in xs]
+        plist = []
+        for c, x in enumerate(xs):
+            p = decode(x, reading)
+            for s in seeds:
+                plist.append({**p, "candidate": c, "mc_seed": s})
+        name = f"gen{gen[0]:03d}"
+        run = Sweep(tune_trial, plist, out, name=name, sweep_seed=seed).run(opts, label=f"tune {name}")
+        scores = []
+        for c, x in enumerate(xs):
+            rows = [r for r in run.results if r.params.get("candidate") == c]
+            ok = sum(1 for r in rows if r.ok and (r.result or {}).get("outcome") == "success")
+            rate = ok / max(1, len(rows))
+            p = decode(x, reading)
+            charges = build("gear", reading, p["variant"]).total_charges
+            score = -rate + 0.01 * charges / 11.0
+            evaluations.append({"generation": gen[0], "candidate": c, "x": [float(v) for v in x], "params": p,
+                                "success_rate": rate, "successes": ok, "trials": len(rows), "score": score,
+                                "total_charges": charges})
+            scores.append(score)
+        best = min(evaluations, key=lambda e: e["score"])
+        log(f"tune: generation {gen[0]}: best so far {best['success_rate']:.0%} "
+            f"({best['params']['variant']}, F {best['params']['overrides']['sep.pull_at_contact_N']:.2f} N, "
+            f"mu_mod {best['params']['overrides']['friction.module']:.2f}, "
+            f"mu_tab {best['params']['overrides']['friction.table']:.2f}, mass x{best['params']['mass_scale']:.2f})")
+        gen[0] += 1
+        return scores
+
+    bounds = [(lo, hi) for _, lo, hi in SPACE]
+    differential_evolution(lambda x: 0.0, bounds, popsize=popsize, maxiter=maxiter, seed=seed, polish=False,
+                           updating="deferred", workers=evaluate_generation, init="latinhypercube", tol=0.0)
+    best = min(evaluations, key=lambda e: e["score"])
+    return TuneResult(best["x"], best["params"], best["success_rate"], evaluations, gen[0])
+
+
+def noise_band(rate: float, n: int) -> tuple[float, float]:
+    """The binomial 95 % interval of a rate measured on n trials (how much is noise)."""
+    from donuts_mj.trial import wilson_ci
+
+    return wilson_ci(int(round(rate * n)), n)
+
+
+def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Path:
+    """Write a profile TOML: nominal.toml with the tuned values substituted (sources say TUNED)."""
+    from importlib import resources
+
+    from donuts_mj.params import load_profile
+    from planners.fileio import atomic_write_text
+
+    nominal = load_profile("nominal")
+    text = resources.files("donuts_mj.models").joinpath("profiles", "nominal.toml").read_text()
+    ms = float(params.get("mass_scale", 1.0))
+    m = nominal.mass
+    values = dict(params.get("overrides", {}))
+    values.update({"mass.module_without_battery_kg": round(m.module_without_battery_kg * ms, 6),
+                   "mass.sep_kg": round(m.sep_kg * ms, 7), "mass.battery_kg": round(m.battery_kg * ms, 6)})
+    section = None
+    lines = []
+    for line in text.splitlines():
+        s = re.match(r"^\[(\w+)\]", line)
+        if s:
+            section = s.group(1)
+        kv = re.match(r"^(\w+) = \{ value = (.*?), source = \"(.*)\" \}$", line)
+        if kv and f"{section}.{kv.group(1)}" in values:
+            key = f"{section}.{kv.group(1)}"
+            line = f'{kv.group(1)} = {{ value = {values[key]!r}, source = "TUNED by donuts tune ({note}); nominal {kv.group(2)}" }}'
+        lines.append(line)
+    header = ("# gear-tuned: written by `donuts tune` (donuts_mj/tune.py). The physical values found for the\n"
+              "# most reliable gear-like move; the schedule (variant, time_scale) is in gear-tuned.schedule.json.\n"
+              "# The nominal profile (nominal.toml) keeps the paper's numbers.\n")
+    body = "\n".join(lines[i] for i in range(len(lines)) if not lines[i].startswith("# Nominal physical"))
+    path = Path(path)
+    atomic_write_text(path, header + body + "\n")
+    sched = {"primitive": "gear", "reading": params.get("reading", "roll"), "variant": params.get("variant"),
+             "time_scale": params.get("time_scale", 1.0), "note": note}
+    atomic_write_text(path.with_suffix(".schedule.json"), json.dumps(sched, indent=2) + "\n")
+    load_profile(path)  # must load
+    return path

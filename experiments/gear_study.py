@@ -1,0 +1,184 @@
+"""Why the gear-like move fails: success-rate maps and the measured mechanism.
+
+    python -m experiments.gear_study [--trials K] [--quick] [--out DIR] [--workers N] [--resume]
+        [--maps friction strength_mass load schedule] [--mechanism]
+
+Maps (each cell K Monte Carlo trials over the manufacturing spread, donuts_mj.sweep stores
+DIR/<map>.trials.csv, resumable):
+
+* ``friction``: table friction x module-module friction (friction tape);
+* ``strength_mass``: SEP pull at contact (F_max) x module mass scale;
+* ``load``: compressive load on the mover toward the pivot, for the sync and sequential schedules;
+* ``schedule``: switching variant x ramped / step pulses.
+
+``--mechanism``: one traced trial per condition (nominal, compressive load, half mass) with the
+magnet torque about the mover's own axis and about the contact point, the orbit and turn over
+time, and I_o against I_o + m R^2 from the MuJoCo model (DIR/mechanism.json, mechanism.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from donuts_mj.sweep import RunnerOptions, Sweep, add_runner_arguments
+from donuts_mj.trial import run_trial, summarise, trial_params
+from planners.fileio import atomic_write_json
+
+VARIANT = "sync"  # the schedule the maps use (see docs/primitives.md)
+
+
+def grids(quick: bool) -> dict[str, tuple[str, list, str, list, callable]]:
+    def fr(t, m):
+        return trial_params("gear", variant=VARIANT, overrides={"friction.table": t, "friction.module": m})
+
+    def sm(f, s):
+        return trial_params("gear", variant=VARIANT, overrides={"sep.pull_at_contact_N": f}, mass_scale=s)
+
+    def ld(l, v):
+        return trial_params("gear", variant=v, load_N=l)
+
+    def sc(v, ramp):
+        return trial_params("gear", variant=v, ramp=bool(ramp))
+
+    if quick:
+        return {"friction": ("friction.table", [0.1, 0.3], "friction.module", [0.3, 1.0], fr)}
+    return {
+        "friction": ("friction.table", [0.1, 0.2, 0.3, 0.5], "friction.module", [0.1, 0.3, 0.6, 1.0], fr),
+        "strength_mass": ("sep.pull_at_contact_N", [0.8, 1.11, 1.5, 2.0], "mass_scale", [0.5, 0.75, 1.0], sm),
+        "load": ("load_N", [0.0, 0.1, 0.2, 0.3, 0.5], "variant", ["sequential", "sync", "sync-repel"], ld),
+        "schedule": ("variant", ["sequential", "sync", "repel", "sync-repel"], "ramp", [1, 0], sc),
+    }
+
+
+def run_map(name, spec, trials, seed, out, opts):
+    xname, xs, yname, ys, fn = spec
+    plist = []
+    for i, x in enumerate(xs):
+        for j, y in enumerate(ys):
+            plist += [{**fn(x, y), "cell": [i, j]}] * trials
+    run = Sweep(run_trial, plist, out, name=name, sweep_seed=seed).run(opts, label=f"gear map {name}")
+    cells = []
+    rate = np.full((len(ys), len(xs)), np.nan)
+    for i, x in enumerate(xs):
+        for j, y in enumerate(ys):
+            rows = [r.result if r.ok else {"outcome": "other"} for r in run.results if r.params["cell"] == [i, j]]
+            s = summarise(rows)
+            rate[j, i] = s["success_rate"]
+            cells.append({xname: x, yname: y, **s})
+    return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate.tolist(), "cells": cells, "trials": trials}
+
+
+def plot_map(name, m, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rate = np.array(m["rate"], dtype=float)
+    fig, ax = plt.subplots(figsize=(1.3 * len(m["xs"]) + 2.5, 0.9 * len(m["ys"]) + 1.8))
+    im = ax.imshow(rate, origin="lower", vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    for j in range(rate.shape[0]):
+        for i in range(rate.shape[1]):
+            c = next(c for c in m["cells"] if c[m["x"]] == m["xs"][i] and c[m["y"]] == m["ys"][j])
+            top = max((k for k in c["counts"] if k != "success"), key=lambda k: c["counts"][k])
+            ax.text(i, j, f"{rate[j, i]:.0%}\n{top} {c['counts'][top]}", ha="center", va="center", fontsize=7,
+                    color="w" if rate[j, i] < 0.6 else "k")
+    ax.set_xticks(range(len(m["xs"])), [str(x) for x in m["xs"]])
+    ax.set_yticks(range(len(m["ys"])), [str(y) for y in m["ys"]])
+    ax.set_xlabel(m["x"])
+    ax.set_ylabel(m["y"])
+    ax.set_title(f"gear-like success rate ({m['trials']} trials/cell): {name}")
+    fig.colorbar(im, ax=ax, label="success rate")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def mechanism(out: Path) -> dict:
+    conds = {"nominal": trial_params("gear", variant=VARIANT, spread=False, trace=True),
+             "load 0.3 N": trial_params("gear", variant=VARIANT, spread=False, trace=True, load_N=0.3),
+             "half mass": trial_params("gear", variant=VARIANT, spread=False, trace=True, mass_scale=0.5)}
+    res = {}
+    for name, p in conds.items():
+        r = run_trial(p, 0)
+        tr = r.pop("trace")
+        t = np.array([row["t"] for row in tr])
+        own = np.array([row["tau_own_Nm"] for row in tr])
+        con = np.array([row["tau_contact_Nm"] for row in tr])
+        act = t > 0.2
+        res[name] = {**{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
+                     "I_o_kgm2": r["I_o_kgm2"], "I_contact_kgm2": r["I_contact_kgm2"], "mass_kg": r["mass_kg"],
+                     "ratio_I": r["I_contact_kgm2"] / r["I_o_kgm2"],
+                     "peak_tau_own_mNm": float(np.max(np.abs(own[act])) * 1e3),
+                     "peak_tau_contact_mNm": float(np.max(np.abs(con[act])) * 1e3),
+                     "impulse_own_mNms": float(np.trapezoid(own[act], t[act]) * 1e3),
+                     "impulse_contact_mNms": float(np.trapezoid(con[act], t[act]) * 1e3),
+                     "series": {"t": t.tolist(), "tau_own_mNm": (own * 1e3).tolist(),
+                                "tau_contact_mNm": (con * 1e3).tolist(),
+                                "orbit_deg": [row["orbit_deg"] for row in tr],
+                                "turn_deg": [row["turn_deg"] for row in tr],
+                                "f_radial_N": [row["f_radial_N"] for row in tr],
+                                "f_tangential_N": [row["f_tangential_N"] for row in tr]}}
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(2, len(res), figsize=(4.2 * len(res), 6), sharex=True)
+    for k, (name, r) in enumerate(res.items()):
+        s = r["series"]
+        axs[0, k].plot(s["t"], s["tau_own_mNm"], label="magnet torque about mover centre")
+        axs[0, k].plot(s["t"], s["tau_contact_mNm"], label="about the contact point")
+        axs[0, k].set_title(f"{name}: {r['outcome']}")
+        axs[0, k].set_ylabel("mN m")
+        axs[1, k].plot(s["t"], s["orbit_deg"], label="orbit about pivot")
+        axs[1, k].plot(s["t"], s["turn_deg"], label="mover turn")
+        axs[1, k].axhline(30, ls=":", c="k")
+        axs[1, k].axhline(60, ls=":", c="k")
+        axs[1, k].set_xlabel("t (s)")
+        axs[1, k].set_ylabel("deg")
+    axs[0, 0].legend(fontsize=7)
+    axs[1, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "mechanism.png", dpi=110)
+    plt.close(fig)
+    slim = {k: {kk: vv for kk, vv in v.items() if kk != "series"} for k, v in res.items()}
+    atomic_write_json(out / "mechanism.json", res)
+    return slim
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=6)
+    ap.add_argument("--seed", type=int, default=21)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--maps", nargs="*", default=None)
+    ap.add_argument("--mechanism", action="store_true")
+    ap.add_argument("--out", type=Path, default=Path("docs/results/gear_study"))
+    add_runner_arguments(ap)
+    a = ap.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
+    opts = RunnerOptions.from_args(a)
+    trials = 2 if a.quick else a.trials
+    summary = {}
+    for name, spec in grids(a.quick).items():
+        if a.maps is not None and name not in a.maps:
+            continue
+        m = run_map(name, spec, trials, a.seed, a.out, opts)
+        atomic_write_json(a.out / f"map_{name}.json", m)
+        plot_map(name, m, a.out / f"map_{name}.png")
+        summary[name] = m["rate"]
+        print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
+            " ".join(f"{v:4.0%}" for v in row) for row in m["rate"]))
+    if a.mechanism:
+        mech = mechanism(a.out)
+        print(json.dumps(mech, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,98 @@
+"""Motion primitives: schedules as data, classification, and quick physical runs (few trials)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from donuts_mj.primitives import MOVER, PIVOT, build, gear, rotation, rotation_translation
+from donuts_mj.trial import OUTCOMES, classify, run_trial, summarise, trial_params, wilson_ci
+
+
+def test_charge_counts_match_the_paper():
+    assert rotation_translation().total_charges == 10  # paper 3.2
+    assert rotation().total_charges == 11  # paper 3.2: "a total of 11 capacitor bank charges"
+    assert gear().total_charges == 11  # paper 3.7: a gear-like move requires 11 charges
+    # rotation-translation needs only the mover (paper 3.2); the gear-like move needs the pivot
+    assert rotation_translation().charges()[PIVOT] == 0
+    assert gear().charges()[PIVOT] > 0
+
+
+def test_energy_and_battery():
+    e = rotation_translation().energy_J()
+    assert e[MOVER] == pytest.approx(10 * 0.5 * 1e-3 * 26.0**2)
+    assert rotation_translation().moves_per_battery() == pytest.approx(600)
+
+
+def test_paper_sequence_states_are_reached():
+    # Rolling reading: rotation-translation switches mover SEP 5 to N, then SEP 6 to S.
+    ev = rotation_translation("roll").events
+    assert [(e.role, e.seps, e.kind, e.count) for e in ev] == [(MOVER, (5,), 1, 5), (MOVER, (6,), -1, 5)]
+    assert rotation_translation("roll").initial[PIVOT] == {0: -1.0, 1: -1.0}
+    assert rotation_translation("translate").expected_contact == (1, 7)
+
+
+def test_expectation_is_the_kinematic_model():
+    from planners.world import CCW, Collective, Move
+
+    col = Collective(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    c = col.projected_center(Move(1, 0, CCW))
+    assert math.degrees(math.atan2(c[1], c[0])) == pytest.approx(gear().expected_orbit_deg)
+    assert {gear(r).expected_turn_deg for r in ("roll", "same-sep", "translate")} == {60.0, 30.0, 0.0}
+
+
+def test_classification():
+    g = gear("roll")
+    assert classify(g, 29.0, 58.0, 2.0) == "success"
+    assert classify(g, 29.0, 30.0, 2.0) == "slid"  # right place, wrong SEP facing
+    assert classify(g, 1.0, 28.0, 2.0) == "spun"
+    assert classify(g, 1.0, 1.0, 2.0) == "other"
+    assert classify(g, 10.0, 0.0, 2.4) == "detached"
+    assert classify(g, 30.0, 60.0, 2.0, error=True) == "other"
+    r = rotation()
+    assert classify(r, 2.0, -31.0, 2.0) == "success" and classify(r, 2.0, 5.0, 2.0) == "other"
+
+
+def test_wilson_and_summary():
+    lo, hi = wilson_ci(48, 50)
+    assert 0.86 < lo < 0.9 and 0.98 < hi <= 1.0
+    s = summarise([{"outcome": "success"}, {"outcome": "spun"}, {"outcome": "success"}])
+    assert s["trials"] == 3 and s["counts"]["success"] == 2 and s["success_rate"] == pytest.approx(2 / 3)
+    assert set(s["counts"]) == set(OUTCOMES)
+
+
+def test_unpulsed_bond_stays_put():
+    """Control: the bonded pair, before any pulse has ended, does not move (no spurious drift)."""
+    r = run_trial(trial_params("gear", spread=False, t_end_s=0.25), 0)
+    assert r["error"] == "" and r["sim_s"] == pytest.approx(0.25, abs=0.011)
+    assert abs(r["orbit_deg"]) < 1.0 and abs(r["turn_deg"]) < 1.0 and abs(r["dist_R"] - 2.0) < 0.05
+
+
+def test_gear_nominal_fails_and_repulsion_moves_with_long_falloff():
+    """Physics: at the paper's numbers the gear-like move fails; the schedule does move the mover."""
+    r = run_trial(trial_params("gear", spread=False), 0)
+    assert r["error"] == "" and r["outcome"] != "success"
+    r = run_trial(trial_params("gear", variant="repel", spread=False, overrides={"sep.falloff_m": 0.006}), 0)
+    assert r["error"] == "" and r["orbit_deg"] > 7.5  # travelled along the pivot
+
+
+@pytest.mark.parametrize("name", ["rotation", "rotation-translation"])
+def test_paper_primitives_run(name):
+    r = run_trial(trial_params(name, spread=True), 3)
+    assert r["outcome"] in OUTCOMES and r["error"] == ""
+    assert r["charges_mover"] + r["charges_pivot"] == build(name).total_charges
+
+
+def test_cli_writes_summary(tmp_path):
+    from donuts_mj.cli import main
+
+    out = tmp_path / "r.json"
+    assert main(["primitive", "gear", "--trials", "2", "--seed", "4", "--workers", "0", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    s = data["summary"]
+    assert s["trials"] == 2 and len(s["ci95"]) == 2 and sum(s["counts"].values()) == 2
+    assert len(data["trials"]) == 2 and data["schedule"]["total_charges"] == 11
+    assert main(["primitive", "gear", "--set", "friction.table=-1", "--trials", "1"]) == 2
