@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextvars
 import dataclasses
 import csv
 import io
@@ -19,24 +18,9 @@ from donuts_mj.sweep import RunnerOptions, Sweep, TrialResult, add_runner_argume
 from planners.errors import DonutsError
 from planners.fileio import atomic_write_json, atomic_write_text
 
-# The arguments last parsed by an experiment's parser (base_parser) in this context, so that
-# run_trials() called without ``args=`` still honours --out, --workers, --scheduler and --resume.
-_PARSED_ARGS: contextvars.ContextVar[argparse.Namespace | None] = contextvars.ContextVar(
-    "experiments_parsed_args", default=None)
-
-
-class ExperimentParser(argparse.ArgumentParser):
-    """An ArgumentParser that remembers its parsed namespace for :func:`run_trials`."""
-
-    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
-        ns, rest = super().parse_known_args(args, namespace)
-        _PARSED_ARGS.set(ns)
-        return ns, rest
-
-
 def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
     """--out, --quick, --seed, and the sweep runner's --workers, --scheduler and --resume."""
-    p = ExperimentParser(description=description)
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--out", type=Path, default=Path(default_out), help=f"output folder (default {default_out})")
     p.add_argument("--quick", action="store_true", help="a small, fast variant (used by the tests)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the study")
@@ -101,8 +85,8 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
         label: the study name: progress label and results-store stem.
         partial_path: if given, the rows finished so far are also rewritten there after every trial
             (the old interface; the results store supersedes it).
-        args: the parsed arguments (``--out``, ``--seed``, ``--workers``, ``--scheduler``,
-            ``--resume``); default: the namespace last parsed by a :func:`base_parser` parser.
+        args: the parsed arguments of a :func:`base_parser` parser (``--out``, ``--seed``,
+            ``--workers``, ``--scheduler``, ``--resume``).
         out_dir: folder of the results store (default ``args.out``; else ``partial_path``'s folder;
             else a temporary folder, which cannot be resumed).
         options: runner options, overriding those from ``args``.
@@ -112,7 +96,7 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
     """
     if on_error not in ("raise", "keep"):
         raise ValueError(f"on_error must be 'raise' or 'keep', not {on_error!r}")
-    ns = args if args is not None else _PARSED_ARGS.get()
+    ns = args
     if out_dir is None and ns is not None and getattr(ns, "out", None) is not None:
         out_dir = Path(ns.out)
     if out_dir is None and partial_path is not None:
@@ -154,3 +138,16 @@ def load_rows(path: Path) -> list[dict[str, str]]:
 
 def dump(obj: Any) -> str:
     return json.dumps(obj, indent=1)
+
+
+def run_main(main: Callable[[], int]) -> int:
+    """Run an experiment's ``main``: bad input gives one line on stderr and exit status 2."""
+    prog = Path(sys.argv[0]).stem if sys.argv and sys.argv[0] else "experiment"
+    try:
+        return int(main() or 0)
+    except DonutsError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; finished trials are kept (rerun with --resume)", file=sys.stderr)
+        return 130

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import plan_astar_controller
 from planners.plan import PlanResult
@@ -166,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     trials = [{"C": c, "config_seed": s} for c in c_values for s in config_seeds(args.seed, n_cfg)]
-    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig10a")
+    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig10a", args=args)
     write_csv(out / "fig10a_runs.csv", rows, CSV_FIELDS)
     write_json(out / "fig10a_traces.json", {"params": {"max_moves": max_moves, "state_cap": cap, "seed": args.seed},
                                             "summary": summarise(rows, c_values),
@@ -179,4 +179,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

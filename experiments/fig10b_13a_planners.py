@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.registry import get_planner
 from planners.scenarios import ts2
 
@@ -24,7 +24,9 @@ PLANNERS = ("oracle", "astar", "faf0", "faf1")
 
 def trial(params: dict) -> dict:
     sc = ts2(10, params["config_seed"])
-    kwargs = {} if params["planner"] == "oracle" else {"max_moves": params["max_moves"]}
+    # The Oracle's 7000-state budget counts expanded states here (the reading under which it
+    # converges most often on TS2, see fig9b), so that it can serve as the baseline.
+    kwargs = {"cap_on": params["oracle_cap_on"]} if params["planner"] == "oracle" else {"max_moves": params["max_moves"]}
     res = get_planner(params["planner"])(sc, seed=params["config_seed"], **kwargs)
     curve = [float(np.hypot(*(sc.modules.mean(axis=0) - sc.goal)))]
     curve += [float(np.hypot(*(np.asarray(c).mean(axis=0) - sc.goal))) for c in res.centers]
@@ -36,12 +38,14 @@ def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "out/fig10b_13a")
     p.add_argument("--configs", type=int, default=10)
     p.add_argument("--max-moves", type=int, default=3000)
+    p.add_argument("--oracle-cap-on", choices=("evaluated", "expanded"), default="expanded",
+                   help="what the Oracle's 7000-state cap counts (default: expanded states)")
     args = p.parse_args(argv)
     configs = 2 if args.quick else args.configs
     max_moves = 300 if args.quick else args.max_moves
-    trials = [{"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves}
+    trials = [{"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves, "oracle_cap_on": args.oracle_cap_on}
               for i in range(configs) for pl in PLANNERS]
-    rows = run_trials(trial, trials, "fig10b_13a")
+    rows = run_trials(trial, trials, "fig10b_13a", args=args)
     curves = {f"{r['planner']}:{r['config_seed']}": r.pop("curve") for r in rows}
     write_csv(args.out / "planners.csv", rows)
     write_json(args.out / "curves.json", curves)
@@ -72,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         a1.plot([], [], color=colors[pl], label=pl)
     a1.axhline(1.0, color="grey", ls=":", lw=0.8)
     a1.set_xscale("symlog", linthresh=100)
+    a1.set_xlim(left=0)
     a1.set_xlabel("moves")
     a1.set_ylabel("COM distance to goal (module diameters)")
     a1.legend()
@@ -80,10 +85,11 @@ def main(argv: list[str] | None = None) -> int:
     a2.set_yscale("log")
     a2.set_ylabel("moves to converge (converged runs)")
     a2.set_title(f"TS2, {configs} configurations")
+    fig.tight_layout()
     save_figure(fig, args.out / "fig10b_13a.png")
     print(f"summary -> {args.out / 'summary.json'}", file=sys.stderr)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

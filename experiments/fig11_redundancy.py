@@ -22,7 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats as sps
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import connections_per_module, plan_astar_controller
 from planners.scenarios import ts1, ts2
@@ -158,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = [1000 * args.seed + k for k in range(n_cfg)]
 
     trials = [{"alpha": a, "config_seed": s} for a in alphas for s in seeds]
-    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig11")
+    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig11", args=args)
     write_csv(out / "fig11_runs.csv", rows, CSV_FIELDS)
     result = analyse(rows, alphas, seeds)
     result["params"] = {"max_moves": max_moves, "state_cap": cap, "seed": args.seed, "C": 0.7,
@@ -171,4 +171,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.registry import get_planner
 from planners.scenarios import ts3
 
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     max_moves = 400 if args.quick else args.max_moves
     trials = [{"planner": v, "scenario_seed": args.seed + i, "max_moves": max_moves}
               for i in range(configs) for v in VARIANTS]
-    rows = run_trials(trial, trials, "fig13b")
+    rows = run_trials(trial, trials, "fig13b", args=args)
     write_csv(args.out / "runs.csv", rows)
     summary = summarise(rows, configs)
     write_json(args.out / "summary.json", summary)
@@ -120,4 +120,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.registry import get_planner
 from planners.scenarios import ts2
 
@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     max_moves = 300 if args.quick else args.max_moves
     trials = [{"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves}
               for i in range(configs) for pl in PLANNERS]
-    runs = run_trials(trial, trials, "fig13d")
+    runs = run_trials(trial, trials, "fig13d", args=args)
     rows = []
     for r in runs:
         for m, k in enumerate(r["per_module"]):
@@ -73,4 +73,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.oracle import plan_oracle
 from planners.scenarios import Scenario, double_row
 
@@ -39,9 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     distances = QUICK_DISTANCES if args.quick else FULL_DISTANCES
     cap = 3000 if args.quick else args.state_cap
     trials = [{"heuristic": h, "distance_R": d, "state_cap": cap} for h in ("h1", "h0") for d in distances]
-    rows = run_trials(trial, trials, "fig9a", partial_path=args.out / "fig9a.partial.csv")
+    rows = run_trials(trial, trials, "fig9a", args=args)
     write_csv(args.out / "fig9a.csv", rows)
-    (args.out / "fig9a.partial.csv").unlink(missing_ok=True)
     h1 = [r for r in rows if r["heuristic"] == "h1" and r["converged"]]
     b = [r["effective_branching"] for r in h1]
     far = [r["effective_branching"] for r in h1 if r["distance_R"] >= 10.0]
@@ -86,4 +85,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

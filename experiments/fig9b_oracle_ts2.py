@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.oracle import plan_oracle
 from planners.scenarios import ts2
 
@@ -35,9 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     # Two readings of the paper's budget: 7000 evaluated (generated) states, or 7000 expanded ones.
     trials = [{"cap_on": on, "config_seed": args.seed + i, "state_cap": cap}
               for on in ("evaluated", "expanded") for i in range(runs)]
-    rows = run_trials(trial, trials, "fig9b", partial_path=args.out / "fig9b.partial.csv")
+    rows = run_trials(trial, trials, "fig9b", args=args)
     write_csv(args.out / "fig9b.csv", rows)
-    (args.out / "fig9b.partial.csv").unlink(missing_ok=True)
     summary: dict = {"runs": runs, "state_cap": cap, "paper_converged": [47, 55]}
     for on in ("evaluated", "expanded"):
         conv = [r for r in rows if r["converged"] and r["cap_on"] == on]
@@ -82,4 +81,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))
