@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("calibrate", "run a calibration experiment (stiffness, magnet, charges)"),
     "primitive": ("primitive", "run a motion primitive physically (Monte Carlo) and classify the outcomes"),
     "tune": ("tune", "search SEP, friction and schedule parameters for reliable gear-like motion"),
+    "execute": ("execute", "execute a plan physically in MuJoCo: verify each move, retry, re-sync, re-plan"),
+    "run": ("run", "the main job: plan TS1 with faf1 and execute it physically (runs/<stamp>-ts1-faf1/)"),
 }
 
 

@@ -1,0 +1,98 @@
+"""donuts run: the main job. Plan TS1 with faf1 and execute the plan physically (tuned profile).
+
+    donuts run [--scenario ts1] [--modules 10] [--planner faf1] [--profile gear-tuned]
+        [--runs runs] [--seed S] [--no-rrd] [--hops K|full] [--max-moves N]
+
+Writes a fresh folder ``runs/<YYYYmmdd-HHMMSS>-<scenario>-<planner>/`` with ``plan.json`` (schema
+donuts-plan/1), ``execution.json`` (donuts-execution/1, rewritten after every move) and
+``run.rrd`` (open with ``rerun runs/.../run.rrd``), shows a progress bar on stderr and prints a
+short summary. Ctrl-C stops after recording the current move; the files cover the moves done.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+from pathlib import Path
+
+from planners.errors import DonutsError
+from planners.fileio import atomic_write_json
+
+from donuts_mj.commands.execute import (
+    DEFAULT_PROFILE,
+    ProgressBar,
+    StopFlag,
+    add_execution_arguments,
+    execute_plan,
+    parse_hops,
+    parse_overrides,
+    print_summary,
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="ts1", help="ts1, ts2, ts3 or a scenario JSON file (default ts1)")
+    p.add_argument("--modules", type=int, default=None, help="modules for ts1/ts2/ts3 (default 10)")
+    p.add_argument("--planner", default="faf1", help="planner (default faf1)")
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders (default runs)")
+    p.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_execution_arguments(p)
+    p.set_defaults(profile=DEFAULT_PROFILE)
+
+
+def fresh_run_dir(parent: Path, label: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = parent / f"{stamp}-{label}"
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = Path(f"{base}-{k}")
+    path.mkdir(parents=True)
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    from planners.plan import plan_to_json
+    from planners.registry import PLANNER_NAMES, get_planner
+    from planners.scenarios import make_scenario
+
+    if args.planner not in PLANNER_NAMES:
+        raise DonutsError(f"unknown planner {args.planner!r}; choose one of {', '.join(PLANNER_NAMES)}")
+    overrides = parse_overrides(args.overrides)
+    hops = parse_hops(args.hops)
+    from donuts_mj.params import load_profile
+
+    prof = load_profile(args.profile)  # refuse a bad profile before planning
+    if overrides:
+        prof.with_overrides(overrides)
+    scenario = make_scenario(args.scenario, args.modules, args.seed)
+    label = f"{Path(args.scenario).stem if args.scenario.endswith('.json') else args.scenario}-{args.planner}"
+    folder = fresh_run_dir(args.runs, label)
+    result = get_planner(args.planner)(scenario, seed=args.seed)
+    plan_path = folder / "plan.json"
+    atomic_write_json(plan_path, plan_to_json(scenario, result))
+    print(f"planned {scenario.name} with {args.planner}: {len(result.moves)} moves "
+          f"({'converged' if result.converged else 'not converged'}) -> {plan_path}", file=sys.stderr)
+    rrd = None
+    if not args.no_rrd:
+        try:
+            import donuts_mj.recording  # noqa: F401
+            rrd = folder / "run.rrd"
+        except ImportError as exc:
+            print(f"donuts run: warning: no recording ({exc}); run.rrd not written", file=sys.stderr)
+    out = folder / "execution.json"
+    bar = None if args.no_progress else ProgressBar()
+    with StopFlag() as stop:
+        doc = execute_plan(plan_path, out, profile_name=args.profile, overrides=overrides, rrd=rrd,
+                           seed=args.seed, hops=hops, max_retries=args.max_retries, max_replans=args.max_replans,
+                           max_moves=args.max_moves, progress=bar, stop=stop, meta={"run_dir": str(folder)})
+    if bar is not None:
+        bar.close()
+    print_summary(doc, out)
+    print(f"run folder: {folder}" + (f"  (view: rerun {rrd})" if rrd else ""))
+    if doc["summary"]["status"] == "interrupted":
+        print("donuts run: interrupted; the files cover the moves done so far", file=sys.stderr)
+        return 130
+    return 0

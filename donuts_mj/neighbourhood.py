@@ -1,0 +1,182 @@
+"""The local dynamic scene of one move: the mover (and optionally its neighbourhood) simulated,
+the rest of the collective held static.
+
+Executing a plan move by move with the whole collective in MuJoCo costs ~N times the physics of one
+module per simulated second; a gear-like move lasts 1-2 s simulated. Most of the collective does
+nothing during a move, so each move gets its own small scene (``build_local_scene``):
+
+* **dynamic** modules: full DONUT models (12 rigid zones, flexible hinges, table feet), free on
+  the table. Which ones is the ``hops`` setting: ``0`` the mover only (default; the same situation
+  as ``donuts_mj.trial``'s ``fixed`` pivot hold that the gear primitive was tuned in), ``1`` the
+  mover and every module touching it (the pivot included), ``k`` those within k contacts of the
+  mover, ``None`` (``"full"``) every module of the collective (reference dynamics);
+* **static** modules: every other module whose ring can touch a dynamic module or reach its magnets
+  during the move (centre within ``static_reach_R`` of a dynamic module), built as a rigid, jointless
+  ring fixed to the world at its rest shape: the same 12 collision capsules and 12 SEP sites as a
+  dynamic module, so contacts and magnet forces on the dynamic modules are unchanged, but no
+  degrees of freedom and no floor contact. Static-static pairs cost nothing (MuJoCo skips bodies
+  welded to the world);
+* every other module is left out (it can neither touch nor pull a dynamic module).
+
+SEP levels of all scene modules go into one ``SEPBank``; static modules keep theirs. Module ids in
+the scene are local (``m00`` = the mover, ``m01`` = the pivot, then the other dynamic modules,
+then the static ones); ``LocalScene.global_ids`` maps them back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from donuts_mj.builder import (
+    BIT_RING,
+    _add_obstacle,
+    _quat_z,
+    module_handles,
+    render_module_xml,
+    segment_geometry,
+    world_spec,
+)
+from donuts_mj.params import N_SEGMENTS, Profile
+from donuts_mj.sep import SEPBank
+from donuts_mj.sim import Simulation
+from planners.errors import DonutsError
+
+STEP_RAD = 2.0 * math.pi / N_SEGMENTS
+#: Centre distance (R) within which a module can touch or magnetically reach a dynamic module
+#: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP
+#: cutoff (40 mm) is 1.7 R: 2 + 2 + 1.7 rounded up.
+DEFAULT_STATIC_REACH_R = 6.0
+
+
+@dataclass
+class LocalScene:
+    """A compiled local scene: the simulation, and which collective module each scene module is."""
+
+    sim: Simulation
+    bank: SEPBank
+    global_ids: list[int]  # scene module i is collective module global_ids[i]
+    dynamic: list[int]  # global ids of the dynamic modules (mover first, then pivot if dynamic)
+    compile_s: float
+
+    @property
+    def local_of(self) -> dict[int, int]:
+        return {g: i for i, g in enumerate(self.global_ids)}
+
+
+def contact_hops(adjacency: Sequence[Sequence[int]], start: int, hops: int) -> list[int]:
+    """Modules within ``hops`` contacts of ``start`` (breadth-first; ``start`` first)."""
+    seen = [start]
+    frontier = [start]
+    for _ in range(max(0, hops)):
+        nxt = []
+        for i in frontier:
+            for j in adjacency[i]:
+                if j not in seen:
+                    seen.append(j)
+                    nxt.append(j)
+        frontier = nxt
+    return seen
+
+
+def choose_modules(centres_R: np.ndarray, adjacency: Sequence[Sequence[int]], mover: int, pivot: int,
+                   hops: int | None, static_reach_R: float = DEFAULT_STATIC_REACH_R) -> tuple[list[int], list[int]]:
+    """(dynamic, static) global ids for a move of ``mover`` about ``pivot``.
+
+    ``hops=None``: every module dynamic. Otherwise the modules within ``hops`` contacts of the
+    mover are dynamic (mover first; the pivot second when it is among them) and every other
+    module within ``static_reach_R`` of a dynamic one is static.
+    """
+    n = len(centres_R)
+    if hops is None:
+        dyn = [mover] + ([pivot] if pivot != mover else []) + [i for i in range(n) if i not in (mover, pivot)]
+        return dyn, []
+    dyn = contact_hops(adjacency, mover, hops)
+    if pivot in dyn:
+        dyn.remove(pivot)
+        dyn.insert(1, pivot)
+    d = np.linalg.norm(centres_R[:, None, :] - centres_R[None, dyn, :], axis=-1).min(axis=1)
+    static = [i for i in np.flatnonzero(d < static_reach_R).tolist() if i not in dyn]
+    if pivot not in dyn and pivot not in static:
+        static.insert(0, pivot)
+    return dyn, static
+
+
+def _add_static_module(spec: mujoco.MjSpec, name: str, centre_m: np.ndarray, theta: float, profile: Profile) -> None:
+    """A jointless DONUT ring at rest fixed to the world: capsules and SEP sites as a dynamic module."""
+    g, f, n = profile.geometry, profile.friction, profile.numerics
+    seg = segment_geometry(profile)
+    H = g.board_height_m
+    root = spec.worldbody.add_body(name=f"{name}donut", pos=[float(centre_m[0]), float(centre_m[1]), H / 2],
+                                   quat=list(_quat_z(theta)))
+    for p in range(N_SEGMENTS):
+        va = (p - 0.5) * STEP_RAD
+        body = root.add_body(name=f"{name}seg_{p:02d}",
+                             pos=[g.hinge_radius_m * math.cos(va), g.hinge_radius_m * math.sin(va), 0.0],
+                             quat=list(_quat_z(p * STEP_RAD)))
+        body.add_geom(name=f"{name}shell_{p:02d}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                      size=[g.capsule_radius_m, 0.0, 0.0],
+                      fromto=[*seg.capsule_from, *seg.capsule_to],
+                      contype=BIT_RING, conaffinity=BIT_RING, condim=3, group=3,
+                      friction=[f.module, 0.005, 0.0001],
+                      solref=[n.contact_timeconst_s, n.contact_dampratio],
+                      solimp=[*n.contact_solimp, 0.5, 2.0], rgba=[0.5, 0.5, 0.5, 0.5], mass=0.001)
+        body.add_site(name=f"{name}sep_{p:02d}", pos=[0.0, seg.half_pitch_m, 0.0], size=[0.001, 0, 0], group=4)
+
+
+_XML_CACHE: dict[int, str] = {}
+
+
+def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.ndarray, profile: Profile,
+                      dynamic: Sequence[int], static: Sequence[int], obstacles_R: Sequence[np.ndarray] = (),
+                      *, ramp: bool = True) -> LocalScene:
+    """Compile the scene of ``dynamic`` (free) and ``static`` (fixed) modules of a collective.
+
+    ``centres_R`` (N, 2) R, ``thetas_rad`` (N,) and ``levels`` (N, 12) are the whole collective's;
+    only the listed modules are built. No overlap check: the caller's kinematic state is valid
+    (centres >= 1.9715 R apart, the kinematic collision distance).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    ids = list(dynamic) + list(static)
+    if len(set(ids)) != len(ids) or not ids:
+        raise DonutsError("a local scene needs distinct modules")
+    R = profile.geometry.radius_m
+    spec = world_spec(profile, floor=True)
+    key = id(profile)
+    xml = _XML_CACHE.get(key)
+    if xml is None:
+        xml = _XML_CACHE[key] = render_module_xml(profile)
+    for li, gi in enumerate(ids):
+        c = np.asarray(centres_R[gi], dtype=float) * R
+        th = float(thetas_rad[gi])
+        if li < len(dynamic):
+            child = mujoco.MjSpec.from_string(xml)
+            frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(_quat_z(th)))
+            spec.attach(child, prefix=f"m{li:02d}_", frame=frame)
+        else:
+            _add_static_module(spec, f"m{li:02d}_", c, th, profile)
+    for k, poly in enumerate(obstacles_R):
+        _add_obstacle(spec, k, np.asarray(poly, dtype=float), profile)
+    model = spec.compile()
+    handles = module_handles(model, R)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    lv = np.asarray(levels, dtype=float)[ids]
+    bank = SEPBank(len(ids), profile.sep_params(), lv, ramp=ramp)
+    sim = Simulation(model, data, profile, bank, handles)
+    if static:
+        # Static-static magnet pairs move nothing: give every static module one shared owner id so
+        # the force field skips them (SEPs of one owner do not interact); dynamic-static pairs stay.
+        from donuts_mj.sep import SEPForceField
+
+        owner = np.repeat(np.arange(len(ids)), N_SEGMENTS)
+        owner[len(dynamic) * N_SEGMENTS:] = len(ids)
+        sim._owner = owner
+        sim._field = SEPForceField(owner, sim._sep_params)
+    return LocalScene(sim, bank, ids, list(dynamic), time.perf_counter() - t0)

@@ -1,0 +1,97 @@
+"""Physical against kinematic plan fidelity (issue section 5): every planner on TS1 and TS2, executed
+physically under the nominal and the tuned profiles (donuts_mj.executor, mover-only neighbourhood).
+
+    python -m experiments.fidelity [--quick] [--out docs/results/fidelity] [--workers N] [--resume]
+        [--planners faf1,faf0,...] [--max-moves K]
+
+Per (planner, scenario, profile): the plan's length, the fraction of executed moves achieved, the
+retries and recoveries (re-syncs) and re-plans needed, and whether the goal was reached physically.
+Trials run through the resumable sweep runner (experiments.common.run_trials -> donuts_mj.sweep).
+Writes OUT/fidelity.csv, OUT/fidelity.json, OUT/fidelity.md (table) and docs/figures/fidelity.png.
+--quick: faf1 and faf0 on TS1 with 4 modules, 4 moves each, both profiles (< 60 s).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
+
+PLANNERS = ("faf0", "faf1", "faf1-i", "faf1-ii", "astar", "oracle")
+PROFILES = ("nominal", "gear-tuned")
+
+
+def fidelity_trial(params: dict) -> dict:
+    from donuts_mj.commands.execute import execute_plan
+    from planners.fileio import atomic_write_json
+    from planners.plan import plan_to_json
+    from planners.registry import get_planner
+    from planners.scenarios import make_scenario
+
+    sc = make_scenario(params["scenario"], params["modules"], params["seed"])
+    kw = {"state_cap": 3000} if params["planner"] in ("oracle", "astar") else {}
+    res = get_planner(params["planner"])(sc, seed=params["seed"], **kw)
+    with tempfile.TemporaryDirectory() as tmp:
+        plan = Path(tmp) / "plan.json"
+        atomic_write_json(plan, plan_to_json(sc, res))
+        doc = execute_plan(plan, Path(tmp) / "execution.json", profile_name=params["profile"],
+                           max_moves=params.get("max_moves"), max_replans=params.get("max_replans", 20))
+    s = doc["summary"]
+    return {"plan_moves": len(res.moves), "plan_converged": bool(res.converged),
+            "moves_executed": s["moves_executed"], "moves_achieved": s["moves_achieved"],
+            "fraction_achieved": s["fraction_achieved"], "retries": s["retries"], "recoveries": s["recoveries"],
+            "replans": s["replans"], "goal_reached": s["goal_reached"],
+            "final_com_distance_R": s["final_com_distance_R"], "status": s["status"],
+            "outcomes": s["outcomes"], "exec_wall_s": s["wall_time_s"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = base_parser(__doc__.splitlines()[0], "docs/results/fidelity")
+    p.add_argument("--planners", default=",".join(PLANNERS))
+    p.add_argument("--max-moves", type=int, default=None, help="cap on executed moves per run")
+    p.add_argument("--modules", type=int, default=10)
+    args = p.parse_args(argv)
+    planners = args.planners.split(",")
+    scenarios, modules, cap = ("ts1", "ts2"), args.modules, args.max_moves
+    if args.quick:
+        planners, scenarios, modules, cap = ["faf1", "faf0"], ("ts1",), 4, cap or 4
+    trials = [{"planner": pl, "scenario": sc, "modules": modules, "seed": args.seed, "profile": pr,
+               "max_moves": cap, "max_replans": 20}
+              for sc in scenarios for pl in planners for pr in PROFILES]
+    rows = run_trials(fidelity_trial, trials, "fidelity", args=args, on_error="keep")
+    out = Path(args.out)
+    write_csv(out / "fidelity.csv", rows)
+    write_json(out / "fidelity.json", rows)
+    lines = ["| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | re-plans | goal reached | final COM (R) | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r.get("status") == "error" or "moves_executed" not in r:
+            lines.append(f"| {r['scenario']} | {r['planner']} | {r['profile']} | error: {r.get('error', '')} |")
+            continue
+        lines.append(f"| {r['scenario']} | {r['planner']} | {r['profile']} | {r['plan_moves']} | {r['moves_executed']} | "
+                     f"{r['moves_achieved']} | {r['fraction_achieved']} | {r['retries']} | {r['recoveries']} | "
+                     f"{r['replans']} | {r['goal_reached']} | {r['final_com_distance_R']} | {r['status']} |")
+    (out / "fidelity.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if "fraction_achieved" in r and r["fraction_achieved"] is not None]
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    labels = [f"{r['scenario']}\n{r['planner']}\n{r['profile'][:4]}" for r in ok]
+    ax.bar(range(len(ok)), [float(r["fraction_achieved"]) for r in ok],
+           color=["tab:blue" if r["profile"] == "nominal" else "tab:orange" for r in ok])
+    ax.set_xticks(range(len(ok)), labels, fontsize=6)
+    ax.set_ylabel("fraction of moves achieved")
+    ax.set_ylim(0, 1)
+    ax.set_title("physical vs kinematic plan fidelity (blue nominal, orange gear-tuned)", fontsize=8)
+    save_figure(fig, Path("docs/figures") / ("fidelity_quick.png" if args.quick else "fidelity.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main))

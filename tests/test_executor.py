@@ -1,0 +1,210 @@
+"""donuts execute / the executor: end to end, forced failures, bad input, interrupted runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from donuts_mj.cli import main
+from donuts_mj.executor import facing_sep, move_pulses, snap_module
+from donuts_mj.primitives import gear
+from donuts_mj.sep import NORTH, OFF, SOUTH
+from planners.fileio import atomic_write_json
+from planners.plan import PlanResult, plan_to_json
+from planners.scenarios import Scenario, ts1
+from planners.world import CCW, CW, Move
+
+
+def _plan(tmp: Path, scenario: Scenario, moves: list[Move], name: str = "plan.json") -> Path:
+    col = scenario.collective()
+    centers = []
+    for mv in moves:
+        col.apply(mv)
+        centers.append(col.centers.copy())
+    res = PlanResult("faf1", {"max_moves": 50}, 0, False, moves, centers)
+    path = tmp / name
+    atomic_write_json(path, plan_to_json(scenario, res))
+    return path
+
+
+def _pair() -> Scenario:
+    return Scenario(np.array([[0.0, 0.0], [2.0, 0.0]]), np.array([10.0, 10.0]), [], "pair")
+
+
+def _ts1_4_plan(tmp: Path, k: int) -> Path:
+    from planners.registry import get_planner
+
+    sc = ts1(4)
+    res = get_planner("faf1")(sc, seed=0)
+    return _plan(tmp, sc, res.moves[:k], "ts1-4.json")
+
+
+# ---------------------------------------------------------------------------------------- unit
+def test_move_pulses_map_the_primitive_onto_facing_seps() -> None:
+    prim = gear("roll", "sync")
+    centres = np.array([[0.0, 0.0], [0.0, 2.0]])  # mover north of the pivot
+    thetas = np.zeros(2)
+    levels = np.zeros((2, 12))
+    levels[0, 3], levels[1, 9] = 1.0, -1.0  # bonded N (pivot) - S (mover)
+    pulses, info = move_pulses(prim, Move(1, 0, CCW), centres, thetas, levels, [0])
+    assert (info["pivot_sep"], info["mover_sep"], info["polarity"]) == (3, 9, 1)
+    moves = [q for q in pulses if q.purpose == "move"]
+    assert {(q.module, q.seps, q.kind) for q in moves} >= {(0, (4,), NORTH), (1, (8,), SOUTH), (0, (3,), OFF)}
+    assert not [q for q in pulses if q.purpose == "bond"]  # the bond is already there
+    # mirrored for CW, polarity flipped for an S-N bond
+    levels[0, 3], levels[1, 9] = -1.0, 1.0
+    pulses, info = move_pulses(prim, Move(1, 0, CW), centres, thetas, levels, [0])
+    assert info["polarity"] == -1 and info["mirror"] == -1
+    assert (0, (2,), SOUTH) in {(q.module, q.seps, q.kind) for q in pulses}
+    assert facing_sep(np.pi / 6, np.pi / 2) == 2
+
+
+def test_snap_picks_the_nearest_valid_lattice_point() -> None:
+    col = _pair().collective()
+    snapped = snap_module(col, 1, np.array([1.8, 0.9]))  # near 2R at 30 deg about module 0
+    assert np.allclose(snapped, [2 * np.cos(np.pi / 6), 2 * np.sin(np.pi / 6)], atol=1e-9)
+    assert np.allclose(snap_module(col, 1, np.array([2.05, 0.02])), [2.0, 0.0])
+
+
+# ------------------------------------------------------------------------------------ end to end
+@pytest.mark.slow
+def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
+    plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW), Move(1, 0, CCW)])
+    out = tmp_path / "execution.json"
+    rrd = tmp_path / "run.rrd"
+    args = [str(plan), "--out", str(out), "--profile", "gear-tuned"]
+    try:
+        import donuts_mj.recording  # noqa: F401
+        args += ["--rrd", str(rrd)]
+    except ImportError:
+        rrd = None
+    assert main(["execute", *args]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "donuts-execution/1"
+    s = doc["summary"]
+    for key in ("moves_planned", "moves_achieved", "fraction_achieved", "final_com_distance_R", "goal_reached",
+                "wall_time_s"):
+        assert key in s
+    assert s["moves_planned"] == 2 and s["moves_executed"] >= 1
+    r = doc["moves"][0]
+    for key in ("planned_pose", "achieved_pose", "outcome", "retries", "charges", "energy_J", "centre_error_R",
+                "orientation_error_deg", "connections_match"):
+        assert key in r
+    assert r["outcome"] in ("success", "spun", "slid", "detached", "other")
+    assert sum(r["charges"].values()) > 0 and s["total_charges"] > 0
+    if rrd is not None and shutil.which("rerun") or (rrd is not None and (Path(sys.executable).parent / "rerun").exists()):
+        exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+        v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+        assert v.returncode == 0, v.stderr
+
+
+@pytest.mark.slow
+def test_forced_failure_retries_resyncs_and_replans(tmp_path: Path) -> None:
+    plan = _ts1_4_plan(tmp_path, 3)
+    out = tmp_path / "execution.json"
+    rc = main(["execute", str(plan), "--out", str(out), "--set", "sep.pull_at_contact_N=0.05",
+               "--max-replans", "1", "--max-retries", "2"])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    first = doc["moves"][0]
+    assert not first["achieved"] and first["retries"] == 2 and len(first["attempts"]) == 3
+    assert first["resync"] is not None and first["resync"]["snapped_to"] == "start"
+    assert doc["summary"]["replans"] == 1 and doc["summary"]["recoveries"] >= 1
+    assert doc["summary"]["status"] == "gave_up" and not doc["summary"]["goal_reached"]
+    assert doc["summary"]["moves_achieved"] == 0
+
+
+# ---------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not valid JSON"),
+    (json.dumps({"schema": "donuts-plan/9", "scenario": {}, "moves": []}), "unknown plan schema"),
+    (None, "illegal"),
+])
+def test_bad_plans_are_refused_before_physics(tmp_path: Path, capsys, content, message) -> None:
+    path = tmp_path / "bad.json"
+    if content is None:
+        good = json.loads(_plan(tmp_path, _pair(), [Move(1, 0, CCW)]).read_text())
+        good["moves"] = [{"module": 1, "pivot": 0, "direction": "ccw"}, {"module": 0, "pivot": 0, "direction": "cw"}]
+        path.write_text(json.dumps(good))
+    else:
+        path.write_text(content)
+    out = tmp_path / "execution.json"
+    assert main(["execute", str(path), "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_malformed_move_and_unknown_profile_are_refused(tmp_path: Path, capsys) -> None:
+    good = json.loads(_plan(tmp_path, _pair(), [Move(1, 0, CCW)]).read_text())
+    good["moves"] = [{"module": 1, "direction": "sideways"}]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(good))
+    assert main(["execute", str(path), "--out", str(tmp_path / "e.json")]) == 2
+    assert "malformed" in capsys.readouterr().err
+    plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)])
+    assert main(["execute", str(plan), "--profile", "no-such-profile", "--out", str(tmp_path / "e.json")]) == 2
+    assert "unknown profile" in capsys.readouterr().err
+    assert not (tmp_path / "e.json").exists()
+
+
+# ---------------------------------------------------------------------------------------- interrupts
+def _start(tmp_path: Path, plan: Path, out: Path, rrd: Path | None) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "donuts_mj.cli", "execute", str(plan), "--out", str(out)]
+    if rrd is not None:
+        cmd += ["--rrd", str(rrd)]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+
+
+def _wait_moves(out: Path, proc: subprocess.Popen, k: int, timeout: float = 90.0) -> dict:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if out.exists():
+            doc = json.loads(out.read_text())
+            if len(doc["moves"]) >= k:
+                return doc
+        if proc.poll() is not None:
+            break
+        time.sleep(0.2)
+    raise AssertionError(f"no {k} moves recorded (rc {proc.poll()}): {proc.stderr.read() if proc.poll() is not None else ''}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
+    plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)] * 6)
+    out = tmp_path / "execution.json"
+    try:
+        import donuts_mj.recording  # noqa: F401
+        rrd = tmp_path / "run.rrd"
+    except ImportError:
+        rrd = None
+    proc = _start(tmp_path, plan, out, rrd)
+    try:
+        _wait_moves(out, proc, 1)
+        proc.send_signal(sig)
+        rc = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    doc = json.loads(out.read_text())  # valid JSON in either case (atomic writes)
+    assert len(doc["moves"]) >= 1
+    if sig == signal.SIGINT:
+        assert rc == 130
+        assert doc["summary"]["status"] == "interrupted"
+        if rrd is not None:
+            exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+            if os.path.exists(exe):
+                v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+                assert v.returncode == 0, v.stderr
+    else:
+        assert rc == -signal.SIGKILL
+        assert doc["summary"]["status"] == "running"
