@@ -7,16 +7,15 @@ import dataclasses
 import csv
 import io
 import json
-import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from donuts_mj.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
 from planners.errors import DonutsError
-from planners.fileio import atomic_write_json, atomic_write_text
+from planners.fileio import atomic_write_json, atomic_write_text, atomic_write_with
+
 
 def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
     """--out, --quick, --seed, and the sweep runner's --workers, --scheduler and --resume."""
@@ -50,22 +49,8 @@ def write_json(path: Path, obj: Any) -> Path:
 
 def save_figure(fig, path: Path) -> Path:
     """Save a matplotlib figure atomically as PNG."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=130, bbox_inches="tight")
-    os.replace(tmp, path)
-    return path
-
-
-def progress(items: Iterable[Any], total: int, label: str) -> Iterable[Any]:
-    """Yield items while printing a one-line progress counter with ETA to stderr."""
-    start = time.monotonic()
-    for i, item in enumerate(items, 1):
-        yield item
-        el = time.monotonic() - start
-        eta = el / i * (total - i)
-        print(f"\r{label}: {i}/{total}  {el:6.1f}s elapsed  ETA {eta:6.1f}s", end="", file=sys.stderr, flush=True)
-    print(file=sys.stderr)
+    return atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=130, bbox_inches="tight"),
+                             suffix=".png")
 
 
 def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[dict[str, Any]], label: str,

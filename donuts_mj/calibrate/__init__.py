@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from planners.errors import DonutsError
-from planners.fileio import atomic_write_json, atomic_write_text
+from planners.fileio import atomic_write_json, atomic_write_text, atomic_write_with
 
 NAMES = ("stiffness", "magnet", "charges")
 
@@ -42,18 +40,7 @@ def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) 
 
 def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
     """Save a matplotlib Figure as PNG through a temporary file and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=dpi)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a figure is meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi), suffix=".png")
 
 
 def write_summary(out_dir: Path, summary: dict) -> Path:
