@@ -162,7 +162,11 @@ def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, st
         segs = range(N_SEGMENTS) if hold == "fixed" else range(3, 10)
         for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
             spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                              name1=name, name2="world", solref=[0.002, 1.0])
+                              name1=name, name2="world", solref=[0.002, 1.0],
+                              # MuJoCo's default weld impedance (0.9, 0.95) let the 1.1 N bond pull
+                              # the "fixed" pivot 2-3 mm; the contact solimp of the profile holds it
+                              # to 0.5 mm (docs/primitives.md, verification)
+                              solimp=[0.99, 0.999, 0.0005, 0.5, 2.0])
     model = spec.compile()
     handles = module_handles(model, profile.geometry.radius_m)
     data = mujoco.MjData(model)
@@ -315,6 +319,8 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
     if trace:
         I_o, m = inertia_about_centre(sim)
         out["trace"] = series
+        out["start_orbit_deg"] = math.degrees(phi0)  # the trace's orbit/turn are relative to these
+        out["start_theta_deg"] = math.degrees(th0)
         out["I_o_kgm2"] = I_o
         out["mass_kg"] = m
         out["I_contact_kgm2"] = I_o + m * R * R

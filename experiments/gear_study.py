@@ -11,7 +11,8 @@ DIR/<map>.trials.csv, resumable):
 * ``load``: compressive load on the mover toward the pivot, for the sync and sequential schedules;
 * ``schedule``: switching variant x ramped / step pulses.
 
-``--mechanism``: one traced trial per condition (nominal, compressive load, half mass) with the
+``--mechanism``: one traced trial per condition (gear nominal, 0.3 N load, half mass; rotation-translation
+at table mu 0.3 and 0.1) with the
 magnet torque about the mover's own axis and about the contact point, the orbit and turn over
 time, and I_o against I_o + m R^2 from the MuJoCo model (DIR/mechanism.json, mechanism.png).
 """
@@ -72,7 +73,7 @@ def run_map(name, spec, trials, seed, out, opts):
     return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate.tolist(), "cells": cells, "trials": trials}
 
 
-def plot_map(name, m, path):
+def plot_map(name, m, path, title=None):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -91,17 +92,21 @@ def plot_map(name, m, path):
     ax.set_yticks(range(len(m["ys"])), [str(y) for y in m["ys"]])
     ax.set_xlabel(m["x"])
     ax.set_ylabel(m["y"])
-    ax.set_title(f"gear-like success rate ({m['trials']} trials/cell): {name}")
+    ax.set_title(title or f"gear-like success rate ({m['trials']} trials/cell): {name}", fontsize=9)
     fig.colorbar(im, ax=ax, label="success rate")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def mechanism(out: Path) -> dict:
-    conds = {"nominal": trial_params("gear", variant=VARIANT, spread=False, trace=True),
-             "load 0.3 N": trial_params("gear", variant=VARIANT, spread=False, trace=True, load_N=0.3),
-             "half mass": trial_params("gear", variant=VARIANT, spread=False, trace=True, mass_scale=0.5)}
+def mechanism(out: Path, figures: Path | None = None) -> dict:
+    conds = {"gear nominal": trial_params("gear", variant=VARIANT, spread=False, trace=True),
+             "gear load 0.3 N": trial_params("gear", variant=VARIANT, spread=False, trace=True, load_N=0.3),
+             "gear half mass": trial_params("gear", variant=VARIANT, spread=False, trace=True, mass_scale=0.5),
+             # the paper's rotation-translation: at mu 0.3 it detaches, at mu 0.1 it spins in place
+             "rot-trans nominal": trial_params("rotation-translation", spread=False, trace=True),
+             "rot-trans table mu 0.1": trial_params("rotation-translation", spread=False, trace=True,
+                                                    overrides={"friction.table": 0.1})}
     res = {}
     for name, p in conds.items():
         r = run_trial(p, 0)
@@ -110,7 +115,9 @@ def mechanism(out: Path) -> dict:
         own = np.array([row["tau_own_Nm"] for row in tr])
         con = np.array([row["tau_contact_Nm"] for row in tr])
         act = t > 0.2
-        res[name] = {**{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
+        fr = np.array([row["f_radial_N"] for row in tr])
+        res[name] = {"min_net_radial_after_0.2s_N": float(np.min(fr[act])), "max_net_radial_after_0.2s_N": float(np.max(fr[act])),
+                     **{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
                      "I_o_kgm2": r["I_o_kgm2"], "I_contact_kgm2": r["I_contact_kgm2"], "mass_kg": r["mass_kg"],
                      "ratio_I": r["I_contact_kgm2"] / r["I_o_kgm2"],
                      "peak_tau_own_mNm": float(np.max(np.abs(own[act])) * 1e3),
@@ -145,6 +152,8 @@ def mechanism(out: Path) -> dict:
     axs[1, 0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "mechanism.png", dpi=110)
+    if figures is not None:
+        fig.savefig(figures / "gear_mechanism.png", dpi=110)
     plt.close(fig)
     slim = {k: {kk: vv for kk, vv in v.items() if kk != "series"} for k, v in res.items()}
     atomic_write_json(out / "mechanism.json", res)
@@ -159,6 +168,7 @@ def main(argv=None) -> int:
     ap.add_argument("--maps", nargs="*", default=None)
     ap.add_argument("--mechanism", action="store_true")
     ap.add_argument("--out", type=Path, default=Path("docs/results/gear_study"))
+    ap.add_argument("--figures", type=Path, default=Path("docs/figures"), help="the PNG maps also go here")
     add_runner_arguments(ap)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
@@ -171,11 +181,13 @@ def main(argv=None) -> int:
         m = run_map(name, spec, trials, a.seed, a.out, opts)
         atomic_write_json(a.out / f"map_{name}.json", m)
         plot_map(name, m, a.out / f"map_{name}.png")
+        a.figures.mkdir(parents=True, exist_ok=True)
+        plot_map(name, m, a.figures / f"gear_map_{name}.png")
         summary[name] = m["rate"]
         print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
             " ".join(f"{v:4.0%}" for v in row) for row in m["rate"]))
     if a.mechanism:
-        mech = mechanism(a.out)
+        mech = mechanism(a.out, a.figures)
         print(json.dumps(mech, indent=1))
     return 0
 

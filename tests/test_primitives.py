@@ -69,6 +69,7 @@ def test_unpulsed_bond_stays_put():
     r = run_trial(trial_params("gear", spread=False, t_end_s=0.25), 0)
     assert r["error"] == "" and r["sim_s"] == pytest.approx(0.25, abs=0.011)
     assert abs(r["orbit_deg"]) < 1.0 and abs(r["turn_deg"]) < 1.0 and abs(r["dist_R"] - 2.0) < 0.05
+    assert r["pivot_shift_mm"] < 1.0  # the fixed hold holds (default weld impedance let it move 2-3 mm)
 
 
 def test_gear_nominal_fails_and_repulsion_moves_with_long_falloff():
@@ -96,3 +97,24 @@ def test_cli_writes_summary(tmp_path):
     assert s["trials"] == 2 and len(s["ci95"]) == 2 and sum(s["counts"].values()) == 2
     assert len(data["trials"]) == 2 and data["schedule"]["total_charges"] == 11
     assert main(["primitive", "gear", "--set", "friction.table=-1", "--trials", "1"]) == 2
+
+
+def test_rotation_end_state_keeps_the_place2_bond():
+    """Verification (docs/primitives.md 0.1): the paper's on-axis rotation sequence, read with facing
+    arrays, ends with mover SEP 6 (N) bonded to pivot SEP 0 (S), and both mover SEPs that a one-pitch
+    spin would bring onto pivot SEP 0 (5 and 7) are S: a full-pitch spin would end like pole on
+    like pole. The schedule's static end state is the same bond, twisted, not a 30 deg turn."""
+    prim = rotation("roll")
+    lv = prim.initial_levels()
+    mover, pivot = list(lv[MOVER]), list(lv[PIVOT])
+    for e in sorted(prim.events, key=lambda e: e.time_s):
+        for s in e.seps:
+            (mover if e.role == MOVER else pivot)[s] = float(e.kind)
+    assert prim.expected_contact == (0, 6)
+    assert mover[6] == 1.0 and pivot[0] == -1.0  # the bond at place 2
+    assert mover[5] == pivot[0] and mover[7] == pivot[0]  # +-30 deg spin: S against S
+
+
+def test_trace_carries_the_start_pose():
+    r = run_trial(trial_params("gear", spread=True, t_end_s=0.05, trace=True), 2)
+    assert "start_orbit_deg" in r and abs(r["start_orbit_deg"]) < 3.0 and len(r["trace"]) >= 4

@@ -140,8 +140,9 @@ def write_rrd(path: str, traced: dict, prim) -> None:
             rec.set_time("sim_time", duration=row["t"])
         else:  # pragma: no cover - older rerun
             rec.set_time_seconds("sim_time", row["t"])
-        phi = math.radians(row["orbit_deg"])
-        th = math.radians(row["turn_deg"])
+        # absolute pose: the trace is relative to the (spread-drawn) start angle and orientation
+        phi = math.radians(row["orbit_deg"] + traced.get("start_orbit_deg", 0.0))
+        th = math.radians(row["turn_deg"] + traced.get("start_theta_deg", 0.0))
         cm = np.array([row["dist_R"] * math.cos(phi), row["dist_R"] * math.sin(phi)])
         for name, centre, theta, levels in (("pivot", np.zeros(2), 0.0, row["levels_pivot"]),
                                             ("mover", cm, th, row["levels_mover"])):
