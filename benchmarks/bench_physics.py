@@ -2,6 +2,7 @@
 
 Usage:
   python benchmarks/bench_physics.py [--sizes 1 2 5 10 20 50] [--seconds 1.0] [--set key=value ...]
+      [--no-magnets]   # the same clusters without an SEP bank: MuJoCo (and the guard) alone
   python benchmarks/bench_physics.py --numerics [--cases pull cluster5 switch] [--json F]
       # dt / integrator / solver sweep on three cases (see bench_numerics)
 
@@ -57,11 +58,11 @@ def make_sim(n: int, profile: Profile, magnets: bool = True, centres: np.ndarray
     return Simulation(col.model, data, profile, bank, handles=col.handles)
 
 
-def bench_speed(sizes: list[int], profile: Profile, seconds: float) -> list[dict]:
+def bench_speed(sizes: list[int], profile: Profile, seconds: float, magnets: bool = True) -> list[dict]:
     rows = []
     dt = profile.numerics.timestep_s
     for n in sizes:
-        sim = make_sim(n, profile)
+        sim = make_sim(n, profile, magnets=magnets)
         sim.step(int(round(0.2 / dt)))
         steps = max(20, int(round(seconds / dt)))
         if n >= 20:
@@ -70,7 +71,7 @@ def bench_speed(sizes: list[int], profile: Profile, seconds: float) -> list[dict
         sim.step(steps)
         wall = time.perf_counter() - t0
         sps = steps / wall
-        rows.append({"modules": n, "steps_per_s": round(sps, 1), "real_time_factor": round(sps * dt, 3),
+        rows.append({"modules": n, "magnets": magnets, "steps_per_s": round(sps, 1), "real_time_factor": round(sps * dt, 3),
                      "ncon": int(sim.data.ncon), "nefc": int(sim.data.nefc),
                      "solver_iter": int(sim.data.solver_niter[0]), "sim_s": round(steps * dt, 3)})
         print(json.dumps(rows[-1]), flush=True)
@@ -201,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--numerics", action="store_true", help="dt / integrator / solver sweep instead")
     parser.add_argument("--cases", nargs="+", default=list(NUMERICS_CASES), choices=NUMERICS_CASES)
+    parser.add_argument("--no-magnets", action="store_true",
+                        help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine")
     parser.add_argument("--json", help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
     profile = load_profile(args.profile)
@@ -209,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.numerics:
         rows = bench_numerics(profile, tuple(args.cases))
     else:
-        rows = bench_speed(args.sizes, profile, args.seconds)
+        rows = bench_speed(args.sizes, profile, args.seconds, magnets=not args.no_magnets)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump({"load_average": os.getloadavg(), "rows": rows}, fh, indent=1)

@@ -18,7 +18,9 @@ Model (derivation and the choice of every number: ``docs/sep_model.md``):
   ``1 - |level|``: an off SEP is a piece of soft steel that an on SEP attracts (always
   attractive, ~ 1/r^7), an on SEP has no extra soft response. Off-off pairs do not interact.
 
-Everything here is pure numpy/scipy: no MuJoCo, no global state, no printing.
+Everything here is numpy/scipy: no MuJoCo, no global state, no printing. The per-step pair loop of
+:class:`SEPForceField` runs as a compiled numba kernel (``donuts_mj._sep_kernels``) when numba is
+installed and ``DONUTS_NO_NUMBA`` is not set, else as numpy code; both give the same results.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from typing import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from donuts_mj import _sep_kernels
 from planners.errors import DonutsError
 
 N_SEPS_PER_MODULE = 12
@@ -395,6 +398,11 @@ class SEPForceField:
         #: incremented at every rebuild (the rows of the result change only then)
         self.version = 0
         self.rebuilds = 0
+        # compiled per-step kernel (False: the numpy code; tests flip it to compare the two)
+        self._kern = _sep_kernels.kernels()
+        self._use_kernels = self._kern is not None
+        self._dip_buf = np.empty((m, 2))  # dipole points of the current call (kernel path)
+        self._no_dip0 = np.empty((0, 2))
         self._set_pairs(np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
 
     # -- list ----------------------------------------------------------------------------------
@@ -405,9 +413,13 @@ class SEPForceField:
         rows, local = np.unique(pidx2, return_inverse=True)
         self.rows = rows  # (R,) SEPs that take part, sorted
         self._pidx2 = pidx2  # (2P,) global SEP index of pair member i, then j
+        local = local.reshape(-1).astype(np.intp)
+        self._local2 = local  # (2P,) row in the result of pair member i, then j
         self._idx3 = (3 * local.reshape(-1, 1) + np.arange(3).reshape(1, 3)).reshape(-1)
         self._nout = 3 * len(rows)
         self._buf = np.empty((2, p, 3))
+        self._fu = np.empty((p, 2))  # kernel scratch: world force on member j
+        self._tau = np.empty((2, p))  # kernel scratch: torques of members i and j
         self._level_stale = True  # the per-pair level terms must be remade
         self.version += 1
 
@@ -440,6 +452,8 @@ class SEPForceField:
         # complex with zero imaginary part: multiplies the complex pair terms without a cast
         self._lm = (lv * self._m0).astype(np.complex128)  # A m^2, permanent moment magnitudes
         self._soft = ((1.0 - np.abs(lv)) * self._k_soft).astype(np.complex128)  # A m^2/T, induced
+        self._lm_re = np.ascontiguousarray(self._lm.real)  # the same, real, for the kernel
+        self._soft_re = np.ascontiguousarray(self._soft.real)
         self._level = level.copy()
         self._level_stale = False
 
@@ -459,7 +473,16 @@ class SEPForceField:
             others feel nothing), force N (R, 2), torque N m (R,) about each SEP's *dipole point*
             and the dipole points m (R, 2). Rows change only when ``version`` changes.
         """
-        dip = pos - self._d0 * normal  # (M, 2), C-contiguous
+        kern = self._kern if self._use_kernels else None
+        if kern is not None:  # dip and the largest squared move since the last build in one pass
+            if len(pos) != self._m or len(normal) != self._m:  # (the kernel does not check bounds)
+                raise DonutsError(f"SEPForceField: expected {self._m} SEPs")
+            dip = self._dip_buf
+            dip0 = self._no_dip0 if self._dip0 is None else self._dip0
+            moved2 = kern.dip_and_moved2(pos, normal, self._d0, dip0, dip)
+        else:
+            dip = pos - self._d0 * normal  # (M, 2), C-contiguous
+        built = False
         if level_changed is None:
             level_changed = not (level == self._level).all()
         if level_changed:
@@ -467,18 +490,33 @@ class SEPForceField:
             if self._dip0 is None or not (on == self._on).all():
                 self._on = on
                 self._build(dip)
+                built = True
         if self._dip0 is None:
             self._build(dip)
-        else:
-            moved = dip - self._dip0
-            moved *= moved
-            if (moved[:, 0] + moved[:, 1]).max() > self._half_skin2:
+        elif not built:  # (just after a build no point has moved)
+            if kern is None:
+                moved = dip - self._dip0
+                moved *= moved
+                moved2 = (moved[:, 0] + moved[:, 1]).max()
+            if moved2 > self._half_skin2:
                 self._build(dip)
         if level_changed or self._level_stale:
             self._set_levels(level)
         p = self._p
         if p == 0:
             return self.rows, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
+        if kern is not None:
+            rows = self.rows
+            out = np.empty((len(rows), 3))
+            dip_rows = np.empty((len(rows), 2))
+            kern.pair_sums(dip, normal, self._pidx2, self._local2, self._lm_re, self._soft_re, self._k1,
+                           self._k3, self._cutoff, self._rmin, self._fu, self._tau, out, rows, dip_rows)
+            return rows, out[:, :2], out[:, 2], dip_rows
+        return self._pairs_numpy(dip, normal)
+
+    def _pairs_numpy(self, dip: np.ndarray, normal: np.ndarray):
+        """The per-step pair evaluation of :meth:`evaluate` in numpy (the kernel's reference)."""
+        p = self._p
         # In-plane vectors as complex numbers x + iy: the projection of a vector n on the pair
         # frame (u, v = z x u) is n * conj(u), and a frame vector (f_u, f_v) is f * u in the world.
         dc = dip.view(np.complex128).reshape(-1)

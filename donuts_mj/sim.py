@@ -8,6 +8,10 @@ callback.
 MuJoCo meets a NaN or a diverging acceleration by resetting the data and raising a warning
 counter; the run would go on from the initial state as if nothing happened. The guard here
 raises :class:`PhysicsInstability` instead, naming the simulated time and the module.
+
+The per-step gathers, the wrench update and the guard run as compiled numba kernels
+(``donuts_mj._sep_kernels``) when numba is available and ``DONUTS_NO_NUMBA`` is not set, else as
+the numpy code beside them; both give the same results.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from donuts_mj import _sep_kernels
 from donuts_mj.builder import (
     Handles,
     module_centres_m,
@@ -118,6 +123,10 @@ class Simulation:
         self._rows = np.zeros(0, dtype=int)  # SEP rows the magnets last wrote to
         self._rows_body = np.zeros(0, dtype=int)
         self._wrench = np.zeros((0, 6))  # wrench last written on those rows' bodies
+        # compiled per-step kernels, or None for the numpy code (same results)
+        self._kern = _sep_kernels.kernels()
+        self._pos = np.empty((h.n_modules * N_SEGMENTS, 2))  # kernel path: gathered face points
+        self._normal = np.empty((h.n_modules * N_SEGMENTS, 2))  # and normals
 
     @property
     def time(self) -> float:
@@ -134,6 +143,9 @@ class Simulation:
         self._rows = np.zeros(0, dtype=int)
         self._rows_body = np.zeros(0, dtype=int)
         self._wrench = np.zeros((0, 6))
+        # the next evaluation sets the rows again (else switching the same SEPs back on after all
+        # were off found no rows here while the field, not rebuilt, returned its old ones)
+        self._field_version = -1
 
     def _apply_sep_forces(self) -> None:
         bank = self.sep_bank
@@ -155,11 +167,18 @@ class Simulation:
             if len(self._rows):
                 self._clear_sep_forces()
             return
-        pos = d.site_xpos.reshape(-1)[self._xy_idx]  # (M, 2) SEP face points
-        normal = d.site_xmat.reshape(-1)[self._nrm_idx]  # site x axis = outward SEP normal
+        kern = self._kern
+        if kern is not None:
+            pos, normal = self._pos, self._normal
+            kern.gather_sites(d.site_xpos, d.site_xmat, self._site, pos, normal)
+        else:
+            pos = d.site_xpos.reshape(-1)[self._xy_idx]  # (M, 2) SEP face points
+            normal = d.site_xmat.reshape(-1)[self._nrm_idx]  # site x axis = outward SEP normal
         field = self._field
         rows, force, torque_dip, dip = field.evaluate(pos, normal, level, level_changed=changed)
-        if field.version != self._field_version:  # the rows that take part changed
+        # the rows that take part changed (the length test also keeps the kernel's writes in bounds
+        # should the field have been replaced by another one)
+        if field.version != self._field_version or len(rows) != len(self._rows):
             self._clear_sep_forces()
             self._field_version = field.version
             self._rows = rows
@@ -168,6 +187,10 @@ class Simulation:
         if not len(rows):
             return
         body = self._rows_body
+        if kern is not None:  # the code below, one row at a time, updating self._wrench in place
+            kern.write_wrench(d.xfrc_applied, body, rows, dip, d.xipos, force, torque_dip, self._site,
+                              d.site_xpos, self._planar, self._wrench, self._applied, self.last_sep_force_N)
+            return
         # xfrc_applied acts at the body's centre of mass: move each force there from the SEP's
         # dipole point (where torque_dip is taken); z arm from the SEP face (in-plane forces).
         com = d.xipos[body]
@@ -192,6 +215,21 @@ class Simulation:
         apply = self._apply_sep_forces if self.sep_bank is not None else None
         warning, fatal, limit = d.warning, self._fatal, self._vel_limit
         qvel, qpos = d.qvel, d.qpos
+        kern = self._kern
+        if kern is not None:  # the loop below with the checks compiled (same decisions)
+            wnum = warning.number  # a view of MjData's counters
+            warned, state_ok = kern.warned, kern.state_ok
+            for _ in range(n):
+                t0 = d.time
+                step1(m, d)
+                if warned(wnum, fatal, self._warn_seen):
+                    self._check(t0)
+                if apply is not None:
+                    apply()
+                step2(m, d)
+                if not state_ok(qvel, limit, qpos, wnum, fatal, self._warn_seen):
+                    self._check(t0)
+            return
         for _ in range(n):
             t0 = d.time
             step1(m, d)
