@@ -160,8 +160,14 @@ def render_module_xml(profile: Profile) -> str:
     root_joints: list[str] = []
     mu_mg = f.table * total_kg * GRAVITY_M_PER_S2
     if feet:
-        for axis, name in (("1 0 0", "x"), ("0 1 0", "y"), ("0 0 1", "z")):
+        for axis, name in (("1 0 0", "x"), ("0 1 0", "y")):
             root_joints.append(f'      <joint name="root_{name}" type="slide" axis="{axis}"/>')
+        # The module may settle onto the table but not rise more than lift_cap_m above where it
+        # stands: two pressed rings of horizontal capsules at slightly different heights get a
+        # tilted contact normal that pushes one up, an instability real flat, vertical faces do not
+        # have (docs/executor.md). The limit is as stiff as a contact.
+        root_joints.append(f'      <joint name="root_z" type="slide" axis="0 0 1" limited="true" '
+                           f'range="{_v(-0.01, f.lift_cap_m)}" solreflimit="{_v(n.contact_timeconst_s, 1.0)}"/>')
         root_joints.append('      <joint name="root_yaw" type="hinge" axis="0 0 1"/>')
     else:
         # Planar variant: no z freedom; sliding friction mu m g on x and y, rim friction mu m g R on yaw.

@@ -247,6 +247,7 @@ class ExecutorSettings:
     rest_spin_rad_per_s: float = 0.05
     early_stop: bool = True
     bond_new_contacts: bool = True  # bond the mover's new contacts (N-S) after an achieved move
+    z_cap_m: float | None = 5e-5  # upper limit of each dynamic module's root z (None: free; see neighbourhood)
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -269,6 +270,7 @@ class MoveResult:
     compile_s: float
     error: str = ""
     interrupted: bool = False
+    max_lift_mm: float = 0.0  # highest rise of the mover's root above its seated height
 
 
 class Interrupted(Exception):
@@ -341,7 +343,7 @@ class Executor:
         if scene is None:
             dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
             scene = build_local_scene(col.centers, self.thetas, self.levels, self.profile, dyn, static,
-                                      self.scenario.obstacles, ramp=self.prim.ramp)
+                                      self.scenario.obstacles, ramp=self.prim.ramp, z_cap_m=s.z_cap_m)
             scene.sim.data.time = self.sim_s  # one continuous simulated timeline over the execution
             scene.bank.advance(self.sim_s)
             compile_s = scene.compile_s
@@ -380,6 +382,11 @@ class Executor:
             phi = phi_end + (phi - phi_end + math.pi) % (2 * math.pi) - math.pi
             th_u = th_end + (th_u - th_end + math.pi) % (2 * math.pi) - math.pi
         prev_c, prev_th = c[lm].copy(), th_u
+        try:  # the mover's rise off the table (diagnostic: out-of-plane motion, see z_cap_m)
+            qz = int(sim.model.joint(f"m{lm:02d}_root_z").qposadr[0])
+        except KeyError:
+            qz = -1
+        lift = 0.0
         err = ""
         interrupted = False
         t_wall = time.perf_counter()
@@ -393,6 +400,8 @@ class Executor:
                 sim.step(chunk)
                 k += 1
                 c, th_new = measure()
+                if qz >= 0:
+                    lift = max(lift, float(sim.data.qpos[qz]))
                 v = c[lm] - c[lp]
                 phi = phi + (math.atan2(v[1], v[0]) - phi + math.pi) % (2 * math.pi) - math.pi
                 th_u = th_u + (th_new - th_u + math.pi) % (2 * math.pi) - math.pi
@@ -440,7 +449,7 @@ class Executor:
         dt_sim = float(sim.time) - t_off
         self.sim_s += dt_sim
         res = MoveResult(outcome, bool(achieved), centres_R[lm].copy(), float(th_all[lm]), orbit, turn, dist_R,
-                         touch, moved, thetas, dt_sim, wall, compile_s, err, interrupted)
+                         touch, moved, thetas, dt_sim, wall, compile_s, err, interrupted, lift * 1000.0)
         return res, pulses, info, dq, scene, (phi0, th0, phi, th_u)
 
     # -- the loop --------------------------------------------------------------------------------
@@ -532,7 +541,8 @@ class Executor:
                              "turn_deg": round(res.turn_deg, 3), "dist_R": round(res.dist_R, 4),
                              "centre_error_R": round(float(np.linalg.norm(res.centre_R - planned_centre)), 4),
                              "sim_s": round(res.sim_s, 3), "wall_s": round(res.wall_s + res.compile_s, 3),
-                             "charges": int(dq.sum()), "error": res.error})
+                             "charges": int(dq.sum()), "max_lift_mm": round(res.max_lift_mm, 4),
+                             "error": res.error})
             for g, c in res.moved.items():
                 self.phys_centres[g] = c
             if res.achieved or res.interrupted:

@@ -51,6 +51,14 @@ STEP_RAD = 2.0 * math.pi / N_SEGMENTS
 #: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP
 #: cutoff (40 mm) is 1.7 R: 2 + 2 + 1.7 rounded up.
 DEFAULT_STATIC_REACH_R = 6.0
+#: Highest a dynamic module's root may rise above its seated height (m). The ring's collision
+#: shells are horizontal capsules: once two bonded rings (or a ring and a static one) are pressed
+#: together by a ~1.5 N magnet pull, a vertical offset dz tilts the contact normal and lifts the
+#: higher ring by ~F dz / (2 r_capsule) (0.156 N of weight is overcome at dz ~ 0.6 mm): the mover
+#: pops out of the plane and lands on top of its neighbours (issue 5 neighbourhood check: orbits of
+#: -120/+160/+46 deg for a 30 deg step). The real faces are flat and vertical, so the cap removes a
+#: capsule artefact; 0.05 mm keeps the feet loaded (the wedge force is < 10 % of the weight there).
+DEFAULT_Z_CAP_M = 5e-5
 
 
 @dataclass
@@ -133,12 +141,14 @@ _XML_CACHE: dict[int, str] = {}
 
 def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.ndarray, profile: Profile,
                       dynamic: Sequence[int], static: Sequence[int], obstacles_R: Sequence[np.ndarray] = (),
-                      *, ramp: bool = True) -> LocalScene:
+                      *, ramp: bool = True, z_cap_m: float | None = DEFAULT_Z_CAP_M) -> LocalScene:
     """Compile the scene of ``dynamic`` (free) and ``static`` (fixed) modules of a collective.
 
     ``centres_R`` (N, 2) R, ``thetas_rad`` (N,) and ``levels`` (N, 12) are the whole collective's;
     only the listed modules are built. No overlap check: the caller's kinematic state is valid
-    (centres >= 1.9715 R apart, the kinematic collision distance).
+    (centres >= 1.9715 R apart, the kinematic collision distance). ``z_cap_m``: the upper limit of
+    every dynamic module's ``root_z`` slide (see ``DEFAULT_Z_CAP_M``; None: unlimited, the
+    builder's model as it is).
     """
     import time
 
@@ -159,6 +169,13 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
             child = mujoco.MjSpec.from_string(xml)
             frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(_quat_z(th)))
             spec.attach(child, prefix=f"m{li:02d}_", frame=frame)
+            if z_cap_m is not None:
+                jz = spec.joint(f"m{li:02d}_root_z")
+                if jz is not None:  # the "planar" table model has no z freedom
+                    jz.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+                    jz.range = [-0.01, float(z_cap_m)]
+                    # as stiff as a contact (MuJoCo's default limit, 0.02 s, let a pop-up through)
+                    jz.solref_limit = [profile.numerics.contact_timeconst_s, 1.0]
         else:
             _add_static_module(spec, f"m{li:02d}_", c, th, profile)
     for k, poly in enumerate(obstacles_R):

@@ -91,6 +91,7 @@ class Friction:
     module: float = 0.3
     obstacle: float = 0.3
     table_model: str = "feet"
+    lift_cap_m: float = 5e-5
 
 
 @dataclass(frozen=True)
@@ -233,6 +234,7 @@ class Profile:
         _require("numerics.cone", n.cone, n.cone in _CONES, f"must be one of {_CONES}")
         _require("friction.table_model", f.table_model, f.table_model in _TABLE_MODELS,
                  f"must be one of {_TABLE_MODELS}")
+        _require("friction.lift_cap_m", f.lift_cap_m, 0.0 < f.lift_cap_m <= 0.01, "must be in (0, 0.01] m")
         # Soft contacts need their time constant to span at least two steps (MuJoCo's own rule).
         _require("numerics.contact_timeconst_s", n.contact_timeconst_s,
                  n.contact_timeconst_s >= 2.0 * n.timestep_s, "must be >= 2 x numerics.timestep_s")
