@@ -16,7 +16,9 @@ Model (derivation and the choice of every number: ``docs/sep_model.md``):
 * Between SEPs of different modules: the full dipole-dipole force and torque (in the plane,
   z-torque), plus the induced ("ferrous") attraction of each SEP's soft part, weighted by
   ``1 - |level|``: an off SEP is a piece of soft steel that an on SEP attracts (always
-  attractive, ~ 1/r^7), an on SEP has no extra soft response. Off-off pairs do not interact.
+  attractive, ~ 1/r^7), an on SEP has no extra soft response unless ``cap_soft_fraction`` > 0
+  (weight ``(1 - |level|) + cap_soft_fraction * |level|``: the steel end caps of an on SEP,
+  magnetised by the partner). Off-off pairs do not interact.
 
 Everything here is numpy/scipy: no MuJoCo, no global state, no printing. The per-step pair loop of
 :class:`SEPForceField` runs as a compiled numba kernel (``donuts_mj._sep_kernels``) when numba is
@@ -74,6 +76,15 @@ class SEPParams:
             fraction of ``pull_at_contact_N``. ASSUMED 0.5 (not measured in the paper): the off
             SEP's steel (two 4 x 4 x 1.5 mm caps and a demagnetised Alnico core of low
             reversible permeability) is a small, partly saturable target, unlike the bar.
+        cap_soft_fraction: 1, soft (induced) response of an *on* SEP's steel end caps relative
+            to an off SEP's: the weight of the induced term is
+            ``(1 - |level|) + cap_soft_fraction * |level|``. 0.0 (default) = the point-dipole law
+            with no soft response of an on SEP (like poles repel at contact exactly as hard as
+            unlike poles attract). With c > 0 two fully on SEPs at contact each magnetise the
+            other's caps: N-N repulsion falls and N-S attraction rises by the same induced amount,
+            c * ferrous_fraction * pull_at_contact_N per direction (2 c f F in all). The steel-bar
+            pull (:func:`steel_pull`) is not affected. Estimate and its uncertainty:
+            docs/primitives.md section 10 (profile ``soft-caps``).
         pulses_to_saturation: 1, identical pulses that take a fully opposite SEP to >= 95 % of
             its saturated steel pull (paper Fig. 3B: about five).
         pulse_s: s, duration of one pulse (bank charge over 75 ms, then discharge).
@@ -85,6 +96,7 @@ class SEPParams:
     pull_at_contact_N: float = 1.11
     falloff_m: float = 3.0e-3
     ferrous_fraction: float = 0.5
+    cap_soft_fraction: float = 0.0
     pulses_to_saturation: int = 5
     pulse_s: float = PULSE_S
     cutoff_m: float = 0.040
@@ -106,6 +118,8 @@ class SEPParams:
             raise DonutsError(f"SEPParams.falloff_m must be > 0 m, got {self.falloff_m}")
         if not 0.0 <= self.ferrous_fraction <= 1.0:
             raise DonutsError(f"SEPParams.ferrous_fraction must be in [0, 1], got {self.ferrous_fraction}")
+        if not 0.0 <= self.cap_soft_fraction <= 1.0:
+            raise DonutsError(f"SEPParams.cap_soft_fraction must be in [0, 1], got {self.cap_soft_fraction}")
         if int(self.pulses_to_saturation) != self.pulses_to_saturation or self.pulses_to_saturation < 1:
             raise DonutsError(
                 f"SEPParams.pulses_to_saturation must be an integer >= 1, got {self.pulses_to_saturation}"
@@ -138,6 +152,14 @@ class SEPParams:
         alpha = ferrous_fraction * 2 pi r^3.
         """
         return self.ferrous_fraction * 2.0 * math.pi * (2.0 * self.falloff_m) ** 3
+
+    def soft_weight(self, level):
+        """1, weight of an SEP's soft (induced) response at ``level``: (1 - |l|) + c |l|.
+
+        c = ``cap_soft_fraction``; 1 for an off SEP, c for a fully polarised one. Vectorised.
+        """
+        a = np.abs(level)
+        return (1.0 - a) + self.cap_soft_fraction * a
 
     @property
     def pulse_gain(self) -> float:
@@ -306,10 +328,11 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
     m0 = params.moment_Am2
     mi = (level[i] * m0)[:, None] * normal[i]  # A m^2, permanent moments
     mj = (level[j] * m0)[:, None] * normal[j]
-    # soft (induced) response: moment = soft * B, A m^2 per T; none for a fully polarised SEP
+    # soft (induced) response: moment = soft * B, A m^2 per T; weight (1 - |l|) + c |l|
+    # (c = cap_soft_fraction: an on SEP's end caps; 0 = no soft response of a fully on SEP)
     k_soft = params.polarisability_m3 / MU0
-    soft_i = (1.0 - np.abs(level[i])) * k_soft
-    soft_j = (1.0 - np.abs(level[j])) * k_soft
+    soft_i = params.soft_weight(level[i]) * k_soft
+    soft_j = params.soft_weight(level[j]) * k_soft
 
     # The dipole field is even in u, so one formula gives i's field at j and j's field at i.
     ind_j = soft_j[:, None] * _dipole_field(u, dist, mi)  # moment i induces in j
@@ -451,7 +474,7 @@ class SEPForceField:
         lv = level[self._pidx2].reshape(2, self._p)
         # complex with zero imaginary part: multiplies the complex pair terms without a cast
         self._lm = (lv * self._m0).astype(np.complex128)  # A m^2, permanent moment magnitudes
-        self._soft = ((1.0 - np.abs(lv)) * self._k_soft).astype(np.complex128)  # A m^2/T, induced
+        self._soft = (self.params.soft_weight(lv) * self._k_soft).astype(np.complex128)  # A m^2/T, induced
         self._lm_re = np.ascontiguousarray(self._lm.real)  # the same, real, for the kernel
         self._soft_re = np.ascontiguousarray(self._soft.real)
         self._level = level.copy()

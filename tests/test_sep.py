@@ -62,6 +62,9 @@ def ring(centre, n_modules_offset=0, angle0=0.0, radius=0.023):
         ("falloff_m", 0.0),
         ("ferrous_fraction", -0.1),
         ("ferrous_fraction", 1.5),
+        ("cap_soft_fraction", -0.1),
+        ("cap_soft_fraction", 1.01),
+        ("cap_soft_fraction", float("inf")),
         ("pulses_to_saturation", 0),
         ("pulses_to_saturation", 2.5),
         ("pulse_s", -0.075),
@@ -213,15 +216,18 @@ def pair_energy(pa, na, la, pb, nb, lb, params: SEPParams) -> float:
         return MU0 / (4 * np.pi) * (3 * r * (m @ r) / d**5 - m / d**3)
 
     alpha_over_mu0 = params.polarisability_m3 / MU0
+    c = params.cap_soft_fraction  # soft response of an on SEP's caps, relative to an off SEP's
     ba, bb = field(ma, db - da), field(mb, da - db)  # field of a at b, of b at a
     u = -mb @ ba
-    u -= 0.5 * (1 - abs(lb)) * alpha_over_mu0 * (ba @ ba)
-    u -= 0.5 * (1 - abs(la)) * alpha_over_mu0 * (bb @ bb)
+    u -= 0.5 * (1 - abs(lb) + c * abs(lb)) * alpha_over_mu0 * (ba @ ba)
+    u -= 0.5 * (1 - abs(la) + c * abs(la)) * alpha_over_mu0 * (bb @ bb)
     return float(u)
 
 
+@pytest.mark.parametrize("cap", [0.0, 0.6])
 @pytest.mark.parametrize("levels", [(1.0, -1.0), (1.0, 1.0), (1.0, 0.0), (-0.4, 0.7), (0.0, -1.0)])
-def test_force_and_torque_are_derivatives_of_the_energy(levels):
+def test_force_and_torque_are_derivatives_of_the_energy(levels, cap):
+    params = SEPParams(cap_soft_fraction=cap)
     rng = np.random.default_rng(11)
     for _ in range(5):
         pa, pb = np.zeros(2), rng.uniform(0.008, 0.015) * np.array([1.0, rng.uniform(-0.5, 0.5)])
@@ -230,9 +236,10 @@ def test_force_and_torque_are_derivatives_of_the_energy(levels):
         la, lb = levels
 
         def energy(pb_, ta_, tb_):
-            return pair_energy(pa, rot(ta_), la, pb_, rot(tb_), lb, P)
+            return pair_energy(pa, rot(ta_), la, pb_, rot(tb_), lb, params)
 
-        force, torque = sep_forces(np.stack([pa, pb]), np.stack([rot(ta), rot(tb)]), np.array(levels), np.array([0, 1]), P)
+        force, torque = sep_forces(np.stack([pa, pb]), np.stack([rot(ta), rot(tb)]), np.array(levels), np.array([0, 1]),
+                                   params)
         h, hr = 1e-7, 1e-6
         grad = np.array([(energy(pb + h * e, ta, tb) - energy(pb - h * e, ta, tb)) / (2 * h) for e in np.eye(2)])
         # turning SEP b rigidly about its face point (its dipole point moves with it)
@@ -240,6 +247,57 @@ def test_force_and_torque_are_derivatives_of_the_energy(levels):
         scale_f = np.abs(grad).max()
         np.testing.assert_allclose(force[1], -grad, rtol=0, atol=FD_REL_TOL * scale_f)
         assert torque[1] == pytest.approx(-du_dtb, rel=FD_REL_TOL, abs=FD_REL_TOL * scale_f * 1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# soft end caps of on SEPs (cap_soft_fraction)
+
+
+def test_zero_cap_soft_fraction_is_the_old_law_exactly():
+    rng = np.random.default_rng(7)
+    pos, normal, level, owner = random_collective(rng, 5, spread=0.03)
+    old = sep_forces(pos, normal, level, owner, P)
+    new = sep_forces(pos, normal, level, owner, SEPParams(cap_soft_fraction=0.0))
+    np.testing.assert_array_equal(old[0], new[0])
+    np.testing.assert_array_equal(old[1], new[1])
+    np.testing.assert_array_equal(P.soft_weight(level), 1.0 - np.abs(level))
+
+
+@pytest.mark.parametrize("cap", [0.25, 0.5, 1.0])
+def test_soft_caps_weaken_like_pole_repulsion_and_strengthen_attraction_equally(cap):
+    params = SEPParams(cap_soft_fraction=cap)
+    induced = 2 * cap * params.ferrous_fraction * params.pull_at_contact_N  # both directions at contact
+    for gap in (0.0, 1e-3, 4e-3):
+        nn0, _ = facing(gap, [NORTH, NORTH])
+        ns0, _ = facing(gap, [NORTH, SOUTH])
+        nn, _ = facing(gap, [NORTH, NORTH], params)
+        ns, _ = facing(gap, [NORTH, SOUTH], params)
+        shift = nn[0, 0] - nn0[0, 0]
+        assert shift > 0  # towards attraction: less repulsion
+        assert ns[0, 0] - ns0[0, 0] == pytest.approx(shift, rel=1e-12)
+        if gap == 0.0:
+            assert shift == pytest.approx(induced, rel=1e-12)
+            assert nn[0, 0] == pytest.approx(-(1 - cap) * 1.11, abs=1e-12)
+            assert ns[0, 0] == pytest.approx((1 + cap) * 1.11, rel=1e-12)
+        # the on SEP pulls an off SEP as before (the off SEP has no moment to magnetise the caps)
+        no, _ = facing(gap, [NORTH, OFF], params)
+        no0, _ = facing(gap, [NORTH, OFF])
+        assert no[0, 0] == pytest.approx(no0[0, 0], rel=1e-12)
+    # the steel-bar calibration is not affected: the bar's image is the whole soft response
+    assert steel_pull(0.0, 1.0, params) == pytest.approx(1.11)
+    assert steel_pull(0.0, 1.0, params) == steel_pull(0.0, 1.0, P)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_modules=st.integers(2, 6), cap=st.floats(0.0, 1.0))
+def test_newtons_third_law_with_soft_caps(seed, n_modules, cap):
+    rng = np.random.default_rng(seed)
+    pos, normal, level, owner = random_collective(rng, n_modules, spread=0.03)
+    force, torque = sep_forces(pos, normal, level, owner, SEPParams(cap_soft_fraction=cap))
+    scale = max(1.0, np.abs(force).max())
+    np.testing.assert_allclose(force.sum(axis=0), 0.0, atol=FORCE_SUM_TOL_N * scale)
+    total_torque = torque.sum() + float(np.sum(pos[:, 0] * force[:, 1] - pos[:, 1] * force[:, 0]))
+    assert abs(total_torque) < FORCE_SUM_TOL_N * scale * 0.1
 
 
 # ---------------------------------------------------------------------------------------------

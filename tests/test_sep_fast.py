@@ -32,6 +32,20 @@ def test_fast_path_equals_reference_on_random_configurations(seed):
     _close(ref, fast, max(1e-9, np.abs(ref[0]).max()))
 
 
+@pytest.mark.parametrize("cap", [0.3, 1.0])
+@pytest.mark.parametrize("seed", range(6))
+def test_fast_path_equals_reference_with_soft_caps(seed, cap):
+    params = SEPParams(cap_soft_fraction=cap)
+    rng = np.random.default_rng(50 + seed)
+    pos, normal, level, owner = random_collective(rng, int(rng.integers(2, 8)), spread=float(rng.choice([0.03, 0.06])))
+    ref = sep_forces(pos, normal, level, owner, params)
+    field = SEPForceField(owner, params)
+    field._use_kernels = False  # the numpy fast path (the kernel is compared in test_sep_numba)
+    fast = field(pos, normal, level)
+    _close(ref, fast, max(1e-9, np.abs(ref[0]).max()))
+    assert np.abs(ref[0] - sep_forces(pos, normal, level, owner, P)[0]).max() > 0  # the caps matter here
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_fast_path_follows_motion_and_level_changes(seed):
     """Along a random motion the neighbour list is rebuilt when needed: still equal every step."""

@@ -67,6 +67,26 @@ def test_kernel_equals_numpy_on_random_configurations_and_motions(seed):
     np.testing.assert_allclose(kern(pos, normal, level)[0], full[0], rtol=0, atol=1e-12 * scale)
 
 
+@needs_kernels
+@pytest.mark.parametrize("seed", range(6))
+def test_kernel_equals_numpy_and_reference_with_soft_caps(seed):
+    params = SEPParams(cap_soft_fraction=0.5)
+    rng = np.random.default_rng(2000 + seed)
+    pos, normal, level, owner = random_collective(rng, int(rng.integers(2, 8)), spread=float(rng.choice([0.03, 0.06])))
+    kern, ref = SEPForceField(owner, params), SEPForceField(owner, params)
+    ref._use_kernels = False
+    assert kern._use_kernels
+    vel = rng.normal(0.0, 6e-4, pos.shape)
+    for k in range(20):
+        pos = np.ascontiguousarray(pos + vel)
+        if k == 10:
+            level = np.where(rng.random(len(level)) < 0.3, rng.choice([-1.0, 0.0, 1.0, 0.4], len(level)), level)
+        _assert_same(kern.evaluate(pos, normal, level), ref.evaluate(pos, normal, level))
+    full = sep_forces(pos, normal, level, owner, params)
+    scale = max(1e-9, np.abs(full[0]).max())
+    np.testing.assert_allclose(kern(pos, normal, level)[0], full[0], rtol=0, atol=1e-12 * scale)
+
+
 def _sim(profile, seed):
     col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508], [3.0, 1.7320508]],
                                      [0.0, 0.3, -0.2, 0.1]), profile)
