@@ -125,7 +125,7 @@ def _v(*xs: float) -> str:
     return " ".join(_f(x) for x in xs)
 
 
-def _quat_z(angle: float) -> tuple[float, float, float, float]:
+def quat_z(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
 
 
@@ -237,7 +237,7 @@ def render_module_xml(profile: Profile) -> str:
             vx, vy = g.hinge_radius_m * math.cos(vertex_angle), g.hinge_radius_m * math.sin(vertex_angle)
             add(f'{indent}<body name="seg_00" pos="{_v(vx, vy, 0.0)}">')
         else:
-            q = _quat_z(STEP_RAD)
+            q = quat_z(STEP_RAD)
             add(f'{indent}<body name="seg_{p:02d}" pos="{_v(0.0, 2 * half, 0.0)}" quat="{_v(*q)}">')
             add(f'{indent}  <joint name="hinge_{p:02d}" {limit}/>')
         i2 = indent + "  "
@@ -485,7 +485,7 @@ def world_spec(profile: Profile, floor: bool = True) -> mujoco.MjSpec:
     return spec
 
 
-def _add_obstacle(spec: mujoco.MjSpec, k: int, poly_R: np.ndarray, profile: Profile) -> None:
+def add_obstacle(spec: mujoco.MjSpec, k: int, poly_R: np.ndarray, profile: Profile) -> None:
     """One box per polygon edge, lying inside the polygon, as tall as a module (extruded polygon)."""
     n = profile.numerics
     R, H = profile.geometry.radius_m, profile.geometry.board_height_m
@@ -506,7 +506,7 @@ def _add_obstacle(spec: mujoco.MjSpec, k: int, poly_R: np.ndarray, profile: Prof
         body.add_geom(
             name=f"obstacle_{k:02d}_edge_{e:02d}", type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[length / 2 + OBSTACLE_WALL_M / 2, OBSTACLE_WALL_M / 2, H / 2],
-            pos=[centre[0], centre[1], H / 2], quat=list(_quat_z(angle)),
+            pos=[centre[0], centre[1], H / 2], quat=list(quat_z(angle)),
             contype=0, conaffinity=BIT_RING, condim=3, priority=1,
             friction=[profile.friction.obstacle, 0.005, 0.0001],
             solref=[n.contact_timeconst_s, n.contact_dampratio], solimp=[*n.contact_solimp, 0.5, 2.0],
@@ -526,10 +526,10 @@ def build_collective(layout: Layout | Any, profile: Profile | None = None, *, fl
     module_xml = render_module_xml(profile)
     for i, ((cx, cy), th) in enumerate(zip(layout.centres_R, layout.thetas_rad)):
         child = mujoco.MjSpec.from_string(module_xml)
-        frame = spec.worldbody.add_frame(pos=[cx * R, cy * R, 0.0], quat=list(_quat_z(float(th))))
+        frame = spec.worldbody.add_frame(pos=[cx * R, cy * R, 0.0], quat=list(quat_z(float(th))))
         spec.attach(child, prefix=f"m{i:02d}_", frame=frame)
     for k, poly in enumerate(layout.obstacles_R):
-        _add_obstacle(spec, k, poly, profile)
+        add_obstacle(spec, k, poly, profile)
     if layout.goal_R is not None:
         gx, gy = layout.goal_R * R
         spec.worldbody.add_site(name="goal", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.2 * R, 0, 0],

@@ -34,8 +34,8 @@ import numpy as np
 
 from donuts_mj.builder import (
     BIT_RING,
-    _add_obstacle,
-    _quat_z,
+    add_obstacle,
+    quat_z,
     module_handles,
     render_module_xml,
     segment_geometry,
@@ -120,12 +120,12 @@ def _add_static_module(spec: mujoco.MjSpec, name: str, centre_m: np.ndarray, the
     seg = segment_geometry(profile)
     H = g.board_height_m
     root = spec.worldbody.add_body(name=f"{name}donut", pos=[float(centre_m[0]), float(centre_m[1]), H / 2],
-                                   quat=list(_quat_z(theta)))
+                                   quat=list(quat_z(theta)))
     for p in range(N_SEGMENTS):
         va = (p - 0.5) * STEP_RAD
         body = root.add_body(name=f"{name}seg_{p:02d}",
                              pos=[g.hinge_radius_m * math.cos(va), g.hinge_radius_m * math.sin(va), 0.0],
-                             quat=list(_quat_z(p * STEP_RAD)))
+                             quat=list(quat_z(p * STEP_RAD)))
         body.add_geom(name=f"{name}shell_{p:02d}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                       size=[g.capsule_radius_m, 0.0, 0.0],
                       fromto=[*seg.capsule_from, *seg.capsule_to],
@@ -167,7 +167,7 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
         th = float(thetas_rad[gi])
         if li < len(dynamic):
             child = mujoco.MjSpec.from_string(xml)
-            frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(_quat_z(th)))
+            frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(quat_z(th)))
             spec.attach(child, prefix=f"m{li:02d}_", frame=frame)
             if z_cap_m is not None:
                 jz = spec.joint(f"m{li:02d}_root_z")
@@ -179,21 +179,18 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
         else:
             _add_static_module(spec, f"m{li:02d}_", c, th, profile)
     for k, poly in enumerate(obstacles_R):
-        _add_obstacle(spec, k, np.asarray(poly, dtype=float), profile)
+        add_obstacle(spec, k, np.asarray(poly, dtype=float), profile)
     model = spec.compile()
     handles = module_handles(model, R)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     lv = np.asarray(levels, dtype=float)[ids]
     bank = SEPBank(len(ids), profile.sep_params(), lv, ramp=ramp)
-    sim = Simulation(model, data, profile, bank, handles)
+    owner = None
     if static:
-        # Static-static magnet pairs move nothing: give every static module one shared owner id so
-        # the force field skips them (SEPs of one owner do not interact); dynamic-static pairs stay.
-        from donuts_mj.sep import SEPForceField
-
+        # Static-static magnet pairs move nothing: give every static module one shared group so
+        # the force field skips them (SEPs of one group do not interact); dynamic-static pairs stay.
         owner = np.repeat(np.arange(len(ids)), N_SEGMENTS)
         owner[len(dynamic) * N_SEGMENTS:] = len(ids)
-        sim._owner = owner
-        sim._field = SEPForceField(owner, sim._sep_params)
+    sim = Simulation(model, data, profile, bank, handles, owner=owner)
     return LocalScene(sim, bank, ids, list(dynamic), time.perf_counter() - t0)

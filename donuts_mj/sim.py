@@ -70,10 +70,14 @@ class Simulation:
         model, data: compiled collective (``donuts_mj.builder.build_collective``).
         profile: the physical profile the model was built from (numerics limits for the guard).
         sep_bank: a ``donuts_mj.sep.SEPBank`` for the modules, or None for no magnets.
+        owner: (N * 12,) magnet-interaction group of every SEP (default: its module). SEPs of one
+            group do not interact; giving every module held static one shared group skips the
+            static-static pairs, which move nothing.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, profile: Profile,
-                 sep_bank: Any = None, handles: Handles | None = None) -> None:
+                 sep_bank: Any = None, handles: Handles | None = None,
+                 owner: np.ndarray | None = None) -> None:
         self.model = model
         self.data = data
         self.profile = profile
@@ -86,7 +90,10 @@ class Simulation:
         # Hot-loop index arrays (flattened module-major: row = module * 12 + connector).
         self._site = h.sep_site.reshape(-1)
         self._body = h.sep_body.reshape(-1)
-        self._owner = np.repeat(np.arange(h.n_modules), N_SEGMENTS)
+        self._owner = (np.repeat(np.arange(h.n_modules), N_SEGMENTS) if owner is None
+                       else np.asarray(owner, dtype=int).reshape(-1))
+        if len(self._owner) != h.n_modules * N_SEGMENTS:
+            raise DonutsError(f"owner must give a group for each of the {h.n_modules * N_SEGMENTS} SEPs")
         self._fatal = np.array([int(w) for w in _FATAL_WARNINGS])
         self._warn_seen = np.asarray(data.warning.number)[self._fatal].copy()
         n = profile.numerics
