@@ -57,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"donuts {name}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # an unwritable or missing path: one line, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"donuts {name}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover
