@@ -68,3 +68,11 @@ def test_tampered_plan_refused(tmp_path):
     (tmp_path / "m.json").write_text(json.dumps(doc))
     with pytest.raises(PlanError, match="move 0 .* illegal"):
         load_plan(tmp_path / "m.json")
+
+
+def test_unwritable_output_is_one_line_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    rc = main(["plan", "--scenario", "ts1", "--planner", "faf1", "--out", str(blocker / "plan.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "error" in err[0]
