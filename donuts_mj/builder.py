@@ -136,6 +136,15 @@ def _option_xml(profile: Profile) -> str:
             f'tolerance="{_f(n.tolerance)}"/>')
 
 
+def lift_limit_params(profile: Profile) -> tuple[tuple[float, float], tuple[float, float, float]]:
+    """solref and solimp of the root-z lift limit: as stiff as MuJoCo allows (time constant 2 dt).
+
+    A limit as soft as a contact (5 ms) still let rings wedged together by high module friction
+    rise 0.3-0.7 mm, six times the cap; at 2 dt and impedance 0.99-0.999 they stay at the cap.
+    """
+    return (2.0 * profile.numerics.timestep_s, 1.0), (0.99, 0.999, 1e-4)
+
+
 def render_module_xml(profile: Profile) -> str:
     """The MJCF text of one module for ``profile`` (``models/donut.xml`` is this for 'nominal')."""
     g, m, s, f, n = profile.geometry, profile.mass, profile.stiffness, profile.friction, profile.numerics
@@ -166,8 +175,10 @@ def render_module_xml(profile: Profile) -> str:
         # stands: two pressed rings of horizontal capsules at slightly different heights get a
         # tilted contact normal that pushes one up, an instability real flat, vertical faces do not
         # have (docs/executor.md). The limit is as stiff as a contact.
+        lift_ref, lift_imp = lift_limit_params(profile)
         root_joints.append(f'      <joint name="root_z" type="slide" axis="0 0 1" limited="true" '
-                           f'range="{_v(-0.01, f.lift_cap_m)}" solreflimit="{_v(n.contact_timeconst_s, 1.0)}"/>')
+                           f'range="{_v(-0.01, f.lift_cap_m)}" solreflimit="{_v(*lift_ref)}" '
+                           f'solimplimit="{_v(*lift_imp)}"/>')
         root_joints.append('      <joint name="root_yaw" type="hinge" axis="0 0 1"/>')
     else:
         # Planar variant: no z freedom; sliding friction mu m g on x and y, rim friction mu m g R on yaw.

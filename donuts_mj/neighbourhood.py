@@ -35,6 +35,7 @@ import numpy as np
 from donuts_mj.builder import (
     BIT_RING,
     add_obstacle,
+    lift_limit_params,
     quat_z,
     module_handles,
     render_module_xml,
@@ -174,8 +175,9 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
                 if jz is not None:  # the "planar" table model has no z freedom
                     jz.limited = mujoco.mjtLimited.mjLIMITED_TRUE
                     jz.range = [-0.01, float(z_cap_m)]
-                    # as stiff as a contact (MuJoCo's default limit, 0.02 s, let a pop-up through)
-                    jz.solref_limit = [profile.numerics.contact_timeconst_s, 1.0]
+                    ref, imp = lift_limit_params(profile)  # the builder's stiff lift limit
+                    jz.solref_limit = list(ref)
+                    jz.solimp_limit = [*imp, 0.5, 2.0]
         else:
             _add_static_module(spec, f"m{li:02d}_", c, th, profile)
     for k, poly in enumerate(obstacles_R):

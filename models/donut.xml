@@ -37,7 +37,7 @@
     <body name="donut" pos="0 0 0.006" childclass="donut">
       <joint name="root_x" type="slide" axis="1 0 0"/>
       <joint name="root_y" type="slide" axis="0 1 0"/>
-      <joint name="root_z" type="slide" axis="0 0 1" limited="true" range="-0.01 5e-05" solreflimit="0.005 1"/>
+      <joint name="root_z" type="slide" axis="0 0 1" limited="true" range="-0.01 5e-05" solreflimit="0.002 1" solimplimit="0.99 0.999 0.0001"/>
       <joint name="root_yaw" type="hinge" axis="0 0 1"/>
       <geom name="battery" class="visual" type="box" size="0.006 0.004 0.0225" pos="0 0 0.0165" mass="0.0045" material="battery"/>
       <site name="centre" pos="0 0 0"/>
