@@ -7,7 +7,8 @@ physically under the nominal and the tuned profiles (donuts_mj.executor, mover-o
 Per (planner, scenario, profile): the plan's length, the fraction of executed moves achieved, the
 retries and recoveries (re-syncs) and re-plans needed, and whether the goal was reached physically.
 Trials run through the resumable sweep runner (experiments.common.run_trials -> donuts_mj.sweep).
-Writes OUT/fidelity.csv, OUT/fidelity.json, OUT/fidelity.md (table) and docs/figures/fidelity.png.
+Writes OUT/fidelity.csv, OUT/fidelity.json, OUT/fidelity.md (table) and OUT/fidelity.png (the copy
+in docs/figures/ is the committed run's).
 --quick: faf1 and faf0 on TS1 with 4 modules, 4 moves each, both profiles (< 60 s).
 """
 
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_ylabel("fraction of moves achieved")
     ax.set_ylim(0, 1)
     ax.set_title("physical vs kinematic plan fidelity (blue nominal, orange gear-tuned)", fontsize=8)
-    save_figure(fig, Path("docs/figures") / ("fidelity_quick.png" if args.quick else "fidelity.png"))
+    save_figure(fig, Path(args.out) / "fidelity.png")
     return 0
 
 

@@ -12,7 +12,7 @@ out-of-plane cap (``full_nocap``, the executor before the fix: ``z_cap_m=None``)
 class, achieved, orbit, the mover's final centre and its highest rise off the table. Compared with
 ``full``: outcome agreement and the distance between the mover's final centres (R).
 Writes OUT/neighbourhood.csv, OUT/neighbourhood.json, OUT/neighbourhood.md and
-docs/figures/neighbourhood.png (``--quick``: TS1 n=4, seed 0, 2 moves, no figure).
+OUT/neighbourhood.png (``--quick``: TS1 n=4, seed 0, 2 moves, no figure).
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         a2.set_ylabel("highest mover rise off the table (mm)")
         a2.set_title("out-of-plane pop-up (cap 0.05 mm)", fontsize=8)
         fig.tight_layout()
-        save_figure(fig, Path("docs/figures/neighbourhood.png"))
+        save_figure(fig, Path(args.out) / "neighbourhood.png")
     return 0
 
 
