@@ -136,3 +136,20 @@ def run_main(main: Callable[[], int]) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; finished trials are kept (rerun with --resume)", file=sys.stderr)
         return 130
+
+
+def config_seeds(seed: int, count: int) -> list[int]:
+    """The TS2 configuration seeds of a study with base seed ``seed``: ``1000 * seed + k``."""
+    return [1000 * seed + k for k in range(count)]
+
+
+def calibrate_command(name: str, argv: list[str] | None = None) -> int:
+    """``python -m experiments.calibrate_NAME --out DIR [--quick]``: the same as ``donuts calibrate NAME``."""
+    from donuts_mj.cli import main as donuts_main
+
+    parser = argparse.ArgumentParser(prog=f"python -m experiments.calibrate_{name}",
+                                     description=f"the {name} calibration (same as `donuts calibrate {name}`)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    parser.add_argument("--quick", action="store_true", help="coarse settings, finishes in seconds")
+    args = parser.parse_args(argv)
+    return donuts_main(["calibrate", name, "--out", args.out] + (["--quick"] if args.quick else []))

@@ -21,7 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, config_seeds, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import plan_astar_controller
 from planners.plan import PlanResult
@@ -34,11 +34,6 @@ N_MODULES: int = 10
 CSV_FIELDS = ["C", "config_seed", "converged", "converged_within_cap", "moves", "evaluated_states", "replans",
               "livelock_moves", "capped_calls", "first_cap_move", "exhausted_calls", "stuck_moves", "moves_to_4R", "moves_to_2R",
               "final_distance_R", "gave_up", "wall_time_s"]
-
-
-def config_seeds(seed: int, count: int) -> list[int]:
-    """The TS2 configuration seeds of a study with base seed ``seed``."""
-    return [1000 * seed + k for k in range(count)]
 
 
 def com_distances(scenario: Scenario, result: PlanResult) -> np.ndarray:

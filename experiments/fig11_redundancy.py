@@ -22,7 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats as sps
 
-from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
+from experiments.common import base_parser, config_seeds, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import connections_per_module, plan_astar_controller
 from planners.scenarios import ts1, ts2
@@ -155,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cap = args.state_cap or cap
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    seeds = [1000 * args.seed + k for k in range(n_cfg)]
+    seeds = config_seeds(args.seed, n_cfg)
 
     trials = [{"alpha": a, "config_seed": s} for a in alphas for s in seeds]
     rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig11", args=args)
