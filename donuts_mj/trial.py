@@ -14,21 +14,28 @@ modules keeping it relatively stationary"):
 * ``free``: the pivot alone and free on the table (a control: nothing holds it).
 
 Classification of one trial against the kinematic expectation (``planners.world``: the mover centre
-at 2R from the pivot, 30 deg further CCW; the orientation the reading gives), after the schedule and
-a settling time, with the pivot's actual centre as reference:
+at 2R from the pivot, 30 deg further CCW; the orientation the reading gives), after the schedule,
+its settling time and then until the mover is at rest (orbit steady within 0.5 deg and orientation
+within 1 deg over 0.2 s; at most 1.5 s after the schedule's end), with the pivot's actual centre
+as reference:
 
 * ``detached``: the centres are more than 2.25 R apart (a gap of 5.75 mm: no magnet bond holds);
-* ``success``: orbit within +-7.5 deg of the target (a quarter pitch, 3 mm along the arc) and the
-  orientation change within +-15 deg (half a pitch) of the reading's, so the expected SEP pair faces.
-  For on-axis rotation the target is orbit 0 and a turn of one pitch, 30 +- 15 deg in either sense
-  (the sense found is reported);
+* ``success``: the connector state of the kinematic model: the mover touches the pivot with the
+  expected SEP pair and no longer with the start pair, and rests nearer the target site than any
+  other (orbit within +-15 deg, half a pitch, of the target); the pair fixes the orientation. Orbit
+  and turn are world angles about the pivot's actual centre: a pivot that turns under the mover
+  (``cluster``, ``free``) does not count as travel (its turn is recorded). For on-axis rotation the target is orbit 0 and a turn of one
+  pitch, 30 +- 15 deg in either sense (the sense found is reported). ``outcome_strict`` applies the
+  earlier rigid-disc window instead (orbit within +-7.5 deg of the target, no connector test): bonded
+  flexible rings rest 6-7 deg short of the rigid-disc site (docs/primitives.md section 2), so that
+  window splits trials that ended in the same connector state;
 * ``spun``: spun in place: orbit within +-7.5 deg of 0, turned by more than 15 deg;
 * ``slid``: slid off: still attached, but the orbit is more than 7.5 deg from both 0 and the target
   (or at the target with the wrong orientation);
 * ``other``: anything else: no motion (orbit and turn small), or a physics blow-up (``error``).
 
 Monte Carlo: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
-(seeded by ``donuts_mj.sweep.trial_seed``): F_max ~ N(1.11, 0.15) N (paper 3.1), k_s ~ N(28.01,
+(seeded by ``donuts_mj.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
 2.85) N/m (paper 3.3; the hinge stiffness scales with it), table and module friction x U(0.8, 1.2),
 module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). The success rate carries a
 95 % Wilson interval (``scipy.stats.binomtest``).
@@ -54,9 +61,15 @@ from planners.errors import DonutsError
 HOLDS = ("fixed", "back", "cluster", "free")
 OUTCOMES = ("success", "spun", "slid", "detached", "other")
 ORBIT_TOL_DEG = 7.5
+ARRIVAL_TOL_DEG = 15.0  # half a pitch: nearer the target site than the start (with the connector test)
+START_CONTACT = (0, 6)  # (pivot SEP, mover SEP) touching at the start of every primitive scene
 TURN_TOL_DEG = 15.0
 DETACH_R = 2.25
 SAMPLE_S = 0.01  # s, trace sampling period
+REST_WINDOW_S = 0.2  # s: the mover is at rest when its orbit and turn stay within
+REST_ORBIT_DEG = 0.5  # these ranges over the window
+REST_TURN_DEG = 1.0
+REST_MAX_S = 1.5  # s: at most this long after the schedule's end (settle included)
 NOMINAL_KS = 28.01  # N/m, paper 3.3
 KS_SD = 2.85
 FMAX_SD = 0.15  # N, paper 3.1
@@ -75,7 +88,10 @@ def trial_profile(params: Mapping[str, Any], rng: np.random.Generator | None) ->
     scale = float(params.get("mass_scale", 1.0))
     drawn: dict[str, float] = {}
     if rng is not None and params.get("spread", True):
-        fmax = float(np.clip(rng.normal(float(prof.sep.get("pull_at_contact_N", 1.11)), FMAX_SD), 0.6, 1.6))
+        # clipped at +-3.5 SD about the profile's own value (a fixed [0.6, 1.6] N window used to
+        # clip every profile stronger than 1.6 N down to 1.6 N: docs/primitives.md section 5)
+        f0 = float(prof.sep.get("pull_at_contact_N", 1.11))
+        fmax = float(np.clip(rng.normal(f0, FMAX_SD), f0 - 3.5 * FMAX_SD, f0 + 3.5 * FMAX_SD))
         ks = float(np.clip(rng.normal(NOMINAL_KS, KS_SD), 18.0, 38.0))
         ft = float(rng.uniform(0.8, 1.2))
         fm = float(rng.uniform(0.8, 1.2))
@@ -192,16 +208,20 @@ def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, st
 # One trial
 # ------------------------------------------------------------------------------------------------
 
-def _relative(sim: Simulation) -> tuple[np.ndarray, float, float]:
-    """(mover - pivot) centre vector (m), its polar angle and the mover's orientation (rad)."""
+def _relative(sim: Simulation) -> tuple[np.ndarray, float, float, float]:
+    """(mover - pivot) centre vector (m), its polar angle, the mover's and the pivot's orientation (rad)."""
     h = sim.handles
     sep = sep_positions_m(sim.data, h)
     c = sep.mean(axis=1)
-    rel = sep[MOVER_ID] - c[MOVER_ID]
-    ang = np.arctan2(rel[:, 1], rel[:, 0]) - (2 * math.pi / N_SEGMENTS) * np.arange(N_SEGMENTS)
-    theta = math.atan2(np.sin(ang).mean(), np.cos(ang).mean())
+    steps = (2 * math.pi / N_SEGMENTS) * np.arange(N_SEGMENTS)
+
+    def heading(k: int) -> float:
+        rel = sep[k] - c[k]
+        ang = np.arctan2(rel[:, 1], rel[:, 0]) - steps
+        return math.atan2(np.sin(ang).mean(), np.cos(ang).mean())
+
     v = c[MOVER_ID] - c[PIVOT_ID]
-    return v, math.atan2(v[1], v[0]), theta
+    return v, math.atan2(v[1], v[0]), heading(MOVER_ID), heading(PIVOT_ID)
 
 
 def _unwrap(prev: float, new: float) -> float:
@@ -269,16 +289,33 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
     xf = sim.data.xfrc_applied
     user = np.zeros((len(scene.mover_bodies), 3))
     chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
-    v, phi0, th0 = _relative(sim)
-    phi, th = phi0, th0
+    v, phi0, th0, ps0 = _relative(sim)
+    phi, th, ps = phi0, th0, ps0
     series: list[dict[str, float]] = []
     pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
     err = ""
     t_end = min(prim.duration_s, float(params.get("t_end_s", math.inf)))
     max_gap = 0.0
     t0 = time.perf_counter()
+    # After the schedule, keep simulating until the mover is at rest (orbit and turn steady over
+    # REST_WINDOW_S), at most REST_MAX_S more: a mover still ringing about its end pose must not be
+    # classified by the phase of the ringing at an arbitrary instant (docs/primitives.md section 2).
+    to_rest = bool(params.get("to_rest", True)) and not math.isfinite(float(params.get("t_end_s", math.inf)))
+    t_hard = t_end + (REST_MAX_S if to_rest else 0.0)
+    window = max(2, int(round(REST_WINDOW_S / SAMPLE_S)))
+    recent: list[tuple[float, float]] = []
+    at_rest = False
     try:
-        while sim.time < t_end - 1e-9:
+        while sim.time < t_hard - 1e-9:
+            if sim.time >= t_end - 1e-9:
+                if not to_rest:
+                    break
+                if len(recent) >= window:
+                    o = [a for a, _ in recent[-window:]]
+                    r = [b for _, b in recent[-window:]]
+                    if max(o) - min(o) < REST_ORBIT_DEG and max(r) - min(r) < REST_TURN_DEG:
+                        at_rest = True
+                        break
             if load:
                 u = -v / max(np.linalg.norm(v), 1e-12)
                 new = np.zeros_like(user)
@@ -288,6 +325,7 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
                 user = new
             if trace:
                 row = {"t": sim.time, "orbit_deg": math.degrees(phi - phi0), "turn_deg": math.degrees(th - th0),
+                       "pivot_turn_deg": math.degrees(ps - ps0),
                        "dist_R": float(np.linalg.norm(v) / profile.geometry.radius_m)}
                 row.update(_torques(sim))
                 lv = sim.sep_bank.levels
@@ -296,24 +334,33 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
                 row["qvel_yaw_mover"] = float(_mover_yaw_rate(sim))
                 series.append(row)
             sim.step(chunk)
-            v, p_new, t_new = _relative(sim)
-            phi, th = _unwrap(phi, p_new), _unwrap(th, t_new)
+            v, p_new, t_new, s_new = _relative(sim)
+            phi, th, ps = _unwrap(phi, p_new), _unwrap(th, t_new), _unwrap(ps, s_new)
+            recent.append((math.degrees(phi), math.degrees(th)))
+            if len(recent) > window:
+                del recent[0]
             max_gap = max(max_gap, float(np.linalg.norm(v)) / profile.geometry.radius_m - 2.0)
     except PhysicsInstability as exc:
         err = str(exc)
     wall = time.perf_counter() - t0
     R = profile.geometry.radius_m
     dist_R = float(np.linalg.norm(v) / R)
+    pivot_turn = math.degrees(ps - ps0)
+    # In the world frame, about the pivot's actual centre: the kinematic model keeps the pivot
+    # where it is, so a pivot (or cluster) that turns under the mover does not count as travel
+    # of the mover (recorded as pivot_turn_deg, with pivot_shift_mm).
     orbit = math.degrees(phi - phi0)
     turn = math.degrees(th - th0)
-    outcome = classify(prim, orbit, turn, dist_R, bool(err))
     state = sim.module_state()
     touching = [(k, l) for (i, k, j, l) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
+    outcome = classify(prim, orbit, turn, dist_R, bool(err), contacts=touching)
+    strict = classify(prim, orbit, turn, dist_R, bool(err))
     out: dict[str, Any] = {
-        "outcome": outcome, "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
+        "outcome": outcome, "outcome_strict": strict, "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
         "max_gap_R": round(max_gap, 4), "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
         "contacts": touching, "expected_contact": list(prim.expected_contact),
         "charges_mover": prim.charges()[MOVER], "charges_pivot": prim.charges()[PIVOT],
+        "pivot_turn_deg": round(pivot_turn, 3), "at_rest": at_rest, "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
         "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), "error": err, **drawn,
     }
     if trace:
@@ -332,19 +379,35 @@ def _mover_yaw_rate(sim: Simulation) -> float:
     return float(sim.data.qvel[sim.model.jnt_dofadr[j]]) if j >= 0 else 0.0
 
 
-def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, error: bool = False) -> str:
-    """The outcome class (see the module docstring for the tolerances)."""
+def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, error: bool = False,
+             contacts: Sequence[Sequence[int]] | None = None) -> str:
+    """The outcome class (tolerances: the module docstring).
+
+    ``contacts``: the touching (pivot SEP, mover SEP) pairs at the end. Given, a move (not the
+    on-axis rotation) succeeds when the mover is attached, rests nearer the target site than any
+    other (orbit within half a pitch of it) and touches the pivot with the expected SEP pair and no
+    longer with the start pair (0, 6): the connector state of the kinematic model. Which mover SEP
+    faces the pivot fixes the orientation, so no separate turn window applies (bonded flexible
+    rings rest with turns of 44-50 deg for the roll's rigid-disc 60). Without ``contacts`` the rigid-disc window (orbit within
+    +-7.5 deg of the target) is used instead (``strict``; reported beside it).
+    """
     if error or not all(map(math.isfinite, (orbit_deg, turn_deg, dist_R))):
         return "other"
     if dist_R > DETACH_R:
         return "detached"
     at_start = abs(orbit_deg) <= ORBIT_TOL_DEG
+    turn_ok = abs(turn_deg - prim.expected_turn_deg) <= TURN_TOL_DEG
     if prim.name == "rotation":
         if at_start and abs(abs(turn_deg) - prim.expected_turn_deg) <= TURN_TOL_DEG:
             return "success"
-    elif abs(orbit_deg - prim.expected_orbit_deg) <= ORBIT_TOL_DEG and \
-            abs(turn_deg - prim.expected_turn_deg) <= TURN_TOL_DEG:
-        return "success"
+    elif contacts is None:
+        if abs(orbit_deg - prim.expected_orbit_deg) <= ORBIT_TOL_DEG and turn_ok:
+            return "success"
+    else:
+        pairs = {tuple(int(v) for v in c) for c in contacts}
+        if (abs(orbit_deg - prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
+                and tuple(prim.expected_contact) in pairs and START_CONTACT not in pairs):
+            return "success"
     if at_start:
         return "spun" if abs(turn_deg) > TURN_TOL_DEG else "other"
     return "slid"
@@ -374,6 +437,11 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     lo, hi = wilson_ci(k, n)
     out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else float("nan"),
                            "ci95": [lo, hi], "counts": counts}
+    if n and all("outcome_strict" in r for r in results):  # the rigid-disc +-7.5 deg window, for comparison
+        ks = sum(1 for r in results if r["outcome_strict"] == "success")
+        out.update({"successes_strict": ks, "success_rate_strict": ks / n, "ci95_strict": list(wilson_ci(ks, n))})
+    if n and any("at_rest" in r for r in results):
+        out["at_rest"] = sum(1 for r in results if r.get("at_rest"))
     for key in ("orbit_deg", "turn_deg", "dist_R", "sim_wall_s"):
         vals = [float(r[key]) for r in results if key in r and r[key] is not None]
         if vals:

@@ -56,6 +56,43 @@ def test_classification():
     assert classify(r, 2.0, -31.0, 2.0) == "success" and classify(r, 2.0, 5.0, 2.0) == "other"
 
 
+def test_connector_classification():
+    """With contacts, success is the kinematic connector state, not the rigid-disc centre window."""
+    g = gear("roll")
+    new, start = [g.expected_contact], [(0, 6)]
+    assert classify(g, 23.4, 48.0, 1.91, contacts=new) == "success"  # the bonded rest pose, 6.6 deg short
+    assert classify(g, 23.4, 48.0, 1.91) == "success"  # inside +-7.5 deg
+    assert classify(g, 21.9, 47.5, 1.91) == "slid"  # the rigid-disc window alone rejects it ...
+    assert classify(g, 21.9, 47.5, 1.91, contacts=new) == "success"  # ... the connector test accepts it
+    assert classify(g, 21.9, 47.5, 1.91, contacts=new + start) == "slid"  # half-way: both pairs touch
+    assert classify(g, 21.9, 47.5, 1.91, contacts=[]) == "slid"  # not bonded to the expected pair
+    assert classify(g, 14.0, 28.0, 1.91, contacts=new) == "slid"  # nearer the start site than the target
+    assert classify(g, 29.0, 30.0, 2.0, contacts=[(1, 6)]) == "slid"  # reading B's pair, not the roll's
+    assert classify(g, 2.0, 28.0, 2.0, contacts=[(0, 5)]) == "spun"
+    assert classify(g, 10.0, 0.0, 2.4, contacts=new) == "detached"
+    assert classify(g, 22.7, 44.6, 1.86, contacts=new) == "success"  # the pair fixes the orientation
+    assert classify(g, 22.7, 44.6, 1.86) == "slid"  # the rigid-disc turn window (60 +- 15) does not
+    assert classify(gear("same-sep"), 29.0, 30.0, 2.0, contacts=[(1, 6)]) == "success"
+
+
+def test_trial_runs_until_the_mover_rests():
+    r = run_trial(trial_params("gear", profile="gear-tuned", spread=False), 0)
+    assert r["error"] == "" and r["at_rest"] and r["rest_extra_s"] > 0.0
+    assert r["outcome"] == "success" and [tuple(c) for c in r["contacts"]] == [(1, 5)]
+    assert r["orbit_deg"] < 27.0 and r["dist_R"] < 1.97  # bonded rings rest short of the lattice site
+    assert r["outcome_strict"] in OUTCOMES
+
+
+def test_spread_is_centred_on_the_profile_value():
+    """Regression: the F_max draw was clipped to [0.6, 1.6] N whatever the profile's value."""
+    from donuts_mj.trial import trial_profile
+
+    fs = [trial_profile({"profile": "gear-tuned"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)]
+    assert 1.70 < float(np.mean(fs)) < 1.88 and max(fs) > 1.9
+    fs = [trial_profile({"profile": "nominal"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)]
+    assert 1.06 < float(np.mean(fs)) < 1.16
+
+
 def test_wilson_and_summary():
     lo, hi = wilson_ci(48, 50)
     assert 0.86 < lo < 0.9 and 0.98 < hi <= 1.0

@@ -106,6 +106,11 @@ def run(args: argparse.Namespace) -> int:
           f"success {summary['successes']}/{summary['trials']} = {summary['success_rate']:.0%} "
           f"(95 % CI {lo:.0%}-{hi:.0%})")
     print("  outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["counts"].items()))
+    if "success_rate_strict" in summary:
+        lo, hi = summary["ci95_strict"]
+        print(f"  rigid-disc window (orbit +-7.5 deg, no connector test): {summary['successes_strict']}/"
+              f"{summary['trials']} = {summary['success_rate_strict']:.0%} (95 % CI {lo:.0%}-{hi:.0%}); "
+              f"mean rest orbit {summary.get('mean_orbit_deg', float('nan')):.1f} deg")
     print(f"  charges: mover {prim.charges()['mover']}, pivot {prim.charges()['pivot']} "
           f"({prim.energy_J()['mover']:.2f} J / {prim.energy_J()['pivot']:.2f} J)")
     if args.out:
