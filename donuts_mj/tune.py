@@ -51,7 +51,7 @@ SPACE: tuple[tuple[str, float, float], ...] = (
 )
 
 
-def decode(x: Sequence[float], reading: str = "roll") -> dict[str, Any]:
+def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed") -> dict[str, Any]:
     """A decision vector -> trial parameters (see :data:`SPACE`)."""
     v = {name: float(val) for (name, _, _), val in zip(SPACE, x)}
     variant = GEAR_VARIANTS[int(math.floor(v["variant"]))]
@@ -60,7 +60,7 @@ def decode(x: Sequence[float], reading: str = "roll") -> dict[str, Any]:
                           "friction.module": round(v["friction.module"], 4),
                           "friction.table": round(v["friction.table"], 4)},
             "mass_scale": round(v["mass_scale"], 4), "time_scale": round(v["time_scale"], 4),
-            "hold": "fixed", "spread": True, "load_N": 0.0, "profile": "nominal"}
+            "hold": hold, "spread": True, "load_N": 0.0, "profile": "nominal"}
 
 
 def tune_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
@@ -84,7 +84,8 @@ class TuneResult:
 
 
 def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter: int = 2, seed: int = 0,
-             reading: str = "roll", options: Any = None, log: Callable[[str], None] | None = None) -> TuneResult:
+             reading: str = "roll", hold: str = "fixed", options: Any = None,
+             log: Callable[[str], None] | None = None) -> TuneResult:
     """Run the search; every generation is one resumable Sweep in ``out_dir``."""
     from scipy.optimize import differential_evolution
 
@@ -107,7 +108,7 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
         xs = [np.asarray(x, dtype=float) for x in xs]
         plist = []
         for c, x in enumerate(xs):
-            p = decode(x, reading)
+            p = decode(x, reading, hold)
             for s in seeds:
                 plist.append({**p, "candidate": c, "mc_seed": s})
         name = f"gen{gen[0]:03d}"
@@ -117,7 +118,7 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
             rows = [r for r in run.results if r.params.get("candidate") == c]
             ok = sum(1 for r in rows if r.ok and (r.result or {}).get("outcome") == "success")
             rate = ok / max(1, len(rows))
-            p = decode(x, reading)
+            p = decode(x, reading, hold)
             charges = build("gear", reading, p["variant"]).total_charges
             score = -rate + 0.01 * charges / 11.0
             evaluations.append({"generation": gen[0], "candidate": c, "x": [float(v) for v in x], "params": p,
@@ -137,6 +138,60 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
                            updating="deferred", workers=evaluate_generation, init="latinhypercube", tol=0.0)
     best = min(evaluations, key=lambda e: e["score"])
     return TuneResult(best["x"], best["params"], best["success_rate"], evaluations, gen[0])
+
+
+def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, Any]], *, top: int = 20,
+                      trials: int = 40, seed: int = 7, hold: str | None = None, options: Any = None,
+                      log: Callable[[str], None] | None = None) -> TuneResult:
+    """Race the ``top`` best candidates of a finished search on ``trials`` FRESH common seeds.
+
+    The search's best score is biased upwards (best of many noisy K-trial estimates, the winner's
+    curse; ``docs/primitives.md`` section 5). Re-scoring the leading candidates on seeds the search
+    never saw, with more trials each, and taking the best on those seeds only, removes the selection
+    from the search seeds. The chosen candidate's re-scored rate is still a best-of-``top`` and
+    therefore still optimistic; an independent check on other seeds is needed for the reported rate.
+    One resumable sweep ``refine`` in ``out_dir``; ties go to the better search score.
+    """
+    from donuts_mj.sweep import RunnerOptions, Sweep, trial_seed
+
+    if top < 1 or trials < 1:
+        raise DonutsError("--top and --trials must be >= 1")
+    ranked = sorted(evaluations, key=lambda e: e["score"])
+    chosen: list[Mapping[str, Any]] = []
+    seen: set[str] = set()
+    for e in ranked:  # the same parameters can be proposed twice by the optimiser
+        key = json.dumps(e["params"], sort_keys=True)
+        if key not in seen:
+            seen.add(key)
+            chosen.append(e)
+        if len(chosen) == top:
+            break
+    if not chosen:
+        raise DonutsError("no candidates to refine (empty evaluations)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    base = options or RunnerOptions()
+    opts = RunnerOptions(workers=base.workers, scheduler=base.scheduler, resume=base.resume, progress=base.progress)
+    seeds = [trial_seed(seed, k) for k in range(trials)]
+    extra = {} if hold is None else {"hold": hold}  # race them under another pivot hold
+    plist = [{**e["params"], **extra, "candidate": c, "mc_seed": s} for c, e in enumerate(chosen) for s in seeds]
+    run = Sweep(tune_trial, plist, out, name="refine", sweep_seed=seed).run(opts, label="tune refine")
+    evals = []
+    for c, e in enumerate(chosen):
+        rows = [r for r in run.results if r.params.get("candidate") == c]
+        ok = sum(1 for r in rows if r.ok and (r.result or {}).get("outcome") == "success")
+        rate = ok / max(1, len(rows))
+        evals.append({"generation": "refine", "candidate": c, "x": e.get("x"), "params": {**e["params"], **extra},
+                      "success_rate": rate, "successes": ok, "trials": len(rows),
+                      "search_success_rate": e["success_rate"], "search_trials": e.get("trials"),
+                      "score": -rate + 0.01 * e.get("total_charges", 11) / 11.0,
+                      "total_charges": e.get("total_charges")})
+        log(f"tune refine: candidate {c}: {ok}/{len(rows)} on the fresh seeds "
+            f"(search {e['success_rate']:.0%} on {e.get('trials')})")
+    order = sorted(range(len(evals)), key=lambda i: (evals[i]["score"], i))
+    best = evals[order[0]]
+    return TuneResult(best["x"], best["params"], best["success_rate"], evals, 0)
 
 
 def noise_band(rate: float, n: int) -> tuple[float, float]:
