@@ -9,7 +9,9 @@ DIR/<map>.trials.csv, resumable):
 * ``friction``: table friction x module-module friction (friction tape);
 * ``strength_mass``: SEP pull at contact (F_max) x module mass scale;
 * ``load``: compressive load on the mover toward the pivot, for the sync and sequential schedules;
-* ``schedule``: switching variant x ramped / step pulses.
+* ``schedule``: switching variant x ramped / step pulses;
+* ``load_fine``: compressive load 0.3-1.0 N for the sync and sync-repel schedules (the region where
+  ``load`` first succeeds, meant to be run with more trials per cell).
 
 ``--mechanism``: one traced trial per condition (gear nominal, 0.3 N load, half mass; rotation-translation
 at table mu 0.3 and 0.1) with the
@@ -52,6 +54,8 @@ def grids(quick: bool) -> dict[str, tuple[str, list, str, list, callable]]:
         "strength_mass": ("sep.pull_at_contact_N", [0.8, 1.11, 1.5, 2.0], "mass_scale", [0.5, 0.75, 1.0], sm),
         "load": ("load_N", [0.0, 0.1, 0.2, 0.3, 0.5], "variant", ["sequential", "sync", "sync-repel"], ld),
         "schedule": ("variant", ["sequential", "sync", "repel", "sync-repel"], "ramp", [1, 0], sc),
+        # the load curve above 0.3 N, where the coarse map first shows successes (run with more trials)
+        "load_fine": ("load_N", [0.3, 0.4, 0.5, 0.6, 0.8, 1.0], "variant", ["sync", "sync-repel"], ld),
     }
 
 
