@@ -19,12 +19,16 @@ direction). :class:`Executor` runs them one by one in MuJoCo:
    mover's centre, orientation and touching connectors are compared with the kinematic
    expectation (``Collective.projected_center``; the orientation change the primitive's reading
    gives; the kinematic connection table after the move). The outcome class is
-   ``donuts_mj.trial.classify`` (its tolerances). A move is **achieved** when the mover's centre is
-   where the plan puts it: orbit within +-7.5 deg (``trial.ORBIT_TOL_DEG``) of the planned 30 deg
-   and centres within 2.25 R (``trial.DETACH_R``). The planners' state is the module centres only,
-   so an achieved move with an orientation off by more than the class tolerance (class ``slid``)
-   still leaves the collective in the planned kinematic state; its orientation is measured and
-   used for the next move's SEP choice.
+   ``donuts_mj.trial.classify`` (its tolerances). A move is **achieved** when the plan's connector
+   state is reached: the mover still bonded to the pivot (centres within 2.25 R, ``trial.DETACH_R``),
+   touching it with the SEP pair the move brings together and no longer with the start pair, and
+   resting nearer the planned site than any other (orbit within half a pitch, 15 deg,
+   ``trial.ARRIVAL_TOL_DEG``, of the planned 30 deg). Bonded flexible rings rest a few degrees
+   short of the rigid-disc site, so a centre window alone misjudges moves (docs/primitives.md
+   section 2). The planners' state is the module centres only, so an achieved move with an
+   orientation off by more than the class tolerance (class ``slid``) still leaves the collective
+   in the planned kinematic state; its orientation is measured and used for the next move's SEP
+   choice.
 4. **Failure**: the mover's physical centre is snapped to the nearest valid kinematic position
    (:func:`snap_module`: a lattice point 2R from a module at a multiple of 30 deg, not overlapping,
    keeping the collective connected) and its orientation to the nearest 30 deg. If that is the
@@ -236,7 +240,7 @@ def _wrap_deg(a: float) -> float:
 class ExecutorSettings:
     """How moves are run and how failures are handled (all recorded in execution.json)."""
 
-    hops: int | None = 0  # dynamic neighbourhood: contacts around the mover; None = full dynamics
+    hops: int | None = 2  # dynamic neighbourhood: contacts around the mover (neighbourhood.DEFAULT_HOPS); None = full
     static_reach_R: float = 6.0
     max_retries: int = 2  # retries of the same move when the mover stays at its start
     max_replans: int = 20
@@ -332,7 +336,7 @@ class Executor:
         """
         from donuts_mj.builder import sep_positions_m, touching_connectors
         from donuts_mj.neighbourhood import build_local_scene, choose_modules
-        from donuts_mj.trial import DETACH_R, ORBIT_TOL_DEG, classify
+        from donuts_mj.trial import ARRIVAL_TOL_DEG, DETACH_R, START_CONTACT, classify
 
         s = self.settings
         col = self.col
@@ -422,11 +426,21 @@ class Executor:
         orbit = math.degrees(phi - phi0)
         turn = math.degrees(th_u - th0)
         dist_R = float(np.linalg.norm(v)) / Rm
-        outcome = classify(self.prim, sgn * orbit, sgn * turn, dist_R, bool(err))
+        # the mover-pivot touching pairs in the primitive's frame (pivot SEP s = kp + sgn s, mover
+        # SEP s = km + sgn (s - 6)), so that trial.classify's connector test applies unchanged
+        kp, km = info["pivot_sep"], info["mover_sep"]
+        pairs = set()
+        for (i, k, j, l) in touching_connectors(sim.data, h):
+            if {i, j} == {lp, lm}:
+                kpv, kmv = (k, l) if i == lp else (l, k)
+                pairs.add(((sgn * (kpv - kp)) % N_SEGMENTS, (6 + sgn * (kmv - km)) % N_SEGMENTS))
+        outcome = classify(self.prim, sgn * orbit, sgn * turn, dist_R, bool(err), contacts=sorted(pairs))
         if interrupted:
             outcome = "interrupted"
+        # achieved: the plan's connector state (the success test without the orientation part)
         achieved = (not err and not interrupted and dist_R <= DETACH_R
-                    and abs(sgn * orbit - self.prim.expected_orbit_deg) <= ORBIT_TOL_DEG)
+                    and abs(sgn * orbit - self.prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
+                    and tuple(self.prim.expected_contact) in pairs and START_CONTACT not in pairs)
         # positions in the collective frame: the scene is built in world coordinates (R units)
         centres_R = c / Rm
         moved = {g: centres_R[local[g]].copy() for g in scene.dynamic}

@@ -6,10 +6,13 @@ module per simulated second; a gear-like move lasts 1-2 s simulated. Most of the
 nothing during a move, so each move gets its own small scene (``build_local_scene``):
 
 * **dynamic** modules: full DONUT models (12 rigid zones, flexible hinges, table feet), free on
-  the table. Which ones is the ``hops`` setting: ``0`` the mover only (default; the same situation
-  as ``donuts_mj.trial``'s ``fixed`` pivot hold that the gear primitive was tuned in), ``1`` the
+  the table. Which ones is the ``hops`` setting: ``0`` the mover only (the same situation as
+  ``donuts_mj.trial``'s ``fixed`` pivot hold that the gear primitive was tuned in), ``1`` the
   mover and every module touching it (the pivot included), ``k`` those within k contacts of the
-  mover, ``None`` (``"full"``) every module of the collective (reference dynamics);
+  mover, ``None`` (``"full"``) every module of the collective (reference dynamics). The default,
+  :data:`DEFAULT_HOPS` = 2, also frees the pivot's own neighbours: it is the smallest neighbourhood
+  that gave the same outcomes as full dynamics in ``experiments.neighbourhood_check`` (hops 0 and 1
+  hold the pivot too still and achieve moves that full dynamics does not; docs/executor.md);
 * **static** modules: every other module whose ring can touch a dynamic module or reach its magnets
   during the move (centre within ``static_reach_R`` of a dynamic module), built as a rigid, jointless
   ring fixed to the world at its rest shape: the same 12 collision capsules and 12 SEP sites as a
@@ -52,6 +55,8 @@ STEP_RAD = 2.0 * math.pi / N_SEGMENTS
 #: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP
 #: cutoff (40 mm) is 1.7 R: 2 + 2 + 1.7 rounded up.
 DEFAULT_STATIC_REACH_R = 6.0
+#: dynamic neighbourhood of the executor (contacts around the mover): see the module docstring
+DEFAULT_HOPS = 2
 #: Highest a dynamic module's root may rise above its seated height (m). The ring's collision
 #: shells are horizontal capsules: once two bonded rings (or a ring and a static one) are pressed
 #: together by a ~1.5 N magnet pull, a vertical offset dz tilts the contact normal and lifts the

@@ -1,137 +1,212 @@
-"""Local (neighbourhood) against full dynamics on small collectives (issue section 4).
+"""Local (neighbourhood) against full dynamics on small collectives (issue 5, section 4).
 
-    python -m experiments.neighbourhood_check [--quick] [--seeds 0,1] [--moves 3]
-        [--out docs/results/neighbourhood]
+    python -m experiments.neighbourhood_check [--quick] [--moves K] [--workers N] [--resume]
+        [--profile gear-tuned] [--out docs/results/neighbourhood]
 
-For the first K moves of faf1 plans on small collectives (TS1 with 4 and 6 modules, TS2 with 5),
-several scenario seeds, each move is executed physically (gear-tuned, no retries) from the same
-kinematic state (the plan's state before it, orientations 0, every touching pair bonded) in four
-ways: only the mover dynamic (``hops0``, the executor's default), the mover and its touching
-modules dynamic (``hops1``), every module dynamic (``full``), and every module dynamic without the
-out-of-plane cap (``full_nocap``, the executor before the fix: ``z_cap_m=None``). Per mode: outcome
-class, achieved, orbit, the mover's final centre and its highest rise off the table. Compared with
-``full``: outcome agreement and the distance between the mover's final centres (R).
-Writes OUT/neighbourhood.csv, OUT/neighbourhood.json, OUT/neighbourhood.md and
-OUT/neighbourhood.png (``--quick``: TS1 n=4, seed 0, 2 moves, no figure).
+For the first K moves of faf1 plans on small collectives (TS1 with 4, 5, 6 and 8 modules; TS2 with
+5 and 6 modules, two configuration seeds each; TS1 does not depend on the seed), every move is
+executed physically (no retries) from the same kinematic state (the plan's state before it,
+orientations 0, every touching pair bonded) in these modes:
+
+* ``hops0``: only the mover dynamic, every other module a static ring;
+* ``hops1``: the mover and the modules touching it dynamic;
+* ``hops2``: also the modules touching those (the pivot's own neighbours; the executor's default
+  since this check, ``donuts_mj.neighbourhood.DEFAULT_HOPS``);
+* ``full``: every module dynamic (the reference);
+* ``full_perturbed_a`` / ``full_perturbed_b``: full dynamics with the table friction x1.01 / x0.99
+  and the SEP pull x1.005 / x0.995, far below what is known of either (F_max +- 0.15 N = +- 8 %).
+
+Why the perturbed runs: a gear-like move is a threshold event (roll, slide or spin), so full
+dynamics does not give "the" outcome of a move either; an unmeasurably small change flips some
+moves. A local scene gives the same outcomes as full dynamics when it disagrees with full dynamics
+no more often than full dynamics disagrees with itself under such a change, and without a bias
+(McNemar's exact test on achieved / not achieved: does the local scene achieve moves that full
+dynamics misses more often than the reverse?).
+
+Per move and mode: outcome class, achieved, orbit, the mover's final centre, its highest rise off
+the table, wall time. Writes OUT/neighbourhood.csv, .json, .md and .png; the trials run through
+the resumable sweep runner (``--workers``, ``--resume``; store OUT/neighbourhood.trials.csv).
+``--quick``: TS1 n=4, 2 moves, modes hops0/hops1/full, no figure.
 """
 
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from experiments.common import base_parser, run_main, save_figure, write_csv, write_json
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 
-#: mode -> (hops, z_cap_m); "cap" is the executor default
-MODES = {"hops0": (0, "cap"), "hops1": (1, "cap"), "full": (None, "cap"), "full_nocap": (None, None)}
+#: mode -> (hops, profile overrides as factors of the profile's values)
+MODES: dict[str, tuple[int | None, dict[str, float]]] = {
+    "hops0": (0, {}),
+    "hops1": (1, {}),
+    "hops2": (2, {}),
+    "full": (None, {}),
+    "full_perturbed_a": (None, {"friction.table": 1.01, "sep.pull_at_contact_N": 1.005}),
+    "full_perturbed_b": (None, {"friction.table": 0.99, "sep.pull_at_contact_N": 0.995}),
+}
+LOCAL = ("hops0", "hops1", "hops2")
+BASELINE = ("full_perturbed_a", "full_perturbed_b")
+CASES = (("ts1", 4, 0), ("ts1", 5, 0), ("ts1", 6, 0), ("ts1", 8, 0),
+         ("ts2", 5, 0), ("ts2", 5, 1), ("ts2", 6, 0), ("ts2", 6, 1))
 
 
-def one_move(sc, move, hops, z_cap, profile, prim) -> dict:
+def plan_states(kind: str, n: int, seed: int, k: int):
+    """The scenario, the faf1 plan's first k moves and the kinematic centres before each."""
+    from planners.registry import get_planner
+    from planners.scenarios import make_scenario
+
+    sc = make_scenario(kind, n, seed)
+    plan = get_planner("faf1")(sc, seed=seed)
+    col = sc.collective()
+    out = []
+    for mv in plan.moves[:k]:
+        out.append((col.centers.copy(), mv))
+        col.apply(mv)
+    return sc, out
+
+
+def one_move(params: dict[str, Any]) -> dict[str, Any]:
+    """One move of one case in one mode (a sweep trial; re-plans the case, which is cheap)."""
     from donuts_mj.executor import Executor, ExecutorSettings
+    from donuts_mj.params import load_profile
+    from donuts_mj.trial import primitive_of
+    from planners.scenarios import Scenario
 
-    kw = {} if z_cap == "cap" else {"z_cap_m": z_cap}
-    ex = Executor(sc, [move], {"planner": "faf1", "params": {}}, profile, prim,
-                  ExecutorSettings(hops=hops, max_retries=0, max_replans=0, **kw))
-    t = time.perf_counter()
+    hops, factors = MODES[params["mode"]]
+    sc, states = plan_states(params["kind"], params["n"], params["seed"], params["move_index"] + 1)
+    centres, mv = states[params["move_index"]]
+    profile = load_profile(params["profile"])
+    if factors:
+        sep = profile.sep_params()
+        values = {"friction.table": profile.friction.table, "sep.pull_at_contact_N": sep.pull_at_contact_N}
+        profile = profile.with_overrides({key: values[key] * f for key, f in factors.items()})
+    prim = primitive_of({"profile": params["profile"]})
+    state = Scenario(centres, sc.goal, sc.obstacles, f"{sc.name}-m{params['move_index']}")
+    ex = Executor(state, [mv], {"planner": "faf1", "params": {}}, profile, prim,
+                  ExecutorSettings(hops=hops, max_retries=0, max_replans=0))
     ex.run()
     r = ex.records[0]
-    return {"outcome": r["outcome"], "achieved": r["achieved"], "orbit_deg": r["achieved_pose"]["orbit_deg"],
-            "turn_deg": r["achieved_pose"]["turn_deg"], "centre_R": r["achieved_pose"]["centre_R"],
-            "lift_mm": r["attempts"][0].get("max_lift_mm", 0.0), "wall_s": round(time.perf_counter() - t, 3)}
+    c = r["achieved_pose"]["centre_R"]
+    return {**mv.to_json(), "outcome": r["outcome"], "achieved": bool(r["achieved"]),
+            "orbit_deg": r["achieved_pose"]["orbit_deg"], "turn_deg": r["achieved_pose"]["turn_deg"],
+            "x_R": float(c[0]), "y_R": float(c[1]), "lift_mm": r["attempts"][0].get("max_lift_mm", 0.0),
+            "move_wall_s": r.get("wall_s", 0.0)}
+
+
+def mcnemar(local: list[bool], ref: list[bool]) -> dict[str, Any]:
+    """Exact McNemar test: b = achieved locally only, c = achieved in full dynamics only."""
+    from scipy.stats import binomtest
+
+    b = sum(1 for x, y in zip(local, ref) if x and not y)
+    c = sum(1 for x, y in zip(local, ref) if y and not x)
+    p = 1.0 if b + c == 0 else float(binomtest(b, b + c, 0.5).pvalue)
+    return {"local_only": b, "full_only": c, "p_value": p}
+
+
+def compare(rows_by_move: list[dict[str, dict[str, Any]]], mode: str, ref: str = "full") -> dict[str, Any]:
+    from donuts_mj.trial import wilson_ci
+
+    n = len(rows_by_move)
+    same = sum(m[mode]["outcome"] == m[ref]["outcome"] for m in rows_by_move)
+    same_a = sum(m[mode]["achieved"] == m[ref]["achieved"] for m in rows_by_move)
+    dpos = [float(np.hypot(m[mode]["x_R"] - m[ref]["x_R"], m[mode]["y_R"] - m[ref]["y_R"])) for m in rows_by_move]
+    dorb = [abs(m[mode]["orbit_deg"] - m[ref]["orbit_deg"]) for m in rows_by_move]
+    lo, hi = wilson_ci(n - same, n)
+    return {"moves": n, "same_outcome": same, "different_outcome": n - same, "different_outcome_ci95": [lo, hi],
+            "same_achieved": same_a, "achieved": sum(bool(m[mode]["achieved"]) for m in rows_by_move),
+            "mcnemar": mcnemar([m[mode]["achieved"] for m in rows_by_move], [m[ref]["achieved"] for m in rows_by_move]),
+            "median_dpos_R": float(np.median(dpos)), "max_dpos_R": float(np.max(dpos)),
+            "median_orbit_diff_deg": float(np.median(dorb)), "max_orbit_diff_deg": float(np.max(dorb)),
+            "max_lift_mm": max(float(m[mode]["lift_mm"]) for m in rows_by_move),
+            "wall_s_mean": float(np.mean([float(m[mode]["wall_time_s"]) for m in rows_by_move]))}
 
 
 def main(argv: list[str] | None = None) -> int:
-    from donuts_mj.params import load_profile
-    from donuts_mj.trial import primitive_of
-    from planners.registry import get_planner
-    from planners.scenarios import Scenario, make_scenario
-
     p = base_parser(__doc__.splitlines()[0], "docs/results/neighbourhood")
     p.add_argument("--profile", default="gear-tuned")
-    p.add_argument("--moves", type=int, default=3)
-    p.add_argument("--seeds", default="0,1")
+    p.add_argument("--moves", type=int, default=6, metavar="K", help="moves per plan")
     args = p.parse_args(argv)
-    cases = [("ts1", 4), ("ts1", 6), ("ts2", 5)]
-    k = args.moves
-    seeds = [int(s) for s in args.seeds.split(",")]
+    cases, k, modes = CASES, args.moves, list(MODES)
     if args.quick:
-        cases, k, seeds = [("ts1", 4)], 2, [0]
-    profile = load_profile(args.profile)
-    prim = primitive_of({"profile": args.profile})
-    rows = []
-    for kind, n in cases:
-        for seed in seeds:
-            sc = make_scenario(kind, n, seed)
-            plan = get_planner("faf1")(sc, seed=seed)
-            col = sc.collective()
-            for i, mv in enumerate(plan.moves[:k]):
-                state = Scenario(col.centers.copy(), sc.goal, sc.obstacles, f"{sc.name}-m{i}")
-                row = {"scenario": f"{kind} n={n}", "seed": seed, "move_index": i, **mv.to_json()}
-                for name, (hops, cap) in MODES.items():
-                    res = one_move(state, mv, hops, cap, profile, prim)
-                    c = res.pop("centre_R")
-                    row.update({f"{name}_{key}": v for key, v in res.items()})
-                    row[f"{name}_x"], row[f"{name}_y"] = c
-                for name in MODES:
-                    row[f"{name}_dpos_R"] = round(float(np.hypot(row[f"{name}_x"] - row["full_x"],
-                                                                 row[f"{name}_y"] - row["full_y"])), 4)
-                rows.append(row)
-                print({key: row[key] for key in row if not key.endswith(("_x", "_y", "_turn_deg"))}, flush=True)
-                col.apply(mv)
+        cases, k, modes = (("ts1", 4, 0),), 2, ["hops0", "hops1", "full"]
+    trials = [{"kind": kind, "n": n, "seed": seed, "move_index": i, "mode": mode, "profile": args.profile}
+              for kind, n, seed in cases for i in range(k) for mode in modes]
+    rows = run_trials(one_move, trials, "neighbourhood", args=args)
+    by_move: dict[tuple, dict[str, dict[str, Any]]] = {}
+    for r in rows:
+        by_move.setdefault((r["kind"], r["n"], r["seed"], r["move_index"]), {})[r["mode"]] = r
+    moves = [by_move[key] for key in sorted(by_move)]
+    summary: dict[str, Any] = {"moves": len(moves), "cases": [f"{a} n={b} seed {c}" for a, b, c in cases],
+                               "moves_per_plan": k, "profile": args.profile,
+                               "perturbations": {m: MODES[m][1] for m in modes if MODES[m][1]}}
+    for m in modes:
+        summary[m] = compare(moves, m)
+    base = [m for m in modes if m in BASELINE]
+    if base:  # how often full dynamics disagrees with itself (pooled over the perturbations)
+        pooled = sum(summary[m]["different_outcome"] for m in base)
+        summary["baseline_different_outcome_rate"] = pooled / (len(base) * len(moves))
     out = Path(args.out)
-    write_csv(out / "neighbourhood.csv", rows)
-    summary = {"moves": len(rows), "cases": [f"{a} n={b}" for a, b in cases], "seeds": seeds, "moves_per_plan": k}
-    lines = ["| mode | same class as full | same achieved as full | median / max mover centre diff vs full (R) "
-             "| median / max orbit diff vs full (deg) | max lift (mm) | achieved | mean wall per move (s) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for m in MODES:
-        same = sum(r[f"{m}_outcome"] == r["full_outcome"] for r in rows)
-        same_a = sum(r[f"{m}_achieved"] == r["full_achieved"] for r in rows)
-        dp = [r[f"{m}_dpos_R"] for r in rows]
-        do = [abs(r[f"{m}_orbit_deg"] - r["full_orbit_deg"]) for r in rows]
-        lift = max(r[f"{m}_lift_mm"] for r in rows)
-        ach = sum(bool(r[f"{m}_achieved"]) for r in rows)
-        wall = float(np.mean([r[f"{m}_wall_s"] for r in rows]))
-        summary[m] = {"same_outcome_as_full": same, "same_achieved_as_full": same_a,
-                      "median_dpos_R": float(np.median(dp)), "max_dpos_R": float(np.max(dp)),
-                      "median_orbit_diff_deg": float(np.median(do)), "max_orbit_diff_deg": float(np.max(do)),
-                      "max_lift_mm": lift, "achieved": ach, "wall_s_mean": wall}
-        lines.append(f"| {m} | {same}/{len(rows)} | {same_a}/{len(rows)} | {np.median(dp):.3f} / {np.max(dp):.3f} | "
-                     f"{np.median(do):.1f} / {np.max(do):.1f} | {lift:.2f} | {ach}/{len(rows)} | {wall:.2f} |")
-    write_json(out / "neighbourhood.json", {"summary": summary, "rows": rows})
+    flat = [{"case": f"{key[0]} n={key[1]} seed {key[2]}", "move_index": key[3], **{f"{m}_{f}": r[m][f]
+             for m in modes for f in ("outcome", "achieved", "orbit_deg", "x_R", "y_R", "lift_mm")}}
+            for key, r in sorted(by_move.items())]
+    write_csv(out / "neighbourhood.csv", flat)
+    write_json(out / "neighbourhood.json", {"summary": summary, "moves": flat})
+    lines = ["| mode | different outcome class from full (95 % CI) | same achieved as full | achieved "
+             "| McNemar: achieved only here / only in full (p) | median / max mover centre diff (R) "
+             "| median / max orbit diff (deg) | max lift (mm) | mean wall per move (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for m in modes:
+        s = summary[m]
+        lo, hi = s["different_outcome_ci95"]
+        mc = s["mcnemar"]
+        lines.append(f"| {m} | {s['different_outcome']}/{s['moves']} ({lo:.0%}-{hi:.0%}) | {s['same_achieved']}/{s['moves']} "
+                     f"| {s['achieved']}/{s['moves']} | {mc['local_only']} / {mc['full_only']} ({mc['p_value']:.2g}) "
+                     f"| {s['median_dpos_R']:.3f} / {s['max_dpos_R']:.3f} | {s['median_orbit_diff_deg']:.1f} / "
+                     f"{s['max_orbit_diff_deg']:.1f} | {s['max_lift_mm']:.2f} | {s['wall_s_mean']:.2f} |")
     (out / "neighbourhood.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     if not args.quick:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(8, 3.3))
-        lim = 0.0
-        for m, col_ in (("hops0", "tab:blue"), ("hops1", "tab:green"), ("full_nocap", "tab:red")):
-            xs = [r["full_orbit_deg"] for r in rows]
-            ys = [r[f"{m}_orbit_deg"] for r in rows]
-            lim = max(lim, *map(abs, xs), *map(abs, ys))
-            a1.scatter(xs, ys, s=14, color=col_, label=m, alpha=0.8)
-        a1.plot([-lim, lim], [-lim, lim], "k:", lw=0.8)
-        a1.set_xlabel("orbit, full dynamics (deg)")
-        a1.set_ylabel("orbit, other mode (deg)")
-        a1.legend(fontsize=7)
-        a1.set_title("mover orbit per move", fontsize=8)
-        names = list(MODES)
-        a2.bar(range(len(names)), [max(r[f"{m}_lift_mm"] for r in rows) for m in names],
-               color=["tab:blue", "tab:green", "tab:gray", "tab:red"])
-        a2.set_xticks(range(len(names)), names, fontsize=7)
-        a2.set_yscale("log")
-        a2.set_ylabel("highest mover rise off the table (mm)")
-        a2.set_title("out-of-plane pop-up (cap 0.05 mm)", fontsize=8)
-        fig.tight_layout()
-        save_figure(fig, Path(args.out) / "neighbourhood.png")
+        _figure(moves, modes, summary, out / "neighbourhood.png")
     return 0
+
+
+def _figure(moves, modes, summary, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"hops0": "tab:blue", "hops1": "tab:green", "hops2": "tab:olive",
+               "full_perturbed_a": "tab:red", "full_perturbed_b": "tab:pink", "full": "k"}
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    lim = 0.0
+    for m in modes:
+        if m == "full":
+            continue
+        xs = [mv["full"]["orbit_deg"] for mv in moves]
+        ys = [mv[m]["orbit_deg"] for mv in moves]
+        lim = max(lim, *map(abs, xs), *map(abs, ys))
+        a1.scatter(xs, ys, s=12, color=colours.get(m, "gray"), label=m, alpha=0.7)
+    a1.plot([-lim, lim], [-lim, lim], "k:", lw=0.8)
+    a1.set_xlabel("orbit, full dynamics (deg)")
+    a1.set_ylabel("orbit, other mode (deg)")
+    a1.legend(fontsize=6)
+    a1.set_title("mover orbit per move (kinematic: +-30 deg)", fontsize=8)
+    names = [m for m in modes if m != "full"]
+    rates = [summary[m]["different_outcome"] / summary[m]["moves"] for m in names]
+    err = np.array([[r - summary[m]["different_outcome_ci95"][0], summary[m]["different_outcome_ci95"][1] - r]
+                    for m, r in zip(names, rates)]).T
+    a2.bar(range(len(names)), rates, yerr=err, capsize=3, color=[colours.get(m, "gray") for m in names])
+    a2.set_xticks(range(len(names)), [n.replace("full_perturbed_", "full, perturbed ") for n in names],
+                  fontsize=6, rotation=20)
+    a2.set_ylabel("fraction of moves with another outcome class than full")
+    a2.set_title("disagreement with full dynamics (95 % CI)", fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -235,3 +235,26 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     # in-plane: no module ends on top of another (the pop-up moved the mover > 1 R)
     centres = sim.module_state().centres_R
     assert np.all(np.linalg.norm(centres - col.centers[scene.global_ids], axis=1) < 0.3)
+
+
+def test_neighbourhood_check_quick(tmp_path: Path) -> None:
+    """The local-vs-full experiment runs end to end and compares every mode with full dynamics."""
+    from experiments.neighbourhood_check import main, mcnemar
+
+    assert mcnemar([True, True, False], [False, False, False]) == {"local_only": 2, "full_only": 0, "p_value": 0.5}
+    assert mcnemar([True], [True])["p_value"] == 1.0
+    assert main(["--quick", "--workers", "0", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "neighbourhood.json").read_text())
+    s = data["summary"]
+    assert s["moves"] == 2 and s["full"]["different_outcome"] == 0 and s["full"]["median_dpos_R"] == 0.0
+    for m in ("hops0", "hops1"):
+        assert 0 <= s[m]["different_outcome"] <= 2 and s[m]["mcnemar"]["p_value"] <= 1.0
+    assert (tmp_path / "neighbourhood.md").read_text().startswith("| mode |")
+
+
+def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
+    from donuts_mj.commands import execute
+    from donuts_mj.executor import ExecutorSettings
+    from donuts_mj.neighbourhood import DEFAULT_HOPS
+
+    assert execute.DEFAULT_HOPS == DEFAULT_HOPS == ExecutorSettings().hops == 2

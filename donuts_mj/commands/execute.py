@@ -24,6 +24,9 @@ from typing import Any, Callable
 from planners.errors import DonutsError
 from planners.fileio import atomic_write_json
 
+#: = donuts_mj.neighbourhood.DEFAULT_HOPS (kept literal here so that the CLI starts without MuJoCo; tested)
+DEFAULT_HOPS = 2
+
 DEFAULT_PROFILE = "gear-tuned"
 
 
@@ -42,9 +45,10 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                    help="override a profile parameter, e.g. --set sep.pull_at_contact_N=0.05 (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="seed offset of the re-plans (default 0)")
-    p.add_argument("--hops", default="0",
+    p.add_argument("--hops", default=str(DEFAULT_HOPS),
                    help="dynamic neighbourhood: modules within K contacts of the mover are simulated, the "
-                        "rest near it held static; 'full' simulates the whole collective (default 0: the mover)")
+                        f"rest near it held static; 'full' simulates the whole collective (default {DEFAULT_HOPS}: "
+                        "the mover, the pivot and their neighbours, the smallest that matched full dynamics)")
     p.add_argument("--max-retries", type=int, default=2, help="retries of a move whose mover stayed put (2)")
     p.add_argument("--max-replans", type=int, default=50, help="closed-loop re-plans before giving up (50)")
     p.add_argument("--max-moves", type=int, default=None, help="cap on executed moves (3 x planned + 50)")
@@ -168,7 +172,7 @@ def _hms(s: float) -> str:
 
 def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROFILE,
                  overrides: dict[str, str] | None = None, rrd: Path | None = None, video: Path | None = None,
-                 seed: int = 0, hops: int | None = 0, max_retries: int = 2, max_replans: int = 50,
+                 seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
                  max_moves: int | None = None, progress: Callable | None = None,
                  stop: Callable[[], bool] | None = None, meta: dict | None = None) -> dict:
     """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
