@@ -226,8 +226,9 @@ def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Pat
             key = f"{section}.{kv.group(1)}"
             line = f'{kv.group(1)} = {{ value = {values[key]!r}, source = "TUNED by donuts tune ({note}); nominal {kv.group(2)}" }}'
         lines.append(line)
-    header = ("# gear-tuned: written by `donuts tune` (donuts_mj/tune.py). The physical values found for the\n"
-              "# most reliable gear-like move; the schedule (variant, time_scale) is in gear-tuned.schedule.json.\n"
+    name = Path(path).stem
+    header = (f"# {name}: written by `donuts tune` (donuts_mj/tune.py). The physical values found for the\n"
+              f"# most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
               "# The nominal profile (nominal.toml) keeps the paper's numbers.\n")
     body = "\n".join(lines[i] for i in range(len(lines)) if not lines[i].startswith("# Nominal physical"))
     path = Path(path)
