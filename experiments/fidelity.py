@@ -1,5 +1,5 @@
 """Physical against kinematic plan fidelity (issue section 5): every planner on TS1 and TS2, executed
-physically under the nominal and the tuned profiles (donuts_mj.executor, mover-only neighbourhood).
+physically under the nominal and the tuned profiles (donuts_mj.executor, its default neighbourhood).
 
     python -m experiments.fidelity [--quick] [--out docs/results/fidelity] [--workers N] [--resume]
         [--planners faf1,faf0,...] [--max-moves K]
