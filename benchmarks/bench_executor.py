@@ -3,7 +3,7 @@
 
     python benchmarks/bench_executor.py [--ts1-moves K] [--n100-moves K] [--out docs/results/bench_executor.json]
 
-Both run the default executor (gear-tuned profile, mover-only neighbourhood, retries and re-plans on).
+Both run the default executor (gear-tuned profile, default neighbourhood hops 2, retries and re-plans on).
 """
 
 from __future__ import annotations
