@@ -252,6 +252,10 @@ class ExecutorSettings:
     early_stop: bool = True
     bond_new_contacts: bool = True  # bond the mover's new contacts (N-S) after an achieved move
     z_cap_m: float | None = 5e-5  # upper limit of each dynamic module's root z (None: free; see neighbourhood)
+    # open loop: after a failed move (retries spent) put the mover where the plan says and go on with
+    # the plan, instead of re-synchronising from the physical state and re-planning; every move of
+    # the plan is then attempted once from its planned start (per-move physics along a whole plan)
+    open_loop: bool = False
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -509,6 +513,8 @@ class Executor:
                     break
                 if record["achieved"] or record.get("resync", {}) and record["resync"].get("matches_plan"):
                     continue
+                if s.open_loop:
+                    continue
                 if self._replan(queue, "move failed"):
                     queue = self._queue
                     version += 1
@@ -616,6 +622,9 @@ class Executor:
                                 "snap_distance_R": round(float(np.linalg.norm(snapped - res.centre_R)), 4),
                                 "theta_deg": round(math.degrees(self.thetas[m]), 3),
                                 "matches_plan": where == "target"}
+            if s.open_loop and where != "target":  # the plan's state, whatever the physics did
+                self._set_centre(m, planned_centre)
+                record["resync"]["open_loop_forced"] = True
             self._log_event(f"move {rec_index}: {res.outcome} after {retries} retries; snapped to {where}", "WARN")
         return record
 

@@ -123,6 +123,26 @@ def test_forced_failure_retries_resyncs_and_replans(tmp_path: Path) -> None:
     assert doc["summary"]["moves_achieved"] == 0
 
 
+@pytest.mark.slow
+def test_open_loop_attempts_every_planned_move_once(tmp_path: Path) -> None:
+    plan = _ts1_4_plan(tmp_path, 3)
+    out = tmp_path / "execution.json"
+    rc = main(["execute", str(plan), "--out", str(out), "--set", "sep.pull_at_contact_N=0.05",
+               "--max-retries", "0", "--open-loop"])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    s = doc["summary"]
+    assert s["status"] == "complete" and s["replans"] == 0
+    assert s["moves_executed"] == s["moves_planned"] == 3 and s["moves_achieved"] == 0
+    planned = json.loads(plan.read_text())["moves"]
+    assert [r["move"] for r in doc["moves"]] == planned  # the plan as planned, in order
+    assert all(r["resync"]["open_loop_forced"] for r in doc["moves"])
+    # the kinematic state followed the plan; the physical one did not
+    final = np.array(doc["final"]["kinematic_centres_R"])
+    assert np.allclose(final, json.loads(plan.read_text())["centers"][-1], atol=1e-3)
+    assert not s["goal_reached"]
+
+
 # ---------------------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("content, message", [
     ("{not json", "not valid JSON"),

@@ -87,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
     with StopFlag() as stop:
         doc = execute_plan(plan_path, out, profile_name=args.profile, overrides=overrides, rrd=rrd,
                            seed=args.seed, hops=hops, max_retries=args.max_retries, max_replans=args.max_replans,
-                           max_moves=args.max_moves, progress=bar, stop=stop, meta={"run_dir": str(folder)})
+                           max_moves=args.max_moves, progress=bar, stop=stop, meta={"run_dir": str(folder)},
+                           open_loop=args.open_loop)
     if bar is not None:
         bar.close()
     print_summary(doc, out)
