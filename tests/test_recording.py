@@ -137,8 +137,11 @@ def test_video_without_rrd(tmp_path: Path) -> None:
 
 
 _LOOP = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
     from pathlib import Path
+    # a shell's background job starts with SIGINT ignored, and Python then installs no
+    # KeyboardInterrupt handler: restore it, so the test does not depend on how pytest was started
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.path.insert(0, {tests!r})
     from test_recording import _make_sim, _scenario, PLAN, W, H
     from donuts_mj.recording import Recording
