@@ -53,6 +53,9 @@ BATTERY_CHARGES = 6000  # paper 3.7: E_batt / (0.5 C V^2) ~ 6000 charges per bat
 READINGS = ("roll", "same-sep", "translate")
 PRIMITIVES = ("rotation", "rotation-translation", "gear")
 GEAR_VARIANTS = ("sequential", "sync", "repel", "sync-repel")
+# on-axis rotation: where the facing arrays line up place to place (docs/primitives.md section 0.2)
+ROTATION_VARIANTS = ("aligned-end", "aligned-start")
+VARIANTS = {"rotation": ROTATION_VARIANTS, "rotation-translation": ("paper",), "gear": GEAR_VARIANTS}
 
 _LETTER = {"N": NORTH, "S": SOUTH, "O": OFF}
 _LEVEL = {NORTH: 1.0, SOUTH: -1.0, OFF: 0.0}
@@ -172,14 +175,15 @@ def _parse_state(text: str) -> tuple[str, str]:
 
 
 def _from_sequence(name: str, reading: str, states: tuple[str, ...], expected: tuple[float, float, tuple[int, int]],
-                   description: str, gap_s: float = 0.15) -> Primitive:
+                   description: str, gap_s: float = 0.15, mover_places: tuple[int, ...] | None = None,
+                   variant: str = "paper") -> Primitive:
     """Events that take the modules through the paper's place arrays, one state after the other.
 
     Step k's changes start when step k-1's pulses have ended plus ``gap_s``. A place going to N or S
     gets :data:`CHARGES_TO_FLIP` charges, to O one charge; X means "any state" and is left alone
-    (initially off).
+    (initially off). ``mover_places``: the mover SEP of each place (default: the reading's map).
     """
-    mover_places = MOVER_PLACES[reading]
+    mover_places = MOVER_PLACES[reading] if mover_places is None else tuple(mover_places)
     first_m, first_p = _parse_state(states[0])
     initial: dict[str, dict[int, float]] = {MOVER: {}, PIVOT: {}}
     for places, letters, role in ((mover_places, first_m, MOVER), (PIVOT_PLACES, first_p, PIVOT)):
@@ -205,7 +209,7 @@ def _from_sequence(name: str, reading: str, states: tuple[str, ...], expected: t
         t = step_end + gap_s
         prev = cur
     orbit, turn, contact = expected
-    return Primitive(name, reading, "paper", initial, tuple(events), orbit, turn, contact,
+    return Primitive(name, reading, variant, initial, tuple(events), orbit, turn, contact,
                      description=description, sequence=states)
 
 
@@ -213,18 +217,53 @@ ROTATION_SEQUENCE = ("S-O-N-N; N-S-S-N", "S-O-O-N; N-S-S-N", "S-N-O-N; N-S-S-N",
 ROT_TRANS_SEQUENCE = ("X-N-S-X; X-S-S-X", "X-N-N-X; X-S-S-X", "X-S-N-X; X-S-S-X")
 
 
-def rotation(reading: str = "roll") -> Primitive:
+def rotation_mover_places(reading: str = "roll", variant: str = "aligned-end") -> tuple[int, ...]:
+    """The mover SEP of each of the rotation's places 1..4 (the SEP identities the arrays switch).
+
+    ``aligned-start``: the reading's map (place 2 on the contact); ``aligned-end``: every place one
+    pitch further round, so that place 3 is on the contact at the start and place 2 after the turn.
+    """
+    places = MOVER_PLACES[reading]
+    if variant == "aligned-start":
+        return tuple(places)
+    step = places[0] - places[1]
+    return tuple((k + step) % 12 for k in places)
+
+
+def rotation(reading: str = "roll", variant: str = "aligned-end") -> Primitive:
     """On-axis rotation, paper 3.2 steps (1)-(4): the mover turns one SEP pitch in place.
 
-    Expected: the centre stays (orbit 0); the mover turns by one pitch. The sense is what the
-    reading's place map gives: the pull moves from place 3 to place 2 and the repulsion to places
-    3-4, so the mover's SEP at place 2 (roll: SEP 6) is replaced by its place-1 neighbour side...
-    judged by |turn| = 30 deg (either sense; the sense found is reported).
+    The mover's SEP at the contact must change while the pivot's stays, so the two place arrays
+    cannot face each other place to place both before and after; ``variant`` says when they do
+    (docs/primitives.md section 0.2):
+
+    ``aligned-end`` (chosen) they face place to place at the end, where the state [S-N-S-N; N-S-S-N]
+        is the rotation-translation's step (1) [X-N-S-X; X-S-S-X] "connected between locations 2";
+        at the start the mover's place 3 (N) sits on the pivot's place 2 (S), an N-S bond. Read with
+        the facing arrays (roll), mover places 1..4 = SEPs 8, 7, 6, 5: mover SEP 7 replaces SEP 6 on
+        pivot SEP 0, a turn of -30 deg (CW) with the centre fixed; expected contact (0, 7).
+    ``aligned-start`` they face place to place at the start (mover places 7, 6, 5, 4), as in the
+        second pass: the start has an off SEP at the contact and the end keeps the place-2 bond
+        (mover SEP 6 N on pivot SEP 0 S), so no spin is commanded at all (section 0.1).
+
+    Success (``trial.classify``): the centre stays (orbit within 7.5 deg) and, where the expected
+    contact differs from the start pair, the expected pair touches and the start pair does not;
+    otherwise (``aligned-start``) |turn| = 30 +- 15 deg.
     """
     _check_reading(reading, ("roll", "translate"))
-    contact = (0, 6)
-    return _from_sequence("rotation", reading, ROTATION_SEQUENCE, (0.0, 30.0, contact),
-                          "on-axis rotation: mover turns one pitch about its own axis, centre stays")
+    if variant not in ROTATION_VARIANTS:
+        raise DonutsError(f"unknown rotation variant {variant!r}; choose one of {', '.join(ROTATION_VARIANTS)}")
+    if variant == "aligned-start":
+        return _from_sequence("rotation", reading, ROTATION_SEQUENCE, (0.0, 30.0, (0, 6)),
+                              "on-axis rotation (arrays aligned at the start): the place-2 bond is kept",
+                              variant=variant)
+    shifted = rotation_mover_places(reading, variant)
+    step = shifted[0] - shifted[1]  # +1 (roll: 8, 7, 6, 5) or -1 (translate: 4, 5, 6, 7)
+    turn = -30.0 * step  # the SEP that reaches the pivot's place 2 is the mover's place 2
+    return _from_sequence("rotation", reading, ROTATION_SEQUENCE, (0.0, turn, (0, shifted[1])),
+                          "on-axis rotation (arrays aligned at the end): the mover turns one pitch "
+                          "in place, its place-2 SEP replacing place 3 on the pivot's place 2",
+                          mover_places=shifted, variant=variant)
 
 
 def rotation_translation(reading: str = "roll") -> Primitive:
@@ -287,8 +326,10 @@ def gear(reading: str = "roll", variant: str = "sequential", gap_s: float = 0.15
 def build(name: str, reading: str | None = None, variant: str | None = None) -> Primitive:
     """The primitive called ``name`` (rotation | rotation-translation | gear)."""
     if name == "rotation":
-        return rotation(reading or "roll")
+        return rotation(reading or "roll", variant or "aligned-end")
     if name == "rotation-translation":
+        if variant not in (None, "paper"):
+            raise DonutsError(f"rotation-translation has no variant {variant!r} (only the paper's sequence)")
         return rotation_translation(reading or "roll")
     if name == "gear":
         return gear(reading or "roll", variant or "sequential")

@@ -24,8 +24,11 @@ as reference:
   expected SEP pair and no longer with the start pair, and rests nearer the target site than any
   other (orbit within +-15 deg, half a pitch, of the target); the pair fixes the orientation. Orbit
   and turn are world angles about the pivot's actual centre: a pivot that turns under the mover
-  (``cluster``, ``free``) does not count as travel (its turn is recorded). For on-axis rotation the target is orbit 0 and a turn of one
-  pitch, 30 +- 15 deg in either sense (the sense found is reported). ``outcome_strict`` applies the
+  (``cluster``, ``free``) does not count as travel (its turn is recorded). For on-axis rotation the centre stays (orbit within
+  +-7.5 deg of 0) and the mover's next SEP takes over the contact (variant ``aligned-end``: the
+  start pair released and the mover SEP one pitch away, in either sense, touching the pivot's SEP;
+  variant ``aligned-start``, whose expected pair is the start pair: a turn of 30 +- 15 deg in either
+  sense; the sense found is reported). ``outcome_strict`` applies the
   earlier rigid-disc window instead (orbit within +-7.5 deg of the target, no connector test): bonded
   flexible rings rest 6-7 deg short of the rigid-disc site (docs/primitives.md section 2), so that
   window splits trials that ended in the same connector state;
@@ -383,8 +386,13 @@ def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, 
              contacts: Sequence[Sequence[int]] | None = None) -> str:
     """The outcome class (tolerances: the module docstring).
 
-    ``contacts``: the touching (pivot SEP, mover SEP) pairs at the end. Given, a move (not the
-    on-axis rotation) succeeds when the mover is attached, rests nearer the target site than any
+    ``contacts``: the touching (pivot SEP, mover SEP) pairs at the end. The on-axis rotation
+    succeeds when the centre stays (orbit within the quarter pitch) and, given ``contacts`` and an
+    expected pair other than the start pair (variant ``aligned-end``), the start pair is released
+    and the mover SEP one pitch away on either side touches the pivot's SEP (either sense, as the
+    turn window; the reading's sense is ``expected_contact``, the found one is in ``contacts``);
+    for ``aligned-start`` (expected = start pair) |turn| = 30 +- 15 deg.
+    Given ``contacts``, a move succeeds when the mover is attached, rests nearer the target site than any
     other (orbit within half a pitch of it) and touches the pivot with the expected SEP pair and no
     longer with the start pair (0, 6): the connector state of the kinematic model. Which mover SEP
     faces the pivot fixes the orientation, so no separate turn window applies (bonded flexible
@@ -398,7 +406,19 @@ def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, 
     at_start = abs(orbit_deg) <= ORBIT_TOL_DEG
     turn_ok = abs(turn_deg - prim.expected_turn_deg) <= TURN_TOL_DEG
     if prim.name == "rotation":
-        if at_start and abs(abs(turn_deg) - prim.expected_turn_deg) <= TURN_TOL_DEG:
+        if tuple(prim.expected_contact) != START_CONTACT:
+            # the connector state: the centre stays, the start pair is released and the mover's
+            # next SEP on either side holds the pivot's SEP (one pitch in either sense, as for
+            # aligned-start; the sense is reported); without contacts: the turn window
+            if contacts is not None:
+                pairs = {tuple(int(v) for v in c) for c in contacts}
+                p0, m0 = START_CONTACT
+                spun_pairs = {(p0, (m0 + 1) % 12), (p0, (m0 - 1) % 12)}
+                if at_start and pairs & spun_pairs and START_CONTACT not in pairs:
+                    return "success"
+            elif at_start and abs(abs(turn_deg) - abs(prim.expected_turn_deg)) <= TURN_TOL_DEG:
+                return "success"
+        elif at_start and abs(abs(turn_deg) - prim.expected_turn_deg) <= TURN_TOL_DEG:
             return "success"
     elif contacts is None:
         if abs(orbit_deg - prim.expected_orbit_deg) <= ORBIT_TOL_DEG and turn_ok:

@@ -19,7 +19,8 @@ from donuts_mj.sweep import RunnerOptions, Sweep, add_runner_arguments
 from donuts_mj.trial import OUTCOMES, run_trial, summarise, trial_params
 from planners.fileio import atomic_write_json
 
-PRIMS = (("rotation", None), ("rotation-translation", None), ("gear", "sequential"), ("gear", "repel"))
+PRIMS = (("rotation", "aligned-end"), ("rotation", "aligned-start"), ("rotation-translation", None),
+         ("gear", "sequential"), ("gear", "repel"))
 
 
 def cells(falloffs_mm):
@@ -86,6 +87,78 @@ def diagram(path) -> None:
     plt.close(fig)
 
 
+def rotation_diagram(path) -> None:
+    """The on-axis rotation's place arrays on the SEPs, both alignments (docs/primitives.md 0.2).
+
+    Each panel draws the pivot and the mover with every SEP of the paper's arrays coloured by its
+    state (N red, S blue, O grey) and its place number; start = state (1), end = state (4), the end
+    drawn where the arrays say the mover turns (aligned-end: one pitch, place 2 onto the pivot's
+    place 2; aligned-start: no turn).
+    """
+    import math
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from donuts_mj.primitives import PIVOT_PLACES, ROTATION_SEQUENCE, rotation, rotation_mover_places
+    from donuts_mj.sep import NORTH, SOUTH
+
+    colour = {1.0: "tab:red", -1.0: "tab:blue", 0.0: "0.55"}
+    letter = {1.0: "N", -1.0: "S", 0.0: "O"}
+
+    def levels(prim, final):
+        lv = prim.initial_levels()
+        if final:
+            for e in sorted(prim.events, key=lambda e: e.time_s):
+                for k in e.seps:
+                    lv[e.role][k] = 1.0 if e.kind == NORTH else -1.0 if e.kind == SOUTH else 0.0
+        return lv
+
+    def draw(ax, c, th, lv, places, name, col):
+        t = np.linspace(0, 2 * math.pi, 200)
+        ax.plot(c[0] + np.cos(t), c[1] + np.sin(t), c=col, lw=1.2)
+        for k in range(12):
+            a = th + k * math.pi / 6
+            p = c + np.array([math.cos(a), math.sin(a)])
+            if k in places:  # drawn just inside the rim, so the two contact SEPs stay apart
+                v = float(lv[k])
+                ax.plot(*(c + 0.87 * (p - c)), "o", ms=10, c=colour[v])
+                ax.text(*(c + 0.87 * (p - c)), letter[v], fontsize=6, ha="center", va="center", color="w")
+                q = c + 0.62 * np.array([math.cos(a), math.sin(a)])
+                ax.text(*q, f"{k}\n(p{places.index(k) + 1})", fontsize=5.5, ha="center", va="center", color=col)
+            else:
+                ax.plot(*p, "o", ms=3, c=col)
+        ax.text(c[0], c[1] - 0.15, name, ha="center", fontsize=7, color=col)
+
+    variants = ("aligned-end", "aligned-start")
+    fig, axs = plt.subplots(len(variants), 2, figsize=(7.0, 3.4 * len(variants)))
+    for row, var in zip(axs, variants):
+        prim = rotation("roll", var)
+        mover_places = list(rotation_mover_places("roll", var))
+        for col_i, final in enumerate((False, True)):
+            ax = row[col_i]
+            lv = levels(prim, final)
+            th = math.radians(prim.expected_turn_deg) if final and var == "aligned-end" else 0.0
+            draw(ax, np.zeros(2), 0.0, lv["pivot"], list(PIVOT_PLACES), "pivot", "0.3")
+            draw(ax, np.array([2.0, 0.0]), th, lv["mover"], mover_places, "mover", "tab:blue")
+            state = ROTATION_SEQUENCE[-1 if final else 0]
+            where = (f"mover SEP {prim.expected_contact[1]} on pivot SEP 0, turn {prim.expected_turn_deg:+.0f} deg"
+                     if final and var == "aligned-end" else "mover SEP 6 on pivot SEP 0")
+            ax.set_title(f"{var}: {'end (4)' if final else 'start (1)'}  [{state}]", fontsize=7.5)
+            ax.text(1.0, -1.45, where, fontsize=6.5, ha="center")
+            ax.set_aspect("equal")
+            ax.set_xlim(-1.3, 3.3)
+            ax.set_ylim(-1.6, 1.6)
+            ax.axis("off")
+    fig.suptitle("on-axis rotation [mover; pivot], places p1-p4 on the SEPs (reading A, facing arrays)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=6)
@@ -98,6 +171,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     Path("docs/figures").mkdir(parents=True, exist_ok=True)
     diagram(Path("docs/figures/primitive_readings_diagram.png"))
+    rotation_diagram(Path("docs/figures/rotation_alignment_diagram.png"))
     if a.diagram_only:
         return 0
     trials, falloffs = (2, [3.0, 6.0]) if a.quick else (a.trials, a.falloffs)

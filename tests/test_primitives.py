@@ -10,6 +10,7 @@ import pytest
 
 from donuts_mj.primitives import MOVER, PIVOT, build, gear, rotation, rotation_translation
 from donuts_mj.trial import OUTCOMES, classify, run_trial, summarise, trial_params, wilson_ci
+from planners.errors import DonutsError
 
 
 def test_charge_counts_match_the_paper():
@@ -141,7 +142,7 @@ def test_rotation_end_state_keeps_the_place2_bond():
     arrays, ends with mover SEP 6 (N) bonded to pivot SEP 0 (S), and both mover SEPs that a one-pitch
     spin would bring onto pivot SEP 0 (5 and 7) are S: a full-pitch spin would end like pole on
     like pole. The schedule's static end state is the same bond, twisted, not a 30 deg turn."""
-    prim = rotation("roll")
+    prim = rotation("roll", "aligned-start")
     lv = prim.initial_levels()
     mover, pivot = list(lv[MOVER]), list(lv[PIVOT])
     for e in sorted(prim.events, key=lambda e: e.time_s):
@@ -150,6 +151,36 @@ def test_rotation_end_state_keeps_the_place2_bond():
     assert prim.expected_contact == (0, 6)
     assert mover[6] == 1.0 and pivot[0] == -1.0  # the bond at place 2
     assert mover[5] == pivot[0] and mover[7] == pivot[0]  # +-30 deg spin: S against S
+
+
+def test_rotation_aligned_end_commands_a_one_pitch_spin():
+    """Variant aligned-end (docs/primitives.md 0.2): the arrays face place to place at the end, so the
+    start holds an N-S bond on mover place 3 (SEP 6), the end state is the rotation-translation's
+    step (1) with mover place 2 (SEP 7) on the pivot's place 2, and a one-pitch spin either way ends
+    north on the pivot's south SEP 0."""
+    prim = rotation("roll", "aligned-end")
+    lv = prim.initial_levels()
+    assert lv[MOVER][6] == 1.0 and lv[PIVOT][0] == -1.0  # the start bond: N on S
+    mover = list(lv[MOVER])
+    for e in sorted(prim.events, key=lambda e: e.time_s):
+        for k in e.seps:
+            mover[k] = float(e.kind)
+    assert [mover[k] for k in (8, 7, 6, 5)] == [-1.0, 1.0, -1.0, 1.0]  # S-N-S-N on places 1..4
+    assert prim.expected_contact == (0, 7) and prim.expected_turn_deg == -30.0
+    assert mover[7] == mover[5] == 1.0 and prim.total_charges == 11
+    assert rotation("translate", "aligned-end").expected_contact == (0, 5)
+    with pytest.raises(DonutsError):
+        rotation("roll", "sync")
+
+
+def test_rotation_connector_classification():
+    r = rotation()  # aligned-end: the centre stays and the next mover SEP holds pivot SEP 0
+    assert classify(r, -5.1, 21.1, 1.94, contacts=[(0, 5)]) == "success"  # either sense counts
+    assert classify(r, -5.1, -21.1, 1.94, contacts=[(0, 7)]) == "success"
+    assert classify(r, -5.1, 21.1, 1.94, contacts=[(0, 5), (0, 6)]) == "spun"  # start pair still held
+    assert classify(r, -2.0, 3.0, 1.98, contacts=[(0, 6)]) == "other"  # no motion
+    assert classify(r, -14.3, 0.7, 1.93, contacts=[(0, 5), (11, 6)]) == "slid"  # rolled back
+    assert classify(r, 2.0, -31.0, 2.0) == "success"  # without contacts: the turn window
 
 
 def test_trace_carries_the_start_pose():

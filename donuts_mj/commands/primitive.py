@@ -16,7 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from donuts_mj.primitives import GEAR_VARIANTS, PRIMITIVES, READINGS
+from donuts_mj.primitives import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
 from planners.errors import DonutsError
 
 
@@ -26,8 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("primitive", choices=PRIMITIVES)
     parser.add_argument("--reading", choices=READINGS, default=None,
                         help="geometric reading of the move (default roll; see docs/primitives.md)")
-    parser.add_argument("--variant", choices=GEAR_VARIANTS, default=None,
-                        help="gear-like switching schedule (default sequential)")
+    parser.add_argument("--variant", choices=GEAR_VARIANTS + ROTATION_VARIANTS, default=None,
+                        help="gear: switching schedule (default sequential); rotation: where the place "
+                             "arrays line up (default aligned-end; docs/primitives.md section 0.2)")
     parser.add_argument("--profile", default="nominal", help="nominal | gear-tuned | FILE.toml")
     parser.add_argument("--load", type=float, default=0.0, metavar="NEWTONS",
                         help="compressive load on the mover toward the pivot centre (N)")
@@ -58,7 +59,7 @@ def parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def params_from_args(args: argparse.Namespace) -> dict:
-    from donuts_mj.trial import trial_params, trial_profile
+    from donuts_mj.trial import primitive_of, trial_params, trial_profile
 
     extra = {}
     if args.time_scale != 1.0:
@@ -69,6 +70,7 @@ def params_from_args(args: argparse.Namespace) -> dict:
                      overrides=parse_sets(args.set), load_N=args.load, mass_scale=args.mass_scale,
                      hold=args.hold, spread=not args.no_spread, **extra)
     trial_profile(p, None)  # validate the profile and overrides before any worker starts
+    primitive_of(p)  # and the reading/variant combination
     if args.trials < 1:
         raise DonutsError("--trials must be >= 1")
     if args.mass_scale <= 0:
