@@ -256,6 +256,10 @@ class ExecutorSettings:
     # the plan, instead of re-synchronising from the physical state and re-planning; every move of
     # the plan is then attempted once from its planned start (per-move physics along a whole plan)
     open_loop: bool = False
+    # closed loop: a move that failed (retries spent) is refused to the re-planner in the state it
+    # failed from (Collective.forbidden), as a controller remembers what it tried; False: re-plan
+    # blind, which with a deterministic planner repeats the same failing move
+    avoid_failed: bool = True
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -323,6 +327,7 @@ class Executor:
         self.charges = np.zeros(n, dtype=np.int64)
         self.records: list[dict] = []
         self.replans: list[dict] = []
+        self.failed: dict[bytes, set[Move]] = {}  # state_key -> moves that failed from that state
         self.status = "pending"
         self.error = ""
         self.wall_start = time.perf_counter()
@@ -503,6 +508,7 @@ class Executor:
                     version += 1
                     pos_in_plan = 0
                     continue
+                state_before = self.col.state_key()
                 record = self._execute_one(move, version, pos_in_plan)
                 pos_in_plan += 1
                 self._emit(record)
@@ -515,6 +521,8 @@ class Executor:
                     continue
                 if s.open_loop:
                     continue
+                if s.avoid_failed and not record.get("error"):
+                    self.failed.setdefault(state_before, set()).add(move)
                 if self._replan(queue, "move failed"):
                     queue = self._queue
                     version += 1
@@ -672,7 +680,9 @@ class Executor:
         name = self.plan.get("planner")
         params = dict(self.plan.get("params") or {})
         sc = Scenario(self.col.centers.copy(), self.scenario.goal, self.scenario.obstacles,
-                      f"{self.scenario.name}-replan{len(self.replans) + 1}")
+                      f"{self.scenario.name}-replan{len(self.replans) + 1}",
+                      forbidden={k: frozenset(v) for k, v in self.failed.items()})
+        refused = sorted(self.failed.get(self.col.state_key(), ()))  # refused in the state re-planned from
         seed = int(self.plan.get("seed", 0)) + 1000 * (len(self.replans) + 1) + self.seed
         t0 = time.perf_counter()
         try:
@@ -683,13 +693,21 @@ class Executor:
             return False
         self.replans.append({"after_record": len(self.records) - 1, "why": why, "planner": name, "seed": seed,
                              "moves": len(result.moves), "converged": bool(result.converged),
-                             "gave_up": result.gave_up, "wall_s": round(time.perf_counter() - t0, 3)})
+                             "gave_up": result.gave_up, "wall_s": round(time.perf_counter() - t0, 3),
+                             "refused_here": [mv.to_json() for mv in refused],
+                             "failed_states": len(self.failed)})
         self._log_event(f"re-plan {len(self.replans)} with {name}: {len(result.moves)} moves")
         self._queue = list(result.moves)
         if not self._queue:
             self.status = "complete" if result.converged else "gave_up"
             if not result.converged:
-                self.error = f"re-plan found no moves ({result.gave_up})"
+                left = [mv for mv in Collective(self.col.centers, self.col.obstacles).legal_moves()
+                        if mv not in set(refused)]
+                if refused and not left:
+                    self.error = (f"every legal move from this state failed physically ({len(refused)} tried); "
+                                  f"re-plan found no moves")
+                else:
+                    self.error = f"re-plan found no moves ({result.gave_up}; {len(refused)} failed moves refused here)"
             return False
         return True
 

@@ -45,7 +45,7 @@ def fidelity_trial(params: dict) -> dict:
             "fraction_achieved": s["fraction_achieved"], "retries": s["retries"], "recoveries": s["recoveries"],
             "replans": s["replans"], "goal_reached": s["goal_reached"],
             "final_com_distance_R": s["final_com_distance_R"], "status": s["status"],
-            "outcomes": s["outcomes"], "exec_wall_s": s["wall_time_s"]}
+            "outcomes": s["outcomes"], "exec_wall_s": s["wall_time_s"], "stop_reason": s.get("error") or ""}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,15 +65,16 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     write_csv(out / "fidelity.csv", rows)
     write_json(out / "fidelity.json", rows)
-    lines = ["| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | re-plans | goal reached | final COM (R) | status |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | re-plans | goal reached | final COM (R) | status | why it stopped |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r.get("status") == "error" or "moves_executed" not in r:
             lines.append(f"| {r['scenario']} | {r['planner']} | {r['profile']} | error: {r.get('error', '')} |")
             continue
         lines.append(f"| {r['scenario']} | {r['planner']} | {r['profile']} | {r['plan_moves']} | {r['moves_executed']} | "
                      f"{r['moves_achieved']} | {r['fraction_achieved']} | {r['retries']} | {r['recoveries']} | "
-                     f"{r['replans']} | {r['goal_reached']} | {r['final_com_distance_R']} | {r['status']} |")
+                     f"{r['replans']} | {r['goal_reached']} | {r['final_com_distance_R']} | {r['status']} | "
+                     f"{r.get('stop_reason', '')} |")
     (out / "fidelity.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     import matplotlib

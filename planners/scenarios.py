@@ -35,6 +35,9 @@ class Scenario:
     goal: np.ndarray
     obstacles: list[np.ndarray] = field(default_factory=list)
     name: str = "scenario"
+    # moves that failed physically, per state (Collective.forbidden); the executor's closed loop
+    # sets it for a re-plan; not part of the scenario file
+    forbidden: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.modules = np.asarray(self.modules, dtype=float)
@@ -49,7 +52,7 @@ class Scenario:
         return ObstacleField(self.obstacles)
 
     def collective(self) -> Collective:
-        return Collective(self.modules, self.field())
+        return Collective(self.modules, self.field(), forbidden=self.forbidden)
 
     def validate(self) -> "Scenario":
         """Refuse bad input with one clear line (raises ScenarioError); returns self."""

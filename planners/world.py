@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterator, Sequence
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -92,8 +92,13 @@ class Collective:
         obstacles: the static obstacles (shared between copies, never modified).
     """
 
-    def __init__(self, centers: np.ndarray, obstacles: ObstacleField | None = None, id_at: np.ndarray | None = None):
+    def __init__(self, centers: np.ndarray, obstacles: ObstacleField | None = None, id_at: np.ndarray | None = None,
+                 forbidden: Mapping[bytes, frozenset[Move]] | None = None):
         self.centers = np.array(centers, dtype=float).reshape(-1, 2)
+        # moves that failed physically from a given state (key: state_key()), refused by
+        # block_reason in that state; set by the executor's closed loop, shared between copies
+        self.forbidden: Mapping[bytes, frozenset[Move]] = dict(forbidden) if forbidden else {}
+        self._key: bytes | None = None
         n = len(self.centers)
         self.id_at = np.tile(np.arange(N_CONNECTORS), (n, 1)) if id_at is None else np.array(id_at, dtype=np.int64)
         self.obstacles = obstacles if obstacles is not None else ObstacleField([])
@@ -114,6 +119,8 @@ class Collective:
         new.id_at = self.id_at.copy()
         new.nb = self.nb.copy()
         new.obstacles = self.obstacles
+        new.forbidden = self.forbidden
+        new._key = self._key
         new._tree = None
         new._art = self._art  # invalidated by apply(); shared read-only until then
         new._cut = self._cut
@@ -121,6 +128,12 @@ class Collective:
 
     def com(self) -> np.ndarray:
         return self.centers.mean(axis=0)
+
+    def state_key(self) -> bytes:
+        """The module centres rounded to 1e-6 R, as bytes: the key of :attr:`forbidden`."""
+        if self._key is None:
+            self._key = (np.round(self.centers, 6) + 0.0).tobytes()  # + 0.0: -0.0 and 0.0 alike
+        return self._key
 
     def neighbours(self, i: int) -> list[int]:
         """Distinct modules touching module ``i`` (ordered by connector)."""
@@ -265,6 +278,8 @@ class Collective:
             return "module or pivot id out of range"
         if d not in (CW, CCW):
             return "direction must be CW (+1) or CCW (-1)"
+        if self.forbidden and move in self.forbidden.get(self.state_key(), ()):
+            return "failed physically from this state (executor)"
         a = self.pivot_connector(m, j)
         if a is None:
             return "mover does not touch the pivot"
@@ -348,6 +363,7 @@ class Collective:
         self.nb[m] = FREE
         self.centers[m] = new_c
         self.id_at[m] = (self.id_at[m] + move.direction) % N_CONNECTORS
+        self._key = None
         self._tree = None
         self._art = None
         self._cut = {}

@@ -143,6 +143,28 @@ def test_open_loop_attempts_every_planned_move_once(tmp_path: Path) -> None:
     assert not s["goal_reached"]
 
 
+@pytest.mark.slow
+def test_failed_moves_are_not_repeated_from_the_same_state(tmp_path: Path) -> None:
+    """Closed loop: a move that failed is refused to the re-planner in the state it failed from, so
+    the controller tries something else; --repeat-failed re-plans blind (faf1 repeats the move)."""
+    plan = _ts1_4_plan(tmp_path, 3)
+    weak = ["--set", "sep.pull_at_contact_N=0.05", "--max-retries", "0", "--max-replans", "3"]
+    out = tmp_path / "execution.json"
+    assert main(["execute", str(plan), "--out", str(out), *weak]) == 0
+    doc = json.loads(out.read_text())
+    recs = doc["moves"]
+    assert len(recs) == 4 and not any(r["achieved"] for r in recs)
+    assert all(r["resync"]["snapped_to"] == "start" for r in recs)  # the state never changed ...
+    tried = [tuple(sorted(r["move"].items())) for r in recs]
+    assert len(set(tried)) == len(tried)  # ... and no move was tried twice in it
+    assert [len(rp["refused_here"]) for rp in doc["replans"]] == [1, 2, 3]
+    assert doc["settings"]["avoid_failed"] is True
+    blind = tmp_path / "blind.json"
+    assert main(["execute", str(plan), "--out", str(blind), *weak, "--repeat-failed"]) == 0
+    recs = json.loads(blind.read_text())["moves"]
+    assert recs[0]["move"] == recs[1]["move"]  # the deterministic planner proposes it again
+
+
 # ---------------------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("content, message", [
     ("{not json", "not valid JSON"),

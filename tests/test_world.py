@@ -177,3 +177,31 @@ def test_local_cut_vertex_test_matches_tarjan():
             if not moves:
                 break
             col.apply(moves[int(rng.integers(len(moves)))])
+
+
+def test_forbidden_moves_are_refused_only_in_their_state():
+    """Collective.forbidden (the executor's memory of physically failed moves): refused in the state
+    it failed from, in copies of that state, and by the planners; legal again once the state changes."""
+    from planners.registry import get_planner
+    from planners.scenarios import ts1
+
+    sc = ts1(4)
+    first = get_planner("faf1")(sc, seed=0).moves[0]
+    col = sc.collective()
+    assert col.block_reason(first) is None
+    key = col.state_key()
+    sc.forbidden = {key: frozenset({first})}
+    col = sc.collective()
+    assert col.block_reason(first) == "failed physically from this state (executor)"
+    assert col.copy().block_reason(first) is not None  # copies carry the memory
+    assert first not in col.legal_moves()
+    moved = None
+    for other in col.legal_moves():  # another state in which ``first`` is legal: not refused there
+        cand = col.after(other)
+        if other.module != first.module and Collective(cand.centers).is_legal(first):
+            moved = cand
+            break
+    assert moved is not None and moved.block_reason(first) is None
+    replanned = get_planner("faf1")(sc, seed=0)
+    assert replanned.moves and replanned.moves[0] != first
+    assert Collective(col.centers).block_reason(first) is None  # no memory: legal

@@ -52,6 +52,9 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-retries", type=int, default=2, help="retries of a move whose mover stayed put (2)")
     p.add_argument("--max-replans", type=int, default=50, help="closed-loop re-plans before giving up (50)")
     p.add_argument("--max-moves", type=int, default=None, help="cap on executed moves (3 x planned + 50)")
+    p.add_argument("--repeat-failed", action="store_true",
+                   help="closed loop: let the re-planner choose a move again in the state it failed from "
+                        "(default: refused there, as a controller that remembers what it tried)")
     p.add_argument("--open-loop", action="store_true",
                    help="after a failed move (recorded and resynced as usual) put the mover where the plan "
                         "says and go on without re-planning: every planned move attempted once from its "
@@ -178,14 +181,15 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
                  overrides: dict[str, str] | None = None, rrd: Path | None = None, video: Path | None = None,
                  seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
                  max_moves: int | None = None, progress: Callable | None = None,
-                 stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False) -> dict:
+                 stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
+                 avoid_failed: bool = True) -> dict:
     """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
     from donuts_mj.executor import Executor, ExecutorSettings
 
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides)
     settings = ExecutorSettings(hops=hops, max_retries=max_retries, max_replans=max_replans, max_moves=max_moves,
-                                open_loop=open_loop)
+                                open_loop=open_loop, avoid_failed=avoid_failed)
     rec = open_recording(rrd, video)
     info = {"plan_file": str(plan_path), "profile_overrides": overrides, **(meta or {})}
     if rrd is not None:
@@ -230,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
         doc = execute_plan(args.plan, args.out, profile_name=args.profile, overrides=overrides, rrd=args.rrd,
                            video=args.video, seed=args.seed, hops=hops, max_retries=args.max_retries,
                            max_replans=args.max_replans, max_moves=args.max_moves, progress=bar, stop=stop,
-                           open_loop=args.open_loop)
+                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed)
     if bar is not None:
         bar.close()
     print_summary(doc, args.out)
