@@ -48,6 +48,38 @@ def fidelity_trial(params: dict) -> dict:
             "outcomes": s["outcomes"], "exec_wall_s": s["wall_time_s"], "stop_reason": s.get("error") or ""}
 
 
+def plot_fidelity(rows: list[dict], plt) -> None:
+    """Two panels per scenario: fraction of executed moves achieved, and the final COM distance to
+    the goal, one pair of bars (nominal, gear-tuned) per planner."""
+    import numpy as np
+
+    ok = [r for r in rows if r.get("fraction_achieved") is not None]
+    scens = sorted({r["scenario"] for r in ok})
+    fig, axs = plt.subplots(2, len(scens), figsize=(4.2 * len(scens), 5.0), squeeze=False, sharey="row")
+    colours = {"nominal": "tab:blue", "gear-tuned": "tab:orange"}
+    for c, sc in enumerate(scens):
+        planners = [p for p in PLANNERS if any(r["scenario"] == sc and r["planner"] == p for r in ok)]
+        x = np.arange(len(planners))
+        for k, prof in enumerate(PROFILES):
+            got = {r["planner"]: r for r in ok if r["scenario"] == sc and r["profile"] == prof}
+            frac = [float(got[p]["fraction_achieved"]) if p in got else np.nan for p in planners]
+            com = [float(got[p]["final_com_distance_R"]) if p in got else np.nan for p in planners]
+            off = (k - 0.5) * 0.38
+            axs[0, c].bar(x + off, frac, 0.36, color=colours.get(prof, "0.5"), label=prof)
+            axs[1, c].bar(x + off, com, 0.36, color=colours.get(prof, "0.5"), label=prof)
+            for xi, r in zip(x, [got.get(p) for p in planners]):
+                if r is not None:
+                    axs[0, c].text(xi + off, float(r["fraction_achieved"]) + 0.02,
+                                   f"{r['moves_achieved']}/{r['moves_executed']}", ha="center", fontsize=5.5)
+        for row in (0, 1):
+            axs[row, c].set_xticks(x, planners, fontsize=7)
+        axs[0, c].set_title(f"{sc}: fraction of executed moves achieved", fontsize=8)
+        axs[1, c].set_title(f"{sc}: final COM distance to the goal (R)", fontsize=8)
+        axs[0, c].set_ylim(0, 1)
+    axs[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "docs/results/fidelity")
     p.add_argument("--planners", default=",".join(PLANNERS))
@@ -82,15 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ok = [r for r in rows if "fraction_achieved" in r and r["fraction_achieved"] is not None]
-    fig, ax = plt.subplots(figsize=(7, 3.2))
-    labels = [f"{r['scenario']}\n{r['planner']}\n{r['profile'][:4]}" for r in ok]
-    ax.bar(range(len(ok)), [float(r["fraction_achieved"]) for r in ok],
-           color=["tab:blue" if r["profile"] == "nominal" else "tab:orange" for r in ok])
-    ax.set_xticks(range(len(ok)), labels, fontsize=6)
-    ax.set_ylabel("fraction of moves achieved")
-    ax.set_ylim(0, 1)
-    ax.set_title("physical vs kinematic plan fidelity (blue nominal, orange gear-tuned)", fontsize=8)
+    plot_fidelity(rows, plt)
+    fig = plt.gcf()
     save_figure(fig, Path(args.out) / "fidelity.png")
     return 0
 

@@ -1,7 +1,7 @@
 """Each primitive under each plausible reading, and the sensitivity of every outcome to the falloff.
 
     python -m experiments.primitive_readings [--trials K] [--falloffs 2 3 4 6] [--quick] [--out DIR]
-        [--workers N] [--resume]
+        [--figures DIR] [--diagram-only] [--workers N] [--resume]
 
 Writes DIR/primitive_readings.json (one summary per primitive x reading x falloff) and
 docs-style figure DIR/primitive_readings.png (success and outcome mix per cell). All trials go
@@ -167,11 +167,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="2 trials, falloffs 3 and 6 mm")
     ap.add_argument("--out", type=Path, default=Path("docs/results/readings"))
     add_runner_arguments(ap)
-    ap.add_argument("--diagram-only", action="store_true", help="draw docs/figures/primitive_readings_diagram.png and stop")
+    ap.add_argument("--figures", type=Path, default=Path("docs/figures"),
+                    help="where the two diagrams go (primitive_readings_diagram.png, rotation_alignment_diagram.png)")
+    ap.add_argument("--diagram-only", action="store_true", help="draw the diagrams and stop")
     a = ap.parse_args(argv)
-    Path("docs/figures").mkdir(parents=True, exist_ok=True)
-    diagram(Path("docs/figures/primitive_readings_diagram.png"))
-    rotation_diagram(Path("docs/figures/rotation_alignment_diagram.png"))
+    a.figures.mkdir(parents=True, exist_ok=True)
+    diagram(a.figures / "primitive_readings_diagram.png")
+    rotation_diagram(a.figures / "rotation_alignment_diagram.png")
     if a.diagram_only:
         return 0
     trials, falloffs = (2, [3.0, 6.0]) if a.quick else (a.trials, a.falloffs)

@@ -294,6 +294,22 @@ def test_neighbourhood_check_quick(tmp_path: Path) -> None:
     assert (tmp_path / "neighbourhood.md").read_text().startswith("| mode |")
 
 
+@pytest.mark.slow
+def test_fidelity_experiment_quick(tmp_path: Path) -> None:
+    """The plan-fidelity study (issue 5 section 5) end to end: table, stop reasons, figure."""
+    from experiments.fidelity import main
+
+    assert main(["--quick", "--workers", "0", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "fidelity.json").read_text())
+    assert {(r["planner"], r["profile"]) for r in rows} == {(p, q) for p in ("faf1", "faf0")
+                                                           for q in ("nominal", "gear-tuned")}
+    for r in rows:
+        assert r["moves_executed"] <= 4 and 0 <= r["moves_achieved"] <= r["moves_executed"]
+        assert r["status"] in ("complete", "gave_up") and isinstance(r["stop_reason"], str)
+    assert (tmp_path / "fidelity.md").read_text().startswith("| scenario |")
+    assert (tmp_path / "fidelity.png").stat().st_size > 1000
+
+
 def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
     from donuts_mj.commands import execute
     from donuts_mj.executor import ExecutorSettings

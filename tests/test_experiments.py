@@ -1,0 +1,65 @@
+"""Quick variants of the study commands in experiments/: each runs end to end into a temporary folder
+and writes its raw results and figure (the full studies, with their numbers, are in docs/)."""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+
+import pytest
+
+
+def _run(module: str, *args: str) -> int:
+    return importlib.import_module(f"experiments.{module}").main(list(args))
+
+
+def _png(path: Path) -> None:
+    assert path.stat().st_size > 1000 and path.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_gear_study_quick(tmp_path: Path) -> None:
+    assert _run("gear_study", "--quick", "--workers", "0", "--out", str(tmp_path), "--figures", str(tmp_path)) == 0
+    m = json.loads((tmp_path / "map_friction.json").read_text())
+    assert len(m["rate"]) == len(m["ys"]) and all(len(row) == len(m["xs"]) for row in m["rate"])
+    assert all(0.0 <= v <= 1.0 for row in m["rate"] for v in row)
+    _png(tmp_path / "gear_map_friction.png")
+
+
+@pytest.mark.slow
+def test_primitive_readings_quick(tmp_path: Path) -> None:
+    """Every primitive under every reading it can be expressed in, at two falloffs, plus the diagrams."""
+    from donuts_mj.primitives import readings_for
+    from experiments.primitive_readings import PRIMS
+
+    assert _run("primitive_readings", "--quick", "--workers", "0", "--out", str(tmp_path),
+                "--figures", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "primitive_readings.json").read_text())
+    expected = {(p, str(v), r, f) for p, v in PRIMS for r in readings_for(p) for f in (3.0, 6.0)}
+    assert {(c["prim"], str(c["variant"]), c["reading"], c["falloff_mm"]) for c in doc["cells"]} == expected
+    assert all(c["trials"] == 2 and sum(c["counts"].values()) == 2 for c in doc["cells"])
+    for name in ("primitive_readings.png", "primitive_readings_diagram.png", "rotation_alignment_diagram.png"):
+        _png(tmp_path / name)
+
+
+@pytest.mark.slow
+def test_primitive_sensitivity_one_map(tmp_path: Path) -> None:
+    assert _run("primitive_sensitivity", "--trials", "1", "--maps", "rt_hold", "--workers", "0",
+                "--out", str(tmp_path), "--figures", str(tmp_path)) == 0
+    m = json.loads((tmp_path / "map_rt_hold.json").read_text())
+    assert m["ys"] == ["fixed", "cluster"] and len(m["cells"]) == 10
+    _png(tmp_path / "sensitivity_rt_hold.png")
+
+
+@pytest.mark.parametrize("module, figure, keys", [
+    ("fig9a_heuristics", "fig9a.png", ("b_star_h1_runs", "paper_b_star_h1")),
+    ("fig9b_oracle_ts2", "fig9b.png", ("runs", "paper_converged")),
+    ("fig10b_13a_planners", "fig10b_13a.png", ("oracle", "faf1", "paper")),
+    ("fig13d_moves_per_module", "fig13d.png", ("astar", "faf1")),
+])
+def test_paper_figure_scripts_quick(tmp_path: Path, module: str, figure: str, keys: tuple[str, ...]) -> None:
+    assert _run(module, "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert all(k in summary for k in keys)
+    _png(tmp_path / figure)
