@@ -621,7 +621,8 @@ class Executor:
             snapped = start_centre.copy() if self._at_start(res) else snap_module(col, m, res.centre_R)
             where = ("target" if np.linalg.norm(snapped - planned_centre) < 1e-6 else
                      "start" if np.linalg.norm(snapped - start_centre) < 1e-6 else "other")
-            if where == "target":
+            forced = s.open_loop and where != "target"  # open loop: the plan's state, whatever the physics did
+            if where == "target" or forced:
                 col.apply(move, check=False)
             elif where == "other":
                 self._set_centre(m, snapped)
@@ -630,8 +631,7 @@ class Executor:
                                 "snap_distance_R": round(float(np.linalg.norm(snapped - res.centre_R)), 4),
                                 "theta_deg": round(math.degrees(self.thetas[m]), 3),
                                 "matches_plan": where == "target"}
-            if s.open_loop and where != "target":  # the plan's state, whatever the physics did
-                self._set_centre(m, planned_centre)
+            if forced:
                 record["resync"]["open_loop_forced"] = True
             self._log_event(f"move {rec_index}: {res.outcome} after {retries} retries; snapped to {where}", "WARN")
         return record
@@ -701,9 +701,7 @@ class Executor:
         if not self._queue:
             self.status = "complete" if result.converged else "gave_up"
             if not result.converged:
-                left = [mv for mv in Collective(self.col.centers, self.col.obstacles).legal_moves()
-                        if mv not in set(refused)]
-                if refused and not left:
+                if refused and set(self.col.legal_moves()) <= set(refused):  # self.col forbids nothing
                     self.error = (f"every legal move from this state failed physically ({len(refused)} tried); "
                                   f"re-plan found no moves")
                 else:

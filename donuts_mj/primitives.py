@@ -55,7 +55,6 @@ PRIMITIVES = ("rotation", "rotation-translation", "gear")
 GEAR_VARIANTS = ("sequential", "sync", "repel", "sync-repel")
 # on-axis rotation: where the facing arrays line up place to place (docs/primitives.md section 0.2)
 ROTATION_VARIANTS = ("aligned-end", "aligned-start")
-VARIANTS = {"rotation": ROTATION_VARIANTS, "rotation-translation": ("paper",), "gear": GEAR_VARIANTS}
 
 _LETTER = {"N": NORTH, "S": SOUTH, "O": OFF}
 _LEVEL = {NORTH: 1.0, SOUTH: -1.0, OFF: 0.0}
@@ -142,6 +141,14 @@ class Primitive:
             for k, v in self.initial.get(r, {}).items():
                 lv[int(k)] = float(v)
             out[r] = lv
+        return out
+
+    def final_levels(self) -> dict[str, list[float]]:
+        """The SEP levels once every pulse has taken full effect (the schedule's static end state)."""
+        out = self.initial_levels()
+        for e in sorted(self.events, key=lambda e: e.time_s):
+            for k in e.seps:
+                out[e.role][k] = _LEVEL[e.kind]
         return out
 
     def scaled(self, time_scale: float = 1.0, settle_s: float | None = None, ramp: bool | None = None) -> "Primitive":
@@ -247,8 +254,9 @@ def rotation(reading: str = "roll", variant: str = "aligned-end") -> Primitive:
         (mover SEP 6 N on pivot SEP 0 S), so no spin is commanded at all (section 0.1).
 
     Success (``trial.classify``): the centre stays (orbit within 7.5 deg) and, where the expected
-    contact differs from the start pair, the expected pair touches and the start pair does not;
-    otherwise (``aligned-start``) |turn| = 30 +- 15 deg.
+    contact differs from the start pair, the start pair is released and the mover SEP one pitch
+    away on either side touches pivot SEP 0 (either sense); otherwise (``aligned-start``)
+    |turn| = 30 +- 15 deg.
     """
     _check_reading(reading, ("roll", "translate"))
     if variant not in ROTATION_VARIANTS:

@@ -406,19 +406,16 @@ def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, 
     at_start = abs(orbit_deg) <= ORBIT_TOL_DEG
     turn_ok = abs(turn_deg - prim.expected_turn_deg) <= TURN_TOL_DEG
     if prim.name == "rotation":
-        if tuple(prim.expected_contact) != START_CONTACT:
+        if contacts is not None and tuple(prim.expected_contact) != START_CONTACT:
             # the connector state: the centre stays, the start pair is released and the mover's
-            # next SEP on either side holds the pivot's SEP (one pitch in either sense, as for
-            # aligned-start; the sense is reported); without contacts: the turn window
-            if contacts is not None:
-                pairs = {tuple(int(v) for v in c) for c in contacts}
-                p0, m0 = START_CONTACT
-                spun_pairs = {(p0, (m0 + 1) % 12), (p0, (m0 - 1) % 12)}
-                if at_start and pairs & spun_pairs and START_CONTACT not in pairs:
-                    return "success"
-            elif at_start and abs(abs(turn_deg) - abs(prim.expected_turn_deg)) <= TURN_TOL_DEG:
+            # next SEP on either side holds the pivot's SEP (one pitch in either sense, as the
+            # turn window; the sense is reported)
+            pairs = {tuple(int(v) for v in c) for c in contacts}
+            p0, m0 = START_CONTACT
+            spun_pairs = {(p0, (m0 + 1) % 12), (p0, (m0 - 1) % 12)}
+            if at_start and pairs & spun_pairs and START_CONTACT not in pairs:
                 return "success"
-        elif at_start and abs(abs(turn_deg) - prim.expected_turn_deg) <= TURN_TOL_DEG:
+        elif at_start and abs(abs(turn_deg) - abs(prim.expected_turn_deg)) <= TURN_TOL_DEG:
             return "success"
     elif contacts is None:
         if abs(orbit_deg - prim.expected_orbit_deg) <= ORBIT_TOL_DEG and turn_ok:

@@ -48,7 +48,7 @@ def fidelity_trial(params: dict) -> dict:
             "outcomes": s["outcomes"], "exec_wall_s": s["wall_time_s"], "stop_reason": s.get("error") or ""}
 
 
-def plot_fidelity(rows: list[dict], plt) -> None:
+def plot_fidelity(rows: list[dict], plt):
     """Two panels per scenario: fraction of executed moves achieved, and the final COM distance to
     the goal, one pair of bars (nominal, gear-tuned) per planner."""
     import numpy as np
@@ -78,6 +78,7 @@ def plot_fidelity(rows: list[dict], plt) -> None:
         axs[0, c].set_ylim(0, 1)
     axs[0, 0].legend(fontsize=7)
     fig.tight_layout()
+    return fig
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,9 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    plot_fidelity(rows, plt)
-    fig = plt.gcf()
-    save_figure(fig, Path(args.out) / "fidelity.png")
+    save_figure(plot_fidelity(rows, plt), Path(args.out) / "fidelity.png")
     return 0
 
 

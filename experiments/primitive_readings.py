@@ -104,18 +104,9 @@ def rotation_diagram(path) -> None:
     import numpy as np
 
     from donuts_mj.primitives import PIVOT_PLACES, ROTATION_SEQUENCE, rotation, rotation_mover_places
-    from donuts_mj.sep import NORTH, SOUTH
 
     colour = {1.0: "tab:red", -1.0: "tab:blue", 0.0: "0.55"}
     letter = {1.0: "N", -1.0: "S", 0.0: "O"}
-
-    def levels(prim, final):
-        lv = prim.initial_levels()
-        if final:
-            for e in sorted(prim.events, key=lambda e: e.time_s):
-                for k in e.seps:
-                    lv[e.role][k] = 1.0 if e.kind == NORTH else -1.0 if e.kind == SOUTH else 0.0
-        return lv
 
     def draw(ax, c, th, lv, places, name, col):
         t = np.linspace(0, 2 * math.pi, 200)
@@ -140,7 +131,7 @@ def rotation_diagram(path) -> None:
         mover_places = list(rotation_mover_places("roll", var))
         for col_i, final in enumerate((False, True)):
             ax = row[col_i]
-            lv = levels(prim, final)
+            lv = prim.final_levels() if final else prim.initial_levels()
             th = math.radians(prim.expected_turn_deg) if final and var == "aligned-end" else 0.0
             draw(ax, np.zeros(2), 0.0, lv["pivot"], list(PIVOT_PLACES), "pivot", "0.3")
             draw(ax, np.array([2.0, 0.0]), th, lv["mover"], mover_places, "mover", "tab:blue")

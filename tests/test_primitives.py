@@ -143,11 +143,8 @@ def test_rotation_end_state_keeps_the_place2_bond():
     spin would bring onto pivot SEP 0 (5 and 7) are S: a full-pitch spin would end like pole on
     like pole. The schedule's static end state is the same bond, twisted, not a 30 deg turn."""
     prim = rotation("roll", "aligned-start")
-    lv = prim.initial_levels()
-    mover, pivot = list(lv[MOVER]), list(lv[PIVOT])
-    for e in sorted(prim.events, key=lambda e: e.time_s):
-        for s in e.seps:
-            (mover if e.role == MOVER else pivot)[s] = float(e.kind)
+    lv = prim.final_levels()
+    mover, pivot = lv[MOVER], lv[PIVOT]
     assert prim.expected_contact == (0, 6)
     assert mover[6] == 1.0 and pivot[0] == -1.0  # the bond at place 2
     assert mover[5] == pivot[0] and mover[7] == pivot[0]  # +-30 deg spin: S against S
@@ -161,10 +158,7 @@ def test_rotation_aligned_end_commands_a_one_pitch_spin():
     prim = rotation("roll", "aligned-end")
     lv = prim.initial_levels()
     assert lv[MOVER][6] == 1.0 and lv[PIVOT][0] == -1.0  # the start bond: N on S
-    mover = list(lv[MOVER])
-    for e in sorted(prim.events, key=lambda e: e.time_s):
-        for k in e.seps:
-            mover[k] = float(e.kind)
+    mover = prim.final_levels()[MOVER]
     assert [mover[k] for k in (8, 7, 6, 5)] == [-1.0, 1.0, -1.0, 1.0]  # S-N-S-N on places 1..4
     assert prim.expected_contact == (0, 7) and prim.expected_turn_deg == -30.0
     assert mover[7] == mover[5] == 1.0 and prim.total_charges == 11
