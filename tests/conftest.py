@@ -1,4 +1,4 @@
-"""Shared fixtures: paths to the reference data in ../shared (tests may read it; the product may not)."""
+"""Shared fixtures: the reference data copied into tests/data (see tests/data/README.md)."""
 
 from __future__ import annotations
 
@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "reference"
+#: Reference fixtures inside the repository; a user's clone has nothing beside it.
+DATA = REPO / "tests" / "data"
 
 
 def _load(name: str) -> dict:
-    path = SHARED / name
+    path = DATA / name
     if not path.exists():
-        pytest.fail(f"reference data {path} is missing: the tests need ../shared beside the repository")
+        pytest.fail(f"reference fixture {path} is missing (tests/data/README.md lists them)")
     return json.loads(path.read_text())
 
 

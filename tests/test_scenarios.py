@@ -44,9 +44,9 @@ def test_ts3_obstacles_between_start_and_goal():
 
 
 def test_configuration_1_loads(tmp_path):
-    from tests.conftest import SHARED
+    from tests.conftest import DATA
 
-    sc = load_scenario(SHARED / "configuration_1.json")
+    sc = load_scenario(DATA / "configuration_1.json")
     assert sc.n == 10
     path = tmp_path / "round.json"
     save_scenario(sc, path)

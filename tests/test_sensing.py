@@ -11,14 +11,14 @@ from shapely.geometry import Polygon
 from planners.obstacles import ObstacleField
 from planners.sensing import LightModel, brightest, ir_cone_local, ir_cone_local_mm, ir_cones, sense
 from planners.world import Collective
-from tests.conftest import SHARED
+from tests.conftest import DATA
 
 
 def test_ir_cone_matches_reference_polygon():
     poly = ir_cone_local_mm()
     assert len(poly.exterior.coords) - 1 == 43  # SPEC 8.3
     assert poly.area == pytest.approx(6203, abs=1)
-    rows = list(csv.reader((SHARED / "ir_fov_polygon_local.csv").read_text().splitlines()))[1:]
+    rows = list(csv.reader((DATA / "ir_fov_polygon_local.csv").read_text().splitlines()))[1:]
     ref = Polygon([(float(r[0]), float(r[1])) for r in rows])
     assert poly.symmetric_difference(ref).area < 0.1  # mm^2
     # radial extent 1.3055 .. 4.3598 R
