@@ -33,7 +33,7 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable
 
 import mujoco
 import numpy as np
@@ -50,6 +50,10 @@ OVERLAP_TOLERANCE = 0.01
 TOUCH_TOLERANCE_R = 0.1
 #: Inward bending beyond which a flexible zone is considered folded (never reached: the caps stop it).
 OPEN_LIMIT_RAD = 1.2
+#: The feet start this far (m) into the table, about where the soft table contact seats them
+#: (0.9 um under a module's weight): a foot exactly at the surface has no contact yet, so the
+#: module would fall freely for its first step and bounce.
+FOOT_SEAT_M = 1e-6
 #: Thickness of an obstacle wall box (m): thicker than any contact penetration.
 OBSTACLE_WALL_M = 0.004
 
@@ -70,12 +74,20 @@ class SegmentGeometry:
     """Where things sit in a segment's own frame (metres).
 
     Frame: origin at the flexible zone before the segment (polygon vertex), x radial outwards
-    along the segment's SEP, y tangential (CCW), z up; the SEP face centre is at (0, half_pitch, 0).
+    along the segment's SEP, y tangential (CCW), z up; the SEP face centre is at (0, half_pitch, 0)
+    and the module centre at (-R, half_pitch, 0) in the rest shape.
+
+    Collision shape of a rigid zone: the outer end cap as a box whose outer face is the docking
+    face at R (flat: two bonded modules touch face to face), and the board on each side of it as
+    a rim capsule from the cap's edge to the flexible zone whose surface touches the circle of
+    radius R at both ends (so the rim never stands proud of the caps).
     """
 
     half_pitch_m: float
-    capsule_from: tuple[float, float, float]
-    capsule_to: tuple[float, float, float]
+    cap_centre: tuple[float, float, float]
+    cap_half_size: tuple[float, float, float]
+    rim_radius_m: float
+    rims: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]  # (from, to) per side
     stop_rad: float
 
 
@@ -102,15 +114,24 @@ def stop_angle_rad(profile: Profile) -> float:
 
 def segment_geometry(profile: Profile) -> SegmentGeometry:
     g = profile.geometry
-    half = g.radius_m * math.tan(STEP_RAD / 2)
-    # Capsule axis: a chord at distance R - r_c from the centre so its outer surface touches R at the
-    # SEP; it spans +-capsule_half_angle around the SEP direction.
-    a = g.radius_m - g.capsule_radius_m
-    dy = a * math.tan(math.radians(g.capsule_half_angle_deg))
+    R, half, r_rim = g.radius_m, g.radius_m * math.tan(STEP_RAD / 2), g.rim_radius_m
+    t, w = g.end_cap_thickness_m, g.end_cap_width_m
+    # Rim capsules on the circle of radius R - r_rim about the module centre (-R, half): their
+    # surface reaches R at the cap's edge (angle psi_cap from the SEP axis) and at the flexible
+    # zone (15 deg), and dips by the sagitta (~0.08 mm) between.
+    psi_cap = math.atan2(0.5 * w, R)
+    rho = R - r_rim
+
+    def on_circle(psi: float) -> tuple[float, float, float]:
+        return (-R + rho * math.cos(psi), half + rho * math.sin(psi), 0.0)
+
+    rims = tuple((on_circle(side * psi_cap), on_circle(side * STEP_RAD / 2)) for side in (-1.0, 1.0))
     return SegmentGeometry(
         half_pitch_m=half,
-        capsule_from=(-g.capsule_radius_m, half - dy, 0.0),
-        capsule_to=(-g.capsule_radius_m, half + dy, 0.0),
+        cap_centre=(-t / 2, half, 0.0),
+        cap_half_size=(t / 2, w / 2, w / 2),
+        rim_radius_m=r_rim,
+        rims=rims,
         stop_rad=stop_angle_rad(profile),
     )
 
@@ -136,23 +157,12 @@ def _option_xml(profile: Profile) -> str:
             f'tolerance="{_f(n.tolerance)}"/>')
 
 
-def lift_limit_params(profile: Profile) -> tuple[tuple[float, float], tuple[float, float, float]]:
-    """solref and solimp of the root-z lift limit: as stiff as MuJoCo allows (time constant 2 dt).
-
-    A limit as soft as a contact (5 ms) still let rings wedged together by high module friction
-    rise 0.3-0.7 mm, six times the cap; at 2 dt and impedance 0.99-0.999 they stay at the cap.
-    """
-    return (2.0 * profile.numerics.timestep_s, 1.0), (0.99, 0.999, 1e-4)
-
-
 def render_module_xml(profile: Profile) -> str:
     """The MJCF text of one module for ``profile`` (``models/donut.xml`` is this for 'nominal')."""
     g, m, s, f, n = profile.geometry, profile.mass, profile.stiffness, profile.friction, profile.numerics
     seg = segment_geometry(profile)
     half = seg.half_pitch_m
     H = g.board_height_m
-    feet = f.table_model == "feet"
-    total_kg = m.total_kg
     # Masses: each SEP = rod+coil (0.65 g) + two end caps (0.15 g each, paper 3.1: caps 0.30 g);
     # the rest of the 20.9 g (board, electronics) is spread evenly over the rigid zones.
     cap_kg = 0.30 / 0.95 * m.sep_kg / 2.0
@@ -166,27 +176,13 @@ def render_module_xml(profile: Profile) -> str:
     limit = (f'limited="true" range="{_v(-OPEN_LIMIT_RAD, stop)}" '
              f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" '
              f'solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}"')
-    root_joints: list[str] = []
-    mu_mg = f.table * total_kg * GRAVITY_M_PER_S2
-    if feet:
-        for axis, name in (("1 0 0", "x"), ("0 1 0", "y")):
-            root_joints.append(f'      <joint name="root_{name}" type="slide" axis="{axis}"/>')
-        # The module may settle onto the table but not rise more than lift_cap_m above where it
-        # stands: two pressed rings of horizontal capsules at slightly different heights get a
-        # tilted contact normal that pushes one up, an instability real flat, vertical faces do not
-        # have (docs/executor.md). The limit is as stiff as a contact.
-        lift_ref, lift_imp = lift_limit_params(profile)
-        root_joints.append(f'      <joint name="root_z" type="slide" axis="0 0 1" limited="true" '
-                           f'range="{_v(-0.01, f.lift_cap_m)}" solreflimit="{_v(*lift_ref)}" '
-                           f'solimplimit="{_v(*lift_imp)}"/>')
-        root_joints.append('      <joint name="root_yaw" type="hinge" axis="0 0 1"/>')
-    else:
-        # Planar variant: no z freedom; sliding friction mu m g on x and y, rim friction mu m g R on yaw.
-        for axis, name in (("1 0 0", "x"), ("0 1 0", "y")):
-            root_joints.append(f'      <joint name="root_{name}" type="slide" axis="{axis}" '
-                               f'frictionloss="{_f(mu_mg)}"/>')
-        root_joints.append(f'      <joint name="root_yaw" type="hinge" axis="0 0 1" '
-                           f'frictionloss="{_f(mu_mg * g.radius_m)}"/>')
+    # The root is free in the plane and in height (slide x, y, z and a yaw hinge; no tipping):
+    # it rests on the table through the feet, so the table's normal force and the Coulomb
+    # friction of every foot come out of the contact solve. Root joints carry no spring and no
+    # damping (the flexible zones' spring belongs to the hinges only, class "flex").
+    root_joints = [f'      <joint name="root_{name}" type="{kind}" axis="{axis}"/>'
+                   for name, kind, axis in (("x", "slide", "1 0 0"), ("y", "slide", "0 1 0"),
+                                            ("z", "slide", "0 0 1"), ("yaw", "hinge", "0 0 1"))]
 
     lines: list[str] = []
     add = lines.append
@@ -200,15 +196,21 @@ def render_module_xml(profile: Profile) -> str:
     add('')
     add('  <default>')
     add('    <default class="donut">')
-    add(f'      <joint type="hinge" axis="0 0 1" stiffness="{_f(s.hinge_Nm_per_rad)}" '
-        f'damping="{_f(s.hinge_damping_Nms_per_rad)}"/>')
+    add('      <joint type="hinge" axis="0 0 1"/>')
+    add('      <default class="flex">')
+    add(f'        <joint stiffness="{_f(s.hinge_Nm_per_rad)}" damping="{_f(s.hinge_damping_Nms_per_rad)}" {limit}/>')
+    add('      </default>')
     add('      <default class="visual">')
     add('        <geom group="2" contype="0" conaffinity="0"/>')
     add('      </default>')
     add('      <default class="collision">')
     add(f'        <geom group="3" density="0" condim="3" friction="{_v(f.module, 0.005, 0.0001)}" {contact}/>')
-    add('        <default class="ring">')
-    add(f'          <geom type="capsule" size="{_f(g.capsule_radius_m)}" contype="{BIT_RING}" '
+    add('        <default class="cap">')
+    add(f'          <geom type="box" size="{_v(*seg.cap_half_size)}" contype="{BIT_RING}" '
+        f'conaffinity="{BIT_RING}" rgba="0.6 0.6 0.65 0.5"/>')
+    add('        </default>')
+    add('        <default class="rim">')
+    add(f'          <geom type="capsule" size="{_f(seg.rim_radius_m)}" contype="{BIT_RING}" '
         f'conaffinity="{BIT_RING}" rgba="0.2 0.6 0.3 0.4"/>')
     add('        </default>')
     add('        <default class="foot">')
@@ -228,7 +230,7 @@ def render_module_xml(profile: Profile) -> str:
     add('  </asset>')
     add('')
     add('  <worldbody>')
-    add(f'    <body name="donut" pos="0 0 {_f(H / 2)}" childclass="donut">')
+    add(f'    <body name="donut" pos="0 0 {_f(H / 2 - FOOT_SEAT_M)}" childclass="donut">')
     lines.extend(root_joints)
     if m.with_battery:
         bx, by, bz = m.battery_size_m
@@ -250,7 +252,7 @@ def render_module_xml(profile: Profile) -> str:
         else:
             q = quat_z(STEP_RAD)
             add(f'{indent}<body name="seg_{p:02d}" pos="{_v(0.0, 2 * half, 0.0)}" quat="{_v(*q)}">')
-            add(f'{indent}  <joint name="hinge_{p:02d}" {limit}/>')
+            add(f'{indent}  <joint name="hinge_{p:02d}" class="flex"/>')
         i2 = indent + "  "
         add(f'{i2}<geom name="board_{p:02d}" class="visual" type="box" size="{_v(board_t / 2, half, H / 2)}" '
             f'pos="{_v(-board_t / 2, half, 0.0)}" mass="{_f(board_kg)}" material="pcb"/>')
@@ -260,9 +262,10 @@ def render_module_xml(profile: Profile) -> str:
             f'pos="{_v(-L / 2, half, 0.0)}" quat="0.707107 0 0.707107 0" mass="{_f(rod_kg)}" material="coil"/>')
         add(f'{i2}<geom name="cap_in_{p:02d}" class="visual" type="box" size="{_v(t / 2, w / 2, w / 2)}" '
             f'pos="{_v(-L + t / 2, half, 0.0)}" mass="{_f(cap_kg)}" material="steel"/>')
-        add(f'{i2}<geom name="shell_{p:02d}" class="ring" fromto="{_v(*seg.capsule_from, *seg.capsule_to)}"/>')
-        if feet:
-            add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>')
+        add(f'{i2}<geom name="cap_{p:02d}" class="cap" pos="{_v(*seg.cap_centre)}"/>')
+        for side, (a, b) in zip("ab", seg.rims):
+            add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
+        add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>')
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
         if p + 1 < N_SEGMENTS:
             segment(p + 1, i2)
@@ -296,7 +299,7 @@ def render_module_xml(profile: Profile) -> str:
     add('  </tendon>')
     add('')
     add('  <keyframe>')
-    nq = (4 if feet else 3) + N_SEGMENTS - 1
+    nq = 4 + N_SEGMENTS - 1
     add(f'    <key name="home" qpos="{" ".join(["0"] * nq)}"/>')
     add('  </keyframe>')
     add('</mujoco>')
@@ -307,6 +310,18 @@ def module_spec(profile: Profile | None = None) -> mujoco.MjSpec:
     """One module as an MjSpec (root body ``donut`` at the origin, resting on z = 0)."""
     profile = profile or load_profile("nominal")
     return mujoco.MjSpec.from_string(render_module_xml(profile))
+
+
+def static_module_spec(profile: Profile) -> mujoco.MjSpec:
+    """One module frozen in its rest shape: :func:`module_spec` without its joints, feet, loop
+    closure, closing-zone tendon and keyframe. Same collision geometry and SEP sites as a dynamic
+    module, so what touches it or feels its magnets is unchanged; attached to the world it has no
+    degree of freedom (MuJoCo skips contacts between bodies welded to the world)."""
+    spec = module_spec(profile)
+    for element in [*spec.joints, *spec.equalities, *spec.tendons, *spec.keys,
+                    *[g for g in spec.geoms if g.name.startswith("foot_")]]:
+        spec.delete(element)
+    return spec
 
 
 def template_path(name: str = "donut.xml") -> Path:

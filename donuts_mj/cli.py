@@ -18,6 +18,7 @@ from planners.errors import DonutsError
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan a scenario with one of the paper's planners and write a plan JSON"),
     "calibrate": ("calibrate", "run a calibration experiment (stiffness, magnet, charges)"),
+    "model": ("model", "export the compiled MJCF of a collective (modules, table, obstacles) for MuJoCo's viewer"),
     "primitive": ("primitive", "run a motion primitive physically (Monte Carlo) and classify the outcomes"),
     "tune": ("tune", "search SEP, friction and schedule parameters for reliable gear-like motion"),
     "execute": ("execute", "execute a plan physically in MuJoCo: verify each move, retry, re-sync, re-plan"),

@@ -251,7 +251,6 @@ class ExecutorSettings:
     rest_spin_rad_per_s: float = 0.05
     early_stop: bool = True
     bond_new_contacts: bool = True  # bond the mover's new contacts (N-S) after an achieved move
-    z_cap_m: float | None = 5e-5  # upper limit of each dynamic module's root z (None: free; see neighbourhood)
     # open loop: after a failed move (retries spent) put the mover where the plan says and go on with
     # the plan, instead of re-synchronising from the physical state and re-planning; every move of
     # the plan is then attempted once from its planned start (per-move physics along a whole plan)
@@ -356,7 +355,7 @@ class Executor:
         if scene is None:
             dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
             scene = build_local_scene(col.centers, self.thetas, self.levels, self.profile, dyn, static,
-                                      self.scenario.obstacles, ramp=self.prim.ramp, z_cap_m=s.z_cap_m)
+                                      self.scenario.obstacles, ramp=self.prim.ramp)
             scene.sim.data.time = self.sim_s  # one continuous simulated timeline over the execution
             scene.bank.advance(self.sim_s)
             compile_s = scene.compile_s
@@ -395,7 +394,7 @@ class Executor:
             phi = phi_end + (phi - phi_end + math.pi) % (2 * math.pi) - math.pi
             th_u = th_end + (th_u - th_end + math.pi) % (2 * math.pi) - math.pi
         prev_c, prev_th = c[lm].copy(), th_u
-        try:  # the mover's rise off the table (diagnostic: out-of-plane motion, see z_cap_m)
+        try:  # the mover's rise off the table (diagnostic: out-of-plane motion)
             qz = int(sim.model.joint(f"m{lm:02d}_root_z").qposadr[0])
         except KeyError:
             qz = -1

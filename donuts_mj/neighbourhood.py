@@ -15,8 +15,8 @@ nothing during a move, so each move gets its own small scene (``build_local_scen
   hold the pivot too still and achieve moves that full dynamics does not; docs/executor.md);
 * **static** modules: every other module whose ring can touch a dynamic module or reach its magnets
   during the move (centre within ``static_reach_R`` of a dynamic module), built as a rigid, jointless
-  ring fixed to the world at its rest shape: the same 12 collision capsules and 12 SEP sites as a
-  dynamic module, so contacts and magnet forces on the dynamic modules are unchanged, but no
+  ring fixed to the world at its rest shape (``builder.static_module_spec``: the same collision
+  geometry and 12 SEP sites as a dynamic module), so contacts and magnet forces on the dynamic modules are unchanged, but no
   degrees of freedom and no floor contact. Static-static pairs cost nothing (MuJoCo skips bodies
   welded to the world);
 * every other module is left out (it can neither touch nor pull a dynamic module).
@@ -28,7 +28,6 @@ then the static ones); ``LocalScene.global_ids`` maps them back.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -36,13 +35,11 @@ import mujoco
 import numpy as np
 
 from donuts_mj.builder import (
-    BIT_RING,
     add_obstacle,
-    lift_limit_params,
-    quat_z,
     module_handles,
+    quat_z,
     render_module_xml,
-    segment_geometry,
+    static_module_spec,
     world_spec,
 )
 from donuts_mj.params import N_SEGMENTS, Profile
@@ -50,23 +47,12 @@ from donuts_mj.sep import SEPBank
 from donuts_mj.sim import Simulation
 from planners.errors import DonutsError
 
-STEP_RAD = 2.0 * math.pi / N_SEGMENTS
 #: Centre distance (R) within which a module can touch or magnetically reach a dynamic module
 #: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP
 #: cutoff (40 mm) is 1.7 R: 2 + 2 + 1.7 rounded up.
 DEFAULT_STATIC_REACH_R = 6.0
 #: dynamic neighbourhood of the executor (contacts around the mover): see the module docstring
 DEFAULT_HOPS = 2
-#: Highest a dynamic module's root may rise above its seated height (m). The ring's collision
-#: shells are horizontal capsules: once two bonded rings (or a ring and a static one) are pressed
-#: together by a ~1.5 N magnet pull, a vertical offset dz tilts the contact normal and lifts the
-#: higher ring by ~F dz / (2 r_capsule) (0.156 N of weight is overcome at dz ~ 0.6 mm): the mover
-#: pops out of the plane and lands on top of its neighbours (issue 5 neighbourhood check: orbits of
-#: -120/+160/+46 deg for a 30 deg step). The real faces are flat and vertical, so the cap removes a
-#: capsule artefact; 0.05 mm keeps the feet loaded (the wedge force is < 10 % of the weight there).
-DEFAULT_Z_CAP_M = 5e-5
-
-
 @dataclass
 class LocalScene:
     """A compiled local scene: the simulation, and which collective module each scene module is."""
@@ -120,41 +106,14 @@ def choose_modules(centres_R: np.ndarray, adjacency: Sequence[Sequence[int]], mo
     return dyn, static
 
 
-def _add_static_module(spec: mujoco.MjSpec, name: str, centre_m: np.ndarray, theta: float, profile: Profile) -> None:
-    """A jointless DONUT ring at rest fixed to the world: capsules and SEP sites as a dynamic module."""
-    g, f, n = profile.geometry, profile.friction, profile.numerics
-    seg = segment_geometry(profile)
-    H = g.board_height_m
-    root = spec.worldbody.add_body(name=f"{name}donut", pos=[float(centre_m[0]), float(centre_m[1]), H / 2],
-                                   quat=list(quat_z(theta)))
-    for p in range(N_SEGMENTS):
-        va = (p - 0.5) * STEP_RAD
-        body = root.add_body(name=f"{name}seg_{p:02d}",
-                             pos=[g.hinge_radius_m * math.cos(va), g.hinge_radius_m * math.sin(va), 0.0],
-                             quat=list(quat_z(p * STEP_RAD)))
-        body.add_geom(name=f"{name}shell_{p:02d}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                      size=[g.capsule_radius_m, 0.0, 0.0],
-                      fromto=[*seg.capsule_from, *seg.capsule_to],
-                      contype=BIT_RING, conaffinity=BIT_RING, condim=3, group=3,
-                      friction=[f.module, 0.005, 0.0001],
-                      solref=[n.contact_timeconst_s, n.contact_dampratio],
-                      solimp=[*n.contact_solimp, 0.5, 2.0], rgba=[0.5, 0.5, 0.5, 0.5], mass=0.001)
-        body.add_site(name=f"{name}sep_{p:02d}", pos=[0.0, seg.half_pitch_m, 0.0], size=[0.001, 0, 0], group=4)
-
-
-_XML_CACHE: dict[int, str] = {}
-
-
 def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.ndarray, profile: Profile,
                       dynamic: Sequence[int], static: Sequence[int], obstacles_R: Sequence[np.ndarray] = (),
-                      *, ramp: bool = True, z_cap_m: float | None = DEFAULT_Z_CAP_M) -> LocalScene:
+                      *, ramp: bool = True) -> LocalScene:
     """Compile the scene of ``dynamic`` (free) and ``static`` (fixed) modules of a collective.
 
     ``centres_R`` (N, 2) R, ``thetas_rad`` (N,) and ``levels`` (N, 12) are the whole collective's;
     only the listed modules are built. No overlap check: the caller's kinematic state is valid
-    (centres >= 1.9715 R apart, the kinematic collision distance). ``z_cap_m``: the upper limit of
-    every dynamic module's ``root_z`` slide (see ``DEFAULT_Z_CAP_M``; None: unlimited, the
-    builder's model as it is).
+    (centres >= 1.9715 R apart, the kinematic collision distance).
     """
     import time
 
@@ -164,27 +123,13 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
         raise DonutsError("a local scene needs distinct modules")
     R = profile.geometry.radius_m
     spec = world_spec(profile, floor=True)
-    key = id(profile)
-    xml = _XML_CACHE.get(key)
-    if xml is None:
-        xml = _XML_CACHE[key] = render_module_xml(profile)
+    dynamic_xml = render_module_xml(profile)
     for li, gi in enumerate(ids):
         c = np.asarray(centres_R[gi], dtype=float) * R
-        th = float(thetas_rad[gi])
-        if li < len(dynamic):
-            child = mujoco.MjSpec.from_string(xml)
-            frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(quat_z(th)))
-            spec.attach(child, prefix=f"m{li:02d}_", frame=frame)
-            if z_cap_m is not None:
-                jz = spec.joint(f"m{li:02d}_root_z")
-                if jz is not None:  # the "planar" table model has no z freedom
-                    jz.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-                    jz.range = [-0.01, float(z_cap_m)]
-                    ref, imp = lift_limit_params(profile)  # the builder's stiff lift limit
-                    jz.solref_limit = list(ref)
-                    jz.solimp_limit = [*imp, 0.5, 2.0]
-        else:
-            _add_static_module(spec, f"m{li:02d}_", c, th, profile)
+        child = (mujoco.MjSpec.from_string(dynamic_xml) if li < len(dynamic)
+                 else static_module_spec(profile))
+        frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(quat_z(float(thetas_rad[gi]))))
+        spec.attach(child, prefix=f"m{li:02d}_", frame=frame)
     for k, poly in enumerate(obstacles_R):
         add_obstacle(spec, k, np.asarray(poly, dtype=float), profile)
     model = spec.compile()

@@ -38,8 +38,7 @@ class ProfileError(DonutsError):
 class Geometry:
     radius_m: float = 0.023
     board_height_m: float = 0.012
-    capsule_radius_m: float = 0.003
-    capsule_half_angle_deg: float = 7.0
+    rim_radius_m: float = 0.0015
     sep_length_m: float = 0.0125
     sep_rod_diameter_m: float = 0.003175
     end_cap_width_m: float = 0.004
@@ -77,7 +76,7 @@ class Masses:
 
 @dataclass(frozen=True)
 class Stiffness:
-    hinge_Nm_per_rad: float = 0.00448
+    hinge_Nm_per_rad: float = 0.004356
     hinge_damping_Nms_per_rad: float = 4.0e-5
     stop_enabled: bool = True
     stop_timeconst_s: float = 0.01
@@ -90,8 +89,6 @@ class Friction:
     table: float = 0.3
     module: float = 0.3
     obstacle: float = 0.3
-    table_model: str = "feet"
-    lift_cap_m: float = 5e-5
 
 
 @dataclass(frozen=True)
@@ -99,7 +96,7 @@ class Numerics:
     timestep_s: float = 0.001
     integrator: str = "implicitfast"
     solver: str = "Newton"
-    cone: str = "pyramidal"
+    cone: str = "elliptic"
     iterations: int = 50
     ls_iterations: int = 20
     tolerance: float = 1e-8
@@ -121,7 +118,6 @@ _SECTIONS: dict[str, type] = {
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 _SOLVERS = ("PGS", "CG", "Newton")
 _CONES = ("pyramidal", "elliptic")
-_TABLE_MODELS = ("feet", "frictionloss")
 
 
 @dataclass(frozen=True)
@@ -182,8 +178,7 @@ class Profile:
         positive = {
             "geometry.radius_m": g.radius_m,
             "geometry.board_height_m": g.board_height_m,
-            "geometry.capsule_radius_m": g.capsule_radius_m,
-            "geometry.capsule_half_angle_deg": g.capsule_half_angle_deg,
+            "geometry.rim_radius_m": g.rim_radius_m,
             "geometry.sep_length_m": g.sep_length_m,
             "geometry.sep_rod_diameter_m": g.sep_rod_diameter_m,
             "geometry.end_cap_width_m": g.end_cap_width_m,
@@ -219,12 +214,12 @@ class Profile:
             _require(key, value, value <= 3.0, "must be <= 3 (no real surface pair has mu > 3)")
         _require("mass.module_without_battery_kg", m.module_without_battery_kg, m.board_kg > 0.0,
                  f"must exceed {N_SEGMENTS} x mass.sep_kg = {N_SEGMENTS * m.sep_kg:g} kg")
-        _require("geometry.capsule_half_angle_deg", g.capsule_half_angle_deg,
-                 g.capsule_half_angle_deg < 180.0 / N_SEGMENTS, f"must be < {180 / N_SEGMENTS:g} deg")
         _require("geometry.sep_length_m", g.sep_length_m, g.sep_length_m < g.radius_m,
                  "must be shorter than geometry.radius_m (SEPs are mounted radially)")
-        _require("geometry.capsule_radius_m", g.capsule_radius_m, g.capsule_radius_m < 0.5 * g.radius_m,
-                 "must be < R/2")
+        _require("geometry.rim_radius_m", g.rim_radius_m, g.rim_radius_m < 0.25 * g.radius_m,
+                 "must be < R/4")
+        _require("geometry.end_cap_width_m", g.end_cap_width_m, g.end_cap_width_m < g.pitch_m,
+                 "must be narrower than one rigid zone (the pitch)")
         _require("stiffness.stop_dmin", s.stop_dmin, 0.0 < s.stop_dmin < 0.95, "must be in (0, 0.95)")
         _require("numerics.iterations", n.iterations, n.iterations >= 1, "must be >= 1")
         _require("numerics.ls_iterations", n.ls_iterations, n.ls_iterations >= 1, "must be >= 1")
@@ -232,9 +227,6 @@ class Profile:
                  f"must be one of {_INTEGRATORS}")
         _require("numerics.solver", n.solver, n.solver in _SOLVERS, f"must be one of {_SOLVERS}")
         _require("numerics.cone", n.cone, n.cone in _CONES, f"must be one of {_CONES}")
-        _require("friction.table_model", f.table_model, f.table_model in _TABLE_MODELS,
-                 f"must be one of {_TABLE_MODELS}")
-        _require("friction.lift_cap_m", f.lift_cap_m, 0.0 < f.lift_cap_m <= 0.01, "must be in (0, 0.01] m")
         # Soft contacts need their time constant to span at least two steps (MuJoCo's own rule).
         _require("numerics.contact_timeconst_s", n.contact_timeconst_s,
                  n.contact_timeconst_s >= 2.0 * n.timestep_s, "must be >= 2 x numerics.timestep_s")

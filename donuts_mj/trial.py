@@ -57,6 +57,7 @@ import numpy as np
 from donuts_mj.builder import Layout, build_collective, module_handles, sep_positions_m
 from donuts_mj.params import N_SEGMENTS, Profile, load_profile
 from donuts_mj.primitives import MOVER, PIVOT, Primitive, build
+from donuts_mj.readback import ContactProbe, module_inertia_z, split_pair_force
 from donuts_mj.sep import SEPBank, sep_forces
 from donuts_mj.sim import PhysicsInstability, Simulation
 from planners.errors import DonutsError
@@ -231,8 +232,10 @@ def _unwrap(prev: float, new: float) -> float:
     return prev + (new - prev + math.pi) % (2 * math.pi) - math.pi
 
 
-def _torques(sim: Simulation) -> dict[str, float]:
-    """Magnet torque on the mover about its own centre and about the contact point (N m)."""
+def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
+    """Net magnet force on the mover split along the line of centres (``magnet_radial_N``, + pushes
+    the mover away from the pivot) and across it (``magnet_tangential_N``, + CCW about the pivot),
+    and the magnet torque on the mover about its own centre and about the contact point (N m)."""
     h, d = sim.handles, sim.data
     pos = sep_positions_m(d, h).reshape(-1, 2)
     normal = d.site_xmat[h.sep_site.reshape(-1)][:, [0, 3]]
@@ -251,25 +254,26 @@ def _torques(sim: Simulation) -> dict[str, float]:
 
     u = (cm - cp) / max(np.linalg.norm(cm - cp), 1e-12)
     ftot = f.sum(axis=0)
-    return {"tau_own_Nm": about(cm), "tau_contact_Nm": about(contact),
-            "f_radial_N": float(ftot @ u), "f_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0])}
+    return {"magnet_radial_N": float(ftot @ u), "magnet_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0]),
+            "magnet_torque_Nm": about(cm), "magnet_torque_contact_Nm": about(contact)}
 
 
-def inertia_about_centre(sim: Simulation, module: int = MOVER_ID) -> tuple[float, float]:
-    """(I_o, m): z inertia of a module about its centre (kg m^2) and its mass (kg), from the model."""
-    m, d, h = sim.model, sim.data, sim.handles
-    bodies = np.nonzero(h.body_module == module)[0]
-    c = sep_positions_m(d, h)[module].mean(axis=0)
-    I = 0.0
-    mass = 0.0
-    for b in bodies:
-        mb = float(m.body_mass[b])
-        R = d.ximat[b].reshape(3, 3)
-        Iz = float((R @ np.diag(m.body_inertia[b]) @ R.T)[2, 2])
-        r2 = float(np.sum((d.xipos[b][:2] - c) ** 2))
-        I += Iz + mb * r2
-        mass += mb
-    return I, mass
+def _trace_row(sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float) -> dict[str, float]:
+    """One sample of a traced trial (the columns of ``donuts primitive --trace``)."""
+    orbit, turn, pivot_turn = angles
+    contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
+    frac = contact.table_normal_frac
+    normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
+    row = {"t_s": sim.time, "orbit_deg": orbit, "turn_deg": turn, "pivot_turn_deg": pivot_turn, "dist_R": dist_R,
+           "mover_table_normal_frac": float(frac[MOVER_ID]), "pivot_table_normal_frac": float(frac[PIVOT_ID]),
+           "max_foot_lift_m": float(np.nanmax(contact.foot_lift_m[[PIVOT_ID, MOVER_ID]])),
+           "contact_normal_N": normal, "contact_tangential_N": tangential, "contact_vertical_N": vertical,
+           **_magnet_on_mover(sim), "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim))}
+    levels = sim.sep_bank.levels
+    for role, module in (("pivot", PIVOT_ID), ("mover", MOVER_ID)):
+        for k in range(N_SEGMENTS):
+            row[f"{role}_sep{k:02d}_level"] = float(levels[module, k])
+    return row
 
 
 def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
@@ -288,6 +292,7 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
     sim = scene.sim
     load = float(params.get("load_N", 0.0))
     trace = bool(params.get("trace", False))
+    probe = ContactProbe(sim.model, sim.handles) if trace else None
     w = scene.mover_body_mass / scene.mover_body_mass.sum()
     xf = sim.data.xfrc_applied
     user = np.zeros((len(scene.mover_bodies), 3))
@@ -326,16 +331,9 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
                 new[:, 1] = load * w * u[1]
                 xf[scene.mover_bodies, :3] += new - user
                 user = new
-            if trace:
-                row = {"t": sim.time, "orbit_deg": math.degrees(phi - phi0), "turn_deg": math.degrees(th - th0),
-                       "pivot_turn_deg": math.degrees(ps - ps0),
-                       "dist_R": float(np.linalg.norm(v) / profile.geometry.radius_m)}
-                row.update(_torques(sim))
-                lv = sim.sep_bank.levels
-                row["levels_pivot"] = lv[PIVOT_ID].round(3).tolist()
-                row["levels_mover"] = lv[MOVER_ID].round(3).tolist()
-                row["qvel_yaw_mover"] = float(_mover_yaw_rate(sim))
-                series.append(row)
+            if probe is not None:
+                angles = (math.degrees(phi - phi0), math.degrees(th - th0), math.degrees(ps - ps0))
+                series.append(_trace_row(sim, probe, angles, float(np.linalg.norm(v) / profile.geometry.radius_m)))
             sim.step(chunk)
             v, p_new, t_new, s_new = _relative(sim)
             phi, th, ps = _unwrap(phi, p_new), _unwrap(th, t_new), _unwrap(ps, s_new)
@@ -367,7 +365,7 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
         "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), "error": err, **drawn,
     }
     if trace:
-        I_o, m = inertia_about_centre(sim)
+        I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
         out["trace"] = series
         out["start_orbit_deg"] = math.degrees(phi0)  # the trace's orbit/turn are relative to these
         out["start_theta_deg"] = math.degrees(th0)
@@ -375,6 +373,38 @@ def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
         out["mass_kg"] = m
         out["I_contact_kgm2"] = I_o + m * R * R
     return out
+
+
+#: Columns of ``donuts primitive --trace`` before the SEP levels (units in the names; _frac = over
+#: the module's weight; forces on the mover: + normal pushes it away from the pivot, + tangential
+#: is counter-clockwise about the pivot).
+TRACE_COLUMNS = ("t_s", "orbit_deg", "turn_deg", "pivot_turn_deg", "dist_R", "mover_table_normal_frac",
+                 "pivot_table_normal_frac", "max_foot_lift_m", "contact_normal_N", "contact_tangential_N",
+                 "contact_vertical_N", "magnet_radial_N", "magnet_tangential_N", "magnet_torque_Nm",
+                 "magnet_torque_contact_Nm", "mover_yaw_rate_rad_s")
+
+
+def switched_seps(prim: Primitive) -> list[tuple[str, int]]:
+    """(role, SEP) of every SEP the schedule pulses, pivot first, in SEP order."""
+    keys = {(e.role, k) for e in prim.events for k in e.seps}
+    return sorted(keys, key=lambda rk: (rk[0] != PIVOT, rk[1]))
+
+
+def write_trace_csv(path: Any, traced: Mapping[str, Any], prim: Primitive) -> None:
+    """Write a traced trial (``run_trial(..., trace=True)``) as CSV: one row per sample (10 ms),
+    :data:`TRACE_COLUMNS` then the level of every SEP the schedule switches (``mover_sep07_level``)."""
+    import csv
+    import io
+
+    from planners.fileio import atomic_write_text
+
+    cols = [*TRACE_COLUMNS, *(f"{role}_sep{k:02d}_level" for role, k in switched_seps(prim))]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(cols)
+    for row in traced["trace"]:
+        writer.writerow([f"{row[c]:.6g}" for c in cols])
+    atomic_write_text(path, buf.getvalue())
 
 
 def _mover_yaw_rate(sim: Simulation) -> float:

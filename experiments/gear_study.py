@@ -115,11 +115,11 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
     for name, p in conds.items():
         r = run_trial(p, 0)
         tr = r.pop("trace")
-        t = np.array([row["t"] for row in tr])
-        own = np.array([row["tau_own_Nm"] for row in tr])
-        con = np.array([row["tau_contact_Nm"] for row in tr])
+        t = np.array([row["t_s"] for row in tr])
+        own = np.array([row["magnet_torque_Nm"] for row in tr])
+        con = np.array([row["magnet_torque_contact_Nm"] for row in tr])
         act = t > 0.2
-        fr = np.array([row["f_radial_N"] for row in tr])
+        fr = np.array([row["magnet_radial_N"] for row in tr])
         res[name] = {"min_net_radial_after_0.2s_N": float(np.min(fr[act])), "max_net_radial_after_0.2s_N": float(np.max(fr[act])),
                      **{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
                      "I_o_kgm2": r["I_o_kgm2"], "I_contact_kgm2": r["I_contact_kgm2"], "mass_kg": r["mass_kg"],
@@ -132,8 +132,8 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
                                 "tau_contact_mNm": (con * 1e3).tolist(),
                                 "orbit_deg": [row["orbit_deg"] for row in tr],
                                 "turn_deg": [row["turn_deg"] for row in tr],
-                                "f_radial_N": [row["f_radial_N"] for row in tr],
-                                "f_tangential_N": [row["f_tangential_N"] for row in tr]}}
+                                "f_radial_N": [row["magnet_radial_N"] for row in tr],
+                                "f_tangential_N": [row["magnet_tangential_N"] for row in tr]}}
     import matplotlib
 
     matplotlib.use("Agg")

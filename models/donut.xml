@@ -4,19 +4,25 @@
        every number comes from models/profiles/<profile>.toml (see models/README.md). -->
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.001" integrator="implicitfast" solver="Newton" cone="pyramidal"
+  <option timestep="0.001" integrator="implicitfast" solver="Newton" cone="elliptic"
           iterations="50" ls_iterations="20" tolerance="1e-08"/>
 
   <default>
     <default class="donut">
-      <joint type="hinge" axis="0 0 1" stiffness="0.00448" damping="4e-05"/>
+      <joint type="hinge" axis="0 0 1"/>
+      <default class="flex">
+        <joint stiffness="0.004356" damping="4e-05" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+      </default>
       <default class="visual">
         <geom group="2" contype="0" conaffinity="0"/>
       </default>
       <default class="collision">
         <geom group="3" density="0" condim="3" friction="0.3 0.005 0.0001" solref="0.005 1" solimp="0.99 0.999 0.0005"/>
-        <default class="ring">
-          <geom type="capsule" size="0.003" contype="1" conaffinity="1" rgba="0.2 0.6 0.3 0.4"/>
+        <default class="cap">
+          <geom type="box" size="0.00075 0.002 0.002" contype="1" conaffinity="1" rgba="0.6 0.6 0.65 0.5"/>
+        </default>
+        <default class="rim">
+          <geom type="capsule" size="0.0015" contype="1" conaffinity="1" rgba="0.2 0.6 0.3 0.4"/>
         </default>
         <default class="foot">
           <geom type="sphere" size="0.001" contype="2" conaffinity="0" friction="0.3 0.005 0.0001"/>
@@ -34,10 +40,10 @@
   </asset>
 
   <worldbody>
-    <body name="donut" pos="0 0 0.006" childclass="donut">
+    <body name="donut" pos="0 0 0.005999" childclass="donut">
       <joint name="root_x" type="slide" axis="1 0 0"/>
       <joint name="root_y" type="slide" axis="0 1 0"/>
-      <joint name="root_z" type="slide" axis="0 0 1" limited="true" range="-0.01 5e-05" solreflimit="0.002 1" solimplimit="0.99 0.999 0.0001"/>
+      <joint name="root_z" type="slide" axis="0 0 1"/>
       <joint name="root_yaw" type="hinge" axis="0 0 1"/>
       <geom name="battery" class="visual" type="box" size="0.006 0.004 0.0225" pos="0 0 0.0165" mass="0.0045" material="battery"/>
       <site name="centre" pos="0 0 0"/>
@@ -46,106 +52,130 @@
         <geom name="cap_out_00" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
         <geom name="rod_00" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
         <geom name="cap_in_00" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-        <geom name="shell_00" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+        <geom name="cap_00" class="cap" pos="-0.00075 0.00616283 0"/>
+        <geom name="rim_00a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+        <geom name="rim_00b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
         <geom name="foot_00" class="foot" pos="-0.001 0.00616283 -0.005"/>
         <site name="sep_00" pos="0 0.00616283 0"/>
         <body name="seg_01" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-          <joint name="hinge_01" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+          <joint name="hinge_01" class="flex"/>
           <geom name="board_01" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
           <geom name="cap_out_01" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
           <geom name="rod_01" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
           <geom name="cap_in_01" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-          <geom name="shell_01" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+          <geom name="cap_01" class="cap" pos="-0.00075 0.00616283 0"/>
+          <geom name="rim_01a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+          <geom name="rim_01b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
           <geom name="foot_01" class="foot" pos="-0.001 0.00616283 -0.005"/>
           <site name="sep_01" pos="0 0.00616283 0"/>
           <body name="seg_02" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-            <joint name="hinge_02" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+            <joint name="hinge_02" class="flex"/>
             <geom name="board_02" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
             <geom name="cap_out_02" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
             <geom name="rod_02" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
             <geom name="cap_in_02" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-            <geom name="shell_02" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+            <geom name="cap_02" class="cap" pos="-0.00075 0.00616283 0"/>
+            <geom name="rim_02a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+            <geom name="rim_02b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
             <geom name="foot_02" class="foot" pos="-0.001 0.00616283 -0.005"/>
             <site name="sep_02" pos="0 0.00616283 0"/>
             <body name="seg_03" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-              <joint name="hinge_03" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+              <joint name="hinge_03" class="flex"/>
               <geom name="board_03" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
               <geom name="cap_out_03" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
               <geom name="rod_03" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
               <geom name="cap_in_03" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-              <geom name="shell_03" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+              <geom name="cap_03" class="cap" pos="-0.00075 0.00616283 0"/>
+              <geom name="rim_03a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+              <geom name="rim_03b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
               <geom name="foot_03" class="foot" pos="-0.001 0.00616283 -0.005"/>
               <site name="sep_03" pos="0 0.00616283 0"/>
               <body name="seg_04" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                <joint name="hinge_04" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                <joint name="hinge_04" class="flex"/>
                 <geom name="board_04" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                 <geom name="cap_out_04" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                 <geom name="rod_04" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                 <geom name="cap_in_04" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                <geom name="shell_04" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                <geom name="cap_04" class="cap" pos="-0.00075 0.00616283 0"/>
+                <geom name="rim_04a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                <geom name="rim_04b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                 <geom name="foot_04" class="foot" pos="-0.001 0.00616283 -0.005"/>
                 <site name="sep_04" pos="0 0.00616283 0"/>
                 <body name="seg_05" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                  <joint name="hinge_05" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                  <joint name="hinge_05" class="flex"/>
                   <geom name="board_05" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                   <geom name="cap_out_05" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                   <geom name="rod_05" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                   <geom name="cap_in_05" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                  <geom name="shell_05" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                  <geom name="cap_05" class="cap" pos="-0.00075 0.00616283 0"/>
+                  <geom name="rim_05a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                  <geom name="rim_05b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                   <geom name="foot_05" class="foot" pos="-0.001 0.00616283 -0.005"/>
                   <site name="sep_05" pos="0 0.00616283 0"/>
                   <body name="seg_06" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                    <joint name="hinge_06" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                    <joint name="hinge_06" class="flex"/>
                     <geom name="board_06" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                     <geom name="cap_out_06" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                     <geom name="rod_06" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                     <geom name="cap_in_06" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                    <geom name="shell_06" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                    <geom name="cap_06" class="cap" pos="-0.00075 0.00616283 0"/>
+                    <geom name="rim_06a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                    <geom name="rim_06b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                     <geom name="foot_06" class="foot" pos="-0.001 0.00616283 -0.005"/>
                     <site name="sep_06" pos="0 0.00616283 0"/>
                     <body name="seg_07" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                      <joint name="hinge_07" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                      <joint name="hinge_07" class="flex"/>
                       <geom name="board_07" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                       <geom name="cap_out_07" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                       <geom name="rod_07" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                       <geom name="cap_in_07" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                      <geom name="shell_07" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                      <geom name="cap_07" class="cap" pos="-0.00075 0.00616283 0"/>
+                      <geom name="rim_07a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                      <geom name="rim_07b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                       <geom name="foot_07" class="foot" pos="-0.001 0.00616283 -0.005"/>
                       <site name="sep_07" pos="0 0.00616283 0"/>
                       <body name="seg_08" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                        <joint name="hinge_08" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                        <joint name="hinge_08" class="flex"/>
                         <geom name="board_08" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                         <geom name="cap_out_08" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                         <geom name="rod_08" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                         <geom name="cap_in_08" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                        <geom name="shell_08" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                        <geom name="cap_08" class="cap" pos="-0.00075 0.00616283 0"/>
+                        <geom name="rim_08a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                        <geom name="rim_08b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                         <geom name="foot_08" class="foot" pos="-0.001 0.00616283 -0.005"/>
                         <site name="sep_08" pos="0 0.00616283 0"/>
                         <body name="seg_09" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                          <joint name="hinge_09" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                          <joint name="hinge_09" class="flex"/>
                           <geom name="board_09" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                           <geom name="cap_out_09" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                           <geom name="rod_09" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                           <geom name="cap_in_09" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                          <geom name="shell_09" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                          <geom name="cap_09" class="cap" pos="-0.00075 0.00616283 0"/>
+                          <geom name="rim_09a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                          <geom name="rim_09b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                           <geom name="foot_09" class="foot" pos="-0.001 0.00616283 -0.005"/>
                           <site name="sep_09" pos="0 0.00616283 0"/>
                           <body name="seg_10" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                            <joint name="hinge_10" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                            <joint name="hinge_10" class="flex"/>
                             <geom name="board_10" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                             <geom name="cap_out_10" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                             <geom name="rod_10" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                             <geom name="cap_in_10" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                            <geom name="shell_10" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                            <geom name="cap_10" class="cap" pos="-0.00075 0.00616283 0"/>
+                            <geom name="rim_10a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                            <geom name="rim_10b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                             <geom name="foot_10" class="foot" pos="-0.001 0.00616283 -0.005"/>
                             <site name="sep_10" pos="0 0.00616283 0"/>
                             <body name="seg_11" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
-                              <joint name="hinge_11" limited="true" range="-1.2 0.11935" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05"/>
+                              <joint name="hinge_11" class="flex"/>
                               <geom name="board_11" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                               <geom name="cap_out_11" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                               <geom name="rod_11" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                               <geom name="cap_in_11" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
-                              <geom name="shell_11" class="ring" fromto="-0.003 0.00370714 0 -0.003 0.00861852 0"/>
+                              <geom name="cap_11" class="cap" pos="-0.00075 0.00616283 0"/>
+                              <geom name="rim_11a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
+                              <geom name="rim_11b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                               <geom name="foot_11" class="foot" pos="-0.001 0.00616283 -0.005"/>
                               <site name="sep_11" pos="0 0.00616283 0"/>
                             </body>
@@ -176,7 +206,7 @@
   <tendon>
     <!-- The closing flexible zone bends by minus the sum of the eleven hinges: this tendon
          gives it the same spring, damping and end-cap stop (range sign flipped). -->
-    <fixed name="closing_zone" stiffness="0.00448" damping="4e-05" springlength="0"
+    <fixed name="closing_zone" stiffness="0.004356" damping="4e-05" springlength="0"
            limited="true" range="-0.11935 1.2" solreflimit="0.01 1" solimplimit="0.5 0.95 0.05">
       <joint joint="hinge_01" coef="1"/>
       <joint joint="hinge_02" coef="1"/>

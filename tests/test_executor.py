@@ -253,11 +253,11 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
 
 
 def test_bonded_dynamic_rings_stay_on_the_table() -> None:
-    """Regression (issue 5 neighbourhood check): bonded rings pressed together by the magnets used to
-    pop out of the plane (capsule shells wedge; the mover rose ~20-30 mm and landed on its
-    neighbours, orbits of -120/+160 deg for a 30 deg step). The local scene caps root z."""
+    """Regression: bonded rings pressed together by the magnets once popped out of the plane
+    (horizontal capsule shells wedged; the mover rose 20-30 mm and landed on its neighbours). With
+    flat end-cap faces and isotropic friction no root rises, with nothing capping it."""
     from donuts_mj.executor import initial_bond_levels
-    from donuts_mj.neighbourhood import DEFAULT_Z_CAP_M, build_local_scene, choose_modules
+    from donuts_mj.neighbourhood import build_local_scene, choose_modules
     from donuts_mj.params import load_profile
 
     profile = load_profile("gear-tuned")
@@ -270,10 +270,10 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     sim = scene.sim
     qz = [int(sim.model.joint(f"m{i:02d}_root_z").qposadr[0]) for i in range(len(dyn))]
     rise = 0.0
-    for _ in range(50):  # 0.5 s of bonds only (without the cap the mover was 3 mm up at 0.3 s)
+    for _ in range(50):  # 0.5 s of bonds only (the capsule model had the mover 3 mm up at 0.3 s)
         sim.step(10)
         rise = max(rise, float(sim.data.qpos[qz].max()))
-    assert rise < 4 * DEFAULT_Z_CAP_M
+    assert rise < 10e-6  # m: the physics-invariant bound on a foot's lift
     # in-plane: no module ends on top of another (the pop-up moved the mover > 1 R)
     centres = sim.module_state().centres_R
     assert np.all(np.linalg.norm(centres - col.centers[scene.global_ids], axis=1) < 0.3)

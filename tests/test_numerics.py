@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from donuts_mj.builder import Layout, build_collective, module_centres_m
+from donuts_mj.builder import Layout, build_collective
 from donuts_mj.params import load_profile
+from donuts_mj.readback import face_penetration_m
 from donuts_mj.sep import SEPBank
 from donuts_mj.sim import PhysicsInstability, Simulation
 from planners.errors import DonutsError
@@ -29,9 +30,10 @@ def test_facing_magnets_hold_a_pair_against_a_pull(on):
     root = sim.handles.root_body[1]
     sim.data.xfrc_applied[root, 0] = 0.1  # N, less than the 1.1 N bond, more than table friction 0.075 N
     sim.step(300)
-    gap_mm = (np.linalg.norm(np.diff(module_centres_m(sim.data, sim.handles), axis=0)) - 2 * 0.023) * 1e3
+    # the docking faces' gap (the ring itself stretches ~1.7 mm under the pull on its hub)
+    gap_mm = -face_penetration_m(sim.data, sim.handles, (0, 0), (1, 6)) * 1e3
     if on:
-        assert gap_mm < 1.0
+        assert gap_mm < 0.1
         assert sim.last_sep_force_N[0, 0] > 0.5 and sim.last_sep_force_N[18, 0] < -0.5  # ~1 N, attracting
     else:
         assert gap_mm > 3.0

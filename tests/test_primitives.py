@@ -80,7 +80,8 @@ def test_trial_runs_until_the_mover_rests():
     r = run_trial(trial_params("gear", profile="gear-tuned", spread=False), 0)
     assert r["error"] == "" and r["at_rest"] and r["rest_extra_s"] > 0.0
     assert r["outcome"] == "success" and [tuple(c) for c in r["contacts"]] == [(1, 5)]
-    assert r["orbit_deg"] < 27.0 and r["dist_R"] < 1.97  # bonded rings rest short of the lattice site
+    # bonded rings rest at the lattice site (30 deg, 2 R) within the arrival window
+    assert abs(r["orbit_deg"] - 30.0) < 7.5 and abs(r["dist_R"] - 2.0) < 0.03
     assert r["outcome_strict"] in OUTCOMES
 
 

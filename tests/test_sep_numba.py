@@ -199,7 +199,9 @@ _FALLBACK_SCRIPT = textwrap.dedent("""
     assert sim._kern is None
     sim.step(50)
     assert sim.last_sep_force_N[0, 0] > 0.1
-    sim.data.xfrc_applied[sim.handles.sep_body[1, 3], 0] = 1e9
+    # 1e6 N: the velocity guard catches it after one step, in module 1 (a 1e9 N kick makes MuJoCo
+    # reset the whole state inside the coupled constraint solve, which names no module reliably)
+    sim.data.xfrc_applied[sim.handles.sep_body[1, 3], 0] = 1e6
     try:
         sim.step(5)
     except PhysicsInstability as exc:

@@ -16,9 +16,7 @@ profile: rescale the hinge stiffness by target / measured until k_s is within 0.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,8 +68,7 @@ def _test_model(profile: Profile) -> tuple[mujoco.MjModel, int, int]:
                     damping=[PLATE_DAMPING_NS_PER_M, 0, 0])
     plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, half, 0.02], mass=PLATE_KG,
                    **contact)
-    child = mujoco.MjSpec.from_string(render_module_xml(dataclasses.replace(
-        profile, friction=dataclasses.replace(profile.friction, table_model="feet"))))
+    child = mujoco.MjSpec.from_string(render_module_xml(profile))
     frame = spec.worldbody.add_frame(pos=[0.0, 0.0, -profile.geometry.board_height_m / 2])
     spec.attach(child, prefix="m00_", frame=frame)
     model = spec.compile()

@@ -10,11 +10,8 @@ to ``--runs DIR``, a temporary folder when not given).
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
-import sys
 import tempfile
-from pathlib import Path
 
 from donuts_mj.primitives import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
 from planners.errors import DonutsError
@@ -43,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=10, metavar="K")
     parser.add_argument("--seed", type=int, default=0, metavar="S")
     parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0")
+    parser.add_argument("--trace", default=None, metavar="FILE.csv",
+                        help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
+                             "magnet force and torque, levels of the switched SEPs (donuts_mj.trial.TRACE_COLUMNS)")
     parser.add_argument("--out", default=None, metavar="result.json")
     parser.add_argument("--runs", default=None, metavar="DIR", help="results store folder (for --resume)")
     add_runner_arguments(parser)
@@ -79,7 +79,6 @@ def params_from_args(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_mj.primitives import build
     from donuts_mj.sweep import RunnerOptions
     from donuts_mj.trial import monte_carlo, primitive_of
 
@@ -120,13 +119,18 @@ def run(args: argparse.Namespace) -> int:
 
         atomic_write_json(args.out, {"summary": summary, "trials": rows, "schedule": prim.to_json()})
         print(f"  wrote {args.out}")
-    if args.rrd:
-        from donuts_mj.trial import run_trial
+    if args.rrd or args.trace:
         from donuts_mj.sweep import trial_seed
+        from donuts_mj.trial import run_trial, write_trace_csv
 
+        # the same seed as trial 0 of the sweep: the same trial, bit for bit, now with its trace
         traced = run_trial({**params, "trace": True}, trial_seed(args.seed, 0))
-        write_rrd(args.rrd, traced, prim)
-        print(f"  wrote {args.rrd} (trial 0: {traced['outcome']})")
+        if args.trace:
+            write_trace_csv(args.trace, traced, prim)
+            print(f"  wrote {args.trace} (trial 0: {traced['outcome']}, {len(traced['trace'])} rows)")
+        if args.rrd:
+            write_rrd(args.rrd, traced, prim)
+            print(f"  wrote {args.rrd} (trial 0: {traced['outcome']})")
     return 0
 
 
@@ -144,15 +148,15 @@ def write_rrd(path: str, traced: dict, prim) -> None:
     ang = np.arange(12) * math.pi / 6
     for row in traced["trace"]:
         if hasattr(rec, "set_time"):
-            rec.set_time("sim_time", duration=row["t"])
+            rec.set_time("sim_time", duration=row["t_s"])
         else:  # pragma: no cover - older rerun
-            rec.set_time_seconds("sim_time", row["t"])
+            rec.set_time_seconds("sim_time", row["t_s"])
         # absolute pose: the trace is relative to the (spread-drawn) start angle and orientation
         phi = math.radians(row["orbit_deg"] + traced.get("start_orbit_deg", 0.0))
         th = math.radians(row["turn_deg"] + traced.get("start_theta_deg", 0.0))
         cm = np.array([row["dist_R"] * math.cos(phi), row["dist_R"] * math.sin(phi)])
-        for name, centre, theta, levels in (("pivot", np.zeros(2), 0.0, row["levels_pivot"]),
-                                            ("mover", cm, th, row["levels_mover"])):
+        for name, centre, theta in (("pivot", np.zeros(2), 0.0), ("mover", cm, th)):
+            levels = [row[f"{name}_sep{k:02d}_level"] for k in range(12)]
             pts = centre + R * np.stack([np.cos(ang + theta), np.sin(ang + theta)], axis=1)
             lv = np.asarray(levels)
             colors = np.stack([np.clip(lv, 0, 1) * 255, np.full(12, 80), np.clip(-lv, 0, 1) * 255], axis=1).astype(np.uint8)

@@ -1,0 +1,65 @@
+"""donuts model: export the compiled MJCF of a collective, to open in MuJoCo's viewer or other tools.
+
+    donuts model (--modules N | --scenario ts1|ts2|ts3|FILE.json) [--modules N] [--seed S] \
+        [--profile P] [--set NAME=VALUE ...] --out model.xml [--force]
+
+``--modules N`` alone builds N modules in the paper's double row (TS1's start layout, no goal);
+with ``--scenario`` the scenario's modules, obstacles and goal (``--modules`` then sets N for
+ts1/ts2/ts3). The file is the model the simulator steps (every module, the table, obstacles),
+written by ``MjSpec.to_xml`` after a successful compile; view it with
+``python -m mujoco.viewer --mjcf model.xml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from planners.errors import DonutsError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default=None, help="ts1, ts2, ts3 or a scenario JSON file (default: none)")
+    p.add_argument("--modules", type=int, default=None, metavar="N",
+                   help="number of modules: alone, N modules in a double row; with --scenario ts1|ts2|ts3, "
+                        "its size (default 10)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the ts2/ts3 generator (default 0)")
+    p.add_argument("--profile", default="nominal", help="nominal | a shipped profile | FILE.toml (default nominal)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a profile parameter, e.g. friction.table=0.2 (repeatable; default none)")
+    p.add_argument("--out", required=True, type=Path, metavar="model.xml", help="MJCF file to write")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists (default: refuse)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from donuts_mj.builder import Layout, build_collective, layout_from_state
+    from donuts_mj.commands.primitive import parse_sets
+    from donuts_mj.params import load_profile
+    from planners.fileio import atomic_write_text
+    from planners.scenarios import double_row, make_scenario
+
+    if args.scenario is None and args.modules is None:
+        raise DonutsError("give --modules N or --scenario ts1|ts2|ts3|FILE.json")
+    if args.modules is not None and args.modules < 1:
+        raise DonutsError(f"--modules must be >= 1, got {args.modules}")
+    if args.out.exists() and not args.force:
+        raise DonutsError(f"{args.out} exists; pass --force to overwrite it")
+    if args.out.is_dir():
+        raise DonutsError(f"--out {args.out} is a directory, not a file")
+    profile = load_profile(args.profile)
+    sets = parse_sets(args.set)
+    if sets:
+        profile = profile.with_overrides(sets)
+    if args.scenario is None:
+        layout = Layout.of(double_row(args.modules))
+        what = f"{args.modules} modules in a double row"
+    else:
+        scenario = make_scenario(args.scenario, args.modules, seed=args.seed)
+        layout = layout_from_state(scenario)
+        what = f"scenario {scenario.name} ({scenario.n} modules, {len(scenario.obstacles)} obstacles)"
+    collective = build_collective(layout, profile)
+    atomic_write_text(args.out, collective.spec.to_xml())
+    m = collective.model
+    print(f"wrote {args.out}: {what}, profile {profile.name}; {m.nbody} bodies, {m.njnt} joints, "
+          f"{m.ngeom} geoms; view with: python -m mujoco.viewer --mjcf {args.out}")
+    return 0

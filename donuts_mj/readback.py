@@ -1,0 +1,122 @@
+"""Contact forces read back from a stepped collective: the table under each module and the
+module-module contacts, in the terms a user studying a move needs.
+
+MuJoCo's contact ``frame`` has the normal (row 0) pointing from ``geom1`` to ``geom2``;
+``mujoco.mj_contactForce`` returns the force that ``geom1`` exerts on ``geom2`` in that frame (a
+positive normal component pushes them apart). Everything here is a pure read of ``data`` after a
+step (or ``mj_forward``); nothing is changed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from donuts_mj.builder import Handles, GRAVITY_M_PER_S2, module_centres_m
+
+
+@dataclass(frozen=True)
+class ContactReadout:
+    """Forces of one sample (N) and heights (m), per module or for one module pair."""
+
+    table_normal_N: np.ndarray  # (N,) normal force of the table on each module's feet
+    weight_N: np.ndarray  # (N,) each module's weight
+    foot_lift_m: np.ndarray  # (N,) highest foot bottom above the table (negative: pressed in)
+    pair_force_N: np.ndarray  # (3,) world force on module b from module a (contacts only)
+
+    @property
+    def table_normal_frac(self) -> np.ndarray:
+        """Table normal force over weight per module (1 = the table carries it all)."""
+        return self.table_normal_N / self.weight_N
+
+
+class ContactProbe:
+    """Reads table and module-module contact forces of a compiled collective.
+
+    Args:
+        model: the compiled collective (``donuts_mj.builder``; feet named ``m{i:02d}_foot_{p:02d}``).
+        handles: its module handles.
+        floor: name of the table geom.
+    """
+
+    def __init__(self, model: mujoco.MjModel, handles: Handles, floor: str = "floor") -> None:
+        self.model = model
+        self.handles = handles
+        self.floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor)
+        self.geom_module = handles.body_module[model.geom_bodyid]
+        feet = []
+        for i in range(handles.n_modules):
+            ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"m{i:02d}_foot_{p:02d}") for p in range(12)]
+            feet.append([g for g in ids if g >= 0])
+        self.feet = feet
+        self.weight_N = np.array([model.body_mass[handles.body_module == i].sum() for i in range(handles.n_modules)])
+        self.weight_N = self.weight_N * GRAVITY_M_PER_S2
+        self._f6 = np.zeros(6)
+
+    def read(self, data: mujoco.MjData, pair: tuple[int, int] | None = None) -> ContactReadout:
+        """Table normal force per module, foot lift per module, and the contact force on ``pair[1]``
+        from ``pair[0]`` (world frame; zeros when ``pair`` is None or they do not touch)."""
+        n = self.handles.n_modules
+        table = np.zeros(n)
+        pair_force = np.zeros(3)
+        f6, gm = self._f6, self.geom_module
+        for c in range(data.ncon):
+            con = data.contact[c]
+            g1, g2 = int(con.geom[0]), int(con.geom[1])
+            if self.floor in (g1, g2):
+                mod = gm[g2 if g1 == self.floor else g1]
+                if mod >= 0:
+                    mujoco.mj_contactForce(self.model, data, c, f6)
+                    table[mod] += f6[0]
+                continue
+            if pair is None:
+                continue
+            m1, m2 = gm[g1], gm[g2]
+            if {m1, m2} != set(pair) or m1 == m2:
+                continue
+            mujoco.mj_contactForce(self.model, data, c, f6)
+            on_g2 = con.frame.reshape(3, 3).T @ f6[:3]
+            pair_force += on_g2 if m2 == pair[1] else -on_g2
+        lift = np.array([
+            (data.geom_xpos[f, 2] - self.model.geom_size[f, 0]).max() if f else np.nan for f in self.feet])
+        return ContactReadout(table, self.weight_N, lift, pair_force)
+
+
+def split_pair_force(data: mujoco.MjData, handles: Handles, pivot: int, mover: int,
+                     force_on_mover: np.ndarray) -> tuple[float, float, float]:
+    """(normal, tangential, vertical) N of a force on ``mover``: normal along the line from the
+    pivot's centre to the mover's (+ pushes the mover away), tangential perpendicular to it in the
+    plane (+ counter-clockwise about the pivot), vertical (+ up)."""
+    c = module_centres_m(data, handles)
+    u = c[mover] - c[pivot]
+    u = u / max(float(np.linalg.norm(u)), 1e-12)
+    f = np.asarray(force_on_mover, dtype=float)
+    return float(f[:2] @ u), float(-u[1] * f[0] + u[0] * f[1]), float(f[2])
+
+
+def face_penetration_m(data: mujoco.MjData, handles: Handles, a: tuple[int, int], b: tuple[int, int]) -> float:
+    """How far SEP face ``b`` = (module, connector) lies behind face ``a`` along a's outward normal
+    (m; > 0: the docking faces overlap, 0: they just touch)."""
+    site_a = handles.sep_site[a[0], a[1]]
+    site_b = handles.sep_site[b[0], b[1]]
+    normal = data.site_xmat[site_a].reshape(3, 3)[:2, 0]
+    gap = (data.site_xpos[site_b, :2] - data.site_xpos[site_a, :2]) @ normal
+    return float(-gap)
+
+
+def module_inertia_z(model: mujoco.MjModel, data: mujoco.MjData, handles: Handles, module: int) -> tuple[float, float]:
+    """(I_o, m): z inertia of a module about its centre (kg m^2) and its mass (kg), from the model
+    in its current shape (the paper's I_o of I = I_o + m r^2, section 3.2)."""
+    bodies = np.nonzero(handles.body_module == module)[0]
+    c = module_centres_m(data, handles)[module]
+    inertia = 0.0
+    mass = 0.0
+    for b in bodies:
+        mb = float(model.body_mass[b])
+        rot = data.ximat[b].reshape(3, 3)
+        inertia += float((rot @ np.diag(model.body_inertia[b]) @ rot.T)[2, 2])
+        inertia += mb * float(np.sum((data.xipos[b][:2] - c) ** 2))
+        mass += mb
+    return inertia, mass

@@ -1,0 +1,131 @@
+"""The >= 50-trial targets of the three motion primitives (paper 3.2), in one command.
+
+Usage: python -m experiments.primitive_targets [--trials 50] [--seed 1] [--only NAME ...]
+       [--profile-suffix ...] --out DIR [--quick] [--workers N] [--resume]
+
+Each condition is one ``donuts primitive`` Monte Carlo run (manufacturing spread on, reading A);
+its summary and every trial go to ``DIR/NAME.json``, and ``DIR/targets.md`` tabulates success with
+the 95 % Wilson interval, the outcome classes and the mean rest orbit / pivot turn. The conditions
+are the paper's findings (section 3.2) and the mechanism checks of docs/primitives.md section 2;
+the target column states what the paper reports. ``--quick`` runs three conditions with two
+trials each (the tests use it).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from experiments.common import base_parser, run_main, write_json
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row of the targets table: a primitive run under stated conditions."""
+
+    name: str
+    target: str  # what the paper reports, or what the row checks
+    primitive: str
+    options: dict[str, Any] = field(default_factory=dict)  # trial_params keywords
+
+    def command(self, trials: int, seed: int) -> str:
+        """The equivalent ``donuts primitive`` command line."""
+        flags = {"variant": "--variant", "profile": "--profile", "load_N": "--load",
+                 "mass_scale": "--mass-scale", "hold": "--hold"}
+        parts = [f"donuts primitive {self.primitive}"]
+        for key, flag in flags.items():
+            if key in self.options:
+                parts.append(f"{flag} {self.options[key]}")
+        for k, v in self.options.get("overrides", {}).items():
+            parts.append(f"--set {k}={v}")
+        parts.append(f"--trials {trials} --seed {seed}")
+        return " ".join(parts)
+
+
+CONDITIONS: tuple[Condition, ...] = (
+    Condition("rotation", "paper: works (4-step sequence)", "rotation"),
+    Condition("rotation_aligned_start", "the arrays read aligned at the start (docs/primitives.md 0.2)", "rotation",
+              {"variant": "aligned-start"}),
+    Condition("rotation_cluster", "pivot held by 3 free modules", "rotation", {"hold": "cluster"}),
+    Condition("rotation_translation", "paper: 48/50 = 96 %", "rotation-translation"),
+    Condition("rotation_translation_cluster", "pivot held by 3 free modules", "rotation-translation",
+              {"hold": "cluster"}),
+    Condition("rotation_translation_mu0.1", "mechanism check: slippery table", "rotation-translation",
+              {"overrides": {"friction.table": 0.1}}),
+    Condition("rotation_translation_load0.3_mu0.1", "mechanism check: contact kept compressed",
+              "rotation-translation", {"overrides": {"friction.table": 0.1}, "load_N": 0.3}),
+    Condition("gear_nominal", "paper: fails, spins in place", "gear"),
+    Condition("gear_load0.3_sync", "paper: works under a compressive load (none stated)", "gear",
+              {"variant": "sync", "load_N": 0.3}),
+    Condition("gear_load0.5_sync_repel", "compressive load, repelling old bond", "gear",
+              {"variant": "sync-repel", "load_N": 0.5}),
+    Condition("gear_load0.8_sync_repel", "compressive load, repelling old bond", "gear",
+              {"variant": "sync-repel", "load_N": 0.8}),
+    Condition("gear_half_mass", "paper: works at about half weight", "gear", {"mass_scale": 0.5}),
+    Condition("gear_half_mass_sync", "half weight, synchronised switching", "gear",
+              {"variant": "sync", "mass_scale": 0.5}),
+    Condition("gear_sync_cluster", "synchronised, pivot held by 3 free modules", "gear",
+              {"variant": "sync", "hold": "cluster"}),
+    Condition("gear_tuned", "profile gear-tuned, pivot welded", "gear", {"profile": "gear-tuned"}),
+    Condition("gear_tuned_back", "gear-tuned, back half of the pivot welded", "gear",
+              {"profile": "gear-tuned", "hold": "back"}),
+    Condition("gear_tuned_cluster", "gear-tuned, pivot held by 3 free modules", "gear",
+              {"profile": "gear-tuned", "hold": "cluster"}),
+    Condition("gear_tuned_free", "gear-tuned, pivot free", "gear", {"profile": "gear-tuned", "hold": "free"}),
+)
+QUICK = ("rotation", "rotation_translation", "gear_nominal")
+
+
+def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int) -> str:
+    lo, hi = summary["ci95"]
+    counts = ", ".join(f"{k} {v}" for k, v in summary["counts"].items() if v and k != "success") or "-"
+    turn = [float(r.get("pivot_turn_deg", 0.0)) for r in rows if "pivot_turn_deg" in r]
+    pivot = sum(turn) / len(turn) if turn else float("nan")
+    return (f"| {cond.name} | {cond.target} | `{cond.command(trials, seed)}` | "
+            f"**{summary['successes']}/{summary['trials']}** | {lo:.0%}-{hi:.0%} | {counts} | "
+            f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from donuts_mj.sweep import RunnerOptions
+    from donuts_mj.trial import monte_carlo, trial_params
+    from planners.errors import DonutsError
+    from planners.fileio import atomic_write_text
+
+    p = base_parser(__doc__.splitlines()[0], "out/primitive_targets")
+    p.add_argument("--trials", type=int, default=50, help="trials per condition (default 50)")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions")
+    p.set_defaults(seed=1)
+    args = p.parse_args(argv)
+    names = [c.name for c in CONDITIONS]
+    chosen = list(QUICK) if args.quick else (args.only or names)
+    unknown = sorted(set(chosen) - set(names))
+    if unknown:
+        raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
+    trials = 2 if args.quick else args.trials
+    if trials < 1:
+        raise DonutsError(f"--trials must be >= 1, got {trials}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    options = RunnerOptions.from_args(args)
+    lines = ["| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
+             "mean rest orbit / pivot turn (deg) |", "|---|---|---|---|---|---|---|"]
+    for cond in CONDITIONS:
+        if cond.name not in chosen:
+            continue
+        params = trial_params(cond.primitive, **cond.options)
+        rows, summary = monte_carlo(params, trials, args.seed, args.out / "runs", name=cond.name,
+                                    options=options, label=cond.name)
+        write_json(args.out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
+                                                     "command": cond.command(trials, args.seed),
+                                                     "summary": summary, "trials": rows})
+        lines.append(_row(cond, summary, rows, trials, args.seed))
+        print(lines[-1], flush=True)
+    atomic_write_text(args.out / "targets.md", "\n".join(lines) + "\n")
+    print(f"wrote {args.out / 'targets.md'}")
+    print(json.dumps({"conditions": len(lines) - 2, "trials_each": trials}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_main(main))

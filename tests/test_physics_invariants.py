@@ -1,0 +1,233 @@
+"""Physical invariants of the module model (issue 10): each guards a defect the model once had.
+
+* root joints carry no spring: a module keeps any orientation it is given;
+* a bonded pair rests on the table: the table carries each module's weight, no foot rises, the
+  flat docking faces do not sink into each other and nothing chatters;
+* table friction is isotropic Coulomb friction: the same push slides a module at the same rate in
+  every direction, and a spinning module stops as Coulomb's law predicts;
+* a trial is deterministic: the same seed gives the same trial, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from donuts_mj.builder import GRAVITY_M_PER_S2, Layout, build_collective, module_orientations_rad
+from donuts_mj.params import N_SEGMENTS, load_profile
+from donuts_mj.readback import ContactProbe, face_penetration_m, module_inertia_z
+from donuts_mj.sep import SEPBank
+from donuts_mj.sim import Simulation
+from donuts_mj.trial import run_trial, trial_params
+
+SAMPLE_STEPS = 10  # 10 ms between samples at dt = 1 ms
+#: Bounds of the issue: table >= 95 % of the weight, feet within 10 um, faces within 0.1 mm,
+#: bonded yaw rate below 0.01 rad/s once settled.
+MIN_TABLE_FRAC, MAX_LIFT_M, MAX_PENETRATION_M, MAX_YAW_RATE = 0.95, 10e-6, 1e-4, 0.01
+SETTLE_S, REST_S = 0.2, 2.0
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return load_profile("nominal")
+
+
+def _joint_dof(model: mujoco.MjModel, name: str) -> int:
+    return int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+
+
+def _joint_qpos(model: mujoco.MjModel, name: str) -> int:
+    return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+
+
+def _single(profile, theta: float = 0.0):
+    col = build_collective(Layout.of([[0.0, 0.0]], [theta]), profile)
+    data = col.make_data()
+    return col, data
+
+
+# -------------------------------------------------------------------------------- root joints
+
+def test_root_joints_have_no_spring_and_no_damping(nominal):
+    # with the manufacturing spread (which scales the hinge spring with k_s) as well
+    from donuts_mj.trial import trial_profile
+
+    spread, _ = trial_profile(trial_params("gear"), np.random.default_rng(7))
+    for profile in (nominal, spread):
+        col = build_collective(Layout.of([[0.0, 0.0], [2.0, 0.0]]), profile)
+        m = col.model
+        roots = [j for j in range(m.njnt) if "root_" in m.joint(j).name]
+        assert len(roots) == 8
+        for j in roots:
+            assert m.jnt_stiffness[j] == 0.0, m.joint(j).name
+            assert m.dof_damping[m.jnt_dofadr[j]] == 0.0, m.joint(j).name
+            assert m.dof_frictionloss[m.jnt_dofadr[j]] == 0.0, m.joint(j).name
+        hinges = [j for j in range(m.njnt) if "hinge_" in m.joint(j).name]
+        assert len(hinges) == 2 * (N_SEGMENTS - 1)
+        assert all(m.jnt_stiffness[j] > 0.0 for j in hinges)  # the flexible zones keep their spring
+
+
+def test_a_free_module_keeps_the_orientation_it_is_given(nominal):
+    col, data = _single(nominal)
+    m = col.model
+    data.qpos[_joint_qpos(m, "m00_root_yaw")] = math.radians(60.0)
+    mujoco.mj_forward(m, data)
+    before = float(module_orientations_rad(data, col.handles)[0])
+    for _ in range(1000):
+        mujoco.mj_step(m, data)
+    after = float(module_orientations_rad(data, col.handles)[0])
+    assert before == pytest.approx(math.radians(60.0), abs=1e-5)
+    assert abs(after - before) < 1e-4  # a spring to the build orientation would turn it back
+
+
+# -------------------------------------------------------------------------------- bonded pair
+
+def _bonded_pair(profile, polar_deg: float, turn_deg: float):
+    """Pivot at the origin, mover at 2R: pivot SEP 0 north against mover SEP 6 south, the mover
+    slightly off its lattice site (as the manufacturing spread places it)."""
+    a = math.radians(polar_deg)
+    col = build_collective(Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]],
+                                     [0.0, math.radians(turn_deg)]), profile)
+    data = col.make_data()
+    levels = np.zeros((2, N_SEGMENTS))
+    levels[0, 0], levels[1, 6] = 1.0, -1.0
+    sim = Simulation(col.model, data, profile, SEPBank(2, profile.sep_params(), levels), col.handles)
+    return col, sim
+
+
+@pytest.mark.parametrize("polar_deg, turn_deg", [(0.5, 0.5), (1.0, -3.0)])
+def test_a_bonded_pair_rests_on_the_table_face_to_face(nominal, polar_deg, turn_deg):
+    col, sim = _bonded_pair(nominal, polar_deg, turn_deg)
+    m, d = col.model, sim.data
+    probe = ContactProbe(m, col.handles)
+    yaw = [_joint_dof(m, f"m{i:02d}_root_yaw") for i in range(2)]
+    sim.run_until(SETTLE_S)
+    worst = {"table": np.inf, "lift": -np.inf, "pen": -np.inf, "yaw": 0.0}
+    for _ in range(int(round(REST_S / (SAMPLE_STEPS * m.opt.timestep)))):
+        sim.step(SAMPLE_STEPS)
+        r = probe.read(d, pair=(0, 1))
+        worst["table"] = min(worst["table"], float(r.table_normal_frac.min()))
+        worst["lift"] = max(worst["lift"], float(r.foot_lift_m.max()))
+        worst["pen"] = max(worst["pen"], face_penetration_m(d, col.handles, (0, 0), (1, 6)))
+        worst["yaw"] = max(worst["yaw"], float(np.abs(d.qvel[yaw]).max()))
+    assert worst["table"] >= MIN_TABLE_FRAC, worst
+    assert worst["lift"] <= MAX_LIFT_M, worst
+    assert worst["pen"] <= MAX_PENETRATION_M, worst
+    assert worst["yaw"] < MAX_YAW_RATE, worst
+    # and the bond is real: the faces touch (within a tenth of a millimetre of each other)
+    assert face_penetration_m(d, col.handles, (0, 0), (1, 6)) > -1e-4
+
+
+# -------------------------------------------------------------------------------- table friction
+
+def _slide_speed(profile, direction_rad: float, push_N: float, t_s: float = 0.3) -> float:
+    col, data = _single(profile)
+    m = col.model
+    bodies = np.nonzero(col.handles.body_module == 0)[0]
+    share = m.body_mass[bodies] / m.body_mass[bodies].sum()  # the push at the centre of mass: no torque
+    u = np.array([math.cos(direction_rad), math.sin(direction_rad)])
+    for _ in range(50):  # seat on the table first
+        mujoco.mj_step(m, data)
+    data.xfrc_applied[bodies, :2] = push_N * share[:, None] * u
+    x0 = data.subtree_com[bodies[0], :2].copy()
+    for _ in range(int(round(t_s / m.opt.timestep))):
+        mujoco.mj_step(m, data)
+    return float((data.subtree_com[bodies[0], :2] - x0) @ u)
+
+
+def test_sliding_friction_is_the_same_in_every_direction(nominal):
+    mass = build_collective(Layout.of([[0.0, 0.0]]), nominal).model.body_mass[1:].sum()
+    push = 2.0 * nominal.friction.table * mass * GRAVITY_M_PER_S2  # twice the friction limit
+    travel = np.array([_slide_speed(nominal, k * math.pi / 4, push) for k in range(8)])
+    assert travel.min() > 0.0
+    assert travel.max() / travel.min() - 1.0 < 0.05, travel
+    # and the friction limit itself is mu m g: the push minus Coulomb friction accelerates the mass
+    expected = 0.5 * (push / mass - nominal.friction.table * GRAVITY_M_PER_S2) * 0.3**2
+    assert travel.mean() == pytest.approx(expected, rel=0.05)
+
+
+def test_a_spinning_module_stops_as_coulomb_friction_predicts(nominal):
+    col, data = _single(nominal)
+    m = col.model
+    for _ in range(50):
+        mujoco.mj_step(m, data)
+    dof = _joint_dof(m, "m00_root_yaw")
+    data.qvel[dof] = 20.0  # rad/s: about 0.1 s of sliding at mu 0.3
+    inertia, mass = module_inertia_z(m, data, col.handles, 0)
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}") for p in range(N_SEGMENTS)]
+    centre = data.subtree_com[1, :2]
+    r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
+    # every foot slides tangentially, so the table's torque is mu (m g) r_foot
+    predicted = nominal.friction.table * mass * GRAVITY_M_PER_S2 * r_foot / inertia
+    t, w = [], []
+    for _ in range(60):
+        mujoco.mj_step(m, data)
+        t.append(data.time)
+        w.append(data.qvel[dof])
+    measured = -np.polyfit(t, w, 1)[0]
+    assert w[-1] > 2.0, w[-1]  # still spinning: the fit saw sliding friction only
+    assert measured == pytest.approx(predicted, rel=0.10)
+
+
+# -------------------------------------------------------------------------------- determinism
+
+def test_the_same_seed_gives_the_same_trial_bit_for_bit():
+    params = trial_params("rotation-translation", spread=True, t_end_s=0.4, trace=True)
+    a, b = run_trial(params, 11), run_trial(params, 11)
+    for r in (a, b):
+        r.pop("sim_wall_s")
+    assert a == b
+    c = run_trial(params, 12)
+    c.pop("sim_wall_s")
+    assert c != a  # the seed does change the trial
+
+
+# -------------------------------------------------------------------------------- export and trace
+
+def test_donuts_model_exports_a_collective_that_mujoco_loads(tmp_path, capsys):
+    from donuts_mj.cli import main
+
+    out = tmp_path / "ts1.xml"
+    assert main(["model", "--scenario", "ts1", "--modules", "4", "--set", "friction.table=0.2",
+                 "--out", str(out)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "m03_donut") > 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "m04_donut") < 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "goal") >= 0
+    assert m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "m00_foot_00"), 0] == pytest.approx(0.2)
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, 100)
+    assert not d.warning.number.any()
+    # an existing file is kept unless --force
+    before = out.read_text()
+    assert main(["model", "--modules", "2", "--out", str(out)]) == 2
+    assert out.read_text() == before
+    assert "--force" in capsys.readouterr().err
+    assert main(["model", "--modules", "2", "--out", str(out), "--force"]) == 0
+    assert mujoco.MjModel.from_xml_path(str(out)).nbody < m.nbody
+
+
+def test_primitive_trace_csv_has_the_columns_a_user_needs(tmp_path):
+    import csv
+
+    from donuts_mj.cli import main
+    from donuts_mj.trial import TRACE_COLUMNS
+
+    out = tmp_path / "trace.csv"
+    assert main(["primitive", "rotation-translation", "--trials", "1", "--workers", "0",
+                 "--trace", str(out)]) == 0
+    rows = list(csv.DictReader(out.read_text().splitlines()))
+    cols = list(rows[0])
+    assert cols[:len(TRACE_COLUMNS)] == list(TRACE_COLUMNS)
+    # the roll switches mover places 2 and 3 = SEPs 6 and 5 (paper 3.2: [X-N-S-X] -> [X-S-N-X])
+    assert cols[len(TRACE_COLUMNS):] == ["mover_sep05_level", "mover_sep06_level"]
+    t = np.array([float(r["t_s"]) for r in rows])
+    assert np.allclose(np.diff(t), 0.01)
+    assert t[-1] > 1.0
+    last = rows[-1]
+    assert float(last["mover_table_normal_frac"]) == pytest.approx(1.0, abs=0.05)
+    assert float(last["mover_sep05_level"]) > 0.9 and float(last["mover_sep06_level"]) < -0.9
+    assert 0.0 <= max(float(r["max_foot_lift_m"]) for r in rows) < 1e-3
