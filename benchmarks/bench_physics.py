@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from donuts_mj.builder import Layout, build_collective, module_centres_m, module_orientations_rad
-from donuts_mj.params import Profile, load_profile
-from donuts_mj.sep import NORTH, SEPBank
+from donuts_mj.model.collective import Layout, build_collective, module_centres_m, module_orientations_rad
+from donuts_mj.model.params import Profile, load_profile
+from donuts_mj.magnets.law import NORTH, SEPBank
 from donuts_mj.sim import PhysicsInstability, Simulation
 
 

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from donuts_mj.sep import N_SEPS_PER_MODULE, NORTH, OFF, SOUTH, SEPBank, SEPParams, sep_forces
+from donuts_mj.magnets.law import N_SEPS_PER_MODULE, NORTH, OFF, SOUTH, SEPBank, SEPParams, sep_forces
 
 RING_RADIUS_M = 0.023
 SPACING_M = 2 * RING_RADIUS_M
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         for all_on in (False, True):
             pos, normal, level, owner = layout(n, rng, all_on)
             t_force = median_time(lambda: sep_forces(pos, normal, level, owner, params), args.repeats)
-            from donuts_mj.sep import _candidate_pairs
+            from donuts_mj.magnets.law import _candidate_pairs
 
             pairs = _candidate_pairs(pos - params.falloff_m * normal, params.cutoff_m)
             n_pairs = int(np.sum(owner[pairs[:, 0]] != owner[pairs[:, 1]]))

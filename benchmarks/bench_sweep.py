@@ -3,7 +3,7 @@
     python benchmarks/bench_sweep.py [--trials 16] [--overhead-trials 400] [--json out.json]
 
 * physics trial: two DONUT modules (``planners.scenarios.ts1(2)``, the MuJoCo model of
-  ``donuts_mj.builder`` stepped by ``donuts_mj.sim``), the second nudged by a seeded random offset,
+  ``donuts_mj.model.collective`` stepped by ``donuts_mj.sim``), the second nudged by a seeded random offset,
   the facing SEPs on, simulated for ``--sim-s`` seconds (about 0.4 s of CPU per trial at the default 0.5 s);
 * planner trial: faf1 on a seeded TS2 configuration of 10 modules, up to ``--moves`` moves.
 
@@ -33,14 +33,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from donuts_mj.sweep import RunnerOptions, Sweep, TrialResult, synthetic_trial  # noqa: E402
+from donuts_core.sweep.runner import RunnerOptions, Sweep, TrialResult, synthetic_trial  # noqa: E402
 
 
 def physics_trial(params: dict[str, Any], seed: int) -> dict[str, Any]:
     """Two TS1 modules, the second nudged at random, facing SEPs on; simulate and report the gap."""
-    from donuts_mj.builder import Layout, build_collective, module_centres_R
-    from donuts_mj.params import load_profile
-    from donuts_mj.sep import SEPBank
+    from donuts_mj.model.collective import Layout, build_collective, module_centres_R
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.magnets.law import SEPBank
     from donuts_mj.sim import Simulation
     from planners.scenarios import ts1
 

@@ -10,7 +10,7 @@ counter; the run would go on from the initial state as if nothing happened. The 
 raises :class:`PhysicsInstability` instead, naming the simulated time and the module.
 
 The per-step gathers, the wrench update and the guard run as compiled numba kernels
-(``donuts_mj._sep_kernels``) when numba is available and ``DONUTS_NO_NUMBA`` is not set, else as
+(``donuts_mj.magnets._kernels``) when numba is available and ``DONUTS_NO_NUMBA`` is not set, else as
 the numpy code beside them; both give the same results.
 """
 
@@ -22,8 +22,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from donuts_mj import _sep_kernels
-from donuts_mj.builder import (
+from donuts_mj.magnets import _kernels
+from donuts_mj.model.collective import (
     Handles,
     module_centres_m,
     module_handles,
@@ -31,8 +31,8 @@ from donuts_mj.builder import (
     sep_positions_m,
     touching_connectors,
 )
-from donuts_mj.params import N_SEGMENTS, Profile
-from planners.errors import DonutsError
+from donuts_mj.model.params import N_SEGMENTS, Profile
+from donuts_core.errors import DonutsError
 
 # MuJoCo warnings that mean the state is garbage (MuJoCo has just reset it).
 _FATAL_WARNINGS = (
@@ -67,9 +67,9 @@ class Simulation:
     """A compiled collective plus its SEP bank, stepped with magnet forces and the guard.
 
     Args:
-        model, data: compiled collective (``donuts_mj.builder.build_collective``).
+        model, data: compiled collective (``donuts_mj.model.collective.build_collective``).
         profile: the physical profile the model was built from (numerics limits for the guard).
-        sep_bank: a ``donuts_mj.sep.SEPBank`` for the modules, or None for no magnets.
+        sep_bank: a ``donuts_mj.magnets.law.SEPBank`` for the modules, or None for no magnets.
         owner: (N * 12,) magnet-interaction group of every SEP (default: its module). SEPs of one
             group do not interact; giving every module held static one shared group skips the
             static-static pairs, which move nothing.
@@ -108,11 +108,11 @@ class Simulation:
         self.last_sep_force_N = np.zeros((h.n_modules * N_SEGMENTS, 2))
         # wrench (force, torque) the magnets last wrote on each SEP's segment body
         self._applied = np.zeros((h.n_modules * N_SEGMENTS, 6))
-        # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.sep.SEPForceField);
-        # same force law as donuts_mj.sep.sep_forces, which stays the reference.
+        # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.magnets.law.SEPForceField);
+        # same force law as donuts_mj.magnets.law.sep_forces, which stays the reference.
         self._field = None
         if sep_bank is not None:
-            from donuts_mj.sep import SEPForceField  # lazy: only runs with magnets
+            from donuts_mj.magnets.law import SEPForceField  # lazy: only runs with magnets
 
             self._field = SEPForceField(self._owner, self._sep_params)
         self._field_version = -1
@@ -131,7 +131,7 @@ class Simulation:
         self._rows_body = np.zeros(0, dtype=int)
         self._wrench = np.zeros((0, 6))  # wrench last written on those rows' bodies
         # compiled per-step kernels, or None for the numpy code (same results)
-        self._kern = _sep_kernels.kernels()
+        self._kern = _kernels.kernels()
         self._pos = np.empty((h.n_modules * N_SEGMENTS, 2))  # kernel path: gathered face points
         self._normal = np.empty((h.n_modules * N_SEGMENTS, 2))  # and normals
 

@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from donuts_mj.calibrate import stiffness
-from donuts_mj.params import load_profile
+from donuts_mj.model.params import load_profile
 
 
 def main(argv: list[str] | None = None) -> int:

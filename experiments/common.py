@@ -12,9 +12,9 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from donuts_mj.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
-from planners.errors import DonutsError
-from planners.fileio import atomic_write_json, atomic_write_text, atomic_write_with
+from donuts_core.sweep.runner import RunnerOptions, Sweep, TrialResult, add_runner_arguments
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json, atomic_write_text, atomic_write_with
 
 
 def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
@@ -145,7 +145,7 @@ def config_seeds(seed: int, count: int) -> list[int]:
 
 def calibrate_command(name: str, argv: list[str] | None = None) -> int:
     """``python -m experiments.calibrate_NAME --out DIR [--quick]``: the same as ``donuts calibrate NAME``."""
-    from donuts_mj.cli import main as donuts_main
+    from donuts_mj.cli.main import main as donuts_main
 
     parser = argparse.ArgumentParser(prog=f"python -m experiments.calibrate_{name}",
                                      description=f"the {name} calibration (same as `donuts calibrate {name}`)")

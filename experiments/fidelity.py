@@ -1,12 +1,12 @@
 """Physical against kinematic plan fidelity (issue section 5): every planner on TS1 and TS2, executed
-physically under the nominal and the tuned profiles (donuts_mj.executor, its default neighbourhood).
+physically under the nominal and the tuned profiles (donuts_mj.execution.executor, its default neighbourhood).
 
     python -m experiments.fidelity [--quick] [--out docs/results/fidelity] [--workers N] [--resume]
         [--planners faf1,faf0,...] [--max-moves K]
 
 Per (planner, scenario, profile): the plan's length, the fraction of executed moves achieved, the
 retries and recoveries (re-syncs) and re-plans needed, and whether the goal was reached physically.
-Trials run through the resumable sweep runner (experiments.common.run_trials -> donuts_mj.sweep).
+Trials run through the resumable sweep runner (experiments.common.run_trials -> donuts_core.sweep.runner).
 Writes OUT/fidelity.csv, OUT/fidelity.json, OUT/fidelity.md (table) and OUT/fidelity.png (the copy
 in docs/figures/ is the committed run's).
 --quick: faf1 and faf0 on TS1 with 4 modules, 4 moves each, both profiles (< 60 s).
@@ -25,8 +25,8 @@ PROFILES = ("nominal", "gear-tuned")
 
 
 def fidelity_trial(params: dict) -> dict:
-    from donuts_mj.commands.execute import execute_plan
-    from planners.fileio import atomic_write_json
+    from donuts_mj.cli.commands.execute import execute_plan
+    from donuts_core.fileio import atomic_write_json
     from planners.plan import plan_to_json
     from planners.registry import get_planner
     from planners.scenarios import make_scenario

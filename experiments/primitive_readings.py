@@ -5,7 +5,7 @@
 
 Writes DIR/primitive_readings.json (one summary per primitive x reading x falloff) and
 docs-style figure DIR/primitive_readings.png (success and outcome mix per cell). All trials go
-through donuts_mj.sweep (resumable, one store: DIR/readings.trials.csv).
+through donuts_core.sweep.runner (resumable, one store: DIR/readings.trials.csv).
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import argparse
 import json
 from pathlib import Path
 
-from donuts_mj.primitives import readings_for
-from donuts_mj.sweep import RunnerOptions, Sweep, add_runner_arguments
-from donuts_mj.trial import OUTCOMES, run_trial, summarise, trial_params
-from planners.fileio import atomic_write_json
+from donuts_mj.primitives.schedules import readings_for
+from donuts_core.sweep.runner import RunnerOptions, Sweep, add_runner_arguments
+from donuts_mj.primitives.trial import OUTCOMES, run_trial, summarise, trial_params
+from donuts_core.fileio import atomic_write_json
 
 PRIMS = (("rotation", "aligned-end"), ("rotation", "aligned-start"), ("rotation-translation", None),
          ("gear", "sequential"), ("gear", "repel"))
@@ -42,7 +42,7 @@ def diagram(path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from donuts_mj.primitives import MOVER_PLACES, PIVOT_PLACES
+    from donuts_mj.primitives.schedules import MOVER_PLACES, PIVOT_PLACES
 
     ang = np.arange(12) * math.pi / 6
 
@@ -103,7 +103,7 @@ def rotation_diagram(path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from donuts_mj.primitives import PIVOT_PLACES, ROTATION_SEQUENCE, rotation, rotation_mover_places
+    from donuts_mj.primitives.schedules import PIVOT_PLACES, ROTATION_SEQUENCE, rotation, rotation_mover_places
 
     colour = {1.0: "tab:red", -1.0: "tab:blue", 0.0: "0.55"}
     letter = {1.0: "N", -1.0: "S", 0.0: "O"}

@@ -88,10 +88,10 @@ def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], t
 
 
 def main(argv: list[str] | None = None) -> int:
-    from donuts_mj.sweep import RunnerOptions
-    from donuts_mj.trial import monte_carlo, trial_params
-    from planners.errors import DonutsError
-    from planners.fileio import atomic_write_text
+    from donuts_core.sweep.runner import RunnerOptions
+    from donuts_mj.primitives.trial import monte_carlo, trial_params
+    from donuts_core.errors import DonutsError
+    from donuts_core.fileio import atomic_write_text
 
     p = base_parser(__doc__.splitlines()[0], "out/primitive_targets")
     p.add_argument("--trials", type=int, default=50, help="trials per condition (default 50)")

@@ -1,12 +1,6 @@
-"""Errors raised for bad input.
+"""Errors of the kinematic side: bad scenarios and plans (both are :class:`DonutsError`)."""
 
-Every error that is the user's fault (a malformed scenario, an impossible parameter) is a
-:class:`DonutsError`; the ``donuts`` command prints its message on one line and exits non-zero.
-"""
-
-
-class DonutsError(ValueError):
-    """Bad input: the message names the problem in one line."""
+from donuts_core.errors import DonutsError
 
 
 class ScenarioError(DonutsError):
@@ -15,3 +9,6 @@ class ScenarioError(DonutsError):
 
 class PlanError(DonutsError):
     """A plan file is malformed, of an unknown schema, or contains an illegal move."""
+
+
+__all__ = ["DonutsError", "PlanError", "ScenarioError"]

@@ -162,7 +162,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def save_scenario(sc: Scenario, path: str | Path) -> None:
-    from .fileio import atomic_write_json
+    from donuts_core.fileio import atomic_write_json
 
     atomic_write_json(path, sc.to_json())
 

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from donuts_mj.cli import main
+from donuts_mj.cli.main import main
 from planners.plan import SCHEMA, load_plan
 
 KEYS = {"schema", "scenario", "planner", "params", "seed", "converged", "moves", "centers",
@@ -48,7 +48,7 @@ def test_console_script_runs(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"modules": [[0, 0], [0.3, 0]], "goal": [5, 5]}))
     out = tmp_path / "plan.json"
-    proc = subprocess.run([sys.executable, "-m", "donuts_mj.cli", "plan", "--scenario", str(bad), "--planner",
+    proc = subprocess.run([sys.executable, "-m", "donuts_mj.cli.main", "plan", "--scenario", str(bad), "--planner",
                            "oracle", "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 2 and "overlap" in proc.stderr and not out.exists()
 

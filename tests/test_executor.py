@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from donuts_mj.cli import main
-from donuts_mj.executor import facing_sep, move_pulses, snap_module
-from donuts_mj.primitives import gear
-from donuts_mj.sep import NORTH, OFF, SOUTH
-from planners.fileio import atomic_write_json
+from donuts_mj.cli.main import main
+from donuts_mj.execution.executor import facing_sep, move_pulses, snap_module
+from donuts_mj.primitives.schedules import gear
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_core.fileio import atomic_write_json
 from planners.plan import PlanResult, plan_to_json
 from planners.scenarios import Scenario, ts1
 from planners.world import CCW, CW, Move
@@ -83,7 +83,7 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
     rrd = tmp_path / "run.rrd"
     args = [str(plan), "--out", str(out), "--profile", "gear-tuned"]
     try:
-        import donuts_mj.recording  # noqa: F401
+        import donuts_mj.recording.rerun_log  # noqa: F401
         args += ["--rrd", str(rrd)]
     except ImportError:
         rrd = None
@@ -200,7 +200,7 @@ def test_malformed_move_and_unknown_profile_are_refused(tmp_path: Path, capsys) 
 
 # ---------------------------------------------------------------------------------------- interrupts
 def _start(tmp_path: Path, plan: Path, out: Path, rrd: Path | None) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "donuts_mj.cli", "execute", str(plan), "--out", str(out)]
+    cmd = [sys.executable, "-m", "donuts_mj.cli.main", "execute", str(plan), "--out", str(out)]
     if rrd is not None:
         cmd += ["--rrd", str(rrd)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
@@ -225,7 +225,7 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
     plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)] * 6)
     out = tmp_path / "execution.json"
     try:
-        import donuts_mj.recording  # noqa: F401
+        import donuts_mj.recording.rerun_log  # noqa: F401
         rrd = tmp_path / "run.rrd"
     except ImportError:
         rrd = None
@@ -256,9 +256,9 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     """Regression: bonded rings pressed together by the magnets once popped out of the plane
     (horizontal capsule shells wedged; the mover rose 20-30 mm and landed on its neighbours). With
     flat end-cap faces and isotropic friction no root rises, with nothing capping it."""
-    from donuts_mj.executor import initial_bond_levels
-    from donuts_mj.neighbourhood import build_local_scene, choose_modules
-    from donuts_mj.params import load_profile
+    from donuts_mj.execution.executor import initial_bond_levels
+    from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
+    from donuts_mj.model.params import load_profile
 
     profile = load_profile("gear-tuned")
     sc = ts1(4)
@@ -311,8 +311,8 @@ def test_fidelity_experiment_quick(tmp_path: Path) -> None:
 
 
 def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
-    from donuts_mj.commands import execute
-    from donuts_mj.executor import ExecutorSettings
-    from donuts_mj.neighbourhood import DEFAULT_HOPS
+    from donuts_mj.cli.commands import execute
+    from donuts_mj.execution.executor import ExecutorSettings
+    from donuts_mj.execution.neighbourhood import DEFAULT_HOPS
 
     assert execute.DEFAULT_HOPS == DEFAULT_HOPS == ExecutorSettings().hops == 2

@@ -30,7 +30,7 @@ def test_gear_study_quick(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_primitive_readings_quick(tmp_path: Path) -> None:
     """Every primitive under every reading it can be expressed in, at two falloffs, plus the diagrams."""
-    from donuts_mj.primitives import readings_for
+    from donuts_mj.primitives.schedules import readings_for
     from experiments.primitive_readings import PRIMS
 
     assert _run("primitive_readings", "--quick", "--workers", "0", "--out", str(tmp_path),

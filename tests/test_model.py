@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.builder import render_module_xml, stop_angle_rad, template_path
+from donuts_mj.model.collective import render_module_xml, stop_angle_rad, template_path
 from donuts_mj.calibrate import stiffness
-from donuts_mj.params import N_SEGMENTS, load_profile
-from planners.errors import DonutsError
+from donuts_mj.model.params import N_SEGMENTS, load_profile
+from donuts_core.errors import DonutsError
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 # Paper 3.1 gives masses to 0.1 g; the MJCF writes numbers with 6 significant digits.

@@ -16,12 +16,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.builder import GRAVITY_M_PER_S2, Layout, build_collective, module_orientations_rad
-from donuts_mj.params import N_SEGMENTS, load_profile
-from donuts_mj.readback import ContactProbe, face_penetration_m, module_inertia_z
-from donuts_mj.sep import SEPBank
+from donuts_mj.model.collective import GRAVITY_M_PER_S2, Layout, build_collective, module_orientations_rad
+from donuts_mj.model.params import N_SEGMENTS, load_profile
+from donuts_mj.model.readback import ContactProbe, face_penetration_m, module_inertia_z
+from donuts_mj.magnets.law import SEPBank
 from donuts_mj.sim import Simulation
-from donuts_mj.trial import run_trial, trial_params
+from donuts_mj.primitives.trial import run_trial, trial_params
 
 SAMPLE_STEPS = 10  # 10 ms between samples at dt = 1 ms
 #: Bounds of the issue: table >= 95 % of the weight, feet within 10 um, faces within 0.1 mm,
@@ -53,7 +53,7 @@ def _single(profile, theta: float = 0.0):
 
 def test_root_joints_have_no_spring_and_no_damping(nominal):
     # with the manufacturing spread (which scales the hinge spring with k_s) as well
-    from donuts_mj.trial import trial_profile
+    from donuts_mj.primitives.trial import trial_profile
 
     spread, _ = trial_profile(trial_params("gear"), np.random.default_rng(7))
     for profile in (nominal, spread):
@@ -188,7 +188,7 @@ def test_the_same_seed_gives_the_same_trial_bit_for_bit():
 # -------------------------------------------------------------------------------- export and trace
 
 def test_donuts_model_exports_a_collective_that_mujoco_loads(tmp_path, capsys):
-    from donuts_mj.cli import main
+    from donuts_mj.cli.main import main
 
     out = tmp_path / "ts1.xml"
     assert main(["model", "--scenario", "ts1", "--modules", "4", "--set", "friction.table=0.2",
@@ -213,8 +213,8 @@ def test_donuts_model_exports_a_collective_that_mujoco_loads(tmp_path, capsys):
 def test_primitive_trace_csv_has_the_columns_a_user_needs(tmp_path):
     import csv
 
-    from donuts_mj.cli import main
-    from donuts_mj.trial import TRACE_COLUMNS
+    from donuts_mj.cli.main import main
+    from donuts_mj.primitives.trial import TRACE_COLUMNS
 
     out = tmp_path / "trace.csv"
     assert main(["primitive", "rotation-translation", "--trials", "1", "--workers", "0",

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from donuts_mj.primitives import MOVER, PIVOT, build, gear, rotation, rotation_translation
-from donuts_mj.trial import OUTCOMES, classify, run_trial, summarise, trial_params, wilson_ci
-from planners.errors import DonutsError
+from donuts_mj.primitives.schedules import MOVER, PIVOT, build, gear, rotation, rotation_translation
+from donuts_mj.primitives.trial import OUTCOMES, classify, run_trial, summarise, trial_params, wilson_ci
+from donuts_core.errors import DonutsError
 
 
 def test_charge_counts_match_the_paper():
@@ -87,7 +87,7 @@ def test_trial_runs_until_the_mover_rests():
 
 def test_spread_is_centred_on_the_profile_value():
     """Regression: the F_max draw was clipped to [0.6, 1.6] N whatever the profile's value."""
-    from donuts_mj.trial import trial_profile
+    from donuts_mj.primitives.trial import trial_profile
 
     fs = [trial_profile({"profile": "gear-tuned"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)]
     assert 1.70 < float(np.mean(fs)) < 1.88 and max(fs) > 1.9
@@ -127,7 +127,7 @@ def test_paper_primitives_run(name):
 
 
 def test_cli_writes_summary(tmp_path):
-    from donuts_mj.cli import main
+    from donuts_mj.cli.main import main
 
     out = tmp_path / "r.json"
     assert main(["primitive", "gear", "--trials", "2", "--seed", "4", "--workers", "0", "--out", str(out)]) == 0

@@ -1,4 +1,4 @@
-"""Headless rerun logging and video (donuts_mj.recording): read back with rerun's own reader.
+"""Headless rerun logging and video (donuts_mj.recording.rerun_log): read back with rerun's own reader.
 
 Rendering uses MuJoCo's offscreen renderer with MUJOCO_GL=egl (works without a GPU); frames are
 small to keep the file fast.
@@ -20,10 +20,10 @@ import pytest
 av = pytest.importorskip("av")
 
 from donuts_mj import recording as recmod  # noqa: E402  (sets MUJOCO_GL before mujoco loads)
-from donuts_mj.recording import Recording, repair_rrd, rrd_summary, rrd_video_samples  # noqa: E402
-from donuts_mj.builder import Layout, build_collective  # noqa: E402
-from donuts_mj.params import load_profile  # noqa: E402
-from donuts_mj.sep import SEPBank  # noqa: E402
+from donuts_mj.recording.rerun_log import Recording, repair_rrd, rrd_summary, rrd_video_samples  # noqa: E402
+from donuts_mj.model.collective import Layout, build_collective  # noqa: E402
+from donuts_mj.model.params import load_profile  # noqa: E402
+from donuts_mj.magnets.law import SEPBank  # noqa: E402
 from donuts_mj.sim import Simulation  # noqa: E402
 from planners.scenarios import Scenario  # noqa: E402
 
@@ -144,7 +144,7 @@ _LOOP = textwrap.dedent("""
     signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.path.insert(0, {tests!r})
     from test_recording import _make_sim, _scenario, PLAN, W, H
-    from donuts_mj.recording import Recording
+    from donuts_mj.recording.rerun_log import Recording
 
     sim = _make_sim()
     rec = Recording(Path({rrd!r}), video_path=Path({mp4!r}), render={render}, width=W, height=H,
@@ -237,7 +237,7 @@ def _part_sim(centres_R: np.ndarray, ids: list[int]) -> Simulation:
 
 
 def _last_scalars(rrd: Path, entity: str) -> list[float]:
-    from donuts_mj.recording import _rrd_chunks
+    from donuts_mj.recording.rerun_log import _rrd_chunks
 
     best, val = -1, None
     for c in _rrd_chunks(rrd):

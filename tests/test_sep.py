@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from donuts_mj.cli import main as donuts_main
-from donuts_mj.sep import (
+from donuts_mj.cli.main import main as donuts_main
+from donuts_mj.magnets.law import (
     MU0,
     N_SEPS_PER_MODULE,
     NORTH,
@@ -26,7 +26,7 @@ from donuts_mj.sep import (
     sep_forces,
     steel_pull,
 )
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 P = SEPParams()
 # Sums of forces are compared with the contact pull (~1 N): rounding of a few dozen terms.

@@ -1,4 +1,4 @@
-"""The fast magnet path (donuts_mj.sep.SEPForceField, used by Simulation) equals the reference law."""
+"""The fast magnet path (donuts_mj.magnets.law.SEPForceField, used by Simulation) equals the reference law."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.builder import Layout, build_collective
-from donuts_mj.params import load_profile
-from donuts_mj.sep import SEPBank, SEPForceField, SEPParams, sep_forces
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
+from donuts_mj.magnets.law import SEPBank, SEPForceField, SEPParams, sep_forces
 from donuts_mj.sim import Simulation
 from test_sep import random_collective
 

@@ -1,6 +1,6 @@
 """The compiled (numba) magnet kernels equal the numpy path, and the numpy fallback still works.
 
-The kernels compile once per process (or load from numba's cache, see donuts_mj/_sep_kernels.py).
+The kernels compile once per process (or load from numba's cache, see donuts_mj/_kernels.py).
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from donuts_mj import _sep_kernels
-from donuts_mj.builder import Layout, build_collective
-from donuts_mj.params import load_profile
-from donuts_mj.sep import NORTH, OFF, SOUTH, SEPBank, SEPForceField, SEPParams, sep_forces
+from donuts_mj.magnets import _kernels
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH, SEPBank, SEPForceField, SEPParams, sep_forces
 from donuts_mj.sim import Simulation
 from test_sep import random_collective
 
@@ -24,8 +24,8 @@ P = SEPParams()
 # kernel vs numpy: the same formulas in the same order; only rounding of a few terms may differ
 REL_TOL = 1e-13
 
-needs_kernels = pytest.mark.skipif(not _sep_kernels.enabled(),
-                                   reason=f"numba kernels off: {_sep_kernels.why_disabled()}")
+needs_kernels = pytest.mark.skipif(not _kernels.enabled(),
+                                   reason=f"numba kernels off: {_kernels.why_disabled()}")
 
 
 def _numpy_field(owner) -> SEPForceField:
@@ -126,8 +126,8 @@ def test_simulation_kernels_write_the_numpy_wrench(planar):
 @pytest.mark.parametrize("kernels", [True, False])
 def test_switching_the_same_seps_off_and_on_again(kernels):
     """All magnets off, then the same ones on again (the field's list is kept): forces come back."""
-    if kernels and not _sep_kernels.enabled():
-        pytest.skip(f"numba kernels off: {_sep_kernels.why_disabled()}")
+    if kernels and not _kernels.enabled():
+        pytest.skip(f"numba kernels off: {_kernels.why_disabled()}")
     p = load_profile("nominal")
     col = build_collective(Layout.of([[0, 0], [2.0, 0]]), p)
     levels = np.zeros((2, 12))
@@ -154,7 +154,7 @@ def test_switching_the_same_seps_off_and_on_again(kernels):
 
 @needs_kernels
 def test_kernel_guard_decides_like_the_numpy_guard():
-    k = _sep_kernels.kernels()
+    k = _kernels.kernels()
     limit = np.array([2.0, 2.0, 200.0])
     fatal = np.array([1, 3], dtype=np.int64)
     warn = np.zeros(5, dtype=np.int32)
@@ -174,13 +174,13 @@ def test_kernel_guard_decides_like_the_numpy_guard():
 
 _FALLBACK_SCRIPT = textwrap.dedent("""
     import numpy as np
-    from donuts_mj import _sep_kernels
-    from donuts_mj.builder import Layout, build_collective
-    from donuts_mj.params import load_profile
-    from donuts_mj.sep import SEPBank, SEPForceField, SEPParams, sep_forces
+    from donuts_mj.magnets import _kernels
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.magnets.law import SEPBank, SEPForceField, SEPParams, sep_forces
     from donuts_mj.sim import PhysicsInstability, Simulation
-    assert not _sep_kernels.enabled() and "DONUTS_NO_NUMBA" in _sep_kernels.why_disabled()
-    assert _sep_kernels.warm_up() == 0.0
+    assert not _kernels.enabled() and "DONUTS_NO_NUMBA" in _kernels.why_disabled()
+    assert _kernels.warm_up() == 0.0
     rng = np.random.default_rng(4)
     pos = rng.uniform(-0.03, 0.03, (36, 2))
     a = rng.uniform(0, 2 * np.pi, 36)
@@ -229,6 +229,6 @@ def test_kernels_are_used_by_default_when_numba_is_installed():
         pytest.skip("numba is not installed")
     if os.environ.get("DONUTS_NO_NUMBA", "").strip() not in ("", "0"):
         pytest.skip("DONUTS_NO_NUMBA is set in this run")
-    assert _sep_kernels.enabled() and _sep_kernels.why_disabled() == ""
+    assert _kernels.enabled() and _kernels.why_disabled() == ""
     field = SEPForceField(np.repeat(np.arange(2), 12), P)
     assert field._use_kernels

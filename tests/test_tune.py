@@ -1,7 +1,7 @@
 """`donuts tune`: the search plumbing, resume, the racing refinement and the written profile.
 
 The physics of a trial is tested in test_primitives.py; here the trial is replaced by a cheap
-deterministic stand-in (monkeypatched into donuts_mj.tune) so that the optimiser, the stores and
+deterministic stand-in (monkeypatched into donuts_mj.primitives.tune) so that the optimiser, the stores and
 the selection logic can be checked exactly, plus one real trial through the same entry point.
 """
 
@@ -11,10 +11,10 @@ import json
 
 import pytest
 
-import donuts_mj.tune as tune
-from donuts_mj.params import load_profile
-from donuts_mj.sweep import RunnerOptions, trial_seed
-from planners.errors import DonutsError
+import donuts_mj.primitives.tune as tune
+from donuts_mj.model.params import load_profile
+from donuts_core.sweep.runner import RunnerOptions, trial_seed
+from donuts_core.errors import DonutsError
 
 CALLS: list[tuple] = []
 
@@ -73,7 +73,7 @@ def test_refine_races_the_top_candidates_on_fresh_seeds(tmp_path, fake):
 
 
 def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
-    from donuts_mj.cli import main
+    from donuts_mj.cli.main import main
 
     search = tmp_path / "search.json"
     p = {"overrides": {"sep.pull_at_contact_N": 1.7, "friction.module": 0.5, "friction.table": 0.2},

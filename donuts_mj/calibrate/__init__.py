@@ -3,7 +3,7 @@
 ``run`` writes CSV tables, a PNG figure and ``out_dir/summary.json`` (the returned dict) into
 ``out_dir``. Every file is written to a temporary name and renamed into place, so an interrupted
 run never leaves a half-written file. Available: ``stiffness`` (ring model), ``magnet`` and
-``charges`` (SEP model, :mod:`donuts_mj.sep`).
+``charges`` (SEP model, :mod:`donuts_mj.magnets.law`).
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import io
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from planners.errors import DonutsError
-from planners.fileio import atomic_write_json, atomic_write_text, atomic_write_with
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json, atomic_write_text, atomic_write_with
 
 NAMES = ("stiffness", "magnet", "charges")
 

@@ -1,6 +1,6 @@
 """Pull force against the number of capacitor-bank charges (paper Fig. 3B), from the SEP model.
 
-Protocol of Fig. 3B, run through :class:`donuts_mj.sep.SEPBank`: orient an SEP with 11 SOUTH
+Protocol of Fig. 3B, run through :class:`donuts_mj.magnets.law.SEPBank`: orient an SEP with 11 SOUTH
 charges, then deposit n NORTH charges (n = 0..11) and measure
 
 * the pull on a steel bar at contact (goes as level^2: the bar is magnetised by the SEP itself,
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from donuts_mj.calibrate import prepare_out_dir, save_figure, write_csv, write_summary
-from donuts_mj.sep import NORTH, OFF, SOUTH, SEPBank, SEPParams, sep_forces, steel_pull
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH, SEPBank, SEPParams, sep_forces, steel_pull
 
 ORIENT_CHARGES = 11  # paper Fig. 3B: "first orienting all dipoles in one direction (using 11 charges)"
 MAX_OPPOSITE_CHARGES = 11

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from donuts_mj.calibrate import prepare_out_dir, save_figure, write_csv, write_summary
-from donuts_mj.sep import MU0, SEPParams, sep_forces, steel_pull
+from donuts_mj.magnets.law import MU0, SEPParams, sep_forces, steel_pull
 
 INCH_M = 0.0254
 ROD_LENGTH_M = 0.375 * INCH_M  # m, Alnico 5 rod, 3/8 in (paper 3.1)

@@ -23,8 +23,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from donuts_mj.builder import render_module_xml
-from donuts_mj.params import Profile, load_profile
+from donuts_mj.model.collective import render_module_xml
+from donuts_mj.model.params import Profile, load_profile
 
 PAPER_K_S_N_PER_M = 28.01  # paper 3.3, +- 2.85 N/m
 PAPER_K_S_SD_N_PER_M = 2.85
@@ -168,7 +168,7 @@ def run(out_dir: Path, quick: bool, profile: Profile | None = None) -> dict:
     Writes ``compression.csv``, ``compression.png`` and ``summary.json`` into ``out_dir``;
     returns the summary (key ``k_s_N_per_m``).
     """
-    from planners.fileio import atomic_write_json, atomic_write_text
+    from donuts_core.fileio import atomic_write_json, atomic_write_text
 
     profile = profile or load_profile("nominal")
     out_dir = Path(out_dir)

@@ -4,7 +4,7 @@ A primitive is a list of :class:`PulseEvent` (when, which module — the ``mover
 which SEPs in that module's own numbering, which kind of pulse, how many) plus the initial
 magnetisation of both modules and what the kinematic model expects at the end.
 
-Scene convention (``donuts_mj.trial`` builds it): the pivot sits at the origin with orientation 0,
+Scene convention (``donuts_mj.primitives.trial`` builds it): the pivot sits at the origin with orientation 0,
 the mover at 2R on +x with orientation 0, so pivot SEP 0 touches mover SEP 6. Every move goes
 counter-clockwise (CCW) about the pivot: the kinematic target (``planners.world``,
 ``Move(mover, pivot, CCW)``) is the mover centre at 2R, 30 deg.
@@ -38,8 +38,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Mapping
 
-from donuts_mj.sep import NORTH, OFF, SOUTH
-from planners.errors import DonutsError
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_core.errors import DonutsError
 
 MOVER, PIVOT = "mover", "pivot"
 ROLES = (MOVER, PIVOT)

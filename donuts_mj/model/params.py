@@ -24,7 +24,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 #: Number of SEPs (and rigid zones / ring segments) per module, fixed by the hardware (paper 3.1).
 N_SEGMENTS = 12
@@ -130,14 +130,14 @@ class Profile:
     stiffness: Stiffness = field(default_factory=Stiffness)
     friction: Friction = field(default_factory=Friction)
     numerics: Numerics = field(default_factory=Numerics)
-    #: The [sep] table as read, passed to ``donuts_mj.sep.SEPParams(**sep)`` by :meth:`sep_params`.
+    #: The [sep] table as read, passed to ``donuts_mj.magnets.law.SEPParams(**sep)`` by :meth:`sep_params`.
     sep: Mapping[str, Any] = field(default_factory=dict)
     #: dotted key -> where the number comes from (paper section, datasheet, calibrated, assumed).
     sources: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def sep_params(self) -> Any:
-        """The SEP force-law parameters as ``donuts_mj.sep.SEPParams`` (imported lazily)."""
-        from donuts_mj.sep import SEPParams  # lazy: sep.py is owned by another module
+        """The SEP force-law parameters as ``donuts_mj.magnets.law.SEPParams`` (imported lazily)."""
+        from donuts_mj.magnets.law import SEPParams  # lazy: sep.py is owned by another module
 
         try:
             params = SEPParams(**dict(self.sep))

@@ -2,7 +2,7 @@
 
 Usage: donuts COMMAND [options]   (donuts COMMAND --help for each command)
 
-Each command lives in its own module under ``donuts_mj.commands`` and is imported only when it is
+Each command lives in its own module under ``donuts_mj.cli.commands`` and is imported only when it is
 run, so that ``donuts plan`` never loads MuJoCo.
 """
 
@@ -12,9 +12,9 @@ import argparse
 import importlib
 import sys
 
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
-# command name -> (module under donuts_mj.commands, one-line help)
+# command name -> (module under donuts_mj.cli.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan a scenario with one of the paper's planners and write a plan JSON"),
     "calibrate": ("calibrate", "run a calibration experiment (stiffness, magnet, charges)"),
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     name, rest = argv[0], argv[1:]
-    module = importlib.import_module(f"donuts_mj.commands.{COMMANDS[name][0]}")
+    module = importlib.import_module(f"donuts_mj.cli.commands.{COMMANDS[name][0]}")
     parser = argparse.ArgumentParser(prog=f"donuts {name}", description=COMMANDS[name][1])
     module.add_arguments(parser)
     args = parser.parse_args(rest)

@@ -7,7 +7,7 @@ nothing during a move, so each move gets its own small scene (``build_local_scen
 
 * **dynamic** modules: full DONUT models (12 rigid zones, flexible hinges, table feet), free on
   the table. Which ones is the ``hops`` setting: ``0`` the mover only (the same situation as
-  ``donuts_mj.trial``'s ``fixed`` pivot hold that the gear primitive was tuned in), ``1`` the
+  ``donuts_mj.primitives.trial``'s ``fixed`` pivot hold that the gear primitive was tuned in), ``1`` the
   mover and every module touching it (the pivot included), ``k`` those within k contacts of the
   mover, ``None`` (``"full"``) every module of the collective (reference dynamics). The default,
   :data:`DEFAULT_HOPS` = 2, also frees the pivot's own neighbours: it is the smallest neighbourhood
@@ -34,7 +34,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from donuts_mj.builder import (
+from donuts_mj.model.collective import (
     add_obstacle,
     module_handles,
     quat_z,
@@ -42,10 +42,10 @@ from donuts_mj.builder import (
     static_module_spec,
     world_spec,
 )
-from donuts_mj.params import N_SEGMENTS, Profile
-from donuts_mj.sep import SEPBank
+from donuts_mj.model.params import N_SEGMENTS, Profile
+from donuts_mj.magnets.law import SEPBank
 from donuts_mj.sim import Simulation
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 #: Centre distance (R) within which a module can touch or magnetically reach a dynamic module
 #: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP

@@ -2,7 +2,7 @@
        donuts tune --refine SEARCH.json [--top M] [--trials K] [--seed S] [--runs DIR] [--profile-out FILE]
 
 Searches SEP strength, module and table friction, module mass and the gear-like switching schedule
-for the most reliable gear-like move (``donuts_mj.tune``: scipy differential evolution on the
+for the most reliable gear-like move (``donuts_mj.primitives.tune``: scipy differential evolution on the
 Monte Carlo success rate, common random numbers, one resumable sweep per generation), then writes
 the best as a named parameter profile (default ``models/profiles/gear-tuned.toml`` plus its
 schedule ``gear-tuned.schedule.json``), which ``donuts primitive gear --profile gear-tuned`` loads.
@@ -18,11 +18,11 @@ import argparse
 import json
 from pathlib import Path
 
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from donuts_mj.sweep import add_runner_arguments
+    from donuts_core.sweep.runner import add_runner_arguments
 
     parser.add_argument("--trials", type=int, default=6, metavar="K", help="Monte Carlo trials per candidate")
     parser.add_argument("--popsize", type=int, default=1, help="differential evolution popsize multiplier (x 6 parameters)")
@@ -42,8 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_mj.sweep import RunnerOptions
-    from donuts_mj.tune import noise_band, run_tune, write_profile
+    from donuts_core.sweep.runner import RunnerOptions
+    from donuts_mj.primitives.tune import noise_band, run_tune, write_profile
 
     if args.trials < 1 or args.popsize < 1 or args.generations < 0:
         raise DonutsError("--trials and --popsize must be >= 1, --generations >= 0")
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     write_profile(dest, {**res.best_params}, note)
     print(f"  wrote {dest} and {dest.with_suffix('.schedule.json')}")
     if args.out:
-        from planners.fileio import atomic_write_json
+        from donuts_core.fileio import atomic_write_json
 
         atomic_write_json(args.out, {"best": res.best_params, "best_rate": res.best_rate, "trials": args.trials,
                                      "ci95_of_best": [lo, hi], "evaluations": res.evaluations})
@@ -72,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _refine(args: argparse.Namespace) -> int:
-    from donuts_mj.sweep import RunnerOptions
-    from donuts_mj.trial import wilson_ci
-    from donuts_mj.tune import refine_candidates, write_profile
+    from donuts_core.sweep.runner import RunnerOptions
+    from donuts_mj.primitives.trial import wilson_ci
+    from donuts_mj.primitives.tune import refine_candidates, write_profile
 
     try:
         search = json.loads(Path(args.refine).read_text())
@@ -96,7 +96,7 @@ def _refine(args: argparse.Namespace) -> int:
     write_profile(dest, {**best["params"]}, note)
     print(f"  wrote {dest} and {dest.with_suffix('.schedule.json')}")
     if args.out:
-        from planners.fileio import atomic_write_json
+        from donuts_core.fileio import atomic_write_json
 
         atomic_write_json(args.out, {"refine_of": str(args.refine), "seed": args.seed, "trials": args.trials,
                                      "best": best["params"], "best_rate": best["success_rate"], "ci95_of_best": [lo, hi],

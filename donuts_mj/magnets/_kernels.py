@@ -1,7 +1,7 @@
 """Whether the magnet path's compiled (numba) kernels are used, and a lazy loader for them.
 
-The kernels (``donuts_mj._sep_numba``) repeat, one pair or one row at a time, the arithmetic of
-the numpy code they replace (``donuts_mj.sep.SEPForceField._pairs_numpy``, the wrench and the
+The kernels (``donuts_mj.magnets._numba``) repeat, one pair or one row at a time, the arithmetic of
+the numpy code they replace (``donuts_mj.magnets.law.SEPForceField._pairs_numpy``, the wrench and the
 guard in ``donuts_mj.sim.Simulation``): same formulas, same order of the sums, so they agree with
 the numpy path to rounding (a few 1e-15 relative; ``tests/test_sep_numba.py``).
 
@@ -10,7 +10,7 @@ set to anything but "" or "0" (read at the first :func:`kernels` call); the call
 their numpy code. numba is imported only when a magnet field or a simulation is first made.
 
 Compile cost: ``cache=True`` keeps the machine code in ``donuts_mj/__pycache__``, so only the
-first process after a change of ``_sep_numba.py`` (or of numba) compiles (about 3 s on the 2-core
+first process after a change of ``_numba.py`` (or of numba) compiles (about 3 s on the 2-core
 machine); later processes import numba and load the cache (about 0.9 s, once per process, paid
 when the first ``SEPForceField`` or ``Simulation`` is made).
 """
@@ -33,11 +33,11 @@ def kernels() -> ModuleType | None:
             _kernels, _why = None, "DONUTS_NO_NUMBA is set"
         else:
             try:
-                from donuts_mj import _sep_numba
+                from donuts_mj.magnets import _numba
             except ImportError as exc:
                 _kernels, _why = None, f"numba is not importable ({exc})"
             else:
-                _kernels = _sep_numba
+                _kernels = _numba
     return _kernels  # type: ignore[return-value]
 
 

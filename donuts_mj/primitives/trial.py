@@ -2,7 +2,7 @@
 
 Scene: pivot module 0 at the origin, mover module 1 at 2R on +x (pivot SEP 0 touches mover SEP 6),
 both with orientation 0, on the table. The move goes CCW about the pivot (see
-``donuts_mj.primitives``). How the pivot is held (paper 3.2 assumes "connected to many other
+``donuts_mj.primitives.schedules``). How the pivot is held (paper 3.2 assumes "connected to many other
 modules keeping it relatively stationary"):
 
 * ``fixed``: every body of the pivot (root and its 12 rigid zones) welded to the world: a rigid,
@@ -38,7 +38,7 @@ as reference:
 * ``other``: anything else: no motion (orbit and turn small), or a physics blow-up (``error``).
 
 Monte Carlo: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
-(seeded by ``donuts_mj.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
+(seeded by ``donuts_core.sweep.runner.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
 2.85) N/m (paper 3.3; the hinge stiffness scales with it), table and module friction x U(0.8, 1.2),
 module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). The success rate carries a
 95 % Wilson interval (``scipy.stats.binomtest``).
@@ -54,13 +54,13 @@ from typing import Any, Mapping, Sequence
 import mujoco
 import numpy as np
 
-from donuts_mj.builder import Layout, build_collective, module_handles, sep_positions_m
-from donuts_mj.params import N_SEGMENTS, Profile, load_profile
-from donuts_mj.primitives import MOVER, PIVOT, Primitive, build
-from donuts_mj.readback import ContactProbe, module_inertia_z, split_pair_force
-from donuts_mj.sep import SEPBank, sep_forces
+from donuts_mj.model.collective import Layout, build_collective, module_handles, sep_positions_m
+from donuts_mj.model.params import N_SEGMENTS, Profile, load_profile
+from donuts_mj.primitives.schedules import MOVER, PIVOT, Primitive, build
+from donuts_mj.model.readback import ContactProbe, module_inertia_z, split_pair_force
+from donuts_mj.magnets.law import SEPBank, sep_forces
 from donuts_mj.sim import PhysicsInstability, Simulation
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 HOLDS = ("fixed", "back", "cluster", "free")
 OUTCOMES = ("success", "spun", "slid", "detached", "other")
@@ -396,7 +396,7 @@ def write_trace_csv(path: Any, traced: Mapping[str, Any], prim: Primitive) -> No
     import csv
     import io
 
-    from planners.fileio import atomic_write_text
+    from donuts_core.fileio import atomic_write_text
 
     cols = [*TRACE_COLUMNS, *(f"{role}_sep{k:02d}_level" for role, k in switched_seps(prim))]
     buf = io.StringIO()
@@ -508,8 +508,8 @@ def trial_params(primitive: str = "gear", *, reading: str | None = None, variant
 
 def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: Any, *, name: str = "trials",
                 options: Any = None, label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """``trials`` runs of :func:`run_trial` through ``donuts_mj.sweep.Sweep`` (resumable store in out_dir)."""
-    from donuts_mj.sweep import Sweep
+    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.runner.Sweep`` (resumable store in out_dir)."""
+    from donuts_core.sweep.runner import Sweep
 
     sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
     run = sweep.run(options, label=label)

@@ -14,8 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-from planners.errors import DonutsError
-from planners.fileio import atomic_write_json
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json
 from planners.plan import plan_to_json
 from planners.registry import PLANNER_NAMES, get_planner
 from planners.scenarios import make_scenario

@@ -58,7 +58,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence, TextIO
 
 import numpy as np
 
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 __all__ = [
     "Trial", "TrialResult", "RunnerOptions", "SweepSummary", "SweepRun", "Sweep", "SweepLock",
@@ -799,7 +799,7 @@ class Sweep:
         return {i: r for i, r in done.items() if i < len(self.trials)}
 
     def _write_manifest(self) -> None:
-        from planners.fileio import atomic_write_json
+        from donuts_core.fileio import atomic_write_json
 
         atomic_write_json(self.manifest_path, self.manifest())
 

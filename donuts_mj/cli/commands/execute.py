@@ -21,10 +21,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from planners.errors import DonutsError
-from planners.fileio import atomic_write_json
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json
 
-#: = donuts_mj.neighbourhood.DEFAULT_HOPS (kept literal here so that the CLI starts without MuJoCo; tested)
+#: = donuts_mj.execution.neighbourhood.DEFAULT_HOPS (kept literal here so that the CLI starts without MuJoCo; tested)
 DEFAULT_HOPS = 2
 
 DEFAULT_PROFILE = "gear-tuned"
@@ -92,8 +92,8 @@ def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
     if plan.get("planner") not in PLANNER_NAMES:
         raise DonutsError(f"{plan_path}: planner {plan.get('planner')!r} is not one of {', '.join(PLANNER_NAMES)}"
                           " (needed to re-plan after a failed move)")
-    from donuts_mj.params import load_profile
-    from donuts_mj.trial import primitive_of
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.primitives.trial import primitive_of
 
     profile = load_profile(profile_name)
     if overrides:
@@ -103,13 +103,13 @@ def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
 
 
 def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts"):
-    """A donuts_mj.recording.Recording, or None; a clear error if it is asked for and unavailable."""
+    """A donuts_mj.recording.rerun_log.Recording, or None; a clear error if it is asked for and unavailable."""
     if rrd is None and video is None:
         return None
     try:
-        from donuts_mj.recording import Recording
+        from donuts_mj.recording.rerun_log import Recording
     except ImportError as exc:
-        raise DonutsError(f"--rrd/--video need donuts_mj.recording, which is not available here ({exc})") from None
+        raise DonutsError(f"--rrd/--video need donuts_mj.recording.rerun_log, which is not available here ({exc})") from None
     if rrd is None:
         rrd = Path(video).with_suffix(".rrd")
     return Recording(str(rrd), app_id=app_id, video_path=None if video is None else str(video),
@@ -184,7 +184,7 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
                  stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
                  avoid_failed: bool = True) -> dict:
     """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
-    from donuts_mj.executor import Executor, ExecutorSettings
+    from donuts_mj.execution.executor import Executor, ExecutorSettings
 
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides)

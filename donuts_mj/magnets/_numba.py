@@ -1,6 +1,6 @@
-"""The numba kernels of the magnet path (imported only through ``donuts_mj._sep_kernels``).
+"""The numba kernels of the magnet path (imported only through ``donuts_mj.magnets._kernels``).
 
-Each repeats, one pair or one row at a time, the numpy code it replaces; see ``_sep_kernels``.
+Each repeats, one pair or one row at a time, the numpy code it replaces; see ``_kernels``.
 """
 
 from __future__ import annotations

@@ -3,15 +3,15 @@
 A plan (``planners.plan``, schema ``donuts-plan/1``) is a list of kinematic moves (mover, pivot,
 direction). :class:`Executor` runs them one by one in MuJoCo:
 
-1. **Schedule** (:func:`move_pulses`): the gear-like primitive (``donuts_mj.primitives``, the
-   variant/reading/time scale saved with the profile, ``donuts_mj.trial.primitive_of``) is written
+1. **Schedule** (:func:`move_pulses`): the gear-like primitive (``donuts_mj.primitives.schedules``, the
+   variant/reading/time scale saved with the profile, ``donuts_mj.primitives.trial.primitive_of``) is written
    for a CCW move of a mover at +x of a pivot, in each module's own SEP numbering. For a plan move
    it is rotated onto the SEPs that actually face each other (from the modules' orientations and
    the contact angle), mirrored for a CW move, and its polarity flipped if the existing bond is
    S-N instead of N-S. Before it, the mover's other bonds are released (its on SEPs and its other
    neighbours' facing SEPs switched off, one charge per module) and the pivot bond is made N-S if
-   it is not (five charges per side). Every pulse goes into one :class:`~donuts_mj.sep.SEPBank`.
-2. **Physics** (:mod:`donuts_mj.neighbourhood`): a local scene, the mover dynamic and the rest of
+   it is not (five charges per side). Every pulse goes into one :class:`~donuts_mj.magnets.law.SEPBank`.
+2. **Physics** (:mod:`donuts_mj.execution.neighbourhood`): a local scene, the mover dynamic and the rest of
    its surroundings static (``hops`` sets how many contacts around the mover are dynamic;
    ``hops=None`` simulates the whole collective). The scene is built from the kinematic (lattice)
    state, so every move starts from a seated collective.
@@ -19,7 +19,7 @@ direction). :class:`Executor` runs them one by one in MuJoCo:
    mover's centre, orientation and touching connectors are compared with the kinematic
    expectation (``Collective.projected_center``; the orientation change the primitive's reading
    gives; the kinematic connection table after the move). The outcome class is
-   ``donuts_mj.trial.classify`` (its tolerances). A move is **achieved** when the plan's connector
+   ``donuts_mj.primitives.trial.classify`` (its tolerances). A move is **achieved** when the plan's connector
    state is reached: the mover still bonded to the pivot (centres within 2.25 R, ``trial.DETACH_R``),
    touching it with the SEP pair the move brings together and no longer with the start pair, and
    resting nearer the planned site than any other (orbit within half a pitch, 15 deg,
@@ -51,11 +51,11 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from donuts_mj.params import N_SEGMENTS, Profile
-from donuts_mj.primitives import MOVER, PIVOT, Primitive, PULSE_S, CAPACITANCE_F, BANK_VOLTAGE_V
-from donuts_mj.sep import NORTH, OFF, SOUTH
+from donuts_mj.model.params import N_SEGMENTS, Profile
+from donuts_mj.primitives.schedules import MOVER, PIVOT, Primitive, PULSE_S, CAPACITANCE_F, BANK_VOLTAGE_V
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH
 from donuts_mj.sim import PhysicsInstability
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 from planners.geometry import COLLISION_DIST, R as R_PLAN
 from planners.plan import CONVERGENCE_RADIUS
 from planners.scenarios import Scenario
@@ -342,9 +342,9 @@ class Executor:
 
         Returns (result, pulses, info, charges per module, scene, reference angles).
         """
-        from donuts_mj.builder import sep_positions_m, touching_connectors
-        from donuts_mj.neighbourhood import build_local_scene, choose_modules
-        from donuts_mj.trial import ARRIVAL_TOL_DEG, DETACH_R, START_CONTACT, classify
+        from donuts_mj.model.collective import sep_positions_m, touching_connectors
+        from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
+        from donuts_mj.primitives.trial import ARRIVAL_TOL_DEG, DETACH_R, START_CONTACT, classify
 
         s = self.settings
         col = self.col
@@ -453,7 +453,7 @@ class Executor:
         centres_R = c / Rm
         moved = {g: centres_R[local[g]].copy() for g in scene.dynamic}
         thetas = {}
-        from donuts_mj.builder import module_orientations_rad
+        from donuts_mj.model.collective import module_orientations_rad
 
         th_all = module_orientations_rad(sim.data, h)
         for g in scene.dynamic:
@@ -637,7 +637,7 @@ class Executor:
 
     @staticmethod
     def _at_start(res: MoveResult) -> bool:
-        from donuts_mj.trial import DETACH_R, ORBIT_TOL_DEG
+        from donuts_mj.primitives.trial import DETACH_R, ORBIT_TOL_DEG
 
         return bool(not res.error and res.dist_R <= DETACH_R and abs(res.orbit_deg) <= ORBIT_TOL_DEG)
 

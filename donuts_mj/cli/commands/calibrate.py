@@ -10,7 +10,7 @@ import argparse
 import importlib
 from pathlib import Path
 
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 NAMES = ("stiffness", "magnet", "charges")
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from donuts_mj.builder import Handles, GRAVITY_M_PER_S2, module_centres_m
+from donuts_mj.model.collective import Handles, GRAVITY_M_PER_S2, module_centres_m
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class ContactProbe:
     """Reads table and module-module contact forces of a compiled collective.
 
     Args:
-        model: the compiled collective (``donuts_mj.builder``; feet named ``m{i:02d}_foot_{p:02d}``).
+        model: the compiled collective (``donuts_mj.model.collective``; feet named ``m{i:02d}_foot_{p:02d}``).
         handles: its module handles.
         floor: name of the table geom.
     """

@@ -16,10 +16,10 @@ import datetime as _dt
 import sys
 from pathlib import Path
 
-from planners.errors import DonutsError
-from planners.fileio import atomic_write_json
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json
 
-from donuts_mj.commands.execute import (
+from donuts_mj.cli.commands.execute import (
     DEFAULT_PROFILE,
     ProgressBar,
     StopFlag,
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise DonutsError(f"unknown planner {args.planner!r}; choose one of {', '.join(PLANNER_NAMES)}")
     overrides = parse_overrides(args.overrides)
     hops = parse_hops(args.hops)
-    from donuts_mj.params import load_profile
+    from donuts_mj.model.params import load_profile
 
     prof = load_profile(args.profile)  # refuse a bad profile before planning
     if overrides:
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     rrd = None
     if not args.no_rrd:
         try:
-            import donuts_mj.recording  # noqa: F401
+            import donuts_mj.recording.rerun_log  # noqa: F401
             rrd = folder / "run.rrd"
         except ImportError as exc:
             print(f"donuts run: warning: no recording ({exc}); run.rrd not written", file=sys.stderr)

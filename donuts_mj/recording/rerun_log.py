@@ -49,7 +49,7 @@ import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 import rerun.blueprint as rrb  # noqa: E402
 
-from donuts_mj.params import N_SEGMENTS  # noqa: E402
+from donuts_mj.model.params import N_SEGMENTS  # noqa: E402
 
 #: m per R (a DONUT's radius, 23 mm) when no simulation told us its own ``handles.radius_m``.
 R_M = 0.023
@@ -836,7 +836,7 @@ class Recording:
 
 
 # ------------------------------------------------------------------------------------------------
-# Cost measurement: python -m donuts_mj.recording [--modules 10 100] [--frames 30]
+# Cost measurement: python -m donuts_mj.recording.rerun_log [--modules 10 100] [--frames 30]
 # ------------------------------------------------------------------------------------------------
 
 def benchmark(module_counts: Sequence[int] = (2, 10, 100), calls: int = 200, frames: int = 30,
@@ -844,9 +844,9 @@ def benchmark(module_counts: Sequence[int] = (2, 10, 100), calls: int = 200, fra
     """Wall-time cost (ms) of one log_sim per module count, and of one log_frame (render + encode)."""
     import tempfile
 
-    from donuts_mj.builder import Layout, build_collective
-    from donuts_mj.params import load_profile
-    from donuts_mj.sep import SEPBank
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.magnets.law import SEPBank
     from donuts_mj.sim import Simulation
 
     prof = load_profile("nominal")

@@ -1,9 +1,9 @@
 """donuts primitive rotation|rotation-translation|gear [options]
 
-Runs a motion primitive physically (``donuts_mj.trial``), K Monte Carlo trials over the
+Runs a motion primitive physically (``donuts_mj.primitives.trial``), K Monte Carlo trials over the
 manufacturing spread, and prints the success rate with its 95 % Wilson interval and the count of
 each outcome class. ``--out`` writes the per-trial outcomes and the summary as JSON. Trials run
-through ``donuts_mj.sweep`` (``--workers``, ``--scheduler``, ``--resume``; the results store goes
+through ``donuts_core.sweep.runner`` (``--workers``, ``--scheduler``, ``--resume``; the results store goes
 to ``--runs DIR``, a temporary folder when not given).
 """
 
@@ -13,12 +13,12 @@ import argparse
 import shutil
 import tempfile
 
-from donuts_mj.primitives import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
-from planners.errors import DonutsError
+from donuts_mj.primitives.schedules import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
+from donuts_core.errors import DonutsError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from donuts_mj.sweep import add_runner_arguments
+    from donuts_core.sweep.runner import add_runner_arguments
 
     parser.add_argument("primitive", choices=PRIMITIVES)
     parser.add_argument("--reading", choices=READINGS, default=None,
@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0")
     parser.add_argument("--trace", default=None, metavar="FILE.csv",
                         help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
-                             "magnet force and torque, levels of the switched SEPs (donuts_mj.trial.TRACE_COLUMNS)")
+                             "magnet force and torque, levels of the switched SEPs (donuts_mj.primitives.trial.TRACE_COLUMNS)")
     parser.add_argument("--out", default=None, metavar="result.json")
     parser.add_argument("--runs", default=None, metavar="DIR", help="results store folder (for --resume)")
     add_runner_arguments(parser)
@@ -59,7 +59,7 @@ def parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def params_from_args(args: argparse.Namespace) -> dict:
-    from donuts_mj.trial import primitive_of, trial_params, trial_profile
+    from donuts_mj.primitives.trial import primitive_of, trial_params, trial_profile
 
     extra = {}
     if args.time_scale != 1.0:
@@ -79,8 +79,8 @@ def params_from_args(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_mj.sweep import RunnerOptions
-    from donuts_mj.trial import monte_carlo, primitive_of
+    from donuts_core.sweep.runner import RunnerOptions
+    from donuts_mj.primitives.trial import monte_carlo, primitive_of
 
     params = params_from_args(args)
     prim = primitive_of(params)
@@ -115,13 +115,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"  charges: mover {prim.charges()['mover']}, pivot {prim.charges()['pivot']} "
           f"({prim.energy_J()['mover']:.2f} J / {prim.energy_J()['pivot']:.2f} J)")
     if args.out:
-        from planners.fileio import atomic_write_json
+        from donuts_core.fileio import atomic_write_json
 
         atomic_write_json(args.out, {"summary": summary, "trials": rows, "schedule": prim.to_json()})
         print(f"  wrote {args.out}")
     if args.rrd or args.trace:
-        from donuts_mj.sweep import trial_seed
-        from donuts_mj.trial import run_trial, write_trace_csv
+        from donuts_core.sweep.runner import trial_seed
+        from donuts_mj.primitives.trial import run_trial, write_trace_csv
 
         # the same seed as trial 0 of the sweep: the same trial, bit for bit, now with its trace
         traced = run_trial({**params, "trace": True}, trial_seed(args.seed, 0))

@@ -2,7 +2,7 @@
 
 Optimiser: ``scipy.optimize.differential_evolution`` (derivative-free, global, bounded), with
 ``updating="deferred"`` and a map-like ``workers`` that evaluates one whole generation as one
-``donuts_mj.sweep.Sweep`` (``NAME = gen000, gen001, ...`` in the run folder). Every candidate is
+``donuts_core.sweep.runner.Sweep`` (``NAME = gen000, gen001, ...`` in the run folder). Every candidate is
 scored on the SAME K trial seeds (common random numbers: the manufacturing spread and start
 jitter are identical across candidates, so differences between candidates are not seed noise).
 The objective is ``-(success rate) + 0.01 * total_charges / 11`` (fewer charges break ties).
@@ -22,7 +22,7 @@ friction.module     0.1 - 1.2     bare PCB/steel ~0.2-0.4; rubber or silicone fr
 friction.table      0.1 - 0.6     smooth laminate / glass ~0.1-0.2, PCB on paper or wood ~0.4-0.6
 mass_scale          0.5 - 1.0     paper 3.2: "approximately half the weight removed"; no heavier
 time_scale          0.5 - 3.0     spacing of the schedule's steps (each pulse stays 75 ms)
-variant             4 choices     sequential, sync, repel, sync-repel (donuts_mj.primitives.gear)
+variant             4 choices     sequential, sync, repel, sync-repel (donuts_mj.primitives.schedules.gear)
 =================== ============= ================================================================
 """
 
@@ -38,8 +38,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from donuts_mj.primitives import GEAR_VARIANTS, build
-from planners.errors import DonutsError
+from donuts_mj.primitives.schedules import GEAR_VARIANTS, build
+from donuts_core.errors import DonutsError
 
 SPACE: tuple[tuple[str, float, float], ...] = (
     ("sep.pull_at_contact_N", 0.8, 2.0),
@@ -64,8 +64,8 @@ def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed") -> di
 
 
 def tune_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
-    """A trial of :func:`donuts_mj.trial.run_trial` on its common seed ``params['mc_seed']``."""
-    from donuts_mj.trial import run_trial
+    """A trial of :func:`donuts_mj.primitives.trial.run_trial` on its common seed ``params['mc_seed']``."""
+    from donuts_mj.primitives.trial import run_trial
 
     p = dict(params)
     s = int(p.pop("mc_seed", seed))
@@ -89,7 +89,7 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
     """Run the search; every generation is one resumable Sweep in ``out_dir``."""
     from scipy.optimize import differential_evolution
 
-    from donuts_mj.sweep import RunnerOptions, Sweep, trial_seed
+    from donuts_core.sweep.runner import RunnerOptions, Sweep, trial_seed
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,7 +152,7 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
     therefore still optimistic; an independent check on other seeds is needed for the reported rate.
     One resumable sweep ``refine`` in ``out_dir``; ties go to the better search score.
     """
-    from donuts_mj.sweep import RunnerOptions, Sweep, trial_seed
+    from donuts_core.sweep.runner import RunnerOptions, Sweep, trial_seed
 
     if top < 1 or trials < 1:
         raise DonutsError("--top and --trials must be >= 1")
@@ -196,7 +196,7 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
 
 def noise_band(rate: float, n: int) -> tuple[float, float]:
     """The binomial 95 % interval of a rate measured on n trials (how much is noise)."""
-    from donuts_mj.trial import wilson_ci
+    from donuts_mj.primitives.trial import wilson_ci
 
     return wilson_ci(int(round(rate * n)), n)
 
@@ -205,8 +205,8 @@ def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Pat
     """Write a profile TOML: nominal.toml with the tuned values substituted (sources say TUNED)."""
     from importlib import resources
 
-    from donuts_mj.params import load_profile
-    from planners.fileio import atomic_write_text
+    from donuts_mj.model.params import load_profile
+    from donuts_core.fileio import atomic_write_text
 
     nominal = load_profile("nominal")
     text = resources.files("donuts_mj.models").joinpath("profiles", "nominal.toml").read_text()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from planners.errors import DonutsError
+from donuts_core.errors import DonutsError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,10 +32,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_mj.builder import Layout, build_collective, layout_from_state
-    from donuts_mj.commands.primitive import parse_sets
-    from donuts_mj.params import load_profile
-    from planners.fileio import atomic_write_text
+    from donuts_mj.model.collective import Layout, build_collective, layout_from_state
+    from donuts_mj.cli.commands.primitive import parse_sets
+    from donuts_mj.model.params import load_profile
+    from donuts_core.fileio import atomic_write_text
     from planners.scenarios import double_row, make_scenario
 
     if args.scenario is None and args.modules is None:

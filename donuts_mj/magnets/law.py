@@ -21,7 +21,7 @@ Model (derivation and the choice of every number: ``docs/sep_model.md``):
   magnetised by the partner). Off-off pairs do not interact.
 
 Everything here is numpy/scipy: no MuJoCo, no global state, no printing. The per-step pair loop of
-:class:`SEPForceField` runs as a compiled numba kernel (``donuts_mj._sep_kernels``) when numba is
+:class:`SEPForceField` runs as a compiled numba kernel (``donuts_mj.magnets._kernels``) when numba is
 installed and ``DONUTS_NO_NUMBA`` is not set, else as numpy code; both give the same results.
 """
 
@@ -36,8 +36,8 @@ from typing import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from donuts_mj import _sep_kernels
-from planners.errors import DonutsError
+from donuts_mj.magnets import _kernels
+from donuts_core.errors import DonutsError
 
 N_SEPS_PER_MODULE = 12
 PULSE_S = 0.075  # s, one capacitor-bank charge + discharge (paper 3.1)
@@ -422,7 +422,7 @@ class SEPForceField:
         self.version = 0
         self.rebuilds = 0
         # compiled per-step kernel (False: the numpy code; tests flip it to compare the two)
-        self._kern = _sep_kernels.kernels()
+        self._kern = _kernels.kernels()
         self._use_kernels = self._kern is not None
         self._dip_buf = np.empty((m, 2))  # dipole points of the current call (kernel path)
         self._no_dip0 = np.empty((0, 2))

@@ -1,0 +1,1 @@
+"""Headless logging of a simulation: rerun recordings, offscreen video and rrd utilities."""
