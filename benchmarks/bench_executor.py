@@ -17,7 +17,7 @@ from pathlib import Path
 
 
 def bench(kind: str, n: int, max_moves: int | None, seed: int = 0, open_loop: bool = False) -> dict:
-    from donuts_mj.cli.commands.execute import execute_plan
+    from donuts_mj.execution.run import execute_plan
     from donuts_core.fileio import atomic_write_json
     from planners.plan import plan_to_json
     from planners.registry import get_planner

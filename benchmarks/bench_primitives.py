@@ -2,7 +2,7 @@
 
     python benchmarks/bench_primitives.py [--trials 4] [--workers 0 2] [--json FILE]
 
-For each primitive, runs --trials Monte Carlo trials through donuts_core.sweep.runner with each worker
+For each primitive, runs --trials Monte Carlo trials through donuts_core.sweep with each worker
 count and prints trials/min, the simulated seconds per trial and the real-time factor.
 """
 
@@ -14,8 +14,9 @@ import os
 import tempfile
 import time
 
-from donuts_core.sweep.runner import RunnerOptions
-from donuts_mj.primitives.trial import monte_carlo, trial_params
+from donuts_core.sweep import RunnerOptions
+from donuts_mj.primitives.montecarlo import monte_carlo
+from donuts_mj.primitives.trial import trial_params
 
 
 def main(argv=None) -> int:

@@ -15,8 +15,11 @@ import platform
 import time
 
 import numpy as np
+from donuts_core.constants import N_CONNECTORS
 
-from donuts_mj.magnets.law import N_SEPS_PER_MODULE, NORTH, OFF, SOUTH, SEPBank, SEPParams, sep_forces
+from donuts_mj.magnets.bank import SEPBank
+
+from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces
 
 RING_RADIUS_M = 0.023
 SPACING_M = 2 * RING_RADIUS_M
@@ -33,12 +36,12 @@ def hex_centres(n: int) -> np.ndarray:
 
 
 def layout(n_modules: int, rng: np.random.Generator, all_on: bool):
-    a = 2 * np.pi * np.arange(N_SEPS_PER_MODULE) / N_SEPS_PER_MODULE
+    a = 2 * np.pi * np.arange(N_CONNECTORS) / N_CONNECTORS
     normal1 = np.stack([np.cos(a), np.sin(a)], axis=1)
     centres = hex_centres(n_modules)
     pos = (centres[:, None, :] + RING_RADIUS_M * normal1[None]).reshape(-1, 2)
     normal = np.tile(normal1, (n_modules, 1))
-    owner = np.repeat(np.arange(n_modules), N_SEPS_PER_MODULE)
+    owner = np.repeat(np.arange(n_modules), N_CONNECTORS)
     kinds = [NORTH, SOUTH] if all_on else [NORTH, SOUTH, OFF]
     level = rng.choice(kinds, len(pos)).astype(float)
     return pos, normal, level, owner

@@ -33,14 +33,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from donuts_core.sweep.runner import RunnerOptions, Sweep, TrialResult, synthetic_trial  # noqa: E402
+from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, synthetic_trial  # noqa: E402
 
 
 def physics_trial(params: dict[str, Any], seed: int) -> dict[str, Any]:
     """Two TS1 modules, the second nudged at random, facing SEPs on; simulate and report the gap."""
-    from donuts_mj.model.collective import Layout, build_collective, module_centres_R
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.readback import module_centres_R
     from donuts_mj.model.params import load_profile
-    from donuts_mj.magnets.law import SEPBank
+    from donuts_mj.magnets.bank import SEPBank
     from donuts_mj.sim import Simulation
     from planners.scenarios import ts1
 

@@ -23,16 +23,11 @@ import mujoco
 import numpy as np
 
 from donuts_mj.magnets import _kernels
-from donuts_mj.model.collective import (
-    Handles,
-    module_centres_m,
-    module_handles,
-    module_orientations_rad,
-    sep_positions_m,
-    touching_connectors,
-)
-from donuts_mj.model.params import N_SEGMENTS, Profile
+from donuts_mj.model.collective import Handles, module_handles
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad, sep_positions_m, touching_connectors
+from donuts_mj.model.params import Profile
 from donuts_core.errors import DonutsError
+from donuts_core.constants import N_CONNECTORS
 
 # MuJoCo warnings that mean the state is garbage (MuJoCo has just reset it).
 _FATAL_WARNINGS = (
@@ -90,10 +85,10 @@ class Simulation:
         # Hot-loop index arrays (flattened module-major: row = module * 12 + connector).
         self._site = h.sep_site.reshape(-1)
         self._body = h.sep_body.reshape(-1)
-        self._owner = (np.repeat(np.arange(h.n_modules), N_SEGMENTS) if owner is None
+        self._owner = (np.repeat(np.arange(h.n_modules), N_CONNECTORS) if owner is None
                        else np.asarray(owner, dtype=int).reshape(-1))
-        if len(self._owner) != h.n_modules * N_SEGMENTS:
-            raise DonutsError(f"owner must give a group for each of the {h.n_modules * N_SEGMENTS} SEPs")
+        if len(self._owner) != h.n_modules * N_CONNECTORS:
+            raise DonutsError(f"owner must give a group for each of the {h.n_modules * N_CONNECTORS} SEPs")
         self._fatal = np.array([int(w) for w in _FATAL_WARNINGS])
         self._warn_seen = np.asarray(data.warning.number)[self._fatal].copy()
         n = profile.numerics
@@ -105,19 +100,19 @@ class Simulation:
         # Module pairs farther apart than this cannot feel each other's magnets (m).
         cutoff = getattr(self._sep_params, "cutoff_m", 0.04) if self._sep_params else 0.0
         self._reach_m = 2.0 * profile.geometry.radius_m + cutoff
-        self.last_sep_force_N = np.zeros((h.n_modules * N_SEGMENTS, 2))
+        self.last_sep_force_N = np.zeros((h.n_modules * N_CONNECTORS, 2))
         # wrench (force, torque) the magnets last wrote on each SEP's segment body
-        self._applied = np.zeros((h.n_modules * N_SEGMENTS, 6))
+        self._applied = np.zeros((h.n_modules * N_CONNECTORS, 6))
         # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.magnets.law.SEPForceField);
         # same force law as donuts_mj.magnets.law.sep_forces, which stays the reference.
         self._field = None
         if sep_bank is not None:
-            from donuts_mj.magnets.law import SEPForceField  # lazy: only runs with magnets
+            from donuts_mj.magnets.field import SEPForceField
 
             self._field = SEPForceField(self._owner, self._sep_params)
         self._field_version = -1
         self._bank_key: tuple[Any, Any] = (None, None)  # (bank, bank.version) levels were read at
-        self._level = np.zeros(h.n_modules * N_SEGMENTS)
+        self._level = np.zeros(h.n_modules * N_CONNECTORS)
         self._any_on = False
         self._xy_idx = (3 * self._site[:, None] + np.arange(2)).reshape(-1, 2)
         self._nrm_idx = (9 * self._site[:, None] + np.array([0, 3])).reshape(-1, 2)
@@ -132,8 +127,8 @@ class Simulation:
         self._wrench = np.zeros((0, 6))  # wrench last written on those rows' bodies
         # compiled per-step kernels, or None for the numpy code (same results)
         self._kern = _kernels.kernels()
-        self._pos = np.empty((h.n_modules * N_SEGMENTS, 2))  # kernel path: gathered face points
-        self._normal = np.empty((h.n_modules * N_SEGMENTS, 2))  # and normals
+        self._pos = np.empty((h.n_modules * N_CONNECTORS, 2))  # kernel path: gathered face points
+        self._normal = np.empty((h.n_modules * N_CONNECTORS, 2))  # and normals
 
     @property
     def time(self) -> float:

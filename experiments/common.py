@@ -10,9 +10,9 @@ import json
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
-from donuts_core.sweep.runner import RunnerOptions, Sweep, TrialResult, add_runner_arguments
+from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, atomic_write_text, atomic_write_with
 

@@ -6,7 +6,7 @@ physically under the nominal and the tuned profiles (donuts_mj.execution.executo
 
 Per (planner, scenario, profile): the plan's length, the fraction of executed moves achieved, the
 retries and recoveries (re-syncs) and re-plans needed, and whether the goal was reached physically.
-Trials run through the resumable sweep runner (experiments.common.run_trials -> donuts_core.sweep.runner).
+Trials run through the resumable sweep runner (experiments.common.run_trials -> donuts_core.sweep).
 Writes OUT/fidelity.csv, OUT/fidelity.json, OUT/fidelity.md (table) and OUT/fidelity.png (the copy
 in docs/figures/ is the committed run's).
 --quick: faf1 and faf0 on TS1 with 4 modules, 4 moves each, both profiles (< 60 s).
@@ -25,7 +25,7 @@ PROFILES = ("nominal", "gear-tuned")
 
 
 def fidelity_trial(params: dict) -> dict:
-    from donuts_mj.cli.commands.execute import execute_plan
+    from donuts_mj.execution.run import execute_plan
     from donuts_core.fileio import atomic_write_json
     from planners.plan import plan_to_json
     from planners.registry import get_planner

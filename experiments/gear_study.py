@@ -3,7 +3,7 @@
     python -m experiments.gear_study [--trials K] [--quick] [--out DIR] [--workers N] [--resume]
         [--maps friction strength_mass load schedule] [--mechanism]
 
-Maps (each cell K Monte Carlo trials over the manufacturing spread, donuts_core.sweep.runner stores
+Maps (each cell K Monte Carlo trials over the manufacturing spread, donuts_core.sweep stores
 DIR/<map>.trials.csv, resumable):
 
 * ``friction``: table friction x module-module friction (friction tape);
@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from donuts_core.sweep.runner import RunnerOptions, Sweep, add_runner_arguments
-from donuts_mj.primitives.trial import run_trial, summarise, trial_params
+from donuts_core.sweep import RunnerOptions, Sweep, add_runner_arguments
+from donuts_mj.primitives.montecarlo import summarise
+from donuts_mj.primitives.trial import run_trial, trial_params
 from donuts_core.fileio import atomic_write_json
 
 VARIANT = "sync"  # the schedule the maps use (see docs/primitives.md)

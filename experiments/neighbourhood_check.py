@@ -11,7 +11,7 @@ orientations 0, every touching pair bonded) in these modes:
 * ``hops0``: only the mover dynamic, every other module a static ring;
 * ``hops1``: the mover and the modules touching it dynamic;
 * ``hops2``: also the modules touching those (the pivot's own neighbours; the executor's default
-  since this check, ``donuts_mj.execution.neighbourhood.DEFAULT_HOPS``);
+  since this check, ``donuts_mj.execution.settings.DEFAULT_HOPS``);
 * ``full``: every module dynamic (the reference);
 * ``full_perturbed_a`` / ``full_perturbed_b``: full dynamics with the table friction x1.01 / x0.99
   and the SEP pull x1.005 / x0.995, far below what is known of either (F_max +- 0.15 N = +- 8 %).
@@ -108,7 +108,7 @@ def mcnemar(local: list[bool], ref: list[bool]) -> dict[str, Any]:
 
 
 def compare(rows_by_move: list[dict[str, dict[str, Any]]], mode: str, ref: str = "full") -> dict[str, Any]:
-    from donuts_mj.primitives.trial import wilson_ci
+    from donuts_mj.primitives.montecarlo import wilson_ci
 
     n = len(rows_by_move)
     same = sum(m[mode]["outcome"] == m[ref]["outcome"] for m in rows_by_move)

@@ -5,18 +5,19 @@
 
 Writes DIR/primitive_readings.json (one summary per primitive x reading x falloff) and
 docs-style figure DIR/primitive_readings.png (success and outcome mix per cell). All trials go
-through donuts_core.sweep.runner (resumable, one store: DIR/readings.trials.csv).
+through donuts_core.sweep (resumable, one store: DIR/readings.trials.csv).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from donuts_mj.primitives.schedules import readings_for
-from donuts_core.sweep.runner import RunnerOptions, Sweep, add_runner_arguments
-from donuts_mj.primitives.trial import OUTCOMES, run_trial, summarise, trial_params
+from donuts_core.sweep import RunnerOptions, Sweep, add_runner_arguments
+from donuts_mj.primitives.montecarlo import summarise
+from donuts_mj.primitives.outcome import OUTCOMES
+from donuts_mj.primitives.trial import run_trial, trial_params
 from donuts_core.fileio import atomic_write_json
 
 PRIMS = (("rotation", "aligned-end"), ("rotation", "aligned-start"), ("rotation-translation", None),
@@ -192,7 +193,6 @@ def plot(table, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     rows = sorted({(t["prim"], str(t["variant"]), t["reading"]) for t in table}, key=lambda r: [x for x in r])
     fs = sorted({t["falloff_mm"] for t in table})

@@ -5,7 +5,7 @@
 
 Each map: success rate of ``rotation-translation`` (``rt_*``) or on-axis ``rotation`` (``rot_*``)
 over a grid of two uncertain constants, K Monte Carlo trials per cell over the manufacturing
-spread (``donuts_mj.primitives.trial``), all trials through ``donuts_core.sweep.runner`` (DIR/<map>.trials.csv,
+spread (``donuts_mj.primitives.trial``), all trials through ``donuts_core.sweep`` (DIR/<map>.trials.csv,
 resumable with ``--resume``). Every cell annotates its most common failure class.
 
 * ``*_falloff``: table friction mu x SEP falloff depth (2, 3, 4, 6 mm; the far-field reach);
@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from donuts_core.sweep.runner import RunnerOptions, add_runner_arguments
+from donuts_core.sweep import RunnerOptions, add_runner_arguments
 from donuts_mj.primitives.trial import trial_params
 from experiments.gear_study import plot_map, run_map
 from donuts_core.fileio import atomic_write_json

@@ -88,8 +88,9 @@ def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], t
 
 
 def main(argv: list[str] | None = None) -> int:
-    from donuts_core.sweep.runner import RunnerOptions
-    from donuts_mj.primitives.trial import monte_carlo, trial_params
+    from donuts_core.sweep import RunnerOptions
+    from donuts_mj.primitives.montecarlo import monte_carlo
+    from donuts_mj.primitives.trial import trial_params
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
 

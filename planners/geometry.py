@@ -19,15 +19,16 @@ import math
 
 import numpy as np
 
+from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
+
 R: float = 1.0
 """Module radius in planning units."""
 
 HARDWARE_RADIUS_MM: float = 22.9183
 """Module radius of the hardware, mm (the original simulator's ``botRad`` = 144 mm / 2 pi)."""
 
-N_CONNECTORS: int = 12
-STEP_RAD: float = 2.0 * math.pi / N_CONNECTORS
-"""One move orbits the mover 30 degrees about its pivot (paper Eq. 2)."""
+STEP_RAD: float = CONNECTOR_PITCH_RAD
+"""One move orbits the mover 30 degrees about its pivot (paper Eq. 2); N_CONNECTORS = 12."""
 
 CONNECT_TOL: float = 0.05
 """Two connectors touch when they coincide within this box half-width (SPEC 2; R units)."""

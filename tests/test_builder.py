@@ -8,10 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.model.collective import (
-    BuildError, Layout, build_collective, layout_from_state, module_centres_R, module_orientations_rad,
-    save_xml, sep_positions_m, touching_connectors,
-)
+from donuts_mj.model.collective import BuildError, Layout, build_collective, layout_from_state, save_xml
+
+from donuts_mj.model.readback import module_centres_R, module_orientations_rad, sep_positions_m, touching_connectors
 from donuts_mj.model.params import load_profile
 from donuts_core.errors import DonutsError
 

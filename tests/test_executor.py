@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from donuts_mj.cli.main import main
-from donuts_mj.execution.executor import facing_sep, move_pulses, snap_module
+from donuts_mj.execution.lattice import snap_module
+from donuts_mj.execution.pulses import facing_sep, move_pulses
 from donuts_mj.primitives.schedules import gear
 from donuts_mj.magnets.law import NORTH, OFF, SOUTH
 from donuts_core.fileio import atomic_write_json
@@ -256,7 +257,7 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     """Regression: bonded rings pressed together by the magnets once popped out of the plane
     (horizontal capsule shells wedged; the mover rose 20-30 mm and landed on its neighbours). With
     flat end-cap faces and isotropic friction no root rises, with nothing capping it."""
-    from donuts_mj.execution.executor import initial_bond_levels
+    from donuts_mj.execution.pulses import initial_bond_levels
     from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
     from donuts_mj.model.params import load_profile
 
@@ -311,8 +312,14 @@ def test_fidelity_experiment_quick(tmp_path: Path) -> None:
 
 
 def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
-    from donuts_mj.cli.commands import execute
-    from donuts_mj.execution.executor import ExecutorSettings
-    from donuts_mj.execution.neighbourhood import DEFAULT_HOPS
+    import argparse
 
-    assert execute.DEFAULT_HOPS == DEFAULT_HOPS == ExecutorSettings().hops == 2
+    from donuts_mj.cli.commands import execute
+    from donuts_mj.cli.commands.execute import parse_hops
+    from donuts_mj.execution.settings import DEFAULT_HOPS, ExecutorSettings
+
+    parser = argparse.ArgumentParser()
+    execute.add_arguments(parser)
+    args = parser.parse_args(["plan.json"])
+    assert parse_hops(args.hops) == DEFAULT_HOPS == ExecutorSettings().hops == 2
+    assert args.max_replans == ExecutorSettings().max_replans

@@ -9,10 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.model.collective import render_module_xml, stop_angle_rad, template_path
+from donuts_mj.model.module import render_module_xml, stop_angle_rad, template_path
 from donuts_mj.calibrate import stiffness
-from donuts_mj.model.params import N_SEGMENTS, load_profile
+from donuts_mj.model.params import load_profile
 from donuts_core.errors import DonutsError
+from donuts_core.constants import N_CONNECTORS
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 # Paper 3.1 gives masses to 0.1 g; the MJCF writes numbers with 6 significant digits.
@@ -64,9 +65,9 @@ def test_mass_budget_matches_paper(nominal, with_battery, total_g):
     assert model.body_subtreemass[root] == pytest.approx(total_g * 1e-3, abs=MASS_TOL_KG + 1e-7)
     # 12 SEPs of 0.95 g: rod + two caps per segment
     # 12 segments carry board share + one SEP each
-    segs = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"seg_{k:02d}") for k in range(N_SEGMENTS)]
+    segs = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"seg_{k:02d}") for k in range(N_CONNECTORS)]
     seg_mass = model.body_mass[segs]
-    assert np.allclose(seg_mass, 0.95e-3 + p.mass.board_kg / N_SEGMENTS, atol=MASS_TOL_KG)
+    assert np.allclose(seg_mass, 0.95e-3 + p.mass.board_kg / N_CONNECTORS, atol=MASS_TOL_KG)
     assert model.body_mass[root] == pytest.approx(4.5e-3 if with_battery else 1e-7, abs=MASS_TOL_KG)
 
 
@@ -86,7 +87,7 @@ def test_inertia_about_axis_matches_hand_computation(nominal):
     cap = 0.30 / 0.95 * m.sep_kg / 2
     rod = m.sep_kg - 2 * cap
     r_out, r_in, r_rod = g.radius_m - 0.5 * g.end_cap_thickness_m, g.radius_m - g.sep_length_m + 0.5 * g.end_cap_thickness_m, g.radius_m - 0.5 * g.sep_length_m
-    I_hand = N_SEGMENTS * (cap * r_out**2 + cap * r_in**2 + rod * r_rod**2) + m.board_kg * g.radius_m**2
+    I_hand = N_CONNECTORS * (cap * r_out**2 + cap * r_in**2 + rod * r_rod**2) + m.board_kg * g.radius_m**2
     assert I == pytest.approx(I_hand, rel=0.10)
     # and far below a thin hoop of the full mass (the SEPs reach in to 10.5 mm)
     assert I < m.total_kg * g.radius_m**2

@@ -8,7 +8,7 @@ import pytest
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import load_profile
 from donuts_mj.model.readback import face_penetration_m
-from donuts_mj.magnets.law import SEPBank
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import PhysicsInstability, Simulation
 from donuts_core.errors import DonutsError
 

@@ -14,12 +14,17 @@ import math
 
 import mujoco
 import numpy as np
+from donuts_core.constants import N_CONNECTORS
 import pytest
 
-from donuts_mj.model.collective import GRAVITY_M_PER_S2, Layout, build_collective, module_orientations_rad
-from donuts_mj.model.params import N_SEGMENTS, load_profile
+from donuts_core.constants import GRAVITY_M_PER_S2
+
+from donuts_mj.model.collective import Layout, build_collective
+
+from donuts_mj.model.readback import module_orientations_rad
+from donuts_mj.model.params import load_profile
 from donuts_mj.model.readback import ContactProbe, face_penetration_m, module_inertia_z
-from donuts_mj.magnets.law import SEPBank
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import Simulation
 from donuts_mj.primitives.trial import run_trial, trial_params
 
@@ -66,7 +71,7 @@ def test_root_joints_have_no_spring_and_no_damping(nominal):
             assert m.dof_damping[m.jnt_dofadr[j]] == 0.0, m.joint(j).name
             assert m.dof_frictionloss[m.jnt_dofadr[j]] == 0.0, m.joint(j).name
         hinges = [j for j in range(m.njnt) if "hinge_" in m.joint(j).name]
-        assert len(hinges) == 2 * (N_SEGMENTS - 1)
+        assert len(hinges) == 2 * (N_CONNECTORS - 1)
         assert all(m.jnt_stiffness[j] > 0.0 for j in hinges)  # the flexible zones keep their spring
 
 
@@ -92,7 +97,7 @@ def _bonded_pair(profile, polar_deg: float, turn_deg: float):
     col = build_collective(Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]],
                                      [0.0, math.radians(turn_deg)]), profile)
     data = col.make_data()
-    levels = np.zeros((2, N_SEGMENTS))
+    levels = np.zeros((2, N_CONNECTORS))
     levels[0, 0], levels[1, 6] = 1.0, -1.0
     sim = Simulation(col.model, data, profile, SEPBank(2, profile.sep_params(), levels), col.handles)
     return col, sim
@@ -157,7 +162,7 @@ def test_a_spinning_module_stops_as_coulomb_friction_predicts(nominal):
     dof = _joint_dof(m, "m00_root_yaw")
     data.qvel[dof] = 20.0  # rad/s: about 0.1 s of sliding at mu 0.3
     inertia, mass = module_inertia_z(m, data, col.handles, 0)
-    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}") for p in range(N_SEGMENTS)]
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}") for p in range(N_CONNECTORS)]
     centre = data.subtree_com[1, :2]
     r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
     # every foot slides tangentially, so the table's torque is mu (m g) r_foot

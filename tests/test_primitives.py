@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from donuts_mj.primitives.schedules import MOVER, PIVOT, build, gear, rotation, rotation_translation
-from donuts_mj.primitives.trial import OUTCOMES, classify, run_trial, summarise, trial_params, wilson_ci
+from donuts_mj.primitives.montecarlo import summarise, wilson_ci
+from donuts_mj.primitives.outcome import OUTCOMES, classify
+from donuts_mj.primitives.trial import run_trial, trial_params
 from donuts_core.errors import DonutsError
 
 
@@ -78,7 +80,7 @@ def test_connector_classification():
 
 def test_trial_runs_until_the_mover_rests():
     r = run_trial(trial_params("gear", profile="gear-tuned", spread=False), 0)
-    assert r["error"] == "" and r["at_rest"] and r["rest_extra_s"] > 0.0
+    assert "error" not in r and r["at_rest"] and r["rest_extra_s"] > 0.0
     assert r["outcome"] == "success" and [tuple(c) for c in r["contacts"]] == [(1, 5)]
     # bonded rings rest at the lattice site (30 deg, 2 R) within the arrival window
     assert abs(r["orbit_deg"] - 30.0) < 7.5 and abs(r["dist_R"] - 2.0) < 0.03
@@ -106,7 +108,7 @@ def test_wilson_and_summary():
 def test_unpulsed_bond_stays_put():
     """Control: the bonded pair, before any pulse has ended, does not move (no spurious drift)."""
     r = run_trial(trial_params("gear", spread=False, t_end_s=0.25), 0)
-    assert r["error"] == "" and r["sim_s"] == pytest.approx(0.25, abs=0.011)
+    assert "error" not in r and r["sim_s"] == pytest.approx(0.25, abs=0.011)
     assert abs(r["orbit_deg"]) < 1.0 and abs(r["turn_deg"]) < 1.0 and abs(r["dist_R"] - 2.0) < 0.05
     assert r["pivot_shift_mm"] < 1.0  # the fixed hold holds (default weld impedance let it move 2-3 mm)
 
@@ -114,15 +116,15 @@ def test_unpulsed_bond_stays_put():
 def test_gear_nominal_fails_and_repulsion_moves_with_long_falloff():
     """Physics: at the paper's numbers the gear-like move fails; the schedule does move the mover."""
     r = run_trial(trial_params("gear", spread=False), 0)
-    assert r["error"] == "" and r["outcome"] != "success"
+    assert "error" not in r and r["outcome"] != "success"
     r = run_trial(trial_params("gear", variant="repel", spread=False, overrides={"sep.falloff_m": 0.006}), 0)
-    assert r["error"] == "" and r["orbit_deg"] > 7.5  # travelled along the pivot
+    assert "error" not in r and r["orbit_deg"] > 7.5  # travelled along the pivot
 
 
 @pytest.mark.parametrize("name", ["rotation", "rotation-translation"])
 def test_paper_primitives_run(name):
     r = run_trial(trial_params(name, spread=True), 3)
-    assert r["outcome"] in OUTCOMES and r["error"] == ""
+    assert r["outcome"] in OUTCOMES and "error" not in r
     assert r["charges_mover"] + r["charges_pivot"] == build(name).total_charges
 
 

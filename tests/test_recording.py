@@ -19,11 +19,12 @@ import pytest
 
 av = pytest.importorskip("av")
 
-from donuts_mj import recording as recmod  # noqa: E402  (sets MUJOCO_GL before mujoco loads)
-from donuts_mj.recording.rerun_log import Recording, repair_rrd, rrd_summary, rrd_video_samples  # noqa: E402
-from donuts_mj.model.collective import Layout, build_collective  # noqa: E402
+from donuts_mj.recording import rerun_log as recmod  # noqa: E402
+from donuts_mj.recording.rerun_log import Recording  # noqa: E402
+from donuts_mj.recording.rrd import repair_rrd, rerun_executable, rrd_summary, rrd_video_samples  # noqa: E402
+from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import load_profile  # noqa: E402
-from donuts_mj.magnets.law import SEPBank  # noqa: E402
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import Simulation  # noqa: E402
 from planners.scenarios import Scenario  # noqa: E402
 
@@ -70,7 +71,7 @@ def _mp4_frames(path: Path) -> int:
 
 
 def _rerun(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([recmod.rerun_executable(), *args], capture_output=True, text=True, timeout=60)
+    return subprocess.run([rerun_executable(), *args], capture_output=True, text=True, timeout=60)
 
 
 def test_recording_round_trip(tmp_path: Path) -> None:
@@ -231,13 +232,11 @@ def test_sigint_closes_cleanly(tmp_path: Path) -> None:
 def _part_sim(centres_R: np.ndarray, ids: list[int]) -> Simulation:
     prof = load_profile("nominal")
     col = build_collective(Layout.of(centres_R), prof)
-    sim = Simulation(col.model, col.make_data(), prof, SEPBank(len(ids), prof.sep_params()), col.handles)
-    sim.module_ids = ids  # as the executor's local scenes: sim module -> collective id
-    return sim
+    return Simulation(col.model, col.make_data(), prof, SEPBank(len(ids), prof.sep_params()), col.handles)
 
 
 def _last_scalars(rrd: Path, entity: str) -> list[float]:
-    from donuts_mj.recording.rerun_log import _rrd_chunks
+    from donuts_mj.recording.rrd import _rrd_chunks
 
     best, val = -1, None
     for c in _rrd_chunks(rrd):
@@ -251,19 +250,19 @@ def _last_scalars(rrd: Path, entity: str) -> list[float]:
 
 
 def test_partial_simulations_map_onto_the_collective(tmp_path: Path) -> None:
-    """Successive simulations of parts of the collective (sim.module_ids): one picture, charges add up."""
+    """Successive simulations of parts of the collective (module_ids): one picture, charges add up."""
     rrd = tmp_path / "parts.rrd"
     rec = Recording(rrd)
     rec.log_scene(_scenario(), PLAN)  # 3 modules
     a = _part_sim(PLAN[0][[1, 2]], [1, 2])
     a.sep_bank.schedule(0.0, 0, 0, +1)  # a pulse on collective module 1
     a.step(200)
-    rec.log_sim(a, move_index=0)
+    rec.log_sim(a, move_index=0, module_ids=[1, 2])
     b = _part_sim(PLAN[0][[0, 1]], [0, 1])
     b.data.time = a.time + 0.01
     b.sep_bank.schedule(b.time, 1, 3, -1)  # another on collective module 1
     b.step(200)
-    rec.log_sim(b, move_index=1)
+    rec.log_sim(b, move_index=1, module_ids=[0, 1])
     rec.close()
     assert _last_scalars(rrd, "/scalars/charges") == [0.0, 2.0, 0.0]
     assert _last_scalars(rrd, "/scalars/charges_total") == [2.0]

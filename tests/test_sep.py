@@ -12,20 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from donuts_mj.cli.main import main as donuts_main
-from donuts_mj.magnets.law import (
-    MU0,
-    N_SEPS_PER_MODULE,
-    NORTH,
-    OFF,
-    PULSE_S,
-    SOUTH,
-    SEPBank,
-    SEPParams,
-    _candidate_pairs,
-    charge_response,
-    sep_forces,
-    steel_pull,
-)
+from donuts_mj.magnets.bank import SEPBank
+from donuts_core.constants import N_CONNECTORS, PULSE_S
+from donuts_mj.magnets.law import MU0, NORTH, OFF, SEPParams, SOUTH, _candidate_pairs, charge_response, sep_forces, steel_pull
 from donuts_core.errors import DonutsError
 
 P = SEPParams()
@@ -44,7 +33,7 @@ def facing(gap: float, levels, params: SEPParams = P):
 
 def ring(centre, n_modules_offset=0, angle0=0.0, radius=0.023):
     """Face points and outward normals of one module's 12 SEPs."""
-    a = angle0 + 2 * np.pi * np.arange(N_SEPS_PER_MODULE) / N_SEPS_PER_MODULE
+    a = angle0 + 2 * np.pi * np.arange(N_CONNECTORS) / N_CONNECTORS
     normal = np.stack([np.cos(a), np.sin(a)], axis=1)
     return np.asarray(centre) + radius * normal, normal
 
@@ -136,8 +125,8 @@ def test_off_off_and_same_module_do_not_interact():
     force, torque = facing(0.0, [OFF, OFF])
     assert not force.any() and not torque.any()
     pos, normal = ring((0.0, 0.0))
-    levels = np.resize([NORTH, SOUTH, NORTH], N_SEPS_PER_MODULE).astype(float)
-    force, torque = sep_forces(pos, normal, levels, np.zeros(N_SEPS_PER_MODULE, int), P)
+    levels = np.resize([NORTH, SOUTH, NORTH], N_CONNECTORS).astype(float)
+    force, torque = sep_forces(pos, normal, levels, np.zeros(N_CONNECTORS, int), P)
     assert not force.any() and not torque.any()
 
 
@@ -173,8 +162,8 @@ def random_collective(rng, n_modules, spread=0.06):
         p, n = ring(rng.uniform(-spread, spread, 2), angle0=rng.uniform(0, 2 * np.pi))
         pos.append(p)
         normal.append(n)
-        owner.append(np.full(N_SEPS_PER_MODULE, k))
-    level = rng.choice([-1.0, 0.0, 1.0, 0.3, -0.7], N_SEPS_PER_MODULE * n_modules)
+        owner.append(np.full(N_CONNECTORS, k))
+    level = rng.choice([-1.0, 0.0, 1.0, 0.3, -0.7], N_CONNECTORS * n_modules)
     return np.concatenate(pos), np.concatenate(normal), level, np.concatenate(owner)
 
 

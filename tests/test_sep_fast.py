@@ -8,7 +8,9 @@ import pytest
 
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import load_profile
-from donuts_mj.magnets.law import SEPBank, SEPForceField, SEPParams, sep_forces
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.field import SEPForceField
+from donuts_mj.magnets.law import SEPParams, sep_forces
 from donuts_mj.sim import Simulation
 from test_sep import random_collective
 

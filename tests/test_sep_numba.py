@@ -16,7 +16,9 @@ import pytest
 from donuts_mj.magnets import _kernels
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import load_profile
-from donuts_mj.magnets.law import NORTH, OFF, SOUTH, SEPBank, SEPForceField, SEPParams, sep_forces
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.field import SEPForceField
+from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces
 from donuts_mj.sim import Simulation
 from test_sep import random_collective
 
@@ -177,7 +179,9 @@ _FALLBACK_SCRIPT = textwrap.dedent("""
     from donuts_mj.magnets import _kernels
     from donuts_mj.model.collective import Layout, build_collective
     from donuts_mj.model.params import load_profile
-    from donuts_mj.magnets.law import SEPBank, SEPForceField, SEPParams, sep_forces
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.magnets.field import SEPForceField
+    from donuts_mj.magnets.law import SEPParams, sep_forces
     from donuts_mj.sim import PhysicsInstability, Simulation
     assert not _kernels.enabled() and "DONUTS_NO_NUMBA" in _kernels.why_disabled()
     assert _kernels.warm_up() == 0.0

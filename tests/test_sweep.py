@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from donuts_core.sweep.runner import (
-    LOCK_NAME,
+from donuts_core.sweep import (
+
     ResultStore,
     RunnerOptions,
     Sweep,
@@ -30,6 +30,7 @@ from donuts_core.sweep.runner import (
     trial_seed,
 )
 from donuts_core.errors import DonutsError
+from donuts_core.sweep.store import LOCK_NAME
 
 REPO = Path(__file__).resolve().parents[1]
 QUIET = dict(progress=False)
@@ -81,7 +82,7 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     out = tmp_path / "killed"
     n = 40
     script = (
-        "from donuts_core.sweep.runner import Sweep, RunnerOptions, synthetic_trial\n"
+        "from donuts_core.sweep import Sweep, RunnerOptions, synthetic_trial\n"
         f"p = [{{'x': float(i), 'sleep_s': 0.1}} for i in range({n})]\n"
         f"Sweep(synthetic_trial, p, {str(out)!r}, name='k', sweep_seed=3).run(RunnerOptions(workers=2))\n"
     )

@@ -13,7 +13,7 @@ import pytest
 
 import donuts_mj.primitives.tune as tune
 from donuts_mj.model.params import load_profile
-from donuts_core.sweep.runner import RunnerOptions, trial_seed
+from donuts_core.sweep import RunnerOptions, trial_seed
 from donuts_core.errors import DonutsError
 
 CALLS: list[tuple] = []
@@ -24,7 +24,7 @@ def fake_trial(params, seed):
     s = int(params["mc_seed"])
     CALLS.append((params["candidate"], s))
     ok = params["overrides"]["sep.pull_at_contact_N"] > 1.4 and s % 2 == 1
-    return {"outcome": "success" if ok else "other", "orbit_deg": 0.0, "turn_deg": 0.0, "dist_R": 2.0, "error": ""}
+    return {"outcome": "success" if ok else "other", "orbit_deg": 0.0, "turn_deg": 0.0, "dist_R": 2.0}
 
 
 @pytest.fixture
@@ -97,4 +97,4 @@ def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
 def test_tune_trial_runs_a_real_gear_trial():
     p = tune.decode([1.11, 0.3, 0.3, 1.0, 1.0, 1.0])
     out = tune.tune_trial({**p, "candidate": 0, "mc_seed": 1}, 0)
-    assert out["outcome"] in ("success", "spun", "slid", "detached", "other") and not out["error"]
+    assert out["outcome"] in ("success", "spun", "slid", "detached", "other") and "error" not in out

@@ -10,7 +10,7 @@ import pytest
 from planners.geometry import STEP_RAD
 from planners.obstacles import ObstacleField
 from planners.scenarios import double_row
-from planners.world import CCW, CW, FREE, Collective, Move
+from planners.world import CCW, CW, Collective, Move
 
 
 def test_configuration_1_connection_table(config1, config1_centers):

@@ -23,7 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import render_module_xml
+from donuts_mj.model.module import render_module_xml
 from donuts_mj.model.params import Profile, load_profile
 
 PAPER_K_S_N_PER_M = 28.01  # paper 3.3, +- 2.85 N/m

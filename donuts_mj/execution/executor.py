@@ -42,226 +42,35 @@ Every move leaves one record (planned and achieved pose, class, retries, charges
 module); :meth:`Executor.document` is the ``execution.json`` object (schema in docs/executor.md).
 """
 
+
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from donuts_mj.model.params import N_SEGMENTS, Profile
-from donuts_mj.primitives.schedules import MOVER, PIVOT, Primitive, PULSE_S, CAPACITANCE_F, BANK_VOLTAGE_V
-from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_core.constants import ENERGY_PER_CHARGE_J
+from donuts_core.constants import N_CONNECTORS
+
+from donuts_mj.model.params import Profile
+from donuts_mj.primitives.schedules import Primitive
 from donuts_mj.sim import PhysicsInstability
-from donuts_core.errors import DonutsError
-from planners.geometry import COLLISION_DIST, R as R_PLAN
 from planners.plan import CONVERGENCE_RADIUS
 from planners.scenarios import Scenario
-from planners.world import CCW, CW, Collective, Move
+from planners.world import CW, Collective, Move
+
+from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
+from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
+from donuts_mj.execution.lattice import _wrap_deg, snap_angle, snap_module
+from donuts_mj.execution.pulses import facing_sep, initial_bond_levels, move_pulses
+from donuts_mj.execution.settings import ExecutorSettings
 
 SCHEMA = "donuts-execution/1"
-STEP = 2.0 * math.pi / N_SEGMENTS
 SAMPLE_S = 0.01  # s, how often the mover is measured during a move
-ENERGY_PER_CHARGE_J = 0.5 * CAPACITANCE_F * BANK_VOLTAGE_V**2
-
-
-# ------------------------------------------------------------------------------------------------
-# Move -> pulses
-# ------------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Pulse:
-    """``count`` pulses of ``kind`` into ``seps`` of collective module ``module`` from ``t_s``."""
-
-    t_s: float
-    module: int
-    seps: tuple[int, ...]
-    kind: int
-    count: int
-    purpose: str = "move"  # "release", "bond" or "move"
-
-    def to_json(self) -> dict:
-        return {"t_s": round(self.t_s, 6), "module": self.module, "seps": list(self.seps),
-                "kind": {NORTH: "N", SOUTH: "S", OFF: "O"}[self.kind], "count": self.count,
-                "purpose": self.purpose}
-
-
-def facing_sep(theta_rad: float, angle_rad: float) -> int:
-    """The SEP of a module with orientation ``theta_rad`` whose face points closest to ``angle_rad``."""
-    return int(round((angle_rad - theta_rad) / STEP)) % N_SEGMENTS
-
-
-def move_pulses(prim: Primitive, move: Move, centres_R: np.ndarray, thetas_rad: np.ndarray,
-                levels: np.ndarray, neighbours: Sequence[int], *, lead_s: float = 0.1,
-                gap_s: float = 0.05) -> tuple[list[Pulse], dict[str, Any]]:
-    """The concrete pulses of the gear-like primitive for a kinematic ``move``.
-
-    Args:
-        prim: the primitive, written for a CCW move, pivot SEP 0 touching mover SEP 6.
-        move: mover, pivot, direction (CW = +1, CCW = -1).
-        centres_R, thetas_rad: the collective's kinematic centres (R) and module orientations.
-        levels: (N, 12) current SEP levels (each module's own numbering).
-        neighbours: the mover's other touching modules (their bonds are released first).
-        lead_s: earliest start of the primitive's own pulses (s; its built-in 0.2 s x time_scale
-            settling lead is replaced by this: the scene starts seated).
-    Returns:
-        (pulses, info): the pulses in time order and the mapping used (facing SEPs, mirror sign,
-        polarity, expected orbit and turn in degrees, schedule end).
-    """
-    m, p = move.module, move.pivot
-    sgn = +1 if move.direction == CCW else -1  # +1: the primitive as written; -1: mirrored
-    v = centres_R[m] - centres_R[p]
-    a0 = math.atan2(v[1], v[0])
-    kp = facing_sep(thetas_rad[p], a0)
-    km = facing_sep(thetas_rad[m], a0 + math.pi)
-
-    def map_sep(role: str, s: int) -> int:
-        return (kp + sgn * s) % N_SEGMENTS if role == PIVOT else (km + sgn * (s - 6)) % N_SEGMENTS
-
-    lp, lm = float(levels[p, kp]), float(levels[m, km])
-    polarity = 1 if lp > 0.1 else -1 if lp < -0.1 else (-1 if lm > 0.1 else 1)
-    out: list[Pulse] = []
-    busy: dict[int, float] = {}
-
-    def add(t: float, module: int, seps: tuple[int, ...], kind: int, count: int, purpose: str) -> None:
-        start = max(t, busy.get(module, 0.0))
-        out.append(Pulse(start, module, seps, kind, count, purpose))
-        busy[module] = start + count * PULSE_S
-
-    # release: the mover's other on SEPs, and the on SEPs of other neighbours that face the mover
-    mine = tuple(int(s) for s in np.flatnonzero(np.abs(levels[m]) > 1e-6) if s != km)
-    if mine:
-        add(0.0, m, mine, OFF, 1, "release")
-    for q in neighbours:
-        if q == p:
-            continue
-        w = centres_R[m] - centres_R[q]
-        kq = facing_sep(thetas_rad[q], math.atan2(w[1], w[0]))
-        if abs(levels[q, kq]) > 1e-6:
-            add(0.0, q, (kq,), OFF, 1, "release")
-    # bond: the primitive starts from pivot N / mover S (times the polarity)
-    init = prim.initial_levels()
-    for role, module in ((PIVOT, p), (MOVER, m)):
-        for s, lv in enumerate(init[role]):
-            if lv == 0.0:
-                continue
-            k = map_sep(role, s)
-            want = polarity * lv
-            if abs(levels[module, k] - want) > 0.1:
-                add(0.0, module, (k,), NORTH if want > 0 else SOUTH, 5, "bond")
-    t_prep = max(busy.values(), default=0.0)
-    t0 = max(lead_s, t_prep + (gap_s if out else 0.0))
-    first = min((e.time_s for e in prim.events), default=0.0)
-    for e in sorted(prim.events, key=lambda e: e.time_s):
-        module = p if e.role == PIVOT else m
-        seps = tuple(map_sep(e.role, s) for s in e.seps)
-        kind = e.kind if e.kind == OFF else (NORTH if polarity * e.kind > 0 else SOUTH)
-        add(t0 + e.time_s - first, module, seps, kind, e.count, "move")
-    end = max(busy.values(), default=0.0)
-    info = {"pivot_sep": kp, "mover_sep": km, "mirror": sgn, "polarity": polarity,
-            "expected_orbit_deg": sgn * prim.expected_orbit_deg, "expected_turn_deg": sgn * prim.expected_turn_deg,
-            "schedule_end_s": end, "contact_angle_rad": a0}
-    return sorted(out, key=lambda q: q.t_s), info
-
-
-def initial_bond_levels(col: Collective, thetas_rad: np.ndarray) -> np.ndarray:
-    """(N, 12) levels with every touching pair bonded: lower id north, higher id south."""
-    lv = np.zeros((col.n, N_SEGMENTS))
-    for i, j in col.edges():
-        v = col.centers[j] - col.centers[i]
-        a = math.atan2(v[1], v[0])
-        lv[i, facing_sep(thetas_rad[i], a)] = 1.0
-        lv[j, facing_sep(thetas_rad[j], a + math.pi)] = -1.0
-    return lv
-
-
-# ------------------------------------------------------------------------------------------------
-# Snapping a physical pose back onto the kinematic lattice
-# ------------------------------------------------------------------------------------------------
-
-def snap_module(col: Collective, module: int, position_R: np.ndarray) -> np.ndarray:
-    """The valid kinematic position of ``module`` nearest to its measured ``position_R``.
-
-    Candidates: 2R from any other module at a multiple of 30 deg (where a module's connector
-    touches another's in the kinematic model), at least ``COLLISION_DIST`` from every other
-    module, outside every obstacle, and such that the collective stays connected. The module's
-    current kinematic position is always a candidate (it was valid), so there is always an answer.
-    """
-    others = np.delete(np.arange(col.n), module)
-    oc = col.centers[others]
-    pos = np.asarray(position_R, dtype=float)
-    cands = [col.centers[module].copy()]
-    near = others[np.linalg.norm(oc - pos, axis=1) < 6.0 * R_PLAN]
-    angles = np.arange(N_SEGMENTS) * STEP
-    ring = 2.0 * R_PLAN * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    for j in near:
-        cands.extend(col.centers[j] + ring)
-    cands_arr = np.array(cands)
-    order = np.argsort(np.linalg.norm(cands_arr - pos, axis=1), kind="stable")
-    for idx in order:
-        c = cands_arr[idx]
-        if idx != 0:
-            if np.min(np.linalg.norm(oc - c, axis=1)) < COLLISION_DIST:
-                continue
-            if _in_obstacle(col, c):
-                continue
-            trial = col.copy()
-            trial.centers = col.centers.copy()
-            trial.centers[module] = c
-            if not Collective(trial.centers, col.obstacles).is_connected():
-                continue
-        return c.copy()
-    return col.centers[module].copy()  # pragma: no cover - index 0 always qualifies
-
-
-def _in_obstacle(col: Collective, c: np.ndarray) -> bool:
-    if not len(col.obstacles):
-        return False
-    return col.obstacles.overlapping_disc(np.asarray(c, dtype=float), R_PLAN) is not None
-
-
-def snap_angle(theta_rad: float) -> float:
-    """Nearest multiple of 30 deg, wrapped to (-pi, pi]."""
-    t = round(theta_rad / STEP) * STEP
-    return math.atan2(math.sin(t), math.cos(t))
-
-
-def _wrap_deg(a: float) -> float:
-    return (a + 180.0) % 360.0 - 180.0
-
-
-# ------------------------------------------------------------------------------------------------
-# The executor
-# ------------------------------------------------------------------------------------------------
-
-@dataclass
-class ExecutorSettings:
-    """How moves are run and how failures are handled (all recorded in execution.json)."""
-
-    hops: int | None = 2  # dynamic neighbourhood: contacts around the mover (neighbourhood.DEFAULT_HOPS); None = full
-    static_reach_R: float = 6.0
-    max_retries: int = 2  # retries of the same move when the mover stays at its start
-    max_replans: int = 20
-    max_moves: int | None = None  # cap on move records (default: 3 x planned + 50)
-    lead_s: float = 0.1  # s before the primitive's first pulse (after release/bond pulses)
-    settle_min_s: float = 0.15  # s after the last pulse before the early stop may end the move
-    rest_speed_m_per_s: float = 0.002  # mover centre speed below which it counts as resting
-    rest_spin_rad_per_s: float = 0.05
-    early_stop: bool = True
-    bond_new_contacts: bool = True  # bond the mover's new contacts (N-S) after an achieved move
-    # open loop: after a failed move (retries spent) put the mover where the plan says and go on with
-    # the plan, instead of re-synchronising from the physical state and re-planning; every move of
-    # the plan is then attempted once from its planned start (per-move physics along a whole plan)
-    open_loop: bool = False
-    # closed loop: a move that failed (retries spent) is refused to the re-planner in the state it
-    # failed from (Collective.forbidden), as a controller remembers what it tried; False: re-plan
-    # blind, which with a deterministic planner repeats the same failing move
-    avoid_failed: bool = True
-
-    def to_json(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
 @dataclass
@@ -342,16 +151,13 @@ class Executor:
 
         Returns (result, pulses, info, charges per module, scene, reference angles).
         """
-        from donuts_mj.model.collective import sep_positions_m, touching_connectors
-        from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
-        from donuts_mj.primitives.trial import ARRIVAL_TOL_DEG, DETACH_R, START_CONTACT, classify
 
         s = self.settings
         col = self.col
         m, p = move.module, move.pivot
         adjacency = [col.neighbours(i) for i in range(col.n)]
         pulses, info = move_pulses(self.prim, move, col.centers, self.thetas, self.levels, adjacency[m],
-                                   lead_s=s.lead_s)
+                                   lead_s=s.lead_s, pulse_s=self.profile.sep_params().pulse_s)
         if scene is None:
             dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
             scene = build_local_scene(col.centers, self.thetas, self.levels, self.profile, dyn, static,
@@ -362,7 +168,6 @@ class Executor:
         else:
             compile_s = 0.0
         sim, bank = scene.sim, scene.bank
-        sim.module_ids = list(scene.global_ids)  # for the recording: scene module -> collective id
         local = scene.local_of
         t_off = float(sim.time)
         charges0 = bank.charges_per_module
@@ -377,11 +182,7 @@ class Executor:
         t_min = t_sched + s.settle_min_s
 
         def measure() -> tuple[np.ndarray, float]:
-            sep = sep_positions_m(sim.data, h)
-            c = sep.mean(axis=1)
-            rel = sep[lm] - c[lm]
-            ang = np.arctan2(rel[:, 1], rel[:, 0]) - STEP * np.arange(N_SEGMENTS)
-            return c, math.atan2(np.sin(ang).mean(), np.cos(ang).mean())
+            return module_centres_m(sim.data, h), float(module_orientations_rad(sim.data, h)[lm])
 
         c, th = measure()
         v = c[lm] - c[lp]
@@ -418,7 +219,7 @@ class Executor:
                 phi = phi + (math.atan2(v[1], v[0]) - phi + math.pi) % (2 * math.pi) - math.pi
                 th_u = th_u + (th_new - th_u + math.pi) % (2 * math.pi) - math.pi
                 if rec is not None and k % 5 == 0:
-                    rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal)
+                    rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal, module_ids=scene.global_ids)
                     if hasattr(rec, "log_frame"):
                         rec.log_frame(sim)
                 if s.early_stop and sim.time >= t_min:
@@ -441,20 +242,16 @@ class Executor:
         for (i, k, j, l) in touching_connectors(sim.data, h):
             if {i, j} == {lp, lm}:
                 kpv, kmv = (k, l) if i == lp else (l, k)
-                pairs.add(((sgn * (kpv - kp)) % N_SEGMENTS, (6 + sgn * (kmv - km)) % N_SEGMENTS))
+                pairs.add(((sgn * (kpv - kp)) % N_CONNECTORS, (6 + sgn * (kmv - km)) % N_CONNECTORS))
         outcome = classify(self.prim, sgn * orbit, sgn * turn, dist_R, bool(err), contacts=sorted(pairs))
         if interrupted:
             outcome = "interrupted"
-        # achieved: the plan's connector state (the success test without the orientation part)
-        achieved = (not err and not interrupted and dist_R <= DETACH_R
-                    and abs(sgn * orbit - self.prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
-                    and tuple(self.prim.expected_contact) in pairs and START_CONTACT not in pairs)
+        # achieved: the plan's connector state, the trials' success test (primitives.outcome)
+        achieved = not err and not interrupted and outcome == "success"
         # positions in the collective frame: the scene is built in world coordinates (R units)
         centres_R = c / Rm
         moved = {g: centres_R[local[g]].copy() for g in scene.dynamic}
         thetas = {}
-        from donuts_mj.model.collective import module_orientations_rad
-
         th_all = module_orientations_rad(sim.data, h)
         for g in scene.dynamic:
             thetas[g] = float(th_all[local[g]])
@@ -637,8 +434,6 @@ class Executor:
 
     @staticmethod
     def _at_start(res: MoveResult) -> bool:
-        from donuts_mj.primitives.trial import DETACH_R, ORBIT_TOL_DEG
-
         return bool(not res.error and res.dist_R <= DETACH_R and abs(res.orbit_deg) <= ORBIT_TOL_DEG)
 
     def _set_centre(self, m: int, c: np.ndarray) -> None:

@@ -31,28 +31,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import (
-    add_obstacle,
-    module_handles,
-    quat_z,
-    render_module_xml,
-    static_module_spec,
-    world_spec,
-)
-from donuts_mj.model.params import N_SEGMENTS, Profile
-from donuts_mj.magnets.law import SEPBank
+
+from donuts_mj.execution.settings import DEFAULT_STATIC_REACH_R
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import Profile
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import Simulation
 from donuts_core.errors import DonutsError
+from donuts_core.constants import N_CONNECTORS
 
-#: Centre distance (R) within which a module can touch or magnetically reach a dynamic module
-#: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP
-#: cutoff (40 mm) is 1.7 R: 2 + 2 + 1.7 rounded up.
-DEFAULT_STATIC_REACH_R = 6.0
-#: dynamic neighbourhood of the executor (contacts around the mover): see the module docstring
-DEFAULT_HOPS = 2
 @dataclass
 class LocalScene:
     """A compiled local scene: the simulation, and which collective module each scene module is."""
@@ -121,28 +110,18 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
     ids = list(dynamic) + list(static)
     if len(set(ids)) != len(ids) or not ids:
         raise DonutsError("a local scene needs distinct modules")
-    R = profile.geometry.radius_m
-    spec = world_spec(profile, floor=True)
-    dynamic_xml = render_module_xml(profile)
-    for li, gi in enumerate(ids):
-        c = np.asarray(centres_R[gi], dtype=float) * R
-        child = (mujoco.MjSpec.from_string(dynamic_xml) if li < len(dynamic)
-                 else static_module_spec(profile))
-        frame = spec.worldbody.add_frame(pos=[c[0], c[1], 0.0], quat=list(quat_z(float(thetas_rad[gi]))))
-        spec.attach(child, prefix=f"m{li:02d}_", frame=frame)
-    for k, poly in enumerate(obstacles_R):
-        add_obstacle(spec, k, np.asarray(poly, dtype=float), profile)
-    model = spec.compile()
-    handles = module_handles(model, R)
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
+    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids],
+                       obstacles_R)
+    col = build_collective(layout, profile, frozen=range(len(dynamic), len(ids)), check=False)
+    model, handles = col.model, col.handles
+    data = col.make_data()
     lv = np.asarray(levels, dtype=float)[ids]
     bank = SEPBank(len(ids), profile.sep_params(), lv, ramp=ramp)
     owner = None
     if static:
         # Static-static magnet pairs move nothing: give every static module one shared group so
         # the force field skips them (SEPs of one group do not interact); dynamic-static pairs stay.
-        owner = np.repeat(np.arange(len(ids)), N_SEGMENTS)
-        owner[len(dynamic) * N_SEGMENTS:] = len(ids)
+        owner = np.repeat(np.arange(len(ids)), N_CONNECTORS)
+        owner[len(dynamic) * N_CONNECTORS:] = len(ids)
     sim = Simulation(model, data, profile, bank, handles, owner=owner)
     return LocalScene(sim, bank, ids, list(dynamic), time.perf_counter() - t0)

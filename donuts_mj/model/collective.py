@@ -1,337 +1,39 @@
-"""Build the MuJoCo model of one DONUT and of a collective of N DONUTs with MjSpec.
+"""A collective of DONUTs as one compiled MuJoCo model, built with MjSpec from a kinematic layout.
 
-Module model (see ``models/README.md`` for the derivation of every number)
----------------------------------------------------------------------------
-* 12 rigid zones ("segments"), one per SEP, each a body; the flexible zones between them are hinge
-  joints about z at the vertices of the 12-gon whose chord midpoints (the SEP faces) lie at R.
-* The loop is an open chain seg_00 -> seg_01 -> ... -> seg_11 closed by an equality ``connect``
-  from seg_11's far end back to seg_00's origin. The twelfth flexible zone has no joint of its own:
-  its angle is minus the sum of the other eleven, so a fixed tendon over hinge_01..hinge_11 carries
-  its spring, damping and end-cap stop.
-* End-cap stops: each SEP is mounted radially (outer cap = docking face at R, inner cap 12.5 mm
-  further in). Bending a flexible zone inwards brings two inner caps together; the hinge range is
-  limited at the angle where they touch (:func:`stop_angle_rad`), a joint-limit constraint.
-* The module root body ``donut`` sits at the module centre with slide x, y, z and a yaw hinge (no
-  tipping). It carries the battery. Table friction comes from one small sphere under each rigid
-  zone touching the floor (``friction.table_model = "feet"``) or, in the planar variant, from
-  friction loss on the root joints.
+``build_collective(layout, profile)`` attaches one module spec (``donuts_mj.model.module``) per
+DONUT with the prefix ``m{i:02d}_`` at its centre and orientation, adds obstacles (one box per
+polygon edge, lying inside the polygon) and a goal marker, and compiles. Connector k of module i is
+the site ``m{i:02d}_sep_{k:02d}`` at angle theta_i + k * 30 deg: the planners' numbering.
 
-Collective
-----------
-``build_collective(layout, profile)`` attaches one module spec per DONUT with the prefix
-``m{i:02d}_`` at its centre and orientation, adds obstacles (one box per polygon edge, lying inside
-the polygon) and a goal marker, and compiles. Connector k of module i is the site
-``m{i:02d}_sep_{k:02d}`` at angle theta_i + k * 30 deg: the planners' numbering.
-
-To look at a model in MuJoCo's viewer: ``save_xml(collective.spec, "c.xml")`` then
-``python -m mujoco.viewer --mjcf=c.xml``.
+To look at a model in MuJoCo's viewer: ``donuts model --scenario ts1 --out ts1.xml`` then
+``python -m mujoco.viewer --mjcf ts1.xml``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 import mujoco
 import numpy as np
 
-from donuts_mj.model.params import N_SEGMENTS, Profile, load_profile
+from donuts_mj.model.params import Profile, load_profile
 from donuts_core.errors import DonutsError
+from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
+from donuts_mj.model.module import BIT_FLOOR, BIT_RING, quat_z, render_module_xml, static_module_spec
 
-STEP_RAD = 2.0 * math.pi / N_SEGMENTS  # angle between neighbouring SEPs (30 deg)
-GRAVITY_M_PER_S2 = 9.81
 #: Two module centres closer than 2R (1 - this) overlap; 1 % of 2R is 0.46 mm, beyond contact softness.
 OVERLAP_TOLERANCE = 0.01
-#: Two connectors of different modules "touch" when their SEP faces are closer than this many R.
-#: Contacting faces sit within ~0.1 mm; the next connector pair of two touching circles is 0.27 R away.
-TOUCH_TOLERANCE_R = 0.1
-#: Inward bending beyond which a flexible zone is considered folded (never reached: the caps stop it).
-OPEN_LIMIT_RAD = 1.2
-#: The feet start this far (m) into the table, about where the soft table contact seats them
-#: (0.9 um under a module's weight): a foot exactly at the surface has no contact yet, so the
-#: module would fall freely for its first step and bounce.
-FOOT_SEAT_M = 1e-6
 #: Thickness of an obstacle wall box (m): thicker than any contact penetration.
 OBSTACLE_WALL_M = 0.004
-
-# Collision bits (contype/conaffinity): ring capsules touch capsules and obstacles; feet touch the floor only.
-BIT_RING, BIT_FLOOR = 1, 2
 
 
 class BuildError(DonutsError):
     """A layout cannot be built (overlapping modules, a module inside an obstacle, bad input)."""
 
 
-# --------------------------------------------------------------------------------------------
-# Module geometry (pure functions of the profile)
-# --------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class SegmentGeometry:
-    """Where things sit in a segment's own frame (metres).
-
-    Frame: origin at the flexible zone before the segment (polygon vertex), x radial outwards
-    along the segment's SEP, y tangential (CCW), z up; the SEP face centre is at (0, half_pitch, 0)
-    and the module centre at (-R, half_pitch, 0) in the rest shape.
-
-    Collision shape of a rigid zone: the outer end cap as a box whose outer face is the docking
-    face at R (flat: two bonded modules touch face to face), and the board on each side of it as
-    a rim capsule from the cap's edge to the flexible zone whose surface touches the circle of
-    radius R at both ends (so the rim never stands proud of the caps).
-    """
-
-    half_pitch_m: float
-    cap_centre: tuple[float, float, float]
-    cap_half_size: tuple[float, float, float]
-    rim_radius_m: float
-    rims: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]  # (from, to) per side
-    stop_rad: float
-
-
-def stop_angle_rad(profile: Profile) -> float:
-    """Inward bend of one flexible zone (rad) at which two neighbouring inner end caps touch.
-
-    Both segments turn about the shared vertex H towards the mirror line through H and the centre;
-    a cap corner C touches the mirror image of its neighbour when it reaches that line, after
-    turning by beta = asin(dist(C, line) / |HC|); the bend is 2 beta for the first corner that touches.
-    """
-    g = profile.geometry
-    half = g.radius_m * math.tan(STEP_RAD / 2)
-    hinge = np.array([g.radius_m, half])  # vertex in a frame centred on the module, x along the SEP
-    line = -hinge / np.linalg.norm(hinge)
-    best = math.inf
-    r_inner = g.radius_m - g.sep_length_m
-    for r in (r_inner, r_inner + g.end_cap_thickness_m):
-        corner = np.array([r, 0.5 * g.end_cap_width_m])
-        hc = corner - hinge
-        dist = abs(hc[0] * line[1] - hc[1] * line[0])
-        best = min(best, 2.0 * math.asin(dist / np.linalg.norm(hc)))
-    return best
-
-
-def segment_geometry(profile: Profile) -> SegmentGeometry:
-    g = profile.geometry
-    R, half, r_rim = g.radius_m, g.radius_m * math.tan(STEP_RAD / 2), g.rim_radius_m
-    t, w = g.end_cap_thickness_m, g.end_cap_width_m
-    # Rim capsules on the circle of radius R - r_rim about the module centre (-R, half): their
-    # surface reaches R at the cap's edge (angle psi_cap from the SEP axis) and at the flexible
-    # zone (15 deg), and dips by the sagitta (~0.08 mm) between.
-    psi_cap = math.atan2(0.5 * w, R)
-    rho = R - r_rim
-
-    def on_circle(psi: float) -> tuple[float, float, float]:
-        return (-R + rho * math.cos(psi), half + rho * math.sin(psi), 0.0)
-
-    rims = tuple((on_circle(side * psi_cap), on_circle(side * STEP_RAD / 2)) for side in (-1.0, 1.0))
-    return SegmentGeometry(
-        half_pitch_m=half,
-        cap_centre=(-t / 2, half, 0.0),
-        cap_half_size=(t / 2, w / 2, w / 2),
-        rim_radius_m=r_rim,
-        rims=rims,
-        stop_rad=stop_angle_rad(profile),
-    )
-
-
-def _f(x: float) -> str:
-    """Format a number for MJCF without conversion noise (6 significant digits)."""
-    s = f"{x:.6g}"
-    return "0" if s in ("-0", "0") else s
-
-
-def _v(*xs: float) -> str:
-    return " ".join(_f(x) for x in xs)
-
-
-def quat_z(angle: float) -> tuple[float, float, float, float]:
-    return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
-
-
-def _option_xml(profile: Profile) -> str:
-    n = profile.numerics
-    return (f'  <option timestep="{_f(n.timestep_s)}" integrator="{n.integrator}" solver="{n.solver}" '
-            f'cone="{n.cone}"\n          iterations="{n.iterations}" ls_iterations="{n.ls_iterations}" '
-            f'tolerance="{_f(n.tolerance)}"/>')
-
-
-def render_module_xml(profile: Profile) -> str:
-    """The MJCF text of one module for ``profile`` (``models/donut.xml`` is this for 'nominal')."""
-    g, m, s, f, n = profile.geometry, profile.mass, profile.stiffness, profile.friction, profile.numerics
-    seg = segment_geometry(profile)
-    half = seg.half_pitch_m
-    H = g.board_height_m
-    # Masses: each SEP = rod+coil (0.65 g) + two end caps (0.15 g each, paper 3.1: caps 0.30 g);
-    # the rest of the 20.9 g (board, electronics) is spread evenly over the rigid zones.
-    cap_kg = 0.30 / 0.95 * m.sep_kg / 2.0
-    rod_kg = m.sep_kg - 2.0 * cap_kg
-    board_kg = m.board_kg / N_SEGMENTS
-    L, t, w = g.sep_length_m, g.end_cap_thickness_m, g.end_cap_width_m
-    board_t = 0.001  # board + components depth behind the face (m), visual and mass carrier
-    contact = (f'solref="{_v(n.contact_timeconst_s, n.contact_dampratio)}" '
-               f'solimp="{_v(*n.contact_solimp)}"')
-    stop = seg.stop_rad if s.stop_enabled else OPEN_LIMIT_RAD
-    limit = (f'limited="true" range="{_v(-OPEN_LIMIT_RAD, stop)}" '
-             f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" '
-             f'solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}"')
-    # The root is free in the plane and in height (slide x, y, z and a yaw hinge; no tipping):
-    # it rests on the table through the feet, so the table's normal force and the Coulomb
-    # friction of every foot come out of the contact solve. Root joints carry no spring and no
-    # damping (the flexible zones' spring belongs to the hinges only, class "flex").
-    root_joints = [f'      <joint name="root_{name}" type="{kind}" axis="{axis}"/>'
-                   for name, kind, axis in (("x", "slide", "1 0 0"), ("y", "slide", "0 1 0"),
-                                            ("z", "slide", "0 0 1"), ("yaw", "hinge", "0 0 1"))]
-
-    lines: list[str] = []
-    add = lines.append
-    add('<mujoco model="donut">')
-    add('  <!-- One DONUT module (Wilson et al. 2020, DONUts, sections 3.1-3.3 and 3.7).')
-    add(f'       Generated by donuts_mj.model.collective.render_module_xml from profile "{profile.name}";')
-    add('       every number comes from models/profiles/<profile>.toml (see models/README.md). -->')
-    add('  <compiler angle="radian" autolimits="true"/>')
-    add('')
-    add(_option_xml(profile))
-    add('')
-    add('  <default>')
-    add('    <default class="donut">')
-    add('      <joint type="hinge" axis="0 0 1"/>')
-    add('      <default class="flex">')
-    add(f'        <joint stiffness="{_f(s.hinge_Nm_per_rad)}" damping="{_f(s.hinge_damping_Nms_per_rad)}" {limit}/>')
-    add('      </default>')
-    add('      <default class="visual">')
-    add('        <geom group="2" contype="0" conaffinity="0"/>')
-    add('      </default>')
-    add('      <default class="collision">')
-    add(f'        <geom group="3" density="0" condim="3" friction="{_v(f.module, 0.005, 0.0001)}" {contact}/>')
-    add('        <default class="cap">')
-    add(f'          <geom type="box" size="{_v(*seg.cap_half_size)}" contype="{BIT_RING}" '
-        f'conaffinity="{BIT_RING}" rgba="0.6 0.6 0.65 0.5"/>')
-    add('        </default>')
-    add('        <default class="rim">')
-    add(f'          <geom type="capsule" size="{_f(seg.rim_radius_m)}" contype="{BIT_RING}" '
-        f'conaffinity="{BIT_RING}" rgba="0.2 0.6 0.3 0.4"/>')
-    add('        </default>')
-    add('        <default class="foot">')
-    add(f'          <geom type="sphere" size="{_f(g.foot_radius_m)}" contype="{BIT_FLOOR}" conaffinity="0" '
-        f'friction="{_v(f.table, 0.005, 0.0001)}"/>')
-    add('        </default>')
-    add('      </default>')
-    add('      <site group="4" type="sphere" size="0.001" rgba="1 0 0 1"/>')
-    add('    </default>')
-    add('  </default>')
-    add('')
-    add('  <asset>')
-    add('    <material name="pcb" rgba="0.1 0.45 0.2 1"/>')
-    add('    <material name="steel" rgba="0.65 0.65 0.7 1"/>')
-    add('    <material name="coil" rgba="0.8 0.45 0.2 1"/>')
-    add('    <material name="battery" rgba="0.15 0.15 0.5 1"/>')
-    add('  </asset>')
-    add('')
-    add('  <worldbody>')
-    add(f'    <body name="donut" pos="0 0 {_f(H / 2 - FOOT_SEAT_M)}" childclass="donut">')
-    lines.extend(root_joints)
-    if m.with_battery:
-        bx, by, bz = m.battery_size_m
-        # Mounting not given in the paper: upright at the centre (only I_z matters in a planar model).
-        # Its 45 mm length stands along z, bottom level with the board's lower edge.
-        add(f'      <geom name="battery" class="visual" type="box" size="{_v(by / 2, bz / 2, bx / 2)}" '
-            f'pos="0 0 {_f(bx / 2 - H / 2)}" mass="{_f(m.battery_kg)}" material="battery"/>')
-    else:
-        # A body with joints needs mass: a token 0.1 mg marker, well below the 0.1 g budget rounding.
-        add('      <geom name="hub" class="visual" type="sphere" size="0.001" mass="1e-7"/>')
-    add('      <site name="centre" pos="0 0 0"/>')
-
-    def segment(p: int, indent: str) -> None:
-        vertex_angle = (p - 0.5) * STEP_RAD
-        if p == 0:
-            # Welded to the root: frame at the vertex before SEP 0, x along SEP 0.
-            vx, vy = g.hinge_radius_m * math.cos(vertex_angle), g.hinge_radius_m * math.sin(vertex_angle)
-            add(f'{indent}<body name="seg_00" pos="{_v(vx, vy, 0.0)}">')
-        else:
-            q = quat_z(STEP_RAD)
-            add(f'{indent}<body name="seg_{p:02d}" pos="{_v(0.0, 2 * half, 0.0)}" quat="{_v(*q)}">')
-            add(f'{indent}  <joint name="hinge_{p:02d}" class="flex"/>')
-        i2 = indent + "  "
-        add(f'{i2}<geom name="board_{p:02d}" class="visual" type="box" size="{_v(board_t / 2, half, H / 2)}" '
-            f'pos="{_v(-board_t / 2, half, 0.0)}" mass="{_f(board_kg)}" material="pcb"/>')
-        add(f'{i2}<geom name="cap_out_{p:02d}" class="visual" type="box" size="{_v(t / 2, w / 2, w / 2)}" '
-            f'pos="{_v(-t / 2, half, 0.0)}" mass="{_f(cap_kg)}" material="steel"/>')
-        add(f'{i2}<geom name="rod_{p:02d}" class="visual" type="cylinder" size="{_v(g.sep_rod_diameter_m / 2, L / 2 - t)}" '
-            f'pos="{_v(-L / 2, half, 0.0)}" quat="0.707107 0 0.707107 0" mass="{_f(rod_kg)}" material="coil"/>')
-        add(f'{i2}<geom name="cap_in_{p:02d}" class="visual" type="box" size="{_v(t / 2, w / 2, w / 2)}" '
-            f'pos="{_v(-L + t / 2, half, 0.0)}" mass="{_f(cap_kg)}" material="steel"/>')
-        add(f'{i2}<geom name="cap_{p:02d}" class="cap" pos="{_v(*seg.cap_centre)}"/>')
-        for side, (a, b) in zip("ab", seg.rims):
-            add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
-        add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>')
-        add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
-        if p + 1 < N_SEGMENTS:
-            segment(p + 1, i2)
-        add(f'{indent}</body>')
-
-    segment(0, "      ")
-    add('    </body>')
-    add('  </worldbody>')
-    add('')
-    add('  <contact>')
-    add('    <!-- seg_11 and seg_00 meet at the closing flexible zone but are not parent and child. -->')
-    add('    <exclude body1="seg_11" body2="seg_00"/>')
-    add('  </contact>')
-    add('')
-    add('  <equality>')
-    add('    <!-- Close the loop: the far vertex of seg_11 coincides with the origin of seg_00. -->')
-    add(f'    <connect name="closure" body1="seg_11" body2="seg_00" anchor="{_v(0.0, 2 * half, 0.0)}" '
-        f'solref="0.002 1"/>')
-    add('  </equality>')
-    add('')
-    add('  <tendon>')
-    add('    <!-- The closing flexible zone bends by minus the sum of the eleven hinges: this tendon')
-    add('         gives it the same spring, damping and end-cap stop (range sign flipped). -->')
-    add(f'    <fixed name="closing_zone" stiffness="{_f(s.hinge_Nm_per_rad)}" '
-        f'damping="{_f(s.hinge_damping_Nms_per_rad)}" springlength="0"')
-    add(f'           limited="true" range="{_v(-stop, OPEN_LIMIT_RAD)}" '
-        f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}">')
-    for p in range(1, N_SEGMENTS):
-        add(f'      <joint joint="hinge_{p:02d}" coef="1"/>')
-    add('    </fixed>')
-    add('  </tendon>')
-    add('')
-    add('  <keyframe>')
-    nq = 4 + N_SEGMENTS - 1
-    add(f'    <key name="home" qpos="{" ".join(["0"] * nq)}"/>')
-    add('  </keyframe>')
-    add('</mujoco>')
-    return "\n".join(lines) + "\n"
-
-
-def module_spec(profile: Profile | None = None) -> mujoco.MjSpec:
-    """One module as an MjSpec (root body ``donut`` at the origin, resting on z = 0)."""
-    profile = profile or load_profile("nominal")
-    return mujoco.MjSpec.from_string(render_module_xml(profile))
-
-
-def static_module_spec(profile: Profile) -> mujoco.MjSpec:
-    """One module frozen in its rest shape: :func:`module_spec` without its joints, feet, loop
-    closure, closing-zone tendon and keyframe. Same collision geometry and SEP sites as a dynamic
-    module, so what touches it or feels its magnets is unchanged; attached to the world it has no
-    degree of freedom (MuJoCo skips contacts between bodies welded to the world)."""
-    spec = module_spec(profile)
-    for element in [*spec.joints, *spec.equalities, *spec.tendons, *spec.keys,
-                    *[g for g in spec.geoms if g.name.startswith("foot_")]]:
-        spec.delete(element)
-    return spec
-
-
-def template_path(name: str = "donut.xml") -> Path:
-    """Path of an installed MJCF file in ``donuts_mj.models``."""
-    return Path(str(resources.files("donuts_mj.models").joinpath(name)))
-
-
-# --------------------------------------------------------------------------------------------
-# Collective
-# --------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Layout:
@@ -432,7 +134,7 @@ def module_handles(model: mujoco.MjModel, radius_m: float | None = None) -> Hand
         if root < 0:
             break
         sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"m{i:02d}_sep_{p:02d}")
-                 for p in range(N_SEGMENTS)]
+                 for p in range(N_CONNECTORS)]
         if min(sites) < 0:
             raise BuildError(f"module {i} lacks SEP sites")
         roots.append(root)
@@ -469,7 +171,7 @@ def _vertex_offset(model: mujoco.MjModel, site: int) -> np.ndarray:
 
 
 @dataclass
-class Collective:
+class CompiledCollective:
     """A compiled collective: the spec it came from, the model, and the per-module handles."""
 
     spec: mujoco.MjSpec
@@ -539,19 +241,23 @@ def add_obstacle(spec: mujoco.MjSpec, k: int, poly_R: np.ndarray, profile: Profi
             rgba=[0.45, 0.35, 0.3, 1.0])
 
 
-def build_collective(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
-                     compile: bool = True) -> Collective:
-    """The MuJoCo model of N modules at the layout's centres (R units) and orientations (rad)."""
+def collective_spec(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
+                    frozen: Sequence[int] = (), check: bool = True) -> mujoco.MjSpec:
+    """The MjSpec of a layout: module i at its centre (R units) and orientation (rad) with the prefix
+    ``m{i:02d}_`` (those in ``frozen`` built jointless in their rest shape, ``static_module_spec``),
+    the obstacles and the goal. ``check``: refuse overlapping modules and modules in obstacles."""
     profile = profile or load_profile("nominal")
     profile.validate()
     if not isinstance(layout, Layout):
         layout = layout_from_state(layout)
-    check_layout(layout)
+    if check:
+        check_layout(layout)
     R = profile.geometry.radius_m
     spec = world_spec(profile, floor=floor)
     module_xml = render_module_xml(profile)
+    frozen_set = set(frozen)
     for i, ((cx, cy), th) in enumerate(zip(layout.centres_R, layout.thetas_rad)):
-        child = mujoco.MjSpec.from_string(module_xml)
+        child = static_module_spec(profile) if i in frozen_set else mujoco.MjSpec.from_string(module_xml)
         frame = spec.worldbody.add_frame(pos=[cx * R, cy * R, 0.0], quat=list(quat_z(float(th))))
         spec.attach(child, prefix=f"m{i:02d}_", frame=frame)
     for k, poly in enumerate(layout.obstacles_R):
@@ -562,52 +268,27 @@ def build_collective(layout: Layout | Any, profile: Profile | None = None, *, fl
                                 pos=[gx, gy, profile.geometry.board_height_m], rgba=[1.0, 0.85, 0.1, 0.8])
         spec.worldbody.add_light(name="goal_light", pos=[gx, gy, 0.3], dir=[0.0, 0.0, -1.0],
                                  diffuse=[1.0, 0.9, 0.5])
-    model = spec.compile() if compile else None
-    handles = module_handles(model, R) if model is not None else None
-    return Collective(spec=spec, model=model, handles=handles, layout=layout, profile=profile)
+    return spec
 
 
-def save_xml(spec_or_collective: mujoco.MjSpec | Collective, path: str | Path) -> Path:
+def build_collective(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
+                     frozen: Sequence[int] = (), check: bool = True) -> CompiledCollective:
+    """The compiled MuJoCo model of a layout (:func:`collective_spec`) with its module handles."""
+    profile = profile or load_profile("nominal")
+    if not isinstance(layout, Layout):
+        layout = layout_from_state(layout)
+    spec = collective_spec(layout, profile, floor=floor, frozen=frozen, check=check)
+    model = spec.compile()
+    return CompiledCollective(spec=spec, model=model, handles=module_handles(model, profile.geometry.radius_m),
+                              layout=layout, profile=profile)
+
+
+def save_xml(spec_or_collective: mujoco.MjSpec | CompiledCollective, path: str | Path) -> Path:
     """Write the (compiled) spec as MJCF; open it with ``python -m mujoco.viewer --mjcf=PATH``."""
-    spec = spec_or_collective.spec if isinstance(spec_or_collective, Collective) else spec_or_collective
+    spec = spec_or_collective.spec if isinstance(spec_or_collective, CompiledCollective) else spec_or_collective
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(spec.to_xml(), encoding="utf-8")
     return path
 
 
-# --------------------------------------------------------------------------------------------
-# Reading the physical state back in the planners' terms
-# --------------------------------------------------------------------------------------------
-
-def sep_positions_m(data: mujoco.MjData, handles: Handles) -> np.ndarray:
-    """World xy of every SEP face, (N, 12, 2) in metres, indexed [module, connector]."""
-    return data.site_xpos[handles.sep_site][..., :2]
-
-
-def module_centres_m(data: mujoco.MjData, handles: Handles) -> np.ndarray:
-    """Module centres (N, 2) m: the mean of the 12 SEP faces (robust to ring deformation)."""
-    return sep_positions_m(data, handles).mean(axis=1)
-
-
-def module_centres_R(data: mujoco.MjData, handles: Handles) -> np.ndarray:
-    return module_centres_m(data, handles) / handles.radius_m
-
-
-def module_orientations_rad(data: mujoco.MjData, handles: Handles) -> np.ndarray:
-    """Orientation theta (N,) in (-pi, pi]: circular mean of (angle of SEP p) - p * 30 deg."""
-    sep = sep_positions_m(data, handles)
-    rel = sep - sep.mean(axis=1, keepdims=True)
-    ang = np.arctan2(rel[..., 1], rel[..., 0]) - STEP_RAD * np.arange(N_SEGMENTS)
-    return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))
-
-
-def touching_connectors(data: mujoco.MjData, handles: Handles,
-                        tolerance_R: float = TOUCH_TOLERANCE_R) -> list[tuple[int, int, int, int]]:
-    """(i, k, j, l) with i < j for every connector k of module i within tolerance of connector l of j."""
-    sep = sep_positions_m(data, handles).reshape(-1, 2)
-    owner = np.repeat(np.arange(handles.n_modules), N_SEGMENTS)
-    d = np.linalg.norm(sep[:, None, :] - sep[None, :, :], axis=-1)
-    close = (d < tolerance_R * handles.radius_m) & (owner[:, None] < owner[None, :])
-    a, b = np.nonzero(close)
-    return [(int(owner[x]), int(x % N_SEGMENTS), int(owner[y]), int(y % N_SEGMENTS)) for x, y in zip(a, b)]

@@ -25,9 +25,8 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from donuts_core.errors import DonutsError
+from donuts_core.constants import N_CONNECTORS
 
-#: Number of SEPs (and rigid zones / ring segments) per module, fixed by the hardware (paper 3.1).
-N_SEGMENTS = 12
 
 
 class ProfileError(DonutsError):
@@ -48,12 +47,12 @@ class Geometry:
     @property
     def hinge_radius_m(self) -> float:
         """Radius of the polygon vertices (flexible zones) whose chord midpoints lie at R."""
-        return self.radius_m / math.cos(math.pi / N_SEGMENTS)
+        return self.radius_m / math.cos(math.pi / N_CONNECTORS)
 
     @property
     def pitch_m(self) -> float:
         """Length of one rigid zone's chord between two flexible zones."""
-        return 2.0 * self.radius_m * math.tan(math.pi / N_SEGMENTS)
+        return 2.0 * self.radius_m * math.tan(math.pi / N_CONNECTORS)
 
 
 @dataclass(frozen=True)
@@ -67,7 +66,7 @@ class Masses:
     @property
     def board_kg(self) -> float:
         """Board, electronics and everything that is not an SEP (paper: 20.9 g - 12 x 0.95 g)."""
-        return self.module_without_battery_kg - N_SEGMENTS * self.sep_kg
+        return self.module_without_battery_kg - N_CONNECTORS * self.sep_kg
 
     @property
     def total_kg(self) -> float:
@@ -137,7 +136,7 @@ class Profile:
 
     def sep_params(self) -> Any:
         """The SEP force-law parameters as ``donuts_mj.magnets.law.SEPParams`` (imported lazily)."""
-        from donuts_mj.magnets.law import SEPParams  # lazy: sep.py is owned by another module
+        from donuts_mj.magnets.law import SEPParams
 
         try:
             params = SEPParams(**dict(self.sep))
@@ -213,7 +212,7 @@ class Profile:
                            "friction.obstacle": f.obstacle}.items():
             _require(key, value, value <= 3.0, "must be <= 3 (no real surface pair has mu > 3)")
         _require("mass.module_without_battery_kg", m.module_without_battery_kg, m.board_kg > 0.0,
-                 f"must exceed {N_SEGMENTS} x mass.sep_kg = {N_SEGMENTS * m.sep_kg:g} kg")
+                 f"must exceed {N_CONNECTORS} x mass.sep_kg = {N_CONNECTORS * m.sep_kg:g} kg")
         _require("geometry.sep_length_m", g.sep_length_m, g.sep_length_m < g.radius_m,
                  "must be shorter than geometry.radius_m (SEPs are mounted radially)")
         _require("geometry.rim_radius_m", g.rim_radius_m, g.rim_radius_m < 0.25 * g.radius_m,

@@ -1,5 +1,6 @@
-"""Contact forces read back from a stepped collective: the table under each module and the
-module-module contacts, in the terms a user studying a move needs.
+"""Reading the physical state of a stepped collective back in the planners' terms: SEP face
+positions, module centres and orientations, touching connectors; and the contact forces (the table
+under each module, the module-module contacts) in the terms a user studying a move needs.
 
 MuJoCo's contact ``frame`` has the normal (row 0) pointing from ``geom1`` to ``geom2``;
 ``mujoco.mj_contactForce`` returns the force that ``geom1`` exerts on ``geom2`` in that frame (a
@@ -14,7 +15,45 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import Handles, GRAVITY_M_PER_S2, module_centres_m
+from donuts_core.constants import CONNECTOR_PITCH_RAD, GRAVITY_M_PER_S2, N_CONNECTORS
+from donuts_mj.model.collective import Handles
+
+#: Two connectors of different modules "touch" when their SEP faces are closer than this many R.
+#: Contacting faces sit within ~0.1 mm; the next connector pair of two touching circles is 0.27 R away.
+TOUCH_TOLERANCE_R = 0.1
+
+
+def sep_positions_m(data: mujoco.MjData, handles: Handles) -> np.ndarray:
+    """World xy of every SEP face, (N, 12, 2) in metres, indexed [module, connector]."""
+    return data.site_xpos[handles.sep_site][..., :2]
+
+
+def module_centres_m(data: mujoco.MjData, handles: Handles) -> np.ndarray:
+    """Module centres (N, 2) m: the mean of the 12 SEP faces (robust to ring deformation)."""
+    return sep_positions_m(data, handles).mean(axis=1)
+
+
+def module_centres_R(data: mujoco.MjData, handles: Handles) -> np.ndarray:
+    return module_centres_m(data, handles) / handles.radius_m
+
+
+def module_orientations_rad(data: mujoco.MjData, handles: Handles) -> np.ndarray:
+    """Orientation theta (N,) in (-pi, pi]: circular mean of (angle of SEP p) - p * 30 deg."""
+    sep = sep_positions_m(data, handles)
+    rel = sep - sep.mean(axis=1, keepdims=True)
+    ang = np.arctan2(rel[..., 1], rel[..., 0]) - CONNECTOR_PITCH_RAD * np.arange(N_CONNECTORS)
+    return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))
+
+
+def touching_connectors(data: mujoco.MjData, handles: Handles,
+                        tolerance_R: float = TOUCH_TOLERANCE_R) -> list[tuple[int, int, int, int]]:
+    """(i, k, j, l) with i < j for every connector k of module i within tolerance of connector l of j."""
+    sep = sep_positions_m(data, handles).reshape(-1, 2)
+    owner = np.repeat(np.arange(handles.n_modules), N_CONNECTORS)
+    d = np.linalg.norm(sep[:, None, :] - sep[None, :, :], axis=-1)
+    close = (d < tolerance_R * handles.radius_m) & (owner[:, None] < owner[None, :])
+    a, b = np.nonzero(close)
+    return [(int(owner[x]), int(x % N_CONNECTORS), int(owner[y]), int(y % N_CONNECTORS)) for x, y in zip(a, b)]
 
 
 @dataclass(frozen=True)

@@ -39,16 +39,18 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_core.constants import (
+    BANK_VOLTAGE_V,
+    BATTERY_CHARGES,
+    CAPACITANCE_F,
+    CHARGES_TO_FLIP,
+    CHARGES_TO_OFF,
+    PULSE_S,
+)
 from donuts_core.errors import DonutsError
 
 MOVER, PIVOT = "mover", "pivot"
 ROLES = (MOVER, PIVOT)
-PULSE_S = 0.075  # s, one capacitor-bank charge (paper 3.1); schedules are built in these units
-CHARGES_TO_FLIP = 5  # paper 3.1: five consecutive charges flip the polarity
-CHARGES_TO_OFF = 1  # paper 3.1: one charge turns an SEP off
-CAPACITANCE_F = 1e-3  # paper 3.1: 1 mF capacitor bank
-BANK_VOLTAGE_V = 26.0  # paper 3.1: boosted to 26 V
-BATTERY_CHARGES = 6000  # paper 3.7: E_batt / (0.5 C V^2) ~ 6000 charges per battery
 
 READINGS = ("roll", "same-sep", "translate")
 PRIMITIVES = ("rotation", "rotation-translation", "gear")

@@ -1,4 +1,4 @@
-"""Running a motion primitive physically: the pivot + mover scene, one trial, its class, Monte Carlo.
+"""Running a motion primitive physically: the pivot + mover scene and one trial (its trace, its class).
 
 Scene: pivot module 0 at the origin, mover module 1 at 2R on +x (pivot SEP 0 touches mover SEP 6),
 both with orientation 0, on the table. The move goes CCW about the pivot (see
@@ -13,62 +13,49 @@ modules keeping it relatively stationary"):
   north against their south SEPs), everything free on the table (the paper's picture, physically);
 * ``free``: the pivot alone and free on the table (a control: nothing holds it).
 
-Classification of one trial against the kinematic expectation (``planners.world``: the mover centre
-at 2R from the pivot, 30 deg further CCW; the orientation the reading gives), after the schedule,
-its settling time and then until the mover is at rest (orbit steady within 0.5 deg and orientation
-within 1 deg over 0.2 s; at most 1.5 s after the schedule's end), with the pivot's actual centre
-as reference:
+A trial runs the schedule, its settling time and then until the mover is at rest (orbit steady
+within 0.5 deg and orientation within 1 deg over 0.2 s; at most 1.5 s after the schedule's end),
+and is classified by ``donuts_mj.primitives.outcome.classify`` (with the connector test; the
+rigid-disc window without it is ``outcome_strict``). A simulation that blows up raises: that is
+an error of the trial (recorded by the sweep runner), never an outcome class.
 
-* ``detached``: the centres are more than 2.25 R apart (a gap of 5.75 mm: no magnet bond holds);
-* ``success``: the connector state of the kinematic model: the mover touches the pivot with the
-  expected SEP pair and no longer with the start pair, and rests nearer the target site than any
-  other (orbit within +-15 deg, half a pitch, of the target); the pair fixes the orientation. Orbit
-  and turn are world angles about the pivot's actual centre: a pivot that turns under the mover
-  (``cluster``, ``free``) does not count as travel (its turn is recorded). For on-axis rotation the centre stays (orbit within
-  +-7.5 deg of 0) and the mover's next SEP takes over the contact (variant ``aligned-end``: the
-  start pair released and the mover SEP one pitch away, in either sense, touching the pivot's SEP;
-  variant ``aligned-start``, whose expected pair is the start pair: a turn of 30 +- 15 deg in either
-  sense; the sense found is reported). ``outcome_strict`` applies the
-  earlier rigid-disc window instead (orbit within +-7.5 deg of the target, no connector test): bonded
-  flexible rings rest 6-7 deg short of the rigid-disc site (docs/primitives.md section 2), so that
-  window splits trials that ended in the same connector state;
-* ``spun``: spun in place: orbit within +-7.5 deg of 0, turned by more than 15 deg;
-* ``slid``: slid off: still attached, but the orbit is more than 7.5 deg from both 0 and the target
-  (or at the target with the wrong orientation);
-* ``other``: anything else: no motion (orbit and turn small), or a physics blow-up (``error``).
-
-Monte Carlo: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
-(seeded by ``donuts_core.sweep.runner.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
+Spread: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
+(seeded by ``donuts_core.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
 2.85) N/m (paper 3.3; the hinge stiffness scales with it), table and module friction x U(0.8, 1.2),
-module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). The success rate carries a
-95 % Wilson interval (``scipy.stats.binomtest``).
+module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). Monte Carlo over many trials:
+``donuts_mj.primitives.montecarlo``.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, Sequence
 
 import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import Layout, build_collective, module_handles, sep_positions_m
-from donuts_mj.model.params import N_SEGMENTS, Profile, load_profile
-from donuts_mj.primitives.schedules import MOVER, PIVOT, Primitive, build
-from donuts_mj.model.readback import ContactProbe, module_inertia_z, split_pair_force
-from donuts_mj.magnets.law import SEPBank, sep_forces
-from donuts_mj.sim import PhysicsInstability, Simulation
+from donuts_mj.model.collective import Layout, collective_spec, module_handles
+
+from donuts_mj.model.params import Profile, load_profile
+from donuts_mj.primitives.outcome import classify
+from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
+from donuts_mj.model.readback import (
+    ContactProbe,
+    module_centres_m,
+    module_inertia_z,
+    module_orientations_rad,
+    sep_positions_m,
+    split_pair_force,
+)
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.law import sep_forces
+from donuts_mj.sim import Simulation
 from donuts_core.errors import DonutsError
+from donuts_core.constants import N_CONNECTORS
 
 HOLDS = ("fixed", "back", "cluster", "free")
-OUTCOMES = ("success", "spun", "slid", "detached", "other")
-ORBIT_TOL_DEG = 7.5
-ARRIVAL_TOL_DEG = 15.0  # half a pitch: nearer the target site than the start (with the connector test)
-START_CONTACT = (0, 6)  # (pivot SEP, mover SEP) touching at the start of every primitive scene
-TURN_TOL_DEG = 15.0
-DETACH_R = 2.25
 SAMPLE_S = 0.01  # s, trace sampling period
 REST_WINDOW_S = 0.2  # s: the mover is at rest when its orbit and turn stay within
 REST_ORBIT_DEG = 0.5  # these ranges over the window
@@ -80,20 +67,83 @@ FMAX_SD = 0.15  # N, paper 3.1
 PIVOT_ID, MOVER_ID = 0, 1
 
 
+@dataclass(frozen=True)
+class TrialParams:
+    """Everything that defines one trial except its seed (JSON-able through :meth:`to_json`).
+
+    ``time_scale``, ``reading`` and ``variant`` left None take the values saved with a tuned
+    profile (``NAME.schedule.json``), else the primitive's defaults. ``t_end_s`` cuts the trial
+    short (then it is not run to rest); ``trace`` records a sample every 10 ms.
+    """
+
+    primitive: str = "gear"
+    reading: str | None = None
+    variant: str | None = None
+    profile: str = "nominal"
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    load_N: float = 0.0  # N, compressive load on the mover toward the pivot centre
+    mass_scale: float = 1.0
+    hold: str = "fixed"
+    spread: bool = True
+    time_scale: float | None = None
+    ramp: bool | None = None
+    settle_s: float | None = None
+    t_end_s: float | None = None
+    to_rest: bool = True
+    trace: bool = False
+
+    def __post_init__(self) -> None:
+        if self.primitive not in PRIMITIVES:
+            raise DonutsError(f"unknown primitive {self.primitive!r}; choose one of {', '.join(PRIMITIVES)}")
+        if self.hold not in HOLDS:
+            raise DonutsError(f"unknown pivot hold {self.hold!r}; choose one of {', '.join(HOLDS)}")
+        for name in ("load_N", "mass_scale", "time_scale", "settle_s", "t_end_s"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(float(value)):
+                raise DonutsError(f"trial parameter {name} must be a finite number, got {value!r}")
+        if self.mass_scale <= 0:
+            raise DonutsError(f"trial parameter mass_scale must be > 0, got {self.mass_scale}")
+        if self.time_scale is not None and self.time_scale <= 0:
+            raise DonutsError(f"trial parameter time_scale must be > 0, got {self.time_scale}")
+
+    @classmethod
+    def from_mapping(cls, params: Mapping[str, Any]) -> "TrialParams":
+        """From a parameter dict (a sweep's trial); unknown keys are refused by name."""
+        if isinstance(params, TrialParams):
+            return params
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(params) - names)
+        if unknown:
+            raise DonutsError(f"unknown trial parameter(s) {unknown}; known: {', '.join(sorted(names))}")
+        return cls(**{k: v for k, v in params.items() if v is not None})
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON-able dict a sweep stores (None values dropped)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["overrides"] = dict(self.overrides)
+        return {k: v for k, v in out.items() if v is not None}
+
+
+def trial_params(primitive: str = "gear", **options: Any) -> dict[str, Any]:
+    """A JSON-able parameter dict for :func:`run_trial` (:class:`TrialParams` fields, validated)."""
+    return TrialParams(primitive=primitive, **options).to_json()
+
+
 # ------------------------------------------------------------------------------------------------
 # Parameters -> profile
 # ------------------------------------------------------------------------------------------------
 
-def trial_profile(params: Mapping[str, Any], rng: np.random.Generator | None) -> tuple[Profile, dict[str, float]]:
+def trial_profile(params: TrialParams | Mapping[str, Any],
+                  rng: np.random.Generator | None) -> tuple[Profile, dict[str, float]]:
     """The profile of one trial: base profile, --set overrides, mass scale, and (if ``rng``) the spread."""
-    base = load_profile(params.get("profile", "nominal"))
-    ov: dict[str, Any] = dict(params.get("overrides", {}))
-    prof = base.with_overrides(ov) if ov else base
-    scale = float(params.get("mass_scale", 1.0))
+    p = TrialParams.from_mapping(params)
+    base = load_profile(p.profile)
+    prof = base.with_overrides(p.overrides) if p.overrides else base
+    scale = float(p.mass_scale)
     drawn: dict[str, float] = {}
-    if rng is not None and params.get("spread", True):
+    if rng is not None and p.spread:
         # clipped at +-3.5 SD about the profile's own value (a fixed [0.6, 1.6] N window used to
-        # clip every profile stronger than 1.6 N down to 1.6 N: docs/primitives.md section 5)
+        # clip every profile stronger than 1.6 N down to 1.6 N)
         f0 = float(prof.sep.get("pull_at_contact_N", 1.11))
         fmax = float(np.clip(rng.normal(f0, FMAX_SD), f0 - 3.5 * FMAX_SD, f0 + 3.5 * FMAX_SD))
         ks = float(np.clip(rng.normal(NOMINAL_KS, KS_SD), 18.0, 38.0))
@@ -133,21 +183,20 @@ def profile_schedule(profile: str) -> dict[str, Any]:
     return json.loads(res.read_text()) if res.is_file() else {}
 
 
-def primitive_of(params: Mapping[str, Any]) -> Primitive:
+def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
     """The primitive of a trial; a tuned profile's saved schedule fills in variant and time_scale."""
-    params = dict(params)
-    if params.get("primitive", "gear") == "gear":
-        sched = profile_schedule(str(params.get("profile", "nominal")))
-        for key in ("variant", "reading", "time_scale"):
-            if params.get(key) is None and sched.get(key) is not None:
-                params[key] = sched[key]
-    prim = build(params.get("primitive", "gear"), params.get("reading"), params.get("variant"))
-    ts = float(params.get("time_scale", 1.0))
-    ramp = params.get("ramp")
-    settle = params.get("settle_s")
-    if ts != 1.0 or ramp is not None or settle is not None:
-        prim = prim.scaled(ts, settle_s=None if settle is None else float(settle),
-                           ramp=None if ramp is None else bool(ramp))
+    p = TrialParams.from_mapping(params)
+    reading, variant, time_scale = p.reading, p.variant, p.time_scale
+    if p.primitive == "gear":
+        sched = profile_schedule(str(p.profile))
+        reading = reading if reading is not None else sched.get("reading")
+        variant = variant if variant is not None else sched.get("variant")
+        time_scale = time_scale if time_scale is not None else sched.get("time_scale")
+    prim = build(p.primitive, reading, variant)
+    ts = 1.0 if time_scale is None else float(time_scale)
+    if ts != 1.0 or p.ramp is not None or p.settle_s is not None:
+        prim = prim.scaled(ts, settle_s=None if p.settle_s is None else float(p.settle_s),
+                           ramp=None if p.ramp is None else bool(p.ramp))
     return prim
 
 
@@ -165,8 +214,9 @@ class Scene:
     hold: str
 
 
-def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, start_deg: float = 0.0) -> Scene:
-    hold = params.get("hold", "fixed")
+def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float = 0.0) -> Scene:
+    """The primitive's scene: pivot at the origin, mover at 2R at ``start_deg``, the pivot held as
+    ``hold`` says (module docstring), SEP levels and the schedule in one bank."""
     if hold not in HOLDS:
         raise DonutsError(f"unknown pivot hold {hold!r}; choose one of {', '.join(HOLDS)}")
     a = math.radians(start_deg)
@@ -176,10 +226,9 @@ def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, st
         for deg in (120.0, 180.0, 240.0):
             centres.append([2.0 * math.cos(math.radians(deg)), 2.0 * math.sin(math.radians(deg))])
             thetas.append(0.0)
-    col = build_collective(Layout.of(centres, thetas), profile, compile=False)
-    spec = col.spec
+    spec = collective_spec(Layout.of(centres, thetas), profile)
     if hold in ("fixed", "back"):
-        segs = range(N_SEGMENTS) if hold == "fixed" else range(3, 10)
+        segs = range(N_CONNECTORS) if hold == "fixed" else range(3, 10)
         for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
             spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                               name1=name, name2="world", solref=[0.002, 1.0],
@@ -192,7 +241,7 @@ def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, st
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     n = handles.n_modules
-    levels = np.zeros((n, N_SEGMENTS))
+    levels = np.zeros((n, N_CONNECTORS))
     lv = prim.initial_levels()
     levels[PIVOT_ID] = lv[PIVOT]
     levels[MOVER_ID] = lv[MOVER]
@@ -214,18 +263,10 @@ def build_scene(params: Mapping[str, Any], profile: Profile, prim: Primitive, st
 
 def _relative(sim: Simulation) -> tuple[np.ndarray, float, float, float]:
     """(mover - pivot) centre vector (m), its polar angle, the mover's and the pivot's orientation (rad)."""
-    h = sim.handles
-    sep = sep_positions_m(sim.data, h)
-    c = sep.mean(axis=1)
-    steps = (2 * math.pi / N_SEGMENTS) * np.arange(N_SEGMENTS)
-
-    def heading(k: int) -> float:
-        rel = sep[k] - c[k]
-        ang = np.arctan2(rel[:, 1], rel[:, 0]) - steps
-        return math.atan2(np.sin(ang).mean(), np.cos(ang).mean())
-
+    c = module_centres_m(sim.data, sim.handles)
+    th = module_orientations_rad(sim.data, sim.handles)
     v = c[MOVER_ID] - c[PIVOT_ID]
-    return v, math.atan2(v[1], v[0]), heading(MOVER_ID), heading(PIVOT_ID)
+    return v, math.atan2(v[1], v[0]), float(th[MOVER_ID]), float(th[PIVOT_ID])
 
 
 def _unwrap(prev: float, new: float) -> float:
@@ -240,10 +281,10 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
     pos = sep_positions_m(d, h).reshape(-1, 2)
     normal = d.site_xmat[h.sep_site.reshape(-1)][:, [0, 3]]
     level = np.asarray(sim.sep_bank.levels).reshape(-1)
-    owner = np.repeat(np.arange(h.n_modules), N_SEGMENTS)
+    owner = np.repeat(np.arange(h.n_modules), N_CONNECTORS)
     F, tau = sep_forces(pos, normal, level, owner, sim._sep_params)
-    rows = slice(MOVER_ID * N_SEGMENTS, (MOVER_ID + 1) * N_SEGMENTS)
-    c = pos.reshape(h.n_modules, N_SEGMENTS, 2).mean(axis=1)
+    rows = slice(MOVER_ID * N_CONNECTORS, (MOVER_ID + 1) * N_CONNECTORS)
+    c = pos.reshape(h.n_modules, N_CONNECTORS, 2).mean(axis=1)
     cm, cp = c[MOVER_ID], c[PIVOT_ID]
     contact = cp + (cm - cp) * 0.5
     f, t, p = F[rows], tau[rows], pos[rows]
@@ -271,107 +312,135 @@ def _trace_row(sim: Simulation, probe: ContactProbe, angles: tuple[float, float,
            **_magnet_on_mover(sim), "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim))}
     levels = sim.sep_bank.levels
     for role, module in (("pivot", PIVOT_ID), ("mover", MOVER_ID)):
-        for k in range(N_SEGMENTS):
+        for k in range(N_CONNECTORS):
             row[f"{role}_sep{k:02d}_level"] = float(levels[module, k])
     return row
 
 
-def run_trial(params: Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
-    """One physical trial of a primitive; returns the outcome class and the measured end state.
+@dataclass
+class _Run:
+    """The state of a trial's stepping loop (angles unwrapped, in rad; trace rows)."""
 
-    ``params`` (JSON-able): primitive, reading, variant, profile, overrides {dotted: value},
-    mass_scale, load_N (compressive load on the mover toward the pivot centre), hold, spread
-    (bool, manufacturing spread drawn from ``seed``), time_scale, ramp, settle_s, trace (bool:
-    return a sampled time series, with magnet torques).
-    """
-    rng = np.random.default_rng(seed)
-    profile, drawn = trial_profile(params, rng)
-    prim = primitive_of(params)
-    start_deg = float(rng.normal(0.0, 0.5)) if params.get("spread", True) else 0.0
-    scene = build_scene(params, profile, prim, start_deg)
+    v: np.ndarray  # (mover - pivot) centre vector, m
+    phi0: float
+    th0: float
+    ps0: float
+    phi: float
+    th: float
+    ps: float
+    series: list[dict[str, float]] = field(default_factory=list)
+    recent: list[tuple[float, float]] = field(default_factory=list)  # (orbit, turn) deg, last window
+    max_gap_R: float = 0.0
+    at_rest: bool = False
+
+    def angles_deg(self) -> tuple[float, float, float]:
+        """(orbit, turn, pivot turn) since the start, deg."""
+        return (math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0),
+                math.degrees(self.ps - self.ps0))
+
+
+def _at_rest(recent: Sequence[tuple[float, float]], window: int) -> bool:
+    """The orbit and turn have stayed within REST_ORBIT_DEG / REST_TURN_DEG over the last window."""
+    if len(recent) < window:
+        return False
+    o = [a for a, _ in recent[-window:]]
+    r = [b for _, b in recent[-window:]]
+    return max(o) - min(o) < REST_ORBIT_DEG and max(r) - min(r) < REST_TURN_DEG
+
+
+class _Load:
+    """A compressive load on the mover toward the pivot centre, spread over its bodies by mass."""
+
+    def __init__(self, scene: Scene, load_N: float) -> None:
+        self.load_N = load_N
+        self.bodies = scene.mover_bodies
+        self.share = scene.mover_body_mass / scene.mover_body_mass.sum()
+        self.applied = np.zeros((len(self.bodies), 3))
+
+    def update(self, xfrc: np.ndarray, v: np.ndarray) -> None:
+        if not self.load_N:
+            return
+        u = -v / max(np.linalg.norm(v), 1e-12)
+        new = np.zeros_like(self.applied)
+        new[:, :2] = self.load_N * self.share[:, None] * u[None, :]
+        xfrc[self.bodies, :3] += new - self.applied
+        self.applied = new
+
+
+def _step_to_rest(scene: Scene, p: TrialParams, t_end: float, probe: ContactProbe | None) -> _Run:
+    """Step the scene through the schedule, then until the mover rests (at most REST_MAX_S more):
+    a mover still ringing about its end pose must not be classified by the phase of the ringing.
+    Raises :class:`PhysicsInstability` if the simulation blows up."""
     sim = scene.sim
-    load = float(params.get("load_N", 0.0))
-    trace = bool(params.get("trace", False))
-    probe = ContactProbe(sim.model, sim.handles) if trace else None
-    w = scene.mover_body_mass / scene.mover_body_mass.sum()
-    xf = sim.data.xfrc_applied
-    user = np.zeros((len(scene.mover_bodies), 3))
+    R = scene.profile.geometry.radius_m
     chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
     v, phi0, th0, ps0 = _relative(sim)
-    phi, th, ps = phi0, th0, ps0
-    series: list[dict[str, float]] = []
-    pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
-    err = ""
-    t_end = min(prim.duration_s, float(params.get("t_end_s", math.inf)))
-    max_gap = 0.0
-    t0 = time.perf_counter()
-    # After the schedule, keep simulating until the mover is at rest (orbit and turn steady over
-    # REST_WINDOW_S), at most REST_MAX_S more: a mover still ringing about its end pose must not be
-    # classified by the phase of the ringing at an arbitrary instant (docs/primitives.md section 2).
-    to_rest = bool(params.get("to_rest", True)) and not math.isfinite(float(params.get("t_end_s", math.inf)))
+    run = _Run(v, phi0, th0, ps0, phi0, th0, ps0)
+    to_rest = p.to_rest and p.t_end_s is None
     t_hard = t_end + (REST_MAX_S if to_rest else 0.0)
     window = max(2, int(round(REST_WINDOW_S / SAMPLE_S)))
-    recent: list[tuple[float, float]] = []
-    at_rest = False
-    try:
-        while sim.time < t_hard - 1e-9:
-            if sim.time >= t_end - 1e-9:
-                if not to_rest:
-                    break
-                if len(recent) >= window:
-                    o = [a for a, _ in recent[-window:]]
-                    r = [b for _, b in recent[-window:]]
-                    if max(o) - min(o) < REST_ORBIT_DEG and max(r) - min(r) < REST_TURN_DEG:
-                        at_rest = True
-                        break
-            if load:
-                u = -v / max(np.linalg.norm(v), 1e-12)
-                new = np.zeros_like(user)
-                new[:, 0] = load * w * u[0]
-                new[:, 1] = load * w * u[1]
-                xf[scene.mover_bodies, :3] += new - user
-                user = new
-            if probe is not None:
-                angles = (math.degrees(phi - phi0), math.degrees(th - th0), math.degrees(ps - ps0))
-                series.append(_trace_row(sim, probe, angles, float(np.linalg.norm(v) / profile.geometry.radius_m)))
-            sim.step(chunk)
-            v, p_new, t_new, s_new = _relative(sim)
-            phi, th, ps = _unwrap(phi, p_new), _unwrap(th, t_new), _unwrap(ps, s_new)
-            recent.append((math.degrees(phi), math.degrees(th)))
-            if len(recent) > window:
-                del recent[0]
-            max_gap = max(max_gap, float(np.linalg.norm(v)) / profile.geometry.radius_m - 2.0)
-    except PhysicsInstability as exc:
-        err = str(exc)
+    load = _Load(scene, float(p.load_N))
+    while sim.time < t_hard - 1e-9:
+        if sim.time >= t_end - 1e-9 and (not to_rest or _at_rest(run.recent, window)):
+            run.at_rest = to_rest
+            break
+        load.update(sim.data.xfrc_applied, run.v)
+        if probe is not None:
+            run.series.append(_trace_row(sim, probe, run.angles_deg(), float(np.linalg.norm(run.v) / R)))
+        sim.step(chunk)
+        run.v, p_new, t_new, s_new = _relative(sim)
+        run.phi, run.th, run.ps = _unwrap(run.phi, p_new), _unwrap(run.th, t_new), _unwrap(run.ps, s_new)
+        run.recent.append((math.degrees(run.phi), math.degrees(run.th)))
+        del run.recent[:-window]
+        run.max_gap_R = max(run.max_gap_R, float(np.linalg.norm(run.v)) / R - 2.0)
+    return run
+
+
+def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
+    """One physical trial of a primitive; returns the outcome class and the measured end state.
+
+    ``params``: a :class:`TrialParams` or its JSON dict (a sweep's trial). ``seed`` draws the
+    manufacturing spread and the mover's start angle. A simulation that blows up raises
+    :class:`~donuts_mj.sim.PhysicsInstability`: it is an error of the trial, not an outcome.
+    """
+    p = TrialParams.from_mapping(params)
+    rng = np.random.default_rng(seed)
+    profile, drawn = trial_profile(p, rng)
+    prim = primitive_of(p)
+    start_deg = float(rng.normal(0.0, 0.5)) if p.spread else 0.0
+    scene = build_scene(p.hold, profile, prim, start_deg)
+    sim = scene.sim
+    probe = ContactProbe(sim.model, sim.handles) if p.trace else None
+    pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
+    t_end = min(prim.duration_s, math.inf if p.t_end_s is None else float(p.t_end_s))
+    t0 = time.perf_counter()
+    run = _step_to_rest(scene, p, t_end, probe)
     wall = time.perf_counter() - t0
     R = profile.geometry.radius_m
-    dist_R = float(np.linalg.norm(v) / R)
-    pivot_turn = math.degrees(ps - ps0)
+    dist_R = float(np.linalg.norm(run.v) / R)
     # In the world frame, about the pivot's actual centre: the kinematic model keeps the pivot
     # where it is, so a pivot (or cluster) that turns under the mover does not count as travel
     # of the mover (recorded as pivot_turn_deg, with pivot_shift_mm).
-    orbit = math.degrees(phi - phi0)
-    turn = math.degrees(th - th0)
+    orbit, turn, pivot_turn = run.angles_deg()
     state = sim.module_state()
     touching = [(k, l) for (i, k, j, l) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
-    outcome = classify(prim, orbit, turn, dist_R, bool(err), contacts=touching)
-    strict = classify(prim, orbit, turn, dist_R, bool(err))
     out: dict[str, Any] = {
-        "outcome": outcome, "outcome_strict": strict, "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
-        "max_gap_R": round(max_gap, 4), "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
+        "outcome": classify(prim, orbit, turn, dist_R, contacts=touching),
+        "outcome_strict": classify(prim, orbit, turn, dist_R),
+        "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
+        "max_gap_R": round(run.max_gap_R, 4),
+        "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
         "contacts": touching, "expected_contact": list(prim.expected_contact),
         "charges_mover": prim.charges()[MOVER], "charges_pivot": prim.charges()[PIVOT],
-        "pivot_turn_deg": round(pivot_turn, 3), "at_rest": at_rest, "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
-        "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), "error": err, **drawn,
+        "pivot_turn_deg": round(pivot_turn, 3), "at_rest": run.at_rest,
+        "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
+        "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), **drawn,
     }
-    if trace:
+    if p.trace:
         I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
-        out["trace"] = series
-        out["start_orbit_deg"] = math.degrees(phi0)  # the trace's orbit/turn are relative to these
-        out["start_theta_deg"] = math.degrees(th0)
-        out["I_o_kgm2"] = I_o
-        out["mass_kg"] = m
-        out["I_contact_kgm2"] = I_o + m * R * R
+        out.update({"trace": run.series, "start_orbit_deg": math.degrees(run.phi0),
+                    "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
+                    "I_o_kgm2": I_o, "mass_kg": m, "I_contact_kgm2": I_o + m * R * R})
     return out
 
 
@@ -412,111 +481,4 @@ def _mover_yaw_rate(sim: Simulation) -> float:
     return float(sim.data.qvel[sim.model.jnt_dofadr[j]]) if j >= 0 else 0.0
 
 
-def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, error: bool = False,
-             contacts: Sequence[Sequence[int]] | None = None) -> str:
-    """The outcome class (tolerances: the module docstring).
 
-    ``contacts``: the touching (pivot SEP, mover SEP) pairs at the end. The on-axis rotation
-    succeeds when the centre stays (orbit within the quarter pitch) and, given ``contacts`` and an
-    expected pair other than the start pair (variant ``aligned-end``), the start pair is released
-    and the mover SEP one pitch away on either side touches the pivot's SEP (either sense, as the
-    turn window; the reading's sense is ``expected_contact``, the found one is in ``contacts``);
-    for ``aligned-start`` (expected = start pair) |turn| = 30 +- 15 deg.
-    Given ``contacts``, a move succeeds when the mover is attached, rests nearer the target site than any
-    other (orbit within half a pitch of it) and touches the pivot with the expected SEP pair and no
-    longer with the start pair (0, 6): the connector state of the kinematic model. Which mover SEP
-    faces the pivot fixes the orientation, so no separate turn window applies (bonded flexible
-    rings rest with turns of 44-50 deg for the roll's rigid-disc 60). Without ``contacts`` the rigid-disc window (orbit within
-    +-7.5 deg of the target) is used instead (``strict``; reported beside it).
-    """
-    if error or not all(map(math.isfinite, (orbit_deg, turn_deg, dist_R))):
-        return "other"
-    if dist_R > DETACH_R:
-        return "detached"
-    at_start = abs(orbit_deg) <= ORBIT_TOL_DEG
-    turn_ok = abs(turn_deg - prim.expected_turn_deg) <= TURN_TOL_DEG
-    if prim.name == "rotation":
-        if contacts is not None and tuple(prim.expected_contact) != START_CONTACT:
-            # the connector state: the centre stays, the start pair is released and the mover's
-            # next SEP on either side holds the pivot's SEP (one pitch in either sense, as the
-            # turn window; the sense is reported)
-            pairs = {tuple(int(v) for v in c) for c in contacts}
-            p0, m0 = START_CONTACT
-            spun_pairs = {(p0, (m0 + 1) % 12), (p0, (m0 - 1) % 12)}
-            if at_start and pairs & spun_pairs and START_CONTACT not in pairs:
-                return "success"
-        elif at_start and abs(abs(turn_deg) - abs(prim.expected_turn_deg)) <= TURN_TOL_DEG:
-            return "success"
-    elif contacts is None:
-        if abs(orbit_deg - prim.expected_orbit_deg) <= ORBIT_TOL_DEG and turn_ok:
-            return "success"
-    else:
-        pairs = {tuple(int(v) for v in c) for c in contacts}
-        if (abs(orbit_deg - prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
-                and tuple(prim.expected_contact) in pairs and START_CONTACT not in pairs):
-            return "success"
-    if at_start:
-        return "spun" if abs(turn_deg) > TURN_TOL_DEG else "other"
-    return "slid"
-
-
-# ------------------------------------------------------------------------------------------------
-# Monte Carlo
-# ------------------------------------------------------------------------------------------------
-
-def wilson_ci(k: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval of k successes in n trials (scipy.stats.binomtest)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    from scipy.stats import binomtest
-
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
-    return (float(ci.low), float(ci.high))
-
-
-def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Summary of per-trial outcome dicts: trials, success_rate, ci95, counts per class, means."""
-    n = len(results)
-    counts = {c: 0 for c in OUTCOMES}
-    for r in results:
-        counts[r.get("outcome", "other") if r.get("outcome") in counts else "other"] += 1
-    k = counts["success"]
-    lo, hi = wilson_ci(k, n)
-    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else float("nan"),
-                           "ci95": [lo, hi], "counts": counts}
-    if n and all("outcome_strict" in r for r in results):  # the rigid-disc +-7.5 deg window, for comparison
-        ks = sum(1 for r in results if r["outcome_strict"] == "success")
-        out.update({"successes_strict": ks, "success_rate_strict": ks / n, "ci95_strict": list(wilson_ci(ks, n))})
-    if n and any("at_rest" in r for r in results):
-        out["at_rest"] = sum(1 for r in results if r.get("at_rest"))
-    for key in ("orbit_deg", "turn_deg", "dist_R", "sim_wall_s"):
-        vals = [float(r[key]) for r in results if key in r and r[key] is not None]
-        if vals:
-            out[f"mean_{key}"] = float(np.mean(vals))
-    return out
-
-
-def trial_params(primitive: str = "gear", *, reading: str | None = None, variant: str | None = None,
-                 profile: str = "nominal", overrides: Mapping[str, Any] | None = None, load_N: float = 0.0,
-                 mass_scale: float = 1.0, hold: str = "fixed", spread: bool = True, **extra: Any) -> dict[str, Any]:
-    """A JSON-able parameter dict for :func:`run_trial` (None values dropped)."""
-    p = {"primitive": primitive, "reading": reading, "variant": variant, "profile": str(profile),
-         "overrides": dict(overrides or {}), "load_N": float(load_N), "mass_scale": float(mass_scale),
-         "hold": hold, "spread": bool(spread), **extra}
-    return {k: v for k, v in p.items() if v is not None}
-
-
-def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: Any, *, name: str = "trials",
-                options: Any = None, label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.runner.Sweep`` (resumable store in out_dir)."""
-    from donuts_core.sweep.runner import Sweep
-
-    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
-    run = sweep.run(options, label=label)
-    rows = []
-    for r in run.results:
-        if r.ok:
-            rows.append({"trial": r.index, "seed": r.seed, **(r.result or {})})
-        else:
-            rows.append({"trial": r.index, "seed": r.seed, "outcome": "other", "error": r.error})
-    return rows, summarise(rows)

@@ -2,7 +2,7 @@
 
 Optimiser: ``scipy.optimize.differential_evolution`` (derivative-free, global, bounded), with
 ``updating="deferred"`` and a map-like ``workers`` that evaluates one whole generation as one
-``donuts_core.sweep.runner.Sweep`` (``NAME = gen000, gen001, ...`` in the run folder). Every candidate is
+``donuts_core.sweep.Sweep`` (``NAME = gen000, gen001, ...`` in the run folder). Every candidate is
 scored on the SAME K trial seeds (common random numbers: the manufacturing spread and start
 jitter are identical across candidates, so differences between candidates are not seed noise).
 The objective is ``-(success rate) + 0.01 * total_charges / 11`` (fewer charges break ties).
@@ -71,7 +71,7 @@ def tune_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
     s = int(p.pop("mc_seed", seed))
     p.pop("candidate", None)
     out = run_trial(p, s)
-    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R", "error")}
+    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
 
 
 @dataclass
@@ -89,7 +89,7 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
     """Run the search; every generation is one resumable Sweep in ``out_dir``."""
     from scipy.optimize import differential_evolution
 
-    from donuts_core.sweep.runner import RunnerOptions, Sweep, trial_seed
+    from donuts_core.sweep import RunnerOptions, Sweep, trial_seed
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,7 +152,7 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
     therefore still optimistic; an independent check on other seeds is needed for the reported rate.
     One resumable sweep ``refine`` in ``out_dir``; ties go to the better search score.
     """
-    from donuts_core.sweep.runner import RunnerOptions, Sweep, trial_seed
+    from donuts_core.sweep import RunnerOptions, Sweep, trial_seed
 
     if top < 1 or trials < 1:
         raise DonutsError("--top and --trials must be >= 1")
@@ -196,7 +196,7 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
 
 def noise_band(rate: float, n: int) -> tuple[float, float]:
     """The binomial 95 % interval of a rate measured on n trials (how much is noise)."""
-    from donuts_mj.primitives.trial import wilson_ci
+    from donuts_mj.primitives.montecarlo import wilson_ci
 
     return wilson_ci(int(round(rate * n)), n)
 

@@ -21,35 +21,31 @@ at most ``flush_every_s`` of wall time apart). A run killed with SIGKILL therefo
 is fragmented (``movflags=frag_keyframe+empty_moov``), so even a killed run leaves a playable MP4
 up to its last keyframe (one every ``2 * fps`` frames).
 
-Rendering: ``MUJOCO_GL`` is set to ``egl`` (``os.environ.setdefault``) before MuJoCo is imported
-here, which works headless, with or without a GPU. When something imported MuJoCo earlier with no
-``MUJOCO_GL`` set (MuJoCo then picks GLFW, which needs a display), the renderer is given MuJoCo's
-EGL context instead on Linux; set ``MUJOCO_GL`` yourself to choose another backend (``osmesa``).
+Rendering: without a display the renderer uses EGL (``donuts_mj.recording.video.ensure_headless_gl``,
+called when the first frame is rendered), which works with or without a GPU; set ``MUJOCO_GL``
+yourself to choose another backend (``osmesa``).
 """
 
 from __future__ import annotations
 
-import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
+import atexit
+import math
+import time as _time
+import weakref
+from pathlib import Path
+from typing import Any, Sequence
 
-import atexit  # noqa: E402
-import math  # noqa: E402
-import shutil  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time as _time  # noqa: E402
-import weakref  # noqa: E402
-from fractions import Fraction  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import Any, Sequence  # noqa: E402
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import rerun as rr  # noqa: E402
-import rerun.blueprint as rrb  # noqa: E402
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad
+from donuts_mj.recording.rrd import E_VIDEO
+from donuts_mj.recording.video import H264Encoder, ensure_headless_gl
 
-from donuts_mj.model.params import N_SEGMENTS  # noqa: E402
+from donuts_mj.model.params import N_CONNECTORS
 
 #: m per R (a DONUT's radius, 23 mm) when no simulation told us its own ``handles.radius_m``.
 R_M = 0.023
@@ -82,7 +78,6 @@ E_CHARGES = "scalars/charges"
 E_CHARGES_TOTAL = "scalars/charges_total"
 E_KINETIC = "scalars/kinetic_energy_J"
 E_LOG = "log"
-E_VIDEO = "video"
 
 _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
 _PALETTE = np.array([  # tab10, one colour per module (cycled)
@@ -118,124 +113,9 @@ def kinetic_energy_J(model: mujoco.MjModel, data: mujoco.MjData) -> float:
     return 0.5 * float(v @ mv)
 
 
-def rerun_executable() -> str:
-    """Path of the ``rerun`` CLI that comes with rerun-sdk (beside this interpreter, else PATH)."""
-    cand = Path(sys.executable).with_name("rerun")
-    if cand.exists():
-        return str(cand)
-    found = shutil.which("rerun")
-    if not found:
-        raise FileNotFoundError("the rerun CLI (installed with rerun-sdk) was not found")
-    return found
-
-
-def repair_rrd(path: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
-    """Rewrite an ``.rrd`` left without a footer (a killed run) with one (``rerun rrd optimize``).
-
-    A torn last message (the kill hit a write) is dropped. Writes ``out`` (default: ``path`` with
-    the suffix ``.repaired.rrd``) and returns it.
-    """
-    path = Path(path)
-    out = Path(out) if out is not None else path.with_suffix(".repaired.rrd")
-    subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(out)],
-                   check=True, capture_output=True)
-    return out
-
-
-def _rrd_chunks(path: str | os.PathLike) -> list[Any]:
-    import warnings
-
-    from rerun.chunk import RrdReader
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # a footerless (killed) file warns that it is "legacy"
-        return RrdReader(str(path)).stream().to_chunks()
-
-
-def rrd_summary(path: str | os.PathLike) -> dict[str, int]:
-    """Entity path -> number of rows logged on a timeline (0: static only), from rerun's reader.
-
-    Blueprint and property entities are left out. For a killed run's file (no footer, maybe a
-    torn last message) read :func:`repair_rrd`'s output instead.
-    """
-    rows: dict[str, int] = {}
-    for c in _rrd_chunks(path):
-        e = c.entity_path
-        if e.startswith("/__"):
-            continue
-        rows[e] = rows.get(e, 0) + (0 if c.is_static else c.num_rows)
-    return rows
-
-
-def rrd_video_samples(path: str | os.PathLike, entity: str = E_VIDEO) -> list[tuple[int, bytes]]:
-    """The video stream's samples as (sim_time in ns, H.264 Annex B bytes), in time order."""
-    out: list[tuple[int, bytes]] = []
-    want = "/" + entity.strip("/")
-    for c in _rrd_chunks(path):
-        if c.entity_path != want or c.is_static:
-            continue
-        rb = c.to_record_batch()
-        col = rb.column("VideoStream:sample").to_pylist()
-        times = rb.column("sim_time").cast("int64").to_pylist()
-        for t, sample in zip(times, col):
-            if sample:
-                out.append((int(t), bytes(sample[0])))
-    out.sort(key=lambda x: x[0])
-    return out
-
-
 def _xyz(xy: np.ndarray, z: float = Z_M) -> np.ndarray:
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     return np.column_stack([xy, np.full(len(xy), z)])
-
-
-def _ensure_headless_gl() -> None:
-    """Give the renderer EGL when MuJoCo was imported before MUJOCO_GL was set (it chose GLFW)."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        from mujoco.rendering.classic import gl_context
-    except ImportError:  # pragma: no cover - other MuJoCo layouts
-        return
-    chosen = getattr(gl_context, "_MUJOCO_GL", None)
-    if chosen == "" and os.environ.get("MUJOCO_GL", "").lower() == "egl" and not os.environ.get("DISPLAY"):
-        from mujoco.egl import GLContext
-
-        gl_context.GLContext = GLContext
-
-
-class _H264:
-    """One libx264 encoder, yuv420p, no B-frames, zero latency: one packet out per frame in."""
-
-    def __init__(self, width: int, height: int, fps: float, container: Any = None) -> None:
-        import av
-
-        rate = Fraction(fps).limit_denominator(1000)
-        opts = {"preset": "veryfast", "tune": "zerolatency", "crf": "23"}
-        if container is not None:
-            self.stream = container.add_stream("libx264", rate=rate, options=opts)
-            self.ctx = self.stream.codec_context
-        else:
-            self.stream = None
-            self.ctx = av.CodecContext.create("libx264", "w")
-            self.ctx.framerate = rate
-            self.ctx.time_base = 1 / rate
-            self.ctx.options = opts
-        self.ctx.width, self.ctx.height = width, height
-        self.ctx.pix_fmt = "yuv420p"
-        self.ctx.max_b_frames = 0
-        self.ctx.gop_size = max(1, int(round(2 * fps)))
-        self.n = 0
-
-    def encode(self, rgb: np.ndarray | None) -> list[Any]:
-        import av
-
-        if rgb is None:
-            return list(self.ctx.encode(None))
-        frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
-        frame.pts = self.n
-        self.n += 1
-        return list(self.ctx.encode(frame))
 
 
 class _Path:
@@ -315,25 +195,25 @@ class Recording:
         self._renderer_model: Any = None
         self._last_frame_t: float | None = None
         self._obstacle_pts_R = np.zeros((0, 2))
-        self._enc_rr: _H264 | None = None
+        self._enc_rr: H264Encoder | None = None
         self._mp4: Any = None
-        self._enc_mp4: _H264 | None = None
+        self._enc_mp4: H264Encoder | None = None
         self._styled = -1  # module count the static styles were logged for
         self._cols = module_colours(0)
         self._last_pt = np.zeros((0, 2))
         # Per-module cache, indexed by collective id (a simulation may hold only some modules).
         self._c = np.zeros((0, 2))  # centres, m
         self._th = np.zeros(0)  # orientations, rad
-        self._ring = np.zeros((0, N_SEGMENTS + 1, 3))  # closed ring strips, m
-        self._sep = np.zeros((0, N_SEGMENTS, 3))  # SEP faces, m
-        self._lv = np.zeros((0, N_SEGMENTS))  # SEP levels
+        self._ring = np.zeros((0, N_CONNECTORS + 1, 3))  # closed ring strips, m
+        self._sep = np.zeros((0, N_CONNECTORS, 3))  # SEP faces, m
+        self._lv = np.zeros((0, N_CONNECTORS))  # SEP levels
         self._lv_logged: np.ndarray | None = None
         self._charges_base = np.zeros(0)  # charges of the banks seen before the current one
         self._charges_now = np.zeros(0)
         self._bank: Any = None
         self._bank_ids = np.zeros(0, dtype=int)
         self._bank_last = np.zeros(0)
-        self._sep_angle = (2 * math.pi / N_SEGMENTS) * np.arange(N_SEGMENTS)
+        self._sep_angle = (2 * math.pi / N_CONNECTORS) * np.arange(N_CONNECTORS)
 
         self.rec: rr.RecordingStream | None = None
         if self.rrd_path is not None:
@@ -491,9 +371,9 @@ class Recording:
         add = n - old
         self._c = np.vstack([self._c, np.zeros((add, 2))])
         self._th = np.concatenate([self._th, np.zeros(add)])
-        self._ring = np.concatenate([self._ring, np.zeros((add, N_SEGMENTS + 1, 3))])
-        self._sep = np.concatenate([self._sep, np.zeros((add, N_SEGMENTS, 3))])
-        self._lv = np.vstack([self._lv, np.zeros((add, N_SEGMENTS))])
+        self._ring = np.concatenate([self._ring, np.zeros((add, N_CONNECTORS + 1, 3))])
+        self._sep = np.concatenate([self._sep, np.zeros((add, N_CONNECTORS, 3))])
+        self._lv = np.vstack([self._lv, np.zeros((add, N_CONNECTORS))])
         self._charges_base = np.concatenate([self._charges_base, np.zeros(add)])
         self._charges_now = np.concatenate([self._charges_now, np.zeros(add)])
         self._ideal(np.arange(old, n), np.zeros((add, 2)), np.zeros(add))
@@ -507,8 +387,8 @@ class Recording:
         self._sep[ids, :, 0] = c[:, None, 0] + R * np.cos(ang)
         self._sep[ids, :, 1] = c[:, None, 1] + R * np.sin(ang)
         self._sep[ids, :, 2] = Z_M
-        rv = R / math.cos(math.pi / N_SEGMENTS)  # flexible zones: the 12-gon's vertices
-        va = ang - math.pi / N_SEGMENTS
+        rv = R / math.cos(math.pi / N_CONNECTORS)  # flexible zones: the 12-gon's vertices
+        va = ang - math.pi / N_CONNECTORS
         va = np.concatenate([va, va[:, :1]], axis=1)
         self._ring[ids, :, 0] = c[:, None, 0] + rv * np.cos(va)
         self._ring[ids, :, 1] = c[:, None, 1] + rv * np.sin(va)
@@ -529,14 +409,15 @@ class Recording:
         th = np.zeros(len(c)) if thetas_rad is None else np.asarray(thetas_rad, dtype=float)
         self._ideal(ids, c, th)
 
-    def log_sim(self, sim: Any, move_index: int | None = None, goal_R: np.ndarray | None = None) -> None:
+    def log_sim(self, sim: Any, move_index: int | None = None, goal_R: np.ndarray | None = None,
+                module_ids: Sequence[int] | None = None) -> None:
         """Log the collective's state at ``sim.time`` (and ``move_index``, kept until changed).
 
         Modules (ring strips through the flexible zones, centres, orientation arrows), SEPs
         coloured by level, magnet force arrows, the actual paths so far, and the scalars: COM
         distance to ``goal_R`` (default the scenario's goal), bank charges per module, kinetic energy.
 
-        ``sim.module_ids`` (optional: the collective id of each of the simulation's modules, for a
+        ``module_ids`` (optional: the collective id of each of the simulation's modules, for a
         simulation of part of the collective) maps the simulation's modules onto the collective's;
         modules it does not hold are drawn where they were last seen (or as :meth:`set_layout` /
         the scenario placed them). Charges add up over successive simulations (SEP banks).
@@ -554,8 +435,7 @@ class Recording:
         m, d = sim.model, sim.data
         R = self._radius_m
         n_local = h.n_modules
-        ids = getattr(sim, "module_ids", None)
-        ids = np.arange(n_local) if ids is None else np.asarray(ids, dtype=int).reshape(-1)
+        ids = np.arange(n_local) if module_ids is None else np.asarray(module_ids, dtype=int).reshape(-1)
         self._grow(int(ids.max()) + 1)
         n = len(self._c)
         if self._styled != n:
@@ -563,22 +443,20 @@ class Recording:
         self._set_time(sim, move_index)
         # The simulation's modules, into the cache.
         sep = d.site_xpos[h.sep_site]  # (n_local, 12, 3) SEP faces
-        centres = sep[..., :2].mean(axis=1)  # as module_centres_m
-        rel = sep[..., :2] - centres[:, None, :]
-        ang = np.arctan2(rel[..., 1], rel[..., 0]) - self._sep_angle
-        self._th[ids] = np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))
+        centres = module_centres_m(d, h)
+        self._th[ids] = module_orientations_rad(d, h)
         self._c[ids] = centres
         # Rings: the 12 rigid segments are the chords between consecutive flexible zones (the
         # segment bodies' frames), closed. Colours, radii, labels are static (_log_styles).
         verts = d.xpos[h.sep_body]  # (n_local, 12, 3)
-        self._ring[ids, :N_SEGMENTS] = verts
-        self._ring[ids, N_SEGMENTS] = verts[:, 0]
+        self._ring[ids, :N_CONNECTORS] = verts
+        self._ring[ids, N_CONNECTORS] = verts[:, 0]
         self._ring[ids, :, 2] = Z_M
         self._sep[ids] = sep
         self._sep[ids, :, 2] = Z_M
         bank = sim.sep_bank
         if bank is not None:
-            self._lv[ids] = np.asarray(bank.levels, dtype=float).reshape(n_local, N_SEGMENTS)
+            self._lv[ids] = np.asarray(bank.levels, dtype=float).reshape(n_local, N_CONNECTORS)
             if bank is not self._bank:  # a new bank: fold the last one's charges into the base
                 if self._bank is not None:
                     self._charges_base[self._bank_ids] += self._bank_last
@@ -691,7 +569,7 @@ class Recording:
         cam.elevation = -90.0
 
     def _open_video(self, sim: Any) -> None:
-        _ensure_headless_gl()
+        ensure_headless_gl()
         m = sim.model
         self._renderer_model = m
         self._renderer = mujoco.Renderer(m, self.height, self.width)
@@ -701,13 +579,13 @@ class Recording:
             flags[f] = 0
         self._camera = mujoco.MjvCamera()
         if self.rec is not None:
-            self._enc_rr = _H264(self.width, self.height, self.fps)
+            self._enc_rr = H264Encoder(self.width, self.height, self.fps)
         if self.video_path is not None:
             import av
 
             self._mp4 = av.open(str(self.video_path), "w", format="mp4",
                                 options={"movflags": "frag_keyframe+empty_moov+default_base_moof"})
-            self._enc_mp4 = _H264(self.width, self.height, self.fps, container=self._mp4)
+            self._enc_mp4 = H264Encoder(self.width, self.height, self.fps, container=self._mp4)
 
     def render_frame(self, sim: Any) -> np.ndarray:
         """(height, width, 3) uint8 offscreen render of the current state (top-down camera)."""
@@ -835,71 +713,3 @@ class Recording:
         self.close()
 
 
-# ------------------------------------------------------------------------------------------------
-# Cost measurement: python -m donuts_mj.recording.rerun_log [--modules 10 100] [--frames 30]
-# ------------------------------------------------------------------------------------------------
-
-def benchmark(module_counts: Sequence[int] = (2, 10, 100), calls: int = 200, frames: int = 30,
-              sizes: Sequence[tuple[int, int]] = ((480, 360), (640, 480)), out_dir: str | None = None) -> dict:
-    """Wall-time cost (ms) of one log_sim per module count, and of one log_frame (render + encode)."""
-    import tempfile
-
-    from donuts_mj.model.collective import Layout, build_collective
-    from donuts_mj.model.params import load_profile
-    from donuts_mj.magnets.law import SEPBank
-    from donuts_mj.sim import Simulation
-
-    prof = load_profile("nominal")
-    tmp = Path(out_dir or tempfile.mkdtemp(prefix="donuts_rec_bench_"))
-    res: dict[str, Any] = {"log_sim_ms": {}, "frame_ms": {}}
-
-    def sim_of(n: int) -> Simulation:
-        k = int(math.ceil(math.sqrt(n)))
-        cent = [[2.0 * (i % k), 2.0 * (i // k)] for i in range(n)]
-        col = build_collective(Layout.of(cent, goal_R=[2.0 * k + 4, 2.0 * k]), prof)
-        lv = np.zeros((n, 12))
-        lv[:, 0], lv[:, 6] = 1.0, -1.0  # neighbours along x bond: forces to draw
-        return Simulation(col.model, col.make_data(), prof, SEPBank(n, prof.sep_params(), lv), col.handles)
-
-    for n in module_counts:
-        sim = sim_of(n)
-        with Recording(tmp / f"bench_{n}.rrd") as rec:
-            for _ in range(10):
-                sim.step(1)
-                rec.log_sim(sim, move_index=0)
-            spent = 0.0
-            for i in range(calls):
-                sim.step(1)
-                t0 = _time.perf_counter()
-                rec.log_sim(sim, move_index=i // 20)
-                spent += _time.perf_counter() - t0
-        res["log_sim_ms"][n] = 1e3 * spent / calls
-    sim = sim_of(2)
-    for w, h in sizes:
-        with Recording(tmp / f"bench_frames_{w}.rrd", video_path=tmp / f"bench_{w}.mp4",
-                       width=w, height=h) as rec:
-            rec.log_frame(sim)  # context creation
-            t_render = t_total = 0.0
-            for _ in range(frames):
-                sim.step(5)
-                t0 = _time.perf_counter()
-                rec.render_frame(sim)
-                t1 = _time.perf_counter()
-                rec.log_frame(sim)  # render again + both encoders + log
-                t2 = _time.perf_counter()
-                t_render += t1 - t0
-                t_total += t2 - t1
-        res["frame_ms"][f"{w}x{h}"] = {"render": 1e3 * t_render / frames, "log_frame": 1e3 * t_total / frames}
-    res["out_dir"] = str(tmp)
-    return res
-
-
-if __name__ == "__main__":  # pragma: no cover
-    import argparse
-    import json
-
-    ap = argparse.ArgumentParser(description="measure the cost of Recording.log_sim and log_frame")
-    ap.add_argument("--modules", type=int, nargs="*", default=[2, 10, 100])
-    ap.add_argument("--frames", type=int, default=30)
-    args = ap.parse_args()
-    print(json.dumps(benchmark(args.modules, frames=args.frames), indent=2))

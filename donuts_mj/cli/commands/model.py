@@ -33,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from donuts_mj.model.collective import Layout, build_collective, layout_from_state
-    from donuts_mj.cli.commands.primitive import parse_sets
+    from donuts_mj.cli.common import parse_sets
     from donuts_mj.model.params import load_profile
     from donuts_core.fileio import atomic_write_text
     from planners.scenarios import double_row, make_scenario

@@ -3,7 +3,7 @@
 Runs a motion primitive physically (``donuts_mj.primitives.trial``), K Monte Carlo trials over the
 manufacturing spread, and prints the success rate with its 95 % Wilson interval and the count of
 each outcome class. ``--out`` writes the per-trial outcomes and the summary as JSON. Trials run
-through ``donuts_core.sweep.runner`` (``--workers``, ``--scheduler``, ``--resume``; the results store goes
+through ``donuts_core.sweep`` (``--workers``, ``--scheduler``, ``--resume``; the results store goes
 to ``--runs DIR``, a temporary folder when not given).
 """
 
@@ -16,9 +16,11 @@ import tempfile
 from donuts_mj.primitives.schedules import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
 from donuts_core.errors import DonutsError
 
+from donuts_mj.cli.common import parse_sets
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from donuts_core.sweep.runner import add_runner_arguments
+    from donuts_core.sweep import add_runner_arguments
 
     parser.add_argument("primitive", choices=PRIMITIVES)
     parser.add_argument("--reading", choices=READINGS, default=None,
@@ -48,16 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_runner_arguments(parser)
 
 
-def parse_sets(items: list[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise DonutsError(f"--set expects name=value, got {item!r}")
-        out[key.strip()] = value.strip()
-    return out
-
-
 def params_from_args(args: argparse.Namespace) -> dict:
     from donuts_mj.primitives.trial import primitive_of, trial_params, trial_profile
 
@@ -79,8 +71,9 @@ def params_from_args(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_core.sweep.runner import RunnerOptions
-    from donuts_mj.primitives.trial import monte_carlo, primitive_of
+    from donuts_core.sweep import RunnerOptions
+    from donuts_mj.primitives.montecarlo import monte_carlo
+    from donuts_mj.primitives.trial import primitive_of
 
     params = params_from_args(args)
     prim = primitive_of(params)
@@ -120,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_json(args.out, {"summary": summary, "trials": rows, "schedule": prim.to_json()})
         print(f"  wrote {args.out}")
     if args.rrd or args.trace:
-        from donuts_core.sweep.runner import trial_seed
+        from donuts_core.sweep import trial_seed
         from donuts_mj.primitives.trial import run_trial, write_trace_csv
 
         # the same seed as trial 0 of the sweep: the same trial, bit for bit, now with its trace

@@ -19,16 +19,9 @@ from pathlib import Path
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json
 
-from donuts_mj.cli.commands.execute import (
-    DEFAULT_PROFILE,
-    ProgressBar,
-    StopFlag,
-    add_execution_arguments,
-    execute_plan,
-    parse_hops,
-    parse_overrides,
-    print_summary,
-)
+from donuts_mj.cli.commands.execute import add_execution_arguments, parse_hops
+from donuts_mj.cli.common import parse_sets
+from donuts_mj.execution.settings import DEFAULT_PROFILE
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -60,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.planner not in PLANNER_NAMES:
         raise DonutsError(f"unknown planner {args.planner!r}; choose one of {', '.join(PLANNER_NAMES)}")
-    overrides = parse_overrides(args.overrides)
+    overrides = parse_sets(args.overrides)
     hops = parse_hops(args.hops)
     from donuts_mj.model.params import load_profile
 
@@ -83,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
         except ImportError as exc:
             print(f"donuts run: warning: no recording ({exc}); run.rrd not written", file=sys.stderr)
     out = folder / "execution.json"
-    bar = None if args.no_progress else ProgressBar()
+    from donuts_mj.execution.run import MoveProgress, StopFlag, execute_plan, print_summary
+
+    bar = None if args.no_progress else MoveProgress()
     with StopFlag() as stop:
         doc = execute_plan(plan_path, out, profile_name=args.profile, overrides=overrides, rrd=rrd,
                            seed=args.seed, hops=hops, max_retries=args.max_retries, max_replans=args.max_replans,

@@ -22,7 +22,7 @@ from donuts_core.errors import DonutsError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from donuts_core.sweep.runner import add_runner_arguments
+    from donuts_core.sweep import add_runner_arguments
 
     parser.add_argument("--trials", type=int, default=6, metavar="K", help="Monte Carlo trials per candidate")
     parser.add_argument("--popsize", type=int, default=1, help="differential evolution popsize multiplier (x 6 parameters)")
@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_core.sweep.runner import RunnerOptions
+    from donuts_core.sweep import RunnerOptions
     from donuts_mj.primitives.tune import noise_band, run_tune, write_profile
 
     if args.trials < 1 or args.popsize < 1 or args.generations < 0:
@@ -72,8 +72,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _refine(args: argparse.Namespace) -> int:
-    from donuts_core.sweep.runner import RunnerOptions
-    from donuts_mj.primitives.trial import wilson_ci
+    from donuts_core.sweep import RunnerOptions
+    from donuts_mj.primitives.montecarlo import wilson_ci
     from donuts_mj.primitives.tune import refine_candidates, write_profile
 
     try:

@@ -1,0 +1,141 @@
+"""Executing a plan file end to end: validate the inputs, open the recording, run the
+:class:`~donuts_mj.execution.executor.Executor` with the stop flag, and keep ``execution.json``
+valid after every move (so an interrupted run covers the moves done so far)."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json
+
+from donuts_core.progress import Progress
+from donuts_mj.execution.settings import DEFAULT_HOPS, DEFAULT_PROFILE
+
+
+class MoveProgress:
+    """The executor's progress callback as a bar on stderr: moves done of the moves known so far
+    (done + still planned), achieved fraction, ETA for the moves still planned."""
+
+    def __init__(self, stream: Any = None) -> None:
+        self.bar = Progress("moves", 0, stream=stream if stream is not None else sys.stderr, ok_word="achieved")
+
+    def __call__(self, done: int, total: int, record: dict) -> None:
+        self.bar.set_total(max(total, done))
+        self.bar.update(bool(record.get("achieved")))
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
+    """Everything that can be refused, checked before any physics: plan, profile, primitive."""
+    from planners.plan import load_plan
+    from planners.registry import PLANNER_NAMES
+
+    scenario, moves, plan = load_plan(plan_path)  # malformed / unknown schema / illegal move: PlanError
+    if plan.get("planner") not in PLANNER_NAMES:
+        raise DonutsError(f"{plan_path}: planner {plan.get('planner')!r} is not one of {', '.join(PLANNER_NAMES)}"
+                          " (needed to re-plan after a failed move)")
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.primitives.trial import primitive_of
+
+    profile = load_profile(profile_name)
+    if overrides:
+        profile = profile.with_overrides(overrides)
+    prim = primitive_of({"profile": str(profile_name), "primitive": "gear"})
+    return scenario, moves, plan, profile, prim
+
+
+def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts"):
+    """A donuts_mj.recording.rerun_log.Recording, or None; a clear error if it is asked for and unavailable."""
+    if rrd is None and video is None:
+        return None
+    try:
+        from donuts_mj.recording.rerun_log import Recording
+    except ImportError as exc:
+        raise DonutsError(f"--rrd/--video need donuts_mj.recording.rerun_log, which is not available here ({exc})") from None
+    if rrd is None:
+        rrd = Path(video).with_suffix(".rrd")
+    return Recording(str(rrd), app_id=app_id, video_path=None if video is None else str(video),
+                     render=video is not None)
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag the executor polls; a second signal interrupts at once."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __call__(self) -> bool:
+        return self.signal is not None
+
+    def _handler(self, signum, frame) -> None:  # noqa: ARG002
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def __enter__(self) -> "StopFlag":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread
+                pass
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROFILE,
+                 overrides: dict[str, str] | None = None, rrd: Path | None = None, video: Path | None = None,
+                 seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
+                 max_moves: int | None = None, progress: Callable | None = None,
+                 stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
+                 avoid_failed: bool = True) -> dict:
+    """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
+    from donuts_mj.execution.executor import Executor, ExecutorSettings
+
+    overrides = dict(overrides or {})
+    scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides)
+    settings = ExecutorSettings(hops=hops, max_retries=max_retries, max_replans=max_replans, max_moves=max_moves,
+                                open_loop=open_loop, avoid_failed=avoid_failed)
+    rec = open_recording(rrd, video)
+    info = {"plan_file": str(plan_path), "profile_overrides": overrides, **(meta or {})}
+    if rrd is not None:
+        info["rrd"] = str(rrd)
+
+    def write(ex: Executor, record: dict | None) -> None:  # noqa: ARG001
+        atomic_write_json(out, ex.document())
+
+    try:
+        ex = Executor(scenario, moves, plan, profile, prim, settings, seed=seed, recording=rec,
+                      on_record=write, should_stop=stop, meta=info)
+        atomic_write_json(out, ex.document())  # valid from the start
+        try:
+            doc = ex.run(progress)
+        except KeyboardInterrupt:
+            ex.status = "interrupted"
+            doc = ex.document()
+        atomic_write_json(out, doc)
+        return doc
+    finally:
+        if rec is not None:
+            rec.close()
+
+
+def print_summary(doc: dict, out: Path, stream=None) -> None:
+    s = doc["summary"]
+    stream = stream or sys.stdout
+    print(f"{doc['plan']['planner']} on {doc['plan']['scenario']}, profile {doc['profile']}: "
+          f"{s['moves_achieved']}/{s['moves_executed']} moves achieved "
+          f"({0 if s['fraction_achieved'] is None else 100 * s['fraction_achieved']:.0f} %), "
+          f"{s['retries']} retries, {s['recoveries']} recoveries, {s['replans']} re-plans; "
+          f"final COM {s['final_com_distance_R']:.2f} R from the goal, goal "
+          f"{'reached' if s['goal_reached'] else 'not reached'}; status {s['status']}; "
+          f"{s['wall_time_s']:.1f} s wall -> {out}", file=stream)

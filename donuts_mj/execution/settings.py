@@ -1,0 +1,46 @@
+"""How the executor runs moves and handles failures (MuJoCo-free, so the CLI can show the defaults)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: Dynamic neighbourhood of a move: modules within this many contacts of the mover are simulated
+#: (the pivot and its neighbours at 2), the smallest that matched full dynamics in
+#: ``experiments.neighbourhood_check`` (docs/executor.md); None simulates the whole collective.
+DEFAULT_HOPS = 2
+#: Centre distance (R) within which a module can touch or magnetically reach a dynamic module
+#: during one 30-degree move: the mover sweeps within 2R of its start, a ring reaches 2R, the SEP
+#: cutoff (40 mm) is 1.7 R: 2 + 2 + 1.7 rounded up.
+DEFAULT_STATIC_REACH_R = 6.0
+#: The profile the executor uses unless told otherwise.
+DEFAULT_PROFILE = "gear-tuned"
+
+
+@dataclass
+class ExecutorSettings:
+    """How moves are run and how failures are handled (all recorded in execution.json)."""
+
+    hops: int | None = DEFAULT_HOPS  # dynamic neighbourhood: contacts around the mover; None = full
+    static_reach_R: float = DEFAULT_STATIC_REACH_R
+    max_retries: int = 2  # retries of the same move when the mover stays at its start
+    max_replans: int = 50  # closed-loop re-plans before giving up
+    max_moves: int | None = None  # cap on move records (default: 3 x planned + 50)
+    lead_s: float = 0.1  # s before the primitive's first pulse (after release/bond pulses)
+    settle_min_s: float = 0.15  # s after the last pulse before the early stop may end the move
+    rest_speed_m_per_s: float = 0.002  # mover centre speed below which it counts as resting
+    rest_spin_rad_per_s: float = 0.05
+    early_stop: bool = True
+    bond_new_contacts: bool = True  # bond the mover's new contacts (N-S) after an achieved move
+    # open loop: after a failed move (retries spent) put the mover where the plan says and go on with
+    # the plan, instead of re-synchronising from the physical state and re-planning; every move of
+    # the plan is then attempted once from its planned start (per-move physics along a whole plan)
+    open_loop: bool = False
+    # closed loop: a move that failed (retries spent) is refused to the re-planner in the state it
+    # failed from (Collective.forbidden), as a controller remembers what it tried; False: re-plan
+    # blind, which with a deterministic planner repeats the same failing move
+    avoid_failed: bool = True
+
+    def to_json(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+

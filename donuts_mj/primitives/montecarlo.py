@@ -1,0 +1,71 @@
+"""Monte Carlo over the manufacturing spread: many trials of one primitive through the sweep runner,
+summarised with 95 % Wilson intervals (``scipy.stats.binomtest``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from donuts_core.sweep import RunnerOptions
+from donuts_mj.primitives.outcome import OUTCOMES
+from donuts_mj.primitives.trial import run_trial
+
+
+def wilson_ci(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of k successes in n trials (scipy.stats.binomtest)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Summary of per-trial outcome dicts: trials, success_rate, ci95, counts per class, means.
+
+    Rows with an ``error`` (a trial whose simulation failed) are not outcomes: they are counted
+    in ``errors`` and left out of ``trials`` and every rate.
+    """
+    errors = [r for r in results if r.get("error")]
+    results = [r for r in results if not r.get("error")]
+    n = len(results)
+    counts = {c: 0 for c in OUTCOMES}
+    for r in results:
+        counts[r.get("outcome", "other") if r.get("outcome") in counts else "other"] += 1
+    k = counts["success"]
+    lo, hi = wilson_ci(k, n)
+    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else float("nan"),
+                           "ci95": [lo, hi], "counts": counts, "errors": len(errors)}
+    if n and all("outcome_strict" in r for r in results):  # the rigid-disc +-7.5 deg window, for comparison
+        ks = sum(1 for r in results if r["outcome_strict"] == "success")
+        out.update({"successes_strict": ks, "success_rate_strict": ks / n, "ci95_strict": list(wilson_ci(ks, n))})
+    if n and any("at_rest" in r for r in results):
+        out["at_rest"] = sum(1 for r in results if r.get("at_rest"))
+    for key in ("orbit_deg", "turn_deg", "dist_R", "sim_wall_s"):
+        vals = [float(r[key]) for r in results if key in r and r[key] is not None]
+        if vals:
+            out[f"mean_{key}"] = float(np.mean(vals))
+    return out
+
+
+def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: str | Path, *, name: str = "trials",
+                options: RunnerOptions | None = None,
+                label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir).
+
+    A trial that raised is a row with ``error`` (and no outcome); ``summary["errors"]`` counts them.
+    """
+    from donuts_core.sweep import Sweep
+
+    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
+    run = sweep.run(options, label=label)
+    rows = []
+    for r in run.results:
+        if r.ok:
+            rows.append({"trial": r.index, "seed": r.seed, **(r.result or {})})
+        else:
+            rows.append({"trial": r.index, "seed": r.seed, "error": r.error})
+    return rows, summarise(rows)
