@@ -525,8 +525,14 @@ def add_obstacle(spec: mujoco.MjSpec, k: int, poly_R: np.ndarray, profile: Profi
 
 
 def build_collective(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
-                     compile: bool = True) -> Collective:
-    """The MuJoCo model of N modules at the layout's centres (R units) and orientations (rad)."""
+                     compile: bool = True, sep_backend: str | None = None) -> Collective:
+    """The MuJoCo model of N modules at the layout's centres (R units) and orientations (rad).
+
+    ``sep_backend``: "native" adds the SEP plugin (``donuts_mj.native.add_sep_plugin``: the magnets
+    inside ``mj_step``), "python" leaves it out (``Simulation`` then applies them from Python),
+    "auto" or None (the environment variable ``DONUTS_SEP_BACKEND``, default auto): native when
+    the plugin library loads.
+    """
     profile = profile or load_profile("nominal")
     profile.validate()
     if not isinstance(layout, Layout):
@@ -547,6 +553,10 @@ def build_collective(layout: Layout | Any, profile: Profile | None = None, *, fl
                                 pos=[gx, gy, profile.geometry.board_height_m], rgba=[1.0, 0.85, 0.1, 0.8])
         spec.worldbody.add_light(name="goal_light", pos=[gx, gy, 0.3], dir=[0.0, 0.0, -1.0],
                                  diffuse=[1.0, 0.9, 0.5])
+    from donuts_mj import native  # lazy: loads the plugin library
+
+    if native.resolve_backend(sep_backend) == "native":
+        native.add_sep_plugin(spec, profile.sep_params(), n_modules=len(layout.centres_R))
     model = spec.compile() if compile else None
     handles = module_handles(model, R) if model is not None else None
     return Collective(spec=spec, model=model, handles=handles, layout=layout, profile=profile)

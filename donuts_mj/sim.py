@@ -12,10 +12,17 @@ raises :class:`PhysicsInstability` instead, naming the simulated time and the mo
 The per-step gathers, the wrench update and the guard run as compiled numba kernels
 (``donuts_mj._sep_kernels``) when numba is available and ``DONUTS_NO_NUMBA`` is not set, else as
 the numpy code beside them; both give the same results.
+
+Native backend: a model built with the SEP plugin (``donuts_mj.native.add_sep_plugin``, which
+``build_collective`` adds by default) computes the same magnet forces inside ``mj_step``; each
+step is then the bank's levels written into the level actuators' ctrl (when they change) and
+one ``mujoco.mj_step``, with the same guard. ``sep_backend="python"`` keeps the path above on
+such a model (its plugin then sees every level at 0 and adds nothing).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,12 +79,15 @@ class Simulation:
         sep_bank: a ``donuts_mj.sep.SEPBank`` for the modules, or None for no magnets.
         owner: (N * 12,) magnet-interaction group of every SEP (default: its module). SEPs of one
             group do not interact; giving every module held static one shared group skips the
-            static-static pairs, which move nothing.
+            static-static pairs, which move nothing. With the native backend the groups are the
+            plugin's (``add_sep_plugin(groups=...)``) and ``owner`` must equal them.
+        sep_backend: "native" (the model's SEP plugin), "python" (this module's numba/numpy path)
+            or None: native when the model carries the plugin, else python.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, profile: Profile,
                  sep_bank: Any = None, handles: Handles | None = None,
-                 owner: np.ndarray | None = None) -> None:
+                 owner: np.ndarray | None = None, sep_backend: str | None = None) -> None:
         self.model = model
         self.data = data
         self.profile = profile
@@ -105,7 +115,8 @@ class Simulation:
         # Module pairs farther apart than this cannot feel each other's magnets (m).
         cutoff = getattr(self._sep_params, "cutoff_m", 0.04) if self._sep_params else 0.0
         self._reach_m = 2.0 * profile.geometry.radius_m + cutoff
-        self.last_sep_force_N = np.zeros((h.n_modules * N_SEGMENTS, 2))
+        self._last_force = np.zeros((h.n_modules * N_SEGMENTS, 2))  # python path: last_sep_force_N
+        self._stepped = False
         # wrench (force, torque) the magnets last wrote on each SEP's segment body
         self._applied = np.zeros((h.n_modules * N_SEGMENTS, 6))
         # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.sep.SEPForceField);
@@ -134,6 +145,54 @@ class Simulation:
         self._kern = _sep_kernels.kernels()
         self._pos = np.empty((h.n_modules * N_SEGMENTS, 2))  # kernel path: gathered face points
         self._normal = np.empty((h.n_modules * N_SEGMENTS, 2))  # and normals
+        self._native = self._native_controls(sep_backend)
+
+    def _native_controls(self, backend: str | None) -> Any:
+        """The model's SEP plugin controls when the native backend runs the magnets, else None."""
+        from donuts_mj import native  # lazy: loads the plugin library
+
+        if backend not in (None, "native", "python"):
+            raise DonutsError(f"unknown SEP backend {backend!r} for a Simulation; choose native or python")
+        if backend == "python" or (backend is None and not native.has_sep_plugin(self.model)):
+            return None
+        if not native.has_sep_plugin(self.model):
+            raise DonutsError("sep_backend='native' needs a model built with the SEP plugin "
+                              "(donuts_mj.native.add_sep_plugin)")
+        ctl = native.SEPControls.of(self.model)
+        if ctl.n_modules != self.handles.n_modules:
+            raise DonutsError(f"the SEP plugin has {ctl.n_modules} modules, the model {self.handles.n_modules}")
+        if not np.array_equal(ctl.groups, self._owner):
+            raise DonutsError("owner groups differ from the SEP plugin's: pass them to add_sep_plugin(groups=...)")
+        self._native_version: Any = None  # bank version whose levels are in ctrl
+        return ctl
+
+    @property
+    def backend(self) -> str:
+        """"native" (the model's SEP plugin computes the magnets) or "python"."""
+        return "python" if self._native is None else "native"
+
+    @property
+    def last_sep_force_N(self) -> np.ndarray:
+        """(N * 12, 2) N, the magnet force on every SEP in the last step (zero before the first).
+
+        Native backend: evaluated on demand with ``donuts_mj.sep.sep_forces`` for the levels and
+        the SEP positions the plugin used (those of the state before the last step).
+        """
+        if self._native is None or self.sep_bank is None or not self._stepped:
+            return self._last_force
+        from donuts_mj.sep import sep_forces
+
+        ctl, d = self._native, self.data
+        f = ctl.pull_factors(d)
+        if not np.all(f == f.flat[0]):
+            raise DonutsError("last_sep_force_N needs one pull factor for all SEPs")
+        params = self._sep_params
+        if f.flat[0] != 1.0:
+            params = dataclasses.replace(params, pull_at_contact_N=params.pull_at_contact_N * float(f.flat[0]))
+        pos = d.site_xpos[self._site][:, :2]
+        normal = d.site_xmat[self._site][:, [0, 3]]
+        force, _ = sep_forces(pos, normal, ctl.levels(d).reshape(-1), self._owner, params)
+        return force
 
     @property
     def time(self) -> float:
@@ -145,7 +204,7 @@ class Simulation:
         """Take back every magnet wrench written so far, keeping any force the user applied."""
         if len(self._rows):
             self.data.xfrc_applied[self._rows_body] -= self._wrench
-            self.last_sep_force_N[self._rows] = 0.0
+            self._last_force[self._rows] = 0.0
             self._applied[self._rows] = 0.0
         self._rows = np.zeros(0, dtype=int)
         self._rows_body = np.zeros(0, dtype=int)
@@ -196,7 +255,7 @@ class Simulation:
         body = self._rows_body
         if kern is not None:  # the code below, one row at a time, updating self._wrench in place
             kern.write_wrench(d.xfrc_applied, body, rows, dip, d.xipos, force, torque_dip, self._site,
-                              d.site_xpos, self._planar, self._wrench, self._applied, self.last_sep_force_N)
+                              d.site_xpos, self._planar, self._wrench, self._applied, self._last_force)
             return
         # xfrc_applied acts at the body's centre of mass: move each force there from the SEP's
         # dipole point (where torque_dip is taken); z arm from the SEP face (in-plane forces).
@@ -212,7 +271,7 @@ class Simulation:
         d.xfrc_applied[body] += w - self._wrench
         self._wrench = w
         self._applied[rows] = w
-        self.last_sep_force_N[rows] = force
+        self._last_force[rows] = force
 
     # -- stepping ------------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
@@ -223,6 +282,10 @@ class Simulation:
         warning, fatal, limit = d.warning, self._fatal, self._vel_limit
         qvel, qpos = d.qvel, d.qpos
         kern = self._kern
+        self._stepped = True
+        if self._native is not None:
+            self._step_native(n)
+            return
         if kern is not None:  # the loop below with the checks compiled (same decisions)
             wnum = warning.number  # a view of MjData's counters
             warned, state_ok = kern.warned, kern.state_ok
@@ -248,6 +311,28 @@ class Simulation:
             # fast guard: NaN fails "<=", so one comparison catches non-finite and too fast
             if not ((np.abs(qvel) <= limit).all() and np.isfinite(qpos.sum())
                     and not (warning.number[fatal] > self._warn_seen).any()):
+                self._check(t0)
+
+    def _step_native(self, n: int) -> None:
+        """``step`` with the magnets in the model's SEP plugin: levels into ctrl, mj_step, guard."""
+        m, d, bank, ctl = self.model, self.data, self.sep_bank, self._native
+        warning, fatal, limit, seen = d.warning, self._fatal, self._vel_limit, self._warn_seen
+        qvel, qpos, ctrl, act = d.qvel, d.qpos, d.ctrl, ctl.act.reshape(-1)
+        state_ok = self._kern.state_ok if self._kern is not None else None
+        step = mujoco.mj_step
+        for _ in range(n):
+            t0 = d.time
+            if bank is not None:
+                bank.advance(t0)  # the levels of the step starting at t0, as _apply_sep_forces reads them
+                if bank.version != self._native_version:
+                    ctrl[act] = bank.levels.reshape(-1)
+                    self._native_version = bank.version
+            step(m, d)
+            if state_ok is not None:
+                if not state_ok(qvel, limit, qpos, warning.number, fatal, seen):
+                    self._check(t0)
+            elif not ((np.abs(qvel) <= limit).all() and np.isfinite(qpos.sum())
+                      and not (warning.number[fatal] > seen).any()):
                 self._check(t0)
 
     def run_until(self, t_end_s: float) -> None:

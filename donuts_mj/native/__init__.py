@@ -1,0 +1,339 @@
+"""Magnets inside the MuJoCo step: the SEP force law as a MuJoCo engine plugin, and its loader.
+
+The C library ``_sep_plugin`` (source ``sep_plugin.c`` here, built by the package install,
+``setup.py``) registers the passive-force plugin ``donuts.sep``. A model that carries an instance
+of it computes every SEP force inside ``mj_step`` (in ``mj_passive``, added to ``qfrc_passive``),
+so a trial is plain ``mujoco.mj_step`` calls and many trials can run on a thread pool
+(:mod:`donuts_mj.native.batch`). The law is ``donuts_mj.sep``'s reference law (point dipoles at
+``falloff_m`` behind the faces, full planar dipole-dipole force and torque, the induced "ferrous"
+term, the contact clamp, the cutoff) applied as ``donuts_mj.sim.Simulation._apply_sep_forces``
+applies it (wrench at each segment's COM, planar shortcut); ``tests/test_native.py`` checks it
+against the numpy/numba path to 1e-12.
+
+Model side, written by :func:`add_sep_plugin`:
+
+* SEP k of module i is the site ``m{i:02d}_sep_{k:02d}`` (``donuts_mj.builder``'s naming);
+* its magnetisation level is the ``ctrl`` of the actuator of the same name, a general actuator
+  of zero gain on one of the module's joints (it holds the level and exerts nothing), so a pulse
+  schedule is a control sequence (:func:`level_controls`) and ``mujoco.rollout`` or
+  ``mujoco.batch`` can drive a whole trial without Python in the loop;
+* the plugin instance (``INSTANCE_NAME``) holds the SEP parameters in its config and one plugin
+  state entry per SEP, the SEP's pull factor ``F_sep / pull_at_contact_N`` (1 after a reset):
+  a per-trial SEP strength without recompiling.
+
+Backend choice (:func:`resolve_backend`): ``"native"``, ``"python"`` (the numba/numpy path of
+``donuts_mj.sim``) or ``"auto"`` (native when the library loads, else python with a one-line
+notice on stderr); the default comes from the environment variable ``DONUTS_SEP_BACKEND``
+(default ``auto``).
+
+Adding a second force law (e.g. a law tabulated from FEM, stored as custom numeric data in the
+model): see the ``sep_law`` table in ``sep_plugin.c``; the config attribute ``law`` selects it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import machinery
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from donuts_mj.params import N_SEGMENTS
+from planners.errors import DonutsError
+
+PLUGIN_NAME = "donuts.sep"
+INSTANCE_NAME = "sep_magnets"
+BACKEND_ENV = "DONUTS_SEP_BACKEND"
+BACKENDS = ("auto", "native", "python")
+LAWS = ("dipole",)  # force laws the plugin knows (sep_plugin.c, kLaws)
+
+
+@dataclass(frozen=True)
+class LoadStatus:
+    """Whether the plugin library is loaded in this process, from where, and if not, why."""
+
+    ok: bool
+    path: str | None
+    reason: str
+
+
+# A MuJoCo plugin library registers itself once per process (mj_loadPluginLibrary); this records
+# the outcome so that every later call returns it instead of loading again.
+_status: LoadStatus | None = None
+_notice_given = False
+
+
+def library_path() -> Path | None:
+    """The built plugin library next to this file, or None if the install did not build it."""
+    here = Path(__file__).resolve().parent
+    for suffix in machinery.EXTENSION_SUFFIXES:
+        p = here / f"_sep_plugin{suffix}"
+        if p.is_file():
+            return p
+    return None
+
+
+def load() -> LoadStatus:
+    """Load and register the plugin library (once per process); never raises."""
+    global _status
+    if _status is not None:
+        return _status
+    path = library_path()
+    if path is None:
+        _status = LoadStatus(False, None, "the plugin library was not built (no C compiler at install?)")
+        return _status
+    try:
+        lib = ctypes.CDLL(str(path))
+        built = int(lib.donuts_sep_header_version())
+    except (OSError, AttributeError) as exc:
+        _status = LoadStatus(False, str(path), f"cannot open {path.name}: {exc}")
+        return _status
+    # the header version encodes major * 1e6 + minor * 1e3 + patch; the ABI is that of the minor
+    running = int(mujoco.mj_version())
+    if built // 1000 != _version_code(running) // 1000:
+        _status = LoadStatus(False, str(path), f"built against MuJoCo {built}, running {mujoco.__version__}: "
+                                               "reinstall the package")
+        return _status
+    try:
+        mujoco.mj_loadPluginLibrary(str(path))
+    except Exception as exc:  # noqa: BLE001 -- MuJoCo raises its own error types here
+        _status = LoadStatus(False, str(path), f"mj_loadPluginLibrary failed: {exc}")
+        return _status
+    _status = LoadStatus(True, str(path), "")
+    return _status
+
+
+def _version_code(v: int) -> int:
+    """mj_version() in the header's encoding (4.1.0: mj_version 4001000 or, older, 410)."""
+    return v if v >= 100000 else (v // 100) * 1000000 + (v // 10 % 10) * 1000 + v % 10
+
+
+def available() -> bool:
+    """True when the plugin is loaded (loading it if need be)."""
+    return load().ok
+
+
+def resolve_backend(requested: str | None = None) -> str:
+    """"native" or "python" for a requested backend ("auto", "native", "python" or None: the env).
+
+    "auto" falls back to python with one notice line on stderr (once per process) when the plugin
+    cannot load; an explicit "native" that cannot load raises :class:`DonutsError`.
+    """
+    global _notice_given
+    req = (requested if requested is not None else os.environ.get(BACKEND_ENV, "auto")).strip().lower() or "auto"
+    if req not in BACKENDS:
+        raise DonutsError(f"unknown SEP backend {req!r} (from {BACKEND_ENV} or the caller); "
+                          f"choose one of {', '.join(BACKENDS)}")
+    if req == "python":
+        return "python"
+    status = load()
+    if status.ok:
+        return "native"
+    if req == "native":
+        raise DonutsError(f"the native SEP plugin is not available: {status.reason}")
+    if not _notice_given:
+        _notice_given = True
+        print(f"donuts: native SEP plugin unavailable ({status.reason}); using the numba/numpy magnet path",
+              file=sys.stderr)
+    return "python"
+
+
+# -------------------------------------------------------------------------------------------------
+# Model side
+
+
+def _count_modules(spec: mujoco.MjSpec) -> int:
+    n = 0
+    while spec.body(f"m{n:02d}_donut") is not None:
+        n += 1
+    return n
+
+
+def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = None,
+                   groups: Sequence[int] | np.ndarray | None = None, law: str = "dipole") -> None:
+    """Add the SEP plugin instance and one level actuator per SEP to ``spec`` (before compiling).
+
+    Args:
+        spec: a collective's spec (``donuts_mj.builder``): modules ``m00_`` ... with SEP sites
+            ``m{i:02d}_sep_{k:02d}``.
+        params: ``donuts_mj.sep.SEPParams`` of every SEP.
+        n_modules: number of modules (default: every ``m{i:02d}_donut`` body, counted from 0).
+        groups: (N * 12,) interaction group of every SEP, module-major (default: its module);
+            SEPs of one group do not interact (as ``Simulation``'s ``owner``).
+        law: force law by name (``LAWS``).
+    Raises:
+        DonutsError: the plugin cannot load, a site is missing, or an argument is out of range.
+    """
+    from donuts_mj.sep import CLAMP_FRACTION  # lazy: sep imports scipy
+
+    status = load()
+    if not status.ok:
+        raise DonutsError(f"the native SEP plugin is not available: {status.reason}")
+    if law not in LAWS:
+        raise DonutsError(f"unknown SEP force law {law!r}; choose one of {', '.join(LAWS)}")
+    n = _count_modules(spec) if n_modules is None else int(n_modules)
+    if n < 1:
+        raise DonutsError("add_sep_plugin: the spec has no DONUT modules (no body m00_donut)")
+    if any(p.name == INSTANCE_NAME for p in spec.plugins):
+        raise DonutsError(f"add_sep_plugin: the spec already has a plugin instance {INSTANCE_NAME!r}")
+    first_joint = spec.joints[0].name if len(spec.joints) else None
+    for i in range(n):
+        target = f"m{i:02d}_root_x" if spec.joint(f"m{i:02d}_root_x") is not None else first_joint
+        if target is None:
+            raise DonutsError("add_sep_plugin: the spec has no joint to hang the level actuators on")
+        for k in range(N_SEGMENTS):
+            name = f"m{i:02d}_sep_{k:02d}"
+            if spec.site(name) is None:
+                raise DonutsError(f"add_sep_plugin: the spec has no SEP site {name!r}")
+            # zero gain and bias: the actuator holds the level in ctrl and exerts nothing
+            spec.add_actuator(name=name, target=target, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                              gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[0.0] * 10,
+                              biastype=mujoco.mjtBias.mjBIAS_NONE, ctrlrange=[-1.0, 1.0],
+                              ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE, group=5)
+    config = {
+        "modules": str(n),
+        "law": law,
+        "pull_at_contact_N": repr(float(params.pull_at_contact_N)),
+        "falloff_m": repr(float(params.falloff_m)),
+        "ferrous_fraction": repr(float(params.ferrous_fraction)),
+        "cap_soft_fraction": repr(float(params.cap_soft_fraction)),
+        "cutoff_m": repr(float(params.cutoff_m)),
+        "clamp_fraction": repr(float(CLAMP_FRACTION)),
+    }
+    if groups is not None:
+        g = np.asarray(groups).reshape(-1)
+        if len(g) != n * N_SEGMENTS or not np.all(g == np.round(g)):
+            raise DonutsError(f"add_sep_plugin: groups must give an integer for each of the {n * N_SEGMENTS} SEPs")
+        config["groups"] = " ".join(str(int(x)) for x in g)
+    spec.activate_plugin(PLUGIN_NAME)  # as <extension><plugin plugin="donuts.sep"/> in MJCF
+    plugin = spec.add_plugin(name=INSTANCE_NAME, plugin_name=PLUGIN_NAME, active=True)
+    plugin.config = config
+
+
+def has_sep_plugin(model: mujoco.MjModel) -> bool:
+    """True when the compiled model carries the SEP plugin instance."""
+    return model.nplugin > 0 and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PLUGIN, INSTANCE_NAME) >= 0
+
+
+@dataclass(frozen=True)
+class SEPControls:
+    """Where a compiled model with the SEP plugin keeps the SEP levels and pull factors.
+
+    ``act`` (N, 12): actuator id of every SEP (its ctrl is the level); ``state`` slice: the
+    instance's plugin-state entries (one pull factor per SEP, module-major).
+    """
+
+    n_modules: int
+    act: np.ndarray
+    state_start: int
+    groups: np.ndarray
+
+    @staticmethod
+    def of(model: mujoco.MjModel) -> SEPControls:
+        inst = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PLUGIN, INSTANCE_NAME)
+        if inst < 0:
+            raise DonutsError(f"the model has no SEP plugin instance {INSTANCE_NAME!r}")
+        n = model.plugin_statenum[inst] // N_SEGMENTS
+        act = np.array([[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"m{i:02d}_sep_{k:02d}")
+                         for k in range(N_SEGMENTS)] for i in range(n)], dtype=int)
+        if (act < 0).any():
+            raise DonutsError("the model's SEP plugin lacks level actuators")
+        groups = np.repeat(np.arange(n), N_SEGMENTS)
+        cfg = _plugin_config(model, inst).get("groups")
+        if cfg:
+            groups = np.array([int(x) for x in cfg.split()], dtype=int)
+        return SEPControls(int(n), act, int(model.plugin_stateadr[inst]), groups)
+
+    @property
+    def state(self) -> slice:
+        return slice(self.state_start, self.state_start + self.n_modules * N_SEGMENTS)
+
+    def set_levels(self, data: mujoco.MjData, levels: np.ndarray) -> None:
+        """Write (N, 12) levels in [-1, 1] into the level actuators' ctrl."""
+        data.ctrl[self.act.reshape(-1)] = np.asarray(levels, dtype=float).reshape(-1)
+
+    def levels(self, data: mujoco.MjData) -> np.ndarray:
+        """(N, 12) levels the plugin reads (the ctrl, clamped to [-1, 1])."""
+        return np.clip(data.ctrl[self.act], -1.0, 1.0)
+
+    def set_pull_factors(self, data: mujoco.MjData, factors: float | np.ndarray) -> None:
+        """Set every SEP's pull, as a factor of the configured pull_at_contact_N: scalar or (N, 12).
+
+        The SEP's dipole moment scales with the square root (pull ~ moment^2); its soft (induced)
+        response does not change. Part of the plugin state: mj_resetData sets 1 again.
+        """
+        f = np.broadcast_to(np.asarray(factors, dtype=float), (self.n_modules, N_SEGMENTS))
+        if not np.all(np.isfinite(f)) or np.any(f < 0):
+            raise DonutsError("SEP pull factors must be finite numbers >= 0")
+        data.plugin_state[self.state] = f.reshape(-1)
+
+    def pull_factors(self, data: mujoco.MjData) -> np.ndarray:
+        return np.array(data.plugin_state[self.state]).reshape(self.n_modules, N_SEGMENTS)
+
+
+def _plugin_config(model: mujoco.MjModel, instance: int) -> dict[str, str]:
+    """The config attributes of a plugin instance, by name (from mjModel.plugin_attr)."""
+    names = ("modules", "law", "pull_at_contact_N", "falloff_m", "ferrous_fraction", "cap_soft_fraction",
+             "cutoff_m", "clamp_fraction", "groups")
+    start = int(model.plugin_attradr[instance])
+    raw = bytes(np.asarray(model.plugin_attr, dtype=np.uint8)[start:]).split(b"\0")
+    return {k: raw[i].decode() for i, k in enumerate(names) if i < len(raw)}
+
+
+def level_controls(bank: Any, t0_s: float, dt_s: float, nstep: int, act: np.ndarray,
+                   ctrl0: np.ndarray) -> tuple[np.ndarray, float]:
+    """The ctrl sequence that drives ``bank``'s levels over ``nstep`` steps from time ``t0_s``.
+
+    Row k is the ctrl before step k, whose start time is t0 + dt + ... + dt (k additions, as
+    MuJoCo advances ``data.time``): the bank is advanced to that time, as ``Simulation.step``
+    advances it before each step. ``ctrl0`` (nu,) holds the other actuators' controls. The bank
+    is advanced in place. Returns (controls (nstep, nu), the time after the last step).
+    """
+    out = np.empty((nstep, len(ctrl0)))
+    out[:] = ctrl0
+    flat = act.reshape(-1)
+    t = t0_s
+    version = None
+    levels = None
+    for k in range(nstep):
+        bank.advance(t)
+        v = bank.version
+        if v != version:
+            levels = bank.levels.reshape(-1)
+            version = v
+        out[k, flat] = levels
+        t = t + dt_s
+    return out, t
+
+
+def strength_to_pull_factor(pull_N: float | np.ndarray, params: Any) -> np.ndarray:
+    """Pull factor(s) for SEP pulls ``pull_N`` (N) given the model's configured parameters."""
+    f = np.asarray(pull_N, dtype=float) / float(params.pull_at_contact_N)
+    if not np.all(np.isfinite(f)) or np.any(f < 0):
+        raise DonutsError("SEP pulls must be finite numbers >= 0 N")
+    return f
+
+
+__all__ = [
+    "BACKENDS",
+    "BACKEND_ENV",
+    "INSTANCE_NAME",
+    "LAWS",
+    "PLUGIN_NAME",
+    "LoadStatus",
+    "SEPControls",
+    "add_sep_plugin",
+    "available",
+    "has_sep_plugin",
+    "level_controls",
+    "library_path",
+    "load",
+    "resolve_backend",
+    "strength_to_pull_factor",
+]

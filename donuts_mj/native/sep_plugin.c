@@ -1,0 +1,564 @@
+// SEP magnets inside the MuJoCo step: the passive-force engine plugin "donuts.sep".
+//
+// The force law is donuts_mj.sep's reference law (sep_forces; its fast form is
+// SEPForceField._pairs_numpy and the numba kernel _sep_numba.pair_sums, whose arithmetic
+// law_dipole_pair repeats operation by operation): every SEP is a point dipole falloff_m behind
+// its face, with moment level * m0 * sqrt(pull factor) along the outward normal; the full planar
+// dipole-dipole force and torque between SEPs of different groups, plus the induced ("ferrous")
+// response of each SEP's soft part weighted by (1 - |level|) + cap_soft_fraction * |level|; pair
+// distances below clamp_fraction * 2 falloff_m are evaluated at that distance (the torques then
+// balanced against the true lever arm); pairs at or beyond cutoff_m are dropped.
+//
+// Application: the force of every SEP and its torque about the SEP's dipole point are moved to
+// the centre of mass of the SEP's segment body (the convention of Simulation._apply_sep_forces:
+// z torque = arm x force + torque, arm from the COM to the dipole point; in a planar model, only
+// slides and z hinges, the x/y torques move no dof and are left out exactly) and added to
+// qfrc_passive through the body's Jacobian (mj_applyFT, evaluated sparsely along the body's dof
+// chain).
+//
+// Model side (donuts_mj.native.add_sep_plugin writes it):
+//   * one plugin instance of "donuts.sep" with the config attributes below;
+//   * SEP k of module i is the site m{i:02d}_sep_{k:02d};
+//   * its level is the ctrl of the actuator of the same name (a general actuator of zero gain:
+//     it holds the level and exerts nothing), clamped to [-1, 1];
+//   * plugin state: one pull factor per SEP (module-major), F_sep / pull_at_contact_N, 1 after
+//     reset; a per-simulation SEP strength spread without recompiling.
+//
+// Extension point for a second force law (e.g. a law tabulated from FEM, stored as MuJoCo custom
+// numeric data): write a sep_law (setup reads its data from the model and config, prepare makes
+// the per-SEP coefficients from level and pull factor, pair returns the pair's force and torques in
+// the pair frame) and add it to kLaws; the config attribute "law" selects it by name. The pair
+// search, the clamp/cutoff handling around it, the sums and the application to qfrc_passive are
+// shared.
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include <mujoco/mujoco.h>
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+#define NSEG 12            // SEPs per module (donuts_mj.params.N_SEGMENTS)
+#define NCOEF 4            // per-SEP law coefficients
+#define PLUGIN_NAME "donuts.sep"
+
+//---------------------------------- configuration -------------------------------------------------
+
+static const char* kAttributes[] = {
+  "modules",            // number of modules N (sites and actuators m00_sep_00 ... m{N-1}_sep_11)
+  "law",                // force law by name ("dipole")
+  "pull_at_contact_N",  // SEPParams fields, as Python writes them (repr: exact round trip)
+  "falloff_m",
+  "ferrous_fraction",
+  "cap_soft_fraction",
+  "cutoff_m",
+  "clamp_fraction",     // donuts_mj.sep.CLAMP_FRACTION
+  "groups",             // optional: one interaction group per SEP (module-major); default: module
+};
+enum { ATTR_MODULES, ATTR_LAW, ATTR_PULL, ATTR_FALLOFF, ATTR_FERROUS, ATTR_CAPSOFT, ATTR_CUTOFF,
+       ATTR_CLAMP, ATTR_GROUPS, NATTR };
+
+//---------------------------------- force laws ----------------------------------------------------
+
+typedef struct {
+  // physical parameters (config)
+  double pull_N, falloff_m, ferrous, cap_soft, cutoff_m, clamp;
+  // derived constants, computed as donuts_mj.sep computes them
+  double d0;       // m, dipole depth behind the face
+  double m0;       // A m^2, moment of a fully polarised SEP at pull factor 1
+  double k_soft;   // A m^2 / T, induced moment per field of a fully soft SEP
+  double k1, k3;   // mu0 / 4 pi, 3 mu0 / 4 pi
+  double rmin;     // m, clamp distance
+  const mjtNum* table;  // a tabulated law's data in the model (unused by the dipole law)
+  int ntable;
+} sep_law_params;
+
+typedef struct {
+  const char* name;
+  // read law-specific data (config, custom numeric fields); 0 on success, else -1 after mju_warning
+  int (*setup)(sep_law_params* p, const mjModel* m, int instance);
+  // per-SEP coefficients from level (in [-1, 1]) and pull factor
+  void (*prepare)(const sep_law_params* p, double level, double pull_factor, double coef[NCOEF]);
+  // pair of SEPs a -> b: dist (m, 0 < dist < cutoff), unit normals of a and b in the pair frame
+  // (u along a -> b, v = z x u): na = (nau, nav), nb = (nbu, nbv); out: force on b in the pair
+  // frame (out[0] along u, out[1] along v; a gets minus it) and the torques on a and b about their
+  // dipole points (out[2], out[3]).
+  void (*pair)(const sep_law_params* p, const double ca[NCOEF], const double cb[NCOEF], double dist,
+               double nau, double nav, double nbu, double nbv, double out[4]);
+} sep_law;
+
+// dipole law (donuts_mj.sep): coef = (permanent moment, soft response)
+static int law_dipole_setup(sep_law_params* p, const mjModel* m, int instance) {
+  (void)p; (void)m; (void)instance;
+  return 0;
+}
+
+static void law_dipole_prepare(const sep_law_params* p, double level, double pull_factor,
+                               double coef[NCOEF]) {
+  double a = fabs(level);
+  double lm = level * p->m0;
+  if (pull_factor != 1.0) {
+    lm *= sqrt(pull_factor);
+  }
+  coef[0] = lm;                                            // A m^2
+  coef[1] = ((1.0 - a) + p->cap_soft * a) * p->k_soft;     // A m^2 / T
+  coef[2] = coef[3] = 0.0;
+}
+
+// the arithmetic of donuts_mj._sep_numba.pair_sums for one pair, operation by operation
+static void law_dipole_pair(const sep_law_params* p, const double ca[NCOEF], const double cb[NCOEF],
+                            double dist, double nau, double nav, double nbu, double nbv,
+                            double out[4]) {
+  double z0r = nau * ca[0], z0i = nav * ca[0];
+  double z1r = nbu * cb[0], z1i = nbv * cb[0];
+  double inv_d = 1.0 / (dist > p->rmin ? dist : p->rmin);
+  double inv_d3 = inv_d * inv_d * inv_d;
+  double c3 = p->k1 * inv_d3;
+  double c4 = p->k3 * (inv_d3 * inv_d);
+  // induced moments: soft * c3 * (2 m_u, -m_v) of the other member's permanent moment
+  double s0 = ca[1] * c3, s1 = cb[1] * c3;
+  double i0r = (z1r + z1r) * s0, i0i = (-z1i) * s0;
+  double i1r = (z0r + z0r) * s1, i1i = (-z0i) * s1;
+  double t0r = z0r + i0r, t0i = z0i + i0i;
+  double t1r = z1r + i1r, t1i = z1i + i1i;
+  // f = c4 * (conj(i0 i1 - t0 t1) + (Re i0 Re i1 - Re t0 Re t1)): total moments without the
+  // induced-induced term
+  double pr = (i0r * i1r - i0i * i1i) - (t0r * t1r - t0i * t1i);
+  double pi = (i0r * i1i + i0i * i1r) - (t0r * t1i + t0i * t1r);
+  out[0] = c4 * (pr + (i0r * i1r - t0r * t1r));
+  out[1] = c4 * (-pi);
+  // torques on the permanent moments from the other's total moment
+  out[2] = -(((z0r * t1i + z0i * t1r) + z0i * t1r) * c3);
+  out[3] = -(((z1r * t0i + z1i * t0r) + z1i * t0r) * c3);
+}
+
+static const sep_law kLaws[] = {
+  {"dipole", law_dipole_setup, law_dipole_prepare, law_dipole_pair},
+  // {"table", law_table_setup, law_table_prepare, law_table_pair},  <- a tabulated law goes here
+};
+static const int kNumLaws = sizeof(kLaws) / sizeof(kLaws[0]);
+
+//---------------------------------- per-instance data ---------------------------------------------
+
+typedef struct {
+  const sep_law* law;
+  sep_law_params prm;
+  int nmod, nsep, planar, stateadr;
+  int* site;       // (nsep) site ids
+  int* body;       // (nsep) body of each SEP's site
+  int* act;        // (nsep) actuator holding each SEP's level
+  int* group;      // (nsep) interaction group
+  int* fixed;      // (nsep) 1: the SEP's body has no dof in its chain (forces there move nothing)
+  int* chain_adr;  // (nbody + 1) dof chain of every body: dofs chain[chain_adr[b] .. chain_adr[b+1])
+  int* chain;
+  int nbody;
+  // scratch, rewritten by every compute (never carried from one step to the next, so that
+  // simulations sharing an mjData in a non-persistent mujoco.batch cannot see each other)
+  double* level;   // (nsep)
+  double* coef;    // (nsep * NCOEF)
+  double* dip;     // (nsep * 2) dipole points
+  double* nrm;     // (nsep * 2) unit normals
+  double* frc;     // (nsep * 3) force x, y and torque about the dipole point
+  int* used;       // (nsep) SEP took part in a pair this step
+  double* mod;     // (nmod * 3) bounding circle of each module's dipole points: x, y, radius
+  int* mod_on;     // (nmod) module has an SEP that is on
+  double* bwrench; // (nbody * 6) wrench at each body's COM: force, torque
+  int* bused;      // (nbody)
+  int* blist;      // (nbody) bodies with a wrench this step
+} sep_data;
+
+static void sep_free(sep_data* s) {
+  if (!s) return;
+  free(s->site); free(s->body); free(s->act); free(s->group); free(s->fixed);
+  free(s->chain_adr); free(s->chain);
+  free(s->level); free(s->coef); free(s->dip); free(s->nrm); free(s->frc); free(s->used);
+  free(s->mod); free(s->mod_on); free(s->bwrench); free(s->bused); free(s->blist);
+  free(s);
+}
+
+static int read_double(const mjModel* m, int instance, int attr, double* out) {
+  const char* txt = mj_getPluginConfig(m, instance, kAttributes[attr]);
+  char* end = NULL;
+  if (!txt || !*txt) {
+    mju_warning("%s: config attribute '%s' is required", PLUGIN_NAME, kAttributes[attr]);
+    return -1;
+  }
+  *out = strtod(txt, &end);
+  while (end && (*end == ' ' || *end == '\t')) end++;
+  if (!end || *end || !isfinite(*out)) {
+    mju_warning("%s: config attribute '%s' = '%s' is not a finite number", PLUGIN_NAME,
+                kAttributes[attr], txt);
+    return -1;
+  }
+  return 0;
+}
+
+// everything derived from the model and the config; NULL (after mju_warning) on a bad model
+static sep_data* sep_make(const mjModel* m, int instance) {
+  sep_data* s = (sep_data*)calloc(1, sizeof(sep_data));
+  if (!s) return NULL;
+  double nmod_d;
+  sep_law_params* p = &s->prm;
+  if (read_double(m, instance, ATTR_MODULES, &nmod_d) ||
+      read_double(m, instance, ATTR_PULL, &p->pull_N) ||
+      read_double(m, instance, ATTR_FALLOFF, &p->falloff_m) ||
+      read_double(m, instance, ATTR_FERROUS, &p->ferrous) ||
+      read_double(m, instance, ATTR_CAPSOFT, &p->cap_soft) ||
+      read_double(m, instance, ATTR_CUTOFF, &p->cutoff_m) ||
+      read_double(m, instance, ATTR_CLAMP, &p->clamp)) {
+    sep_free(s);
+    return NULL;
+  }
+  if (nmod_d < 1 || nmod_d != floor(nmod_d) || nmod_d > 9999) {
+    mju_warning("%s: 'modules' must be a whole number >= 1, got %g", PLUGIN_NAME, nmod_d);
+    sep_free(s);
+    return NULL;
+  }
+  if (!(p->pull_N > 0 && p->falloff_m > 0 && p->cutoff_m > 2 * p->falloff_m && p->clamp >= 0)) {
+    mju_warning("%s: need pull_at_contact_N > 0, falloff_m > 0, cutoff_m > 2 falloff_m and "
+                "clamp_fraction >= 0", PLUGIN_NAME);
+    sep_free(s);
+    return NULL;
+  }
+  const char* lawname = mj_getPluginConfig(m, instance, kAttributes[ATTR_LAW]);
+  if (!lawname || !*lawname) lawname = "dipole";
+  for (int k = 0; k < kNumLaws; k++) {
+    if (!strcmp(kLaws[k].name, lawname)) s->law = &kLaws[k];
+  }
+  if (!s->law) {
+    mju_warning("%s: unknown force law '%s'", PLUGIN_NAME, lawname);
+    sep_free(s);
+    return NULL;
+  }
+  // derived constants: the expressions of donuts_mj.sep (SEPParams, SEPForceField)
+  double mu0 = 4e-7 * M_PI;
+  double r = 2.0 * p->falloff_m;
+  p->d0 = p->falloff_m;
+  p->m0 = sqrt(p->pull_N * 2.0 * M_PI * pow(r, 4.0) / (3.0 * mu0));
+  p->k_soft = p->ferrous * 2.0 * M_PI * pow(2.0 * p->falloff_m, 3.0) / mu0;
+  p->k1 = mu0 / (4.0 * M_PI);
+  p->k3 = 3.0 * mu0 / (4.0 * M_PI);
+  p->rmin = p->clamp * 2.0 * p->falloff_m;
+  if (s->law->setup(p, m, instance)) {
+    sep_free(s);
+    return NULL;
+  }
+
+  int nmod = (int)nmod_d, nsep = NSEG * (int)nmod_d, nbody = (int)m->nbody;
+  s->nmod = nmod;
+  s->nsep = nsep;
+  s->nbody = nbody;
+  s->stateadr = m->plugin_stateadr[instance];
+  s->site = (int*)calloc(nsep, sizeof(int));
+  s->body = (int*)calloc(nsep, sizeof(int));
+  s->act = (int*)calloc(nsep, sizeof(int));
+  s->group = (int*)calloc(nsep, sizeof(int));
+  s->fixed = (int*)calloc(nsep, sizeof(int));
+  s->chain_adr = (int*)calloc(nbody + 1, sizeof(int));
+  s->level = (double*)calloc(nsep, sizeof(double));
+  s->coef = (double*)calloc((size_t)nsep * NCOEF, sizeof(double));
+  s->dip = (double*)calloc((size_t)nsep * 2, sizeof(double));
+  s->nrm = (double*)calloc((size_t)nsep * 2, sizeof(double));
+  s->frc = (double*)calloc((size_t)nsep * 3, sizeof(double));
+  s->used = (int*)calloc(nsep, sizeof(int));
+  s->mod = (double*)calloc((size_t)nmod * 3, sizeof(double));
+  s->mod_on = (int*)calloc(nmod, sizeof(int));
+  s->bwrench = (double*)calloc((size_t)nbody * 6, sizeof(double));
+  s->bused = (int*)calloc(nbody, sizeof(int));
+  s->blist = (int*)calloc(nbody, sizeof(int));
+  if (!s->site || !s->body || !s->act || !s->group || !s->fixed || !s->chain_adr || !s->level ||
+      !s->coef || !s->dip || !s->nrm || !s->frc || !s->used || !s->mod || !s->mod_on ||
+      !s->bwrench || !s->bused || !s->blist) {
+    mju_warning("%s: out of memory", PLUGIN_NAME);
+    sep_free(s);
+    return NULL;
+  }
+  char name[64];
+  for (int i = 0; i < nmod; i++) {
+    for (int k = 0; k < NSEG; k++) {
+      int a = NSEG * i + k;
+      snprintf(name, sizeof(name), "m%02d_sep_%02d", i, k);
+      s->site[a] = mj_name2id(m, mjOBJ_SITE, name);
+      s->act[a] = mj_name2id(m, mjOBJ_ACTUATOR, name);
+      if (s->site[a] < 0 || s->act[a] < 0) {
+        mju_warning("%s: the model has no %s named '%s' (modules = %d)", PLUGIN_NAME,
+                    s->site[a] < 0 ? "site" : "actuator", name, nmod);
+        sep_free(s);
+        return NULL;
+      }
+      s->body[a] = m->site_bodyid[s->site[a]];
+      s->fixed[a] = m->body_weldid[s->body[a]] == 0;
+      s->group[a] = i;
+    }
+  }
+  const char* groups = mj_getPluginConfig(m, instance, kAttributes[ATTR_GROUPS]);
+  if (groups && *groups) {
+    const char* c = groups;
+    for (int a = 0; a < nsep; a++) {
+      char* end = NULL;
+      long g = strtol(c, &end, 10);
+      if (end == c) {
+        mju_warning("%s: 'groups' must give one integer per SEP (%d)", PLUGIN_NAME, nsep);
+        sep_free(s);
+        return NULL;
+      }
+      s->group[a] = (int)g;
+      c = end;
+    }
+    while (*c == ' ' || *c == '\t') c++;
+    if (*c) {
+      mju_warning("%s: 'groups' has more than one integer per SEP (%d)", PLUGIN_NAME, nsep);
+      sep_free(s);
+      return NULL;
+    }
+  }
+  // planar model: only slides and hinges about z (the test of Simulation.__init__)
+  s->planar = 1;
+  for (int j = 0; j < m->njnt; j++) {
+    int t = m->jnt_type[j];
+    int zaxis = fabs(m->jnt_axis[3 * j]) < 1e-12 && fabs(m->jnt_axis[3 * j + 1]) < 1e-12;
+    if (!(t == mjJNT_SLIDE || (t == mjJNT_HINGE && zaxis))) s->planar = 0;
+  }
+  // dof chain of every body, in mj_jac's order (from the body's last dof to the root)
+  int total = 0;
+  for (int b = 0; b < nbody; b++) {
+    s->chain_adr[b] = total;
+    int k = b;
+    while (k > 0 && m->body_dofnum[k] == 0) k = m->body_parentid[k];
+    if (k > 0) {
+      for (int i = m->body_dofadr[k] + m->body_dofnum[k] - 1; i >= 0; i = m->dof_parentid[i]) total++;
+    }
+  }
+  s->chain_adr[nbody] = total;
+  s->chain = (int*)calloc(total > 0 ? total : 1, sizeof(int));
+  if (!s->chain) {
+    mju_warning("%s: out of memory", PLUGIN_NAME);
+    sep_free(s);
+    return NULL;
+  }
+  for (int b = 0; b < nbody; b++) {
+    int n = s->chain_adr[b];
+    int k = b;
+    while (k > 0 && m->body_dofnum[k] == 0) k = m->body_parentid[k];
+    if (k > 0) {
+      for (int i = m->body_dofadr[k] + m->body_dofnum[k] - 1; i >= 0; i = m->dof_parentid[i]) {
+        s->chain[n++] = i;
+      }
+    }
+  }
+  return s;
+}
+
+//---------------------------------- plugin callbacks ----------------------------------------------
+
+static int sep_nstate(const mjModel* m, int instance) {
+  const char* txt = mj_getPluginConfig(m, instance, kAttributes[ATTR_MODULES]);
+  long n = txt ? strtol(txt, NULL, 10) : 0;
+  return n > 0 ? (int)(NSEG * n) : 0;
+}
+
+static int sep_init(const mjModel* m, mjData* d, int instance) {
+  sep_data* s = sep_make(m, instance);
+  if (!s) return -1;
+  d->plugin_data[instance] = (uintptr_t)s;
+  return 0;
+}
+
+static void sep_destroy(mjData* d, int instance) {
+  sep_free((sep_data*)d->plugin_data[instance]);
+  d->plugin_data[instance] = 0;
+}
+
+static void sep_copy(mjData* dest, const mjModel* m, const mjData* src, int instance) {
+  (void)src;
+  dest->plugin_data[instance] = (uintptr_t)sep_make(m, instance);
+}
+
+static void sep_reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
+  (void)plugin_data;
+  int n = m->plugin_statenum[instance];
+  for (int k = 0; k < n; k++) plugin_state[k] = 1.0;  // pull factor 1: the configured pull
+}
+
+// force and torque at the body's COM -> qfrc, along the body's dof chain (mj_applyFT, sparse)
+static void apply_ft(const mjModel* m, const mjData* d, const sep_data* s, int b, const double w[6],
+                     mjtNum* qfrc) {
+  const mjtNum* com = d->xipos + 3 * b;
+  const mjtNum* root = d->subtree_com + 3 * m->body_rootid[b];
+  double ox = com[0] - root[0], oy = com[1] - root[1], oz = com[2] - root[2];
+  for (int n = s->chain_adr[b]; n < s->chain_adr[b + 1]; n++) {
+    int i = s->chain[n];
+    const mjtNum* c = d->cdof + 6 * i;  // rotation (3), translation (3)
+    // jacp = c_lin + c_rot x offset, jacr = c_rot
+    double jx = c[3] + (c[1] * oz - c[2] * oy);
+    double jy = c[4] + (c[2] * ox - c[0] * oz);
+    double jz = c[5] + (c[0] * oy - c[1] * ox);
+    qfrc[i] += (jx * w[0] + jy * w[1] + jz * w[2]) + (c[0] * w[3] + c[1] * w[4] + c[2] * w[5]);
+  }
+}
+
+static void sep_compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
+  if (!(capability_bit & mjPLUGIN_PASSIVE)) return;
+  sep_data* s = (sep_data*)d->plugin_data[instance];
+  if (!s) return;
+  const sep_law* law = s->law;
+  const sep_law_params* p = &s->prm;
+  const int nsep = s->nsep, nmod = s->nmod;
+  const mjtNum* pull = d->plugin_state + s->stateadr;
+
+  // levels (actuator controls, clamped as ctrlrange would) and per-SEP law coefficients
+  int any = 0;
+  for (int i = 0; i < nmod; i++) s->mod_on[i] = 0;
+  for (int a = 0; a < nsep; a++) {
+    double l = d->ctrl[s->act[a]];
+    l = l > 1.0 ? 1.0 : (l < -1.0 ? -1.0 : l);
+    s->level[a] = l;
+    if (l != 0.0) {
+      any = 1;
+      s->mod_on[a / NSEG] = 1;
+    }
+  }
+  if (!any) return;  // every SEP off: no pair interacts (off-off pairs do not)
+  for (int a = 0; a < nsep; a++) law->prepare(p, s->level[a], pull[a], s->coef + NCOEF * a);
+
+  // dipole points, normals (site x axis) and the bounding circle of every module
+  const double d0 = p->d0;
+  for (int i = 0; i < nmod; i++) {
+    double cx = 0, cy = 0;
+    for (int k = 0; k < NSEG; k++) {
+      int a = NSEG * i + k;
+      const mjtNum* x = d->site_xpos + 3 * s->site[a];
+      const mjtNum* r = d->site_xmat + 9 * s->site[a];
+      s->nrm[2 * a] = r[0];
+      s->nrm[2 * a + 1] = r[3];
+      s->dip[2 * a] = x[0] - d0 * r[0];
+      s->dip[2 * a + 1] = x[1] - d0 * r[3];
+      cx += s->dip[2 * a];
+      cy += s->dip[2 * a + 1];
+    }
+    cx /= NSEG;
+    cy /= NSEG;
+    double rad2 = 0;
+    for (int k = 0; k < NSEG; k++) {
+      int a = NSEG * i + k;
+      double dx = s->dip[2 * a] - cx, dy = s->dip[2 * a + 1] - cy;
+      double q = dx * dx + dy * dy;
+      if (q > rad2) rad2 = q;
+    }
+    s->mod[3 * i] = cx;
+    s->mod[3 * i + 1] = cy;
+    s->mod[3 * i + 2] = sqrt(rad2);
+  }
+
+  // every pair of SEPs of two modules that may lie within the cutoff
+  memset(s->frc, 0, sizeof(double) * 3 * nsep);
+  memset(s->used, 0, sizeof(int) * nsep);
+  const double cutoff = p->cutoff_m, rmin = p->rmin;
+  double out[4];
+  for (int I = 0; I < nmod; I++) {
+    for (int J = I + 1; J < nmod; J++) {
+      if (!s->mod_on[I] && !s->mod_on[J]) continue;
+      double dx = s->mod[3 * J] - s->mod[3 * I], dy = s->mod[3 * J + 1] - s->mod[3 * I + 1];
+      double reach = s->mod[3 * I + 2] + s->mod[3 * J + 2] + cutoff;
+      reach *= 1.0 + 1e-9;  // a margin for rounding: the pair test below is exact
+      if (dx * dx + dy * dy > reach * reach) continue;
+      for (int ka = 0; ka < NSEG; ka++) {
+        int a = NSEG * I + ka;
+        for (int kb = 0; kb < NSEG; kb++) {
+          int b = NSEG * J + kb;
+          if (s->level[a] == 0.0 && s->level[b] == 0.0) continue;
+          if (s->group[a] == s->group[b] || (s->fixed[a] && s->fixed[b])) continue;
+          double rx = s->dip[2 * b] - s->dip[2 * a];
+          double ry = s->dip[2 * b + 1] - s->dip[2 * a + 1];
+          double dist = hypot(rx, ry);
+          if (!(dist < cutoff)) continue;
+          double sc = 1.0 / (dist > 1e-300 ? dist : 1e-300);
+          double ux = rx * sc, uy = ry * sc;
+          const double* na = s->nrm + 2 * a;
+          const double* nb = s->nrm + 2 * b;
+          law->pair(p, s->coef + NCOEF * a, s->coef + NCOEF * b, dist,
+                    na[0] * ux + na[1] * uy, na[1] * ux - na[0] * uy,
+                    nb[0] * ux + nb[1] * uy, nb[1] * ux - nb[0] * uy, out);
+          double ta = out[2], tb = out[3];
+          if (dist < rmin) {  // clamped pair: balance the torques against the true lever arm
+            double resid = (ta + tb + dist * out[1]) * 0.5;
+            ta -= resid;
+            tb -= resid;
+          }
+          double fx = out[0] * ux - out[1] * uy;
+          double fy = out[0] * uy + out[1] * ux;
+          s->frc[3 * a] -= fx;
+          s->frc[3 * a + 1] -= fy;
+          s->frc[3 * a + 2] += ta;
+          s->frc[3 * b] += fx;
+          s->frc[3 * b + 1] += fy;
+          s->frc[3 * b + 2] += tb;
+          s->used[a] = s->used[b] = 1;
+        }
+      }
+    }
+  }
+
+  // wrench of every SEP at its body's COM (Simulation._apply_sep_forces), summed per body
+  int nb = 0;
+  for (int a = 0; a < nsep; a++) {
+    if (!s->used[a]) continue;
+    int b = s->body[a];
+    if (!s->bused[b]) {
+      s->bused[b] = 1;
+      s->blist[nb++] = b;
+      memset(s->bwrench + 6 * b, 0, 6 * sizeof(double));
+    }
+    const mjtNum* com = d->xipos + 3 * b;
+    double fx = s->frc[3 * a], fy = s->frc[3 * a + 1];
+    double ax = s->dip[2 * a] - com[0], ay = s->dip[2 * a + 1] - com[1];
+    double* w = s->bwrench + 6 * b;
+    w[0] += fx;
+    w[1] += fy;
+    w[5] += ax * fy - ay * fx + s->frc[3 * a + 2];
+    if (!s->planar) {  // x/y torques of the in-plane force about a COM off the SEP plane
+      double az = d->site_xpos[3 * s->site[a] + 2] - com[2];
+      w[3] += -az * fy;
+      w[4] += az * fx;
+    }
+  }
+  for (int n = 0; n < nb; n++) {
+    int b = s->blist[n];
+    apply_ft(m, d, s, b, s->bwrench + 6 * b, d->qfrc_passive);
+    s->bused[b] = 0;
+  }
+}
+
+//---------------------------------- exports -------------------------------------------------------
+
+// MuJoCo header version this library was compiled against (the loader compares it with mj_version)
+int donuts_sep_header_version(void) { return mjVERSION_HEADER; }
+
+// wall clock in milliseconds, for mjcb_time (MuJoCo's profiler; installed through ctypes)
+mjtNum donuts_timer_ms(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return 1e3 * (mjtNum)t.tv_sec + 1e-6 * (mjtNum)t.tv_nsec;
+}
+
+mjPLUGIN_LIB_INIT(donuts_sep) {
+  mjpPlugin plugin;
+  mjp_defaultPlugin(&plugin);
+  plugin.name = PLUGIN_NAME;
+  plugin.capabilityflags = mjPLUGIN_PASSIVE;
+  plugin.nattribute = NATTR;
+  plugin.attributes = kAttributes;
+  plugin.nstate = sep_nstate;
+  plugin.init = sep_init;
+  plugin.destroy = sep_destroy;
+  plugin.copy = sep_copy;
+  plugin.reset = sep_reset;
+  plugin.compute = sep_compute;
+  mjp_registerPlugin(&plugin);
+}
