@@ -89,7 +89,7 @@ def test_kernel_equals_numpy_and_reference_with_soft_caps(seed):
 
 def _sim(profile, seed):
     col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508], [3.0, 1.7320508]],
-                                     [0.0, 0.3, -0.2, 0.1]), profile)
+                                     [0.0, 0.3, -0.2, 0.1]), profile, sep_backend="python")
     levels = np.random.default_rng(seed).choice([-1.0, 0.0, 1.0, 0.4], (4, 12))
     return Simulation(col.model, col.make_data(), profile, SEPBank(4, profile.sep_params(), levels),
                       handles=col.handles)
@@ -129,7 +129,7 @@ def test_switching_the_same_seps_off_and_on_again(kernels):
     if kernels and not _sep_kernels.enabled():
         pytest.skip(f"numba kernels off: {_sep_kernels.why_disabled()}")
     p = load_profile("nominal")
-    col = build_collective(Layout.of([[0, 0], [2.0, 0]]), p)
+    col = build_collective(Layout.of([[0, 0], [2.0, 0]]), p, sep_backend="python")
     levels = np.zeros((2, 12))
     levels[0, 0], levels[1, 6] = 1.0, -1.0
     bank = SEPBank(2, p.sep_params(), levels)
@@ -193,7 +193,7 @@ _FALLBACK_SCRIPT = textwrap.dedent("""
     got = field(pos, normal, level)
     assert np.abs(got[0] - ref[0]).max() <= 1e-12 * np.abs(ref[0]).max()
     p = load_profile("nominal")
-    col = build_collective(Layout.of([[0, 0], [2.05, 0]]), p)
+    col = build_collective(Layout.of([[0, 0], [2.05, 0]]), p, sep_backend="python")
     levels = np.zeros((2, 12)); levels[0, 0], levels[1, 6] = 1.0, -1.0
     sim = Simulation(col.model, col.make_data(), p, SEPBank(2, p.sep_params(), levels), handles=col.handles)
     assert sim._kern is None

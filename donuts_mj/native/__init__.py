@@ -165,7 +165,8 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
         params: ``donuts_mj.sep.SEPParams`` of every SEP.
         n_modules: number of modules (default: every ``m{i:02d}_donut`` body, counted from 0).
         groups: (N * 12,) interaction group of every SEP, module-major (default: its module);
-            SEPs of one group do not interact (as ``Simulation``'s ``owner``).
+            SEPs of one group do not interact (as ``Simulation``'s ``owner``); all 12 SEPs of a
+            module must share a group.
         law: force law by name (``LAWS``).
     Raises:
         DonutsError: the plugin cannot load, a site is missing, or an argument is out of range.
@@ -180,22 +181,6 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
     n = _count_modules(spec) if n_modules is None else int(n_modules)
     if n < 1:
         raise DonutsError("add_sep_plugin: the spec has no DONUT modules (no body m00_donut)")
-    if any(p.name == INSTANCE_NAME for p in spec.plugins):
-        raise DonutsError(f"add_sep_plugin: the spec already has a plugin instance {INSTANCE_NAME!r}")
-    first_joint = spec.joints[0].name if len(spec.joints) else None
-    for i in range(n):
-        target = f"m{i:02d}_root_x" if spec.joint(f"m{i:02d}_root_x") is not None else first_joint
-        if target is None:
-            raise DonutsError("add_sep_plugin: the spec has no joint to hang the level actuators on")
-        for k in range(N_SEGMENTS):
-            name = f"m{i:02d}_sep_{k:02d}"
-            if spec.site(name) is None:
-                raise DonutsError(f"add_sep_plugin: the spec has no SEP site {name!r}")
-            # zero gain and bias: the actuator holds the level in ctrl and exerts nothing
-            spec.add_actuator(name=name, target=target, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                              gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[0.0] * 10,
-                              biastype=mujoco.mjtBias.mjBIAS_NONE, ctrlrange=[-1.0, 1.0],
-                              ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE, group=5)
     config = {
         "modules": str(n),
         "law": law,
@@ -210,7 +195,33 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
         g = np.asarray(groups).reshape(-1)
         if len(g) != n * N_SEGMENTS or not np.all(g == np.round(g)):
             raise DonutsError(f"add_sep_plugin: groups must give an integer for each of the {n * N_SEGMENTS} SEPs")
+        if np.any(g.reshape(n, N_SEGMENTS) != g.reshape(n, N_SEGMENTS)[:, :1]):
+            # the SEPs of one module never interact with each other (the pair search runs over
+            # pairs of modules); a group is a set of whole modules
+            raise DonutsError("add_sep_plugin: groups must give all 12 SEPs of a module the same group")
         config["groups"] = " ".join(str(int(x)) for x in g)
+    if any(p.name == INSTANCE_NAME for p in spec.plugins):
+        raise DonutsError(f"add_sep_plugin: the spec already has a plugin instance {INSTANCE_NAME!r}")
+    first_joint = spec.joints[0].name if len(spec.joints) else None
+    targets = []
+    for i in range(n):
+        target = f"m{i:02d}_root_x" if spec.joint(f"m{i:02d}_root_x") is not None else first_joint
+        if target is None:
+            raise DonutsError("add_sep_plugin: the spec has no joint to hang the level actuators on")
+        for k in range(N_SEGMENTS):
+            name = f"m{i:02d}_sep_{k:02d}"
+            if spec.site(name) is None:
+                raise DonutsError(f"add_sep_plugin: the spec has no SEP site {name!r}")
+            if spec.actuator(name) is not None:
+                raise DonutsError(f"add_sep_plugin: the spec already has an actuator {name!r}")
+        targets.append(target)
+    for i, target in enumerate(targets):  # everything checked: now change the spec
+        for k in range(N_SEGMENTS):
+            # zero gain and bias: the actuator holds the level in ctrl and exerts nothing
+            spec.add_actuator(name=f"m{i:02d}_sep_{k:02d}", target=target, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                              gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[0.0] * 10,
+                              biastype=mujoco.mjtBias.mjBIAS_NONE, ctrlrange=[-1.0, 1.0],
+                              ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE, group=5)
     spec.activate_plugin(PLUGIN_NAME)  # as <extension><plugin plugin="donuts.sep"/> in MJCF
     plugin = spec.add_plugin(name=INSTANCE_NAME, plugin_name=PLUGIN_NAME, active=True)
     plugin.config = config
