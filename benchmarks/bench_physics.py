@@ -2,13 +2,29 @@
 
 Usage:
   python benchmarks/bench_physics.py [--sizes 1 2 5 10 20 50] [--seconds 1.0] [--set key=value ...]
+      [--repeats 3] [--json F]
       [--no-magnets]   # the same clusters without an SEP bank: MuJoCo (and the guard) alone
   python benchmarks/bench_physics.py --numerics [--cases pull cluster5 switch] [--json F]
       # dt / integrator / solver sweep on three cases (see bench_numerics)
 
 Speed: N modules hex-packed and touching (neighbours 2R apart, connectors facing), every bonded
-SEP on (+1 for connectors 0-5, -1 for 6-11, so every facing pair attracts; the rest off), settled for 0.2 s, then timed
-over --seconds of simulated time. Reports steps/s and the real-time factor.
+SEP on (+1 for connectors 0-5, -1 for 6-11, so every facing pair attracts; the rest off), built
+once with the SEP plugin (donuts_mj.native) and settled for 0.2 s with the magnets on. From that
+one settled state (mjSTATE_INTEGRATION, warmstart included) the same compiled model is stepped
+for --seconds of simulated time three ways, best of --repeats, interleaved:
+
+* native: ``Simulation.step`` with the plugin computing the magnets inside ``mj_step`` (per step:
+  the bank, one ``mujoco.mj_step``, the guard);
+* python: ``Simulation.step`` on the python backend (mj_step1, the numba/numpy magnet kernels
+  writing xfrc_applied, mj_step2, the guard); the plugin sees every level at 0;
+* bare: ``mujoco.mj_step`` alone, every level 0 (magnets disabled): MuJoCo's own step rate.
+
+Each row (and --json) gives modules, steps_per_s (the default backend: native when the plugin
+loads), bare_steps_per_s, x_real_time, native/python rates and their ratios to bare, the mean
+contacts (per module, table feet vs ring-ring), constraint rows and solver iterations, and
+MuJoCo's profiler split of the native step (mjcb_time installed for a separate run, from the
+plugin library's clock): collision, constraint making, solver, velocity stage (passive forces,
+the plugin among them), the rest.
 """
 
 from __future__ import annotations
@@ -21,6 +37,7 @@ import sys
 import time
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from donuts_mj.builder import Layout, build_collective, module_centres_m, module_orientations_rad
@@ -41,40 +58,175 @@ def hex_cluster(n: int) -> np.ndarray:
     return pts[order[:n]]
 
 
-def make_sim(n: int, profile: Profile, magnets: bool = True, centres: np.ndarray | None = None) -> Simulation:
+def bond_levels(centres: np.ndarray) -> np.ndarray:
+    """(N, 12) levels: each connector that faces a neighbour on, +1 on connectors 0-5 and -1 on
+    6-11, so the facing pair (k, k+6) attracts; the other SEPs are off (their caps still attract)."""
+    n = len(centres)
+    levels = np.zeros((n, 12))
+    for i, j in zip(*np.nonzero(np.abs(np.linalg.norm(centres[:, None] - centres[None], axis=-1) - 2.0) < 1e-6)):
+        d = centres[j] - centres[i]
+        k = int(round(math.degrees(math.atan2(d[1], d[0])) / 30.0)) % 12
+        levels[i, k] = 1.0 if k < 6 else -1.0
+    return levels
+
+
+def make_sim(n: int, profile: Profile, magnets: bool = True, centres: np.ndarray | None = None,
+             backend: str | None = None) -> Simulation:
     centres = hex_cluster(n) if centres is None else np.asarray(centres, dtype=float)
-    col = build_collective(Layout.of(centres), profile)
+    col = build_collective(Layout.of(centres), profile, sep_backend=backend)
     data = col.make_data()
-    bank = None
-    if magnets:
-        # Bonds: each connector that faces a neighbour is on, +1 on connectors 0-5 and -1 on 6-11,
-        # so the facing pair (k, k+6) attracts; the other SEPs are off (their caps still attract).
-        levels = np.zeros((n, 12))
-        for i, j in zip(*np.nonzero(np.abs(np.linalg.norm(centres[:, None] - centres[None], axis=-1) - 2.0) < 1e-6)):
-            d = centres[j] - centres[i]
-            k = int(round(math.degrees(math.atan2(d[1], d[0])) / 30.0)) % 12
-            levels[i, k] = 1.0 if k < 6 else -1.0
-        bank = SEPBank(n, profile.sep_params(), initial_levels=levels)
+    bank = SEPBank(n, profile.sep_params(), initial_levels=bond_levels(centres)) if magnets else None
     return Simulation(col.model, data, profile, bank, handles=col.handles)
 
 
-def bench_speed(sizes: list[int], profile: Profile, seconds: float, magnets: bool = True) -> list[dict]:
+_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION.value
+_T = mujoco.mjtTimer
+
+
+def _restore(m: mujoco.MjModel, d: mujoco.MjData, x0: np.ndarray) -> None:
+    mujoco.mj_setState(m, d, x0, _INTEGRATION)
+    mujoco.mj_forward(m, d)
+
+
+def _contacts(m: mujoco.MjModel, d: mujoco.MjData, floor: int) -> tuple[int, int]:
+    """(table-foot contacts, other contacts) in d."""
+    if d.ncon == 0:
+        return 0, 0
+    g = np.array([d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]])
+    feet = int(np.sum((g == floor).any(axis=0)))
+    return feet, int(d.ncon) - feet
+
+
+def _timed(m, d, x0, run, steps: int, floor: int, chunk: int = 10) -> dict[str, float]:
+    """Wall time of ``run(k)`` stepping ``steps`` steps from x0 in chunks, and mean contact stats."""
+    _restore(m, d, x0)
+    stats = np.zeros(5)  # ncon, feet, ring, nefc, solver iterations
+    wall = 0.0
+    done = 0
+    while done < steps:
+        k = min(chunk, steps - done)
+        t0 = time.perf_counter()
+        run(k)
+        wall += time.perf_counter() - t0
+        done += k
+        feet, ring = _contacts(m, d, floor)
+        stats += (d.ncon, feet, ring, d.nefc, d.solver_niter[0])
+    stats /= max(1, -(-steps // chunk))
+    return {"wall": wall, "ncon": stats[0], "feet": stats[1], "ring": stats[2], "nefc": stats[3], "iter": stats[4]}
+
+
+def _profile(m, d, x0, run, steps: int) -> dict[str, float]:
+    """MuJoCo's profiler split of ``run`` (ms per step, shares of mj_step), timer from the plugin lib."""
+    import ctypes
+
+    from donuts_mj import native
+
+    if not native.available():
+        return {}
+    clock = ctypes.CDLL(str(native.library_path())).donuts_timer_ms
+    clock.restype = ctypes.c_double
+    _restore(m, d, x0)
+    for t in d.timer:  # timers accumulate: count from here
+        t.duration, t.number = 0.0, 0
+    mujoco.set_mjcb_time(clock)
+    try:
+        run(steps)
+    finally:
+        mujoco.set_mjcb_time(None)
+    ms = {name: d.timer[getattr(_T, f"mjTIMER_{name.upper()}")].duration / steps
+          for name in ("step", "position", "velocity", "actuation", "constraint", "advance",
+                       "pos_kinematics", "pos_inertia", "pos_collision", "pos_make", "pos_project")}
+    step = ms["step"] or float("nan")
+    out = {"step_ms": round(ms["step"], 4)}
+    parts = {"collision": ms["pos_collision"], "make_constraints": ms["pos_make"] + ms["pos_project"],
+             "solver": ms["constraint"], "velocity_stage": ms["velocity"],
+             "kinematics_inertia": ms["pos_kinematics"] + ms["pos_inertia"],
+             "actuation": ms["actuation"], "integrate": ms["advance"]}
+    for k, v in parts.items():
+        out[f"{k}_share"] = round(v / step, 3)
+    out["other_share"] = round(1.0 - sum(parts.values()) / step, 3)
+    return out
+
+
+def bench_speed(sizes: list[int], profile: Profile, seconds: float, magnets: bool = True,
+                repeats: int = 3) -> list[dict]:
+    from donuts_mj import native
+
     rows = []
     dt = profile.numerics.timestep_s
+    have_native = native.resolve_backend("auto") == "native"
     for n in sizes:
-        sim = make_sim(n, profile, magnets=magnets)
-        sim.step(int(round(0.2 / dt)))
+        centres = hex_cluster(n)
+        col = build_collective(Layout.of(centres), profile, sep_backend="native" if have_native else "python")
+        m, h = col.model, col.handles
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        levels = bond_levels(centres) if magnets else np.zeros((n, 12))
+        d = col.make_data()
+        settle = Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h)
+        settle.step(int(round(0.2 / dt)))
+        x0 = np.empty(mujoco.mj_stateSize(m, _INTEGRATION))
+        mujoco.mj_getState(m, d, x0, _INTEGRATION)
+        ctrl_off = np.zeros(m.nu)
         steps = max(20, int(round(seconds / dt)))
-        if n >= 20:
-            steps = max(20, steps // (n // 5))  # keep the slow sizes short
-        t0 = time.perf_counter()
-        sim.step(steps)
-        wall = time.perf_counter() - t0
-        sps = steps / wall
-        rows.append({"modules": n, "magnets": magnets, "steps_per_s": round(sps, 1), "real_time_factor": round(sps * dt, 3),
-                     "ncon": int(sim.data.ncon), "nefc": int(sim.data.nefc),
-                     "solver_iter": int(sim.data.solver_niter[0]), "sim_s": round(steps * dt, 3)})
-        print(json.dumps(rows[-1]), flush=True)
+
+        def sim_runner(backend: str):
+            sim = Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h, sep_backend=backend)
+            if backend == "python" and m.nu:
+                d.ctrl[:] = ctrl_off  # the plugin sees every level at 0
+            return sim.step
+
+        def bare(k: int) -> None:
+            mujoco.mj_step(m, d, k)
+
+        paths = {"bare": None, "python": "python"}
+        if have_native and magnets:
+            paths["native"] = "native"
+        if not magnets:
+            paths = {"bare": None}
+        best: dict[str, dict[str, float]] = {}
+        for _ in range(repeats):
+            for name, backend in paths.items():
+                if backend is None:
+                    _restore(m, d, x0)
+                    d.ctrl[:] = ctrl_off
+                    x_bare = np.empty_like(x0)
+                    mujoco.mj_getState(m, d, x_bare, _INTEGRATION)
+                    r = _timed(m, d, x_bare, bare, steps, floor)
+                else:
+                    _restore(m, d, x0)
+                    step = sim_runner(backend)
+                    x_run = np.empty_like(x0)
+                    mujoco.mj_getState(m, d, x_run, _INTEGRATION)
+                    r = _timed(m, d, x_run, step, steps, floor)
+                if name not in best or r["wall"] < best[name]["wall"]:
+                    best[name] = r
+        rate = {k: steps / v["wall"] for k, v in best.items()}
+        ours = "native" if "native" in rate else ("python" if "python" in rate else "bare")
+        ref = best[ours]
+        row = {"modules": n, "magnets": magnets, "backend": ours, "steps_per_s": round(rate[ours], 1),
+               "bare_steps_per_s": round(rate["bare"], 1), "x_real_time": round(rate[ours] * dt, 3),
+               "ratio_to_bare": round(rate[ours] / rate["bare"], 3)}
+        for k in ("native", "python"):
+            if k in rate:
+                row[f"{k}_steps_per_s"] = round(rate[k], 1)
+                row[f"ratio_{k}_bare"] = round(rate[k] / rate["bare"], 3)
+        row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(ref["ncon"], 1),
+                    "contacts_per_module": round(ref["ncon"] / n, 2), "table_contacts": round(ref["feet"], 1),
+                    "module_contacts": round(ref["ring"], 1), "nefc": round(ref["nefc"], 1),
+                    "solver_iter": round(ref["iter"], 2), "bare_ncon": round(best["bare"]["ncon"], 1),
+                    "sim_s": round(steps * dt, 3), "repeats": repeats})
+        if have_native:
+            _restore(m, d, x0)
+            if magnets:
+                prof_native = _profile(m, d, x0, sim_runner("native"), min(steps, 500))
+                row["profile_native"] = prof_native
+            _restore(m, d, x0)
+            d.ctrl[:] = ctrl_off
+            x_bare = np.empty_like(x0)
+            mujoco.mj_getState(m, d, x_bare, _INTEGRATION)
+            row["profile_bare"] = _profile(m, d, x_bare, bare, min(steps, 500))
+        rows.append(row)
+        print(json.dumps(row), flush=True)
     return rows
 
 
@@ -204,18 +356,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="+", default=list(NUMERICS_CASES), choices=NUMERICS_CASES)
     parser.add_argument("--no-magnets", action="store_true",
                         help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine")
+    parser.add_argument("--repeats", type=int, default=3, help="speed: best of this many runs per path")
     parser.add_argument("--json", help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
+    load0 = os.getloadavg()
     profile = load_profile(args.profile)
     if args.set:
         profile = profile.with_overrides(dict(s.split("=", 1) for s in args.set))
     if args.numerics:
         rows = bench_numerics(profile, tuple(args.cases))
     else:
-        rows = bench_speed(args.sizes, profile, args.seconds, magnets=not args.no_magnets)
+        rows = bench_speed(args.sizes, profile, args.seconds, magnets=not args.no_magnets, repeats=args.repeats)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"load_average": os.getloadavg(), "rows": rows}, fh, indent=1)
+            json.dump({"command": "python benchmarks/bench_physics.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+                       "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average_start": load0,
+                       "load_average": os.getloadavg(), "rows": rows}, fh, indent=1)
     return 0
 
 

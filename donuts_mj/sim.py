@@ -49,6 +49,10 @@ _FATAL_WARNINGS = (
 )
 
 
+#: native backend: steps per call of the C loop while pulses are pending (their levels precomputed)
+_NATIVE_CHUNK = 64
+
+
 class PhysicsInstability(DonutsError):
     """The simulation blew up (NaN, MuJoCo reset, or an absurd velocity)."""
 
@@ -164,6 +168,8 @@ class Simulation:
         if not np.array_equal(ctl.groups, self._owner):
             raise DonutsError("owner groups differ from the SEP plugin's: pass them to add_sep_plugin(groups=...)")
         self._native_version: Any = None  # bank version whose levels are in ctrl
+        self._stepper = native.GuardedStepper(self.model, self.data, ctl.act, self._vel_limit, self._fatal,
+                                              self._warn_seen)
         return ctl
 
     @property
@@ -314,26 +320,40 @@ class Simulation:
                 self._check(t0)
 
     def _step_native(self, n: int) -> None:
-        """``step`` with the magnets in the model's SEP plugin: levels into ctrl, mj_step, guard."""
-        m, d, bank, ctl = self.model, self.data, self.sep_bank, self._native
-        warning, fatal, limit, seen = d.warning, self._fatal, self._vel_limit, self._warn_seen
-        qvel, qpos, ctrl, act = d.qvel, d.qpos, d.ctrl, ctl.act.reshape(-1)
-        state_ok = self._kern.state_ok if self._kern is not None else None
-        step = mujoco.mj_step
-        for _ in range(n):
-            t0 = d.time
-            if bank is not None:
-                bank.advance(t0)  # the levels of the step starting at t0, as _apply_sep_forces reads them
-                if bank.version != self._native_version:
-                    ctrl[act] = bank.levels.reshape(-1)
-                    self._native_version = bank.version
-            step(m, d)
-            if state_ok is not None:
-                if not state_ok(qvel, limit, qpos, warning.number, fatal, seen):
-                    self._check(t0)
-            elif not ((np.abs(qvel) <= limit).all() and np.isfinite(qpos.sum())
-                      and not (warning.number[fatal] > seen).any()):
-                self._check(t0)
+        """``step`` with the magnets in the model's SEP plugin: levels into ctrl, mj_step, guard.
+
+        The steps run in the plugin library's C loop (``donuts_mj.native.GuardedStepper``): with
+        no pulse pending, all ``n`` at once; else in chunks whose per-step levels the bank gives,
+        advanced to each step's start time as ``_apply_sep_forces`` advances it.
+        """
+        d, bank, ctl, st = self.data, self.sep_bank, self._native, self._stepper
+        dt = self.model.opt.timestep
+        st.seen[:] = self._warn_seen
+        done = 0
+        while done < n:
+            if bank is None or bank.pending == 0:  # the levels stay as they are from here on
+                if bank is not None:
+                    bank.advance(d.time)
+                    if bank.version != self._native_version:
+                        d.ctrl[st.act] = bank.levels.reshape(-1)
+                        self._native_version = bank.version
+                k, t_fail = st.step(n - done)
+            else:
+                k = min(n - done, _NATIVE_CHUNK)
+                rows = np.empty((k, len(st.act)))
+                t = d.time
+                version, lv = None, None
+                for j in range(k):
+                    bank.advance(t)
+                    if bank.version != version:
+                        version, lv = bank.version, bank.levels.reshape(-1)
+                    rows[j] = lv
+                    t = t + dt  # as MuJoCo advances data.time
+                k, t_fail = st.step(k, rows)
+                self._native_version = None  # ctrl holds the chunk's last row: rewrite next time
+            done += k
+            if t_fail == t_fail:  # not NaN: the last step failed the guard
+                self._check(t_fail)
 
     def run_until(self, t_end_s: float) -> None:
         steps = int(round((t_end_s - self.time) / self.model.opt.timestep))

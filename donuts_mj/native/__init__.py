@@ -109,6 +109,64 @@ def load() -> LoadStatus:
     return _status
 
 
+_lib: ctypes.CDLL | None = None  # the loaded plugin library, for its exported helpers
+
+
+def _library() -> ctypes.CDLL:
+    global _lib
+    status = load()
+    if not status.ok:
+        raise DonutsError(f"the native SEP plugin is not available: {status.reason}")
+    if _lib is None:
+        _lib = ctypes.CDLL(status.path)
+        fn = _lib.donuts_step_guarded
+        fn.restype = ctypes.c_int
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_int,
+                       ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p,
+                       ctypes.POINTER(ctypes.c_double)]
+    return _lib
+
+
+class GuardedStepper:
+    """``mj_step`` in a C loop with ``Simulation``'s guard after every step (no Python per step).
+
+    The plugin library's ``donuts_step_guarded``: before step k it may write row k of a level
+    array into the level actuators' ctrl; after every step it checks |qvel| against
+    ``qvel_max``, qpos for finiteness and the fatal warning counters against ``seen``, and stops
+    at the first step that fails. The GIL is released while it runs. An ``mju_error`` inside
+    MuJoCo (not a warning; e.g. its arena exhausted) ends the process with MuJoCo's message
+    instead of raising, as it would in a C program.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, act: np.ndarray, qvel_max: np.ndarray,
+                 fatal: np.ndarray, seen: np.ndarray) -> None:
+        self._fn = _library().donuts_step_guarded
+        self._model, self._data = model, data  # kept alive while the addresses are used
+        self._m, self._d = model._address, data._address
+        self.act = np.ascontiguousarray(act, dtype=np.int32).reshape(-1)
+        self.qvel_max = np.ascontiguousarray(qvel_max, dtype=np.float64)
+        self.fatal = np.ascontiguousarray(fatal, dtype=np.int32)
+        self.seen = np.ascontiguousarray(seen, dtype=np.int32)
+        self._t0 = ctypes.c_double()
+        if len(self.qvel_max) != model.nv or len(self.seen) != len(self.fatal):
+            raise DonutsError("GuardedStepper: qvel_max needs nv entries and seen one per fatal warning")
+
+    def step(self, nstep: int, levels: np.ndarray | None = None) -> tuple[int, float]:
+        """Take up to ``nstep`` steps; levels (nstep, len(act)) per step or None (ctrl as it is).
+
+        Returns (steps taken, start time of the step that failed the guard or NaN).
+        """
+        lv = None
+        if levels is not None:
+            lv = np.ascontiguousarray(levels, dtype=np.float64)
+            if lv.shape != (nstep, len(self.act)):
+                raise DonutsError(f"GuardedStepper: levels must be ({nstep}, {len(self.act)})")
+        done = self._fn(self._m, self._d, int(nstep), self.act.ctypes.data, len(self.act),
+                        None if lv is None else lv.ctypes.data, self.qvel_max.ctypes.data, self.fatal.ctypes.data,
+                        len(self.fatal), self.seen.ctypes.data, ctypes.byref(self._t0))
+        return int(done), float(self._t0.value)
+
+
 def _version_code(v: int) -> int:
     """mj_version() in the header's encoding (4.1.0: mj_version 4001000 or, older, 410)."""
     return v if v >= 100000 else (v // 100) * 1000000 + (v // 10 % 10) * 1000 + v % 10
@@ -337,6 +395,7 @@ __all__ = [
     "INSTANCE_NAME",
     "LAWS",
     "PLUGIN_NAME",
+    "GuardedStepper",
     "LoadStatus",
     "SEPControls",
     "add_sep_plugin",

@@ -460,6 +460,7 @@ static void sep_compute(const mjModel* m, mjData* d, int instance, int capabilit
   memset(s->frc, 0, sizeof(double) * 3 * nsep);
   memset(s->used, 0, sizeof(int) * nsep);
   const double cutoff = p->cutoff_m, rmin = p->rmin;
+  const double far2 = cutoff * cutoff * (1.0 + 1e-9);
   double out[4];
   for (int I = 0; I < nmod; I++) {
     for (int J = I + 1; J < nmod; J++) {
@@ -468,15 +469,24 @@ static void sep_compute(const mjModel* m, mjData* d, int instance, int capabilit
       double reach = s->mod[3 * I + 2] + s->mod[3 * J + 2] + cutoff;
       reach *= 1.0 + 1e-9;  // a margin for rounding: the pair test below is exact
       if (dx * dx + dy * dy > reach * reach) continue;
+      const double cjx = s->mod[3 * J], cjy = s->mod[3 * J + 1];
+      double reach_j = (s->mod[3 * J + 2] + cutoff) * (1.0 + 1e-9);
+      reach_j *= reach_j;
       for (int ka = 0; ka < NSEG; ka++) {
         int a = NSEG * I + ka;
+        if (s->level[a] == 0.0 && !s->mod_on[J]) continue;  // off-off pairs do not interact
+        double ax = s->dip[2 * a], ay = s->dip[2 * a + 1];
+        double qx = cjx - ax, qy = cjy - ay;
+        if (qx * qx + qy * qy > reach_j) continue;  // no SEP of J within the cutoff of a
         for (int kb = 0; kb < NSEG; kb++) {
           int b = NSEG * J + kb;
           if (s->level[a] == 0.0 && s->level[b] == 0.0) continue;
           if (s->group[a] == s->group[b] || (s->fixed[a] && s->fixed[b])) continue;
-          double rx = s->dip[2 * b] - s->dip[2 * a];
-          double ry = s->dip[2 * b + 1] - s->dip[2 * a + 1];
-          double dist = hypot(rx, ry);
+          double rx = s->dip[2 * b] - ax;
+          double ry = s->dip[2 * b + 1] - ay;
+          double r2 = rx * rx + ry * ry;
+          if (r2 > far2) continue;  // surely beyond the cutoff (by more than rounding)
+          double dist = sqrt(r2);
           if (!(dist < cutoff)) continue;
           double sc = 1.0 / (dist > 1e-300 ? dist : 1e-300);
           double ux = rx * sc, uy = ry * sc;
@@ -536,6 +546,40 @@ static void sep_compute(const mjModel* m, mjData* d, int instance, int capabilit
 }
 
 //---------------------------------- exports -------------------------------------------------------
+
+// Step d up to nstep times with the guard of donuts_mj.sim.Simulation after every step (no Python
+// in the loop). Before step k, if levels is not NULL, ctrl[act[j]] = levels[k * nact + j]. After
+// each step: every |qvel[i]| <= qvel_max[i] (NaN fails), qpos finite, and no warning counter
+// fatal[i] above seen[i]. Returns the number of steps taken; *failed_t0 is the start time of the
+// step that failed the guard (the last one taken), or NaN if none failed.
+int donuts_step_guarded(const mjModel* m, mjData* d, int nstep, const int* act, int nact,
+                        const mjtNum* levels, const mjtNum* qvel_max, const int* fatal, int nfatal,
+                        const int* seen, double* failed_t0) {
+  *failed_t0 = NAN;
+  for (int k = 0; k < nstep; k++) {
+    if (levels) {
+      const mjtNum* row = levels + (size_t)k * nact;
+      for (int j = 0; j < nact; j++) d->ctrl[act[j]] = row[j];
+    }
+    double t0 = d->time;
+    mj_step(m, d);
+    int ok = 1;
+    for (int i = 0; i < m->nv && ok; i++) {
+      if (!(fabs(d->qvel[i]) <= qvel_max[i])) ok = 0;
+    }
+    for (int i = 0; i < m->nq && ok; i++) {
+      if (!isfinite(d->qpos[i])) ok = 0;
+    }
+    for (int i = 0; i < nfatal && ok; i++) {
+      if (d->warning[fatal[i]].number > seen[i]) ok = 0;
+    }
+    if (!ok) {
+      *failed_t0 = t0;
+      return k + 1;
+    }
+  }
+  return nstep;
+}
 
 // MuJoCo header version this library was compiled against (the loader compares it with mj_version)
 int donuts_sep_header_version(void) { return mjVERSION_HEADER; }
