@@ -18,6 +18,10 @@ for --seconds of simulated time three ways, best of --repeats, interleaved:
 * python: ``Simulation.step`` on the python backend (mj_step1, the numba/numpy magnet kernels
   writing xfrc_applied, mj_step2, the guard); the plugin sees every level at 0;
 * bare: ``mujoco.mj_step`` alone, every level 0 (magnets disabled): MuJoCo's own step rate.
+  Without the magnets' pull the cluster relaxes and keeps fewer contacts (bare_ncon), so part of
+  the difference to "native" is physics, not the magnet computation; hence also
+* frozen: ``mujoco.mj_step`` with every level 0 and the plugin's generalized force at the start
+  held constant in ``qfrc_applied``: the same contacts as with the magnets, without the law.
 
 Each row (and --json) gives modules, steps_per_s (the default backend: native when the plugin
 loads), bare_steps_per_s, x_real_time, native/python rates and their ratios to bare, the mean
@@ -40,7 +44,12 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from donuts_mj.builder import Layout, build_collective, module_centres_m, module_orientations_rad
+from donuts_mj.builder import (
+    Layout,
+    build_collective,
+    module_centres_m,
+    module_orientations_rad,
+)
 from donuts_mj.params import Profile, load_profile
 from donuts_mj.sep import NORTH, SEPBank
 from donuts_mj.sim import PhysicsInstability, Simulation
@@ -98,24 +107,25 @@ def _contacts(m: mujoco.MjModel, d: mujoco.MjData, floor: int) -> tuple[int, int
 
 
 def _timed(m, d, x0, run, steps: int, floor: int, chunk: int = 10) -> dict[str, float]:
-    """Wall time of ``run(k)`` stepping ``steps`` steps from x0 in chunks, and mean contact stats."""
+    """Wall and CPU time of ``run(k)`` stepping ``steps`` steps from x0 in chunks, and mean contact stats."""
     _restore(m, d, x0)
     stats = np.zeros(5)  # ncon, feet, ring, nefc, solver iterations
-    wall = 0.0
+    wall = cpu = 0.0
     done = 0
     while done < steps:
         k = min(chunk, steps - done)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         run(k)
         wall += time.perf_counter() - t0
+        cpu += time.thread_time() - c0
         done += k
         feet, ring = _contacts(m, d, floor)
         stats += (d.ncon, feet, ring, d.nefc, d.solver_niter[0])
     stats /= max(1, -(-steps // chunk))
-    return {"wall": wall, "ncon": stats[0], "feet": stats[1], "ring": stats[2], "nefc": stats[3], "iter": stats[4]}
+    return {"wall": wall, "cpu": cpu, "ncon": stats[0], "feet": stats[1], "ring": stats[2], "nefc": stats[3], "iter": stats[4]}
 
 
-def _profile(m, d, x0, run, steps: int) -> dict[str, float]:
+def _profile(m, d, run, steps: int) -> dict[str, float]:
     """MuJoCo's profiler split of ``run`` (ms per step, shares of mj_step), timer from the plugin lib."""
     import ctypes
 
@@ -125,7 +135,6 @@ def _profile(m, d, x0, run, steps: int) -> dict[str, float]:
         return {}
     clock = ctypes.CDLL(str(native.library_path())).donuts_timer_ms
     clock.restype = ctypes.c_double
-    _restore(m, d, x0)
     for t in d.timer:  # timers accumulate: count from here
         t.duration, t.number = 0.0, 0
     mujoco.set_mjcb_time(clock)
@@ -152,82 +161,93 @@ def bench_speed(sizes: list[int], profile: Profile, seconds: float, magnets: boo
                 repeats: int = 3) -> list[dict]:
     from donuts_mj import native
 
-    rows = []
-    dt = profile.numerics.timestep_s
     have_native = native.resolve_backend("auto") == "native"
+    rows = []
     for n in sizes:
-        centres = hex_cluster(n)
-        col = build_collective(Layout.of(centres), profile, sep_backend="native" if have_native else "python")
-        m, h = col.model, col.handles
-        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        levels = bond_levels(centres) if magnets else np.zeros((n, 12))
-        d = col.make_data()
-        settle = Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h)
-        settle.step(int(round(0.2 / dt)))
-        x0 = np.empty(mujoco.mj_stateSize(m, _INTEGRATION))
-        mujoco.mj_getState(m, d, x0, _INTEGRATION)
-        ctrl_off = np.zeros(m.nu)
-        steps = max(20, int(round(seconds / dt)))
-
-        def sim_runner(backend: str):
-            sim = Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h, sep_backend=backend)
-            if backend == "python" and m.nu:
-                d.ctrl[:] = ctrl_off  # the plugin sees every level at 0
-            return sim.step
-
-        def bare(k: int) -> None:
-            mujoco.mj_step(m, d, k)
-
-        paths = {"bare": None, "python": "python"}
-        if have_native and magnets:
-            paths["native"] = "native"
-        if not magnets:
-            paths = {"bare": None}
-        best: dict[str, dict[str, float]] = {}
-        for _ in range(repeats):
-            for name, backend in paths.items():
-                if backend is None:
-                    _restore(m, d, x0)
-                    d.ctrl[:] = ctrl_off
-                    x_bare = np.empty_like(x0)
-                    mujoco.mj_getState(m, d, x_bare, _INTEGRATION)
-                    r = _timed(m, d, x_bare, bare, steps, floor)
-                else:
-                    _restore(m, d, x0)
-                    step = sim_runner(backend)
-                    x_run = np.empty_like(x0)
-                    mujoco.mj_getState(m, d, x_run, _INTEGRATION)
-                    r = _timed(m, d, x_run, step, steps, floor)
-                if name not in best or r["wall"] < best[name]["wall"]:
-                    best[name] = r
-        rate = {k: steps / v["wall"] for k, v in best.items()}
-        ours = "native" if "native" in rate else ("python" if "python" in rate else "bare")
-        ref = best[ours]
-        row = {"modules": n, "magnets": magnets, "backend": ours, "steps_per_s": round(rate[ours], 1),
-               "bare_steps_per_s": round(rate["bare"], 1), "x_real_time": round(rate[ours] * dt, 3),
-               "ratio_to_bare": round(rate[ours] / rate["bare"], 3)}
-        for k in ("native", "python"):
-            if k in rate:
-                row[f"{k}_steps_per_s"] = round(rate[k], 1)
-                row[f"ratio_{k}_bare"] = round(rate[k] / rate["bare"], 3)
-        row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(ref["ncon"], 1),
-                    "contacts_per_module": round(ref["ncon"] / n, 2), "table_contacts": round(ref["feet"], 1),
-                    "module_contacts": round(ref["ring"], 1), "nefc": round(ref["nefc"], 1),
-                    "solver_iter": round(ref["iter"], 2), "bare_ncon": round(best["bare"]["ncon"], 1),
-                    "sim_s": round(steps * dt, 3), "repeats": repeats})
-        if have_native:
-            _restore(m, d, x0)
-            if magnets:
-                prof_native = _profile(m, d, x0, sim_runner("native"), min(steps, 500))
-                row["profile_native"] = prof_native
-            _restore(m, d, x0)
-            d.ctrl[:] = ctrl_off
-            x_bare = np.empty_like(x0)
-            mujoco.mj_getState(m, d, x_bare, _INTEGRATION)
-            row["profile_bare"] = _profile(m, d, x_bare, bare, min(steps, 500))
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+        rows.append(_speed_row(n, profile, seconds, magnets, repeats, have_native))
+        print(json.dumps(rows[-1]), flush=True)
     return rows
+
+
+def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats: int, have_native: bool) -> dict:
+    """One size of bench_speed (see the module docstring)."""
+    from donuts_mj import native
+
+    dt = profile.numerics.timestep_s
+    centres = hex_cluster(n)
+    col = build_collective(Layout.of(centres), profile, sep_backend="native" if have_native else "python")
+    m, h = col.model, col.handles
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    levels = bond_levels(centres) if magnets else np.zeros((n, 12))
+    d = col.make_data()
+    Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h).step(int(round(0.2 / dt)))
+    x0 = np.empty(mujoco.mj_stateSize(m, _INTEGRATION))
+    mujoco.mj_getState(m, d, x0, _INTEGRATION)
+    steps = max(20, int(round(seconds / dt)))
+
+    def start(backend: str | None):
+        """Restore the settled state; the stepping function of one path (bare: levels off)."""
+        _restore(m, d, x0)
+        if backend == "frozen":  # the plugin's generalized force at the start, held in qfrc_applied
+            ctl = native.SEPControls.of(m)
+            ctl.set_levels(d, levels)
+            mujoco.mj_forward(m, d)
+            on = d.qfrc_passive.copy()
+            backend = None
+            d.ctrl[:] = 0.0
+            mujoco.mj_forward(m, d)
+            d.qfrc_applied[:] = on - d.qfrc_passive
+        if backend is None:
+            d.ctrl[:] = 0.0  # every level 0: the plugin adds nothing
+            return lambda k: mujoco.mj_step(m, d, k)
+        sim = Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h, sep_backend=backend)
+        if backend == "python":
+            d.ctrl[:] = 0.0  # the plugin sees every level at 0
+        return sim.step
+
+    paths: dict[str, str | None] = {"bare": None}
+    if magnets:
+        paths["python"] = "python"
+        if have_native:
+            paths["native"] = "native"
+            paths["frozen"] = "frozen"
+    best: dict[str, dict[str, float]] = {}
+    for _ in range(repeats):
+        for name, backend in paths.items():
+            run = start(backend)
+            x_run = np.empty_like(x0)
+            mujoco.mj_getState(m, d, x_run, _INTEGRATION)
+            r = _timed(m, d, x_run, run, steps, floor)
+            if name not in best or r["wall"] < best[name]["wall"]:
+                best[name] = r
+    rate = {k: steps / v["wall"] for k, v in best.items()}
+    ours = "native" if "native" in rate else ("python" if "python" in rate else "bare")
+    ref = best[ours]
+    row = {"modules": n, "magnets": magnets, "backend": ours, "steps_per_s": round(rate[ours], 1),
+           "bare_steps_per_s": round(rate["bare"], 1), "x_real_time": round(rate[ours] * dt, 3),
+           "ratio_to_bare": round(rate[ours] / rate["bare"], 3)}
+    for k in ("native", "python"):
+        if k in rate:
+            row[f"{k}_steps_per_s"] = round(rate[k], 1)
+            row[f"ratio_{k}_bare"] = round(rate[k] / rate["bare"], 3)
+            row[f"{k}_cpu_ratio_to_bare"] = round(best["bare"]["cpu"] / best[k]["cpu"], 3)
+    if "frozen" in rate:
+        # same contacts as with the magnets, without evaluating the law: the law's own cost
+        row["frozen_steps_per_s"] = round(rate["frozen"], 1)
+        row["ratio_native_frozen"] = round(rate["native"] / rate["frozen"], 3)
+        row["frozen_ncon"] = round(best["frozen"]["ncon"], 1)
+    row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(ref["ncon"], 1),
+                "contacts_per_module": round(ref["ncon"] / n, 2), "table_contacts": round(ref["feet"], 1),
+                "module_contacts": round(ref["ring"], 1), "nefc": round(ref["nefc"], 1),
+                "solver_iter": round(ref["iter"], 2), "bare_ncon": round(best["bare"]["ncon"], 1),
+                "bare_solver_iter": round(best["bare"]["iter"], 2), "sim_s": round(steps * dt, 3),
+                "repeats": repeats})
+    if have_native:
+        nprof = min(steps, 500)
+        if magnets:
+            row["profile_native"] = _profile(m, d, start("native"), nprof)
+        row["profile_bare"] = _profile(m, d, start(None), nprof)
+    return row
 
 
 NUMERICS_CASES = ("pull", "cluster5", "switch")

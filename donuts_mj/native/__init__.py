@@ -229,7 +229,7 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
     Raises:
         DonutsError: the plugin cannot load, a site is missing, or an argument is out of range.
     """
-    from donuts_mj.sep import CLAMP_FRACTION  # lazy: sep imports scipy
+    from donuts_mj.sep import CLAMP_FRACTION, DEFAULT_SKIN_M  # lazy: sep imports scipy
 
     status = load()
     if not status.ok:
@@ -248,6 +248,7 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
         "cap_soft_fraction": repr(float(params.cap_soft_fraction)),
         "cutoff_m": repr(float(params.cutoff_m)),
         "clamp_fraction": repr(float(CLAMP_FRACTION)),
+        "skin_m": repr(float(DEFAULT_SKIN_M)),
     }
     if groups is not None:
         g = np.asarray(groups).reshape(-1)
@@ -349,7 +350,7 @@ class SEPControls:
 def _plugin_config(model: mujoco.MjModel, instance: int) -> dict[str, str]:
     """The config attributes of a plugin instance, by name (from mjModel.plugin_attr)."""
     names = ("modules", "law", "pull_at_contact_N", "falloff_m", "ferrous_fraction", "cap_soft_fraction",
-             "cutoff_m", "clamp_fraction", "groups")
+             "cutoff_m", "clamp_fraction", "groups", "skin_m")
     start = int(model.plugin_attradr[instance])
     raw = bytes(np.asarray(model.plugin_attr, dtype=np.uint8)[start:]).split(b"\0")
     return {k: raw[i].decode() for i, k in enumerate(names) if i < len(raw)}

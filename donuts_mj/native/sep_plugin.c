@@ -60,21 +60,23 @@ static const char* kAttributes[] = {
   "cutoff_m",
   "clamp_fraction",     // donuts_mj.sep.CLAMP_FRACTION
   "groups",             // optional: one interaction group per SEP (module-major); default: module
+  "skin_m",             // neighbour-list margin (donuts_mj.sep.DEFAULT_SKIN_M; only speed depends on it)
 };
 enum { ATTR_MODULES, ATTR_LAW, ATTR_PULL, ATTR_FALLOFF, ATTR_FERROUS, ATTR_CAPSOFT, ATTR_CUTOFF,
-       ATTR_CLAMP, ATTR_GROUPS, NATTR };
+       ATTR_CLAMP, ATTR_GROUPS, ATTR_SKIN, NATTR };
 
 //---------------------------------- force laws ----------------------------------------------------
 
 typedef struct {
   // physical parameters (config)
-  double pull_N, falloff_m, ferrous, cap_soft, cutoff_m, clamp;
+  double pull_N, falloff_m, ferrous, cap_soft, cutoff_m, clamp, skin_m;
   // derived constants, computed as donuts_mj.sep computes them
   double d0;       // m, dipole depth behind the face
   double m0;       // A m^2, moment of a fully polarised SEP at pull factor 1
   double k_soft;   // A m^2 / T, induced moment per field of a fully soft SEP
   double k1, k3;   // mu0 / 4 pi, 3 mu0 / 4 pi
   double rmin;     // m, clamp distance
+  double inv_rmin; // 1 / rmin
   const mjtNum* table;  // a tabulated law's data in the model (unused by the dipole law)
   int ntable;
 } sep_law_params;
@@ -85,12 +87,13 @@ typedef struct {
   int (*setup)(sep_law_params* p, const mjModel* m, int instance);
   // per-SEP coefficients from level (in [-1, 1]) and pull factor
   void (*prepare)(const sep_law_params* p, double level, double pull_factor, double coef[NCOEF]);
-  // pair of SEPs a -> b: dist (m, 0 < dist < cutoff), unit normals of a and b in the pair frame
-  // (u along a -> b, v = z x u): na = (nau, nav), nb = (nbu, nbv); out: force on b in the pair
-  // frame (out[0] along u, out[1] along v; a gets minus it) and the torques on a and b about their
-  // dipole points (out[2], out[3]).
+  // pair of SEPs a -> b: dist (m, 0 < dist < cutoff) and inv_dist = 1 / dist, the unit normals
+  // of a and b in the pair frame (u along a -> b, v = z x u): na = (nau, nav), nb = (nbu, nbv);
+  // out: force on b in the pair frame (out[0] along u, out[1] along v; a gets minus it) and the
+  // torques on a and b about their dipole points (out[2], out[3]). The law applies the contact
+  // clamp to the distance itself; the torque balancing of clamped pairs is done by the caller.
   void (*pair)(const sep_law_params* p, const double ca[NCOEF], const double cb[NCOEF], double dist,
-               double nau, double nav, double nbu, double nbv, double out[4]);
+               double inv_dist, double nau, double nav, double nbu, double nbv, double out[4]);
 } sep_law;
 
 // dipole law (donuts_mj.sep): coef = (permanent moment, soft response)
@@ -113,11 +116,12 @@ static void law_dipole_prepare(const sep_law_params* p, double level, double pul
 
 // the arithmetic of donuts_mj._sep_numba.pair_sums for one pair, operation by operation
 static void law_dipole_pair(const sep_law_params* p, const double ca[NCOEF], const double cb[NCOEF],
-                            double dist, double nau, double nav, double nbu, double nbv,
-                            double out[4]) {
+                            double dist, double inv_dist, double nau, double nav, double nbu,
+                            double nbv, double out[4]) {
   double z0r = nau * ca[0], z0i = nav * ca[0];
   double z1r = nbu * cb[0], z1i = nbv * cb[0];
-  double inv_d = 1.0 / (dist > p->rmin ? dist : p->rmin);
+  // 1 / max(dist, rmin), the same value as the kernel's (1 / dist is computed once, by the caller)
+  double inv_d = dist > p->rmin ? inv_dist : p->inv_rmin;
   double inv_d3 = inv_d * inv_d * inv_d;
   double c3 = p->k1 * inv_d3;
   double c4 = p->k3 * (inv_d3 * inv_d);
@@ -171,6 +175,13 @@ typedef struct {
   double* bwrench; // (nbody * 6) wrench at each body's COM: force, torque
   int* bused;      // (nbody)
   int* blist;      // (nbody) bodies with a wrench this step
+  // neighbour list (a cache: checked against the current dipole points and levels at every step,
+  // so that a list made for another simulation on the same mjData is rebuilt, never misused)
+  int have_list, npair, cap;
+  int* pa;         // (npair) pair members, in build order
+  int* pb;
+  double* dip0;    // (nsep * 2) dipole points at the last build
+  unsigned char* on0;  // (nsep) on/off pattern at the last build
 } sep_data;
 
 static void sep_free(sep_data* s) {
@@ -179,6 +190,7 @@ static void sep_free(sep_data* s) {
   free(s->chain_adr); free(s->chain);
   free(s->level); free(s->coef); free(s->dip); free(s->nrm); free(s->frc); free(s->used);
   free(s->mod); free(s->mod_on); free(s->bwrench); free(s->bused); free(s->blist);
+  free(s->pa); free(s->pb); free(s->dip0); free(s->on0);
   free(s);
 }
 
@@ -211,7 +223,8 @@ static sep_data* sep_make(const mjModel* m, int instance) {
       read_double(m, instance, ATTR_FERROUS, &p->ferrous) ||
       read_double(m, instance, ATTR_CAPSOFT, &p->cap_soft) ||
       read_double(m, instance, ATTR_CUTOFF, &p->cutoff_m) ||
-      read_double(m, instance, ATTR_CLAMP, &p->clamp)) {
+      read_double(m, instance, ATTR_CLAMP, &p->clamp) ||
+      read_double(m, instance, ATTR_SKIN, &p->skin_m)) {
     sep_free(s);
     return NULL;
   }
@@ -220,9 +233,10 @@ static sep_data* sep_make(const mjModel* m, int instance) {
     sep_free(s);
     return NULL;
   }
-  if (!(p->pull_N > 0 && p->falloff_m > 0 && p->cutoff_m > 2 * p->falloff_m && p->clamp >= 0)) {
-    mju_warning("%s: need pull_at_contact_N > 0, falloff_m > 0, cutoff_m > 2 falloff_m and "
-                "clamp_fraction >= 0", PLUGIN_NAME);
+  if (!(p->pull_N > 0 && p->falloff_m > 0 && p->cutoff_m > 2 * p->falloff_m && p->clamp >= 0 &&
+        p->skin_m > 0)) {
+    mju_warning("%s: need pull_at_contact_N > 0, falloff_m > 0, cutoff_m > 2 falloff_m, "
+                "clamp_fraction >= 0 and skin_m > 0", PLUGIN_NAME);
     sep_free(s);
     return NULL;
   }
@@ -245,6 +259,7 @@ static sep_data* sep_make(const mjModel* m, int instance) {
   p->k1 = mu0 / (4.0 * M_PI);
   p->k3 = 3.0 * mu0 / (4.0 * M_PI);
   p->rmin = p->clamp * 2.0 * p->falloff_m;
+  p->inv_rmin = 1.0 / p->rmin;
   if (s->law->setup(p, m, instance)) {
     sep_free(s);
     return NULL;
@@ -272,7 +287,9 @@ static sep_data* sep_make(const mjModel* m, int instance) {
   s->bwrench = (double*)calloc((size_t)nbody * 6, sizeof(double));
   s->bused = (int*)calloc(nbody, sizeof(int));
   s->blist = (int*)calloc(nbody, sizeof(int));
-  if (!s->site || !s->body || !s->act || !s->group || !s->fixed || !s->chain_adr || !s->level ||
+  s->dip0 = (double*)calloc((size_t)nsep * 2, sizeof(double));
+  s->on0 = (unsigned char*)calloc(nsep, 1);
+  if (!s->dip0 || !s->on0 || !s->site || !s->body || !s->act || !s->group || !s->fixed || !s->chain_adr || !s->level ||
       !s->coef || !s->dip || !s->nrm || !s->frc || !s->used || !s->mod || !s->mod_on ||
       !s->bwrench || !s->bused || !s->blist) {
     mju_warning("%s: out of memory", PLUGIN_NAME);
@@ -403,6 +420,86 @@ static void apply_ft(const mjModel* m, const mjData* d, const sep_data* s, int b
   }
 }
 
+// The neighbour list: every pair (a, b) of SEPs of two modules I < J, of different groups, not
+// both off, not both on bodies without dofs, whose dipole points lie within cutoff + skin; in
+// the order of the loops (I, J, SEP of I, SEP of J). Culled by each module's bounding circle.
+// Returns 0, or -1 when out of memory.
+static int build_list(sep_data* s) {
+  const sep_law_params* p = &s->prm;
+  const int nmod = s->nmod;
+  for (int i = 0; i < nmod; i++) {
+    double cx = 0, cy = 0;
+    for (int k = 0; k < NSEG; k++) {
+      cx += s->dip[2 * (NSEG * i + k)];
+      cy += s->dip[2 * (NSEG * i + k) + 1];
+    }
+    cx /= NSEG;
+    cy /= NSEG;
+    double rad2 = 0;
+    for (int k = 0; k < NSEG; k++) {
+      double dx = s->dip[2 * (NSEG * i + k)] - cx, dy = s->dip[2 * (NSEG * i + k) + 1] - cy;
+      double q = dx * dx + dy * dy;
+      if (q > rad2) rad2 = q;
+    }
+    s->mod[3 * i] = cx;
+    s->mod[3 * i + 1] = cy;
+    s->mod[3 * i + 2] = sqrt(rad2);
+  }
+  const double reach = p->cutoff_m + p->skin_m;
+  const double reach2 = reach * reach;
+  int n = 0;
+  for (int I = 0; I < nmod; I++) {
+    for (int J = I + 1; J < nmod; J++) {
+      if (!s->mod_on[I] && !s->mod_on[J]) continue;
+      double dx = s->mod[3 * J] - s->mod[3 * I], dy = s->mod[3 * J + 1] - s->mod[3 * I + 1];
+      double rij = (s->mod[3 * I + 2] + s->mod[3 * J + 2] + reach) * (1.0 + 1e-9);
+      if (dx * dx + dy * dy > rij * rij) continue;
+      const double cjx = s->mod[3 * J], cjy = s->mod[3 * J + 1];
+      double rj = (s->mod[3 * J + 2] + reach) * (1.0 + 1e-9);
+      rj *= rj;
+      for (int ka = 0; ka < NSEG; ka++) {
+        int a = NSEG * I + ka;
+        if (s->level[a] == 0.0 && !s->mod_on[J]) continue;  // off-off pairs do not interact
+        double ax = s->dip[2 * a], ay = s->dip[2 * a + 1];
+        double qx = cjx - ax, qy = cjy - ay;
+        if (qx * qx + qy * qy > rj) continue;  // no SEP of J within reach of a
+        for (int kb = 0; kb < NSEG; kb++) {
+          int b = NSEG * J + kb;
+          if (s->level[a] == 0.0 && s->level[b] == 0.0) continue;
+          if (s->group[a] == s->group[b] || (s->fixed[a] && s->fixed[b])) continue;
+          double rx = s->dip[2 * b] - ax, ry = s->dip[2 * b + 1] - ay;
+          if (rx * rx + ry * ry >= reach2) continue;
+          if (n == s->cap) {
+            int cap = s->cap ? 2 * s->cap : 1024;
+            int* pa = (int*)realloc(s->pa, sizeof(int) * cap);
+            if (pa) s->pa = pa;
+            int* pb = (int*)realloc(s->pb, sizeof(int) * cap);
+            if (pb) s->pb = pb;
+            if (!pa || !pb) {
+              mju_warning("%s: out of memory for the neighbour list", PLUGIN_NAME);
+              s->have_list = 0;
+              s->npair = 0;
+              return -1;
+            }
+            s->cap = cap;
+          }
+          s->pa[n] = a;
+          s->pb[n] = b;
+          n++;
+        }
+      }
+    }
+  }
+  s->npair = n;
+  for (int a = 0; a < s->nsep; a++) {
+    s->dip0[2 * a] = s->dip[2 * a];
+    s->dip0[2 * a + 1] = s->dip[2 * a + 1];
+    s->on0[a] = s->level[a] != 0.0;
+  }
+  s->have_list = 1;
+  return 0;
+}
+
 static void sep_compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
   if (!(capability_bit & mjPLUGIN_PASSIVE)) return;
   sep_data* s = (sep_data*)d->plugin_data[instance];
@@ -427,92 +524,64 @@ static void sep_compute(const mjModel* m, mjData* d, int instance, int capabilit
   if (!any) return;  // every SEP off: no pair interacts (off-off pairs do not)
   for (int a = 0; a < nsep; a++) law->prepare(p, s->level[a], pull[a], s->coef + NCOEF * a);
 
-  // dipole points, normals (site x axis) and the bounding circle of every module
+  // dipole points and normals (the site x axis)
   const double d0 = p->d0;
-  for (int i = 0; i < nmod; i++) {
-    double cx = 0, cy = 0;
-    for (int k = 0; k < NSEG; k++) {
-      int a = NSEG * i + k;
-      const mjtNum* x = d->site_xpos + 3 * s->site[a];
-      const mjtNum* r = d->site_xmat + 9 * s->site[a];
-      s->nrm[2 * a] = r[0];
-      s->nrm[2 * a + 1] = r[3];
-      s->dip[2 * a] = x[0] - d0 * r[0];
-      s->dip[2 * a + 1] = x[1] - d0 * r[3];
-      cx += s->dip[2 * a];
-      cy += s->dip[2 * a + 1];
-    }
-    cx /= NSEG;
-    cy /= NSEG;
-    double rad2 = 0;
-    for (int k = 0; k < NSEG; k++) {
-      int a = NSEG * i + k;
-      double dx = s->dip[2 * a] - cx, dy = s->dip[2 * a + 1] - cy;
-      double q = dx * dx + dy * dy;
-      if (q > rad2) rad2 = q;
-    }
-    s->mod[3 * i] = cx;
-    s->mod[3 * i + 1] = cy;
-    s->mod[3 * i + 2] = sqrt(rad2);
+  for (int a = 0; a < nsep; a++) {
+    const mjtNum* x = d->site_xpos + 3 * s->site[a];
+    const mjtNum* r = d->site_xmat + 9 * s->site[a];
+    s->nrm[2 * a] = r[0];
+    s->nrm[2 * a + 1] = r[3];
+    s->dip[2 * a] = x[0] - d0 * r[0];
+    s->dip[2 * a + 1] = x[1] - d0 * r[3];
   }
 
-  // every pair of SEPs of two modules that may lie within the cutoff
+  // the neighbour list: rebuilt when the on/off pattern changed or a dipole point moved more than
+  // half the skin since the last build (then no pair can have come within the cutoff unseen)
+  int rebuild = !s->have_list;
+  const double half2 = 0.25 * p->skin_m * p->skin_m;
+  for (int a = 0; a < nsep && !rebuild; a++) {
+    double dx = s->dip[2 * a] - s->dip0[2 * a], dy = s->dip[2 * a + 1] - s->dip0[2 * a + 1];
+    if (dx * dx + dy * dy > half2 || (s->level[a] != 0.0) != s->on0[a]) rebuild = 1;
+  }
+  if (rebuild && build_list(s)) return;  // (out of memory: warned, no magnet forces this step)
+
+  // every listed pair within the cutoff, in the list's order: the order of the loops of
+  // build_list, whatever the step the list was built at, so the sums do not depend on it
   memset(s->frc, 0, sizeof(double) * 3 * nsep);
   memset(s->used, 0, sizeof(int) * nsep);
   const double cutoff = p->cutoff_m, rmin = p->rmin;
   const double far2 = cutoff * cutoff * (1.0 + 1e-9);
   double out[4];
-  for (int I = 0; I < nmod; I++) {
-    for (int J = I + 1; J < nmod; J++) {
-      if (!s->mod_on[I] && !s->mod_on[J]) continue;
-      double dx = s->mod[3 * J] - s->mod[3 * I], dy = s->mod[3 * J + 1] - s->mod[3 * I + 1];
-      double reach = s->mod[3 * I + 2] + s->mod[3 * J + 2] + cutoff;
-      reach *= 1.0 + 1e-9;  // a margin for rounding: the pair test below is exact
-      if (dx * dx + dy * dy > reach * reach) continue;
-      const double cjx = s->mod[3 * J], cjy = s->mod[3 * J + 1];
-      double reach_j = (s->mod[3 * J + 2] + cutoff) * (1.0 + 1e-9);
-      reach_j *= reach_j;
-      for (int ka = 0; ka < NSEG; ka++) {
-        int a = NSEG * I + ka;
-        if (s->level[a] == 0.0 && !s->mod_on[J]) continue;  // off-off pairs do not interact
-        double ax = s->dip[2 * a], ay = s->dip[2 * a + 1];
-        double qx = cjx - ax, qy = cjy - ay;
-        if (qx * qx + qy * qy > reach_j) continue;  // no SEP of J within the cutoff of a
-        for (int kb = 0; kb < NSEG; kb++) {
-          int b = NSEG * J + kb;
-          if (s->level[a] == 0.0 && s->level[b] == 0.0) continue;
-          if (s->group[a] == s->group[b] || (s->fixed[a] && s->fixed[b])) continue;
-          double rx = s->dip[2 * b] - ax;
-          double ry = s->dip[2 * b + 1] - ay;
-          double r2 = rx * rx + ry * ry;
-          if (r2 > far2) continue;  // surely beyond the cutoff (by more than rounding)
-          double dist = sqrt(r2);
-          if (!(dist < cutoff)) continue;
-          double sc = 1.0 / (dist > 1e-300 ? dist : 1e-300);
-          double ux = rx * sc, uy = ry * sc;
-          const double* na = s->nrm + 2 * a;
-          const double* nb = s->nrm + 2 * b;
-          law->pair(p, s->coef + NCOEF * a, s->coef + NCOEF * b, dist,
-                    na[0] * ux + na[1] * uy, na[1] * ux - na[0] * uy,
-                    nb[0] * ux + nb[1] * uy, nb[1] * ux - nb[0] * uy, out);
-          double ta = out[2], tb = out[3];
-          if (dist < rmin) {  // clamped pair: balance the torques against the true lever arm
-            double resid = (ta + tb + dist * out[1]) * 0.5;
-            ta -= resid;
-            tb -= resid;
-          }
-          double fx = out[0] * ux - out[1] * uy;
-          double fy = out[0] * uy + out[1] * ux;
-          s->frc[3 * a] -= fx;
-          s->frc[3 * a + 1] -= fy;
-          s->frc[3 * a + 2] += ta;
-          s->frc[3 * b] += fx;
-          s->frc[3 * b + 1] += fy;
-          s->frc[3 * b + 2] += tb;
-          s->used[a] = s->used[b] = 1;
-        }
-      }
+  for (int q = 0; q < s->npair; q++) {
+    int a = s->pa[q], b = s->pb[q];
+    double rx = s->dip[2 * b] - s->dip[2 * a];
+    double ry = s->dip[2 * b + 1] - s->dip[2 * a + 1];
+    double r2 = rx * rx + ry * ry;
+    if (r2 > far2) continue;  // surely beyond the cutoff (by more than rounding)
+    double dist = sqrt(r2);
+    if (!(dist < cutoff)) continue;
+    double sc = 1.0 / (dist > 1e-300 ? dist : 1e-300);
+    double ux = rx * sc, uy = ry * sc;
+    const double* na = s->nrm + 2 * a;
+    const double* nb = s->nrm + 2 * b;
+    law->pair(p, s->coef + NCOEF * a, s->coef + NCOEF * b, dist, sc,
+              na[0] * ux + na[1] * uy, na[1] * ux - na[0] * uy,
+              nb[0] * ux + nb[1] * uy, nb[1] * ux - nb[0] * uy, out);
+    double ta = out[2], tb = out[3];
+    if (dist < rmin) {  // clamped pair: balance the torques against the true lever arm
+      double resid = (ta + tb + dist * out[1]) * 0.5;
+      ta -= resid;
+      tb -= resid;
     }
+    double fx = out[0] * ux - out[1] * uy;
+    double fy = out[0] * uy + out[1] * ux;
+    s->frc[3 * a] -= fx;
+    s->frc[3 * a + 1] -= fy;
+    s->frc[3 * a + 2] += ta;
+    s->frc[3 * b] += fx;
+    s->frc[3 * b + 1] += fy;
+    s->frc[3 * b + 2] += tb;
+    s->used[a] = s->used[b] = 1;
   }
 
   // wrench of every SEP at its body's COM (Simulation._apply_sep_forces), summed per body
