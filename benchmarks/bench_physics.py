@@ -106,25 +106,6 @@ def _contacts(m: mujoco.MjModel, d: mujoco.MjData, floor: int) -> tuple[int, int
     return feet, int(d.ncon) - feet
 
 
-def _timed(m, d, x0, run, steps: int, floor: int, chunk: int = 10) -> dict[str, float]:
-    """Wall and CPU time of ``run(k)`` stepping ``steps`` steps from x0 in chunks, and mean contact stats."""
-    _restore(m, d, x0)
-    stats = np.zeros(5)  # ncon, feet, ring, nefc, solver iterations
-    wall = cpu = 0.0
-    done = 0
-    while done < steps:
-        k = min(chunk, steps - done)
-        t0, c0 = time.perf_counter(), time.thread_time()
-        run(k)
-        wall += time.perf_counter() - t0
-        cpu += time.thread_time() - c0
-        done += k
-        feet, ring = _contacts(m, d, floor)
-        stats += (d.ncon, feet, ring, d.nefc, d.solver_niter[0])
-    stats /= max(1, -(-steps // chunk))
-    return {"wall": wall, "cpu": cpu, "ncon": stats[0], "feet": stats[1], "ring": stats[2], "nefc": stats[3], "iter": stats[4]}
-
-
 def _profile(m, d, run, steps: int) -> dict[str, float]:
     """MuJoCo's profiler split of ``run`` (ms per step, shares of mj_step), timer from the plugin lib."""
     import ctypes
@@ -186,24 +167,24 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
     steps = max(20, int(round(seconds / dt)))
 
     def start(backend: str | None):
-        """Restore the settled state; the stepping function of one path (bare: levels off)."""
-        _restore(m, d, x0)
+        """A fresh MjData at the settled state and the stepping function of one path."""
+        dd = mujoco.MjData(m)
+        _restore(m, dd, x0)
         if backend == "frozen":  # the plugin's generalized force at the start, held in qfrc_applied
-            ctl = native.SEPControls.of(m)
-            ctl.set_levels(d, levels)
-            mujoco.mj_forward(m, d)
-            on = d.qfrc_passive.copy()
+            native.SEPControls.of(m).set_levels(dd, levels)
+            mujoco.mj_forward(m, dd)
+            on = dd.qfrc_passive.copy()
+            dd.ctrl[:] = 0.0
+            mujoco.mj_forward(m, dd)
+            dd.qfrc_applied[:] = on - dd.qfrc_passive
             backend = None
-            d.ctrl[:] = 0.0
-            mujoco.mj_forward(m, d)
-            d.qfrc_applied[:] = on - d.qfrc_passive
         if backend is None:
-            d.ctrl[:] = 0.0  # every level 0: the plugin adds nothing
-            return lambda k: mujoco.mj_step(m, d, k)
-        sim = Simulation(m, d, profile, SEPBank(n, profile.sep_params(), levels), h, sep_backend=backend)
+            dd.ctrl[:] = 0.0  # every level 0: the plugin adds nothing
+            return dd, lambda k: mujoco.mj_step(m, dd, k)
+        sim = Simulation(m, dd, profile, SEPBank(n, profile.sep_params(), levels), h, sep_backend=backend)
         if backend == "python":
-            d.ctrl[:] = 0.0  # the plugin sees every level at 0
-        return sim.step
+            dd.ctrl[:] = 0.0  # the plugin sees every level at 0
+        return dd, sim.step
 
     paths: dict[str, str | None] = {"bare": None}
     if magnets:
@@ -211,43 +192,90 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
         if have_native:
             paths["native"] = "native"
             paths["frozen"] = "frozen"
-    best: dict[str, dict[str, float]] = {}
-    for _ in range(repeats):
-        for name, backend in paths.items():
-            run = start(backend)
-            x_run = np.empty_like(x0)
-            mujoco.mj_getState(m, d, x_run, _INTEGRATION)
-            r = _timed(m, d, x_run, run, steps, floor)
-            if name not in best or r["wall"] < best[name]["wall"]:
-                best[name] = r
-    rate = {k: steps / v["wall"] for k, v in best.items()}
+    # every path on its own MjData from the same settled state, stepped in interleaved chunks (the
+    # order rotating): a load burst on the shared machine hits all paths alike
+    for backend in paths.values():  # warm up (numba kernels loaded, first-call costs paid)
+        start(backend)[1](10)
+    runs = {name: start(backend) for name, backend in paths.items()}
+    acc = {name: np.zeros(7) for name in paths}  # wall, cpu, ncon, feet, ring, nefc, iterations
+    chunk = 10
+    names = list(paths)
+    for c in range(-(-steps // chunk)):
+        k = min(chunk, steps - c * chunk)
+        for name in names[c % len(names):] + names[:c % len(names)]:
+            dd, run = runs[name]
+            t0, c0 = time.perf_counter(), time.thread_time()
+            run(k)
+            a = acc[name]
+            a[0] += time.perf_counter() - t0
+            a[1] += time.thread_time() - c0
+            feet, ring = _contacts(m, dd, floor)
+            a[2:] += (dd.ncon, feet, ring, dd.nefc, dd.solver_niter[0])
+    nchunk = -(-steps // chunk)
+    rate = {k: steps / v[0] for k, v in acc.items()}
+    cpu = {k: v[1] / steps for k, v in acc.items()}  # CPU s per step
     ours = "native" if "native" in rate else ("python" if "python" in rate else "bare")
-    ref = best[ours]
+    stat = {k: v[2:] / nchunk for k, v in acc.items()}
     row = {"modules": n, "magnets": magnets, "backend": ours, "steps_per_s": round(rate[ours], 1),
            "bare_steps_per_s": round(rate["bare"], 1), "x_real_time": round(rate[ours] * dt, 3),
            "ratio_to_bare": round(rate[ours] / rate["bare"], 3)}
-    for k in ("native", "python"):
+    for k in ("native", "python", "frozen"):
         if k in rate:
             row[f"{k}_steps_per_s"] = round(rate[k], 1)
             row[f"ratio_{k}_bare"] = round(rate[k] / rate["bare"], 3)
-            row[f"{k}_cpu_ratio_to_bare"] = round(best["bare"]["cpu"] / best[k]["cpu"], 3)
-    if "frozen" in rate:
-        # same contacts as with the magnets, without evaluating the law: the law's own cost
-        row["frozen_steps_per_s"] = round(rate["frozen"], 1)
+            row[f"cpu_ratio_{k}_bare"] = round(cpu["bare"] / cpu[k], 3)
+    if "frozen" in rate:  # same contacts as with the magnets, without evaluating the law
         row["ratio_native_frozen"] = round(rate["native"] / rate["frozen"], 3)
-        row["frozen_ncon"] = round(best["frozen"]["ncon"], 1)
-    row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(ref["ncon"], 1),
-                "contacts_per_module": round(ref["ncon"] / n, 2), "table_contacts": round(ref["feet"], 1),
-                "module_contacts": round(ref["ring"], 1), "nefc": round(ref["nefc"], 1),
-                "solver_iter": round(ref["iter"], 2), "bare_ncon": round(best["bare"]["ncon"], 1),
-                "bare_solver_iter": round(best["bare"]["iter"], 2), "sim_s": round(steps * dt, 3),
-                "repeats": repeats})
+        row["cpu_ratio_native_frozen"] = round(cpu["frozen"] / cpu["native"], 3)
+    row["cpu_us_per_step"] = {k: round(v * 1e6, 1) for k, v in cpu.items()}
+    st = stat[ours]
+    row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(st[0], 1),
+                "contacts_per_module": round(st[0] / n, 2), "table_contacts": round(st[1], 1),
+                "module_contacts": round(st[2], 1), "nefc": round(st[3], 1), "solver_iter": round(st[4], 2),
+                "bare_ncon": round(stat["bare"][0], 1), "bare_nefc": round(stat["bare"][3], 1),
+                "bare_solver_iter": round(stat["bare"][4], 2), "sim_s": round(steps * dt, 3)})
+    if magnets:
+        row["magnet_cpu_us"] = _magnet_cost(m, x0, profile, levels, h, have_native, repeats)
     if have_native:
         nprof = min(steps, 500)
         if magnets:
-            row["profile_native"] = _profile(m, d, start("native"), nprof)
-        row["profile_bare"] = _profile(m, d, start(None), nprof)
+            row["profile_native"] = _profile(m, *start("native"), nprof)
+        row["profile_bare"] = _profile(m, *start(None), nprof)
     return row
+
+
+def _magnet_cost(m, x0, profile: Profile, levels: np.ndarray, h, have_native: bool, repeats: int) -> dict:
+    """CPU us per evaluation of the magnets alone at the settled state, best of ``repeats``.
+
+    plugin: mj_passive with the levels on minus off (the plugin's compute); kernels: the python
+    path's per-step magnet work (Simulation._apply_sep_forces: gather, numba pair kernel, wrench).
+    """
+    from donuts_mj import native
+
+    d = mujoco.MjData(m)
+    _restore(m, d, x0)
+    n = 2000 if m.nbody < 200 else 200
+    out: dict[str, float] = {}
+    sim = Simulation(m, d, profile, SEPBank(len(levels), profile.sep_params(), levels), h, sep_backend="python")
+    mujoco.mj_step1(m, d)
+    best = {"kernels": np.inf, "plugin_on": np.inf, "plugin_off": np.inf}
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        for _ in range(n):
+            sim._apply_sep_forces()
+        best["kernels"] = min(best["kernels"], (time.thread_time() - c0) / n)
+        if have_native:
+            ctl = native.SEPControls.of(m)
+            for key, lv in (("plugin_on", levels), ("plugin_off", np.zeros_like(levels))):
+                ctl.set_levels(d, lv)
+                c0 = time.thread_time()
+                for _ in range(n):
+                    mujoco.mj_passive(m, d)
+                best[key] = min(best[key], (time.thread_time() - c0) / n)
+    out["kernels"] = round(best["kernels"] * 1e6, 1)
+    if have_native:
+        out["plugin"] = round((best["plugin_on"] - best["plugin_off"]) * 1e6, 1)
+    return out
 
 
 NUMERICS_CASES = ("pull", "cluster5", "switch")

@@ -148,8 +148,12 @@ class GuardedStepper:
         self.fatal = np.ascontiguousarray(fatal, dtype=np.int32)
         self.seen = np.ascontiguousarray(seen, dtype=np.int32)
         self._t0 = ctypes.c_double()
+        self._t0_ref = ctypes.byref(self._t0)
         if len(self.qvel_max) != model.nv or len(self.seen) != len(self.fatal):
             raise DonutsError("GuardedStepper: qvel_max needs nv entries and seen one per fatal warning")
+        # addresses of the arrays this object owns (stable: they are only written in place);
+        # numpy's .ctypes costs microseconds per access, more than a short call's steps
+        self._ptr = (self.act.ctypes.data, self.qvel_max.ctypes.data, self.fatal.ctypes.data, self.seen.ctypes.data)
 
     def step(self, nstep: int, levels: np.ndarray | None = None) -> tuple[int, float]:
         """Take up to ``nstep`` steps; levels (nstep, len(act)) per step or None (ctrl as it is).
@@ -161,9 +165,9 @@ class GuardedStepper:
             lv = np.ascontiguousarray(levels, dtype=np.float64)
             if lv.shape != (nstep, len(self.act)):
                 raise DonutsError(f"GuardedStepper: levels must be ({nstep}, {len(self.act)})")
-        done = self._fn(self._m, self._d, int(nstep), self.act.ctypes.data, len(self.act),
-                        None if lv is None else lv.ctypes.data, self.qvel_max.ctypes.data, self.fatal.ctypes.data,
-                        len(self.fatal), self.seen.ctypes.data, ctypes.byref(self._t0))
+        act, qvel_max, fatal, seen = self._ptr
+        done = self._fn(self._m, self._d, int(nstep), act, len(self.act), None if lv is None else lv.ctypes.data,
+                        qvel_max, fatal, len(self.fatal), seen, self._t0_ref)
         return int(done), float(self._t0.value)
 
 
