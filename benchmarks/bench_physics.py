@@ -11,7 +11,9 @@ Speed: N modules hex-packed and touching (neighbours 2R apart, connectors facing
 SEP on (+1 for connectors 0-5, -1 for 6-11, so every facing pair attracts; the rest off), built
 once with the SEP plugin (donuts_mj.native) and settled for 0.2 s with the magnets on. From that
 one settled state (mjSTATE_INTEGRATION, warmstart included) the same compiled model is stepped
-for --seconds of simulated time three ways, best of --repeats, interleaved:
+for --seconds of simulated time by each path on its own MjData, the paths interleaved 10 steps
+at a time in a rotating order (a load burst on the shared machine hits them alike), after a
+warm-up:
 
 * native: ``Simulation.step`` with the plugin computing the magnets inside ``mj_step`` (per step:
   the bank, one ``mujoco.mj_step``, the guard);
@@ -20,8 +22,11 @@ for --seconds of simulated time three ways, best of --repeats, interleaved:
 * bare: ``mujoco.mj_step`` alone, every level 0 (magnets disabled): MuJoCo's own step rate.
   Without the magnets' pull the cluster relaxes and keeps fewer contacts (bare_ncon), so part of
   the difference to "native" is physics, not the magnet computation; hence also
-* frozen: ``mujoco.mj_step`` with every level 0 and the plugin's generalized force at the start
-  held constant in ``qfrc_applied``: the same contacts as with the magnets, without the law.
+* raw: ``mujoco.mj_step`` with the plugin on (no Simulation, no guard): the same physics as
+  native. With the plugin's own cost measured alone (magnet_cpu_us: mj_passive with the levels on
+  minus off, best of --repeats; beside it the python path's per-step magnet kernels), raw less
+  the plugin is MuJoCo's own work for the magnets' physics (mujoco_own_cpu_us), and
+  cpu_ratio_native_same_physics = that / native is the share of a native step that is MuJoCo's.
 
 Each row (and --json) gives modules, steps_per_s (the default backend: native when the plugin
 loads), bare_steps_per_s, x_real_time, native/python rates and their ratios to bare, the mean
@@ -170,14 +175,9 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
         """A fresh MjData at the settled state and the stepping function of one path."""
         dd = mujoco.MjData(m)
         _restore(m, dd, x0)
-        if backend == "frozen":  # the plugin's generalized force at the start, held in qfrc_applied
+        if backend == "raw":  # mj_step with the plugin on (levels in ctrl), no Simulation around it
             native.SEPControls.of(m).set_levels(dd, levels)
-            mujoco.mj_forward(m, dd)
-            on = dd.qfrc_passive.copy()
-            dd.ctrl[:] = 0.0
-            mujoco.mj_forward(m, dd)
-            dd.qfrc_applied[:] = on - dd.qfrc_passive
-            backend = None
+            return dd, lambda k: mujoco.mj_step(m, dd, k)
         if backend is None:
             dd.ctrl[:] = 0.0  # every level 0: the plugin adds nothing
             return dd, lambda k: mujoco.mj_step(m, dd, k)
@@ -191,7 +191,7 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
         paths["python"] = "python"
         if have_native:
             paths["native"] = "native"
-            paths["frozen"] = "frozen"
+            paths["raw"] = "raw"
     # every path on its own MjData from the same settled state, stepped in interleaved chunks (the
     # order rotating): a load burst on the shared machine hits all paths alike
     for backend in paths.values():  # warm up (numba kernels loaded, first-call costs paid)
@@ -219,14 +219,11 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
     row = {"modules": n, "magnets": magnets, "backend": ours, "steps_per_s": round(rate[ours], 1),
            "bare_steps_per_s": round(rate["bare"], 1), "x_real_time": round(rate[ours] * dt, 3),
            "ratio_to_bare": round(rate[ours] / rate["bare"], 3)}
-    for k in ("native", "python", "frozen"):
+    for k in ("native", "python"):
         if k in rate:
             row[f"{k}_steps_per_s"] = round(rate[k], 1)
             row[f"ratio_{k}_bare"] = round(rate[k] / rate["bare"], 3)
             row[f"cpu_ratio_{k}_bare"] = round(cpu["bare"] / cpu[k], 3)
-    if "frozen" in rate:  # same contacts as with the magnets, without evaluating the law
-        row["ratio_native_frozen"] = round(rate["native"] / rate["frozen"], 3)
-        row["cpu_ratio_native_frozen"] = round(cpu["frozen"] / cpu["native"], 3)
     row["cpu_us_per_step"] = {k: round(v * 1e6, 1) for k, v in cpu.items()}
     st = stat[ours]
     row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(st[0], 1),
@@ -235,7 +232,13 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
                 "bare_ncon": round(stat["bare"][0], 1), "bare_nefc": round(stat["bare"][3], 1),
                 "bare_solver_iter": round(stat["bare"][4], 2), "sim_s": round(steps * dt, 3)})
     if magnets:
-        row["magnet_cpu_us"] = _magnet_cost(m, x0, profile, levels, h, have_native, repeats)
+        row["magnet_cpu_us"] = cost = _magnet_cost(m, x0, profile, levels, h, have_native, repeats)
+        if "raw" in cpu:
+            # the same physics (the magnets' contacts) without our work: the raw mj_step less the plugin
+            own = cpu["raw"] * 1e6 - cost["plugin"]
+            row["mujoco_own_cpu_us"] = round(own, 1)
+            row["cpu_ratio_native_same_physics"] = round(own / (cpu["native"] * 1e6), 3)
+            row["cpu_ratio_python_same_physics"] = round(own / (cpu["python"] * 1e6), 3)
     if have_native:
         nprof = min(steps, 500)
         if magnets:
@@ -404,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="+", default=list(NUMERICS_CASES), choices=NUMERICS_CASES)
     parser.add_argument("--no-magnets", action="store_true",
                         help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine")
-    parser.add_argument("--repeats", type=int, default=3, help="speed: best of this many runs per path")
+    parser.add_argument("--repeats", type=int, default=3, help="speed: best of this many runs of the magnet-cost timing")
     parser.add_argument("--json", help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
     load0 = os.getloadavg()
