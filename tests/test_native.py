@@ -91,7 +91,7 @@ CASES = {
     "soft caps": {"centres": TRIANGLE, "thetas": [0.1, 0.0, 0.5], "levels": [-1.0, 0.0, 1.0, -0.3],
                   "overrides": {"sep.cap_soft_fraction": 0.3, "sep.ferrous_fraction": 0.8}},
     "five apart": {"centres": [[0, 0], [2.1, 0], [1.0, 1.8], [-1.1, 1.9], [3.3, 1.7]], "thetas": [0, 1, 2, 3, 4],
-                       "levels": [-1.0, 0.0, 0.0, 1.0, 0.25]},
+                   "levels": [-1.0, 0.0, 0.0, 1.0, 0.25]},
 }
 
 
@@ -413,3 +413,29 @@ def test_plugin_build_needs_no_extra_step():
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0 and out.stdout.strip() == "ok" and not out.stderr.strip(), out.stderr
+
+
+def test_batched_trials_on_models_of_their_own():
+    """A spread that changes the model (here table friction and hinge stiffness): one compiled model
+    per trial, all of the same sizes, batched (mujoco.batch set_models) as the loop steps them."""
+    prof = load_profile("nominal")
+    models = []
+    for k in range(3):
+        p = prof.with_overrides({"friction.table": 0.2 + 0.1 * k,
+                                 "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * (0.9 + 0.1 * k)})
+        models.append(build_collective(Layout.of([[0, 0], [2.0, 0]]), p, sep_backend="native").model)
+    col, _ = _native_collective([[0, 0], [2.0, 0]])
+
+    def trials():
+        return [dataclasses.replace(t, nstep=None) for t in _trials(col, prof)[:3]]
+
+    kw = {"sample_steps": 10, "record": ("site_xpos",), "limits": VelocityLimits.of(models[0], prof)}
+    a = run_trials(models, trials(), 120, mode="loop", **kw)
+    b = run_trials(models, trials(), 120, mode="batch", nthread=2, **kw)
+    assert np.array_equal(a.qpos, b.qpos) and np.array_equal(a.fields["site_xpos"], b.fields["site_xpos"])
+    one = run_trials(models[2], trials()[2:], 120, **kw)
+    assert np.array_equal(one.qpos[0], b.qpos[2])  # trial 2 ran on models[2] ...
+    assert not np.array_equal(run_trials(models[0], trials()[2:], 120, **kw).qpos[0], one.qpos[0])  # not [0]
+    with pytest.raises(DonutsError, match="same sizes"):
+        run_trials([models[0], build_collective(Layout.of(TRIANGLE), prof, sep_backend="native").model],
+                   trials()[:2], 10)

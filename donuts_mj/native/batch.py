@@ -237,7 +237,8 @@ def _warning_text(before: np.ndarray, after: np.ndarray) -> str:
     return f"MuJoCo warning {', '.join(names)} ({kind})"
 
 
-def run_trials(model: mujoco.MjModel, trials: Sequence[BatchTrial], nstep: int, *, sample_steps: int = 10,
+def run_trials(model: mujoco.MjModel | Sequence[mujoco.MjModel], trials: Sequence[BatchTrial], nstep: int, *,
+               sample_steps: int = 10,
                record: Sequence[str] = (), controller: Controller | None = None,
                limits: VelocityLimits | None = None, nthread: int | None = None,
                mode: str = "batch") -> BatchResult:
@@ -245,7 +246,9 @@ def run_trials(model: mujoco.MjModel, trials: Sequence[BatchTrial], nstep: int, 
 
     Args:
         model: compiled model carrying the SEP plugin (``build_collective`` with the native
-            backend, or ``donuts_mj.native.add_sep_plugin``).
+            backend, or ``donuts_mj.native.add_sep_plugin``), or one such model per trial, all of
+            the same sizes (compiled from one spec with other parameters: friction, stiffness,
+            masses; ``mujoco.batch.Batch.set_models``).
         trials: the K trials.
         nstep: steps per trial (a trial's own ``nstep`` overrides it).
         sample_steps: steps per chunk; a sample is taken at the start and after every chunk.
@@ -263,21 +266,33 @@ def run_trials(model: mujoco.MjModel, trials: Sequence[BatchTrial], nstep: int, 
         raise DonutsError(f"run_trials: mode must be 'batch' or 'loop', got {mode!r}")
     if int(sample_steps) != sample_steps or sample_steps < 1:
         raise DonutsError(f"run_trials: sample_steps must be an integer >= 1, got {sample_steps!r}")
-    ctl = SEPControls.of(model)
     k = len(trials)
     if k == 0:
         raise DonutsError("run_trials: no trials")
+    models = [model] * k if isinstance(model, mujoco.MjModel) else list(model)
+    if len(models) != k:
+        raise DonutsError(f"run_trials: {len(models)} models for {k} trials")
+    ctl = SEPControls.of(models[0])
+    size = _sizes(models[0])
+    if any(_sizes(m) != size for m in models[1:]):
+        raise DonutsError("run_trials: the trials' models must have the same sizes (one spec, other parameters)")
+    probe = mujoco.MjData(models[0])
     for name in record:
-        if not isinstance(getattr(mujoco.MjData(model), name, None), np.ndarray):
+        if not isinstance(getattr(probe, name, None), np.ndarray):
             raise DonutsError(f"run_trials: {name!r} is not an MjData array field")
     budget = np.array([int(nstep if t.nstep is None else t.nstep) for t in trials], dtype=int)
     if np.any(budget < 0):
         raise DonutsError("run_trials: nstep must be >= 0")
-    starts = [_start_data(model, ctl, t) for t in trials]
+    starts = [_start_data(m, ctl, t) for m, t in zip(models, trials)]
     if mode == "loop":
-        return _run_loop(model, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits)
-    return _run_batch(model, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits,
-                      nthread)
+        return _run_loop(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits)
+    return _run_batch(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits,
+                      nthread, shared=isinstance(model, mujoco.MjModel))
+
+
+def _sizes(m: mujoco.MjModel) -> tuple[int, ...]:
+    return (m.nq, m.nv, m.nu, m.na, m.nbody, m.nsite, m.njnt, m.ngeom, m.nplugin,
+            mujoco.mj_stateSize(m, _INTEGRATION))
 
 
 def _control_rows(model: mujoco.MjModel, ctl: SEPControls, bank: Any, t0: float, n: int, ctrl0: np.ndarray,
@@ -287,7 +302,7 @@ def _control_rows(model: mujoco.MjModel, ctl: SEPControls, bank: Any, t0: float,
     return np.concatenate([ctrl, np.broadcast_to(xfrc.reshape(1, -1), (n, xfrc.size))], axis=1)
 
 
-def _run_loop(model, ctl, trials, starts, budget, chunk, record, controller, limits) -> BatchResult:
+def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, limits) -> BatchResult:
     k = len(trials)
     rec = _Recorder(k, record)
     steps = np.zeros(k, dtype=int)
@@ -295,6 +310,7 @@ def _run_loop(model, ctl, trials, starts, budget, chunk, record, controller, lim
     stopped = np.zeros(k, dtype=bool)
     warning = np.zeros((k, len(starts[0].warning)), dtype=int)
     for i, (trial, d) in enumerate(zip(trials, starts)):
+        model = models[i]
         rec.add(i, d.time, d.qpos, d.qvel, {n: getattr(d, n) for n in record})
         seen = np.array([w.number for w in d.warning])
         while steps[i] < budget[i]:
@@ -342,12 +358,16 @@ def _guard_text(qvel: np.ndarray, limits: VelocityLimits | None, t0: float) -> s
             "(m/s or rad/s) or not finite")
 
 
-def _run_batch(model, ctl, trials, starts, budget, chunk, record, controller, limits, nthread) -> BatchResult:
+def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, limits, nthread,
+               shared: bool) -> BatchResult:
     from mujoco import batch as mjbatch
 
     k = len(trials)
+    model = models[0]
     nthread = min(k, os.cpu_count() or 1) if nthread is None else int(nthread)
     b = mjbatch.Batch(model, nsim=k, nthread=max(1, nthread))
+    if not shared:
+        b.set_models(models)  # simulation i runs on models[i]
     rows = b.state
     for i, d in enumerate(starts):
         mujoco.mj_getState(model, d, rows[i], _INTEGRATION)
@@ -380,7 +400,7 @@ def _run_batch(model, ctl, trials, starts, budget, chunk, record, controller, li
             ids = act_ids[lengths == n].astype(np.int32)
             control = np.empty((len(ids), n, ncontrol))
             for r, i in enumerate(ids):
-                control[r] = _control_rows(model, ctl, trials[i].bank, float(time_rows[i]), n,
+                control[r] = _control_rows(models[i], ctl, trials[i].bank, float(time_rows[i]), n,
                                            np.array(ctrl_rows[i]), np.array(xfrc_rows[i]))
             t_start = np.array(time_rows[ids])
             before = b.warning[ids, :, 1].copy()
