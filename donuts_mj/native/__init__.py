@@ -372,17 +372,31 @@ def level_controls(bank: Any, t0_s: float, dt_s: float, nstep: int, act: np.ndar
     out = np.empty((nstep, len(ctrl0)))
     out[:] = ctrl0
     flat = act.reshape(-1)
+    times = np.empty(nstep + 1)  # start time of every step, by MuJoCo's additions
     t = t0_s
+    for k in range(nstep):
+        times[k] = t
+        t = t + dt_s
+    times[nstep] = t
+    if nstep == 0:
+        return out, t
+    bank.advance(times[0])
+    if bank.pending == 0:  # no pulse left: the levels stay (advancing the clock changes nothing else)
+        out[:, flat] = bank.levels.reshape(-1)
+        bank.advance(times[nstep - 1])
+        return out, t
+    rows = np.empty((nstep, len(flat)))
     version = None
     levels = None
     for k in range(nstep):
-        bank.advance(t)
+        if k:
+            bank.advance(times[k])
         v = bank.version
         if v != version:
             levels = bank.levels.reshape(-1)
             version = v
-        out[k, flat] = levels
-        t = t + dt_s
+        rows[k] = levels
+    out[:, flat] = rows
     return out, t
 
 

@@ -218,14 +218,19 @@ class _Recorder:
                            np.asarray(stopped, dtype=bool), np.asarray(warning))
 
 
+def _bad_steps(qvel: np.ndarray, qpos: np.ndarray, limits: VelocityLimits | None) -> np.ndarray:
+    """(..., steps) True where a step's state fails the guard; qvel (..., steps, nv), qpos (..., nq)."""
+    bad = ~np.isfinite(qpos).all(axis=-1)
+    if limits is not None:
+        bad |= ~(np.abs(qvel) <= limits.qvel_max).all(axis=-1)  # NaN fails <=
+    else:
+        bad |= ~np.isfinite(qvel).all(axis=-1)
+    return bad
+
+
 def _guard(qvel: np.ndarray, qpos: np.ndarray, limits: VelocityLimits | None) -> int:
     """Index of the first substep (rows of qvel, qpos) that fails the guard, or -1."""
-    bad = ~np.all(np.isfinite(qpos), axis=1)
-    if limits is not None:
-        bad |= ~np.all(np.abs(qvel) <= limits.qvel_max, axis=1)  # NaN fails <=
-    else:
-        bad |= ~np.all(np.isfinite(qvel), axis=1)
-    hit = np.flatnonzero(bad)
+    hit = np.flatnonzero(_bad_steps(qvel, qpos, limits))
     return int(hit[0]) if len(hit) else -1
 
 
@@ -407,6 +412,7 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
             out = b.rollout(n, control=control, control_spec=_CONTROL_SPEC, record=record_items, ids=ids)
             after = b.warning[ids, :, 1]
             times = out[_SPEC.mjSTATE_TIME.value][:, :, 0]
+            bad = _bad_steps(out["qvel"], out["qpos"], limits)  # (n trials, n steps) fails the guard
             for r, i in enumerate(ids):
                 i = int(i)
                 # start time of every step of the chunk
@@ -418,7 +424,7 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
                     still = np.flatnonzero(times[r, 1:] == times[r, :-1])
                     failed = int(still[0]) if len(still) else n - 1
                     error[i] = _warning_text(before[r], after[r])
-                g = _guard(out["qvel"][r], out["qpos"][r], limits)
+                g = int(np.argmax(bad[r])) if bad[r].any() else -1
                 if g >= 0 and (failed < 0 or g < failed):
                     failed = g
                     error[i] = _guard_text(out["qvel"][r, g], limits, t0s[g])
