@@ -12,8 +12,8 @@ Each trial runs the primitive's schedule (``Primitive.duration_s``) sampled ever
 * one by one: ``Simulation.step(10)`` per sample with the native backend (the unbatched path);
 * batched: ``run_trials`` on ``mujoco.batch`` with each thread count of ``--threads``.
 
-Prints trials per minute and simulated seconds per wall second of each, and checks that every
-batched trial ends bit-identical to its unbatched run. Classification (``donuts_mj.trial``) is not
+Prints trials per minute, simulated seconds per wall second and CPU time (all threads) per
+trial-step of each, and checks that every batched trial ends bit-identical to its unbatched run. Classification (``donuts_mj.trial``) is not
 part of it: this measures the stepping engine.
 """
 
@@ -23,6 +23,7 @@ import argparse
 import copy
 import json
 import os
+import sys
 import time
 
 import mujoco
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     limits = VelocityLimits.of(m, profile)
 
     # one by one: the unbatched path
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ends = []
     for f in pulls:
         d = mujoco.MjData(m)
@@ -78,27 +79,30 @@ def main(argv: list[str] | None = None) -> int:
             sim.step(SAMPLE_STEPS)
             _ = d.site_xpos  # what the trial reads every sample
         ends.append(d.qpos.copy())
-    wall_seq = time.perf_counter() - t0
+    wall_seq, cpu_seq = time.perf_counter() - t0, time.process_time() - c0
     sim_s = a.trials * nstep * m.opt.timestep
+    per_step = 1e6 / (a.trials * nstep)
     rows = [{"mode": "one by one (Simulation.step)", "threads": 1, "wall_s": round(wall_seq, 3),
-             "trials_per_min": round(a.trials / wall_seq * 60, 1), "x_real_time": round(sim_s / wall_seq, 2)}]
+             "trials_per_min": round(a.trials / wall_seq * 60, 1), "x_real_time": round(sim_s / wall_seq, 2),
+             "cpu_us_per_trial_step": round(cpu_seq * per_step, 1)}]
     for nthread in a.threads:
         trials = [BatchTrial(bank=copy.deepcopy(bank0), pull_factor=f) for f in pulls]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_trials(m, trials, nstep // SAMPLE_STEPS * SAMPLE_STEPS, sample_steps=SAMPLE_STEPS,
                          record=("site_xpos",), limits=limits, nthread=nthread)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         same = all(np.array_equal(res.last("qpos")[k], ends[k]) for k in range(a.trials))
         rows.append({"mode": "batched (run_trials)", "threads": nthread, "wall_s": round(wall, 3),
                      "trials_per_min": round(a.trials / wall * 60, 1), "x_real_time": round(sim_s / wall, 2),
-                     "speedup": round(wall_seq / wall, 2), "bit_identical": bool(same)})
+                     "speedup": round(wall_seq / wall, 2), "bit_identical": bool(same),
+                     "cpu_us_per_trial_step": round(cpu * per_step, 1)})
     for r in rows:
         print(json.dumps(r), flush=True)
     print(f"{a.trials} {a.primitive} trials of {nstep} steps; load average {load0:.1f} -> {os.getloadavg()[0]:.1f} "
           f"on {os.cpu_count()} cores")
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
-            json.dump({"command": "python benchmarks/bench_batch.py " + " ".join(argv or []),
+            json.dump({"command": "python benchmarks/bench_batch.py " + " ".join(sys.argv[1:] if argv is None else argv),
                        "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average": load0,
                        "load_average_end": os.getloadavg()[0], "nstep": nstep, "rows": rows}, fh, indent=1)
     return 0

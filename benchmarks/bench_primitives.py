@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
     print(f"load average at start: {load:.1f} on {os.cpu_count()} cores")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"command": "python benchmarks/bench_primitives.py " + " ".join(argv or []),
+            json.dump({"command": "python benchmarks/bench_primitives.py " + " ".join(sys.argv[1:] if argv is None else argv),
                        "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average": load,
                        "load_average_end": os.getloadavg()[0], "same_outcome": same, "rows": rows}, f, indent=1)
     return 0

@@ -332,12 +332,17 @@ class Simulation:
         done = 0
         while done < n:
             if bank is None or bank.pending == 0:  # the levels stay as they are from here on
+                t = d.time
                 if bank is not None:
-                    bank.advance(d.time)
+                    bank.advance(t)
                     if bank.version != self._native_version:
                         d.ctrl[st.act] = bank.levels.reshape(-1)
                         self._native_version = bank.version
                 k, t_fail = st.step(n - done)
+                if bank is not None and k > 1:  # the bank's clock at the last step's start, as per step
+                    for _ in range(k - 1):
+                        t = t + dt
+                    bank.advance(t)
             else:
                 k = min(n - done, _NATIVE_CHUNK)
                 rows = np.empty((k, len(st.act)))

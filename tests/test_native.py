@@ -231,6 +231,12 @@ def test_native_simulation_steps_like_the_python_one():
     sim.step(100)
     ctl = native.SEPControls.of(col.model)
     assert ctl.levels(sim.data)[0, 0] == 0.0 and not sim.last_sep_force_N.any()
+    # the bank sees the same clock on both backends (advanced to every step's start)
+    banks = [SEPBank(2, prof.sep_params(), levels, ramp=True) for _ in range(2)]
+    for b, backend in zip(banks, ("native", "python")):
+        b.schedule(0.01, 1, 6, NORTH, count=1)
+        Simulation(col.model, col.make_data(), prof, b, col.handles, sep_backend=backend).step(157)
+    assert banks[0].time_s == banks[1].time_s and np.array_equal(banks[0].levels, banks[1].levels)
     py = Simulation(col.model, col.make_data(), prof, None, col.handles, sep_backend="python")
     assert py.backend == "python"
     with pytest.raises(DonutsError):
