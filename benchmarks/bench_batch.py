@@ -10,7 +10,9 @@ Each trial runs the primitive's schedule (``Primitive.duration_s``) sampled ever
 ``donuts_mj.trial.run_trial`` steps it:
 
 * one by one: ``Simulation.step(10)`` per sample with the native backend (the unbatched path);
-* batched: ``run_trials`` on ``mujoco.batch`` with each thread count of ``--threads``.
+* batched: ``run_trials`` on ``mujoco.batch`` with each thread count of ``--threads``, each trial
+  with its own ``SEPBank`` (its schedule turned into controls step by step in Python), and again
+  with the trials sharing the schedule's precomputed levels (``schedule_levels``).
 
 Prints trials per minute, simulated seconds per wall second and CPU time (all threads) per
 trial-step of each, and checks that every batched trial ends bit-identical to its unbatched run. Classification (``donuts_mj.trial``) is not
@@ -30,7 +32,12 @@ import mujoco
 import numpy as np
 
 from donuts_mj import native
-from donuts_mj.native.batch import BatchTrial, VelocityLimits, run_trials
+from donuts_mj.native.batch import (
+    BatchTrial,
+    VelocityLimits,
+    run_trials,
+    schedule_levels,
+)
 from donuts_mj.sim import Simulation
 from donuts_mj.trial import (
     FMAX_SD,
@@ -85,14 +92,20 @@ def main(argv: list[str] | None = None) -> int:
     rows = [{"mode": "one by one (Simulation.step)", "threads": 1, "wall_s": round(wall_seq, 3),
              "trials_per_min": round(a.trials / wall_seq * 60, 1), "x_real_time": round(sim_s / wall_seq, 2),
              "cpu_us_per_trial_step": round(cpu_seq * per_step, 1)}]
-    for nthread in a.threads:
-        trials = [BatchTrial(bank=copy.deepcopy(bank0), pull_factor=f) for f in pulls]
+    nrun = nstep // SAMPLE_STEPS * SAMPLE_STEPS
+    for nthread, shared in [(t, False) for t in a.threads] + [(t, True) for t in a.threads]:
+        if shared:  # the trials share one schedule: its levels computed once, no Python per step
+            levels = schedule_levels(bank0, nrun, m.opt.timestep)
+            trials = [BatchTrial(levels=levels, pull_factor=f) for f in pulls]
+        else:
+            trials = [BatchTrial(bank=copy.deepcopy(bank0), pull_factor=f) for f in pulls]
         t0, c0 = time.perf_counter(), time.process_time()
-        res = run_trials(m, trials, nstep // SAMPLE_STEPS * SAMPLE_STEPS, sample_steps=SAMPLE_STEPS,
+        res = run_trials(m, trials, nrun, sample_steps=SAMPLE_STEPS,
                          record=("site_xpos",), limits=limits, nthread=nthread)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         same = all(np.array_equal(res.last("qpos")[k], ends[k]) for k in range(a.trials))
-        rows.append({"mode": "batched (run_trials)", "threads": nthread, "wall_s": round(wall, 3),
+        mode = "batched, one shared schedule (levels)" if shared else "batched (run_trials, a bank each)"
+        rows.append({"mode": mode, "threads": nthread, "wall_s": round(wall, 3),
                      "trials_per_min": round(a.trials / wall * 60, 1), "x_real_time": round(sim_s / wall, 2),
                      "speedup": round(wall_seq / wall, 2), "bit_identical": bool(same),
                      "cpu_us_per_trial_step": round(cpu * per_step, 1)})

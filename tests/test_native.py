@@ -26,6 +26,7 @@ from donuts_mj.native.batch import (
     VelocityLimits,
     integration_state,
     run_trials,
+    schedule_levels,
 )
 from donuts_mj.params import load_profile
 from donuts_mj.sep import NORTH, OFF, SOUTH, SEPBank
@@ -392,6 +393,22 @@ def test_a_batched_trial_equals_the_unbatched_simulation():
     again = run_trials(m, [BatchTrial(bank=_trials(col, prof)[1].bank, state=start, qpos=trial.qpos,
                                       pull_factor=trial.pull_factor)], 200, sample_steps=10)
     assert np.array_equal(again.qpos[0], res.qpos[0])
+
+
+def test_a_shared_schedule_equals_the_banks():
+    """Per-step levels precomputed from a bank (schedule_levels) drive a trial exactly as the bank."""
+    col, prof = _native_collective([[0, 0], [2.0, 0]])
+    m = col.model
+    banked = [dataclasses.replace(t, nstep=None) for t in _trials(col, prof)[:2]]
+    a = run_trials(m, banked, 150, sample_steps=10)
+    shared = [dataclasses.replace(t, bank=None, levels=schedule_levels(t.bank, 150, m.opt.timestep))
+              for t in [dataclasses.replace(t, nstep=None) for t in _trials(col, prof)[:2]]]
+    b = run_trials(m, shared, 150, sample_steps=10)
+    assert np.array_equal(a.qpos, b.qpos)
+    with pytest.raises(DonutsError, match="steps"):
+        run_trials(m, shared[:1], 160, sample_steps=10)
+    with pytest.raises(DonutsError, match="not both"):
+        run_trials(m, [dataclasses.replace(shared[0], bank=_bank(prof, 0))], 10)
 
 
 def test_run_trials_refuses_bad_input():

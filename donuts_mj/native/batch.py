@@ -32,6 +32,7 @@ Example (the trials of a primitive that differ only in seeds, SEP strengths and 
 
     col = build_collective(layout, profile)               # native backend: the SEP plugin
     trials = [BatchTrial(bank=make_bank(seed), pull_factor=f) for seed, f in ...]
+    # or, trials sharing one schedule: BatchTrial(levels=schedule_levels(bank, nstep, dt), ...)
     res = run_trials(col.model, trials, nstep=2000, sample_steps=10, record=("site_xpos",),
                      limits=VelocityLimits.of(col.model, profile), nthread=2)
     res.fields["site_xpos"][k, -1]                        # trial k's SEP sites at its last sample
@@ -62,6 +63,9 @@ class BatchTrial:
 
     Attributes:
         bank: its SEP levels and pulse schedule (``donuts_mj.sep.SEPBank``; advanced in place).
+        levels: instead of a bank, the levels of every step, (nstep, N * 12) or (nstep, N, 12)
+            (:func:`schedule_levels` of a bank): trials that share a schedule share one array,
+            and no Python runs per step for them.
         qpos, qvel: start (nq,), (nv,); default the model's qpos0 and rest.
         state: a whole ``mjSTATE_INTEGRATION`` vector instead (e.g. :func:`integration_state` of
             an ``MjData``); qpos/qvel/pull_factor/xfrc_applied, if given, are written over it.
@@ -71,7 +75,8 @@ class BatchTrial:
         nstep: steps of this trial (default: the ``nstep`` of :func:`run_trials`).
     """
 
-    bank: Any
+    bank: Any = None
+    levels: np.ndarray | None = None
     qpos: np.ndarray | None = None
     qvel: np.ndarray | None = None
     state: np.ndarray | None = None
@@ -169,12 +174,31 @@ def _start_data(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial) -> m
     if trial.xfrc_applied is not None:
         d.xfrc_applied[:] = np.asarray(trial.xfrc_applied, dtype=float).reshape(model.nbody, 6)
     bank = trial.bank
-    if bank.n_modules != ctl.n_modules:
-        raise DonutsError(f"a trial's SEP bank has {bank.n_modules} modules, the model {ctl.n_modules}")
-    bank.advance(d.time)
-    ctl.set_levels(d, bank.levels)
+    if (bank is None) == (trial.levels is None):
+        raise DonutsError("a BatchTrial needs a bank or per-step levels, not both")
+    if bank is not None:
+        if bank.n_modules != ctl.n_modules:
+            raise DonutsError(f"a trial's SEP bank has {bank.n_modules} modules, the model {ctl.n_modules}")
+        bank.advance(d.time)
+        ctl.set_levels(d, bank.levels)
+    else:
+        lv = trial.levels
+        if lv.ndim not in (2, 3) or lv.reshape(len(lv), -1).shape[1] != ctl.act.size or not len(lv):
+            raise DonutsError(f"BatchTrial.levels must be (nstep, {ctl.act.size}) or (nstep, {ctl.n_modules}, 12)")
+        ctl.set_levels(d, lv[0])
     mujoco.mj_forward(model, d)
     return d
+
+
+def schedule_levels(bank: Any, nstep: int, dt_s: float, t0_s: float = 0.0) -> np.ndarray:
+    """(nstep, N * 12) levels of every step of ``bank``'s schedule from time ``t0_s`` (a copy of
+    the bank is advanced; ``bank`` is left as it is): what a bank-driven trial's controls are."""
+    import copy
+
+    n = bank.n_modules * 12
+    act = np.arange(n)
+    rows, _ = level_controls(copy.deepcopy(bank), t0_s, dt_s, int(nstep), act, np.zeros(n))
+    return rows
 
 
 class _Recorder:
@@ -300,10 +324,19 @@ def _sizes(m: mujoco.MjModel) -> tuple[int, ...]:
             mujoco.mj_stateSize(m, _INTEGRATION))
 
 
-def _control_rows(model: mujoco.MjModel, ctl: SEPControls, bank: Any, t0: float, n: int, ctrl0: np.ndarray,
-                  xfrc: np.ndarray) -> np.ndarray:
-    """(n, nu + 6 nbody) controls of one chunk: the level ctrl of every step, then xfrc_applied."""
-    ctrl, _ = level_controls(bank, t0, model.opt.timestep, n, ctl.act, ctrl0)
+def _control_rows(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial, done: int, t0: float, n: int,
+                  ctrl0: np.ndarray, xfrc: np.ndarray) -> np.ndarray:
+    """(n, nu + 6 nbody) controls of one chunk (steps done .. done + n of the trial): the level
+    ctrl of every step, then xfrc_applied."""
+    if trial.bank is not None:
+        ctrl, _ = level_controls(trial.bank, t0, model.opt.timestep, n, ctl.act, ctrl0)
+    else:
+        lv = trial.levels.reshape(len(trial.levels), -1)
+        if done + n > len(lv):
+            raise DonutsError(f"BatchTrial.levels has {len(lv)} steps, the trial runs {done + n}")
+        ctrl = np.empty((n, len(ctrl0)))
+        ctrl[:] = ctrl0
+        ctrl[:, ctl.act.reshape(-1)] = lv[done:done + n]
     return np.concatenate([ctrl, np.broadcast_to(xfrc.reshape(1, -1), (n, xfrc.size))], axis=1)
 
 
@@ -327,7 +360,7 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
                     stopped[i] = True
                     break
             n = int(min(chunk, budget[i] - steps[i]))
-            controls = _control_rows(model, ctl, trial.bank, d.time, n, d.ctrl.copy(), d.xfrc_applied)
+            controls = _control_rows(model, ctl, trial, int(steps[i]), d.time, n, d.ctrl.copy(), d.xfrc_applied)
             qv, qp = np.empty((n, model.nv)), np.empty((n, model.nq))
             failed = -1
             for j in range(n):
@@ -405,7 +438,7 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
             ids = act_ids[lengths == n].astype(np.int32)
             control = np.empty((len(ids), n, ncontrol))
             for r, i in enumerate(ids):
-                control[r] = _control_rows(models[i], ctl, trials[i].bank, float(time_rows[i]), n,
+                control[r] = _control_rows(models[i], ctl, trials[i], int(steps[i]), float(time_rows[i]), n,
                                            np.array(ctrl_rows[i]), np.array(xfrc_rows[i]))
             t_start = np.array(time_rows[ids])
             before = b.warning[ids, :, 1].copy()
