@@ -256,7 +256,9 @@ def test_backend_choice_and_fallback(monkeypatch, capsys):
         native.resolve_backend()
     monkeypatch.delenv(native.BACKEND_ENV)
     # a library that cannot load: auto falls back with one notice line, native refuses
-    monkeypatch.setattr(native, "_status", native.LoadStatus(False, None, "test: no library"))
+    from donuts_mj import _native_loader
+
+    monkeypatch.setattr(_native_loader, "_status", native.LoadStatus(False, None, "test: no library"))
     monkeypatch.setattr(native, "_notice_given", False)
     assert native.resolve_backend("auto") == "python"
     assert native.resolve_backend(None) == "python"

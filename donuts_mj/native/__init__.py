@@ -44,6 +44,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from donuts_mj._native_loader import LoadStatus, library_path, load
 from donuts_mj.params import N_SEGMENTS
 from planners.errors import DonutsError
 
@@ -54,59 +55,7 @@ BACKENDS = ("auto", "native", "python")
 LAWS = ("dipole",)  # force laws the plugin knows (sep_plugin.c, kLaws)
 
 
-@dataclass(frozen=True)
-class LoadStatus:
-    """Whether the plugin library is loaded in this process, from where, and if not, why."""
-
-    ok: bool
-    path: str | None
-    reason: str
-
-
-# A MuJoCo plugin library registers itself once per process (mj_loadPluginLibrary); this records
-# the outcome so that every later call returns it instead of loading again.
-_status: LoadStatus | None = None
-_notice_given = False
-
-
-def library_path() -> Path | None:
-    """The built plugin library next to this file, or None if the install did not build it."""
-    here = Path(__file__).resolve().parent
-    for suffix in machinery.EXTENSION_SUFFIXES:
-        p = here / f"_sep_plugin{suffix}"
-        if p.is_file():
-            return p
-    return None
-
-
-def load() -> LoadStatus:
-    """Load and register the plugin library (once per process); never raises."""
-    global _status
-    if _status is not None:
-        return _status
-    path = library_path()
-    if path is None:
-        _status = LoadStatus(False, None, "the plugin library was not built (no C compiler at install?)")
-        return _status
-    try:
-        lib = ctypes.CDLL(str(path))
-        built = int(lib.donuts_sep_header_version())
-    except (OSError, AttributeError) as exc:
-        _status = LoadStatus(False, str(path), f"cannot open {path.name}: {exc}")
-        return _status
-    # the header version encodes major * 1e6 + minor * 1e3 + patch; the ABI is that of the minor
-    running = int(mujoco.mj_version())
-    if built // 1000 != _version_code(running) // 1000:
-        _status = LoadStatus(False, str(path), f"built against MuJoCo {built}, running {mujoco.__version__}: "
-                                               "reinstall the package")
-        return _status
-    try:
-        mujoco.mj_loadPluginLibrary(str(path))
-    except Exception as exc:  # noqa: BLE001 -- MuJoCo raises its own error types here
-        _status = LoadStatus(False, str(path), f"mj_loadPluginLibrary failed: {exc}")
-        return _status
-    _status = LoadStatus(True, str(path), "")
-    return _status
+_notice_given = False  # the fallback notice is printed once per process
 
 
 _lib: ctypes.CDLL | None = None  # the loaded plugin library, for its exported helpers
@@ -169,11 +118,6 @@ class GuardedStepper:
         done = self._fn(self._m, self._d, int(nstep), act, len(self.act), None if lv is None else lv.ctypes.data,
                         qvel_max, fatal, len(self.fatal), seen, self._t0_ref)
         return int(done), float(self._t0.value)
-
-
-def _version_code(v: int) -> int:
-    """mj_version() in the header's encoding (4.1.0: mj_version 4001000 or, older, 410)."""
-    return v if v >= 100000 else (v // 100) * 1000000 + (v // 10 % 10) * 1000 + v % 10
 
 
 def available() -> bool:
