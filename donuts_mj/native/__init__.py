@@ -26,8 +26,10 @@ Backend choice (:func:`resolve_backend`): ``"native"``, ``"python"`` (the numba/
 notice on stderr); the default comes from the environment variable ``DONUTS_SEP_BACKEND``
 (default ``auto``).
 
-Adding a second force law (e.g. a law tabulated from FEM, stored as custom numeric data in the
-model): see the ``sep_law`` table in ``sep_plugin.c``; the config attribute ``law`` selects it.
+Loading: ``donuts_mj._native_loader`` (once per process; ``import mujoco`` runs it too, through
+the package's ``mujoco.plugins`` entry point). Adding a second force law (e.g. a law tabulated
+from FEM, stored as custom numeric data in the model): see the ``sep_law`` table in
+``sep_plugin.c``; the config attribute ``law`` selects it. Details: ``docs/native.md``.
 """
 
 from __future__ import annotations
