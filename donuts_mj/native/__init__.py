@@ -39,8 +39,6 @@ import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from importlib import machinery
-from pathlib import Path
 from typing import Any
 
 import mujoco
