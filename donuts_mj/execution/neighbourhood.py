@@ -110,18 +110,18 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
     ids = list(dynamic) + list(static)
     if len(set(ids)) != len(ids) or not ids:
         raise DonutsError("a local scene needs distinct modules")
-    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids],
-                       obstacles_R)
-    col = build_collective(layout, profile, frozen=range(len(dynamic), len(ids)), check=False)
-    model, handles = col.model, col.handles
-    data = col.make_data()
-    lv = np.asarray(levels, dtype=float)[ids]
-    bank = SEPBank(len(ids), profile.sep_params(), lv, ramp=ramp)
     owner = None
     if static:
         # Static-static magnet pairs move nothing: give every static module one shared group so
         # the force field skips them (SEPs of one group do not interact); dynamic-static pairs stay.
         owner = np.repeat(np.arange(len(ids)), N_CONNECTORS)
         owner[len(dynamic) * N_CONNECTORS:] = len(ids)
+    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids],
+                       obstacles_R)
+    col = build_collective(layout, profile, frozen=range(len(dynamic), len(ids)), check=False, sep_groups=owner)
+    model, handles = col.model, col.handles
+    data = col.make_data()
+    lv = np.asarray(levels, dtype=float)[ids]
+    bank = SEPBank(len(ids), profile.sep_params(), lv, ramp=ramp)
     sim = Simulation(model, data, profile, bank, handles, owner=owner)
     return LocalScene(sim, bank, ids, list(dynamic), time.perf_counter() - t0)

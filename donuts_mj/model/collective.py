@@ -272,12 +272,30 @@ def collective_spec(layout: Layout | Any, profile: Profile | None = None, *, flo
 
 
 def build_collective(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
-                     frozen: Sequence[int] = (), check: bool = True) -> CompiledCollective:
-    """The compiled MuJoCo model of a layout (:func:`collective_spec`) with its module handles."""
+                     frozen: Sequence[int] = (), check: bool = True, sep_backend: str | None = None,
+                     sep_groups: Sequence[int] | np.ndarray | None = None) -> CompiledCollective:
+    """The compiled MuJoCo model of a layout (:func:`collective_spec`, then :func:`compile_collective`)."""
     profile = profile or load_profile("nominal")
     if not isinstance(layout, Layout):
         layout = layout_from_state(layout)
     spec = collective_spec(layout, profile, floor=floor, frozen=frozen, check=check)
+    return compile_collective(spec, layout, profile, sep_backend=sep_backend, sep_groups=sep_groups)
+
+
+def compile_collective(spec: mujoco.MjSpec, layout: Layout, profile: Profile, *, sep_backend: str | None = None,
+                       sep_groups: Sequence[int] | np.ndarray | None = None) -> CompiledCollective:
+    """Compile a collective's spec (possibly edited: welds, loads) with its module handles.
+
+    ``sep_backend``: "native" adds the SEP plugin (``donuts_mj.native.add_sep_plugin``: the magnets
+    inside ``mj_step``), "python" leaves it out (``Simulation`` then applies them from Python),
+    "auto" or None (the environment variable ``DONUTS_SEP_BACKEND``, default auto): native when
+    the plugin library loads. ``sep_groups``: the plugin's interaction group of every SEP (as
+    ``Simulation``'s ``owner``; default: its module).
+    """
+    from donuts_mj import native  # lazy: loads the plugin library
+
+    if native.resolve_backend(sep_backend) == "native":
+        native.add_sep_plugin(spec, profile.sep_params(), n_modules=len(layout.centres_R), groups=sep_groups)
     model = spec.compile()
     return CompiledCollective(spec=spec, model=model, handles=module_handles(model, profile.geometry.radius_m),
                               layout=layout, profile=profile)

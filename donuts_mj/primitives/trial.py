@@ -36,7 +36,7 @@ from typing import Any, Mapping, Sequence
 import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import Layout, collective_spec, module_handles
+from donuts_mj.model.collective import Layout, collective_spec, compile_collective
 
 from donuts_mj.model.params import Profile, load_profile
 from donuts_mj.primitives.outcome import classify
@@ -226,7 +226,8 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
         for deg in (120.0, 180.0, 240.0):
             centres.append([2.0 * math.cos(math.radians(deg)), 2.0 * math.sin(math.radians(deg))])
             thetas.append(0.0)
-    spec = collective_spec(Layout.of(centres, thetas), profile)
+    layout = Layout.of(centres, thetas)
+    spec = collective_spec(layout, profile)
     if hold in ("fixed", "back"):
         segs = range(N_CONNECTORS) if hold == "fixed" else range(3, 10)
         for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
@@ -236,10 +237,8 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
                               # the "fixed" pivot 2-3 mm; the contact solimp of the profile holds it
                               # to 0.5 mm (docs/primitives.md, verification)
                               solimp=[0.99, 0.999, 0.0005, 0.5, 2.0])
-    model = spec.compile()
-    handles = module_handles(model, profile.geometry.radius_m)
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
+    col = compile_collective(spec, layout, profile)
+    model, handles, data = col.model, col.handles, col.make_data()
     n = handles.n_modules
     levels = np.zeros((n, N_CONNECTORS))
     lv = prim.initial_levels()
