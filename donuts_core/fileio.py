@@ -1,4 +1,5 @@
-"""Writing result files so that a failure or an interrupt never leaves a half-written file."""
+"""Writing result files so that a failure or an interrupt never leaves a half-written file, and
+checking before a long run that its outputs can be written at all."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import os
 import tempfile
 from pathlib import Path
 from typing import Any, Callable
+
+from donuts_core.errors import DonutsError
 
 
 def _current_umask() -> int:
@@ -18,16 +21,33 @@ def _current_umask() -> int:
 _UMASK = _current_umask()
 
 
+def _user_error(path: Path, exc: OSError) -> OSError:
+    """The same OSError, naming the user's path (not the hidden temporary file beside it)."""
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))  # the errno picks the subclass
+
+
 def atomic_write_with(path: str | os.PathLike, write: Callable[[str], None], suffix: str = ".tmp") -> Path:
-    """Call ``write(tmp_path)`` to produce the file, then rename it onto ``path`` (e.g. a figure)."""
+    """Call ``write(tmp_path)`` to produce the file, then rename it onto ``path`` (e.g. a figure).
+
+    An OSError (an unwritable folder, a full disk) names ``path``, never the temporary file.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    if path.is_dir():
+        raise DonutsError(f"cannot write {path}: it is a directory")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    except OSError as exc:
+        raise _user_error(path, exc) from None
     os.close(fd)
     try:
         write(tmp)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file ordinary permissions
         os.replace(tmp, path)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise _user_error(path, exc) from None
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -48,3 +68,62 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     """Serialise ``obj`` as indented JSON and write it atomically (NaN is refused)."""
     return atomic_write_text(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in the existing ``folder`` (tried, then removed at once:
+    ``os.access`` says yes to root on a read-only file system)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".donuts-write-check.", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(tmp)
+    return True
+
+
+def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool = False,
+                   force: bool | None = None) -> None:
+    """Refuse, before any work, an output that cannot be written; nothing is created.
+
+    Args:
+        path: the output (None: the option was not given, nothing to check).
+        option: how the user named it (``"--out"``), for the message.
+        folder: the output is a folder (an experiment's ``--out``), not a file.
+        force: None: an existing file may be replaced; False: an existing file is refused
+            ("pass --force"); True: it is replaced.
+
+    Raises:
+        DonutsError: one line naming the option and the user's path.
+    """
+    if path is None:
+        return
+    p = Path(path)
+    if folder:
+        if p.exists() and not p.is_dir():
+            raise DonutsError(f"{option} {p} is a file; {option} names a folder (created if missing)")
+        if p.is_dir():
+            if not _can_create_in(p):
+                raise DonutsError(f"{option} {p}: cannot write into this folder (permission denied or read-only)")
+            return
+    else:
+        if p.is_dir():
+            raise DonutsError(f"{option} {p} is a directory; {option} names a file")
+        if p.exists():
+            if force is False:
+                raise DonutsError(f"{option} {p} exists; pass --force to replace it")
+            if not os.access(p, os.W_OK) or not _can_create_in(p.parent):
+                raise DonutsError(f"{option} {p}: cannot replace this file (permission denied or read-only)")
+            return
+    base = _nearest_existing(p.parent if not folder else p)
+    if not base.is_dir():
+        raise DonutsError(f"{option} {p}: cannot create it, {base} is a file, not a folder")
+    if not _can_create_in(base):
+        raise DonutsError(f"{option} {p}: cannot create it in {base} (permission denied or read-only)")

@@ -191,6 +191,22 @@ def test_resume_rules(tmp_path):
     assert run.summary.skipped == 5 and run.summary.ran == 0
 
 
+def test_resume_with_other_settings_is_refused_naming_the_setting(tmp_path):
+    def sweep(**settings):
+        return Sweep(synthetic_trial, params_grid(3), tmp_path, name="s", settings=settings)
+
+    sweep(max_moves=200, state_cap=7000).run(RunnerOptions(workers=0, **QUIET))
+    manifest = json.loads(sweep().manifest_path.read_text())
+    assert manifest["settings"] == {"max_moves": 200, "state_cap": 7000}
+    with pytest.raises(DonutsError, match=r"max_moves 200 -> 20") as info:
+        sweep(max_moves=20, state_cap=7000).run(RunnerOptions(workers=0, resume=True, **QUIET))
+    assert "state_cap" not in str(info.value)
+    with pytest.raises(DonutsError, match=r"quick \(not set\) -> true"):
+        sweep(max_moves=200, state_cap=7000, quick=True).run(RunnerOptions(workers=0, resume=True, **QUIET))
+    run = sweep(max_moves=200, state_cap=7000).run(RunnerOptions(workers=0, resume=True, **QUIET))
+    assert run.summary.skipped == 3
+
+
 def test_torn_last_line_is_dropped(tmp_path):
     sw = Sweep(synthetic_trial, params_grid(6), tmp_path, name="t")
     sw.run(RunnerOptions(workers=0, **QUIET))
@@ -218,13 +234,13 @@ def _square(params: dict) -> dict:
 def test_run_trials_seam(tmp_path):
     from experiments.common import base_parser, run_trials
 
-    args = base_parser("t", str(tmp_path)).parse_args(["--out", str(tmp_path), "--workers", "0"])
+    args = base_parser("t", "sq").parse_args(["--out", str(tmp_path), "--workers", "0"])
     trials = [{"x": i} for i in range(5)]
     rows = run_trials(_square, trials, "sq", args=args)
     assert [r["x"] for r in rows] == list(range(5)) and rows[3]["y"] == 9 and rows[3]["vec"] == [3, 1.5]
     assert all("wall_time_s" in r for r in rows)
     assert (tmp_path / "sq.trials.csv").exists()
-    args = base_parser("t", str(tmp_path)).parse_args(["--out", str(tmp_path), "--resume", "--workers", "0"])
+    args = base_parser("t", "sq").parse_args(["--out", str(tmp_path), "--resume", "--workers", "0"])
     again = run_trials(_square, trials, "sq", args=args)
     assert [{k: v for k, v in r.items() if k != "wall_time_s"} for r in again] == \
            [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]

@@ -37,17 +37,20 @@ def _workers_arg(text: str) -> int:
     return n
 
 
-def add_runner_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add ``--workers N``, ``--scheduler ADDRESS`` and ``--resume`` to a command's parser."""
+def add_runner_arguments(parser: argparse.ArgumentParser, resume_help: str | None = None) -> argparse.ArgumentParser:
+    """Add ``--workers N``, ``--scheduler ADDRESS`` and ``--resume`` to a command's parser
+    (``resume_help``: where this command keeps its results store, for the help text)."""
     g = parser.add_argument_group("sweep runner")
     g.add_argument("--workers", type=_workers_arg, default=None, metavar="N",
                    help=f"local worker processes (default: the cores available, here {default_workers()}; "
                         "0 = run the trials in this process)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the trials on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, or "
-                        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes")
+                        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes "
+                        "(default: local processes)")
     g.add_argument("--resume", action="store_true",
-                   help="continue the sweep whose results store is in the output folder, skipping finished trials")
+                   help=resume_help or "continue the sweep whose results store is in the output folder (--out), "
+                                       "skipping finished trials; refused if the settings differ")
     return parser
 
 

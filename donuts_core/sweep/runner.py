@@ -15,8 +15,9 @@ Results are never lost. Each finished trial is appended at once, as one line, to
 sweep loses at most its in-flight trials and continues with ``--resume``, which skips every trial
 already in the store. When every trial is done the store is also written, flattened, as
 ``OUT/NAME.results.parquet`` (if pyarrow is installed). A lock file ``OUT/.sweep.lock`` refuses a
-second sweep in the same folder; ``OUT/NAME.manifest.json`` records a hash of the trial list so
-that ``--resume`` of a different sweep is refused.
+second sweep in the same folder; ``OUT/NAME.manifest.json`` records a hash of the trial list and
+the sweep's ``settings`` (what changes the results without being a trial parameter, e.g. a move
+budget), so that ``--resume`` of a different sweep is refused, naming the setting that differs.
 
 Why CSV and not Parquet for the live store: a Parquet file cannot be appended in place, so a
 per-trial Parquet store means one part file per trial and a compaction step; a CSV line per trial,
@@ -138,6 +139,11 @@ class Sweep:
         name: the stem of the store's file names (``NAME.trials.csv``).
         sweep_seed: the seed from which each trial's seed is derived (:func:`trial_seed`).
         pass_seed: call ``fn(params, seed)`` (True) or ``fn(params)``.
+        settings: every setting that changes the results but is not in the trial parameters
+            (``{"max_moves": 200}``: the trial function closes over it). Recorded in the
+            manifest; ``--resume`` with different settings is refused, naming the setting.
+        ephemeral: ``out_dir`` is a temporary folder that the caller removes: the messages do
+            not point the user at it (nothing there can be resumed).
     """
 
     fn: Callable[..., Any]
@@ -146,6 +152,8 @@ class Sweep:
     name: str = "sweep"
     sweep_seed: int = 0
     pass_seed: bool = True
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    ephemeral: bool = False
     trials: list[Trial] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -163,6 +171,10 @@ class Sweep:
                 raise DonutsError(f"trial {i}: parameters must be JSON-serialisable ({_one_line(exc)})") from None
             trials.append(Trial(i, clean, trial_seed(self.sweep_seed, i)))
         self.trials = trials
+        try:
+            self.settings = json.loads(_dumps(dict(self.settings), sort_keys=True))
+        except (TypeError, ValueError) as exc:
+            raise DonutsError(f"sweep settings must be JSON-serialisable ({_one_line(exc)})") from None
 
     # -- files ----------------------------------------------------------------------------------
     @property
@@ -189,7 +201,7 @@ class Sweep:
     def manifest(self) -> dict[str, Any]:
         fn = self.fn
         return {"format_version": FORMAT_VERSION, "name": self.name, "n_trials": len(self.trials),
-                "sweep_seed": self.sweep_seed, "trials_hash": self.trials_hash(),
+                "sweep_seed": self.sweep_seed, "settings": self.settings, "trials_hash": self.trials_hash(),
                 "function": f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}",
                 "store": self.store_path.name, "created": _now_iso()}
 
@@ -208,12 +220,32 @@ class Sweep:
             old = json.loads(self.manifest_path.read_text())
         except (OSError, ValueError):
             raise DonutsError(f"cannot --resume: {self.manifest_path} is missing or unreadable") from None
+        self._check_settings(old.get("settings", {}))
         new_hash = self.trials_hash()
         if old.get("trials_hash") != new_hash:
             raise DonutsError(f"cannot --resume: the trial list differs from the one in {self.manifest_path} "
                               f"({old.get('n_trials')} trials, seed {old.get('sweep_seed')}; now "
                               f"{len(self.trials)} trials, seed {self.sweep_seed}); use another output folder")
         return {i: r for i, r in done.items() if i < len(self.trials)}
+
+    def _check_settings(self, old: Any) -> None:
+        """Refuse to resume a run made with other settings, naming each that differs."""
+        old = old if isinstance(old, dict) else {}
+        def shown(d: Mapping[str, Any], k: str) -> str:
+            return json.dumps(d[k]) if k in d else "(not set)"
+
+        diffs = [f"{k} {shown(old, k)} -> {shown(self.settings, k)}"
+                 for k in sorted(set(old) | set(self.settings)) if k not in old or k not in self.settings
+                 or old[k] != self.settings[k]]
+        if diffs:
+            raise DonutsError(f"cannot --resume: the finished trials in {self.store_path} were run with other "
+                              f"settings ({'; '.join(diffs)}, recorded in {self.manifest_path.name}): rerun "
+                              "with the recorded settings, or use another output folder")
+
+    @property
+    def where(self) -> str:
+        """The results store as the user is told about it."""
+        return "a temporary folder (not kept)" if self.ephemeral else str(self.store_path)
 
     def _write_manifest(self) -> None:
         from donuts_core.fileio import atomic_write_json
@@ -324,13 +356,17 @@ class Sweep:
             summary = SweepSummary(
                 name=self.name, total=len(self.trials), ok=ok, error=err, skipped=skipped,
                 missing=len(self.trials) - len(results), wall_s=round(time.monotonic() - t_start, 3),
-                backend=backend, store=str(self.store_path),
+                backend=backend, store=self.where,
                 mean_trial_s=round(float(np.mean(walls)), 4) if walls else None, first_errors=errors)
             if opts.progress:
                 print(summary.table(), file=stream, flush=True)
             if interrupted is not None:
-                print(f"sweep {self.name}: interrupted; {len(results)} finished trials are saved in "
-                      f"{self.store_path}; rerun with --resume", file=stream, flush=True)
+                if self.ephemeral:
+                    print(f"sweep {self.name}: interrupted after {len(results)} finished trials (kept in no "
+                          "folder: give an output to make the run resumable)", file=stream, flush=True)
+                else:
+                    print(f"sweep {self.name}: interrupted; {len(results)} finished trials are saved in "
+                          f"{self.store_path}; rerun with --resume", file=stream, flush=True)
                 raise interrupted
             if not summary.missing:
                 write_parquet(ordered, self.parquet_path)
@@ -342,15 +378,17 @@ class Sweep:
             return fut.result()
         except BrokenProcessPool:
             raise DonutsError(f"a worker process died (crash or out of memory) while trials such as {t.index} "
-                              f"were running; finished trials are saved in {self.store_path}: rerun with "
-                              "--resume (--workers 0 shows the failing trial)") from None
+                              f"were running; finished trials are saved in {self.where}: rerun"
+                              f"{'' if self.ephemeral else ' with --resume'} (--workers 0 shows the failing "
+                              "trial)") from None
         except Exception as exc:
             if type(exc).__name__ == "KilledWorker":
                 # Dask gave up on this trial after it killed several workers: that is the trial's fault.
                 return TrialResult(t.index, t.seed, STATUS_ERROR, dict(t.params), None, float("nan"), "",
                                    _now_iso(), _one_line(exc))
             raise DonutsError(f"trial {t.index} could not run on the executor ({_one_line(exc)}); finished "
-                              f"trials are saved in {self.store_path}: fix and rerun with --resume") from None
+                              f"trials are saved in {self.where}: fix and rerun"
+                              f"{'' if self.ephemeral else ' with --resume'}") from None
 
 
 def _main_importable() -> bool:

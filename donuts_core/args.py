@@ -1,0 +1,100 @@
+"""Command-line argument handling shared by the ``donuts`` command and the experiments.
+
+* :class:`ArgumentParser`: an ``argparse`` parser whose usage errors are one line
+  (``PROG: error: MESSAGE (see PROG --help)``, exit status 2) and whose ``--help`` shows every
+  option's default (:class:`DefaultsHelpFormatter`).
+* Value types that refuse what no option can mean, at parse time, naming the option: NaN and
+  infinity (:func:`finite_float`, and every float type below builds on it), negative counts.
+
+Every float option of every command and experiment uses one of these types (``tests/test_cli_contract.py``
+checks it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from typing import Any, NoReturn
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``ArgumentDefaultsHelpFormatter`` that leaves alone a help text that already names its
+    default (``"... (default 10)"``), and says nothing for flags and for a default of None (whose
+    help text must then say what happens when the option is not given)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text.lower() or action.default is None or action.default is argparse.SUPPRESS:
+            return text
+        if action.nargs == 0:  # a flag (store_true, ...): nothing to show
+            return text
+        if isinstance(action.default, (list, tuple)) and not action.default:
+            return text + " (default: none)"
+        return text + " (default: %(default)s)"
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ``argparse.ArgumentParser`` with one-line usage errors and defaults in ``--help``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _number(text: str, kind: Callable[[str], Any], what: str) -> Any:
+    try:
+        return kind(text)
+    except (TypeError, ValueError, OverflowError):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+
+
+def finite_float(text: str) -> float:
+    """A float that is not NaN or infinite (``--C nan`` is refused at parse time)."""
+    value = _number(text, float, "a number")
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def nonneg_float(text: str) -> float:
+    """A finite float >= 0."""
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite float > 0."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+def nonneg_int(text: str) -> int:
+    """An integer >= 0 (a count: retries, re-plans, a seed)."""
+    value = _number(text, int, "an integer")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (a number of trials, configurations, moves)."""
+    value = _number(text, int, "an integer")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
+#: The float types: a float option of a command or experiment uses one of these.
+FLOAT_TYPES = (finite_float, nonneg_float, positive_float)
+#: The integer types (``int`` itself is allowed where any integer makes sense).
+INT_TYPES = (nonneg_int, positive_int)
