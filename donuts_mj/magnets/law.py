@@ -51,6 +51,10 @@ SATURATION_RESIDUAL = 0.01
 # any smaller distance is soft-contact penetration; letting the pull grow there (as a clamp at
 # half the contact distance did) fed back into more penetration until a bonded pair blew up.
 CLAMP_FRACTION = 1.0
+# The largest steel pull an SEP of this size can have (N): Maxwell's pull B^2 A / (2 mu0) of one
+# 4 x 4 mm end cap at the saturation of steel (2 T) is 25 N, 23 x the paper's measured 1.11 N.
+# A larger value is a typo (or 1e308), not a magnet: refused by SEPParams.validate.
+MAX_PULL_AT_CONTACT_N = 25.0
 # Below this many SEPs all pairs are tested directly; above, a KD-tree finds the pairs in range.
 BRUTE_FORCE_MAX_SEPS = 64
 
@@ -108,8 +112,9 @@ class SEPParams:
                 raise DonutsError(f"SEPParams.{f.name} must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise DonutsError(f"SEPParams.{f.name} must be finite, got {value!r}")
-        if self.pull_at_contact_N <= 0:
-            raise DonutsError(f"SEPParams.pull_at_contact_N must be > 0 N, got {self.pull_at_contact_N}")
+        if not 0 < self.pull_at_contact_N <= MAX_PULL_AT_CONTACT_N:
+            raise DonutsError(f"SEPParams.pull_at_contact_N must be in (0, {MAX_PULL_AT_CONTACT_N:g}] N, "
+                              f"got {self.pull_at_contact_N}")
         if self.falloff_m <= 0:
             raise DonutsError(f"SEPParams.falloff_m must be > 0 m, got {self.falloff_m}")
         if not 0.0 <= self.ferrous_fraction <= 1.0:

@@ -138,22 +138,28 @@ class Profile:
         """The SEP force-law parameters as ``donuts_mj.magnets.law.SEPParams`` (imported lazily)."""
         from donuts_mj.magnets.law import SEPParams
 
+        known = _sep_defaults()
+        unknown = sorted(set(self.sep) - set(known))
+        if unknown:
+            raise ProfileError(f"profile {self.name!r}: unknown parameter sep.{unknown[0]}; sep has: "
+                               f"{', '.join(sorted(known))}")
         try:
-            params = SEPParams(**dict(self.sep))
-        except TypeError as exc:
-            raise ProfileError(f"profile {self.name!r}: [sep] table does not fit SEPParams: {exc}") from exc
-        if hasattr(params, "validate"):
-            params.validate()
-        return params
+            return SEPParams(**dict(self.sep))  # validates itself
+        except DonutsError as exc:  # name the field as a profile or --set does
+            raise ProfileError(f"profile {self.name!r}: {str(exc).replace('SEPParams.', 'parameter sep.')}") from None
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Profile":
-        """A copy with dotted keys replaced, e.g. ``{"friction.table": 0.2}``; validated."""
+        """A copy with dotted keys replaced, e.g. ``{"friction.table": 0.2}``; validated exactly as a
+        profile file is (known names only, finite values in their physical ranges)."""
         changes: dict[str, dict[str, Any]] = {}
         sep = dict(self.sep)
+        sep_defaults = _sep_defaults()
         for key, value in overrides.items():
             section, _, name = key.partition(".")
             if section == "sep" and name:
-                sep[name] = _coerce(key, sep.get(name, 0.0), value)
+                if name not in sep_defaults:
+                    raise ProfileError(f"unknown parameter {key!r}; sep has: {', '.join(sorted(sep_defaults))}")
+                sep[name] = _coerce(key, sep.get(name, sep_defaults[name]), value)
                 continue
             if section not in _SECTIONS or not name:
                 raise ProfileError(f"unknown parameter {key!r} (expected section.field, sections: "
@@ -172,7 +178,16 @@ class Profile:
         return new
 
     def validate(self) -> None:
-        """Raise :class:`ProfileError` naming the first field outside its physical range."""
+        """Raise :class:`ProfileError` naming the first field outside its physical range.
+
+        Every number must be finite (an ``inf`` or ``nan`` from a file or ``--set`` is refused by
+        name), every tuple must have its length, and the [sep] table must make valid
+        ``SEPParams`` (its own ranges, ``donuts_mj.magnets.law.SEPParams.validate``).
+        """
+        for section in _SECTIONS:
+            table = getattr(self, section)
+            for fld in dataclasses.fields(table):
+                _require_finite(f"{section}.{fld.name}", getattr(table, fld.name), getattr(type(table)(), fld.name))
         g, m, s, f, n = self.geometry, self.mass, self.stiffness, self.friction, self.numerics
         positive = {
             "geometry.radius_m": g.radius_m,
@@ -200,6 +215,13 @@ class Profile:
             _require(key, value, value > 0.0, "must be > 0")
         for i, size in enumerate(m.battery_size_m):
             _require(f"mass.battery_size_m[{i}]", size, size > 0.0, "must be > 0")
+        # The battery stands upright at the centre (donuts_mj.model.module): its cross-section
+        # (width x thickness) must fit inside the ring, its length stand within the module's reach.
+        _, width, thick = m.battery_size_m
+        _require("mass.battery_size_m", list(m.battery_size_m), math.hypot(width, thick) / 2.0 < g.radius_m
+                 and m.battery_size_m[0] <= 4.0 * g.radius_m,
+                 "must be [length, width, thickness] with the cross-section inside the ring "
+                 "(half-diagonal < geometry.radius_m) and the length <= 4 x geometry.radius_m")
         nonneg = {
             "stiffness.hinge_damping_Nms_per_rad": s.hinge_damping_Nms_per_rad,
             "friction.table": f.table,
@@ -234,11 +256,37 @@ class Profile:
         d0, d1, width = n.contact_solimp
         _require("numerics.contact_solimp", n.contact_solimp, 0.0 < d0 <= d1 < 1.0 and width > 0.0,
                  "must be [dmin, dmax, width] with 0 < dmin <= dmax < 1, width > 0")
+        _require("numerics.timestep_s", n.timestep_s, n.timestep_s <= 0.01,
+                 "must be <= 0.01 s (a 75 ms pulse needs several steps)")
+        self.sep_params()  # the [sep] table: known names, finite values, SEPParams' own ranges
 
 
 def _require(key: str, value: Any, ok: bool, rule: str) -> None:
     if not ok:
         raise ProfileError(f"parameter {key} = {value!r} {rule}")
+
+
+def _require_finite(key: str, value: Any, default: Any) -> None:
+    """A number (or tuple of numbers) that is finite, with the default's type and length."""
+    if isinstance(default, tuple):
+        if not isinstance(value, tuple) or len(value) != len(default):
+            raise ProfileError(f"parameter {key} = {value!r} must be {len(default)} numbers")
+        for i, v in enumerate(value):
+            _require_finite(f"{key}[{i}]", v, default[i])
+        return
+    if isinstance(default, (bool, str)):
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProfileError(f"parameter {key} = {value!r} must be a number")
+    if not math.isfinite(value):
+        raise ProfileError(f"parameter {key} = {value!r} must be finite")
+
+
+def _sep_defaults() -> dict[str, Any]:
+    """The names and default values of ``SEPParams`` (the keys a [sep] table may hold)."""
+    from donuts_mj.magnets.law import SEPParams
+
+    return {f.name: f.default for f in dataclasses.fields(SEPParams)}
 
 
 def _coerce(key: str, current: Any, value: Any) -> Any:
@@ -258,10 +306,14 @@ def _coerce(key: str, current: Any, value: Any) -> Any:
             return float(value)
         if isinstance(current, tuple):
             items = value.split(",") if isinstance(value, str) else list(value)
-            return tuple(float(v) for v in items)
+            out = tuple(float(v) for v in items)
+            if len(out) == len(current):
+                return out
+            raise TypeError(f"expected {len(current)} comma-separated numbers")
         return str(value)
-    except (TypeError, ValueError) as exc:
-        raise ProfileError(f"parameter {key}: cannot read {value!r} as {type(current).__name__}") from exc
+    except (TypeError, ValueError, OverflowError):
+        what = f"{len(current)} comma-separated numbers" if isinstance(current, tuple) else type(current).__name__
+        raise ProfileError(f"parameter {key}: cannot read {value!r} as {what}") from None
 
 
 def profile_from_mapping(raw: Mapping[str, Any], name: str = "custom") -> Profile:
@@ -295,6 +347,13 @@ def profile_from_mapping(raw: Mapping[str, Any], name: str = "custom") -> Profil
         kwargs[section] = cls(**{k: _coerce(f"{section}.{k}", getattr(defaults, k), v) for k, v in values.items()})
     profile = Profile(name=name, sep=dict(sections.get("sep", {})), sources=sources, **kwargs)
     profile.validate()
+    # A profile states every table: an empty or partial file is not silently the built-in defaults.
+    missing = [sec for sec in (*_SECTIONS, "sep") if not sections.get(sec)]
+    if missing:
+        raise ProfileError(f"profile {name!r} is empty: it defines no parameters (copy "
+                           "models/profiles/nominal.toml and edit it)" if len(missing) == len(_SECTIONS) + 1 else
+                           f"profile {name!r} lacks the table(s) {', '.join(f'[{m}]' for m in missing)}; a profile "
+                           "states every table (copy models/profiles/nominal.toml and edit it)")
     return profile
 
 
