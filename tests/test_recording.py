@@ -78,7 +78,7 @@ def test_recording_round_trip(tmp_path: Path) -> None:
     sim = _make_sim()
     rrd, mp4 = tmp_path / "run.rrd", tmp_path / "run.mp4"
     n_frames = 6
-    with Recording(rrd, video_path=mp4, render=True, width=W, height=H, fps=10) as rec:
+    with Recording(rrd, video_path=mp4, render=True, width=W, height=H, fps=50) as rec:  # a frame per 20 ms
         rec.log_scene(_scenario(), PLAN)
         rec.log_event("start")
         for k in range(n_frames):
@@ -125,7 +125,7 @@ def test_magnet_forces_and_sep_colours(tmp_path: Path) -> None:
 def test_video_without_rrd(tmp_path: Path) -> None:
     sim = _make_sim()
     mp4 = tmp_path / "only.mp4"
-    rec = Recording(None, video_path=mp4, width=W, height=H)
+    rec = Recording(None, video_path=mp4, width=W, height=H, fps=100)  # a frame per 10 ms
     for _ in range(3):
         sim.step(10)
         rec.log_sim(sim, move_index=0)  # no rerun output: a no-op apart from bookkeeping
@@ -135,6 +135,38 @@ def test_video_without_rrd(tmp_path: Path) -> None:
     rec.close()
     rec.log_frame(sim)  # after close: ignored
     assert _mp4_frames(mp4) == 3
+
+
+def _mp4_times(path: Path) -> list[float]:
+    with av.open(str(path)) as c:
+        return [float(f.time) for f in c.decode(video=0)]
+
+
+def test_mp4_plays_at_real_time(tmp_path: Path) -> None:
+    """One second of MP4 per simulated second, whatever rate log_frame is called at (the executor
+    calls it every 50 ms of simulated time; the MP4 runs at 10 fps)."""
+    sim = _make_sim()
+    mp4 = tmp_path / "rt.mp4"
+    fps = 10.0
+    rec = Recording(None, video_path=mp4, width=W, height=H, fps=fps)
+    t_first = None
+    for _ in range(40):  # 2 s simulated, a call every 50 ms
+        sim.step(50)
+        rec.log_frame(sim)
+        t_first = sim.time if t_first is None else t_first
+    span = sim.time - t_first
+    assert rec.frames == int(span * fps + 1e-6) + 1  # one frame per 1/fps of simulated time
+    sim.data.time += 3.0  # simulated time with no frames (a long move without rendering): held
+    sim.step(1)
+    rec.log_frame(sim)
+    span = sim.time - t_first
+    rec.close()
+    times = _mp4_times(mp4)
+    assert len(times) == rec.frames and times == sorted(times)
+    duration = times[-1] + 1.0 / fps
+    assert abs(duration - span) <= 1.0 / fps + 1e-6, (duration, span)
+    # each frame is shown at its simulated time (relative to the first frame)
+    assert times[-1] == pytest.approx(span, abs=1.0 / fps)
 
 
 _LOOP = textwrap.dedent("""
@@ -149,7 +181,7 @@ _LOOP = textwrap.dedent("""
 
     sim = _make_sim()
     rec = Recording(Path({rrd!r}), video_path=Path({mp4!r}), render={render}, width=W, height=H,
-                    flush_every_s=0.2)
+                    flush_every_s=0.2, fps=200)  # a frame per 5 ms, the loop's step
     try:
         rec.log_scene(_scenario(), PLAN)
         k = 0

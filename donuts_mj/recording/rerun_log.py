@@ -160,7 +160,11 @@ class Recording:
             (into the rerun video stream ``video`` and the MP4).
         width, height: frame size (pixels; even numbers, at most the model's offscreen buffer,
             1280 x 960 for ``build_collective``).
-        fps: the MP4's frame rate (the rerun stream uses ``sim_time`` as its timestamps).
+        fps: frames per second of *simulated* time, and the MP4's frame rate, so that the MP4 plays
+            at real time: :meth:`log_frame` renders a frame only when the simulated time has reached
+            the next 1/fps slot (calls in between are skipped), and each frame's timestamp is its
+            slot (a stretch of simulated time with no call shows the last frame that long). The
+            rerun video stream uses ``sim_time`` as its timestamps.
         force_scale_m_per_N: length of the magnet force arrows (m per N).
         flush_every_s: wall-time seconds between explicit flushes of the file sink.
     """
@@ -194,6 +198,8 @@ class Recording:
         self._cam_box: np.ndarray | None = None
         self._renderer_model: Any = None
         self._last_frame_t: float | None = None
+        self._first_frame_t: float | None = None  # simulated time of frame 0 (slot 0)
+        self._last_slot = -1  # the frame slot (1/fps of simulated time) of the last frame
         self._obstacle_pts_R = np.zeros((0, 2))
         self._enc_rr: H264Encoder | None = None
         self._mp4: Any = None
@@ -624,18 +630,21 @@ class Recording:
         if self._closed or not self.render:
             return
         t = float(sim.data.time)
-        if self._last_frame_t is not None and t <= self._last_frame_t:
-            return  # a video stream needs increasing timestamps: one frame per simulated instant
+        slot = 0 if self._first_frame_t is None else self.frame_slot(t)
+        if self._last_frame_t is not None and (t <= self._last_frame_t or slot <= self._last_slot):
+            return  # not yet the next 1/fps of simulated time (timestamps must increase)
         rgb = self.render_frame(sim)
         if self._closed or self._closing:  # close() ran meanwhile (a signal handler)
             return
-        self._last_frame_t = t
+        if self._first_frame_t is None:
+            self._first_frame_t = t
+        self._last_frame_t, self._last_slot = t, slot
         self.frames += 1
         if self._enc_mp4 is not None:
-            for pkt in self._enc_mp4.encode(rgb):
+            for pkt in self._enc_mp4.encode(rgb, pts=slot):
                 self._mp4.mux(pkt)
         if self._enc_rr is not None:
-            packets = self._enc_rr.encode(rgb)
+            packets = self._enc_rr.encode(rgb, pts=slot)
             data = b"".join(bytes(p) for p in packets)
             if data:
                 rec = self.rec
@@ -648,6 +657,11 @@ class Recording:
                     if self._move is not None:
                         rec.set_time("move", sequence=self._move)
         self._maybe_flush()
+
+    def frame_slot(self, t: float) -> int:
+        """The frame slot of simulated time ``t``: whole 1/fps periods since the first frame."""
+        t0 = t if self._first_frame_t is None else self._first_frame_t
+        return math.floor((t - t0) * self.fps + 1e-6)
 
     # -- flushing and closing --------------------------------------------------------------------
     def _maybe_flush(self) -> None:

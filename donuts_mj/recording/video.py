@@ -55,12 +55,16 @@ class H264Encoder:
         self.ctx.gop_size = max(1, int(round(2 * fps)))
         self.n = 0
 
-    def encode(self, rgb: np.ndarray | None) -> list[Any]:
+    def encode(self, rgb: np.ndarray | None, pts: int | None = None) -> list[Any]:
+        """Encode one frame at ``pts`` (in frames of 1/fps; default: the next frame); None flushes.
+        A gap in ``pts`` holds the previous frame on screen that long."""
         import av
 
         if rgb is None:
             return list(self.ctx.encode(None))
         frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
-        frame.pts = self.n
-        self.n += 1
+        if pts is not None and pts < self.n:
+            raise ValueError(f"frame pts must increase: got {pts} after {self.n - 1}")
+        frame.pts = self.n if pts is None else int(pts)
+        self.n = frame.pts + 1
         return list(self.ctx.encode(frame))
