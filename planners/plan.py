@@ -147,16 +147,65 @@ def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tupl
         raise PlanError(f"{source}: 'moves' must be a list")
     moves: list[Move] = []
     for i, raw in enumerate(obj["moves"]):
+        if isinstance(raw, dict) and any(k in raw and not _is_id(raw[k]) for k in ("module", "pivot")):
+            raise PlanError(f"{source}: move {i} is malformed (module and pivot must be integer ids)")
         try:
             mv = Move.from_json(raw)
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise PlanError(f"{source}: move {i} is malformed ({exc})") from None
+        for role, k in (("module", mv.module), ("pivot", mv.pivot)):
+            if not 0 <= k < scenario.n:
+                raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: {role} {k} is not a module id "
+                                f"(0..{scenario.n - 1})")
+        if mv.module == mv.pivot:
+            raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: module {mv.module} cannot pivot "
+                            "about itself")
         moves.append(mv)
-    if check_moves:
+    stored = obj.get("centers") is not None
+    replayed = []
+    if check_moves or stored:
         col = scenario.collective()
         for i, mv in enumerate(moves):
-            reason = col.block_reason(mv)
-            if reason is not None:
-                raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: {reason}")
+            if check_moves:
+                reason = col.block_reason(mv)
+                if reason is not None:
+                    raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: {reason}")
             col.apply(mv, check=False)
+            replayed.append(col.centers.copy())
+    centers = _stored_centers(obj, len(moves), scenario.n, source)
+    if centers is not None:
+        for i, state in enumerate(replayed):
+            err = float(np.max(np.abs(state - centers[i])))
+            if not err <= CENTERS_TOLERANCE_R:
+                raise PlanError(f"{source}: 'centers' after move {i} contradict the moves (off by {err:.3g} R): "
+                                "the file was edited or is corrupt")
     return scenario, moves, obj
+
+
+def _is_id(value: Any) -> bool:
+    """An integer module id as JSON can write it (``3`` or ``3.0``; not ``true``, ``3.5`` or ``"3"``)."""
+    if isinstance(value, bool):
+        return False
+    return isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+
+
+#: How far (R) a plan's stored module centres may lie from the replayed moves: they are written
+#: rounded to 6 decimals, so anything beyond rounding means the file does not match its moves.
+CENTERS_TOLERANCE_R = 1e-4
+
+
+def _stored_centers(obj: dict[str, Any], n_moves: int, n_modules: int, source: str) -> np.ndarray | None:
+    """The plan's ``centers`` (module centres after each move) as an array, or None if absent."""
+    raw = obj.get("centers")
+    if raw is None:
+        return None
+    try:
+        arr = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise PlanError(f"{source}: 'centers' must be a list of [x, y] lists per move") from None
+    if len(raw) == 0 and n_moves == 0:
+        return None
+    if arr.shape != (n_moves, n_modules, 2):
+        raise PlanError(f"{source}: 'centers' must hold {n_modules} [x, y] centres after each of the {n_moves} "
+                        f"moves, got shape {list(arr.shape)}")
+    return arr
