@@ -79,19 +79,92 @@ def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
     p = {"overrides": {"sep.pull_at_contact_N": 1.7, "friction.module": 0.5, "friction.table": 0.2},
          "variant": "sync", "mass_scale": 0.6, "time_scale": 1.1, "reading": "roll"}
     search.write_text(json.dumps({"evaluations": [{"params": p, "success_rate": 0.9, "score": -0.9, "trials": 10}]}))
-    prof = tmp_path / "refined.toml"
+    out = tmp_path / "refined"
     rc = main(["tune", "--refine", str(search), "--top", "1", "--trials", "4", "--seed", "5", "--workers", "0",
-               "--runs", str(tmp_path / "runs"), "--profile-out", str(prof), "--out", str(tmp_path / "r.json")])
+               "--out", str(out)])
     assert rc == 0
-    loaded = load_profile(prof)
+    loaded = load_profile(out / "tuned.toml")
     assert loaded.friction.table == pytest.approx(0.2) and loaded.friction.module == pytest.approx(0.5)
-    assert json.loads(prof.with_suffix(".schedule.json").read_text())["variant"] == "sync"
-    out = json.loads((tmp_path / "r.json").read_text())
-    assert out["trials"] == 4 and len(out["evaluations"]) == 1
+    assert json.loads((out / "tuned.schedule.json").read_text())["variant"] == "sync"
+    doc = json.loads((out / "refine.json").read_text())
+    assert doc["trials"] == 4 and len(doc["evaluations"]) == 1 and doc["errors"] == 0
+    assert (out / "runs" / "refine.trials.csv").exists()
     bad = tmp_path / "bad.json"
     bad.write_text("[1, 2]")
-    assert main(["tune", "--refine", str(bad), "--workers", "0", "--runs", str(tmp_path / "r2")]) == 2
-    assert "not a `donuts tune --out` file" in capsys.readouterr().err
+    assert main(["tune", "--refine", str(bad), "--workers", "0", "--out", str(tmp_path / "r2")]) == 2
+    assert "not a `donuts tune` search.json file" in capsys.readouterr().err
+    bad.write_text(json.dumps({"evaluations": [{"params": {"overrides": {"sep.nope": 1}}, "success_rate": 1,
+                                                "score": -1}]}))
+    assert main(["tune", "--refine", str(bad), "--workers", "0", "--out", str(tmp_path / "r3")]) == 2
+    assert "sep.nope" in capsys.readouterr().err and not (tmp_path / "r3" / "runs").exists()
+
+
+@pytest.fixture
+def profiles(tmp_path, monkeypatch):
+    """A copy of the shipped profiles folder, so that --install never writes into the repository."""
+    import shutil
+
+    folder = tmp_path / "profiles"
+    shutil.copytree(tune.profiles_dir(), folder)
+    monkeypatch.setattr(tune, "profiles_dir", lambda: folder)
+    return folder
+
+
+def _tune(tmp_path, *extra):
+    from donuts_mj.cli.main import main
+
+    return main(["tune", "--trials", "2", "--generations", "0", "--seed", "1", "--workers", "0", *extra])
+
+
+def test_tune_writes_to_out_and_never_over_a_shipped_profile(tmp_path, fake, profiles, capsys):
+    shipped = {p.name: p.read_bytes() for p in profiles.iterdir()}
+    out = tmp_path / "search"
+    assert _tune(tmp_path, "--out", str(out)) == 0
+    assert load_profile(out / "tuned.toml").name == "tuned"
+    assert json.loads((out / "search.json").read_text())["errors"] == 0
+    assert {p.name: p.read_bytes() for p in profiles.iterdir()} == shipped  # nothing shipped touched
+    # the same --out again: refused (its files are the user's), --resume continues it
+    calls = len(fake)
+    assert _tune(tmp_path, "--out", str(out)) == 2
+    assert "--force" in capsys.readouterr().err
+    assert _tune(tmp_path, "--out", str(out), "--resume") == 0 and len(fake) == calls
+    # --install NAME: an existing shipped profile only with --force (checked before any trial)
+    assert _tune(tmp_path, "--out", str(tmp_path / "b"), "--install", "gear-tuned") == 2
+    assert "pass --force" in capsys.readouterr().err and len(fake) == calls
+    assert not (tmp_path / "b").exists()
+    assert (profiles / "gear-tuned.toml").read_bytes() == shipped["gear-tuned.toml"]
+    assert _tune(tmp_path, "--out", str(tmp_path / "c"), "--install", "gear-new") == 0
+    assert load_profile(profiles / "gear-new.toml").name == "gear-new"
+    assert (profiles / "gear-new.schedule.json").exists()
+    assert _tune(tmp_path, "--out", str(tmp_path / "d"), "--install", "gear-tuned", "--force") == 0
+    assert (profiles / "gear-tuned.toml").read_bytes() != shipped["gear-tuned.toml"]
+    assert _tune(tmp_path, "--out", str(tmp_path / "e"), "--install", "nominal", "--force") == 2
+    assert "never replaced" in capsys.readouterr().err
+    assert (profiles / "nominal.toml").read_bytes() == shipped["nominal.toml"]
+
+
+def test_tune_exits_1_when_trials_raise_and_installs_nothing(tmp_path, monkeypatch, profiles, capsys):
+    def flaky(params, seed):
+        if int(params["mc_seed"]) % 2:
+            raise RuntimeError("simulation blew up")
+        return fake_trial(params, seed)
+
+    monkeypatch.setattr(tune, "tune_trial", flaky)
+    out = tmp_path / "t"
+    assert _tune(tmp_path, "--out", str(out), "--install", "gear-flaky") == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and "trials raised" in err[-1] and "blew up" in err[-1]
+    doc = json.loads((out / "search.json").read_text())
+    assert doc["errors"] > 0 and all("errors" in e for e in doc["evaluations"])
+    assert not (profiles / "gear-flaky.toml").exists()
+
+
+def test_resume_with_other_settings_names_them(tmp_path, fake):
+    opts = RunnerOptions(workers=0, progress=False)
+    tune.run_tune(tmp_path, trials=2, popsize=1, maxiter=0, seed=3, options=opts)
+    with pytest.raises(DonutsError, match="trials 2 -> 3"):
+        tune.run_tune(tmp_path, trials=3, popsize=1, maxiter=0, seed=3,
+                      options=RunnerOptions(workers=0, progress=False, resume=True))
 
 
 def test_tune_trial_runs_a_real_gear_trial():

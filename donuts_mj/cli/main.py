@@ -1,9 +1,13 @@
 """donuts: command-line tool for the DONUT kinematic planners and the MuJoCo simulator.
 
-Usage: donuts COMMAND [options]   (donuts COMMAND --help for each command)
+Usage: donuts COMMAND [options]   (donuts COMMAND --help for each command; donuts --version)
 
 Each command lives in its own module under ``donuts_mj.cli.commands`` and is imported only when it is
 run, so that ``donuts plan`` never loads MuJoCo.
+
+Exit status: 0 done; 1 the run finished but some of its trials raised (results kept,
+:class:`~donuts_core.errors.TrialsFailed`); 2 bad input (one line on stderr, nothing written);
+130 interrupted (the files cover the work done).
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import argparse
 import importlib
 import sys
 
+from donuts_core.args import ArgumentParser
 from donuts_core.errors import DonutsError
 
 # command name -> (module under donuts_mj.cli.commands, one-line help)
@@ -26,8 +31,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def version() -> str:
+    """The installed package's version (``donuts_mj.__version__``)."""
+    import donuts_mj
+
+    return donuts_mj.__version__
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="donuts", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="donuts", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"donuts {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         # Parsers are filled lazily in main(); here only the names and help are registered.
@@ -35,26 +48,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of ``donuts NAME`` (its module imported now)."""
+    module = importlib.import_module(f"donuts_mj.cli.commands.{COMMANDS[name][0]}")
+    parser = ArgumentParser(prog=f"donuts {name}", description=COMMANDS[name][1])
+    module.add_arguments(parser)
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+    if not argv or argv[0] in ("-h", "--help", "--version") or argv[0] not in COMMANDS:
         parser = build_parser()
+        if argv and argv[0] == "--version":
+            print(f"donuts {version()}")
+            return 0
         if argv and argv[0] not in ("-h", "--help"):
-            parser.print_usage(sys.stderr)
-            print(f"donuts: error: unknown command {argv[0]!r}", file=sys.stderr)
+            print(f"donuts: error: unknown command {argv[0]!r}; choose one of {', '.join(COMMANDS)} "
+                  "(see donuts --help)", file=sys.stderr)
             return 2
         parser.print_help()
         return 0
     name, rest = argv[0], argv[1:]
+    try:
+        args = command_parser(name).parse_args(rest)
+    except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     module = importlib.import_module(f"donuts_mj.cli.commands.{COMMANDS[name][0]}")
-    parser = argparse.ArgumentParser(prog=f"donuts {name}", description=COMMANDS[name][1])
-    module.add_arguments(parser)
-    args = parser.parse_args(rest)
     try:
         return int(module.run(args) or 0)
     except DonutsError as exc:
-        print(f"donuts {name}: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"donuts {name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"donuts {name}: interrupted", file=sys.stderr)
         return 130

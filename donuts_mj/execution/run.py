@@ -58,10 +58,23 @@ def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts")
         from donuts_mj.recording.rerun_log import Recording
     except ImportError as exc:
         raise DonutsError(f"--rrd/--video need donuts_mj.recording.rerun_log, which is not available here ({exc})") from None
-    if rrd is None:
-        rrd = Path(video).with_suffix(".rrd")
-    return Recording(str(rrd), app_id=app_id, video_path=None if video is None else str(video),
-                     render=video is not None)
+    # --video alone writes only the MP4 (no .rrd beside it that nobody asked for)
+    return Recording(None if rrd is None else str(rrd), app_id=app_id,
+                     video_path=None if video is None else str(video), render=video is not None)
+
+
+def check_outputs(out: Path, rrd: Path | None, video: Path | None) -> None:
+    """Refuse unwritable or clashing outputs before any physics runs (nothing is created)."""
+    from donuts_core.fileio import check_writable
+
+    named = [("--out", out), ("--rrd", rrd), ("--video", video)]
+    for option, path in named:
+        check_writable(path, option)
+    given = [(o, Path(p).resolve()) for o, p in named if p is not None]
+    for i, (o1, p1) in enumerate(given):
+        for o2, p2 in given[i + 1:]:
+            if p1 == p2:
+                raise DonutsError(f"{o1} and {o2} name the same file {p1}")
 
 
 class StopFlag:
@@ -103,12 +116,15 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
 
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides)
+    check_outputs(Path(out), rrd, video)
     settings = ExecutorSettings(hops=hops, max_retries=max_retries, max_replans=max_replans, max_moves=max_moves,
                                 open_loop=open_loop, avoid_failed=avoid_failed)
     rec = open_recording(rrd, video)
     info = {"plan_file": str(plan_path), "profile_overrides": overrides, **(meta or {})}
     if rrd is not None:
         info["rrd"] = str(rrd)
+    if video is not None:
+        info["video"] = str(video)
 
     def write(ex: Executor, record: dict | None) -> None:  # noqa: ARG001
         atomic_write_json(out, ex.document())

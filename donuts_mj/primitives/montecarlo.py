@@ -52,15 +52,19 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: str | Path, *, name: str = "trials",
-                options: RunnerOptions | None = None,
-                label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir).
+                options: RunnerOptions | None = None, label: str | None = None,
+                ephemeral: bool = False,
+                settings: Mapping[str, Any] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir;
+    ``ephemeral``: out_dir is a temporary folder the caller removes, not named in messages;
+    ``settings``: recorded in the manifest, a ``--resume`` with others is refused).
 
     A trial that raised is a row with ``error`` (and no outcome); ``summary["errors"]`` counts them.
     """
     from donuts_core.sweep import Sweep
 
-    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
+    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed),
+                  ephemeral=ephemeral, settings=settings or {})
     run = sweep.run(options, label=label)
     rows = []
     for r in run.results:

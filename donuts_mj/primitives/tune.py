@@ -82,6 +82,15 @@ class TuneResult:
     evaluations: list[dict[str, Any]]
     generations: int
 
+    @property
+    def errors(self) -> int:
+        """Trials that raised (counted as failures of their candidate, and reported)."""
+        return sum(int(e.get("errors", 0)) for e in self.evaluations)
+
+    @property
+    def first_error(self) -> str:
+        return next((e["first_error"] for e in self.evaluations if e.get("first_error")), "")
+
 
 def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter: int = 2, seed: int = 0,
              reading: str = "roll", hold: str = "fixed", options: Any = None,
@@ -101,6 +110,8 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
                           "or choose another --runs folder")
     opts = RunnerOptions(workers=base.workers, scheduler=base.scheduler, resume=True, progress=base.progress)
     seeds = [trial_seed(seed, k) for k in range(trials)]
+    # what makes the candidates (a resume with other values is refused, naming them)
+    settings = {"trials": trials, "popsize": popsize, "seed": seed, "reading": reading, "hold": hold}
     evaluations: list[dict[str, Any]] = []
     gen = [0]
 
@@ -112,7 +123,7 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
             for s in seeds:
                 plist.append({**p, "candidate": c, "mc_seed": s})
         name = f"gen{gen[0]:03d}"
-        run = Sweep(tune_trial, plist, out, name=name, sweep_seed=seed).run(opts, label=f"tune {name}")
+        run = Sweep(tune_trial, plist, out, name=name, sweep_seed=seed, settings=settings).run(opts, label=f"tune {name}")
         scores = []
         for c, x in enumerate(xs):
             rows = [r for r in run.results if r.params.get("candidate") == c]
@@ -123,7 +134,7 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
             score = -rate + 0.01 * charges / 11.0
             evaluations.append({"generation": gen[0], "candidate": c, "x": [float(v) for v in x], "params": p,
                                 "success_rate": rate, "successes": ok, "trials": len(rows), "score": score,
-                                "total_charges": charges})
+                                "total_charges": charges, **_errors(rows)})
             scores.append(score)
         best = min(evaluations, key=lambda e: e["score"])
         log(f"tune: generation {gen[0]}: best so far {best['success_rate']:.0%} "
@@ -133,9 +144,23 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
         gen[0] += 1
         return scores
 
+    refused: list[DonutsError] = []
+
+    def generation(func: Any, xs: Any) -> list[float]:
+        try:
+            return evaluate_generation(func, xs)
+        except DonutsError as exc:  # scipy turns a ValueError in its map into a RuntimeError: keep ours
+            refused.append(exc)
+            raise
+
     bounds = [(lo, hi) for _, lo, hi in SPACE]
-    differential_evolution(lambda x: 0.0, bounds, popsize=popsize, maxiter=maxiter, seed=seed, polish=False,
-                           updating="deferred", workers=evaluate_generation, init="latinhypercube", tol=0.0)
+    try:
+        differential_evolution(lambda x: 0.0, bounds, popsize=popsize, maxiter=maxiter, seed=seed, polish=False,
+                               updating="deferred", workers=generation, init="latinhypercube", tol=0.0)
+    except RuntimeError:
+        if refused:
+            raise refused[0] from None
+        raise
     best = min(evaluations, key=lambda e: e["score"])
     return TuneResult(best["x"], best["params"], best["success_rate"], evaluations, gen[0])
 
@@ -156,6 +181,11 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
 
     if top < 1 or trials < 1:
         raise DonutsError("--top and --trials must be >= 1")
+    for i, e in enumerate(evaluations):
+        if not (isinstance(e, Mapping) and isinstance(e.get("params"), Mapping) and "success_rate" in e
+                and isinstance(e.get("score"), (int, float)) and math.isfinite(e["score"])):
+            raise DonutsError(f"evaluation {i} of the search is malformed: it needs params, success_rate and a "
+                              "finite score")
     ranked = sorted(evaluations, key=lambda e: e["score"])
     chosen: list[Mapping[str, Any]] = []
     seen: set[str] = set()
@@ -168,15 +198,27 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
             break
     if not chosen:
         raise DonutsError("no candidates to refine (empty evaluations)")
+    from donuts_mj.primitives.trial import primitive_of, trial_profile
+
+    extra = {} if hold is None else {"hold": hold}  # race them under another pivot hold
+    for c, e in enumerate(chosen):  # refuse a bad candidate before any trial runs
+        try:
+            p = {**e["params"], **extra}
+            trial_profile(p, None)
+            primitive_of(p)
+        except (TypeError, AttributeError) as exc:
+            raise DonutsError(f"candidate {c} of the search: parameters are malformed ({exc})") from None
+        except DonutsError as exc:
+            raise DonutsError(f"candidate {c} of the search: {exc}") from None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     base = options or RunnerOptions()
     opts = RunnerOptions(workers=base.workers, scheduler=base.scheduler, resume=base.resume, progress=base.progress)
     seeds = [trial_seed(seed, k) for k in range(trials)]
-    extra = {} if hold is None else {"hold": hold}  # race them under another pivot hold
     plist = [{**e["params"], **extra, "candidate": c, "mc_seed": s} for c, e in enumerate(chosen) for s in seeds]
-    run = Sweep(tune_trial, plist, out, name="refine", sweep_seed=seed).run(opts, label="tune refine")
+    settings = {"top": top, "trials": trials, "seed": seed, "hold": hold}
+    run = Sweep(tune_trial, plist, out, name="refine", sweep_seed=seed, settings=settings).run(opts, label="tune refine")
     evals = []
     for c, e in enumerate(chosen):
         rows = [r for r in run.results if r.params.get("candidate") == c]
@@ -186,7 +228,7 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
                       "success_rate": rate, "successes": ok, "trials": len(rows),
                       "search_success_rate": e["success_rate"], "search_trials": e.get("trials"),
                       "score": -rate + 0.01 * e.get("total_charges", 11) / 11.0,
-                      "total_charges": e.get("total_charges")})
+                      "total_charges": e.get("total_charges"), **_errors(rows)})
         log(f"tune refine: candidate {c}: {ok}/{len(rows)} on the fresh seeds "
             f"(search {e['success_rate']:.0%} on {e.get('trials')})")
     order = sorted(range(len(evals)), key=lambda i: (evals[i]["score"], i))
@@ -194,11 +236,49 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
     return TuneResult(best["x"], best["params"], best["success_rate"], evals, 0)
 
 
+def _errors(rows: Sequence[Any]) -> dict[str, Any]:
+    """How many of a candidate's trials raised, and the first message (a failure, not an outcome)."""
+    bad = [r for r in rows if not r.ok]
+    return {"errors": len(bad), "first_error": bad[0].error if bad else ""}
+
+
 def noise_band(rate: float, n: int) -> tuple[float, float]:
     """The binomial 95 % interval of a rate measured on n trials (how much is noise)."""
     from donuts_mj.primitives.montecarlo import wilson_ci
 
     return wilson_ci(int(round(rate * n)), n)
+
+
+#: Profiles that are never replaced, not even with ``--force``: nominal keeps the paper's numbers.
+PROTECTED_PROFILES = ("nominal",)
+
+
+def profiles_dir() -> Path:
+    """The folder of the shipped profiles (``models/profiles``, installed as ``donuts_mj.models``)."""
+    from importlib import resources
+
+    folder = Path(str(resources.files("donuts_mj.models").joinpath("profiles")))
+    if not folder.is_dir():  # pragma: no cover - a zipped install
+        raise DonutsError(f"the shipped profiles are not a folder here ({folder}); --install needs a source "
+                          "or editable install")
+    return folder
+
+
+def install_target(name: str, force: bool) -> Path:
+    """``models/profiles/NAME.toml`` for ``donuts tune --install NAME``, checked before any work:
+    a plain name, not a protected profile, and an existing profile only with ``force``."""
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name or ""):
+        raise DonutsError(f"--install {name!r}: a profile name is letters, digits, '-' and '_' (e.g. gear-tuned)")
+    if name in PROTECTED_PROFILES:
+        raise DonutsError(f"--install {name}: the {name} profile keeps the paper's numbers and is never replaced")
+    dest = profiles_dir() / f"{name}.toml"
+    if dest.exists() and not force:
+        raise DonutsError(f"--install {name}: {dest} is a shipped profile; pass --force to replace it (and "
+                          f"{dest.with_suffix('.schedule.json').name})")
+    from donuts_core.fileio import check_writable
+
+    check_writable(dest, f"--install {name}")
+    return dest
 
 
 def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Path:
@@ -227,7 +307,7 @@ def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Pat
             line = f'{kv.group(1)} = {{ value = {values[key]!r}, source = "TUNED by donuts tune ({note}); nominal {kv.group(2)}" }}'
         lines.append(line)
     name = Path(path).stem
-    header = (f"# {name}: written by `donuts tune` (donuts_mj/tune.py). The physical values found for the\n"
+    header = (f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for the\n"
               f"# most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
               "# The nominal profile (nominal.toml) keeps the paper's numbers.\n")
     body = "\n".join(lines[i] for i in range(len(lines)) if not lines[i].startswith("# Nominal physical"))

@@ -38,8 +38,11 @@ def load(name: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    from donuts_core.fileio import check_writable
+
     module = load(args.name)
     out_dir = Path(args.out)
+    check_writable(out_dir, "--out", folder=True)
     summary = module.run(out_dir, bool(args.quick))
     print(f"calibrate {args.name}: wrote {out_dir}/summary.json")
     for key, value in summary.items():

@@ -4,8 +4,11 @@
         [--rrd out.rrd] [--video out.mp4] [--out execution.json] [--seed S]
         [--hops K|full] [--max-retries N] [--max-replans N] [--max-moves N]
 
-Bad input (a malformed plan, an unknown schema, an illegal move, an unknown profile) is refused
-before any physics runs. ``execution.json`` is rewritten atomically after every move, so an
+Bad input (a malformed plan, an unknown schema, an illegal move, an unknown profile or ``--set``
+parameter, an out-of-range value, an output that cannot be written) is refused before any physics
+runs and before anything is written. ``--video`` alone writes only the MP4; with ``--rrd`` the
+rerun recording carries the video too. The MP4 plays at real time (one second of video per
+simulated second). ``execution.json`` is rewritten atomically after every move, so an
 interrupted run (Ctrl-C, SIGTERM: the current move is cut short and recorded, the recording
 closed; SIGKILL: the last write stands) leaves a valid file covering the moves done so far.
 Design and file schema: docs/executor.md.
@@ -17,10 +20,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from donuts_core.args import nonneg_int, positive_int
 from donuts_core.errors import DonutsError
-
-
-
 from donuts_mj.cli.common import parse_sets
 from donuts_mj.execution.settings import DEFAULT_HOPS, DEFAULT_PROFILE, ExecutorSettings
 
@@ -28,28 +29,32 @@ from donuts_mj.execution.settings import DEFAULT_HOPS, DEFAULT_PROFILE, Executor
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("plan", type=Path, help="plan JSON (schema donuts-plan/1, from donuts plan)")
     add_execution_arguments(p)
-    p.add_argument("--out", type=Path, default=Path("execution.json"), help="execution log (default execution.json)")
-    p.add_argument("--rrd", type=Path, default=None, help="write a rerun recording of the execution")
-    p.add_argument("--video", type=Path, default=None, help="render an MP4 of the execution (slow)")
+    p.add_argument("--out", type=Path, default=Path("execution.json"), help="execution log")
+    p.add_argument("--rrd", type=Path, default=None,
+                   help="write a rerun recording of the execution (default: none)")
+    p.add_argument("--video", type=Path, default=None,
+                   help="render an MP4 of the execution, at real time (slow; default: none). Alone it writes "
+                        "only the MP4; with --rrd the recording also carries the video")
     p.add_argument("--progress", action="store_true", help="show a progress bar on stderr")
 
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default=DEFAULT_PROFILE,
-                   help=f"physical profile: nominal, gear-tuned or a TOML file (default {DEFAULT_PROFILE})")
+                   help="physical profile: nominal, gear-tuned or a TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                    help="override a profile parameter, e.g. --set sep.pull_at_contact_N=0.05 (repeatable)")
-    p.add_argument("--seed", type=int, default=0, help="seed offset of the re-plans (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed offset of the re-plans")
     p.add_argument("--hops", default=str(DEFAULT_HOPS),
                    help="dynamic neighbourhood: modules within K contacts of the mover are simulated, the "
                         f"rest near it held static; 'full' simulates the whole collective (default {DEFAULT_HOPS}: "
                         "the mover, the pivot and their neighbours, the smallest that matched full dynamics)")
     defaults = ExecutorSettings()
-    p.add_argument("--max-retries", type=int, default=defaults.max_retries,
-                   help=f"retries of a move whose mover stayed put (default {defaults.max_retries})")
-    p.add_argument("--max-replans", type=int, default=defaults.max_replans,
-                   help=f"closed-loop re-plans before giving up (default {defaults.max_replans})")
-    p.add_argument("--max-moves", type=int, default=None, help="cap on executed moves (3 x planned + 50)")
+    p.add_argument("--max-retries", type=nonneg_int, default=defaults.max_retries,
+                   help="retries of a move whose mover stayed put")
+    p.add_argument("--max-replans", type=nonneg_int, default=defaults.max_replans,
+                   help="closed-loop re-plans before giving up")
+    p.add_argument("--max-moves", type=positive_int, default=None,
+                   help="cap on executed moves (default 3 x planned + 50)")
     p.add_argument("--repeat-failed", action="store_true",
                    help="closed loop: let the re-planner choose a move again in the state it failed from "
                         "(default: refused there, as a controller that remembers what it tried)")

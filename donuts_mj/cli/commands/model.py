@@ -15,16 +15,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from donuts_core.args import nonneg_int, positive_int
 from donuts_core.errors import DonutsError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=None, help="ts1, ts2, ts3 or a scenario JSON file (default: none)")
-    p.add_argument("--modules", type=int, default=None, metavar="N",
+    p.add_argument("--modules", type=positive_int, default=None, metavar="N",
                    help="number of modules: alone, N modules in a double row; with --scenario ts1|ts2|ts3, "
                         "its size (default 10)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the ts2/ts3 generator (default 0)")
-    p.add_argument("--profile", default="nominal", help="nominal | a shipped profile | FILE.toml (default nominal)")
+    p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3 generator")
+    p.add_argument("--profile", default="nominal", help="nominal | a shipped profile | FILE.toml")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a profile parameter, e.g. friction.table=0.2 (repeatable; default none)")
     p.add_argument("--out", required=True, type=Path, metavar="model.xml", help="MJCF file to write")
@@ -35,17 +36,12 @@ def run(args: argparse.Namespace) -> int:
     from donuts_mj.model.collective import Layout, build_collective, layout_from_state
     from donuts_mj.cli.common import parse_sets
     from donuts_mj.model.params import load_profile
-    from donuts_core.fileio import atomic_write_text
+    from donuts_core.fileio import atomic_write_text, check_writable
     from planners.scenarios import double_row, make_scenario
 
     if args.scenario is None and args.modules is None:
         raise DonutsError("give --modules N or --scenario ts1|ts2|ts3|FILE.json")
-    if args.modules is not None and args.modules < 1:
-        raise DonutsError(f"--modules must be >= 1, got {args.modules}")
-    if args.out.exists() and not args.force:
-        raise DonutsError(f"{args.out} exists; pass --force to overwrite it")
-    if args.out.is_dir():
-        raise DonutsError(f"--out {args.out} is a directory, not a file")
+    check_writable(args.out, "--out", force=bool(args.force))
     profile = load_profile(args.profile)
     sets = parse_sets(args.set)
     if sets:

@@ -14,8 +14,9 @@ import sys
 import time
 from pathlib import Path
 
+from donuts_core.args import nonneg_float, nonneg_int, positive_float, positive_int
 from donuts_core.errors import DonutsError
-from donuts_core.fileio import atomic_write_json
+from donuts_core.fileio import atomic_write_json, check_writable
 from planners.plan import plan_to_json
 from planners.registry import PLANNER_NAMES, get_planner
 from planners.scenarios import make_scenario
@@ -33,19 +34,23 @@ _OPTIONS = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", required=True, help="ts1, ts2, ts3 or a scenario JSON file")
-    p.add_argument("--modules", type=int, default=None, help="number of modules for ts1/ts2/ts3 (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the scenario generator and the planner")
-    p.add_argument("--planner", required=True, choices=PLANNER_NAMES)
+    p.add_argument("--modules", type=positive_int, default=None,
+                   help="number of modules for ts1/ts2/ts3 (default 10)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
+    p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")
     p.add_argument("--out", required=True, type=Path, help="plan JSON to write")
-    g = p.add_argument_group("planner options (each applies to the planners named)")
-    g.add_argument("--state-cap", dest="state_cap", type=int, help="oracle, astar: evaluated states per search (7000)")
-    g.add_argument("--C", dest="C", type=float, help="astar: h2 = C N D_COM scaling (0.7)")
-    g.add_argument("--alpha", type=float, help="oracle, astar: redundancy penalty alpha of Eq. 4-5 (0)")
-    g.add_argument("--convergence-radius", dest="convergence_radius", type=float,
-                   help="COM distance to the goal that counts as converged, R units (2; the controller's variant: 4)")
-    g.add_argument("--light-noise", dest="light_noise", type=float,
-                   help="on-board planners: std of Gaussian noise on light readings, relative (0)")
-    g.add_argument("--max-moves", dest="max_moves", type=int, help="on-board planners: give up after this many moves")
+    g = p.add_argument_group("planner options (each applies to the planners named; default: the planner's own)")
+    g.add_argument("--state-cap", dest="state_cap", type=positive_int,
+                   help="oracle, astar: evaluated states per search (default 7000)")
+    g.add_argument("--C", dest="C", type=nonneg_float, help="astar: h2 = C N D_COM scaling (default 0.7)")
+    g.add_argument("--alpha", type=nonneg_float, help="oracle, astar: redundancy penalty alpha of Eq. 4-5 (default 0)")
+    g.add_argument("--convergence-radius", dest="convergence_radius", type=positive_float,
+                   help="COM distance to the goal that counts as converged, R units (default 2; the "
+                        "controller's variant: 4)")
+    g.add_argument("--light-noise", dest="light_noise", type=nonneg_float,
+                   help="on-board planners: std of Gaussian noise on light readings, relative (default 0)")
+    g.add_argument("--max-moves", dest="max_moves", type=positive_int,
+                   help="on-board planners: give up after this many moves (default: the planner's budget)")
 
 
 def _planner_kwargs(args: argparse.Namespace) -> dict:
@@ -56,21 +61,14 @@ def _planner_kwargs(args: argparse.Namespace) -> dict:
             continue
         if args.planner not in allowed:
             raise DonutsError(f"--{name.replace('_', '-')} does not apply to planner {args.planner}")
-        kwargs[key] = value
-    if kwargs.get("state_cap", 1) < 1:
-        raise DonutsError("--state-cap must be at least 1")
-    if kwargs.get("convergence_radius", 1.0) <= 0:
-        raise DonutsError("--convergence-radius must be positive")
-    if kwargs.get("light_noise", 0.0) < 0:
-        raise DonutsError("--light-noise must be non-negative")
-    if kwargs.get("max_moves", 1) < 1:
-        raise DonutsError("--max-moves must be at least 1")
+        kwargs[key] = value  # the ranges are checked by the argument types
     return kwargs
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = make_scenario(args.scenario, args.modules, args.seed)
     kwargs = _planner_kwargs(args)
+    check_writable(args.out, "--out")
+    scenario = make_scenario(args.scenario, args.modules, args.seed)
     planner = get_planner(args.planner)
     t0 = time.monotonic()
     result = planner(scenario, seed=args.seed, **kwargs)

@@ -3,8 +3,14 @@
 Runs a motion primitive physically (``donuts_mj.primitives.trial``), K Monte Carlo trials over the
 manufacturing spread, and prints the success rate with its 95 % Wilson interval and the count of
 each outcome class. ``--out`` writes the per-trial outcomes and the summary as JSON. Trials run
-through ``donuts_core.sweep`` (``--workers``, ``--scheduler``, ``--resume``; the results store goes
-to ``--runs DIR``, a temporary folder when not given).
+through ``donuts_core.sweep`` (``--workers``, ``--scheduler``, ``--resume``); the per-trial results
+store goes next to ``--out`` (``result.json`` -> ``result.runs/``), so that rerunning the same
+command with ``--resume`` continues an interrupted run; ``--runs DIR`` puts it elsewhere. Without
+``--out`` or ``--runs`` the store is temporary (removed at the end, not resumable).
+
+Every value is checked before the first trial runs (a profile override exactly as a profile file,
+the outputs writable). A trial that raises (a simulation that blew up) is an error, not an
+outcome: the command writes its result, counting the errors, and exits with status 1.
 """
 
 from __future__ import annotations
@@ -12,42 +18,63 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
+from pathlib import Path
 
-from donuts_mj.primitives.schedules import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
-from donuts_core.errors import DonutsError
-
+from donuts_core.args import finite_float, nonneg_int, positive_float, positive_int
+from donuts_core.errors import DonutsError, TrialsFailed
+from donuts_core.fileio import check_writable
 from donuts_mj.cli.common import parse_sets
+from donuts_mj.primitives.schedules import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from donuts_core.sweep import add_runner_arguments
 
-    parser.add_argument("primitive", choices=PRIMITIVES)
+    parser.add_argument("primitive", choices=PRIMITIVES, help="which motion primitive (paper 3.2)")
     parser.add_argument("--reading", choices=READINGS, default=None,
                         help="geometric reading of the move (default roll; see docs/primitives.md)")
     parser.add_argument("--variant", choices=GEAR_VARIANTS + ROTATION_VARIANTS, default=None,
-                        help="gear: switching schedule (default sequential); rotation: where the place "
-                             "arrays line up (default aligned-end; docs/primitives.md section 0.2)")
+                        help="gear: switching schedule (default sequential, or the tuned profile's); rotation: "
+                             "where the place arrays line up (default aligned-end; docs/primitives.md section 0.2)")
     parser.add_argument("--profile", default="nominal", help="nominal | gear-tuned | FILE.toml")
-    parser.add_argument("--load", type=float, default=0.0, metavar="NEWTONS",
+    parser.add_argument("--load", type=finite_float, default=0.0, metavar="NEWTONS",
                         help="compressive load on the mover toward the pivot centre (N)")
-    parser.add_argument("--mass-scale", type=float, default=1.0, metavar="X", help="scale every module mass")
+    parser.add_argument("--mass-scale", type=positive_float, default=1.0, metavar="X", help="scale every module mass")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="override a profile parameter, e.g. friction.module=1.0 (repeatable)")
+                        help="override a profile parameter, e.g. friction.module=1.0 (repeatable; default none)")
     parser.add_argument("--hold", choices=("fixed", "back", "cluster", "free"), default="fixed",
-                        help="how the pivot is held (default fixed: welded rigid)")
-    parser.add_argument("--time-scale", type=float, default=1.0, help="stretch the schedule's start times")
+                        help="how the pivot is held (fixed: welded rigid; docs/primitives.md)")
+    parser.add_argument("--time-scale", type=positive_float, default=1.0,
+                        help="stretch the schedule's start times (each pulse stays 75 ms)")
     parser.add_argument("--step", action="store_true", help="pulses change the level as steps (default: ramped)")
     parser.add_argument("--no-spread", action="store_true", help="nominal parameters, no manufacturing spread")
-    parser.add_argument("--trials", type=int, default=10, metavar="K")
-    parser.add_argument("--seed", type=int, default=0, metavar="S")
-    parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0")
+    parser.add_argument("--trials", type=positive_int, default=10, metavar="K", help="Monte Carlo trials")
+    parser.add_argument("--seed", type=nonneg_int, default=0, metavar="S",
+                        help="seed of the sweep: trial k draws its spread from trial_seed(S, k)")
+    parser.add_argument("--rrd", default=None, metavar="FILE",
+                        help="rerun recording of trial 0 (default: none)")
     parser.add_argument("--trace", default=None, metavar="FILE.csv",
                         help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
-                             "magnet force and torque, levels of the switched SEPs (donuts_mj.primitives.trial.TRACE_COLUMNS)")
-    parser.add_argument("--out", default=None, metavar="result.json")
-    parser.add_argument("--runs", default=None, metavar="DIR", help="results store folder (for --resume)")
-    add_runner_arguments(parser)
+                             "magnet force and torque, levels of the switched SEPs (donuts_mj.primitives.trial."
+                             "TRACE_COLUMNS; default: none)")
+    parser.add_argument("--out", default=None, metavar="result.json",
+                        help="write the summary and every trial as JSON (default: print only)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
+    parser.add_argument("--runs", default=None, metavar="DIR",
+                        help="results store folder (default: OUT.runs/ next to --out; without --out a "
+                             "temporary folder)")
+    add_runner_arguments(parser, resume_help="continue the interrupted run of the same command: its results "
+                                             "store is OUT.runs/ (or --runs DIR); refused if the trials differ")
+
+
+def store_dir(args: argparse.Namespace) -> Path | None:
+    """Where the per-trial results store goes: --runs, else OUT.runs/ beside --out, else None (temporary)."""
+    if args.runs:
+        return Path(args.runs)
+    if args.out:
+        out = Path(args.out)
+        return out.with_name(f"{out.stem}.runs")
+    return None
 
 
 def params_from_args(args: argparse.Namespace) -> dict:
@@ -63,11 +90,26 @@ def params_from_args(args: argparse.Namespace) -> dict:
                      hold=args.hold, spread=not args.no_spread, **extra)
     trial_profile(p, None)  # validate the profile and overrides before any worker starts
     primitive_of(p)  # and the reading/variant combination
-    if args.trials < 1:
-        raise DonutsError("--trials must be >= 1")
-    if args.mass_scale <= 0:
-        raise DonutsError("--mass-scale must be > 0")
     return p
+
+
+def check_outputs(args: argparse.Namespace) -> Path | None:
+    """Refuse, before any trial, outputs that cannot be written or would replace a user's file."""
+    runs = store_dir(args)
+    if args.resume and runs is None:
+        raise DonutsError("--resume needs --out FILE (its results store is FILE.runs/) or --runs DIR: "
+                          "without them a run keeps no store")
+    check_writable(args.out, "--out", force=bool(args.force or args.resume))
+    check_writable(runs, "--runs" if args.runs else "the results store (OUT.runs/)", folder=True)
+    check_writable(args.rrd, "--rrd")
+    check_writable(args.trace, "--trace")
+    named = [(o, Path(p).resolve()) for o, p in (("--out", args.out), ("--rrd", args.rrd), ("--trace", args.trace))
+             if p is not None]
+    for i, (o1, p1) in enumerate(named):
+        for o2, p2 in named[i + 1:]:
+            if p1 == p2:
+                raise DonutsError(f"{o1} and {o2} name the same file {p1}")
+    return runs
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,16 +119,14 @@ def run(args: argparse.Namespace) -> int:
 
     params = params_from_args(args)
     prim = primitive_of(params)
-    if args.resume and not args.runs:
-        raise DonutsError("--resume needs --runs DIR (the folder of the interrupted run)")
+    runs = check_outputs(args)
     tmp = None
-    runs = args.runs
     if runs is None:
         tmp = tempfile.mkdtemp(prefix="donuts-primitive-")
-        runs = tmp
     try:
-        rows, summary = monte_carlo(params, args.trials, args.seed, runs, name=f"{args.primitive}",
-                                    options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}")
+        rows, summary = monte_carlo(params, args.trials, args.seed, runs or tmp, name=f"{args.primitive}",
+                                    options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}",
+                                    ephemeral=tmp is not None)
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -111,8 +151,10 @@ def run(args: argparse.Namespace) -> int:
         from donuts_core.fileio import atomic_write_json
 
         atomic_write_json(args.out, {"summary": summary, "trials": rows, "schedule": prim.to_json()})
-        print(f"  wrote {args.out}")
-    if args.rrd or args.trace:
+        print(f"  wrote {args.out} (per-trial store: {runs})")
+    if (args.rrd or args.trace) and rows[0].get("error"):
+        print(f"  trial 0 raised ({rows[0]['error']}): no --trace / --rrd written")
+    elif args.rrd or args.trace:
         from donuts_core.sweep import trial_seed
         from donuts_mj.primitives.trial import run_trial, write_trace_csv
 
@@ -124,6 +166,10 @@ def run(args: argparse.Namespace) -> int:
         if args.rrd:
             write_rrd(args.rrd, traced, prim)
             print(f"  wrote {args.rrd} (trial 0: {traced['outcome']})")
+    if summary["errors"]:
+        first = next(r["error"] for r in rows if r.get("error"))
+        raise TrialsFailed(f"{summary['errors']} of {args.trials} trials raised (first: {first}); they are counted "
+                           f"as errors, not outcomes{f', in {args.out}' if args.out else ''}")
     return 0
 
 

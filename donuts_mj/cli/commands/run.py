@@ -16,8 +16,9 @@ import datetime as _dt
 import sys
 from pathlib import Path
 
+from donuts_core.args import positive_int
 from donuts_core.errors import DonutsError
-from donuts_core.fileio import atomic_write_json
+from donuts_core.fileio import atomic_write_json, check_writable
 
 from donuts_mj.cli.commands.execute import add_execution_arguments, parse_hops
 from donuts_mj.cli.common import parse_sets
@@ -25,10 +26,10 @@ from donuts_mj.execution.settings import DEFAULT_PROFILE
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="ts1", help="ts1, ts2, ts3 or a scenario JSON file (default ts1)")
-    p.add_argument("--modules", type=int, default=None, help="modules for ts1/ts2/ts3 (default 10)")
-    p.add_argument("--planner", default="faf1", help="planner (default faf1)")
-    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders (default runs)")
+    p.add_argument("--scenario", default="ts1", help="ts1, ts2, ts3 or a scenario JSON file")
+    p.add_argument("--modules", type=positive_int, default=None, help="modules for ts1/ts2/ts3 (default 10)")
+    p.add_argument("--planner", default="faf1", help="planner (donuts plan --help lists them)")
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders")
     p.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_execution_arguments(p)
@@ -61,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if overrides:
         prof.with_overrides(overrides)
     scenario = make_scenario(args.scenario, args.modules, args.seed)
+    check_writable(args.runs, "--runs", folder=True)
     label = f"{Path(args.scenario).stem if args.scenario.endswith('.json') else args.scenario}-{args.planner}"
     folder = fresh_run_dir(args.runs, label)
     result = get_planner(args.planner)(scenario, seed=args.seed)
