@@ -8,22 +8,24 @@ Scenario generation is not timed. Prints one line per size: ms per move, moves m
 
 from __future__ import annotations
 
-import argparse
 import cProfile
 import pstats
+import sys
 import time
 
-from planners.registry import get_planner
+from donuts_core.args import ArgumentParser, nonneg_int, positive_int
+from experiments.common import run_main
+from planners.registry import PLANNER_NAMES, get_planner
 from planners.scenarios import ts2
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000])
-    p.add_argument("--moves", type=int, default=300, help="max_moves per run")
-    p.add_argument("--planner", default="faf1")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--profile", action="store_true")
+def main(argv: list[str] | None = None) -> int:
+    p = ArgumentParser(prog="python -m experiments.bench_faf", description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=positive_int, nargs="+", default=[10, 100, 1000], help="collective sizes N")
+    p.add_argument("--moves", type=positive_int, default=300, help="max_moves per run")
+    p.add_argument("--planner", default="faf1", choices=PLANNER_NAMES, help="which planner")
+    p.add_argument("--seeds", type=nonneg_int, nargs="+", default=[0], help="TS2 seeds")
+    p.add_argument("--profile", action="store_true", help="print a cProfile of the planning loop")
     args = p.parse_args(argv)
     fn = get_planner(args.planner)
     for n in args.sizes:
@@ -42,7 +44,8 @@ def main(argv: list[str] | None = None) -> None:
                   f"({dt:.2f} s; converged={res.converged}; gave_up={res.gave_up})", flush=True)
             if prof:
                 pstats.Stats(prof).sort_stats("tottime").print_stats(18)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

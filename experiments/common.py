@@ -12,19 +12,49 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from donuts_core.args import ArgumentParser, nonneg_int
+from donuts_core.errors import DonutsError, TrialsFailed
+from donuts_core.fileio import atomic_write_json, atomic_write_text, atomic_write_with, check_writable
 from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
-from donuts_core.errors import DonutsError
-from donuts_core.fileio import atomic_write_json, atomic_write_text, atomic_write_with
+
+#: Arguments that say where and how a study runs, not what it computes: left out of the settings
+#: that ``--resume`` compares (:func:`study_settings`).
+RUN_OPTIONS = frozenset({"out", "figures", "workers", "scheduler", "resume", "force"})
 
 
-def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
-    """--out, --quick, --seed, and the sweep runner's --workers, --scheduler and --resume."""
-    p = argparse.ArgumentParser(description=description)
-    p.add_argument("--out", type=Path, default=Path(default_out), help=f"output folder (default {default_out})")
+def out_folder(text: str) -> Path:
+    """The ``--out`` type: a folder that is not an existing file and can be created or written."""
+    try:
+        check_writable(text, "--out", folder=True)
+    except DonutsError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--out ")) from None
+    return Path(text)
+
+
+def base_parser(description: str, name: str, *, runner: bool = True, seed: int | None = 0) -> argparse.ArgumentParser:
+    """The arguments every experiment shares: ``--out`` (default ``out/NAME``, NAME the module's
+    name), ``--quick``, ``--seed`` (default ``seed``; None: the study draws nothing at random) and
+    (``runner``) the sweep runner's ``--workers``, ``--scheduler`` and ``--resume``. Usage errors
+    are one line; ``--help`` shows every default."""
+    p = ArgumentParser(prog=f"python -m experiments.{name}", description=description)
+    p.add_argument("--out", type=out_folder, default=Path("out") / name, metavar="DIR",
+                   help="output folder (created if missing)")
     p.add_argument("--quick", action="store_true", help="a small, fast variant (used by the tests)")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the study")
-    add_runner_arguments(p)
+    if seed is not None:
+        p.add_argument("--seed", type=nonneg_int, default=seed, help="base seed of the study")
+    if runner:
+        add_runner_arguments(p)
     return p
+
+
+def study_settings(args: argparse.Namespace | None, **effective: Any) -> dict[str, Any]:
+    """What ``--resume`` must find unchanged: every argument except where/how the study runs
+    (:data:`RUN_OPTIONS`), plus the ``effective`` values the study resolved from them (a quick
+    variant's move budget)."""
+    out = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(vars(args or argparse.Namespace()).items())
+           if k not in RUN_OPTIONS}
+    out.update(effective)
+    return out
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] | None = None) -> Path:
@@ -56,7 +86,7 @@ def save_figure(fig, path: Path) -> Path:
 def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[dict[str, Any]], label: str,
                partial_path: Path | None = None, *, args: argparse.Namespace | None = None,
                out_dir: Path | None = None, options: RunnerOptions | None = None, seed: int | None = None,
-               on_error: str = "raise") -> list[dict[str, Any]]:
+               on_error: str = "raise", settings: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Run independent trials with the sweep runner; one row per trial, in trial order.
 
     Each row merges the trial's parameters and outputs, plus ``wall_time_s``. The trials run on
@@ -76,8 +106,14 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
             else a temporary folder, which cannot be resumed).
         options: runner options, overriding those from ``args``.
         seed: sweep seed (default ``args.seed``, else 0); the trials do not receive it.
-        on_error: ``"raise"`` (default): after the sweep, raise a DonutsError if any trial failed;
-            ``"keep"``: return error rows too (``status`` and ``error`` instead of outputs).
+        on_error: ``"raise"`` (default): after the sweep, raise :class:`TrialsFailed` (exit
+            status 1) if any trial failed; ``"keep"``: return error rows too (``status`` and
+            ``error`` instead of outputs; the study then calls :func:`raise_if_errors` after
+            writing its results).
+        settings: the values that change the results but are not trial parameters (a move
+            budget the trial function closes over); with ``args``, every study argument is added
+            (:func:`study_settings`). Recorded in the manifest: ``--resume`` with other settings
+            is refused, naming the setting.
     """
     if on_error not in ("raise", "keep"):
         raise ValueError(f"on_error must be 'raise' or 'keep', not {on_error!r}")
@@ -92,20 +128,22 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
         options = RunnerOptions.from_args(ns) if ns is not None else RunnerOptions()
     # A study re-runs its failed trials on --resume (they are bugs to fix, not outcomes).
     options = dataclasses.replace(options, retry_errors=True)
+    recorded = study_settings(ns, **dict(settings or {})) if ns is not None else dict(settings or {})
 
     def write_partial(_: TrialResult, done: Mapping[int, TrialResult]) -> None:
         write_csv(partial_path, [done[i].row() for i in sorted(done) if done[i].ok])
 
     def go(folder: Path) -> list[TrialResult]:
-        sweep = Sweep(fn, list(trials), Path(folder), name=label, sweep_seed=abs(seed), pass_seed=False)
+        sweep = Sweep(fn, list(trials), Path(folder), name=label, sweep_seed=abs(seed), pass_seed=False,
+                      settings=recorded, ephemeral=out_dir is None)
         run = sweep.run(options, label=label, on_result=write_partial if partial_path is not None else None)
         if run.summary.missing:
             raise DonutsError(f"{label}: {run.summary.missing} trials did not run; rerun with --resume")
         bad = run.errors
         if bad and on_error == "raise":
-            raise DonutsError(f"{label}: {len(bad)} of {len(trials)} trials failed (first: trial {bad[0].index}: "
-                              f"{bad[0].error}); the others are saved in {sweep.store_path}: fix the cause and "
-                              "rerun with --resume to run the failed ones again")
+            raise TrialsFailed(f"{label}: {len(bad)} of {len(trials)} trials failed (first: trial {bad[0].index}: "
+                               f"{bad[0].error}); the others are saved in {sweep.where}: fix the cause and "
+                               "rerun with --resume to run the failed ones again")
         return list(run.results)
 
     if out_dir is None:
@@ -114,6 +152,13 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
     else:
         results = go(Path(out_dir))
     return [r.row() for r in results]
+
+
+def raise_if_errors(label: str, errors: int, total: int, first: str, where: Path) -> None:
+    """After a study wrote its results: exit status 1 (:class:`TrialsFailed`) if trials raised."""
+    if errors:
+        raise TrialsFailed(f"{label}: {errors} of {total} trials raised (first: {first}); they are counted as "
+                           f"errors, not outcomes, in {where}: fix the cause and rerun with --resume")
 
 
 def load_rows(path: Path) -> list[dict[str, str]]:
@@ -131,11 +176,15 @@ def run_main(main: Callable[[], int]) -> int:
     try:
         return int(main() or 0)
     except DonutsError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; finished trials are kept (rerun with --resume)", file=sys.stderr)
         return 130
+    except OSError as exc:  # an unwritable or missing path: one line, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"{prog}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
 
 
 def config_seeds(seed: int, count: int) -> list[int]:
@@ -144,12 +193,10 @@ def config_seeds(seed: int, count: int) -> list[int]:
 
 
 def calibrate_command(name: str, argv: list[str] | None = None) -> int:
-    """``python -m experiments.calibrate_NAME --out DIR [--quick]``: the same as ``donuts calibrate NAME``."""
+    """``python -m experiments.calibrate_NAME [--out DIR] [--quick]``: the same as ``donuts calibrate NAME``."""
     from donuts_mj.cli.main import main as donuts_main
 
-    parser = argparse.ArgumentParser(prog=f"python -m experiments.calibrate_{name}",
-                                     description=f"the {name} calibration (same as `donuts calibrate {name}`)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
-    parser.add_argument("--quick", action="store_true", help="coarse settings, finishes in seconds")
+    parser = base_parser(f"the {name} calibration (same as `donuts calibrate {name}`)", f"calibrate_{name}",
+                         runner=False, seed=None)
     args = parser.parse_args(argv)
-    return donuts_main(["calibrate", name, "--out", args.out] + (["--quick"] if args.quick else []))
+    return donuts_main(["calibrate", name, "--out", str(args.out)] + (["--quick"] if args.quick else []))

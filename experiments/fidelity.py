@@ -18,15 +18,24 @@ import sys
 import tempfile
 from pathlib import Path
 
-from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
+from donuts_core.args import positive_int
+from experiments.common import (
+    base_parser,
+    raise_if_errors,
+    run_main,
+    run_trials,
+    save_figure,
+    write_csv,
+    write_json,
+)
 
 PLANNERS = ("faf0", "faf1", "faf1-i", "faf1-ii", "astar", "oracle")
 PROFILES = ("nominal", "gear-tuned")
 
 
 def fidelity_trial(params: dict) -> dict:
-    from donuts_mj.execution.run import execute_plan
     from donuts_core.fileio import atomic_write_json
+    from donuts_mj.execution.run import execute_plan
     from planners.plan import plan_to_json
     from planners.registry import get_planner
     from planners.scenarios import make_scenario
@@ -82,12 +91,20 @@ def plot_fidelity(rows: list[dict], plt):
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "docs/results/fidelity")
-    p.add_argument("--planners", default=",".join(PLANNERS))
-    p.add_argument("--max-moves", type=int, default=None, help="cap on executed moves per run")
-    p.add_argument("--modules", type=int, default=10)
+    p = base_parser(__doc__.splitlines()[0], "fidelity")
+    p.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated planners (--quick: faf1,faf0)")
+    p.add_argument("--max-moves", type=positive_int, default=None,
+                   help="cap on executed moves per run (default: the executor's, 3 x planned + 50; --quick 4)")
+    p.add_argument("--modules", type=positive_int, default=10, help="modules of TS1/TS2 (--quick: 4)")
     args = p.parse_args(argv)
     planners = args.planners.split(",")
+    from planners.registry import PLANNER_NAMES
+
+    unknown = [pl for pl in planners if pl not in PLANNER_NAMES]
+    if unknown:
+        from donuts_core.errors import DonutsError
+
+        raise DonutsError(f"--planners: unknown planner(s) {', '.join(unknown)}; choose from {', '.join(PLANNER_NAMES)}")
     scenarios, modules, cap = ("ts1", "ts2"), args.modules, args.max_moves
     if args.quick:
         planners, scenarios, modules, cap = ["faf1", "faf0"], ("ts1",), 4, cap or 4
@@ -108,7 +125,9 @@ def main(argv: list[str] | None = None) -> int:
                      f"{r['moves_achieved']} | {r['fraction_achieved']} | {r['retries']} | {r['recoveries']} | "
                      f"{r['replans']} | {r['goal_reached']} | {r['final_com_distance_R']} | {r['status']} | "
                      f"{r.get('stop_reason', '')} |")
-    (out / "fidelity.md").write_text("\n".join(lines) + "\n")
+    from donuts_core.fileio import atomic_write_text
+
+    atomic_write_text(out / "fidelity.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     import matplotlib
 
@@ -116,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     save_figure(plot_fidelity(rows, plt), Path(args.out) / "fidelity.png")
+    bad = [r for r in rows if "moves_executed" not in r]  # a trial that raised (no outputs)
+    raise_if_errors("fidelity", len(bad), len(rows), bad[0].get("error", "") if bad else "", out / "fidelity.md")
     return 0
 
 

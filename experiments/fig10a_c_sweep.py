@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from donuts_core.args import nonneg_float, positive_int
 from experiments.common import base_parser, config_seeds, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import plan_astar_controller
@@ -143,25 +144,29 @@ def make_figure(rows: Sequence[dict[str, Any]], c_values: Sequence[float], path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = base_parser("Fig. 10A: C sweep of the A* search-based controller on TS2.", "results/fig10a")
-    p.add_argument("--configs", type=int, default=None, help=f"number of TS2 configurations (default {N_CONFIGS})")
-    p.add_argument("--C", type=float, nargs="+", default=None, help="values of C (default 0.6 .. 1.0)")
-    p.add_argument("--max-moves", type=int, default=None, help="move budget per run (default 2000)")
-    p.add_argument("--state-cap", type=int, default=None, help=f"states per A* call (default {DEFAULT_STATE_CAP})")
+    p = base_parser("Fig. 10A: C sweep of the A* search-based controller on TS2.", "fig10a_c_sweep")
+    p.add_argument("--configs", type=positive_int, default=None,
+                   help=f"number of TS2 configurations (default {N_CONFIGS}; --quick 2)")
+    p.add_argument("--C", type=nonneg_float, nargs="+", default=None,
+                   help="values of C (default 0.6 0.7 0.8 0.9 1.0; --quick 0.7 1.0)")
+    p.add_argument("--max-moves", type=positive_int, default=None, help="move budget per run (default 2000; --quick 60)")
+    p.add_argument("--state-cap", type=positive_int, default=None,
+                   help=f"states per A* call (default {DEFAULT_STATE_CAP}; --quick 2000)")
     args = p.parse_args(argv)
     if args.quick:
         n_cfg, c_values, max_moves, cap = 2, [0.7, 1.0], 60, 2000
     else:
         n_cfg, c_values, max_moves, cap = N_CONFIGS, list(C_VALUES), 2000, DEFAULT_STATE_CAP
-    n_cfg = args.configs or n_cfg
-    c_values = args.C or c_values
-    max_moves = args.max_moves or max_moves
-    cap = args.state_cap or cap
+    n_cfg = n_cfg if args.configs is None else args.configs
+    c_values = c_values if args.C is None else args.C
+    max_moves = max_moves if args.max_moves is None else args.max_moves
+    cap = cap if args.state_cap is None else args.state_cap
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
 
     trials = [{"C": c, "config_seed": s} for c in c_values for s in config_seeds(args.seed, n_cfg)]
-    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig10a", args=args)
+    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig10a", args=args,
+                      settings={"max_moves": max_moves, "state_cap": cap})
     write_csv(out / "fig10a_runs.csv", rows, CSV_FIELDS)
     write_json(out / "fig10a_traces.json", {"params": {"max_moves": max_moves, "state_cap": cap, "seed": args.seed},
                                             "summary": summarise(rows, c_values),

@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 
+from donuts_core.args import positive_int
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.registry import get_planner
 from planners.scenarios import ts2
@@ -35,9 +36,10 @@ def trial(params: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/fig10b_13a")
-    p.add_argument("--configs", type=int, default=10)
-    p.add_argument("--max-moves", type=int, default=3000)
+    p = base_parser(__doc__.splitlines()[0], "fig10b_13a_planners")
+    p.add_argument("--configs", type=positive_int, default=10, help="TS2 configurations (--quick: 2)")
+    p.add_argument("--max-moves", type=positive_int, default=3000,
+                   help="move budget of the on-board planners and the controller (--quick: 300)")
     p.add_argument("--oracle-cap-on", choices=("evaluated", "expanded"), default="expanded",
                    help="what the Oracle's 7000-state cap counts (default: expanded states)")
     args = p.parse_args(argv)

@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats as sps
 
+from donuts_core.args import nonneg_float, positive_int
 from experiments.common import base_parser, config_seeds, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import connections_per_module, plan_astar_controller
@@ -139,26 +140,30 @@ def make_figure(rows: Sequence[dict[str, Any]], alphas: Sequence[float], seeds: 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = base_parser("Figs. 11A/B: redundancy penalty alpha of the A* controller on TS2.", "results/fig11")
-    p.add_argument("--configs", type=int, default=None, help=f"number of TS2 configurations (default {N_CONFIGS})")
-    p.add_argument("--alpha", type=float, nargs="+", default=None, help="values of alpha (default 0 2 4 6)")
-    p.add_argument("--max-moves", type=int, default=None, help="move budget per run (default 2000)")
-    p.add_argument("--state-cap", type=int, default=None, help=f"states per A* call (default {DEFAULT_STATE_CAP})")
+    p = base_parser("Figs. 11A/B: redundancy penalty alpha of the A* controller on TS2.", "fig11_redundancy")
+    p.add_argument("--configs", type=positive_int, default=None,
+                   help=f"number of TS2 configurations (default {N_CONFIGS}; --quick 3)")
+    p.add_argument("--alpha", type=nonneg_float, nargs="+", default=None,
+                   help="values of alpha (default 0 2 4 6; --quick 0 4)")
+    p.add_argument("--max-moves", type=positive_int, default=None, help="move budget per run (default 2000; --quick 100)")
+    p.add_argument("--state-cap", type=positive_int, default=None,
+                   help=f"states per A* call (default {DEFAULT_STATE_CAP}; --quick 2000)")
     args = p.parse_args(argv)
     if args.quick:
         n_cfg, alphas, max_moves, cap = 3, [0.0, 4.0], 100, 2000
     else:
         n_cfg, alphas, max_moves, cap = N_CONFIGS, list(ALPHAS), 2000, DEFAULT_STATE_CAP
-    n_cfg = args.configs or n_cfg
-    alphas = args.alpha or alphas
-    max_moves = args.max_moves or max_moves
-    cap = args.state_cap or cap
+    n_cfg = n_cfg if args.configs is None else args.configs
+    alphas = alphas if args.alpha is None else args.alpha
+    max_moves = max_moves if args.max_moves is None else args.max_moves
+    cap = cap if args.state_cap is None else args.state_cap
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     seeds = config_seeds(args.seed, n_cfg)
 
     trials = [{"alpha": a, "config_seed": s} for a in alphas for s in seeds]
-    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig11", args=args)
+    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig11", args=args,
+                      settings={"max_moves": max_moves, "state_cap": cap})
     write_csv(out / "fig11_runs.csv", rows, CSV_FIELDS)
     result = analyse(rows, alphas, seeds)
     result["params"] = {"max_moves": max_moves, "state_cap": cap, "seed": args.seed, "C": 0.7,

@@ -18,6 +18,7 @@ import sys
 
 import numpy as np
 
+from donuts_core.args import positive_int
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.registry import get_planner
 from planners.scenarios import ts3
@@ -102,9 +103,9 @@ def plot(rows: list[dict], summary: dict, path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/fig13b")
-    p.add_argument("--configs", type=int, default=20)
-    p.add_argument("--max-moves", type=int, default=3000)
+    p = base_parser(__doc__.splitlines()[0], "fig13b_obstacles")
+    p.add_argument("--configs", type=positive_int, default=20, help="TS3 scenarios (--quick: 2)")
+    p.add_argument("--max-moves", type=positive_int, default=3000, help="move budget per run (--quick: 400)")
     args = p.parse_args(argv)
     configs = 2 if args.quick else args.configs
     max_moves = 400 if args.quick else args.max_moves

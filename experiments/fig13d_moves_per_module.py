@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 
+from donuts_core.args import positive_int
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.registry import get_planner
 from planners.scenarios import ts2
@@ -28,9 +29,9 @@ def trial(params: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/fig13d")
-    p.add_argument("--configs", type=int, default=10)
-    p.add_argument("--max-moves", type=int, default=3000)
+    p = base_parser(__doc__.splitlines()[0], "fig13d_moves_per_module")
+    p.add_argument("--configs", type=positive_int, default=10, help="TS2 configurations (--quick: 2)")
+    p.add_argument("--max-moves", type=positive_int, default=3000, help="move budget per run (--quick: 300)")
     args = p.parse_args(argv)
     configs = 2 if args.quick else args.configs
     max_moves = 300 if args.quick else args.max_moves

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 
+from donuts_core.args import positive_int
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.oracle import plan_oracle
 from planners.scenarios import Scenario, double_row
@@ -32,8 +33,8 @@ def trial(params: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/fig9a")
-    p.add_argument("--state-cap", type=int, default=20000,
+    p = base_parser(__doc__.splitlines()[0], "fig9a_heuristics")
+    p.add_argument("--state-cap", type=positive_int, default=20000,
                    help="evaluated-state cap per run (default 20000: TS1 at 20R needs ~7300 with h1)")
     args = p.parse_args(argv)
     distances = QUICK_DISTANCES if args.quick else FULL_DISTANCES

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 
+from donuts_core.args import positive_int
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
 from planners.oracle import plan_oracle
 from planners.scenarios import ts2
@@ -26,9 +27,9 @@ def trial(params: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/fig9b")
-    p.add_argument("--runs", type=int, default=55)
-    p.add_argument("--state-cap", type=int, default=7000)
+    p = base_parser(__doc__.splitlines()[0], "fig9b_oracle_ts2")
+    p.add_argument("--runs", type=positive_int, default=55, help="TS2 configurations per reading (--quick: 3)")
+    p.add_argument("--state-cap", type=positive_int, default=7000, help="the Oracle's state budget (--quick: 1500)")
     args = p.parse_args(argv)
     runs = 3 if args.quick else args.runs
     cap = 1500 if args.quick else args.state_cap

@@ -21,13 +21,14 @@ time, and I_o against I_o + m R^2 from the MuJoCo model (DIR/mechanism.json, mec
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
-from donuts_core.sweep import RunnerOptions, Sweep, add_runner_arguments
+from donuts_core.args import positive_int
+from donuts_core.sweep import RunnerOptions, Sweep
+from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
 from donuts_mj.primitives.montecarlo import summarise
 from donuts_mj.primitives.trial import run_trial, trial_params
 from donuts_core.fileio import atomic_write_json
@@ -60,22 +61,28 @@ def grids(quick: bool) -> dict[str, tuple[str, list, str, list, callable]]:
     }
 
 
-def run_map(name, spec, trials, seed, out, opts):
+def run_map(name, spec, trials, seed, out, opts, settings=None):
+    """One map: K trials per cell through one resumable Sweep (``settings``: recorded in its
+    manifest, so that ``--resume`` with other settings is refused). A trial that raised is an
+    error of its cell (``errors``; left out of its rate), never an outcome."""
     xname, xs, yname, ys, fn = spec
     plist = []
     for i, x in enumerate(xs):
         for j, y in enumerate(ys):
             plist += [{**fn(x, y), "cell": [i, j]}] * trials
-    run = Sweep(run_trial, plist, out, name=name, sweep_seed=seed).run(opts, label=f"gear map {name}")
+    run = Sweep(run_trial, plist, out, name=name, sweep_seed=seed, settings=settings or {}).run(
+        opts, label=f"gear map {name}")
     cells = []
     rate = np.full((len(ys), len(xs)), np.nan)
     for i, x in enumerate(xs):
         for j, y in enumerate(ys):
-            rows = [r.result if r.ok else {"outcome": "other"} for r in run.results if r.params["cell"] == [i, j]]
+            rows = [r.result if r.ok else {"error": r.error} for r in run.results if r.params["cell"] == [i, j]]
             s = summarise(rows)
             rate[j, i] = s["success_rate"]
             cells.append({xname: x, yname: y, **s})
-    return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate.tolist(), "cells": cells, "trials": trials}
+    errors = [r.error for r in run.results if not r.ok]
+    return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate.tolist(), "cells": cells, "trials": trials,
+            "errors": len(errors), "first_error": errors[0] if errors else ""}
 
 
 def plot_map(name, m, path, title=None):
@@ -165,37 +172,42 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
     return slim
 
 
+MAP_NAMES = ("friction", "strength_mass", "load", "schedule", "load_fine")
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=6)
-    ap.add_argument("--seed", type=int, default=21)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--maps", nargs="*", default=None)
-    ap.add_argument("--mechanism", action="store_true")
-    ap.add_argument("--out", type=Path, default=Path("docs/results/gear_study"))
-    ap.add_argument("--figures", type=Path, default=Path("docs/figures"), help="the PNG maps also go here")
-    add_runner_arguments(ap)
+    ap = base_parser(__doc__.splitlines()[0], "gear_study", seed=21)
+    ap.add_argument("--trials", type=positive_int, default=6, help="trials per map cell (--quick: 2)")
+    ap.add_argument("--maps", nargs="*", default=None, choices=MAP_NAMES, metavar="MAP",
+                    help=f"which maps (default: all of {' '.join(MAP_NAMES)}; --quick: a 2 x 2 friction map)")
+    ap.add_argument("--mechanism", action="store_true", help="also the traced mechanism trials")
+    ap.add_argument("--figures", type=out_folder, default=None, metavar="DIR",
+                    help="also put the PNG figures here (e.g. docs/figures; default: only in --out)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     opts = RunnerOptions.from_args(a)
     trials = 2 if a.quick else a.trials
     summary = {}
+    errors, first, total = 0, "", 0
     for name, spec in grids(a.quick).items():
         if a.maps is not None and name not in a.maps:
             continue
-        m = run_map(name, spec, trials, a.seed, a.out, opts)
+        m = run_map(name, spec, trials, a.seed, a.out, opts, settings=study_settings(a, trials=trials))
+        errors, first, total = errors + m["errors"], first or m["first_error"], total + len(m["cells"]) * trials
         atomic_write_json(a.out / f"map_{name}.json", m)
         plot_map(name, m, a.out / f"map_{name}.png")
-        a.figures.mkdir(parents=True, exist_ok=True)
-        plot_map(name, m, a.figures / f"gear_map_{name}.png")
+        if a.figures is not None:
+            a.figures.mkdir(parents=True, exist_ok=True)
+            plot_map(name, m, a.figures / f"gear_map_{name}.png")
         summary[name] = m["rate"]
         print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
             " ".join(f"{v:4.0%}" for v in row) for row in m["rate"]))
     if a.mechanism:
         mech = mechanism(a.out, a.figures)
         print(json.dumps(mech, indent=1))
+    raise_if_errors("gear_study", errors, total, first, a.out)
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -10,11 +10,10 @@ through donuts_core.sweep (resumable, one store: DIR/readings.trials.csv).
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 from donuts_mj.primitives.schedules import readings_for
-from donuts_core.sweep import RunnerOptions, Sweep, add_runner_arguments
+from donuts_core.args import positive_float, positive_int
+from donuts_core.sweep import RunnerOptions, Sweep
+from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
 from donuts_mj.primitives.montecarlo import summarise
 from donuts_mj.primitives.outcome import OUTCOMES
 from donuts_mj.primitives.trial import run_trial, trial_params
@@ -152,20 +151,19 @@ def rotation_diagram(path) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=6)
-    ap.add_argument("--falloffs", type=float, nargs="+", default=[2.0, 3.0, 4.0, 6.0])
-    ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--quick", action="store_true", help="2 trials, falloffs 3 and 6 mm")
-    ap.add_argument("--out", type=Path, default=Path("docs/results/readings"))
-    add_runner_arguments(ap)
-    ap.add_argument("--figures", type=Path, default=Path("docs/figures"),
-                    help="where the two diagrams go (primitive_readings_diagram.png, rotation_alignment_diagram.png)")
+    ap = base_parser(__doc__.splitlines()[0], "primitive_readings", seed=11)
+    ap.add_argument("--trials", type=positive_int, default=6, help="trials per cell (--quick: 2)")
+    ap.add_argument("--falloffs", type=positive_float, nargs="+", default=[2.0, 3.0, 4.0, 6.0],
+                    help="SEP falloff depths, mm (--quick: 3 6)")
+    ap.add_argument("--figures", type=out_folder, default=None, metavar="DIR",
+                    help="where the two diagrams go (primitive_readings_diagram.png, rotation_alignment_diagram.png; "
+                         "default: --out)")
     ap.add_argument("--diagram-only", action="store_true", help="draw the diagrams and stop")
     a = ap.parse_args(argv)
-    a.figures.mkdir(parents=True, exist_ok=True)
-    diagram(a.figures / "primitive_readings_diagram.png")
-    rotation_diagram(a.figures / "rotation_alignment_diagram.png")
+    figures = a.out if a.figures is None else a.figures
+    figures.mkdir(parents=True, exist_ok=True)
+    diagram(figures / "primitive_readings_diagram.png")
+    rotation_diagram(figures / "rotation_alignment_diagram.png")
     if a.diagram_only:
         return 0
     trials, falloffs = (2, [3.0, 6.0]) if a.quick else (a.trials, a.falloffs)
@@ -175,16 +173,20 @@ def main(argv=None) -> int:
         p = trial_params(c["prim"], reading=c["reading"], variant=c["variant"],
                          overrides={"sep.falloff_m": c["falloff_mm"] * 1e-3})
         plist += [{**p, "cell": i}] * trials
-    run = Sweep(run_trial, plist, a.out, name="readings", sweep_seed=a.seed).run(RunnerOptions.from_args(a))
+    run = Sweep(run_trial, plist, a.out, name="readings", sweep_seed=a.seed,
+                settings=study_settings(a, trials=trials, falloffs=falloffs)).run(RunnerOptions.from_args(a))
     table = []
     for i, c in enumerate(cs):
-        rows = [r.result if r.ok else {"outcome": "other"} for r in run.results if r.params["cell"] == i]
+        rows = [r.result if r.ok else {"error": r.error} for r in run.results if r.params["cell"] == i]
         table.append({**c, **summarise(rows)})
     atomic_write_json(a.out / "primitive_readings.json", {"trials_per_cell": trials, "cells": table})
     plot(table, a.out / "primitive_readings.png")
     for t in table:
         print(f"{t['prim']:22s} {str(t['variant']):10s} {t['reading']:9s} falloff {t['falloff_mm']:.0f} mm: "
               f"success {t['successes']}/{t['trials']}  " + " ".join(f"{k}={v}" for k, v in t["counts"].items()))
+    bad = [r for r in run.results if not r.ok]
+    raise_if_errors("primitive_readings", len(bad), len(run.results), bad[0].error if bad else "",
+                    a.out / "primitive_readings.json")
     return 0
 
 
@@ -220,4 +222,4 @@ def plot(table, path):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

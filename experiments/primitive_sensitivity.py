@@ -21,13 +21,12 @@ reading of them: ``docs/primitives.md`` section "Sensitivity".
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-from donuts_core.sweep import RunnerOptions, add_runner_arguments
-from donuts_mj.primitives.trial import trial_params
-from experiments.gear_study import plot_map, run_map
+from donuts_core.args import positive_int
 from donuts_core.fileio import atomic_write_json
+from donuts_core.sweep import RunnerOptions
+from donuts_mj.primitives.trial import trial_params
+from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
+from experiments.gear_study import plot_map, run_map
 
 TABLE = [0.05, 0.1, 0.2, 0.3, 0.4]
 
@@ -56,29 +55,34 @@ def grids() -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=6)
-    ap.add_argument("--seed", type=int, default=31)
-    ap.add_argument("--maps", nargs="*", default=None, help=f"subset of: {' '.join(grids())}")
-    ap.add_argument("--out", type=Path, default=Path("docs/results/sensitivity"))
-    ap.add_argument("--figures", type=Path, default=Path("docs/figures"))
-    add_runner_arguments(ap)
+    ap = base_parser(__doc__.splitlines()[0], "primitive_sensitivity", seed=31)
+    ap.add_argument("--trials", type=positive_int, default=6, help="trials per map cell (--quick: 2)")
+    ap.add_argument("--maps", nargs="*", default=None, choices=list(grids()), metavar="MAP",
+                    help=f"which maps (default: all of {' '.join(grids())}; --quick: rt_hold)")
+    ap.add_argument("--figures", type=out_folder, default=None, metavar="DIR",
+                    help="also put the PNG maps here (e.g. docs/figures; default: only in --out)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    a.figures.mkdir(parents=True, exist_ok=True)
     opts = RunnerOptions.from_args(a)
+    trials = 2 if a.quick else a.trials
+    maps = ["rt_hold"] if a.quick and a.maps is None else a.maps
+    errors, first, total = 0, "", 0
     for name, spec in grids().items():
-        if a.maps is not None and name not in a.maps:
+        if maps is not None and name not in maps:
             continue
-        m = run_map(name, spec, a.trials, a.seed, a.out, opts)
+        m = run_map(name, spec, trials, a.seed, a.out, opts, settings=study_settings(a, trials=trials))
+        errors, first, total = errors + m["errors"], first or m["first_error"], total + len(m["cells"]) * trials
         atomic_write_json(a.out / f"map_{name}.json", m)
         prim = "rotation-translation" if name.startswith("rt") else "on-axis rotation"
-        plot_map(name, m, a.figures / f"sensitivity_{name}.png",
-                 title=f"{prim} success ({m['trials']} trials/cell, spread on): {m['y']} x {m['x']}")
+        title = f"{prim} success ({m['trials']} trials/cell, spread on): {m['y']} x {m['x']}"
+        for folder in [a.out] + ([] if a.figures is None else [a.figures]):
+            folder.mkdir(parents=True, exist_ok=True)
+            plot_map(name, m, folder / f"sensitivity_{name}.png", title=title)
         print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
             " ".join(f"{v:4.0%}" for v in row) for row in m["rate"]), flush=True)
+    raise_if_errors("primitive_sensitivity", errors, total, first, a.out)
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main))

@@ -17,7 +17,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
-from experiments.common import base_parser, run_main, write_json
+from donuts_core.args import positive_int
+from experiments.common import base_parser, raise_if_errors, run_main, study_settings, write_json
 
 
 @dataclass(frozen=True)
@@ -94,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
 
-    p = base_parser(__doc__.splitlines()[0], "out/primitive_targets")
-    p.add_argument("--trials", type=int, default=50, help="trials per condition (default 50)")
+    p = base_parser(__doc__.splitlines()[0], "primitive_targets")
+    p.add_argument("--trials", type=positive_int, default=50, help="trials per condition (--quick: 2)")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
@@ -105,10 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
     trials = 2 if args.quick else args.trials
-    if trials < 1:
-        raise DonutsError(f"--trials must be >= 1, got {trials}")
     args.out.mkdir(parents=True, exist_ok=True)
     options = RunnerOptions.from_args(args)
+    errors, first = 0, ""
     lines = ["| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
              "mean rest orbit / pivot turn (deg) |", "|---|---|---|---|---|---|---|"]
     for cond in CONDITIONS:
@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         params = trial_params(cond.primitive, **cond.options)
         rows, summary = monte_carlo(params, trials, args.seed, args.out / "runs", name=cond.name,
-                                    options=options, label=cond.name)
+                                    options=options, label=cond.name, settings=study_settings(args, trials=trials))
+        errors, first = errors + summary["errors"], first or next((r["error"] for r in rows if r.get("error")), "")
         write_json(args.out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
                                                      "command": cond.command(trials, args.seed),
                                                      "summary": summary, "trials": rows})
@@ -125,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(args.out / "targets.md", "\n".join(lines) + "\n")
     print(f"wrote {args.out / 'targets.md'}")
     print(json.dumps({"conditions": len(lines) - 2, "trials_each": trials}))
+    raise_if_errors("primitive_targets", errors, trials * (len(lines) - 2), first, args.out / "targets.md")
     return 0
 
 
