@@ -94,7 +94,25 @@ def positive_int(text: str) -> int:
     return value
 
 
+def int_at_most(limit: int) -> Callable[[str], int]:
+    """An integer in [1, limit] (a size that would exhaust memory beyond ``limit``)."""
+
+    def parse(text: str) -> int:
+        value = positive_int(text)
+        if value > limit:
+            raise argparse.ArgumentTypeError(f"must be <= {limit}, got {text!r}")
+        return value
+
+    parse.__name__ = f"int_at_most_{limit}"
+    return parse
+
+
+#: Collectives up to this size can be planned (the paper's scaling study stops at 1000 modules).
+MAX_MODULES = 100_000
+#: ``--modules``: 1 .. MAX_MODULES (a scenario then needs at least 2).
+module_count = int_at_most(MAX_MODULES)
+
 #: The float types: a float option of a command or experiment uses one of these.
 FLOAT_TYPES = (finite_float, nonneg_float, positive_float)
 #: The integer types (``int`` itself is allowed where any integer makes sense).
-INT_TYPES = (nonneg_int, positive_int)
+INT_TYPES = (nonneg_int, positive_int, module_count)

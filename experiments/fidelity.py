@@ -18,7 +18,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from donuts_core.args import positive_int
+from donuts_core.args import module_count, positive_int
 from experiments.common import (
     base_parser,
     raise_if_errors,
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated planners (--quick: faf1,faf0)")
     p.add_argument("--max-moves", type=positive_int, default=None,
                    help="cap on executed moves per run (default: the executor's, 3 x planned + 50; --quick 4)")
-    p.add_argument("--modules", type=positive_int, default=10, help="modules of TS1/TS2 (--quick: 4)")
+    p.add_argument("--modules", type=module_count, default=10, help="modules of TS1/TS2 (--quick: 4)")
     args = p.parse_args(argv)
     planners = args.planners.split(",")
     from planners.registry import PLANNER_NAMES

@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = base_parser(__doc__.splitlines()[0], "primitive_targets")
     p.add_argument("--trials", type=positive_int, default=50, help="trials per condition (--quick: 2)")
-    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions (default: all; --quick: a few)")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
     names = [c.name for c in CONDITIONS]

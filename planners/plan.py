@@ -139,6 +139,7 @@ def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tupl
     for key in ("scenario", "moves"):
         if key not in obj:
             raise PlanError(f"{source}: missing {key!r}")
+    _check_header(obj, source)
     try:
         scenario = scenario_from_json(obj["scenario"], f"{source}: scenario").validate()
     except ScenarioError as exc:
@@ -180,6 +181,20 @@ def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tupl
                 raise PlanError(f"{source}: 'centers' after move {i} contradict the moves (off by {err:.3g} R): "
                                 "the file was edited or is corrupt")
     return scenario, moves, obj
+
+
+def _check_header(obj: dict[str, Any], source: str) -> None:
+    """The fields a reader (the executor, when it re-plans) takes from a plan: of their types."""
+    if "planner" in obj and not isinstance(obj["planner"], str):
+        raise PlanError(f"{source}: 'planner' must be a planner name, got {obj['planner']!r}")
+    if not isinstance(obj.get("params", {}), dict):
+        raise PlanError(f"{source}: 'params' must be an object of the planner's parameters")
+    seed = obj.get("seed", 0)
+    if not _is_id(seed) or seed < 0:
+        raise PlanError(f"{source}: 'seed' must be an integer >= 0, got {seed!r}")
+    radius = obj.get("params", {}).get("convergence_radius", CONVERGENCE_RADIUS)
+    if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < radius < math.inf:
+        raise PlanError(f"{source}: params.convergence_radius must be a positive number, got {radius!r}")
 
 
 def _is_id(value: Any) -> bool:

@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int
+from donuts_core.args import module_count, nonneg_int
 from donuts_core.errors import DonutsError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=None, help="ts1, ts2, ts3 or a scenario JSON file (default: none)")
-    p.add_argument("--modules", type=positive_int, default=None, metavar="N",
+    p.add_argument("--modules", type=module_count, default=None, metavar="N",
                    help="number of modules: alone, N modules in a double row; with --scenario ts1|ts2|ts3, "
                         "its size (default 10)")
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3 generator")

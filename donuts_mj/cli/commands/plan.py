@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from donuts_core.args import nonneg_float, nonneg_int, positive_float, positive_int
+from donuts_core.args import module_count, nonneg_float, nonneg_int, positive_float, positive_int
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, check_writable
 from planners.plan import plan_to_json
@@ -34,7 +34,7 @@ _OPTIONS = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", required=True, help="ts1, ts2, ts3 or a scenario JSON file")
-    p.add_argument("--modules", type=positive_int, default=None,
+    p.add_argument("--modules", type=module_count, default=None,
                    help="number of modules for ts1/ts2/ts3 (default 10)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")

@@ -1,0 +1,520 @@
+"""The command-line contract (issue 11): bad input gets one line naming the problem, exit status 2,
+no traceback and no output file; a run whose trials raise exits 1 with its results kept; outputs
+are checked before the work; --help shows every default; --resume names the setting that differs.
+
+Every command runs in-process through ``donuts_mj.cli.main.main``. Where a case is about argument
+handling only, the expensive part (the Monte Carlo, the executor's physics, the tuner) is replaced
+by a stand-in, so that the whole file takes seconds.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import donuts_mj
+from donuts_core.args import FLOAT_TYPES, ArgumentParser, DefaultsHelpFormatter
+from donuts_core.errors import DonutsError
+from donuts_mj.cli.main import COMMANDS, command_parser, main
+
+REPO = Path(__file__).resolve().parents[1]
+EXPERIMENTS = sorted(p.stem for p in (REPO / "experiments").glob("*.py") if p.stem not in ("__init__", "common"))
+#: Examples per property test (DONUTS_PROPERTY_EXAMPLES=500 for a longer hunt).
+PROPERTY = settings(max_examples=int(os.environ.get("DONUTS_PROPERTY_EXAMPLES", "25")), deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+# ------------------------------------------------------------------------------------------ fixtures
+def _plan_doc(modules: int = 4) -> dict:
+    from planners.plan import plan_to_json
+    from planners.registry import get_planner
+    from planners.scenarios import make_scenario
+
+    sc = make_scenario("ts1", modules, 0)
+    return plan_to_json(sc, get_planner("faf1")(sc, seed=0, max_moves=6))
+
+
+@pytest.fixture(scope="module")
+def plan_doc() -> dict:
+    return _plan_doc()
+
+
+@pytest.fixture
+def files(tmp_path, plan_doc):
+    """A valid plan, a plan whose centres contradict its moves, one with a self-pivot, an empty
+    profile, a folder and a plain file (as a parent that is not a folder)."""
+    f = {"dir": tmp_path / "adir", "file": tmp_path / "afile", "plan": tmp_path / "plan.json",
+         "empty": tmp_path / "empty.toml", "centers": tmp_path / "centers.json", "self": tmp_path / "self.json",
+         "out": tmp_path / "out.json"}
+    f["dir"].mkdir()
+    f["file"].write_text("not a folder")
+    f["plan"].write_text(json.dumps(plan_doc))
+    f["empty"].write_text("")
+    bad = json.loads(json.dumps(plan_doc))
+    bad["centers"][1][0] = [bad["centers"][1][0][0] + 0.5, bad["centers"][1][0][1]]
+    f["centers"].write_text(json.dumps(bad))
+    bad = json.loads(json.dumps(plan_doc))
+    bad["moves"][0]["pivot"] = bad["moves"][0]["module"]
+    f["self"].write_text(json.dumps(bad))
+    return f
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Stand-ins for the expensive parts; ``calls`` counts how often the work was reached."""
+    from donuts_mj.execution import executor
+    import donuts_mj.primitives.montecarlo as mc
+    from donuts_mj.primitives import tune
+
+    calls: list[str] = []
+
+    def monte_carlo(params, trials, seed, out_dir, **kw):
+        calls.append("primitive")
+        rows = [{"trial": k, "seed": k, "outcome": "success"} for k in range(trials)]
+        return rows, mc.summarise(rows)
+
+    def run(self, progress=None):
+        calls.append("execute")
+        self.status = "done"
+        return self.document()
+
+    def run_tune(out_dir, **kw):
+        calls.append("tune")
+        p = tune.decode([1.5, 0.3, 0.3, 1.0, 1.0, 1.0])
+        ev = {"params": p, "success_rate": 1.0, "successes": 1, "trials": 1, "score": -1.0, "errors": 0}
+        return tune.TuneResult([1.5], p, 1.0, [ev], 0)
+
+    monkeypatch.setattr(mc, "monte_carlo", monte_carlo)
+    monkeypatch.setattr(executor.Executor, "run", run)
+    monkeypatch.setattr(tune, "run_tune", run_tune)
+    return calls
+
+
+def _contract(capsys, rc: int, outputs: list[Path], words: str | None = None) -> str:
+    """rc 0 or 2; on 2 exactly one line on stderr naming the problem, and no output file."""
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert rc in (0, 2), err
+    if rc == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "error" in lines[0], err
+        if words is not None:
+            assert words in lines[0], lines[0]
+        for p in outputs:
+            assert not Path(p).exists(), f"{p} was written although the input was refused"
+    return err
+
+
+# ------------------------------------------------------------------------------------- part 4: help
+def test_version():
+    assert main(["--version"]) == 0
+
+
+def test_version_prints_the_package_version(capsys):
+    main(["--version"])
+    assert capsys.readouterr().out.strip() == f"donuts {donuts_mj.__version__}"
+
+
+def _experiment_parser(name: str, monkeypatch) -> ArgumentParser:
+    """The parser an experiment builds, captured at parse_args (the study itself never runs)."""
+    captured = []
+
+    def capture(self, args=None, namespace=None):
+        captured.append(self)
+        raise _Stop
+
+    monkeypatch.setattr(ArgumentParser, "parse_args", capture)
+    module = importlib.import_module(f"experiments.{name}")
+    if hasattr(module, "main"):
+        entry = module.main
+    else:  # calibrate_magnet / calibrate_charges
+        from experiments.common import calibrate_command
+
+        def entry(argv):
+            return calibrate_command(name.removeprefix("calibrate_"), argv)
+    with pytest.raises(_Stop):
+        entry(["--help"])  # a plain argparse parser would print help and exit instead: not captured
+    return captured[0]
+
+
+def _option_problems(parser: ArgumentParser) -> list[str]:
+    problems = []
+    assert parser.formatter_class is DefaultsHelpFormatter
+    fmt = parser._get_formatter()
+    for a in parser._actions:
+        opt = "/".join(a.option_strings) or a.dest
+        if a.type is float:
+            problems.append(f"{opt}: type {a.type.__name__} (use donuts_core.args types)")
+        if isinstance(a.default, float) and a.type not in FLOAT_TYPES:
+            problems.append(f"{opt}: a float option without a finite_float type")
+        if not a.option_strings or a.nargs == 0 or a.required or a.dest in ("help", "version"):
+            continue
+        if not a.help or "default" not in fmt._get_help_string(a).lower():
+            problems.append(f"{opt}: --help shows no default")
+    return problems
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_command_option_is_typed_and_shows_its_default(name):
+    assert _option_problems(command_parser(name)) == []
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_experiment_option_is_typed_and_shows_its_default(name, monkeypatch):
+    parser = _experiment_parser(name, monkeypatch)
+    assert _option_problems(parser) == []
+    out = [a for a in parser._actions if "--out" in a.option_strings]
+    if out:  # the one convention: out/<module name>
+        assert out[0].default == Path("out") / name
+
+
+# --------------------------------------------------------------------------- part 3: one clear line
+BAD = [
+    # NaN / inf / out-of-range numbers on the command line
+    (["plan", "--scenario", "ts1", "--planner", "astar", "--C", "nan", "--out", "{out}"], "--C"),
+    (["plan", "--scenario", "ts1", "--planner", "astar", "--C", "inf", "--out", "{out}"], "--C"),
+    (["plan", "--scenario", "ts1", "--planner", "faf1", "--convergence-radius", "nan", "--out", "{out}"],
+     "--convergence-radius"),
+    (["plan", "--scenario", "ts1", "--planner", "faf1", "--light-noise", "inf", "--out", "{out}"], "--light-noise"),
+    (["plan", "--scenario", "ts1", "--planner", "oracle", "--alpha", "-1", "--out", "{out}"], "--alpha"),
+    (["primitive", "gear", "--load", "nan", "--out", "{out}"], "--load"),
+    (["primitive", "gear", "--trials", "0", "--out", "{out}"], "--trials"),
+    # profile overrides, validated exactly as a profile file
+    (["primitive", "gear", "--set", "sep.pull_at_contact_N=inf", "--out", "{out}"], "sep.pull_at_contact_N"),
+    (["primitive", "gear", "--set", "sep.pull_at_contact_N=1e308", "--out", "{out}"], "sep.pull_at_contact_N"),
+    (["primitive", "gear", "--set", "mass.battery_size_m=3", "--out", "{out}"], "mass.battery_size_m"),
+    (["primitive", "gear", "--profile", "{empty}", "--out", "{out}"], "empty"),
+    (["execute", "{plan}", "--set", "sep.nope=1", "--out", "{out}"], "sep.nope"),
+    (["execute", "{plan}", "--set", "sep.pull_at_contact_N=nan", "--out", "{out}"], "sep.pull_at_contact_N"),
+    (["execute", "{plan}", "--profile", "{empty}", "--out", "{out}"], "empty"),
+    (["execute", "{plan}", "--max-retries", "-1", "--out", "{out}"], "--max-retries"),
+    (["execute", "{plan}", "--max-replans", "-2", "--out", "{out}"], "--max-replans"),
+    (["execute", "{plan}", "--hops", "-1", "--out", "{out}"], "--hops"),
+    # plans
+    (["execute", "{centers}", "--out", "{out}"], "contradict"),
+    (["execute", "{self}", "--out", "{out}"], "cannot pivot about itself"),
+    # outputs: a directory where a file goes, a file where a folder goes, a parent that is a file
+    (["execute", "{plan}", "--rrd", "{dir}", "--out", "{out}"], "--rrd"),
+    (["execute", "{plan}", "--video", "{dir}", "--out", "{out}"], "--video"),
+    (["execute", "{plan}", "--out", "{file}/execution.json"], "afile/execution.json"),
+    (["primitive", "gear", "--rrd", "{dir}", "--out", "{out}"], "--rrd"),
+    (["primitive", "gear", "--out", "{dir}"], "is a directory"),
+    (["primitive", "gear", "--out", "{file}/r.json"], "afile/r.json"),
+    (["primitive", "gear", "--resume"], "--resume needs --out"),
+    (["plan", "--scenario", "ts1", "--planner", "faf1", "--out", "{file}/plan.json"], "afile/plan.json"),
+    (["tune", "--out", "{file}"], "--out"),
+    (["tune", "--trials", "0", "--out", "{dir}/t"], "--trials"),
+    (["tune", "--install", "../evil", "--out", "{dir}/t"], "--install"),
+    (["calibrate", "magnet", "--out", "{file}"], "--out"),
+    (["model", "--modules", "0", "--out", "{out}"], "--modules"),
+    (["plan", "--scenario", "ts2", "--modules", "100001", "--planner", "faf1", "--out", "{out}"], "--modules"),
+    (["run", "--set", "sep.nope=1", "--runs", "{dir}/runs"], "sep.nope"),
+]
+
+
+@pytest.mark.parametrize("argv, words", BAD, ids=[" ".join(a[:4]) for a, _ in BAD])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(argv, words, files, no_work, capsys):
+    argv = [a.format(**files) for a in argv]
+    before = sorted(p.name for p in files["dir"].iterdir())
+    rc = main(argv)
+    _contract(capsys, rc, [files["out"]], words)
+    assert rc == 2 and no_work == [], "refused only after the work started"
+    assert sorted(p.name for p in files["dir"].iterdir()) == before
+
+
+def test_write_errors_name_the_users_path_not_the_temp_file(tmp_path, monkeypatch, capsys):
+    import tempfile as tf
+
+    from donuts_core.fileio import atomic_write_json
+
+    def denied(*a, **kw):
+        raise PermissionError(13, "Permission denied", str(tmp_path / ".plan.json.x1y2.tmp"))
+
+    monkeypatch.setattr(tf, "mkstemp", denied)
+    with pytest.raises(PermissionError) as info:
+        atomic_write_json(tmp_path / "plan.json", {})
+    assert info.value.filename == str(tmp_path / "plan.json")
+
+
+def test_video_alone_writes_no_rrd(tmp_path):
+    from donuts_mj.execution.run import open_recording
+
+    rec = open_recording(None, tmp_path / "v.mp4")
+    assert rec.rrd_path is None and rec.video_path == tmp_path / "v.mp4"
+    rec.close()
+    assert not list(tmp_path.glob("*.rrd"))
+
+
+# --------------------------------------------------- trials that raise: results kept, exit status 1
+def _flaky_trial(params, seed=0):
+    from donuts_mj.sim import PhysicsInstability
+
+    if seed % 2:
+        raise PhysicsInstability("simulation blew up at t = 0.4 s", 0.4, 1)
+    return {"outcome": "success", "orbit_deg": 30.0, "turn_deg": 60.0, "dist_R": 2.0}
+
+
+def test_primitive_exits_1_when_trials_raise(tmp_path, monkeypatch, capsys):
+    import donuts_mj.primitives.montecarlo as mc
+
+    monkeypatch.setattr(mc, "run_trial", _flaky_trial)
+    out = tmp_path / "r.json"
+    assert main(["primitive", "gear", "--trials", "6", "--workers", "0", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Traceback" not in "\n".join(err) and "trials raised" in err[-1] and "blew up" in err[-1]
+    s = json.loads(out.read_text())["summary"]
+    assert s["errors"] > 0 and s["trials"] == 6 - s["errors"]  # errors are not outcomes
+    assert sum(s["counts"].values()) == s["trials"]
+
+
+def test_experiment_exits_1_when_trials_raise(tmp_path, monkeypatch, capsys):
+    import experiments.fig10a_c_sweep as fig10a
+    from experiments.common import run_main
+
+    def boom(params, max_moves, state_cap):
+        raise RuntimeError("planner bug")
+
+    monkeypatch.setattr(fig10a, "run_one", boom)
+    rc = run_main(lambda: fig10a.main(["--configs", "1", "--C", "0.7", "--workers", "0", "--out", str(tmp_path)]))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and "1 of 1 trials failed" in err[-1] and "planner bug" in err[-1]
+    assert (tmp_path / "fig10a.trials.csv").exists()
+
+
+# ------------------------------------------------------- part 2: stores, resume and their settings
+def test_fig10a_resume_with_another_move_budget_names_it(tmp_path, capsys):
+    import experiments.fig10a_c_sweep as fig10a
+    from experiments.common import run_main
+
+    base = ["--configs", "1", "--C", "0.7", "--state-cap", "50", "--workers", "0", "--out", str(tmp_path)]
+    assert fig10a.main([*base, "--max-moves", "3"]) == 0
+    runs = (tmp_path / "fig10a_runs.csv").read_text()
+    rc = run_main(lambda: fig10a.main([*base, "--max-moves", "2", "--resume"]))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "max_moves 3 -> 2" in err[-1]
+    assert (tmp_path / "fig10a_runs.csv").read_text() == runs  # nothing mixed in
+    assert fig10a.main([*base, "--max-moves", "3", "--resume"]) == 0
+
+
+def test_primitive_store_sits_next_to_out_and_resumes(tmp_path, monkeypatch, capsys):
+    import donuts_mj.primitives.montecarlo as mc
+
+    calls = []
+
+    def trial(params, seed=0):
+        calls.append(seed)
+        return {"outcome": "success", "orbit_deg": 30.0, "turn_deg": 60.0, "dist_R": 2.0}
+
+    monkeypatch.setattr(mc, "run_trial", trial)
+    out = tmp_path / "r.json"
+    cmd = ["primitive", "gear", "--trials", "4", "--workers", "0", "--out", str(out)]
+    assert main(cmd) == 0
+    store = tmp_path / "r.runs" / "gear.trials.csv"
+    assert store.exists() and len(calls) == 4
+    printed = capsys.readouterr().out
+    assert str(tmp_path / "r.runs") in printed
+    # the same command again: refused, the user's result is kept; with --resume: continued
+    before = out.read_text()
+    assert main(cmd) == 2 and out.read_text() == before
+    assert "--force" in capsys.readouterr().err
+    lines = store.read_text().splitlines(keepends=True)
+    store.write_text("".join(lines[:-1]))  # as if interrupted before the last trial finished
+    out.unlink()
+    assert main([*cmd, "--resume"]) == 0 and len(calls) == 5  # only the missing trial ran
+    assert json.loads(out.read_text())["summary"]["trials"] == 4
+    # without --out: nothing kept, and no message names a folder that is gone
+    assert main(["primitive", "gear", "--trials", "2", "--workers", "0"]) == 0
+    both = capsys.readouterr()
+    assert "donuts-primitive-" not in both.out + both.err
+
+
+# ------------------------------------------------------------------- part 3: property-based tests
+def _json_values():
+    leaf = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+                     st.floats(allow_nan=False, allow_infinity=False), st.sampled_from([1e308, -1e308, 1e-300]),
+                     st.text(max_size=6))
+    return st.recursive(leaf, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4),
+                                                                                          inner, max_size=3),
+                        max_leaves=6)
+
+
+def _mutate(data, doc):
+    """Replace or delete one value somewhere in ``doc`` (drawn with ``data``)."""
+    doc = json.loads(json.dumps(doc))
+    node = doc
+    for _ in range(data.draw(st.integers(0, 4), label="depth")):
+        keys = list(node) if isinstance(node, dict) else list(range(len(node))) if isinstance(node, list) else []
+        if not keys:
+            break
+        key = data.draw(st.sampled_from(keys))
+        if not isinstance(node[key], (dict, list)) or not node[key]:
+            break
+        node = node[key]
+    keys = list(node) if isinstance(node, dict) else list(range(len(node))) if isinstance(node, list) else []
+    if not keys:
+        return data.draw(_json_values(), label="whole")
+    key = data.draw(st.sampled_from(keys), label="key")
+    if data.draw(st.booleans(), label="delete"):
+        del node[key]
+    else:
+        node[key] = data.draw(_json_values(), label="value")
+    return doc
+
+
+def _fresh(tmp_path) -> Path:
+    return Path(tempfile.mkdtemp(dir=tmp_path))
+
+
+@PROPERTY
+@given(data=st.data())
+def test_malformed_plans_are_refused_in_one_line(data, tmp_path, plan_doc, no_work, capsys):
+    from planners.plan import load_plan
+
+    folder = _fresh(tmp_path)
+    doc = _mutate(data, plan_doc)
+    path = folder / "plan.json"
+    path.write_text(json.dumps(doc, allow_nan=True))
+    try:
+        load_plan(path)
+    except DonutsError:
+        pass
+    out = folder / "execution.json"
+    rc = main(["execute", str(path), "--out", str(out)])
+    _contract(capsys, rc, [out])
+
+
+@PROPERTY
+@given(data=st.data())
+def test_malformed_scenarios_are_refused_in_one_line(data, tmp_path, plan_doc, capsys):
+    from planners.scenarios import load_scenario
+
+    folder = _fresh(tmp_path)
+    path = folder / "scenario.json"
+    path.write_text(json.dumps(_mutate(data, plan_doc["scenario"]), allow_nan=True))
+    try:
+        load_scenario(path)
+    except DonutsError:
+        pass
+    out = folder / "plan.json"
+    rc = main(["plan", "--scenario", str(path), "--planner", "faf1", "--max-moves", "5", "--out", str(out)])
+    _contract(capsys, rc, [out])
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(v) if isinstance(v, str) else str(v)
+
+
+def _toml(raw: dict) -> str:
+    lines = []
+    for section, table in raw.items():
+        lines.append(f"[{section}]")
+        for key, entry in table.items():
+            if isinstance(entry, dict):
+                lines.append(f"{key} = {{ value = {_toml_value(entry.get('value'))}, source = \"s\" }}")
+            else:
+                lines.append(f"{key} = {_toml_value(entry)}")
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture(scope="module")
+def nominal_raw() -> dict:
+    import tomllib
+
+    return tomllib.loads((REPO / "models" / "profiles" / "nominal.toml").read_text())
+
+
+PROFILE_VALUES = st.one_of(st.floats(), st.integers(-10**9, 10**9), st.booleans(), st.text(max_size=5),
+                           st.lists(st.floats(), max_size=4), st.sampled_from([0.0, -1.0, 1e308, 3, "3,3,3"]))
+
+
+@PROPERTY
+@given(data=st.data())
+def test_malformed_profiles_are_refused_in_one_line(data, tmp_path, nominal_raw, no_work, capsys):
+    from donuts_mj.model.params import load_profile
+
+    folder = _fresh(tmp_path)
+    raw = json.loads(json.dumps({s: {k: dict(v) for k, v in t.items()} for s, t in nominal_raw.items()}))
+    for _ in range(data.draw(st.integers(1, 3), label="edits")):
+        section = data.draw(st.sampled_from(sorted(raw)), label="section")
+        what = data.draw(st.sampled_from(["value", "delete", "unknown", "drop table"]), label="edit")
+        if what == "drop table":
+            raw.pop(section)
+            if not raw:
+                break
+            continue
+        if what == "unknown":
+            raw[section][data.draw(st.text("abcxyz_", min_size=1, max_size=6))] = {"value": 1.0}
+            continue
+        if not raw[section]:
+            continue
+        key = data.draw(st.sampled_from(sorted(raw[section])), label="key")
+        if what == "delete":
+            del raw[section][key]
+        else:
+            raw[section][key]["value"] = data.draw(PROFILE_VALUES, label="value")
+    path = folder / "p.toml"
+    path.write_text(_toml(raw))
+    try:
+        load_profile(path)
+    except DonutsError:
+        pass
+    out = folder / "r.json"
+    rc = main(["primitive", "gear", "--profile", str(path), "--out", str(out)])
+    _contract(capsys, rc, [out])
+
+
+NUMBERS = st.one_of(
+    st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e308", "-1", "0", "1", "2.5", "", "x", "1,2", "0x10"]),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-10**12, 10**12).map(str),
+)
+#: (command prefix, option): the value of the option is drawn
+OPTIONS = [
+    (["plan", "--scenario", "ts1", "--modules", "4", "--planner", "astar", "--state-cap", "100", "--max-moves", "10"],
+     o) for o in ("--C", "--alpha", "--convergence-radius", "--light-noise", "--seed")
+] + [
+    (["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1"], o) for o in ("--max-moves", "--light-noise")
+] + [
+    (["primitive", "gear"], o) for o in ("--load", "--mass-scale", "--time-scale", "--trials", "--seed", "--workers")
+] + [
+    (["primitive", "gear", "--set"], None), (["execute", "{plan}", "--set"], None),
+] + [
+    (["execute", "{plan}"], o) for o in ("--seed", "--hops", "--max-retries", "--max-replans", "--max-moves")
+] + [
+    (["tune"], o) for o in ("--trials", "--popsize", "--generations", "--seed", "--top")
+]
+SET_NAMES = ["sep.pull_at_contact_N", "sep.falloff_m", "sep.pulses_to_saturation", "friction.table",
+             "mass.battery_size_m", "mass.sep_kg", "numerics.timestep_s", "numerics.iterations", "sep.nope",
+             "geometry.radius_m", "stiffness.stop_dmin", "mass.with_battery"]
+
+
+@PROPERTY
+@given(choice=st.sampled_from(OPTIONS), value=NUMBERS, name=st.sampled_from(SET_NAMES))
+def test_random_argument_values_keep_the_contract(choice, value, name, tmp_path, files, no_work, capsys):
+    prefix, option = choice
+    folder = _fresh(tmp_path)
+    out = folder / ("t" if prefix[0] == "tune" else "out.json")
+    argv = [a.format(**files) for a in prefix]
+    argv += [f"{name}={value}"] if option is None else [option, value]
+    if prefix[0] == "primitive":
+        argv += ["--workers", "0"] if option != "--workers" else []
+    rc = main([*argv, "--out", str(out)])
+    _contract(capsys, rc, [out])
