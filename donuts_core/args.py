@@ -78,6 +78,19 @@ def positive_float(text: str) -> float:
     return value
 
 
+def float_at_most(limit: float) -> Callable[[str], float]:
+    """A finite float in (0, limit] (a factor that would make a run last for ever beyond ``limit``)."""
+
+    def parse(text: str) -> float:
+        value = positive_float(text)
+        if value > limit:
+            raise argparse.ArgumentTypeError(f"must be <= {limit:g}, got {text!r}")
+        return value
+
+    parse.__name__ = f"float_at_most_{limit:g}"
+    return parse
+
+
 def nonneg_int(text: str) -> int:
     """An integer >= 0 (a count: retries, re-plans, a seed)."""
     value = _number(text, int, "an integer")
@@ -112,7 +125,10 @@ MAX_MODULES = 100_000
 #: ``--modules``: 1 .. MAX_MODULES (a scenario then needs at least 2).
 module_count = int_at_most(MAX_MODULES)
 
+#: ``donuts primitive --time-scale``: the schedule stretched at most 100 x (the tuner searches 0.5-3).
+time_scale_factor = float_at_most(100.0)
+
 #: The float types: a float option of a command or experiment uses one of these.
-FLOAT_TYPES = (finite_float, nonneg_float, positive_float)
+FLOAT_TYPES = (finite_float, nonneg_float, positive_float, time_scale_factor)
 #: The integer types (``int`` itself is allowed where any integer makes sense).
 INT_TYPES = (nonneg_int, positive_int, module_count)

@@ -61,6 +61,16 @@ def grids(quick: bool) -> dict[str, tuple[str, list, str, list, callable]]:
     }
 
 
+def pct(rate: float | None) -> str:
+    """A map cell's rate for the console (``  - `` where every trial raised)."""
+    return "   -" if rate is None else f"{rate:4.0%}"
+
+
+def map_trial(params, seed):
+    """:func:`run_trial` of a map cell: the ``cell`` index is the map's bookkeeping, not a trial parameter."""
+    return run_trial({k: v for k, v in params.items() if k != "cell"}, seed)
+
+
 def run_map(name, spec, trials, seed, out, opts, settings=None):
     """One map: K trials per cell through one resumable Sweep (``settings``: recorded in its
     manifest, so that ``--resume`` with other settings is refused). A trial that raised is an
@@ -70,7 +80,7 @@ def run_map(name, spec, trials, seed, out, opts, settings=None):
     for i, x in enumerate(xs):
         for j, y in enumerate(ys):
             plist += [{**fn(x, y), "cell": [i, j]}] * trials
-    run = Sweep(run_trial, plist, out, name=name, sweep_seed=seed, settings=settings or {}).run(
+    run = Sweep(map_trial, plist, out, name=name, sweep_seed=seed, settings=settings or {}).run(
         opts, label=f"gear map {name}")
     cells = []
     rate = np.full((len(ys), len(xs)), np.nan)
@@ -78,10 +88,11 @@ def run_map(name, spec, trials, seed, out, opts, settings=None):
         for j, y in enumerate(ys):
             rows = [r.result if r.ok else {"error": r.error} for r in run.results if r.params["cell"] == [i, j]]
             s = summarise(rows)
-            rate[j, i] = s["success_rate"]
+            rate[j, i] = np.nan if s["success_rate"] is None else s["success_rate"]
             cells.append({xname: x, yname: y, **s})
     errors = [r.error for r in run.results if not r.ok]
-    return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate.tolist(), "cells": cells, "trials": trials,
+    rate_json = [[None if np.isnan(v) else float(v) for v in row] for row in rate]  # None: every trial raised
+    return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate_json, "cells": cells, "trials": trials,
             "errors": len(errors), "first_error": errors[0] if errors else ""}
 
 
@@ -201,7 +212,7 @@ def main(argv=None) -> int:
             plot_map(name, m, a.figures / f"gear_map_{name}.png")
         summary[name] = m["rate"]
         print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
-            " ".join(f"{v:4.0%}" for v in row) for row in m["rate"]))
+            " ".join(pct(v) for v in row) for row in m["rate"]))
     if a.mechanism:
         mech = mechanism(a.out, a.figures)
         print(json.dumps(mech, indent=1))

@@ -14,9 +14,10 @@ from donuts_mj.primitives.schedules import readings_for
 from donuts_core.args import positive_float, positive_int
 from donuts_core.sweep import RunnerOptions, Sweep
 from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
+from experiments.gear_study import map_trial
 from donuts_mj.primitives.montecarlo import summarise
 from donuts_mj.primitives.outcome import OUTCOMES
-from donuts_mj.primitives.trial import run_trial, trial_params
+from donuts_mj.primitives.trial import trial_params
 from donuts_core.fileio import atomic_write_json
 
 PRIMS = (("rotation", "aligned-end"), ("rotation", "aligned-start"), ("rotation-translation", None),
@@ -173,7 +174,7 @@ def main(argv=None) -> int:
         p = trial_params(c["prim"], reading=c["reading"], variant=c["variant"],
                          overrides={"sep.falloff_m": c["falloff_mm"] * 1e-3})
         plist += [{**p, "cell": i}] * trials
-    run = Sweep(run_trial, plist, a.out, name="readings", sweep_seed=a.seed,
+    run = Sweep(map_trial, plist, a.out, name="readings", sweep_seed=a.seed,
                 settings=study_settings(a, trials=trials, falloffs=falloffs)).run(RunnerOptions.from_args(a))
     table = []
     for i, c in enumerate(cs):

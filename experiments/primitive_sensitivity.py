@@ -26,7 +26,7 @@ from donuts_core.fileio import atomic_write_json
 from donuts_core.sweep import RunnerOptions
 from donuts_mj.primitives.trial import trial_params
 from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
-from experiments.gear_study import plot_map, run_map
+from experiments.gear_study import pct, plot_map, run_map
 
 TABLE = [0.05, 0.1, 0.2, 0.3, 0.4]
 
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
             folder.mkdir(parents=True, exist_ok=True)
             plot_map(name, m, folder / f"sensitivity_{name}.png", title=title)
         print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
-            " ".join(f"{v:4.0%}" for v in row) for row in m["rate"]), flush=True)
+            " ".join(pct(v) for v in row) for row in m["rate"]), flush=True)
     raise_if_errors("primitive_sensitivity", errors, total, first, a.out)
     return 0
 

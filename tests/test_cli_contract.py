@@ -191,6 +191,8 @@ BAD = [
     (["plan", "--scenario", "ts1", "--planner", "oracle", "--alpha", "-1", "--out", "{out}"], "--alpha"),
     (["primitive", "gear", "--load", "nan", "--out", "{out}"], "--load"),
     (["primitive", "gear", "--trials", "0", "--out", "{out}"], "--trials"),
+    (["primitive", "gear", "--time-scale", "1e300", "--out", "{out}"], "--time-scale"),
+    (["primitive", "gear", "--workers", "100000", "--out", "{out}"], "--workers"),
     # profile overrides, validated exactly as a profile file
     (["primitive", "gear", "--set", "sep.pull_at_contact_N=inf", "--out", "{out}"], "sep.pull_at_contact_N"),
     (["primitive", "gear", "--set", "sep.pull_at_contact_N=1e308", "--out", "{out}"], "sep.pull_at_contact_N"),

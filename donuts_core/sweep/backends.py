@@ -19,6 +19,10 @@ from donuts_core.sweep.trials import _one_line
 
 
 
+#: More local worker processes than this is a typo, not a machine (each is a Python process).
+MAX_WORKERS = 1024
+
+
 def default_workers() -> int:
     """The cores this process may run on."""
     try:
@@ -34,6 +38,8 @@ def _workers_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--workers must be an integer, got {text!r}") from None
     if n < 0:
         raise argparse.ArgumentTypeError("--workers must be >= 0 (0 = run in this process)")
+    if n > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"--workers must be <= {MAX_WORKERS}, got {n}")
     return n
 
 

@@ -220,6 +220,10 @@ class Sweep:
             old = json.loads(self.manifest_path.read_text())
         except (OSError, ValueError):
             raise DonutsError(f"cannot --resume: {self.manifest_path} is missing or unreadable") from None
+        if "settings" not in old and self.settings:
+            raise DonutsError(f"cannot --resume: {self.manifest_path} records no settings (written before they "
+                              "were recorded), so it cannot be checked that they match; rerun in another "
+                              "output folder")
         self._check_settings(old.get("settings", {}))
         new_hash = self.trials_hash()
         if old.get("trials_hash") != new_hash:

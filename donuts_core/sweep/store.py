@@ -172,17 +172,20 @@ class ResultStore:
     # -- writing --------------------------------------------------------------------------------
     def open(self, fresh: bool) -> None:
         """Open for appending; ``fresh`` starts a new file, else a torn tail is cut off first."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if fresh or not self.path.exists() or self.path.stat().st_size == 0:
-            tmp = self.path.with_name(f".{self.path.name}.tmp")
-            tmp.write_text(",".join(STORE_FIELDS) + "\n", encoding="utf-8")
-            os.replace(tmp, self.path)
-        else:
-            data = self.path.read_bytes()
-            if not data.endswith(b"\n"):
-                with open(self.path, "r+b") as fh:
-                    fh.truncate(data.rfind(b"\n") + 1)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if fresh or not self.path.exists() or self.path.stat().st_size == 0:
+                tmp = self.path.with_name(f".{self.path.name}.tmp")
+                tmp.write_text(",".join(STORE_FIELDS) + "\n", encoding="utf-8")
+                os.replace(tmp, self.path)
+            else:
+                data = self.path.read_bytes()
+                if not data.endswith(b"\n"):
+                    with open(self.path, "r+b") as fh:
+                        fh.truncate(data.rfind(b"\n") + 1)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        except OSError as exc:  # name the store, not its temporary file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(self.path)) from None
         self._last_sync = time.monotonic()
 
     def append(self, r: TrialResult) -> None:

@@ -27,7 +27,8 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Summary of per-trial outcome dicts: trials, success_rate, ci95, counts per class, means.
 
     Rows with an ``error`` (a trial whose simulation failed) are not outcomes: they are counted
-    in ``errors`` and left out of ``trials`` and every rate.
+    in ``errors`` and left out of ``trials`` and every rate (``success_rate`` is None when no
+    trial gave an outcome).
     """
     errors = [r for r in results if r.get("error")]
     results = [r for r in results if not r.get("error")]
@@ -37,7 +38,7 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         counts[r.get("outcome", "other") if r.get("outcome") in counts else "other"] += 1
     k = counts["success"]
     lo, hi = wilson_ci(k, n)
-    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else float("nan"),
+    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else None,
                            "ci95": [lo, hi], "counts": counts, "errors": len(errors)}
     if n and all("outcome_strict" in r for r in results):  # the rigid-disc +-7.5 deg window, for comparison
         ks = sum(1 for r in results if r["outcome_strict"] == "success")

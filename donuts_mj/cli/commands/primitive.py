@@ -20,7 +20,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from donuts_core.args import finite_float, nonneg_int, positive_float, positive_int
+from donuts_core.args import finite_float, nonneg_int, positive_float, positive_int, time_scale_factor
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import check_writable
 from donuts_mj.cli.common import parse_sets
@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a profile parameter, e.g. friction.module=1.0 (repeatable; default none)")
     parser.add_argument("--hold", choices=("fixed", "back", "cluster", "free"), default="fixed",
                         help="how the pivot is held (fixed: welded rigid; docs/primitives.md)")
-    parser.add_argument("--time-scale", type=positive_float, default=1.0,
+    parser.add_argument("--time-scale", type=time_scale_factor, default=1.0,
                         help="stretch the schedule's start times (each pulse stays 75 ms)")
     parser.add_argument("--step", action="store_true", help="pulses change the level as steps (default: ramped)")
     parser.add_argument("--no-spread", action="store_true", help="nominal parameters, no manufacturing spread")
@@ -137,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = summary["ci95"]
     print(f"primitive {prim.name} (reading {prim.reading}, {prim.variant}, profile {args.profile}, "
           f"load {args.load:g} N, mass x{args.mass_scale:g}, pivot {args.hold}): "
-          f"success {summary['successes']}/{summary['trials']} = {summary['success_rate']:.0%} "
+          f"success {summary['successes']}/{summary['trials']} = "
+          f"{'-' if summary['success_rate'] is None else format(summary['success_rate'], '.0%')} "
           f"(95 % CI {lo:.0%}-{hi:.0%})")
     print("  outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["counts"].items()))
     if "success_rate_strict" in summary:
