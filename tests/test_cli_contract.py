@@ -74,8 +74,8 @@ class _Stop(Exception):
 @pytest.fixture
 def no_work(monkeypatch):
     """Stand-ins for the expensive parts; ``calls`` counts how often the work was reached."""
-    from donuts_mj.execution import executor
     import donuts_mj.primitives.montecarlo as mc
+    from donuts_mj.execution import executor
     from donuts_mj.primitives import tune
 
     calls: list[str] = []
