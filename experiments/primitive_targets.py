@@ -1,7 +1,7 @@
 """The >= 50-trial targets of the three motion primitives (paper 3.2), in one command.
 
 Usage: python -m experiments.primitive_targets [--trials 50] [--seed 1] [--only NAME ...]
-       [--profile-suffix ...] --out DIR [--quick] [--workers N] [--resume]
+       [--set NAME=VALUE ...] --out DIR [--quick] [--workers N] [--resume]
 
 Each condition is one ``donuts primitive`` Monte Carlo run (manufacturing spread on, reading A);
 its summary and every trial go to ``DIR/NAME.json``, and ``DIR/targets.md`` tabulates success with
@@ -29,15 +29,15 @@ class Condition:
     primitive: str
     options: dict[str, Any] = field(default_factory=dict)  # trial_params keywords
 
-    def command(self, trials: int, seed: int) -> str:
-        """The equivalent ``donuts primitive`` command line."""
+    def command(self, trials: int, seed: int, extra: dict[str, Any] | None = None) -> str:
+        """The equivalent ``donuts primitive`` command line (``extra``: overrides of every condition)."""
         flags = {"variant": "--variant", "profile": "--profile", "load_N": "--load",
                  "mass_scale": "--mass-scale", "hold": "--hold"}
         parts = [f"donuts primitive {self.primitive}"]
         for key, flag in flags.items():
             if key in self.options:
                 parts.append(f"{flag} {self.options[key]}")
-        for k, v in self.options.get("overrides", {}).items():
+        for k, v in {**(extra or {}), **self.options.get("overrides", {})}.items():
             parts.append(f"--set {k}={v}")
         parts.append(f"--trials {trials} --seed {seed}")
         return " ".join(parts)
@@ -77,18 +77,20 @@ CONDITIONS: tuple[Condition, ...] = (
 QUICK = ("rotation", "rotation_translation", "gear_nominal")
 
 
-def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int) -> str:
+def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int,
+         extra: dict[str, Any]) -> str:
     lo, hi = summary["ci95"]
     counts = ", ".join(f"{k} {v}" for k, v in summary["counts"].items() if v and k != "success") or "-"
     turn = [float(r.get("pivot_turn_deg", 0.0)) for r in rows if "pivot_turn_deg" in r]
     pivot = sum(turn) / len(turn) if turn else float("nan")
-    return (f"| {cond.name} | {cond.target} | `{cond.command(trials, seed)}` | "
+    return (f"| {cond.name} | {cond.target} | `{cond.command(trials, seed, extra)}` | "
             f"**{summary['successes']}/{summary['trials']}** | {lo:.0%}-{hi:.0%} | {counts} | "
             f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |")
 
 
 def main(argv: list[str] | None = None) -> int:
     from donuts_core.sweep import RunnerOptions
+    from donuts_mj.cli.common import parse_sets
     from donuts_mj.primitives.montecarlo import monte_carlo
     from donuts_mj.primitives.trial import trial_params
     from donuts_core.errors import DonutsError
@@ -97,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "out/primitive_targets")
     p.add_argument("--trials", type=int, default=50, help="trials per condition (default 50)")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="profile override applied to every condition (repeatable), e.g. geometry.feet=3")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
     names = [c.name for c in CONDITIONS]
@@ -107,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     trials = 2 if args.quick else args.trials
     if trials < 1:
         raise DonutsError(f"--trials must be >= 1, got {trials}")
+    extra = parse_sets(args.set)
     args.out.mkdir(parents=True, exist_ok=True)
     options = RunnerOptions.from_args(args)
     lines = ["| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
@@ -114,13 +119,15 @@ def main(argv: list[str] | None = None) -> int:
     for cond in CONDITIONS:
         if cond.name not in chosen:
             continue
-        params = trial_params(cond.primitive, **cond.options)
+        kwargs = dict(cond.options)
+        kwargs["overrides"] = {**extra, **kwargs.get("overrides", {})}
+        params = trial_params(cond.primitive, **kwargs)
         rows, summary = monte_carlo(params, trials, args.seed, args.out / "runs", name=cond.name,
                                     options=options, label=cond.name)
         write_json(args.out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
-                                                     "command": cond.command(trials, args.seed),
+                                                     "command": cond.command(trials, args.seed, extra),
                                                      "summary": summary, "trials": rows})
-        lines.append(_row(cond, summary, rows, trials, args.seed))
+        lines.append(_row(cond, summary, rows, trials, args.seed, extra))
         print(lines[-1], flush=True)
     atomic_write_text(args.out / "targets.md", "\n".join(lines) + "\n")
     print(f"wrote {args.out / 'targets.md'}")

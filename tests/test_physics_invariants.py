@@ -162,7 +162,9 @@ def test_a_spinning_module_stops_as_coulomb_friction_predicts(nominal):
     dof = _joint_dof(m, "m00_root_yaw")
     data.qvel[dof] = 20.0  # rad/s: about 0.1 s of sliding at mu 0.3
     inertia, mass = module_inertia_z(m, data, col.handles, 0)
-    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}") for p in range(N_CONNECTORS)]
+    feet = [g for g in (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}")
+                        for p in range(N_CONNECTORS)) if g >= 0]
+    assert len(feet) == nominal.geometry.feet
     centre = data.subtree_com[1, :2]
     r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
     # every foot slides tangentially, so the table's torque is mu (m g) r_foot

@@ -237,7 +237,8 @@ def render_module_xml(profile: Profile) -> str:
         add(f'{i2}<geom name="cap_{p:02d}" class="cap" pos="{_v(*seg.cap_centre)}"/>')
         for side, (a, b) in zip("ab", seg.rims):
             add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
-        add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>')
+        if p % (N_CONNECTORS // g.feet) == 0:
+            add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>')
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
         if p + 1 < N_CONNECTORS:
             segment(p + 1, i2)

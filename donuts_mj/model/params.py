@@ -43,6 +43,7 @@ class Geometry:
     end_cap_width_m: float = 0.004
     end_cap_thickness_m: float = 0.0015
     foot_radius_m: float = 0.001
+    feet: int = 12
 
     @property
     def hinge_radius_m(self) -> float:
@@ -114,6 +115,8 @@ _SECTIONS: dict[str, type] = {
     "numerics": Numerics,
 }
 
+#: Feet a module can stand on, evenly spaced over its 12 rigid zones.
+FEET_CHOICES = (3, 4, 6, 12)
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 _SOLVERS = ("PGS", "CG", "Newton")
 _CONES = ("pyramidal", "elliptic")
@@ -219,6 +222,8 @@ class Profile:
                  "must be < R/4")
         _require("geometry.end_cap_width_m", g.end_cap_width_m, g.end_cap_width_m < g.pitch_m,
                  "must be narrower than one rigid zone (the pitch)")
+        _require("geometry.feet", g.feet, g.feet in FEET_CHOICES,
+                 f"must be one of {FEET_CHOICES} (feet on every 12/feet-th rigid zone, evenly spaced)")
         _require("stiffness.stop_dmin", s.stop_dmin, 0.0 < s.stop_dmin < 0.95, "must be in (0, 0.95)")
         _require("numerics.iterations", n.iterations, n.iterations >= 1, "must be >= 1")
         _require("numerics.ls_iterations", n.ls_iterations, n.ls_iterations >= 1, "must be >= 1")
