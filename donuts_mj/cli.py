@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("tune", "search SEP, friction and schedule parameters for reliable gear-like motion"),
     "execute": ("execute", "execute a plan physically in MuJoCo: verify each move, retry, re-sync, re-plan"),
     "run": ("run", "the main job: plan TS1 with faf1 and execute it physically (runs/<stamp>-ts1-faf1/)"),
+    "magnetics": ("magnetics", "FEM of two SEPs (extra 'magnetics'): force tables, table law, summary"),
 }
 
 

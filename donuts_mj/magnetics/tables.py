@@ -1,0 +1,262 @@
+"""FEM force tables of two SEPs over the poses of ring-on-ring contact; resumable computation.
+
+Table coordinates (docs/sep_model.md section 6.4): bisector frame of the pair, c = s - s_ref(psi)
+(clearance along the bisector, mm), h (lateral offset, mm), psi (relative angle, rad), see
+:func:`donuts_mj.magnetics.geometry.pair_placement`. At each pose two linear solves (rod a at
+J = 1 T alone, rod b alone; steel linear, mu_r = Steel1010.mu_r_linear) give by superposition the
+three level components of the force and torque on b (and on a, for Newton's third law):
+
+    F(la, lb) = la^2 F_aa + lb^2 F_bb + la lb F_ab     (J = 1 T; scale by J_full^2)
+
+Symmetries used to halve the work (exact for the geometry): the mirror y -> -y maps
+(c, h, psi) -> (c, -h, -psi) with all levels negated (the quadratic form is even); swapping a and
+b maps (c, h, psi) -> (c, h, -psi) with la <-> lb. Only psi >= 0 is solved (h >= 0 at psi = 0).
+
+Each pose is written to ``DIR/poses/<key>.npz`` as soon as it is solved (atomic), so a run that
+is interrupted keeps what it finished and ``resume`` skips it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from donuts_mj.magnetics.geometry import SEPGeometry, pair_placement
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Table grid: clearance c (mm), lateral offset h (mm, symmetric), angle psi (deg, symmetric)."""
+
+    c_mm: tuple
+    h_mm: tuple
+    psi_deg: tuple
+
+    def solved_poses(self) -> list[tuple[float, float, float]]:
+        """(c, h, psi_deg) actually solved: psi >= 0, and h >= 0 where psi = 0."""
+        out = []
+        for psi in self.psi_deg:
+            if psi < 0:
+                continue
+            for h in self.h_mm:
+                if psi == 0 and h < 0:
+                    continue
+                for c in self.c_mm:
+                    out.append((c, h, psi))
+        return out
+
+
+FULL_GRID = Grid(
+    c_mm=(0.0, 0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0),
+    h_mm=(-3.0, 0.0, 3.0),
+    psi_deg=(-60.0, -30.0, 0.0, 30.0, 60.0),
+)
+QUICK_GRID = Grid(c_mm=(0.0, 1.0, 3.0, 15.0), h_mm=(-3.0, 0.0, 3.0), psi_deg=(-30.0, 0.0, 30.0))
+
+#: mm, face gaps of the faces-aligned sweep (quarter model; contact = 0.05 mm)
+SWEEP_GAPS_MM = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 12.5, 15.0)
+QUICK_SWEEP_GAPS_MM = (0.05, 0.5, 2.0, 6.0, 15.0)
+
+
+def pose_key(c: float, h: float, psi_deg: float) -> str:
+    return f"c{c:+08.3f}_h{h:+07.3f}_p{psi_deg:+07.2f}"
+
+
+def atomic_savez(path: Path, **arrays) -> None:
+    """np.savez through a temporary file in the same folder and a rename (never half-written)."""
+    from planners.fileio import atomic_write_with
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    atomic_write_with(path, write, suffix=".npz")
+
+
+def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=None,
+               geom: SEPGeometry = SEPGeometry()) -> dict:
+    """Forces (N) and torques (N m) of the three level components at one pose (J = 1 T).
+
+    Returns arrays: F_b (3, 2) force on b for components (aa, bb, ab), tau_b (3,) about p_b,
+    F_a (3, 2), tau_a (3,) about p_a; plus p_a, p_b, n_a, n_b (mm) and the mesh size.
+    """
+    from donuts_mj.magnetics import fem
+
+    ms = mesh_settings or fem.MeshSettings()
+    p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi_deg), mounting, geom)
+    th_a, th_b = math.atan2(n_a[1], n_a[0]), math.atan2(n_b[1], n_b[0])
+    scene = fem.Scene(mounting, (fem.PlacedSEP(p_a[0], p_a[1], th_a), fem.PlacedSEP(p_b[0], p_b[1], th_b)),
+                      quarter=False, geom=geom)
+    model = fem.Model(scene, ms)
+    Ja, Jb = [1.0, 0.0], [0.0, 1.0]
+    gfa, gfb = model.solve_linear([Ja, Jb])
+    Ba, Bb = model.B_linear(gfa, Ja), model.B_linear(gfb, Jb)
+    F_b, t_b, F_a, t_a = np.zeros((3, 2)), np.zeros(3), np.zeros((3, 2)), np.zeros(3)
+    for i, (B1, B2, w) in enumerate(((Ba, Ba, 1.0), (Bb, Bb, 1.0), (Ba, Bb, 2.0))):
+        f, t = model.force_torque(B1, B2, 1, origin_mm=tuple(p_b))
+        F_b[i], t_b[i] = w * f, w * t
+        f, t = model.force_torque(B1, B2, 0, origin_mm=tuple(p_a))
+        F_a[i], t_a[i] = w * f, w * t
+    return dict(F_b=F_b, tau_b=t_b, F_a=F_a, tau_a=t_a, p_a=p_a, p_b=p_b, n_a=n_a, n_b=n_b,
+                n_elements=np.array(model.mesh.ne), ndof=np.array(model.fes.ndof))
+
+
+def run_pose_table(mounting: str, out_dir: Path, grid: Grid = FULL_GRID, mesh_settings=None,
+                   resume: bool = True, log: Callable[[str], None] = print) -> Path:
+    """Solve every pose of ``grid`` not yet in ``out_dir/poses`` (resumable); returns the folder."""
+    poses_dir = Path(out_dir) / "poses"
+    todo = grid.solved_poses()
+    t0 = time.time()
+    for n, (c, h, psi) in enumerate(todo):
+        path = poses_dir / f"{pose_key(c, h, psi)}.npz"
+        if resume and path.exists():
+            continue
+        t1 = time.time()
+        res = solve_pose(mounting, c, h, psi, mesh_settings)
+        atomic_savez(path, c=c, h=h, psi_deg=psi, **res)
+        log(f"[{mounting}] pose {n + 1}/{len(todo)} c={c} h={h} psi={psi}: "
+            f"F_b(ab)={res['F_b'][2].round(4).tolist()} N, {time.time() - t1:.0f} s"
+            f" (elapsed {time.time() - t0:.0f} s)")
+    return poses_dir
+
+
+# ---------------------------------------------------------------------------------------------
+# Assembly: FEM poses -> residual energies -> B-spline table (pure numpy/scipy)
+
+
+def load_poses(poses_dir: Path, grid: Grid) -> dict:
+    """Stack the solved poses: keys (c, h, psi_deg) -> dict of arrays; raises if one is missing."""
+    out = {}
+    missing = []
+    for c, h, psi in grid.solved_poses():
+        path = Path(poses_dir) / f"{pose_key(c, h, psi)}.npz"
+        if not path.exists():
+            missing.append(path.name)
+            continue
+        with np.load(path) as d:
+            out[(c, h, psi)] = {k: d[k] for k in ("F_b", "tau_b", "F_a", "tau_a", "p_a", "p_b")}
+    if missing:
+        from planners.errors import DonutsError
+
+        raise DonutsError(f"{len(missing)} table poses not solved yet (first: {missing[0]}); run with --resume")
+    return out
+
+
+def _model_components(base, c, h, psi_deg):
+    """Pole + induced model at J = 1 T for one pose: (cross, self_a) energy and F_b.n_m (N)."""
+    from donuts_mj.magnetics import law
+
+    p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi_deg), base.mounting)
+    args = [p_a[None] * 1e-3, n_a[None], None, p_b[None] * 1e-3, n_b[None], None]
+    res = {}
+    for name, la, lb in (("11", 1.0, 1.0), ("10", 1.0, 0.0), ("01", 0.0, 1.0)):
+        args[2], args[5] = np.array([la]), np.array([lb])
+        U, Fb, ta, tb = law._model(base, args[0][:] * 1e3, args[1], args[2], args[3] * 1e3, args[4], args[5])
+        res[name] = (U[0], Fb[0], tb[0])
+    cross = tuple(np.asarray(res["11"][i]) - res["10"][i] - res["01"][i] for i in range(3))
+    return {"cross": cross, "self_a": res["10"], "self_b": res["01"]}
+
+
+def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_T: float,
+                   soft_mm: float = 1.0) -> tuple[dict, dict]:
+    """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
+
+    Energies come from integrating the FEM force along the bisector (c) from c_max, where the
+    residual to the pole + induced model is set to 0; the spline's h and psi derivatives are then
+    compared with the FEM lateral force and torque (``diagnostics``), a check that the FEM forces
+    derive from one potential.
+    """
+    from scipy.interpolate import CubicSpline, make_interp_spline
+
+    from donuts_mj.magnetics import law
+    from donuts_mj.magnetics.geometry import sep_centre_depth_mm
+
+    geom = SEPGeometry()
+    alpha = np.asarray(single["alpha_m3"], dtype=float)
+    l_mm = float(single["pole_spacing_mm"])
+    m1 = float(single["moment_Am2_at_1T"])
+    base = law.SEPTable(
+        mounting=mounting, J_full_T=1.0, q_Am=m1 / (l_mm * 1e-3), pole_spacing_mm=l_mm,
+        centre_depth_mm=sep_centre_depth_mm(mounting, geom), moment_axis=0 if mounting == "radial" else 1,
+        alpha_m3=alpha, soft_mm=soft_mm, face_width_mm=geom.cap_width_mm,
+        t_c=np.zeros(8), t_h=np.zeros(8), t_psi=np.zeros(8), k_c=3, k_h=3, k_psi=3,
+        coef_self=np.zeros((4, 4, 4)), coef_cross=np.zeros((4, 4, 4)), blend=np.array([1, 2, 1, 2, 1, 2.0]))
+    cs, hs, ps = np.array(grid.c_mm), np.array(grid.h_mm), np.array(grid.psi_deg)
+    nc, nh, npsi = len(cs), len(hs), len(ps)
+    dS = np.zeros((nc, nh, npsi))
+    dX = np.zeros((nc, nh, npsi))
+
+    def fem_dc(c, h, psi, comp):  # -F_b . n_m of a solved pose (psi >= 0); None if not solved
+        key = (c, h, psi)
+        if psi == 0 and h < 0:
+            key = (c, -h, psi)
+        d = poses.get(key)
+        if d is None:
+            return None
+        idx = {"aa": 0, "bb": 1, "ab": 2}[comp]
+        # average the force on b and minus the force on a (both are -dU/ds up to the FEM error)
+        return -0.5 * (d["F_b"][idx][0] - d["F_a"][idx][0])
+
+    for i, c in enumerate(cs):
+        for j, h in enumerate(hs):
+            for k, psi in enumerate(ps):
+                ap = abs(psi)
+                if psi >= 0:
+                    est_s = [fem_dc(c, h, ap, "aa"), fem_dc(c, -h, ap, "bb")]
+                else:
+                    est_s = [fem_dc(c, h, ap, "bb"), fem_dc(c, -h, ap, "aa")]
+                est_x = [fem_dc(c, h, ap, "ab"), fem_dc(c, -h, ap, "ab")]
+                model = _model_components(base, c, h, psi)
+                nm = 1.0  # bisector frame: n_m = +x
+                ms = -model["self_a"][1][0] * nm
+                mx = -model["cross"][1][0] * nm
+                dS[i, j, k] = np.mean([e for e in est_s if e is not None]) - ms
+                dX[i, j, k] = np.mean([e for e in est_x if e is not None]) - mx
+    # integrate along c from c_max (units: N = J/m -> J/mm: x 1e-3)
+    RS = np.zeros_like(dS)
+    RX = np.zeros_like(dX)
+    for j in range(nh):
+        for k in range(npsi):
+            for src, dst in ((dS, RS), (dX, RX)):
+                spl = CubicSpline(cs, src[:, j, k] * 1e-3, bc_type="not-a-knot" if nc >= 4 else "natural")
+                A = spl.antiderivative()
+                dst[:, j, k] = A(cs) - A(cs[-1])
+    psi_rad = np.radians(ps)
+    kc, kh, kp = min(3, nc - 1), min(3, nh - 1), min(3, npsi - 1)
+
+    def tensor_coef(values):
+        coef = values.copy()
+        knots = []
+        for axis, (x, kk) in enumerate(((cs, kc), (hs, kh), (psi_rad, kp))):
+            spl = make_interp_spline(x, coef, k=kk, axis=axis)
+            coef = np.moveaxis(np.asarray(spl.c), 0, axis) if axis else np.asarray(spl.c)
+            knots.append(np.asarray(spl.t))
+        return coef, knots
+
+    coef_S, knots = tensor_coef(RS)
+    coef_X, _ = tensor_coef(RX)
+    blend = np.array([cs[-2], cs[-1], hs.max() / 2, hs.max(), psi_rad.max() * 2 / 3, psi_rad.max()])
+    table = dict(
+        mounting=mounting, J_full_T=J_full_T, q_Am=base.q_Am, pole_spacing_mm=l_mm,
+        centre_depth_mm=base.centre_depth_mm, moment_axis=base.moment_axis, alpha_m3=alpha, soft_mm=soft_mm,
+        face_width_mm=geom.cap_width_mm, t_c=knots[0], t_h=knots[1], t_psi=knots[2], k_c=kc, k_h=kh, k_psi=kp,
+        coef_self=coef_S, coef_cross=coef_X, blend=blend)
+    diag = {"grid_c_mm": cs, "grid_h_mm": hs, "grid_psi_deg": ps, "residual_self_J": RS, "residual_cross_J": RX}
+    return table, diag
+
+
+def raw_points(poses: dict) -> dict:
+    """The solved FEM poses as flat arrays (for the shipped npz and the tests)."""
+    keys = sorted(poses)
+    return {
+        "raw_pose": np.array(keys, dtype=float),  # (N, 3): c mm, h mm, psi deg
+        "raw_F_b": np.array([poses[k]["F_b"] for k in keys]),  # (N, 3, 2) components aa, bb, ab, J = 1 T
+        "raw_tau_b": np.array([poses[k]["tau_b"] for k in keys]),
+        "raw_F_a": np.array([poses[k]["F_a"] for k in keys]),
+        "raw_tau_a": np.array([poses[k]["tau_a"] for k in keys]),
+    }
