@@ -1,4 +1,4 @@
-"""donuts magnetics [--mounting NAME] [--quick] [--resume] --out DIR
+"""donuts magnetics [--mounting NAME] [--quick] [--no-table] [--resume] --out DIR
 
 Finite-element magnetostatics of two SEPs (NGSolve, the optional extra ``magnetics``): calibrates
 the rod polarisation against the 1.11 N steel pull, computes the force and torque tables over the
@@ -19,6 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"how the rod sits in the ring (default {DEFAULT_MOUNTING}; docs/sep_model.md 6.2)")
     parser.add_argument("--quick", action="store_true",
                         help="coarse mesh, small pose grid, linear steel: a few minutes on 2 cores")
+    parser.add_argument("--no-table", action="store_true",
+                        help="faces-aligned results and summary only, no pose table / table law")
     parser.add_argument("--resume", action="store_true", help="continue the run in DIR (keeps what it finished)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (must be empty unless --resume)")
 
@@ -27,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from donuts_mj.magnetics import pipeline
 
     summary = pipeline.run(args.mounting, Path(args.out), quick=bool(args.quick), resume=bool(args.resume),
+                           table=not args.no_table,
                            log=lambda s: print(s, flush=True))
     print(f"magnetics: wrote {args.out}/summary.json")
     for key in ("mounting", "J_full_T", "steel_plate_contact_N", "ns_contact_N", "nn_contact_N",

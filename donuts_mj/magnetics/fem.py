@@ -86,6 +86,7 @@ class Scene:
     plate_size_mm: tuple = (10.0, 50.0, 50.0)  # thickness (x), width (y), height (z)
     quarter: bool = False
     geom: SEPGeometry = field(default_factory=SEPGeometry)
+    caps: bool = True  # False: bare rods (verification against magpylib)
 
 
 def _occ_part(part, sep: PlacedSEP):
@@ -108,6 +109,8 @@ def build_mesh(scene: Scene, mesh_settings: MeshSettings = MeshSettings()):
         parts, _ = sep_parts(scene.mounting, scene.geom)
         n_cap = 0
         for part in parts:
+            if part.role == "cap" and not scene.caps:
+                continue
             shape = _occ_part(part, sep) * window
             if part.role == "cap":
                 shape.mat(f"cap{k}_{n_cap}")
@@ -298,7 +301,7 @@ class Model:
         x, y = ngs.x - origin_mm[0], ngs.y - origin_mm[1]
         air = self.region("air")
         vec = ngs.CoefficientFunction((Tg[0], Tg[1], x * Tg[1] - y * Tg[0]))
-        fx, fy, tz = ngs.Integrate(vec * ngs.dx(definedon=air), self.mesh)
+        fx, fy, tz = ngs.Integrate(vec, self.mesh, definedon=air)
         sf = symmetry_factor(self.scene)
         fy_out = 0.0 if self.scene.quarter else -fy * 1e-6 * sf
         tz_out = 0.0 if self.scene.quarter else -tz * 1e-9 * sf
@@ -353,12 +356,8 @@ class Model:
         out = []
         for si in s:
             p = p0 + si * d
-            if p[2] < 0:  # half model: reflect (axial rods cross z = 0)
-                p = p.copy()
-                p[2] = -p[2]
-                hv = np.array(H(self.mesh(*p)))
-                hv[2] = -hv[2] if False else hv[2]
-            else:
-                hv = np.array(H(self.mesh(*p)))
+            # half model: the axial rod's lower half is the mirror image (H_z even in z)
+            p = np.array([p[0], p[1], abs(p[2])])
+            hv = np.array(H(self.mesh(*p)))
             out.append(float(hv @ d))
         return s, np.array(out)

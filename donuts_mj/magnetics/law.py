@@ -12,8 +12,8 @@ Energy of a pair (joule) at levels la, lb in [-1, 1], J = J_full (CALIBRATED, pe
   l fitted to the FEM field; softened by ``soft_mm``): far field = point dipoles.
 * I_ab: induced energy of b (polarisability tensor alpha from FEM) in a's pole field,
   -mu0/2 H^T A_b H at b's centre (1/r^6: the OFF SEP's attraction far away).
-* X, S: FEM residuals (FEM energy minus P resp. I) as tensor-product cubic B-splines on the table
-  grid (c, h, psi); c = s - s_ref(psi) the clearance along the bisector. Below c = 0 (faces
+* X, S: FEM residuals (FEM energy minus P resp. I): cubic Hermite in c (nodal values and the FEM
+  force as nodal derivative), tensor B-splines in (h, psi); c = s - s_ref(psi) the clearance along the bisector. Below c = 0 (faces
   pressed through each other) the residual continues linearly in c (C1).
 * w(c, h, psi) = S5((c_hi - c)/(c_hi - c_lo)) S5((h_hi - |h|)/(h_hi - h_lo)) S5((psi_hi - |psi|)/(psi_hi - psi_lo)),
   S5 the C2 smoothstep: 1 inside the table, 0 beyond it (pure pole + induced model there).
@@ -54,8 +54,11 @@ class SEPTable:
         alpha_m3: (3,) polarisability of an SEP in its frame (normal, tangent, z), m^3.
         soft_mm: softening length of the pole and induced terms.
         face_width_mm: face width w of s_ref(psi) = w sqrt(sin^2(psi/2) + eps^2), eps w = 0.05 mm.
-        t_c, t_h, t_psi: knot vectors; k_c, k_h, k_psi: degrees.
-        coef_self, coef_cross: (n_c, n_h, n_psi) B-spline coefficients of S and X.
+        c_nodes: (n_c,) clearance nodes; along c the residual is a cubic Hermite interpolant of its
+            nodal values V and c-derivatives D (the FEM force itself, J/mm).
+        t_h, t_psi, k_h, k_psi: knot vectors and degrees of the B-splines in h and psi.
+        self_V, self_D, cross_V, cross_D: (n_c, n_h', n_psi') B-spline coefficients in (h, psi), per
+            c node, of the residual values (J) and c-derivatives (J/mm) of S and X.
         blend: (c_lo, c_hi, h_lo, h_hi, psi_lo, psi_hi).
     """
 
@@ -68,14 +71,15 @@ class SEPTable:
     alpha_m3: np.ndarray
     soft_mm: float
     face_width_mm: float
-    t_c: np.ndarray
+    c_nodes: np.ndarray
     t_h: np.ndarray
     t_psi: np.ndarray
-    k_c: int
     k_h: int
     k_psi: int
-    coef_self: np.ndarray
-    coef_cross: np.ndarray
+    self_V: np.ndarray
+    self_D: np.ndarray
+    cross_V: np.ndarray
+    cross_D: np.ndarray
     blend: np.ndarray
 
     @property
@@ -97,7 +101,7 @@ def table_from_npz(data) -> SEPTable:
         v = data[f]
         if f == "mounting":
             kw[f] = str(v)
-        elif f in ("moment_axis", "k_c", "k_h", "k_psi"):
+        elif f in ("moment_axis", "k_h", "k_psi"):
             kw[f] = int(v)
         elif np.ndim(v) == 0:
             kw[f] = float(v)
@@ -174,21 +178,45 @@ def _basis(t: np.ndarray, k: int, x: np.ndarray):
     return span, N, dN
 
 
-def _tensor_eval(tab: SEPTable, coef: np.ndarray, c, h, psi):
-    """Value and derivatives (d/dc, d/dh, d/dpsi, d2/dc dh, d2/dc dpsi) of a 3D tensor spline."""
-    sc, Nc, dNc = _basis(tab.t_c, tab.k_c, c)
+def _hermite(c_nodes, c):
+    """Interval index i (P,), width (P,), Hermite basis h00, h10, h01, h11 and their d/dt at c."""
+    n = len(c_nodes)
+    c = np.clip(c, c_nodes[0], c_nodes[-1])
+    i = np.clip(np.searchsorted(c_nodes, c, side="right") - 1, 0, n - 2)
+    dc = c_nodes[i + 1] - c_nodes[i]
+    t = (c - c_nodes[i]) / dc
+    t2, t3 = t * t, t * t * t
+    H = np.stack([2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2], axis=1)
+    dH = np.stack([6 * t2 - 6 * t, 3 * t2 - 4 * t + 1, -6 * t2 + 6 * t, 3 * t2 - 2 * t], axis=1)
+    return i, dc, H, dH
+
+
+def _tensor_eval(tab: SEPTable, coef_V: np.ndarray, coef_D: np.ndarray, c, h, psi):
+    """Value and derivatives (d/dc, d/dh, d/dpsi, d2/dc dh, d2/dc dpsi) of a residual term.
+
+    Along c: cubic Hermite between the two bracketing nodes from the nodal values V and
+    c-derivatives D; each nodal V, D is a 2D tensor B-spline in (h, psi).
+    """
+    i, dc, H, dH = _hermite(tab.c_nodes, c)
     sh, Nh, dNh = _basis(tab.t_h, tab.k_h, h)
     sp, Np, dNp = _basis(tab.t_psi, tab.k_psi, psi)
-    ic = sc[:, None] - tab.k_c + np.arange(tab.k_c + 1)[None, :]
     ih = sh[:, None] - tab.k_h + np.arange(tab.k_h + 1)[None, :]
     ip = sp[:, None] - tab.k_psi + np.arange(tab.k_psi + 1)[None, :]
-    block = coef[ic[:, :, None, None], ih[:, None, :, None], ip[:, None, None, :]]  # (P, kc+1, kh+1, kp+1)
-    v = np.einsum("pabg,pa,pb,pg->p", block, Nc, Nh, Np)
-    vc = np.einsum("pabg,pa,pb,pg->p", block, dNc, Nh, Np)
-    vh = np.einsum("pabg,pa,pb,pg->p", block, Nc, dNh, Np)
-    vp = np.einsum("pabg,pa,pb,pg->p", block, Nc, Nh, dNp)
-    vch = np.einsum("pabg,pa,pb,pg->p", block, dNc, dNh, Np)
-    vcp = np.einsum("pabg,pa,pb,pg->p", block, dNc, Nh, dNp)
+    nodal = []  # for node i and i+1: V, V_h, V_psi, D, D_h, D_psi
+    for node in (i, i + 1):
+        row = []
+        for coef in (coef_V, coef_D):
+            block = coef[node[:, None, None], ih[:, :, None], ip[:, None, :]]
+            row.append((np.einsum("pbg,pb,pg->p", block, Nh, Np), np.einsum("pbg,pb,pg->p", block, dNh, Np),
+                        np.einsum("pbg,pb,pg->p", block, Nh, dNp)))
+        nodal.append(row)
+    (V0, D0), (V1, D1) = nodal
+
+    def comb(Hb, m):
+        return Hb[:, 0] * V0[m] + Hb[:, 1] * dc * D0[m] + Hb[:, 2] * V1[m] + Hb[:, 3] * dc * D1[m]
+
+    v, vh, vp = comb(H, 0), comb(H, 1), comb(H, 2)
+    vc, vch, vcp = comb(dH, 0) / dc, comb(dH, 1) / dc, comb(dH, 2) / dc
     return v, vc, vh, vp, vch, vcp
 
 
@@ -333,9 +361,10 @@ def _table_part(tab: SEPTable, pa_mm, na, la, pb_mm, nb, lb):
     ext = cc - cq  # <= 0 beyond contact: linear continuation in c
     J2 = tab.J_full_T**2
     G = np.zeros((len(idx), 4))  # value, d/dc, d/dh, d/dpsi of the level-weighted residual
-    for coef, sgn, weight in ((tab.coef_cross, 1.0, la[idx] * lb[idx]), (tab.coef_self, 1.0, la[idx] ** 2),
-                              (tab.coef_self, -1.0, lb[idx] ** 2)):
-        v, vc, vh, vp, vch, vcp = _tensor_eval(tab, coef, cq, hh, sgn * pp)
+    for cV, cD, sgn, weight in ((tab.cross_V, tab.cross_D, 1.0, la[idx] * lb[idx]),
+                                (tab.self_V, tab.self_D, 1.0, la[idx] ** 2),
+                                (tab.self_V, tab.self_D, -1.0, lb[idx] ** 2)):
+        v, vc, vh, vp, vch, vcp = _tensor_eval(tab, cV, cD, cq, hh, sgn * pp)
         G[:, 0] += weight * (v + ext * vc)
         G[:, 1] += weight * vc
         G[:, 2] += weight * (vh + ext * vch)
@@ -453,10 +482,22 @@ def _basis_scalar(t, k, x, N, dN, left, right, Nkm1):
     return span
 
 
-def _tensor_scalar(coef, t_c, k_c, t_h, k_h, t_p, k_p, c, h, p, out):
-    """out[0:6] = value, d/dc, d/dh, d/dpsi, d2/dcdh, d2/dcdpsi (scalar tensor spline)."""
-    Nc = np.zeros(4)
-    dNc = np.zeros(4)
+def _tensor_scalar(cV, cD, c_nodes, t_h, k_h, t_p, k_p, c, h, p, out):
+    """out[0:6] = value, d/dc, d/dh, d/dpsi, d2/dcdh, d2/dcdpsi (Hermite in c, B-splines in h, psi)."""
+    n = c_nodes.shape[0]
+    if c < c_nodes[0]:
+        c = c_nodes[0]
+    if c > c_nodes[n - 1]:
+        c = c_nodes[n - 1]
+    i = 0
+    while i < n - 2 and c_nodes[i + 1] <= c:
+        i += 1
+    dc = c_nodes[i + 1] - c_nodes[i]
+    t = (c - c_nodes[i]) / dc
+    t2 = t * t
+    t3 = t2 * t
+    H = (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2)
+    dH = (6 * t2 - 6 * t, 3 * t2 - 4 * t + 1, -6 * t2 + 6 * t, 3 * t2 - 2 * t)
     Nh = np.zeros(4)
     dNh = np.zeros(4)
     Np_ = np.zeros(4)
@@ -464,21 +505,30 @@ def _tensor_scalar(coef, t_c, k_c, t_h, k_h, t_p, k_p, c, h, p, out):
     left = np.zeros(4)
     right = np.zeros(4)
     tmp = np.zeros(4)
-    sc = _basis_scalar(t_c, k_c, c, Nc, dNc, left, right, tmp)
     sh = _basis_scalar(t_h, k_h, h, Nh, dNh, left, right, tmp)
     sp = _basis_scalar(t_p, k_p, p, Np_, dNp, left, right, tmp)
-    for m in range(6):
-        out[m] = 0.0
-    for a in range(k_c + 1):
-        for b in range(k_h + 1):
-            for g in range(k_p + 1):
-                C = coef[sc - k_c + a, sh - k_h + b, sp - k_p + g]
-                out[0] += C * Nc[a] * Nh[b] * Np_[g]
-                out[1] += C * dNc[a] * Nh[b] * Np_[g]
-                out[2] += C * Nc[a] * dNh[b] * Np_[g]
-                out[3] += C * Nc[a] * Nh[b] * dNp[g]
-                out[4] += C * dNc[a] * dNh[b] * Np_[g]
-                out[5] += C * dNc[a] * Nh[b] * dNp[g]
+    nod = np.zeros((2, 2, 3))  # node (i, i+1), (V, D), (value, d/dh, d/dpsi)
+    for a in range(2):
+        for q in range(2):
+            coef = cV if q == 0 else cD
+            for b in range(k_h + 1):
+                for g in range(k_p + 1):
+                    C = coef[i + a, sh - k_h + b, sp - k_p + g]
+                    nod[a, q, 0] += C * Nh[b] * Np_[g]
+                    nod[a, q, 1] += C * dNh[b] * Np_[g]
+                    nod[a, q, 2] += C * Nh[b] * dNp[g]
+    for m in range(3):
+        v = H[0] * nod[0, 0, m] + H[1] * dc * nod[0, 1, m] + H[2] * nod[1, 0, m] + H[3] * dc * nod[1, 1, m]
+        vc = (dH[0] * nod[0, 0, m] + dH[1] * dc * nod[0, 1, m] + dH[2] * nod[1, 0, m] + dH[3] * dc * nod[1, 1, m]) / dc
+        if m == 0:
+            out[0] = v
+            out[1] = vc
+        elif m == 1:
+            out[2] = v
+            out[4] = vc
+        else:
+            out[3] = v
+            out[5] = vc
 
 
 def _smooth5_scalar(x):
@@ -490,7 +540,7 @@ def _smooth5_scalar(x):
 
 
 def pair_forces_scalar(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis, alpha_m3, soft_mm,
-                       face_width_mm, t_c, t_h, t_psi, k_c, k_h, k_psi, coef_self, coef_cross, blend,
+                       face_width_mm, c_nodes, t_h, t_psi, k_h, k_psi, self_V, self_D, cross_V, cross_D, blend,
                        pax, pay, nax, nay, la, pbx, pby, nbx, nby, lb, out):
     """One pair, the same law as :func:`pair_forces`, in plain loops (the numba / C port target).
 
@@ -615,12 +665,12 @@ def pair_forces_scalar(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_
             ev = np.zeros(6)
             for term in range(3):
                 if term == 0:
-                    coef, sg, weight = coef_cross, 1.0, la * lb
+                    cV, cD, sg, weight = cross_V, cross_D, 1.0, la * lb
                 elif term == 1:
-                    coef, sg, weight = coef_self, 1.0, la * la
+                    cV, cD, sg, weight = self_V, self_D, 1.0, la * la
                 else:
-                    coef, sg, weight = coef_self, -1.0, lb * lb
-                _tensor_scalar(coef, t_c, k_c, t_h, k_h, t_psi, k_psi, cq, h, sg * psi, ev)
+                    cV, cD, sg, weight = self_V, self_D, -1.0, lb * lb
+                _tensor_scalar(cV, cD, c_nodes, t_h, k_h, t_psi, k_psi, cq, h, sg * psi, ev)
                 Gv[0] += weight * (ev[0] + ext * ev[1])
                 Gv[1] += weight * ev[1]
                 Gv[2] += weight * (ev[2] + ext * ev[4])

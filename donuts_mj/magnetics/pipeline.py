@@ -83,7 +83,8 @@ def check_out_dir(out_dir: Path, resume: bool) -> None:
                           "or choose another folder")
 
 
-def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False, log=print) -> dict:
+def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False, table: bool = True,
+        log=print) -> dict:
     """The whole study of one mounting; returns the summary (also written to DIR/summary.json)."""
     from donuts_mj.magnetics import fem, studies
 
@@ -124,26 +125,34 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
     def contact():
         free = studies.free_rod_field(mounting, J, ms)
         out = {"free_rod_axis_mm": free["axis_mm"], "free_rod_H_A_per_m": free["H_A_per_m"]}
-        for g in (CONTACT_MM, AT_2MM):
-            cs = (studies.contact_states(mounting, J, g, ms) if nonlinear
-                  else _linear_contact(sweep, single, J, g, mounting, ms))
-            out[f"gap_{g}"] = cs
+        # nonlinear steel at contact (where saturation could matter); at 2 mm the linear sweep
+        # (the nonlinear plate pull differs from the linear one by 0.2 % already at contact)
+        if nonlinear:
+            out[f"gap_{CONTACT_MM}"] = studies.contact_states(mounting, J, CONTACT_MM, ms, plate_N=cal["plate_pull_N"])
+        else:
+            out[f"gap_{CONTACT_MM}"] = _linear_contact(sweep, single, J, CONTACT_MM, mounting, ms)
+        out[f"gap_{AT_2MM}"] = _linear_contact(sweep, single, J, AT_2MM, mounting, ms)
+        lin0 = _linear_contact(sweep, single, J, CONTACT_MM, mounting, ms, with_field=False)
+        out["linear_at_contact"] = lin0
         out["like_pole"] = studies.like_pole_check(J, free["H_A_per_m"], out[f"gap_{CONTACT_MM}"]["nn_rod_H_A_per_m"])
         return out
 
     cont = _cached_json(steps / "contact.json", contact, log)
 
-    grid = QUICK_POSE_GRID if quick else tables.FULL_GRID
-    log(f"[{mounting}] 5/6 pose table: {len(grid.solved_poses())} poses")
-    tables.run_pose_table(mounting, out_dir, grid, ms, resume=True, log=log)
-
-    log(f"[{mounting}] 6/6 table law, figures, summary")
-    poses = tables.load_poses(out_dir / "poses", grid)
-    tab, diag = tables.assemble_table(mounting, poses, grid, single, J)
-    table_path = out_dir / f"sep_table_{mounting}.npz"
-    sweep_scaled = {f"sweep_{k}": np.asarray(v) for k, v in sweep.items()}
-    tables.atomic_savez(table_path, **tab, **tables.raw_points(poses), **sweep_scaled,
-                        **{f"diag_{k}": v for k, v in diag.items()}, quick=np.array(quick))
+    table_path = None
+    if table:
+        grid = QUICK_POSE_GRID if quick else tables.FULL_GRID
+        log(f"[{mounting}] 5/6 pose table: {len(grid.solved_poses())} poses")
+        tables.run_pose_table(mounting, out_dir, grid, ms, resume=True, log=log)
+        log(f"[{mounting}] 6/6 table law, figures, summary")
+        poses = tables.load_poses(out_dir / "poses", grid)
+        tab, diag = tables.assemble_table(mounting, poses, grid, single, J)
+        table_path = out_dir / f"sep_table_{mounting}.npz"
+        sweep_scaled = {f"sweep_{k}": np.asarray(v) for k, v in sweep.items()}
+        tables.atomic_savez(table_path, **tab, **tables.raw_points(poses), **sweep_scaled,
+                            **{f"diag_{k}": v for k, v in diag.items()}, quick=np.array(quick))
+    else:
+        log(f"[{mounting}] 5/6 pose table skipped (--no-table); 6/6 figures, summary")
     summary = make_summary(mounting, table_path, cal, cont, sweep, single, quick)
     summary["wall_s"] = round(time.time() - t_start, 1)
     summary["load_at_start"] = round(load, 2)
@@ -152,8 +161,8 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
     return summary
 
 
-def _linear_contact(sweep, single, J, gap, mounting, ms):
-    """--quick: contact forces from the linear sweep (no nonlinear solve)."""
+def _linear_contact(sweep, single, J, gap, mounting, ms, with_field=True):
+    """Aligned forces from the linear sweep at the sweep gap nearest ``gap`` (superposition)."""
     from donuts_mj.magnetics import studies
 
     g = np.asarray(sweep["gap_mm"])
@@ -161,9 +170,9 @@ def _linear_contact(sweep, single, J, gap, mounting, ms):
     Faa, Fbb, Fab = np.asarray(sweep["F_b"])[i]
     J2 = J * J
     out = {"ns_N": -J2 * (Faa + Fbb - Fab), "nn_N": -J2 * (Faa + Fbb + Fab), "noff_N": -J2 * Faa,
-           "plate_N": studies.plate_pull(mounting, J, gap_mm=float(g[i]), nonlinear=False, ms=ms),
+           "plate_N": J2 * float(np.asarray(sweep["plate_N_at_1T"])[i]),
            "gap_used_mm": float(g[i]), "steel": "linear"}
-    if abs(gap - CONTACT_MM) < 1e-9:
+    if with_field and abs(gap - CONTACT_MM) < 1e-9:
         from donuts_mj.magnetics import fem
 
         model = fem.Model(studies._aligned_scene(mounting, gap), ms)
@@ -191,7 +200,7 @@ def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
     from donuts_mj.magnetics import law
     from donuts_mj.sep import SEPParams, steel_pull
 
-    tab = law.load_table(path=table_path)
+    tab = law.load_table(path=table_path) if table_path is not None else None
     c0, c2 = cont[f"gap_{CONTACT_MM}"], cont[f"gap_{AT_2MM}"]
     lp = cont["like_pole"]
     s = {
@@ -208,13 +217,14 @@ def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
         "nn_at_2mm_N": c2["nn_N"],
         "noff_at_2mm_N": c2["noff_N"],
         "steel_plate_at_2mm_N": c2["plate_N"],
-        "table_law": {
+        "table_law": None if tab is None else {
             "ns_contact_N": float(law.aligned_force_N(tab, CONTACT_MM, 1, -1)[0]),
             "nn_contact_N": float(law.aligned_force_N(tab, CONTACT_MM, 1, 1)[0]),
             "noff_contact_N": float(law.aligned_force_N(tab, CONTACT_MM, 1, 0)[0]),
             "ns_at_2mm_N": float(law.aligned_force_N(tab, AT_2MM, 1, -1)[0]),
             "nn_at_2mm_N": float(law.aligned_force_N(tab, AT_2MM, 1, 1)[0]),
         },
+        "linear_steel_at_contact": cont.get("linear_at_contact"),
         "dipole_law": {
             "steel_plate_contact_N": float(steel_pull(CONTACT_MM * 1e-3, 1.0, SEPParams())),
             "ns_contact_N": float(dipole_law_values(CONTACT_MM, (1, -1))[0]),
@@ -244,7 +254,7 @@ def make_figure(table_path, sweep, J, path, mounting):
     from donuts_mj.magnetics import law
     from donuts_mj.sep import SEPParams, steel_pull
 
-    tab = law.load_table(path=table_path)
+    tab = law.load_table(path=table_path) if table_path is not None else None
     g = np.asarray(sweep["gap_mm"])
     Faa, Fbb, Fab = (np.asarray(sweep["F_b"])[:, i] for i in range(3))
     gg = np.geomspace(CONTACT_MM, 15.0, 120)
@@ -254,8 +264,11 @@ def make_figure(table_path, sweep, J, path, mounting):
              ((1, 0.5), "N + partial (+0.5)")]
     for (la, lb), name in pairs:
         fem_F = -J * J * (la * la * Faa + lb * lb * Fbb + la * lb * Fab)
-        line = ax.plot(gg, law.aligned_force_N(tab, gg, la, lb), label=f"{name}: table law")[0]
-        ax.plot(g, fem_F, "o", color=line.get_color(), ms=4)
+        if tab is not None:
+            line = ax.plot(gg, law.aligned_force_N(tab, gg, la, lb), label=f"{name}: table law")[0]
+            ax.plot(g, fem_F, "o", color=line.get_color(), ms=4)
+        else:
+            line = ax.plot(g, fem_F, "o-", ms=4, label=f"{name}: FEM")[0]
         ax.plot(gg, dipole_law_values(gg, (la, lb)), "--", color=line.get_color(), lw=1)
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xscale("log")

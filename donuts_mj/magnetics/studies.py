@@ -161,7 +161,8 @@ def aligned_sweep(mounting: str, gaps_mm, ms: fem.MeshSettings = fem.MeshSetting
             "plate_N_at_1T": np.array(out_plate)}
 
 
-def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings = fem.MeshSettings()) -> dict:
+def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings = fem.MeshSettings(),
+                   plate_N: float | None = None) -> dict:
     """N, nonlinear-steel forces at one aligned gap (attraction positive): N-S, N-N, N-OFF, plate.
 
     Level convention: +1 north out (radial) / north up (axial); N-S = levels (+1, -1), N-N =
@@ -181,7 +182,8 @@ def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSetting
             s, H = model.H_along_rod(gf, 0)
             out["nn_rod_axis_mm"], out["nn_rod_H_A_per_m"] = s, H * 1.0
             # the field component along the rod's own moment direction; J > 0 along it
-    out["plate_N"] = plate_pull(mounting, J_T, gap_mm=gap_mm, nonlinear=True, ms=ms)
+    out["plate_N"] = plate_N if plate_N is not None else plate_pull(mounting, J_T, gap_mm=gap_mm, nonlinear=True, ms=ms)
+    out["steel"] = "nonlinear"
     return out
 
 

@@ -19,6 +19,7 @@ is interrupted keeps what it finished and ``resume`` skips it.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,14 +53,14 @@ class Grid:
 
 
 FULL_GRID = Grid(
-    c_mm=(0.0, 0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0),
+    c_mm=(0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0),
     h_mm=(-3.0, 0.0, 3.0),
     psi_deg=(-60.0, -30.0, 0.0, 30.0, 60.0),
 )
 QUICK_GRID = Grid(c_mm=(0.0, 1.0, 3.0, 15.0), h_mm=(-3.0, 0.0, 3.0), psi_deg=(-30.0, 0.0, 30.0))
 
 #: mm, face gaps of the faces-aligned sweep (quarter model; contact = 0.05 mm)
-SWEEP_GAPS_MM = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 12.5, 15.0)
+SWEEP_GAPS_MM = (0.05, 0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0)
 QUICK_SWEEP_GAPS_MM = (0.05, 0.5, 2.0, 6.0, 15.0)
 
 
@@ -106,19 +107,61 @@ def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=
                 n_elements=np.array(model.mesh.ne), ndof=np.array(model.fes.ndof))
 
 
+def _claim(lock: Path) -> bool:
+    """Create ``lock`` exclusively (holding this process id); take over a lock of a dead process."""
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        try:
+            pid = int(lock.read_text().strip() or 0)
+            os.kill(pid, 0)
+            return False  # held by a live worker
+        except (ValueError, ProcessLookupError, FileNotFoundError):
+            lock.unlink(missing_ok=True)
+            return _claim(lock)
+        except PermissionError:
+            return False
+    with os.fdopen(fd, "w") as fh:
+        fh.write(str(os.getpid()))
+    return True
+
+
+def mesh_for_clearance(ms, c_mm: float):
+    """Mesh of a pose: the default near contact, 1.5 x coarser caps/rods from c >= 4 mm."""
+    from donuts_mj.magnetics import fem
+
+    if c_mm < 4.0:
+        return ms
+    return fem.MeshSettings(ms.h_cap_mm * 1.5, ms.h_rod_mm * 1.5, ms.h_plate_mm, ms.h_air_mm, ms.air_half_mm,
+                            ms.grading, ms.order)
+
+
 def run_pose_table(mounting: str, out_dir: Path, grid: Grid = FULL_GRID, mesh_settings=None,
                    resume: bool = True, log: Callable[[str], None] = print) -> Path:
-    """Solve every pose of ``grid`` not yet in ``out_dir/poses`` (resumable); returns the folder."""
+    """Solve every pose of ``grid`` not yet in ``out_dir/poses`` (resumable); returns the folder.
+
+    Several processes may share one folder: each pose is claimed with a lock file first.
+    """
+    from donuts_mj.magnetics import fem
+
+    ms = mesh_settings or fem.MeshSettings()
     poses_dir = Path(out_dir) / "poses"
+    poses_dir.mkdir(parents=True, exist_ok=True)
     todo = grid.solved_poses()
     t0 = time.time()
     for n, (c, h, psi) in enumerate(todo):
         path = poses_dir / f"{pose_key(c, h, psi)}.npz"
         if resume and path.exists():
             continue
-        t1 = time.time()
-        res = solve_pose(mounting, c, h, psi, mesh_settings)
-        atomic_savez(path, c=c, h=h, psi_deg=psi, **res)
+        lock = path.with_suffix(".lock")
+        if not _claim(lock):
+            continue
+        try:
+            t1 = time.time()
+            res = solve_pose(mounting, c, h, psi, mesh_for_clearance(ms, c))
+            atomic_savez(path, c=c, h=h, psi_deg=psi, **res)
+        finally:
+            lock.unlink(missing_ok=True)
         log(f"[{mounting}] pose {n + 1}/{len(todo)} c={c} h={h} psi={psi}: "
             f"F_b(ab)={res['F_b'][2].round(4).tolist()} N, {time.time() - t1:.0f} s"
             f" (elapsed {time.time() - t0:.0f} s)")
@@ -162,30 +205,62 @@ def _model_components(base, c, h, psi_deg):
     return {"cross": cross, "self_a": res["10"], "self_b": res["01"]}
 
 
+def _base_table(mounting, m1, l_mm, alpha, soft_mm, geom):
+    from donuts_mj.magnetics import law
+    from donuts_mj.magnetics.geometry import sep_centre_depth_mm
+
+    return law.SEPTable(
+        mounting=mounting, J_full_T=1.0, q_Am=m1 / (l_mm * 1e-3), pole_spacing_mm=l_mm,
+        centre_depth_mm=sep_centre_depth_mm(mounting, geom), moment_axis=0 if mounting == "radial" else 1,
+        alpha_m3=alpha, soft_mm=soft_mm, face_width_mm=geom.cap_width_mm,
+        c_nodes=np.array([0.0, 1.0]), t_h=np.zeros(8), t_psi=np.zeros(8), k_h=3, k_psi=3,
+        self_V=np.zeros((2, 4, 4)), self_D=np.zeros((2, 4, 4)), cross_V=np.zeros((2, 4, 4)),
+        cross_D=np.zeros((2, 4, 4)), blend=np.array([1, 2, 1, 2, 1, 2.0]))
+
+
+def fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, l_start_mm) -> float:
+    """mm, pole spacing l of the far-field model fitted to the FEM cross force of the aligned pair
+    at the two largest clearances of the grid (where the table hands over to the model).
+
+    The moment is the FEM's (volume integral of M); only l is fitted, so the model's far field is
+    the FEM dipole and its reach at the blend zone is the FEM's.
+    """
+    from scipy.optimize import minimize_scalar
+
+    cs = [c for c in grid.c_mm[-2:]]
+    fem_vals = [-0.5 * (poses[(c, 0.0, 0.0)]["F_b"][2][0] - poses[(c, 0.0, 0.0)]["F_a"][2][0]) for c in cs]
+
+    def cost(l_mm):
+        base = _base_table(mounting, m1, l_mm, alpha, soft_mm, geom)
+        err = 0.0
+        for c, f in zip(cs, fem_vals):
+            model = _model_components(base, c, 0.0, 0.0)
+            err += (-model["cross"][1][0] / f - 1.0) ** 2
+        return err
+
+    res = minimize_scalar(cost, bounds=(2.0, 2.0 * l_start_mm + 10.0), method="bounded", options={"xatol": 1e-3})
+    return float(res.x)
+
+
 def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_T: float,
                    soft_mm: float = 1.0) -> tuple[dict, dict]:
     """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
 
-    Energies come from integrating the FEM force along the bisector (c) from c_max, where the
-    residual to the pole + induced model is set to 0; the spline's h and psi derivatives are then
+    Energies come from integrating the FEM force along the bisector (c) from c_lo (the
+    second-largest clearance), beyond which the residual to the pole + induced model is 0; the spline's h and psi derivatives are then
     compared with the FEM lateral force and torque (``diagnostics``), a check that the FEM forces
     derive from one potential.
     """
-    from scipy.interpolate import CubicSpline, make_interp_spline
+    from scipy.interpolate import PchipInterpolator, make_interp_spline
 
     from donuts_mj.magnetics import law
     from donuts_mj.magnetics.geometry import sep_centre_depth_mm
 
     geom = SEPGeometry()
     alpha = np.asarray(single["alpha_m3"], dtype=float)
-    l_mm = float(single["pole_spacing_mm"])
     m1 = float(single["moment_Am2_at_1T"])
-    base = law.SEPTable(
-        mounting=mounting, J_full_T=1.0, q_Am=m1 / (l_mm * 1e-3), pole_spacing_mm=l_mm,
-        centre_depth_mm=sep_centre_depth_mm(mounting, geom), moment_axis=0 if mounting == "radial" else 1,
-        alpha_m3=alpha, soft_mm=soft_mm, face_width_mm=geom.cap_width_mm,
-        t_c=np.zeros(8), t_h=np.zeros(8), t_psi=np.zeros(8), k_c=3, k_h=3, k_psi=3,
-        coef_self=np.zeros((4, 4, 4)), coef_cross=np.zeros((4, 4, 4)), blend=np.array([1, 2, 1, 2, 1, 2.0]))
+    l_mm = fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, float(single["pole_spacing_mm"]))
+    base = _base_table(mounting, m1, l_mm, alpha, soft_mm, geom)
     cs, hs, ps = np.array(grid.c_mm), np.array(grid.h_mm), np.array(grid.psi_deg)
     nc, nh, npsi = len(cs), len(hs), len(ps)
     dS = np.zeros((nc, nh, npsi))
@@ -217,35 +292,42 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
                 mx = -model["cross"][1][0] * nm
                 dS[i, j, k] = np.mean([e for e in est_s if e is not None]) - ms
                 dX[i, j, k] = np.mean([e for e in est_x if e is not None]) - mx
-    # integrate along c from c_max (units: N = J/m -> J/mm: x 1e-3)
+    # Beyond c_lo (the second-largest clearance) the law is the pole + induced model alone: the FEM
+    # residual there is set to 0 (the FEM's small far forces are only used to fit l). Below c_lo
+    # the residual energy is the integral of the residual force from c_lo (PCHIP: no overshoot).
+    c_lo = cs[-2]
+    far = cs >= c_lo
+    dS[far] = 0.0
+    dX[far] = 0.0
     RS = np.zeros_like(dS)
     RX = np.zeros_like(dX)
     for j in range(nh):
         for k in range(npsi):
             for src, dst in ((dS, RS), (dX, RX)):
-                spl = CubicSpline(cs, src[:, j, k] * 1e-3, bc_type="not-a-knot" if nc >= 4 else "natural")
-                A = spl.antiderivative()
-                dst[:, j, k] = A(cs) - A(cs[-1])
+                A = PchipInterpolator(cs, src[:, j, k] * 1e-3).antiderivative()  # N -> J/mm
+                dst[:, j, k] = A(cs) - A(c_lo)
     psi_rad = np.radians(ps)
-    kc, kh, kp = min(3, nc - 1), min(3, nh - 1), min(3, npsi - 1)
+    kh, kp = min(3, nh - 1), min(3, npsi - 1)
 
-    def tensor_coef(values):
+    def hpsi_coef(values):
         coef = values.copy()
         knots = []
-        for axis, (x, kk) in enumerate(((cs, kc), (hs, kh), (psi_rad, kp))):
+        for axis, (x, kk) in ((1, (hs, kh)), (2, (psi_rad, kp))):
             spl = make_interp_spline(x, coef, k=kk, axis=axis)
-            coef = np.moveaxis(np.asarray(spl.c), 0, axis) if axis else np.asarray(spl.c)
+            coef = np.moveaxis(np.asarray(spl.c), 0, axis)
             knots.append(np.asarray(spl.t))
         return coef, knots
 
-    coef_S, knots = tensor_coef(RS)
-    coef_X, _ = tensor_coef(RX)
+    sV, knots = hpsi_coef(RS)
+    sD, _ = hpsi_coef(dS * 1e-3)
+    xV, _ = hpsi_coef(RX)
+    xD, _ = hpsi_coef(dX * 1e-3)
     blend = np.array([cs[-2], cs[-1], hs.max() / 2, hs.max(), psi_rad.max() * 2 / 3, psi_rad.max()])
     table = dict(
         mounting=mounting, J_full_T=J_full_T, q_Am=base.q_Am, pole_spacing_mm=l_mm,
         centre_depth_mm=base.centre_depth_mm, moment_axis=base.moment_axis, alpha_m3=alpha, soft_mm=soft_mm,
-        face_width_mm=geom.cap_width_mm, t_c=knots[0], t_h=knots[1], t_psi=knots[2], k_c=kc, k_h=kh, k_psi=kp,
-        coef_self=coef_S, coef_cross=coef_X, blend=blend)
+        face_width_mm=geom.cap_width_mm, c_nodes=cs.astype(float), t_h=knots[0], t_psi=knots[1], k_h=kh, k_psi=kp,
+        self_V=sV, self_D=sD, cross_V=xV, cross_D=xD, blend=blend)
     diag = {"grid_c_mm": cs, "grid_h_mm": hs, "grid_psi_deg": ps, "residual_self_J": RS, "residual_cross_J": RX}
     return table, diag
 

@@ -1,0 +1,176 @@
+"""Verification of the FEM model (issue 13 part 1); needs the ``magnetics`` extra.
+
+``python -m experiments.magnetics_verify --out DIR [--quick]`` runs every check and writes
+DIR/verify.json; the full run's output is committed (docs/results/magnetics/verify.json).
+
+1. Mesh refinement: contact forces (N-S, N-N, N-OFF, plate; 0.05 mm) with the default mesh and
+   with every size halved; target change < 3 %.
+2. A uniformly magnetised bare cylinder (no steel, mu_rec = 1) against magpylib: the force between
+   two coaxial rods (``magpylib.getFT``) within 2 %; B at points in the air reported (there the
+   coarse far mesh, not the force, limits it).
+3. Maxwell stress (egg-shell) against virtual work (central difference of Pi_min under a mesh
+   deformation), linear and nonlinear steel: target within 5 %.
+4. Newton's third law at general poses: |F_a + F_b| / |F_b| and the torque balance.
+5. Air box: 60 mm against 100 mm half-width.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from donuts_mj.magnetics import fem, studies
+from donuts_mj.magnetics.geometry import pair_placement
+from donuts_mj.magnetics.materials import Alnico5
+
+
+def _aligned_components(mounting, gap, ms, caps=True, alnico=Alnico5()):
+    scene = fem.Scene(mounting, (fem.PlacedSEP(-gap / 2, 0, 0), fem.PlacedSEP(gap / 2, 0, math.pi)), quarter=True,
+                      caps=caps)
+    model = fem.Model(scene, ms, alnico=alnico)
+    gfa, gfb = model.solve_linear([[1.0, 0.0], [0.0, 1.0]])
+    Ba, Bb = model.B_linear(gfa, [1.0, 0.0]), model.B_linear(gfb, [0.0, 1.0])
+    Faa = model.force_torque(Ba, Ba, 1)[0][0]
+    Fbb = model.force_torque(Bb, Bb, 1)[0][0]
+    Fab = 2 * model.force_torque(Ba, Bb, 1)[0][0]
+    # attraction positive
+    return {"ns": -(Faa + Fbb - Fab), "nn": -(Faa + Fbb + Fab), "noff": -Faa}, model
+
+
+def mesh_refinement(mounting="radial", ms=fem.MeshSettings(), gap=0.05) -> dict:
+    out = {}
+    for name, settings in (("default", ms), ("refined", ms.refined(0.5))):
+        t0 = time.time()
+        comps, model = _aligned_components(mounting, gap, settings)
+        comps["plate"] = studies.plate_pull(mounting, 1.0, gap, nonlinear=False, ms=settings)
+        comps["ndof"] = model.fes.ndof
+        comps["seconds"] = time.time() - t0
+        out[name] = comps
+    out["rel_change"] = {k: abs(out["refined"][k] / out["default"][k] - 1) for k in ("ns", "nn", "noff", "plate")}
+    out["passed"] = bool(max(out["rel_change"].values()) < 0.03)
+    return out
+
+
+def magpylib_cylinder(ms=fem.MeshSettings(), gaps=(1.0, 5.0)) -> dict:
+    """Bare rods (radial geometry without caps, mu = 1): field on the axis and pair force."""
+    import magpylib as magpy
+
+    from donuts_mj.magnetics.geometry import SEPGeometry
+
+    g = SEPGeometry()
+    L, D, t = g.rod_length_mm * 1e-3, g.rod_diameter_mm * 1e-3, g.cap_thickness_mm * 1e-3
+    rigid = Alnico5(mu_rec=1.0)
+    out = {"field": [], "force": []}
+    # field of one rod
+    scene = fem.Scene("radial", (fem.PlacedSEP(0, 0, 0),), quarter=True, caps=False)
+    model = fem.Model(scene, ms, alnico=rigid)
+    gf = model.solve_linear([[1.0]])[0]
+    B = model.B_linear(gf, [1.0])
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.from_rotvec([0.0, math.pi / 2, 0.0])  # magpylib cylinder axis z -> x
+
+    def rod(x_centre_m, sign):
+        c = magpy.magnet.Cylinder(dimension=(D, L), polarization=(0, 0, sign * 1.0))
+        c.orientation = rot
+        c.position = (x_centre_m, 0, 0)
+        return c
+
+    centre = -(t + L / 2)
+    src = rod(centre, 1.0)
+    for x_mm in (0.5, 2.0, 5.0, 10.0):
+        for y_mm in (0.0, 2.0):
+            b_fem = np.array(B(model.mesh(x_mm, y_mm, 0.0)))
+            b_ref = src.getB((x_mm * 1e-3, y_mm * 1e-3, 0.0))
+            out["field"].append({"x_mm": x_mm, "y_mm": y_mm, "fem_T": b_fem.tolist(), "magpylib_T": list(b_ref),
+                                 "rel_err": float(np.linalg.norm(b_fem - b_ref) / np.linalg.norm(b_ref))})
+    for gap in gaps:
+        comps, _ = _aligned_components("radial", gap, ms, caps=False, alnico=rigid)
+        a = rod(-gap / 2 * 1e-3 - t - L / 2, 1.0)
+        b = rod(gap / 2 * 1e-3 + t + L / 2, 1.0)  # N-S: moments parallel (+x), attract
+        F, _ = magpy.getFT(a, b, meshing=4000)
+        ref = -float(np.asarray(F)[0])
+        out["force"].append({"gap_mm": gap, "fem_ns_N": comps["ns"], "magpylib_N": ref,
+                             "rel_err": abs(comps["ns"] / ref - 1)})
+    # pass/fail on the forces (Maxwell stress in the fine layer around the body, what the tables
+    # use); point values of B in the coarse far air are reported only (piecewise-linear B there)
+    worst = max([f["rel_err"] for f in out["force"]], default=0.0)
+    out["max_force_rel_err"] = worst
+    out["max_field_point_rel_err"] = max(f["rel_err"] for f in out["field"])
+    out["passed"] = bool(worst < 0.02)
+    return out
+
+
+def maxwell_vs_virtual_work(mounting="radial", ms=fem.MeshSettings(), gaps=(0.05, 0.5, 2.0), nonlinear_gap=0.05):
+    rows = []
+    for gap, nonlinear in [(g, False) for g in gaps] + [(nonlinear_gap, True)]:
+        scene = fem.Scene(mounting, (fem.PlacedSEP(0, 0, 0),), plate_gap_mm=gap, quarter=True)
+        model = fem.Model(scene, ms)
+        J = [1.0]
+        gf = model.solve_linear([J])[0]
+        if nonlinear:
+            gf = model.solve_nonlinear(J, gf0=gf)
+            B = model.B_nonlinear(gf, J)
+        else:
+            B = model.B_linear(gf, J)
+        f_mst = float(model.force_torque(B, B, "plate")[0][0])
+        delta = min(0.005, gap / 10)
+        f_vw = model.virtual_work_force_x(J, "plate", delta, nonlinear)
+        rows.append({"case": "plate", "gap_mm": gap, "nonlinear": nonlinear, "maxwell_N": f_mst,
+                     "virtual_work_N": f_vw, "rel_diff": abs(f_vw / f_mst - 1)})
+    worst = max(r["rel_diff"] for r in rows)
+    return {"rows": rows, "max_rel_diff": worst, "passed": bool(worst < 0.05)}
+
+
+def third_law(mounting="radial", ms=fem.MeshSettings(), poses=((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0))):
+    from donuts_mj.magnetics.tables import solve_pose
+
+    rows = []
+    for c, h, psi in poses:
+        r = solve_pose(mounting, c, h, psi, ms)
+        d = (r["p_b"] - r["p_a"]) * 1e-3
+        for i, name in enumerate(("aa", "bb", "ab")):
+            Fb, Fa = r["F_b"][i], r["F_a"][i]
+            tb, ta = r["tau_b"][i], r["tau_a"][i]
+            resid_t = ta + tb + d[0] * Fb[1] - d[1] * Fb[0]
+            rows.append({"pose": [c, h, psi], "component": name, "F_b_N": Fb.tolist(), "F_a_N": Fa.tolist(),
+                         "force_rel": float(np.linalg.norm(Fa + Fb) / np.linalg.norm(Fb)),
+                         "torque_resid_Nm": float(resid_t), "torque_scale_Nm": float(max(abs(tb), abs(ta), 1e-12))})
+    worst = max(r["force_rel"] for r in rows)
+    return {"rows": rows, "max_force_rel": worst, "passed": bool(worst < 0.03)}
+
+
+def air_box(mounting="radial", ms=fem.MeshSettings(), gap=0.05):
+    out = {}
+    for A in (ms.air_half_mm, 100.0):
+        s = fem.MeshSettings(ms.h_cap_mm, ms.h_rod_mm, ms.h_plate_mm, ms.h_air_mm, A, ms.grading, ms.order)
+        comps, _ = _aligned_components(mounting, gap, s)
+        out[f"A{A:g}"] = comps
+    a, b = out[f"A{ms.air_half_mm:g}"], out["A100"]
+    out["rel_change"] = {k: abs(b[k] / a[k] - 1) for k in ("ns", "nn", "noff")}
+    out["passed"] = bool(max(out["rel_change"].values()) < 0.01)
+    return out
+
+
+def run_all(quick: bool = False, log=print) -> dict:
+    from donuts_mj.magnetics.pipeline import quick_mesh
+
+    ms = quick_mesh() if quick else fem.MeshSettings()
+    res = {"quick": quick}
+    checks = [("magpylib_cylinder", lambda: magpylib_cylinder(ms, gaps=(1.0,) if quick else (1.0, 5.0))),
+              ("maxwell_vs_virtual_work", lambda: maxwell_vs_virtual_work(
+                  "radial", ms, gaps=(0.5,) if quick else (0.05, 0.5, 2.0), nonlinear_gap=0.05)),
+              ("third_law", lambda: third_law("radial", ms, poses=((0.5, 3.0, 30.0),) if quick else
+                                              ((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0))))]
+    if not quick:
+        checks += [("mesh_refinement", lambda: mesh_refinement("radial", ms)),
+                   ("mesh_refinement_axial", lambda: mesh_refinement("axial", ms)),
+                   ("air_box", lambda: air_box("radial", ms))]
+    for name, fn in checks:
+        t0 = time.time()
+        res[name] = fn()
+        res[name]["seconds"] = round(time.time() - t0, 1)
+        log(f"{name}: passed={res[name]['passed']} ({res[name]['seconds']} s)")
+    return res
