@@ -95,7 +95,8 @@ def test_forces_are_minus_the_energy_gradient(tab):
     ea = 1e-7
     thb = np.arctan2(nb[:, 1], nb[:, 0])
     rot = lambda th: np.c_[np.cos(th), np.sin(th)]  # noqa: E731
-    dU = law.pair_energy(tab, pa, na, la, pb, rot(thb + ea), lb) - law.pair_energy(tab, pa, na, la, pb, rot(thb - ea), lb)
+    dU = (law.pair_energy(tab, pa, na, la, pb, rot(thb + ea), lb)
+          - law.pair_energy(tab, pa, na, la, pb, rot(thb - ea), lb))
     np.testing.assert_allclose(-dU / (2 * ea), tb, atol=1e-5 * np.abs(tb).max())
 
 
@@ -172,7 +173,7 @@ def test_agrees_with_the_raw_fem_points(tab):
     J2 = tab.J_full_T**2
     worst = 0.0
     n = 0
-    for (c, h, psi), F in zip(poses, F_b):
+    for (c, h, psi), F in zip(poses, F_b, strict=True):
         if c > c_lo or abs(h) > h_lo or math.radians(psi) > p_lo:
             continue
         for la, lb in ((1, -1), (1, 1), (1, 0)):

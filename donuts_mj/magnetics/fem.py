@@ -62,7 +62,7 @@ class MeshSettings:
     grading: float = 0.3
     order: int = 2
 
-    def refined(self, factor: float = 0.5) -> "MeshSettings":
+    def refined(self, factor: float = 0.5) -> MeshSettings:
         return MeshSettings(self.h_cap_mm * factor, self.h_rod_mm * factor, self.h_plate_mm * factor,
                             self.h_air_mm * factor, self.air_half_mm, self.grading, self.order)
 
@@ -98,8 +98,9 @@ def _occ_part(part, sep: PlacedSEP):
     return shape.Move((sep.x_mm, sep.y_mm, 0.0))
 
 
-def build_mesh(scene: Scene, mesh_settings: MeshSettings = MeshSettings()):
+def build_mesh(scene: Scene, mesh_settings: MeshSettings | None = None):
     """Mesh the scene (half or quarter model); materials ``cap<k>_<i>``, ``rod<k>``, ``plate``, ``air``."""
+    mesh_settings = mesh_settings or MeshSettings()
     require_ngsolve()
     A = mesh_settings.air_half_mm
     ylo = 0.0 if scene.quarter else -A
@@ -158,8 +159,11 @@ def symmetry_factor(scene: Scene) -> float:
 class Model:
     """A meshed scene with its FE space; solves for given rod polarisations (T, per SEP)."""
 
-    def __init__(self, scene: Scene, mesh_settings: MeshSettings = MeshSettings(),
-                 alnico: Alnico5 = Alnico5(), steel: Steel1010 = Steel1010(), mesh=None) -> None:
+    def __init__(self, scene: Scene, mesh_settings: MeshSettings | None = None,
+                 alnico: Alnico5 | None = None, steel: Steel1010 | None = None, mesh=None) -> None:
+        mesh_settings = mesh_settings or MeshSettings()
+        alnico = alnico or Alnico5()
+        steel = steel or Steel1010()
         require_ngsolve()
         self.scene, self.ms, self.alnico, self.steel = scene, mesh_settings, alnico, steel
         self.mesh = mesh if mesh is not None else build_mesh(scene, mesh_settings)

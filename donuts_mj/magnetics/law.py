@@ -13,8 +13,9 @@ Energy of a pair (joule) at levels la, lb in [-1, 1], J = J_full (CALIBRATED, pe
 * I_ab: induced energy of b (polarisability tensor alpha from FEM) in a's pole field,
   -mu0/2 H^T A_b H at b's centre (1/r^6: the OFF SEP's attraction far away).
 * X, S: FEM residuals (FEM energy minus P resp. I): cubic Hermite in c (nodal values and the FEM
-  force as nodal derivative), tensor B-splines in (h, psi); c = s - s_ref(psi) the clearance along the bisector. Below c = 0 (faces
-  pressed through each other) the residual continues linearly in c (C1).
+  force as nodal derivative), tensor B-splines in (h, psi); c = s - s_ref(psi) the clearance
+  along the bisector. Below c = 0 (faces pressed through each other) the residual continues
+  linearly in c (C1).
 * w(c, h, psi) = S5((c_hi - c)/(c_hi - c_lo)) S5((h_hi - |h|)/(h_hi - h_lo)) S5((psi_hi - |psi|)/(psi_hi - psi_lo)),
   S5 the C2 smoothstep: 1 inside the table, 0 beyond it (pure pole + induced model there).
 
@@ -271,7 +272,8 @@ def _model(tab: SEPTable, pa, na, la, pb, nb, lb):
             tb += _cross2(rb[:, j, :2] - pb, f[:, :2]) * 1e-3
             ta -= _cross2(ra[:, i, :2] - pa, f[:, :2]) * 1e-3
     # induced: a magnetises b (la^2), b magnetises a (lb^2)
-    for src_r, src_l, dst_C, dst_n, dst_p, src_p, to_b in ((ra, la, Cb, nb, pb, pa, True), (rb, lb, Ca, na, pa, pb, False)):
+    passes = ((ra, la, Cb, nb, pb, pa, True), (rb, lb, Ca, na, pa, pb, False))
+    for src_r, src_l, dst_C, dst_n, dst_p, src_p, to_b in passes:
         H = np.zeros((P, 3))
         G = np.zeros((P, 3, 3))
         Gi = []
@@ -281,7 +283,8 @@ def _model(tab: SEPTable, pa, na, la, pb, nb, lb):
             D = np.sqrt(D2)
             qi = sign[i] * q * src_l * tab.J_full_T / (4 * math.pi)
             H += (qi / (D2 * D))[:, None] * d
-            gi = (qi / (D2 * D))[:, None, None] * (np.eye(3)[None] - 3 * d[:, :, None] * d[:, None, :] / D2[:, None, None])
+            outer = d[:, :, None] * d[:, None, :] / D2[:, None, None]
+            gi = (qi / (D2 * D))[:, None, None] * (np.eye(3)[None] - 3 * outer)
             G += gi
             Gi.append(gi)
         A = _alpha_world(tab, dst_n)

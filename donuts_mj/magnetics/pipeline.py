@@ -17,7 +17,6 @@ run keeps what it finished and ``--resume`` goes on from there):
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -109,7 +108,8 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
     load = os.getloadavg()[0]
 
     log(f"[{mounting}] 1/6 calibration (steel plate, {'nonlinear' if nonlinear else 'linear'} steel)")
-    cal = _cached_json(steps / "calibration.json", lambda: studies.calibrate_J(mounting, ms=ms, nonlinear=nonlinear), log)
+    cal = _cached_json(steps / "calibration.json",
+                       lambda: studies.calibrate_J(mounting, ms=ms, nonlinear=nonlinear), log)
     J = float(cal["J_full_T"])
     log(f"[{mounting}]   J_full = {J:.4f} T (plate pull {cal['plate_pull_N']:.4f} N)")
 

@@ -22,7 +22,12 @@ from scipy.optimize import least_squares
 
 from donuts_mj.magnetics import fem
 from donuts_mj.magnetics.geometry import sep_centre_depth_mm
-from donuts_mj.magnetics.materials import MU0, Alnico5, alnico_major_curve, recoil_origin_H
+from donuts_mj.magnetics.materials import (
+    MU0,
+    Alnico5,
+    alnico_major_curve,
+    recoil_origin_H,
+)
 
 PULL_AT_CONTACT_N = 1.11  # paper 3.1, Fig. 3A: 100 turns, 40 AWG, against a steel bar
 CONTACT_GAP_MM = 0.05
@@ -38,8 +43,9 @@ def _aligned_scene(mounting: str, gap_mm: float, n_seps: int = 2, plate: bool = 
 
 
 def plate_pull(mounting: str, J_T: float, gap_mm: float = CONTACT_GAP_MM, nonlinear: bool = True,
-               ms: fem.MeshSettings = fem.MeshSettings()) -> float:
+               ms: fem.MeshSettings | None = None) -> float:
     """N, pull of one SEP (rod at J) on the steel plate at face gap ``gap_mm`` (attraction > 0)."""
+    ms = ms or fem.MeshSettings()
     model = fem.Model(_aligned_scene(mounting, gap_mm, plate=True), ms)
     gf = model.solve_linear([[J_T]])[0]
     if nonlinear:
@@ -51,9 +57,10 @@ def plate_pull(mounting: str, J_T: float, gap_mm: float = CONTACT_GAP_MM, nonlin
     return float(-F[0])
 
 
-def calibrate_J(mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.MeshSettings = fem.MeshSettings(),
+def calibrate_J(mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.MeshSettings | None = None,
                 nonlinear: bool = True) -> dict:
     """CALIBRATED: J_full (T) with plate_pull(J_full) = target (secant on sqrt(F), 2-3 solves)."""
+    ms = ms or fem.MeshSettings()
     J = 1.0
     F = plate_pull(mounting, J, nonlinear=nonlinear, ms=ms)
     history = [(J, F)]
@@ -67,13 +74,14 @@ def calibrate_J(mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.Mesh
     return {"J_full_T": J, "plate_pull_N": F, "history": history}
 
 
-def single_sep(mounting: str, ms: fem.MeshSettings = fem.MeshSettings()) -> dict:
+def single_sep(mounting: str, ms: fem.MeshSettings | None = None) -> dict:
     """Far-field data of one SEP at J = 1 T: moment, on-axis field, fitted pole model, polarisability.
 
     Pole model: charges +-q at +-l/2 from the SEP centre along the moment, q l = m. l is fitted to
     the FEM field on the face's axis (radial: along the rod; axial: in front of the face, B_z) at
     distances 2-20 mm from the face.
     """
+    ms = ms or fem.MeshSettings()
     scene = fem.Scene(mounting, (fem.PlacedSEP(0.0, 0.0, 0.0),), quarter=True)
     model = fem.Model(scene, ms)
     gf = model.solve_linear([[1.0]])[0]
@@ -137,12 +145,13 @@ def _polarisability(mounting: str, axis: int, ms: fem.MeshSettings) -> float:
     return float(m / H0)
 
 
-def aligned_sweep(mounting: str, gaps_mm, ms: fem.MeshSettings = fem.MeshSettings(), log=print) -> dict:
+def aligned_sweep(mounting: str, gaps_mm, ms: fem.MeshSettings | None = None, log=print) -> dict:
     """Faces aligned: force along the line of faces on b for the components (aa, bb, ab), J = 1 T.
 
     Returns arrays gap_mm (G,), F (G, 3): force on b along +x (away from a) -- i.e. repulsion
     positive -- for la^2, lb^2 and la lb; the force on a for the third-law check; plate pull (G,).
     """
+    ms = ms or fem.MeshSettings()
     out_F, out_Fa, out_plate = [], [], []
     for g in gaps_mm:
         model = fem.Model(_aligned_scene(mounting, g), ms)
@@ -161,13 +170,14 @@ def aligned_sweep(mounting: str, gaps_mm, ms: fem.MeshSettings = fem.MeshSetting
             "plate_N_at_1T": np.array(out_plate)}
 
 
-def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings = fem.MeshSettings(),
+def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings | None = None,
                    plate_N: float | None = None) -> dict:
     """N, nonlinear-steel forces at one aligned gap (attraction positive): N-S, N-N, N-OFF, plate.
 
     Level convention: +1 north out (radial) / north up (axial); N-S = levels (+1, -1), N-N =
     (+1, +1), N-OFF = (+1, 0). Also returns the rods' on-axis field for N-N (like-pole check).
     """
+    ms = ms or fem.MeshSettings()
     model = fem.Model(_aligned_scene(mounting, gap_mm), ms)
     out = {}
     for name, levels in (("ns", (1.0, -1.0)), ("nn", (1.0, 1.0)), ("noff", (1.0, 0.0))):
@@ -187,8 +197,9 @@ def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSetting
     return out
 
 
-def free_rod_field(mounting: str, J_T: float, ms: fem.MeshSettings = fem.MeshSettings()) -> dict:
+def free_rod_field(mounting: str, J_T: float, ms: fem.MeshSettings | None = None) -> dict:
     """A/m, field along the rod axis of an isolated SEP at J (linear: scales with J)."""
+    ms = ms or fem.MeshSettings()
     scene = fem.Scene(mounting, (fem.PlacedSEP(0.0, 0.0, 0.0),), quarter=True)
     model = fem.Model(scene, ms)
     gf = model.solve_linear([[J_T]])[0]
@@ -196,7 +207,7 @@ def free_rod_field(mounting: str, J_T: float, ms: fem.MeshSettings = fem.MeshSet
     return {"axis_mm": s, "H_A_per_m": H}
 
 
-def like_pole_check(J_T: float, H_free, H_nn, alnico: Alnico5 = Alnico5()) -> dict:
+def like_pole_check(J_T: float, H_free, H_nn, alnico: Alnico5 | None = None) -> dict:
     """Knee check and the first-order irreversible loss of a like-pole contact.
 
     Two charging histories bound the state (docs/sep_model.md 6.6): (i) the pulse sets J_T and
@@ -206,6 +217,7 @@ def like_pole_check(J_T: float, H_free, H_nn, alnico: Alnico5 = Alnico5()) -> di
     the line through the knee; their new intercept is J' = B_major(H) - mu0 mu_rec H. Returns the
     volume-average (along the axis) fractional loss of J for both readings.
     """
+    alnico = alnico or Alnico5()
     H_free = np.asarray(H_free, dtype=float)
     H_nn = np.asarray(H_nn, dtype=float)
     H_origin_curve = recoil_origin_H(J_T, alnico)

@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -80,7 +80,7 @@ def atomic_savez(path: Path, **arrays) -> None:
 
 
 def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=None,
-               geom: SEPGeometry = SEPGeometry()) -> dict:
+               geom: SEPGeometry | None = None) -> dict:
     """Forces (N) and torques (N m) of the three level components at one pose (J = 1 T).
 
     Returns arrays: F_b (3, 2) force on b for components (aa, bb, ab), tau_b (3,) about p_b,
@@ -89,6 +89,7 @@ def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=
     from donuts_mj.magnetics import fem
 
     ms = mesh_settings or fem.MeshSettings()
+    geom = geom or SEPGeometry()
     p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi_deg), mounting, geom)
     th_a, th_b = math.atan2(n_a[1], n_a[0]), math.atan2(n_b[1], n_b[0])
     scene = fem.Scene(mounting, (fem.PlacedSEP(p_a[0], p_a[1], th_a), fem.PlacedSEP(p_b[0], p_b[1], th_b)),
@@ -233,7 +234,7 @@ def fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, l_start_mm
     def cost(l_mm):
         base = _base_table(mounting, m1, l_mm, alpha, soft_mm, geom)
         err = 0.0
-        for c, f in zip(cs, fem_vals):
+        for c, f in zip(cs, fem_vals, strict=True):
             model = _model_components(base, c, 0.0, 0.0)
             err += (-model["cross"][1][0] / f - 1.0) ** 2
         return err
@@ -247,14 +248,12 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
 
     Energies come from integrating the FEM force along the bisector (c) from c_lo (the
-    second-largest clearance), beyond which the residual to the pole + induced model is 0; the spline's h and psi derivatives are then
-    compared with the FEM lateral force and torque (``diagnostics``), a check that the FEM forces
+    second-largest clearance), beyond which the residual to the pole + induced model is 0; the
+    interpolant's h and psi derivatives are then compared with the FEM lateral force and torque (``diagnostics``), a check that the FEM forces
     derive from one potential.
     """
     from scipy.interpolate import PchipInterpolator, make_interp_spline
 
-    from donuts_mj.magnetics import law
-    from donuts_mj.magnetics.geometry import sep_centre_depth_mm
 
     geom = SEPGeometry()
     alpha = np.asarray(single["alpha_m3"], dtype=float)

@@ -22,11 +22,10 @@ import time
 import numpy as np
 
 from donuts_mj.magnetics import fem, studies
-from donuts_mj.magnetics.geometry import pair_placement
 from donuts_mj.magnetics.materials import Alnico5
 
 
-def _aligned_components(mounting, gap, ms, caps=True, alnico=Alnico5()):
+def _aligned_components(mounting, gap, ms, caps=True, alnico=None):
     scene = fem.Scene(mounting, (fem.PlacedSEP(-gap / 2, 0, 0), fem.PlacedSEP(gap / 2, 0, math.pi)), quarter=True,
                       caps=caps)
     model = fem.Model(scene, ms, alnico=alnico)
@@ -39,7 +38,8 @@ def _aligned_components(mounting, gap, ms, caps=True, alnico=Alnico5()):
     return {"ns": -(Faa + Fbb - Fab), "nn": -(Faa + Fbb + Fab), "noff": -Faa}, model
 
 
-def mesh_refinement(mounting="radial", ms=fem.MeshSettings(), gap=0.05) -> dict:
+def mesh_refinement(mounting="radial", ms=None, gap=0.05) -> dict:
+    ms = ms or fem.MeshSettings()
     out = {}
     for name, settings in (("default", ms), ("refined", ms.refined(0.5))):
         t0 = time.time()
@@ -53,8 +53,9 @@ def mesh_refinement(mounting="radial", ms=fem.MeshSettings(), gap=0.05) -> dict:
     return out
 
 
-def magpylib_cylinder(ms=fem.MeshSettings(), gaps=(1.0, 5.0)) -> dict:
+def magpylib_cylinder(ms=None, gaps=(1.0, 5.0)) -> dict:
     """Bare rods (radial geometry without caps, mu = 1): field on the axis and pair force."""
+    ms = ms or fem.MeshSettings()
     import magpylib as magpy
 
     from donuts_mj.magnetics.geometry import SEPGeometry
@@ -103,7 +104,8 @@ def magpylib_cylinder(ms=fem.MeshSettings(), gaps=(1.0, 5.0)) -> dict:
     return out
 
 
-def maxwell_vs_virtual_work(mounting="radial", ms=fem.MeshSettings(), gaps=(0.05, 0.5, 2.0), nonlinear_gap=0.05):
+def maxwell_vs_virtual_work(mounting="radial", ms=None, gaps=(0.05, 0.5, 2.0), nonlinear_gap=0.05):
+    ms = ms or fem.MeshSettings()
     rows = []
     for gap, nonlinear in [(g, False) for g in gaps] + [(nonlinear_gap, True)]:
         scene = fem.Scene(mounting, (fem.PlacedSEP(0, 0, 0),), plate_gap_mm=gap, quarter=True)
@@ -124,7 +126,8 @@ def maxwell_vs_virtual_work(mounting="radial", ms=fem.MeshSettings(), gaps=(0.05
     return {"rows": rows, "max_rel_diff": worst, "passed": bool(worst < 0.05)}
 
 
-def third_law(mounting="radial", ms=fem.MeshSettings(), poses=((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0))):
+def third_law(mounting="radial", ms=None, poses=((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0))):
+    ms = ms or fem.MeshSettings()
     from donuts_mj.magnetics.tables import solve_pose
 
     rows = []
@@ -142,7 +145,8 @@ def third_law(mounting="radial", ms=fem.MeshSettings(), poses=((0.0, 0.0, 30.0),
     return {"rows": rows, "max_force_rel": worst, "passed": bool(worst < 0.03)}
 
 
-def air_box(mounting="radial", ms=fem.MeshSettings(), gap=0.05):
+def air_box(mounting="radial", ms=None, gap=0.05):
+    ms = ms or fem.MeshSettings()
     out = {}
     for A in (ms.air_half_mm, 100.0):
         s = fem.MeshSettings(ms.h_cap_mm, ms.h_rod_mm, ms.h_plate_mm, ms.h_air_mm, A, ms.grading, ms.order)
