@@ -105,12 +105,15 @@ def sep_outline_mm(mounting: str, geom: SEPGeometry = SEPGeometry()) -> np.ndarr
 # Relative pose of two SEPs (planar), the table coordinates
 
 
-#: mm, the face gap at "contact" (issue 13: 0.05 mm), also the smoothing of the clearance below.
+#: mm, the face gap at "contact" (issue 13: 0.05 mm)
 CONTACT_GAP_MM = 0.05
+#: mm, smoothing and offset of the reference gap s_ref (a + b = CONTACT_GAP_MM)
+SREF_A_MM = 0.01
+SREF_B_MM = 0.04
 
 
 def pair_placement(c_mm: float, h_mm: float, psi_rad: float, mounting: str,
-                   geom: SEPGeometry = SEPGeometry()) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   geom: SEPGeometry | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Face centres and normals (planar, mm) of SEPs a and b at table coordinates (c, h, psi).
 
     Bisector frame: n_m = (n_a - n_b)/|n_a - n_b| = +x, t_m = +y. n_a = rot(-psi/2) x,
@@ -125,13 +128,20 @@ def pair_placement(c_mm: float, h_mm: float, psi_rad: float, mounting: str,
     return -p_b, n_a, p_b, n_b
 
 
-def s_ref_mm(psi_rad, geom: SEPGeometry = SEPGeometry()):
-    """mm, smooth reference gap along the bisector: w sqrt(sin^2(psi/2) + eps^2), eps w = 0.05 mm.
+def s_ref_mm(psi_rad, geom: SEPGeometry | None = None):
+    """mm, smooth reference gap along the bisector: sqrt((w sin(psi/2))^2 + a^2) + b.
 
-    For two faces of width w turned by +-psi/2 and centred on each other (h = 0) the corners touch
-    at s = w |sin(psi/2)|; s_ref lies above that by at most 0.05 mm, so c = s - s_ref >= 0 means
-    the faces do not touch for |h| <= w (and at psi = 0, c = 0 is the 0.05 mm contact gap).
+    a = 0.01 mm, b = 0.04 mm (a + b = the 0.05 mm contact gap at psi = 0). For two faces of width
+    w turned by +-psi/2 and centred on each other (h = 0) the corners touch at s = w |sin(psi/2)|;
+    s_ref lies at least b = 0.04 mm above that, so c = s - s_ref >= 0 keeps the faces apart for
+    |h| <= w, and c = 0 is the 0.05 mm contact gap of aligned faces.
     """
-    w = geom.cap_width_mm
-    eps = CONTACT_GAP_MM / w
-    return w * np.sqrt(np.sin(np.asarray(psi_rad) / 2) ** 2 + eps**2)
+    w = (geom or SEPGeometry()).cap_width_mm
+    return np.sqrt((w * np.sin(np.asarray(psi_rad) / 2)) ** 2 + SREF_A_MM**2) + SREF_B_MM
+
+
+def s_ref_derivative(psi_rad, geom: SEPGeometry | None = None):
+    """1/rad x mm, d s_ref / d psi."""
+    w = (geom or SEPGeometry()).cap_width_mm
+    ws = w * np.sin(np.asarray(psi_rad) / 2)
+    return ws * w * np.cos(np.asarray(psi_rad) / 2) / (2 * np.sqrt(ws**2 + SREF_A_MM**2))

@@ -17,7 +17,9 @@ Energy of a pair (joule) at levels la, lb in [-1, 1], J = J_full (CALIBRATED, pe
   along the bisector. Below c = 0 (faces pressed through each other) the residual continues
   linearly in c (C1).
 * w(c, h, psi) = S5((c_hi - c)/(c_hi - c_lo)) S5((h_hi - |h|)/(h_hi - h_lo)) S5((psi_hi - |psi|)/(psi_hi - psi_lo)),
-  S5 the C2 smoothstep: 1 inside the table, 0 beyond it (pure pole + induced model there).
+  S5 the C2 smoothstep. The residual is tabulated with zero nodes padded beyond the FEM grid
+  (|h| = 2 h_max, |psi| = 1.5 psi_max: an assumption, the residual decays there), and w falls from
+  1 to 0 just beyond them: pure pole + induced model further out.
 
 Forces are minus the gradient of U, so they come from a potential; the table part is evaluated in
 relative coordinates (s, h, psi) and mapped to forces with the exact Jacobian, the model part in
@@ -36,7 +38,7 @@ from importlib import resources
 
 import numpy as np
 
-from donuts_mj.magnetics.geometry import CONTACT_GAP_MM, DEFAULT_MOUNTING, MOUNTINGS
+from donuts_mj.magnetics.geometry import DEFAULT_MOUNTING, MOUNTINGS, SREF_A_MM, SREF_B_MM
 
 MU0 = 4e-7 * math.pi
 
@@ -54,7 +56,7 @@ class SEPTable:
         moment_axis: 0 = along the face normal (radial), 1 = along z (axial).
         alpha_m3: (3,) polarisability of an SEP in its frame (normal, tangent, z), m^3.
         soft_mm: softening length of the pole and induced terms.
-        face_width_mm: face width w of s_ref(psi) = w sqrt(sin^2(psi/2) + eps^2), eps w = 0.05 mm.
+        face_width_mm: face width w of s_ref(psi) = sqrt((w sin(psi/2))^2 + a^2) + b (geometry.s_ref_mm).
         c_nodes: (n_c,) clearance nodes; along c the residual is a cubic Hermite interpolant of its
             nodal values V and c-derivatives D (the FEM force itself, J/mm).
         t_h, t_psi, k_h, k_psi: knot vectors and degrees of the B-splines in h and psi.
@@ -142,6 +144,7 @@ def _smooth5(x):
 def _basis(t: np.ndarray, k: int, x: np.ndarray):
     """B-spline basis of degree k at x (P,): span index (P,), values N (P, k+1), derivatives dN."""
     n = len(t) - k - 1
+    outside = (x < t[k]) | (x > t[n])  # beyond the outer nodes: constant continuation
     x = np.clip(x, t[k], t[n])
     span = np.clip(np.searchsorted(t, x, side="right") - 1, k, n - 1)
     P = len(x)
@@ -176,6 +179,7 @@ def _basis(t: np.ndarray, k: int, x: np.ndarray):
                 d = t[i + k + 1] - t[i + 1]
                 a -= np.where(d > 0, Nkm1[:, j] / np.where(d > 0, d, 1.0), 0.0)
             dN[:, j] = k * a
+    dN[outside] = 0.0
     return span, N, dN
 
 
@@ -337,10 +341,10 @@ def relative_coords(pa_mm, na, pb_mm, nb, width_mm: float):
     h = np.sum(d * tm, axis=1)
     mb = -nb
     psi = np.arctan2(na[:, 0] * mb[:, 1] - na[:, 1] * mb[:, 0], np.sum(na * mb, axis=1))
-    eps = CONTACT_GAP_MM / width_mm
-    root = np.sqrt(np.sin(psi / 2) ** 2 + eps**2)
-    s_ref = width_mm * root
-    ds_ref = width_mm * np.sin(psi) / (4 * root)
+    ws = width_mm * np.sin(psi / 2)
+    root = np.sqrt(ws * ws + SREF_A_MM**2)
+    s_ref = root + SREF_B_MM
+    ds_ref = ws * width_mm * np.cos(psi / 2) / (2 * root)
     return s, h, psi, s - s_ref, nm, tm, ds_ref, ok
 
 
@@ -443,6 +447,7 @@ def aligned_force_N(tab: SEPTable, gap_mm, level_a=1.0, level_b=-1.0):
 
 def _basis_scalar(t, k, x, N, dN, left, right, Nkm1):
     n = t.shape[0] - k - 1
+    outside = x < t[k] or x > t[n]  # beyond the outer nodes: constant continuation
     if x < t[k]:
         x = t[k]
     if x > t[n]:
@@ -481,7 +486,7 @@ def _basis_scalar(t, k, x, N, dN, left, right, Nkm1):
                 d = t[i + k + 1] - t[i + 1]
                 if d > 0.0:
                     a -= Nkm1[j] / d
-        dN[j] = k * a
+        dN[j] = 0.0 if outside else k * a
     return span
 
 
@@ -652,10 +657,10 @@ def pair_forces_scalar(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_
         s = dx * mx + dy * my
         h = dx * tx + dy * ty
         psi = math.atan2(nax * (-nby) - nay * (-nbx), nax * (-nbx) + nay * (-nby))
-        eps = CONTACT_GAP_MM / face_width_mm
-        root = math.sqrt(math.sin(psi / 2) ** 2 + eps * eps)
-        c = s - face_width_mm * root
-        ds_ref = face_width_mm * math.sin(psi) / (4.0 * root)
+        ws = face_width_mm * math.sin(psi / 2)
+        root = math.sqrt(ws * ws + SREF_A_MM * SREF_A_MM)
+        c = s - root - SREF_B_MM
+        ds_ref = ws * face_width_mm * math.cos(psi / 2) / (2.0 * root)
         c_lo, c_hi, h_lo, h_hi, p_lo, p_hi = blend[0], blend[1], blend[2], blend[3], blend[4], blend[5]
         wc, dwc = _smooth5_scalar((c_hi - c) / (c_hi - c_lo))
         wh, dwh = _smooth5_scalar((h_hi - abs(h)) / (h_hi - h_lo))

@@ -151,9 +151,15 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
         sweep_scaled = {f"sweep_{k}": np.asarray(v) for k, v in sweep.items()}
         tables.atomic_savez(table_path, **tab, **tables.raw_points(poses), **sweep_scaled,
                             **{f"diag_{k}": v for k, v in diag.items()}, quick=np.array(quick))
+        from donuts_mj.magnetics import law
+
+        cmp = tables.compare_with_fem(law.load_table(path=table_path), poses)
+        atomic_write_json(out_dir / "law_vs_fem.json", _jsonable(cmp))
     else:
         log(f"[{mounting}] 5/6 pose table skipped (--no-table); 6/6 figures, summary")
     summary = make_summary(mounting, table_path, cal, cont, sweep, single, quick)
+    if table:
+        summary["law_vs_fem"] = {k: v for k, v in cmp.items() if k != "rows"}
     summary["wall_s"] = round(time.time() - t_start, 1)
     summary["load_at_start"] = round(load, 2)
     make_figure(table_path, sweep, J, out_dir / "force_vs_gap.png", mounting)

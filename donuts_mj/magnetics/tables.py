@@ -39,7 +39,13 @@ class Grid:
     psi_deg: tuple
 
     def solved_poses(self) -> list[tuple[float, float, float]]:
-        """(c, h, psi_deg) actually solved: psi >= 0, and h >= 0 where psi = 0."""
+        """(c, h, psi_deg) actually solved: psi >= 0, and h >= 0 where psi = 0.
+
+        The two largest clearances (c >= c_lo, where the law is the pole + induced model and the
+        residual is 0 by construction) are solved only for aligned faces (h = psi = 0): they fix
+        the model's pole spacing.
+        """
+        c_lo = self.c_mm[-2]
         out = []
         for psi in self.psi_deg:
             if psi < 0:
@@ -48,6 +54,8 @@ class Grid:
                 if psi == 0 and h < 0:
                     continue
                 for c in self.c_mm:
+                    if c >= c_lo and (h != 0 or psi != 0):
+                        continue
                     out.append((c, h, psi))
         return out
 
@@ -248,9 +256,10 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
 
     Energies come from integrating the FEM force along the bisector (c) from c_lo (the
-    second-largest clearance), beyond which the residual to the pole + induced model is 0; the
-    interpolant's h and psi derivatives are then compared with the FEM lateral force and torque (``diagnostics``), a check that the FEM forces
-    derive from one potential.
+    second-largest clearance), beyond which the residual to the pole + induced model is 0. The
+    lateral force and the torque of the law then follow from the h and psi derivatives of that
+    one energy; :func:`compare_with_fem` measures how well they match the FEM's own (a check
+    that the FEM forces derive from one potential, and of the interpolation).
     """
     from scipy.interpolate import PchipInterpolator, make_interp_spline
 
@@ -277,6 +286,8 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
         return -0.5 * (d["F_b"][idx][0] - d["F_a"][idx][0])
 
     for i, c in enumerate(cs):
+        if c >= cs[-2]:
+            continue  # residual 0 beyond c_lo (set below)
         for j, h in enumerate(hs):
             for k, psi in enumerate(ps):
                 ap = abs(psi)
@@ -305,6 +316,17 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
             for src, dst in ((dS, RS), (dX, RX)):
                 A = PchipInterpolator(cs, src[:, j, k] * 1e-3).antiderivative()  # N -> J/mm
                 dst[:, j, k] = A(cs) - A(c_lo)
+    # zero-residual nodes beyond the FEM grid in h and psi (the residual is assumed to decay there;
+    # docs/sep_model.md 6.7): the law then joins the model smoothly inside the spline
+    h_pad = 2.0 * hs.max()
+    p_pad = 1.5 * ps.max()
+    hs = np.r_[-h_pad, hs, h_pad]
+    ps = np.r_[-p_pad, ps, p_pad]
+    RS = np.pad(RS, ((0, 0), (1, 1), (1, 1)))
+    RX = np.pad(RX, ((0, 0), (1, 1), (1, 1)))
+    dS = np.pad(dS, ((0, 0), (1, 1), (1, 1)))
+    dX = np.pad(dX, ((0, 0), (1, 1), (1, 1)))
+    nh, npsi = len(hs), len(ps)
     psi_rad = np.radians(ps)
     kh, kp = min(3, nh - 1), min(3, npsi - 1)
 
@@ -321,7 +343,7 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     sD, _ = hpsi_coef(dS * 1e-3)
     xV, _ = hpsi_coef(RX)
     xD, _ = hpsi_coef(dX * 1e-3)
-    blend = np.array([cs[-2], cs[-1], hs.max() / 2, hs.max(), psi_rad.max() * 2 / 3, psi_rad.max()])
+    blend = np.array([cs[-2], cs[-1], h_pad, 1.25 * h_pad, math.radians(p_pad), math.radians(p_pad) + math.radians(15.0)])
     table = dict(
         mounting=mounting, J_full_T=J_full_T, q_Am=base.q_Am, pole_spacing_mm=l_mm,
         centre_depth_mm=base.centre_depth_mm, moment_axis=base.moment_axis, alpha_m3=alpha, soft_mm=soft_mm,
@@ -341,3 +363,43 @@ def raw_points(poses: dict) -> dict:
         "raw_F_a": np.array([poses[k]["F_a"] for k in keys]),
         "raw_tau_a": np.array([poses[k]["tau_a"] for k in keys]),
     }
+
+
+def compare_with_fem(tab, poses: dict) -> dict:
+    """Law against the raw FEM points for N-S, N-N and N-OFF at every solved pose.
+
+    Returns per-point rows and, over the points inside the table (blend weight 1), the largest
+    deviation of the force along the bisector, the lateral force and the torque, each relative to
+    max(|FEM value|, 2 % of the contact N-S force) so that tiny far values do not dominate.
+    """
+    from donuts_mj.magnetics import law
+
+    J2 = tab.J_full_T**2
+    c_lo, _, h_lo, _, p_lo, _ = tab.blend
+    rows = []
+    for (c, h, psi), d in sorted(poses.items()):
+        p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi), tab.mounting)
+        for name, (la, lb) in (("ns", (1, -1)), ("nn", (1, 1)), ("noff", (1, 0))):
+            w = np.array([la * la, lb * lb, la * lb], dtype=float)
+            F_fem = J2 * (w @ d["F_b"])
+            t_fem = J2 * float(w @ d["tau_b"])
+            _, Fb, _, tb = law.pair_forces(tab, p_a[None] * 1e-3, n_a[None], np.array([la]), p_b[None] * 1e-3,
+                                           n_b[None], np.array([lb]))
+            inside = c <= c_lo and abs(h) <= h_lo and math.radians(psi) <= p_lo
+            rows.append({"c": c, "h": h, "psi": psi, "state": name, "inside": inside,
+                         "fem_F": F_fem.tolist(), "law_F": Fb[0].tolist(), "fem_tau": t_fem, "law_tau": float(tb[0])})
+    ref_F = max(abs(r["fem_F"][0]) for r in rows if r["state"] == "ns")
+    ref_t = max(abs(r["fem_tau"]) for r in rows)
+    out = {"rows": rows}
+    for key, fn, ref in (("bisector", lambda r: (r["fem_F"][0], r["law_F"][0]), ref_F),
+                         ("lateral", lambda r: (r["fem_F"][1], r["law_F"][1]), ref_F),
+                         ("torque", lambda r: (r["fem_tau"], r["law_tau"]), ref_t)):
+        errs = []
+        for r in rows:
+            if not r["inside"]:
+                continue
+            f, g = fn(r)
+            errs.append(abs(g - f) / max(abs(f), 0.02 * ref))
+        out[f"max_rel_err_{key}"] = float(max(errs)) if errs else float("nan")
+        out[f"median_rel_err_{key}"] = float(np.median(errs)) if errs else float("nan")
+    return out

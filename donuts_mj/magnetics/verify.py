@@ -178,3 +178,30 @@ def run_all(quick: bool = False, log=print) -> dict:
         res[name]["seconds"] = round(time.time() - t0, 1)
         log(f"{name}: passed={res[name]['passed']} ({res[name]['seconds']} s)")
     return res
+
+
+def third_law_from_poses(poses_dir) -> dict:
+    """Newton's third law over every solved table pose (forces and torques of both bodies, J = 1 T).
+
+    Criterion: |F_a + F_b| <= 3 % of |F_b| + 1 mN (the FEM's noise floor for small forces, about
+    0.3-0.6 mN at J = 1 T); the relative residual above 10 mN and the absolute one are reported.
+    """
+    from pathlib import Path
+
+    rows = []
+    for path in sorted(Path(poses_dir).glob("*.npz")):
+        with np.load(path) as r:
+            d = (r["p_b"] - r["p_a"]) * 1e-3
+            for i, name in enumerate(("aa", "bb", "ab")):
+                Fb, Fa, tb, ta = r["F_b"][i], r["F_a"][i], float(r["tau_b"][i]), float(r["tau_a"][i])
+                rows.append({"pose": [float(r["c"]), float(r["h"]), float(r["psi_deg"])], "component": name,
+                             "F_b_N": float(np.linalg.norm(Fb)), "residual_N": float(np.linalg.norm(Fa + Fb)),
+                             "torque_resid_Nm": float(ta + tb + d[0] * Fb[1] - d[1] * Fb[0]),
+                             "torque_scale_Nm": float(max(abs(tb), abs(ta)))})
+    strong = [r for r in rows if r["F_b_N"] >= 0.01]
+    worst_rel = max((r["residual_N"] / r["F_b_N"] for r in strong), default=0.0)
+    return {"n_points": len(rows), "n_strong": len(strong), "max_force_rel_above_10mN": worst_rel,
+            "max_residual_N": max((r["residual_N"] for r in rows), default=0.0),
+            "max_torque_resid_Nm": max((abs(r["torque_resid_Nm"]) for r in rows), default=0.0),
+            "max_torque_scale_Nm": max((r["torque_scale_Nm"] for r in rows), default=0.0),
+            "rows": rows, "passed": bool(all(r["residual_N"] <= 0.03 * r["F_b_N"] + 1e-3 for r in rows))}
