@@ -202,6 +202,16 @@ def dipole_law_values(gaps_mm, levels):
     return np.array(out)
 
 
+def _flip_row(sweep, J, gap):
+    """N, force on an SEP at +1 from a partner passing through the levels of a flip (-1 ... +1)."""
+    g = np.asarray(sweep["gap_mm"])
+    i = int(np.argmin(np.abs(g - gap)))
+    Faa, Fbb, Fab = np.asarray(sweep["F_b"])[i]
+    levels = (-1.0, -0.6, -0.2, 0.0, 0.2, 0.6, 1.0)
+    return {"partner_level": list(levels), "linear_steel": True,
+            "force_N": [float(-J * J * (Faa + lb * lb * Fbb + lb * Fab)) for lb in levels]}
+
+
 def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
     from donuts_mj.magnetics import law
     from donuts_mj.sep import SEPParams, steel_pull
@@ -239,6 +249,8 @@ def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
             "ns_at_2mm_N": float(dipole_law_values(AT_2MM, (1, -1))[0]),
             "nn_at_2mm_N": float(dipole_law_values(AT_2MM, (1, 1))[0]),
         },
+        "flip_at_contact_N": _flip_row(sweep, cal["J_full_T"], CONTACT_MM),
+        "flip_at_2mm_N": _flip_row(sweep, cal["J_full_T"], AT_2MM),
         "third_law_residual_contact_N": {k: c0.get(f"{k}_third_law_residual_N") for k in ("ns", "nn", "noff")},
         "moment_full_Am2": float(single["moment_Am2_at_1T"]) * cal["J_full_T"],
         "pole_spacing_mm": float(single["pole_spacing_mm"]),

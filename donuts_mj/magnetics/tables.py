@@ -251,6 +251,102 @@ def fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, l_start_mm
     return float(res.x)
 
 
+def _pose_gradient(F_b, F_a, tau_b, c, h, psi_deg, geom):
+    """(U_c, U_h, U_psi at fixed c) in J/mm, J/mm, J/rad from a pose's force and torque on b (N, N m).
+
+    Bisector frame (n_m = x, t_m = y): U_s = -F_b . n_m, U_h = -F_b . t_m (each averaged with
+    +F_a, equal by the third law), U_psi|_s = -tau_b - U_s h/2 + U_h s/2 (docs/sep_model.md 6.7),
+    U_psi|_c = U_psi|_s + U_s ds_ref/dpsi.
+    """
+    from donuts_mj.magnetics.geometry import s_ref_derivative, s_ref_mm
+
+    psi = math.radians(psi_deg)
+    s = c + float(s_ref_mm(psi, geom))
+    Us = -0.5 * (F_b[0] - F_a[0]) * 1e-3
+    Uh = -0.5 * (F_b[1] - F_a[1]) * 1e-3
+    Ups = -tau_b - Us * h / 2 + Uh * s / 2
+    return np.array([Us, Uh, Ups + Us * float(s_ref_derivative(psi, geom))])
+
+
+_TRANSFORMS = (
+    # (component map, h sign, psi sign, gradient sign (c, h, psi)) so that
+    # E_target(c, h, psi) = E_source(c, h * hs, psi * ps)
+    ("identity", {"aa": "aa", "ab": "ab"}, 1, 1, (1, 1, 1)),
+    ("mirror", {"aa": "aa", "ab": "ab"}, -1, -1, (1, -1, -1)),
+    ("swap", {"aa": "bb", "ab": "ab"}, 1, -1, (1, 1, -1)),
+    ("swap+mirror", {"aa": "bb", "ab": "ab"}, -1, 1, (1, -1, 1)),
+)
+
+
+def _fem_gradient(poses, comp, c, h, psi_deg, geom):
+    """Mean FEM (U_c, U_h, U_psi) of component comp ('aa' = S, 'ab' = X) at any grid point, from
+    every solved pose that the mirror and swap symmetries map onto it."""
+    idx = {"aa": 0, "bb": 1, "ab": 2}
+    est = []
+    for _, cmap, hs_, ps_, gs in _TRANSFORMS:
+        key = (c, h * hs_ if h != 0 else 0.0, psi_deg * ps_ if psi_deg != 0 else 0.0)
+        d = poses.get(key)
+        if d is None:
+            continue
+        i = idx[cmap[comp]]
+        g = _pose_gradient(d["F_b"][i], d["F_a"][i], float(d["tau_b"][i]), key[0], key[1], key[2], geom)
+        est.append(g * np.array(gs))
+    if not est:
+        raise KeyError((comp, c, h, psi_deg))
+    return np.mean(est, axis=0)
+
+
+def _model_gradient(base, comp, c, h, psi_deg, geom):
+    m = _model_components(base, c, h, psi_deg)
+    U, Fb, tb = m["cross"] if comp == "ab" else m["self_a"]
+    Fb = np.asarray(Fb, dtype=float)
+    return _pose_gradient(Fb, -Fb, float(tb), c, h, psi_deg, geom)
+
+
+#: weight of the value rows against the derivative rows in :func:`_fit_hpsi`: the values must stay
+#: nearly interpolated (the Hermite in c pairs them with the nodal forces D)
+VALUE_WEIGHT = 10.0
+
+
+def _fit_hpsi(values, grads_h, grads_p, hs, ps_rad, data_h, data_p, knots, kh, kp):
+    """B-spline coefficients in (h, psi) per c node: least squares on the residual values (all
+    nodes, zero at the padded ones) and on its h and psi derivatives (FEM nodes), the derivative
+    rows scaled by the node spacing."""
+    from donuts_mj.magnetics import law
+
+    th, tp = knots
+    nbh, nbp = len(th) - kh - 1, len(tp) - kp - 1
+    HH, PP = np.meshgrid(hs, ps_rad, indexing="ij")
+    pts_h, pts_p = HH.ravel(), PP.ravel()
+
+    def rows(xh, xp, dh, dp):
+        sh, Nh, dNh = law._basis(th, kh, xh)
+        sp, Np, dNp = law._basis(tp, kp, xp)
+        A = np.zeros((len(xh), nbh * nbp))
+        Bh = Nh if dh == 0 else dNh
+        Bp = Np if dp == 0 else dNp
+        for b in range(kh + 1):
+            for g in range(kp + 1):
+                col = (sh - kh + b) * nbp + (sp - kp + g)
+                np.add.at(A, (np.arange(len(xh)), col), Bh[:, b] * Bp[:, g])
+        return A
+
+    A_v = rows(pts_h, pts_p, 0, 0)
+    dh_m = np.isin(pts_h, data_h) & np.isin(np.round(pts_p, 9), np.round(data_p, 9))
+    A_h = rows(pts_h[dh_m], pts_p[dh_m], 1, 0)
+    A_p = rows(pts_h[dh_m], pts_p[dh_m], 0, 1)
+    sh_scale = float(np.min(np.diff(data_h))) if len(data_h) > 1 else 1.0
+    sp_scale = float(np.min(np.diff(data_p))) if len(data_p) > 1 else 1.0
+    wv = VALUE_WEIGHT
+    A = np.vstack([wv * A_v, sh_scale * A_h, sp_scale * A_p])
+    out = np.zeros((values.shape[0], nbh, nbp))
+    for i in range(values.shape[0]):
+        b = np.r_[wv * values[i].ravel(), sh_scale * grads_h[i].ravel()[dh_m], sp_scale * grads_p[i].ravel()[dh_m]]
+        coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+        out[i] = coef.reshape(nbh, nbp)
+    return out
+
+
 def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_T: float,
                    soft_mm: float = 1.0) -> tuple[dict, dict]:
     """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
@@ -273,35 +369,17 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     nc, nh, npsi = len(cs), len(hs), len(ps)
     dS = np.zeros((nc, nh, npsi))
     dX = np.zeros((nc, nh, npsi))
-
-    def fem_dc(c, h, psi, comp):  # -F_b . n_m of a solved pose (psi >= 0); None if not solved
-        key = (c, h, psi)
-        if psi == 0 and h < 0:
-            key = (c, -h, psi)
-        d = poses.get(key)
-        if d is None:
-            return None
-        idx = {"aa": 0, "bb": 1, "ab": 2}[comp]
-        # average the force on b and minus the force on a (both are -dU/ds up to the FEM error)
-        return -0.5 * (d["F_b"][idx][0] - d["F_a"][idx][0])
-
+    gS = np.zeros((2, nc, nh, npsi))  # residual h and psi derivatives of S and X
+    gX = np.zeros((2, nc, nh, npsi))
     for i, c in enumerate(cs):
         if c >= cs[-2]:
             continue  # residual 0 beyond c_lo (set below)
         for j, h in enumerate(hs):
             for k, psi in enumerate(ps):
-                ap = abs(psi)
-                if psi >= 0:
-                    est_s = [fem_dc(c, h, ap, "aa"), fem_dc(c, -h, ap, "bb")]
-                else:
-                    est_s = [fem_dc(c, h, ap, "bb"), fem_dc(c, -h, ap, "aa")]
-                est_x = [fem_dc(c, h, ap, "ab"), fem_dc(c, -h, ap, "ab")]
-                model = _model_components(base, c, h, psi)
-                nm = 1.0  # bisector frame: n_m = +x
-                ms = -model["self_a"][1][0] * nm
-                mx = -model["cross"][1][0] * nm
-                dS[i, j, k] = np.mean([e for e in est_s if e is not None]) - ms
-                dX[i, j, k] = np.mean([e for e in est_x if e is not None]) - mx
+                rS = _fem_gradient(poses, "aa", c, h, psi, geom) - _model_gradient(base, "aa", c, h, psi, geom)
+                rX = _fem_gradient(poses, "ab", c, h, psi, geom) - _model_gradient(base, "ab", c, h, psi, geom)
+                dS[i, j, k], gS[0, i, j, k], gS[1, i, j, k] = rS[0] * 1e3, rS[1], rS[2]
+                dX[i, j, k], gX[0, i, j, k], gX[1, i, j, k] = rX[0] * 1e3, rX[1], rX[2]
     # Beyond c_lo (the second-largest clearance) the law is the pole + induced model alone: the FEM
     # residual there is set to 0 (the FEM's small far forces are only used to fit l). Below c_lo
     # the residual energy is the integral of the residual force from c_lo (PCHIP: no overshoot).
@@ -326,6 +404,9 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     RX = np.pad(RX, ((0, 0), (1, 1), (1, 1)))
     dS = np.pad(dS, ((0, 0), (1, 1), (1, 1)))
     dX = np.pad(dX, ((0, 0), (1, 1), (1, 1)))
+    gS = np.pad(gS, ((0, 0), (0, 0), (1, 1), (1, 1)))
+    gX = np.pad(gX, ((0, 0), (0, 0), (1, 1), (1, 1)))
+    data_h, data_p = np.array(grid.h_mm), np.radians(grid.psi_deg)
     nh, npsi = len(hs), len(ps)
     psi_rad = np.radians(ps)
     kh, kp = min(3, nh - 1), min(3, npsi - 1)
@@ -339,11 +420,14 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
             knots.append(np.asarray(spl.t))
         return coef, knots
 
-    sV, knots = hpsi_coef(RS)
+    _, knots = hpsi_coef(RS)
     sD, _ = hpsi_coef(dS * 1e-3)
-    xV, _ = hpsi_coef(RX)
     xD, _ = hpsi_coef(dX * 1e-3)
-    blend = np.array([cs[-2], cs[-1], h_pad, 1.25 * h_pad, math.radians(p_pad), math.radians(p_pad) + math.radians(15.0)])
+    # values: least squares on values and the FEM's lateral-force and torque derivatives, so that
+    # the law's lateral force and torque follow the FEM's, not only its force along the bisector
+    sV = _fit_hpsi(RS, gS[0], gS[1], hs, psi_rad, data_h, data_p, knots, kh, kp)
+    xV = _fit_hpsi(RX, gX[0], gX[1], hs, psi_rad, data_h, data_p, knots, kh, kp)
+    blend = np.array([cs[-2], cs[-1], h_pad, 1.25 * h_pad, math.radians(p_pad), math.radians(p_pad + 15.0)])
     table = dict(
         mounting=mounting, J_full_T=J_full_T, q_Am=base.q_Am, pole_spacing_mm=l_mm,
         centre_depth_mm=base.centre_depth_mm, moment_axis=base.moment_axis, alpha_m3=alpha, soft_mm=soft_mm,
