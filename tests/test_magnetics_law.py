@@ -166,24 +166,26 @@ def test_on_off_always_attracts_when_aligned(tab):
 
 
 def test_agrees_with_the_raw_fem_points(tab):
-    """Inside the table (blend weight 1) the law's force along the bisector matches the FEM points."""
+    """The law's force along the bisector against the shipped FEM points: within 5 % where the
+    table carries the FEM residual (c < c_lo), within 10 % where the pole + induced model alone
+    is the law (c >= c_lo; its pole spacing is fitted there)."""
     with np.load(law.table_path(tab.mounting)) as d:
         poses, F_b = d["raw_pose"], d["raw_F_b"]
-    c_lo, _, h_lo, _, p_lo, _ = tab.blend
+    c_lo = tab.blend[0]
     J2 = tab.J_full_T**2
-    worst = 0.0
+    worst = {True: 0.0, False: 0.0}
     n = 0
     for (c, h, psi), F in zip(poses, F_b, strict=True):
-        if c > c_lo or abs(h) > h_lo or math.radians(psi) > p_lo:
-            continue
         for la, lb in ((1, -1), (1, 1), (1, 0)):
             fem = J2 * (la * la * F[0] + lb * lb * F[1] + la * lb * F[2])
-            Fa_, Fb_, _, _ = _path_forces(tab, np.array([c]), np.array([h]), np.array([math.radians(psi)]), la, lb)
-            scale = max(abs(fem[0]), 0.02 * tab.J_full_T**2)
-            worst = max(worst, abs(Fb_[0, 0] - fem[0]) / scale)
+            _, Fb_, _, _ = _path_forces(tab, np.array([c]), np.array([h]), np.array([math.radians(psi)]), la, lb)
+            scale = max(abs(fem[0]), 0.02 * J2)
+            inside = bool(c < c_lo)
+            worst[inside] = max(worst[inside], abs(Fb_[0, 0] - fem[0]) / scale)
             n += 1
-    assert n >= 6
-    assert worst < 0.10
+    assert n >= 30
+    assert worst[True] < 0.05
+    assert worst[False] < 0.10
 
 
 def test_far_field_is_the_point_dipole_law(tab):

@@ -19,7 +19,7 @@ Energy of a pair (joule) at levels la, lb in [-1, 1], J = J_full (CALIBRATED, pe
 * w(c, h, psi) = S5((c_hi - c)/(c_hi - c_lo)) S5((h_hi - |h|)/(h_hi - h_lo)) S5((psi_hi - |psi|)/(psi_hi - psi_lo)),
   S5 the C2 smoothstep. The residual is tabulated with zero nodes padded beyond the FEM grid
   (|h| = 2 h_max, |psi| = 1.5 psi_max: an assumption, the residual decays there), and w falls from
-  1 to 0 just beyond them: pure pole + induced model further out.
+  1 at the last FEM node to 0 at the padded node: pure pole + induced model further out.
 
 Forces are minus the gradient of U, so they come from a potential; the table part is evaluated in
 relative coordinates (s, h, psi) and mapped to forces with the exact Jacobian, the model part in

@@ -48,7 +48,7 @@ def _jsonable(obj):
         return [_jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, np.integer)):
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
         return obj.item()
     return obj
 
@@ -253,8 +253,9 @@ def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
         "flip_at_2mm_N": _flip_row(sweep, cal["J_full_T"], AT_2MM),
         "third_law_residual_contact_N": {k: c0.get(f"{k}_third_law_residual_N") for k in ("ns", "nn", "noff")},
         "moment_full_Am2": float(single["moment_Am2_at_1T"]) * cal["J_full_T"],
-        "pole_spacing_mm": float(single["pole_spacing_mm"]),
-        "pole_fit_max_rel_err": float(single["pole_fit_max_rel_err"]),
+        "pole_spacing_mm": float(tab.pole_spacing_mm) if tab is not None else float(single["pole_spacing_mm"]),
+        "pole_spacing_from": "fit to the FEM cross force at c = 8, 15 mm" if tab is not None
+        else "fit to the FEM on-axis field (single SEP)",
         "polarisability_m3": np.asarray(single["alpha_m3"]).tolist(),
         "like_pole": lp,
         "calibration_history": cal["history"],

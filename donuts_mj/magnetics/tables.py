@@ -427,7 +427,8 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     # the law's lateral force and torque follow the FEM's, not only its force along the bisector
     sV = _fit_hpsi(RS, gS[0], gS[1], hs, psi_rad, data_h, data_p, knots, kh, kp)
     xV = _fit_hpsi(RX, gX[0], gX[1], hs, psi_rad, data_h, data_p, knots, kh, kp)
-    blend = np.array([cs[-2], cs[-1], h_pad, 1.25 * h_pad, math.radians(p_pad), math.radians(p_pad + 15.0)])
+    # w falls from 1 at the last FEM node to 0 at the padded zero node (C2 in value and slope there)
+    blend = np.array([cs[-2], cs[-1], float(data_h.max()), h_pad, float(data_p.max()), math.radians(p_pad)])
     table = dict(
         mounting=mounting, J_full_T=J_full_T, q_Am=base.q_Am, pole_spacing_mm=l_mm,
         centre_depth_mm=base.centre_depth_mm, moment_axis=base.moment_axis, alpha_m3=alpha, soft_mm=soft_mm,
@@ -469,7 +470,7 @@ def compare_with_fem(tab, poses: dict) -> dict:
             t_fem = J2 * float(w @ d["tau_b"])
             _, Fb, _, tb = law.pair_forces(tab, p_a[None] * 1e-3, n_a[None], np.array([la]), p_b[None] * 1e-3,
                                            n_b[None], np.array([lb]))
-            inside = c <= c_lo and abs(h) <= h_lo and math.radians(psi) <= p_lo
+            inside = bool(c <= c_lo and abs(h) <= h_lo and math.radians(psi) <= p_lo)
             rows.append({"c": c, "h": h, "psi": psi, "state": name, "inside": inside,
                          "fem_F": F_fem.tolist(), "law_F": Fb[0].tolist(), "fem_tau": t_fem, "law_tau": float(tb[0])})
     ref_F = max(abs(r["fem_F"][0]) for r in rows if r["state"] == "ns")
