@@ -251,21 +251,34 @@ def fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, l_start_mm
     return float(res.x)
 
 
-def _pose_gradient(F_b, F_a, tau_b, c, h, psi_deg, geom):
-    """(U_c, U_h, U_psi at fixed c) in J/mm, J/mm, J/rad from a pose's force and torque on b (N, N m).
+def _pose_gradient(F_b, tau_b, c, h, psi_deg, geom):
+    """(U_c, U_h, U_psi at fixed c) in J/mm, J/mm, J/rad from the force and torque on b (N, N m).
 
-    Bisector frame (n_m = x, t_m = y): U_s = -F_b . n_m, U_h = -F_b . t_m (each averaged with
-    +F_a, equal by the third law), U_psi|_s = -tau_b - U_s h/2 + U_h s/2 (docs/sep_model.md 6.7),
-    U_psi|_c = U_psi|_s + U_s ds_ref/dpsi.
+    Bisector frame (n_m = x, t_m = y): U_s = -F_b . n_m, U_h = -F_b . t_m,
+    U_psi|_s = -tau_b - U_s h/2 + U_h s/2 (docs/sep_model.md 6.7), U_psi|_c = U_psi|_s + U_s ds_ref/dpsi.
     """
     from donuts_mj.magnetics.geometry import s_ref_derivative, s_ref_mm
 
     psi = math.radians(psi_deg)
     s = c + float(s_ref_mm(psi, geom))
-    Us = -0.5 * (F_b[0] - F_a[0]) * 1e-3
-    Uh = -0.5 * (F_b[1] - F_a[1]) * 1e-3
+    Us = -F_b[0] * 1e-3
+    Uh = -F_b[1] * 1e-3
     Ups = -tau_b - Us * h / 2 + Uh * s / 2
     return np.array([Us, Uh, Ups + Us * float(s_ref_derivative(psi, geom))])
+
+
+def _b_side(d, i, use):
+    """Force (N) and torque (N m, about p_b) on b of component i, from b's side or from a's.
+
+    The well-conditioned side is the *soft* body's: for aa (a magnetised) the force on b, for bb
+    the force on a (F_b = -F_a, tau_b = -tau_a + (p_b - p_a) x F_a). The magnetised body's own
+    stress integral is a small difference of large self-stresses (the FEM noise of 6.8).
+    """
+    if use == "b":
+        return np.asarray(d["F_b"][i]), float(d["tau_b"][i])
+    Fa = np.asarray(d["F_a"][i])
+    dd = (np.asarray(d["p_b"]) - np.asarray(d["p_a"])) * 1e-3
+    return -Fa, float(-d["tau_a"][i] + dd[0] * Fa[1] - dd[1] * Fa[0])
 
 
 _TRANSFORMS = (
@@ -280,17 +293,20 @@ _TRANSFORMS = (
 
 def _fem_gradient(poses, comp, c, h, psi_deg, geom):
     """Mean FEM (U_c, U_h, U_psi) of component comp ('aa' = S, 'ab' = X) at any grid point, from
-    every solved pose that the mirror and swap symmetries map onto it."""
+    every solved pose that the mirror and swap symmetries map onto it (soft-body side for the
+    induced terms, both sides averaged for the cross term)."""
     idx = {"aa": 0, "bb": 1, "ab": 2}
+    sides = {"aa": ("b",), "bb": ("a",), "ab": ("a", "b")}
     est = []
     for _, cmap, hs_, ps_, gs in _TRANSFORMS:
         key = (c, h * hs_ if h != 0 else 0.0, psi_deg * ps_ if psi_deg != 0 else 0.0)
         d = poses.get(key)
         if d is None:
             continue
-        i = idx[cmap[comp]]
-        g = _pose_gradient(d["F_b"][i], d["F_a"][i], float(d["tau_b"][i]), key[0], key[1], key[2], geom)
-        est.append(g * np.array(gs))
+        src = cmap[comp]
+        for use in sides[src]:
+            F, t = _b_side(d, idx[src], use)
+            est.append(_pose_gradient(F, t, key[0], key[1], key[2], geom) * np.array(gs))
     if not est:
         raise KeyError((comp, c, h, psi_deg))
     return np.mean(est, axis=0)
@@ -299,8 +315,7 @@ def _fem_gradient(poses, comp, c, h, psi_deg, geom):
 def _model_gradient(base, comp, c, h, psi_deg, geom):
     m = _model_components(base, c, h, psi_deg)
     U, Fb, tb = m["cross"] if comp == "ab" else m["self_a"]
-    Fb = np.asarray(Fb, dtype=float)
-    return _pose_gradient(Fb, -Fb, float(tb), c, h, psi_deg, geom)
+    return _pose_gradient(np.asarray(Fb, dtype=float), float(tb), c, h, psi_deg, geom)
 
 
 #: weight of the value rows against the derivative rows in :func:`_fit_hpsi`: the values must stay
