@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from donuts_mj.magnetics import fem, studies
+from donuts_mj.magnetics.geometry import pair_placement
 from donuts_mj.magnetics.materials import Alnico5
 
 
@@ -205,3 +206,18 @@ def third_law_from_poses(poses_dir) -> dict:
             "max_torque_resid_Nm": max((abs(r["torque_resid_Nm"]) for r in rows), default=0.0),
             "max_torque_scale_Nm": max((r["torque_scale_Nm"] for r in rows), default=0.0),
             "rows": rows, "passed": bool(all(r["residual_N"] <= 0.03 * r["F_b_N"] + 1e-3 for r in rows))}
+
+
+def offset_contact_nonlinear(J_T: float, h_mm: float = 3.0, ms=None) -> dict:
+    """N-S at offset contact (c = 0, h, psi = 0): linear against nonlinear steel (saturation check)."""
+    ms = ms or fem.MeshSettings()
+    p_a, n_a, p_b, n_b = pair_placement(0.0, h_mm, 0.0, "radial")
+    scene = fem.Scene("radial", (fem.PlacedSEP(p_a[0], p_a[1], math.atan2(n_a[1], n_a[0])),
+                                 fem.PlacedSEP(p_b[0], p_b[1], math.atan2(n_b[1], n_b[0]))))
+    model = fem.Model(scene, ms)
+    J = [J_T, -J_T]
+    gl = model.solve_linear([J])[0]
+    Fl, _ = model.force_torque(model.B_linear(gl, J), model.B_linear(gl, J), 1, tuple(p_b))
+    gn = model.solve_nonlinear(J, gf0=gl)
+    Fn, _ = model.force_torque(model.B_nonlinear(gn, J), model.B_nonlinear(gn, J), 1, tuple(p_b))
+    return {"h_mm": h_mm, "linear_F_b_N": Fl.tolist(), "nonlinear_F_b_N": Fn.tolist(), "ratio_x": float(Fn[0] / Fl[0])}
