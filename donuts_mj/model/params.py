@@ -17,7 +17,7 @@ import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -324,3 +324,39 @@ def load_profile(name_or_path: str | Path = "nominal") -> Profile:
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"profile {name!r} is not valid TOML: {exc}") from exc
     return profile_from_mapping(raw, name=name)
+
+
+def render_profile(base: str, values: Mapping[str, Any], source: Callable[[str, str], str], header: str) -> str:
+    """The TOML text of a new profile: shipped profile ``base`` with ``values`` (dotted key -> value)
+    substituted, each with the source ``source(key, old value as written)``, under ``header``.
+
+    The base's own comments and layout are kept (its leading comment block is replaced by
+    ``header``); a key the base does not have is refused. The result loads with :func:`load_profile`.
+    """
+    import re
+
+    text = resources.files("donuts_mj.models").joinpath("profiles", f"{base}.toml").read_text()
+    pending = dict(values)
+    section = None
+    lines = []
+    body_started = False
+    for line in text.splitlines():
+        head = re.match(r"^\[(\w+)\]", line)
+        if head:
+            section = head.group(1)
+            body_started = True
+        if not body_started and line.startswith("#"):
+            continue  # the base's header comment
+        kv = re.match(r"^(\w+) = \{ value = (.*?), source = \"(.*)\" \}$", line)
+        if kv and f"{section}.{kv.group(1)}" in pending:
+            key = f"{section}.{kv.group(1)}"
+            value = pending.pop(key)
+            text_value = f'"{value}"' if isinstance(value, str) else repr(value).lower() if isinstance(value, bool) else repr(value)
+            src = source(key, kv.group(2)).replace('"', "'")
+            line = f'{kv.group(1)} = {{ value = {text_value}, source = "{src}" }}'
+        lines.append(line)
+    if pending:
+        raise ProfileError(f"profile {base!r} has no parameter(s) {sorted(pending)} to set")
+    out = header.rstrip() + "\n" + "\n".join(lines).lstrip("\n") + "\n"
+    tomllib.loads(out)  # valid TOML, or a bug here
+    return out

@@ -203,36 +203,22 @@ def noise_band(rate: float, n: int) -> tuple[float, float]:
 
 def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Path:
     """Write a profile TOML: nominal.toml with the tuned values substituted (sources say TUNED)."""
-    from importlib import resources
-
-    from donuts_mj.model.params import load_profile
     from donuts_core.fileio import atomic_write_text
+    from donuts_mj.model.params import load_profile, render_profile
 
     nominal = load_profile("nominal")
-    text = resources.files("donuts_mj.models").joinpath("profiles", "nominal.toml").read_text()
     ms = float(params.get("mass_scale", 1.0))
     m = nominal.mass
     values = dict(params.get("overrides", {}))
     values.update({"mass.module_without_battery_kg": round(m.module_without_battery_kg * ms, 6),
                    "mass.sep_kg": round(m.sep_kg * ms, 7), "mass.battery_kg": round(m.battery_kg * ms, 6)})
-    section = None
-    lines = []
-    for line in text.splitlines():
-        s = re.match(r"^\[(\w+)\]", line)
-        if s:
-            section = s.group(1)
-        kv = re.match(r"^(\w+) = \{ value = (.*?), source = \"(.*)\" \}$", line)
-        if kv and f"{section}.{kv.group(1)}" in values:
-            key = f"{section}.{kv.group(1)}"
-            line = f'{kv.group(1)} = {{ value = {values[key]!r}, source = "TUNED by donuts tune ({note}); nominal {kv.group(2)}" }}'
-        lines.append(line)
     name = Path(path).stem
-    header = (f"# {name}: written by `donuts tune` (donuts_mj/tune.py). The physical values found for the\n"
-              f"# most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
+    header = (f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for\n"
+              f"# the most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
               "# The nominal profile (nominal.toml) keeps the paper's numbers.\n")
-    body = "\n".join(lines[i] for i in range(len(lines)) if not lines[i].startswith("# Nominal physical"))
+    text = render_profile("nominal", values, lambda key, old: f"TUNED by donuts tune ({note}); nominal {old}", header)
     path = Path(path)
-    atomic_write_text(path, header + body + "\n")
+    atomic_write_text(path, text)
     sched = {"primitive": "gear", "reading": params.get("reading", "roll"), "variant": params.get("variant"),
              "time_scale": params.get("time_scale", 1.0), "note": note}
     atomic_write_text(path.with_suffix(".schedule.json"), json.dumps(sched, indent=2) + "\n")
