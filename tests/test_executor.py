@@ -323,3 +323,34 @@ def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
     args = parser.parse_args(["plan.json"])
     assert parse_hops(args.hops) == DEFAULT_HOPS == ExecutorSettings().hops == 2
     assert args.max_replans == ExecutorSettings().max_replans
+
+
+def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
+    """A plan that moves one module back and forth (a kinematic live-lock) must not run to the move
+    cap: the state revisited more than max_state_visits times has its planned move refused and the
+    executor re-plans (physics replaced by 'every move achieved' to test the policy alone)."""
+    from donuts_mj.execution.executor import Executor
+    from donuts_mj.execution.settings import ExecutorSettings
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.primitives.trial import primitive_of
+
+    sc = ts1(4)
+    col = sc.collective()
+    move = next(iter(col.legal_moves()))
+    back = Move(move.module, move.pivot, -move.direction)
+    assert col.after(move).is_legal(back)
+    plan = {"planner": "faf1", "params": {"max_moves": 30}, "seed": 0}
+    ex = Executor(sc, [move, back] * 20, plan, load_profile("nominal"), primitive_of({"primitive": "gear"}),
+                  ExecutorSettings(max_state_visits=3, max_replans=2))
+
+    def achieved(mv, version, pos):  # the kinematic effect of an achieved move, no physics
+        ex.col.apply(mv, check=False)
+        return {"index": len(ex.records), "move": mv.to_json(), "outcome": "success", "achieved": True,
+                "retries": 0, "resync": None}
+
+    ex._execute_one = achieved
+    doc = ex.run()
+    assert any(r["why"].startswith("live-lock") for r in doc["replans"])
+    first = next(i for i, r in enumerate(doc["replans"]) if r["why"].startswith("live-lock"))
+    assert doc["replans"][first]["after_record"] + 1 <= 2 * 3 + 1  # broken at the 4th start from the state
+    assert len(ex.records) < 40

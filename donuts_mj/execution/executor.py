@@ -280,6 +280,7 @@ class Executor:
         cap = s.max_moves if s.max_moves is not None else 3 * planned_total + 50
         version = 0
         pos_in_plan = 0
+        visits: dict[bytes, int] = {}  # kinematic state -> times a move was started from it
         self.status = "running"
         if self.recording is not None:
             try:
@@ -305,6 +306,17 @@ class Executor:
                     pos_in_plan = 0
                     continue
                 state_before = self.col.state_key()
+                visits[state_before] = visits.get(state_before, 0) + 1
+                if visits[state_before] > s.max_state_visits:
+                    # a live-lock: the plans keep bringing the collective back to this state; refuse
+                    # the move taken from it (as a failed one) and re-plan
+                    self.failed.setdefault(state_before, set()).add(move)
+                    if not self._replan(queue, f"live-lock: state visited {visits[state_before]} times"):
+                        break
+                    queue = self._queue
+                    version += 1
+                    pos_in_plan = 0
+                    continue
                 record = self._execute_one(move, version, pos_in_plan)
                 pos_in_plan += 1
                 self._emit(record)
