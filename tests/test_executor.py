@@ -354,3 +354,18 @@ def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
     first = next(i for i, r in enumerate(doc["replans"]) if r["why"].startswith("live-lock"))
     assert doc["replans"][first]["after_record"] + 1 <= 2 * 3 + 1  # broken at the 4th start from the state
     assert len(ex.records) < 40
+
+
+def test_plan_moves_can_be_rolled_with_the_rotation_translation(tmp_path: Path) -> None:
+    """--primitive rotation-translation: the mover's own SEPs roll it (paper 3.2); the pivot only
+    gets the bond pulses the primitive starts from, mapped onto the SEPs that face each other."""
+    plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)])
+    out = tmp_path / "execution.json"
+    assert main(["execute", str(plan), "--out", str(out), "--profile", "nominal",
+                 "--primitive", "rotation-translation", "--max-retries", "0", "--max-replans", "0"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["primitive"]["name"] == "rotation-translation"
+    pulses = doc["moves"][0]["schedule"]["pulses"]
+    move = [q for q in pulses if q["purpose"] == "move"]
+    assert move and {q["module"] for q in move} == {1}  # only the mover switches during the move
+    assert sum(q["count"] for q in move) == 10  # paper 3.2: 10 charges

@@ -71,8 +71,8 @@ def move_pulses(prim: Primitive, move: Move, centres_R: np.ndarray, thetas_rad: 
     def map_sep(role: str, s: int) -> int:
         return (kp + sgn * s) % N_CONNECTORS if role == PIVOT else (km + sgn * (s - 6)) % N_CONNECTORS
 
-    lp, lm = float(levels[p, kp]), float(levels[m, km])
-    polarity = 1 if lp > 0.1 else -1 if lp < -0.1 else (-1 if lm > 0.1 else 1)
+    init = prim.initial_levels()
+    polarity = bond_polarity(float(levels[p, kp]), float(levels[m, km]), init[PIVOT][0], init[MOVER][6])
     out: list[PlannedPulses] = []
     busy: dict[int, float] = {}
 
@@ -92,8 +92,7 @@ def move_pulses(prim: Primitive, move: Move, centres_R: np.ndarray, thetas_rad: 
         kq = facing_sep(thetas_rad[q], math.atan2(w[1], w[0]))
         if abs(levels[q, kq]) > 1e-6:
             add(0.0, q, (kq,), OFF, 1, "release")
-    # bond: the primitive starts from pivot N / mover S (times the polarity)
-    init = prim.initial_levels()
+    # bond: the primitive's initial levels (times the polarity that matches the existing bond)
     for role, module in ((PIVOT, p), (MOVER, m)):
         for s, lv in enumerate(init[role]):
             if lv == 0.0:
@@ -115,6 +114,16 @@ def move_pulses(prim: Primitive, move: Move, centres_R: np.ndarray, thetas_rad: 
             "expected_orbit_deg": sgn * prim.expected_orbit_deg, "expected_turn_deg": sgn * prim.expected_turn_deg,
             "schedule_end_s": end, "contact_angle_rad": a0}
     return sorted(out, key=lambda q: q.t_s), info
+
+
+def bond_polarity(pivot_level: float, mover_level: float, prim_pivot: float, prim_mover: float) -> int:
+    """+1 or -1: the sign that maps the primitive's contact pair (pivot SEP 0, mover SEP 6 as written)
+    onto the bond the collective has there, so that the bond is kept, not flipped. Dipole forces
+    are unchanged by a global sign flip, so the mirrored polarity is the same move."""
+    for have, want in ((pivot_level, prim_pivot), (mover_level, prim_mover)):
+        if abs(have) > 0.1 and want != 0.0:
+            return 1 if (have > 0) == (want > 0) else -1
+    return 1
 
 
 def initial_bond_levels(col: Collective, thetas_rad: np.ndarray) -> np.ndarray:

@@ -31,7 +31,28 @@ class MoveProgress:
         self.bar.close()
 
 
-def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
+#: Primitives that realise a plan move (30 deg about the pivot, the contact advancing one SEP on
+#: both modules): the rolling rotation-translation (paper 3.2, found reliable on the bench) and the
+#: gear-like move. "auto": the one saved with the profile (``NAME.schedule.json``), else gear.
+MOVE_PRIMITIVES = ("auto", "gear", "rotation-translation")
+
+
+def move_primitive(profile_name: str, choice: str = "auto") -> str:
+    """The primitive that executes plan moves for this profile (see :data:`MOVE_PRIMITIVES`)."""
+    from donuts_mj.primitives.trial import profile_schedule
+
+    if choice not in MOVE_PRIMITIVES:
+        raise DonutsError(f"unknown move primitive {choice!r}; choose one of {', '.join(MOVE_PRIMITIVES)}")
+    if choice != "auto":
+        return choice
+    saved = profile_schedule(str(profile_name)).get("primitive", "gear")
+    if saved not in MOVE_PRIMITIVES[1:]:
+        raise DonutsError(f"profile {profile_name}: its schedule names primitive {saved!r}, which cannot execute "
+                          f"a plan move ({', '.join(MOVE_PRIMITIVES[1:])})")
+    return saved
+
+
+def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str], primitive: str = "auto"):
     """Everything that can be refused, checked before any physics: plan, profile, primitive."""
     from planners.plan import load_plan
     from planners.registry import PLANNER_NAMES
@@ -46,7 +67,7 @@ def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
     profile = load_profile(profile_name)
     if overrides:
         profile = profile.with_overrides(overrides)
-    prim = primitive_of({"profile": str(profile_name), "primitive": "gear"})
+    prim = primitive_of({"profile": str(profile_name), "primitive": move_primitive(profile_name, primitive)})
     return scenario, moves, plan, profile, prim
 
 
@@ -97,12 +118,12 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
                  seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
                  max_moves: int | None = None, progress: Callable | None = None,
                  stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
-                 avoid_failed: bool = True) -> dict:
+                 avoid_failed: bool = True, primitive: str = "auto") -> dict:
     """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
     from donuts_mj.execution.executor import Executor, ExecutorSettings
 
     overrides = dict(overrides or {})
-    scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides)
+    scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides, primitive)
     settings = ExecutorSettings(hops=hops, max_retries=max_retries, max_replans=max_replans, max_moves=max_moves,
                                 open_loop=open_loop, avoid_failed=avoid_failed)
     rec = open_recording(rrd, video)

@@ -187,8 +187,8 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
     """The primitive of a trial; a tuned profile's saved schedule fills in variant and time_scale."""
     p = TrialParams.from_mapping(params)
     reading, variant, time_scale = p.reading, p.variant, p.time_scale
-    if p.primitive == "gear":
-        sched = profile_schedule(str(p.profile))
+    sched = profile_schedule(str(p.profile))
+    if sched.get("primitive", "gear") == p.primitive:  # the schedule saved with a tuned profile
         reading = reading if reading is not None else sched.get("reading")
         variant = variant if variant is not None else sched.get("variant")
         time_scale = time_scale if time_scale is not None else sched.get("time_scale")

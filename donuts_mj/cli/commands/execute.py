@@ -40,6 +40,9 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                    help="override a profile parameter, e.g. --set sep.pull_at_contact_N=0.05 (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="seed offset of the re-plans (default 0)")
+    p.add_argument("--primitive", default="auto", choices=("auto", "gear", "rotation-translation"),
+                   help="the physical move that realises each plan move (default auto: the one saved with the "
+                        "profile, else gear)")
     p.add_argument("--hops", default=str(DEFAULT_HOPS),
                    help="dynamic neighbourhood: modules within K contacts of the mover are simulated, the "
                         f"rest near it held static; 'full' simulates the whole collective (default {DEFAULT_HOPS}: "
@@ -81,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         doc = execute_plan(args.plan, args.out, profile_name=args.profile, overrides=overrides, rrd=args.rrd,
                            video=args.video, seed=args.seed, hops=hops, max_retries=args.max_retries,
                            max_replans=args.max_replans, max_moves=args.max_moves, progress=bar, stop=stop,
-                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed)
+                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
+                           primitive=args.primitive)
     if bar is not None:
         bar.close()
     print_summary(doc, args.out)

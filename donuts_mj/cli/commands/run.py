@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
         doc = execute_plan(plan_path, out, profile_name=args.profile, overrides=overrides, rrd=rrd,
                            seed=args.seed, hops=hops, max_retries=args.max_retries, max_replans=args.max_replans,
                            max_moves=args.max_moves, progress=bar, stop=stop, meta={"run_dir": str(folder)},
-                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed)
+                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
+                           primitive=args.primitive)
     if bar is not None:
         bar.close()
     print_summary(doc, out)
