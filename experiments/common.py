@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import csv
-import io
 import json
 import sys
 import tempfile
@@ -14,7 +13,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
 from donuts_core.errors import DonutsError
-from donuts_core.fileio import atomic_write_json, atomic_write_text, atomic_write_with
+from donuts_core.fileio import atomic_write_json, save_figure, write_csv  # noqa: F401 (the experiments' writers)
 
 
 def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
@@ -27,30 +26,8 @@ def base_parser(description: str, default_out: str) -> argparse.ArgumentParser:
     return p
 
 
-def write_csv(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] | None = None) -> Path:
-    """Write rows (dicts) as CSV atomically; the header is the union of keys in first-seen order."""
-    if fields is None:
-        fields = []
-        for r in rows:
-            for k in r:
-                if k not in fields:
-                    fields.append(k)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return atomic_write_text(path, buf.getvalue())
-
-
 def write_json(path: Path, obj: Any) -> Path:
     return atomic_write_json(path, obj)
-
-
-def save_figure(fig, path: Path) -> Path:
-    """Save a matplotlib figure atomically as PNG."""
-    return atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=130, bbox_inches="tight"),
-                             suffix=".png")
 
 
 def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[dict[str, Any]], label: str,

@@ -102,6 +102,9 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
         assert key in r
     assert r["outcome"] in ("success", "spun", "slid", "detached", "other")
     assert sum(r["charges"].values()) > 0 and s["total_charges"] > 0
+    report = (tmp_path / "execution_report.md").read_text()  # the short report beside the log
+    assert f"{s['moves_achieved']} achieved" in report and "| move type |" in report
+    assert (tmp_path / "execution_report_paths.png").stat().st_size > 1000
     if rrd is not None and shutil.which("rerun") or (rrd is not None and (Path(sys.executable).parent / "rerun").exists()):
         exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
         v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)

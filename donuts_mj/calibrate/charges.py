@@ -86,13 +86,13 @@ def run(out_dir: Path, quick: bool) -> dict:
 
     write_csv(
         out_dir / "charges_response.csv",
-        ["opposite_charges", "level", "steel_pull_N", "partner_force_N", "energy_J"],
         zip(n.tolist(), levels, steel, partner, energy),
+        ["opposite_charges", "level", "steel_pull_N", "partner_force_N", "energy_J"],
     )
     write_csv(
         out_dir / "charges_timeline.csv",
-        ["time_s", "level_step", "level_ramp"],
         zip(t_step, lv_step, lv_ramp),
+        ["time_s", "level_step", "level_ramp"],
     )
     summary = {
         "charges_to_saturation": to_saturation,

@@ -200,6 +200,7 @@ def run(out_dir: Path, quick: bool) -> dict:
 
     write_csv(
         out_dir / "magnet_force_vs_gap.csv",
+        zip(gaps, scaled["pole"], scaled["spacer"], model_pair, model_ferrous, model_steel, ref_steel["pole"]),
         [
             "face_gap_m",
             "magpylib_pole_pair_N",
@@ -209,7 +210,6 @@ def run(out_dir: Path, quick: bool) -> dict:
             "model_steel_N",
             "magpylib_pole_steel_N",
         ],
-        zip(gaps, scaled["pole"], scaled["spacer"], model_pair, model_ferrous, model_steel, ref_steel["pole"]),
     )
 
     sens_rows = []
@@ -228,6 +228,7 @@ def run(out_dir: Path, quick: bool) -> dict:
         )
     write_csv(
         out_dir / "magnet_falloff_sensitivity.csv",
+        sens_rows,
         [
             "falloff_m",
             "moment_Am2",
@@ -237,7 +238,6 @@ def run(out_dir: Path, quick: bool) -> dict:
             "ring_neighbour_force_N",
             "ferrous_pull_10mm_N",
         ],
-        sens_rows,
     )
 
     summary = {

@@ -118,8 +118,11 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
                  seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
                  max_moves: int | None = None, progress: Callable | None = None,
                  stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
-                 avoid_failed: bool = True, primitive: str = "auto") -> dict:
-    """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
+                 avoid_failed: bool = True, primitive: str = "auto", report_name: str | None = None) -> dict:
+    """Validate the inputs, then execute the plan; returns the execution document (also at ``out``).
+
+    ``report_name``: also write ``REPORT_NAME.md`` (and its figure) beside ``out``
+    (``donuts_mj.execution.report``)."""
     from donuts_mj.execution.executor import Executor, ExecutorSettings
 
     overrides = dict(overrides or {})
@@ -144,6 +147,13 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
             ex.status = "interrupted"
             doc = ex.document()
         atomic_write_json(out, doc)
+        if report_name:
+            import json
+
+            from donuts_mj.execution.report import write_report
+
+            plan_doc = json.loads(Path(plan_path).read_text(encoding="utf-8"))
+            write_report(doc, plan_doc, Path(out).parent, rrd=None if rrd is None else str(rrd), name=report_name)
         return doc
     finally:
         if rec is not None:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from donuts_core.errors import DonutsError
 
-NAMES = ("stiffness", "magnet", "charges", "bench")
+from donuts_mj.calibrate import NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
                            video=args.video, seed=args.seed, hops=hops, max_retries=args.max_retries,
                            max_replans=args.max_replans, max_moves=args.max_moves, progress=bar, stop=stop,
                            open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
-                           primitive=args.primitive)
+                           primitive=args.primitive, report_name=f"{Path(args.out).stem}_report")
     if bar is not None:
         bar.close()
     print_summary(doc, args.out)

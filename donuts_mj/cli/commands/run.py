@@ -84,11 +84,11 @@ def run(args: argparse.Namespace) -> int:
                            seed=args.seed, hops=hops, max_retries=args.max_retries, max_replans=args.max_replans,
                            max_moves=args.max_moves, progress=bar, stop=stop, meta={"run_dir": str(folder)},
                            open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
-                           primitive=args.primitive)
+                           primitive=args.primitive, report_name="report")
     if bar is not None:
         bar.close()
     print_summary(doc, out)
-    print(f"run folder: {folder}" + (f"  (view: rerun {rrd})" if rrd else ""))
+    print(f"run folder: {folder} (report.md)" + (f"  (view: rerun {rrd})" if rrd else ""))
     if doc["summary"]["status"] == "interrupted":
         print("donuts run: interrupted; the files cover the moves done so far", file=sys.stderr)
         return 130
