@@ -355,7 +355,7 @@ def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
     doc = ex.run()
     assert any(r["why"].startswith("live-lock") for r in doc["replans"])
     first = next(i for i, r in enumerate(doc["replans"]) if r["why"].startswith("live-lock"))
-    assert doc["replans"][first]["after_record"] + 1 <= 2 * 3 + 1  # broken at the 4th start from the state
+    assert doc["replans"][first]["after_record"] + 1 <= 2 * 4 + 1  # broken when the state comes round a 5th time
     assert len(ex.records) < 40
 
 

@@ -57,16 +57,16 @@ from donuts_core.constants import N_CONNECTORS
 
 from donuts_mj.model.params import Profile
 from donuts_mj.primitives.schedules import Primitive
-from donuts_mj.sim import PhysicsInstability
+from donuts_mj.sim import PhysicsInstability, Simulation
 from planners.plan import CONVERGENCE_RADIUS
 from planners.scenarios import Scenario
 from planners.world import CW, Collective, Move
 
-from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
+from donuts_mj.execution.neighbourhood import LocalScene, build_local_scene, choose_modules
 from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
 from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
 from donuts_mj.execution.lattice import _wrap_deg, snap_angle, snap_module
-from donuts_mj.execution.pulses import facing_sep, initial_bond_levels, move_pulses
+from donuts_mj.execution.pulses import PlannedPulses, facing_sep, initial_bond_levels, move_pulses
 from donuts_mj.execution.settings import ExecutorSettings
 
 SCHEMA = "donuts-execution/1"
@@ -91,6 +91,76 @@ class MoveResult:
     error: str = ""
     interrupted: bool = False
     max_lift_mm: float = 0.0  # highest rise of the mover's root above its seated height
+
+
+class _MoveTracker:
+    """The mover's angles during one attempt: orbit about the pivot and turn, unwrapped, from the
+    start of the move's first try (a retry continues them), its speed and spin, and its rise."""
+
+    def __init__(self, sim: Simulation, mover: int, pivot: int, phi0: float, th0: float, phi: float,
+                 th: float) -> None:
+        self.mover, self.pivot = mover, pivot
+        self.phi0, self.th0, self.phi, self.th = phi0, th0, phi, th
+        c = module_centres_m(sim.data, sim.handles)
+        self.prev_c = c[mover].copy()
+        self.prev_th = th
+        self.dist_m = float(np.linalg.norm(c[mover] - c[pivot]))
+        try:  # the mover's rise off the table (diagnostic: out-of-plane motion)
+            self._qz = int(sim.model.joint(f"m{mover:02d}_root_z").qposadr[0])
+        except KeyError:
+            self._qz = -1
+        self.lift_m = 0.0
+
+    @staticmethod
+    def start(sim: Simulation, mover: int, pivot: int,
+              ref: tuple[float, float, float, float] | None) -> _MoveTracker:
+        c = module_centres_m(sim.data, sim.handles)
+        th = float(module_orientations_rad(sim.data, sim.handles)[mover])
+        v = c[mover] - c[pivot]
+        phi = math.atan2(v[1], v[0])
+        if ref is None:
+            return _MoveTracker(sim, mover, pivot, phi, th, phi, th)
+        phi0, th0, phi_end, th_end = ref  # a retry: from the first try's start, unwrapped from its end
+        return _MoveTracker(sim, mover, pivot, phi0, th0, _unwrap(phi_end, phi), _unwrap(th_end, th))
+
+    def update(self, sim: Simulation, dt: float) -> tuple[float, float]:
+        """Read the new state; returns the mover's speed (m/s) and spin (rad/s) over ``dt``."""
+        c = module_centres_m(sim.data, sim.handles)
+        th_new = float(module_orientations_rad(sim.data, sim.handles)[self.mover])
+        if self._qz >= 0:
+            self.lift_m = max(self.lift_m, float(sim.data.qpos[self._qz]))
+        v = c[self.mover] - c[self.pivot]
+        self.dist_m = float(np.linalg.norm(v))
+        self.phi = _unwrap(self.phi, math.atan2(v[1], v[0]))
+        self.th = _unwrap(self.th, th_new)
+        speed = float(np.linalg.norm(c[self.mover] - self.prev_c)) / dt
+        spin = abs(self.th - self.prev_th) / dt
+        self.prev_c, self.prev_th = c[self.mover].copy(), self.th
+        return speed, spin
+
+    def orbit_turn_deg(self) -> tuple[float, float]:
+        return math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0)
+
+    def reference(self) -> tuple[float, float, float, float]:
+        """(start orbit, start turn, end orbit, end turn) rad: where a retry continues from."""
+        return (self.phi0, self.th0, self.phi, self.th)
+
+
+def _unwrap(prev: float, new: float) -> float:
+    return prev + (new - prev + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class Attempt:
+    """One physical try of a move: its result, the pulses and mapping used, the charges per
+    collective module, the scene (a retry continues it) and the angles a retry continues from."""
+
+    result: MoveResult
+    pulses: list[PlannedPulses]
+    info: dict[str, Any]
+    charges: np.ndarray
+    scene: LocalScene
+    reference: tuple[float, float, float, float]
 
 
 class Interrupted(Exception):
@@ -145,19 +215,16 @@ class Executor:
         self.sample_every = 1
 
     # -- one physical attempt --------------------------------------------------------------------
-    def _attempt(self, move: Move, log_index: int, scene: Any = None,
-                 ref: tuple[float, float, float, float] | None = None):
-        """One physical try of ``move``: a new local scene, or (a retry) the previous one, continued.
-
-        Returns (result, pulses, info, charges per module, scene, reference angles).
-        """
-
+    def _attempt(self, move: Move, log_index: int, scene: LocalScene | None = None,
+                 ref: tuple[float, float, float, float] | None = None) -> Attempt:
+        """One physical try of ``move``: a new local scene, or (a retry) the previous one, continued."""
         s = self.settings
         col = self.col
         m, p = move.module, move.pivot
         adjacency = [col.neighbours(i) for i in range(col.n)]
         pulses, info = move_pulses(self.prim, move, col.centers, self.thetas, self.levels, adjacency[m],
                                    lead_s=s.lead_s, pulse_s=self.profile.sep_params().pulse_s)
+        compile_s = 0.0
         if scene is None:
             dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
             scene = build_local_scene(col.centers, self.thetas, self.levels, self.profile, dyn, static,
@@ -165,81 +232,60 @@ class Executor:
             scene.sim.data.time = self.sim_s  # one continuous simulated timeline over the execution
             scene.bank.advance(self.sim_s)
             compile_s = scene.compile_s
-        else:
-            compile_s = 0.0
-        sim, bank = scene.sim, scene.bank
-        local = scene.local_of
+        sim, bank, local = scene.sim, scene.bank, scene.local_of
         t_off = float(sim.time)
         charges0 = bank.charges_per_module
         for q in pulses:
             bank.schedule(t_off + q.t_s, local[q.module], q.seps, q.kind, q.count)
-        h = sim.handles
-        Rm = self.profile.geometry.radius_m
-        lm, lp = local[m], local[p]
-        chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
+        tracker = _MoveTracker.start(sim, local[m], local[p], ref)
         t_sched = t_off + info["schedule_end_s"]
-        t_max = t_sched + self.prim.settle_s
-        t_min = t_sched + s.settle_min_s
+        err, interrupted, wall = self._simulate(scene, tracker, t_sched + self.prim.settle_s,
+                                                t_sched + s.settle_min_s, log_index)
+        res = self._move_result(scene, tracker, info, err, interrupted, wall, compile_s, t_off)
+        dq = self._take_back_levels(scene, charges0)
+        return Attempt(res, pulses, info, dq, scene, tracker.reference())
 
-        def measure() -> tuple[np.ndarray, float]:
-            return module_centres_m(sim.data, h), float(module_orientations_rad(sim.data, h)[lm])
-
-        c, th = measure()
-        v = c[lm] - c[lp]
-        phi = math.atan2(v[1], v[0])
-        th_u = th
-        if ref is None:
-            phi0, th0 = phi, th_u
-        else:  # a retry: angles measured from the first try's start, unwrapped from its end
-            phi0, th0, phi_end, th_end = ref
-            phi = phi_end + (phi - phi_end + math.pi) % (2 * math.pi) - math.pi
-            th_u = th_end + (th_u - th_end + math.pi) % (2 * math.pi) - math.pi
-        prev_c, prev_th = c[lm].copy(), th_u
-        try:  # the mover's rise off the table (diagnostic: out-of-plane motion)
-            qz = int(sim.model.joint(f"m{lm:02d}_root_z").qposadr[0])
-        except KeyError:
-            qz = -1
-        lift = 0.0
-        err = ""
-        interrupted = False
+    def _simulate(self, scene: LocalScene, tracker: _MoveTracker, t_max: float, t_min: float,
+                  log_index: int) -> tuple[str, bool, float]:
+        """Step the scene until ``t_max`` (or, after ``t_min``, until the mover rests); returns
+        (physics error or "", interrupted, wall seconds)."""
+        s, sim, rec = self.settings, scene.sim, self.recording
+        chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
+        dt = chunk * sim.model.opt.timestep
         t_wall = time.perf_counter()
         k = 0
-        rec = self.recording
         try:
             while sim.time < t_max - 1e-9:
                 if self.should_stop():
-                    interrupted = True
-                    break
+                    return "", True, time.perf_counter() - t_wall
                 sim.step(chunk)
                 k += 1
-                c, th_new = measure()
-                if qz >= 0:
-                    lift = max(lift, float(sim.data.qpos[qz]))
-                v = c[lm] - c[lp]
-                phi = phi + (math.atan2(v[1], v[0]) - phi + math.pi) % (2 * math.pi) - math.pi
-                th_u = th_u + (th_new - th_u + math.pi) % (2 * math.pi) - math.pi
+                speed, spin = tracker.update(sim, dt)
                 if rec is not None and k % 5 == 0:
                     rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal, module_ids=scene.global_ids)
-                    if hasattr(rec, "log_frame"):
-                        rec.log_frame(sim)
-                if s.early_stop and sim.time >= t_min:
-                    speed = float(np.linalg.norm(c[lm] - prev_c)) / (chunk * sim.model.opt.timestep)
-                    spin = abs(th_u - prev_th) / (chunk * sim.model.opt.timestep)
-                    if speed < s.rest_speed_m_per_s and spin < s.rest_spin_rad_per_s:
-                        break
-                prev_c, prev_th = c[lm].copy(), th_u
+                    rec.log_frame(sim)
+                if (s.early_stop and sim.time >= t_min and speed < s.rest_speed_m_per_s
+                        and spin < s.rest_spin_rad_per_s):
+                    break
         except PhysicsInstability as exc:
-            err = str(exc)
-        wall = time.perf_counter() - t_wall
+            return str(exc), False, time.perf_counter() - t_wall
+        return "", False, time.perf_counter() - t_wall
+
+    def _move_result(self, scene: LocalScene, tracker: _MoveTracker, info: Mapping[str, Any], err: str,
+                     interrupted: bool, wall: float, compile_s: float, t_off: float) -> MoveResult:
+        """Classify the attempt (the trials' test, in the primitive's frame) and read the poses."""
+        sim, h, local = scene.sim, scene.sim.handles, scene.local_of
+        lm, lp = tracker.mover, tracker.pivot
         sgn = info["mirror"]
-        orbit = math.degrees(phi - phi0)
-        turn = math.degrees(th_u - th0)
-        dist_R = float(np.linalg.norm(v)) / Rm
+        orbit, turn = tracker.orbit_turn_deg()
+        Rm = self.profile.geometry.radius_m
+        dist_R = tracker.dist_m / Rm
         # the mover-pivot touching pairs in the primitive's frame (pivot SEP s = kp + sgn s, mover
-        # SEP s = km + sgn (s - 6)), so that trial.classify's connector test applies unchanged
+        # SEP s = km + sgn (s - 6)), so that the trials' connector test applies unchanged
         kp, km = info["pivot_sep"], info["mover_sep"]
+        touching = touching_connectors(sim.data, h)
         pairs = set()
-        for (i, k, j, l) in touching_connectors(sim.data, h):
+        for (i, k, j, l) in touching:
             if {i, j} == {lp, lm}:
                 kpv, kmv = (k, l) if i == lp else (l, k)
                 pairs.add(((sgn * (kpv - kp)) % N_CONNECTORS, (6 + sgn * (kmv - km)) % N_CONNECTORS))
@@ -248,28 +294,27 @@ class Executor:
             outcome = "interrupted"
         # achieved: the plan's connector state, the trials' success test (primitives.outcome)
         achieved = not err and not interrupted and outcome == "success"
-        # positions in the collective frame: the scene is built in world coordinates (R units)
-        centres_R = c / Rm
-        moved = {g: centres_R[local[g]].copy() for g in scene.dynamic}
-        thetas = {}
+        centres_R = module_centres_m(sim.data, h) / Rm  # the scene is built in world coordinates
         th_all = module_orientations_rad(sim.data, h)
-        for g in scene.dynamic:
-            thetas[g] = float(th_all[local[g]])
-        touch = sorted({scene.global_ids[j if i == lm else i] for (i, _, j, _) in touching_connectors(sim.data, h)
-                        if lm in (i, j)})
-        # magnet state and charges back into the collective's
+        moved = {g: centres_R[local[g]].copy() for g in scene.dynamic}
+        thetas = {g: float(th_all[local[g]]) for g in scene.dynamic}
+        touch = sorted({scene.global_ids[j if i == lm else i] for (i, _, j, _) in touching if lm in (i, j)})
+        dt_sim = float(sim.time) - t_off
+        self.sim_s += dt_sim
+        return MoveResult(outcome, bool(achieved), centres_R[lm].copy(), float(th_all[lm]), orbit, turn, dist_R,
+                          touch, moved, thetas, dt_sim, wall, compile_s, err, interrupted, tracker.lift_m * 1000.0)
+
+    def _take_back_levels(self, scene: LocalScene, charges0: np.ndarray) -> np.ndarray:
+        """The scene's SEP levels into the collective's; returns the charges per collective module."""
+        bank = scene.bank
         lv = bank.levels
         for li, g in enumerate(scene.global_ids):
             self.levels[g] = lv[li]
-        dq = np.zeros(col.n, dtype=np.int64)
+        dq = np.zeros(self.col.n, dtype=np.int64)
         ch = bank.charges_per_module - charges0
         for li, g in enumerate(scene.global_ids):
             dq[g] += int(ch[li])
-        dt_sim = float(sim.time) - t_off
-        self.sim_s += dt_sim
-        res = MoveResult(outcome, bool(achieved), centres_R[lm].copy(), float(th_all[lm]), orbit, turn, dist_R,
-                         touch, moved, thetas, dt_sim, wall, compile_s, err, interrupted, lift * 1000.0)
-        return res, pulses, info, dq, scene, (phi0, th0, phi, th_u)
+        return dq
 
     # -- the loop --------------------------------------------------------------------------------
     def run(self, progress: Callable[[int, int, dict], None] | None = None) -> dict:
@@ -280,7 +325,7 @@ class Executor:
         cap = s.max_moves if s.max_moves is not None else 3 * planned_total + 50
         version = 0
         pos_in_plan = 0
-        visits: dict[bytes, int] = {}  # kinematic state -> times a move was started from it
+        visits: dict[bytes, int] = {}  # kinematic state -> times an achieved move led to it
         self.status = "running"
         if self.recording is not None:
             try:
@@ -306,18 +351,21 @@ class Executor:
                     pos_in_plan = 0
                     continue
                 state_before = self.col.state_key()
-                visits[state_before] = visits.get(state_before, 0) + 1
-                if visits[state_before] > s.max_state_visits:
-                    # a live-lock: the plans keep bringing the collective back to this state; refuse
-                    # the move taken from it (as a failed one) and re-plan
+                if visits.get(state_before, 0) > s.max_state_visits:
+                    # a live-lock: achieved moves keep bringing the collective back to this state;
+                    # refuse the move the plan takes from it (as a failed one) and re-plan
                     self.failed.setdefault(state_before, set()).add(move)
-                    if not self._replan(queue, f"live-lock: state visited {visits[state_before]} times"):
+                    visits[state_before] = 0
+                    if not self._replan(queue, f"live-lock: state reached {s.max_state_visits + 1} times"):
                         break
                     queue = self._queue
                     version += 1
                     pos_in_plan = 0
                     continue
                 record = self._execute_one(move, version, pos_in_plan)
+                if record["achieved"]:
+                    reached = self.col.state_key()
+                    visits[reached] = visits.get(reached, 0) + 1
                 pos_in_plan += 1
                 self._emit(record)
                 if progress is not None:
@@ -369,7 +417,8 @@ class Executor:
             self._log_event(f"move {rec_index}: module {m} about {move.pivot} {'cw' if move.direction == CW else 'ccw'}")
         scene = ref = None
         while True:
-            res, pulses, info, dq, scene, ref = self._attempt(move, rec_index, scene, ref)
+            att = self._attempt(move, rec_index, scene, ref)
+            res, pulses, info, dq, scene, ref = att.result, att.pulses, att.info, att.charges, att.scene, att.reference
             charges += dq
             wall += res.wall_s + res.compile_s
             sim_s += res.sim_s

@@ -39,7 +39,7 @@ class ExecutorSettings:
     # failed from (Collective.forbidden), as a controller remembers what it tried; False: re-plan
     # blind, which with a deterministic planner repeats the same failing move
     avoid_failed: bool = True
-    # closed loop: a kinematic state from which more than this many moves were started is a
+    # closed loop: a kinematic state that achieved moves led to more than this many times is a
     # live-lock (the plans cycle through it); the move planned from it is then refused there
     max_state_visits: int = 3
 
