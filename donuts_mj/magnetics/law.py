@@ -41,6 +41,10 @@ import numpy as np
 from donuts_mj.magnetics.geometry import DEFAULT_MOUNTING, MOUNTINGS, SREF_A_MM, SREF_B_MM
 
 MU0 = 4e-7 * math.pi
+#: N, steel-plate pull of a fully charged SEP at J = J_full: the calibration target of every
+#: shipped table (paper 3.1, Fig. 3A: 1.11 N; ``studies.calibrate_J``). The simulator scales a
+#: table's pair energy by ``pull_at_contact_N / PLATE_PULL_N`` (``SEPParams.table_strength``).
+PLATE_PULL_N = 1.11
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,17 @@ def table_from_npz(data) -> SEPTable:
         else:
             kw[f] = np.asarray(v, dtype=float)
     return SEPTable(**kw)
+
+
+def residual_reach_mm(tab: SEPTable) -> float:
+    """mm, largest face-to-face distance at which the FEM residual (the table part) can act.
+
+    The blend weight is 0 beyond c = c_hi, |h| = h_hi or |psi| = psi_hi; s = c + s_ref(psi) <=
+    c_hi + s_ref(psi_hi). Beyond this distance the law is the pole + induced model alone.
+    """
+    c_hi, h_hi, p_hi = tab.blend[1], tab.blend[3], tab.blend[5]
+    s_max = c_hi + math.sqrt((tab.face_width_mm * math.sin(p_hi / 2)) ** 2 + SREF_A_MM**2) + SREF_B_MM
+    return math.hypot(s_max, h_hi)
 
 
 def table_path(mounting: str = DEFAULT_MOUNTING):

@@ -11,11 +11,16 @@ import numpy as np
 from donuts_mj.magnets import _kernels
 from donuts_core.errors import DonutsError
 
+from donuts_mj.magnetics import law as table_law
+from donuts_mj.magnetics.geometry import SREF_A_MM, SREF_B_MM
 from donuts_mj.magnets.law import (
     CLAMP_FRACTION,
     MU0,
     SEPParams,
     _cross,
+    _pull_factor,
+    sep_table,
+    table_levels,
 )
 
 DEFAULT_SKIN_M = 0.005
@@ -41,13 +46,20 @@ class SEPForceField:
     Results equal :func:`sep_forces` to rounding (``tests/test_sep.py`` checks this on random
     configurations and along random motions).
 
+    The table law (``params.law == "table"``) uses the same neighbour list with the face points in
+    place of the dipole points (its forces act there; ``evaluate``'s "dipole points" are then the
+    face points) and evaluates each listed pair within the cutoff with
+    ``donuts_mj.magnetics.law``'s law: the numba kernel ``_numba.table_pair_sums`` (a port of
+    ``pair_forces_scalar``) or, without numba, ``pair_forces`` itself on the listed pairs.
+
     Args:
         owner: (M,) module id of every SEP (SEPs of one module do not interact).
         params: SEP parameters.
         skin_m: m, neighbour-list margin (only speed depends on it).
+        pull_factor: optional (M,) per-SEP strength as in :func:`sep_forces` (default 1).
     """
 
-    def __init__(self, owner, params: SEPParams, skin_m: float = DEFAULT_SKIN_M) -> None:
+    def __init__(self, owner, params: SEPParams, skin_m: float = DEFAULT_SKIN_M, pull_factor=None) -> None:
         self.owner = np.asarray(owner).reshape(-1)
         self.params = params
         if not (skin_m > 0 and math.isfinite(skin_m)):
@@ -55,11 +67,21 @@ class SEPForceField:
         self.skin_m = float(skin_m)
         m = len(self.owner)
         self._m = m
-        self._d0 = params.falloff_m
+        self._pull = None if pull_factor is None else np.ascontiguousarray(_pull_factor(pull_factor, m))
+        self._table = params.law == "table"
+        self._d0 = 0.0 if self._table else params.falloff_m  # the point where a pair's forces act
         self._cutoff = params.cutoff_m
         self._reach2 = (params.cutoff_m + self.skin_m) ** 2
         self._half_skin2 = (0.5 * self.skin_m) ** 2
-        self._rmin = CLAMP_FRACTION * 2.0 * params.falloff_m
+        self._rmin = 0.0 if self._table else CLAMP_FRACTION * 2.0 * params.falloff_m
+        if self._table:
+            tab = sep_table(params.mounting)
+            self._tab = tab
+            self._tab_args = (float(tab.J_full_T), float(tab.q_Am), float(tab.pole_spacing_mm),
+                              float(tab.centre_depth_mm), int(tab.moment_axis), tab.alpha_m3, float(tab.soft_mm),
+                              float(tab.face_width_mm), SREF_A_MM, SREF_B_MM, tab.c_nodes, tab.t_h, tab.t_psi,
+                              int(tab.k_h), int(tab.k_psi), tab.self_V, tab.self_D, tab.cross_V, tab.cross_D,
+                              tab.blend)
         self._k1 = MU0 / (4.0 * math.pi)
         self._k3 = 3.0 * MU0 / (4.0 * math.pi)
         self._m0 = params.moment_Am2
@@ -76,6 +98,7 @@ class SEPForceField:
         self._use_kernels = self._kern is not None
         self._dip_buf = np.empty((m, 2))  # dipole points of the current call (kernel path)
         self._no_dip0 = np.empty((0, 2))
+        self._scr = np.zeros(100)  # table-law kernel scratch (_numba.TABLE_SCRATCH)
         self._set_pairs(np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
 
     # -- list ----------------------------------------------------------------------------------
@@ -122,9 +145,20 @@ class SEPForceField:
 
     def _set_levels(self, level: np.ndarray) -> None:
         lv = level[self._pidx2].reshape(2, self._p)
+        pf = None if self._pull is None else self._pull[self._pidx2].reshape(2, self._p)
+        if self._table:  # the levels scaled by the SEP strengths (law.table_levels)
+            self._lev = np.ascontiguousarray(table_levels(lv, self.params, pf))
+            self._level = level.copy()
+            self._level_stale = False
+            return
+        if pf is not None:
+            lv = lv * np.sqrt(pf)  # the moment scales with sqrt(pull); the soft response below does not
+            level_soft = level[self._pidx2].reshape(2, self._p)
+        else:
+            level_soft = lv
         # complex with zero imaginary part: multiplies the complex pair terms without a cast
         self._lm = (lv * self._m0).astype(np.complex128)  # A m^2, permanent moment magnitudes
-        self._soft = (self.params.soft_weight(lv) * self._k_soft).astype(np.complex128)  # A m^2/T, induced
+        self._soft = (self.params.soft_weight(level_soft) * self._k_soft).astype(np.complex128)  # A m^2/T, induced
         self._lm_re = np.ascontiguousarray(self._lm.real)  # the same, real, for the kernel
         self._soft_re = np.ascontiguousarray(self._soft.real)
         self._level = level.copy()
@@ -178,6 +212,15 @@ class SEPForceField:
         p = self._p
         if p == 0:
             return self.rows, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
+        if self._table:
+            if kern is not None:
+                rows = self.rows
+                out = np.empty((len(rows), 3))
+                dip_rows = np.empty((len(rows), 2))
+                kern.table_pair_sums(dip, normal, self._pidx2, self._local2, self._lev, self._cutoff, *self._tab_args,
+                                     self._fu, self._tau, out, rows, dip_rows, self._scr)
+                return rows, out[:, :2], out[:, 2], dip_rows
+            return self._pairs_table_numpy(dip, normal)
         if kern is not None:
             rows = self.rows
             out = np.empty((len(rows), 3))
@@ -225,6 +268,24 @@ class SEPForceField:
         buf = self._buf  # (2, P, 3): x, y, torque for pair member i (row 0) and j (row 1)
         buf[:, :, :2] = (self._sign * (f * u)).view(float).reshape(2, p, 2)
         buf[:, :, 2] = tau
+        out = np.bincount(self._idx3, buf.reshape(-1), self._nout).reshape(-1, 3)
+        return self.rows, out[:, :2], out[:, 2], dip[self.rows]
+
+    def _pairs_table_numpy(self, dip: np.ndarray, normal: np.ndarray):
+        """The table law's per-step evaluation without numba: the reference pair law on the listed
+        pairs, those at or beyond the cutoff set to zero, summed as :meth:`_pairs_numpy` sums."""
+        p = self._p
+        a, b = self._pidx2[:p], self._pidx2[p:]
+        d = dip[b] - dip[a]
+        inside = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < self._cutoff
+        F_a, F_b, tau_a, tau_b = table_law.pair_forces(self._tab, dip[a], normal[a], self._lev[0], dip[b], normal[b],
+                                                       self._lev[1])
+        buf = self._buf
+        buf[0, :, :2] = F_a
+        buf[0, :, 2] = tau_a
+        buf[1, :, :2] = F_b
+        buf[1, :, 2] = tau_b
+        buf[:, ~inside, :] = 0.0
         out = np.bincount(self._idx3, buf.reshape(-1), self._nout).reshape(-1, 3)
         return self.rows, out[:, :2], out[:, 2], dip[self.rows]
 

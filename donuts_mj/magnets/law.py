@@ -20,6 +20,14 @@ Model (derivation and the choice of every number: ``docs/sep_model.md``):
   (weight ``(1 - |level|) + cap_soft_fraction * |level|``: the steel end caps of an on SEP,
   magnetised by the partner). Off-off pairs do not interact.
 
+Two laws, chosen by ``SEPParams.law`` (docs/sep_model.md section 7):
+
+* ``"dipole"``: the point-dipole law above (``falloff_m``, ``ferrous_fraction``,
+  ``cap_soft_fraction`` are its constants);
+* ``"table"``: the magnetostatic law computed by finite elements
+  (:mod:`donuts_mj.magnetics.law`, the shipped table of ``SEPParams.mounting``), its pair energy
+  scaled by ``pull_at_contact_N / PLATE_PULL_N``.
+
 Everything here is numpy/scipy: no MuJoCo, no global state, no printing. The per-step pair loop of
 :class:`SEPForceField` runs as a compiled numba kernel (``donuts_mj.magnets._kernels``) when numba is
 installed and ``DONUTS_NO_NUMBA`` is not set, else as numpy code; both give the same results.
@@ -36,6 +44,9 @@ from scipy.spatial import cKDTree
 
 from donuts_core.constants import PULSE_S
 from donuts_core.errors import DonutsError
+from donuts_mj.magnetics import law as table_law
+from donuts_mj.magnetics.geometry import DEFAULT_MOUNTING, MOUNTINGS
+from donuts_mj.magnetics.law import PLATE_PULL_N
 
 
 NORTH, SOUTH, OFF = +1, -1, 0  # pulse kinds; NORTH drives the level towards +1
@@ -53,6 +64,25 @@ SATURATION_RESIDUAL = 0.01
 CLAMP_FRACTION = 1.0
 # Below this many SEPs all pairs are tested directly; above, a KD-tree finds the pairs in range.
 BRUTE_FORCE_MAX_SEPS = 64
+#: The force laws (``SEPParams.law``): the point-dipole law of this module, the FEM table law.
+LAWS = ("table", "dipole")
+_TEXT_FIELDS = ("law", "mounting")
+
+
+@lru_cache(maxsize=4)
+def sep_table(mounting: str = DEFAULT_MOUNTING) -> table_law.SEPTable:
+    """The shipped table of ``mounting`` (``donuts_mj.magnetics.law.load_table``), read once per
+    process; its arrays are read-only. A missing table is a :class:`DonutsError`."""
+    tab = table_law.load_table(mounting)
+    for value in tab.as_arrays().values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return tab
+
+
+def table_reach_m(tab: table_law.SEPTable) -> float:
+    """m, distance between face points beyond which the table law is its pole + induced model alone."""
+    return table_law.residual_reach_mm(tab) * 1e-3
 
 
 @dataclass(frozen=True)
@@ -84,9 +114,17 @@ class SEPParams:
         pulses_to_saturation: 1, identical pulses that take a fully opposite SEP to >= 95 % of
             its saturated steel pull (paper Fig. 3B: about five).
         pulse_s: s, duration of one pulse (bank charge over 75 ms, then discharge).
-        cutoff_m: m, pair distance (between dipole points) beyond which forces are dropped.
-            40 mm: a pair at the cutoff pulls with (2 falloff_m / cutoff_m)^4 = 5e-4 of the
-            contact pull (0.6 mN), well below table friction of a 25 g module (~70 mN).
+        cutoff_m: m, pair distance (dipole law: between dipole points; table law: between face
+            points) beyond which forces are dropped. 40 mm: a pair at the cutoff pulls with
+            (2 falloff_m / cutoff_m)^4 = 5e-4 of the contact pull (0.6 mN; table law: 0.5 mN),
+            well below table friction of a 25 g module (~70 mN).
+        law: "table" (the FEM law, ``donuts_mj.magnetics.law``; docs/sep_model.md section 7) or
+            "dipole" (the point-dipole law of this module). ``falloff_m``, ``ferrous_fraction``
+            and ``cap_soft_fraction`` belong to the dipole law; the table law ignores them.
+            The class default is "dipole"; the nominal profile selects "table".
+        mounting: table law: which shipped table ("radial"; ``donuts_mj.magnetics.geometry``).
+            For the table law ``pull_at_contact_N`` scales the pair energy by
+            ``pull_at_contact_N / PLATE_PULL_N`` (:attr:`table_strength`).
     """
 
     pull_at_contact_N: float = 1.11
@@ -96,14 +134,23 @@ class SEPParams:
     pulses_to_saturation: int = 5
     pulse_s: float = PULSE_S
     cutoff_m: float = 0.040
+    law: str = "dipole"
+    mounting: str = DEFAULT_MOUNTING
 
     def __post_init__(self) -> None:
         self.validate()
 
     def validate(self) -> None:
         """Refuse a parameter out of physical range with a :class:`DonutsError` naming it."""
+        for name in _TEXT_FIELDS:
+            value = getattr(self, name)
+            choices = LAWS if name == "law" else MOUNTINGS
+            if value not in choices:
+                raise DonutsError(f"SEPParams.{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in _TEXT_FIELDS:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
                 raise DonutsError(f"SEPParams.{f.name} must be a number, got {value!r}")
             if not math.isfinite(value):
@@ -122,11 +169,26 @@ class SEPParams:
             )
         if self.pulse_s <= 0:
             raise DonutsError(f"SEPParams.pulse_s must be > 0 s, got {self.pulse_s}")
-        if self.cutoff_m <= 2 * self.falloff_m:
+        if self.law == "table":
+            reach = table_reach_m(sep_table(self.mounting))  # (a missing table: one DonutsError line)
+            if self.cutoff_m <= reach:
+                raise DonutsError(f"SEPParams.cutoff_m must exceed the reach of the table law's FEM part,"
+                                  f" {reach:.4g} m, got {self.cutoff_m}")
+        elif self.cutoff_m <= 2 * self.falloff_m:
             raise DonutsError(
                 f"SEPParams.cutoff_m must exceed the contact distance 2*falloff_m = {2 * self.falloff_m} m,"
                 f" got {self.cutoff_m}"
             )
+
+    @property
+    def table_strength(self) -> float:
+        """1, table law: factor on the pair energy, ``pull_at_contact_N / PLATE_PULL_N``.
+
+        The tables are computed with linear steel, so every force is a quadratic form in the two
+        polarisations and the steel-plate pull goes as J^2: a pull F means J = J_full sqrt(F /
+        1.11 N), i.e. every SEP's level is multiplied by sqrt(table_strength) (docs/sep_model.md 7.2).
+        """
+        return self.pull_at_contact_N / PLATE_PULL_N
 
     @property
     def moment_Am2(self) -> float:
@@ -278,8 +340,12 @@ def _candidate_pairs(points: np.ndarray, cutoff_m: float, method: str = "auto") 
     raise ValueError(f"unknown pair search method {method!r}")
 
 
-def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str = "auto"):
+def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str = "auto", pull_factor=None):
     """Forces and torques between the SEPs of a collective; pure and vectorised.
+
+    The law is ``params.law``: "dipole" (the point dipoles of this module) or "table" (the FEM law,
+    :func:`donuts_mj.magnetics.law.pair_forces` for every pair of SEPs of different groups whose
+    face points lie within ``cutoff_m``, OFF-OFF pairs skipped).
 
     Args:
         pos: m, (M, 2) SEP face centres in the plane.
@@ -288,6 +354,11 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
         owner: (M,) integer module id; SEPs of the same module do not interact.
         params: SEP parameters.
         pair_method: "auto", "brute" or "tree" (same result; for tests and benchmarks).
+        pull_factor: 1, optional (M,) per-SEP strength, the SEP's pull on steel as a factor of
+            ``pull_at_contact_N`` (the native plugin's pull factors). Dipole law: the SEP's moment
+            scales with sqrt(factor), its soft response not. Table law: its level is multiplied by
+            sqrt(factor), so a pair's cross term scales with sqrt(fa fb) and the induced terms with
+            fa and fb (docs/sep_model.md 7.2).
     Returns:
         (force, torque): force N (M, 2) on each SEP, torque N m (M,) about the z-axis through the
         SEP's own face point ``pos`` (not its dipole point). Newton's third law holds exactly:
@@ -302,8 +373,12 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
         raise DonutsError("sep_forces: pos, normal, level and owner must describe the same SEPs")
     force = np.zeros((m_count, 2))
     torque = np.zeros(m_count)
+    f = None if pull_factor is None else _pull_factor(pull_factor, m_count)
     if m_count < 2 or not np.any(level):
         return force, torque
+    if params.law == "table":
+        return _table_forces(pos, normal, level, owner, params, pair_method, f, force, torque)
+    sqrt_f = np.ones(m_count) if f is None else np.sqrt(f)
 
     d0 = params.falloff_m
     dip = pos - d0 * normal  # m, dipole points
@@ -322,8 +397,8 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
     dist = np.maximum(dist_true, r_min)
 
     m0 = params.moment_Am2
-    mi = (level[i] * m0)[:, None] * normal[i]  # A m^2, permanent moments
-    mj = (level[j] * m0)[:, None] * normal[j]
+    mi = (level[i] * m0 * sqrt_f[i])[:, None] * normal[i]  # A m^2, permanent moments
+    mj = (level[j] * m0 * sqrt_f[j])[:, None] * normal[j]
     # soft (induced) response: moment = soft * B, A m^2 per T; weight (1 - |l|) + c |l|
     # (c = cap_soft_fraction: an on SEP's end caps; 0 = no soft response of a fully on SEP)
     k_soft = params.polarisability_m3 / MU0
@@ -359,3 +434,39 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
     return force, torque
 
 
+
+
+def _pull_factor(pull_factor, m_count: int) -> np.ndarray:
+    f = np.broadcast_to(np.asarray(pull_factor, dtype=float), (m_count,))
+    if not np.all(np.isfinite(f)) or np.any(f < 0):
+        raise DonutsError("sep_forces: pull factors must be finite numbers >= 0")
+    return f
+
+
+def table_levels(level, params: SEPParams, pull_factor=None) -> np.ndarray:
+    """1, the levels the table law is evaluated at: level * sqrt(table_strength * pull factor).
+
+    The table's energy is a quadratic form in the two polarisations l J_full (linear steel), so a
+    stronger SEP is one at a higher level: this carries ``pull_at_contact_N`` and the pull factors.
+    """
+    level = np.asarray(level, dtype=float)
+    f = 1.0 if pull_factor is None else np.asarray(pull_factor, dtype=float)
+    return level * np.sqrt(params.table_strength * f)
+
+
+def _table_forces(pos, normal, level, owner, params: SEPParams, pair_method: str, pull_factor, force, torque):
+    """sep_forces for the table law (every pair of different groups within the cutoff)."""
+    m_count = len(pos)
+    pairs = _candidate_pairs(pos, params.cutoff_m, pair_method)  # between face points
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = (owner[i] != owner[j]) & ((level[i] != 0.0) | (level[j] != 0.0))
+    i, j = i[keep], j[keep]
+    if len(i) == 0:
+        return force, torque
+    lev = table_levels(level, params, pull_factor)
+    F_a, F_b, tau_a, tau_b = table_law.pair_forces(sep_table(params.mounting), pos[i], normal[i], lev[i],
+                                                   pos[j], normal[j], lev[j])
+    for k in range(2):
+        force[:, k] = np.bincount(i, F_a[:, k], m_count) + np.bincount(j, F_b[:, k], m_count)
+    torque[:] = np.bincount(i, tau_a, m_count) + np.bincount(j, tau_b, m_count)
+    return force, torque

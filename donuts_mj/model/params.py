@@ -156,7 +156,7 @@ class Profile:
         for key, value in overrides.items():
             section, _, name = key.partition(".")
             if section == "sep" and name:
-                sep[name] = _coerce(key, sep.get(name, 0.0), value)
+                sep[name] = _coerce(key, sep.get(name, _sep_default(name)), value)
                 continue
             if section not in _SECTIONS or not name:
                 raise ProfileError(f"unknown parameter {key!r} (expected section.field, sections: "
@@ -239,6 +239,14 @@ class Profile:
         d0, d1, width = n.contact_solimp
         _require("numerics.contact_solimp", n.contact_solimp, 0.0 < d0 <= d1 < 1.0 and width > 0.0,
                  "must be [dmin, dmax, width] with 0 < dmin <= dmax < 1, width > 0")
+
+
+def _sep_default(name: str) -> Any:
+    """The ``SEPParams`` default of a [sep] field the profile does not set (its type reads an
+    override such as ``--set sep.law=dipole``); 0.0 for a name SEPParams does not have."""
+    from donuts_mj.magnets.law import SEPParams
+
+    return {f.name: f.default for f in dataclasses.fields(SEPParams)}.get(name, 0.0)
 
 
 def _require(key: str, value: Any, ok: bool, rule: str) -> None:

@@ -52,7 +52,15 @@ PLUGIN_NAME = "donuts.sep"
 INSTANCE_NAME = "sep_magnets"
 BACKEND_ENV = "DONUTS_SEP_BACKEND"
 BACKENDS = ("auto", "native", "python")
-LAWS = ("dipole",)  # force laws the plugin knows (sep_plugin.c, kLaws)
+LAWS = ("dipole", "table")  # force laws the plugin knows (sep_plugin.c, kLaws)
+#: The custom numeric field holding the table law's data (config attribute "table").
+TABLE_NUMERIC = "sep_table"
+#: Layout of that field: these header numbers, then c_nodes, t_h, t_psi, self_V, self_D, cross_V,
+#: cross_D (C order). sep_plugin.c's law_table_setup reads it; format 1.
+TABLE_HEADER = ("format", "plate_pull_N", "J_full_T", "q_Am", "pole_spacing_mm", "centre_depth_mm", "moment_axis",
+                "soft_mm", "face_width_mm", "alpha_n_m3", "alpha_t_m3", "alpha_z_m3", "sref_a_mm", "sref_b_mm",
+                "k_h", "k_psi", "n_c", "n_t_h", "n_t_psi", "c_lo_mm", "c_hi_mm", "h_lo_mm", "h_hi_mm", "psi_lo_rad",
+                "psi_hi_rad")
 
 
 _notice_given = False  # the fallback notice is printed once per process
@@ -161,8 +169,23 @@ def _count_modules(spec: mujoco.MjSpec) -> int:
     return n
 
 
+def table_numeric(tab: Any) -> np.ndarray:
+    """The table law's data as the plugin reads it (``TABLE_HEADER``, then the arrays), float64."""
+    from donuts_mj.magnetics.geometry import SREF_A_MM, SREF_B_MM
+    from donuts_mj.magnetics.law import PLATE_PULL_N
+
+    header = [1.0, PLATE_PULL_N, tab.J_full_T, tab.q_Am, tab.pole_spacing_mm, tab.centre_depth_mm, tab.moment_axis,
+              tab.soft_mm, tab.face_width_mm, *tab.alpha_m3, SREF_A_MM, SREF_B_MM, tab.k_h, tab.k_psi,
+              len(tab.c_nodes), len(tab.t_h), len(tab.t_psi), *tab.blend]
+    assert len(header) == len(TABLE_HEADER)
+    parts = [np.asarray(header, dtype=float)] + [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in
+                                                 (tab.c_nodes, tab.t_h, tab.t_psi, tab.self_V, tab.self_D,
+                                                  tab.cross_V, tab.cross_D)]
+    return np.concatenate(parts)
+
+
 def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = None,
-                   groups: Sequence[int] | np.ndarray | None = None, law: str = "dipole") -> None:
+                   groups: Sequence[int] | np.ndarray | None = None, law: str | None = None) -> None:
     """Add the SEP plugin instance and one level actuator per SEP to ``spec`` (before compiling).
 
     Args:
@@ -173,7 +196,9 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
         groups: (N * 12,) interaction group of every SEP, module-major (default: its module);
             SEPs of one group do not interact (as ``Simulation``'s ``owner``); all 12 SEPs of a
             module must share a group.
-        law: force law by name (``LAWS``).
+        law: force law by name (``LAWS``); default ``params.law`` ("dipole" if it has none). The
+            table law's data (``params.mounting``'s shipped table) goes into the custom numeric
+            field ``TABLE_NUMERIC``.
     Raises:
         DonutsError: the plugin cannot load, a site is missing, or an argument is out of range.
     """
@@ -183,8 +208,17 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
     status = load()
     if not status.ok:
         raise DonutsError(f"the native SEP plugin is not available: {status.reason}")
+    if law is None:
+        law = getattr(params, "law", "dipole")
     if law not in LAWS:
         raise DonutsError(f"unknown SEP force law {law!r}; choose one of {', '.join(LAWS)}")
+    table = None
+    if law == "table":
+        from donuts_mj.magnets.law import sep_table
+
+        if spec.numeric(TABLE_NUMERIC) is not None:
+            raise DonutsError(f"add_sep_plugin: the spec already has a numeric field {TABLE_NUMERIC!r}")
+        table = table_numeric(sep_table(getattr(params, "mounting", "radial")))
     n = _count_modules(spec) if n_modules is None else int(n_modules)
     if n < 1:
         raise DonutsError("add_sep_plugin: the spec has no DONUT modules (no body m00_donut)")
@@ -199,6 +233,8 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
         "clamp_fraction": repr(float(CLAMP_FRACTION)),
         "skin_m": repr(float(DEFAULT_SKIN_M)),
     }
+    if table is not None:
+        config["table"] = TABLE_NUMERIC
     if groups is not None:
         g = np.asarray(groups).reshape(-1)
         if len(g) != n * N_CONNECTORS or not np.all(g == np.round(g)):
@@ -230,6 +266,8 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
                               gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[0.0] * 10,
                               biastype=mujoco.mjtBias.mjBIAS_NONE, ctrlrange=[-1.0, 1.0],
                               ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE, group=5)
+    if table is not None:
+        spec.add_numeric(name=TABLE_NUMERIC, data=table.tolist())
     spec.activate_plugin(PLUGIN_NAME)  # as <extension><plugin plugin="donuts.sep"/> in MJCF
     plugin = spec.add_plugin(name=INSTANCE_NAME, plugin_name=PLUGIN_NAME, active=True)
     plugin.config = config
@@ -299,7 +337,7 @@ class SEPControls:
 def _plugin_config(model: mujoco.MjModel, instance: int) -> dict[str, str]:
     """The config attributes of a plugin instance, by name (from mjModel.plugin_attr)."""
     names = ("modules", "law", "pull_at_contact_N", "falloff_m", "ferrous_fraction", "cap_soft_fraction",
-             "cutoff_m", "clamp_fraction", "groups", "skin_m")
+             "cutoff_m", "clamp_fraction", "groups", "skin_m", "table")
     start = int(model.plugin_attradr[instance])
     raw = bytes(np.asarray(model.plugin_attr, dtype=np.uint8)[start:]).split(b"\0")
     return {k: raw[i].decode() for i, k in enumerate(names) if i < len(raw)}
@@ -359,6 +397,8 @@ __all__ = [
     "INSTANCE_NAME",
     "LAWS",
     "PLUGIN_NAME",
+    "TABLE_HEADER",
+    "TABLE_NUMERIC",
     "GuardedStepper",
     "LoadStatus",
     "SEPControls",
@@ -370,4 +410,5 @@ __all__ = [
     "load",
     "resolve_backend",
     "strength_to_pull_factor",
+    "table_numeric",
 ]

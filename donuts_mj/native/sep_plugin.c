@@ -52,7 +52,7 @@
 
 static const char* kAttributes[] = {
   "modules",            // number of modules N (sites and actuators m00_sep_00 ... m{N-1}_sep_11)
-  "law",                // force law by name ("dipole")
+  "law",                // force law by name ("dipole", "table")
   "pull_at_contact_N",  // SEPParams fields, as Python writes them (repr: exact round trip)
   "falloff_m",
   "ferrous_fraction",
@@ -61,9 +61,10 @@ static const char* kAttributes[] = {
   "clamp_fraction",     // donuts_mj.sep.CLAMP_FRACTION
   "groups",             // optional: one interaction group per SEP (module-major); default: module
   "skin_m",             // neighbour-list margin (donuts_mj.sep.DEFAULT_SKIN_M; only speed depends on it)
+  "table",              // table law: name of the custom numeric field holding the table ("sep_table")
 };
 enum { ATTR_MODULES, ATTR_LAW, ATTR_PULL, ATTR_FALLOFF, ATTR_FERROUS, ATTR_CAPSOFT, ATTR_CUTOFF,
-       ATTR_CLAMP, ATTR_GROUPS, ATTR_SKIN, NATTR };
+       ATTR_CLAMP, ATTR_GROUPS, ATTR_SKIN, ATTR_TABLE, NATTR };
 
 //---------------------------------- force laws ----------------------------------------------------
 
@@ -77,8 +78,12 @@ typedef struct {
   double k1, k3;   // mu0 / 4 pi, 3 mu0 / 4 pi
   double rmin;     // m, clamp distance
   double inv_rmin; // 1 / rmin
-  const mjtNum* table;  // a tabulated law's data in the model (unused by the dipole law)
-  int ntable;
+  // table law (law_table_setup): a copy of the model's numeric table and views into it
+  double* tdata;   // malloc'd copy (freed with the instance data)
+  double strength; // pull_at_contact_N / plate pull of the table (SEPParams.table_strength)
+  double J, q, lp, cd, soft, width, sref_a, sref_b, alpha[3], blend[6];
+  int axis, k_h, k_psi, n_c, n_th, n_tp, n_h, n_p;
+  const double *c_nodes, *t_h, *t_psi, *self_V, *self_D, *cross_V, *cross_D;
 } sep_law_params;
 
 typedef struct {
@@ -142,9 +147,408 @@ static void law_dipole_pair(const sep_law_params* p, const double ca[NCOEF], con
   out[3] = -(((z1r * t0i + z1i * t0r) + z1i * t0r) * c3);
 }
 
+// table law (donuts_mj.magnetics.law, the FEM law): the arithmetic of the numba kernel
+// donuts_mj.magnets._numba.table_pair, itself pair_forces_scalar operation by operation.
+//
+// Model data: the custom numeric field named by the config attribute "table" (written by
+// donuts_mj.native.add_sep_plugin, layout donuts_mj.native.TABLE_HEADER): 25 header numbers
+//   format (1), plate_pull_N, J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis,
+//   soft_mm, face_width_mm, alpha (3), sref_a_mm, sref_b_mm, k_h, k_psi, n_c, n_t_h, n_t_psi,
+//   blend (6)
+// then c_nodes (n_c), t_h (n_t_h), t_psi (n_t_psi) and self_V, self_D, cross_V, cross_D, each
+// (n_c, n_t_h - k_h - 1, n_t_psi - k_psi - 1) in C order. coef[0] = level * sqrt(strength *
+// pull factor): the table's energy is a quadratic form in the polarisations (linear steel), so a
+// pull factor f scales the pair's cross term by sqrt(fa fb) and its induced terms by fa, fb.
+// The forces act at the face points (d0 = 0) and there is no clamp (rmin = 0): below contact
+// the law continues linearly by itself.
+#define TABLE_NHEAD 25
+#define TABLE_MAXK 3
+
+static int law_table_setup(sep_law_params* p, const mjModel* m, int instance) {
+  const char* name = mj_getPluginConfig(m, instance, kAttributes[ATTR_TABLE]);
+  if (!name || !*name) name = "sep_table";
+  int id = mj_name2id(m, mjOBJ_NUMERIC, name);
+  if (id < 0) {
+    mju_warning("%s: law 'table' needs the custom numeric field '%s' (add_sep_plugin writes it)",
+                PLUGIN_NAME, name);
+    return -1;
+  }
+  int size = m->numeric_size[id];
+  const mjtNum* src = m->numeric_data + m->numeric_adr[id];
+  if (size < TABLE_NHEAD || src[0] != 1.0) {
+    mju_warning("%s: numeric '%s' is not an SEP table of format 1", PLUGIN_NAME, name);
+    return -1;
+  }
+  int k_h = (int)src[14], k_psi = (int)src[15], n_c = (int)src[16], n_th = (int)src[17],
+      n_tp = (int)src[18];
+  int n_h = n_th - k_h - 1, n_p = n_tp - k_psi - 1;
+  long want = TABLE_NHEAD + (long)n_c + n_th + n_tp + 4L * n_c * (n_h > 0 ? n_h : 0) * (n_p > 0 ? n_p : 0);
+  if (k_h < 0 || k_h > TABLE_MAXK || k_psi < 0 || k_psi > TABLE_MAXK || n_c < 2 || n_h < 1 ||
+      n_p < 1 || size != want || !(src[1] > 0)) {
+    mju_warning("%s: numeric '%s': inconsistent SEP table (size %d, expected %ld)", PLUGIN_NAME,
+                name, size, want);
+    return -1;
+  }
+  p->tdata = (double*)malloc(sizeof(double) * size);
+  if (!p->tdata) {
+    mju_warning("%s: out of memory", PLUGIN_NAME);
+    return -1;
+  }
+  for (int i = 0; i < size; i++) p->tdata[i] = src[i];
+  const double* h = p->tdata;
+  p->strength = p->pull_N / h[1];
+  p->J = h[2];
+  p->q = h[3];
+  p->lp = h[4];
+  p->cd = h[5];
+  p->axis = (int)h[6];
+  p->soft = h[7];
+  p->width = h[8];
+  for (int i = 0; i < 3; i++) p->alpha[i] = h[9 + i];
+  p->sref_a = h[12];
+  p->sref_b = h[13];
+  p->k_h = k_h;
+  p->k_psi = k_psi;
+  p->n_c = n_c;
+  p->n_th = n_th;
+  p->n_tp = n_tp;
+  p->n_h = n_h;
+  p->n_p = n_p;
+  for (int i = 0; i < 6; i++) p->blend[i] = h[19 + i];
+  const double* a = h + TABLE_NHEAD;
+  p->c_nodes = a;
+  p->t_h = a + n_c;
+  p->t_psi = a + n_c + n_th;
+  int blk = n_c * n_h * n_p;
+  p->self_V = a + n_c + n_th + n_tp;
+  p->self_D = p->self_V + blk;
+  p->cross_V = p->self_D + blk;
+  p->cross_D = p->cross_V + blk;
+  // forces at the face points, no clamp
+  p->d0 = 0.0;
+  p->rmin = 0.0;
+  p->inv_rmin = 0.0;
+  return 0;
+}
+
+static void law_table_prepare(const sep_law_params* p, double level, double pull_factor,
+                              double coef[NCOEF]) {
+  coef[0] = level * sqrt(p->strength * pull_factor);
+  coef[1] = coef[2] = coef[3] = 0.0;
+}
+
+// B-spline basis of degree k at x (donuts_mj.magnetics.law._basis_scalar); returns the span
+static int bspline_basis(const double* t, int nt, int k, double x, double* N, double* dN) {
+  double left[TABLE_MAXK + 1], right[TABLE_MAXK + 1], Nkm1[TABLE_MAXK + 1];
+  int n = nt - k - 1;
+  int outside = x < t[k] || x > t[n];
+  if (x < t[k]) x = t[k];
+  if (x > t[n]) x = t[n];
+  int span = k;
+  while (span < n - 1 && t[span + 1] <= x) span++;
+  for (int j = 0; j <= k; j++) {
+    N[j] = 0.0;
+    Nkm1[j] = 0.0;
+  }
+  N[0] = 1.0;
+  if (k == 0) Nkm1[0] = 1.0;
+  for (int j = 1; j <= k; j++) {
+    left[j] = x - t[span + 1 - j];
+    right[j] = t[span + j] - x;
+    if (j == k) {
+      for (int r = 0; r <= k; r++) Nkm1[r] = N[r];
+    }
+    double saved = 0.0;
+    for (int r = 0; r < j; r++) {
+      double den = right[r + 1] + left[j - r];
+      double temp = den > 0.0 ? N[r] / den : 0.0;
+      N[r] = saved + right[r + 1] * temp;
+      saved = left[j - r] * temp;
+    }
+    N[j] = saved;
+  }
+  for (int j = 0; j <= k; j++) {
+    int i = span - k + j;
+    double a = 0.0;
+    if (k >= 1) {
+      if (j >= 1) {
+        double d = t[i + k] - t[i];
+        if (d > 0.0) a += Nkm1[j - 1] / d;
+      }
+      if (j <= k - 1) {
+        double d = t[i + k + 1] - t[i + 1];
+        if (d > 0.0) a -= Nkm1[j] / d;
+      }
+    }
+    dN[j] = outside ? 0.0 : k * a;
+  }
+  return span;
+}
+
+static void smooth5(double x, double* w, double* dw) {
+  if (x <= 0.0) {
+    *w = 0.0;
+    *dw = 0.0;
+  } else if (x >= 1.0) {
+    *w = 1.0;
+    *dw = 0.0;
+  } else {
+    *w = x * x * x * (x * (6.0 * x - 15.0) + 10.0);
+    *dw = 30.0 * x * x * (x - 1.0) * (x - 1.0);
+  }
+}
+
+// one residual term (donuts_mj.magnetics.law._tensor_scalar with the bases given)
+static void table_residual(const sep_law_params* p, const double* cV, const double* cD, int i,
+                           double dc, const double H[4], const double dH[4], int sh, const double* Nh,
+                           const double* dNh, int sp, const double* Np, const double* dNp,
+                           double ev[6]) {
+  double nod[12];
+  const int k_h = p->k_h, k_p = p->k_psi, nh = p->n_h, np_ = p->n_p;
+  for (int z = 0; z < 12; z++) nod[z] = 0.0;
+  for (int a = 0; a < 2; a++) {
+    for (int q = 0; q < 2; q++) {
+      int base = 6 * a + 3 * q;
+      const double* coef = q == 0 ? cV : cD;
+      for (int b = 0; b <= k_h; b++) {
+        for (int g = 0; g <= k_p; g++) {
+          double C = coef[((i + a) * nh + (sh - k_h + b)) * np_ + (sp - k_p + g)];
+          nod[base] += C * Nh[b] * Np[g];
+          nod[base + 1] += C * dNh[b] * Np[g];
+          nod[base + 2] += C * Nh[b] * dNp[g];
+        }
+      }
+    }
+  }
+  for (int m = 0; m < 3; m++) {
+    double v = H[0] * nod[m] + H[1] * dc * nod[3 + m] + H[2] * nod[6 + m] + H[3] * dc * nod[9 + m];
+    double vc = (dH[0] * nod[m] + dH[1] * dc * nod[3 + m] + dH[2] * nod[6 + m] +
+                 dH[3] * dc * nod[9 + m]) / dc;
+    if (m == 0) {
+      ev[0] = v;
+      ev[1] = vc;
+    } else if (m == 1) {
+      ev[2] = v;
+      ev[4] = vc;
+    } else {
+      ev[3] = v;
+      ev[5] = vc;
+    }
+  }
+}
+
+// one pair (donuts_mj.magnets._numba.table_pair): positions m, unit normals, strength-scaled
+// levels; out = F_a (x, y), F_b (x, y), tau_a, tau_b (about the face points)
+static void table_pair(const sep_law_params* p, double pax, double pay, double nax, double nay,
+                       double la, double pbx, double pby, double nbx, double nby, double lb,
+                       double out[6]) {
+  const double mu0 = 4e-7 * M_PI;
+  const double k = mu0 / (4.0 * M_PI);
+  const double J2 = p->J * p->J;
+  const double a2 = p->soft * p->soft * 1e-6;
+  const double q_Am = p->q;
+  double cax = pax - p->cd * 1e-3 * nax, cay = pay - p->cd * 1e-3 * nay;
+  double cbx = pbx - p->cd * 1e-3 * nbx, cby = pby - p->cd * 1e-3 * nby;
+  double half = 0.5 * p->lp * 1e-3;
+  double dax, day, daz, dbx, dby, dbz;
+  if (p->axis == 0) {
+    dax = nax; day = nay; daz = 0.0;
+    dbx = nbx; dby = nby; dbz = 0.0;
+  } else {
+    dax = 0.0; day = 0.0; daz = 1.0;
+    dbx = 0.0; dby = 0.0; dbz = 1.0;
+  }
+  double r[12];  // charges: a north, a south, b north, b south (x, y, z)
+  r[0] = cax + half * dax; r[1] = cay + half * day; r[2] = 0.0 + half * daz;
+  r[3] = cax - half * dax; r[4] = cay - half * day; r[5] = 0.0 - half * daz;
+  r[6] = cbx + half * dbx; r[7] = cby + half * dby; r[8] = 0.0 + half * dbz;
+  r[9] = cbx - half * dbx; r[10] = cby - half * dby; r[11] = 0.0 - half * dbz;
+  double fbx = 0.0, fby = 0.0, tau_a = 0.0, tau_b = 0.0;
+  for (int i = 0; i < 2; i++) {
+    double si = i == 0 ? 1.0 : -1.0;
+    for (int j = 0; j < 2; j++) {
+      double sj = j == 0 ? 1.0 : -1.0;
+      double dx = r[6 + 3 * j] - r[3 * i];
+      double dy = r[7 + 3 * j] - r[3 * i + 1];
+      double dz = r[8 + 3 * j] - r[3 * i + 2];
+      double D2 = dx * dx + dy * dy + dz * dz + a2;
+      double D = sqrt(D2);
+      double qq = si * sj * q_Am * q_Am * la * lb * J2;
+      double f = k * qq / (D2 * D);
+      double fx = f * dx, fy = f * dy;
+      fbx += fx;
+      fby += fy;
+      tau_b += (r[6 + 3 * j] - pbx) * fy - (r[7 + 3 * j] - pby) * fx;
+      tau_a -= (r[3 * i] - pax) * fy - (r[3 * i + 1] - pay) * fx;
+    }
+  }
+  // induced terms
+  for (int pass = 0; pass < 2; pass++) {
+    int src;
+    double lsrc, Cx, Cy, nx, ny, px, py, spx, spy;
+    if (pass == 0) {
+      src = 0; lsrc = la; Cx = cbx; Cy = cby; nx = nbx; ny = nby; px = pbx; py = pby; spx = pax; spy = pay;
+    } else {
+      src = 6; lsrc = lb; Cx = cax; Cy = cay; nx = nax; ny = nay; px = pax; py = pay; spx = pbx; spy = pby;
+    }
+    double H[3] = {0.0, 0.0, 0.0}, G[2][3][3], d[3], AH[3] = {0.0, 0.0, 0.0};
+    for (int i = 0; i < 2; i++) {
+      double si = i == 0 ? 1.0 : -1.0;
+      d[0] = Cx - r[src + 3 * i];
+      d[1] = Cy - r[src + 3 * i + 1];
+      d[2] = 0.0 - r[src + 3 * i + 2];
+      double D2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + a2;
+      double D = sqrt(D2);
+      double qi = si * q_Am * lsrc * p->J / (4.0 * M_PI);
+      for (int a = 0; a < 3; a++) {
+        H[a] += qi / (D2 * D) * d[a];
+        for (int b = 0; b < 3; b++) {
+          G[i][a][b] = qi / (D2 * D) * ((a == b ? 1.0 : 0.0) - 3.0 * d[a] * d[b] / D2);
+        }
+      }
+    }
+    const double R[3][3] = {{nx, -ny, 0.0}, {ny, nx, 0.0}, {0.0, 0.0, 1.0}};
+    for (int a = 0; a < 3; a++) {
+      for (int b = 0; b < 3; b++) {
+        double Ars = 0.0;
+        for (int c = 0; c < 3; c++) Ars += R[a][c] * p->alpha[c] * R[b][c];
+        AH[a] += Ars * H[b];
+      }
+    }
+    double Fd0 = 0.0, Fd1 = 0.0, tau_src = 0.0;
+    for (int i = 0; i < 2; i++) {
+      double Fi0 = 0.0, Fi1 = 0.0;
+      for (int l = 0; l < 2; l++) {
+        double acc = 0.0;
+        for (int a = 0; a < 3; a++) acc += G[i][a][l] * AH[a];
+        if (l == 0) {
+          Fd0 += mu0 * acc;
+          Fi0 = -mu0 * acc;
+        } else {
+          Fd1 += mu0 * acc;
+          Fi1 = -mu0 * acc;
+        }
+      }
+      tau_src += (r[src + 3 * i] - spx) * Fi1 - (r[src + 3 * i + 1] - spy) * Fi0;
+    }
+    double tau_d = mu0 * (AH[0] * H[1] - AH[1] * H[0]) + (Cx - px) * Fd1 - (Cy - py) * Fd0;
+    if (pass == 0) {
+      fbx += Fd0;
+      fby += Fd1;
+      tau_b += tau_d;
+      tau_a += tau_src;
+    } else {
+      fbx -= Fd0;
+      fby -= Fd1;
+      tau_a += tau_d;
+      tau_b += tau_src;
+    }
+  }
+  // table part in relative coordinates (mm)
+  double pa0 = pax * 1e3, pa1 = pay * 1e3, pb0 = pbx * 1e3, pb1 = pby * 1e3;
+  double mx = nax - nbx, my = nay - nby;
+  double norm = sqrt(mx * mx + my * my);
+  if (norm > 1e-9) {
+    mx /= norm;
+    my /= norm;
+    double tx = -my, ty = mx;
+    double dx = pb0 - pa0, dy = pb1 - pa1;
+    double s = dx * mx + dy * my;
+    double h = dx * tx + dy * ty;
+    double psi = atan2(nax * (-nby) - nay * (-nbx), nax * (-nbx) + nay * (-nby));
+    double ws = p->width * sin(psi / 2);
+    double root = sqrt(ws * ws + p->sref_a * p->sref_a);
+    double c = s - root - p->sref_b;
+    double ds_ref = ws * p->width * cos(psi / 2) / (2.0 * root);
+    const double c_lo = p->blend[0], c_hi = p->blend[1], h_lo = p->blend[2], h_hi = p->blend[3];
+    const double p_lo = p->blend[4], p_hi = p->blend[5];
+    double wc, dwc, wh, dwh, wp, dwp;
+    smooth5((c_hi - c) / (c_hi - c_lo), &wc, &dwc);
+    smooth5((h_hi - fabs(h)) / (h_hi - h_lo), &wh, &dwh);
+    smooth5((p_hi - fabs(psi)) / (p_hi - p_lo), &wp, &dwp);
+    double w = wc * wh * wp;
+    if (w > 0.0) {
+      double cq = c > 0.0 ? c : 0.0;
+      double ext = c - cq;
+      const int n = p->n_c;
+      const double* cn = p->c_nodes;
+      double cc = cq;
+      if (cc < cn[0]) cc = cn[0];
+      if (cc > cn[n - 1]) cc = cn[n - 1];
+      int ic = 0;
+      while (ic < n - 2 && cn[ic + 1] <= cc) ic++;
+      double dc = cn[ic + 1] - cn[ic];
+      double t = (cc - cn[ic]) / dc;
+      double t2 = t * t, t3 = t2 * t;
+      double Hh[4] = {2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2};
+      double dHh[4] = {6 * t2 - 6 * t, 3 * t2 - 4 * t + 1, -6 * t2 + 6 * t, 3 * t2 - 2 * t};
+      double Nh[TABLE_MAXK + 1], dNh[TABLE_MAXK + 1], Np[TABLE_MAXK + 1], dNp[TABLE_MAXK + 1];
+      double Nm[TABLE_MAXK + 1], dNm[TABLE_MAXK + 1], ev[6];
+      int sh = bspline_basis(p->t_h, p->n_th, p->k_h, h, Nh, dNh);
+      int sp = bspline_basis(p->t_psi, p->n_tp, p->k_psi, psi, Np, dNp);
+      int sm = bspline_basis(p->t_psi, p->n_tp, p->k_psi, -psi, Nm, dNm);
+      double G0 = 0.0, G1 = 0.0, G2 = 0.0, G3 = 0.0;
+      for (int term = 0; term < 3; term++) {
+        double sg, weight;
+        if (term == 0) {
+          table_residual(p, p->cross_V, p->cross_D, ic, dc, Hh, dHh, sh, Nh, dNh, sp, Np, dNp, ev);
+          sg = 1.0;
+          weight = la * lb;
+        } else if (term == 1) {
+          table_residual(p, p->self_V, p->self_D, ic, dc, Hh, dHh, sh, Nh, dNh, sp, Np, dNp, ev);
+          sg = 1.0;
+          weight = la * la;
+        } else {
+          table_residual(p, p->self_V, p->self_D, ic, dc, Hh, dHh, sh, Nh, dNh, sm, Nm, dNm, ev);
+          sg = -1.0;
+          weight = lb * lb;
+        }
+        G0 += weight * (ev[0] + ext * ev[1]);
+        G1 += weight * ev[1];
+        G2 += weight * (ev[2] + ext * ev[4]);
+        G3 += weight * sg * (ev[3] + ext * ev[5]);
+      }
+      double sh_ = h > 0 ? 1.0 : (h < 0 ? -1.0 : 0.0);
+      double sp_ = psi > 0 ? 1.0 : (psi < 0 ? -1.0 : 0.0);
+      double dw_dc = -dwc / (c_hi - c_lo) * wh * wp;
+      double dw_dh = -dwh / (h_hi - h_lo) * sh_ * wc * wp;
+      double dw_dp = -dwp / (p_hi - p_lo) * sp_ * wc * wh;
+      double Uc = J2 * (dw_dc * G0 + w * G1);
+      double Uh = J2 * (dw_dh * G0 + w * G2);
+      double Up = J2 * (dw_dp * G0 + w * G3) - Uc * ds_ref;
+      double gx = -1e3 * (Uc * mx + Uh * tx);
+      double gy = -1e3 * (Uc * my + Uh * ty);
+      double tb_ = -(Uc * h / 2 - Uh * s / 2 + Up);
+      fbx += gx;
+      fby += gy;
+      tau_b += tb_;
+      tau_a += -tb_ - ((dx * 1e-3) * gy - (dy * 1e-3) * gx);
+    }
+  }
+  out[0] = -fbx;
+  out[1] = -fby;
+  out[2] = fbx;
+  out[3] = fby;
+  out[4] = tau_a;
+  out[5] = tau_b;
+}
+
+// the pair in its own frame: a's face point at the origin, b's at (dist, 0)
+static void law_table_pair(const sep_law_params* p, const double ca[NCOEF], const double cb[NCOEF],
+                           double dist, double inv_dist, double nau, double nav, double nbu,
+                           double nbv, double out[4]) {
+  (void)inv_dist;
+  double o[6];
+  table_pair(p, 0.0, 0.0, nau, nav, ca[0], dist, 0.0, nbu, nbv, cb[0], o);
+  out[0] = o[2];
+  out[1] = o[3];
+  out[2] = o[4];
+  out[3] = o[5];
+}
+
 static const sep_law kLaws[] = {
   {"dipole", law_dipole_setup, law_dipole_prepare, law_dipole_pair},
-  // {"table", law_table_setup, law_table_prepare, law_table_pair},  <- a tabulated law goes here
+  {"table", law_table_setup, law_table_prepare, law_table_pair},
 };
 static const int kNumLaws = sizeof(kLaws) / sizeof(kLaws[0]);
 
@@ -191,6 +595,7 @@ static void sep_free(sep_data* s) {
   free(s->level); free(s->coef); free(s->dip); free(s->nrm); free(s->frc); free(s->used);
   free(s->mod); free(s->mod_on); free(s->bwrench); free(s->bused); free(s->blist);
   free(s->pa); free(s->pb); free(s->dip0); free(s->on0);
+  free(s->prm.tdata);
   free(s);
 }
 
