@@ -2,8 +2,10 @@
 
 Usage:
   python benchmarks/bench_physics.py [--sizes 1 2 5 10 20 50] [--seconds 1.0] [--set key=value ...]
-      [--repeats 3] [--json F]
+      [--repeats 3] [--json F] [--law dipole|table]
       [--no-magnets]   # the same clusters without an SEP bank: MuJoCo (and the guard) alone
+  python benchmarks/bench_physics.py --law dipole table [--sizes 10] ...
+      # the two SEP force laws side by side in one run (per-step cost ratio, see bench_laws)
   python benchmarks/bench_physics.py --numerics [--cases pull cluster5 switch] [--json F]
       # dt / integrator / solver sweep on three cases (see bench_numerics)
 
@@ -279,6 +281,87 @@ def _magnet_cost(m, x0, profile: Profile, levels: np.ndarray, h, have_native: bo
     return out
 
 
+def bench_laws(sizes: list[int], profile: Profile, laws: list[str], seconds: float, repeats: int = 3) -> list[dict]:
+    """Per-step cost of the SEP force laws side by side, in one run.
+
+    For each size: one compiled collective per law (``sep.law`` overridden; the same layout and
+    levels as bench_speed), all started from one state settled for 0.2 s with the first law; the
+    native and the python path of every law stepped on its own MjData in interleaved chunks of 10
+    steps (rotating order), as bench_speed does. Reported per law: steps per second and CPU
+    microseconds per step of each path, and the magnets alone (``_magnet_cost``: plugin and
+    numba kernels); then the ratios of every law to the first (CPU per step, > 1 = slower).
+    """
+    from donuts_mj import native
+
+    have_native = native.resolve_backend("auto") == "native"
+    rows = []
+    for n in sizes:
+        rows.append(_law_row(n, profile, laws, seconds, repeats, have_native))
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats: int, have_native: bool) -> dict:
+    """One size of bench_laws."""
+    dt = profile.numerics.timestep_s
+    centres = hex_cluster(n)
+    levels = bond_levels(centres)
+    profs = {law: profile.with_overrides({"sep.law": law}) for law in laws}
+    cols = {law: build_collective(Layout.of(centres), profs[law],
+                                  sep_backend="native" if have_native else "python") for law in laws}
+    first = laws[0]
+    m0 = cols[first].model
+    d = cols[first].make_data()
+    Simulation(m0, d, profs[first], SEPBank(n, profs[first].sep_params(), levels), cols[first].handles).step(
+        int(round(0.2 / dt)))
+    x0 = np.empty(mujoco.mj_stateSize(m0, _INTEGRATION))
+    mujoco.mj_getState(m0, d, x0, _INTEGRATION)
+    steps = max(20, int(round(seconds / dt)))
+
+    def start(law: str, backend: str):
+        m, prof = cols[law].model, profs[law]
+        dd = mujoco.MjData(m)
+        _restore(m, dd, x0)
+        sim = Simulation(m, dd, prof, SEPBank(n, prof.sep_params(), levels), cols[law].handles, sep_backend=backend)
+        if backend == "python":
+            dd.ctrl[:] = 0.0  # the plugin sees every level at 0
+        return dd, sim.step
+
+    backends = ["native", "python"] if have_native else ["python"]
+    paths = [(law, b) for law in laws for b in backends]
+    for path in paths:  # warm up (numba kernels loaded, first-call costs paid)
+        start(*path)[1](10)
+    runs = {path: start(*path) for path in paths}
+    wall = dict.fromkeys(paths, 0.0)
+    cpu = dict.fromkeys(paths, 0.0)
+    chunk = 10
+    for c in range(-(-steps // chunk)):
+        k = min(chunk, steps - c * chunk)
+        for path in paths[c % len(paths):] + paths[:c % len(paths)]:
+            _, run = runs[path]
+            t0, c0 = time.perf_counter(), time.thread_time()
+            run(k)
+            wall[path] += time.perf_counter() - t0
+            cpu[path] += time.thread_time() - c0
+    row: dict[str, Any] = {"modules": n, "laws": laws, "steps": steps}
+    for law in laws:
+        entry: dict[str, Any] = {}
+        for b in backends:
+            entry[f"{b}_steps_per_s"] = round(steps / wall[(law, b)], 1)
+            entry[f"{b}_cpu_us_per_step"] = round(cpu[(law, b)] / steps * 1e6, 1)
+        entry["magnet_cpu_us"] = _magnet_cost(cols[law].model, x0, profs[law], levels, cols[law].handles,
+                                              have_native, repeats)
+        row[law] = entry
+    for law in laws[1:]:
+        ratio = {f"{b}_step_cpu": round(row[law][f"{b}_cpu_us_per_step"] / row[first][f"{b}_cpu_us_per_step"], 3)
+                 for b in backends}
+        for key in row[law]["magnet_cpu_us"]:
+            ratio[f"magnets_{key}"] = round(row[law]["magnet_cpu_us"][key] / max(row[first]["magnet_cpu_us"][key],
+                                                                                 1e-9), 3)
+        row[f"ratio_{law}_to_{first}"] = ratio
+    return row
+
+
 NUMERICS_CASES = ("pull", "cluster5", "switch")
 PAIR_R = np.array([[0.0, 0.0], [2.0, 0.0]])  # module 1 to the right of module 0, touching
 
@@ -407,12 +490,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine")
     parser.add_argument("--repeats", type=int, default=3, help="speed: best of this many runs of the magnet-cost timing")
     parser.add_argument("--json", help="also write the rows to this JSON file")
+    parser.add_argument("--law", nargs="+", choices=("dipole", "table"),
+                        help="SEP force law(s); two: both side by side in one run (bench_laws)")
     args = parser.parse_args(argv)
     load0 = os.getloadavg()
     profile = load_profile(args.profile)
     if args.set:
         profile = profile.with_overrides(dict(s.split("=", 1) for s in args.set))
-    if args.numerics:
+    if args.law and len(args.law) == 1:
+        profile = profile.with_overrides({"sep.law": args.law[0]})
+    if args.law and len(args.law) > 1 and not args.numerics:
+        rows = bench_laws(args.sizes, profile, list(dict.fromkeys(args.law)), args.seconds, repeats=args.repeats)
+    elif args.numerics:
         rows = bench_numerics(profile, tuple(args.cases))
     else:
         rows = bench_speed(args.sizes, profile, args.seconds, magnets=not args.no_magnets, repeats=args.repeats)

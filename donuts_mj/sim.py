@@ -22,7 +22,6 @@ such a model (its plugin then sees every level at 0 and adds nothing).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -176,23 +175,19 @@ class Simulation:
     def last_sep_force_N(self) -> np.ndarray:
         """(N * 12, 2) N, the magnet force on every SEP in the last step (zero before the first).
 
-        Native backend: evaluated on demand with ``donuts_mj.sep.sep_forces`` for the levels and
-        the SEP positions the plugin used (those of the state before the last step).
+        Native backend: evaluated on demand with ``donuts_mj.magnets.law.sep_forces`` for the levels,
+        pull factors and SEP positions the plugin used (those of the state before the last step).
         """
         if self._native is None or self.sep_bank is None or not self._stepped:
             return self._last_force
         from donuts_mj.magnets.law import sep_forces
 
         ctl, d = self._native, self.data
-        f = ctl.pull_factors(d)
-        if not np.all(f == f.flat[0]):
-            raise DonutsError("last_sep_force_N needs one pull factor for all SEPs")
-        params = self._sep_params
-        if f.flat[0] != 1.0:
-            params = dataclasses.replace(params, pull_at_contact_N=params.pull_at_contact_N * float(f.flat[0]))
+        f = ctl.pull_factors(d).reshape(-1)
         pos = d.site_xpos[self._site][:, :2]
         normal = d.site_xmat[self._site][:, [0, 3]]
-        force, _ = sep_forces(pos, normal, ctl.levels(d).reshape(-1), self._owner, params)
+        force, _ = sep_forces(pos, normal, ctl.levels(d).reshape(-1), self._owner, self._sep_params,
+                              pull_factor=None if np.all(f == 1.0) else f)
         return force
 
     @property

@@ -395,9 +395,18 @@ def test_calibrate_magnet_cli_and_falloff_is_the_derived_one(tmp_path):
     estimates = [s["falloff_fit_pole_m"], s["falloff_neighbour_pole_m"], s["falloff_from_moment_m"]]
     assert min(estimates) * 0.95 <= P.falloff_m <= max(estimates) * 1.05
     assert P.falloff_m < s["falloff_max_saturated_rod_m"]
-    for name in ("magnet_force_vs_gap.csv", "magnet_falloff_sensitivity.csv", "calibrate_magnet.png"):
+    for name in ("magnet_force_vs_gap.csv", "magnet_falloff_sensitivity.csv", "calibrate_magnet.png",
+                 "magnet_laws_vs_gap.csv", "calibrate_magnet_laws.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert not list(tmp_path.glob(".*.tmp"))
+    # the two laws beside the FEM: the table law reproduces the FEM at contact and 2 mm, the
+    # dipole law repels like poles as hard as unlike ones attract
+    laws = s["laws"]
+    for state in ("ns", "nn", "noff"):
+        for where in ("contact", "2mm"):
+            assert laws[f"table_{state}_{where}_N"] == pytest.approx(laws[f"fem_{state}_{where}_N"], rel=0.02)
+    assert laws["dipole_like_over_unlike_at_contact"] == pytest.approx(1.0)
+    assert 0.15 < laws["table_like_over_unlike_at_contact"] < 0.21
 
 
 def test_calibrate_refuses_a_file_as_output_folder(tmp_path, capsys):

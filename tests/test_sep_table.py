@@ -366,3 +366,13 @@ def test_copies_keep_the_table():
     levels = np.random.default_rng(1).choice([-1.0, 1.0], (3, 12))
     q = _native_qfrc(col.model, d, levels)
     assert np.array_equal(q, _native_qfrc(col.model, copy.copy(d), levels))
+
+
+def test_the_shipped_fem_summary_is_the_documented_one():
+    """donuts calibrate magnet plots the FEM points of the shipped copy of the run's summary."""
+    from importlib import resources
+    from pathlib import Path
+
+    shipped = (resources.files("donuts_mj.magnetics") / "data" / "summary_radial.json").read_bytes()
+    docs = Path(__file__).resolve().parents[1] / "docs" / "results" / "magnetics" / "summary_radial.json"
+    assert shipped == docs.read_bytes()

@@ -17,6 +17,13 @@ What it does (``donuts calibrate magnet --out DIR [--quick]``; docs/sep_model.md
    fixes a falloff too, and Alnico 5's remanence bounds it from above.
 4. Writes magnet_force_vs_gap.csv, magnet_falloff_sensitivity.csv, calibrate_magnet.png and
    summary.json (key ``pull_at_contact_N``: the model's steel pull at contact).
+5. The two force laws of the simulator side by side (``SEPParams.law``, docs/sep_model.md section
+   7): the FEM table law, the point-dipole law and magpylib (both idealisations, scaled to 1.11 N
+   at contact; magpylib has no soft iron, so no N-OFF curve and N-N = -N-S) for faces aligned,
+   N-S, N-N and N-OFF, beside the FEM points the table was built from (the shipped table's
+   faces-aligned sweep, linear steel, and the run's nonlinear contact and 2 mm forces,
+   ``donuts_mj/magnetics/data/summary_radial.json``): magnet_laws_vs_gap.csv,
+   calibrate_magnet_laws.png, summary key ``laws``.
 """
 
 from __future__ import annotations
@@ -277,8 +284,113 @@ def run(out_dir: Path, quick: bool) -> dict:
 
     fig = _figure(gaps, scaled, model_pair, model_ferrous, model_steel, ref_steel, sens_rows, summary, params)
     save_figure(fig, out_dir / "calibrate_magnet.png")
+    summary["laws"] = law_comparison(out_dir, gaps, scaled)
     write_summary(out_dir, summary)
     return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# the table law against the dipole law and magpylib (docs/sep_model.md section 7)
+
+#: faces aligned, levels (a, b): +1 north out, 0 off
+STATE_PAIRS = {"N-S": (1.0, -1.0), "N-N": (1.0, 1.0), "N-OFF": (1.0, 0.0)}
+CONTACT_GAP_M = 0.05e-3  # m, "contact" of the FEM tables (faces 0.05 mm apart)
+GAP_2MM_M = 2.0e-3
+
+
+def fem_points(mounting: str = "radial") -> dict:
+    """The FEM forces the table was built from, faces aligned, attraction > 0 (N, at J_full):
+    the table's linear-steel sweep (``sweep_gap_mm`` and per state pair) and the run's
+    nonlinear-steel forces at contact and 2 mm (the shipped ``summary_<mounting>.json``)."""
+    import json
+    from importlib import resources
+
+    from donuts_mj.magnetics.law import table_path
+
+    with np.load(table_path(mounting), allow_pickle=False) as data:
+        gap_mm = np.asarray(data["sweep_gap_mm"], dtype=float)
+        F_b = np.asarray(data["sweep_F_b"], dtype=float)  # components la^2, lb^2, la lb at 1 T
+        J2 = float(data["J_full_T"]) ** 2
+    sweep = {state: -J2 * (la * la * F_b[:, 0] + lb * lb * F_b[:, 1] + la * lb * F_b[:, 2])
+             for state, (la, lb) in STATE_PAIRS.items()}
+    summ = json.loads((resources.files("donuts_mj.magnetics") / "data" / f"summary_{mounting}.json").read_text())
+    nonlinear = {"N-S": (summ["ns_contact_N"], summ["ns_at_2mm_N"]), "N-N": (summ["nn_contact_N"], summ["nn_at_2mm_N"]),
+                 "N-OFF": (summ["noff_contact_N"], summ["noff_at_2mm_N"])}
+    return {"sweep_gap_m": gap_mm * 1e-3, "sweep_N": sweep, "nonlinear_gap_m": np.array([CONTACT_GAP_M, GAP_2MM_M]),
+            "nonlinear_N": {k: np.array(v) for k, v in nonlinear.items()}}
+
+
+def law_comparison(out_dir: Path, gaps_m: np.ndarray, magpylib_scaled: dict) -> dict:
+    """Force against face gap, faces aligned, for both laws of the simulator, magpylib and the FEM;
+    writes magnet_laws_vs_gap.csv and calibrate_magnet_laws.png, returns the summary entry."""
+    table = SEPParams(law="table", cutoff_m=1.0)  # drawn without the cutoff, as the dipole law above
+    dipole = SEPParams(cutoff_m=1.0)
+    g = np.unique(np.concatenate([gaps_m, [CONTACT_GAP_M, GAP_2MM_M]]))
+    curves = {(law, state): model_pair_force(p, g, la, lb)
+              for law, p in (("table", table), ("dipole", dipole)) for state, (la, lb) in STATE_PAIRS.items()}
+    mag = {m: np.interp(g, gaps_m, magpylib_scaled[m]) for m in REFERENCE_MODELS}
+    fem = fem_points(table.mounting)
+    cols = ["face_gap_m"] + [f"{law}_{state.replace('-', '')}_N" for (law, state) in curves] + \
+        [f"magpylib_{m}_NS_N" for m in REFERENCE_MODELS]
+    write_csv(out_dir / "magnet_laws_vs_gap.csv", cols, zip(g, *curves.values(), *mag.values()))
+    at = {name: int(np.argmin(np.abs(g - x))) for name, x in (("contact", CONTACT_GAP_M), ("2mm", GAP_2MM_M))}
+    out: dict = {"contact_gap_m": CONTACT_GAP_M, "table_mounting": table.mounting}
+    for law in ("table", "dipole"):
+        for state in STATE_PAIRS:
+            for where, k in at.items():
+                out[f"{law}_{state.replace('-', '').lower()}_{where}_N"] = float(curves[(law, state)][k])
+        out[f"{law}_like_over_unlike_at_contact"] = float(-curves[(law, "N-N")][at["contact"]]
+                                                          / curves[(law, "N-S")][at["contact"]])
+    for state in STATE_PAIRS:
+        key = state.replace("-", "").lower()
+        out[f"fem_{key}_contact_N"], out[f"fem_{key}_2mm_N"] = (float(x) for x in fem["nonlinear_N"][state])
+    for m in REFERENCE_MODELS:
+        out[f"magpylib_{m}_ns_2mm_N"] = float(mag[m][at["2mm"]])
+    save_figure(_laws_figure(g, curves, mag, fem), out_dir / "calibrate_magnet_laws.png")
+    return out
+
+
+def _laws_figure(g, curves, mag, fem):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    colours = {"N-S": "C0", "N-N": "C3", "N-OFF": "C2"}
+    for ax, log in zip(axes, (False, True)):
+        x = g * 1e3 + (0.05 if log else 0.0)
+        for state, c in colours.items():
+            for law, style in (("table", "-"), ("dipole", "--")):
+                y = curves[(law, state)]
+                ax.plot(x, np.abs(y) if log else y, style, color=c, lw=2 if law == "table" else 1.2,
+                        label=f"{state}: {law} law")
+            fx = fem["sweep_gap_m"] * 1e3 + (0.05 if log else 0.0)
+            fy = fem["sweep_N"][state]
+            ax.plot(fx, np.abs(fy) if log else fy, "o", color=c, mfc="none", label=f"{state}: FEM (table's sweep, linear)")
+            nx = fem["nonlinear_gap_m"] * 1e3 + (0.05 if log else 0.0)
+            ny = fem["nonlinear_N"][state]
+            ax.plot(nx, np.abs(ny) if log else ny, "x", color=c, ms=8, label=f"{state}: FEM nonlinear steel")
+        for m, style in zip(REFERENCE_MODELS, (":", "-.")):
+            for sign, state in ((1.0, "N-S"), (-1.0, "N-N")):
+                y = sign * mag[m]
+                ax.plot(x, np.abs(y) if log else y, style, color="k", lw=0.9,
+                        label=f"magpylib ({m}), +-N-S" if sign > 0 else None)
+    ax = axes[0]
+    ax.set_xlim(0, 6)
+    ax.set_ylim(-1.3, 1.5)
+    ax.axhline(0, color="0.5", lw=0.6)
+    ax.set_xlabel("face gap [mm]")
+    ax.set_ylabel("force along the line, attraction > 0 [N]")
+    ax.set_title("Faces aligned: table law vs dipole law vs magpylib (1.11 N plate pull)")
+    ax.legend(fontsize=6, ncol=2)
+    ax = axes[1]
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(0.05, 60)
+    ax.set_ylim(1e-5, 3)
+    ax.set_xlabel("face gap + 0.05 [mm]")
+    ax.set_ylabel("|force| [N]")
+    ax.set_title("The same, log-log (N-N repels: |F|)")
+    return fig
 
 
 def _figure(gaps, scaled, model_pair, model_ferrous, model_steel, ref_steel, sens_rows, summary, params):

@@ -212,6 +212,11 @@ def warm_up() -> float:
     gather_sites(np.zeros((2, 3)), np.zeros((2, 9)), idx, np.zeros((2, 2)), np.zeros((2, 2)))
     write_wrench(np.zeros((2, 6)), idx, idx, f2, np.zeros((2, 3)), out[:, :2], out[:, 2], idx,
                  np.zeros((2, 3)), True, np.zeros((2, 6)), np.zeros((2, 6)), np.zeros((2, 2)))
+    from donuts_mj.magnets.law import SEPParams
+    from donuts_mj.magnets.field import SEPForceField
+
+    table = SEPForceField(np.array([0, 1]), SEPParams(law="table"))  # compiles table_pair_sums
+    table(np.array([[0.0, 0.0], [1e-3, 0.0]]), np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.0, -1.0]))
     ints = np.zeros(3, dtype=np.int32)
     state_ok(np.zeros(2), np.ones(2), np.zeros(2), ints, idx, ints[:2].copy())
     warned(ints, idx, ints[:2].copy())
