@@ -1,7 +1,7 @@
 """The >= 50-trial targets of the three motion primitives (paper 3.2), in one command.
 
 Usage: python -m experiments.primitive_targets [--trials 50] [--seed 1] [--only NAME ...]
-       [--profile-suffix ...] --out DIR [--quick] [--workers N] [--resume]
+       [--set NAME=VALUE ...] --out DIR [--quick] [--workers N] [--resume]
 
 Each condition is one ``donuts primitive`` Monte Carlo run (manufacturing spread on, reading A);
 its summary and every trial go to ``DIR/NAME.json``, and ``DIR/targets.md`` tabulates success with
@@ -18,7 +18,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from donuts_core.args import positive_int
-from experiments.common import base_parser, raise_if_errors, run_main, study_settings, write_json
+from experiments.common import (
+    base_parser,
+    raise_if_errors,
+    run_main,
+    study_settings,
+    write_json,
+)
 
 
 @dataclass(frozen=True)
@@ -30,15 +36,15 @@ class Condition:
     primitive: str
     options: dict[str, Any] = field(default_factory=dict)  # trial_params keywords
 
-    def command(self, trials: int, seed: int) -> str:
-        """The equivalent ``donuts primitive`` command line."""
+    def command(self, trials: int, seed: int, extra: dict[str, Any] | None = None) -> str:
+        """The equivalent ``donuts primitive`` command line (``extra``: overrides of every condition)."""
         flags = {"variant": "--variant", "profile": "--profile", "load_N": "--load",
                  "mass_scale": "--mass-scale", "hold": "--hold"}
         parts = [f"donuts primitive {self.primitive}"]
         for key, flag in flags.items():
             if key in self.options:
                 parts.append(f"{flag} {self.options[key]}")
-        for k, v in self.options.get("overrides", {}).items():
+        for k, v in {**(extra or {}), **self.options.get("overrides", {})}.items():
             parts.append(f"--set {k}={v}")
         parts.append(f"--trials {trials} --seed {seed}")
         return " ".join(parts)
@@ -78,26 +84,30 @@ CONDITIONS: tuple[Condition, ...] = (
 QUICK = ("rotation", "rotation_translation", "gear_nominal")
 
 
-def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int) -> str:
+def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int,
+         extra: dict[str, Any]) -> str:
     lo, hi = summary["ci95"]
     counts = ", ".join(f"{k} {v}" for k, v in summary["counts"].items() if v and k != "success") or "-"
     turn = [float(r.get("pivot_turn_deg", 0.0)) for r in rows if "pivot_turn_deg" in r]
     pivot = sum(turn) / len(turn) if turn else float("nan")
-    return (f"| {cond.name} | {cond.target} | `{cond.command(trials, seed)}` | "
+    return (f"| {cond.name} | {cond.target} | `{cond.command(trials, seed, extra)}` | "
             f"**{summary['successes']}/{summary['trials']}** | {lo:.0%}-{hi:.0%} | {counts} | "
             f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from donuts_core.sweep import RunnerOptions
-    from donuts_mj.primitives.montecarlo import monte_carlo
-    from donuts_mj.primitives.trial import trial_params
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
+    from donuts_core.sweep import RunnerOptions
+    from donuts_mj.cli.common import parse_sets
+    from donuts_mj.primitives.montecarlo import monte_carlo
+    from donuts_mj.primitives.trial import trial_params, trial_profile
 
     p = base_parser(__doc__.splitlines()[0], "primitive_targets")
     p.add_argument("--trials", type=positive_int, default=50, help="trials per condition (--quick: 2)")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions (default: all; --quick: a few)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="profile override applied to every condition (repeatable; default none), e.g. geometry.feet=3")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
     names = [c.name for c in CONDITIONS]
@@ -106,6 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
     trials = 2 if args.quick else args.trials
+    extra = parse_sets(args.set)
+    chosen_params = {}
+    for cond in CONDITIONS:  # every condition's profile with the overrides, checked before anything is written
+        if cond.name in chosen:
+            kwargs = dict(cond.options)
+            kwargs["overrides"] = {**extra, **kwargs.get("overrides", {})}
+            chosen_params[cond.name] = trial_params(cond.primitive, **kwargs)
+            trial_profile(chosen_params[cond.name], None)
     args.out.mkdir(parents=True, exist_ok=True)
     options = RunnerOptions.from_args(args)
     errors, first = 0, ""
@@ -114,14 +132,14 @@ def main(argv: list[str] | None = None) -> int:
     for cond in CONDITIONS:
         if cond.name not in chosen:
             continue
-        params = trial_params(cond.primitive, **cond.options)
+        params = chosen_params[cond.name]
         rows, summary = monte_carlo(params, trials, args.seed, args.out / "runs", name=cond.name,
                                     options=options, label=cond.name, settings=study_settings(args, trials=trials))
         errors, first = errors + summary["errors"], first or next((r["error"] for r in rows if r.get("error")), "")
         write_json(args.out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
-                                                     "command": cond.command(trials, args.seed),
+                                                     "command": cond.command(trials, args.seed, extra),
                                                      "summary": summary, "trials": rows})
-        lines.append(_row(cond, summary, rows, trials, args.seed))
+        lines.append(_row(cond, summary, rows, trials, args.seed, extra))
         print(lines[-1], flush=True)
     atomic_write_text(args.out / "targets.md", "\n".join(lines) + "\n")
     print(f"wrote {args.out / 'targets.md'}")

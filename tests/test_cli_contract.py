@@ -53,11 +53,15 @@ def files(tmp_path, plan_doc):
     profile, a folder and a plain file (as a parent that is not a folder)."""
     f = {"dir": tmp_path / "adir", "file": tmp_path / "afile", "plan": tmp_path / "plan.json",
          "empty": tmp_path / "empty.toml", "centers": tmp_path / "centers.json", "self": tmp_path / "self.json",
-         "out": tmp_path / "out.json"}
+         "out": tmp_path / "out.json", "badlaw": tmp_path / "badlaw.toml", "xml": tmp_path / "model.xml"}
     f["dir"].mkdir()
     f["file"].write_text("not a folder")
     f["plan"].write_text(json.dumps(plan_doc))
     f["empty"].write_text("")
+    nominal = (REPO / "models" / "profiles" / "nominal.toml").read_text()
+    f["badlaw"].write_text(nominal.replace('law = { value = "table"', 'law = { value = "magic"'))
+    assert f["badlaw"].read_text() != nominal
+    f["xml"].write_text("<mujoco/>")  # a user's file
     bad = json.loads(json.dumps(plan_doc))
     bad["centers"][1][0] = [bad["centers"][1][0][0] + 0.5, bad["centers"][1][0][1]]
     f["centers"].write_text(json.dumps(bad))
@@ -75,10 +79,15 @@ class _Stop(Exception):
 def no_work(monkeypatch):
     """Stand-ins for the expensive parts; ``calls`` counts how often the work was reached."""
     import donuts_mj.primitives.montecarlo as mc
+    from donuts_mj.calibrate import bench
     from donuts_mj.execution import executor
     from donuts_mj.primitives import tune
 
     calls: list[str] = []
+
+    def bench_run(out_dir, quick, settings=None, options=None, command=""):
+        calls.append("bench")
+        raise _Stop  # the argument handling passed; the search itself is not this file's business
 
     def monte_carlo(params, trials, seed, out_dir, **kw):
         calls.append("primitive")
@@ -99,6 +108,7 @@ def no_work(monkeypatch):
     monkeypatch.setattr(mc, "monte_carlo", monte_carlo)
     monkeypatch.setattr(executor.Executor, "run", run)
     monkeypatch.setattr(tune, "run_tune", run_tune)
+    monkeypatch.setattr(bench, "run", bench_run)
     return calls
 
 
@@ -223,6 +233,40 @@ BAD = [
     (["model", "--modules", "0", "--out", "{out}"], "--modules"),
     (["plan", "--scenario", "ts2", "--modules", "100001", "--planner", "faf1", "--out", "{out}"], "--modules"),
     (["run", "--set", "sep.nope=1", "--runs", "{dir}/runs"], "sep.nope"),
+    # the FEM table law: text fields law / mounting, validated as the numbers are
+    (["primitive", "gear", "--set", "sep.law=magic", "--out", "{out}"], "sep.law"),
+    (["primitive", "gear", "--set", "sep.mounting=sideways", "--out", "{out}"], "sep.mounting"),
+    (["primitive", "gear", "--profile", "{badlaw}", "--out", "{out}"], "sep.law"),
+    (["execute", "{plan}", "--set", "sep.law=magic", "--out", "{out}"], "sep.law"),
+    (["primitive", "gear", "--set", "geometry.feet=5", "--out", "{out}"], "geometry.feet"),
+    (["primitive", "gear", "--set", "geometry.feet=nan", "--out", "{out}"], "geometry.feet"),
+    # primitive --trace
+    (["primitive", "gear", "--trace", "{dir}", "--out", "{out}"], "--trace"),
+    (["primitive", "gear", "--trace", "{out}", "--out", "{out}"], "same file"),
+    (["primitive", "gear", "--trace", "{file}/t.csv", "--out", "{out}"], "afile/t.csv"),
+    # execute / run --primitive
+    (["execute", "{plan}", "--primitive", "roll", "--out", "{out}"], "--primitive"),
+    (["run", "--primitive", "spin", "--runs", "{dir}/runs"], "--primitive"),
+    # execute's run report beside --out
+    (["execute", "{plan}", "--out", "{dir}/x.json", "--rrd", "{dir}/x_report.md"], "same file"),
+    # donuts model
+    (["model", "--modules", "4", "--set", "sep.law=magic", "--out", "{out}"], "sep.law"),
+    (["model", "--modules", "4", "--out", "{xml}"], "--force"),
+    (["model", "--modules", "4", "--out", "{dir}"], "is a directory"),
+    # donuts calibrate bench
+    (["calibrate", "bench", "--trials", "0", "--out", "{dir}/c"], "--trials"),
+    (["calibrate", "bench", "--batch", "nan", "--out", "{dir}/c"], "--batch"),
+    (["calibrate", "bench", "--generations", "-1", "--out", "{dir}/c"], "--generations"),
+    (["calibrate", "bench", "--confirm-trials", "1.5", "--out", "{dir}/c"], "--confirm-trials"),
+    (["calibrate", "bench", "--seed", "-3", "--out", "{dir}/c"], "--seed"),
+    (["calibrate", "bench", "--profile", "{empty}", "--out", "{dir}/c"], "empty"),
+    (["calibrate", "bench", "--profile", "{badlaw}", "--out", "{dir}/c"], "sep.law"),
+    (["calibrate", "bench", "--space", "{empty}", "--out", "{dir}/c"], "search space"),
+    (["calibrate", "bench", "--space", "{dir}/none.toml", "--out", "{dir}/c"], "none.toml"),
+    (["calibrate", "bench", "--force", "--out", "{dir}/c"], "--force"),
+    (["calibrate", "bench", "--out", "{file}"], "--out"),
+    (["calibrate", "magnet", "--trials", "3", "--out", "{dir}/c"], "calibrate bench"),
+    (["magnetics", "--out", "{file}"], "--out"),
 ]
 
 
@@ -233,6 +277,39 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(argv, words, files, no_
     rc = main(argv)
     _contract(capsys, rc, [files["out"]], words)
     assert rc == 2 and no_work == [], "refused only after the work started"
+    assert sorted(p.name for p in files["dir"].iterdir()) == before
+
+
+EXPERIMENT_BAD = [
+    (["primitive_targets", "--set", "sep.nope=1", "--out", "{dir}/pt"], "sep.nope"),
+    (["primitive_targets", "--set", "geometry.feet=5", "--out", "{dir}/pt"], "geometry.feet"),
+    (["primitive_targets", "--set", "sep.law=magic", "--out", "{dir}/pt"], "sep.law"),
+    (["primitive_targets", "--set", "friction.table", "--out", "{dir}/pt"], "--set expects NAME=VALUE"),
+    (["primitive_targets", "--trials", "nan", "--out", "{dir}/pt"], "--trials"),
+    (["primitive_targets", "--out", "{file}"], "--out"),
+    (["magnetics_verify", "--out", "{file}"], "--out"),
+    (["fig10a_c_sweep", "--C", "nan", "--out", "{dir}/f"], "--C"),
+    (["fig10a_c_sweep", "--configs", "0", "--out", "{dir}/f"], "--configs"),
+]
+
+
+@pytest.mark.parametrize("argv, words", EXPERIMENT_BAD, ids=[" ".join(a[:3]) for a, _ in EXPERIMENT_BAD])
+def test_bad_experiment_input_is_one_line_exit_2_and_writes_nothing(argv, words, files, no_work, capsys):
+    from experiments.common import run_main
+
+    module = importlib.import_module(f"experiments.{argv[0]}")
+    rest = [a.format(**files) for a in argv[1:]]
+    before = sorted(p.name for p in files["dir"].iterdir())
+
+    def entry():
+        try:
+            return module.main(rest)
+        except SystemExit as exc:  # argparse's one-line usage error
+            return exc.code
+
+    rc = run_main(entry)
+    _contract(capsys, rc, [], words)
+    assert rc == 2 and no_work == []
     assert sorted(p.name for p in files["dir"].iterdir()) == before
 
 
@@ -502,10 +579,16 @@ OPTIONS = [
     (["execute", "{plan}"], o) for o in ("--seed", "--hops", "--max-retries", "--max-replans", "--max-moves")
 ] + [
     (["tune"], o) for o in ("--trials", "--popsize", "--generations", "--seed", "--top")
+] + [
+    (["calibrate", "bench"], o) for o in ("--trials", "--batch", "--generations", "--confirm", "--confirm-trials",
+                                          "--seed")
+] + [
+    (["execute", "{plan}", "--primitive"], ""),
 ]
 SET_NAMES = ["sep.pull_at_contact_N", "sep.falloff_m", "sep.pulses_to_saturation", "friction.table",
              "mass.battery_size_m", "mass.sep_kg", "numerics.timestep_s", "numerics.iterations", "sep.nope",
-             "geometry.radius_m", "stiffness.stop_dmin", "mass.with_battery"]
+             "geometry.radius_m", "stiffness.stop_dmin", "mass.with_battery", "sep.law", "sep.mounting",
+             "geometry.feet"]
 
 
 @PROPERTY
@@ -513,10 +596,14 @@ SET_NAMES = ["sep.pull_at_contact_N", "sep.falloff_m", "sep.pulses_to_saturation
 def test_random_argument_values_keep_the_contract(choice, value, name, tmp_path, files, no_work, capsys):
     prefix, option = choice
     folder = _fresh(tmp_path)
-    out = folder / ("t" if prefix[0] == "tune" else "out.json")
+    out = folder / ("t" if prefix[0] in ("tune", "calibrate") else "out.json")
     argv = [a.format(**files) for a in prefix]
-    argv += [f"{name}={value}"] if option is None else [option, value]
+    argv += [f"{name}={value}"] if option is None else [value] if option == "" else [option, value]
     if prefix[0] == "primitive":
         argv += ["--workers", "0"] if option != "--workers" else []
-    rc = main([*argv, "--out", str(out)])
+    try:
+        rc = main([*argv, "--out", str(out)])
+    except _Stop:  # calibrate bench reached its (stand-in) search: the arguments were accepted
+        assert no_work[-1] == "bench"
+        rc = 0
     _contract(capsys, rc, [out])

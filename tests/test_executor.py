@@ -102,6 +102,9 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
         assert key in r
     assert r["outcome"] in ("success", "spun", "slid", "detached", "other")
     assert sum(r["charges"].values()) > 0 and s["total_charges"] > 0
+    report = (tmp_path / "execution_report.md").read_text()  # the short report beside the log
+    assert f"{s['moves_achieved']} achieved" in report and "| move type |" in report
+    assert (tmp_path / "execution_report_paths.png").stat().st_size > 1000
     if rrd is not None and shutil.which("rerun") or (rrd is not None and (Path(sys.executable).parent / "rerun").exists()):
         exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
         v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
@@ -323,3 +326,49 @@ def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
     args = parser.parse_args(["plan.json"])
     assert parse_hops(args.hops) == DEFAULT_HOPS == ExecutorSettings().hops == 2
     assert args.max_replans == ExecutorSettings().max_replans
+
+
+def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
+    """A plan that moves one module back and forth (a kinematic live-lock) must not run to the move
+    cap: the state revisited more than max_state_visits times has its planned move refused and the
+    executor re-plans (physics replaced by 'every move achieved' to test the policy alone)."""
+    from donuts_mj.execution.executor import Executor
+    from donuts_mj.execution.settings import ExecutorSettings
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.primitives.trial import primitive_of
+
+    sc = ts1(4)
+    col = sc.collective()
+    move = next(iter(col.legal_moves()))
+    back = Move(move.module, move.pivot, -move.direction)
+    assert col.after(move).is_legal(back)
+    plan = {"planner": "faf1", "params": {"max_moves": 30}, "seed": 0}
+    ex = Executor(sc, [move, back] * 20, plan, load_profile("nominal"), primitive_of({"primitive": "gear"}),
+                  ExecutorSettings(max_state_visits=3, max_replans=2))
+
+    def achieved(mv, version, pos):  # the kinematic effect of an achieved move, no physics
+        ex.col.apply(mv, check=False)
+        return {"index": len(ex.records), "move": mv.to_json(), "outcome": "success", "achieved": True,
+                "retries": 0, "resync": None}
+
+    ex._execute_one = achieved
+    doc = ex.run()
+    assert any(r["why"].startswith("live-lock") for r in doc["replans"])
+    first = next(i for i, r in enumerate(doc["replans"]) if r["why"].startswith("live-lock"))
+    assert doc["replans"][first]["after_record"] + 1 <= 2 * 4 + 1  # broken when the state comes round a 5th time
+    assert len(ex.records) < 40
+
+
+def test_plan_moves_can_be_rolled_with_the_rotation_translation(tmp_path: Path) -> None:
+    """--primitive rotation-translation: the mover's own SEPs roll it (paper 3.2); the pivot only
+    gets the bond pulses the primitive starts from, mapped onto the SEPs that face each other."""
+    plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)])
+    out = tmp_path / "execution.json"
+    assert main(["execute", str(plan), "--out", str(out), "--profile", "nominal",
+                 "--primitive", "rotation-translation", "--max-retries", "0", "--max-replans", "0"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["primitive"]["name"] == "rotation-translation"
+    pulses = doc["moves"][0]["schedule"]["pulses"]
+    move = [q for q in pulses if q["purpose"] == "move"]
+    assert move and {q["module"] for q in move} == {1}  # only the mover switches during the move
+    assert sum(q["count"] for q in move) == 10  # paper 3.2: 10 charges

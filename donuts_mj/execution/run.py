@@ -11,7 +11,6 @@ from typing import Any, Callable
 
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json
-
 from donuts_core.progress import Progress
 from donuts_mj.execution.settings import DEFAULT_HOPS, DEFAULT_PROFILE
 
@@ -31,7 +30,28 @@ class MoveProgress:
         self.bar.close()
 
 
-def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
+#: Primitives that realise a plan move (30 deg about the pivot, the contact advancing one SEP on
+#: both modules): the rolling rotation-translation (paper 3.2, found reliable on the bench) and the
+#: gear-like move. "auto": the one saved with the profile (``NAME.schedule.json``), else gear.
+MOVE_PRIMITIVES = ("auto", "gear", "rotation-translation")
+
+
+def move_primitive(profile_name: str, choice: str = "auto") -> str:
+    """The primitive that executes plan moves for this profile (see :data:`MOVE_PRIMITIVES`)."""
+    from donuts_mj.primitives.trial import profile_schedule
+
+    if choice not in MOVE_PRIMITIVES:
+        raise DonutsError(f"unknown move primitive {choice!r}; choose one of {', '.join(MOVE_PRIMITIVES)}")
+    if choice != "auto":
+        return choice
+    saved = profile_schedule(str(profile_name)).get("primitive", "gear")
+    if saved not in MOVE_PRIMITIVES[1:]:
+        raise DonutsError(f"profile {profile_name}: its schedule names primitive {saved!r}, which cannot execute "
+                          f"a plan move ({', '.join(MOVE_PRIMITIVES[1:])})")
+    return saved
+
+
+def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str], primitive: str = "auto"):
     """Everything that can be refused, checked before any physics: plan, profile, primitive."""
     from planners.plan import load_plan
     from planners.registry import PLANNER_NAMES
@@ -46,7 +66,7 @@ def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str]):
     profile = load_profile(profile_name)
     if overrides:
         profile = profile.with_overrides(overrides)
-    prim = primitive_of({"profile": str(profile_name), "primitive": "gear"})
+    prim = primitive_of({"profile": str(profile_name), "primitive": move_primitive(profile_name, primitive)})
     return scenario, moves, plan, profile, prim
 
 
@@ -63,11 +83,16 @@ def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts")
                      video_path=None if video is None else str(video), render=video is not None)
 
 
-def check_outputs(out: Path, rrd: Path | None, video: Path | None) -> None:
-    """Refuse unwritable or clashing outputs before any physics runs (nothing is created)."""
+def check_outputs(out: Path, rrd: Path | None, video: Path | None, report_name: str | None = None) -> None:
+    """Refuse unwritable or clashing outputs before any physics runs (nothing is created);
+    ``report_name``: the run report ``NAME.md`` and ``NAME_paths.png`` beside ``out``."""
     from donuts_core.fileio import check_writable
 
     named = [("--out", out), ("--rrd", rrd), ("--video", video)]
+    if report_name:
+        folder = Path(out).parent
+        named += [("the run report", folder / f"{report_name}.md"),
+                  ("the run report's figure", folder / f"{report_name}_paths.png")]
     for option, path in named:
         check_writable(path, option)
     given = [(o, Path(p).resolve()) for o, p in named if p is not None]
@@ -110,13 +135,16 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
                  seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
                  max_moves: int | None = None, progress: Callable | None = None,
                  stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
-                 avoid_failed: bool = True) -> dict:
-    """Validate the inputs, then execute the plan; returns the execution document (also at ``out``)."""
+                 avoid_failed: bool = True, primitive: str = "auto", report_name: str | None = None) -> dict:
+    """Validate the inputs, then execute the plan; returns the execution document (also at ``out``).
+
+    ``report_name``: also write ``REPORT_NAME.md`` (and its figure) beside ``out``
+    (``donuts_mj.execution.report``)."""
     from donuts_mj.execution.executor import Executor, ExecutorSettings
 
     overrides = dict(overrides or {})
-    scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides)
-    check_outputs(Path(out), rrd, video)
+    scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides, primitive)
+    check_outputs(Path(out), rrd, video, report_name)
     settings = ExecutorSettings(hops=hops, max_retries=max_retries, max_replans=max_replans, max_moves=max_moves,
                                 open_loop=open_loop, avoid_failed=avoid_failed)
     rec = open_recording(rrd, video)
@@ -139,6 +167,13 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
             ex.status = "interrupted"
             doc = ex.document()
         atomic_write_json(out, doc)
+        if report_name:
+            import json
+
+            from donuts_mj.execution.report import write_report
+
+            plan_doc = json.loads(Path(plan_path).read_text(encoding="utf-8"))
+            write_report(doc, plan_doc, Path(out).parent, rrd=None if rrd is None else str(rrd), name=report_name)
         return doc
     finally:
         if rec is not None:

@@ -17,16 +17,15 @@ import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from donuts_core.errors import DonutsError
 from donuts_core.constants import N_CONNECTORS
-
+from donuts_core.errors import DonutsError
 
 
 class ProfileError(DonutsError):
@@ -43,6 +42,7 @@ class Geometry:
     end_cap_width_m: float = 0.004
     end_cap_thickness_m: float = 0.0015
     foot_radius_m: float = 0.001
+    feet: int = 12
 
     @property
     def hinge_radius_m(self) -> float:
@@ -114,6 +114,8 @@ _SECTIONS: dict[str, type] = {
     "numerics": Numerics,
 }
 
+#: Feet a module can stand on, evenly spaced over its 12 rigid zones.
+FEET_CHOICES = (3, 4, 6, 12)
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 _SOLVERS = ("PGS", "CG", "Newton")
 _CONES = ("pyramidal", "elliptic")
@@ -241,6 +243,8 @@ class Profile:
                  "must be < R/4")
         _require("geometry.end_cap_width_m", g.end_cap_width_m, g.end_cap_width_m < g.pitch_m,
                  "must be narrower than one rigid zone (the pitch)")
+        _require("geometry.feet", g.feet, g.feet in FEET_CHOICES,
+                 f"must be one of {FEET_CHOICES} (feet on every 12/feet-th rigid zone, evenly spaced)")
         _require("stiffness.stop_dmin", s.stop_dmin, 0.0 < s.stop_dmin < 0.95, "must be in (0, 0.95)")
         _require("numerics.iterations", n.iterations, n.iterations >= 1, "must be >= 1")
         _require("numerics.ls_iterations", n.ls_iterations, n.ls_iterations >= 1, "must be >= 1")
@@ -378,3 +382,39 @@ def load_profile(name_or_path: str | Path = "nominal") -> Profile:
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"profile {name!r} is not valid TOML: {exc}") from exc
     return profile_from_mapping(raw, name=name)
+
+
+def render_profile(base: str, values: Mapping[str, Any], source: Callable[[str, str], str], header: str) -> str:
+    """The TOML text of a new profile: shipped profile ``base`` with ``values`` (dotted key -> value)
+    substituted, each with the source ``source(key, old value as written)``, under ``header``.
+
+    The base's own comments and layout are kept (its leading comment block is replaced by
+    ``header``); a key the base does not have is refused. The result loads with :func:`load_profile`.
+    """
+    import re
+
+    text = resources.files("donuts_mj.models").joinpath("profiles", f"{base}.toml").read_text()
+    pending = dict(values)
+    section = None
+    lines = []
+    body_started = False
+    for line in text.splitlines():
+        head = re.match(r"^\[(\w+)\]", line)
+        if head:
+            section = head.group(1)
+            body_started = True
+        if not body_started and line.startswith("#"):
+            continue  # the base's header comment
+        kv = re.match(r"^(\w+) = \{ value = (.*?), source = \"(.*)\" \}$", line)
+        if kv and f"{section}.{kv.group(1)}" in pending:
+            key = f"{section}.{kv.group(1)}"
+            value = pending.pop(key)
+            text_value = f'"{value}"' if isinstance(value, str) else repr(value).lower() if isinstance(value, bool) else repr(value)
+            src = source(key, kv.group(2)).replace('"', "'")
+            line = f'{kv.group(1)} = {{ value = {text_value}, source = "{src}" }}'
+        lines.append(line)
+    if pending:
+        raise ProfileError(f"profile {base!r} has no parameter(s) {sorted(pending)} to set")
+    out = header.rstrip() + "\n" + "\n".join(lines).lstrip("\n") + "\n"
+    tomllib.loads(out)  # valid TOML, or a bug here
+    return out

@@ -38,8 +38,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from donuts_mj.primitives.schedules import GEAR_VARIANTS, build
 from donuts_core.errors import DonutsError
+from donuts_mj.primitives.schedules import GEAR_VARIANTS, build
 
 SPACE: tuple[tuple[str, float, float], ...] = (
     ("sep.pull_at_contact_N", 0.8, 2.0),
@@ -264,55 +264,44 @@ def profiles_dir() -> Path:
     return folder
 
 
-def install_target(name: str, force: bool) -> Path:
-    """``models/profiles/NAME.toml`` for ``donuts tune --install NAME``, checked before any work:
-    a plain name, not a protected profile, and an existing profile only with ``force``."""
+def install_target(name: str, force: bool, *, option: str | None = None, schedule: bool = True) -> Path:
+    """``models/profiles/NAME.toml`` for ``donuts tune --install NAME`` (and ``donuts calibrate bench
+    --install``), checked before any work: a plain name, not a protected profile, and an existing
+    profile only with ``force``. ``option``: how the user asked (default ``--install NAME``);
+    ``schedule``: the profile comes with its ``NAME.schedule.json`` (tune's)."""
+    option = option or f"--install {name}"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name or ""):
-        raise DonutsError(f"--install {name!r}: a profile name is letters, digits, '-' and '_' (e.g. gear-tuned)")
+        raise DonutsError(f"{option}: a profile name is letters, digits, '-' and '_' (e.g. gear-tuned)")
     if name in PROTECTED_PROFILES:
-        raise DonutsError(f"--install {name}: the {name} profile keeps the paper's numbers and is never replaced")
+        raise DonutsError(f"{option}: the {name} profile keeps the paper's numbers and is never replaced")
     dest = profiles_dir() / f"{name}.toml"
     if dest.exists() and not force:
-        raise DonutsError(f"--install {name}: {dest} is a shipped profile; pass --force to replace it (and "
-                          f"{dest.with_suffix('.schedule.json').name})")
+        also = f" (and {dest.with_suffix('.schedule.json').name})" if schedule else ""
+        raise DonutsError(f"{option}: {dest} is a shipped profile; pass --force to replace it{also}")
     from donuts_core.fileio import check_writable
 
-    check_writable(dest, f"--install {name}")
+    check_writable(dest, option)
     return dest
 
 
 def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Path:
     """Write a profile TOML: nominal.toml with the tuned values substituted (sources say TUNED)."""
-    from importlib import resources
-
-    from donuts_mj.model.params import load_profile
     from donuts_core.fileio import atomic_write_text
+    from donuts_mj.model.params import load_profile, render_profile
 
     nominal = load_profile("nominal")
-    text = resources.files("donuts_mj.models").joinpath("profiles", "nominal.toml").read_text()
     ms = float(params.get("mass_scale", 1.0))
     m = nominal.mass
     values = dict(params.get("overrides", {}))
     values.update({"mass.module_without_battery_kg": round(m.module_without_battery_kg * ms, 6),
                    "mass.sep_kg": round(m.sep_kg * ms, 7), "mass.battery_kg": round(m.battery_kg * ms, 6)})
-    section = None
-    lines = []
-    for line in text.splitlines():
-        s = re.match(r"^\[(\w+)\]", line)
-        if s:
-            section = s.group(1)
-        kv = re.match(r"^(\w+) = \{ value = (.*?), source = \"(.*)\" \}$", line)
-        if kv and f"{section}.{kv.group(1)}" in values:
-            key = f"{section}.{kv.group(1)}"
-            line = f'{kv.group(1)} = {{ value = {values[key]!r}, source = "TUNED by donuts tune ({note}); nominal {kv.group(2)}" }}'
-        lines.append(line)
     name = Path(path).stem
-    header = (f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for the\n"
-              f"# most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
+    header = (f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for\n"
+              f"# the most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
               "# The nominal profile (nominal.toml) keeps the paper's numbers.\n")
-    body = "\n".join(lines[i] for i in range(len(lines)) if not lines[i].startswith("# Nominal physical"))
+    text = render_profile("nominal", values, lambda key, old: f"TUNED by donuts tune ({note}); nominal {old}", header)
     path = Path(path)
-    atomic_write_text(path, header + body + "\n")
+    atomic_write_text(path, text)
     sched = {"primitive": "gear", "reading": params.get("reading", "roll"), "variant": params.get("variant"),
              "time_scale": params.get("time_scale", 1.0), "note": note}
     atomic_write_text(path.with_suffix(".schedule.json"), json.dumps(sched, indent=2) + "\n")

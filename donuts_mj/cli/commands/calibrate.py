@@ -1,7 +1,10 @@
-"""donuts calibrate stiffness|magnet|charges [--quick] --out DIR
+"""donuts calibrate stiffness|magnet|charges|bench [--quick] --out DIR [bench options]
 
 Runs one calibration experiment, ``donuts_mj.calibrate.<name>.run(out_dir, quick)``, which writes
 CSV tables, a PNG figure and DIR/summary.json; the summary is printed as ``key = value`` lines.
+``bench`` fits the constants the paper does not measure to the bench's rotation-translation result
+(docs/calibration.md): its search runs through the sweep runner (``--workers``, ``--scheduler``,
+``--resume``) and writes DIR/bench.toml; ``--install`` copies it to the shipped profiles.
 """
 
 from __future__ import annotations
@@ -10,15 +13,35 @@ import argparse
 import importlib
 from pathlib import Path
 
+from donuts_core.args import nonneg_int, positive_int
 from donuts_core.errors import DonutsError
-
-NAMES = ("stiffness", "magnet", "charges")
+from donuts_mj.calibrate import NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=NAMES, help="which calibration to run")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     parser.add_argument("--quick", action="store_true", help="coarse settings, finishes in seconds")
+    from donuts_core.sweep import add_runner_arguments
+    from donuts_mj.calibrate.bench import SearchSettings
+
+    d = SearchSettings()
+    g = parser.add_argument_group("bench (the calibration against the paper's bench)")
+    g.add_argument("--trials", type=positive_int, default=d.trials, help="trials per candidate in the search")
+    g.add_argument("--batch", type=positive_int, default=d.batch, help="candidates per generation")
+    g.add_argument("--generations", type=positive_int, default=d.generations, help="generations")
+    g.add_argument("--confirm", type=positive_int, default=d.confirm, help="best candidates re-run on fresh seeds")
+    g.add_argument("--confirm-trials", type=positive_int, default=d.confirm_trials,
+                   help="trials per confirmed candidate")
+    g.add_argument("--seed", type=nonneg_int, default=d.seed, help="seed of the search and its trials")
+    g.add_argument("--profile", default=d.profile, help="profile calibrated on top of (nominal | gear-tuned | FILE.toml)")
+    g.add_argument("--space", default=None, metavar="FILE.toml",
+                   help="search space (default: the shipped models/calibration/bench_space.toml)")
+    g.add_argument("--install", action="store_true",
+                   help="also write DIR/bench.toml as the shipped models/profiles/bench.toml (refused if it "
+                        "exists, unless --force)")
+    g.add_argument("--force", action="store_true", help="with --install: replace an existing shipped bench.toml")
+    add_runner_arguments(parser)
 
 
 def load(name: str):
@@ -37,13 +60,61 @@ def load(name: str):
     return module
 
 
+def check_bench(args: argparse.Namespace, out_dir: Path):
+    """The bench calibration's settings, profile, search space and outputs, checked before any
+    trial: (settings, install target or None). Bench options given to another calibration are refused."""
+    from donuts_mj.calibrate import bench
+    from donuts_mj.model.params import load_profile
+
+    d = bench.SearchSettings()
+    given = [f"--{k.replace('_', '-')}" for k in ("trials", "batch", "generations", "confirm", "confirm_trials",
+                                                   "seed", "profile", "space")
+             if getattr(args, k) != getattr(d, k, None)] + [f for f, v in (("--install", args.install),
+                                                                          ("--force", args.force)) if v]
+    if args.name != "bench":
+        if given:
+            raise DonutsError(f"{given[0]} is an option of `donuts calibrate bench`, not of {args.name}")
+        return None, None
+    if args.force and not args.install:
+        raise DonutsError("--force only applies with --install (replace the shipped bench profile)")
+    settings = bench.SearchSettings(trials=args.trials, batch=args.batch, generations=args.generations,
+                                    confirm=args.confirm, confirm_trials=args.confirm_trials, seed=args.seed,
+                                    profile=args.profile, space=args.space or "")
+    settings.check()
+    load_profile(args.profile)  # an unknown or invalid profile: one line, before any trial
+    bench.load_space(settings.space or None)
+    dest = None
+    if args.install:
+        from donuts_mj.primitives.tune import install_target
+
+        dest = install_target("bench", bool(args.force), option="--install", schedule=False)
+    return settings, dest
+
+
+def _run_bench(args: argparse.Namespace, out_dir: Path, settings, dest: Path | None) -> dict:
+    from donuts_core.fileio import atomic_write_text
+    from donuts_core.sweep import RunnerOptions
+    from donuts_mj.calibrate import bench
+
+    command = "donuts calibrate bench" + ("" if settings == bench.SearchSettings() else " (settings in calibration.json)")
+    summary = bench.run(out_dir, bool(args.quick), settings, RunnerOptions.from_args(args), command=command)
+    if dest is not None:
+        atomic_write_text(dest, (out_dir / "bench.toml").read_text(encoding="utf-8"))
+        summary["installed"] = str(dest)
+    return summary
+
+
 def run(args: argparse.Namespace) -> int:
     from donuts_core.fileio import check_writable
 
     module = load(args.name)
     out_dir = Path(args.out)
     check_writable(out_dir, "--out", folder=True)
-    summary = module.run(out_dir, bool(args.quick))
+    settings, dest = check_bench(args, out_dir)
+    if args.name == "bench":
+        summary = _run_bench(args, out_dir, settings, dest)
+    else:
+        summary = module.run(out_dir, bool(args.quick))
     print(f"calibrate {args.name}: wrote {out_dir}/summary.json")
     for key, value in summary.items():
         if isinstance(value, float):

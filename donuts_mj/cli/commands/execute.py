@@ -1,7 +1,8 @@
 """donuts execute: run a plan physically in MuJoCo, verify every move, recover from failures.
 
     donuts execute plan.json [--profile nominal|gear-tuned|FILE.toml] [--set name=value ...]
-        [--rrd out.rrd] [--video out.mp4] [--out execution.json] [--seed S]
+        [--primitive auto|gear|rotation-translation] [--rrd out.rrd] [--video out.mp4]
+        [--out execution.json] [--seed S]
         [--hops K|full] [--max-retries N] [--max-replans N] [--max-moves N]
 
 Bad input (a malformed plan, an unknown schema, an illegal move, an unknown profile or ``--set``
@@ -11,6 +12,7 @@ rerun recording carries the video too. The MP4 plays at real time (one second of
 simulated second). ``execution.json`` is rewritten atomically after every move, so an
 interrupted run (Ctrl-C, SIGTERM: the current move is cut short and recorded, the recording
 closed; SIGKILL: the last write stands) leaves a valid file covering the moves done so far.
+Beside it go the run report ``OUT_report.md`` and its figure ``OUT_report_paths.png``.
 Design and file schema: docs/executor.md.
 """
 
@@ -23,6 +25,7 @@ from pathlib import Path
 from donuts_core.args import nonneg_int, positive_int
 from donuts_core.errors import DonutsError
 from donuts_mj.cli.common import parse_sets
+from donuts_mj.execution.run import MOVE_PRIMITIVES
 from donuts_mj.execution.settings import DEFAULT_HOPS, DEFAULT_PROFILE, ExecutorSettings
 
 
@@ -44,6 +47,9 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                    help="override a profile parameter, e.g. --set sep.pull_at_contact_N=0.05 (repeatable)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed offset of the re-plans")
+    p.add_argument("--primitive", default="auto", choices=MOVE_PRIMITIVES,
+                   help="the physical move that realises each plan move (auto: the one saved with the "
+                        "profile, else gear)")
     p.add_argument("--hops", default=str(DEFAULT_HOPS),
                    help="dynamic neighbourhood: modules within K contacts of the mover are simulated, the "
                         f"rest near it held static; 'full' simulates the whole collective (default {DEFAULT_HOPS}: "
@@ -79,14 +85,20 @@ def parse_hops(text: str) -> int | None:
 def run(args: argparse.Namespace) -> int:
     overrides = parse_sets(args.overrides)
     hops = parse_hops(args.hops)
-    from donuts_mj.execution.run import MoveProgress, StopFlag, execute_plan, print_summary
+    from donuts_mj.execution.run import (
+        MoveProgress,
+        StopFlag,
+        execute_plan,
+        print_summary,
+    )
 
     bar = MoveProgress() if args.progress else None
     with StopFlag() as stop:
         doc = execute_plan(args.plan, args.out, profile_name=args.profile, overrides=overrides, rrd=args.rrd,
                            video=args.video, seed=args.seed, hops=hops, max_retries=args.max_retries,
                            max_replans=args.max_replans, max_moves=args.max_moves, progress=bar, stop=stop,
-                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed)
+                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
+                           primitive=args.primitive, report_name=f"{Path(args.out).stem}_report")
     if bar is not None:
         bar.close()
     print_summary(doc, args.out)
