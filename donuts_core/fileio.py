@@ -108,7 +108,7 @@ def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool 
     p = Path(path)
     if folder:
         if p.exists() and not p.is_dir():
-            raise DonutsError(f"{option} {p} is a file; {option} names a folder (created if missing)")
+            raise DonutsError(f"{option} {p} is a file, not a folder; {option} names a folder (created if missing)")
         if p.is_dir():
             if not _can_create_in(p):
                 raise DonutsError(f"{option} {p}: cannot write into this folder (permission denied or read-only)")

@@ -151,7 +151,8 @@ def test_bad_law_parameters_are_one_line_errors(over, words):
 
 
 def test_a_bad_law_from_the_command_line_names_the_field():
-    with pytest.raises(DonutsError, match="SEPParams.law must be one of") as err:
+    # named as the user wrote it (a profile field or --set), not as the dataclass field
+    with pytest.raises(DonutsError, match="parameter sep.law must be one of 'table', 'dipole', got 'fem'") as err:
         load_profile("nominal").with_overrides({"sep.law": "fem"}).sep_params()
     assert "\n" not in str(err.value)
     with pytest.raises(DonutsError, match="no shipped SEP table for mounting 'axial'"):

@@ -68,9 +68,8 @@ def check_bench(args: argparse.Namespace, out_dir: Path):
 
     d = bench.SearchSettings()
     given = [f"--{k.replace('_', '-')}" for k in ("trials", "batch", "generations", "confirm", "confirm_trials",
-                                                   "seed", "profile", "space")
-             if getattr(args, k) != getattr(d, k, None)] + [f for f, v in (("--install", args.install),
-                                                                          ("--force", args.force)) if v]
+                                                   "seed", "profile") if getattr(args, k) != getattr(d, k)]
+    given += [f for f, v in (("--space", args.space), ("--install", args.install), ("--force", args.force)) if v]
     if args.name != "bench":
         if given:
             raise DonutsError(f"{given[0]} is an option of `donuts calibrate bench`, not of {args.name}")
