@@ -70,3 +70,30 @@ def test_quick_calibration_writes_a_loadable_bench_profile(tmp_path, monkeypatch
     monkeypatch.setattr(cmd, "_shipped_profile", lambda name: Path(shipped))
     assert main(["calibrate", "bench", "--quick", "--workers", "0", "--install", "--out", str(tmp_path / "c2")]) == 2
     assert shipped.read_text() == "# mine\n" and not (tmp_path / "c2").exists()
+
+
+def test_validation_verdicts_follow_the_wilson_interval():
+    from donuts_mj.calibrate.bench import VALIDATION, verdict
+
+    works, fails = VALIDATION[0], VALIDATION[1]
+    assert works.works and not fails.works
+    assert verdict(works, 45, 50) == "agrees" and verdict(fails, 45, 50) == "disagrees"
+    assert verdict(works, 3, 50) == "disagrees" and verdict(fails, 3, 50) == "agrees"
+    assert verdict(works, 25, 50) == "undecided" and verdict(fails, 1, 2) == "undecided"
+
+
+def test_bench_validation_quick_runs_on_the_held_out_seeds(tmp_path):
+    import json
+
+    from donuts_core.sweep import trial_seed
+    from donuts_mj.calibrate.bench import VALIDATE_SEED_OFFSET, VALIDATION
+    from experiments.bench_validation import main
+
+    assert main(["--quick", "--profile", "nominal", "--workers", "0", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "validation.json").read_text())
+    (block,) = doc["blocks"]
+    assert [r["finding"] for r in block["findings"]] == [f.name for f in VALIDATION]
+    assert all(r["trials"] == 2 and sum(r["counts"].values()) == 2 for r in block["findings"])
+    store = (tmp_path / "runs" / "chosen" / "rotation.trials.csv").read_text()
+    assert str(trial_seed(VALIDATE_SEED_OFFSET, 0)) in store  # the validation seeds, not the search's
+    assert "| nominal | gear_half_mass |" in (tmp_path / "validation.md").read_text()

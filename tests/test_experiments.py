@@ -63,3 +63,26 @@ def test_paper_figure_scripts_quick(tmp_path: Path, module: str, figure: str, ke
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert all(k in summary for k in keys)
     _png(tmp_path / figure)
+
+
+def test_law_mechanism_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Both force laws on the same traced trial: numbers from the switching window, table written,
+    a rerun without --resume refused, with --resume the finished cases kept."""
+    from experiments.law_mechanism import LAWS
+
+    assert _run("law_mechanism", "--quick", "--out", str(tmp_path)) == 0
+    cases = {law: json.loads((tmp_path / "cases" / f"rotation-translation_{law}.json").read_text()) for law in LAWS}
+    for case in cases.values():
+        (trial,) = case["trials"]
+        assert trial["samples"] > 10 and 0.0 <= trial["unloaded_frac"] <= 1.0
+        assert trial["max_radial_N"] >= trial["mean_radial_N"]
+    # the laws differ, so the same seed gives different forces
+    assert cases["dipole"]["trials"][0]["mean_radial_N"] != cases["table"]["trials"][0]["mean_radial_N"]
+    assert (tmp_path / "mechanism.md").read_text().count("| rotation-translation |") == 2
+    before = (tmp_path / "cases" / "rotation-translation_table.json").stat().st_mtime_ns
+    from experiments.law_mechanism import main
+
+    with pytest.raises(Exception, match="--resume"):
+        main(["--quick", "--out", str(tmp_path)])
+    assert main(["--quick", "--resume", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "cases" / "rotation-translation_table.json").stat().st_mtime_ns == before

@@ -393,13 +393,70 @@ def report_markdown(cal: Calibration) -> str:
 # Validation (held out: run after the calibration is committed)
 # ------------------------------------------------------------------------------------------------
 
-#: The paper's findings the fit never sees (paper 3.2), each as a primitive run and what counts.
-VALIDATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
-    ("rotation", "on-axis rotation works with the 4-step sequence", {}),
-    ("gear", "gear-like motion fails at nominal weight, the module spinning on its own axis", {}),
-    ("gear", "gear-like motion works under an external compressive load", {"load_N": 0.3, "variant": "sync"}),
-    ("gear", "gear-like motion works at about half the weight", {"mass_scale": 0.5}),
+@dataclass(frozen=True)
+class Finding:
+    """One of the paper's findings the fit never sees (paper 3.2), as a primitive run.
+
+    ``works``: the paper reports the move working (True) or failing (False); ``outcome``: for a
+    failure, the failure the paper describes (the verdict also reports how often it occurs).
+    """
+
+    name: str
+    primitive: str
+    paper: str
+    works: bool
+    options: Mapping[str, Any] = field(default_factory=dict)  # trial_params keywords
+    outcome: str | None = None
+
+
+#: The held-out findings (paper 3.2). The load of "works under a compressive load" is not stated
+#: in the paper; 0.3 N with synchronised switching is the smallest condition docs/primitives.md uses.
+VALIDATION: tuple[Finding, ...] = (
+    Finding("rotation", "rotation", "on-axis rotation works with the 4-step sequence", True),
+    Finding("gear_nominal", "gear", "gear-like motion fails at nominal weight, the module spinning on its own axis",
+            False, outcome="spun"),
+    Finding("gear_load", "gear", "gear-like motion works under an external compressive load", True,
+            {"load_N": 0.3, "variant": "sync"}),
+    Finding("gear_half_mass", "gear", "gear-like motion works at about half the weight", True, {"mass_scale": 0.5}),
 )
+
+
+def verdict(finding: Finding, successes: int, trials: int) -> str:
+    """"agrees", "disagrees" or "undecided": the success rate's 95 % Wilson interval against 1/2
+    (a move that "works" succeeds more often than not; one that "fails" less often than not)."""
+    from donuts_mj.primitives.montecarlo import wilson_ci
+
+    lo, hi = wilson_ci(successes, trials)
+    if lo > 0.5:
+        return "agrees" if finding.works else "disagrees"
+    if hi < 0.5:
+        return "disagrees" if finding.works else "agrees"
+    return "undecided"
+
+
+def validate(profile: str, out_dir: str | Path, trials: int = 50, seed: int = 0,
+             options: RunnerOptions | None = None, overrides: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Every held-out finding at ``profile`` with ``trials`` trials on the validation seeds
+    (``seed + VALIDATE_SEED_OFFSET``: used by neither the search nor the confirmation). One
+    resumable sweep per finding in ``out_dir``; returns one row per finding."""
+    from donuts_mj.primitives.montecarlo import monte_carlo
+    from donuts_mj.primitives.trial import trial_params
+
+    rows = []
+    for f in VALIDATION:
+        params = trial_params(f.primitive, profile=profile, **{**dict(f.options), "overrides": dict(overrides or {})})
+        _, summary = monte_carlo(params, trials, seed + VALIDATE_SEED_OFFSET, out_dir, name=f.name,
+                                 options=options, label=f"validate {f.name}")
+        if summary.get("errors"):
+            raise DonutsError(f"validate {f.name}: {summary['errors']} trial(s) raised; they are recorded in "
+                              f"{out_dir}: fix the cause and rerun with --resume")
+        k, n = summary["successes"], summary["trials"]
+        row = {"finding": f.name, "paper": f.paper, "paper_works": f.works, "successes": k, "trials": n,
+               "ci95": summary["ci95"], "counts": summary["counts"], "verdict": verdict(f, k, n)}
+        if f.outcome is not None:
+            row[f"{f.outcome}_fraction"] = summary["counts"].get(f.outcome, 0) / n
+        rows.append(row)
+    return rows
 
 
 #: Settings of ``--quick``: the whole pipeline on a handful of short trials (a test, not a fit).
