@@ -130,9 +130,9 @@ def test_the_dipole_law_is_one_parameter_away():
     np.testing.assert_array_equal(dipole[0], sep_forces(pos, normal, level, owner, SEPParams())[0])
     assert np.abs(dipole[0] - sep_forces(pos, normal, level, owner, TABLE)[0]).max() > 0.05
     nominal = load_profile("nominal")
-    assert nominal.sep_params().law == "table"
-    assert nominal.with_overrides({"sep.law": "dipole"}).sep_params() == SEPParams(
-        **{**dict(nominal.sep), "law": "dipole"})
+    assert nominal.sep_params().law == "dipole"  # docs/sep_model.md 7.1: why not yet the table law
+    assert nominal.with_overrides({"sep.law": "table"}).sep_params() == SEPParams(
+        **{**dict(nominal.sep), "law": "table"})
     for name in ("gear-tuned", "gear-cluster", "soft-caps"):
         assert load_profile(name).sep_params().law == "dipole"
 
@@ -155,7 +155,7 @@ def test_a_bad_law_from_the_command_line_names_the_field():
         load_profile("nominal").with_overrides({"sep.law": "fem"}).sep_params()
     assert "\n" not in str(err.value)
     with pytest.raises(DonutsError, match="no shipped SEP table for mounting 'axial'"):
-        load_profile("nominal").with_overrides({"sep.mounting": "axial"}).sep_params()
+        load_profile("nominal").with_overrides({"sep.law": "table", "sep.mounting": "axial"}).sep_params()
 
 
 # ---------------------------------------------------------------------------------------------
