@@ -35,20 +35,21 @@ def _table(blocks: list[tuple[str, list[dict]]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from donuts_core.args import positive_int
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
     from donuts_core.sweep import RunnerOptions
     from donuts_mj.calibrate.bench import validate
+    from donuts_mj.model.params import load_profile
 
-    p = base_parser(__doc__.splitlines()[0], "out/bench_validation")
-    p.add_argument("--profile", default="bench", help="profile name or .toml file (default bench)")
-    p.add_argument("--trials", type=int, default=50, help="trials per finding (default 50)")
+    p = base_parser(__doc__.splitlines()[0], "bench_validation")
+    p.add_argument("--profile", default="bench", help="profile name or .toml file")
+    p.add_argument("--trials", type=positive_int, default=50, help="trials per finding (--quick: 2)")
     p.add_argument("--plausible", type=Path, default=None, metavar="CALIBRATION.json",
-                   help="also evaluate every plausible candidate of this calibration")
+                   help="also evaluate every plausible candidate of this calibration (default: none)")
     args = p.parse_args(argv)
     trials = 2 if args.quick else args.trials
-    if trials < 1:
-        raise DonutsError(f"--trials must be >= 1, got {trials}")
+    load_profile(args.profile)  # an unknown or invalid profile: one line, before any trial
     candidates: list[dict] = []
     if args.plausible is not None:
         try:

@@ -81,16 +81,15 @@ def table(cases: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from donuts_core.args import positive_int
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
 
-    p = base_parser(__doc__.splitlines()[0], "out/law_mechanism")
-    p.add_argument("--trials", type=int, default=10, help="traced trials per primitive and law (default 10)")
+    p = base_parser(__doc__.splitlines()[0], "law_mechanism")
+    p.add_argument("--trials", type=positive_int, default=10, help="traced trials per primitive and law (--quick: 1)")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
     trials = 1 if args.quick else args.trials
-    if trials < 1:
-        raise DonutsError(f"--trials must be >= 1, got {trials}")
     prims = ("rotation-translation",) if args.quick else PRIMITIVES
     cases_dir = Path(args.out) / "cases"
     if cases_dir.exists() and any(cases_dir.iterdir()) and not args.resume:

@@ -13,6 +13,7 @@ import importlib
 import json
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -59,7 +60,7 @@ def files(tmp_path, plan_doc):
     f["plan"].write_text(json.dumps(plan_doc))
     f["empty"].write_text("")
     nominal = (REPO / "models" / "profiles" / "nominal.toml").read_text()
-    f["badlaw"].write_text(nominal.replace('law = { value = "table"', 'law = { value = "magic"'))
+    f["badlaw"].write_text(re.sub(r'^law = \{ value = "\w+"', 'law = { value = "magic"', nominal, flags=re.M))
     assert f["badlaw"].read_text() != nominal
     f["xml"].write_text("<mujoco/>")  # a user's file
     bad = json.loads(json.dumps(plan_doc))
@@ -290,6 +291,9 @@ EXPERIMENT_BAD = [
     (["magnetics_verify", "--out", "{file}"], "--out"),
     (["fig10a_c_sweep", "--C", "nan", "--out", "{dir}/f"], "--C"),
     (["fig10a_c_sweep", "--configs", "0", "--out", "{dir}/f"], "--configs"),
+    (["bench_validation", "--profile", "{empty}", "--out", "{dir}/bv"], "empty"),
+    (["bench_validation", "--trials", "0", "--out", "{dir}/bv"], "--trials"),
+    (["law_mechanism", "--trials", "-1", "--out", "{dir}/lm"], "--trials"),
 ]
 
 
