@@ -1,4 +1,4 @@
-"""python -m experiments.magnetics_verify --out DIR [--quick]: FEM verification (issue 13 part 1).
+"""python -m experiments.magnetics_verify [--out DIR] [--quick]: FEM verification (issue 13 part 1).
 
 Needs the extra ``magnetics`` (NGSolve). Writes DIR/verify.json; see donuts_mj.magnetics.verify.
 The full run's output is committed as docs/results/magnetics/verify.json.
@@ -6,27 +6,20 @@ The full run's output is committed as docs/results/magnetics/verify.json.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
-from pathlib import Path
 
 from donuts_core.fileio import atomic_write_json
+from experiments.common import base_parser, run_main
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--quick", action="store_true")
+def main(argv: list[str] | None = None) -> int:
+    p = base_parser(__doc__.splitlines()[0], "magnetics_verify", runner=False, seed=None)
     args = p.parse_args(argv)
     from donuts_mj.magnetics import fem, verify
 
-    try:
-        fem.require_ngsolve()
-    except Exception as exc:  # DonutsError: one line, no traceback
-        print(f"magnetics_verify: error: {exc}", file=sys.stderr)
-        return 2
+    fem.require_ngsolve()  # a DonutsError: one line (run_main), nothing written
     load = os.getloadavg()[0]
     res = verify.run_all(quick=args.quick, log=lambda s: print(s, flush=True))
     res["load_at_start"] = round(load, 2)
@@ -37,4 +30,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

@@ -65,9 +65,9 @@ def test_quick_calibration_writes_a_loadable_bench_profile(tmp_path, monkeypatch
     shipped = tmp_path / "profiles" / "bench.toml"
     shipped.parent.mkdir()
     shipped.write_text("# mine\n")
-    import donuts_mj.cli.commands.calibrate as cmd
+    import donuts_mj.primitives.tune as tune
 
-    monkeypatch.setattr(cmd, "_shipped_profile", lambda name: Path(shipped))
+    monkeypatch.setattr(tune, "profiles_dir", lambda: shipped.parent)
     assert main(["calibrate", "bench", "--quick", "--workers", "0", "--install", "--out", str(tmp_path / "c2")]) == 2
     assert shipped.read_text() == "# mine\n" and not (tmp_path / "c2").exists()
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -44,7 +44,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from donuts_core.errors import DonutsError
+from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.sweep import RunnerOptions, Sweep, trial_seed
 
 #: The bench's calibration result (paper 3.2): rotation-translation 48 of 50.
@@ -183,19 +183,24 @@ def _trial_params(values: Mapping[str, float], base: Mapping[str, Any]) -> dict[
 
 
 def run_candidates(out: Path, stage: str, candidates: Sequence[Mapping[str, float]], seeds: Sequence[int],
-                   base: Mapping[str, Any], options: RunnerOptions, sweep_seed: int) -> list[Evaluation]:
-    """Every candidate on every seed, as one resumable sweep named ``stage``."""
+                   base: Mapping[str, Any], options: RunnerOptions, sweep_seed: int,
+                   settings: Mapping[str, Any] | None = None) -> list[Evaluation]:
+    """Every candidate on every seed, as one resumable sweep named ``stage`` (``settings``: recorded
+    in its manifest, so that ``--resume`` with other search settings is refused, naming the setting).
+
+    Raises :class:`TrialsFailed` (exit status 1) if a trial raised: an error, never an outcome."""
     plist = []
     for c, values in enumerate(candidates):
         p = _trial_params(values, base)
         plist.extend({**p, "candidate": c, "mc_seed": int(s)} for s in seeds)
-    run = Sweep(calibration_trial, plist, out, name=stage, sweep_seed=sweep_seed).run(options, label=f"calibrate {stage}")
+    run = Sweep(calibration_trial, plist, out, name=stage, sweep_seed=sweep_seed,
+                settings=dict(settings or {})).run(options, label=f"calibrate {stage}")
     evaluations = []
     for c, values in enumerate(candidates):
         rows = [r for r in run.results if r.params.get("candidate") == c]
         bad = [r for r in rows if not r.ok]
         if bad:
-            raise DonutsError(f"calibrate {stage}: {len(bad)} trial(s) of candidate {c} failed (first: {bad[0].error}); "
+            raise TrialsFailed(f"calibrate {stage}: {len(bad)} trial(s) of candidate {c} failed (first: {bad[0].error}); "
                               f"they are recorded in {out}: fix the cause and rerun with --resume")
         counts: dict[str, int] = {}
         for r in rows:
@@ -298,6 +303,7 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
 
     settings.check()
     space = load_space(settings.space or None)
+    recorded = {**asdict(settings), "space_bounds": [asdict(b) for b in space]}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -317,7 +323,7 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
     for g in range(settings.generations):
         asked = [study.ask(dists) for _ in range(settings.batch)]
         candidates = [{k: float(t.params[k]) for k in dists} for t in asked]
-        evals = run_candidates(out, f"gen{g:03d}", candidates, seeds, base, opts, settings.seed)
+        evals = run_candidates(out, f"gen{g:03d}", candidates, seeds, base, opts, settings.seed, recorded)
         for t, e in zip(asked, evals):
             study.tell(t, e.log_likelihood)
         search.extend(evals)
@@ -333,7 +339,7 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
     top = ranked[: settings.confirm]
     confirm_seeds = [trial_seed(settings.seed + CONFIRM_SEED_OFFSET, k) for k in range(settings.confirm_trials)]
     confirmed = run_candidates(out, "confirm", [e.values for e in top], confirm_seeds, base, opts,
-                               settings.seed + CONFIRM_SEED_OFFSET)
+                               settings.seed + CONFIRM_SEED_OFFSET, recorded)
     importances: dict[str, float] = {}
     if len(space) > 1 and len(study.trials) > len(space):
         try:

@@ -27,7 +27,8 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Summary of per-trial outcome dicts: trials, success_rate, ci95, counts per class, means.
 
     Rows with an ``error`` (a trial whose simulation failed) are not outcomes: they are counted
-    in ``errors`` and left out of ``trials`` and every rate.
+    in ``errors`` and left out of ``trials`` and every rate (``success_rate`` is None when no
+    trial gave an outcome).
     """
     errors = [r for r in results if r.get("error")]
     results = [r for r in results if not r.get("error")]
@@ -37,7 +38,7 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         counts[r.get("outcome", "other") if r.get("outcome") in counts else "other"] += 1
     k = counts["success"]
     lo, hi = wilson_ci(k, n)
-    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else float("nan"),
+    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else None,
                            "ci95": [lo, hi], "counts": counts, "errors": len(errors)}
     if n and all("outcome_strict" in r for r in results):  # the rigid-disc +-7.5 deg window, for comparison
         ks = sum(1 for r in results if r["outcome_strict"] == "success")
@@ -52,15 +53,19 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: str | Path, *, name: str = "trials",
-                options: RunnerOptions | None = None,
-                label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir).
+                options: RunnerOptions | None = None, label: str | None = None,
+                ephemeral: bool = False,
+                settings: Mapping[str, Any] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir;
+    ``ephemeral``: out_dir is a temporary folder the caller removes, not named in messages;
+    ``settings``: recorded in the manifest, a ``--resume`` with others is refused).
 
     A trial that raised is a row with ``error`` (and no outcome); ``summary["errors"]`` counts them.
     """
     from donuts_core.sweep import Sweep
 
-    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
+    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed),
+                  ephemeral=ephemeral, settings=settings or {})
     run = sweep.run(options, label=label)
     rows = []
     for r in run.results:

@@ -26,8 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from donuts_core.fileio import check_writable
     from donuts_mj.magnetics import pipeline
 
+    check_writable(args.out, "--out", folder=True)  # before the FEM starts; nothing is created
     summary = pipeline.run(args.mounting, Path(args.out), quick=bool(args.quick), resume=bool(args.resume),
                            table=not args.no_table,
                            log=lambda s: print(s, flush=True))
