@@ -222,6 +222,7 @@ BAD = [
     (["execute", "{plan}", "--rrd", "{dir}", "--out", "{out}"], "--rrd"),
     (["execute", "{plan}", "--video", "{dir}", "--out", "{out}"], "--video"),
     (["execute", "{plan}", "--out", "{file}/execution.json"], "afile/execution.json"),
+    (["execute", "{plan}", "--out", "{file}"], "--force"),  # an earlier execution log is kept
     (["primitive", "gear", "--rrd", "{dir}", "--out", "{out}"], "--rrd"),
     (["primitive", "gear", "--out", "{dir}"], "is a directory"),
     (["primitive", "gear", "--out", "{file}/r.json"], "afile/r.json"),

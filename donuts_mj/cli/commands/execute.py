@@ -2,7 +2,7 @@
 
     donuts execute plan.json [--profile nominal|gear-tuned|FILE.toml] [--set name=value ...]
         [--primitive auto|gear|rotation-translation] [--rrd out.rrd] [--video out.mp4]
-        [--out execution.json] [--seed S]
+        [--out execution.json [--force]] [--seed S] [--no-progress]
         [--hops K|full] [--max-retries N] [--max-replans N] [--max-moves N]
 
 Bad input (a malformed plan, an unknown schema, an illegal move, an unknown profile or ``--set``
@@ -12,7 +12,8 @@ rerun recording carries the video too. The MP4 plays at real time (one second of
 simulated second). ``execution.json`` is rewritten atomically after every move, so an
 interrupted run (Ctrl-C, SIGTERM: the current move is cut short and recorded, the recording
 closed; SIGKILL: the last write stands) leaves a valid file covering the moves done so far.
-Beside it go the run report ``OUT_report.md`` and its figure ``OUT_report_paths.png``.
+An existing ``--out`` is refused unless ``--force``. A progress bar (moves done of the moves known,
+ETA from the moves still planned) goes to stderr unless ``--no-progress``. Beside it go the run report ``OUT_report.md`` and its figure ``OUT_report_paths.png``.
 Design and file schema: docs/executor.md.
 """
 
@@ -38,7 +39,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", type=Path, default=None,
                    help="render an MP4 of the execution, at real time (slow; default: none). Alone it writes "
                         "only the MP4; with --rrd the recording also carries the video")
-    p.add_argument("--progress", action="store_true", help="show a progress bar on stderr")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (default: a bar on stderr, ETA from the moves still planned)")
+    p.add_argument("--progress", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out execution log (and its report); default: refuse")
 
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
@@ -85,6 +90,9 @@ def parse_hops(text: str) -> int | None:
 def run(args: argparse.Namespace) -> int:
     overrides = parse_sets(args.overrides)
     hops = parse_hops(args.hops)
+    if Path(args.out).exists() and not args.force:
+        raise DonutsError(f"{args.out} exists (an earlier execution log): pass --force to replace it, "
+                          "or choose another --out")
     from donuts_mj.execution.run import (
         MoveProgress,
         StopFlag,
@@ -92,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         print_summary,
     )
 
-    bar = MoveProgress() if args.progress else None
+    bar = None if args.no_progress else MoveProgress()
     with StopFlag() as stop:
         doc = execute_plan(args.plan, args.out, profile_name=args.profile, overrides=overrides, rrd=args.rrd,
                            video=args.video, seed=args.seed, hops=hops, max_retries=args.max_retries,
