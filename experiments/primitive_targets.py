@@ -14,7 +14,9 @@ trials each (the tests use it).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from experiments.common import base_parser, run_main, write_json
@@ -88,13 +90,50 @@ def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], t
             f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |")
 
 
-def main(argv: list[str] | None = None) -> int:
-    from donuts_core.sweep import RunnerOptions
-    from donuts_mj.cli.common import parse_sets
+def run_conditions(out: Path, chosen: Sequence[str], trials: int, seed: int, extra: dict[str, Any],
+                   options: Any) -> list[str]:
+    """Run the ``chosen`` conditions (in :data:`CONDITIONS` order) with ``extra`` profile overrides
+    on every one: ``out/NAME.json`` per condition (summary and every trial; the resumable store in
+    ``out/runs``), ``out/targets.md``; returns the table's rows."""
+    from donuts_core.fileio import atomic_write_text
     from donuts_mj.primitives.montecarlo import monte_carlo
     from donuts_mj.primitives.trial import trial_params
+
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [("| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
+             "mean rest orbit / pivot turn (deg) |"), "|---|---|---|---|---|---|---|"]
+    for cond in CONDITIONS:
+        if cond.name not in chosen:
+            continue
+        kwargs = dict(cond.options)
+        kwargs["overrides"] = {**extra, **kwargs.get("overrides", {})}
+        params = trial_params(cond.primitive, **kwargs)
+        rows, summary = monte_carlo(params, trials, seed, out / "runs", name=cond.name,
+                                    options=options, label=cond.name)
+        write_json(out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
+                                                "command": cond.command(trials, seed, extra),
+                                                "summary": summary, "trials": rows})
+        lines.append(_row(cond, summary, rows, trials, seed, extra))
+        print(lines[-1], flush=True)
+    atomic_write_text(out / "targets.md", "\n".join(lines) + "\n")
+    print(f"wrote {out / 'targets.md'}")
+    return lines[2:]
+
+
+def check_conditions(chosen: Sequence[str]) -> None:
+    """A DonutsError naming the unknown condition names, if any."""
     from donuts_core.errors import DonutsError
-    from donuts_core.fileio import atomic_write_text
+
+    names = [c.name for c in CONDITIONS]
+    unknown = sorted(set(chosen) - set(names))
+    if unknown:
+        raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from donuts_core.errors import DonutsError
+    from donuts_core.sweep import RunnerOptions
+    from donuts_mj.cli.common import parse_sets
 
     p = base_parser(__doc__.splitlines()[0], "out/primitive_targets")
     p.add_argument("--trials", type=int, default=50, help="trials per condition (default 50)")
@@ -103,35 +142,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="profile override applied to every condition (repeatable), e.g. geometry.feet=3")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
-    names = [c.name for c in CONDITIONS]
-    chosen = list(QUICK) if args.quick else (args.only or names)
-    unknown = sorted(set(chosen) - set(names))
-    if unknown:
-        raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
+    chosen = list(QUICK) if args.quick else (args.only or [c.name for c in CONDITIONS])
+    check_conditions(chosen)
     trials = 2 if args.quick else args.trials
     if trials < 1:
         raise DonutsError(f"--trials must be >= 1, got {trials}")
     extra = parse_sets(args.set)
-    args.out.mkdir(parents=True, exist_ok=True)
-    options = RunnerOptions.from_args(args)
-    lines = ["| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
-             "mean rest orbit / pivot turn (deg) |", "|---|---|---|---|---|---|---|"]
-    for cond in CONDITIONS:
-        if cond.name not in chosen:
-            continue
-        kwargs = dict(cond.options)
-        kwargs["overrides"] = {**extra, **kwargs.get("overrides", {})}
-        params = trial_params(cond.primitive, **kwargs)
-        rows, summary = monte_carlo(params, trials, args.seed, args.out / "runs", name=cond.name,
-                                    options=options, label=cond.name)
-        write_json(args.out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
-                                                     "command": cond.command(trials, args.seed, extra),
-                                                     "summary": summary, "trials": rows})
-        lines.append(_row(cond, summary, rows, trials, args.seed, extra))
-        print(lines[-1], flush=True)
-    atomic_write_text(args.out / "targets.md", "\n".join(lines) + "\n")
-    print(f"wrote {args.out / 'targets.md'}")
-    print(json.dumps({"conditions": len(lines) - 2, "trials_each": trials}))
+    rows = run_conditions(args.out, chosen, trials, args.seed, extra, RunnerOptions.from_args(args))
+    print(json.dumps({"conditions": len(rows), "trials_each": trials}))
     return 0
 
 
