@@ -1,13 +1,15 @@
 """Trials per minute of the physical primitives on this machine.
 
-    python benchmarks/bench_primitives.py [--trials 4] [--workers 0 2] [--backends python native]
-        [--json FILE]
+    python benchmarks/bench_primitives.py [--trials 4] [--workers 0 2] [--threads 2] [--backends python native]
+        [--primitives rotation gear] [--json FILE]
 
 For each primitive, runs --trials Monte Carlo trials through donuts_core.sweep with each worker
 count and each magnet backend (``DONUTS_SEP_BACKEND``: python = the numba/numpy path, native =
 the SEP plugin inside mj_step; default: the auto choice only) and prints trials/min, the
 simulated seconds per trial and the real-time factor. The outcomes of the two backends are
-compared trial by trial (same seeds).
+compared trial by trial (same seeds). ``--threads N``: also the batched run (``monte_carlo(...,
+threads=N)``: the trials on N threads of one process) of each backend, and whether its rows equal
+the first worker count's rows exactly (every column but the wall time ``sim_wall_s``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, nargs="+", default=[0, 2])
     ap.add_argument("--backends", nargs="+", default=[None], choices=["python", "native", "auto"],
                     help="magnet backends to compare (DONUTS_SEP_BACKEND for the trials)")
+    ap.add_argument("--threads", type=int, nargs="*", default=[], help="batched runs on this many threads")
+    ap.add_argument("--primitives", nargs="+", default=["rotation", "rotation-translation", "gear"],
+                    choices=["rotation", "rotation-translation", "gear"])
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     rows = []
@@ -44,14 +49,17 @@ def main(argv=None) -> int:
     saved = os.environ.get("DONUTS_SEP_BACKEND")
     outcomes: dict[tuple[str, int], dict[str, list]] = {}
     try:
-        for prim in ("rotation", "rotation-translation", "gear"):
-            for w in a.workers:
+        for prim in a.primitives:
+            first: dict[str, list] = {}
+            for w in [*a.workers, *(f"threads {t}" for t in a.threads)]:
                 for backend in a.backends:
                     _set_backend(backend if backend is not None else saved)  # read by the trials and workers
+                    threads = int(w.split()[1]) if isinstance(w, str) else None
                     with tempfile.TemporaryDirectory() as d:
                         t0 = time.perf_counter()
                         res, summ = monte_carlo(trial_params(prim), a.trials, 0, d, name="bench",
-                                                options=RunnerOptions(workers=w, progress=False))
+                                                options=RunnerOptions(workers=0 if threads else w, progress=False),
+                                                threads=threads)
                         wall = time.perf_counter() - t0
                     sim = sum(r.get("sim_s", 0.0) for r in res) / max(1, len(res))
                     per = sum(r.get("sim_wall_s", 0.0) for r in res) / max(1, len(res))
@@ -59,11 +67,19 @@ def main(argv=None) -> int:
                            "wall_s": round(wall, 2), "trials_per_min": round(a.trials / wall * 60, 1),
                            "sim_s_per_trial": round(sim, 3), "real_time_factor": round(sim / per, 2) if per else None,
                            "success_rate": summ.get("success_rate"), "counts": summ.get("counts")}
+                    stripped = [{k: v for k, v in r.items() if k != "sim_wall_s"} for r in res]
+                    key = backend or "auto"
+                    if key in first:
+                        row["rows_identical_to_first"] = stripped == first[key]
+                    else:
+                        first[key] = stripped
                     rows.append(row)
                     outcomes.setdefault((prim, w), {})[backend or "auto"] = [r.get("outcome") for r in res]
                     print(f"{prim:22s} workers {w} {row['backend']:6s}: {row['trials_per_min']:6.1f} trials/min  "
                           f"({row['sim_s_per_trial']} s simulated per trial, real-time factor "
-                          f"{row['real_time_factor']}), success {row['success_rate']}", flush=True)
+                          f"{row['real_time_factor']}), success {row['success_rate']}"
+                          + (f", rows identical: {row['rows_identical_to_first']}" if "rows_identical_to_first" in row
+                             else ""), flush=True)
     finally:
         _set_backend(saved)
     same = {f"{p} workers {w}": sum(x == y for x, y in zip(*v.values())) for (p, w), v in outcomes.items()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,9 +53,14 @@ def add_runner_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPa
 
 @dataclass(frozen=True)
 class RunnerOptions:
-    """How to run a sweep: local workers or a Dask scheduler, resume or not, progress or not."""
+    """How to run a sweep: local workers or a Dask scheduler, resume or not, progress or not.
+
+    ``threads``: run the trials on this many threads of this process instead of worker processes
+    (for trial functions that release the GIL while they compute, e.g. MuJoCo stepping).
+    """
 
     workers: int | None = None
+    threads: int | None = None
     scheduler: str | None = None
     resume: bool = False
     progress: bool = True
@@ -93,7 +98,7 @@ class ExecutorHandle:
 
     executor: Executor
     description: str
-    kind: str  # "inline" | "local" | "dask"
+    kind: str  # "inline" | "local" | "threads" | "dask"
     slots: int  # trials that can run at once (for the summary)
 
 
@@ -105,8 +110,18 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 
 @contextmanager
-def open_executor(workers: int | None = None, scheduler: str | None = None) -> Iterator[ExecutorHandle]:
+def open_executor(workers: int | None = None, scheduler: str | None = None,
+                  threads: int | None = None) -> Iterator[ExecutorHandle]:
     """Open the executor the options ask for; close it (and the Dask client) on exit."""
+    if threads is not None and not scheduler:
+        if int(threads) < 1:
+            raise DonutsError(f"threads must be >= 1, got {threads}")
+        tpool = ThreadPoolExecutor(max_workers=int(threads), thread_name_prefix="sweep")
+        try:
+            yield ExecutorHandle(tpool, f"threads x{int(threads)} in this process", "threads", int(threads))
+        finally:
+            tpool.shutdown(wait=True, cancel_futures=True)
+        return
     if scheduler:
         try:
             from distributed import Client

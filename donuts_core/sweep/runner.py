@@ -278,14 +278,14 @@ class Sweep:
             interrupted: BaseException | None = None
             try:
                 if todo:
-                    with open_executor(opts.workers, opts.scheduler) as handle:
+                    with open_executor(opts.workers, opts.scheduler, opts.threads) as handle:
                         backend = handle.description
                         submit = self._submitter(handle)
                         pending: dict[Future, Trial] = {}
                         queue = iter(todo)
                         # In flight at once: all of them on Dask (an adaptive cluster scales on the
-                        # backlog), two per process locally, one in this process.
-                        window = {"dask": len(todo), "local": 2 * handle.slots}.get(handle.kind, 1)
+                        # backlog), two per process locally, one per thread, one in this process.
+                        window = {"dask": len(todo), "local": 2 * handle.slots, "threads": handle.slots}.get(handle.kind, 1)
 
                         def top_up() -> None:
                             while len(pending) < window:

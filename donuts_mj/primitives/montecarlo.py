@@ -1,8 +1,15 @@
 """Monte Carlo over the manufacturing spread: many trials of one primitive through the sweep runner,
-summarised with 95 % Wilson intervals (``scipy.stats.binomtest``)."""
+summarised with 95 % Wilson intervals (``scipy.stats.binomtest``).
+
+Batched (``threads``): the trials run on threads of this process, each on its own ``MjData``; the
+SEP plugin's stepping loop releases the GIL, so the threads step at the same time, and trials whose
+draws give the same model (``trial.SceneCache``) compile it once. Every trial is the same
+computation as in a worker process, so the rows are identical (except the timing ``sim_wall_s``).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -10,7 +17,7 @@ import numpy as np
 
 from donuts_core.sweep import RunnerOptions
 from donuts_mj.primitives.outcome import OUTCOMES
-from donuts_mj.primitives.trial import run_trial
+from donuts_mj.primitives.trial import SceneCache, run_trial
 
 
 def wilson_ci(k: int, n: int) -> tuple[float, float]:
@@ -51,16 +58,36 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
+class BatchedTrial:
+    """:func:`run_trial` with one :class:`SceneCache` shared by every call (the trial function of a
+    batched Monte Carlo run; for threads or this process, not for worker processes)."""
+
+    __module__ = "donuts_mj.primitives.montecarlo"
+    __qualname__ = "BatchedTrial"
+
+    def __init__(self, scenes: SceneCache | None = None) -> None:
+        self.scenes = scenes if scenes is not None else SceneCache()
+
+    def __call__(self, params: Mapping[str, Any], seed: int) -> dict[str, Any]:
+        return run_trial(params, seed, scenes=self.scenes)
+
+
 def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: str | Path, *, name: str = "trials",
-                options: RunnerOptions | None = None,
-                label: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+                options: RunnerOptions | None = None, label: str | None = None,
+                threads: int | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir).
 
-    A trial that raised is a row with ``error`` (and no outcome); ``summary["errors"]`` counts them.
+    ``threads``: batched, on this many threads of this process (module docstring) instead of the
+    options' worker processes. A trial that raised is a row with ``error`` (and no outcome);
+    ``summary["errors"]`` counts them.
     """
     from donuts_core.sweep import Sweep
 
-    sweep = Sweep(run_trial, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
+    fn: Any = run_trial
+    if threads is not None:
+        options = dataclasses.replace(options or RunnerOptions(), threads=int(threads), scheduler=None)
+        fn = BatchedTrial()
+    sweep = Sweep(fn, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed))
     run = sweep.run(options, label=label)
     rows = []
     for r in run.results:

@@ -212,6 +212,7 @@ class Scene:
     mover_bodies: np.ndarray
     mover_body_mass: np.ndarray
     hold: str
+    collective: Any = None  # the compiled scene (model, handles): another trial on the same model
 
 
 def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float = 0.0) -> Scene:
@@ -238,6 +239,12 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
                               # to 0.5 mm (docs/primitives.md, verification)
                               solimp=[0.99, 0.999, 0.0005, 0.5, 2.0])
     col = compile_collective(spec, layout, profile)
+    return scene_on(col, hold, profile, prim)
+
+
+def scene_on(col: Any, hold: str, profile: Profile, prim: Primitive) -> Scene:
+    """A fresh trial scene on the compiled scene ``col`` of :func:`build_scene` (its own ``MjData``,
+    SEP bank and schedule): trials that share a model run on one compiled model."""
     model, handles, data = col.model, col.handles, col.make_data()
     n = handles.n_modules
     levels = np.zeros((n, N_CONNECTORS))
@@ -253,7 +260,7 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
         bank.schedule(e.time_s, MOVER_ID if e.role == MOVER else PIVOT_ID, e.seps, e.kind, e.count)
     sim = Simulation(model, data, profile, bank, handles)
     bodies = np.nonzero(handles.body_module == MOVER_ID)[0]
-    return Scene(sim, profile, prim, bodies, model.body_mass[bodies].copy(), hold)
+    return Scene(sim, profile, prim, bodies, model.body_mass[bodies].copy(), hold, col)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -395,19 +402,79 @@ def _step_to_rest(scene: Scene, p: TrialParams, t_end: float, probe: ContactProb
     return run
 
 
-def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0) -> dict[str, Any]:
-    """One physical trial of a primitive; returns the outcome class and the measured end state.
+@dataclass(frozen=True)
+class TrialSetup:
+    """What a trial's seed draws, before its scene is built: the trial's profile (spread drawn), the
+    drawn values, its primitive and the mover's start angle. Trials with equal ``model_key`` have
+    the same compiled model (:class:`SceneCache`)."""
 
-    ``params``: a :class:`TrialParams` or its JSON dict (a sweep's trial). ``seed`` draws the
-    manufacturing spread and the mover's start angle. A simulation that blows up raises
-    :class:`~donuts_mj.sim.PhysicsInstability`: it is an error of the trial, not an outcome.
-    """
+    params: TrialParams
+    profile: Profile
+    drawn: dict[str, float]
+    primitive: Primitive
+    start_deg: float
+
+    @property
+    def model_key(self) -> tuple[Any, ...]:
+        return (self.profile, self.params.hold, self.primitive, self.start_deg)
+
+
+def trial_setup(params: TrialParams | Mapping[str, Any], seed: int = 0) -> TrialSetup:
+    """The draws of trial ``seed`` (manufacturing spread, start angle; module docstring)."""
     p = TrialParams.from_mapping(params)
     rng = np.random.default_rng(seed)
     profile, drawn = trial_profile(p, rng)
     prim = primitive_of(p)
     start_deg = float(rng.normal(0.0, 0.5)) if p.spread else 0.0
-    scene = build_scene(p.hold, profile, prim, start_deg)
+    return TrialSetup(p, profile, drawn, prim, start_deg)
+
+
+class SceneCache:
+    """Compiled trial scenes by :attr:`TrialSetup.model_key`, shared by the trials of one Monte Carlo
+    run (threads included): trials whose draws give the same model (no spread, or a spread that
+    leaves the model as it is) compile it once and each run on its own ``MjData``. Holds the last
+    ``maxsize`` models; a model compiled from equal inputs is the same model, so a trial gives the
+    same result with or without the cache."""
+
+    def __init__(self, maxsize: int = 8) -> None:
+        import threading
+
+        self.maxsize = int(maxsize)
+        self._models: list[tuple[tuple[Any, ...], Any]] = []  # (key, collective); keys compare by ==
+        self._lock = threading.Lock()
+        self.compiled = 0  # models compiled (for tests and benchmarks)
+        self.reused = 0
+
+    def scene(self, setup: TrialSetup) -> Scene:
+        """A fresh scene of ``setup``: on its cached model, else compiled (and cached)."""
+        key = setup.model_key
+        with self._lock:  # compiled under the lock: two threads never compile the same model twice
+            col = next((c for k, c in self._models if k == key), None)
+            if col is None:
+                scene = build_scene(setup.params.hold, setup.profile, setup.primitive, setup.start_deg)
+                self.compiled += 1
+                self._models.append((key, scene.collective))
+                del self._models[:-self.maxsize]
+                return scene
+            self.reused += 1
+        return scene_on(col, setup.params.hold, setup.profile, setup.primitive)
+
+
+def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0, scenes: SceneCache | None = None) -> dict[str, Any]:
+    """One physical trial of a primitive; returns the outcome class and the measured end state.
+
+    ``params``: a :class:`TrialParams` or its JSON dict (a sweep's trial). ``seed`` draws the
+    manufacturing spread and the mover's start angle. ``scenes``: a :class:`SceneCache` shared
+    with other trials (the compiled model reused where the draws give the same model; the result
+    is the same). A simulation that blows up raises :class:`~donuts_mj.sim.PhysicsInstability`: it
+    is an error of the trial, not an outcome.
+    """
+    setup = trial_setup(params, seed)
+    p, profile, drawn, prim = setup.params, setup.profile, setup.drawn, setup.primitive
+    if scenes is None:
+        scene = build_scene(p.hold, profile, prim, setup.start_deg)
+    else:
+        scene = scenes.scene(setup)
     sim = scene.sim
     probe = ContactProbe(sim.model, sim.handles) if p.trace else None
     pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()

@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-spread", action="store_true", help="nominal parameters, no manufacturing spread")
     parser.add_argument("--trials", type=int, default=10, metavar="K")
     parser.add_argument("--seed", type=int, default=0, metavar="S")
+    parser.add_argument("--threads", type=int, default=None, metavar="N",
+                        help="batched: run the trials on N threads of this process (trials whose draws give the "
+                             "same model share it; the same results as worker processes) instead of --workers")
     parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0")
     parser.add_argument("--trace", default=None, metavar="FILE.csv",
                         help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
@@ -65,6 +68,8 @@ def params_from_args(args: argparse.Namespace) -> dict:
     primitive_of(p)  # and the reading/variant combination
     if args.trials < 1:
         raise DonutsError("--trials must be >= 1")
+    if getattr(args, "threads", None) is not None and args.threads < 1:
+        raise DonutsError("--threads must be >= 1")
     if args.mass_scale <= 0:
         raise DonutsError("--mass-scale must be > 0")
     return p
@@ -86,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         runs = tmp
     try:
         rows, summary = monte_carlo(params, args.trials, args.seed, runs, name=f"{args.primitive}",
-                                    options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}")
+                                    options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}",
+                                    threads=args.threads)
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
