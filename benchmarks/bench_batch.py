@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     params = trial_params(a.primitive, spread=False)
     profile, _ = trial_profile(params, None)
     prim = primitive_of(params)
-    scene = build_scene(params, profile, prim)
+    scene = build_scene("fixed", profile, prim)  # the pivot welded, as trial_params(spread=False) holds it
     m = scene.sim.model
     bank0 = copy.deepcopy(scene.sim.sep_bank)  # the schedule, before any step
     nstep = round(prim.duration_s / m.opt.timestep)

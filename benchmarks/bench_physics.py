@@ -6,6 +6,8 @@ Usage:
       [--no-magnets]   # the same clusters without an SEP bank: MuJoCo (and the guard) alone
   python benchmarks/bench_physics.py --law dipole table [--sizes 10] ...
       # the two SEP force laws side by side in one run (per-step cost ratio, see bench_laws)
+  python benchmarks/bench_physics.py --feet 12 6 [--sizes 10 50] ...
+      # table-feet counts side by side in one run (per-step cost ratio, see bench_feet)
   python benchmarks/bench_physics.py --numerics [--cases pull cluster5 switch] [--json F]
       # dt / integrator / solver sweep on three cases (see bench_numerics)
 
@@ -362,6 +364,65 @@ def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats:
     return row
 
 
+def bench_feet(sizes: list[int], profile: Profile, feet: list[int], seconds: float) -> list[dict]:
+    """Per-step cost of table-feet counts (``geometry.feet``) side by side, in one run.
+
+    For each size: one compiled collective per feet count (the same layout and levels as
+    bench_speed), each settled for 0.2 s with the magnets on, then every count's ``Simulation.step``
+    (the default backend) on its own MjData in interleaved chunks of 10 steps (rotating order), as
+    bench_speed does. Reported per count: steps per second, CPU microseconds per step, the mean
+    contacts (table feet, ring-ring), constraint rows and solver iterations; then each count's CPU
+    per step over the first count's (< 1 = cheaper).
+    """
+    rows = []
+    for n in sizes:
+        rows.append(_feet_row(n, profile, feet, seconds))
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def _feet_row(n: int, profile: Profile, feet: list[int], seconds: float) -> dict:
+    """One size of bench_feet."""
+    dt = profile.numerics.timestep_s
+    centres = hex_cluster(n)
+    levels = bond_levels(centres)
+    steps = max(20, int(round(seconds / dt)))
+    runs = {}
+    for f in feet:
+        prof = profile.with_overrides({"geometry.feet": f})
+        col = build_collective(Layout.of(centres), prof)
+        d = col.make_data()
+        sim = Simulation(col.model, d, prof, SEPBank(n, prof.sep_params(), levels), col.handles)
+        sim.step(int(round(0.2 / dt)))
+        runs[f] = (col.model, d, sim.step, mujoco.mj_name2id(col.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"))
+    acc = {f: np.zeros(7) for f in feet}  # wall, cpu, ncon, feet, ring, nefc, iterations
+    chunk = 10
+    nchunk = -(-steps // chunk)
+    for c in range(nchunk):
+        k = min(chunk, steps - c * chunk)
+        for f in feet[c % len(feet):] + feet[:c % len(feet)]:
+            m, d, run, floor = runs[f]
+            t0, c0 = time.perf_counter(), time.thread_time()
+            run(k)
+            a = acc[f]
+            a[0] += time.perf_counter() - t0
+            a[1] += time.thread_time() - c0
+            table, ring = _contacts(m, d, floor)
+            a[2:] += (d.ncon, table, ring, d.nefc, d.solver_niter[0])
+    row: dict[str, Any] = {"modules": n, "feet": feet, "steps": steps}
+    for f in feet:
+        a = acc[f]
+        st = a[2:] / nchunk
+        row[str(f)] = {"steps_per_s": round(steps / a[0], 1), "cpu_us_per_step": round(a[1] / steps * 1e6, 1),
+                       "ncon": round(st[0], 1), "table_contacts": round(st[1], 1), "module_contacts": round(st[2], 1),
+                       "nefc": round(st[3], 1), "solver_iter": round(st[4], 2)}
+    for f in feet[1:]:
+        mine, ref = row[str(f)], row[str(feet[0])]
+        row[f"cpu_ratio_{f}_to_{feet[0]}"] = round(mine["cpu_us_per_step"] / ref["cpu_us_per_step"], 3)
+        row[f"wall_ratio_{f}_to_{feet[0]}"] = round(ref["steps_per_s"] / mine["steps_per_s"], 3)
+    return row
+
+
 NUMERICS_CASES = ("pull", "cluster5", "switch")
 PAIR_R = np.array([[0.0, 0.0], [2.0, 0.0]])  # module 1 to the right of module 0, touching
 
@@ -490,6 +551,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine")
     parser.add_argument("--repeats", type=int, default=3, help="speed: best of this many runs of the magnet-cost timing")
     parser.add_argument("--json", help="also write the rows to this JSON file")
+    parser.add_argument("--feet", type=int, nargs="+", default=None,
+                        help="table-feet counts side by side in one run (bench_feet), e.g. --feet 12 6")
     parser.add_argument("--law", nargs="+", choices=("dipole", "table"),
                         help="SEP force law(s); two: both side by side in one run (bench_laws)")
     args = parser.parse_args(argv)
@@ -499,7 +562,9 @@ def main(argv: list[str] | None = None) -> int:
         profile = profile.with_overrides(dict(s.split("=", 1) for s in args.set))
     if args.law and len(args.law) == 1:
         profile = profile.with_overrides({"sep.law": args.law[0]})
-    if args.law and len(args.law) > 1 and not args.numerics:
+    if args.feet:
+        rows = bench_feet(args.sizes, profile, list(dict.fromkeys(args.feet)), args.seconds)
+    elif args.law and len(args.law) > 1 and not args.numerics:
         rows = bench_laws(args.sizes, profile, list(dict.fromkeys(args.law)), args.seconds, repeats=args.repeats)
     elif args.numerics:
         rows = bench_numerics(profile, tuple(args.cases))

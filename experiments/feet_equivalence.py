@@ -122,7 +122,8 @@ def compare(out: Path, conditions: Sequence[str], feet: Sequence[int]) -> dict[s
                            "min_p_value": min(r["p_value"] for r in mine)}
     commands = {str(n): {c: docs[n][c].get("command", "") for c in conditions} for n in feet}
     return {"reference_feet": REFERENCE_FEET, "feet": list(feet), "conditions": list(conditions),
-            "alpha": ALPHA, "test": "exact McNemar (two-sided binomial test of the discordant pairs, scipy.stats.binomtest)",
+            "alpha": ALPHA,
+            "test": "exact McNemar (two-sided binomial test of the discordant pairs, scipy.stats.binomtest)",
             "rows": rows, "verdict": verdict, "commands": commands}
 
 
@@ -174,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "out/feet_equivalence")
     p.add_argument("--feet", type=int, nargs="+", default=list(DEFAULT_FEET),
                    help=f"feet counts (default {' '.join(map(str, DEFAULT_FEET))}; {REFERENCE_FEET} is the reference)")
-    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="conditions of experiments.primitive_targets")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                   help="conditions of experiments.primitive_targets")
     p.add_argument("--trials", type=int, default=50, help="trials per condition and feet count (default 50)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="profile override of every condition (repeatable), e.g. sep.law=dipole")

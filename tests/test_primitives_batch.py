@@ -77,3 +77,26 @@ def test_run_trial_with_cache_equals_without(seed: int) -> None:
     assert cache.reused == 1
     ref = run_trial(params, seed)
     assert _strip([again]) == _strip([ref])
+
+
+def test_cli_batches_by_default_with_the_plugin(monkeypatch) -> None:
+    """donuts primitive: threads by default with the native plugin; --workers / --scheduler / the python path
+    keep worker processes; --threads wins."""
+    import argparse
+
+    from donuts_core.sweep.backends import default_workers
+    from donuts_mj.cli.commands.primitive import add_arguments, batch_threads
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+
+    def threads(*argv: str) -> int | None:
+        return batch_threads(parser.parse_args(["rotation", *argv]))
+
+    monkeypatch.setenv("DONUTS_SEP_BACKEND", "native")
+    assert threads() == default_workers()
+    assert threads("--workers", "2") is None and threads("--workers", "0") is None
+    assert threads("--scheduler", "tcp://x:1") is None
+    assert threads("--workers", "2", "--threads", "3") == 3
+    monkeypatch.setenv("DONUTS_SEP_BACKEND", "python")  # the numba path holds the GIL: processes
+    assert threads() is None

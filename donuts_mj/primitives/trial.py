@@ -460,7 +460,8 @@ class SceneCache:
         return scene_on(col, setup.params.hold, setup.profile, setup.primitive)
 
 
-def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0, scenes: SceneCache | None = None) -> dict[str, Any]:
+def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0,
+              scenes: SceneCache | None = None) -> dict[str, Any]:
     """One physical trial of a primitive; returns the outcome class and the measured end state.
 
     ``params``: a :class:`TrialParams` or its JSON dict (a sweep's trial). ``seed`` draws the

@@ -4,7 +4,8 @@ Runs a motion primitive physically (``donuts_mj.primitives.trial``), K Monte Car
 manufacturing spread, and prints the success rate with its 95 % Wilson interval and the count of
 each outcome class. ``--out`` writes the per-trial outcomes and the summary as JSON. Trials run
 through ``donuts_core.sweep`` (``--workers``, ``--scheduler``, ``--resume``; the results store goes
-to ``--runs DIR``, a temporary folder when not given).
+to ``--runs DIR``, a temporary folder when not given); batched on threads of this process
+(``--threads``; the default with the native SEP plugin and no ``--workers``/``--scheduler``).
 """
 
 from __future__ import annotations
@@ -42,8 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=10, metavar="K")
     parser.add_argument("--seed", type=int, default=0, metavar="S")
     parser.add_argument("--threads", type=int, default=None, metavar="N",
-                        help="batched: run the trials on N threads of this process (trials whose draws give the "
-                             "same model share it; the same results as worker processes) instead of --workers")
+                        help="batched: run the trials on N threads of this process (trials whose draws give "
+                             "the same model share it; the same results as worker processes). Default: the "
+                             "cores available, when the native SEP plugin runs and neither --workers nor "
+                             "--scheduler is given")
     parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0")
     parser.add_argument("--trace", default=None, metavar="FILE.csv",
                         help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
@@ -75,6 +78,20 @@ def params_from_args(args: argparse.Namespace) -> dict:
     return p
 
 
+def batch_threads(args: argparse.Namespace) -> int | None:
+    """Threads of the batched run, or None for worker processes: --threads if given; else, with the
+    native SEP plugin (its stepping releases the GIL) and no --workers / --scheduler, the cores
+    available (docs/speed.md: faster than worker processes, the same rows)."""
+    from donuts_core.sweep.backends import default_workers
+    from donuts_mj import native
+
+    if args.threads is not None:
+        return int(args.threads)
+    if args.workers is not None or args.scheduler is not None:
+        return None
+    return default_workers() if native.resolve_backend(None) == "native" else None
+
+
 def run(args: argparse.Namespace) -> int:
     from donuts_core.sweep import RunnerOptions
     from donuts_mj.primitives.montecarlo import monte_carlo
@@ -92,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         rows, summary = monte_carlo(params, args.trials, args.seed, runs, name=f"{args.primitive}",
                                     options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}",
-                                    threads=args.threads)
+                                    threads=batch_threads(args))
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
