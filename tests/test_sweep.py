@@ -233,3 +233,17 @@ def test_run_trials_seam(tmp_path):
         run_trials(_square, [{"x": 1}, {"x": "a"}], "bad", out_dir=tmp_path / "b",
                    options=RunnerOptions(workers=0, **QUIET))
     assert len(load_results(tmp_path / "b", "bad")) == 2
+
+
+def test_threads_give_the_inline_results(tmp_path):
+    """RunnerOptions(threads=N): the trials on threads of this process, the same outcomes as inline."""
+    params = params_grid(8, fail=(3,))
+    inline = Sweep(synthetic_trial, params, tmp_path / "inline", name="t", sweep_seed=3).run(
+        RunnerOptions(workers=0, **QUIET))
+    threaded = Sweep(synthetic_trial, params, tmp_path / "threads", name="t", sweep_seed=3).run(
+        RunnerOptions(threads=2, **QUIET))
+    assert [r.outcome() for r in threaded.results] == [r.outcome() for r in inline.results]
+    assert threaded.summary.ok == 7 and threaded.summary.error == 1
+    assert threaded.summary.backend == "threads x2 in this process"
+    with pytest.raises(DonutsError, match="threads must be >= 1"):
+        Sweep(synthetic_trial, params, tmp_path / "zero", name="t", sweep_seed=3).run(RunnerOptions(threads=0, **QUIET))
