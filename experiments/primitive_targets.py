@@ -14,7 +14,9 @@ trials each (the tests use it).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from donuts_core.args import positive_int
@@ -95,13 +97,65 @@ def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], t
             f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |")
 
 
-def main(argv: list[str] | None = None) -> int:
-    from donuts_core.errors import DonutsError
+def condition_params(chosen: Sequence[str], extra: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Each chosen condition's trial parameters with ``extra`` overrides, every profile checked
+    (one DonutsError line) before anything is written."""
+    from donuts_mj.primitives.trial import trial_params, trial_profile
+
+    out = {}
+    for cond in CONDITIONS:
+        if cond.name in chosen:
+            kwargs = dict(cond.options)
+            kwargs["overrides"] = {**extra, **kwargs.get("overrides", {})}
+            out[cond.name] = trial_params(cond.primitive, **kwargs)
+            trial_profile(out[cond.name], None)
+    return out
+
+
+def run_conditions(out: Path, chosen: Sequence[str], trials: int, seed: int, extra: dict[str, Any],
+                   options: Any, settings: dict[str, Any] | None = None) -> list[str]:
+    """Run the ``chosen`` conditions (in :data:`CONDITIONS` order) with ``extra`` profile overrides
+    on every one: ``out/NAME.json`` per condition (summary and every trial; the resumable store in
+    ``out/runs``, ``settings`` in its manifests), ``out/targets.md``; returns the table's rows.
+    Trials that raised are counted as errors and end the study with exit status 1 after writing."""
     from donuts_core.fileio import atomic_write_text
+    from donuts_mj.primitives.montecarlo import monte_carlo
+
+    params = condition_params(chosen, extra)
+    out.mkdir(parents=True, exist_ok=True)
+    errors, first = 0, ""
+    lines = [("| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
+              "mean rest orbit / pivot turn (deg) |"), "|---|---|---|---|---|---|---|"]
+    for cond in CONDITIONS:
+        if cond.name not in chosen:
+            continue
+        rows, summary = monte_carlo(params[cond.name], trials, seed, out / "runs", name=cond.name,
+                                    options=options, label=cond.name, settings=settings)
+        errors, first = errors + summary["errors"], first or next((r["error"] for r in rows if r.get("error")), "")
+        write_json(out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
+                                                "command": cond.command(trials, seed, extra),
+                                                "summary": summary, "trials": rows})
+        lines.append(_row(cond, summary, rows, trials, seed, extra))
+        print(lines[-1], flush=True)
+    atomic_write_text(out / "targets.md", "\n".join(lines) + "\n")
+    print(f"wrote {out / 'targets.md'}")
+    raise_if_errors("primitive_targets", errors, trials * (len(lines) - 2), first, out / "targets.md")
+    return lines[2:]
+
+
+def check_conditions(chosen: Sequence[str]) -> None:
+    """A DonutsError naming the unknown condition names, if any."""
+    from donuts_core.errors import DonutsError
+
+    names = [c.name for c in CONDITIONS]
+    unknown = sorted(set(chosen) - set(names))
+    if unknown:
+        raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
+
+
+def main(argv: list[str] | None = None) -> int:
     from donuts_core.sweep import RunnerOptions
     from donuts_mj.cli.common import parse_sets
-    from donuts_mj.primitives.montecarlo import monte_carlo
-    from donuts_mj.primitives.trial import trial_params, trial_profile
 
     p = base_parser(__doc__.splitlines()[0], "primitive_targets")
     p.add_argument("--trials", type=positive_int, default=50, help="trials per condition (--quick: 2)")
@@ -110,41 +164,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="profile override applied to every condition (repeatable; default none), e.g. geometry.feet=3")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
-    names = [c.name for c in CONDITIONS]
-    chosen = list(QUICK) if args.quick else (args.only or names)
-    unknown = sorted(set(chosen) - set(names))
-    if unknown:
-        raise DonutsError(f"unknown condition(s) {unknown}; choose from {', '.join(names)}")
+    chosen = list(QUICK) if args.quick else (args.only or [c.name for c in CONDITIONS])
+    check_conditions(chosen)
     trials = 2 if args.quick else args.trials
     extra = parse_sets(args.set)
-    chosen_params = {}
-    for cond in CONDITIONS:  # every condition's profile with the overrides, checked before anything is written
-        if cond.name in chosen:
-            kwargs = dict(cond.options)
-            kwargs["overrides"] = {**extra, **kwargs.get("overrides", {})}
-            chosen_params[cond.name] = trial_params(cond.primitive, **kwargs)
-            trial_profile(chosen_params[cond.name], None)
-    args.out.mkdir(parents=True, exist_ok=True)
-    options = RunnerOptions.from_args(args)
-    errors, first = 0, ""
-    lines = ["| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
-             "mean rest orbit / pivot turn (deg) |", "|---|---|---|---|---|---|---|"]
-    for cond in CONDITIONS:
-        if cond.name not in chosen:
-            continue
-        params = chosen_params[cond.name]
-        rows, summary = monte_carlo(params, trials, args.seed, args.out / "runs", name=cond.name,
-                                    options=options, label=cond.name, settings=study_settings(args, trials=trials))
-        errors, first = errors + summary["errors"], first or next((r["error"] for r in rows if r.get("error")), "")
-        write_json(args.out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
-                                                     "command": cond.command(trials, args.seed, extra),
-                                                     "summary": summary, "trials": rows})
-        lines.append(_row(cond, summary, rows, trials, args.seed, extra))
-        print(lines[-1], flush=True)
-    atomic_write_text(args.out / "targets.md", "\n".join(lines) + "\n")
-    print(f"wrote {args.out / 'targets.md'}")
-    print(json.dumps({"conditions": len(lines) - 2, "trials_each": trials}))
-    raise_if_errors("primitive_targets", errors, trials * (len(lines) - 2), first, args.out / "targets.md")
+    condition_params(chosen, extra)  # every profile checked before the output folder is made
+    rows = run_conditions(args.out, chosen, trials, args.seed, extra, RunnerOptions.from_args(args),
+                          settings=study_settings(args, trials=trials))
+    print(json.dumps({"conditions": len(rows), "trials_each": trials}))
     return 0
 
 

@@ -6,7 +6,8 @@ each outcome class. ``--out`` writes the per-trial outcomes and the summary as J
 through ``donuts_core.sweep`` (``--workers``, ``--scheduler``, ``--resume``); the per-trial results
 store goes next to ``--out`` (``result.json`` -> ``result.runs/``), so that rerunning the same
 command with ``--resume`` continues an interrupted run; ``--runs DIR`` puts it elsewhere. Without
-``--out`` or ``--runs`` the store is temporary (removed at the end, not resumable).
+``--out`` or ``--runs`` the store is temporary (removed at the end, not resumable). Trials are batched on threads of this
+process (``--threads``; the default with the native SEP plugin and no ``--workers``/``--scheduler``).
 
 Every value is checked before the first trial runs (a profile override exactly as a profile file,
 the outputs writable). A trial that raises (a simulation that blew up) is an error, not an
@@ -53,6 +54,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seed of the sweep: trial k draws its spread from trial_seed(S, k)")
     parser.add_argument("--rrd", default=None, metavar="FILE",
                         help="rerun recording of trial 0 (default: none)")
+    parser.add_argument("--threads", type=positive_int, default=None, metavar="N",
+                        help="batched: run the trials on N threads of this process (trials whose draws give "
+                             "the same model share it; the same results as worker processes). Default: the "
+                             "cores available, when the native SEP plugin runs and neither --workers nor "
+                             "--scheduler is given")
     parser.add_argument("--trace", default=None, metavar="FILE.csv",
                         help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
                              "magnet force and torque, levels of the switched SEPs (donuts_mj.primitives.trial."
@@ -112,6 +118,20 @@ def check_outputs(args: argparse.Namespace) -> Path | None:
     return runs
 
 
+def batch_threads(args: argparse.Namespace) -> int | None:
+    """Threads of the batched run, or None for worker processes: --threads if given; else, with the
+    native SEP plugin (its stepping releases the GIL) and no --workers / --scheduler, the cores
+    available (docs/speed.md: faster than worker processes, the same rows)."""
+    from donuts_core.sweep.backends import default_workers
+    from donuts_mj import native
+
+    if args.threads is not None:
+        return int(args.threads)
+    if args.workers is not None or args.scheduler is not None:
+        return None
+    return default_workers() if native.resolve_backend(None) == "native" else None
+
+
 def run(args: argparse.Namespace) -> int:
     from donuts_core.sweep import RunnerOptions
     from donuts_mj.primitives.montecarlo import monte_carlo
@@ -126,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         rows, summary = monte_carlo(params, args.trials, args.seed, runs or tmp, name=f"{args.primitive}",
                                     options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}",
-                                    ephemeral=tmp is not None)
+                                    ephemeral=tmp is not None, threads=batch_threads(args))
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
