@@ -56,6 +56,8 @@ def test_quick_calibration_writes_a_loadable_bench_profile(tmp_path, monkeypatch
         assert f"[{b.low:g}, {b.high:g}]" in profile.sources[b.key]
     assert summary["confirmed_candidates"] == 2
     assert (out / "calibration.md").read_text().startswith("| constant |")
+    if len({e["log_likelihood"] for e in doc["search"]}) == 1:  # a flat objective has no importances
+        assert doc["importances"] == {} and "flat objective" in (out / "calibration.md").read_text()
     # a second run into the same folder needs --resume; with it, nothing is run again
     with pytest.raises(DonutsError, match="--resume"):
         bench.run(out, True, options=RunnerOptions(workers=0, progress=False))

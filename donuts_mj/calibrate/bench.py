@@ -341,7 +341,8 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
     confirmed = run_candidates(out, "confirm", [e.values for e in top], confirm_seeds, base, opts,
                                settings.seed + CONFIRM_SEED_OFFSET, recorded)
     importances: dict[str, float] = {}
-    if len(space) > 1 and len(study.trials) > len(space):
+    flat = len({e.log_likelihood for e in search}) == 1  # every candidate alike: importances say nothing
+    if len(space) > 1 and len(study.trials) > len(space) and not flat:
         try:
             importances = {k: float(v) for k, v in optuna.importance.get_param_importances(study).items()}
         except (RuntimeError, ValueError, ImportError):  # a flat objective (every candidate equal)
@@ -392,6 +393,9 @@ def report_markdown(cal: Calibration) -> str:
         span = "-" if s["plausible_min"] is None else f"{s['plausible_min']:.4g} - {s['plausible_max']:.4g}"
         frac = "-" if s["covered_fraction"] is None else f"{s['covered_fraction']:.2f}"
         lines.append(f"| `{key}` | {span} | {frac} | {'-' if imp is None else f'{imp:.2f}'} |")
+    if not cal.importances:
+        lines += ["", "No importances: every searched candidate gave the same count (a flat objective), "
+                  "or too few candidates."]
     return "\n".join(lines) + "\n"
 
 
