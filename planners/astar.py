@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 
 from .geometry import BOT_DIAM
+from .progress import stop_reason
 from .world import Collective, Move
 
 MOVES_PER_DIAMETER: float = 4.0
@@ -38,6 +39,27 @@ MOVES_PER_DIAMETER: float = 4.0
 
 DEFAULT_STATE_CAP: int = 7000
 """The paper aborts runs exceeding ~7,000 states (section 5)."""
+
+CAP_UNITS = ("evaluated", "expanded")
+"""What a state cap counts: generated states (duplicates included, the root counting as one) or
+states taken off the open list and expanded."""
+
+ORACLE_STATE_CAP: int = DEFAULT_STATE_CAP
+ORACLE_CAP_ON: str = "expanded"
+"""The Oracle's default budget: 7000 *expanded* states. The paper names the unit twice, both times
+"expanded" (5.1: "converged within the allotted number of expanded states"; 5.2: "rarely converged
+in the allotted number of expanded states"), and Fig. 9A counts "expanded states in the tree". Its
+"the fastest searches converged after evaluating about 500 states" fits our expansion counts of
+converged TS2 runs (median 474) and not our evaluated counts (at least 1270). With evaluated
+states the Oracle does not reach the TS1 goal (its 20R path takes ~7300 evaluated, ~1500 expanded
+states). docs/results_kinematic.md has both readings."""
+
+CONTROLLER_STATE_CAP: int = DEFAULT_STATE_CAP
+CONTROLLER_CAP_ON: str = "evaluated"
+"""The A*-based controller's default budget: 7000 *evaluated* states per planning call (SPEC 6.4).
+The paper's text would read "expanded" here too; per call that lets one re-plan generate about
+twenty times more states, which makes the controller's runs far slower without changing Figs.
+10A/11 in kind, so the SPEC's per-call evaluated cap is kept, and named."""
 
 
 def config_key(centers: np.ndarray) -> bytes:
@@ -160,7 +182,7 @@ def astar(
             nodes[idx] = (state, parent, mv, state.centers)
         return state
 
-    if cap_on not in ("evaluated", "expanded"):
+    if cap_on not in CAP_UNITS:
         raise ValueError(f"cap_on must be 'evaluated' or 'expanded', not {cap_on!r}")
     by_expansions = cap_on == "expanded"
 
@@ -207,9 +229,11 @@ def astar(
         max_open = max(max_open, len(open_heap))
         open_sizes.append(len(open_heap))
         if over_cap():
-            reason = f"state cap of {state_cap} {cap_on} states reached"
+            reason = stop_reason("state cap", f"{state_cap} {cap_on} states used up ({evaluated} evaluated, "
+                                              f"{expansions} expanded)")
             break
     else:
-        reason = "search space exhausted"
+        reason = stop_reason("search exhausted", f"no reachable configuration passes the goal test ({evaluated} "
+                                                 "evaluated)")
     final = materialise(best_seen)
     return SearchResult(path_to(best_seen), False, evaluated, expansions, max_open, final, open_sizes, reason)

@@ -25,17 +25,31 @@ Choices (paper vs. original code, SPEC 6.4 and 8.1; see docs/results_astar_contr
   moved makes one random legal step. This follows the paper; the original counts one-move plans
   cumulatively and acts only on the second one, and then takes the first legal connector (CW on
   ties) instead of a random move.
-* **State cap** (paper section 5: ~7,000 states; SPEC 6.4: per planning call). When one A* call
-  exceeds ``state_cap`` evaluated states, the controller executes the partial path to the best
-  state the search found (smallest COM + farthest-module distance to the intermediate goal, which
-  is what the original returns when it gives up) and counts a ``capped_call``; the move index of
-  the first capped call is recorded, so "converged within the allotted states" (the paper's
-  Fig. 10A criterion, where such a run is aborted) is ``converged and capped_calls == 0``. If the
-  partial path is empty, a random step as for live lock is taken instead (counted as
-  ``stuck_moves``). The same happens when a call exhausts the whole search space (with the
-  intermediate-goal module frozen, the reachable configurations can be few and none within the
-  inner radius; counted as ``exhausted_calls``).
-* The run gives up after ``max_moves`` moves in total or when no module can move at all.
+* **State cap** (paper section 5: ~7,000 states; SPEC 6.4: per planning call). The unit is
+  explicit (``cap_on``, :data:`planners.astar.CONTROLLER_CAP_ON`): evaluated states per call, as
+  SPEC 6.4 suggests (the paper's "expanded states" would let one call generate some twenty times
+  more, see docs/results_kinematic.md). When one A* call exceeds ``state_cap`` states, the
+  controller executes the partial path to the best state the search found (smallest COM +
+  farthest-module distance to the intermediate goal, which is what the original returns when it
+  gives up) and counts a ``capped_call``; the move index of the first capped call is recorded, so
+  "converged within the allotted states" (the paper's Fig. 10A criterion, where such a run is
+  aborted) is ``converged and capped_calls == 0``. If the partial path is empty, a random step as
+  for live lock is taken instead (counted as ``stuck_moves``). The same happens when a call
+  exhausts the whole search space (with the intermediate-goal module frozen, the reachable
+  configurations can be few and none within the inner radius; counted as ``exhausted_calls``).
+* **Live-lock cycles** (not in the paper; :mod:`planners.progress`). The paper's random step does
+  not break every live lock (a chain whose two ends alone can move, its COM within 2R of the frozen
+  brightest module: each random step is undone by the next one-move plan). The controller watches
+  the configurations it passes through; one that recurs ``watch.revisits`` times closes a cycle.
+  Its escape is a *look-ahead* intermediate goal: the target moves ``2R`` further out, beyond the
+  brightest module along its connector closest to the light (the connector faf's c_G uses), once
+  more for every further cycle while the same module stays the brightest, so that plans must move
+  modules past it. The look-ahead is dropped when another module becomes the brightest. After
+  ``watch.max_escapes`` escapes one more cycle ends the run as "live-lock".
+* The run stops with a one-line ``gave_up`` (its category first, :data:`planners.progress.STOP_KINDS`):
+  "move cap" after ``max_moves`` moves, "state cap" once its planning calls together have
+  evaluated ``run_state_budget`` states, "no progress" after ``watch.stall_moves`` moves without
+  the COM getting ``watch.min_gain_R`` closer to the goal, "stuck" when no module can move.
 * ``evaluated_states`` is the sum over all planning calls; ``effective_branching`` is ``None``
   (b* is an Oracle metric, SPEC 6.8); the per-call values are in ``stats``.
 
@@ -44,14 +58,16 @@ Every random choice draws from ``np.random.default_rng(seed)``: the run is deter
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from typing import Any
 
 import numpy as np
 
-from .astar import DEFAULT_STATE_CAP, SearchResult, astar, h_com
+from .astar import CONTROLLER_CAP_ON, CONTROLLER_STATE_CAP, SearchResult, astar, h_com
+from .geometry import R, UNIT
 from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, effective_branching_factor
+from .progress import RunMonitor, WatchParams, cap_reason, stop_reason
 from .scenarios import Scenario
 from .sensing import LightModel, brightest
 from .world import Collective, Move
@@ -61,6 +77,13 @@ DEFAULT_C: float = 0.7
 
 INNER_RADIUS: float = CONVERGENCE_RADIUS
 """Inner convergence: COM within 2R of the intermediate goal (the original: botDiam)."""
+
+RUN_STATE_BUDGET: int = 1_000_000
+"""Evaluated states all planning calls of one run may use together (about 100 times what a
+converging TS2 run needs, Fig. 10A); then the run stops as "state cap"."""
+
+LOOKAHEAD_STEP: float = 2 * R
+"""How much further out the intermediate goal moves at each live-lock escape."""
 
 
 @dataclass
@@ -73,6 +96,8 @@ class _RunLog:
     stuck_moves: int = 0
     exhausted_calls: int = 0
     """Calls whose whole search space (the frozen module held still) held no goal state."""
+    lookahead_escapes: int = 0
+    """Live-lock escapes: the intermediate goal moved further out after a detected cycle."""
     first_cap_move: int | None = None
     livelock_at: list[int] = field(default_factory=list)
     """Indices (into the move list) of the live-lock escape moves."""
@@ -91,6 +116,7 @@ class _RunLog:
             "capped_calls": self.capped_calls,
             "stuck_moves": self.stuck_moves,
             "exhausted_calls": self.exhausted_calls,
+            "lookahead_escapes": self.lookahead_escapes,
             "first_cap_move": self.first_cap_move,
             "livelock_at": self.livelock_at,
             "evaluated_per_call": self.evaluated_per_call,
@@ -134,15 +160,28 @@ def random_step(col: Collective, rng: np.random.Generator, exclude: int | None) 
     return options[int(rng.integers(len(options)))]
 
 
+def intermediate_goal(col: Collective, lead: int, goal: np.ndarray, lookahead: int) -> np.ndarray:
+    """The brightest module's centre, moved ``lookahead`` times ``LOOKAHEAD_STEP`` toward the light.
+
+    The direction is that of the module's connector closest to the light (12 directions), what a
+    module senses; ``lookahead`` 0 is the paper's intermediate goal.
+    """
+    centre = col.centers[lead]
+    if lookahead <= 0:
+        return centre.copy()
+    k = int(np.argmin(np.hypot(*(centre + R * UNIT - goal).T)))
+    return centre + lookahead * LOOKAHEAD_STEP * UNIT[k]
+
+
 def plan_step(col: Collective, target: np.ndarray, frozen: int, C: float, alpha: float, state_cap: int,
-              inner_radius: float = INNER_RADIUS) -> SearchResult:
+              inner_radius: float = INNER_RADIUS, cap_on: str = "evaluated") -> SearchResult:
     """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still."""
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - target))) <= inner_radius
 
     return astar(col.copy(), target, partial(h_com, scale=C), is_goal, alpha=alpha, state_cap=state_cap,
-                 frozen=frozenset({frozen}))
+                 frozen=frozenset({frozen}), cap_on=cap_on)
 
 
 def plan_astar_controller(
@@ -150,52 +189,84 @@ def plan_astar_controller(
     seed: int = 0,
     C: float = DEFAULT_C,
     alpha: float = 0.0,
-    state_cap: int = DEFAULT_STATE_CAP,
+    state_cap: int = CONTROLLER_STATE_CAP,
+    cap_on: str = CONTROLLER_CAP_ON,
     convergence_radius: float = CONVERGENCE_RADIUS,
     light_noise: float = 0.0,
     max_moves: int = 2000,
     inner_radius: float = INNER_RADIUS,
+    run_state_budget: int = RUN_STATE_BUDGET,
+    watch: WatchParams | None = None,
 ) -> PlanResult:
     """Run the A* search-based controller of paper section 5.2 on ``scenario``.
 
     Args:
         C: heuristic scale of h2 = C N D_COM (paper 5.2; 0.7 is the paper's choice).
         alpha: redundancy penalty coefficient (Eq. 4-5).
-        state_cap: evaluated-state budget of each planning call.
+        state_cap: state budget of each planning call, counted in ``cap_on`` units.
+        cap_on: ``"evaluated"`` (generated) or ``"expanded"`` states (see docs/results_kinematic.md).
         convergence_radius: global stop, |COM - goal| <= this (R units; 2R per 5.2, 4R for Fig. 11).
         light_noise: std of the Gaussian noise on each light reading (relative; 0 = noise free).
         max_moves: give up after this many executed moves.
         inner_radius: convergence radius of one planning call around the intermediate goal.
+        run_state_budget: evaluated states of all planning calls together after which the run stops.
+        watch: live-lock and stall watch (:class:`planners.progress.WatchParams`);
+            ``WatchParams(break_cycles=False, stall_moves=0)`` is the paper's controller as published.
     """
+    watch = watch or WatchParams()
     rng = np.random.default_rng(seed)
     light = LightModel(noise_std=light_noise)
     goal = np.asarray(scenario.goal, dtype=float)
     trace = Trace(scenario.collective())
     col = trace.col
     log = _RunLog(connections=[connections_per_module(col)])
-    # A* is deterministic in (configuration, frozen module): repeated calls from the same state (live
-    # lock, exhausted searches) are answered from this per-run memo. It only saves simulation time;
-    # the collective itself has no memory, so evaluated states are counted as if recomputed.
-    memo: dict[tuple[bytes, int], SearchResult] = {}
+    monitor = RunMonitor(watch, goal)
+    # A* is deterministic in (configuration, frozen module, target): repeated calls from the same
+    # state (live lock, exhausted searches) are answered from this per-run memo. It only saves
+    # simulation time; the collective itself has no memory, so evaluated states are counted as if
+    # recomputed.
+    memo: dict[tuple[bytes, int, int], SearchResult] = {}
     gave_up: str | None = None
     total_evaluated = 0
+    lookahead, lookahead_lead = 0, -1
+    cycle = None
 
     def execute(mv: Move) -> bool:
         """Execute one move; True when the global test now holds."""
+        nonlocal cycle
         trace.step(mv)
         log.connections.append(connections_per_module(col))
+        cycle = monitor.observe(col.state_key(), col.centers, len(trace.moves)) or cycle
         return com_distance(col, goal) <= convergence_radius
 
     done = com_distance(col, goal) <= convergence_radius
     while not done:
-        if len(trace.moves) >= max_moves:
-            gave_up = f"move budget of {max_moves} moves used up"
+        n_moves = len(trace.moves)
+        if n_moves >= max_moves:
+            gave_up = cap_reason(max_moves, monitor, com_distance(col, goal))
+            break
+        if total_evaluated >= run_state_budget:
+            gave_up = stop_reason("state cap", f"{total_evaluated} states evaluated in {log.replans} planning "
+                                               f"calls (budget {run_state_budget}), "
+                                               f"{com_distance(col, goal):.2f} R from the goal")
+            break
+        if monitor.stalled(n_moves):
+            gave_up = monitor.stall_reason(n_moves)
             break
         lead = brightest(col.centers, goal, light, rng)
-        target = col.centers[lead].copy()
-        key = (col.centers.tobytes(), lead)
+        if lead != lookahead_lead:
+            lookahead, lookahead_lead = 0, lead
+        if cycle is not None and watch.break_cycles:
+            if not monitor.escape_allowed():
+                gave_up = monitor.livelock_reason()
+                break
+            lookahead += 1
+            log.lookahead_escapes += 1
+        cycle = None
+        target = intermediate_goal(col, lead, goal, lookahead)
+        key = (col.centers.tobytes(), lead, lookahead)
         if key not in memo:
-            memo[key] = plan_step(col, target, lead, C, alpha, state_cap, inner_radius)
+            memo[key] = plan_step(col, target, lead, C, alpha, state_cap, inner_radius, cap_on)
         res = memo[key]
         log.replans += 1
         total_evaluated += res.evaluated_states
@@ -225,7 +296,7 @@ def plan_astar_controller(
             last = trace.moves[-1].module if trace.moves else None
             mv = random_step(col, rng, exclude=last)
             if mv is None:
-                gave_up = "no module can move"
+                gave_up = stop_reason("stuck", "no module can move")
                 break
             if one_move_plan:
                 log.livelock_moves += 1
@@ -236,8 +307,9 @@ def plan_astar_controller(
 
     return PlanResult(
         planner="astar",
-        params={"C": C, "alpha": alpha, "state_cap": state_cap, "convergence_radius": convergence_radius,
-                "light_noise": light_noise, "max_moves": max_moves, "inner_radius": inner_radius},
+        params={"C": C, "alpha": alpha, "state_cap": state_cap, "cap_on": cap_on,
+                "convergence_radius": convergence_radius, "light_noise": light_noise, "max_moves": max_moves,
+                "inner_radius": inner_radius, "run_state_budget": run_state_budget, "watch": asdict(watch)},
         seed=seed,
         converged=done,
         moves=trace.moves,
@@ -245,5 +317,5 @@ def plan_astar_controller(
         evaluated_states=total_evaluated,
         effective_branching=None,
         gave_up=None if done else gave_up,
-        stats=log.stats(),
+        stats=log.stats() | monitor.stats(),
     )

@@ -41,14 +41,15 @@ Every random choice (ties, toggles, random moves, light noise) comes from
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import partial
 
 import numpy as np
 
 from .geometry import BOT_DIAM, R, UNIT
 from .perimeter import FrozenRest, Projection, perimeter_trace, project_pair
-from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, converged
+from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, converged
+from .progress import Cycle, RunMonitor, WatchParams, cap_reason, stop_reason
 from .scenarios import Scenario
 from .sensing import LightModel, module_intensities
 from .world import CCW, CW, FREE, Collective, Move
@@ -62,22 +63,32 @@ ARRIVAL_FACTOR: float = 0.75
 
 
 # ----------------------------------------------------------------- step 1
-def target_connector(col: Collective, module: int, goal: np.ndarray, mover: int) -> int | None:
-    """``module``'s connector closest to the goal that is free (or held by the mover); None if all are taken."""
+def target_connector(col: Collective, module: int, goal: np.ndarray, mover: int,
+                     obstacle_aware: bool = False) -> int | None:
+    """``module``'s connector closest to the goal that is free (or held by the mover); None if all are taken.
+
+    With ``obstacle_aware`` a connector also counts as taken when a module docked there (its
+    centre 2R out along the connector) would overlap an obstacle: no mover can ever arrive there.
+    """
     pts = col.centers[module] + R * UNIT
     for k in np.argsort(np.hypot(*(pts - goal).T), kind="stable"):
-        if col.nb[module, k] in (FREE, mover):
-            return int(k)
+        if col.nb[module, k] not in (FREE, mover):
+            continue
+        if obstacle_aware and len(col.obstacles) and \
+                col.obstacles.overlapping_disc(col.centers[module] + 2 * R * UNIT[k]) is not None:
+            continue
+        return int(k)
     return None
 
 
-def choose_target(col: Collective, lum: np.ndarray, mover: int, goal: np.ndarray) -> tuple[int, int] | None:
+def choose_target(col: Collective, lum: np.ndarray, mover: int, goal: np.ndarray,
+                  obstacle_aware: bool = False) -> tuple[int, int] | None:
     """The intermediate goal (brightest module other than the mover) and its connector c_G."""
     for t in np.argsort(-lum, kind="stable"):
         t = int(t)
         if t == mover:
             continue
-        k = target_connector(col, t, goal, mover)
+        k = target_connector(col, t, goal, mover, obstacle_aware)
         if k is not None:
             return t, k
     return None
@@ -136,7 +147,8 @@ class Choice:
     """True when both sequences are untenable and the mover only goes as close as the better one gets."""
 
 
-def shorter(projs: dict[int, Projection | None], rng: np.random.Generator, prefer: int | None = None) -> Projection | None:
+def shorter(projs: dict[int, Projection | None], rng: np.random.Generator,
+            prefer: int | None = None) -> Projection | None:
     """The better tenable sequence (step 4); exact ties go to ``prefer`` or a fair coin.
 
     Sequences projected with obstacle detection rank an intercepted one after a free one.
@@ -185,6 +197,14 @@ class _Stats:
     reversals: int = 0
     blocked_stops: int = 0
     one_bot_reach_at: int | None = None
+    blocked_holds: int = 0
+    """Recovery: legs stopped by an obstacle whose module is then held until another module moves."""
+    engulfed: int = 0
+    """Recovery: blocked legs whose obstacle lay inside the collective (in a hole of its discs)."""
+    escape_moves: int = 0
+    """Random moves made to leave a live-lock cycle or a jam (recovery)."""
+    detours: int = 0
+    """Recovery: blocked movers re-targeted to a docking point they can reach around the obstacle."""
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -195,23 +215,64 @@ def _readings(col: Collective, goal: np.ndarray, light: LightModel, rng: np.rand
     return module_intensities(col.centers, goal, light, rng if light.noise_std > 0 else None)
 
 
-def _record(trace: Trace, move: Move) -> None:
-    """Apply a move already checked legal, and record it."""
-    trace.col.apply(move, check=False)
-    trace.moves.append(move)
-    trace.centers.append(trace.col.centers.copy())
+@dataclass
+class _Run:
+    """One run's moves, its watch for live-lock cycles and stalls, and its budget."""
+
+    trace: Trace
+    goal: np.ndarray
+    radius: float
+    max_moves: int
+    monitor: RunMonitor
+    stats: _Stats = field(default_factory=_Stats)
+    cycle: Cycle | None = None
+    """Set when the last recorded move closed a live-lock cycle (cleared by the main loop)."""
+
+    @property
+    def col(self) -> Collective:
+        return self.trace.col
+
+    def done(self) -> bool:
+        return converged(self.trace.col, self.goal, self.radius)
+
+    def out_of_moves(self) -> bool:
+        return len(self.trace.moves) >= self.max_moves
+
+    def record(self, move: Move) -> None:
+        """Apply a move already checked legal, record it and show it to the monitor."""
+        col = self.trace.col
+        col.apply(move, check=False)
+        self.trace.moves.append(move)
+        self.trace.centers.append(col.centers.copy())
+        cyc = self.monitor.observe(col.state_key(), col.centers, len(self.trace.moves))
+        if cyc is not None:
+            self.cycle = cyc
+
+    def cycle_movers(self, cyc: Cycle) -> set[int]:
+        """The modules that moved while the run went round ``cyc`` (since its state's first visit)."""
+        return {mv.module for mv in self.trace.moves[cyc.since:]}
+
+    def stop_check(self) -> str | None:
+        """The reason to stop before the next leg (budget used up, no progress), or None."""
+        n = len(self.trace.moves)
+        if n >= self.max_moves:
+            return cap_reason(self.max_moves, self.monitor, com_distance(self.col, self.goal))
+        if self.monitor.stalled(n):
+            return self.monitor.stall_reason(n)
+        return None
 
 
-def random_cw_move(col: Collective, rng: np.random.Generator, exclude: int) -> Move | None:
-    """A uniformly random module (not ``exclude``) that can move CW, and its first CW move.
+def random_cw_move(col: Collective, rng: np.random.Generator, exclude: int | set[int]) -> Move | None:
+    """A uniformly random module (not in ``exclude``) that can move CW, and its first CW move.
 
     The first module of a random permutation with a legal CW move is uniform over those modules;
     if no module can move CW, the first movable one makes its first legal move.
     """
+    excluded = {exclude} if isinstance(exclude, int) else exclude
     fallback: Move | None = None
     for i in rng.permutation(col.n):
         i = int(i)
-        if i == exclude:
+        if i in excluded:
             continue
         moves = col.moves_of(i)
         for mv in moves:
@@ -222,16 +283,66 @@ def random_cw_move(col: Collective, rng: np.random.Generator, exclude: int) -> M
     return fallback
 
 
-def _result(name: str, params: dict, seed: int, trace: Trace, goal: np.ndarray, radius: float,
-            gave_up: str | None, stats: _Stats) -> PlanResult:
-    done = converged(trace.col, goal, radius)
-    return PlanResult(planner=name, params=params, seed=seed, converged=done, moves=trace.moves,
-                      centers=trace.centers, gave_up=None if done else gave_up, stats=stats.as_dict())
+def _result(name: str, params: dict, seed: int, run: _Run, gave_up: str | None) -> PlanResult:
+    done = run.done()
+    return PlanResult(planner=name, params=params, seed=seed, converged=done, moves=run.trace.moves,
+                      centers=run.trace.centers, gave_up=None if done else gave_up,
+                      stats=run.stats.as_dict() | run.monitor.stats())
+
+
+@dataclass
+class _Holds:
+    """Modules the mover choice passes over, and until when (see :func:`plan_faf1`).
+
+    ``skip``: nothing to do in this configuration (cleared by any move); ``blocked``: stopped by an
+    obstacle (cleared when a module outside the set moves); ``cycling``: moved round a live-lock
+    cycle (cleared once the COM has made progress since, or when nothing else can move).
+    """
+
+    skip: set[int] = field(default_factory=set)
+    blocked: set[int] = field(default_factory=set)
+    cycling: set[int] = field(default_factory=set)
+    cycling_since: int = 0
+
+    def all(self) -> set[int]:
+        return self.skip | self.blocked | self.cycling
+
+    def moved(self, mover: int, run: _Run) -> None:
+        self.skip.clear()
+        if mover not in self.blocked:
+            self.blocked.clear()
+        if self.cycling and run.monitor.progressed_since(self.cycling_since):
+            self.cycling.clear()
+
+    def release(self) -> bool:
+        """Free the held modules when nothing else can move; False if none was held."""
+        held = bool(self.blocked or self.cycling)
+        self.blocked.clear()
+        self.cycling.clear()
+        return held
+
+
+def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds) -> str | None:
+    """React to the cycle the monitor reported: hold the modules that went round it.
+
+    They are not chosen as mover again until the COM has made progress (another module's moves
+    got it ``watch.min_gain_R`` closer) or nothing else can move. Returns the ``gave_up`` text once
+    the escapes allowed by ``watch`` are used up, else None. With ``watch.break_cycles`` False:
+    nothing (the cycle is only counted).
+    """
+    cyc, run.cycle = run.cycle, None
+    if cyc is None or not watch.break_cycles:
+        return None
+    if not run.monitor.escape_allowed():
+        return run.monitor.livelock_reason()
+    holds.cycling |= run.cycle_movers(cyc)
+    holds.cycling_since = len(run.trace.moves)
+    return None
 
 
 # --------------------------------------------------------------------- faf0
 def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_moves: int = 5000,
-              convergence_radius: float = CONVERGENCE_RADIUS) -> PlanResult:
+              convergence_radius: float = CONVERGENCE_RADIUS, watch: WatchParams | None = None) -> PlanResult:
     """faf0 (paper 5.3): re-plan steps 1-4 before every single move.
 
     Exact ties between the two sequences keep the previous direction while the same module stays
@@ -240,29 +351,37 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
     straight back): its projections detect obstacles and a sequence intercepted before its end
     ranks after a free one, as faf1_i's "take the opposite way". If the first move of the chosen
     sequence is blocked anyway, the other way is tried; if both are, the next module moves.
+
+    Not in the paper (:mod:`planners.progress`): a configuration recurring ``watch.revisits``
+    times closes a live-lock cycle; the modules that went round it are held (not chosen) until
+    the COM has made progress or nothing else can move. The run stops as "live-lock" after
+    ``watch.max_escapes`` such escapes, as "no progress" after ``watch.stall_moves`` moves
+    without progress, as "stuck" when no module can move, as "move cap" at ``max_moves``.
     """
+    watch = watch or WatchParams()
     rng = np.random.default_rng(seed)
     goal = np.asarray(scenario.goal, dtype=float)
     light = LightModel(noise_std=light_noise)
-    trace = Trace(scenario.collective())
-    col = trace.col
-    stats = _Stats()
-    skip: set[int] = set()
+    run = _Run(Trace(scenario.collective()), goal, convergence_radius, max_moves, RunMonitor(watch, goal))
+    col, stats = run.col, run.stats
+    holds = _Holds()
     prev: tuple[int, int] | None = None
     gave_up: str | None = None
-    while not converged(col, goal, convergence_radius):
-        if len(trace.moves) >= max_moves:
-            gave_up = f"max_moves ({max_moves}) reached"
+    while not run.done():
+        gave_up = run.stop_check() or _break_cycle(run, watch, holds)
+        if gave_up is not None:
             break
         lum = _readings(col, goal, light, rng)
-        pick = darkest_movable(col, np.argsort(lum, kind="stable"), skip)
+        pick = darkest_movable(col, np.argsort(lum, kind="stable"), holds.all())
+        if pick is None and holds.release():
+            continue  # the held cycle movers are all that can move: let them
         if pick is None:
-            gave_up = "no module can move (every module is immobile or has no useful path)"
+            gave_up = stop_reason("stuck", "no module can move (every module is immobile or has no useful path)")
             break
         mover, moves = pick
         tgt = choose_target(col, lum, mover, goal)
         if tgt is None:
-            skip.add(mover)
+            holds.skip.add(mover)
             stats.skips += 1
             continue
         stats.replans += 1
@@ -282,135 +401,212 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
                         mv, p = alt, other
                         stats.reversals += 1
         if mv is None:
-            skip.add(mover)
+            holds.skip.add(mover)
             stats.skips += 1
             continue
-        _record(trace, mv)
-        skip.clear()
+        run.record(mv)
+        holds.moved(mover, run)
         prev = (mover, p.direction)
-    params = {"light_noise": light_noise, "max_moves": max_moves, "convergence_radius": convergence_radius}
-    return _result("faf0", params, seed, trace, goal, convergence_radius, gave_up, stats)
+    params = {"light_noise": light_noise, "max_moves": max_moves, "convergence_radius": convergence_radius,
+              "watch": asdict(watch)}
+    return _result("faf0", params, seed, run, gave_up)
 
 
 # --------------------------------------------------------------------- faf1
 def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", light_noise: float = 0.0,
               max_moves: int = 5000, convergence_radius: float = CONVERGENCE_RADIUS,
-              random_move_prob: float = 0.2, toggle_prob: float = 0.5) -> PlanResult:
+              random_move_prob: float = 0.2, toggle_prob: float = 0.5, recover: bool = True,
+              watch: WatchParams | None = None) -> PlanResult:
     """faf1 (paper 5.3) and its obstacle variants faf1_i (``"i"``), faf1_ii (``"ii"``), stochastic faf1.
 
     Plans a leg (steps 1-4) for the darkest movable module and executes it until the mover
     arrives, the leg's projected moves are done, an obstacle stops it (faf1_ii) or it is blocked.
-    See the module docstring for the variant rules.
+    See the module docstring for the variant rules, and for what ``recover`` adds in clutter
+    (obstacle-aware docking, holding a blocked module, escapes from jams); ``recover=False`` with
+    ``watch=WatchParams(break_cycles=False, stall_moves=0)`` is the paper's controller as published.
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown faf1 variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    watch = watch or WatchParams()
     rng = np.random.default_rng(seed)
     goal = np.asarray(scenario.goal, dtype=float)
     light = LightModel(noise_std=light_noise)
-    trace = Trace(scenario.collective())
-    col = trace.col
-    n = col.n
-    arrival_radius = ARRIVAL_FACTOR * BOT_DIAM * math.sqrt(n)
-    stats = _Stats()
-    skip: set[int] = set()
+    run = _Run(Trace(scenario.collective()), goal, convergence_radius, max_moves, RunMonitor(watch, goal))
+    col, stats = run.col, run.stats
+    arrival_radius = ARRIVAL_FACTOR * BOT_DIAM * math.sqrt(col.n)
+    holds = _Holds()
     one_reach = False
     gave_up: str | None = None
     stochastic = variant == "stochastic"
-
-    def done() -> bool:
-        return converged(col, goal, convergence_radius)
-
-    while not done():
-        if len(trace.moves) >= max_moves:
-            gave_up = f"max_moves ({max_moves}) reached"
+    while not run.done():
+        gave_up = run.stop_check() or _break_cycle(run, watch, holds)
+        if gave_up is not None:
             break
         lum = _readings(col, goal, light, rng)
-        pick = darkest_movable(col, np.argsort(lum, kind="stable"), skip)
-        if pick is None and stochastic and random_move_prob > 0:
-            # Every module is immobile or has no useful path: the stochastic variant's random
-            # move is the only way on (the deterministic variants give up here).
+        pick = darkest_movable(col, np.argsort(lum, kind="stable"), holds.all())
+        if pick is None and recover and holds.release():
+            continue  # only held modules can move: let them (recovery)
+        if pick is None and (stochastic and random_move_prob > 0 or recover and holds.skip):
+            # Every module is immobile or has no useful path. The stochastic variant's random move
+            # is the only way on (the paper's deterministic variants give up here); with recovery
+            # every variant makes one, as an escape from the jam (counted as a live-lock escape).
             rmv = random_cw_move(col, rng, exclude=-1)
-            if rmv is not None:
-                _record(trace, rmv)
-                stats.forced_random_moves += 1
-                skip.clear()
+            if rmv is not None and (stochastic or run.monitor.escape_allowed()):
+                run.record(rmv)
+                if stochastic:
+                    stats.forced_random_moves += 1
+                else:
+                    stats.escape_moves += 1
+                holds.skip.clear()
                 continue
         if pick is None:
-            gave_up = "no module can move (every module is immobile or has no useful path)"
+            gave_up = stop_reason("stuck", "no module can move (every module is immobile or has no useful path)")
             break
         mover, moves = pick
         if stochastic and rng.random() < random_move_prob:
             rmv = random_cw_move(col, rng, exclude=mover)
             if rmv is not None:
-                _record(trace, rmv)
+                run.record(rmv)
                 stats.random_moves += 1
-                skip.clear()
+                holds.moved(rmv.module, run)
                 continue
-        tgt = choose_target(col, lum, mover, goal)
+        tgt = choose_target(col, lum, mover, goal, obstacle_aware=recover)
         if tgt is None:
-            skip.add(mover)
+            holds.skip.add(mover)
             stats.skips += 1
             continue
         target, tc = tgt
         touch_point = col.centers[target] + R * UNIT[tc]
         if not one_reach and float(np.hypot(*(touch_point - goal))) <= GOAL_REACHED_DIST:
             one_reach = True
-            stats.one_bot_reach_at = len(trace.moves)
+            stats.one_bot_reach_at = len(run.trace.moves)
         stats.legs += 1
         choice = choose(plan_sequences(col, mover, moves, target, tc), rng)
         if choice is None:
-            skip.add(mover)
+            holds.skip.add(mover)
             stats.skips += 1
             continue
         stats.partial += choice.partial
-        made = _execute_leg(trace, mover, choice, target, tc, touch_point, one_reach, arrival_radius, variant,
-                            rng, toggle_prob, max_moves, done, stats)
+        made, obstacle = _execute_leg(run, mover, choice, target, tc, touch_point, one_reach, arrival_radius,
+                                      variant, rng, toggle_prob)
         if made:
-            skip.clear()
+            holds.moved(mover, run)
         else:
-            skip.add(mover)
+            holds.skip.add(mover)
             stats.skips += 1
+        if recover and obstacle is not None and run.cycle is None and not run.done():
+            # Blocked by an obstacle (after the variant's own rule). Re-target the mover to the most
+            # advanced docking point it can reach around the obstacle; if there is none, hold it
+            # until another module has moved (the paper's "move another module", made to stick).
+            if obstacle in col.obstacles.enclosed_by(col.centers):
+                stats.engulfed += 1
+            detour = _detour(col, mover, lum, goal)
+            if detour is not None:
+                stats.detours += 1
+                dt, dk = detour.projection.target, detour.projection.target_connector
+                made, obstacle = _execute_leg(run, mover, detour, dt, dk, col.centers[dt] + R * UNIT[dk], one_reach,
+                                              arrival_radius, variant, rng, toggle_prob)
+                if made:
+                    holds.moved(mover, run)
+            if obstacle is not None or detour is None:
+                holds.blocked.add(mover)
+                stats.blocked_holds += 1
     params = {"variant": variant, "light_noise": light_noise, "max_moves": max_moves,
               "convergence_radius": convergence_radius, "random_move_prob": random_move_prob,
-              "toggle_prob": toggle_prob}
-    return _result("faf1", params, seed, trace, goal, convergence_radius, gave_up, stats)
+              "toggle_prob": toggle_prob, "recover": recover, "watch": asdict(watch)}
+    return _result("faf1", params, seed, run, gave_up)
 
 
-def _execute_leg(trace: Trace, mover: int, choice: Choice, target: int, tc: int, touch_point: np.ndarray,
+DETOUR_TARGETS: int = 8
+"""Recovery: docking points (one per module, brightest first) a blocked mover may be re-targeted to."""
+
+DETOUR_GAIN: float = 0.5
+"""Recovery: a detour must bring the mover at least this much closer to the goal (R units)."""
+
+
+def _detour(col: Collective, mover: int, lum: np.ndarray, goal: np.ndarray) -> Choice | None:
+    """Recovery: a leg for a blocked ``mover`` to the most advanced docking point it can reach.
+
+    Candidates are the best obstacle-free connector of each of the ``DETOUR_TARGETS`` brightest
+    modules (brightest first), kept when docking there brings the mover ``DETOUR_GAIN`` closer to
+    the goal. Each is projected both ways with obstacle detection (paper step 2: "identify
+    external obstacles"); the first candidate with a sequence that reaches its docking point and
+    meets no obstacle on the way is taken. None: no such detour (the mover is held).
+    """
+    moves = col.moves_of(mover)
+    if not moves:
+        return None
+    here = float(np.hypot(*(col.centers[mover] - goal)))
+    tried = 0
+    for t in np.argsort(-lum, kind="stable"):
+        t = int(t)
+        if t == mover:
+            continue
+        if tried >= DETOUR_TARGETS:
+            break
+        tried += 1
+        k = target_connector(col, t, goal, mover, obstacle_aware=True)
+        if k is None:
+            continue
+        dock = col.centers[t] + 2 * R * UNIT[k]
+        if float(np.hypot(*(dock - goal))) > here - DETOUR_GAIN:
+            continue
+        projs = plan_sequences(col, mover, moves, t, k, detect_obstacles=True)
+        ok = [p for p in (projs[CW], projs[CCW]) if p is not None and p.reached and p.obstacle_step is None]
+        if ok:
+            best = min(ok, key=lambda p: (p.best_step, p.direction))
+            return Choice(best, best.best_step)
+    return None
+
+
+def _blocking_obstacle(col: Collective, mv: Move) -> int | None:
+    """The obstacle that blocks ``mv`` along its swept path, if an obstacle is what blocks it."""
+    if not len(col.obstacles) or col.pivot_connector(mv.pivot, mv.module) is None:
+        return None
+    a0, a1 = col._arc(mv)
+    return col.obstacles.blocks_sweep(col.centers[mv.pivot], a0, a1)
+
+
+def _execute_leg(run: _Run, mover: int, choice: Choice, target: int, tc: int, touch_point: np.ndarray,
                  one_reach: bool, arrival_radius: float, variant: str, rng: np.random.Generator,
-                 toggle_prob: float, max_moves: int, done, stats: _Stats) -> int:
-    """Move ``mover`` along the chosen projection until it arrives or stops; returns the moves made."""
-    col = trace.col
+                 toggle_prob: float) -> tuple[int, int | None]:
+    """Move ``mover`` along the chosen projection until it arrives or stops.
+
+    Returns the moves made and the obstacle that stopped the leg for good (None: not stopped by
+    an obstacle). A leg also ends at once when a move closes a live-lock cycle.
+    """
+    col, stats = run.col, run.stats
     proj, steps = choice.projection, choice.steps
     made = 0
     reversed_once = False
     idx = 0
     while idx < steps:
-        if len(trace.moves) >= max_moves or done():
-            return made
+        if run.out_of_moves() or run.done() or run.cycle is not None:
+            return made, None
         mv = Move(mover, proj.pivots[idx], proj.direction)
         if col.block_reason(mv) is not None:
             # The direction is blocked: faf1_i reverses once, faf1_ii stops (stochastic: coin).
+            obstacle = _blocking_obstacle(col, mv)
             mode = variant if variant != "stochastic" else ("i" if rng.random() < toggle_prob else "ii")
             if mode == "ii" or reversed_once:
                 stats.blocked_stops += 1
-                return made
+                return made, obstacle
             reversed_once = True
             stats.reversals += 1
             nxt = _replan_direction(col, mover, -proj.direction, target, tc)
             if nxt is None:
                 stats.blocked_stops += 1
-                return made
+                return made, obstacle
             proj, steps, idx = nxt, nxt.best_step, 0
             continue
-        _record(trace, mv)
+        run.record(mv)
         made += 1
         idx += 1
         if col.nb[target, tc] == mover:
-            return made
+            return made, None
         if one_reach and float(np.hypot(*(col.centers[mover] - touch_point))) <= arrival_radius:
-            return made
-    return made
+            return made, None
+    return made, None
 
 
 def _replan_direction(col: Collective, mover: int, direction: int, target: int, tc: int) -> Projection | None:

@@ -2,8 +2,10 @@
 
 All modules may move; the search stops when a generated state has its COM within 2R of the
 goal. Heuristic h1 = N D_COM (default) or h0 = N D_min, both in moves (see planners.astar).
-The search gives up after ``state_cap`` evaluated states (the paper's ~7,000), and then says so;
-``cap_on="expanded"`` counts expanded states instead (the other reading of the paper's text).
+The search gives up after ``state_cap`` states counted in ``cap_on`` units, and then says so. The
+default budget is the paper's ~7,000 states counted as *expanded* states (:data:`planners.astar.
+ORACLE_CAP_ON`, argued there from the paper's text); ``cap_on="evaluated"`` counts generated
+states instead, the other reading.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from functools import partial
 
 import numpy as np
 
-from .astar import DEFAULT_STATE_CAP, astar, h_com, h_min
+from .astar import CAP_UNITS, ORACLE_CAP_ON, ORACLE_STATE_CAP, astar, h_com, h_min
 from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, effective_branching_factor
 from .scenarios import Scenario
 
@@ -23,14 +25,16 @@ def plan_oracle(
     scenario: Scenario,
     seed: int = 0,
     heuristic: str = "h1",
-    state_cap: int = DEFAULT_STATE_CAP,
+    state_cap: int = ORACLE_STATE_CAP,
     convergence_radius: float = CONVERGENCE_RADIUS,
     alpha: float = 0.0,
-    cap_on: str = "evaluated",
+    cap_on: str = ORACLE_CAP_ON,
 ) -> PlanResult:
     """Plan ``scenario`` with the Oracle. Deterministic (the seed is recorded, not used)."""
     if heuristic not in HEURISTICS:
         raise ValueError(f"unknown heuristic {heuristic!r}; choose h0 or h1")
+    if cap_on not in CAP_UNITS:
+        raise ValueError(f"cap_on must be one of {', '.join(CAP_UNITS)}, not {cap_on!r}")
     goal = np.asarray(scenario.goal, dtype=float)
     root = scenario.collective()
 

@@ -1,4 +1,4 @@
-"""Scenarios: the paper's test scenarios TS1-TS3 (section 5) for any N, and scenario files.
+"""Scenarios: the paper's test scenarios TS1-TS3 (section 5) for any N, a clutter family TS4, and scenario files.
 
 A scenario file is JSON, lengths in units of R::
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,7 @@ from .geometry import BOT_DIAM, OVERLAP_REFUSE_DIST, R, UNIT
 from .obstacles import ObstacleField
 from .world import Collective
 
-SCENARIO_KINDS = ("ts1", "ts2", "ts3")
+SCENARIO_KINDS = ("ts1", "ts2", "ts3", "ts4")
 
 
 @dataclass
@@ -336,14 +336,143 @@ def ts3(n: int = 10, seed: int = 0, n_obstacles: int = 5) -> Scenario:
     return Scenario(mods, goal, random_obstacles(mods, goal, n_obstacles, rng), f"ts3-n{n}-s{seed}")
 
 
-def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0) -> Scenario:
-    """Build ``ts1|ts2|ts3`` (with ``n`` modules, default 10) or load a scenario file, validated."""
+@dataclass(frozen=True)
+class ClutterParams:
+    """The TS4 clutter family: random convex polygons in the corridor from the collective to the goal.
+
+    Not one of the paper's scenarios: the paper's TS3 has five unit 12-gons kept 1.5 botDiam from
+    the start; TS4 fills the corridor to a chosen area ``density`` with obstacles about one module
+    across, as the "cluttered environments" of its abstract and section 5.3 suggest.
+
+    Attributes:
+        density: obstacle area / corridor area (the control knob).
+        corridor_width_R: width of the corridor, centred on the line from the start COM to the goal;
+            its length is that distance.
+        radius_R: (min, max) circumradius of one obstacle; 0.6-1.2 R is about one module across.
+        vertices: (min, max) vertex count of one obstacle (a jittered regular polygon: convex).
+        start_gap_R: least gap between an obstacle and any module disc at the start.
+        goal_clearance_R: least distance from an obstacle to the goal (room to gather there).
+        obstacle_gap_R: least gap between two obstacles; 2R (one module diameter) keeps every gap
+            passable for a single module, so the family has no impassable walls by construction.
+        max_tries: rejection-sampling attempts per obstacle before the density is declared unreachable.
+    """
+
+    density: float = 0.05
+    corridor_width_R: float = 12.0
+    radius_R: tuple[float, float] = (0.6, 1.2)
+    vertices: tuple[int, int] = (3, 8)
+    start_gap_R: float = 1.0
+    goal_clearance_R: float = 5.0
+    obstacle_gap_R: float = 2.0
+    max_tries: int = 5000
+
+    def validate(self) -> "ClutterParams":
+        if not 0.0 <= self.density < 1.0:
+            raise ScenarioError(f"clutter density must be in [0, 1), got {self.density}")
+        lo, hi = self.radius_R
+        if not 0 < lo <= hi:
+            raise ScenarioError(f"obstacle radius range must satisfy 0 < min <= max, got {self.radius_R}")
+        if not 3 <= self.vertices[0] <= self.vertices[1]:
+            raise ScenarioError(f"obstacle vertex range must satisfy 3 <= min <= max, got {self.vertices}")
+        if self.corridor_width_R <= 0:
+            raise ScenarioError(f"corridor width must be positive, got {self.corridor_width_R}")
+        return self
+
+
+def random_convex_polygon(center: np.ndarray, radius: float, k: int, rng: np.random.Generator) -> np.ndarray:
+    """A jittered regular k-gon inscribed in a circle of ``radius`` about ``center`` (convex, CCW)."""
+    step = 2 * math.pi / k
+    angles = rng.uniform(0, 2 * math.pi) + step * (np.arange(k) + rng.uniform(-0.3, 0.3, k))
+    return center + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+def clutter_obstacles(modules: np.ndarray, goal: np.ndarray, params: ClutterParams,
+                      rng: np.random.Generator) -> list[np.ndarray]:
+    """Obstacles of the TS4 family (see :class:`ClutterParams`), drawn with the explicit ``rng``.
+
+    Obstacles are placed one by one, centre uniform in the corridor, radius and vertex count
+    uniform in their ranges, and kept only when they respect every clearance; placing stops once
+    the covered area reaches ``density`` times the corridor area. Raises ScenarioError when an
+    obstacle cannot be placed in ``max_tries`` attempts (the density is too high for the gaps).
+    """
+    from shapely.geometry import Point, Polygon
+
+    params.validate()
+    modules = np.asarray(modules, dtype=float)
+    com = modules.mean(axis=0)
+    axis = np.asarray(goal, dtype=float) - com
+    length = float(np.hypot(*axis))
+    if length <= 0:
+        raise ScenarioError("the goal coincides with the collective's centre: no corridor for clutter")
+    u = axis / length
+    v = np.array([-u[1], u[0]])
+    corridor_area = length * params.corridor_width_R
+    target = params.density * corridor_area
+    goal_pt = Point(float(goal[0]), float(goal[1]))
+    starts = [Point(float(x), float(y)) for x, y in modules]
+    placed: list[Polygon] = []
+    out: list[np.ndarray] = []
+    area = 0.0
+    while area < target:
+        for _ in range(params.max_tries):
+            s = rng.uniform(0.0, length)
+            t = rng.uniform(-params.corridor_width_R / 2, params.corridor_width_R / 2)
+            radius = rng.uniform(*params.radius_R)
+            k = int(rng.integers(params.vertices[0], params.vertices[1] + 1))
+            verts = random_convex_polygon(com + s * u + t * v, radius, k, rng)
+            poly = Polygon(verts)
+            if poly.distance(goal_pt) < params.goal_clearance_R:
+                continue
+            if any(poly.distance(p) < R + params.start_gap_R for p in starts):
+                continue
+            if any(poly.distance(q) < params.obstacle_gap_R for q in placed):
+                continue
+            placed.append(poly)
+            out.append(np.round(verts, 6))
+            area += poly.area
+            break
+        else:
+            raise ScenarioError(f"clutter density {params.density} not reachable: obstacle {len(out)} could not be "
+                                f"placed in {params.max_tries} tries (covered {area / corridor_area:.3f})")
+    return out
+
+
+def ts4(n: int, density: float, rng: np.random.Generator, params: ClutterParams | None = None) -> Scenario:
+    """TS4 (not in the paper): the TS1 cluster and its goal, with clutter of area ``density`` in between.
+
+    ``rng`` (an explicit numpy Generator) draws every obstacle; ``params`` sets the other knobs
+    (:class:`ClutterParams`; its density is replaced by ``density``).
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("ts4 needs an explicit numpy.random.Generator")
+    params = replace(params or ClutterParams(), density=density)
+    mods = double_row(n)
+    goal = default_goal(mods)
+    return Scenario(mods, goal, clutter_obstacles(mods, goal, params, rng), f"ts4-n{n}-d{density:g}")
+
+
+def ts4_seeded(n: int = 10, density: float = ClutterParams.density, seed: int = 0) -> Scenario:
+    """:func:`ts4` with ``np.random.default_rng(seed)``, named with the seed (used by studies and the CLI)."""
+    sc = ts4(n, density, np.random.default_rng(seed))
+    sc.name = f"{sc.name}-s{seed}"
+    return sc
+
+
+def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0, density: float | None = None) -> Scenario:
+    """Build ``ts1|ts2|ts3|ts4`` (with ``n`` modules, default 10) or load a scenario file, validated.
+
+    ``density`` is the TS4 clutter density (default :attr:`ClutterParams.density`).
+    """
     kind = kind_or_path.lower()
+    if density is not None and kind != "ts4":
+        raise ScenarioError("a clutter density applies to ts4 only")
     if kind in SCENARIO_KINDS:
         if n is not None and n < 2:
             raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
         n = 10 if n is None else n
-        sc = {"ts1": lambda: ts1(n), "ts2": lambda: ts2(n, seed), "ts3": lambda: ts3(n, seed)}[kind]()
+        dens = ClutterParams.density if density is None else density
+        sc = {"ts1": lambda: ts1(n), "ts2": lambda: ts2(n, seed), "ts3": lambda: ts3(n, seed),
+              "ts4": lambda: ts4_seeded(n, dens, seed)}[kind]()
         return sc.validate()
     if n is not None:
         raise ScenarioError("--modules applies to ts1|ts2|ts3 only, not to a scenario file")
@@ -351,7 +480,9 @@ def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0) -> Sce
 
 
 __all__ = [
+    "ClutterParams",
     "Scenario",
+    "clutter_obstacles",
     "default_goal",
     "double_row",
     "load_scenario",
@@ -362,4 +493,6 @@ __all__ = [
     "ts1",
     "ts2",
     "ts3",
+    "ts4",
+    "ts4_seeded",
 ]

@@ -89,7 +89,7 @@ def test_livelock_escape_in_constructed_case():
     assert st["livelock_moves"] == len(st["livelock_at"])
     for i in st["livelock_at"]:
         assert res.moves[i].module != res.moves[i - 1].module
-    assert not res.converged and "move budget" in res.gave_up
+    assert not res.converged and res.gave_up.startswith("move cap:")
     assert replay_is_legal(sc, res.moves)
 
 

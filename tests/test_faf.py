@@ -88,7 +88,7 @@ def test_stochastic_seed_matters_and_plans_stay_legal():
 def test_gives_up_after_max_moves():
     res = plan_faf1(ts1(10), variant="i", max_moves=20)
     assert not res.converged and len(res.moves) == 20
-    assert res.gave_up.startswith("max_moves")
+    assert res.gave_up.startswith("move cap:") and "20 moves" in res.gave_up
 
 
 def test_unknown_variant():

@@ -21,10 +21,16 @@ def _replay_legal(sc, result):
     return col
 
 
-def test_oracle_reaches_goal_on_ts1():
+def test_oracle_reaches_goal_on_ts1_with_its_default_budget():
+    """The default budget (7000 expanded states, planners.astar.ORACLE_CAP_ON) must reach TS1's goal;
+    7000 evaluated states, the other reading of the paper, does not."""
     sc = ts1(10)
-    res = plan_oracle(sc, state_cap=20000)
+    res = plan_oracle(sc)
+    assert res.params["state_cap"] == 7000 and res.params["cap_on"] == "expanded"
     assert res.converged and res.gave_up is None
+    assert res.stats["expansions"] < 7000 < res.evaluated_states  # 7000 evaluated would stop it short
+    short = plan_oracle(sc, cap_on="evaluated")
+    assert not short.converged and short.gave_up.startswith("state cap:")
     col = _replay_legal(sc, res)
     assert np.hypot(*(col.com() - sc.goal)) <= 2.0
     # one move shifts the COM by at most 4 sin(15 deg) / N: a lower bound on the plan length
@@ -37,9 +43,14 @@ def test_oracle_near_goal_and_state_cap():
     sc = Scenario(mods, mods.mean(axis=0) + np.array([3.0, 3.0]), [], "near")
     res = plan_oracle(sc)
     assert res.converged and len(res.moves) > 0
-    capped = plan_oracle(ts1(10), state_cap=50)
+    capped = plan_oracle(ts1(10), state_cap=50, cap_on="evaluated")
     assert not capped.converged and "state cap" in capped.gave_up
     assert capped.evaluated_states <= 50 + 20  # stops within one expansion of the cap
+    capped = plan_oracle(ts1(10), state_cap=50, cap_on="expanded")
+    assert not capped.converged and capped.gave_up.startswith("state cap: 50 expanded")
+    assert capped.stats["expansions"] == 51
+    with pytest.raises(ValueError, match="cap_on"):
+        plan_oracle(ts1(4), cap_on="generated")
 
 
 def test_h0_needs_more_states_than_h1():

@@ -1,0 +1,162 @@
+"""Watching a planner run: live-lock cycles, lack of progress, and why a run stopped.
+
+Not in the paper. Section 5 meets live lock twice: the A*-based controller's "temporary live
+lock" (5.2, one-move plans, broken by a random step) and faf1_ii's U-shaped chains whose ends move
+"back and forth along the collective, without making actual progress" (5.3). Neither planner there
+notices a live lock that its own rule does not break; these helpers let every planner notice one
+and stop with a reason rather than run silently into its move cap:
+
+* :class:`RunMonitor` counts how often each configuration has been visited. A configuration
+  visited :attr:`WatchParams.revisits` times means the run is going round a cycle of states (a
+  live lock); the monitor reports it once, with the cycle's period, and starts counting afresh so
+  that the planner's escape can be judged. It also tracks the best COM distance to the goal and
+  reports a stall when it has not improved by ``min_gain_R`` in ``stall_moves`` moves.
+* :func:`stop_reason` formats the one-line ``gave_up`` text, with a leading category (see
+  :data:`STOP_KINDS`) so that studies can count outcomes without parsing prose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STOP_KINDS = ("live-lock", "no progress", "stuck", "move cap", "state cap", "search exhausted")
+"""Categories of ``PlanResult.gave_up``: the text before the first ':'.
+
+* ``live-lock``: the run kept returning to the same configurations and its escapes did not help;
+* ``no progress``: the COM came no closer to the goal for a long stretch of moves;
+* ``stuck``: no module can make a useful move;
+* ``move cap`` / ``state cap``: the budget was used up while the run was still progressing;
+* ``search exhausted``: the Oracle's search space holds no goal state.
+"""
+
+
+def stop_kind(gave_up: str | None) -> str:
+    """The category of a ``gave_up`` text ("converged" for None)."""
+    if gave_up is None:
+        return "converged"
+    head = gave_up.split(":", 1)[0].strip()
+    return head if head in STOP_KINDS else "other"
+
+
+def stop_reason(kind: str, detail: str) -> str:
+    """One line ``"KIND: detail"`` for ``PlanResult.gave_up``."""
+    if kind not in STOP_KINDS:
+        raise ValueError(f"unknown stop kind {kind!r}")
+    return f"{kind}: {detail}"
+
+
+@dataclass(frozen=True)
+class WatchParams:
+    """When a run counts as live-locked or stalled (R units, moves).
+
+    Attributes:
+        revisits: a configuration visited this many times closes a live-lock cycle.
+        max_escapes: live-lock escapes a planner may try; one more cycle after that ends the run.
+        stall_moves: moves without the best COM distance improving by ``min_gain_R`` that end the
+            run as "no progress" (0 = never).
+        min_gain_R: the improvement that counts as progress.
+        break_cycles: False watches only (counts cycles, never escapes or stops for them): the
+            paper's planners as published, for comparison.
+    """
+
+    revisits: int = 3
+    max_escapes: int = 20
+    stall_moves: int = 1000
+    min_gain_R: float = 0.25
+    break_cycles: bool = True
+
+    def __post_init__(self) -> None:
+        if self.revisits < 2:
+            raise ValueError("revisits must be at least 2 (a first visit is no cycle)")
+        if self.max_escapes < 0 or self.stall_moves < 0 or self.min_gain_R < 0:
+            raise ValueError("max_escapes, stall_moves and min_gain_R must be non-negative")
+
+
+@dataclass
+class Cycle:
+    """A detected live lock: the move index at which the configuration recurred, its last period,
+    and the move index of its first visit (the moves since then went round the cycle)."""
+
+    at_move: int
+    period: int
+    since: int
+
+
+@dataclass
+class RunMonitor:
+    """Visit counts of configurations and the best COM distance of one run (see the module docstring)."""
+
+    params: WatchParams
+    goal: np.ndarray
+    visits: dict[bytes, int] = field(default_factory=dict)
+    first_seen: dict[bytes, int] = field(default_factory=dict)
+    last_seen: dict[bytes, int] = field(default_factory=dict)
+    cycles: list[Cycle] = field(default_factory=list)
+    best_dist: float = np.inf
+    anchor_dist: float = np.inf
+    """The COM distance when the stall clock last restarted."""
+    best_at: int = 0
+    """Move index of the last progress (an improvement of ``min_gain_R`` on ``anchor_dist``)."""
+    escapes: int = 0
+
+    def observe(self, key: bytes, centers: np.ndarray, move_index: int) -> Cycle | None:
+        """Record the configuration reached after ``move_index`` moves; a :class:`Cycle` if one closed."""
+        dist = float(np.hypot(*(centers.mean(axis=0) - self.goal)))
+        self.best_dist = min(self.best_dist, dist)
+        if dist < self.anchor_dist - self.params.min_gain_R or not np.isfinite(self.anchor_dist):
+            self.anchor_dist, self.best_at = dist, move_index  # progress: restart the stall clock
+        count = self.visits.get(key, 0) + 1
+        period = move_index - self.last_seen.get(key, move_index)
+        self.visits[key] = count
+        self.last_seen[key] = move_index
+        since = self.first_seen.setdefault(key, move_index)
+        if count >= self.params.revisits:
+            cyc = Cycle(move_index, period, since)
+            self.cycles.append(cyc)
+            self.visits.clear()  # count afresh: the next report means the escape did not help
+            self.first_seen.clear()
+            self.last_seen.clear()
+            return cyc
+        return None
+
+    def progressed_since(self, move_index: int) -> bool:
+        """Whether the COM has made progress (``min_gain_R``) after move ``move_index``."""
+        return self.best_at > move_index
+
+    def stalled(self, move_index: int) -> bool:
+        """Whether the best COM distance has not improved by ``min_gain_R`` in ``stall_moves`` moves."""
+        return self.params.stall_moves > 0 and move_index - self.best_at >= self.params.stall_moves
+
+    def escape_allowed(self) -> bool:
+        """Whether the planner may try one more escape (it counts it); False: give up as live-locked."""
+        if self.escapes >= self.params.max_escapes:
+            return False
+        self.escapes += 1
+        return True
+
+    def stall_reason(self, move_index: int) -> str:
+        return stop_reason("no progress", f"the COM came no more than {self.params.min_gain_R:g} R closer to the "
+                                          f"goal in the last {move_index - self.best_at} moves (best "
+                                          f"{self.best_dist:.2f} R)")
+
+    def livelock_reason(self) -> str:
+        last = self.cycles[-1]
+        return stop_reason("live-lock", f"configurations keep recurring (cycle of {last.period} moves at move "
+                                        f"{last.at_move}, {len(self.cycles)} cycles, {self.escapes} escapes tried)")
+
+    def stats(self) -> dict:
+        return {"livelock_cycles": len(self.cycles), "livelock_escapes": self.escapes,
+                "first_cycle_move": self.cycles[0].at_move if self.cycles else None,
+                "cycle_periods": [c.period for c in self.cycles],
+                "best_com_distance_R": round(float(self.best_dist), 4) if np.isfinite(self.best_dist) else None}
+
+
+def cap_reason(max_moves: int, monitor: RunMonitor | None, final_dist: float) -> str:
+    """The ``gave_up`` text of a run that used up its move budget while still progressing."""
+    best = f", best {monitor.best_dist:.2f} R" if monitor is not None and np.isfinite(monitor.best_dist) else ""
+    return stop_reason("move cap", f"{max_moves} moves used up {final_dist:.2f} R from the goal{best}")
+
+
+__all__ = ["Cycle", "RunMonitor", "STOP_KINDS", "WatchParams", "cap_reason", "stop_kind", "stop_reason"]
