@@ -25,6 +25,7 @@ from experiments.common import base_parser, config_seeds, run_main, run_trials, 
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import plan_astar_controller
 from planners.plan import PlanResult
+from planners.registry import published_kwargs
 from planners.scenarios import Scenario, ts2
 
 C_VALUES: tuple[float, ...] = (0.6, 0.7, 0.8, 0.9, 1.0)
@@ -51,7 +52,7 @@ def first_within(distances: np.ndarray, radius: float) -> int | None:
 def run_one(params: dict[str, Any], max_moves: int, state_cap: int) -> dict[str, Any]:
     sc = ts2(N_MODULES, params["config_seed"])
     res = plan_astar_controller(sc, seed=params["config_seed"], C=params["C"], state_cap=state_cap,
-                                convergence_radius=2.0, max_moves=max_moves)
+                                convergence_radius=2.0, max_moves=max_moves, **published_kwargs("astar"))
     dist = com_distances(sc, res)
     st = res.stats
     return {

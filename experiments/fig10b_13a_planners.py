@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
-from planners.registry import get_planner
+from planners.registry import get_planner, published_kwargs
 from planners.scenarios import ts2
 
 PLANNERS = ("oracle", "astar", "faf0", "faf1")
@@ -24,10 +24,11 @@ PLANNERS = ("oracle", "astar", "faf0", "faf1")
 
 def trial(params: dict) -> dict:
     sc = ts2(10, params["config_seed"])
-    # The Oracle's 7000-state budget counts expanded states here (the reading under which it
-    # converges most often on TS2, see fig9b), so that it can serve as the baseline.
-    kwargs = {"cap_on": params["oracle_cap_on"]} if params["planner"] == "oracle" else {"max_moves": params["max_moves"]}
-    res = get_planner(params["planner"])(sc, seed=params["config_seed"], **kwargs)
+    # The Oracle's 7000-state budget counts expanded states (its default, see planners.astar), so
+    # that it can serve as the baseline; the on-board planners run by the paper's rules.
+    pl = params["planner"]
+    kwargs = {"cap_on": params["oracle_cap_on"]} if pl == "oracle" else {"max_moves": params["max_moves"]}
+    res = get_planner(pl)(sc, seed=params["config_seed"], **kwargs, **published_kwargs(pl))
     curve = [float(np.hypot(*(sc.modules.mean(axis=0) - sc.goal)))]
     curve += [float(np.hypot(*(np.asarray(c).mean(axis=0) - sc.goal))) for c in res.centers]
     return {"converged": res.converged, "moves": len(res.moves), "gave_up": res.gave_up or "",

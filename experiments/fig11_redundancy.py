@@ -25,6 +25,7 @@ from scipy import stats as sps
 from experiments.common import base_parser, config_seeds, run_main, run_trials, save_figure, write_csv, write_json
 from planners.astar import DEFAULT_STATE_CAP
 from planners.astar_controller import connections_per_module, plan_astar_controller
+from planners.registry import published_kwargs
 from planners.scenarios import ts1, ts2
 
 ALPHAS: tuple[float, ...] = (0.0, 2.0, 4.0, 6.0)
@@ -71,7 +72,7 @@ def rm_anova(data: np.ndarray) -> dict[str, float]:
 def run_one(params: dict[str, Any], max_moves: int, state_cap: int) -> dict[str, Any]:
     sc = ts2(N_MODULES, params["config_seed"])
     res = plan_astar_controller(sc, seed=params["config_seed"], alpha=params["alpha"], state_cap=state_cap,
-                                convergence_radius=CONVERGENCE_4R, max_moves=max_moves)
+                                convergence_radius=CONVERGENCE_4R, max_moves=max_moves, **published_kwargs("astar"))
     st = res.stats
     return {"converged": res.converged, "moves": len(res.moves),
             "mean_connections": round(st["mean_connections"], 5),

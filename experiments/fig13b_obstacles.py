@@ -1,12 +1,14 @@
 """Fig. 13B: faf1_i, faf1_ii and stochastic faf1 on TS3 (cluster + 5 random obstacles), paper 5.3.
 
     python -m experiments.fig13b_obstacles --out out/fig13b [--quick] [--configs 20] [--max-moves 3000]
-        [--workers 2] [--resume]
+        [--mode published|ours] [--workers 2] [--resume]
 
 Paper: faf1_ii needs the fewest moves but may live-lock; faf1_i needs about 2x the moves of
 faf1_ii, stochastic faf1 about 1.5x. Every variant plans the same seeded TS3 scenarios
-(``ts3(10, seed)``, planner seed = scenario seed). A run ends as ``converged`` (COM within 2R),
-``livelock`` (max_moves reached without converging) or ``stuck`` (no module can move).
+(``ts3(10, seed)``, planner seed = scenario seed). ``--mode published`` (default) runs the variants
+by the paper's rules (planners.registry.published_kwargs), ``--mode ours`` as shipped (clutter
+recovery, live-lock escapes, stall stop). A run ends as ``converged`` (COM within 2R), ``livelock``
+(the move cap reached, or stopped as live-locked), ``no progress`` or ``stuck`` (no module can move).
 
 Writes ``runs.csv`` (one row per variant and scenario), ``summary.json`` and ``fig13b.png`` (box plot
 of moves to the goal per variant over converged runs, and the outcome counts).
@@ -19,24 +21,30 @@ import sys
 import numpy as np
 
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
-from planners.registry import get_planner
+from planners.progress import stop_kind
+from planners.registry import get_planner, published_kwargs
 from planners.scenarios import ts3
 
 VARIANTS = ("faf1-i", "faf1-ii", "faf1")
 PAPER = {"faf1-i/faf1-ii": 2.0, "faf1/faf1-ii": 1.5}
 
 
+OUTCOMES = ("converged", "livelock", "no progress", "stuck")
+
+
 def outcome(converged: bool, gave_up: str | None) -> str:
     if converged:
         return "converged"
-    if gave_up and gave_up.startswith("max_moves"):
+    kind = stop_kind(gave_up)
+    if kind in ("move cap", "live-lock"):
         return "livelock"
-    return "stuck"
+    return "no progress" if kind == "no progress" else "stuck"
 
 
 def trial(params: dict) -> dict:
     sc = ts3(10, params["scenario_seed"])
-    res = get_planner(params["planner"])(sc, seed=params["scenario_seed"], max_moves=params["max_moves"])
+    extra = published_kwargs(params["planner"]) if params.get("mode", "published") == "published" else {}
+    res = get_planner(params["planner"])(sc, seed=params["scenario_seed"], max_moves=params["max_moves"], **extra)
     st = res.stats
     final = float(np.hypot(*(res.centers[-1].mean(axis=0) - sc.goal))) if res.centers else \
         float(np.hypot(*(sc.modules.mean(axis=0) - sc.goal)))
@@ -54,8 +62,7 @@ def summarise(rows: list[dict], configs: int) -> dict:
         rs = [r for r in rows if r["planner"] == v]
         conv = [r["moves"] for r in rs if r["converged"]]
         out[v] = {"runs": len(rs), "converged": len(conv),
-                  "livelock": sum(r["outcome"] == "livelock" for r in rs),
-                  "stuck": sum(r["outcome"] == "stuck" for r in rs),
+                  **{k: sum(r["outcome"] == k for r in rs) for k in OUTCOMES[1:]},
                   "moves_mean": float(np.mean(conv)) if conv else None,
                   "moves_median": float(np.median(conv)) if conv else None}
     # Ratios over the scenarios that both variants solved (paired, as the paper's comparison).
@@ -84,9 +91,9 @@ def plot(rows: list[dict], summary: dict, path) -> None:
         a1.scatter(np.full(len(d), i) + np.linspace(-0.12, 0.12, max(len(d), 1))[:len(d)], d, s=8, color="k",
                    alpha=0.5, zorder=3)
     a1.set_ylabel("moves to the goal (converged runs)")
-    a1.set_title(f"TS3, {summary['configs']} scenarios")
-    kinds = ("converged", "livelock", "stuck")
-    colors = ("tab:green", "tab:red", "tab:grey")
+    a1.set_title(f"TS3, {summary['configs']} scenarios ({summary.get('mode', 'published')} rules)")
+    kinds = OUTCOMES
+    colors = ("tab:green", "tab:red", "tab:orange", "tab:grey")
     x = np.arange(len(VARIANTS))
     bottom = np.zeros(len(VARIANTS))
     for kind, col in zip(kinds, colors):
@@ -105,14 +112,17 @@ def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "out/fig13b")
     p.add_argument("--configs", type=int, default=20)
     p.add_argument("--max-moves", type=int, default=3000)
+    p.add_argument("--mode", choices=("published", "ours"), default="published",
+                   help="the paper's rules (default) or the planners as shipped")
     args = p.parse_args(argv)
     configs = 2 if args.quick else args.configs
     max_moves = 400 if args.quick else args.max_moves
-    trials = [{"planner": v, "scenario_seed": args.seed + i, "max_moves": max_moves}
+    trials = [{"planner": v, "scenario_seed": args.seed + i, "max_moves": max_moves, "mode": args.mode}
               for i in range(configs) for v in VARIANTS]
     rows = run_trials(trial, trials, "fig13b", args=args)
     write_csv(args.out / "runs.csv", rows)
     summary = summarise(rows, configs)
+    summary["mode"] = args.mode
     write_json(args.out / "summary.json", summary)
     plot(rows, summary, args.out / "fig13b.png")
     print(f"summary -> {args.out / 'summary.json'}", file=sys.stderr)

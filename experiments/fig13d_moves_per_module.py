@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
-from planners.registry import get_planner
+from planners.registry import get_planner, published_kwargs
 from planners.scenarios import ts2
 
 PLANNERS = ("astar", "faf1")
@@ -23,7 +23,8 @@ PLANNERS = ("astar", "faf1")
 
 def trial(params: dict) -> dict:
     sc = ts2(10, params["config_seed"])
-    res = get_planner(params["planner"])(sc, seed=params["config_seed"], max_moves=params["max_moves"])
+    res = get_planner(params["planner"])(sc, seed=params["config_seed"], max_moves=params["max_moves"],
+                                         **published_kwargs(params["planner"]))
     return {"converged": res.converged, "moves": len(res.moves), "per_module": res.moves_per_module(sc.n)}
 
 

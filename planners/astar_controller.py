@@ -78,9 +78,9 @@ DEFAULT_C: float = 0.7
 INNER_RADIUS: float = CONVERGENCE_RADIUS
 """Inner convergence: COM within 2R of the intermediate goal (the original: botDiam)."""
 
-RUN_STATE_BUDGET: int = 1_000_000
-"""Evaluated states all planning calls of one run may use together (about 100 times what a
-converging TS2 run needs, Fig. 10A); then the run stops as "state cap"."""
+RUN_STATE_BUDGET: int = 500_000
+"""Evaluated states all planning calls of one run may use together (about 50 times the median of
+a TS2 run, Fig. 10A); then the run stops as "state cap"."""
 
 LOOKAHEAD_STEP: float = 2 * R
 """How much further out the intermediate goal moves at each live-lock escape."""
@@ -195,7 +195,7 @@ def plan_astar_controller(
     light_noise: float = 0.0,
     max_moves: int = 2000,
     inner_radius: float = INNER_RADIUS,
-    run_state_budget: int = RUN_STATE_BUDGET,
+    run_state_budget: int | None = RUN_STATE_BUDGET,
     watch: WatchParams | None = None,
 ) -> PlanResult:
     """Run the A* search-based controller of paper section 5.2 on ``scenario``.
@@ -209,7 +209,8 @@ def plan_astar_controller(
         light_noise: std of the Gaussian noise on each light reading (relative; 0 = noise free).
         max_moves: give up after this many executed moves.
         inner_radius: convergence radius of one planning call around the intermediate goal.
-        run_state_budget: evaluated states of all planning calls together after which the run stops.
+        run_state_budget: evaluated states of all planning calls together after which the run stops
+            (None: no such budget).
         watch: live-lock and stall watch (:class:`planners.progress.WatchParams`);
             ``WatchParams(break_cycles=False, stall_moves=0)`` is the paper's controller as published.
     """
@@ -245,7 +246,7 @@ def plan_astar_controller(
         if n_moves >= max_moves:
             gave_up = cap_reason(max_moves, monitor, com_distance(col, goal))
             break
-        if total_evaluated >= run_state_budget:
+        if run_state_budget is not None and total_evaluated >= run_state_budget:
             gave_up = stop_reason("state cap", f"{total_evaluated} states evaluated in {log.replans} planning "
                                                f"calls (budget {run_state_budget}), "
                                                f"{com_distance(col, goal):.2f} R from the goal")

@@ -342,7 +342,8 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds) -> str | None:
 
 # --------------------------------------------------------------------- faf0
 def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_moves: int = 5000,
-              convergence_radius: float = CONVERGENCE_RADIUS, watch: WatchParams | None = None) -> PlanResult:
+              convergence_radius: float = CONVERGENCE_RADIUS, recover: bool = True,
+              watch: WatchParams | None = None) -> PlanResult:
     """faf0 (paper 5.3): re-plan steps 1-4 before every single move.
 
     Exact ties between the two sequences keep the previous direction while the same module stays
@@ -356,7 +357,9 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
     times closes a live-lock cycle; the modules that went round it are held (not chosen) until
     the COM has made progress or nothing else can move. The run stops as "live-lock" after
     ``watch.max_escapes`` such escapes, as "no progress" after ``watch.stall_moves`` moves
-    without progress, as "stuck" when no module can move, as "move cap" at ``max_moves``.
+    without progress, as "stuck" when no module can move, as "move cap" at ``max_moves``. With
+    ``recover``, when every module is skipped one random CW move (faf1's random move) is made
+    instead of giving up, counted as an escape.
     """
     watch = watch or WatchParams()
     rng = np.random.default_rng(seed)
@@ -375,6 +378,13 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
         pick = darkest_movable(col, np.argsort(lum, kind="stable"), holds.all())
         if pick is None and holds.release():
             continue  # the held cycle movers are all that can move: let them
+        if pick is None and recover and holds.skip and run.monitor.escape_allowed():
+            rmv = random_cw_move(col, rng, exclude=-1)
+            if rmv is not None:
+                run.record(rmv)
+                stats.escape_moves += 1
+                holds.skip.clear()
+                continue
         if pick is None:
             gave_up = stop_reason("stuck", "no module can move (every module is immobile or has no useful path)")
             break
@@ -408,7 +418,7 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
         holds.moved(mover, run)
         prev = (mover, p.direction)
     params = {"light_noise": light_noise, "max_moves": max_moves, "convergence_radius": convergence_radius,
-              "watch": asdict(watch)}
+              "recover": recover, "watch": asdict(watch)}
     return _result("faf0", params, seed, run, gave_up)
 
 

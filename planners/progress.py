@@ -74,6 +74,10 @@ class WatchParams:
             raise ValueError("max_escapes, stall_moves and min_gain_R must be non-negative")
 
 
+PUBLISHED = WatchParams(break_cycles=False, stall_moves=0)
+"""Watch only: the planners as the paper publishes them (cycles are counted, never acted on)."""
+
+
 @dataclass
 class Cycle:
     """A detected live lock: the move index at which the configuration recurred, its last period,
@@ -159,4 +163,4 @@ def cap_reason(max_moves: int, monitor: RunMonitor | None, final_dist: float) ->
     return stop_reason("move cap", f"{max_moves} moves used up {final_dist:.2f} R from the goal{best}")
 
 
-__all__ = ["Cycle", "RunMonitor", "STOP_KINDS", "WatchParams", "cap_reason", "stop_kind", "stop_reason"]
+__all__ = ["PUBLISHED", "STOP_KINDS", "Cycle", "RunMonitor", "WatchParams", "cap_reason", "stop_kind", "stop_reason"]

@@ -26,6 +26,25 @@ _PLANNERS: dict[str, tuple[str, str, dict[str, Any]]] = {
 PLANNER_NAMES = tuple(_PLANNERS)
 
 
+def published_kwargs(name: str) -> dict[str, Any]:
+    """Keyword arguments that run planner ``name`` by the paper's rules only (section 5).
+
+    Our additions are switched off: live-lock escapes and the stall stop (:mod:`planners.progress`),
+    faf1's clutter recovery and the A* controller's run state budget. The paper-figure studies use
+    these so that their numbers reproduce the published planners; the Oracle has no additions.
+    """
+    from .progress import PUBLISHED
+
+    if name not in _PLANNERS:
+        raise KeyError(f"unknown planner {name!r}; choose one of {', '.join(PLANNER_NAMES)}")
+    module = _PLANNERS[name][0]
+    if module == "planners.astar_controller":
+        return {"watch": PUBLISHED, "run_state_budget": None}
+    if module == "planners.faf":
+        return {"watch": PUBLISHED, "recover": False}
+    return {}
+
+
 def get_planner(name: str) -> Callable[..., PlanResult]:
     if name not in _PLANNERS:
         raise KeyError(f"unknown planner {name!r}; choose one of {', '.join(PLANNER_NAMES)}")

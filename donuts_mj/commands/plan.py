@@ -1,6 +1,6 @@
 """donuts plan: plan a scenario with one of the paper's planners and write a plan JSON.
 
-    donuts plan --scenario ts1|ts2|ts3|FILE.json [--modules N] [--seed S] \
+    donuts plan --scenario ts1|ts2|ts3|ts4|FILE.json [--modules N] [--seed S] \
         --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] --out plan.json
 
 The plan file is the contract with the physics executor (schema in docs/plan_schema.md). Nothing is
@@ -23,6 +23,7 @@ from planners.scenarios import make_scenario
 # planner option -> (planners that take it, keyword)
 _OPTIONS = {
     "state_cap": ({"oracle", "oracle-h0", "astar"}, "state_cap"),
+    "cap_on": ({"oracle", "oracle-h0", "astar"}, "cap_on"),
     "C": ({"astar"}, "C"),
     "alpha": ({"oracle", "oracle-h0", "astar"}, "alpha"),
     "convergence_radius": (set(PLANNER_NAMES), "convergence_radius"),
@@ -32,13 +33,17 @@ _OPTIONS = {
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", required=True, help="ts1, ts2, ts3 or a scenario JSON file")
+    p.add_argument("--scenario", required=True,
+                   help="ts1, ts2, ts3, ts4 (clutter, density 0.05) or a scenario JSON file")
     p.add_argument("--modules", type=int, default=None, help="number of modules for ts1/ts2/ts3 (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES)
     p.add_argument("--out", required=True, type=Path, help="plan JSON to write")
     g = p.add_argument_group("planner options (each applies to the planners named)")
-    g.add_argument("--state-cap", dest="state_cap", type=int, help="oracle, astar: evaluated states per search (7000)")
+    g.add_argument("--state-cap", dest="state_cap", type=int,
+                   help="oracle, astar: state budget of one search, in --cap-on units (7000)")
+    g.add_argument("--cap-on", dest="cap_on", choices=("evaluated", "expanded"),
+                   help="oracle, astar: what --state-cap counts (oracle: expanded, astar: evaluated per call)")
     g.add_argument("--C", dest="C", type=float, help="astar: h2 = C N D_COM scaling (0.7)")
     g.add_argument("--alpha", type=float, help="oracle, astar: redundancy penalty alpha of Eq. 4-5 (0)")
     g.add_argument("--convergence-radius", dest="convergence_radius", type=float,

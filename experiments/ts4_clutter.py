@@ -1,0 +1,130 @@
+"""TS4 clutter study (not in the paper): every planner on seeded clutter scenarios at several densities.
+
+    python -m experiments.ts4_clutter --out out/ts4 [--quick] [--densities 0.02 0.04 0.06]
+        [--scenarios 17] [--first-seed 10000] [--sweeps faf search] [--workers 1] [--resume]
+
+Scenarios ``ts4_seeded(10, density, seed)`` (planners.scenarios.ClutterParams: convex obstacles
+0.6-1.2 R in circumradius, gaps >= 2R, in a 12 R wide corridor from the TS1 cluster to its goal
+20 R away), seeds ``first_seed + k``; the recovery rules were developed on seeds 0-99, so the
+default seeds (from 10000) are held out. Planners: the Oracle, the A*-based controller, faf0, faf1,
+faf1-i, faf1-ii as shipped (mode "ours"), and the faf1 family as published (recovery and escapes
+off, see experiments.planner_study). The planner seed is the scenario seed. oracle-h0 is left out:
+it does not converge beyond 2.5 R even on TS1 (Fig. 9A).
+
+Two sweeps: ``ts4_faf`` (the faf family, seconds per run) and ``ts4_search`` (Oracle and A*
+controller, up to minutes per run), each resumable. Writes ``runs.csv``, ``summary.json``,
+``summary.md``, ``ts4_clutter.png`` (outcomes and moves per density) and ``ts4_scenarios.png``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
+from experiments.planner_study import label, markdown_table, paired, plot_outcomes, run_planner, summarise_group
+from planners.fileio import atomic_write_text
+from planners.scenarios import ts4_seeded
+
+FAF = (("faf0", "ours"), ("faf1", "ours"), ("faf1-i", "ours"), ("faf1-ii", "ours"),
+       ("faf1", "published"), ("faf1-i", "published"), ("faf1-ii", "published"))
+SEARCH = (("oracle", "ours"), ("astar", "ours"))
+DENSITIES = (0.02, 0.04, 0.06)
+SWEEPS = ("faf", "search")
+FULL_BUDGET: dict[str, dict] = {}
+QUICK_BUDGET = {"oracle": {"state_cap": 60}, "astar": {"state_cap": 150, "max_moves": 25, "run_state_budget": 3000},
+                "faf0": {"max_moves": 60}, "faf1": {"max_moves": 120}, "faf1-i": {"max_moves": 120},
+                "faf1-ii": {"max_moves": 120}}
+
+
+def trial(params: dict) -> dict:
+    sc = ts4_seeded(10, params["density"], params["scenario_seed"])
+    out = run_planner(sc, params["planner"], params["mode"], params["scenario_seed"], params["budget"])
+    out["obstacles"] = len(sc.obstacles)
+    return out
+
+
+def plot_scenarios(densities, seed: int, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(densities), figsize=(4.2 * len(densities), 4.2), squeeze=False)
+    for ax, d in zip(axes[0], densities):
+        sc = ts4_seeded(10, d, seed)
+        for poly in sc.obstacles:
+            ax.fill(*np.asarray(poly).T, color="grey")
+        for c in sc.modules:
+            ax.add_patch(plt.Circle(c, 1.0, fill=False, color="tab:blue"))
+        ax.plot(*sc.goal, "r*", ms=12)
+        ax.set_aspect("equal")
+        ax.autoscale()
+        ax.set_title(f"density {d:g}: {len(sc.obstacles)} obstacles (seed {seed})", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = base_parser(__doc__.splitlines()[0], "out/ts4")
+    p.add_argument("--densities", type=float, nargs="+", default=list(DENSITIES))
+    p.add_argument("--scenarios", type=int, default=17, help="scenarios per density")
+    p.add_argument("--first-seed", type=int, default=10000)
+    p.add_argument("--sweeps", nargs="+", choices=SWEEPS, default=list(SWEEPS),
+                   help="run only these sweeps (the summary covers the rows present); default all")
+    args = p.parse_args(argv)
+    densities = [args.densities[0]] if args.quick else args.densities
+    n = 2 if args.quick else args.scenarios
+    budget = QUICK_BUDGET if args.quick else FULL_BUDGET
+    seeds = [args.first_seed + k for k in range(n)]
+
+    def trials(planners):
+        return [{"planner": pl, "mode": mode, "density": d, "scenario_seed": s, "budget": budget.get(pl, {})}
+                for d in densities for s in seeds for pl, mode in planners]
+
+    rows = run_trials(trial, trials(FAF), "ts4_faf", args=args) if "faf" in args.sweeps else []
+    rows += run_trials(trial, trials(SEARCH), "ts4_search", args=args) if "search" in args.sweeps else []
+    for r in rows:
+        r["label"] = label(r)
+    write_csv(args.out / "runs.csv", rows)
+    labels = list(dict.fromkeys(label(r) for r in rows))
+    labels = [x for x in ("oracle", "astar") if x in labels] + [x for x in labels if x not in ("oracle", "astar")]
+
+    def scenario_key(r):
+        return (r["density"], r["scenario_seed"])
+
+    summary: dict = {"densities": densities, "scenarios_per_density": n, "seeds": [seeds[0], seeds[-1]],
+                     "note": "TS4 is not in the paper; see docs/results_kinematic.md"}
+    groups_by_density = {}
+    rows_by_density = {}
+    md = []
+    for d in densities:
+        rs = [r for r in rows if r["density"] == d]
+        groups = {name: summarise_group([r for r in rs if label(r) == name]) for name in labels}
+        groups_by_density[f"density {d:g}"] = groups
+        rows_by_density[f"density {d:g}"] = rs
+        summary[f"density_{d:g}"] = groups
+        md.append(f"### density {d:g} ({n} scenarios)\n\n" + markdown_table(groups))
+    overall = {name: summarise_group([r for r in rows if label(r) == name]) for name in labels}
+    summary["all"] = overall
+    md.append(f"### all densities ({n * len(densities)} scenarios)\n\n" + markdown_table(overall))
+    summary["where_astar_converges"] = {a: paired(rows, scenario_key, a, "astar") for a in labels if a != "astar"}
+    lines = ["| planner | converged where astar converged | fraction | moves / astar moves (both converged) |",
+             "|---|---|---|---|"]
+    for a, pr in summary["where_astar_converges"].items():
+        lines.append(f"| {a} | {pr['a_also']}/{pr['b_converged']} | {pr['fraction']} | {pr['moves_ratio_of_means']} |")
+    md.append("### where the A*-based controller converges\n\n" + "\n".join(lines) + "\n")
+    write_json(args.out / "summary.json", summary)
+    atomic_write_text(args.out / "summary.md", "\n".join(md))
+    plot_outcomes(groups_by_density, rows_by_density, args.out / "ts4_clutter.png", "TS4")
+    plot_scenarios(densities, seeds[0], args.out / "ts4_scenarios.png")
+    pr = summary["where_astar_converges"].get("faf1", {})
+    print(f"faf1 converged on {pr.get('a_also')}/{pr.get('b_converged')} of the scenarios where astar did "
+          f"-> {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main))
