@@ -4,7 +4,8 @@
 
 Paper: 47 of 55 converged within the allotted states; the fastest after about 500 evaluated
 states, most needed 2-4 times that. The budget is run under both readings of the text: a cap on
-evaluated (generated) states and a cap on expanded states. Writes ``fig9b.csv``, ``summary.json`` and ``fig9b.png``
+evaluated (generated) states and a cap on expanded states (the Oracle's default,
+planners.astar.ORACLE_CAP_ON). Writes ``fig9b.csv``, ``summary.json`` and ``fig9b.png``
 (evaluated states and the largest frontier per run).
 """
 
@@ -49,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                 "max": int(states.max()) if len(states) else None,
             },
             "expansions_converged_median": float(np.median([r["expansions"] for r in conv])) if conv else None,
+            "expansions_converged_min": int(min(r["expansions"] for r in conv)) if conv else None,
+            "expansions_converged_max": int(max(r["expansions"] for r in conv)) if conv else None,
             "moves_converged_median": float(np.median([r["moves"] for r in conv])) if conv else None,
         }
     write_json(args.out / "summary.json", summary)

@@ -32,7 +32,9 @@ FAF = (("faf0", "ours"), ("faf1", "ours"), ("faf1-i", "ours"), ("faf1-ii", "ours
 SEARCH = (("oracle", "ours"), ("astar", "ours"))
 DENSITIES = (0.02, 0.04, 0.06)
 SWEEPS = ("faf", "search")
-FULL_BUDGET: dict[str, dict] = {}
+FULL_BUDGET: dict[str, dict] = {name: {"max_moves": 3000} for name in ("faf0", "faf1", "faf1-i", "faf1-ii")}
+"""The faf family stops at 3000 moves (Fig. 13B's cap; converging runs need far fewer); the Oracle
+and the A* controller run with their defaults."""
 QUICK_BUDGET = {"oracle": {"state_cap": 60}, "astar": {"state_cap": 150, "max_moves": 25, "run_state_budget": 3000},
                 "faf0": {"max_moves": 60}, "faf1": {"max_moves": 120}, "faf1-i": {"max_moves": 120},
                 "faf1-ii": {"max_moves": 120}}

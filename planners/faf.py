@@ -470,7 +470,8 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
                 holds.skip.clear()
                 continue
         if pick is None:
-            gave_up = stop_reason("stuck", "no module can move (every module is immobile or has no useful path)")
+            tried = f", {run.monitor.escapes} escapes tried" if recover and run.monitor.escapes else ""
+            gave_up = stop_reason("stuck", f"no module can move (every module is immobile or has no useful path{tried})")
             break
         mover, moves = pick
         if stochastic and rng.random() < random_move_prob:

@@ -63,7 +63,7 @@ class WatchParams:
 
     revisits: int = 3
     max_escapes: int = 20
-    stall_moves: int = 1000
+    stall_moves: int = 2000
     min_gain_R: float = 0.25
     break_cycles: bool = True
 
