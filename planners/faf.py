@@ -584,7 +584,8 @@ def _execute_leg(run: _Run, mover: int, choice: Choice, target: int, tc: int, to
     """Move ``mover`` along the chosen projection until it arrives or stops.
 
     Returns the moves made and the obstacle that stopped the leg for good (None: not stopped by
-    an obstacle). A leg also ends at once when a move closes a live-lock cycle.
+    an obstacle). A leg also ends at once when a move closes a live-lock cycle (unless the run
+    only watches cycles, ``WatchParams.break_cycles`` False).
     """
     col, stats = run.col, run.stats
     proj, steps = choice.projection, choice.steps
@@ -592,7 +593,7 @@ def _execute_leg(run: _Run, mover: int, choice: Choice, target: int, tc: int, to
     reversed_once = False
     idx = 0
     while idx < steps:
-        if run.out_of_moves() or run.done() or run.cycle is not None:
+        if run.out_of_moves() or run.done() or (run.cycle is not None and run.monitor.params.break_cycles):
             return made, None
         mv = Move(mover, proj.pivots[idx], proj.direction)
         if col.block_reason(mv) is not None:

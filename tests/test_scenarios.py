@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from planners.errors import ScenarioError
+from planners.geometry import R
 from planners.scenarios import Scenario, load_scenario, make_scenario, save_scenario, ts1, ts2, ts3
 
 
@@ -90,3 +91,49 @@ def test_make_scenario_kinds():
     with pytest.raises(ScenarioError):
         make_scenario("ts1", 1)
     assert isinstance(make_scenario("ts3", 10, 1), Scenario)
+
+
+# ------------------------------------------------------------------ TS4 clutter
+def test_ts4_clutter_density_and_clearances():
+    from shapely.geometry import Point, Polygon
+
+    from planners.scenarios import ClutterParams, ts4
+
+    params = ClutterParams()
+    for density in (0.02, 0.05):
+        sc = ts4(10, density, np.random.default_rng(7)).validate()
+        com = sc.modules.mean(axis=0)
+        length = float(np.hypot(*(sc.goal - com)))
+        shapes = [Polygon(p) for p in sc.obstacles]
+        covered = sum(s.area for s in shapes) / (length * params.corridor_width_R)
+        # placing stops at the first obstacle that reaches the density
+        assert density <= covered < density + max(s.area for s in shapes) / (length * params.corridor_width_R)
+        for i, s in enumerate(shapes):
+            assert s.is_valid and s.convex_hull.area == pytest.approx(s.area)
+            assert s.distance(Point(*sc.goal)) >= params.goal_clearance_R
+            assert min(s.distance(Point(*m)) for m in sc.modules) >= R + params.start_gap_R
+            assert all(s.distance(t) >= params.obstacle_gap_R for t in shapes[i + 1:])
+    more = ts4(10, 0.05, np.random.default_rng(7))
+    assert len(more.obstacles) > len(ts4(10, 0.02, np.random.default_rng(7)).obstacles)
+
+
+def test_ts4_is_seeded_by_an_explicit_generator():
+    from planners.scenarios import ts4, ts4_seeded
+
+    a, b = ts4(10, 0.03, np.random.default_rng(3)), ts4_seeded(10, 0.03, 3)
+    assert len(a.obstacles) == len(b.obstacles) and all(np.array_equal(p, q) for p, q in zip(a.obstacles, b.obstacles))
+    assert not all(np.array_equal(p, q) for p, q in zip(a.obstacles, ts4_seeded(10, 0.03, 4).obstacles))
+    with pytest.raises(TypeError, match="Generator"):
+        ts4(10, 0.03, 3)
+    assert make_scenario("ts4", seed=3, density=0.03).name == "ts4-n10-d0.03-s3"
+    with pytest.raises(ScenarioError, match="ts4 only"):
+        make_scenario("ts1", density=0.03)
+
+
+def test_ts4_unreachable_density_is_refused():
+    from planners.scenarios import ClutterParams, ts4
+
+    with pytest.raises(ScenarioError, match="not reachable"):
+        ts4(10, 0.5, np.random.default_rng(0), ClutterParams(max_tries=30))
+    with pytest.raises(ScenarioError, match="density"):
+        ts4(10, 1.5, np.random.default_rng(0))
