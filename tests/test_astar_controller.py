@@ -160,3 +160,29 @@ def test_fig11_quick(tmp_path):
     a = res["mean_connections/all_runs"]["anova"]
     assert (a["df1"], a["df2"]) == (1, 2)
     assert res["double_row_connections"] == pytest.approx(3.4)
+
+
+def test_lookahead_breaks_the_live_lock_the_paper_rule_does_not():
+    """ts1(3): the COM is always within 2R of the brightest module, every plan is one move, and the
+    paper's random step is undone by the next plan: by the published rules the run cycles until its
+    move cap. The look-ahead escape (issue 16) moves the intermediate goal past the brightest module
+    when a configuration recurs, and the triangle reaches the goal."""
+    from planners.registry import published_kwargs
+
+    sc = ts1(3)
+    paper = plan_astar_controller(sc, seed=0, max_moves=300, state_cap=2000, **published_kwargs("astar"))
+    assert not paper.converged and paper.stats["livelock_cycles"] > 0
+    assert paper.stats["lookahead_escapes"] == 0 and paper.gave_up.startswith("move cap:")
+    ours = plan_astar_controller(sc, seed=0, max_moves=300, state_cap=2000)
+    assert ours.converged and ours.stats["lookahead_escapes"] >= 1
+    assert replay_is_legal(sc, ours.moves)
+
+
+def test_run_stops_with_a_reason_when_escapes_or_budget_run_out():
+    from planners.progress import WatchParams
+
+    sc = ts1(3)
+    res = plan_astar_controller(sc, seed=0, max_moves=300, state_cap=2000, watch=WatchParams(max_escapes=0))
+    assert not res.converged and res.gave_up.startswith("live-lock:") and len(res.moves) < 300
+    res = plan_astar_controller(ts1(10), seed=0, state_cap=500, run_state_budget=1500)
+    assert not res.converged and res.gave_up.startswith("state cap:") and res.evaluated_states >= 1500

@@ -17,7 +17,7 @@ KEYS = {"schema", "scenario", "planner", "params", "seed", "converged", "moves",
 
 def test_plan_file_schema(tmp_path):
     out = tmp_path / "plan.json"
-    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--state-cap", "20000", "--out", str(out)]) == 0
+    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--out", str(out)]) == 0  # default budget
     doc = json.loads(out.read_text())
     assert KEYS <= set(doc)
     assert doc["schema"] == SCHEMA and doc["converged"] is True
@@ -76,3 +76,14 @@ def test_unwritable_output_is_one_line_error(tmp_path, capsys):
     rc = main(["plan", "--scenario", "ts1", "--planner", "faf1", "--out", str(blocker / "plan.json")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "error" in err[0]
+
+
+def test_oracle_budget_unit_reaches_the_plan(tmp_path):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--cap-on", "evaluated", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["params"]["cap_on"] == "evaluated" and doc["params"]["state_cap"] == 7000
+    assert doc["converged"] is False and doc["gave_up"].startswith("state cap: 7000 evaluated")
+    bad = tmp_path / "bad.json"
+    assert main(["plan", "--scenario", "ts1", "--planner", "faf1", "--cap-on", "expanded", "--out", str(bad)]) == 2
+    assert not bad.exists()

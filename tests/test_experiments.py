@@ -63,3 +63,22 @@ def test_paper_figure_scripts_quick(tmp_path: Path, module: str, figure: str, ke
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert all(k in summary for k in keys)
     _png(tmp_path / figure)
+
+
+@pytest.mark.parametrize("module, figure, keys", [
+    ("ts4_clutter", "ts4_clutter.png", ("all", "where_astar_converges", "density_0.02")),
+    ("ts2_livelock", "ts2_livelock.png", ("planners", "where_astar_converges")),
+])
+def test_robustness_studies_quick(tmp_path: Path, module: str, figure: str, keys: tuple[str, ...]) -> None:
+    """Issue 16's studies end to end: every planner (and the published variants) has a summary row
+    with its convergence, outcomes and live-lock counts."""
+    assert _run(module, "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert all(k in summary for k in keys)
+    groups = summary["all"] if "all" in summary else summary["planners"]
+    expected = {"astar", "faf0", "faf1", "faf1-i", "faf1-ii", "faf1 (published)"}
+    assert expected <= set(groups)
+    for g in groups.values():
+        assert g["runs"] == 2 and sum(g["outcomes"].values()) == 2 and 0 <= g["ended_livelocked"] <= g["cycled"] + 2
+    _png(tmp_path / figure)
+    assert (tmp_path / "summary.md").read_text().count("| faf1 |") >= 1

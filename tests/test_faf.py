@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from planners.faf import plan_faf0, plan_faf1
 from planners.geometry import COLLISION_DIST, R
 from planners.perimeter import FrozenRest, perimeter_trace
+from planners.progress import WatchParams
 from planners.registry import get_planner
 from planners.scenarios import Scenario, ts1, ts2, ts3
 from planners.world import CCW, CW, FREE, Collective
@@ -188,3 +189,50 @@ def test_fig13b_quick(tmp_path):
     assert (tmp_path / "fig13b.png").stat().st_size > 1000
     rows = (tmp_path / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 6
+
+
+# ------------------------------------------------------------------ clutter recovery (not in the paper)
+def test_recovery_converges_where_the_published_rules_live_lock():
+    """TS4 clutter (density 0.04, seed 1): faf1_ii by the paper's rules goes round cycles of states
+    next to an obstacle and never gets there; with the recovery (hold the blocked module, detour
+    to a docking point it can reach) it converges."""
+    from planners.registry import published_kwargs
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 1)
+    paper = get_planner("faf1-ii")(sc, seed=1, max_moves=700, **published_kwargs("faf1-ii"))
+    assert not paper.converged and paper.stats["livelock_cycles"] > 0
+    assert paper.gave_up.startswith("move cap:")
+    ours = get_planner("faf1-ii")(sc, seed=1, max_moves=700)
+    assert ours.converged, ours.gave_up
+    assert ours.stats["detours"] > 0 and ours.stats["blocked_holds"] > 0
+    replay(sc, ours)
+
+
+def test_cycles_are_broken_and_runs_stop_with_a_reason():
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 4)
+    res = plan_faf1(sc, seed=4, variant="i", max_moves=700)
+    assert res.converged and res.stats["livelock_cycles"] > 0
+    stuck = plan_faf1(sc, seed=4, variant="i", max_moves=700, watch=WatchParams(max_escapes=0))
+    assert not stuck.converged and stuck.gave_up.startswith(("live-lock:", "stuck:"))
+    assert len(stuck.moves) < 700
+
+
+def test_obstacle_aware_docking_and_engulfment():
+    from planners.faf import target_connector
+    from planners.obstacles import ObstacleField
+
+    # A pair; the goal is east. Module 1's east connector (0) is the closest, but a box sits where a
+    # module docked there would be: with obstacle awareness the next connector is chosen.
+    box = np.array([[4.6, -0.2], [5.0, -0.2], [5.0, 0.2], [4.6, 0.2]])
+    col = Collective(np.array([[0.0, 0.0], [2.0, 0.0]]), ObstacleField([box]))
+    goal = np.array([30.0, 0.0])
+    assert target_connector(col, 1, goal, mover=0) == 0
+    assert target_connector(col, 1, goal, mover=0, obstacle_aware=True) in (1, 11)
+    # A ring of six modules round a small obstacle engulfs it; an open chain does not.
+    ring = 2.0 * np.array([[np.cos(a), np.sin(a)] for a in np.arange(6) * np.pi / 3])
+    small = ObstacleField([np.array([[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]])])
+    assert small.enclosed_by(ring) == [0]
+    assert small.enclosed_by(ring[:5]) == []
