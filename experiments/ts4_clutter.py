@@ -1,7 +1,7 @@
 """TS4 clutter study (not in the paper): every planner on seeded clutter scenarios at several densities.
 
     python -m experiments.ts4_clutter --out out/ts4 [--quick] [--densities 0.02 0.04 0.06]
-        [--scenarios 17] [--first-seed 10000] [--sweeps faf search] [--workers 1] [--resume]
+        [--scenarios 17] [--first-seed 10000] [--sweeps faf astar oracle] [--workers 1] [--resume]
 
 Scenarios ``ts4_seeded(10, density, seed)`` (planners.scenarios.ClutterParams: convex obstacles
 0.6-1.2 R in circumradius, gaps >= 2R, in a 12 R wide corridor from the TS1 cluster to its goal
@@ -11,8 +11,8 @@ faf1-i, faf1-ii as shipped (mode "ours"), and the faf1 family as published (reco
 off, see experiments.planner_study). The planner seed is the scenario seed. oracle-h0 is left out:
 it does not converge beyond 2.5 R even on TS1 (Fig. 9A).
 
-Two sweeps: ``ts4_faf`` (the faf family, seconds per run) and ``ts4_search`` (Oracle and A*
-controller, up to minutes per run), each resumable. Writes ``runs.csv``, ``summary.json``,
+Three sweeps, each resumable: ``ts4_faf`` (the faf family, seconds per run), ``ts4_astar`` and
+``ts4_oracle`` (up to minutes per run). Writes ``runs.csv``, ``summary.json``,
 ``summary.md``, ``ts4_clutter.png`` (outcomes and moves per density) and ``ts4_scenarios.png``.
 """
 
@@ -29,9 +29,10 @@ from planners.scenarios import ts4_seeded
 
 FAF = (("faf0", "ours"), ("faf1", "ours"), ("faf1-i", "ours"), ("faf1-ii", "ours"),
        ("faf1", "published"), ("faf1-i", "published"), ("faf1-ii", "published"))
-SEARCH = (("oracle", "ours"), ("astar", "ours"))
+ASTAR = (("astar", "ours"),)
+ORACLE = (("oracle", "ours"),)
 DENSITIES = (0.02, 0.04, 0.06)
-SWEEPS = ("faf", "search")
+SWEEPS = ("faf", "astar", "oracle")
 FULL_BUDGET: dict[str, dict] = {name: {"max_moves": 3000} for name in ("faf0", "faf1", "faf1-i", "faf1-ii")}
 """The faf family stops at 3000 moves (Fig. 13B's cap; converging runs need far fewer); the Oracle
 and the A* controller run with their defaults."""
@@ -87,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
                 for d in densities for s in seeds for pl, mode in planners]
 
     rows = run_trials(trial, trials(FAF), "ts4_faf", args=args) if "faf" in args.sweeps else []
-    rows += run_trials(trial, trials(SEARCH), "ts4_search", args=args) if "search" in args.sweeps else []
+    rows += run_trials(trial, trials(ASTAR), "ts4_astar", args=args) if "astar" in args.sweeps else []
+    rows += run_trials(trial, trials(ORACLE), "ts4_oracle", args=args) if "oracle" in args.sweeps else []
     for r in rows:
         r["label"] = label(r)
     write_csv(args.out / "runs.csv", rows)

@@ -34,6 +34,25 @@ the original's ShortestPath obstacle logic being disabled, SPEC 8.1 item 6):
   item 7). When every module is skipped, the stochastic variant makes such a random move instead of
   giving up.
 
+Not in the paper (issue 16; docs/results_faf.md says what each rule is for):
+
+* *Live-lock cycles and stalls* (:mod:`planners.progress`, every faf planner): a configuration
+  recurring ``watch.revisits`` times closes a cycle; the modules that went round it are held (not
+  chosen as mover) until the COM has made progress or nothing else can move; the run stops as
+  "live-lock" once ``watch.max_escapes`` escapes are used, as "no progress" after
+  ``watch.stall_moves`` moves without progress.
+* *Clutter recovery* (faf1 variants, ``recover=True``): (1) the docking connector ``c_G`` must be
+  one where a module could sit, not overlapping an obstacle; (2) a leg stopped by an obstacle
+  (after the variant's own rule) re-targets the mover to the most advanced docking point it can
+  reach with no obstacle on the way (:func:`_detour`), and if there is none, the module is held
+  until another module has moved (the paper's "move another module", made to stick); (3) when
+  every module is skipped or held, every variant makes faf1's random CW move (an escape) instead
+  of giving up; (4) an obstacle lying in a hole of the collective when it blocks a leg is counted
+  as engulfed (``stats["engulfed"]``).
+
+``recover=False`` and ``watch=planners.progress.PUBLISHED`` give the paper's rules exactly
+(:func:`planners.registry.published_kwargs`).
+
 Every random choice (ties, toggles, random moves, light noise) comes from
 ``np.random.default_rng(seed)``: plans are deterministic per seed.
 """

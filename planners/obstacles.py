@@ -143,17 +143,19 @@ class ObstacleField:
         return which if d < limit else None
 
     def enclosed_by(self, centers: np.ndarray, radius: float = R) -> list[int]:
-        """Obstacles engulfed by a collective: lying in a hole of the union of its module discs.
+        """Obstacles engulfed by a collective: reaching into a hole of the union of its module discs.
 
-        A topological test, not a collision test: the discs are polygonised (and grown by 2 % so
-        that touching modules close a ring). An obstacle in such a hole is surrounded by a closed
-        ring of modules, which have flowed around it.
+        A topological test, not a collision test: the discs are polygonised and grown to 1.5 module
+        radii, so that a gap of less than one radius between two modules (which no module can pass)
+        closes a ring, while a ring round an obstacle one module across still leaves a hole. An
+        obstacle in such a hole is surrounded by modules that have flowed round it: the collective
+        has engulfed it.
         """
         if not self.shapes or len(centers) < 3:
             return []
         from shapely.ops import unary_union
 
-        union = unary_union([Point(float(x), float(y)).buffer(1.02 * radius, quad_segs=8) for x, y in centers])
+        union = unary_union([Point(float(x), float(y)).buffer(1.5 * radius, quad_segs=8) for x, y in centers])
         holes = [Polygon(ring) for part in getattr(union, "geoms", [union]) for ring in part.interiors]
         if not holes:
             return []

@@ -231,8 +231,11 @@ def test_obstacle_aware_docking_and_engulfment():
     goal = np.array([30.0, 0.0])
     assert target_connector(col, 1, goal, mover=0) == 0
     assert target_connector(col, 1, goal, mover=0, obstacle_aware=True) in (1, 11)
-    # A ring of six modules round a small obstacle engulfs it; an open chain does not.
-    ring = 2.0 * np.array([[np.cos(a), np.sin(a)] for a in np.arange(6) * np.pi / 3])
-    small = ObstacleField([np.array([[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]])])
-    assert small.enclosed_by(ring) == [0]
-    assert small.enclosed_by(ring[:5]) == []
+    # A ring of eight modules round an obstacle engulfs it, also with gaps of 0.5 R between them
+    # (no module passes); opened by one module (a gap of 1.7 R) it does not.
+    unit_ring = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])
+    box = ObstacleField([np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])])
+    touching = unit_ring / np.sin(np.pi / 8)
+    assert box.enclosed_by(touching) == [0]
+    assert box.enclosed_by(unit_ring * 1.25 / np.sin(np.pi / 8)) == [0]
+    assert box.enclosed_by(np.delete(touching, 3, axis=0)) == []
