@@ -58,6 +58,7 @@ Every random choice draws from ``np.random.default_rng(seed)``: the run is deter
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from typing import Any
@@ -67,7 +68,7 @@ import numpy as np
 from .astar import CONTROLLER_CAP_ON, CONTROLLER_STATE_CAP, SearchResult, astar, h_com
 from .geometry import R, UNIT
 from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, effective_branching_factor
-from .progress import RunMonitor, WatchParams, cap_reason, stop_reason
+from .progress import RunMonitor, WatchParams, as_watch, cap_reason, stop_reason
 from .scenarios import Scenario
 from .sensing import LightModel, brightest
 from .world import Collective, Move
@@ -196,7 +197,7 @@ def plan_astar_controller(
     max_moves: int = 2000,
     inner_radius: float = INNER_RADIUS,
     run_state_budget: int | None = RUN_STATE_BUDGET,
-    watch: WatchParams | None = None,
+    watch: WatchParams | Mapping[str, Any] | None = None,
 ) -> PlanResult:
     """Run the A* search-based controller of paper section 5.2 on ``scenario``.
 
@@ -214,7 +215,7 @@ def plan_astar_controller(
         watch: live-lock and stall watch (:class:`planners.progress.WatchParams`);
             ``WatchParams(break_cycles=False, stall_moves=0)`` is the paper's controller as published.
     """
-    watch = watch or WatchParams()
+    watch = as_watch(watch)
     rng = np.random.default_rng(seed)
     light = LightModel(noise_std=light_noise)
     goal = np.asarray(scenario.goal, dtype=float)

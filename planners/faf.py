@@ -60,15 +60,17 @@ Every random choice (ties, toggles, random moves, light noise) comes from
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from functools import partial
+from typing import Any
 
 import numpy as np
 
 from .geometry import BOT_DIAM, R, UNIT
 from .perimeter import FrozenRest, Projection, perimeter_trace, project_pair
 from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, converged
-from .progress import Cycle, RunMonitor, WatchParams, cap_reason, stop_reason
+from .progress import Cycle, RunMonitor, WatchParams, as_watch, cap_reason, stop_reason
 from .scenarios import Scenario
 from .sensing import LightModel, module_intensities
 from .world import CCW, CW, FREE, Collective, Move
@@ -362,7 +364,7 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds) -> str | None:
 # --------------------------------------------------------------------- faf0
 def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_moves: int = 5000,
               convergence_radius: float = CONVERGENCE_RADIUS, recover: bool = True,
-              watch: WatchParams | None = None) -> PlanResult:
+              watch: WatchParams | Mapping[str, Any] | None = None) -> PlanResult:
     """faf0 (paper 5.3): re-plan steps 1-4 before every single move.
 
     Exact ties between the two sequences keep the previous direction while the same module stays
@@ -380,7 +382,7 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
     ``recover``, when every module is skipped one random CW move (faf1's random move) is made
     instead of giving up, counted as an escape.
     """
-    watch = watch or WatchParams()
+    watch = as_watch(watch)
     rng = np.random.default_rng(seed)
     goal = np.asarray(scenario.goal, dtype=float)
     light = LightModel(noise_std=light_noise)
@@ -445,7 +447,7 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
 def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", light_noise: float = 0.0,
               max_moves: int = 5000, convergence_radius: float = CONVERGENCE_RADIUS,
               random_move_prob: float = 0.2, toggle_prob: float = 0.5, recover: bool = True,
-              watch: WatchParams | None = None) -> PlanResult:
+              watch: WatchParams | Mapping[str, Any] | None = None) -> PlanResult:
     """faf1 (paper 5.3) and its obstacle variants faf1_i (``"i"``), faf1_ii (``"ii"``), stochastic faf1.
 
     Plans a leg (steps 1-4) for the darkest movable module and executes it until the mover
@@ -456,7 +458,7 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown faf1 variant {variant!r}; choose one of {', '.join(VARIANTS)}")
-    watch = watch or WatchParams()
+    watch = as_watch(watch)
     rng = np.random.default_rng(seed)
     goal = np.asarray(scenario.goal, dtype=float)
     light = LightModel(noise_std=light_noise)
@@ -490,7 +492,8 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
                 continue
         if pick is None:
             tried = f", {run.monitor.escapes} escapes tried" if recover and run.monitor.escapes else ""
-            gave_up = stop_reason("stuck", f"no module can move (every module is immobile or has no useful path{tried})")
+            gave_up = stop_reason("stuck", "no module can move (every module is immobile or has no useful "
+                                           f"path{tried})")
             break
         mover, moves = pick
         if stochastic and rng.random() < random_move_prob:

@@ -17,7 +17,9 @@ and stop with a reason rather than run silently into its move cap:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -72,6 +74,17 @@ class WatchParams:
             raise ValueError("revisits must be at least 2 (a first visit is no cycle)")
         if self.max_escapes < 0 or self.stall_moves < 0 or self.min_gain_R < 0:
             raise ValueError("max_escapes, stall_moves and min_gain_R must be non-negative")
+
+
+def as_watch(watch: "WatchParams | Mapping[str, Any] | None") -> WatchParams:
+    """``watch`` as WatchParams: None gives the defaults, a mapping (a plan file's ``params``) is read."""
+    if watch is None:
+        return WatchParams()
+    if isinstance(watch, WatchParams):
+        return watch
+    if isinstance(watch, Mapping):
+        return WatchParams(**watch)
+    raise TypeError(f"watch must be WatchParams or a mapping, not {type(watch).__name__}")
 
 
 PUBLISHED = WatchParams(break_cycles=False, stall_moves=0)
@@ -163,4 +176,5 @@ def cap_reason(max_moves: int, monitor: RunMonitor | None, final_dist: float) ->
     return stop_reason("move cap", f"{max_moves} moves used up {final_dist:.2f} R from the goal{best}")
 
 
-__all__ = ["PUBLISHED", "STOP_KINDS", "Cycle", "RunMonitor", "WatchParams", "cap_reason", "stop_kind", "stop_reason"]
+__all__ = ["PUBLISHED", "STOP_KINDS", "Cycle", "RunMonitor", "WatchParams", "as_watch", "cap_reason", "stop_kind",
+           "stop_reason"]

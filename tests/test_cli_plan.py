@@ -87,3 +87,19 @@ def test_oracle_budget_unit_reaches_the_plan(tmp_path):
     bad = tmp_path / "bad.json"
     assert main(["plan", "--scenario", "ts1", "--planner", "faf1", "--cap-on", "expanded", "--out", str(bad)]) == 2
     assert not bad.exists()
+
+
+@pytest.mark.parametrize("planner", ["oracle", "astar", "faf0", "faf1", "faf1-ii"])
+def test_plan_params_replan_the_same_plan(tmp_path, planner):
+    """The executor re-plans with a plan file's ``params``: they must be accepted as they are written
+    (the watch settings as a JSON object) and give the same plan."""
+    from planners.registry import get_planner
+    from planners.scenarios import ts2
+
+    sc = ts2(6, 2)
+    fn = get_planner(planner)
+    small = {"oracle": {"state_cap": 200}, "astar": {"state_cap": 300, "max_moves": 30}}.get(planner, {"max_moves": 40})
+    first = fn(sc, seed=3, **small)
+    params = json.loads(json.dumps(first.params))
+    again = fn(sc, seed=3, **params)
+    assert again.moves == first.moves and again.params == first.params
