@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from planners.faf import plan_faf0, plan_faf1
+from planners.faf import plan_faf1
 from planners.geometry import COLLISION_DIST, R
 from planners.perimeter import FrozenRest, perimeter_trace
 from planners.progress import WatchParams
