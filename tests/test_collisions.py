@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import shapely
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -32,6 +33,7 @@ def arc_samples(center, radius, a0, a1, n=SAMPLES) -> np.ndarray:
     return np.asarray(center) + radius * np.stack([np.cos(t), np.sin(t)], axis=1)
 
 
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")  # shapely, on a near-degenerate segment
 @settings(max_examples=200, deadline=None)
 @given(cx=coord, cy=coord, a0=st.floats(-7, 7), sense=st.sampled_from([CW, CCW]),
        ax=coord, ay=coord, bx=coord, by=coord)
