@@ -16,7 +16,8 @@ did not converge and cycled (published mode: nothing broke the cycle; ours: the 
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +50,8 @@ def run_planner(sc: Scenario, planner: str, mode: str, seed: int, budget: dict[s
         "first_cycle_move": st.get("first_cycle_move"), "escapes": st.get("livelock_escapes", 0),
         "ended_livelocked": (not res.converged) and cycles > 0,
         "detours": st.get("detours"), "blocked_holds": st.get("blocked_holds"), "engulfed": st.get("engulfed"),
-        "escape_moves": st.get("escape_moves"), "lookahead_escapes": st.get("lookahead_escapes"),
+        "escape_moves": st.get("escape_moves"), "search_escapes": st.get("search_escapes"),
+        "lookahead_escapes": st.get("lookahead_escapes"),
         "random_moves": (st.get("random_moves") or 0) + (st.get("forced_random_moves") or 0)
         if "random_moves" in st else None,
     }

@@ -66,8 +66,14 @@ from typing import Any
 import numpy as np
 
 from .astar import CONTROLLER_CAP_ON, CONTROLLER_STATE_CAP, SearchResult, astar, h_com
-from .geometry import R, UNIT
-from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, effective_branching_factor
+from .geometry import UNIT, R
+from .plan import (
+    CONVERGENCE_RADIUS,
+    PlanResult,
+    Trace,
+    com_distance,
+    effective_branching_factor,
+)
 from .progress import RunMonitor, WatchParams, as_watch, cap_reason, stop_reason
 from .scenarios import Scenario
 from .sensing import LightModel, brightest
@@ -174,15 +180,15 @@ def intermediate_goal(col: Collective, lead: int, goal: np.ndarray, lookahead: i
     return centre + lookahead * LOOKAHEAD_STEP * UNIT[k]
 
 
-def plan_step(col: Collective, target: np.ndarray, frozen: int, C: float, alpha: float, state_cap: int,
+def plan_step(col: Collective, target: np.ndarray, frozen: int | None, C: float, alpha: float, state_cap: int,
               inner_radius: float = INNER_RADIUS, cap_on: str = "evaluated") -> SearchResult:
-    """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still."""
+    """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still (None: none)."""
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - target))) <= inner_radius
 
     return astar(col.copy(), target, partial(h_com, scale=C), is_goal, alpha=alpha, state_cap=state_cap,
-                 frozen=frozenset({frozen}), cap_on=cap_on)
+                 frozen=frozenset() if frozen is None else frozenset({frozen}), cap_on=cap_on)
 
 
 def plan_astar_controller(

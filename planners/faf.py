@@ -60,14 +60,14 @@ Every random choice (ties, toggles, random moves, light noise) comes from
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from typing import Any
 
 import numpy as np
 
-from .geometry import BOT_DIAM, R, UNIT
+from .geometry import BOT_DIAM, UNIT, R
 from .perimeter import FrozenRest, Projection, perimeter_trace, project_pair
 from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, converged
 from .progress import Cycle, RunMonitor, WatchParams, as_watch, cap_reason, stop_reason
@@ -223,7 +223,9 @@ class _Stats:
     engulfed: int = 0
     """Recovery: blocked legs whose obstacle lay inside the collective (in a hole of its discs)."""
     escape_moves: int = 0
-    """Random moves made to leave a live-lock cycle or a jam (recovery)."""
+    """Moves made to leave a live-lock cycle or a jam (recovery: search escapes and random moves)."""
+    search_escapes: int = 0
+    """Recovery: A* planning steps made to leave a live-lock cycle or a jam."""
     detours: int = 0
     """Recovery: blocked movers re-targeted to a docking point they can reach around the obstacle."""
     extra: dict = field(default_factory=dict)
@@ -343,13 +345,52 @@ class _Holds:
         return held
 
 
-def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds) -> str | None:
+ESCAPE_STATE_CAP: int = 2000
+"""Recovery: evaluated states of the one A* planning step that a faf run uses to leave a
+live-lock cycle or a jam (the A*-based controller's call, paper 5.2, with a small budget)."""
+
+
+def _search_escape(run: _Run, lead: int) -> int:
+    """Recovery: leave a cycle or a jam with one planning step of the A*-based controller (5.2).
+
+    The step plans toward a point 2R beyond the brightest module ``lead`` along its connector
+    closest to the light (the controller's look-ahead goal), ``lead`` frozen, with at most
+    ``ESCAPE_STATE_CAP`` evaluated states; the moves of its plan (or of its partial path to the
+    best state it found) are made. When only ``lead`` can move (the search finds no move with it
+    frozen) the step is planned again with every module free. Unlike the perimeter rule it may
+    move any module, in any order, which is what a chain jammed between obstacles needs. Returns
+    the moves made.
+    """
+    from .astar_controller import (  # astar_controller imports faf
+        DEFAULT_C,
+        intermediate_goal,
+        plan_step,
+    )
+
+    col = run.col
+    target = intermediate_goal(col, lead, run.goal, 1)
+    res = plan_step(col, target, lead, DEFAULT_C, 0.0, ESCAPE_STATE_CAP)
+    if not res.moves:
+        res = plan_step(col, target, None, DEFAULT_C, 0.0, ESCAPE_STATE_CAP)
+    made = 0
+    for mv in res.moves:
+        if run.out_of_moves() or run.done() or col.block_reason(mv) is not None:
+            break
+        run.record(mv)
+        made += 1
+    run.stats.search_escapes += 1
+    run.stats.escape_moves += made
+    return made
+
+
+def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[], int] | None) -> str | None:
     """React to the cycle the monitor reported: hold the modules that went round it.
 
     They are not chosen as mover again until the COM has made progress (another module's moves
-    got it ``watch.min_gain_R`` closer) or nothing else can move. Returns the ``gave_up`` text once
-    the escapes allowed by ``watch`` are used up, else None. With ``watch.break_cycles`` False:
-    nothing (the cycle is only counted).
+    got it ``watch.min_gain_R`` closer) or nothing else can move. With recovery (``lead`` given:
+    it names the brightest module) one search escape (:func:`_search_escape`) is made too.
+    Returns the ``gave_up`` text once the escapes allowed by ``watch`` are used up, else None.
+    With ``watch.break_cycles`` False: nothing (the cycle is only counted).
     """
     cyc, run.cycle = run.cycle, None
     if cyc is None or not watch.break_cycles:
@@ -358,6 +399,9 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds) -> str | None:
         return run.monitor.livelock_reason()
     holds.cycling |= run.cycle_movers(cyc)
     holds.cycling_since = len(run.trace.moves)
+    if lead is not None:
+        _search_escape(run, lead())
+        run.cycle = None  # the escape's own moves may revisit a state: judge it by the next cycle
     return None
 
 
@@ -389,10 +433,14 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
     run = _Run(Trace(scenario.collective()), goal, convergence_radius, max_moves, RunMonitor(watch, goal))
     col, stats = run.col, run.stats
     holds = _Holds()
+
+    def brightest_now() -> int:
+        return int(np.argmax(_readings(col, goal, light, rng)))
+
     prev: tuple[int, int] | None = None
     gave_up: str | None = None
     while not run.done():
-        gave_up = run.stop_check() or _break_cycle(run, watch, holds)
+        gave_up = run.stop_check() or _break_cycle(run, watch, holds, brightest_now if recover else None)
         if gave_up is not None:
             break
         lum = _readings(col, goal, light, rng)
@@ -400,6 +448,9 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
         if pick is None and holds.release():
             continue  # the held cycle movers are all that can move: let them
         if pick is None and recover and holds.skip and run.monitor.escape_allowed():
+            if _search_escape(run, int(np.argmax(lum))):
+                holds.skip.clear()
+                continue
             rmv = random_cw_move(col, rng, exclude=-1)
             if rmv is not None:
                 run.record(rmv)
@@ -466,23 +517,32 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
     col, stats = run.col, run.stats
     arrival_radius = ARRIVAL_FACTOR * BOT_DIAM * math.sqrt(col.n)
     holds = _Holds()
+
+    def brightest_now() -> int:
+        return int(np.argmax(_readings(col, goal, light, rng)))
+
     one_reach = False
     gave_up: str | None = None
     stochastic = variant == "stochastic"
     while not run.done():
-        gave_up = run.stop_check() or _break_cycle(run, watch, holds)
+        gave_up = run.stop_check() or _break_cycle(run, watch, holds, brightest_now if recover else None)
         if gave_up is not None:
             break
         lum = _readings(col, goal, light, rng)
         pick = darkest_movable(col, np.argsort(lum, kind="stable"), holds.all())
         if pick is None and recover and holds.release():
             continue  # only held modules can move: let them (recovery)
-        if pick is None and (stochastic and random_move_prob > 0 or recover and holds.skip):
+        jam_escape = pick is None and recover and bool(holds.skip) and run.monitor.escape_allowed()
+        if jam_escape and _search_escape(run, int(np.argmax(lum))):
+            # Every module is immobile or has no useful path: with recovery, a search escape first.
+            holds.skip.clear()
+            continue
+        if pick is None and (stochastic and random_move_prob > 0 or jam_escape):
             # Every module is immobile or has no useful path. The stochastic variant's random move
             # is the only way on (the paper's deterministic variants give up here); with recovery
-            # every variant makes one, as an escape from the jam (counted as a live-lock escape).
+            # every variant makes one when the search escape found nothing (the same jam escape).
             rmv = random_cw_move(col, rng, exclude=-1)
-            if rmv is not None and (stochastic or run.monitor.escape_allowed()):
+            if rmv is not None and (stochastic or jam_escape):
                 run.record(rmv)
                 if stochastic:
                     stats.forced_random_moves += 1

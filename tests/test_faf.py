@@ -220,6 +220,21 @@ def test_cycles_are_broken_and_runs_stop_with_a_reason():
     assert len(stuck.moves) < 700
 
 
+def test_search_escape_leaves_a_jam():
+    """TS2 configuration 14 (1.981 R spacing): after 4 moves no faf1_ii module has a tenable
+    sequence, and the paper's rules stop there; the recovery's search escape (one A* planning step
+    that may move any module) gets the chain moving again and the run converges."""
+    from planners.registry import published_kwargs
+
+    sc = ts2(10, 14)
+    paper = get_planner("faf1-ii")(sc, seed=14, **published_kwargs("faf1-ii"))
+    assert not paper.converged and paper.gave_up.startswith("stuck:") and len(paper.moves) < 10
+    ours = get_planner("faf1-ii")(sc, seed=14, max_moves=600)
+    assert ours.converged, ours.gave_up
+    assert ours.stats["search_escapes"] >= 1 and ours.stats["escape_moves"] > 0
+    replay(sc, ours)
+
+
 def test_obstacle_aware_docking_and_engulfment():
     from planners.faf import target_connector
     from planners.obstacles import ObstacleField
