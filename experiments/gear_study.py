@@ -3,7 +3,7 @@
     python -m experiments.gear_study [--trials K] [--quick] [--out DIR] [--workers N] [--resume]
         [--maps friction strength_mass load schedule] [--mechanism]
 
-Maps (each cell K Monte Carlo trials over the manufacturing spread, donuts_mj.sweep stores
+Maps (each cell K Monte Carlo trials over the manufacturing spread, donuts_core.sweep stores
 DIR/<map>.trials.csv, resumable):
 
 * ``friction``: table friction x module-module friction (friction tape);
@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from donuts_mj.sweep import RunnerOptions, Sweep, add_runner_arguments
-from donuts_mj.trial import run_trial, summarise, trial_params
-from planners.fileio import atomic_write_json
+from donuts_core.sweep import RunnerOptions, Sweep, add_runner_arguments
+from donuts_mj.primitives.montecarlo import summarise
+from donuts_mj.primitives.trial import run_trial, trial_params
+from donuts_core.fileio import atomic_write_json
 
 VARIANT = "sync"  # the schedule the maps use (see docs/primitives.md)
 
@@ -115,11 +116,11 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
     for name, p in conds.items():
         r = run_trial(p, 0)
         tr = r.pop("trace")
-        t = np.array([row["t"] for row in tr])
-        own = np.array([row["tau_own_Nm"] for row in tr])
-        con = np.array([row["tau_contact_Nm"] for row in tr])
+        t = np.array([row["t_s"] for row in tr])
+        own = np.array([row["magnet_torque_Nm"] for row in tr])
+        con = np.array([row["magnet_torque_contact_Nm"] for row in tr])
         act = t > 0.2
-        fr = np.array([row["f_radial_N"] for row in tr])
+        fr = np.array([row["magnet_radial_N"] for row in tr])
         res[name] = {"min_net_radial_after_0.2s_N": float(np.min(fr[act])), "max_net_radial_after_0.2s_N": float(np.max(fr[act])),
                      **{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
                      "I_o_kgm2": r["I_o_kgm2"], "I_contact_kgm2": r["I_contact_kgm2"], "mass_kg": r["mass_kg"],
@@ -132,8 +133,8 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
                                 "tau_contact_mNm": (con * 1e3).tolist(),
                                 "orbit_deg": [row["orbit_deg"] for row in tr],
                                 "turn_deg": [row["turn_deg"] for row in tr],
-                                "f_radial_N": [row["f_radial_N"] for row in tr],
-                                "f_tangential_N": [row["f_tangential_N"] for row in tr]}}
+                                "f_radial_N": [row["magnet_radial_N"] for row in tr],
+                                "f_tangential_N": [row["magnet_tangential_N"] for row in tr]}}
     import matplotlib
 
     matplotlib.use("Agg")

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from experiments.common import base_parser, load_rows, run_main, run_trials, write_csv, write_json
 from experiments.planner_study import MODES, label, markdown_table, paired, plot_outcomes, run_planner, summarise_group
-from planners.errors import DonutsError
-from planners.fileio import atomic_write_text
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_text
 from planners.scenarios import ts2
 
 FAF = ("faf0", "faf1", "faf1-i", "faf1-ii")

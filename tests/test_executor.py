@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from donuts_mj.cli import main
-from donuts_mj.executor import facing_sep, move_pulses, snap_module
-from donuts_mj.primitives import gear
-from donuts_mj.sep import NORTH, OFF, SOUTH
-from planners.fileio import atomic_write_json
+from donuts_mj.cli.main import main
+from donuts_mj.execution.lattice import snap_module
+from donuts_mj.execution.pulses import facing_sep, move_pulses
+from donuts_mj.primitives.schedules import gear
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_core.fileio import atomic_write_json
 from planners.plan import PlanResult, plan_to_json
 from planners.scenarios import Scenario, ts1
 from planners.world import CCW, CW, Move
@@ -83,7 +84,7 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
     rrd = tmp_path / "run.rrd"
     args = [str(plan), "--out", str(out), "--profile", "gear-tuned"]
     try:
-        import donuts_mj.recording  # noqa: F401
+        import donuts_mj.recording.rerun_log  # noqa: F401
         args += ["--rrd", str(rrd)]
     except ImportError:
         rrd = None
@@ -101,6 +102,9 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
         assert key in r
     assert r["outcome"] in ("success", "spun", "slid", "detached", "other")
     assert sum(r["charges"].values()) > 0 and s["total_charges"] > 0
+    report = (tmp_path / "execution_report.md").read_text()  # the short report beside the log
+    assert f"{s['moves_achieved']} achieved" in report and "| move type |" in report
+    assert (tmp_path / "execution_report_paths.png").stat().st_size > 1000
     if rrd is not None and shutil.which("rerun") or (rrd is not None and (Path(sys.executable).parent / "rerun").exists()):
         exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
         v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
@@ -200,7 +204,7 @@ def test_malformed_move_and_unknown_profile_are_refused(tmp_path: Path, capsys) 
 
 # ---------------------------------------------------------------------------------------- interrupts
 def _start(tmp_path: Path, plan: Path, out: Path, rrd: Path | None) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "donuts_mj.cli", "execute", str(plan), "--out", str(out)]
+    cmd = [sys.executable, "-m", "donuts_mj.cli.main", "execute", str(plan), "--out", str(out)]
     if rrd is not None:
         cmd += ["--rrd", str(rrd)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
@@ -225,7 +229,7 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
     plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)] * 6)
     out = tmp_path / "execution.json"
     try:
-        import donuts_mj.recording  # noqa: F401
+        import donuts_mj.recording.rerun_log  # noqa: F401
         rrd = tmp_path / "run.rrd"
     except ImportError:
         rrd = None
@@ -253,12 +257,12 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
 
 
 def test_bonded_dynamic_rings_stay_on_the_table() -> None:
-    """Regression (issue 5 neighbourhood check): bonded rings pressed together by the magnets used to
-    pop out of the plane (capsule shells wedge; the mover rose ~20-30 mm and landed on its
-    neighbours, orbits of -120/+160 deg for a 30 deg step). The local scene caps root z."""
-    from donuts_mj.executor import initial_bond_levels
-    from donuts_mj.neighbourhood import DEFAULT_Z_CAP_M, build_local_scene, choose_modules
-    from donuts_mj.params import load_profile
+    """Regression: bonded rings pressed together by the magnets once popped out of the plane
+    (horizontal capsule shells wedged; the mover rose 20-30 mm and landed on its neighbours). With
+    flat end-cap faces and isotropic friction no root rises, with nothing capping it."""
+    from donuts_mj.execution.pulses import initial_bond_levels
+    from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
+    from donuts_mj.model.params import load_profile
 
     profile = load_profile("gear-tuned")
     sc = ts1(4)
@@ -270,10 +274,10 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     sim = scene.sim
     qz = [int(sim.model.joint(f"m{i:02d}_root_z").qposadr[0]) for i in range(len(dyn))]
     rise = 0.0
-    for _ in range(50):  # 0.5 s of bonds only (without the cap the mover was 3 mm up at 0.3 s)
+    for _ in range(50):  # 0.5 s of bonds only (the capsule model had the mover 3 mm up at 0.3 s)
         sim.step(10)
         rise = max(rise, float(sim.data.qpos[qz].max()))
-    assert rise < 4 * DEFAULT_Z_CAP_M
+    assert rise < 10e-6  # m: the physics-invariant bound on a foot's lift
     # in-plane: no module ends on top of another (the pop-up moved the mover > 1 R)
     centres = sim.module_state().centres_R
     assert np.all(np.linalg.norm(centres - col.centers[scene.global_ids], axis=1) < 0.3)
@@ -311,8 +315,60 @@ def test_fidelity_experiment_quick(tmp_path: Path) -> None:
 
 
 def test_default_neighbourhood_is_the_one_that_matched_full_dynamics() -> None:
-    from donuts_mj.commands import execute
-    from donuts_mj.executor import ExecutorSettings
-    from donuts_mj.neighbourhood import DEFAULT_HOPS
+    import argparse
 
-    assert execute.DEFAULT_HOPS == DEFAULT_HOPS == ExecutorSettings().hops == 2
+    from donuts_mj.cli.commands import execute
+    from donuts_mj.cli.commands.execute import parse_hops
+    from donuts_mj.execution.settings import DEFAULT_HOPS, ExecutorSettings
+
+    parser = argparse.ArgumentParser()
+    execute.add_arguments(parser)
+    args = parser.parse_args(["plan.json"])
+    assert parse_hops(args.hops) == DEFAULT_HOPS == ExecutorSettings().hops == 2
+    assert args.max_replans == ExecutorSettings().max_replans
+
+
+def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
+    """A plan that moves one module back and forth (a kinematic live-lock) must not run to the move
+    cap: the state revisited more than max_state_visits times has its planned move refused and the
+    executor re-plans (physics replaced by 'every move achieved' to test the policy alone)."""
+    from donuts_mj.execution.executor import Executor
+    from donuts_mj.execution.settings import ExecutorSettings
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.primitives.trial import primitive_of
+
+    sc = ts1(4)
+    col = sc.collective()
+    move = next(iter(col.legal_moves()))
+    back = Move(move.module, move.pivot, -move.direction)
+    assert col.after(move).is_legal(back)
+    plan = {"planner": "faf1", "params": {"max_moves": 30}, "seed": 0}
+    ex = Executor(sc, [move, back] * 20, plan, load_profile("nominal"), primitive_of({"primitive": "gear"}),
+                  ExecutorSettings(max_state_visits=3, max_replans=2))
+
+    def achieved(mv, version, pos):  # the kinematic effect of an achieved move, no physics
+        ex.col.apply(mv, check=False)
+        return {"index": len(ex.records), "move": mv.to_json(), "outcome": "success", "achieved": True,
+                "retries": 0, "resync": None}
+
+    ex._execute_one = achieved
+    doc = ex.run()
+    assert any(r["why"].startswith("live-lock") for r in doc["replans"])
+    first = next(i for i, r in enumerate(doc["replans"]) if r["why"].startswith("live-lock"))
+    assert doc["replans"][first]["after_record"] + 1 <= 2 * 4 + 1  # broken when the state comes round a 5th time
+    assert len(ex.records) < 40
+
+
+def test_plan_moves_can_be_rolled_with_the_rotation_translation(tmp_path: Path) -> None:
+    """--primitive rotation-translation: the mover's own SEPs roll it (paper 3.2); the pivot only
+    gets the bond pulses the primitive starts from, mapped onto the SEPs that face each other."""
+    plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)])
+    out = tmp_path / "execution.json"
+    assert main(["execute", str(plan), "--out", str(out), "--profile", "nominal",
+                 "--primitive", "rotation-translation", "--max-retries", "0", "--max-replans", "0"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["primitive"]["name"] == "rotation-translation"
+    pulses = doc["moves"][0]["schedule"]["pulses"]
+    move = [q for q in pulses if q["purpose"] == "move"]
+    assert move and {q["module"] for q in move} == {1}  # only the mover switches during the move
+    assert sum(q["count"] for q in move) == 10  # paper 3.2: 10 charges

@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from donuts_mj.primitives import MOVER, PIVOT, build, gear, rotation, rotation_translation
-from donuts_mj.trial import OUTCOMES, classify, run_trial, summarise, trial_params, wilson_ci
-from planners.errors import DonutsError
+from donuts_mj.primitives.schedules import MOVER, PIVOT, build, gear, rotation, rotation_translation
+from donuts_mj.primitives.montecarlo import summarise, wilson_ci
+from donuts_mj.primitives.outcome import OUTCOMES, classify
+from donuts_mj.primitives.trial import run_trial, trial_params
+from donuts_core.errors import DonutsError
 
 
 def test_charge_counts_match_the_paper():
@@ -78,15 +80,16 @@ def test_connector_classification():
 
 def test_trial_runs_until_the_mover_rests():
     r = run_trial(trial_params("gear", profile="gear-tuned", spread=False), 0)
-    assert r["error"] == "" and r["at_rest"] and r["rest_extra_s"] > 0.0
+    assert "error" not in r and r["at_rest"] and r["rest_extra_s"] > 0.0
     assert r["outcome"] == "success" and [tuple(c) for c in r["contacts"]] == [(1, 5)]
-    assert r["orbit_deg"] < 27.0 and r["dist_R"] < 1.97  # bonded rings rest short of the lattice site
+    # bonded rings rest at the lattice site (30 deg, 2 R) within the arrival window
+    assert abs(r["orbit_deg"] - 30.0) < 7.5 and abs(r["dist_R"] - 2.0) < 0.03
     assert r["outcome_strict"] in OUTCOMES
 
 
 def test_spread_is_centred_on_the_profile_value():
     """Regression: the F_max draw was clipped to [0.6, 1.6] N whatever the profile's value."""
-    from donuts_mj.trial import trial_profile
+    from donuts_mj.primitives.trial import trial_profile
 
     fs = [trial_profile({"profile": "gear-tuned"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)]
     assert 1.70 < float(np.mean(fs)) < 1.88 and max(fs) > 1.9
@@ -105,7 +108,7 @@ def test_wilson_and_summary():
 def test_unpulsed_bond_stays_put():
     """Control: the bonded pair, before any pulse has ended, does not move (no spurious drift)."""
     r = run_trial(trial_params("gear", spread=False, t_end_s=0.25), 0)
-    assert r["error"] == "" and r["sim_s"] == pytest.approx(0.25, abs=0.011)
+    assert "error" not in r and r["sim_s"] == pytest.approx(0.25, abs=0.011)
     assert abs(r["orbit_deg"]) < 1.0 and abs(r["turn_deg"]) < 1.0 and abs(r["dist_R"] - 2.0) < 0.05
     assert r["pivot_shift_mm"] < 1.0  # the fixed hold holds (default weld impedance let it move 2-3 mm)
 
@@ -113,20 +116,20 @@ def test_unpulsed_bond_stays_put():
 def test_gear_nominal_fails_and_repulsion_moves_with_long_falloff():
     """Physics: at the paper's numbers the gear-like move fails; the schedule does move the mover."""
     r = run_trial(trial_params("gear", spread=False), 0)
-    assert r["error"] == "" and r["outcome"] != "success"
+    assert "error" not in r and r["outcome"] != "success"
     r = run_trial(trial_params("gear", variant="repel", spread=False, overrides={"sep.falloff_m": 0.006}), 0)
-    assert r["error"] == "" and r["orbit_deg"] > 7.5  # travelled along the pivot
+    assert "error" not in r and r["orbit_deg"] > 7.5  # travelled along the pivot
 
 
 @pytest.mark.parametrize("name", ["rotation", "rotation-translation"])
 def test_paper_primitives_run(name):
     r = run_trial(trial_params(name, spread=True), 3)
-    assert r["outcome"] in OUTCOMES and r["error"] == ""
+    assert r["outcome"] in OUTCOMES and "error" not in r
     assert r["charges_mover"] + r["charges_pivot"] == build(name).total_charges
 
 
 def test_cli_writes_summary(tmp_path):
-    from donuts_mj.cli import main
+    from donuts_mj.cli.main import main
 
     out = tmp_path / "r.json"
     assert main(["primitive", "gear", "--trials", "2", "--seed", "4", "--workers", "0", "--out", str(out)]) == 0

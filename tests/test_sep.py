@@ -11,22 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from donuts_mj.cli import main as donuts_main
-from donuts_mj.sep import (
-    MU0,
-    N_SEPS_PER_MODULE,
-    NORTH,
-    OFF,
-    PULSE_S,
-    SOUTH,
-    SEPBank,
-    SEPParams,
-    _candidate_pairs,
-    charge_response,
-    sep_forces,
-    steel_pull,
-)
-from planners.errors import DonutsError
+from donuts_mj.cli.main import main as donuts_main
+from donuts_mj.magnets.bank import SEPBank
+from donuts_core.constants import N_CONNECTORS, PULSE_S
+from donuts_mj.magnets.law import MU0, NORTH, OFF, SEPParams, SOUTH, _candidate_pairs, charge_response, sep_forces, steel_pull
+from donuts_core.errors import DonutsError
 
 P = SEPParams()
 # Sums of forces are compared with the contact pull (~1 N): rounding of a few dozen terms.
@@ -44,7 +33,7 @@ def facing(gap: float, levels, params: SEPParams = P):
 
 def ring(centre, n_modules_offset=0, angle0=0.0, radius=0.023):
     """Face points and outward normals of one module's 12 SEPs."""
-    a = angle0 + 2 * np.pi * np.arange(N_SEPS_PER_MODULE) / N_SEPS_PER_MODULE
+    a = angle0 + 2 * np.pi * np.arange(N_CONNECTORS) / N_CONNECTORS
     normal = np.stack([np.cos(a), np.sin(a)], axis=1)
     return np.asarray(centre) + radius * normal, normal
 
@@ -136,8 +125,8 @@ def test_off_off_and_same_module_do_not_interact():
     force, torque = facing(0.0, [OFF, OFF])
     assert not force.any() and not torque.any()
     pos, normal = ring((0.0, 0.0))
-    levels = np.resize([NORTH, SOUTH, NORTH], N_SEPS_PER_MODULE).astype(float)
-    force, torque = sep_forces(pos, normal, levels, np.zeros(N_SEPS_PER_MODULE, int), P)
+    levels = np.resize([NORTH, SOUTH, NORTH], N_CONNECTORS).astype(float)
+    force, torque = sep_forces(pos, normal, levels, np.zeros(N_CONNECTORS, int), P)
     assert not force.any() and not torque.any()
 
 
@@ -173,8 +162,8 @@ def random_collective(rng, n_modules, spread=0.06):
         p, n = ring(rng.uniform(-spread, spread, 2), angle0=rng.uniform(0, 2 * np.pi))
         pos.append(p)
         normal.append(n)
-        owner.append(np.full(N_SEPS_PER_MODULE, k))
-    level = rng.choice([-1.0, 0.0, 1.0, 0.3, -0.7], N_SEPS_PER_MODULE * n_modules)
+        owner.append(np.full(N_CONNECTORS, k))
+    level = rng.choice([-1.0, 0.0, 1.0, 0.3, -0.7], N_CONNECTORS * n_modules)
     return np.concatenate(pos), np.concatenate(normal), level, np.concatenate(owner)
 
 
@@ -406,9 +395,18 @@ def test_calibrate_magnet_cli_and_falloff_is_the_derived_one(tmp_path):
     estimates = [s["falloff_fit_pole_m"], s["falloff_neighbour_pole_m"], s["falloff_from_moment_m"]]
     assert min(estimates) * 0.95 <= P.falloff_m <= max(estimates) * 1.05
     assert P.falloff_m < s["falloff_max_saturated_rod_m"]
-    for name in ("magnet_force_vs_gap.csv", "magnet_falloff_sensitivity.csv", "calibrate_magnet.png"):
+    for name in ("magnet_force_vs_gap.csv", "magnet_falloff_sensitivity.csv", "calibrate_magnet.png",
+                 "magnet_laws_vs_gap.csv", "calibrate_magnet_laws.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert not list(tmp_path.glob(".*.tmp"))
+    # the two laws beside the FEM: the table law reproduces the FEM at contact and 2 mm, the
+    # dipole law repels like poles as hard as unlike ones attract
+    laws = s["laws"]
+    for state in ("ns", "nn", "noff"):
+        for where in ("contact", "2mm"):
+            assert laws[f"table_{state}_{where}_N"] == pytest.approx(laws[f"fem_{state}_{where}_N"], rel=0.02)
+    assert laws["dipole_like_over_unlike_at_contact"] == pytest.approx(1.0)
+    assert 0.15 < laws["table_like_over_unlike_at_contact"] < 0.21
 
 
 def test_calibrate_refuses_a_file_as_output_folder(tmp_path, capsys):

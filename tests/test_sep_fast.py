@@ -1,4 +1,4 @@
-"""The fast magnet path (donuts_mj.sep.SEPForceField, used by Simulation) equals the reference law."""
+"""The fast magnet path (donuts_mj.magnets.law.SEPForceField, used by Simulation) equals the reference law."""
 
 from __future__ import annotations
 
@@ -6,9 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.builder import Layout, build_collective
-from donuts_mj.params import load_profile
-from donuts_mj.sep import SEPBank, SEPForceField, SEPParams, sep_forces
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.field import SEPForceField
+from donuts_mj.magnets.law import SEPParams, sep_forces
 from donuts_mj.sim import Simulation
 from test_sep import random_collective
 
@@ -68,7 +70,8 @@ def test_fast_path_follows_motion_and_level_changes(seed):
 def test_simulation_writes_the_reference_wrench():
     """After mj_step1 the wrench Simulation writes equals the reference law moved to each COM."""
     p = load_profile("nominal")
-    col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508]], [0.0, 0.3, -0.2]), p)
+    col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508]], [0.0, 0.3, -0.2]), p,
+                          sep_backend="python")
     rng = np.random.default_rng(5)
     levels = rng.choice([-1.0, 0.0, 1.0, 0.4], (3, 12))
     sim = Simulation(col.model, col.make_data(), p, SEPBank(3, p.sep_params(), levels), handles=col.handles)

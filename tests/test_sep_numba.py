@@ -1,6 +1,6 @@
 """The compiled (numba) magnet kernels equal the numpy path, and the numpy fallback still works.
 
-The kernels compile once per process (or load from numba's cache, see donuts_mj/_sep_kernels.py).
+The kernels compile once per process (or load from numba's cache, see donuts_mj/_kernels.py).
 """
 
 from __future__ import annotations
@@ -13,10 +13,12 @@ import textwrap
 import numpy as np
 import pytest
 
-from donuts_mj import _sep_kernels
-from donuts_mj.builder import Layout, build_collective
-from donuts_mj.params import load_profile
-from donuts_mj.sep import NORTH, OFF, SOUTH, SEPBank, SEPForceField, SEPParams, sep_forces
+from donuts_mj.magnets import _kernels
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.field import SEPForceField
+from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces
 from donuts_mj.sim import Simulation
 from test_sep import random_collective
 
@@ -24,8 +26,8 @@ P = SEPParams()
 # kernel vs numpy: the same formulas in the same order; only rounding of a few terms may differ
 REL_TOL = 1e-13
 
-needs_kernels = pytest.mark.skipif(not _sep_kernels.enabled(),
-                                   reason=f"numba kernels off: {_sep_kernels.why_disabled()}")
+needs_kernels = pytest.mark.skipif(not _kernels.enabled(),
+                                   reason=f"numba kernels off: {_kernels.why_disabled()}")
 
 
 def _numpy_field(owner) -> SEPForceField:
@@ -89,7 +91,7 @@ def test_kernel_equals_numpy_and_reference_with_soft_caps(seed):
 
 def _sim(profile, seed):
     col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508], [3.0, 1.7320508]],
-                                     [0.0, 0.3, -0.2, 0.1]), profile)
+                                     [0.0, 0.3, -0.2, 0.1]), profile, sep_backend="python")
     levels = np.random.default_rng(seed).choice([-1.0, 0.0, 1.0, 0.4], (4, 12))
     return Simulation(col.model, col.make_data(), profile, SEPBank(4, profile.sep_params(), levels),
                       handles=col.handles)
@@ -126,10 +128,10 @@ def test_simulation_kernels_write_the_numpy_wrench(planar):
 @pytest.mark.parametrize("kernels", [True, False])
 def test_switching_the_same_seps_off_and_on_again(kernels):
     """All magnets off, then the same ones on again (the field's list is kept): forces come back."""
-    if kernels and not _sep_kernels.enabled():
-        pytest.skip(f"numba kernels off: {_sep_kernels.why_disabled()}")
+    if kernels and not _kernels.enabled():
+        pytest.skip(f"numba kernels off: {_kernels.why_disabled()}")
     p = load_profile("nominal")
-    col = build_collective(Layout.of([[0, 0], [2.0, 0]]), p)
+    col = build_collective(Layout.of([[0, 0], [2.0, 0]]), p, sep_backend="python")
     levels = np.zeros((2, 12))
     levels[0, 0], levels[1, 6] = 1.0, -1.0
     bank = SEPBank(2, p.sep_params(), levels)
@@ -154,7 +156,7 @@ def test_switching_the_same_seps_off_and_on_again(kernels):
 
 @needs_kernels
 def test_kernel_guard_decides_like_the_numpy_guard():
-    k = _sep_kernels.kernels()
+    k = _kernels.kernels()
     limit = np.array([2.0, 2.0, 200.0])
     fatal = np.array([1, 3], dtype=np.int64)
     warn = np.zeros(5, dtype=np.int32)
@@ -174,13 +176,15 @@ def test_kernel_guard_decides_like_the_numpy_guard():
 
 _FALLBACK_SCRIPT = textwrap.dedent("""
     import numpy as np
-    from donuts_mj import _sep_kernels
-    from donuts_mj.builder import Layout, build_collective
-    from donuts_mj.params import load_profile
-    from donuts_mj.sep import SEPBank, SEPForceField, SEPParams, sep_forces
+    from donuts_mj.magnets import _kernels
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.magnets.field import SEPForceField
+    from donuts_mj.magnets.law import SEPParams, sep_forces
     from donuts_mj.sim import PhysicsInstability, Simulation
-    assert not _sep_kernels.enabled() and "DONUTS_NO_NUMBA" in _sep_kernels.why_disabled()
-    assert _sep_kernels.warm_up() == 0.0
+    assert not _kernels.enabled() and "DONUTS_NO_NUMBA" in _kernels.why_disabled()
+    assert _kernels.warm_up() == 0.0
     rng = np.random.default_rng(4)
     pos = rng.uniform(-0.03, 0.03, (36, 2))
     a = rng.uniform(0, 2 * np.pi, 36)
@@ -193,13 +197,15 @@ _FALLBACK_SCRIPT = textwrap.dedent("""
     got = field(pos, normal, level)
     assert np.abs(got[0] - ref[0]).max() <= 1e-12 * np.abs(ref[0]).max()
     p = load_profile("nominal")
-    col = build_collective(Layout.of([[0, 0], [2.05, 0]]), p)
+    col = build_collective(Layout.of([[0, 0], [2.05, 0]]), p, sep_backend="python")
     levels = np.zeros((2, 12)); levels[0, 0], levels[1, 6] = 1.0, -1.0
     sim = Simulation(col.model, col.make_data(), p, SEPBank(2, p.sep_params(), levels), handles=col.handles)
     assert sim._kern is None
     sim.step(50)
     assert sim.last_sep_force_N[0, 0] > 0.1
-    sim.data.xfrc_applied[sim.handles.sep_body[1, 3], 0] = 1e9
+    # 1e6 N: the velocity guard catches it after one step, in module 1 (a 1e9 N kick makes MuJoCo
+    # reset the whole state inside the coupled constraint solve, which names no module reliably)
+    sim.data.xfrc_applied[sim.handles.sep_body[1, 3], 0] = 1e6
     try:
         sim.step(5)
     except PhysicsInstability as exc:
@@ -227,6 +233,6 @@ def test_kernels_are_used_by_default_when_numba_is_installed():
         pytest.skip("numba is not installed")
     if os.environ.get("DONUTS_NO_NUMBA", "").strip() not in ("", "0"):
         pytest.skip("DONUTS_NO_NUMBA is set in this run")
-    assert _sep_kernels.enabled() and _sep_kernels.why_disabled() == ""
+    assert _kernels.enabled() and _kernels.why_disabled() == ""
     field = SEPForceField(np.repeat(np.arange(2), 12), P)
     assert field._use_kernels

@@ -1,7 +1,7 @@
 """`donuts tune`: the search plumbing, resume, the racing refinement and the written profile.
 
 The physics of a trial is tested in test_primitives.py; here the trial is replaced by a cheap
-deterministic stand-in (monkeypatched into donuts_mj.tune) so that the optimiser, the stores and
+deterministic stand-in (monkeypatched into donuts_mj.primitives.tune) so that the optimiser, the stores and
 the selection logic can be checked exactly, plus one real trial through the same entry point.
 """
 
@@ -11,10 +11,10 @@ import json
 
 import pytest
 
-import donuts_mj.tune as tune
-from donuts_mj.params import load_profile
-from donuts_mj.sweep import RunnerOptions, trial_seed
-from planners.errors import DonutsError
+import donuts_mj.primitives.tune as tune
+from donuts_mj.model.params import load_profile
+from donuts_core.sweep import RunnerOptions, trial_seed
+from donuts_core.errors import DonutsError
 
 CALLS: list[tuple] = []
 
@@ -24,7 +24,7 @@ def fake_trial(params, seed):
     s = int(params["mc_seed"])
     CALLS.append((params["candidate"], s))
     ok = params["overrides"]["sep.pull_at_contact_N"] > 1.4 and s % 2 == 1
-    return {"outcome": "success" if ok else "other", "orbit_deg": 0.0, "turn_deg": 0.0, "dist_R": 2.0, "error": ""}
+    return {"outcome": "success" if ok else "other", "orbit_deg": 0.0, "turn_deg": 0.0, "dist_R": 2.0}
 
 
 @pytest.fixture
@@ -73,7 +73,7 @@ def test_refine_races_the_top_candidates_on_fresh_seeds(tmp_path, fake):
 
 
 def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
-    from donuts_mj.cli import main
+    from donuts_mj.cli.main import main
 
     search = tmp_path / "search.json"
     p = {"overrides": {"sep.pull_at_contact_N": 1.7, "friction.module": 0.5, "friction.table": 0.2},
@@ -97,4 +97,4 @@ def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
 def test_tune_trial_runs_a_real_gear_trial():
     p = tune.decode([1.11, 0.3, 0.3, 1.0, 1.0, 1.0])
     out = tune.tune_trial({**p, "candidate": 0, "mc_seed": 1}, 0)
-    assert out["outcome"] in ("success", "spun", "slid", "detached", "other") and not out["error"]
+    assert out["outcome"] in ("success", "spun", "slid", "detached", "other") and "error" not in out

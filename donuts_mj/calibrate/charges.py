@@ -1,6 +1,6 @@
 """Pull force against the number of capacitor-bank charges (paper Fig. 3B), from the SEP model.
 
-Protocol of Fig. 3B, run through :class:`donuts_mj.sep.SEPBank`: orient an SEP with 11 SOUTH
+Protocol of Fig. 3B, run through :class:`donuts_mj.magnets.law.SEPBank`: orient an SEP with 11 SOUTH
 charges, then deposit n NORTH charges (n = 0..11) and measure
 
 * the pull on a steel bar at contact (goes as level^2: the bar is magnetised by the SEP itself,
@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from donuts_mj.calibrate import prepare_out_dir, save_figure, write_csv, write_summary
-from donuts_mj.sep import NORTH, OFF, SOUTH, SEPBank, SEPParams, sep_forces, steel_pull
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces, steel_pull
 
 ORIENT_CHARGES = 11  # paper Fig. 3B: "first orienting all dipoles in one direction (using 11 charges)"
 MAX_OPPOSITE_CHARGES = 11
@@ -85,13 +86,13 @@ def run(out_dir: Path, quick: bool) -> dict:
 
     write_csv(
         out_dir / "charges_response.csv",
-        ["opposite_charges", "level", "steel_pull_N", "partner_force_N", "energy_J"],
         zip(n.tolist(), levels, steel, partner, energy),
+        ["opposite_charges", "level", "steel_pull_N", "partner_force_N", "energy_J"],
     )
     write_csv(
         out_dir / "charges_timeline.csv",
-        ["time_s", "level_step", "level_ramp"],
         zip(t_step, lv_step, lv_ramp),
+        ["time_s", "level_step", "level_ramp"],
     )
     summary = {
         "charges_to_saturation": to_saturation,

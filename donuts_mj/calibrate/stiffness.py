@@ -16,17 +16,15 @@ profile: rescale the hinge stiffness by target / measured until k_s is within 0.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from donuts_mj.builder import render_module_xml
-from donuts_mj.params import Profile, load_profile
+from donuts_mj.model.module import render_module_xml
+from donuts_mj.model.params import Profile, load_profile
 
 PAPER_K_S_N_PER_M = 28.01  # paper 3.3, +- 2.85 N/m
 PAPER_K_S_SD_N_PER_M = 2.85
@@ -70,8 +68,7 @@ def _test_model(profile: Profile) -> tuple[mujoco.MjModel, int, int]:
                     damping=[PLATE_DAMPING_NS_PER_M, 0, 0])
     plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, half, 0.02], mass=PLATE_KG,
                    **contact)
-    child = mujoco.MjSpec.from_string(render_module_xml(dataclasses.replace(
-        profile, friction=dataclasses.replace(profile.friction, table_model="feet"))))
+    child = mujoco.MjSpec.from_string(render_module_xml(profile))
     frame = spec.worldbody.add_frame(pos=[0.0, 0.0, -profile.geometry.board_height_m / 2])
     spec.attach(child, prefix="m00_", frame=frame)
     model = spec.compile()
@@ -171,7 +168,7 @@ def run(out_dir: Path, quick: bool, profile: Profile | None = None) -> dict:
     Writes ``compression.csv``, ``compression.png`` and ``summary.json`` into ``out_dir``;
     returns the summary (key ``k_s_N_per_m``).
     """
-    from planners.fileio import atomic_write_json, atomic_write_text
+    from donuts_core.fileio import atomic_write_json, atomic_write_text
 
     profile = profile or load_profile("nominal")
     out_dir = Path(out_dir)

@@ -1,0 +1,89 @@
+"""donuts plan: plan a scenario with one of the paper's planners and write a plan JSON.
+
+    donuts plan --scenario ts1|ts2|ts3|ts4|FILE.json [--modules N] [--seed S] \
+        --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] --out plan.json
+
+The plan file is the contract with the physics executor (schema in docs/plan_schema.md). Nothing is
+written when the input is bad or the run is interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from donuts_core.errors import DonutsError
+from donuts_core.fileio import atomic_write_json
+from planners.plan import plan_to_json
+from planners.registry import PLANNER_NAMES, get_planner
+from planners.scenarios import make_scenario
+
+# planner option -> (planners that take it, keyword)
+_OPTIONS = {
+    "state_cap": ({"oracle", "oracle-h0", "astar"}, "state_cap"),
+    "cap_on": ({"oracle", "oracle-h0", "astar"}, "cap_on"),
+    "C": ({"astar"}, "C"),
+    "alpha": ({"oracle", "oracle-h0", "astar"}, "alpha"),
+    "convergence_radius": (set(PLANNER_NAMES), "convergence_radius"),
+    "light_noise": ({"astar", "faf0", "faf1", "faf1-i", "faf1-ii"}, "light_noise"),
+    "max_moves": ({"astar", "faf0", "faf1", "faf1-i", "faf1-ii"}, "max_moves"),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", required=True,
+                   help="ts1, ts2, ts3, ts4 (clutter, density 0.05) or a scenario JSON file")
+    p.add_argument("--modules", type=int, default=None, help="number of modules for ts1/ts2/ts3 (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scenario generator and the planner")
+    p.add_argument("--planner", required=True, choices=PLANNER_NAMES)
+    p.add_argument("--out", required=True, type=Path, help="plan JSON to write")
+    g = p.add_argument_group("planner options (each applies to the planners named)")
+    g.add_argument("--state-cap", dest="state_cap", type=int,
+                   help="oracle, astar: state budget of one search, in --cap-on units (7000)")
+    g.add_argument("--cap-on", dest="cap_on", choices=("evaluated", "expanded"),
+                   help="oracle, astar: what --state-cap counts (oracle: expanded, astar: evaluated per call)")
+    g.add_argument("--C", dest="C", type=float, help="astar: h2 = C N D_COM scaling (0.7)")
+    g.add_argument("--alpha", type=float, help="oracle, astar: redundancy penalty alpha of Eq. 4-5 (0)")
+    g.add_argument("--convergence-radius", dest="convergence_radius", type=float,
+                   help="COM distance to the goal that counts as converged, R units (2; the controller's variant: 4)")
+    g.add_argument("--light-noise", dest="light_noise", type=float,
+                   help="on-board planners: std of Gaussian noise on light readings, relative (0)")
+    g.add_argument("--max-moves", dest="max_moves", type=int, help="on-board planners: give up after this many moves")
+
+
+def _planner_kwargs(args: argparse.Namespace) -> dict:
+    kwargs = {}
+    for name, (allowed, key) in _OPTIONS.items():
+        value = getattr(args, name)
+        if value is None:
+            continue
+        if args.planner not in allowed:
+            raise DonutsError(f"--{name.replace('_', '-')} does not apply to planner {args.planner}")
+        kwargs[key] = value
+    if kwargs.get("state_cap", 1) < 1:
+        raise DonutsError("--state-cap must be at least 1")
+    if kwargs.get("convergence_radius", 1.0) <= 0:
+        raise DonutsError("--convergence-radius must be positive")
+    if kwargs.get("light_noise", 0.0) < 0:
+        raise DonutsError("--light-noise must be non-negative")
+    if kwargs.get("max_moves", 1) < 1:
+        raise DonutsError("--max-moves must be at least 1")
+    return kwargs
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = make_scenario(args.scenario, args.modules, args.seed)
+    kwargs = _planner_kwargs(args)
+    planner = get_planner(args.planner)
+    t0 = time.monotonic()
+    result = planner(scenario, seed=args.seed, **kwargs)
+    wall = time.monotonic() - t0
+    result.stats["wall_time_s"] = round(wall, 4)
+    doc = plan_to_json(scenario, result)
+    atomic_write_json(args.out, doc)
+    status = "converged" if result.converged else f"did not converge ({result.gave_up})"
+    print(f"{args.planner} on {scenario.name}: {len(result.moves)} moves, {status}, "
+          f"final COM distance {doc['final_com_distance_R']:.2f} R, {wall:.2f} s -> {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,640 @@
+"""Executing a kinematic plan physically: per-move loop, verification, retries, resync, re-plan.
+
+A plan (``planners.plan``, schema ``donuts-plan/1``) is a list of kinematic moves (mover, pivot,
+direction). :class:`Executor` runs them one by one in MuJoCo:
+
+1. **Schedule** (:func:`move_pulses`): the gear-like primitive (``donuts_mj.primitives.schedules``, the
+   variant/reading/time scale saved with the profile, ``donuts_mj.primitives.trial.primitive_of``) is written
+   for a CCW move of a mover at +x of a pivot, in each module's own SEP numbering. For a plan move
+   it is rotated onto the SEPs that actually face each other (from the modules' orientations and
+   the contact angle), mirrored for a CW move, and its polarity flipped if the existing bond is
+   S-N instead of N-S. Before it, the mover's other bonds are released (its on SEPs and its other
+   neighbours' facing SEPs switched off, one charge per module) and the pivot bond is made N-S if
+   it is not (five charges per side). Every pulse goes into one :class:`~donuts_mj.magnets.law.SEPBank`.
+2. **Physics** (:mod:`donuts_mj.execution.neighbourhood`): a local scene, the mover dynamic and the rest of
+   its surroundings static (``hops`` sets how many contacts around the mover are dynamic;
+   ``hops=None`` simulates the whole collective). The scene is built from the kinematic (lattice)
+   state, so every move starts from a seated collective.
+3. **Verification**: after the schedule and a settle (stopped early once the mover rests), the
+   mover's centre, orientation and touching connectors are compared with the kinematic
+   expectation (``Collective.projected_center``; the orientation change the primitive's reading
+   gives; the kinematic connection table after the move). The outcome class is
+   ``donuts_mj.primitives.trial.classify`` (its tolerances). A move is **achieved** when the plan's connector
+   state is reached: the mover still bonded to the pivot (centres within 2.25 R, ``trial.DETACH_R``),
+   touching it with the SEP pair the move brings together and no longer with the start pair, and
+   resting nearer the planned site than any other (orbit within half a pitch, 15 deg,
+   ``trial.ARRIVAL_TOL_DEG``, of the planned 30 deg). Bonded flexible rings rest a few degrees
+   short of the rigid-disc site, so a centre window alone misjudges moves (docs/primitives.md
+   section 2). The planners' state is the module centres only, so an achieved move with an
+   orientation off by more than the class tolerance (class ``slid``) still leaves the collective
+   in the planned kinematic state; its orientation is measured and used for the next move's SEP
+   choice.
+4. **Failure**: the mover's physical centre is snapped to the nearest valid kinematic position
+   (:func:`snap_module`: a lattice point 2R from a module at a multiple of 30 deg, not overlapping,
+   keeping the collective connected) and its orientation to the nearest 30 deg. If that is the
+   start position (the mover did not get away) the same move is retried, up to ``max_retries``
+   times. Otherwise, or when the retries are spent, the kinematic state is re-synchronised to the
+   snapped one and, unless it equals the plan's expected state, the same planner (name and
+   parameters from the plan) re-plans from there towards the same goal (closed loop), at most
+   ``max_replans`` times.
+
+Every move leaves one record (planned and achieved pose, class, retries, charges and energy per
+module); :meth:`Executor.document` is the ``execution.json`` object (schema in docs/executor.md).
+"""
+
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from donuts_core.constants import ENERGY_PER_CHARGE_J
+from donuts_core.constants import N_CONNECTORS
+
+from donuts_mj.model.params import Profile
+from donuts_mj.primitives.schedules import Primitive
+from donuts_mj.sim import PhysicsInstability, Simulation
+from planners.plan import CONVERGENCE_RADIUS
+from planners.scenarios import Scenario
+from planners.world import CW, Collective, Move
+
+from donuts_mj.execution.neighbourhood import LocalScene, build_local_scene, choose_modules
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
+from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
+from donuts_mj.execution.lattice import _wrap_deg, snap_angle, snap_module
+from donuts_mj.execution.pulses import PlannedPulses, facing_sep, initial_bond_levels, move_pulses
+from donuts_mj.execution.settings import ExecutorSettings
+
+SCHEMA = "donuts-execution/1"
+SAMPLE_S = 0.01  # s, how often the mover is measured during a move
+
+
+@dataclass
+class MoveResult:
+    outcome: str
+    achieved: bool
+    centre_R: np.ndarray
+    theta_rad: float
+    orbit_deg: float
+    turn_deg: float
+    dist_R: float
+    touching: list[int]
+    moved: dict[int, np.ndarray]  # global id -> measured centre (R) of every dynamic module
+    thetas: dict[int, float]
+    sim_s: float
+    wall_s: float
+    compile_s: float
+    error: str = ""
+    interrupted: bool = False
+    max_lift_mm: float = 0.0  # highest rise of the mover's root above its seated height
+
+
+class _MoveTracker:
+    """The mover's angles during one attempt: orbit about the pivot and turn, unwrapped, from the
+    start of the move's first try (a retry continues them), its speed and spin, and its rise."""
+
+    def __init__(self, sim: Simulation, mover: int, pivot: int, phi0: float, th0: float, phi: float,
+                 th: float) -> None:
+        self.mover, self.pivot = mover, pivot
+        self.phi0, self.th0, self.phi, self.th = phi0, th0, phi, th
+        c = module_centres_m(sim.data, sim.handles)
+        self.prev_c = c[mover].copy()
+        self.prev_th = th
+        self.dist_m = float(np.linalg.norm(c[mover] - c[pivot]))
+        try:  # the mover's rise off the table (diagnostic: out-of-plane motion)
+            self._qz = int(sim.model.joint(f"m{mover:02d}_root_z").qposadr[0])
+        except KeyError:
+            self._qz = -1
+        self.lift_m = 0.0
+
+    @staticmethod
+    def start(sim: Simulation, mover: int, pivot: int,
+              ref: tuple[float, float, float, float] | None) -> _MoveTracker:
+        c = module_centres_m(sim.data, sim.handles)
+        th = float(module_orientations_rad(sim.data, sim.handles)[mover])
+        v = c[mover] - c[pivot]
+        phi = math.atan2(v[1], v[0])
+        if ref is None:
+            return _MoveTracker(sim, mover, pivot, phi, th, phi, th)
+        phi0, th0, phi_end, th_end = ref  # a retry: from the first try's start, unwrapped from its end
+        return _MoveTracker(sim, mover, pivot, phi0, th0, _unwrap(phi_end, phi), _unwrap(th_end, th))
+
+    def update(self, sim: Simulation, dt: float) -> tuple[float, float]:
+        """Read the new state; returns the mover's speed (m/s) and spin (rad/s) over ``dt``."""
+        c = module_centres_m(sim.data, sim.handles)
+        th_new = float(module_orientations_rad(sim.data, sim.handles)[self.mover])
+        if self._qz >= 0:
+            self.lift_m = max(self.lift_m, float(sim.data.qpos[self._qz]))
+        v = c[self.mover] - c[self.pivot]
+        self.dist_m = float(np.linalg.norm(v))
+        self.phi = _unwrap(self.phi, math.atan2(v[1], v[0]))
+        self.th = _unwrap(self.th, th_new)
+        speed = float(np.linalg.norm(c[self.mover] - self.prev_c)) / dt
+        spin = abs(self.th - self.prev_th) / dt
+        self.prev_c, self.prev_th = c[self.mover].copy(), self.th
+        return speed, spin
+
+    def orbit_turn_deg(self) -> tuple[float, float]:
+        return math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0)
+
+    def reference(self) -> tuple[float, float, float, float]:
+        """(start orbit, start turn, end orbit, end turn) rad: where a retry continues from."""
+        return (self.phi0, self.th0, self.phi, self.th)
+
+
+def _unwrap(prev: float, new: float) -> float:
+    return prev + (new - prev + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class Attempt:
+    """One physical try of a move: its result, the pulses and mapping used, the charges per
+    collective module, the scene (a retry continues it) and the angles a retry continues from."""
+
+    result: MoveResult
+    pulses: list[PlannedPulses]
+    info: dict[str, Any]
+    charges: np.ndarray
+    scene: LocalScene
+    reference: tuple[float, float, float, float]
+
+
+class Interrupted(Exception):
+    """Raised inside a move when the stop flag is set (the executor records it and returns)."""
+
+
+class Executor:
+    """Runs a plan physically; see the module docstring for the policy.
+
+    Args:
+        scenario: the plan's scenario (start centres, goal, obstacles).
+        moves: the plan's moves.
+        plan: the plan object (``planner``, ``params``, ``seed`` for re-planning; ``centers``).
+        profile: the physical profile; ``primitive``: the gear-like primitive to execute.
+        settings: :class:`ExecutorSettings`.
+        recording: an object with ``log_scene/log_sim/log_event/log_frame`` or None.
+        on_record: called with (executor, record) after every move record (write execution.json).
+        should_stop: polled during physics; True ends the run ("interrupted").
+    """
+
+    def __init__(self, scenario: Scenario, moves: Sequence[Move], plan: Mapping[str, Any], profile: Profile,
+                 primitive: Primitive, settings: ExecutorSettings | None = None, *, seed: int = 0,
+                 recording: Any = None, on_record: Callable[["Executor", dict], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None, meta: Mapping[str, Any] | None = None) -> None:
+        self.scenario = scenario
+        self.plan_moves = list(moves)
+        self.plan = dict(plan)
+        self.profile = profile
+        self.prim = primitive
+        self.settings = settings or ExecutorSettings()
+        self.seed = int(seed)
+        self.recording = recording
+        self.on_record = on_record
+        self.should_stop = should_stop or (lambda: False)
+        self.meta = dict(meta or {})
+        self.col = scenario.collective()
+        n = self.col.n
+        self.thetas = np.zeros(n)
+        self.levels = initial_bond_levels(self.col, self.thetas)
+        self.setup_charges = int(np.count_nonzero(self.levels)) * 5
+        self.phys_centres = self.col.centers.copy()
+        self.charges = np.zeros(n, dtype=np.int64)
+        self.records: list[dict] = []
+        self.replans: list[dict] = []
+        self.failed: dict[bytes, set[Move]] = {}  # state_key -> moves that failed from that state
+        self.status = "pending"
+        self.error = ""
+        self.wall_start = time.perf_counter()
+        self.wall_s = 0.0
+        self.sim_s = 0.0
+        self.radius = float(self.plan.get("params", {}).get("convergence_radius", CONVERGENCE_RADIUS))
+        self.sample_every = 1
+
+    # -- one physical attempt --------------------------------------------------------------------
+    def _attempt(self, move: Move, log_index: int, scene: LocalScene | None = None,
+                 ref: tuple[float, float, float, float] | None = None) -> Attempt:
+        """One physical try of ``move``: a new local scene, or (a retry) the previous one, continued."""
+        s = self.settings
+        col = self.col
+        m, p = move.module, move.pivot
+        adjacency = [col.neighbours(i) for i in range(col.n)]
+        pulses, info = move_pulses(self.prim, move, col.centers, self.thetas, self.levels, adjacency[m],
+                                   lead_s=s.lead_s, pulse_s=self.profile.sep_params().pulse_s)
+        compile_s = 0.0
+        if scene is None:
+            dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
+            scene = build_local_scene(col.centers, self.thetas, self.levels, self.profile, dyn, static,
+                                      self.scenario.obstacles, ramp=self.prim.ramp)
+            scene.sim.data.time = self.sim_s  # one continuous simulated timeline over the execution
+            scene.bank.advance(self.sim_s)
+            compile_s = scene.compile_s
+        sim, bank, local = scene.sim, scene.bank, scene.local_of
+        t_off = float(sim.time)
+        charges0 = bank.charges_per_module
+        for q in pulses:
+            bank.schedule(t_off + q.t_s, local[q.module], q.seps, q.kind, q.count)
+        tracker = _MoveTracker.start(sim, local[m], local[p], ref)
+        t_sched = t_off + info["schedule_end_s"]
+        err, interrupted, wall = self._simulate(scene, tracker, t_sched + self.prim.settle_s,
+                                                t_sched + s.settle_min_s, log_index)
+        res = self._move_result(scene, tracker, info, err, interrupted, wall, compile_s, t_off)
+        dq = self._take_back_levels(scene, charges0)
+        return Attempt(res, pulses, info, dq, scene, tracker.reference())
+
+    def _simulate(self, scene: LocalScene, tracker: _MoveTracker, t_max: float, t_min: float,
+                  log_index: int) -> tuple[str, bool, float]:
+        """Step the scene until ``t_max`` (or, after ``t_min``, until the mover rests); returns
+        (physics error or "", interrupted, wall seconds)."""
+        s, sim, rec = self.settings, scene.sim, self.recording
+        chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
+        dt = chunk * sim.model.opt.timestep
+        t_wall = time.perf_counter()
+        k = 0
+        try:
+            while sim.time < t_max - 1e-9:
+                if self.should_stop():
+                    return "", True, time.perf_counter() - t_wall
+                sim.step(chunk)
+                k += 1
+                speed, spin = tracker.update(sim, dt)
+                if rec is not None and k % 5 == 0:
+                    rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal, module_ids=scene.global_ids)
+                    rec.log_frame(sim)
+                if (s.early_stop and sim.time >= t_min and speed < s.rest_speed_m_per_s
+                        and spin < s.rest_spin_rad_per_s):
+                    break
+        except PhysicsInstability as exc:
+            return str(exc), False, time.perf_counter() - t_wall
+        return "", False, time.perf_counter() - t_wall
+
+    def _move_result(self, scene: LocalScene, tracker: _MoveTracker, info: Mapping[str, Any], err: str,
+                     interrupted: bool, wall: float, compile_s: float, t_off: float) -> MoveResult:
+        """Classify the attempt (the trials' test, in the primitive's frame) and read the poses."""
+        sim, h, local = scene.sim, scene.sim.handles, scene.local_of
+        lm, lp = tracker.mover, tracker.pivot
+        sgn = info["mirror"]
+        orbit, turn = tracker.orbit_turn_deg()
+        Rm = self.profile.geometry.radius_m
+        dist_R = tracker.dist_m / Rm
+        # the mover-pivot touching pairs in the primitive's frame (pivot SEP s = kp + sgn s, mover
+        # SEP s = km + sgn (s - 6)), so that the trials' connector test applies unchanged
+        kp, km = info["pivot_sep"], info["mover_sep"]
+        touching = touching_connectors(sim.data, h)
+        pairs = set()
+        for (i, k, j, l) in touching:
+            if {i, j} == {lp, lm}:
+                kpv, kmv = (k, l) if i == lp else (l, k)
+                pairs.add(((sgn * (kpv - kp)) % N_CONNECTORS, (6 + sgn * (kmv - km)) % N_CONNECTORS))
+        outcome = classify(self.prim, sgn * orbit, sgn * turn, dist_R, bool(err), contacts=sorted(pairs))
+        if interrupted:
+            outcome = "interrupted"
+        # achieved: the plan's connector state, the trials' success test (primitives.outcome)
+        achieved = not err and not interrupted and outcome == "success"
+        centres_R = module_centres_m(sim.data, h) / Rm  # the scene is built in world coordinates
+        th_all = module_orientations_rad(sim.data, h)
+        moved = {g: centres_R[local[g]].copy() for g in scene.dynamic}
+        thetas = {g: float(th_all[local[g]]) for g in scene.dynamic}
+        touch = sorted({scene.global_ids[j if i == lm else i] for (i, _, j, _) in touching if lm in (i, j)})
+        dt_sim = float(sim.time) - t_off
+        self.sim_s += dt_sim
+        return MoveResult(outcome, bool(achieved), centres_R[lm].copy(), float(th_all[lm]), orbit, turn, dist_R,
+                          touch, moved, thetas, dt_sim, wall, compile_s, err, interrupted, tracker.lift_m * 1000.0)
+
+    def _take_back_levels(self, scene: LocalScene, charges0: np.ndarray) -> np.ndarray:
+        """The scene's SEP levels into the collective's; returns the charges per collective module."""
+        bank = scene.bank
+        lv = bank.levels
+        for li, g in enumerate(scene.global_ids):
+            self.levels[g] = lv[li]
+        dq = np.zeros(self.col.n, dtype=np.int64)
+        ch = bank.charges_per_module - charges0
+        for li, g in enumerate(scene.global_ids):
+            dq[g] += int(ch[li])
+        return dq
+
+    # -- the loop --------------------------------------------------------------------------------
+    def run(self, progress: Callable[[int, int, dict], None] | None = None) -> dict:
+        """Execute the plan; returns :meth:`document`. Never raises for a physical failure."""
+        s = self.settings
+        queue = list(self.plan_moves)
+        planned_total = len(queue)
+        cap = s.max_moves if s.max_moves is not None else 3 * planned_total + 50
+        version = 0
+        pos_in_plan = 0
+        visits: dict[bytes, int] = {}  # kinematic state -> times an achieved move led to it
+        self.status = "running"
+        if self.recording is not None:
+            try:
+                self.recording.log_scene(self.scenario, planned_centers=self.plan.get("centers"))
+            except Exception as exc:  # a recording problem must not stop the execution
+                self.error = f"recording: {exc}"
+        try:
+            while queue:
+                if len(self.records) >= cap:
+                    self.status = "gave_up"
+                    self.error = f"move cap {cap} reached"
+                    break
+                if self.should_stop():
+                    self.status = "interrupted"
+                    break
+                move = queue.pop(0)
+                reason = self.col.block_reason(move)
+                if reason is not None:  # cannot happen for a validated plan unless resync changed things
+                    if not self._replan(queue, f"move {move.to_json()} illegal: {reason}"):
+                        break
+                    queue = self._queue
+                    version += 1
+                    pos_in_plan = 0
+                    continue
+                state_before = self.col.state_key()
+                if visits.get(state_before, 0) > s.max_state_visits:
+                    # a live-lock: achieved moves keep bringing the collective back to this state;
+                    # refuse the move the plan takes from it (as a failed one) and re-plan
+                    self.failed.setdefault(state_before, set()).add(move)
+                    visits[state_before] = 0
+                    if not self._replan(queue, f"live-lock: state reached {s.max_state_visits + 1} times"):
+                        break
+                    queue = self._queue
+                    version += 1
+                    pos_in_plan = 0
+                    continue
+                record = self._execute_one(move, version, pos_in_plan)
+                if record["achieved"]:
+                    reached = self.col.state_key()
+                    visits[reached] = visits.get(reached, 0) + 1
+                pos_in_plan += 1
+                self._emit(record)
+                if progress is not None:
+                    progress(len(self.records), len(self.records) + len(queue), record)
+                if record["outcome"] == "interrupted":
+                    self.status = "interrupted"
+                    break
+                if record["achieved"] or record.get("resync", {}) and record["resync"].get("matches_plan"):
+                    continue
+                if s.open_loop:
+                    continue
+                if s.avoid_failed and not record.get("error"):
+                    self.failed.setdefault(state_before, set()).add(move)
+                if self._replan(queue, "move failed"):
+                    queue = self._queue
+                    version += 1
+                    pos_in_plan = 0
+                    record["replanned"] = True
+                    self._emit(None)
+                else:
+                    break
+            else:
+                self.status = "complete"
+        except Exception as exc:
+            self.status = "error"
+            self.error = f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            self.wall_s = time.perf_counter() - self.wall_start
+            self._emit(None)
+        return self.document()
+
+    def _execute_one(self, move: Move, version: int, pos_in_plan: int) -> dict:
+        s = self.settings
+        col = self.col
+        m = move.module
+        planned_centre = col.projected_center(move)
+        after = col.after(move, check=False)
+        planned_nb = sorted(after.neighbours(m))
+        start_centre = col.centers[m].copy()
+        theta_before = float(self.thetas[m])
+        attempts = []
+        charges = np.zeros(col.n, dtype=np.int64)
+        retries = 0
+        wall = 0.0
+        sim_s = 0.0
+        rec_index = len(self.records)
+        if self.recording is not None:
+            self._log_event(f"move {rec_index}: module {m} about {move.pivot} {'cw' if move.direction == CW else 'ccw'}")
+        scene = ref = None
+        while True:
+            att = self._attempt(move, rec_index, scene, ref)
+            res, pulses, info, dq, scene, ref = att.result, att.pulses, att.info, att.charges, att.scene, att.reference
+            charges += dq
+            wall += res.wall_s + res.compile_s
+            sim_s += res.sim_s
+            attempts.append({"outcome": res.outcome, "orbit_deg": round(res.orbit_deg, 3),
+                             "turn_deg": round(res.turn_deg, 3), "dist_R": round(res.dist_R, 4),
+                             "centre_error_R": round(float(np.linalg.norm(res.centre_R - planned_centre)), 4),
+                             "sim_s": round(res.sim_s, 3), "wall_s": round(res.wall_s + res.compile_s, 3),
+                             "charges": int(dq.sum()), "max_lift_mm": round(res.max_lift_mm, 4),
+                             "error": res.error})
+            for g, c in res.moved.items():
+                self.phys_centres[g] = c
+            if res.achieved or res.interrupted:
+                break
+            at_start = self._at_start(res)
+            if at_start and retries < s.max_retries and not self.should_stop() and not res.error:
+                # retry from the current physical state: same scene, continued; the schedule is
+                # re-mapped onto the SEPs that now face the pivot (measured orientation)
+                retries += 1
+                self.thetas[m] = res.theta_rad
+                self._log_event(f"move {rec_index}: {res.outcome}, retry {retries}", "WARN")
+                continue
+            break
+        self.charges += charges
+        expected_theta = theta_before + math.radians(info["expected_turn_deg"])
+        record: dict[str, Any] = {
+            "index": rec_index, "plan_version": version, "plan_index": pos_in_plan,
+            "move": move.to_json(),
+            "planned_pose": {"centre_R": _r(planned_centre), "theta_deg": round(math.degrees(expected_theta), 3),
+                        "connections": planned_nb},
+            "achieved_pose": {"centre_R": _r(res.centre_R), "theta_deg": round(math.degrees(res.theta_rad), 3),
+                         "connections": res.touching, "orbit_deg": round(res.orbit_deg, 3),
+                         "turn_deg": round(res.turn_deg, 3), "dist_R": round(res.dist_R, 4)},
+            "centre_error_R": round(float(np.linalg.norm(res.centre_R - planned_centre)), 4),
+            "orientation_error_deg": round(_wrap_deg(math.degrees(res.theta_rad - expected_theta)), 3),
+            "connections_match": res.touching == planned_nb,
+            "outcome": res.outcome, "achieved": res.achieved, "retries": retries, "attempts": attempts,
+            "resync": None, "replanned": False,
+            "schedule": {"pivot_sep": info["pivot_sep"], "mover_sep": info["mover_sep"],
+                         "mirror": info["mirror"], "polarity": info["polarity"],
+                         "pulses": [q.to_json() for q in pulses]},
+            "charges": {str(i): int(c) for i, c in enumerate(charges) if c},
+            "energy_J": {str(i): round(float(c) * ENERGY_PER_CHARGE_J, 4) for i, c in enumerate(charges) if c},
+            "sim_s": round(sim_s, 3), "wall_s": round(wall, 3),
+        }
+        if res.error:
+            record["error"] = res.error
+        if res.interrupted:
+            return record
+        if res.achieved:
+            col.apply(move, check=False)
+            self.thetas[m] = snap_angle(res.theta_rad)
+            if s.bond_new_contacts:
+                self._bond_contacts(m, move.pivot, record)
+        else:
+            # the mover within the class tolerance of its start stays at its start; otherwise the
+            # nearest valid lattice position
+            snapped = start_centre.copy() if self._at_start(res) else snap_module(col, m, res.centre_R)
+            where = ("target" if np.linalg.norm(snapped - planned_centre) < 1e-6 else
+                     "start" if np.linalg.norm(snapped - start_centre) < 1e-6 else "other")
+            forced = s.open_loop and where != "target"  # open loop: the plan's state, whatever the physics did
+            if where == "target" or forced:
+                col.apply(move, check=False)
+            elif where == "other":
+                self._set_centre(m, snapped)
+            self.thetas[m] = snap_angle(res.theta_rad)
+            record["resync"] = {"snapped_to": where, "centre_R": _r(snapped),
+                                "snap_distance_R": round(float(np.linalg.norm(snapped - res.centre_R)), 4),
+                                "theta_deg": round(math.degrees(self.thetas[m]), 3),
+                                "matches_plan": where == "target"}
+            if forced:
+                record["resync"]["open_loop_forced"] = True
+            self._log_event(f"move {rec_index}: {res.outcome} after {retries} retries; snapped to {where}", "WARN")
+        return record
+
+    @staticmethod
+    def _at_start(res: MoveResult) -> bool:
+        return bool(not res.error and res.dist_R <= DETACH_R and abs(res.orbit_deg) <= ORBIT_TOL_DEG)
+
+    def _set_centre(self, m: int, c: np.ndarray) -> None:
+        centres = self.col.centers.copy()
+        centres[m] = c
+        self.col = Collective(centres, self.col.obstacles)
+
+    def _bond_contacts(self, m: int, pivot: int, record: dict) -> None:
+        """Bond the mover's new kinematic contacts N-S (bookkeeping: 5 charges per SEP set)."""
+        extra = np.zeros(self.col.n, dtype=np.int64)
+        for q in self.col.neighbours(m):
+            if q == pivot:
+                continue
+            v = self.col.centers[q] - self.col.centers[m]
+            a = math.atan2(v[1], v[0])
+            km, kq = facing_sep(self.thetas[m], a), facing_sep(self.thetas[q], a + math.pi)
+            lo, hi = (m, q) if m < q else (q, m)
+            for mod, k, want in ((lo, km if lo == m else kq, 1.0), (hi, kq if hi == q else km, -1.0)):
+                if abs(self.levels[mod, k] - want) > 0.1:
+                    self.levels[mod, k] = want * 0.98
+                    extra[mod] += 5
+        if extra.any():
+            self.charges += extra
+            for i in np.flatnonzero(extra):
+                key = str(int(i))
+                record["charges"][key] = record["charges"].get(key, 0) + int(extra[i])
+                record["energy_J"][key] = round(record["charges"][key] * ENERGY_PER_CHARGE_J, 4)
+            record["bond_charges"] = int(extra.sum())
+
+    def _replan(self, queue: list[Move], why: str) -> bool:
+        from planners.registry import get_planner
+
+        s = self.settings
+        if len(self.replans) >= s.max_replans:
+            self.status = "gave_up"
+            self.error = f"re-plan limit {s.max_replans} reached ({why})"
+            return False
+        name = self.plan.get("planner")
+        params = dict(self.plan.get("params") or {})
+        sc = Scenario(self.col.centers.copy(), self.scenario.goal, self.scenario.obstacles,
+                      f"{self.scenario.name}-replan{len(self.replans) + 1}",
+                      forbidden={k: frozenset(v) for k, v in self.failed.items()})
+        refused = sorted(self.failed.get(self.col.state_key(), ()))  # refused in the state re-planned from
+        seed = int(self.plan.get("seed", 0)) + 1000 * (len(self.replans) + 1) + self.seed
+        t0 = time.perf_counter()
+        try:
+            result = get_planner(name)(sc, seed=seed, **params)
+        except Exception as exc:  # a planner failing on the snapped state: stop, honestly
+            self.status = "gave_up"
+            self.error = f"re-plan with {name} failed: {type(exc).__name__}: {exc}"
+            return False
+        self.replans.append({"after_record": len(self.records) - 1, "why": why, "planner": name, "seed": seed,
+                             "moves": len(result.moves), "converged": bool(result.converged),
+                             "gave_up": result.gave_up, "wall_s": round(time.perf_counter() - t0, 3),
+                             "refused_here": [mv.to_json() for mv in refused],
+                             "failed_states": len(self.failed)})
+        self._log_event(f"re-plan {len(self.replans)} with {name}: {len(result.moves)} moves")
+        self._queue = list(result.moves)
+        if not self._queue:
+            self.status = "complete" if result.converged else "gave_up"
+            if not result.converged:
+                if refused and set(self.col.legal_moves()) <= set(refused):  # self.col forbids nothing
+                    self.error = (f"every legal move from this state failed physically ({len(refused)} tried); "
+                                  f"re-plan found no moves")
+                else:
+                    self.error = f"re-plan found no moves ({result.gave_up}; {len(refused)} failed moves refused here)"
+            return False
+        return True
+
+    # -- output ----------------------------------------------------------------------------------
+    def _log_event(self, text: str, level: str = "INFO") -> None:
+        if self.recording is not None:
+            try:
+                self.recording.log_event(text, level)
+            except Exception:
+                pass
+
+    def _emit(self, record: dict | None) -> None:
+        if record is not None:
+            self.records.append(record)
+        self.wall_s = time.perf_counter() - self.wall_start
+        if self.on_record is not None:
+            self.on_record(self, record)
+
+    def summary(self) -> dict:
+        goal = np.asarray(self.scenario.goal, dtype=float)
+        com_phys = self.phys_centres.mean(axis=0)
+        com_kin = self.col.com()
+        n_rec = len(self.records)
+        achieved = sum(1 for r in self.records if r["achieved"])
+        energy = self.charges.astype(float) * ENERGY_PER_CHARGE_J
+        d_phys = float(np.hypot(*(com_phys - goal)))
+        outcomes: dict[str, int] = {}
+        for r in self.records:
+            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+        return {
+            "status": self.status,
+            "moves_planned": len(self.plan_moves),
+            "moves_executed": n_rec,
+            "moves_achieved": achieved,
+            "fraction_achieved": round(achieved / n_rec, 4) if n_rec else None,
+            "outcomes": outcomes,
+            "retries": sum(r["retries"] for r in self.records),
+            "recoveries": sum(1 for r in self.records if r["resync"] is not None),
+            "replans": len(self.replans),
+            "final_com_distance_R": round(d_phys, 4),
+            "final_com_distance_kinematic_R": round(float(np.hypot(*(com_kin - goal))), 4),
+            "convergence_radius_R": self.radius,
+            "goal_reached": bool(d_phys <= self.radius),
+            "total_charges": int(self.charges.sum()),
+            "total_energy_J": round(float(energy.sum()), 4),
+            "setup_charges": self.setup_charges,
+            "charges_per_module": self.charges.tolist(),
+            "energy_J_per_module": [round(float(e), 4) for e in energy],
+            "sim_time_s": round(self.sim_s, 3),
+            "wall_time_s": round(self.wall_s, 3),
+            "wall_s_per_move": round(self.wall_s / n_rec, 4) if n_rec else None,
+            "error": self.error or None,
+        }
+
+    def document(self) -> dict:
+        """The execution.json object."""
+        return {
+            "schema": SCHEMA,
+            **self.meta,
+            "plan": {"planner": self.plan.get("planner"), "params": self.plan.get("params"),
+                     "seed": self.plan.get("seed"), "moves": len(self.plan_moves),
+                     "scenario": self.scenario.name, "converged": self.plan.get("converged")},
+            "profile": self.profile.name,
+            "primitive": {"name": self.prim.name, "reading": self.prim.reading, "variant": self.prim.variant,
+                          "settle_s": self.prim.settle_s, "ramp": self.prim.ramp,
+                          "charges": self.prim.charges(), "duration_s": round(self.prim.duration_s, 4)},
+            "settings": self.settings.to_json(),
+            "summary": self.summary(),
+            "moves": self.records,
+            "replans": self.replans,
+            "final": {"centres_R": _r(self.phys_centres), "kinematic_centres_R": _r(self.col.centers),
+                      "thetas_deg": [round(math.degrees(t), 3) for t in self.thetas]},
+        }
+
+
+def _r(a: Any) -> Any:
+    return np.round(np.asarray(a, dtype=float), 5).tolist()
