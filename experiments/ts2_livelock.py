@@ -17,10 +17,25 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from experiments.common import base_parser, load_rows, run_main, run_trials, write_csv, write_json
-from experiments.planner_study import MODES, label, markdown_table, paired, plot_outcomes, run_planner, summarise_group
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_text
+from experiments.common import (
+    base_parser,
+    load_rows,
+    run_main,
+    run_trials,
+    write_csv,
+    write_json,
+)
+from experiments.planner_study import (
+    MODES,
+    label,
+    markdown_table,
+    paired,
+    plot_outcomes,
+    run_planner,
+    summarise_group,
+)
 from planners.scenarios import ts2
 
 FAF = ("faf0", "faf1", "faf1-i", "faf1-ii")

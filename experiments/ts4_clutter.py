@@ -22,9 +22,23 @@ import sys
 
 import numpy as np
 
-from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
-from experiments.planner_study import label, markdown_table, paired, plot_outcomes, run_planner, summarise_group
 from donuts_core.fileio import atomic_write_text
+from experiments.common import (
+    base_parser,
+    run_main,
+    run_trials,
+    save_figure,
+    write_csv,
+    write_json,
+)
+from experiments.planner_study import (
+    label,
+    markdown_table,
+    paired,
+    plot_outcomes,
+    run_planner,
+    summarise_group,
+)
 from planners.scenarios import ts4_seeded
 
 FAF = (("faf0", "ours"), ("faf1", "ours"), ("faf1-i", "ours"), ("faf1-ii", "ours"),
