@@ -1,6 +1,6 @@
 """TS2 live-lock study (not in the paper): how often each on-board planner live-locks, with and without escapes.
 
-    python -m experiments.ts2_livelock --out out/ts2_livelock [--quick] [--configs 50] [--first-seed 0]
+    python -m experiments.ts2_livelock [--out out/ts2_livelock] [--quick] [--configs 50] [--first-seed 0]
         [--fig9b DIR] [--sweeps faf astar] [--workers 1] [--resume]
 
 Configurations ``ts2(10, k)``, k = first_seed .. first_seed + configs - 1 (the default 0..49 are the
@@ -17,6 +17,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from donuts_core.args import nonneg_int, positive_int
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_text
 from experiments.common import (
@@ -65,10 +66,10 @@ def oracle_rows(folder: Path, seeds: list[int]) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/ts2_livelock")
-    p.add_argument("--configs", type=int, default=50)
-    p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--fig9b", type=Path, default=None, help="folder of a fig9b_oracle_ts2 run (adds the Oracle)")
+    p = base_parser(__doc__.splitlines()[0], "ts2_livelock")
+    p.add_argument("--configs", type=positive_int, default=50, help="TS2 configurations (--quick: 2)")
+    p.add_argument("--first-seed", type=nonneg_int, default=0, help="seed of the first configuration")
+    p.add_argument("--fig9b", type=Path, default=None, help="folder of a fig9b_oracle_ts2 run (adds the Oracle; default: none)")
     p.add_argument("--sweeps", nargs="+", choices=SWEEPS, default=list(SWEEPS),
                    help="run only these sweeps (the summary covers the rows present); default all")
     args = p.parse_args(argv)

@@ -1,6 +1,6 @@
 """TS4 clutter study (not in the paper): every planner on seeded clutter scenarios at several densities.
 
-    python -m experiments.ts4_clutter --out out/ts4 [--quick] [--densities 0.02 0.04 0.06]
+    python -m experiments.ts4_clutter [--out out/ts4_clutter] [--quick] [--densities 0.02 0.04 0.06]
         [--scenarios 17] [--first-seed 10000] [--sweeps faf astar oracle] [--workers 1] [--resume]
 
 Scenarios ``ts4_seeded(10, density, seed)`` (planners.scenarios.ClutterParams: convex obstacles
@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from donuts_core.args import nonneg_int, positive_float, positive_int
 from donuts_core.fileio import atomic_write_text
 from experiments.common import (
     base_parser,
@@ -85,10 +86,11 @@ def plot_scenarios(densities, seed: int, path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = base_parser(__doc__.splitlines()[0], "out/ts4")
-    p.add_argument("--densities", type=float, nargs="+", default=list(DENSITIES))
-    p.add_argument("--scenarios", type=int, default=17, help="scenarios per density")
-    p.add_argument("--first-seed", type=int, default=10000)
+    p = base_parser(__doc__.splitlines()[0], "ts4_clutter")
+    p.add_argument("--densities", type=positive_float, nargs="+", default=list(DENSITIES),
+                   help="obstacle densities (covered fraction of the corridor; --quick: the first)")
+    p.add_argument("--scenarios", type=positive_int, default=17, help="scenarios per density (--quick: 2)")
+    p.add_argument("--first-seed", type=nonneg_int, default=10000, help="seed of the first scenario")
     p.add_argument("--sweeps", nargs="+", choices=SWEEPS, default=list(SWEEPS),
                    help="run only these sweeps (the summary covers the rows present); default all")
     args = p.parse_args(argv)

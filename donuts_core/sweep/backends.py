@@ -19,6 +19,10 @@ from donuts_core.sweep.trials import _one_line
 
 
 
+#: More local worker processes than this is a typo, not a machine (each is a Python process).
+MAX_WORKERS = 1024
+
+
 def default_workers() -> int:
     """The cores this process may run on."""
     try:
@@ -34,20 +38,25 @@ def _workers_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--workers must be an integer, got {text!r}") from None
     if n < 0:
         raise argparse.ArgumentTypeError("--workers must be >= 0 (0 = run in this process)")
+    if n > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"--workers must be <= {MAX_WORKERS}, got {n}")
     return n
 
 
-def add_runner_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add ``--workers N``, ``--scheduler ADDRESS`` and ``--resume`` to a command's parser."""
+def add_runner_arguments(parser: argparse.ArgumentParser, resume_help: str | None = None) -> argparse.ArgumentParser:
+    """Add ``--workers N``, ``--scheduler ADDRESS`` and ``--resume`` to a command's parser
+    (``resume_help``: where this command keeps its results store, for the help text)."""
     g = parser.add_argument_group("sweep runner")
     g.add_argument("--workers", type=_workers_arg, default=None, metavar="N",
                    help=f"local worker processes (default: the cores available, here {default_workers()}; "
                         "0 = run the trials in this process)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the trials on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, or "
-                        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes")
+                        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes "
+                        "(default: local processes)")
     g.add_argument("--resume", action="store_true",
-                   help="continue the sweep whose results store is in the output folder, skipping finished trials")
+                   help=resume_help or "continue the sweep whose results store is in the output folder (--out), "
+                                       "skipping finished trials; refused if the settings differ")
     return parser
 
 
