@@ -27,7 +27,9 @@ from donuts_core.errors import DonutsError
 from donuts_mj.cli.main import COMMANDS, command_parser, main
 
 REPO = Path(__file__).resolve().parents[1]
-EXPERIMENTS = sorted(p.stem for p in (REPO / "experiments").glob("*.py") if p.stem not in ("__init__", "common"))
+NOT_EXPERIMENTS = ("__init__", "common", "planner_study")
+"""Modules of experiments/ that are no study: shared code (planner_study: ts2_livelock, ts4_clutter)."""
+EXPERIMENTS = sorted(p.stem for p in (REPO / "experiments").glob("*.py") if p.stem not in NOT_EXPERIMENTS)
 #: Examples per property test (DONUTS_PROPERTY_EXAMPLES=500 for a longer hunt).
 PROPERTY = settings(max_examples=int(os.environ.get("DONUTS_PROPERTY_EXAMPLES", "25")), deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

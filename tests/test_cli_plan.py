@@ -17,7 +17,7 @@ KEYS = {"schema", "scenario", "planner", "params", "seed", "converged", "moves",
 
 def test_plan_file_schema(tmp_path):
     out = tmp_path / "plan.json"
-    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--state-cap", "20000", "--out", str(out)]) == 0
+    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--out", str(out)]) == 0  # default budget
     doc = json.loads(out.read_text())
     assert KEYS <= set(doc)
     assert doc["schema"] == SCHEMA and doc["converged"] is True
@@ -76,3 +76,30 @@ def test_unwritable_output_is_one_line_error(tmp_path, capsys):
     rc = main(["plan", "--scenario", "ts1", "--planner", "faf1", "--out", str(blocker / "plan.json")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "error" in err[0]
+
+
+def test_oracle_budget_unit_reaches_the_plan(tmp_path):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "ts1", "--planner", "oracle", "--cap-on", "evaluated", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["params"]["cap_on"] == "evaluated" and doc["params"]["state_cap"] == 7000
+    assert doc["converged"] is False and doc["gave_up"].startswith("state cap: 7000 evaluated")
+    bad = tmp_path / "bad.json"
+    assert main(["plan", "--scenario", "ts1", "--planner", "faf1", "--cap-on", "expanded", "--out", str(bad)]) == 2
+    assert not bad.exists()
+
+
+@pytest.mark.parametrize("planner", ["oracle", "astar", "faf0", "faf1", "faf1-ii"])
+def test_plan_params_replan_the_same_plan(tmp_path, planner):
+    """The executor re-plans with a plan file's ``params``: they must be accepted as they are written
+    (the watch settings as a JSON object) and give the same plan."""
+    from planners.registry import get_planner
+    from planners.scenarios import ts2
+
+    sc = ts2(6, 2)
+    fn = get_planner(planner)
+    small = {"oracle": {"state_cap": 200}, "astar": {"state_cap": 300, "max_moves": 30}}.get(planner, {"max_moves": 40})
+    first = fn(sc, seed=3, **small)
+    params = json.loads(json.dumps(first.params))
+    again = fn(sc, seed=3, **params)
+    assert again.moves == first.moves and again.params == first.params

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from planners.faf import plan_faf1
 from planners.geometry import COLLISION_DIST, R
 from planners.perimeter import FrozenRest, perimeter_trace
+from planners.progress import WatchParams
 from planners.registry import get_planner
 from planners.scenarios import Scenario, ts1, ts2, ts3
 from planners.world import CCW, CW, FREE, Collective
@@ -88,7 +89,7 @@ def test_stochastic_seed_matters_and_plans_stay_legal():
 def test_gives_up_after_max_moves():
     res = plan_faf1(ts1(10), variant="i", max_moves=20)
     assert not res.converged and len(res.moves) == 20
-    assert res.gave_up.startswith("max_moves")
+    assert res.gave_up.startswith("move cap:") and "20 moves" in res.gave_up
 
 
 def test_unknown_variant():
@@ -188,3 +189,68 @@ def test_fig13b_quick(tmp_path):
     assert (tmp_path / "fig13b.png").stat().st_size > 1000
     rows = (tmp_path / "runs.csv").read_text().splitlines()
     assert len(rows) == 1 + 6
+
+
+# ------------------------------------------------------------------ clutter recovery (not in the paper)
+def test_recovery_converges_where_the_published_rules_live_lock():
+    """TS4 clutter (density 0.04, seed 1): faf1_ii by the paper's rules goes round cycles of states
+    next to an obstacle and never gets there; with the recovery (hold the blocked module, detour
+    to a docking point it can reach) it converges."""
+    from planners.registry import published_kwargs
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 1)
+    paper = get_planner("faf1-ii")(sc, seed=1, max_moves=700, **published_kwargs("faf1-ii"))
+    assert not paper.converged and paper.stats["livelock_cycles"] > 0
+    assert paper.gave_up.startswith("move cap:")
+    ours = get_planner("faf1-ii")(sc, seed=1, max_moves=700)
+    assert ours.converged, ours.gave_up
+    assert ours.stats["detours"] > 0 and ours.stats["blocked_holds"] > 0
+    replay(sc, ours)
+
+
+def test_cycles_are_broken_and_runs_stop_with_a_reason():
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 4)
+    res = plan_faf1(sc, seed=4, variant="i", max_moves=700)
+    assert res.converged and res.stats["livelock_cycles"] > 0
+    stuck = plan_faf1(sc, seed=4, variant="i", max_moves=700, watch=WatchParams(max_escapes=0))
+    assert not stuck.converged and stuck.gave_up.startswith(("live-lock:", "stuck:"))
+    assert len(stuck.moves) < 700
+
+
+def test_search_escape_leaves_a_jam():
+    """TS2 configuration 14 (1.981 R spacing): after 4 moves no faf1_ii module has a tenable
+    sequence, and the paper's rules stop there; the recovery's search escape (one A* planning step
+    that may move any module) gets the chain moving again and the run converges."""
+    from planners.registry import published_kwargs
+
+    sc = ts2(10, 14)
+    paper = get_planner("faf1-ii")(sc, seed=14, **published_kwargs("faf1-ii"))
+    assert not paper.converged and paper.gave_up.startswith("stuck:") and len(paper.moves) < 10
+    ours = get_planner("faf1-ii")(sc, seed=14, max_moves=600)
+    assert ours.converged, ours.gave_up
+    assert ours.stats["search_escapes"] >= 1 and ours.stats["escape_moves"] > 0
+    replay(sc, ours)
+
+
+def test_obstacle_aware_docking_and_engulfment():
+    from planners.faf import target_connector
+    from planners.obstacles import ObstacleField
+
+    # A pair; the goal is east. Module 1's east connector (0) is the closest, but a box sits where a
+    # module docked there would be: with obstacle awareness the next connector is chosen.
+    box = np.array([[4.6, -0.2], [5.0, -0.2], [5.0, 0.2], [4.6, 0.2]])
+    col = Collective(np.array([[0.0, 0.0], [2.0, 0.0]]), ObstacleField([box]))
+    goal = np.array([30.0, 0.0])
+    assert target_connector(col, 1, goal, mover=0) == 0
+    assert target_connector(col, 1, goal, mover=0, obstacle_aware=True) in (1, 11)
+    # A ring of eight modules round an obstacle engulfs it, also with gaps of 0.5 R between them
+    # (no module passes); opened by one module (a gap of 1.7 R) it does not.
+    unit_ring = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])
+    box = ObstacleField([np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])])
+    touching = unit_ring / np.sin(np.pi / 8)
+    assert box.enclosed_by(touching) == [0]
+    assert box.enclosed_by(unit_ring * 1.25 / np.sin(np.pi / 8)) == [0]
+    assert box.enclosed_by(np.delete(touching, 3, axis=0)) == []
