@@ -372,3 +372,43 @@ def test_plan_moves_can_be_rolled_with_the_rotation_translation(tmp_path: Path) 
     move = [q for q in pulses if q["purpose"] == "move"]
     assert move and {q["module"] for q in move} == {1}  # only the mover switches during the move
     assert sum(q["count"] for q in move) == 10  # paper 3.2: 10 charges
+
+
+def test_finishing_radius_takes_off_the_physical_offset():
+    from donuts_mj.execution.executor import finishing_radius
+
+    assert finishing_radius(2.0, np.array([1.0, 0.0]), np.array([1.0, 0.0])) == 2.0
+    assert finishing_radius(2.0, np.array([1.0, 0.3]), np.array([1.0, 0.0])) == pytest.approx(1.7)
+    assert finishing_radius(2.0, np.array([5.0, 0.0]), np.array([0.0, 0.0])) == 1.0  # at least half
+
+
+def test_a_plan_done_kinematically_is_finished_until_the_physical_com_is_in():
+    """The kinematic plan converges but the modules rest off their sites (here: every physical
+    centre 0.3 R further from the goal than its lattice site): the executor re-plans toward a
+    radius tightened by that offset and stops with the physical COM inside the radius."""
+    from donuts_mj.execution.executor import Executor
+    from donuts_mj.execution.settings import ExecutorSettings
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.primitives.trial import primitive_of
+
+    sc = ts1(4)
+    away = sc.collective().com() - np.asarray(sc.goal, float)
+    shift = 0.3 * away / np.linalg.norm(away)
+    plan = {"planner": "faf1", "params": {"max_moves": 400}, "seed": 0}
+    ex = Executor(sc, [], plan, load_profile("nominal"), primitive_of({"primitive": "gear"}),
+                  ExecutorSettings(max_replans=3))
+    ex.phys_centres = ex.col.centers + shift
+
+    def achieved(mv, version, pos):  # the kinematic effect of an achieved move, the physical offset kept
+        ex.col.apply(mv, check=False)
+        ex.phys_centres = ex.col.centers + shift
+        return {"index": len(ex.records), "move": mv.to_json(), "outcome": "success", "achieved": True,
+                "retries": 0, "resync": None}
+
+    ex._execute_one = achieved
+    doc = ex.run()
+    first = doc["replans"][0]
+    assert first["why"].startswith("plan done") and first["convergence_radius"] == pytest.approx(2.0 - 0.3)
+    s = doc["summary"]
+    assert s["status"] == "complete" and s["goal_reached"], s
+    assert s["final_com_distance_kinematic_R"] <= 1.7 + 1e-9 < s["final_com_distance_R"] <= 2.0

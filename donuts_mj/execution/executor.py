@@ -146,6 +146,16 @@ class _MoveTracker:
         return (self.phi0, self.th0, self.phi, self.th)
 
 
+def finishing_radius(radius: float, com_phys: np.ndarray, com_kin: np.ndarray) -> float:
+    """Convergence radius (R) of a finishing re-plan: the plan is done kinematically but the
+    physical centre of mass is outside ``radius``. The physical COM sits ``|com_phys - com_kin|``
+    from the kinematic one (modules rest slightly off their lattice sites), so a kinematic COM
+    within ``radius`` less that offset puts the physical one inside, if the offset stays; at least
+    half the radius, so that a large offset does not ask the planner for the impossible."""
+    offset = float(np.hypot(*(np.asarray(com_phys, float) - np.asarray(com_kin, float))))
+    return max(0.5 * radius, radius - offset)
+
+
 def _unwrap(prev: float, new: float) -> float:
     return prev + (new - prev + math.pi) % (2 * math.pi) - math.pi
 
@@ -333,62 +343,69 @@ class Executor:
             except Exception as exc:  # a recording problem must not stop the execution
                 self.error = f"recording: {exc}"
         try:
-            while queue:
-                if len(self.records) >= cap:
-                    self.status = "gave_up"
-                    self.error = f"move cap {cap} reached"
-                    break
-                if self.should_stop():
-                    self.status = "interrupted"
-                    break
-                move = queue.pop(0)
-                reason = self.col.block_reason(move)
-                if reason is not None:  # cannot happen for a validated plan unless resync changed things
-                    if not self._replan(queue, f"move {move.to_json()} illegal: {reason}"):
+            while True:
+                while queue:
+                    if len(self.records) >= cap:
+                        self.status = "gave_up"
+                        self.error = f"move cap {cap} reached"
                         break
-                    queue = self._queue
-                    version += 1
-                    pos_in_plan = 0
-                    continue
-                state_before = self.col.state_key()
-                if visits.get(state_before, 0) > s.max_state_visits:
-                    # a live-lock: achieved moves keep bringing the collective back to this state;
-                    # refuse the move the plan takes from it (as a failed one) and re-plan
-                    self.failed.setdefault(state_before, set()).add(move)
-                    visits[state_before] = 0
-                    if not self._replan(queue, f"live-lock: state reached {s.max_state_visits + 1} times"):
+                    if self.should_stop():
+                        self.status = "interrupted"
                         break
-                    queue = self._queue
-                    version += 1
-                    pos_in_plan = 0
-                    continue
-                record = self._execute_one(move, version, pos_in_plan)
-                if record["achieved"]:
-                    reached = self.col.state_key()
-                    visits[reached] = visits.get(reached, 0) + 1
-                pos_in_plan += 1
-                self._emit(record)
-                if progress is not None:
-                    progress(len(self.records), len(self.records) + len(queue), record)
-                if record["outcome"] == "interrupted":
-                    self.status = "interrupted"
-                    break
-                if record["achieved"] or record.get("resync", {}) and record["resync"].get("matches_plan"):
-                    continue
-                if s.open_loop:
-                    continue
-                if s.avoid_failed and not record.get("error"):
-                    self.failed.setdefault(state_before, set()).add(move)
-                if self._replan(queue, "move failed"):
-                    queue = self._queue
-                    version += 1
-                    pos_in_plan = 0
-                    record["replanned"] = True
-                    self._emit(None)
+                    move = queue.pop(0)
+                    reason = self.col.block_reason(move)
+                    if reason is not None:  # cannot happen for a validated plan unless resync changed things
+                        if not self._replan(queue, f"move {move.to_json()} illegal: {reason}"):
+                            break
+                        queue = self._queue
+                        version += 1
+                        pos_in_plan = 0
+                        continue
+                    state_before = self.col.state_key()
+                    if visits.get(state_before, 0) > s.max_state_visits:
+                        # a live-lock: achieved moves keep bringing the collective back to this state;
+                        # refuse the move the plan takes from it (as a failed one) and re-plan
+                        self.failed.setdefault(state_before, set()).add(move)
+                        visits[state_before] = 0
+                        if not self._replan(queue, f"live-lock: state reached {s.max_state_visits + 1} times"):
+                            break
+                        queue = self._queue
+                        version += 1
+                        pos_in_plan = 0
+                        continue
+                    record = self._execute_one(move, version, pos_in_plan)
+                    if record["achieved"]:
+                        reached = self.col.state_key()
+                        visits[reached] = visits.get(reached, 0) + 1
+                    pos_in_plan += 1
+                    self._emit(record)
+                    if progress is not None:
+                        progress(len(self.records), len(self.records) + len(queue), record)
+                    if record["outcome"] == "interrupted":
+                        self.status = "interrupted"
+                        break
+                    if record["achieved"] or record.get("resync", {}) and record["resync"].get("matches_plan"):
+                        continue
+                    if s.open_loop:
+                        continue
+                    if s.avoid_failed and not record.get("error"):
+                        self.failed.setdefault(state_before, set()).add(move)
+                    if self._replan(queue, "move failed"):
+                        queue = self._queue
+                        version += 1
+                        pos_in_plan = 0
+                        record["replanned"] = True
+                        self._emit(None)
+                    else:
+                        break
                 else:
-                    break
-            else:
-                self.status = "complete"
+                    self.status = "complete"
+                    if self._finish():
+                        queue = self._queue
+                        version += 1
+                        pos_in_plan = 0
+                        continue
+                break
         except Exception as exc:
             self.status = "error"
             self.error = f"{type(exc).__name__}: {exc}"
@@ -524,7 +541,26 @@ class Executor:
                 record["energy_J"][key] = round(record["charges"][key] * ENERGY_PER_CHARGE_J, 4)
             record["bond_charges"] = int(extra.sum())
 
-    def _replan(self, queue: list[Move], why: str) -> bool:
+    def _finish(self) -> bool:
+        """The plan is done kinematically: if the physical centre of mass is still outside the
+        convergence radius, re-plan toward a radius tightened by the physical-kinematic offset
+        (:func:`finishing_radius`). True when that re-plan gave moves to execute."""
+        goal = np.asarray(self.scenario.goal, dtype=float)
+        com_phys, com_kin = self.phys_centres.mean(axis=0), self.col.com()
+        d_phys = float(np.hypot(*(com_phys - goal)))
+        if d_phys <= self.radius or len(self.replans) >= self.settings.max_replans:
+            return False
+        target = finishing_radius(self.radius, com_phys, com_kin)
+        if float(np.hypot(*(com_kin - goal))) <= target:
+            return False  # the offset is as large as the margin: nothing a kinematic plan can add
+        error = self.error
+        if self._replan([], f"plan done, physical COM {d_phys:.2f} R from the goal: finishing to {target:.2f} R",
+                        radius=target):
+            return True
+        self.status, self.error = "complete", error  # the plan was completed; the finishing re-plan added nothing
+        return False
+
+    def _replan(self, queue: list[Move], why: str, radius: float | None = None) -> bool:
         from planners.registry import get_planner
 
         s = self.settings
@@ -534,6 +570,8 @@ class Executor:
             return False
         name = self.plan.get("planner")
         params = dict(self.plan.get("params") or {})
+        if radius is not None:
+            params["convergence_radius"] = radius
         sc = Scenario(self.col.centers.copy(), self.scenario.goal, self.scenario.obstacles,
                       f"{self.scenario.name}-replan{len(self.replans) + 1}",
                       forbidden={k: frozenset(v) for k, v in self.failed.items()})
@@ -548,6 +586,7 @@ class Executor:
             return False
         self.replans.append({"after_record": len(self.records) - 1, "why": why, "planner": name, "seed": seed,
                              "moves": len(result.moves), "converged": bool(result.converged),
+                             "convergence_radius": params.get("convergence_radius", self.radius),
                              "gave_up": result.gave_up, "wall_s": round(time.perf_counter() - t0, 3),
                              "refused_here": [mv.to_json() for mv in refused],
                              "failed_states": len(self.failed)})
