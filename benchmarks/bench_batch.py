@@ -78,9 +78,16 @@ def main(argv: list[str] | None = None) -> int:
     wall_seq, cpu_seq = time.perf_counter() - t0, time.process_time() - c0
     sim_s = a.trials * nstep * m.opt.timestep
     per_step = 1e6 / (a.trials * nstep)
-    rows = [{"mode": "one by one (Simulation.step)", "threads": 1, "wall_s": round(wall_seq, 3),
-             "trials_per_min": round(a.trials / wall_seq * 60, 1), "x_real_time": round(sim_s / wall_seq, 2),
-             "cpu_us_per_trial_step": round(cpu_seq * per_step, 1)}]
+    rows = [
+        {
+            "mode": "one by one (Simulation.step)",
+            "threads": 1,
+            "wall_s": round(wall_seq, 3),
+            "trials_per_min": round(a.trials / wall_seq * 60, 1),
+            "x_real_time": round(sim_s / wall_seq, 2),
+            "cpu_us_per_trial_step": round(cpu_seq * per_step, 1),
+        }
+    ]
     nrun = nstep // SAMPLE_STEPS * SAMPLE_STEPS
     for nthread, shared in [(t, False) for t in a.threads] + [(t, True) for t in a.threads]:
         if shared:  # the trials share one schedule: its levels computed once, no Python per step
@@ -89,24 +96,44 @@ def main(argv: list[str] | None = None) -> int:
         else:
             trials = [BatchTrial(bank=copy.deepcopy(bank0), pull_factor=f) for f in pulls]
         t0, c0 = time.perf_counter(), time.process_time()
-        res = run_trials(m, trials, nrun, sample_steps=SAMPLE_STEPS,
-                         record=("site_xpos",), limits=limits, nthread=nthread)
+        res = run_trials(
+            m, trials, nrun, sample_steps=SAMPLE_STEPS, record=("site_xpos",), limits=limits, nthread=nthread
+        )
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         same = all(np.array_equal(res.last("qpos")[k], ends[k]) for k in range(a.trials))
         mode = "batched, one shared schedule (levels)" if shared else "batched (run_trials, a bank each)"
-        rows.append({"mode": mode, "threads": nthread, "wall_s": round(wall, 3),
-                     "trials_per_min": round(a.trials / wall * 60, 1), "x_real_time": round(sim_s / wall, 2),
-                     "speedup": round(wall_seq / wall, 2), "bit_identical": bool(same),
-                     "cpu_us_per_trial_step": round(cpu * per_step, 1)})
+        rows.append(
+            {
+                "mode": mode,
+                "threads": nthread,
+                "wall_s": round(wall, 3),
+                "trials_per_min": round(a.trials / wall * 60, 1),
+                "x_real_time": round(sim_s / wall, 2),
+                "speedup": round(wall_seq / wall, 2),
+                "bit_identical": bool(same),
+                "cpu_us_per_trial_step": round(cpu * per_step, 1),
+            }
+        )
     for r in rows:
         print(json.dumps(r), flush=True)
-    print(f"{a.trials} {a.primitive} trials of {nstep} steps; load average {load0:.1f} -> {os.getloadavg()[0]:.1f} "
-          f"on {os.cpu_count()} cores")
+    print(
+        f"{a.trials} {a.primitive} trials of {nstep} steps; load average {load0:.1f} -> {os.getloadavg()[0]:.1f} "
+        f"on {os.cpu_count()} cores"
+    )
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
-            json.dump({"command": "python benchmarks/bench_batch.py " + " ".join(sys.argv[1:] if argv is None else argv),
-                       "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average": load0,
-                       "load_average_end": os.getloadavg()[0], "nstep": nstep, "rows": rows}, fh, indent=1)
+            json.dump(
+                {
+                    "command": "python benchmarks/bench_batch.py " + " ".join(sys.argv[1:] if argv is None else argv),
+                    "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                    "load_average": load0,
+                    "load_average_end": os.getloadavg()[0],
+                    "nstep": nstep,
+                    "rows": rows,
+                },
+                fh,
+                indent=1,
+            )
     return 0
 
 

@@ -32,19 +32,31 @@ def bench(kind: str, n: int, max_moves: int | None, seed: int = 0, open_loop: bo
         atomic_write_json(plan, plan_to_json(sc, res))
         doc = execute_plan(plan, Path(tmp) / "execution.json", max_moves=max_moves, open_loop=open_loop)
     s = doc["summary"]
-    return {"scenario": sc.name, "plan_moves": len(res.moves), "plan_s": round(plan_s, 3),
-            "moves_executed": s["moves_executed"], "attempts": s["moves_executed"] + s["retries"],
-            "wall_time_s": s["wall_time_s"], "wall_s_per_move": s["wall_s_per_move"],
-            "sim_time_s": s["sim_time_s"], "status": s["status"], "replans": s["replans"],
-            "fraction_achieved": s["fraction_achieved"], "goal_reached": s["goal_reached"]}
+    return {
+        "scenario": sc.name,
+        "plan_moves": len(res.moves),
+        "plan_s": round(plan_s, 3),
+        "moves_executed": s["moves_executed"],
+        "attempts": s["moves_executed"] + s["retries"],
+        "wall_time_s": s["wall_time_s"],
+        "wall_s_per_move": s["wall_s_per_move"],
+        "sim_time_s": s["sim_time_s"],
+        "status": s["status"],
+        "replans": s["replans"],
+        "fraction_achieved": s["fraction_achieved"],
+        "goal_reached": s["goal_reached"],
+    }
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ts1-moves", type=int, default=None, help="cap on executed TS1 moves (default: the whole plan)")
     p.add_argument("--n100-moves", type=int, default=20)
-    p.add_argument("--open-loop", action="store_true",
-                   help="also time the whole TS1 plan in open loop (every planned move attempted once)")
+    p.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="also time the whole TS1 plan in open loop (every planned move attempted once)",
+    )
     p.add_argument("--out", type=Path, default=Path("docs/results/bench_executor.json"))
     a = p.parse_args()
     out = {"cpus": os.cpu_count(), "load_avg": os.getloadavg()}

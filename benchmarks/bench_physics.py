@@ -86,8 +86,9 @@ def bond_levels(centres: np.ndarray) -> np.ndarray:
     return levels
 
 
-def make_sim(n: int, profile: Profile, magnets: bool = True, centres: np.ndarray | None = None,
-             backend: str | None = None) -> Simulation:
+def make_sim(
+    n: int, profile: Profile, magnets: bool = True, centres: np.ndarray | None = None, backend: str | None = None
+) -> Simulation:
     centres = hex_cluster(n) if centres is None else np.asarray(centres, dtype=float)
     col = build_collective(Layout.of(centres), profile, sep_backend=backend)
     data = col.make_data()
@@ -130,23 +131,42 @@ def _profile(m, d, run, steps: int) -> dict[str, float]:
         run(steps)
     finally:
         mujoco.set_mjcb_time(None)
-    ms = {name: d.timer[getattr(_T, f"mjTIMER_{name.upper()}")].duration / steps
-          for name in ("step", "position", "velocity", "actuation", "constraint", "advance",
-                       "pos_kinematics", "pos_inertia", "pos_collision", "pos_make", "pos_project")}
+    ms = {
+        name: d.timer[getattr(_T, f"mjTIMER_{name.upper()}")].duration / steps
+        for name in (
+            "step",
+            "position",
+            "velocity",
+            "actuation",
+            "constraint",
+            "advance",
+            "pos_kinematics",
+            "pos_inertia",
+            "pos_collision",
+            "pos_make",
+            "pos_project",
+        )
+    }
     step = ms["step"] or float("nan")
     out = {"step_ms": round(ms["step"], 4)}
-    parts = {"collision": ms["pos_collision"], "make_constraints": ms["pos_make"] + ms["pos_project"],
-             "solver": ms["constraint"], "velocity_stage": ms["velocity"],
-             "kinematics_inertia": ms["pos_kinematics"] + ms["pos_inertia"],
-             "actuation": ms["actuation"], "integrate": ms["advance"]}
+    parts = {
+        "collision": ms["pos_collision"],
+        "make_constraints": ms["pos_make"] + ms["pos_project"],
+        "solver": ms["constraint"],
+        "velocity_stage": ms["velocity"],
+        "kinematics_inertia": ms["pos_kinematics"] + ms["pos_inertia"],
+        "actuation": ms["actuation"],
+        "integrate": ms["advance"],
+    }
     for k, v in parts.items():
         out[f"{k}_share"] = round(v / step, 3)
     out["other_share"] = round(1.0 - sum(parts.values()) / step, 3)
     return out
 
 
-def bench_speed(sizes: list[int], profile: Profile, seconds: float, magnets: bool = True,
-                repeats: int = 3) -> list[dict]:
+def bench_speed(
+    sizes: list[int], profile: Profile, seconds: float, magnets: bool = True, repeats: int = 3
+) -> list[dict]:
     from donuts_mj import native
 
     have_native = native.resolve_backend("auto") == "native"
@@ -204,7 +224,7 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
     names = list(paths)
     for c in range(-(-steps // chunk)):
         k = min(chunk, steps - c * chunk)
-        for name in names[c % len(names):] + names[:c % len(names)]:
+        for name in names[c % len(names) :] + names[: c % len(names)]:
             dd, run = runs[name]
             t0, c0 = time.perf_counter(), time.thread_time()
             run(k)
@@ -218,9 +238,15 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
     cpu = {k: v[1] / steps for k, v in acc.items()}  # CPU s per step
     ours = "native" if "native" in rate else ("python" if "python" in rate else "bare")
     stat = {k: v[2:] / nchunk for k, v in acc.items()}
-    row = {"modules": n, "magnets": magnets, "backend": ours, "steps_per_s": round(rate[ours], 1),
-           "bare_steps_per_s": round(rate["bare"], 1), "x_real_time": round(rate[ours] * dt, 3),
-           "ratio_to_bare": round(rate[ours] / rate["bare"], 3)}
+    row = {
+        "modules": n,
+        "magnets": magnets,
+        "backend": ours,
+        "steps_per_s": round(rate[ours], 1),
+        "bare_steps_per_s": round(rate["bare"], 1),
+        "x_real_time": round(rate[ours] * dt, 3),
+        "ratio_to_bare": round(rate[ours] / rate["bare"], 3),
+    }
     for k in ("native", "python"):
         if k in rate:
             row[f"{k}_steps_per_s"] = round(rate[k], 1)
@@ -228,11 +254,21 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
             row[f"cpu_ratio_{k}_bare"] = round(cpu["bare"] / cpu[k], 3)
     row["cpu_us_per_step"] = {k: round(v * 1e6, 1) for k, v in cpu.items()}
     st = stat[ours]
-    row.update({"bare_x_real_time": round(rate["bare"] * dt, 3), "ncon": round(st[0], 1),
-                "contacts_per_module": round(st[0] / n, 2), "table_contacts": round(st[1], 1),
-                "module_contacts": round(st[2], 1), "nefc": round(st[3], 1), "solver_iter": round(st[4], 2),
-                "bare_ncon": round(stat["bare"][0], 1), "bare_nefc": round(stat["bare"][3], 1),
-                "bare_solver_iter": round(stat["bare"][4], 2), "sim_s": round(steps * dt, 3)})
+    row.update(
+        {
+            "bare_x_real_time": round(rate["bare"] * dt, 3),
+            "ncon": round(st[0], 1),
+            "contacts_per_module": round(st[0] / n, 2),
+            "table_contacts": round(st[1], 1),
+            "module_contacts": round(st[2], 1),
+            "nefc": round(st[3], 1),
+            "solver_iter": round(st[4], 2),
+            "bare_ncon": round(stat["bare"][0], 1),
+            "bare_nefc": round(stat["bare"][3], 1),
+            "bare_solver_iter": round(stat["bare"][4], 2),
+            "sim_s": round(steps * dt, 3),
+        }
+    )
     if magnets:
         row["magnet_cpu_us"] = cost = _magnet_cost(m, x0, profile, levels, h, have_native, repeats)
         if "raw" in cpu:
@@ -309,13 +345,16 @@ def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats:
     centres = hex_cluster(n)
     levels = bond_levels(centres)
     profs = {law: profile.with_overrides({"sep.law": law}) for law in laws}
-    cols = {law: build_collective(Layout.of(centres), profs[law],
-                                  sep_backend="native" if have_native else "python") for law in laws}
+    cols = {
+        law: build_collective(Layout.of(centres), profs[law], sep_backend="native" if have_native else "python")
+        for law in laws
+    }
     first = laws[0]
     m0 = cols[first].model
     d = cols[first].make_data()
     Simulation(m0, d, profs[first], SEPBank(n, profs[first].sep_params(), levels), cols[first].handles).step(
-        int(round(0.2 / dt)))
+        int(round(0.2 / dt))
+    )
     x0 = np.empty(mujoco.mj_stateSize(m0, _INTEGRATION))
     mujoco.mj_getState(m0, d, x0, _INTEGRATION)
     steps = max(20, int(round(seconds / dt)))
@@ -339,7 +378,7 @@ def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats:
     chunk = 10
     for c in range(-(-steps // chunk)):
         k = min(chunk, steps - c * chunk)
-        for path in paths[c % len(paths):] + paths[:c % len(paths)]:
+        for path in paths[c % len(paths) :] + paths[: c % len(paths)]:
             _, run = runs[path]
             t0, c0 = time.perf_counter(), time.thread_time()
             run(k)
@@ -351,15 +390,19 @@ def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats:
         for b in backends:
             entry[f"{b}_steps_per_s"] = round(steps / wall[(law, b)], 1)
             entry[f"{b}_cpu_us_per_step"] = round(cpu[(law, b)] / steps * 1e6, 1)
-        entry["magnet_cpu_us"] = _magnet_cost(cols[law].model, x0, profs[law], levels, cols[law].handles,
-                                              have_native, repeats)
+        entry["magnet_cpu_us"] = _magnet_cost(
+            cols[law].model, x0, profs[law], levels, cols[law].handles, have_native, repeats
+        )
         row[law] = entry
     for law in laws[1:]:
-        ratio = {f"{b}_step_cpu": round(row[law][f"{b}_cpu_us_per_step"] / row[first][f"{b}_cpu_us_per_step"], 3)
-                 for b in backends}
+        ratio = {
+            f"{b}_step_cpu": round(row[law][f"{b}_cpu_us_per_step"] / row[first][f"{b}_cpu_us_per_step"], 3)
+            for b in backends
+        }
         for key in row[law]["magnet_cpu_us"]:
-            ratio[f"magnets_{key}"] = round(row[law]["magnet_cpu_us"][key] / max(row[first]["magnet_cpu_us"][key],
-                                                                                 1e-9), 3)
+            ratio[f"magnets_{key}"] = round(
+                row[law]["magnet_cpu_us"][key] / max(row[first]["magnet_cpu_us"][key], 1e-9), 3
+            )
         row[f"ratio_{law}_to_{first}"] = ratio
     return row
 
@@ -400,7 +443,7 @@ def _feet_row(n: int, profile: Profile, feet: list[int], seconds: float) -> dict
     nchunk = -(-steps // chunk)
     for c in range(nchunk):
         k = min(chunk, steps - c * chunk)
-        for f in feet[c % len(feet):] + feet[:c % len(feet)]:
+        for f in feet[c % len(feet) :] + feet[: c % len(feet)]:
             m, d, run, floor = runs[f]
             t0, c0 = time.perf_counter(), time.thread_time()
             run(k)
@@ -413,9 +456,15 @@ def _feet_row(n: int, profile: Profile, feet: list[int], seconds: float) -> dict
     for f in feet:
         a = acc[f]
         st = a[2:] / nchunk
-        row[str(f)] = {"steps_per_s": round(steps / a[0], 1), "cpu_us_per_step": round(a[1] / steps * 1e6, 1),
-                       "ncon": round(st[0], 1), "table_contacts": round(st[1], 1), "module_contacts": round(st[2], 1),
-                       "nefc": round(st[3], 1), "solver_iter": round(st[4], 2)}
+        row[str(f)] = {
+            "steps_per_s": round(steps / a[0], 1),
+            "cpu_us_per_step": round(a[1] / steps * 1e6, 1),
+            "ncon": round(st[0], 1),
+            "table_contacts": round(st[1], 1),
+            "module_contacts": round(st[2], 1),
+            "nefc": round(st[3], 1),
+            "solver_iter": round(st[4], 2),
+        }
     for f in feet[1:]:
         mine, ref = row[str(f)], row[str(feet[0])]
         row[f"cpu_ratio_{f}_to_{feet[0]}"] = round(mine["cpu_us_per_step"] / ref["cpu_us_per_step"], 3)
@@ -436,6 +485,7 @@ def _numerics_case(case: str, p: Profile) -> tuple[Simulation, float, Any]:
 
         def drive(t: float) -> None:
             sim.data.xfrc_applied[body, :2] = (0.0, 0.3) if t < 0.1 else (0.1, 0.0)
+
         return sim, 1.0, drive
     if case == "cluster5":
         # five bonded modules at rest with every facing magnet on: contacts plus 1/r^4 pulls
@@ -471,8 +521,14 @@ def _numerics_run(case: str, profile: Profile, overrides: dict) -> dict:
         ok, why = False, f"blew up at t = {exc.time_s:.3f} s"
     wall = time.perf_counter() - t0
     done = int(round(sim.time / dt))
-    row.update({"stable": ok, "note": why, "steps_per_s": round(done / wall, 1) if wall > 0 else None,
-                "real_time_factor": round(done * dt / wall, 3) if wall > 0 else None})
+    row.update(
+        {
+            "stable": ok,
+            "note": why,
+            "steps_per_s": round(done / wall, 1) if wall > 0 else None,
+            "real_time_factor": round(done * dt / wall, 3) if wall > 0 else None,
+        }
+    )
     if ok:
         row["centres_m"] = module_centres_m(sim.data, sim.handles).copy()
         row["thetas_rad"] = module_orientations_rad(sim.data, sim.handles).copy()
@@ -498,11 +554,9 @@ def numerics_grid(profile: Profile) -> list[dict]:
             grid.append({"numerics.timestep_s": dt, "numerics.integrator": integrator})
     for dt in (0.0005, 0.001):
         for solver in ("CG", "PGS"):
-            grid.append({"numerics.timestep_s": dt, "numerics.integrator": "implicitfast",
-                         "numerics.solver": solver})
+            grid.append({"numerics.timestep_s": dt, "numerics.integrator": "implicitfast", "numerics.solver": solver})
     for it in (3, 5, 10):
-        grid.append({"numerics.timestep_s": 0.001, "numerics.integrator": "implicitfast",
-                     "numerics.iterations": it})
+        grid.append({"numerics.timestep_s": 0.001, "numerics.integrator": "implicitfast", "numerics.iterations": it})
     grid.append({"numerics.timestep_s": 0.001, "numerics.integrator": "implicitfast", "numerics.tolerance": 1e-6})
     return grid
 
@@ -532,8 +586,13 @@ def bench_numerics(profile: Profile, cases: tuple[str, ...] = NUMERICS_CASES) ->
                 row["turn_err_deg"] = round(float(np.degrees(np.abs(dth).max())), 3)
                 row["kinetic_J"] = float(f"{r['kinetic_J']:.3g}")
                 if case != "cluster5":
-                    row["final_gap_mm"] = round(float((np.linalg.norm(r["centres_m"][1] - r["centres_m"][0])
-                                                       - 2 * profile.geometry.radius_m) * 1e3), 3)
+                    row["final_gap_mm"] = round(
+                        float(
+                            (np.linalg.norm(r["centres_m"][1] - r["centres_m"][0]) - 2 * profile.geometry.radius_m)
+                            * 1e3
+                        ),
+                        3,
+                    )
             out.append(row)
             print(json.dumps(row), flush=True)
     return out
@@ -547,14 +606,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--numerics", action="store_true", help="dt / integrator / solver sweep instead")
     parser.add_argument("--cases", nargs="+", default=list(NUMERICS_CASES), choices=NUMERICS_CASES)
-    parser.add_argument("--no-magnets", action="store_true",
-                        help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine")
-    parser.add_argument("--repeats", type=int, default=3, help="speed: best of this many runs of the magnet-cost timing")
+    parser.add_argument(
+        "--no-magnets",
+        action="store_true",
+        help="speed without an SEP bank (MuJoCo alone), to judge a run on a loaded machine",
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="speed: best of this many runs of the magnet-cost timing"
+    )
     parser.add_argument("--json", help="also write the rows to this JSON file")
-    parser.add_argument("--feet", type=int, nargs="+", default=None,
-                        help="table-feet counts side by side in one run (bench_feet), e.g. --feet 12 6")
-    parser.add_argument("--law", nargs="+", choices=("dipole", "table"),
-                        help="SEP force law(s); two: both side by side in one run (bench_laws)")
+    parser.add_argument(
+        "--feet",
+        type=int,
+        nargs="+",
+        default=None,
+        help="table-feet counts side by side in one run (bench_feet), e.g. --feet 12 6",
+    )
+    parser.add_argument(
+        "--law",
+        nargs="+",
+        choices=("dipole", "table"),
+        help="SEP force law(s); two: both side by side in one run (bench_laws)",
+    )
     args = parser.parse_args(argv)
     load0 = os.getloadavg()
     profile = load_profile(args.profile)
@@ -572,9 +645,18 @@ def main(argv: list[str] | None = None) -> int:
         rows = bench_speed(args.sizes, profile, args.seconds, magnets=not args.no_magnets, repeats=args.repeats)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"command": "python benchmarks/bench_physics.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-                       "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average_start": load0,
-                       "load_average": os.getloadavg(), "rows": rows}, fh, indent=1)
+            json.dump(
+                {
+                    "command": "python benchmarks/bench_physics.py "
+                    + " ".join(argv if argv is not None else sys.argv[1:]),
+                    "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                    "load_average_start": load0,
+                    "load_average": os.getloadavg(),
+                    "rows": rows,
+                },
+                fh,
+                indent=1,
+            )
     return 0
 
 

@@ -41,9 +41,15 @@ def bench_faf1(n: int, max_moves: int, seed: int) -> dict:
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     moves = max(len(res.moves), 1)
-    return {"planner": "faf1", "n_modules": n, "moves": len(res.moves), "converged": res.converged,
-            "wall_s": round(wall, 3), "ms_per_move": round(1000 * wall / moves, 3),
-            "peak_mem_MiB": round(peak / 2**20, 2)}
+    return {
+        "planner": "faf1",
+        "n_modules": n,
+        "moves": len(res.moves),
+        "converged": res.converged,
+        "wall_s": round(wall, 3),
+        "ms_per_move": round(1000 * wall / moves, 3),
+        "peak_mem_MiB": round(peak / 2**20, 2),
+    }
 
 
 def bench_oracle() -> dict:
@@ -52,9 +58,15 @@ def bench_oracle() -> dict:
     t0 = time.perf_counter()
     res = planner(sc, state_cap=20000)
     wall = time.perf_counter() - t0
-    return {"planner": "oracle", "scenario": "ts1", "converged": res.converged, "moves": len(res.moves),
-            "evaluated_states": res.evaluated_states, "wall_s": round(wall, 3),
-            "states_per_s": round(res.evaluated_states / wall, 1)}
+    return {
+        "planner": "oracle",
+        "scenario": "ts1",
+        "converged": res.converged,
+        "moves": len(res.moves),
+        "evaluated_states": res.evaluated_states,
+        "wall_s": round(wall, 3),
+        "states_per_s": round(res.evaluated_states / wall, 1),
+    }
 
 
 def main() -> int:
@@ -67,16 +79,22 @@ def main() -> int:
     load = os.getloadavg()
     print(f"load average before the run: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2 cores)")
     rows = [bench_oracle()]
-    print(f"oracle TS1 (h1): {rows[0]['wall_s']} s, {rows[0]['evaluated_states']} states, "
-          f"{rows[0]['states_per_s']} states/s, converged={rows[0]['converged']}")
+    print(
+        f"oracle TS1 (h1): {rows[0]['wall_s']} s, {rows[0]['evaluated_states']} states, "
+        f"{rows[0]['states_per_s']} states/s, converged={rows[0]['converged']}"
+    )
     print(f"{'N':>6} {'moves':>6} {'ms/move':>9} {'peak MiB':>9} converged")
     for n in args.sizes:
         r = bench_faf1(n, args.moves, args.seed)
         rows.append(r)
         print(f"{n:>6} {r['moves']:>6} {r['ms_per_move']:>9.3f} {r['peak_mem_MiB']:>9.2f} {r['converged']}")
     if args.json:
-        meta = {"python": platform.python_version(), "machine": platform.machine(), "command": " ".join(sys.argv),
-                "load_average": load}
+        meta = {
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "command": " ".join(sys.argv),
+            "load_average": load,
+        }
         args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     return 0
 

@@ -42,17 +42,31 @@ def _run(prim: str, mode: str, backend: str | None, trials: int) -> tuple[dict, 
     threads = int(n) if kind == "threads" else None
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        res, summ = monte_carlo(trial_params(prim), trials, 0, d, name="bench",
-                                options=RunnerOptions(workers=0 if threads else int(n), progress=False),
-                                threads=threads)
+        res, summ = monte_carlo(
+            trial_params(prim),
+            trials,
+            0,
+            d,
+            name="bench",
+            options=RunnerOptions(workers=0 if threads else int(n), progress=False),
+            threads=threads,
+        )
         wall = time.perf_counter() - t0
     sim = sum(r.get("sim_s", 0.0) for r in res) / max(1, len(res))
     per = sum(r.get("sim_wall_s", 0.0) for r in res) / max(1, len(res))
-    row = {"primitive": prim, "mode": mode, "backend": backend or "auto", "trials": trials,
-           "wall_s": round(wall, 2), "trials_per_min": round(trials / wall * 60, 1),
-           "sim_s_per_trial": round(sim, 3), "real_time_factor": round(sim / per, 2) if per else None,
-           "success_rate": summ.get("success_rate"), "counts": summ.get("counts"),
-           "load_average": round(os.getloadavg()[0], 2)}
+    row = {
+        "primitive": prim,
+        "mode": mode,
+        "backend": backend or "auto",
+        "trials": trials,
+        "wall_s": round(wall, 2),
+        "trials_per_min": round(trials / wall * 60, 1),
+        "sim_s_per_trial": round(sim, 3),
+        "real_time_factor": round(sim / per, 2) if per else None,
+        "success_rate": summ.get("success_rate"),
+        "counts": summ.get("counts"),
+        "load_average": round(os.getloadavg()[0], 2),
+    }
     return row, res
 
 
@@ -60,14 +74,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--workers", type=int, nargs="+", default=[0, 2])
-    ap.add_argument("--backends", nargs="+", default=[None], choices=["python", "native", "auto"],
-                    help="magnet backends to compare (DONUTS_SEP_BACKEND for the trials)")
+    ap.add_argument(
+        "--backends",
+        nargs="+",
+        default=[None],
+        choices=["python", "native", "auto"],
+        help="magnet backends to compare (DONUTS_SEP_BACKEND for the trials)",
+    )
     ap.add_argument("--threads", type=int, nargs="*", default=[], help="batched runs on this many threads")
-    ap.add_argument("--primitives", nargs="+", default=["rotation", "rotation-translation", "gear"],
-                    choices=["rotation", "rotation-translation", "gear"])
-    ap.add_argument("--rounds", type=int, default=1,
-                    help="repeat every mode this often, the order rotated each round (a shared machine's load "
-                         "changes: compare modes within a round)")
+    ap.add_argument(
+        "--primitives",
+        nargs="+",
+        default=["rotation", "rotation-translation", "gear"],
+        choices=["rotation", "rotation-translation", "gear"],
+    )
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="repeat every mode this often, the order rotated each round (a shared machine's load "
+        "changes: compare modes within a round)",
+    )
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     rows = []
@@ -79,7 +106,7 @@ def main(argv=None) -> int:
         for prim in a.primitives:
             first: dict[str, list] = {}
             for rnd in range(a.rounds):
-                for mode in modes[rnd % len(modes):] + modes[:rnd % len(modes)]:
+                for mode in modes[rnd % len(modes) :] + modes[: rnd % len(modes)]:
                     for backend in a.backends:
                         _set_backend(backend if backend is not None else saved)  # read by the trials and workers
                         row, res = _run(prim, mode, backend, a.trials)
@@ -92,11 +119,17 @@ def main(argv=None) -> int:
                             first[key] = stripped
                         rows.append(row)
                         outcomes.setdefault((prim, mode), {})[key] = [r.get("outcome") for r in res]
-                        print(f"{prim:22s} round {rnd} {mode:9s} {row['backend']:6s}: {row['trials_per_min']:6.1f} "
-                              f"trials/min ({row['sim_s_per_trial']} s simulated per trial, real-time factor "
-                              f"{row['real_time_factor']}, load {row['load_average']}), success {row['success_rate']}"
-                              + (f", rows identical: {row['rows_identical_to_first']}"
-                                 if "rows_identical_to_first" in row else ""), flush=True)
+                        print(
+                            f"{prim:22s} round {rnd} {mode:9s} {row['backend']:6s}: {row['trials_per_min']:6.1f} "
+                            f"trials/min ({row['sim_s_per_trial']} s simulated per trial, real-time factor "
+                            f"{row['real_time_factor']}, load {row['load_average']}), success {row['success_rate']}"
+                            + (
+                                f", rows identical: {row['rows_identical_to_first']}"
+                                if "rows_identical_to_first" in row
+                                else ""
+                            ),
+                            flush=True,
+                        )
     finally:
         _set_backend(saved)
     same = {f"{p} {m}": sum(x == y for x, y in zip(*v.values())) for (p, m), v in outcomes.items() if len(v) == 2}
@@ -106,17 +139,30 @@ def main(argv=None) -> int:
     for prim in a.primitives:
         for mode in modes:
             for backend in a.backends:
-                v = [r["trials_per_min"] for r in rows if (r["primitive"], r["mode"], r["backend"]) ==
-                     (prim, mode, backend or "auto")]
+                v = [
+                    r["trials_per_min"]
+                    for r in rows
+                    if (r["primitive"], r["mode"], r["backend"]) == (prim, mode, backend or "auto")
+                ]
                 medians[f"{prim} {mode} {backend or 'auto'}"] = float(np.median(v))
                 print(f"median {prim} {mode} {backend or 'auto'}: {np.median(v):.1f} trials/min (rounds: {v})")
     print(f"load average at start: {load:.1f} on {os.cpu_count()} cores")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"command": "python benchmarks/bench_primitives.py " + " ".join(sys.argv[1:] if argv is None else argv),
-                       "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average": load,
-                       "load_average_end": os.getloadavg()[0], "same_outcome": same, "median_trials_per_min": medians,
-                       "rows": rows}, f, indent=1)
+            json.dump(
+                {
+                    "command": "python benchmarks/bench_primitives.py "
+                    + " ".join(sys.argv[1:] if argv is None else argv),
+                    "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                    "load_average": load,
+                    "load_average_end": os.getloadavg()[0],
+                    "same_outcome": same,
+                    "median_trials_per_min": medians,
+                    "rows": rows,
+                },
+                f,
+                indent=1,
+            )
     return 0
 
 

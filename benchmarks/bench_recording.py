@@ -16,8 +16,13 @@ import numpy as np
 from donuts_mj.recording.rerun_log import Recording
 
 
-def benchmark(module_counts: Sequence[int] = (2, 10, 100), calls: int = 200, frames: int = 30,
-              sizes: Sequence[tuple[int, int]] = ((480, 360), (640, 480)), out_dir: str | None = None) -> dict:
+def benchmark(
+    module_counts: Sequence[int] = (2, 10, 100),
+    calls: int = 200,
+    frames: int = 30,
+    sizes: Sequence[tuple[int, int]] = ((480, 360), (640, 480)),
+    out_dir: str | None = None,
+) -> dict:
     """Wall-time cost (ms) of one log_sim per module count, and of one log_frame (render + encode)."""
     import tempfile
 
@@ -53,8 +58,7 @@ def benchmark(module_counts: Sequence[int] = (2, 10, 100), calls: int = 200, fra
         res["log_sim_ms"][n] = 1e3 * spent / calls
     sim = sim_of(2)
     for w, h in sizes:
-        with Recording(tmp / f"bench_frames_{w}.rrd", video_path=tmp / f"bench_{w}.mp4",
-                       width=w, height=h) as rec:
+        with Recording(tmp / f"bench_frames_{w}.rrd", video_path=tmp / f"bench_{w}.mp4", width=w, height=h) as rec:
             rec.log_frame(sim)  # context creation
             t_render = t_total = 0.0
             for _ in range(frames):

@@ -89,8 +89,10 @@ def main(argv: list[str] | None = None) -> int:
                 bank.schedule(0.0, m, [0, 1], NORTH, count=1000)
             clock = iter(np.arange(1, 10**7) * 1e-3)
             t_bank = median_time(lambda: bank.advance(next(clock)), args.repeats)
-            print(f"| {n} | {len(pos)} | {'all on' if all_on else 'mixed N/S/off'} | {n_pairs} "
-                  f"| {t_force * 1e6:.0f} | {t_bank * 1e6:.0f} |")
+            print(
+                f"| {n} | {len(pos)} | {'all on' if all_on else 'mixed N/S/off'} | {n_pairs} "
+                f"| {t_force * 1e6:.0f} | {t_bank * 1e6:.0f} |"
+            )
     return 0
 
 

@@ -55,12 +55,21 @@ def physics_trial(params: dict[str, Any], seed: int) -> dict[str, Any]:
     k = int(round(math.degrees(math.atan2(d[1], d[0])) / 30.0)) % 12
     levels = np.zeros((2, 12))
     levels[0, k], levels[1, (k + 6) % 12] = 1.0, -1.0
-    sim = Simulation(col.model, col.make_data(), profile, SEPBank(2, profile.sep_params(), initial_levels=levels),
-                     handles=col.handles)
+    sim = Simulation(
+        col.model,
+        col.make_data(),
+        profile,
+        SEPBank(2, profile.sep_params(), initial_levels=levels),
+        handles=col.handles,
+    )
     sim.run_until(float(params["sim_s"]))
     c = module_centres_R(sim.data, sim.handles)
-    return {"distance_R": float(np.hypot(*(c[1] - c[0]))), "touching": len(sim.module_state().touching),
-            "sim_s": sim.time, "cpu_s": time.process_time() - c0}
+    return {
+        "distance_R": float(np.hypot(*(c[1] - c[0]))),
+        "touching": len(sim.module_state().touching),
+        "sim_s": sim.time,
+        "cpu_s": time.process_time() - c0,
+    }
 
 
 def planner_trial(params: dict[str, Any], seed: int) -> dict[str, Any]:
@@ -94,10 +103,16 @@ def timed_sweep(fn: Callable[..., Any], params: list[dict], opts: RunnerOptions)
     steady = (n - 1) / (stamps[-1] - stamps[0]) * 60.0 if n > 1 and stamps[-1] > stamps[0] else None
     trial_s = [r.wall_time_s for r in run.results]
     cpu_s = [r.result["cpu_s"] for r in run.results if r.ok and "cpu_s" in r.result]
-    return {"trials": n, "errors": run.summary.error, "wall_s": round(wall, 3),
-            "mean_trial_cpu_s": round(float(np.mean(cpu_s)), 4) if cpu_s else None,
-            "trials_per_min": round(n / wall * 60.0, 1), "steady_trials_per_min": round(steady, 1) if steady else None,
-            "mean_trial_s": round(float(np.mean(trial_s)), 4), "backend": run.summary.backend}
+    return {
+        "trials": n,
+        "errors": run.summary.error,
+        "wall_s": round(wall, 3),
+        "mean_trial_cpu_s": round(float(np.mean(cpu_s)), 4) if cpu_s else None,
+        "trials_per_min": round(n / wall * 60.0, 1),
+        "steady_trials_per_min": round(steady, 1) if steady else None,
+        "mean_trial_s": round(float(np.mean(trial_s)), 4),
+        "backend": run.summary.backend,
+    }
 
 
 def main() -> int:
@@ -114,33 +129,48 @@ def main() -> int:
     if not args.no_dask:
         from distributed import LocalCluster
 
-        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               protocol="tcp", dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", protocol="tcp", dashboard_address=None
+        )
     quiet = {"progress": False}
-    backends: list[tuple[str, RunnerOptions]] = [("local x1", RunnerOptions(workers=1, **quiet)),
-                                                 ("local x2", RunnerOptions(workers=2, **quiet))]
+    backends: list[tuple[str, RunnerOptions]] = [
+        ("local x1", RunnerOptions(workers=1, **quiet)),
+        ("local x2", RunnerOptions(workers=2, **quiet)),
+    ]
     if cluster is not None:
         backends.append(("dask x2", RunnerOptions(scheduler=cluster.scheduler_address, **quiet)))
     studies = {
         "physics": (physics_trial, [{"sim_s": args.sim_s, "i": i} for i in range(args.trials)]),
         "planner": (planner_trial, [{"config": i, "moves": args.moves} for i in range(args.trials)]),
     }
-    report: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                          "platform": platform.platform(), "loadavg_start": os.getloadavg()},
-                              "args": {k: str(v) for k, v in vars(args).items()}, "results": []}
+    report: dict[str, Any] = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "loadavg_start": os.getloadavg(),
+        },
+        "args": {k: str(v) for k, v in vars(args).items()},
+        "results": [],
+    }
     try:
         print(f"load average at start: {os.getloadavg()[0]:.2f}")
-        print(f"{'trial':<9}{'backend':<10}{'trials':>7}{'wall s':>9}{'/min':>8}{'steady/min':>12}{'trial s':>9}"
-              f"{'cpu s':>8}")
+        print(
+            f"{'trial':<9}{'backend':<10}{'trials':>7}{'wall s':>9}{'/min':>8}{'steady/min':>12}{'trial s':>9}"
+            f"{'cpu s':>8}"
+        )
         for study, (fn, params) in studies.items():
             by: dict[str, dict] = {}
             for tag, opts in backends:
                 r = timed_sweep(fn, params, opts)
                 by[tag] = r
                 report["results"].append({"trial": study, "backend": tag, **r})
-                print(f"{study:<9}{tag:<10}{r['trials']:>7}{r['wall_s']:>9.2f}{r['trials_per_min']:>8.1f}"
-                      f"{r['steady_trials_per_min'] or float('nan'):>12.1f}{r['mean_trial_s']:>9.3f}"
-                      f"{r['mean_trial_cpu_s'] or float('nan'):>8.3f}", flush=True)
+                print(
+                    f"{study:<9}{tag:<10}{r['trials']:>7}{r['wall_s']:>9.2f}{r['trials_per_min']:>8.1f}"
+                    f"{r['steady_trials_per_min'] or float('nan'):>12.1f}{r['mean_trial_s']:>9.3f}"
+                    f"{r['mean_trial_cpu_s'] or float('nan'):>8.3f}",
+                    flush=True,
+                )
             sp = by["local x2"]["trials_per_min"] / by["local x1"]["trials_per_min"]
             sps = (by["local x2"]["steady_trials_per_min"] or 0) / (by["local x1"]["steady_trials_per_min"] or 1)
             report.setdefault("speedup_2_over_1", {})[study] = {"end_to_end": round(sp, 2), "steady": round(sps, 2)}

@@ -89,8 +89,9 @@ def _can_create_in(folder: Path) -> bool:
     return True
 
 
-def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool = False,
-                   force: bool | None = None) -> None:
+def check_writable(
+    path: str | os.PathLike | None, option: str, *, folder: bool = False, force: bool | None = None
+) -> None:
     """Refuse, before any work, an output that cannot be written; nothing is created.
 
     Args:
@@ -129,8 +130,9 @@ def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool 
         raise DonutsError(f"{option} {p}: cannot create it in {base} (permission denied or read-only)")
 
 
-def write_csv(path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequence[Any]],
-              fields: Sequence[str] | None = None) -> Path:
+def write_csv(
+    path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequence[Any]], fields: Sequence[str] | None = None
+) -> Path:
     """Write a CSV table atomically. ``rows`` are dicts (the header is ``fields``, default the union
     of their keys in first-seen order) or sequences (then ``fields`` is the header). Floats are
     written with full precision (``repr``)."""
@@ -162,5 +164,6 @@ def write_csv(path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequen
 
 def save_figure(fig: Any, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save a matplotlib figure as PNG through a temporary file and a rename."""
-    return atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"),
-                             suffix=".png")
+    return atomic_write_with(
+        path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"), suffix=".png"
+    )

@@ -25,8 +25,15 @@ class Progress:
     so the ETA is always for the work still ahead.
     """
 
-    def __init__(self, label: str, total: int, already: int = 0, stream: TextIO | None = None,
-                 enabled: bool = True, ok_word: str | None = None) -> None:
+    def __init__(
+        self,
+        label: str,
+        total: int,
+        already: int = 0,
+        stream: TextIO | None = None,
+        enabled: bool = True,
+        ok_word: str | None = None,
+    ) -> None:
         self.label, self.total, self.already, self.ok_word = label, total, already, ok_word
         self.stream = stream if stream is not None else sys.stderr
         self._wanted = enabled
@@ -74,8 +81,10 @@ class Progress:
         else:
             err = f"  {self.errors} err" if self.errors else ""
         rate_txt = f"{rate:7.1f}/min" if math.isfinite(rate) else "    -/min"
-        line = (f"{self.label} [{bar}] {n}/{self.total} {100 * n / self.total:3.0f}%{err}  {rate_txt}  "
-                f"{format_hms(el)} elapsed  ETA {format_hms(eta) if remaining else '00:00'}")
+        line = (
+            f"{self.label} [{bar}] {n}/{self.total} {100 * n / self.total:3.0f}%{err}  {rate_txt}  "
+            f"{format_hms(el)} elapsed  ETA {format_hms(eta) if remaining else '00:00'}"
+        )
         if self.tty:
             print(f"\r{line}\x1b[K", end="\n" if final else "", file=self.stream, flush=True)
         else:

@@ -58,8 +58,9 @@ def load() -> LoadStatus:
     # the header version encodes major * 1e6 + minor * 1e3 + patch; the ABI is that of the minor
     running = int(mujoco.mj_version())
     if built // 1000 != _version_code(running) // 1000:
-        _status = LoadStatus(False, str(path), f"built against MuJoCo {built}, running {mujoco.__version__}: "
-                                               "reinstall the package")
+        _status = LoadStatus(
+            False, str(path), f"built against MuJoCo {built}, running {mujoco.__version__}: reinstall the package"
+        )
         return _status
     try:
         mujoco.mj_loadPluginLibrary(str(path))

@@ -83,9 +83,16 @@ class Simulation:
             or None: native when the model carries the plugin, else python.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, profile: Profile,
-                 sep_bank: Any = None, handles: Handles | None = None,
-                 owner: np.ndarray | None = None, sep_backend: str | None = None) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        profile: Profile,
+        sep_bank: Any = None,
+        handles: Handles | None = None,
+        owner: np.ndarray | None = None,
+        sep_backend: str | None = None,
+    ) -> None:
         self.model = model
         self.data = data
         self.profile = profile
@@ -98,8 +105,11 @@ class Simulation:
         # Hot-loop index arrays (flattened module-major: row = module * 12 + connector).
         self._site = h.sep_site.reshape(-1)
         self._body = h.sep_body.reshape(-1)
-        self._owner = (np.repeat(np.arange(h.n_modules), N_CONNECTORS) if owner is None
-                       else np.asarray(owner, dtype=int).reshape(-1))
+        self._owner = (
+            np.repeat(np.arange(h.n_modules), N_CONNECTORS)
+            if owner is None
+            else np.asarray(owner, dtype=int).reshape(-1)
+        )
         if len(self._owner) != h.n_modules * N_CONNECTORS:
             raise DonutsError(f"owner must give a group for each of the {h.n_modules * N_CONNECTORS} SEPs")
         self._fatal = np.array([int(w) for w in _FATAL_WARNINGS])
@@ -154,21 +164,23 @@ class Simulation:
         if backend == "python" or (backend is None and not native.has_sep_plugin(self.model)):
             return None
         if not native.has_sep_plugin(self.model):
-            raise DonutsError("sep_backend='native' needs a model built with the SEP plugin "
-                              "(donuts_mj.native.add_sep_plugin)")
+            raise DonutsError(
+                "sep_backend='native' needs a model built with the SEP plugin (donuts_mj.native.add_sep_plugin)"
+            )
         ctl = native.SEPControls.of(self.model)
         if ctl.n_modules != self.handles.n_modules:
             raise DonutsError(f"the SEP plugin has {ctl.n_modules} modules, the model {self.handles.n_modules}")
         if not np.array_equal(ctl.groups, self._owner):
             raise DonutsError("owner groups differ from the SEP plugin's: pass them to add_sep_plugin(groups=...)")
         self._native_version: Any = None  # bank version whose levels are in ctrl
-        self._stepper = native.GuardedStepper(self.model, self.data, ctl.act, self._vel_limit, self._fatal,
-                                              self._warn_seen)
+        self._stepper = native.GuardedStepper(
+            self.model, self.data, ctl.act, self._vel_limit, self._fatal, self._warn_seen
+        )
         return ctl
 
     @property
     def backend(self) -> str:
-        """"native" (the model's SEP plugin computes the magnets) or "python"."""
+        """ "native" (the model's SEP plugin computes the magnets) or "python"."""
         return "python" if self._native is None else "native"
 
     @property
@@ -186,8 +198,14 @@ class Simulation:
         f = ctl.pull_factors(d).reshape(-1)
         pos = d.site_xpos[self._site][:, :2]
         normal = d.site_xmat[self._site][:, [0, 3]]
-        force, _ = sep_forces(pos, normal, ctl.levels(d).reshape(-1), self._owner, self._sep_params,
-                              pull_factor=None if np.all(f == 1.0) else f)
+        force, _ = sep_forces(
+            pos,
+            normal,
+            ctl.levels(d).reshape(-1),
+            self._owner,
+            self._sep_params,
+            pull_factor=None if np.all(f == 1.0) else f,
+        )
         return force
 
     @property
@@ -250,8 +268,21 @@ class Simulation:
             return
         body = self._rows_body
         if kern is not None:  # the code below, one row at a time, updating self._wrench in place
-            kern.write_wrench(d.xfrc_applied, body, rows, dip, d.xipos, force, torque_dip, self._site,
-                              d.site_xpos, self._planar, self._wrench, self._applied, self._last_force)
+            kern.write_wrench(
+                d.xfrc_applied,
+                body,
+                rows,
+                dip,
+                d.xipos,
+                force,
+                torque_dip,
+                self._site,
+                d.site_xpos,
+                self._planar,
+                self._wrench,
+                self._applied,
+                self._last_force,
+            )
             return
         # xfrc_applied acts at the body's centre of mass: move each force there from the SEP's
         # dipole point (where torque_dip is taken); z arm from the SEP face (in-plane forces).
@@ -305,8 +336,11 @@ class Simulation:
                 apply()
             step2(m, d)
             # fast guard: NaN fails "<=", so one comparison catches non-finite and too fast
-            if not ((np.abs(qvel) <= limit).all() and np.isfinite(qpos.sum())
-                    and not (warning.number[fatal] > self._warn_seen).any()):
+            if not (
+                (np.abs(qvel) <= limit).all()
+                and np.isfinite(qpos.sum())
+                and not (warning.number[fatal] > self._warn_seen).any()
+            ):
                 self._check(t0)
 
     def _step_native(self, n: int) -> None:
@@ -365,7 +399,10 @@ class Simulation:
             self._warn_seen = counts.copy()
             raise PhysicsInstability(
                 f"simulation unstable at t = {t0:.4f} s: MuJoCo {_FATAL_WARNINGS[k].name} "
-                f"(dof {dof}, module {module}); MuJoCo reset the state", t0, module)
+                f"(dof {dof}, module {module}); MuJoCo reset the state",
+                t0,
+                module,
+            )
         qvel = d.qvel
         bad = ~np.isfinite(qvel) | (np.abs(qvel) > self._vel_limit)
         if bad.any() or not np.all(np.isfinite(d.qpos)):
@@ -374,7 +411,9 @@ class Simulation:
             raise PhysicsInstability(
                 f"simulation unstable at t = {d.time:.4f} s: module {module} dof {dof} velocity "
                 f"{qvel[dof]:.3g} beyond {self._vel_limit[dof]:g} (m/s or rad/s) or not finite",
-                float(d.time), module)
+                float(d.time),
+                module,
+            )
 
     def _module_of_dof(self, dof: int) -> int | None:
         if 0 <= dof < len(self.handles.dof_module):

@@ -11,7 +11,18 @@ from donuts_core.sweep.store import ResultStore, SweepLock, load_results
 from donuts_core.sweep.trials import Trial, TrialResult, trial_seed
 
 __all__ = [
-    "Trial", "TrialResult", "RunnerOptions", "SweepSummary", "SweepRun", "Sweep", "SweepLock",
-    "ResultStore", "trial_seed", "add_runner_arguments", "open_executor", "load_results",
-    "synthetic_trial", "default_workers",
+    "Trial",
+    "TrialResult",
+    "RunnerOptions",
+    "SweepSummary",
+    "SweepRun",
+    "Sweep",
+    "SweepLock",
+    "ResultStore",
+    "trial_seed",
+    "add_runner_arguments",
+    "open_executor",
+    "load_results",
+    "synthetic_trial",
+    "default_workers",
 ]

@@ -18,7 +18,6 @@ from donuts_core.errors import DonutsError
 from donuts_core.sweep.trials import _one_line
 
 
-
 #: More local worker processes than this is a typo, not a machine (each is a Python process).
 MAX_WORKERS = 1024
 
@@ -47,16 +46,29 @@ def add_runner_arguments(parser: argparse.ArgumentParser, resume_help: str | Non
     """Add ``--workers N``, ``--scheduler ADDRESS`` and ``--resume`` to a command's parser
     (``resume_help``: where this command keeps its results store, for the help text)."""
     g = parser.add_argument_group("sweep runner")
-    g.add_argument("--workers", type=_workers_arg, default=None, metavar="N",
-                   help=f"local worker processes (default: the cores available, here {default_workers()}; "
-                        "0 = run the trials in this process)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the trials on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, or "
-                        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes "
-                        "(default: local processes)")
-    g.add_argument("--resume", action="store_true",
-                   help=resume_help or "continue the sweep whose results store is in the output folder (--out), "
-                                       "skipping finished trials; refused if the settings differ")
+    g.add_argument(
+        "--workers",
+        type=_workers_arg,
+        default=None,
+        metavar="N",
+        help=f"local worker processes (default: the cores available, here {default_workers()}; "
+        "0 = run the trials in this process)",
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, or "
+        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes "
+        "(default: local processes)",
+    )
+    g.add_argument(
+        "--resume",
+        action="store_true",
+        help=resume_help
+        or "continue the sweep whose results store is in the output folder (--out), "
+        "skipping finished trials; refused if the settings differ",
+    )
     return parser
 
 
@@ -78,8 +90,11 @@ class RunnerOptions:
     @staticmethod
     def from_args(args: argparse.Namespace, **overrides: Any) -> "RunnerOptions":
         """Options from a namespace parsed with :func:`add_runner_arguments` (missing ones default)."""
-        kw = {"workers": getattr(args, "workers", None), "scheduler": getattr(args, "scheduler", None),
-              "resume": bool(getattr(args, "resume", False))}
+        kw = {
+            "workers": getattr(args, "workers", None),
+            "scheduler": getattr(args, "scheduler", None),
+            "resume": bool(getattr(args, "resume", False)),
+        }
         kw.update(overrides)
         return RunnerOptions(**kw)
 
@@ -87,6 +102,7 @@ class RunnerOptions:
 # --------------------------------------------------------------------------------------------
 # Executors: one interface
 # --------------------------------------------------------------------------------------------
+
 
 class InlineExecutor(Executor):
     """A ``concurrent.futures.Executor`` that runs each call at once in this process (``--workers 0``)."""
@@ -119,8 +135,9 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 
 @contextmanager
-def open_executor(workers: int | None = None, scheduler: str | None = None,
-                  threads: int | None = None) -> Iterator[ExecutorHandle]:
+def open_executor(
+    workers: int | None = None, scheduler: str | None = None, threads: int | None = None
+) -> Iterator[ExecutorHandle]:
     """Open the executor the options ask for; close it (and the Dask client) on exit."""
     if threads is not None and not scheduler:
         if int(threads) < 1:
@@ -164,5 +181,3 @@ def open_executor(workers: int | None = None, scheduler: str | None = None,
         yield ExecutorHandle(pool, f"local processes x{n}", "local", n)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-
-

@@ -33,7 +33,6 @@ so that every batch is a fixed, hashable trial list and resumes exactly.
 dask, distributed, cloudpickle and pyarrow are imported lazily: the planners need only numpy.
 """
 
-
 from __future__ import annotations
 
 import dataclasses
@@ -53,9 +52,26 @@ import numpy as np
 from donuts_core.errors import DonutsError
 from donuts_core.progress import Progress
 from donuts_core.sweep.backends import ExecutorHandle, RunnerOptions, open_executor
-from donuts_core.sweep.store import FORMAT_VERSION, MANIFEST_SUFFIX, PARQUET_SUFFIX, STORE_SUFFIX, ResultStore, SweepLock, write_parquet
-from donuts_core.sweep.trials import STATUS_ERROR, Trial, TrialResult, _dumps, _execute, _execute_pickled, _now_iso, _one_line, trial_seed
-
+from donuts_core.sweep.store import (
+    FORMAT_VERSION,
+    MANIFEST_SUFFIX,
+    PARQUET_SUFFIX,
+    STORE_SUFFIX,
+    ResultStore,
+    SweepLock,
+    write_parquet,
+)
+from donuts_core.sweep.trials import (
+    STATUS_ERROR,
+    Trial,
+    TrialResult,
+    _dumps,
+    _execute,
+    _execute_pickled,
+    _now_iso,
+    _one_line,
+    trial_seed,
+)
 
 
 @dataclass(frozen=True)
@@ -118,7 +134,6 @@ class SweepRun:
     @property
     def errors(self) -> list[TrialResult]:
         return [r for r in self.results if not r.ok]
-
 
 
 def _check_name(name: str) -> str:
@@ -200,10 +215,17 @@ class Sweep:
 
     def manifest(self) -> dict[str, Any]:
         fn = self.fn
-        return {"format_version": FORMAT_VERSION, "name": self.name, "n_trials": len(self.trials),
-                "sweep_seed": self.sweep_seed, "settings": self.settings, "trials_hash": self.trials_hash(),
-                "function": f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}",
-                "store": self.store_path.name, "created": _now_iso()}
+        return {
+            "format_version": FORMAT_VERSION,
+            "name": self.name,
+            "n_trials": len(self.trials),
+            "sweep_seed": self.sweep_seed,
+            "settings": self.settings,
+            "trials_hash": self.trials_hash(),
+            "function": f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}",
+            "store": self.store_path.name,
+            "created": _now_iso(),
+        }
 
     # -- resume logic -----------------------------------------------------------------------------
     def _prepare_store(self, resume: bool, store: ResultStore) -> dict[int, TrialResult]:
@@ -211,8 +233,10 @@ class Sweep:
         done = store.load()
         if not resume:
             if done:
-                raise DonutsError(f"{self.store_path} already holds {len(done)} finished trial(s): pass --resume "
-                                  "to continue that sweep, or use another output folder (or delete the file)")
+                raise DonutsError(
+                    f"{self.store_path} already holds {len(done)} finished trial(s): pass --resume "
+                    "to continue that sweep, or use another output folder (or delete the file)"
+                )
             return {}
         if not done:
             return {}
@@ -221,30 +245,39 @@ class Sweep:
         except (OSError, ValueError):
             raise DonutsError(f"cannot --resume: {self.manifest_path} is missing or unreadable") from None
         if "settings" not in old and self.settings:
-            raise DonutsError(f"cannot --resume: {self.manifest_path} records no settings (written before they "
-                              "were recorded), so it cannot be checked that they match; rerun in another "
-                              "output folder")
+            raise DonutsError(
+                f"cannot --resume: {self.manifest_path} records no settings (written before they "
+                "were recorded), so it cannot be checked that they match; rerun in another "
+                "output folder"
+            )
         self._check_settings(old.get("settings", {}))
         new_hash = self.trials_hash()
         if old.get("trials_hash") != new_hash:
-            raise DonutsError(f"cannot --resume: the trial list differs from the one in {self.manifest_path} "
-                              f"({old.get('n_trials')} trials, seed {old.get('sweep_seed')}; now "
-                              f"{len(self.trials)} trials, seed {self.sweep_seed}); use another output folder")
+            raise DonutsError(
+                f"cannot --resume: the trial list differs from the one in {self.manifest_path} "
+                f"({old.get('n_trials')} trials, seed {old.get('sweep_seed')}; now "
+                f"{len(self.trials)} trials, seed {self.sweep_seed}); use another output folder"
+            )
         return {i: r for i, r in done.items() if i < len(self.trials)}
 
     def _check_settings(self, old: Any) -> None:
         """Refuse to resume a run made with other settings, naming each that differs."""
         old = old if isinstance(old, dict) else {}
+
         def shown(d: Mapping[str, Any], k: str) -> str:
             return json.dumps(d[k]) if k in d else "(not set)"
 
-        diffs = [f"{k} {shown(old, k)} -> {shown(self.settings, k)}"
-                 for k in sorted(set(old) | set(self.settings)) if k not in old or k not in self.settings
-                 or old[k] != self.settings[k]]
+        diffs = [
+            f"{k} {shown(old, k)} -> {shown(self.settings, k)}"
+            for k in sorted(set(old) | set(self.settings))
+            if k not in old or k not in self.settings or old[k] != self.settings[k]
+        ]
         if diffs:
-            raise DonutsError(f"cannot --resume: the finished trials in {self.store_path} were run with other "
-                              f"settings ({'; '.join(diffs)}, recorded in {self.manifest_path.name}): rerun "
-                              "with the recorded settings, or use another output folder")
+            raise DonutsError(
+                f"cannot --resume: the finished trials in {self.store_path} were run with other "
+                f"settings ({'; '.join(diffs)}, recorded in {self.manifest_path.name}): rerun "
+                "with the recorded settings, or use another output folder"
+            )
 
     @property
     def where(self) -> str:
@@ -271,15 +304,22 @@ class Sweep:
             try:
                 import cloudpickle
             except ImportError:
-                raise DonutsError("the trial function cannot be pickled for worker processes: define it at "
-                                  "module level, install cloudpickle, or use --workers 0") from None
+                raise DonutsError(
+                    "the trial function cannot be pickled for worker processes: define it at "
+                    "module level, install cloudpickle, or use --workers 0"
+                ) from None
             blob = cloudpickle.dumps(fn)
             return lambda t: ex.submit(_execute_pickled, blob, t.index, dict(t.params), t.seed, pass_seed)
         return lambda t: ex.submit(_execute, fn, t.index, dict(t.params), t.seed, pass_seed)
 
-    def run(self, options: RunnerOptions | None = None, *, label: str | None = None,
-            stream: TextIO | None = None,
-            on_result: Callable[[TrialResult, Mapping[int, TrialResult]], None] | None = None) -> SweepRun:
+    def run(
+        self,
+        options: RunnerOptions | None = None,
+        *,
+        label: str | None = None,
+        stream: TextIO | None = None,
+        on_result: Callable[[TrialResult, Mapping[int, TrialResult]], None] | None = None,
+    ) -> SweepRun:
         """Run the trials not yet in the store; append each result as it finishes.
 
         Args:
@@ -321,7 +361,9 @@ class Sweep:
                         queue = iter(todo)
                         # In flight at once: all of them on Dask (an adaptive cluster scales on the
                         # backlog), two per process locally, one per thread, one in this process.
-                        window = {"dask": len(todo), "local": 2 * handle.slots, "threads": handle.slots}.get(handle.kind, 1)
+                        window = {"dask": len(todo), "local": 2 * handle.slots, "threads": handle.slots}.get(
+                            handle.kind, 1
+                        )
 
                         def top_up() -> None:
                             while len(pending) < window:
@@ -358,19 +400,35 @@ class Sweep:
             walls = [r.wall_time_s for r in ordered if r.index not in done]
             errors = tuple(f"trial {r.index}: {r.error}" for r in ordered if not r.ok and r.index not in done)[:3]
             summary = SweepSummary(
-                name=self.name, total=len(self.trials), ok=ok, error=err, skipped=skipped,
-                missing=len(self.trials) - len(results), wall_s=round(time.monotonic() - t_start, 3),
-                backend=backend, store=self.where,
-                mean_trial_s=round(float(np.mean(walls)), 4) if walls else None, first_errors=errors)
+                name=self.name,
+                total=len(self.trials),
+                ok=ok,
+                error=err,
+                skipped=skipped,
+                missing=len(self.trials) - len(results),
+                wall_s=round(time.monotonic() - t_start, 3),
+                backend=backend,
+                store=self.where,
+                mean_trial_s=round(float(np.mean(walls)), 4) if walls else None,
+                first_errors=errors,
+            )
             if opts.progress:
                 print(summary.table(), file=stream, flush=True)
             if interrupted is not None:
                 if self.ephemeral:
-                    print(f"sweep {self.name}: interrupted after {len(results)} finished trials (kept in no "
-                          "folder: give an output to make the run resumable)", file=stream, flush=True)
+                    print(
+                        f"sweep {self.name}: interrupted after {len(results)} finished trials (kept in no "
+                        "folder: give an output to make the run resumable)",
+                        file=stream,
+                        flush=True,
+                    )
                 else:
-                    print(f"sweep {self.name}: interrupted; {len(results)} finished trials are saved in "
-                          f"{self.store_path}; rerun with --resume", file=stream, flush=True)
+                    print(
+                        f"sweep {self.name}: interrupted; {len(results)} finished trials are saved in "
+                        f"{self.store_path}; rerun with --resume",
+                        file=stream,
+                        flush=True,
+                    )
                 raise interrupted
             if not summary.missing:
                 write_parquet(ordered, self.parquet_path)
@@ -381,18 +439,23 @@ class Sweep:
         try:
             return fut.result()
         except BrokenProcessPool:
-            raise DonutsError(f"a worker process died (crash or out of memory) while trials such as {t.index} "
-                              f"were running; finished trials are saved in {self.where}: rerun"
-                              f"{'' if self.ephemeral else ' with --resume'} (--workers 0 shows the failing "
-                              "trial)") from None
+            raise DonutsError(
+                f"a worker process died (crash or out of memory) while trials such as {t.index} "
+                f"were running; finished trials are saved in {self.where}: rerun"
+                f"{'' if self.ephemeral else ' with --resume'} (--workers 0 shows the failing "
+                "trial)"
+            ) from None
         except Exception as exc:
             if type(exc).__name__ == "KilledWorker":
                 # Dask gave up on this trial after it killed several workers: that is the trial's fault.
-                return TrialResult(t.index, t.seed, STATUS_ERROR, dict(t.params), None, float("nan"), "",
-                                   _now_iso(), _one_line(exc))
-            raise DonutsError(f"trial {t.index} could not run on the executor ({_one_line(exc)}); finished "
-                              f"trials are saved in {self.where}: fix and rerun"
-                              f"{'' if self.ephemeral else ' with --resume'}") from None
+                return TrialResult(
+                    t.index, t.seed, STATUS_ERROR, dict(t.params), None, float("nan"), "", _now_iso(), _one_line(exc)
+                )
+            raise DonutsError(
+                f"trial {t.index} could not run on the executor ({_one_line(exc)}); finished "
+                f"trials are saved in {self.where}: fix and rerun"
+                f"{'' if self.ephemeral else ' with --resume'}"
+            ) from None
 
 
 def _main_importable() -> bool:
@@ -404,6 +467,7 @@ def _main_importable() -> bool:
 # --------------------------------------------------------------------------------------------
 # A synthetic trial (tests, the benchmark's overhead measurement, the docs' example)
 # --------------------------------------------------------------------------------------------
+
 
 def synthetic_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
     """A stand-in trial: sleeps ``params["sleep_s"]`` (default 0), then draws from its seed.
@@ -417,5 +481,9 @@ def synthetic_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
         time.sleep(float(params["sleep_s"]))
     rng = np.random.default_rng(seed)
     draws = rng.normal(size=int(params.get("n", 1000)))
-    return {"mean": float(draws.mean()), "first": float(draws[0]), "seed_echo": seed,
-            "x_squared": float(params.get("x", 0.0)) ** 2}
+    return {
+        "mean": float(draws.mean()),
+        "first": float(draws[0]),
+        "seed_echo": seed,
+        "x_squared": float(params.get("x", 0.0)) ** 2,
+    }

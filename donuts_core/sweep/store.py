@@ -62,8 +62,13 @@ class SweepLock:
         self._held = False
 
     def _info(self) -> dict[str, Any]:
-        return {"pid": os.getpid(), "host": socket.gethostname(), "sweep": self.name,
-                "start_time": _proc_start_time(os.getpid()), "since": _now_iso()}
+        return {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "sweep": self.name,
+            "start_time": _proc_start_time(os.getpid()),
+            "since": _now_iso(),
+        }
 
     def acquire(self) -> None:
         for _ in range(3):
@@ -89,18 +94,25 @@ class SweepLock:
         if not isinstance(pid, int):
             age = time.time() - self.path.stat().st_mtime if self.path.exists() else 0.0
             if age < 30.0:
-                raise DonutsError(f"{self.path} is being written by another sweep; try again, or delete it "
-                                  "if no sweep is running")
+                raise DonutsError(
+                    f"{self.path} is being written by another sweep; try again, or delete it if no sweep is running"
+                )
             print(f"sweep: taking over an unreadable lock {self.path}", file=self.stream)
         elif host != socket.gethostname():
-            raise DonutsError(f"another sweep ({info.get('sweep')!r}, pid {pid} on {host}) is writing to "
-                              f"{self.path.parent}; wait for it, or delete {self.path} if it is dead")
+            raise DonutsError(
+                f"another sweep ({info.get('sweep')!r}, pid {pid} on {host}) is writing to "
+                f"{self.path.parent}; wait for it, or delete {self.path} if it is dead"
+            )
         elif pid == os.getpid() or _pid_alive(pid, info.get("start_time")):
-            raise DonutsError(f"another sweep ({info.get('sweep')!r}, pid {pid}) is writing to "
-                              f"{self.path.parent}; wait for it or use another output folder")
+            raise DonutsError(
+                f"another sweep ({info.get('sweep')!r}, pid {pid}) is writing to "
+                f"{self.path.parent}; wait for it or use another output folder"
+            )
         else:
-            print(f"sweep: taking over the stale lock of dead pid {pid} ({info.get('sweep')!r}) in "
-                  f"{self.path.parent}", file=self.stream)
+            print(
+                f"sweep: taking over the stale lock of dead pid {pid} ({info.get('sweep')!r}) in {self.path.parent}",
+                file=self.stream,
+            )
         try:
             self.path.unlink()
         except FileNotFoundError:
@@ -125,6 +137,7 @@ class SweepLock:
 # --------------------------------------------------------------------------------------------
 # Results store
 # --------------------------------------------------------------------------------------------
+
 
 class ResultStore:
     """``OUT/NAME.trials.csv``: one line per finished trial, appended and made durable at once.
@@ -154,14 +167,21 @@ class ResultStore:
             raise DonutsError(f"{self.path} is not a sweep results store (columns {reader.fieldnames})")
         for k, rec in enumerate(reader, 2):
             try:
-                r = TrialResult(index=int(rec["trial"]), seed=int(rec["seed"]), status=rec["status"],
-                                params=json.loads(rec["params"]),
-                                result=json.loads(rec["result"]) if rec["result"] else None,
-                                wall_time_s=float(rec["wall_time_s"]), worker=rec["worker"],
-                                finished_at=rec["finished_at"], error=rec["error"])
+                r = TrialResult(
+                    index=int(rec["trial"]),
+                    seed=int(rec["seed"]),
+                    status=rec["status"],
+                    params=json.loads(rec["params"]),
+                    result=json.loads(rec["result"]) if rec["result"] else None,
+                    wall_time_s=float(rec["wall_time_s"]),
+                    worker=rec["worker"],
+                    finished_at=rec["finished_at"],
+                    error=rec["error"],
+                )
             except (TypeError, ValueError, KeyError) as exc:
-                raise DonutsError(f"{self.path} line {k} is corrupt ({_one_line(exc)}); remove that line "
-                                  "and resume") from None
+                raise DonutsError(
+                    f"{self.path} line {k} is corrupt ({_one_line(exc)}); remove that line and resume"
+                ) from None
             out[r.index] = r
         return out
 
@@ -192,9 +212,19 @@ class ResultStore:
         if self._fd is None:
             raise RuntimeError("ResultStore.append before open")
         buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow([
-            r.index, r.seed, r.status, repr(float(r.wall_time_s)), r.worker, r.finished_at, r.error,
-            _dumps(r.params), "" if r.result is None else _dumps(r.result)])
+        csv.writer(buf, lineterminator="\n").writerow(
+            [
+                r.index,
+                r.seed,
+                r.status,
+                repr(float(r.wall_time_s)),
+                r.worker,
+                r.finished_at,
+                r.error,
+                _dumps(r.params),
+                "" if r.result is None else _dumps(r.result),
+            ]
+        )
         line = buf.getvalue().encode("utf-8")
         n = os.write(self._fd, line)
         while n < len(line):  # pragma: no cover - regular files take it in one write
@@ -264,5 +294,3 @@ def load_results(out_dir: str | os.PathLike, name: str) -> list[TrialResult]:
     """The recorded trials of sweep ``name`` in ``out_dir``, in trial order."""
     store = ResultStore(Path(out_dir) / f"{name}{STORE_SUFFIX}")
     return [r for _, r in sorted(store.load().items())]
-
-

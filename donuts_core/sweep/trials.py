@@ -73,8 +73,14 @@ class TrialResult:
 
     def outcome(self) -> dict[str, Any]:
         """The reproducible part of the result (no timing, no worker): for comparing two runs."""
-        return {"index": self.index, "seed": self.seed, "status": self.status, "params": self.params,
-                "result": self.result, "error": self.error}
+        return {
+            "index": self.index,
+            "seed": self.seed,
+            "status": self.status,
+            "params": self.params,
+            "result": self.result,
+            "error": self.error,
+        }
 
 
 def _json_default(obj: Any) -> Any:
@@ -111,8 +117,7 @@ def _now_iso() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
-def _execute(fn: Callable[..., Any], index: int, params: dict[str, Any], seed: int,
-             pass_seed: bool) -> TrialResult:
+def _execute(fn: Callable[..., Any], index: int, params: dict[str, Any], seed: int, pass_seed: bool) -> TrialResult:
     """Run one trial (in a worker) and turn whatever happens into a :class:`TrialResult`."""
     t0 = time.perf_counter()
     try:
@@ -135,9 +140,6 @@ def _load_callable(blob: bytes) -> Callable[..., Any]:
     return cloudpickle.loads(blob)
 
 
-def _execute_pickled(blob: bytes, index: int, params: dict[str, Any], seed: int,
-                     pass_seed: bool) -> TrialResult:
+def _execute_pickled(blob: bytes, index: int, params: dict[str, Any], seed: int, pass_seed: bool) -> TrialResult:
     """:func:`_execute` for a function shipped by value with cloudpickle (lambdas, ``__main__``)."""
     return _execute(_load_callable(blob), index, params, seed, pass_seed)
-
-

@@ -92,7 +92,7 @@ def load_space(path: str | Path | None = None) -> tuple[Bound, ...]:
                 lo, hi = float(entry["low"]), float(entry["high"])
                 source = str(entry["source"]).strip()
             except (KeyError, TypeError, ValueError):
-                raise DonutsError(f"{where}: {key} must be {{ low = ..., high = ..., source = \"...\" }}") from None
+                raise DonutsError(f'{where}: {key} must be {{ low = ..., high = ..., source = "..." }}') from None
             log = bool(entry.get("log", False))
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi) or (log and lo <= 0) or not source:
                 raise DonutsError(f"{where}: {key} needs finite low < high (> 0 when log) and a source")
@@ -116,6 +116,7 @@ def _check_keys(bounds: Sequence[Bound]) -> None:
 # ------------------------------------------------------------------------------------------------
 # Scoring
 # ------------------------------------------------------------------------------------------------
+
 
 def log_likelihood(successes: int, trials: int) -> float:
     """Log-likelihood of the bench count (48/50) at the rate this candidate showed (k of K)."""
@@ -155,14 +156,23 @@ class Evaluation:
         return consistent_with_bench(self.successes, self.trials)
 
     def to_json(self) -> dict[str, Any]:
-        return {"stage": self.stage, "candidate": self.candidate, "values": self.values,
-                "successes": self.successes, "trials": self.trials, "rate": self.rate,
-                "log_likelihood": self.log_likelihood, "fisher_p": self.fisher_p, "counts": self.counts}
+        return {
+            "stage": self.stage,
+            "candidate": self.candidate,
+            "values": self.values,
+            "successes": self.successes,
+            "trials": self.trials,
+            "rate": self.rate,
+            "log_likelihood": self.log_likelihood,
+            "fisher_p": self.fisher_p,
+            "counts": self.counts,
+        }
 
 
 # ------------------------------------------------------------------------------------------------
 # Running candidates
 # ------------------------------------------------------------------------------------------------
+
 
 def calibration_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
     """One rotation-translation of a candidate on the common seed ``params["mc_seed"]``."""
@@ -182,9 +192,16 @@ def _trial_params(values: Mapping[str, float], base: Mapping[str, Any]) -> dict[
     return trial_params("rotation-translation", **{**dict(base), "overrides": overrides})
 
 
-def run_candidates(out: Path, stage: str, candidates: Sequence[Mapping[str, float]], seeds: Sequence[int],
-                   base: Mapping[str, Any], options: RunnerOptions, sweep_seed: int,
-                   settings: Mapping[str, Any] | None = None) -> list[Evaluation]:
+def run_candidates(
+    out: Path,
+    stage: str,
+    candidates: Sequence[Mapping[str, float]],
+    seeds: Sequence[int],
+    base: Mapping[str, Any],
+    options: RunnerOptions,
+    sweep_seed: int,
+    settings: Mapping[str, Any] | None = None,
+) -> list[Evaluation]:
     """Every candidate on every seed, as one resumable sweep named ``stage`` (``settings``: recorded
     in its manifest, so that ``--resume`` with other search settings is refused, naming the setting).
 
@@ -193,15 +210,18 @@ def run_candidates(out: Path, stage: str, candidates: Sequence[Mapping[str, floa
     for c, values in enumerate(candidates):
         p = _trial_params(values, base)
         plist.extend({**p, "candidate": c, "mc_seed": int(s)} for s in seeds)
-    run = Sweep(calibration_trial, plist, out, name=stage, sweep_seed=sweep_seed,
-                settings=dict(settings or {})).run(options, label=f"calibrate {stage}")
+    run = Sweep(calibration_trial, plist, out, name=stage, sweep_seed=sweep_seed, settings=dict(settings or {})).run(
+        options, label=f"calibrate {stage}"
+    )
     evaluations = []
     for c, values in enumerate(candidates):
         rows = [r for r in run.results if r.params.get("candidate") == c]
         bad = [r for r in rows if not r.ok]
         if bad:
-            raise TrialsFailed(f"calibrate {stage}: {len(bad)} trial(s) of candidate {c} failed (first: {bad[0].error}); "
-                              f"they are recorded in {out}: fix the cause and rerun with --resume")
+            raise TrialsFailed(
+                f"calibrate {stage}: {len(bad)} trial(s) of candidate {c} failed (first: {bad[0].error}); "
+                f"they are recorded in {out}: fix the cause and rerun with --resume"
+            )
         counts: dict[str, int] = {}
         for r in rows:
             oc = (r.result or {}).get("outcome", "other")
@@ -213,6 +233,7 @@ def run_candidates(out: Path, stage: str, candidates: Sequence[Mapping[str, floa
 # ------------------------------------------------------------------------------------------------
 # The search
 # ------------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class SearchSettings:
@@ -265,29 +286,42 @@ class Calibration:
         for b in self.space:
             vals = [e.values[b.key] for e in self.plausible]
             if not vals:
-                out[b.key] = {"low": b.low, "high": b.high, "plausible_min": None, "plausible_max": None,
-                              "covered_fraction": None}
+                out[b.key] = {
+                    "low": b.low,
+                    "high": b.high,
+                    "plausible_min": None,
+                    "plausible_max": None,
+                    "covered_fraction": None,
+                }
                 continue
             lo, hi = min(vals), max(vals)
             if b.log:
                 frac = (math.log(hi) - math.log(lo)) / (math.log(b.high) - math.log(b.low))
             else:
                 frac = (hi - lo) / (b.high - b.low)
-            out[b.key] = {"low": b.low, "high": b.high, "plausible_min": lo, "plausible_max": hi,
-                          "covered_fraction": frac}
+            out[b.key] = {
+                "low": b.low,
+                "high": b.high,
+                "plausible_min": lo,
+                "plausible_max": hi,
+                "covered_fraction": frac,
+            }
         return out
 
     def to_json(self) -> dict[str, Any]:
         chosen = self.chosen
-        return {"bench": {"successes": BENCH_SUCCESSES, "trials": BENCH_TRIALS, "primitive": "rotation-translation"},
-                "settings": self.settings.__dict__,
-                "space": [b.__dict__ for b in self.space],
-                "search": [e.to_json() for e in self.search],
-                "confirmed": [e.to_json() for e in self.confirmed],
-                "plausible": [e.to_json() for e in self.plausible],
-                "chosen": None if chosen is None else chosen.to_json(),
-                "best_confirmed": self.best_confirmed.to_json(),
-                "spans": self.spans(), "importances": self.importances}
+        return {
+            "bench": {"successes": BENCH_SUCCESSES, "trials": BENCH_TRIALS, "primitive": "rotation-translation"},
+            "settings": self.settings.__dict__,
+            "space": [b.__dict__ for b in self.space],
+            "search": [e.to_json() for e in self.search],
+            "confirmed": [e.to_json() for e in self.confirmed],
+            "plausible": [e.to_json() for e in self.plausible],
+            "chosen": None if chosen is None else chosen.to_json(),
+            "best_confirmed": self.best_confirmed.to_json(),
+            "spans": self.spans(),
+            "importances": self.importances,
+        }
 
 
 def _distributions(space: Sequence[Bound]) -> dict[str, Any]:
@@ -296,8 +330,12 @@ def _distributions(space: Sequence[Bound]) -> dict[str, Any]:
     return {b.key: optuna.distributions.FloatDistribution(b.low, b.high, log=b.log) for b in space}
 
 
-def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOptions | None = None,
-              log: Callable[[str], None] | None = None) -> Calibration:
+def calibrate(
+    out_dir: str | Path,
+    settings: SearchSettings,
+    options: RunnerOptions | None = None,
+    log: Callable[[str], None] | None = None,
+) -> Calibration:
     """Search, confirm, and return the :class:`Calibration` (each stage a resumable sweep in ``out_dir``)."""
     import optuna
 
@@ -310,13 +348,15 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
     base_opts = options or RunnerOptions()
     if not base_opts.resume and any(out.glob("gen*.trials.csv")):
         raise DonutsError(f"{out} already holds a calibration run: pass --resume to continue it, or use another --out")
-    opts = RunnerOptions(workers=base_opts.workers, scheduler=base_opts.scheduler, resume=True,
-                         progress=base_opts.progress)
+    opts = RunnerOptions(
+        workers=base_opts.workers, scheduler=base_opts.scheduler, resume=True, progress=base_opts.progress
+    )
     base = {"profile": settings.profile}
     seeds = [trial_seed(settings.seed, k) for k in range(settings.trials)]
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = optuna.samplers.TPESampler(seed=settings.seed, n_startup_trials=settings.batch,
-                                         multivariate=True, constant_liar=True)
+    sampler = optuna.samplers.TPESampler(
+        seed=settings.seed, n_startup_trials=settings.batch, multivariate=True, constant_liar=True
+    )
     study = optuna.create_study(direction="maximize", sampler=sampler)
     dists = _distributions(space)
     search: list[Evaluation] = []
@@ -328,8 +368,10 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
             study.tell(t, e.log_likelihood)
         search.extend(evals)
         best = max(search, key=lambda e: e.log_likelihood)
-        log(f"calibrate: generation {g}: best so far {best.successes}/{best.trials} "
-            + ", ".join(f"{k} {v:.4g}" for k, v in best.values.items()))
+        log(
+            f"calibrate: generation {g}: best so far {best.successes}/{best.trials} "
+            + ", ".join(f"{k} {v:.4g}" for k, v in best.values.items())
+        )
     ranked, seen = [], set()
     for e in sorted(search, key=lambda e: -e.log_likelihood):
         key = json.dumps(e.values, sort_keys=True)
@@ -338,8 +380,16 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
             ranked.append(e)
     top = ranked[: settings.confirm]
     confirm_seeds = [trial_seed(settings.seed + CONFIRM_SEED_OFFSET, k) for k in range(settings.confirm_trials)]
-    confirmed = run_candidates(out, "confirm", [e.values for e in top], confirm_seeds, base, opts,
-                               settings.seed + CONFIRM_SEED_OFFSET, recorded)
+    confirmed = run_candidates(
+        out,
+        "confirm",
+        [e.values for e in top],
+        confirm_seeds,
+        base,
+        opts,
+        settings.seed + CONFIRM_SEED_OFFSET,
+        recorded,
+    )
     importances: dict[str, float] = {}
     flat = len({e.log_likelihood for e in search}) == 1  # every candidate alike: importances say nothing
     if len(space) > 1 and len(study.trials) > len(space) and not flat:
@@ -354,24 +404,32 @@ def calibrate(out_dir: str | Path, settings: SearchSettings, options: RunnerOpti
 # Outputs
 # ------------------------------------------------------------------------------------------------
 
+
 def bench_profile_text(cal: Calibration, command: str) -> str:
     """``bench.toml``: the nominal profile with the chosen values, marked CALIBRATED with bounds."""
     from donuts_mj.model.params import render_profile
 
     chosen = cal.chosen or cal.best_confirmed
-    status = "plausible (Fisher p > 0.05 against 48/50)" if cal.chosen is not None else \
-        "NOT plausible: no candidate was consistent with 48/50; this is the best found"
+    status = (
+        "plausible (Fisher p > 0.05 against 48/50)"
+        if cal.chosen is not None
+        else "NOT plausible: no candidate was consistent with 48/50; this is the best found"
+    )
     by_key = {b.key: b for b in cal.space}
 
     def source(key: str, old: str) -> str:
         b = by_key[key]
-        return (f"CALIBRATED: {command} (value {chosen.values[key]:.6g} within [{b.low:g}, {b.high:g}]; "
-                f"{chosen.successes}/{chosen.trials} rotation-translations on the confirmation seeds, {status}; "
-                f"nominal {old}; range: {b.source})")
+        return (
+            f"CALIBRATED: {command} (value {chosen.values[key]:.6g} within [{b.low:g}, {b.high:g}]; "
+            f"{chosen.successes}/{chosen.trials} rotation-translations on the confirmation seeds, {status}; "
+            f"nominal {old}; range: {b.source})"
+        )
 
-    header = ("# bench: the nominal profile with the constants the paper does not measure calibrated against\n"
-              "# the bench's rotation-translation result (48/50, paper 3.2) by `donuts calibrate bench`\n"
-              "# (donuts_mj/calibrate/bench.py, docs/calibration.md). Every other value is nominal.\n")
+    header = (
+        "# bench: the nominal profile with the constants the paper does not measure calibrated against\n"
+        "# the bench's rotation-translation result (48/50, paper 3.2) by `donuts calibrate bench`\n"
+        "# (donuts_mj/calibrate/bench.py, docs/calibration.md). Every other value is nominal.\n"
+    )
     return render_profile("nominal", {k: round(v, 6) for k, v in chosen.values.items()}, source, header)
 
 
@@ -380,28 +438,41 @@ def report_markdown(cal: Calibration) -> str:
     lines = ["| constant | low | high | log | source of the range |", "|---|---|---|---|---|"]
     for b in cal.space:
         lines.append(f"| `{b.key}` | {b.low:g} | {b.high:g} | {'yes' if b.log else 'no'} | {b.source} |")
-    lines += ["", "| candidate (confirmation, fresh seeds) | " + " | ".join(f"`{b.key}`" for b in cal.space)
-              + " | successes | Fisher p vs 48/50 | plausible |",
-              "|---|" + "---|" * len(cal.space) + "---|---|---|"]
+    lines += [
+        "",
+        "| candidate (confirmation, fresh seeds) | "
+        + " | ".join(f"`{b.key}`" for b in cal.space)
+        + " | successes | Fisher p vs 48/50 | plausible |",
+        "|---|" + "---|" * len(cal.space) + "---|---|---|",
+    ]
     for e in cal.confirmed:
-        lines.append(f"| {e.candidate} | " + " | ".join(f"{e.values[b.key]:.4g}" for b in cal.space)
-                     + f" | {e.successes}/{e.trials} | {e.fisher_p:.3g} | {'yes' if e.fisher_p > PLAUSIBLE_ALPHA else 'no'} |")
-    lines += ["", "| constant | plausible set spans | fraction of its range | fANOVA importance (search) |",
-              "|---|---|---|---|"]
+        lines.append(
+            f"| {e.candidate} | "
+            + " | ".join(f"{e.values[b.key]:.4g}" for b in cal.space)
+            + f" | {e.successes}/{e.trials} | {e.fisher_p:.3g} | {'yes' if e.fisher_p > PLAUSIBLE_ALPHA else 'no'} |"
+        )
+    lines += [
+        "",
+        "| constant | plausible set spans | fraction of its range | fANOVA importance (search) |",
+        "|---|---|---|---|",
+    ]
     for key, s in cal.spans().items():
         imp = cal.importances.get(key)
         span = "-" if s["plausible_min"] is None else f"{s['plausible_min']:.4g} - {s['plausible_max']:.4g}"
         frac = "-" if s["covered_fraction"] is None else f"{s['covered_fraction']:.2f}"
         lines.append(f"| `{key}` | {span} | {frac} | {'-' if imp is None else f'{imp:.2f}'} |")
     if not cal.importances:
-        lines += ["", "No importances: every searched candidate gave the same count (a flat objective), "
-                  "or too few candidates."]
+        lines += [
+            "",
+            "No importances: every searched candidate gave the same count (a flat objective), or too few candidates.",
+        ]
     return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------------------------------------
 # Validation (held out: run after the calibration is committed)
 # ------------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Finding:
@@ -423,16 +494,26 @@ class Finding:
 #: in the paper; 0.3 N with synchronised switching is the smallest condition docs/primitives.md uses.
 VALIDATION: tuple[Finding, ...] = (
     Finding("rotation", "rotation", "on-axis rotation works with the 4-step sequence", True),
-    Finding("gear_nominal", "gear", "gear-like motion fails at nominal weight, the module spinning on its own axis",
-            False, outcome="spun"),
-    Finding("gear_load", "gear", "gear-like motion works under an external compressive load", True,
-            {"load_N": 0.3, "variant": "sync"}),
+    Finding(
+        "gear_nominal",
+        "gear",
+        "gear-like motion fails at nominal weight, the module spinning on its own axis",
+        False,
+        outcome="spun",
+    ),
+    Finding(
+        "gear_load",
+        "gear",
+        "gear-like motion works under an external compressive load",
+        True,
+        {"load_N": 0.3, "variant": "sync"},
+    ),
     Finding("gear_half_mass", "gear", "gear-like motion works at about half the weight", True, {"mass_scale": 0.5}),
 )
 
 
 def verdict(finding: Finding, successes: int, trials: int) -> str:
-    """"agrees", "disagrees" or "undecided": the success rate's 95 % Wilson interval against 1/2
+    """ "agrees", "disagrees" or "undecided": the success rate's 95 % Wilson interval against 1/2
     (a move that "works" succeeds more often than not; one that "fails" less often than not)."""
     from donuts_mj.primitives.montecarlo import wilson_ci
 
@@ -444,8 +525,14 @@ def verdict(finding: Finding, successes: int, trials: int) -> str:
     return "undecided"
 
 
-def validate(profile: str, out_dir: str | Path, trials: int = 50, seed: int = 0,
-             options: RunnerOptions | None = None, overrides: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+def validate(
+    profile: str,
+    out_dir: str | Path,
+    trials: int = 50,
+    seed: int = 0,
+    options: RunnerOptions | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> list[dict[str, Any]]:
     """Every held-out finding at ``profile`` with ``trials`` trials on the validation seeds
     (``seed + VALIDATE_SEED_OFFSET``: used by neither the search nor the confirmation). One
     resumable sweep per finding in ``out_dir``; returns one row per finding."""
@@ -455,14 +542,31 @@ def validate(profile: str, out_dir: str | Path, trials: int = 50, seed: int = 0,
     rows = []
     for f in VALIDATION:
         params = trial_params(f.primitive, profile=profile, **{**dict(f.options), "overrides": dict(overrides or {})})
-        _, summary = monte_carlo(params, trials, seed + VALIDATE_SEED_OFFSET, out_dir, name=f.name,
-                                 options=options, label=f"validate {f.name}")
+        _, summary = monte_carlo(
+            params,
+            trials,
+            seed + VALIDATE_SEED_OFFSET,
+            out_dir,
+            name=f.name,
+            options=options,
+            label=f"validate {f.name}",
+        )
         if summary.get("errors"):
-            raise DonutsError(f"validate {f.name}: {summary['errors']} trial(s) raised; they are recorded in "
-                              f"{out_dir}: fix the cause and rerun with --resume")
+            raise DonutsError(
+                f"validate {f.name}: {summary['errors']} trial(s) raised; they are recorded in "
+                f"{out_dir}: fix the cause and rerun with --resume"
+            )
         k, n = summary["successes"], summary["trials"]
-        row = {"finding": f.name, "paper": f.paper, "paper_works": f.works, "successes": k, "trials": n,
-               "ci95": summary["ci95"], "counts": summary["counts"], "verdict": verdict(f, k, n)}
+        row = {
+            "finding": f.name,
+            "paper": f.paper,
+            "paper_works": f.works,
+            "successes": k,
+            "trials": n,
+            "ci95": summary["ci95"],
+            "counts": summary["counts"],
+            "verdict": verdict(f, k, n),
+        }
         if f.outcome is not None:
             row[f"{f.outcome}_fraction"] = summary["counts"].get(f.outcome, 0) / n
         rows.append(row)
@@ -473,8 +577,13 @@ def validate(profile: str, out_dir: str | Path, trials: int = 50, seed: int = 0,
 QUICK = SearchSettings(trials=2, batch=2, generations=2, confirm=2, confirm_trials=2)
 
 
-def run(out_dir: Path, quick: bool, settings: SearchSettings | None = None, options: RunnerOptions | None = None,
-        command: str = "donuts calibrate bench") -> dict[str, Any]:
+def run(
+    out_dir: Path,
+    quick: bool,
+    settings: SearchSettings | None = None,
+    options: RunnerOptions | None = None,
+    command: str = "donuts calibrate bench",
+) -> dict[str, Any]:
     """Run the calibration into ``out_dir``: sweeps, ``calibration.json``, ``calibration.md`` and
     ``bench.toml``; returns the summary (``donuts calibrate bench``)."""
     from donuts_core.fileio import atomic_write_json, atomic_write_text
@@ -491,11 +600,15 @@ def run(out_dir: Path, quick: bool, settings: SearchSettings | None = None, opti
     atomic_write_text(profile_path, bench_profile_text(cal, command))
     load_profile(profile_path)  # the written profile loads and validates
     chosen = cal.chosen
-    summary = {"plausible_candidates": len(cal.plausible), "confirmed_candidates": len(cal.confirmed),
-            "chosen": None if chosen is None else chosen.values,
-            "chosen_successes": None if chosen is None else f"{chosen.successes}/{chosen.trials}",
-            "best_confirmed": cal.best_confirmed.values,
-            "best_confirmed_successes": f"{cal.best_confirmed.successes}/{cal.best_confirmed.trials}",
-            "profile": str(profile_path), "report": str(out / "calibration.md")}
+    summary = {
+        "plausible_candidates": len(cal.plausible),
+        "confirmed_candidates": len(cal.confirmed),
+        "chosen": None if chosen is None else chosen.values,
+        "chosen_successes": None if chosen is None else f"{chosen.successes}/{chosen.trials}",
+        "best_confirmed": cal.best_confirmed.values,
+        "best_confirmed_successes": f"{cal.best_confirmed.successes}/{cal.best_confirmed.trials}",
+        "profile": str(profile_path),
+        "report": str(out / "calibration.md"),
+    }
     write_summary(out, summary)
     return summary

@@ -112,7 +112,9 @@ def run(out_dir: Path, quick: bool) -> dict:
         "steel_pull_min_at_charges": int(n[np.argmin(steel)]),
         "quick": bool(quick),
     }
-    save_figure(_figure(n, levels, steel, partner, t_step, lv_step, t_ramp, lv_ramp, summary), out_dir / "calibrate_charges.png")
+    save_figure(
+        _figure(n, levels, steel, partner, t_step, lv_step, t_ramp, lv_ramp, summary), out_dir / "calibrate_charges.png"
+    )
     write_summary(out_dir, summary)
     return summary
 
@@ -125,10 +127,20 @@ def _figure(n, levels, steel, partner, t_step, lv_step, t_ramp, lv_ramp, summary
     ax1.plot(n, steel, "C0o-", label="pull on steel bar at contact (~ level$^2$)")
     ax1.plot(n, partner, "C2s-", label="force from a north partner SEP at contact (+ = attraction)")
     ax1.axhline(0, color="0.5", lw=0.8)
-    ax1.axhline(SATURATION_FRACTION * summary["steel_pull_saturated_N"], color="C0", ls=":", lw=0.8,
-                label="95 % of saturated steel pull")
-    ax1.axvline(summary["charges_to_saturation"], color="k", ls="--", lw=0.8,
-                label=f"charges to saturation = {summary['charges_to_saturation']}")
+    ax1.axhline(
+        SATURATION_FRACTION * summary["steel_pull_saturated_N"],
+        color="C0",
+        ls=":",
+        lw=0.8,
+        label="95 % of saturated steel pull",
+    )
+    ax1.axvline(
+        summary["charges_to_saturation"],
+        color="k",
+        ls="--",
+        lw=0.8,
+        label=f"charges to saturation = {summary['charges_to_saturation']}",
+    )
     ax1.set_xlabel(f"north charges after {ORIENT_CHARGES} south charges")
     ax1.set_ylabel("force [N]")
     ax1.set_title("Fig. 3B protocol through the SEP model")
@@ -142,6 +154,8 @@ def _figure(n, levels, steel, partner, t_step, lv_step, t_ramp, lv_ramp, summary
     ax2.plot(t_ramp, lv_ramp, "C1--", label="ramp over each pulse (ramp=True)")
     ax2.set_xlabel("time [s]")
     ax2.set_ylabel("level")
-    ax2.set_title(f"{summary['charges_to_saturation']} north pulses of {summary['pulse_s'] * 1e3:.0f} ms from south, then OFF")
+    ax2.set_title(
+        f"{summary['charges_to_saturation']} north pulses of {summary['pulse_s'] * 1e3:.0f} ms from south, then OFF"
+    )
     ax2.legend(fontsize=8)
     return fig

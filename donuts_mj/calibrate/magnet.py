@@ -311,13 +311,22 @@ def fem_points(mounting: str = "radial") -> dict:
         gap_mm = np.asarray(data["sweep_gap_mm"], dtype=float)
         F_b = np.asarray(data["sweep_F_b"], dtype=float)  # components la^2, lb^2, la lb at 1 T
         J2 = float(data["J_full_T"]) ** 2
-    sweep = {state: -J2 * (la * la * F_b[:, 0] + lb * lb * F_b[:, 1] + la * lb * F_b[:, 2])
-             for state, (la, lb) in STATE_PAIRS.items()}
+    sweep = {
+        state: -J2 * (la * la * F_b[:, 0] + lb * lb * F_b[:, 1] + la * lb * F_b[:, 2])
+        for state, (la, lb) in STATE_PAIRS.items()
+    }
     summ = json.loads((resources.files("donuts_mj.magnetics") / "data" / f"summary_{mounting}.json").read_text())
-    nonlinear = {"N-S": (summ["ns_contact_N"], summ["ns_at_2mm_N"]), "N-N": (summ["nn_contact_N"], summ["nn_at_2mm_N"]),
-                 "N-OFF": (summ["noff_contact_N"], summ["noff_at_2mm_N"])}
-    return {"sweep_gap_m": gap_mm * 1e-3, "sweep_N": sweep, "nonlinear_gap_m": np.array([CONTACT_GAP_M, GAP_2MM_M]),
-            "nonlinear_N": {k: np.array(v) for k, v in nonlinear.items()}}
+    nonlinear = {
+        "N-S": (summ["ns_contact_N"], summ["ns_at_2mm_N"]),
+        "N-N": (summ["nn_contact_N"], summ["nn_at_2mm_N"]),
+        "N-OFF": (summ["noff_contact_N"], summ["noff_at_2mm_N"]),
+    }
+    return {
+        "sweep_gap_m": gap_mm * 1e-3,
+        "sweep_N": sweep,
+        "nonlinear_gap_m": np.array([CONTACT_GAP_M, GAP_2MM_M]),
+        "nonlinear_N": {k: np.array(v) for k, v in nonlinear.items()},
+    }
 
 
 def law_comparison(out_dir: Path, gaps_m: np.ndarray, magpylib_scaled: dict) -> dict:
@@ -326,12 +335,18 @@ def law_comparison(out_dir: Path, gaps_m: np.ndarray, magpylib_scaled: dict) -> 
     table = SEPParams(law="table", cutoff_m=1.0)  # drawn without the cutoff, as the dipole law above
     dipole = SEPParams(cutoff_m=1.0)
     g = np.unique(np.concatenate([gaps_m, [CONTACT_GAP_M, GAP_2MM_M]]))
-    curves = {(law, state): model_pair_force(p, g, la, lb)
-              for law, p in (("table", table), ("dipole", dipole)) for state, (la, lb) in STATE_PAIRS.items()}
+    curves = {
+        (law, state): model_pair_force(p, g, la, lb)
+        for law, p in (("table", table), ("dipole", dipole))
+        for state, (la, lb) in STATE_PAIRS.items()
+    }
     mag = {m: np.interp(g, gaps_m, magpylib_scaled[m]) for m in REFERENCE_MODELS}
     fem = fem_points(table.mounting)
-    cols = ["face_gap_m"] + [f"{law}_{state.replace('-', '')}_N" for (law, state) in curves] + \
-        [f"magpylib_{m}_NS_N" for m in REFERENCE_MODELS]
+    cols = (
+        ["face_gap_m"]
+        + [f"{law}_{state.replace('-', '')}_N" for (law, state) in curves]
+        + [f"magpylib_{m}_NS_N" for m in REFERENCE_MODELS]
+    )
     write_csv(out_dir / "magnet_laws_vs_gap.csv", cols, zip(g, *curves.values(), *mag.values()))
     at = {name: int(np.argmin(np.abs(g - x))) for name, x in (("contact", CONTACT_GAP_M), ("2mm", GAP_2MM_M))}
     out: dict = {"contact_gap_m": CONTACT_GAP_M, "table_mounting": table.mounting}
@@ -339,8 +354,9 @@ def law_comparison(out_dir: Path, gaps_m: np.ndarray, magpylib_scaled: dict) -> 
         for state in STATE_PAIRS:
             for where, k in at.items():
                 out[f"{law}_{state.replace('-', '').lower()}_{where}_N"] = float(curves[(law, state)][k])
-        out[f"{law}_like_over_unlike_at_contact"] = float(-curves[(law, "N-N")][at["contact"]]
-                                                          / curves[(law, "N-S")][at["contact"]])
+        out[f"{law}_like_over_unlike_at_contact"] = float(
+            -curves[(law, "N-N")][at["contact"]] / curves[(law, "N-S")][at["contact"]]
+        )
     for state in STATE_PAIRS:
         key = state.replace("-", "").lower()
         out[f"fem_{key}_contact_N"], out[f"fem_{key}_2mm_N"] = (float(x) for x in fem["nonlinear_N"][state])
@@ -361,19 +377,33 @@ def _laws_figure(g, curves, mag, fem):
         for state, c in colours.items():
             for law, style in (("table", "-"), ("dipole", "--")):
                 y = curves[(law, state)]
-                ax.plot(x, np.abs(y) if log else y, style, color=c, lw=2 if law == "table" else 1.2,
-                        label=f"{state}: {law} law")
+                ax.plot(
+                    x,
+                    np.abs(y) if log else y,
+                    style,
+                    color=c,
+                    lw=2 if law == "table" else 1.2,
+                    label=f"{state}: {law} law",
+                )
             fx = fem["sweep_gap_m"] * 1e3 + (0.05 if log else 0.0)
             fy = fem["sweep_N"][state]
-            ax.plot(fx, np.abs(fy) if log else fy, "o", color=c, mfc="none", label=f"{state}: FEM (table's sweep, linear)")
+            ax.plot(
+                fx, np.abs(fy) if log else fy, "o", color=c, mfc="none", label=f"{state}: FEM (table's sweep, linear)"
+            )
             nx = fem["nonlinear_gap_m"] * 1e3 + (0.05 if log else 0.0)
             ny = fem["nonlinear_N"][state]
             ax.plot(nx, np.abs(ny) if log else ny, "x", color=c, ms=8, label=f"{state}: FEM nonlinear steel")
         for m, style in zip(REFERENCE_MODELS, (":", "-.")):
             for sign, state in ((1.0, "N-S"), (-1.0, "N-N")):
                 y = sign * mag[m]
-                ax.plot(x, np.abs(y) if log else y, style, color="k", lw=0.9,
-                        label=f"magpylib ({m}), +-N-S" if sign > 0 else None)
+                ax.plot(
+                    x,
+                    np.abs(y) if log else y,
+                    style,
+                    color="k",
+                    lw=0.9,
+                    label=f"magpylib ({m}), +-N-S" if sign > 0 else None,
+                )
     ax = axes[0]
     ax.set_xlim(0, 6)
     ax.set_ylim(-1.3, 1.5)
@@ -431,8 +461,10 @@ def _figure(gaps, scaled, model_pair, model_ferrous, model_steel, ref_steel, sen
     ax.set_ylim(-16, 0)
     ax.set_xlabel("face gap + 0.05 [mm]")
     ax.set_ylabel("local slope d ln F / d ln s,  s = gap + 12.5 mm")
-    ax.set_title(f"Decay exponent; gaps {FAR_GAPS_M[0] * 1e3:.0f}-{FAR_GAPS_M[1] * 1e3:.0f} mm: "
-                 f"magpylib {summary['far_field_slope_magpylib']:.2f}, model {summary['far_field_slope_model']:.2f}")
+    ax.set_title(
+        f"Decay exponent; gaps {FAR_GAPS_M[0] * 1e3:.0f}-{FAR_GAPS_M[1] * 1e3:.0f} mm: "
+        f"magpylib {summary['far_field_slope_magpylib']:.2f}, model {summary['far_field_slope_model']:.2f}"
+    )
     ax.legend(fontsize=8)
 
     ax = axes[1, 0]
@@ -442,10 +474,20 @@ def _figure(gaps, scaled, model_pair, model_ferrous, model_steel, ref_steel, sen
     ax.semilogy(d_mm, [r[3] for r in sens_rows], "C3^-", label="model: steel pull at contact (calibrated)")
     for key, style, text in (("pole", "-", "pole pieces"), ("spacer", "--", "spacers")):
         ax.axhline(summary[f"pair_pull_10mm_magpylib_{key}_N"], color="C0", ls=style, lw=0.8)
-        ax.axhline(summary[f"ring_neighbour_force_magpylib_{key}_N"], color="C2", ls=style, lw=0.8,
-                   label=f"magpylib, {text} (same colours)")
-    ax.axvline(summary["falloff_max_saturated_rod_m"] * 1e3, color="k", lw=1, ls=":",
-               label="moment of a saturated rod (upper bound)")
+        ax.axhline(
+            summary[f"ring_neighbour_force_magpylib_{key}_N"],
+            color="C2",
+            ls=style,
+            lw=0.8,
+            label=f"magpylib, {text} (same colours)",
+        )
+    ax.axvline(
+        summary["falloff_max_saturated_rod_m"] * 1e3,
+        color="k",
+        lw=1,
+        ls=":",
+        label="moment of a saturated rod (upper bound)",
+    )
     ax.axvline(params.falloff_m * 1e3, color="C0", lw=1)
     ax.set_xlabel("falloff_m [mm]")
     ax.set_ylabel("force [N]")

@@ -58,16 +58,24 @@ def _test_model(profile: Profile) -> tuple[mujoco.MjModel, int, int]:
     spec.option.tolerance = n.tolerance
     spec.option.gravity = [0.0, 0.0, 0.0]
     mu = profile.friction.obstacle
-    contact = dict(contype=0, conaffinity=1, condim=3, priority=1, friction=[mu, 0.005, 0.0001],
-                   solref=[n.contact_timeconst_s, n.contact_dampratio], solimp=[*n.contact_solimp, 0.5, 2.0])
+    contact = dict(
+        contype=0,
+        conaffinity=1,
+        condim=3,
+        priority=1,
+        friction=[mu, 0.005, 0.0001],
+        solref=[n.contact_timeconst_s, n.contact_dampratio],
+        solimp=[*n.contact_solimp, 0.5, 2.0],
+    )
     half = 0.005
-    spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, half, 0.02],
-                            pos=[0.0, -R - half, 0.0], **contact)
+    spec.worldbody.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, half, 0.02], pos=[0.0, -R - half, 0.0], **contact
+    )
     plate = spec.worldbody.add_body(name="plate", pos=[0.0, R + half, 0.0])
-    plate.add_joint(name="plate_y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0],
-                    damping=[PLATE_DAMPING_NS_PER_M, 0, 0])
-    plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, half, 0.02], mass=PLATE_KG,
-                   **contact)
+    plate.add_joint(
+        name="plate_y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0], damping=[PLATE_DAMPING_NS_PER_M, 0, 0]
+    )
+    plate.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, half, 0.02], mass=PLATE_KG, **contact)
     child = mujoco.MjSpec.from_string(render_module_xml(profile))
     frame = spec.worldbody.add_frame(pos=[0.0, 0.0, -profile.geometry.board_height_m / 2])
     spec.attach(child, prefix="m00_", frame=frame)
@@ -80,8 +88,11 @@ def _test_model(profile: Profile) -> tuple[mujoco.MjModel, int, int]:
 def _stops_engaged(model: mujoco.MjModel, data: mujoco.MjData) -> int:
     """Flexible zones whose end-cap limit constraint is active (joint or closing tendon)."""
     types = data.efc_type[: data.nefc]
-    return int(np.sum((types == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
-                      | (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)))
+    return int(
+        np.sum(
+            (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT) | (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
+        )
+    )
 
 
 def compression_curve(profile: Profile, loads_N: tuple[float, ...] = FULL_LOADS_N) -> CompressionCurve:
@@ -119,9 +130,13 @@ def compression_curve(profile: Profile, loads_N: tuple[float, ...] = FULL_LOADS_
     return CompressionCurve(F, x, k_s, inc, np.asarray(stops))
 
 
-def calibrate_hinge(profile: Profile, target_N_per_m: float = PAPER_K_S_N_PER_M,
-                    loads_N: tuple[float, ...] = FULL_LOADS_N, rel_tol: float = 0.005,
-                    max_iter: int = 6) -> tuple[float, CompressionCurve]:
+def calibrate_hinge(
+    profile: Profile,
+    target_N_per_m: float = PAPER_K_S_N_PER_M,
+    loads_N: tuple[float, ...] = FULL_LOADS_N,
+    rel_tol: float = 0.005,
+    max_iter: int = 6,
+) -> tuple[float, CompressionCurve]:
     """Hinge stiffness (N m/rad) that makes the fitted k_s hit the target; fixed-point on k_h."""
     k_h = profile.stiffness.hinge_Nm_per_rad
     for _ in range(max_iter):
@@ -145,9 +160,14 @@ def _plot(curve: CompressionCurve, path: Path, title: str) -> None:
     a.plot(x_mm, F, "o-", label="simulated")
     xs = np.linspace(0, x_mm.max(), 10)
     a.plot(xs, curve.k_s_N_per_m * xs * 1e-3, "--", label=f"fit k_s = {curve.k_s_N_per_m:.2f} N/m")
-    a.fill_between(xs, (PAPER_K_S_N_PER_M - PAPER_K_S_SD_N_PER_M) * xs * 1e-3,
-                   (PAPER_K_S_N_PER_M + PAPER_K_S_SD_N_PER_M) * xs * 1e-3, alpha=0.2, color="gray",
-                   label="paper 28.01 +- 2.85 N/m")
+    a.fill_between(
+        xs,
+        (PAPER_K_S_N_PER_M - PAPER_K_S_SD_N_PER_M) * xs * 1e-3,
+        (PAPER_K_S_N_PER_M + PAPER_K_S_SD_N_PER_M) * xs * 1e-3,
+        alpha=0.2,
+        color="gray",
+        label="paper 28.01 +- 2.85 N/m",
+    )
     a.set_xlabel("plate travel (mm)")
     a.set_ylabel("load (N)")
     a.legend(fontsize=8)
@@ -199,7 +219,10 @@ def run(out_dir: Path, quick: bool, profile: Profile | None = None) -> dict:
     for row in zip(curve.loads_N, curve.deflection_m * 1e3, curve.incremental_N_per_m, curve.stops_engaged):
         w.writerow([f"{row[0]:.4f}", f"{row[1]:.4f}", f"{row[2]:.3f}", int(row[3])])
     atomic_write_text(out_dir / "compression.csv", buf.getvalue())
-    _plot(curve, out_dir / "compression.png",
-          f"compression test, profile {profile.name}, k_h = {profile.stiffness.hinge_Nm_per_rad:.3g} N m/rad")
+    _plot(
+        curve,
+        out_dir / "compression.png",
+        f"compression test, profile {profile.name}, k_h = {profile.stiffness.hinge_Nm_per_rad:.3g} N m/rad",
+    )
     atomic_write_json(out_dir / "summary.json", summary)
     return summary

@@ -65,8 +65,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"donuts {version()}")
             return 0
         if argv and argv[0] not in ("-h", "--help"):
-            print(f"donuts: error: unknown command {argv[0]!r}; choose one of {', '.join(COMMANDS)} "
-                  "(see donuts --help)", file=sys.stderr)
+            print(
+                f"donuts: error: unknown command {argv[0]!r}; choose one of {', '.join(COMMANDS)} (see donuts --help)",
+                file=sys.stderr,
+            )
             return 2
         parser.print_help()
         return 0

@@ -42,7 +42,6 @@ Every move leaves one record (planned and achieved pose, class, retries, charges
 module); :meth:`Executor.document` is the ``execution.json`` object (schema in docs/executor.md).
 """
 
-
 from __future__ import annotations
 
 import math
@@ -97,8 +96,7 @@ class _MoveTracker:
     """The mover's angles during one attempt: orbit about the pivot and turn, unwrapped, from the
     start of the move's first try (a retry continues them), its speed and spin, and its rise."""
 
-    def __init__(self, sim: Simulation, mover: int, pivot: int, phi0: float, th0: float, phi: float,
-                 th: float) -> None:
+    def __init__(self, sim: Simulation, mover: int, pivot: int, phi0: float, th0: float, phi: float, th: float) -> None:
         self.mover, self.pivot = mover, pivot
         self.phi0, self.th0, self.phi, self.th = phi0, th0, phi, th
         c = module_centres_m(sim.data, sim.handles)
@@ -112,8 +110,7 @@ class _MoveTracker:
         self.lift_m = 0.0
 
     @staticmethod
-    def start(sim: Simulation, mover: int, pivot: int,
-              ref: tuple[float, float, float, float] | None) -> _MoveTracker:
+    def start(sim: Simulation, mover: int, pivot: int, ref: tuple[float, float, float, float] | None) -> _MoveTracker:
         c = module_centres_m(sim.data, sim.handles)
         th = float(module_orientations_rad(sim.data, sim.handles)[mover])
         v = c[mover] - c[pivot]
@@ -181,10 +178,21 @@ class Executor:
         should_stop: polled during physics; True ends the run ("interrupted").
     """
 
-    def __init__(self, scenario: Scenario, moves: Sequence[Move], plan: Mapping[str, Any], profile: Profile,
-                 primitive: Primitive, settings: ExecutorSettings | None = None, *, seed: int = 0,
-                 recording: Any = None, on_record: Callable[["Executor", dict], None] | None = None,
-                 should_stop: Callable[[], bool] | None = None, meta: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        moves: Sequence[Move],
+        plan: Mapping[str, Any],
+        profile: Profile,
+        primitive: Primitive,
+        settings: ExecutorSettings | None = None,
+        *,
+        seed: int = 0,
+        recording: Any = None,
+        on_record: Callable[["Executor", dict], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
         self.scenario = scenario
         self.plan_moves = list(moves)
         self.plan = dict(plan)
@@ -215,20 +223,41 @@ class Executor:
         self.sample_every = 1
 
     # -- one physical attempt --------------------------------------------------------------------
-    def _attempt(self, move: Move, log_index: int, scene: LocalScene | None = None,
-                 ref: tuple[float, float, float, float] | None = None) -> Attempt:
+    def _attempt(
+        self,
+        move: Move,
+        log_index: int,
+        scene: LocalScene | None = None,
+        ref: tuple[float, float, float, float] | None = None,
+    ) -> Attempt:
         """One physical try of ``move``: a new local scene, or (a retry) the previous one, continued."""
         s = self.settings
         col = self.col
         m, p = move.module, move.pivot
         adjacency = [col.neighbours(i) for i in range(col.n)]
-        pulses, info = move_pulses(self.prim, move, col.centers, self.thetas, self.levels, adjacency[m],
-                                   lead_s=s.lead_s, pulse_s=self.profile.sep_params().pulse_s)
+        pulses, info = move_pulses(
+            self.prim,
+            move,
+            col.centers,
+            self.thetas,
+            self.levels,
+            adjacency[m],
+            lead_s=s.lead_s,
+            pulse_s=self.profile.sep_params().pulse_s,
+        )
         compile_s = 0.0
         if scene is None:
             dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
-            scene = build_local_scene(col.centers, self.thetas, self.levels, self.profile, dyn, static,
-                                      self.scenario.obstacles, ramp=self.prim.ramp)
+            scene = build_local_scene(
+                col.centers,
+                self.thetas,
+                self.levels,
+                self.profile,
+                dyn,
+                static,
+                self.scenario.obstacles,
+                ramp=self.prim.ramp,
+            )
             scene.sim.data.time = self.sim_s  # one continuous simulated timeline over the execution
             scene.bank.advance(self.sim_s)
             compile_s = scene.compile_s
@@ -239,14 +268,16 @@ class Executor:
             bank.schedule(t_off + q.t_s, local[q.module], q.seps, q.kind, q.count)
         tracker = _MoveTracker.start(sim, local[m], local[p], ref)
         t_sched = t_off + info["schedule_end_s"]
-        err, interrupted, wall = self._simulate(scene, tracker, t_sched + self.prim.settle_s,
-                                                t_sched + s.settle_min_s, log_index)
+        err, interrupted, wall = self._simulate(
+            scene, tracker, t_sched + self.prim.settle_s, t_sched + s.settle_min_s, log_index
+        )
         res = self._move_result(scene, tracker, info, err, interrupted, wall, compile_s, t_off)
         dq = self._take_back_levels(scene, charges0)
         return Attempt(res, pulses, info, dq, scene, tracker.reference())
 
-    def _simulate(self, scene: LocalScene, tracker: _MoveTracker, t_max: float, t_min: float,
-                  log_index: int) -> tuple[str, bool, float]:
+    def _simulate(
+        self, scene: LocalScene, tracker: _MoveTracker, t_max: float, t_min: float, log_index: int
+    ) -> tuple[str, bool, float]:
         """Step the scene until ``t_max`` (or, after ``t_min``, until the mover rests); returns
         (physics error or "", interrupted, wall seconds)."""
         s, sim, rec = self.settings, scene.sim, self.recording
@@ -264,15 +295,23 @@ class Executor:
                 if rec is not None and k % 5 == 0:
                     rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal, module_ids=scene.global_ids)
                     rec.log_frame(sim)
-                if (s.early_stop and sim.time >= t_min and speed < s.rest_speed_m_per_s
-                        and spin < s.rest_spin_rad_per_s):
+                if s.early_stop and sim.time >= t_min and speed < s.rest_speed_m_per_s and spin < s.rest_spin_rad_per_s:
                     break
         except PhysicsInstability as exc:
             return str(exc), False, time.perf_counter() - t_wall
         return "", False, time.perf_counter() - t_wall
 
-    def _move_result(self, scene: LocalScene, tracker: _MoveTracker, info: Mapping[str, Any], err: str,
-                     interrupted: bool, wall: float, compile_s: float, t_off: float) -> MoveResult:
+    def _move_result(
+        self,
+        scene: LocalScene,
+        tracker: _MoveTracker,
+        info: Mapping[str, Any],
+        err: str,
+        interrupted: bool,
+        wall: float,
+        compile_s: float,
+        t_off: float,
+    ) -> MoveResult:
         """Classify the attempt (the trials' test, in the primitive's frame) and read the poses."""
         sim, h, local = scene.sim, scene.sim.handles, scene.local_of
         lm, lp = tracker.mover, tracker.pivot
@@ -285,7 +324,7 @@ class Executor:
         kp, km = info["pivot_sep"], info["mover_sep"]
         touching = touching_connectors(sim.data, h)
         pairs = set()
-        for (i, k, j, l) in touching:
+        for i, k, j, l in touching:
             if {i, j} == {lp, lm}:
                 kpv, kmv = (k, l) if i == lp else (l, k)
                 pairs.add(((sgn * (kpv - kp)) % N_CONNECTORS, (6 + sgn * (kmv - km)) % N_CONNECTORS))
@@ -301,8 +340,24 @@ class Executor:
         touch = sorted({scene.global_ids[j if i == lm else i] for (i, _, j, _) in touching if lm in (i, j)})
         dt_sim = float(sim.time) - t_off
         self.sim_s += dt_sim
-        return MoveResult(outcome, bool(achieved), centres_R[lm].copy(), float(th_all[lm]), orbit, turn, dist_R,
-                          touch, moved, thetas, dt_sim, wall, compile_s, err, interrupted, tracker.lift_m * 1000.0)
+        return MoveResult(
+            outcome,
+            bool(achieved),
+            centres_R[lm].copy(),
+            float(th_all[lm]),
+            orbit,
+            turn,
+            dist_R,
+            touch,
+            moved,
+            thetas,
+            dt_sim,
+            wall,
+            compile_s,
+            err,
+            interrupted,
+            tracker.lift_m * 1000.0,
+        )
 
     def _take_back_levels(self, scene: LocalScene, charges0: np.ndarray) -> np.ndarray:
         """The scene's SEP levels into the collective's; returns the charges per collective module."""
@@ -414,7 +469,9 @@ class Executor:
         sim_s = 0.0
         rec_index = len(self.records)
         if self.recording is not None:
-            self._log_event(f"move {rec_index}: module {m} about {move.pivot} {'cw' if move.direction == CW else 'ccw'}")
+            self._log_event(
+                f"move {rec_index}: module {m} about {move.pivot} {'cw' if move.direction == CW else 'ccw'}"
+            )
         scene = ref = None
         while True:
             att = self._attempt(move, rec_index, scene, ref)
@@ -422,12 +479,20 @@ class Executor:
             charges += dq
             wall += res.wall_s + res.compile_s
             sim_s += res.sim_s
-            attempts.append({"outcome": res.outcome, "orbit_deg": round(res.orbit_deg, 3),
-                             "turn_deg": round(res.turn_deg, 3), "dist_R": round(res.dist_R, 4),
-                             "centre_error_R": round(float(np.linalg.norm(res.centre_R - planned_centre)), 4),
-                             "sim_s": round(res.sim_s, 3), "wall_s": round(res.wall_s + res.compile_s, 3),
-                             "charges": int(dq.sum()), "max_lift_mm": round(res.max_lift_mm, 4),
-                             "error": res.error})
+            attempts.append(
+                {
+                    "outcome": res.outcome,
+                    "orbit_deg": round(res.orbit_deg, 3),
+                    "turn_deg": round(res.turn_deg, 3),
+                    "dist_R": round(res.dist_R, 4),
+                    "centre_error_R": round(float(np.linalg.norm(res.centre_R - planned_centre)), 4),
+                    "sim_s": round(res.sim_s, 3),
+                    "wall_s": round(res.wall_s + res.compile_s, 3),
+                    "charges": int(dq.sum()),
+                    "max_lift_mm": round(res.max_lift_mm, 4),
+                    "error": res.error,
+                }
+            )
             for g, c in res.moved.items():
                 self.phys_centres[g] = c
             if res.achieved or res.interrupted:
@@ -444,24 +509,43 @@ class Executor:
         self.charges += charges
         expected_theta = theta_before + math.radians(info["expected_turn_deg"])
         record: dict[str, Any] = {
-            "index": rec_index, "plan_version": version, "plan_index": pos_in_plan,
+            "index": rec_index,
+            "plan_version": version,
+            "plan_index": pos_in_plan,
             "move": move.to_json(),
-            "planned_pose": {"centre_R": _r(planned_centre), "theta_deg": round(math.degrees(expected_theta), 3),
-                        "connections": planned_nb},
-            "achieved_pose": {"centre_R": _r(res.centre_R), "theta_deg": round(math.degrees(res.theta_rad), 3),
-                         "connections": res.touching, "orbit_deg": round(res.orbit_deg, 3),
-                         "turn_deg": round(res.turn_deg, 3), "dist_R": round(res.dist_R, 4)},
+            "planned_pose": {
+                "centre_R": _r(planned_centre),
+                "theta_deg": round(math.degrees(expected_theta), 3),
+                "connections": planned_nb,
+            },
+            "achieved_pose": {
+                "centre_R": _r(res.centre_R),
+                "theta_deg": round(math.degrees(res.theta_rad), 3),
+                "connections": res.touching,
+                "orbit_deg": round(res.orbit_deg, 3),
+                "turn_deg": round(res.turn_deg, 3),
+                "dist_R": round(res.dist_R, 4),
+            },
             "centre_error_R": round(float(np.linalg.norm(res.centre_R - planned_centre)), 4),
             "orientation_error_deg": round(_wrap_deg(math.degrees(res.theta_rad - expected_theta)), 3),
             "connections_match": res.touching == planned_nb,
-            "outcome": res.outcome, "achieved": res.achieved, "retries": retries, "attempts": attempts,
-            "resync": None, "replanned": False,
-            "schedule": {"pivot_sep": info["pivot_sep"], "mover_sep": info["mover_sep"],
-                         "mirror": info["mirror"], "polarity": info["polarity"],
-                         "pulses": [q.to_json() for q in pulses]},
+            "outcome": res.outcome,
+            "achieved": res.achieved,
+            "retries": retries,
+            "attempts": attempts,
+            "resync": None,
+            "replanned": False,
+            "schedule": {
+                "pivot_sep": info["pivot_sep"],
+                "mover_sep": info["mover_sep"],
+                "mirror": info["mirror"],
+                "polarity": info["polarity"],
+                "pulses": [q.to_json() for q in pulses],
+            },
             "charges": {str(i): int(c) for i, c in enumerate(charges) if c},
             "energy_J": {str(i): round(float(c) * ENERGY_PER_CHARGE_J, 4) for i, c in enumerate(charges) if c},
-            "sim_s": round(sim_s, 3), "wall_s": round(wall, 3),
+            "sim_s": round(sim_s, 3),
+            "wall_s": round(wall, 3),
         }
         if res.error:
             record["error"] = res.error
@@ -476,18 +560,26 @@ class Executor:
             # the mover within the class tolerance of its start stays at its start; otherwise the
             # nearest valid lattice position
             snapped = start_centre.copy() if self._at_start(res) else snap_module(col, m, res.centre_R)
-            where = ("target" if np.linalg.norm(snapped - planned_centre) < 1e-6 else
-                     "start" if np.linalg.norm(snapped - start_centre) < 1e-6 else "other")
+            where = (
+                "target"
+                if np.linalg.norm(snapped - planned_centre) < 1e-6
+                else "start"
+                if np.linalg.norm(snapped - start_centre) < 1e-6
+                else "other"
+            )
             forced = s.open_loop and where != "target"  # open loop: the plan's state, whatever the physics did
             if where == "target" or forced:
                 col.apply(move, check=False)
             elif where == "other":
                 self._set_centre(m, snapped)
             self.thetas[m] = snap_angle(res.theta_rad)
-            record["resync"] = {"snapped_to": where, "centre_R": _r(snapped),
-                                "snap_distance_R": round(float(np.linalg.norm(snapped - res.centre_R)), 4),
-                                "theta_deg": round(math.degrees(self.thetas[m]), 3),
-                                "matches_plan": where == "target"}
+            record["resync"] = {
+                "snapped_to": where,
+                "centre_R": _r(snapped),
+                "snap_distance_R": round(float(np.linalg.norm(snapped - res.centre_R)), 4),
+                "theta_deg": round(math.degrees(self.thetas[m]), 3),
+                "matches_plan": where == "target",
+            }
             if forced:
                 record["resync"]["open_loop_forced"] = True
             self._log_event(f"move {rec_index}: {res.outcome} after {retries} retries; snapped to {where}", "WARN")
@@ -534,9 +626,13 @@ class Executor:
             return False
         name = self.plan.get("planner")
         params = dict(self.plan.get("params") or {})
-        sc = Scenario(self.col.centers.copy(), self.scenario.goal, self.scenario.obstacles,
-                      f"{self.scenario.name}-replan{len(self.replans) + 1}",
-                      forbidden={k: frozenset(v) for k, v in self.failed.items()})
+        sc = Scenario(
+            self.col.centers.copy(),
+            self.scenario.goal,
+            self.scenario.obstacles,
+            f"{self.scenario.name}-replan{len(self.replans) + 1}",
+            forbidden={k: frozenset(v) for k, v in self.failed.items()},
+        )
         refused = sorted(self.failed.get(self.col.state_key(), ()))  # refused in the state re-planned from
         seed = int(self.plan.get("seed", 0)) + 1000 * (len(self.replans) + 1) + self.seed
         t0 = time.perf_counter()
@@ -546,19 +642,30 @@ class Executor:
             self.status = "gave_up"
             self.error = f"re-plan with {name} failed: {type(exc).__name__}: {exc}"
             return False
-        self.replans.append({"after_record": len(self.records) - 1, "why": why, "planner": name, "seed": seed,
-                             "moves": len(result.moves), "converged": bool(result.converged),
-                             "gave_up": result.gave_up, "wall_s": round(time.perf_counter() - t0, 3),
-                             "refused_here": [mv.to_json() for mv in refused],
-                             "failed_states": len(self.failed)})
+        self.replans.append(
+            {
+                "after_record": len(self.records) - 1,
+                "why": why,
+                "planner": name,
+                "seed": seed,
+                "moves": len(result.moves),
+                "converged": bool(result.converged),
+                "gave_up": result.gave_up,
+                "wall_s": round(time.perf_counter() - t0, 3),
+                "refused_here": [mv.to_json() for mv in refused],
+                "failed_states": len(self.failed),
+            }
+        )
         self._log_event(f"re-plan {len(self.replans)} with {name}: {len(result.moves)} moves")
         self._queue = list(result.moves)
         if not self._queue:
             self.status = "complete" if result.converged else "gave_up"
             if not result.converged:
                 if refused and set(self.col.legal_moves()) <= set(refused):  # self.col forbids nothing
-                    self.error = (f"every legal move from this state failed physically ({len(refused)} tried); "
-                                  f"re-plan found no moves")
+                    self.error = (
+                        f"every legal move from this state failed physically ({len(refused)} tried); "
+                        f"re-plan found no moves"
+                    )
                 else:
                     self.error = f"re-plan found no moves ({result.gave_up}; {len(refused)} failed moves refused here)"
             return False
@@ -620,19 +727,33 @@ class Executor:
         return {
             "schema": SCHEMA,
             **self.meta,
-            "plan": {"planner": self.plan.get("planner"), "params": self.plan.get("params"),
-                     "seed": self.plan.get("seed"), "moves": len(self.plan_moves),
-                     "scenario": self.scenario.name, "converged": self.plan.get("converged")},
+            "plan": {
+                "planner": self.plan.get("planner"),
+                "params": self.plan.get("params"),
+                "seed": self.plan.get("seed"),
+                "moves": len(self.plan_moves),
+                "scenario": self.scenario.name,
+                "converged": self.plan.get("converged"),
+            },
             "profile": self.profile.name,
-            "primitive": {"name": self.prim.name, "reading": self.prim.reading, "variant": self.prim.variant,
-                          "settle_s": self.prim.settle_s, "ramp": self.prim.ramp,
-                          "charges": self.prim.charges(), "duration_s": round(self.prim.duration_s, 4)},
+            "primitive": {
+                "name": self.prim.name,
+                "reading": self.prim.reading,
+                "variant": self.prim.variant,
+                "settle_s": self.prim.settle_s,
+                "ramp": self.prim.ramp,
+                "charges": self.prim.charges(),
+                "duration_s": round(self.prim.duration_s, 4),
+            },
             "settings": self.settings.to_json(),
             "summary": self.summary(),
             "moves": self.records,
             "replans": self.replans,
-            "final": {"centres_R": _r(self.phys_centres), "kinematic_centres_R": _r(self.col.centers),
-                      "thetas_deg": [round(math.degrees(t), 3) for t in self.thetas]},
+            "final": {
+                "centres_R": _r(self.phys_centres),
+                "kinematic_centres_R": _r(self.col.centers),
+                "thetas_deg": [round(math.degrees(t), 3) for t in self.thetas],
+            },
         }
 
 

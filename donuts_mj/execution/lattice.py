@@ -63,5 +63,3 @@ def snap_angle(theta_rad: float) -> float:
 
 def _wrap_deg(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
-
-

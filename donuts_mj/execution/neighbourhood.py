@@ -42,6 +42,7 @@ from donuts_mj.sim import Simulation
 from donuts_core.errors import DonutsError
 from donuts_core.constants import N_CONNECTORS
 
+
 @dataclass
 class LocalScene:
     """A compiled local scene: the simulation, and which collective module each scene module is."""
@@ -72,8 +73,14 @@ def contact_hops(adjacency: Sequence[Sequence[int]], start: int, hops: int) -> l
     return seen
 
 
-def choose_modules(centres_R: np.ndarray, adjacency: Sequence[Sequence[int]], mover: int, pivot: int,
-                   hops: int | None, static_reach_R: float = DEFAULT_STATIC_REACH_R) -> tuple[list[int], list[int]]:
+def choose_modules(
+    centres_R: np.ndarray,
+    adjacency: Sequence[Sequence[int]],
+    mover: int,
+    pivot: int,
+    hops: int | None,
+    static_reach_R: float = DEFAULT_STATIC_REACH_R,
+) -> tuple[list[int], list[int]]:
     """(dynamic, static) global ids for a move of ``mover`` about ``pivot``.
 
     ``hops=None``: every module dynamic. Otherwise the modules within ``hops`` contacts of the
@@ -95,9 +102,17 @@ def choose_modules(centres_R: np.ndarray, adjacency: Sequence[Sequence[int]], mo
     return dyn, static
 
 
-def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.ndarray, profile: Profile,
-                      dynamic: Sequence[int], static: Sequence[int], obstacles_R: Sequence[np.ndarray] = (),
-                      *, ramp: bool = True) -> LocalScene:
+def build_local_scene(
+    centres_R: np.ndarray,
+    thetas_rad: np.ndarray,
+    levels: np.ndarray,
+    profile: Profile,
+    dynamic: Sequence[int],
+    static: Sequence[int],
+    obstacles_R: Sequence[np.ndarray] = (),
+    *,
+    ramp: bool = True,
+) -> LocalScene:
     """Compile the scene of ``dynamic`` (free) and ``static`` (fixed) modules of a collective.
 
     ``centres_R`` (N, 2) R, ``thetas_rad`` (N,) and ``levels`` (N, 12) are the whole collective's;
@@ -115,9 +130,8 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
         # Static-static magnet pairs move nothing: give every static module one shared group so
         # the force field skips them (SEPs of one group do not interact); dynamic-static pairs stay.
         owner = np.repeat(np.arange(len(ids)), N_CONNECTORS)
-        owner[len(dynamic) * N_CONNECTORS:] = len(ids)
-    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids],
-                       obstacles_R)
+        owner[len(dynamic) * N_CONNECTORS :] = len(ids)
+    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids], obstacles_R)
     col = build_collective(layout, profile, frozen=range(len(dynamic), len(ids)), check=False, sep_groups=owner)
     model, handles = col.model, col.handles
     data = col.make_data()

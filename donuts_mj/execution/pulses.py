@@ -33,9 +33,14 @@ class PlannedPulses:
     purpose: str = "move"  # "release", "bond" or "move"
 
     def to_json(self) -> dict:
-        return {"t_s": round(self.t_s, 6), "module": self.module, "seps": list(self.seps),
-                "kind": {NORTH: "N", SOUTH: "S", OFF: "O"}[self.kind], "count": self.count,
-                "purpose": self.purpose}
+        return {
+            "t_s": round(self.t_s, 6),
+            "module": self.module,
+            "seps": list(self.seps),
+            "kind": {NORTH: "N", SOUTH: "S", OFF: "O"}[self.kind],
+            "count": self.count,
+            "purpose": self.purpose,
+        }
 
 
 def facing_sep(theta_rad: float, angle_rad: float) -> int:
@@ -43,9 +48,18 @@ def facing_sep(theta_rad: float, angle_rad: float) -> int:
     return int(round((angle_rad - theta_rad) / CONNECTOR_PITCH_RAD)) % N_CONNECTORS
 
 
-def move_pulses(prim: Primitive, move: Move, centres_R: np.ndarray, thetas_rad: np.ndarray,
-                levels: np.ndarray, neighbours: Sequence[int], *, lead_s: float = 0.1,
-                gap_s: float = 0.05, pulse_s: float = PULSE_S) -> tuple[list[PlannedPulses], dict[str, Any]]:
+def move_pulses(
+    prim: Primitive,
+    move: Move,
+    centres_R: np.ndarray,
+    thetas_rad: np.ndarray,
+    levels: np.ndarray,
+    neighbours: Sequence[int],
+    *,
+    lead_s: float = 0.1,
+    gap_s: float = 0.05,
+    pulse_s: float = PULSE_S,
+) -> tuple[list[PlannedPulses], dict[str, Any]]:
     """The concrete pulses of the gear-like primitive for a kinematic ``move``.
 
     Args:
@@ -110,9 +124,16 @@ def move_pulses(prim: Primitive, move: Move, centres_R: np.ndarray, thetas_rad: 
         kind = e.kind if e.kind == OFF else (NORTH if polarity * e.kind > 0 else SOUTH)
         add(t0 + e.time_s - first, module, seps, kind, e.count, "move")
     end = max(busy.values(), default=0.0)
-    info = {"pivot_sep": kp, "mover_sep": km, "mirror": sgn, "polarity": polarity,
-            "expected_orbit_deg": sgn * prim.expected_orbit_deg, "expected_turn_deg": sgn * prim.expected_turn_deg,
-            "schedule_end_s": end, "contact_angle_rad": a0}
+    info = {
+        "pivot_sep": kp,
+        "mover_sep": km,
+        "mirror": sgn,
+        "polarity": polarity,
+        "expected_orbit_deg": sgn * prim.expected_orbit_deg,
+        "expected_turn_deg": sgn * prim.expected_turn_deg,
+        "schedule_end_s": end,
+        "contact_angle_rad": a0,
+    }
     return sorted(out, key=lambda q: q.t_s), info
 
 
@@ -135,5 +156,3 @@ def initial_bond_levels(col: Collective, thetas_rad: np.ndarray) -> np.ndarray:
         lv[i, facing_sep(thetas_rad[i], a)] = 1.0
         lv[j, facing_sep(thetas_rad[j], a + math.pi)] = -1.0
     return lv
-
-

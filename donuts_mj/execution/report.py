@@ -83,8 +83,13 @@ def _figure(execution: Mapping[str, Any], plan: Mapping[str, Any], path: Path) -
     return out
 
 
-def write_report(execution: Mapping[str, Any], plan: Mapping[str, Any], folder: str | Path,
-                 rrd: str | None = None, name: str = "report") -> Path:
+def write_report(
+    execution: Mapping[str, Any],
+    plan: Mapping[str, Any],
+    folder: str | Path,
+    rrd: str | None = None,
+    name: str = "report",
+) -> Path:
     """Write ``folder/NAME.md`` (and ``NAME_paths.png``); returns the markdown's path."""
     folder = Path(folder)
     s = execution["summary"]

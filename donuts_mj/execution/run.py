@@ -46,8 +46,10 @@ def move_primitive(profile_name: str, choice: str = "auto") -> str:
         return choice
     saved = profile_schedule(str(profile_name)).get("primitive", "gear")
     if saved not in MOVE_PRIMITIVES[1:]:
-        raise DonutsError(f"profile {profile_name}: its schedule names primitive {saved!r}, which cannot execute "
-                          f"a plan move ({', '.join(MOVE_PRIMITIVES[1:])})")
+        raise DonutsError(
+            f"profile {profile_name}: its schedule names primitive {saved!r}, which cannot execute "
+            f"a plan move ({', '.join(MOVE_PRIMITIVES[1:])})"
+        )
     return saved
 
 
@@ -58,8 +60,10 @@ def load_inputs(plan_path: Path, profile_name: str, overrides: dict[str, str], p
 
     scenario, moves, plan = load_plan(plan_path)  # malformed / unknown schema / illegal move: PlanError
     if plan.get("planner") not in PLANNER_NAMES:
-        raise DonutsError(f"{plan_path}: planner {plan.get('planner')!r} is not one of {', '.join(PLANNER_NAMES)}"
-                          " (needed to re-plan after a failed move)")
+        raise DonutsError(
+            f"{plan_path}: planner {plan.get('planner')!r} is not one of {', '.join(PLANNER_NAMES)}"
+            " (needed to re-plan after a failed move)"
+        )
     from donuts_mj.model.params import load_profile
     from donuts_mj.primitives.trial import primitive_of
 
@@ -77,10 +81,16 @@ def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts")
     try:
         from donuts_mj.recording.rerun_log import Recording
     except ImportError as exc:
-        raise DonutsError(f"--rrd/--video need donuts_mj.recording.rerun_log, which is not available here ({exc})") from None
+        raise DonutsError(
+            f"--rrd/--video need donuts_mj.recording.rerun_log, which is not available here ({exc})"
+        ) from None
     # --video alone writes only the MP4 (no .rrd beside it that nobody asked for)
-    return Recording(None if rrd is None else str(rrd), app_id=app_id,
-                     video_path=None if video is None else str(video), render=video is not None)
+    return Recording(
+        None if rrd is None else str(rrd),
+        app_id=app_id,
+        video_path=None if video is None else str(video),
+        render=video is not None,
+    )
 
 
 def check_outputs(out: Path, rrd: Path | None, video: Path | None, report_name: str | None = None) -> None:
@@ -91,13 +101,15 @@ def check_outputs(out: Path, rrd: Path | None, video: Path | None, report_name: 
     named = [("--out", out), ("--rrd", rrd), ("--video", video)]
     if report_name:
         folder = Path(out).parent
-        named += [("the run report", folder / f"{report_name}.md"),
-                  ("the run report's figure", folder / f"{report_name}_paths.png")]
+        named += [
+            ("the run report", folder / f"{report_name}.md"),
+            ("the run report's figure", folder / f"{report_name}_paths.png"),
+        ]
     for option, path in named:
         check_writable(path, option)
     given = [(o, Path(p).resolve()) for o, p in named if p is not None]
     for i, (o1, p1) in enumerate(given):
-        for o2, p2 in given[i + 1:]:
+        for o2, p2 in given[i + 1 :]:
             if p1 == p2:
                 raise DonutsError(f"{o1} and {o2} name the same file {p1}")
 
@@ -130,12 +142,27 @@ class StopFlag:
             signal.signal(sig, old)
 
 
-def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROFILE,
-                 overrides: dict[str, str] | None = None, rrd: Path | None = None, video: Path | None = None,
-                 seed: int = 0, hops: int | None = DEFAULT_HOPS, max_retries: int = 2, max_replans: int = 50,
-                 max_moves: int | None = None, progress: Callable | None = None,
-                 stop: Callable[[], bool] | None = None, meta: dict | None = None, open_loop: bool = False,
-                 avoid_failed: bool = True, primitive: str = "auto", report_name: str | None = None) -> dict:
+def execute_plan(
+    plan_path: Path,
+    out: Path,
+    *,
+    profile_name: str = DEFAULT_PROFILE,
+    overrides: dict[str, str] | None = None,
+    rrd: Path | None = None,
+    video: Path | None = None,
+    seed: int = 0,
+    hops: int | None = DEFAULT_HOPS,
+    max_retries: int = 2,
+    max_replans: int = 50,
+    max_moves: int | None = None,
+    progress: Callable | None = None,
+    stop: Callable[[], bool] | None = None,
+    meta: dict | None = None,
+    open_loop: bool = False,
+    avoid_failed: bool = True,
+    primitive: str = "auto",
+    report_name: str | None = None,
+) -> dict:
     """Validate the inputs, then execute the plan; returns the execution document (also at ``out``).
 
     ``report_name``: also write ``REPORT_NAME.md`` (and its figure) beside ``out``
@@ -145,8 +172,14 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides, primitive)
     check_outputs(Path(out), rrd, video, report_name)
-    settings = ExecutorSettings(hops=hops, max_retries=max_retries, max_replans=max_replans, max_moves=max_moves,
-                                open_loop=open_loop, avoid_failed=avoid_failed)
+    settings = ExecutorSettings(
+        hops=hops,
+        max_retries=max_retries,
+        max_replans=max_replans,
+        max_moves=max_moves,
+        open_loop=open_loop,
+        avoid_failed=avoid_failed,
+    )
     rec = open_recording(rrd, video)
     info = {"plan_file": str(plan_path), "profile_overrides": overrides, **(meta or {})}
     if rrd is not None:
@@ -158,8 +191,19 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
         atomic_write_json(out, ex.document())
 
     try:
-        ex = Executor(scenario, moves, plan, profile, prim, settings, seed=seed, recording=rec,
-                      on_record=write, should_stop=stop, meta=info)
+        ex = Executor(
+            scenario,
+            moves,
+            plan,
+            profile,
+            prim,
+            settings,
+            seed=seed,
+            recording=rec,
+            on_record=write,
+            should_stop=stop,
+            meta=info,
+        )
         atomic_write_json(out, ex.document())  # valid from the start
         try:
             doc = ex.run(progress)
@@ -183,10 +227,13 @@ def execute_plan(plan_path: Path, out: Path, *, profile_name: str = DEFAULT_PROF
 def print_summary(doc: dict, out: Path, stream=None) -> None:
     s = doc["summary"]
     stream = stream or sys.stdout
-    print(f"{doc['plan']['planner']} on {doc['plan']['scenario']}, profile {doc['profile']}: "
-          f"{s['moves_achieved']}/{s['moves_executed']} moves achieved "
-          f"({0 if s['fraction_achieved'] is None else 100 * s['fraction_achieved']:.0f} %), "
-          f"{s['retries']} retries, {s['recoveries']} recoveries, {s['replans']} re-plans; "
-          f"final COM {s['final_com_distance_R']:.2f} R from the goal, goal "
-          f"{'reached' if s['goal_reached'] else 'not reached'}; status {s['status']}; "
-          f"{s['wall_time_s']:.1f} s wall -> {out}", file=stream)
+    print(
+        f"{doc['plan']['planner']} on {doc['plan']['scenario']}, profile {doc['profile']}: "
+        f"{s['moves_achieved']}/{s['moves_executed']} moves achieved "
+        f"({0 if s['fraction_achieved'] is None else 100 * s['fraction_achieved']:.0f} %), "
+        f"{s['retries']} retries, {s['recoveries']} recoveries, {s['replans']} re-plans; "
+        f"final COM {s['final_com_distance_R']:.2f} R from the goal, goal "
+        f"{'reached' if s['goal_reached'] else 'not reached'}; status {s['status']}; "
+        f"{s['wall_time_s']:.1f} s wall -> {out}",
+        file=stream,
+    )

@@ -50,13 +50,12 @@ class ExecutorSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise DonutsError(f"{name} must be an integer >= 0, got {value!r}")
-        if self.max_moves is not None and (isinstance(self.max_moves, bool) or not isinstance(self.max_moves, int)
-                                           or self.max_moves < 1):
+        if self.max_moves is not None and (
+            isinstance(self.max_moves, bool) or not isinstance(self.max_moves, int) or self.max_moves < 1
+        ):
             raise DonutsError(f"max_moves must be an integer >= 1 or None, got {self.max_moves!r}")
         if self.hops is not None and (isinstance(self.hops, bool) or not isinstance(self.hops, int) or self.hops < 0):
             raise DonutsError(f"hops must be an integer >= 0 or None (full), got {self.hops!r}")
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
-
-

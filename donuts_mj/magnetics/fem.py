@@ -63,8 +63,15 @@ class MeshSettings:
     order: int = 2
 
     def refined(self, factor: float = 0.5) -> MeshSettings:
-        return MeshSettings(self.h_cap_mm * factor, self.h_rod_mm * factor, self.h_plate_mm * factor,
-                            self.h_air_mm * factor, self.air_half_mm, self.grading, self.order)
+        return MeshSettings(
+            self.h_cap_mm * factor,
+            self.h_rod_mm * factor,
+            self.h_plate_mm * factor,
+            self.h_air_mm * factor,
+            self.air_half_mm,
+            self.grading,
+            self.order,
+        )
 
 
 @dataclass(frozen=True)
@@ -159,8 +166,14 @@ def symmetry_factor(scene: Scene) -> float:
 class Model:
     """A meshed scene with its FE space; solves for given rod polarisations (T, per SEP)."""
 
-    def __init__(self, scene: Scene, mesh_settings: MeshSettings | None = None,
-                 alnico: Alnico5 | None = None, steel: Steel1010 | None = None, mesh=None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        mesh_settings: MeshSettings | None = None,
+        alnico: Alnico5 | None = None,
+        steel: Steel1010 | None = None,
+        mesh=None,
+    ) -> None:
         mesh_settings = mesh_settings or MeshSettings()
         alnico = alnico or Alnico5()
         steel = steel or Steel1010()
@@ -191,8 +204,10 @@ class Model:
 
     def mu_r_cf(self, steel_mu_r: float | None = None):
         mu_s = self.steel.mu_r_linear if steel_mu_r is None else steel_mu_r
-        vals = [self.alnico.mu_rec if m.startswith("rod") else (mu_s if (m.startswith("cap") or m == "plate") else 1.0)
-                for m in self.mats]
+        vals = [
+            self.alnico.mu_rec if m.startswith("rod") else (mu_s if (m.startswith("cap") or m == "plate") else 1.0)
+            for m in self.mats
+        ]
         return ngs.CoefficientFunction(vals)
 
     def region(self, pattern: str):
@@ -257,8 +272,7 @@ class Model:
         gf.vec.data = gf0.vec
         from ngsolve.solvers import Newton
 
-        Newton(a, gf, freedofs=self.fes.FreeDofs(), maxit=maxit, maxerr=tol, inverse="sparsecholesky",
-               printing=False)
+        Newton(a, gf, freedofs=self.fes.FreeDofs(), maxit=maxit, maxerr=tol, inverse="sparsecholesky", printing=False)
         return gf
 
     def B_nonlinear(self, gf, J):

@@ -112,8 +112,9 @@ SREF_A_MM = 0.01
 SREF_B_MM = 0.04
 
 
-def pair_placement(c_mm: float, h_mm: float, psi_rad: float, mounting: str,
-                   geom: SEPGeometry | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def pair_placement(
+    c_mm: float, h_mm: float, psi_rad: float, mounting: str, geom: SEPGeometry | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Face centres and normals (planar, mm) of SEPs a and b at table coordinates (c, h, psi).
 
     Bisector frame: n_m = (n_a - n_b)/|n_a - n_b| = +x, t_m = +y. n_a = rot(-psi/2) x,

@@ -227,8 +227,13 @@ def _tensor_eval(tab: SEPTable, coef_V: np.ndarray, coef_D: np.ndarray, c, h, ps
         row = []
         for coef in (coef_V, coef_D):
             block = coef[node[:, None, None], ih[:, :, None], ip[:, None, :]]
-            row.append((np.einsum("pbg,pb,pg->p", block, Nh, Np), np.einsum("pbg,pb,pg->p", block, dNh, Np),
-                        np.einsum("pbg,pb,pg->p", block, Nh, dNp)))
+            row.append(
+                (
+                    np.einsum("pbg,pb,pg->p", block, Nh, Np),
+                    np.einsum("pbg,pb,pg->p", block, dNh, Np),
+                    np.einsum("pbg,pb,pg->p", block, Nh, dNp),
+                )
+            )
         nodal.append(row)
     (V0, D0), (V1, D1) = nodal
 
@@ -383,9 +388,11 @@ def _table_part(tab: SEPTable, pa_mm, na, la, pb_mm, nb, lb):
     ext = cc - cq  # <= 0 beyond contact: linear continuation in c
     J2 = tab.J_full_T**2
     G = np.zeros((len(idx), 4))  # value, d/dc, d/dh, d/dpsi of the level-weighted residual
-    for cV, cD, sgn, weight in ((tab.cross_V, tab.cross_D, 1.0, la[idx] * lb[idx]),
-                                (tab.self_V, tab.self_D, 1.0, la[idx] ** 2),
-                                (tab.self_V, tab.self_D, -1.0, lb[idx] ** 2)):
+    for cV, cD, sgn, weight in (
+        (tab.cross_V, tab.cross_D, 1.0, la[idx] * lb[idx]),
+        (tab.self_V, tab.self_D, 1.0, la[idx] ** 2),
+        (tab.self_V, tab.self_D, -1.0, lb[idx] ** 2),
+    ):
         v, vc, vh, vp, vch, vcp = _tensor_eval(tab, cV, cD, cq, hh, sgn * pp)
         G[:, 0] += weight * (v + ext * vc)
         G[:, 1] += weight * vc
@@ -562,9 +569,37 @@ def _smooth5_scalar(x):
     return x * x * x * (x * (6.0 * x - 15.0) + 10.0), 30.0 * x * x * (x - 1.0) * (x - 1.0)
 
 
-def pair_forces_scalar(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis, alpha_m3, soft_mm,
-                       face_width_mm, c_nodes, t_h, t_psi, k_h, k_psi, self_V, self_D, cross_V, cross_D, blend,
-                       pax, pay, nax, nay, la, pbx, pby, nbx, nby, lb, out):
+def pair_forces_scalar(
+    J_full_T,
+    q_Am,
+    pole_spacing_mm,
+    centre_depth_mm,
+    moment_axis,
+    alpha_m3,
+    soft_mm,
+    face_width_mm,
+    c_nodes,
+    t_h,
+    t_psi,
+    k_h,
+    k_psi,
+    self_V,
+    self_D,
+    cross_V,
+    cross_D,
+    blend,
+    pax,
+    pay,
+    nax,
+    nay,
+    la,
+    pbx,
+    pby,
+    nbx,
+    nby,
+    lb,
+    out,
+):
     """One pair, the same law as :func:`pair_forces`, in plain loops (the numba / C port target).
 
     Positions in metres, normals unit, levels in [-1, 1]. Writes

@@ -78,12 +78,12 @@ def check_out_dir(out_dir: Path, resume: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise DonutsError(f"output path {str(out_dir)!r} exists and is not a folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not resume:
-        raise DonutsError(f"output folder {str(out_dir)!r} is not empty; use --resume to continue it "
-                          "or choose another folder")
+        raise DonutsError(
+            f"output folder {str(out_dir)!r} is not empty; use --resume to continue it or choose another folder"
+        )
 
 
-def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False, table: bool = True,
-        log=print) -> dict:
+def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False, table: bool = True, log=print) -> dict:
     """The whole study of one mounting; returns the summary (also written to DIR/summary.json)."""
     from donuts_mj.magnetics import fem, studies
 
@@ -97,8 +97,10 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())
         if meta.get("mounting") != mounting or meta.get("quick") != quick:
-            raise DonutsError(f"{out_dir} holds a run with mounting={meta.get('mounting')} quick={meta.get('quick')};"
-                              " resume it with the same options or choose another folder")
+            raise DonutsError(
+                f"{out_dir} holds a run with mounting={meta.get('mounting')} quick={meta.get('quick')};"
+                " resume it with the same options or choose another folder"
+            )
     else:
         atomic_write_json(meta_path, {"mounting": mounting, "quick": quick})
     ms = quick_mesh() if quick else fem.MeshSettings()
@@ -108,8 +110,9 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
     load = os.getloadavg()[0]
 
     log(f"[{mounting}] 1/6 calibration (steel plate, {'nonlinear' if nonlinear else 'linear'} steel)")
-    cal = _cached_json(steps / "calibration.json",
-                       lambda: studies.calibrate_J(mounting, ms=ms, nonlinear=nonlinear), log)
+    cal = _cached_json(
+        steps / "calibration.json", lambda: studies.calibrate_J(mounting, ms=ms, nonlinear=nonlinear), log
+    )
     J = float(cal["J_full_T"])
     log(f"[{mounting}]   J_full = {J:.4f} T (plate pull {cal['plate_pull_N']:.4f} N)")
 
@@ -149,8 +152,14 @@ def run(mounting: str, out_dir: Path, quick: bool = False, resume: bool = False,
         tab, diag = tables.assemble_table(mounting, poses, grid, single, J)
         table_path = out_dir / f"sep_table_{mounting}.npz"
         sweep_scaled = {f"sweep_{k}": np.asarray(v) for k, v in sweep.items()}
-        tables.atomic_savez(table_path, **tab, **tables.raw_points(poses), **sweep_scaled,
-                            **{f"diag_{k}": v for k, v in diag.items()}, quick=np.array(quick))
+        tables.atomic_savez(
+            table_path,
+            **tab,
+            **tables.raw_points(poses),
+            **sweep_scaled,
+            **{f"diag_{k}": v for k, v in diag.items()},
+            quick=np.array(quick),
+        )
         from donuts_mj.magnetics import law
 
         cmp = tables.compare_with_fem(law.load_table(path=table_path), poses)
@@ -175,9 +184,14 @@ def _linear_contact(sweep, single, J, gap, mounting, ms, with_field=True):
     i = int(np.argmin(np.abs(g - gap)))
     Faa, Fbb, Fab = np.asarray(sweep["F_b"])[i]
     J2 = J * J
-    out = {"ns_N": -J2 * (Faa + Fbb - Fab), "nn_N": -J2 * (Faa + Fbb + Fab), "noff_N": -J2 * Faa,
-           "plate_N": J2 * float(np.asarray(sweep["plate_N_at_1T"])[i]),
-           "gap_used_mm": float(g[i]), "steel": "linear"}
+    out = {
+        "ns_N": -J2 * (Faa + Fbb - Fab),
+        "nn_N": -J2 * (Faa + Fbb + Fab),
+        "noff_N": -J2 * Faa,
+        "plate_N": J2 * float(np.asarray(sweep["plate_N_at_1T"])[i]),
+        "gap_used_mm": float(g[i]),
+        "steel": "linear",
+    }
     if with_field and abs(gap - CONTACT_MM) < 1e-9:
         from donuts_mj.magnetics import fem
 
@@ -208,8 +222,11 @@ def _flip_row(sweep, J, gap):
     i = int(np.argmin(np.abs(g - gap)))
     Faa, Fbb, Fab = np.asarray(sweep["F_b"])[i]
     levels = (-1.0, -0.6, -0.2, 0.0, 0.2, 0.6, 1.0)
-    return {"partner_level": list(levels), "linear_steel": True,
-            "force_N": [float(-J * J * (Faa + lb * lb * Fbb + lb * Fab)) for lb in levels]}
+    return {
+        "partner_level": list(levels),
+        "linear_steel": True,
+        "force_N": [float(-J * J * (Faa + lb * lb * Fbb + lb * Fab)) for lb in levels],
+    }
 
 
 def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
@@ -233,7 +250,9 @@ def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
         "nn_at_2mm_N": c2["nn_N"],
         "noff_at_2mm_N": c2["noff_N"],
         "steel_plate_at_2mm_N": c2["plate_N"],
-        "table_law": None if tab is None else {
+        "table_law": None
+        if tab is None
+        else {
             "ns_contact_N": float(law.aligned_force_N(tab, CONTACT_MM, 1, -1)[0]),
             "nn_contact_N": float(law.aligned_force_N(tab, CONTACT_MM, 1, 1)[0]),
             "noff_contact_N": float(law.aligned_force_N(tab, CONTACT_MM, 1, 0)[0]),
@@ -254,7 +273,8 @@ def make_summary(mounting, table_path, cal, cont, sweep, single, quick) -> dict:
         "third_law_residual_contact_N": {k: c0.get(f"{k}_third_law_residual_N") for k in ("ns", "nn", "noff")},
         "moment_full_Am2": float(single["moment_Am2_at_1T"]) * cal["J_full_T"],
         "pole_spacing_mm": float(tab.pole_spacing_mm) if tab is not None else float(single["pole_spacing_mm"]),
-        "pole_spacing_from": "fit to the FEM cross force at c = 8, 15 mm" if tab is not None
+        "pole_spacing_from": "fit to the FEM cross force at c = 8, 15 mm"
+        if tab is not None
         else "fit to the FEM on-axis field (single SEP)",
         "polarisability_m3": np.asarray(single["alpha_m3"]).tolist(),
         "like_pole": lp,
@@ -279,8 +299,13 @@ def make_figure(table_path, sweep, J, path, mounting):
     gg = np.geomspace(CONTACT_MM, 15.0, 120)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     ax = axes[0]
-    pairs = [((1, -1), "N-S"), ((1, 1), "N-N"), ((1, 0), "N-OFF"), ((1, -0.5), "N + partial (-0.5)"),
-             ((1, 0.5), "N + partial (+0.5)")]
+    pairs = [
+        ((1, -1), "N-S"),
+        ((1, 1), "N-N"),
+        ((1, 0), "N-OFF"),
+        ((1, -0.5), "N + partial (-0.5)"),
+        ((1, 0.5), "N + partial (+0.5)"),
+    ]
     for (la, lb), name in pairs:
         fem_F = -J * J * (la * la * Faa + lb * lb * Fbb + la * lb * Fab)
         if tab is not None:

@@ -38,8 +38,13 @@ def _aligned_scene(mounting: str, gap_mm: float, n_seps: int = 2, plate: bool = 
     return fem.Scene(mounting, tuple(seps), quarter=True)
 
 
-def plate_pull(mounting: str, J_T: float, gap_mm: float = CONTACT_GAP_MM, nonlinear: bool = True,
-               ms: fem.MeshSettings | None = None) -> float:
+def plate_pull(
+    mounting: str,
+    J_T: float,
+    gap_mm: float = CONTACT_GAP_MM,
+    nonlinear: bool = True,
+    ms: fem.MeshSettings | None = None,
+) -> float:
     """N, pull of one SEP (rod at J) on the steel plate at face gap ``gap_mm`` (attraction > 0)."""
     ms = ms or fem.MeshSettings()
     model = fem.Model(_aligned_scene(mounting, gap_mm, plate=True), ms)
@@ -53,8 +58,9 @@ def plate_pull(mounting: str, J_T: float, gap_mm: float = CONTACT_GAP_MM, nonlin
     return float(-F[0])
 
 
-def calibrate_J(mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.MeshSettings | None = None,
-                nonlinear: bool = True) -> dict:
+def calibrate_J(
+    mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.MeshSettings | None = None, nonlinear: bool = True
+) -> dict:
     """CALIBRATED: J_full (T) with plate_pull(J_full) = target (secant on sqrt(F), 2-3 solves)."""
     ms = ms or fem.MeshSettings()
     J = 1.0
@@ -108,8 +114,16 @@ def single_sep(mounting: str, ms: fem.MeshSettings | None = None) -> dict:
     alpha = []
     for axis in range(3):
         alpha.append(_polarisability(mounting, axis, ms))
-    return {"moment_Am2_at_1T": m_axis, "pole_spacing_mm": l_fit, "pole_fit_max_rel_err": float(np.max(np.abs(rel))),
-            "axis_x_mm": xs, "axis_B_T": Bx, "alpha_m3": np.array(alpha), "moment_vec": m, "moment_all": m_rod}
+    return {
+        "moment_Am2_at_1T": m_axis,
+        "pole_spacing_mm": l_fit,
+        "pole_fit_max_rel_err": float(np.max(np.abs(rel))),
+        "axis_x_mm": xs,
+        "axis_B_T": Bx,
+        "alpha_m3": np.array(alpha),
+        "moment_vec": m,
+        "moment_all": m_rod,
+    }
 
 
 def _polarisability(mounting: str, axis: int, ms: fem.MeshSettings) -> float:
@@ -160,14 +174,21 @@ def aligned_sweep(mounting: str, gaps_mm, ms: fem.MeshSettings | None = None, lo
         out_F.append(row)
         out_Fa.append(row_a)
         out_plate.append(plate_pull(mounting, 1.0, gap_mm=g, nonlinear=False, ms=ms))
-        log(f"[{mounting}] aligned gap {g} mm: F_b(aa, bb, ab) = {np.round(row, 4).tolist()} N, "
-            f"plate {out_plate[-1]:.4f} N (J = 1 T)")
-    return {"gap_mm": np.asarray(gaps_mm, dtype=float), "F_b": np.array(out_F), "F_a": np.array(out_Fa),
-            "plate_N_at_1T": np.array(out_plate)}
+        log(
+            f"[{mounting}] aligned gap {g} mm: F_b(aa, bb, ab) = {np.round(row, 4).tolist()} N, "
+            f"plate {out_plate[-1]:.4f} N (J = 1 T)"
+        )
+    return {
+        "gap_mm": np.asarray(gaps_mm, dtype=float),
+        "F_b": np.array(out_F),
+        "F_a": np.array(out_Fa),
+        "plate_N_at_1T": np.array(out_plate),
+    }
 
 
-def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings | None = None,
-                   plate_N: float | None = None) -> dict:
+def contact_states(
+    mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings | None = None, plate_N: float | None = None
+) -> dict:
     """N, nonlinear-steel forces at one aligned gap (attraction positive): N-S, N-N, N-OFF, plate.
 
     Level convention: +1 north out (radial) / north up (axial); N-S = levels (+1, -1), N-N =
@@ -217,9 +238,13 @@ def like_pole_check(J_T: float, H_free, H_nn, alnico: Alnico5 | None = None) -> 
     H_free = np.asarray(H_free, dtype=float)
     H_nn = np.asarray(H_nn, dtype=float)
     H_origin_curve = recoil_origin_H(J_T, alnico)
-    out = {"H_origin_curve_A_per_m": H_origin_curve, "H_free_min_A_per_m": float(H_free.min()),
-           "H_nn_min_A_per_m": float(H_nn.min()), "H_free_mean_A_per_m": float(H_free.mean()),
-           "H_nn_mean_A_per_m": float(H_nn.mean())}
+    out = {
+        "H_origin_curve_A_per_m": H_origin_curve,
+        "H_free_min_A_per_m": float(H_free.min()),
+        "H_nn_min_A_per_m": float(H_nn.min()),
+        "H_free_mean_A_per_m": float(H_free.mean()),
+        "H_nn_mean_A_per_m": float(H_nn.mean()),
+    }
     for name, H0 in (("curve", H_origin_curve), ("free", float(H_free.min()))):
         below = H_nn < H0
         J_new = np.where(below, alnico_major_curve(H_nn, alnico) - MU0 * alnico.mu_rec * H_nn, J_T)

@@ -87,8 +87,9 @@ def atomic_savez(path: Path, **arrays) -> None:
     atomic_write_with(path, write, suffix=".npz")
 
 
-def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=None,
-               geom: SEPGeometry | None = None) -> dict:
+def solve_pose(
+    mounting: str, c: float, h: float, psi_deg: float, mesh_settings=None, geom: SEPGeometry | None = None
+) -> dict:
     """Forces (N) and torques (N m) of the three level components at one pose (J = 1 T).
 
     Returns arrays: F_b (3, 2) force on b for components (aa, bb, ab), tau_b (3,) about p_b,
@@ -100,8 +101,9 @@ def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=
     geom = geom or SEPGeometry()
     p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi_deg), mounting, geom)
     th_a, th_b = math.atan2(n_a[1], n_a[0]), math.atan2(n_b[1], n_b[0])
-    scene = fem.Scene(mounting, (fem.PlacedSEP(p_a[0], p_a[1], th_a), fem.PlacedSEP(p_b[0], p_b[1], th_b)),
-                      quarter=False, geom=geom)
+    scene = fem.Scene(
+        mounting, (fem.PlacedSEP(p_a[0], p_a[1], th_a), fem.PlacedSEP(p_b[0], p_b[1], th_b)), quarter=False, geom=geom
+    )
     model = fem.Model(scene, ms)
     Ja, Jb = [1.0, 0.0], [0.0, 1.0]
     gfa, gfb = model.solve_linear([Ja, Jb])
@@ -112,8 +114,18 @@ def solve_pose(mounting: str, c: float, h: float, psi_deg: float, mesh_settings=
         F_b[i], t_b[i] = w * f, w * t
         f, t = model.force_torque(B1, B2, 0, origin_mm=tuple(p_a))
         F_a[i], t_a[i] = w * f, w * t
-    return dict(F_b=F_b, tau_b=t_b, F_a=F_a, tau_a=t_a, p_a=p_a, p_b=p_b, n_a=n_a, n_b=n_b,
-                n_elements=np.array(model.mesh.ne), ndof=np.array(model.fes.ndof))
+    return dict(
+        F_b=F_b,
+        tau_b=t_b,
+        F_a=F_a,
+        tau_a=t_a,
+        p_a=p_a,
+        p_b=p_b,
+        n_a=n_a,
+        n_b=n_b,
+        n_elements=np.array(model.mesh.ne),
+        ndof=np.array(model.fes.ndof),
+    )
 
 
 def _claim(lock: Path) -> bool:
@@ -141,12 +153,19 @@ def mesh_for_clearance(ms, c_mm: float):
 
     if c_mm < 4.0:
         return ms
-    return fem.MeshSettings(ms.h_cap_mm * 1.5, ms.h_rod_mm * 1.5, ms.h_plate_mm, ms.h_air_mm, ms.air_half_mm,
-                            ms.grading, ms.order)
+    return fem.MeshSettings(
+        ms.h_cap_mm * 1.5, ms.h_rod_mm * 1.5, ms.h_plate_mm, ms.h_air_mm, ms.air_half_mm, ms.grading, ms.order
+    )
 
 
-def run_pose_table(mounting: str, out_dir: Path, grid: Grid = FULL_GRID, mesh_settings=None,
-                   resume: bool = True, log: Callable[[str], None] = print) -> Path:
+def run_pose_table(
+    mounting: str,
+    out_dir: Path,
+    grid: Grid = FULL_GRID,
+    mesh_settings=None,
+    resume: bool = True,
+    log: Callable[[str], None] = print,
+) -> Path:
     """Solve every pose of ``grid`` not yet in ``out_dir/poses`` (resumable); returns the folder.
 
     Several processes may share one folder: each pose is claimed with a lock file first.
@@ -171,9 +190,11 @@ def run_pose_table(mounting: str, out_dir: Path, grid: Grid = FULL_GRID, mesh_se
             atomic_savez(path, c=c, h=h, psi_deg=psi, **res)
         finally:
             lock.unlink(missing_ok=True)
-        log(f"[{mounting}] pose {n + 1}/{len(todo)} c={c} h={h} psi={psi}: "
+        log(
+            f"[{mounting}] pose {n + 1}/{len(todo)} c={c} h={h} psi={psi}: "
             f"F_b(ab)={res['F_b'][2].round(4).tolist()} N, {time.time() - t1:.0f} s"
-            f" (elapsed {time.time() - t0:.0f} s)")
+            f" (elapsed {time.time() - t0:.0f} s)"
+        )
     return poses_dir
 
 
@@ -219,12 +240,26 @@ def _base_table(mounting, m1, l_mm, alpha, soft_mm, geom):
     from donuts_mj.magnetics.geometry import sep_centre_depth_mm
 
     return law.SEPTable(
-        mounting=mounting, J_full_T=1.0, q_Am=m1 / (l_mm * 1e-3), pole_spacing_mm=l_mm,
-        centre_depth_mm=sep_centre_depth_mm(mounting, geom), moment_axis=0 if mounting == "radial" else 1,
-        alpha_m3=alpha, soft_mm=soft_mm, face_width_mm=geom.cap_width_mm,
-        c_nodes=np.array([0.0, 1.0]), t_h=np.zeros(8), t_psi=np.zeros(8), k_h=3, k_psi=3,
-        self_V=np.zeros((2, 4, 4)), self_D=np.zeros((2, 4, 4)), cross_V=np.zeros((2, 4, 4)),
-        cross_D=np.zeros((2, 4, 4)), blend=np.array([1, 2, 1, 2, 1, 2.0]))
+        mounting=mounting,
+        J_full_T=1.0,
+        q_Am=m1 / (l_mm * 1e-3),
+        pole_spacing_mm=l_mm,
+        centre_depth_mm=sep_centre_depth_mm(mounting, geom),
+        moment_axis=0 if mounting == "radial" else 1,
+        alpha_m3=alpha,
+        soft_mm=soft_mm,
+        face_width_mm=geom.cap_width_mm,
+        c_nodes=np.array([0.0, 1.0]),
+        t_h=np.zeros(8),
+        t_psi=np.zeros(8),
+        k_h=3,
+        k_psi=3,
+        self_V=np.zeros((2, 4, 4)),
+        self_D=np.zeros((2, 4, 4)),
+        cross_V=np.zeros((2, 4, 4)),
+        cross_D=np.zeros((2, 4, 4)),
+        blend=np.array([1, 2, 1, 2, 1, 2.0]),
+    )
 
 
 def fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, l_start_mm) -> float:
@@ -362,8 +397,9 @@ def _fit_hpsi(values, grads_h, grads_p, hs, ps_rad, data_h, data_p, knots, kh, k
     return out
 
 
-def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_T: float,
-                   soft_mm: float = 1.0) -> tuple[dict, dict]:
+def assemble_table(
+    mounting: str, poses: dict, grid: Grid, single: dict, J_full_T: float, soft_mm: float = 1.0
+) -> tuple[dict, dict]:
     """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
 
     Energies come from integrating the FEM force along the bisector (c) from c_lo (the
@@ -373,7 +409,6 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     that the FEM forces derive from one potential, and of the interpolation).
     """
     from scipy.interpolate import PchipInterpolator, make_interp_spline
-
 
     geom = SEPGeometry()
     alpha = np.asarray(single["alpha_m3"], dtype=float)
@@ -445,10 +480,26 @@ def assemble_table(mounting: str, poses: dict, grid: Grid, single: dict, J_full_
     # w falls from 1 at the last FEM node to 0 at the padded zero node (C2 in value and slope there)
     blend = np.array([cs[-2], cs[-1], float(data_h.max()), h_pad, float(data_p.max()), math.radians(p_pad)])
     table = dict(
-        mounting=mounting, J_full_T=J_full_T, q_Am=base.q_Am, pole_spacing_mm=l_mm,
-        centre_depth_mm=base.centre_depth_mm, moment_axis=base.moment_axis, alpha_m3=alpha, soft_mm=soft_mm,
-        face_width_mm=geom.cap_width_mm, c_nodes=cs.astype(float), t_h=knots[0], t_psi=knots[1], k_h=kh, k_psi=kp,
-        self_V=sV, self_D=sD, cross_V=xV, cross_D=xD, blend=blend)
+        mounting=mounting,
+        J_full_T=J_full_T,
+        q_Am=base.q_Am,
+        pole_spacing_mm=l_mm,
+        centre_depth_mm=base.centre_depth_mm,
+        moment_axis=base.moment_axis,
+        alpha_m3=alpha,
+        soft_mm=soft_mm,
+        face_width_mm=geom.cap_width_mm,
+        c_nodes=cs.astype(float),
+        t_h=knots[0],
+        t_psi=knots[1],
+        k_h=kh,
+        k_psi=kp,
+        self_V=sV,
+        self_D=sD,
+        cross_V=xV,
+        cross_D=xD,
+        blend=blend,
+    )
     diag = {"grid_c_mm": cs, "grid_h_mm": hs, "grid_psi_deg": ps, "residual_self_J": RS, "residual_cross_J": RX}
     return table, diag
 
@@ -483,17 +534,31 @@ def compare_with_fem(tab, poses: dict) -> dict:
             w = np.array([la * la, lb * lb, la * lb], dtype=float)
             F_fem = J2 * (w @ d["F_b"])
             t_fem = J2 * float(w @ d["tau_b"])
-            _, Fb, _, tb = law.pair_forces(tab, p_a[None] * 1e-3, n_a[None], np.array([la]), p_b[None] * 1e-3,
-                                           n_b[None], np.array([lb]))
+            _, Fb, _, tb = law.pair_forces(
+                tab, p_a[None] * 1e-3, n_a[None], np.array([la]), p_b[None] * 1e-3, n_b[None], np.array([lb])
+            )
             inside = bool(c <= c_lo and abs(h) <= h_lo and math.radians(psi) <= p_lo)
-            rows.append({"c": c, "h": h, "psi": psi, "state": name, "inside": inside,
-                         "fem_F": F_fem.tolist(), "law_F": Fb[0].tolist(), "fem_tau": t_fem, "law_tau": float(tb[0])})
+            rows.append(
+                {
+                    "c": c,
+                    "h": h,
+                    "psi": psi,
+                    "state": name,
+                    "inside": inside,
+                    "fem_F": F_fem.tolist(),
+                    "law_F": Fb[0].tolist(),
+                    "fem_tau": t_fem,
+                    "law_tau": float(tb[0]),
+                }
+            )
     ref_F = max(abs(r["fem_F"][0]) for r in rows if r["state"] == "ns")
     ref_t = max(abs(r["fem_tau"]) for r in rows)
     out = {"rows": rows}
-    for key, fn, ref in (("bisector", lambda r: (r["fem_F"][0], r["law_F"][0]), ref_F),
-                         ("lateral", lambda r: (r["fem_F"][1], r["law_F"][1]), ref_F),
-                         ("torque", lambda r: (r["fem_tau"], r["law_tau"]), ref_t)):
+    for key, fn, ref in (
+        ("bisector", lambda r: (r["fem_F"][0], r["law_F"][0]), ref_F),
+        ("lateral", lambda r: (r["fem_F"][1], r["law_F"][1]), ref_F),
+        ("torque", lambda r: (r["fem_tau"], r["law_tau"]), ref_t),
+    ):
         errs = []
         for r in rows:
             if not r["inside"]:

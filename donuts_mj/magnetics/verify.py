@@ -27,8 +27,9 @@ from donuts_mj.magnetics.materials import Alnico5
 
 
 def _aligned_components(mounting, gap, ms, caps=True, alnico=None):
-    scene = fem.Scene(mounting, (fem.PlacedSEP(-gap / 2, 0, 0), fem.PlacedSEP(gap / 2, 0, math.pi)), quarter=True,
-                      caps=caps)
+    scene = fem.Scene(
+        mounting, (fem.PlacedSEP(-gap / 2, 0, 0), fem.PlacedSEP(gap / 2, 0, math.pi)), quarter=True, caps=caps
+    )
     model = fem.Model(scene, ms, alnico=alnico)
     gfa, gfb = model.solve_linear([[1.0, 0.0], [0.0, 1.0]])
     Ba, Bb = model.B_linear(gfa, [1.0, 0.0]), model.B_linear(gfb, [0.0, 1.0])
@@ -86,16 +87,24 @@ def magpylib_cylinder(ms=None, gaps=(1.0, 5.0)) -> dict:
         for y_mm in (0.0, 2.0):
             b_fem = np.array(B(model.mesh(x_mm, y_mm, 0.0)))
             b_ref = src.getB((x_mm * 1e-3, y_mm * 1e-3, 0.0))
-            out["field"].append({"x_mm": x_mm, "y_mm": y_mm, "fem_T": b_fem.tolist(), "magpylib_T": list(b_ref),
-                                 "rel_err": float(np.linalg.norm(b_fem - b_ref) / np.linalg.norm(b_ref))})
+            out["field"].append(
+                {
+                    "x_mm": x_mm,
+                    "y_mm": y_mm,
+                    "fem_T": b_fem.tolist(),
+                    "magpylib_T": list(b_ref),
+                    "rel_err": float(np.linalg.norm(b_fem - b_ref) / np.linalg.norm(b_ref)),
+                }
+            )
     for gap in gaps:
         comps, _ = _aligned_components("radial", gap, ms, caps=False, alnico=rigid)
         a = rod(-gap / 2 * 1e-3 - t - L / 2, 1.0)
         b = rod(gap / 2 * 1e-3 + t + L / 2, 1.0)  # N-S: moments parallel (+x), attract
         F, _ = magpy.getFT(a, b, meshing=4000)
         ref = -float(np.asarray(F)[0])
-        out["force"].append({"gap_mm": gap, "fem_ns_N": comps["ns"], "magpylib_N": ref,
-                             "rel_err": abs(comps["ns"] / ref - 1)})
+        out["force"].append(
+            {"gap_mm": gap, "fem_ns_N": comps["ns"], "magpylib_N": ref, "rel_err": abs(comps["ns"] / ref - 1)}
+        )
     # pass/fail on the forces (Maxwell stress in the fine layer around the body, what the tables
     # use); point values of B in the coarse far air are reported only (piecewise-linear B there)
     worst = max([f["rel_err"] for f in out["force"]], default=0.0)
@@ -121,8 +130,16 @@ def maxwell_vs_virtual_work(mounting="radial", ms=None, gaps=(0.05, 0.5, 2.0), n
         f_mst = float(model.force_torque(B, B, "plate")[0][0])
         delta = min(0.005, gap / 10)
         f_vw = model.virtual_work_force_x(J, "plate", delta, nonlinear)
-        rows.append({"case": "plate", "gap_mm": gap, "nonlinear": nonlinear, "maxwell_N": f_mst,
-                     "virtual_work_N": f_vw, "rel_diff": abs(f_vw / f_mst - 1)})
+        rows.append(
+            {
+                "case": "plate",
+                "gap_mm": gap,
+                "nonlinear": nonlinear,
+                "maxwell_N": f_mst,
+                "virtual_work_N": f_vw,
+                "rel_diff": abs(f_vw / f_mst - 1),
+            }
+        )
     worst = max(r["rel_diff"] for r in rows)
     return {"rows": rows, "max_rel_diff": worst, "passed": bool(worst < 0.05)}
 
@@ -139,9 +156,17 @@ def third_law(mounting="radial", ms=None, poses=((0.0, 0.0, 30.0), (0.5, 3.0, 30
             Fb, Fa = r["F_b"][i], r["F_a"][i]
             tb, ta = r["tau_b"][i], r["tau_a"][i]
             resid_t = ta + tb + d[0] * Fb[1] - d[1] * Fb[0]
-            rows.append({"pose": [c, h, psi], "component": name, "F_b_N": Fb.tolist(), "F_a_N": Fa.tolist(),
-                         "force_rel": float(np.linalg.norm(Fa + Fb) / np.linalg.norm(Fb)),
-                         "torque_resid_Nm": float(resid_t), "torque_scale_Nm": float(max(abs(tb), abs(ta), 1e-12))})
+            rows.append(
+                {
+                    "pose": [c, h, psi],
+                    "component": name,
+                    "F_b_N": Fb.tolist(),
+                    "F_a_N": Fa.tolist(),
+                    "force_rel": float(np.linalg.norm(Fa + Fb) / np.linalg.norm(Fb)),
+                    "torque_resid_Nm": float(resid_t),
+                    "torque_scale_Nm": float(max(abs(tb), abs(ta), 1e-12)),
+                }
+            )
     worst = max(r["force_rel"] for r in rows)
     return {"rows": rows, "max_force_rel": worst, "passed": bool(worst < 0.03)}
 
@@ -164,15 +189,29 @@ def run_all(quick: bool = False, log=print) -> dict:
 
     ms = quick_mesh() if quick else fem.MeshSettings()
     res = {"quick": quick}
-    checks = [("magpylib_cylinder", lambda: magpylib_cylinder(ms, gaps=(1.0,) if quick else (1.0, 5.0))),
-              ("maxwell_vs_virtual_work", lambda: maxwell_vs_virtual_work(
-                  "radial", ms, gaps=(0.5,) if quick else (0.05, 0.5, 2.0), nonlinear_gap=0.05)),
-              ("third_law", lambda: third_law("radial", ms, poses=((0.5, 3.0, 30.0),) if quick else
-                                              ((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0))))]
+    checks = [
+        ("magpylib_cylinder", lambda: magpylib_cylinder(ms, gaps=(1.0,) if quick else (1.0, 5.0))),
+        (
+            "maxwell_vs_virtual_work",
+            lambda: maxwell_vs_virtual_work(
+                "radial", ms, gaps=(0.5,) if quick else (0.05, 0.5, 2.0), nonlinear_gap=0.05
+            ),
+        ),
+        (
+            "third_law",
+            lambda: third_law(
+                "radial",
+                ms,
+                poses=((0.5, 3.0, 30.0),) if quick else ((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0)),
+            ),
+        ),
+    ]
     if not quick:
-        checks += [("mesh_refinement", lambda: mesh_refinement("radial", ms)),
-                   ("mesh_refinement_axial", lambda: mesh_refinement("axial", ms)),
-                   ("air_box", lambda: air_box("radial", ms))]
+        checks += [
+            ("mesh_refinement", lambda: mesh_refinement("radial", ms)),
+            ("mesh_refinement_axial", lambda: mesh_refinement("axial", ms)),
+            ("air_box", lambda: air_box("radial", ms)),
+        ]
     for name, fn in checks:
         t0 = time.time()
         res[name] = fn()
@@ -195,25 +234,41 @@ def third_law_from_poses(poses_dir) -> dict:
             d = (r["p_b"] - r["p_a"]) * 1e-3
             for i, name in enumerate(("aa", "bb", "ab")):
                 Fb, Fa, tb, ta = r["F_b"][i], r["F_a"][i], float(r["tau_b"][i]), float(r["tau_a"][i])
-                rows.append({"pose": [float(r["c"]), float(r["h"]), float(r["psi_deg"])], "component": name,
-                             "F_b_N": float(np.linalg.norm(Fb)), "residual_N": float(np.linalg.norm(Fa + Fb)),
-                             "torque_resid_Nm": float(ta + tb + d[0] * Fb[1] - d[1] * Fb[0]),
-                             "torque_scale_Nm": float(max(abs(tb), abs(ta)))})
+                rows.append(
+                    {
+                        "pose": [float(r["c"]), float(r["h"]), float(r["psi_deg"])],
+                        "component": name,
+                        "F_b_N": float(np.linalg.norm(Fb)),
+                        "residual_N": float(np.linalg.norm(Fa + Fb)),
+                        "torque_resid_Nm": float(ta + tb + d[0] * Fb[1] - d[1] * Fb[0]),
+                        "torque_scale_Nm": float(max(abs(tb), abs(ta))),
+                    }
+                )
     strong = [r for r in rows if r["F_b_N"] >= 0.01]
     worst_rel = max((r["residual_N"] / r["F_b_N"] for r in strong), default=0.0)
-    return {"n_points": len(rows), "n_strong": len(strong), "max_force_rel_above_10mN": worst_rel,
-            "max_residual_N": max((r["residual_N"] for r in rows), default=0.0),
-            "max_torque_resid_Nm": max((abs(r["torque_resid_Nm"]) for r in rows), default=0.0),
-            "max_torque_scale_Nm": max((r["torque_scale_Nm"] for r in rows), default=0.0),
-            "rows": rows, "passed": bool(all(r["residual_N"] <= 0.03 * r["F_b_N"] + 1e-3 for r in rows))}
+    return {
+        "n_points": len(rows),
+        "n_strong": len(strong),
+        "max_force_rel_above_10mN": worst_rel,
+        "max_residual_N": max((r["residual_N"] for r in rows), default=0.0),
+        "max_torque_resid_Nm": max((abs(r["torque_resid_Nm"]) for r in rows), default=0.0),
+        "max_torque_scale_Nm": max((r["torque_scale_Nm"] for r in rows), default=0.0),
+        "rows": rows,
+        "passed": bool(all(r["residual_N"] <= 0.03 * r["F_b_N"] + 1e-3 for r in rows)),
+    }
 
 
 def offset_contact_nonlinear(J_T: float, h_mm: float = 3.0, ms=None) -> dict:
     """N-S at offset contact (c = 0, h, psi = 0): linear against nonlinear steel (saturation check)."""
     ms = ms or fem.MeshSettings()
     p_a, n_a, p_b, n_b = pair_placement(0.0, h_mm, 0.0, "radial")
-    scene = fem.Scene("radial", (fem.PlacedSEP(p_a[0], p_a[1], math.atan2(n_a[1], n_a[0])),
-                                 fem.PlacedSEP(p_b[0], p_b[1], math.atan2(n_b[1], n_b[0]))))
+    scene = fem.Scene(
+        "radial",
+        (
+            fem.PlacedSEP(p_a[0], p_a[1], math.atan2(n_a[1], n_a[0])),
+            fem.PlacedSEP(p_b[0], p_b[1], math.atan2(n_b[1], n_b[0])),
+        ),
+    )
     model = fem.Model(scene, ms)
     J = [J_T, -J_T]
     gl = model.solve_linear([J])[0]

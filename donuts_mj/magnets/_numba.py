@@ -36,6 +36,7 @@ def dip_and_moved2(pos, normal, d0, dip0, dip):
         return math.inf
     return worst
 
+
 @_jit
 def pair_sums(dip, normal, pidx2, local, lm, soft, k1, k3, cutoff, rmin, fu, tau, out, rows, dip_rows):
     """Every listed pair's force and torques, summed per taking-part SEP into ``out``.
@@ -127,6 +128,7 @@ def pair_sums(dip, normal, pidx2, local, lm, soft, k1, k3, cutoff, rmin, fu, tau
         dip_rows[q, 0] = dip[rows[q], 0]
         dip_rows[q, 1] = dip[rows[q], 1]
 
+
 @_jit
 def gather_sites(site_xpos, site_xmat, site, pos, normal):
     """pos = site_xpos[site, :2]; normal = site_xmat[site, [0, 3]] (the site x axis)."""
@@ -137,9 +139,9 @@ def gather_sites(site_xpos, site_xmat, site, pos, normal):
         normal[a, 0] = site_xmat[s, 0]
         normal[a, 1] = site_xmat[s, 3]
 
+
 @_jit
-def write_wrench(xfrc, body, rows, dip, xipos, force, torque, site, site_xpos, planar, wrench,
-                 applied, last_force):
+def write_wrench(xfrc, body, rows, dip, xipos, force, torque, site, site_xpos, planar, wrench, applied, last_force):
     """Move each force from its dipole point to its body's COM and update ``xfrc`` by the
     difference to the wrench written last time (``wrench``, updated in place)."""
     for q in range(rows.shape[0]):
@@ -173,6 +175,7 @@ def write_wrench(xfrc, body, rows, dip, xipos, force, torque, site, site_xpos, p
         last_force[r, 0] = fx
         last_force[r, 1] = fy
 
+
 @_jit
 def state_ok(qvel, limit, qpos, warn_number, fatal, seen):
     """True when every |qvel| <= limit (NaN fails), qpos is finite and no fatal warning
@@ -187,6 +190,7 @@ def state_ok(qvel, limit, qpos, warn_number, fatal, seen):
         if warn_number[fatal[a]] > seen[a]:
             return False
     return True
+
 
 @_jit
 def warned(warn_number, fatal, seen):
@@ -207,11 +211,39 @@ def warm_up() -> float:
     idx = np.array([0, 1], dtype=np.intp)
     dip_and_moved2(f2, f2, 1.0, f2, np.zeros((2, 2)))
     out = np.zeros((2, 3))
-    pair_sums(f2, f2, idx, idx, np.ones((2, 1)), np.ones((2, 1)), 1.0, 1.0, 1.0, 1.0,
-              np.zeros((1, 2)), np.zeros((2, 1)), out, idx, np.zeros((2, 2)))
+    pair_sums(
+        f2,
+        f2,
+        idx,
+        idx,
+        np.ones((2, 1)),
+        np.ones((2, 1)),
+        1.0,
+        1.0,
+        1.0,
+        1.0,
+        np.zeros((1, 2)),
+        np.zeros((2, 1)),
+        out,
+        idx,
+        np.zeros((2, 2)),
+    )
     gather_sites(np.zeros((2, 3)), np.zeros((2, 9)), idx, np.zeros((2, 2)), np.zeros((2, 2)))
-    write_wrench(np.zeros((2, 6)), idx, idx, f2, np.zeros((2, 3)), out[:, :2], out[:, 2], idx,
-                 np.zeros((2, 3)), True, np.zeros((2, 6)), np.zeros((2, 6)), np.zeros((2, 2)))
+    write_wrench(
+        np.zeros((2, 6)),
+        idx,
+        idx,
+        f2,
+        np.zeros((2, 3)),
+        out[:, :2],
+        out[:, 2],
+        idx,
+        np.zeros((2, 3)),
+        True,
+        np.zeros((2, 6)),
+        np.zeros((2, 6)),
+        np.zeros((2, 2)),
+    )
     from donuts_mj.magnets.law import SEPParams
     from donuts_mj.magnets.field import SEPForceField
 
@@ -318,9 +350,40 @@ def _residual(cV, cD, i, dc, H, dH, sh, Nh, dNh, k_h, sp, Np, dNp, k_p, nod, ev)
 
 
 @_jit
-def table_pair(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis, alpha_m3, soft_mm, face_width_mm,
-               sref_a_mm, sref_b_mm, c_nodes, t_h, t_psi, k_h, k_psi, self_V, self_D, cross_V, cross_D, blend,
-               pax, pay, nax, nay, la, pbx, pby, nbx, nby, lb, scr, out):
+def table_pair(
+    J_full_T,
+    q_Am,
+    pole_spacing_mm,
+    centre_depth_mm,
+    moment_axis,
+    alpha_m3,
+    soft_mm,
+    face_width_mm,
+    sref_a_mm,
+    sref_b_mm,
+    c_nodes,
+    t_h,
+    t_psi,
+    k_h,
+    k_psi,
+    self_V,
+    self_D,
+    cross_V,
+    cross_D,
+    blend,
+    pax,
+    pay,
+    nax,
+    nay,
+    la,
+    pbx,
+    pby,
+    nbx,
+    nby,
+    lb,
+    scr,
+    out,
+):
     """One pair of the table law (donuts_mj.magnetics.law.pair_forces_scalar, the same arithmetic).
 
     Positions m, unit normals, levels (already scaled by the SEP strength). Writes out[0:6] =
@@ -400,8 +463,9 @@ def table_pair(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis, al
             for r in range(3):
                 scr[30 + r] += qi / (D2 * D) * scr[36 + r]
                 for s_ in range(3):
-                    scr[12 + 9 * i + 3 * r + s_] = qi / (D2 * D) * ((1.0 if r == s_ else 0.0)
-                                                                    - 3.0 * scr[36 + r] * scr[36 + s_] / D2)
+                    scr[12 + 9 * i + 3 * r + s_] = (
+                        qi / (D2 * D) * ((1.0 if r == s_ else 0.0) - 3.0 * scr[36 + r] * scr[36 + s_] / D2)
+                    )
         # A = R diag(alpha) R^T, R = [n, t, z]
         scr[39] = nx
         scr[40] = -ny
@@ -568,9 +632,40 @@ def table_pair(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis, al
 
 
 @_jit
-def table_pair_sums(pos, normal, pidx2, local, lev, cutoff, J_full_T, q_Am, pole_spacing_mm, centre_depth_mm,
-                    moment_axis, alpha_m3, soft_mm, face_width_mm, sref_a_mm, sref_b_mm, c_nodes, t_h, t_psi, k_h,
-                    k_psi, self_V, self_D, cross_V, cross_D, blend, fu, tau, out, rows, dip_rows, scr):
+def table_pair_sums(
+    pos,
+    normal,
+    pidx2,
+    local,
+    lev,
+    cutoff,
+    J_full_T,
+    q_Am,
+    pole_spacing_mm,
+    centre_depth_mm,
+    moment_axis,
+    alpha_m3,
+    soft_mm,
+    face_width_mm,
+    sref_a_mm,
+    sref_b_mm,
+    c_nodes,
+    t_h,
+    t_psi,
+    k_h,
+    k_psi,
+    self_V,
+    self_D,
+    cross_V,
+    cross_D,
+    blend,
+    fu,
+    tau,
+    out,
+    rows,
+    dip_rows,
+    scr,
+):
     """Every listed pair of the table law within the cutoff, summed per taking-part SEP into ``out``.
 
     As :func:`pair_sums` (same sums in bincount's order), with ``pos`` the face points (the table
@@ -579,7 +674,7 @@ def table_pair_sums(pos, normal, pidx2, local, lev, cutoff, J_full_T, q_Am, pole
     """
     p = lev.shape[1]
     far2 = cutoff * cutoff * (1.0 + 1e-9)
-    o6 = scr[TABLE_SCRATCH - 6:TABLE_SCRATCH]
+    o6 = scr[TABLE_SCRATCH - 6 : TABLE_SCRATCH]
     for kk in range(p):
         a = pidx2[kk]
         b = pidx2[p + kk]
@@ -592,10 +687,40 @@ def table_pair_sums(pos, normal, pidx2, local, lev, cutoff, J_full_T, q_Am, pole
             tau[0, kk] = 0.0
             tau[1, kk] = 0.0
             continue
-        table_pair(J_full_T, q_Am, pole_spacing_mm, centre_depth_mm, moment_axis, alpha_m3, soft_mm, face_width_mm,
-                   sref_a_mm, sref_b_mm, c_nodes, t_h, t_psi, k_h, k_psi, self_V, self_D, cross_V, cross_D, blend,
-                   pos[a, 0], pos[a, 1], normal[a, 0], normal[a, 1], lev[0, kk],
-                   pos[b, 0], pos[b, 1], normal[b, 0], normal[b, 1], lev[1, kk], scr, o6)
+        table_pair(
+            J_full_T,
+            q_Am,
+            pole_spacing_mm,
+            centre_depth_mm,
+            moment_axis,
+            alpha_m3,
+            soft_mm,
+            face_width_mm,
+            sref_a_mm,
+            sref_b_mm,
+            c_nodes,
+            t_h,
+            t_psi,
+            k_h,
+            k_psi,
+            self_V,
+            self_D,
+            cross_V,
+            cross_D,
+            blend,
+            pos[a, 0],
+            pos[a, 1],
+            normal[a, 0],
+            normal[a, 1],
+            lev[0, kk],
+            pos[b, 0],
+            pos[b, 1],
+            normal[b, 0],
+            normal[b, 1],
+            lev[1, kk],
+            scr,
+            o6,
+        )
         fu[kk, 0] = o6[2]
         fu[kk, 1] = o6[3]
         tau[0, kk] = o6[4]

@@ -115,9 +115,7 @@ class SEPBank:
         return sum(len(q) for q in self._queues.values())
 
     # -- commands ------------------------------------------------------------------------------
-    def schedule(
-        self, t_start: float, module: int, sep: int | Sequence[int], kind: int, count: int = 1
-    ) -> None:
+    def schedule(self, t_start: float, module: int, sep: int | Sequence[int], kind: int, count: int = 1) -> None:
         """Queue ``count`` pulses of ``kind`` into ``sep`` (one index or several) of ``module``.
 
         The pulses run back to back, ``pulse_s`` each, starting at ``t_start`` (s) or when the

@@ -77,11 +77,28 @@ class SEPForceField:
         if self._table:
             tab = sep_table(params.mounting)
             self._tab = tab
-            self._tab_args = (float(tab.J_full_T), float(tab.q_Am), float(tab.pole_spacing_mm),
-                              float(tab.centre_depth_mm), int(tab.moment_axis), tab.alpha_m3, float(tab.soft_mm),
-                              float(tab.face_width_mm), SREF_A_MM, SREF_B_MM, tab.c_nodes, tab.t_h, tab.t_psi,
-                              int(tab.k_h), int(tab.k_psi), tab.self_V, tab.self_D, tab.cross_V, tab.cross_D,
-                              tab.blend)
+            self._tab_args = (
+                float(tab.J_full_T),
+                float(tab.q_Am),
+                float(tab.pole_spacing_mm),
+                float(tab.centre_depth_mm),
+                int(tab.moment_axis),
+                tab.alpha_m3,
+                float(tab.soft_mm),
+                float(tab.face_width_mm),
+                SREF_A_MM,
+                SREF_B_MM,
+                tab.c_nodes,
+                tab.t_h,
+                tab.t_psi,
+                int(tab.k_h),
+                int(tab.k_psi),
+                tab.self_V,
+                tab.self_D,
+                tab.cross_V,
+                tab.cross_D,
+                tab.blend,
+            )
         self._k1 = MU0 / (4.0 * math.pi)
         self._k3 = 3.0 * MU0 / (4.0 * math.pi)
         self._m0 = params.moment_Am2
@@ -128,7 +145,7 @@ class SEPForceField:
             every = np.arange(self._m)
             step = max(1, _BUILD_CHUNK // self._m)
             for s in range(0, len(on_idx), step):
-                a = on_idx[s:s + step]
+                a = on_idx[s : s + step]
                 d = dip[None, :, :] - dip[a, None, :]
                 close = np.einsum("kmc,kmc->km", d, d) < self._reach2
                 close &= owner[None, :] != owner[a, None]
@@ -165,8 +182,7 @@ class SEPForceField:
         self._level_stale = False
 
     # -- evaluation ----------------------------------------------------------------------------
-    def evaluate(self, pos: np.ndarray, normal: np.ndarray, level: np.ndarray, *,
-                 level_changed: bool | None = None):
+    def evaluate(self, pos: np.ndarray, normal: np.ndarray, level: np.ndarray, *, level_changed: bool | None = None):
         """Forces on the SEPs that take part; pos, normal (M, 2), level (M,) as in sep_forces.
 
         pos and normal must be C-contiguous float arrays (the hot loop passes them so; the
@@ -217,16 +233,44 @@ class SEPForceField:
                 rows = self.rows
                 out = np.empty((len(rows), 3))
                 dip_rows = np.empty((len(rows), 2))
-                kern.table_pair_sums(dip, normal, self._pidx2, self._local2, self._lev, self._cutoff, *self._tab_args,
-                                     self._fu, self._tau, out, rows, dip_rows, self._scr)
+                kern.table_pair_sums(
+                    dip,
+                    normal,
+                    self._pidx2,
+                    self._local2,
+                    self._lev,
+                    self._cutoff,
+                    *self._tab_args,
+                    self._fu,
+                    self._tau,
+                    out,
+                    rows,
+                    dip_rows,
+                    self._scr,
+                )
                 return rows, out[:, :2], out[:, 2], dip_rows
             return self._pairs_table_numpy(dip, normal)
         if kern is not None:
             rows = self.rows
             out = np.empty((len(rows), 3))
             dip_rows = np.empty((len(rows), 2))
-            kern.pair_sums(dip, normal, self._pidx2, self._local2, self._lm_re, self._soft_re, self._k1,
-                           self._k3, self._cutoff, self._rmin, self._fu, self._tau, out, rows, dip_rows)
+            kern.pair_sums(
+                dip,
+                normal,
+                self._pidx2,
+                self._local2,
+                self._lm_re,
+                self._soft_re,
+                self._k1,
+                self._k3,
+                self._cutoff,
+                self._rmin,
+                self._fu,
+                self._tau,
+                out,
+                rows,
+                dip_rows,
+            )
             return rows, out[:, :2], out[:, 2], dip_rows
         return self._pairs_numpy(dip, normal)
 
@@ -278,8 +322,9 @@ class SEPForceField:
         a, b = self._pidx2[:p], self._pidx2[p:]
         d = dip[b] - dip[a]
         inside = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < self._cutoff
-        F_a, F_b, tau_a, tau_b = table_law.pair_forces(self._tab, dip[a], normal[a], self._lev[0], dip[b], normal[b],
-                                                       self._lev[1])
+        F_a, F_b, tau_a, tau_b = table_law.pair_forces(
+            self._tab, dip[a], normal[a], self._lev[0], dip[b], normal[b], self._lev[1]
+        )
         buf = self._buf
         buf[0, :, :2] = F_a
         buf[0, :, 2] = tau_a
@@ -302,5 +347,3 @@ class SEPForceField:
         force[rows] = f
         torque[rows] = tau_dip + _cross(-self._d0 * normal[rows], f)
         return force, torque
-
-

@@ -160,8 +160,9 @@ class SEPParams:
             if not math.isfinite(value):
                 raise DonutsError(f"SEPParams.{f.name} must be finite, got {value!r}")
         if not 0 < self.pull_at_contact_N <= MAX_PULL_AT_CONTACT_N:
-            raise DonutsError(f"SEPParams.pull_at_contact_N must be in (0, {MAX_PULL_AT_CONTACT_N:g}] N, "
-                              f"got {self.pull_at_contact_N}")
+            raise DonutsError(
+                f"SEPParams.pull_at_contact_N must be in (0, {MAX_PULL_AT_CONTACT_N:g}] N, got {self.pull_at_contact_N}"
+            )
         if self.falloff_m <= 0:
             raise DonutsError(f"SEPParams.falloff_m must be > 0 m, got {self.falloff_m}")
         if not 0.0 <= self.ferrous_fraction <= 1.0:
@@ -177,8 +178,10 @@ class SEPParams:
         if self.law == "table":
             reach = table_reach_m(sep_table(self.mounting))  # (a missing table: one DonutsError line)
             if self.cutoff_m <= reach:
-                raise DonutsError(f"SEPParams.cutoff_m must exceed the reach of the table law's FEM part,"
-                                  f" {reach:.4g} m, got {self.cutoff_m}")
+                raise DonutsError(
+                    f"SEPParams.cutoff_m must exceed the reach of the table law's FEM part,"
+                    f" {reach:.4g} m, got {self.cutoff_m}"
+                )
         elif self.cutoff_m <= 2 * self.falloff_m:
             raise DonutsError(
                 f"SEPParams.cutoff_m must exceed the contact distance 2*falloff_m = {2 * self.falloff_m} m,"
@@ -439,8 +442,6 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
     return force, torque
 
 
-
-
 def _pull_factor(pull_factor, m_count: int) -> np.ndarray:
     f = np.broadcast_to(np.asarray(pull_factor, dtype=float), (m_count,))
     if not np.all(np.isfinite(f)) or np.any(f < 0):
@@ -469,8 +470,9 @@ def _table_forces(pos, normal, level, owner, params: SEPParams, pair_method: str
     if len(i) == 0:
         return force, torque
     lev = table_levels(level, params, pull_factor)
-    F_a, F_b, tau_a, tau_b = table_law.pair_forces(sep_table(params.mounting), pos[i], normal[i], lev[i],
-                                                   pos[j], normal[j], lev[j])
+    F_a, F_b, tau_a, tau_b = table_law.pair_forces(
+        sep_table(params.mounting), pos[i], normal[i], lev[i], pos[j], normal[j], lev[j]
+    )
     for k in range(2):
         force[:, k] = np.bincount(i, F_a[:, k], m_count) + np.bincount(j, F_b[:, k], m_count)
     torque[:] = np.bincount(i, tau_a, m_count) + np.bincount(j, tau_b, m_count)

@@ -34,7 +34,6 @@ class BuildError(DonutsError):
     """A layout cannot be built (overlapping modules, a module inside an obstacle, bad input)."""
 
 
-
 @dataclass(frozen=True)
 class Layout:
     """A kinematic state: module centres (units of R), orientations (rad), obstacles, goal."""
@@ -45,8 +44,7 @@ class Layout:
     goal_R: np.ndarray | None = None  # (2,)
 
     @staticmethod
-    def of(centres_R: Any, thetas_rad: Any = None, obstacles_R: Iterable[Any] = (),
-           goal_R: Any = None) -> "Layout":
+    def of(centres_R: Any, thetas_rad: Any = None, obstacles_R: Iterable[Any] = (), goal_R: Any = None) -> "Layout":
         c = np.asarray(centres_R, dtype=float).reshape(-1, 2)
         th = np.zeros(len(c)) if thetas_rad is None else np.asarray(thetas_rad, dtype=float).reshape(-1)
         if len(th) != len(c):
@@ -68,6 +66,7 @@ def layout_from_state(state: Any) -> Layout:
     ``modules`` (N x 2, units of R), orientations under ``thetas``/``orientations`` (rad, optional),
     and optional ``obstacles`` (polygons in R) and ``goal`` (x, y in R).
     """
+
     def get(*names: str) -> Any:
         for n in names:
             if isinstance(state, dict) and n in state:
@@ -81,8 +80,7 @@ def layout_from_state(state: Any) -> Layout:
         raise BuildError("state has no module centres (expected centres / positions / modules)")
     obstacles = get("obstacles_R", "obstacles") or ()
     obstacles = [getattr(o, "vertices", o) for o in obstacles]
-    return Layout.of(centres, get("thetas_rad", "thetas", "orientations"), obstacles,
-                     get("goal_R", "goal", "light"))
+    return Layout.of(centres, get("thetas_rad", "thetas", "orientations"), obstacles, get("goal_R", "goal", "light"))
 
 
 def check_layout(layout: Layout) -> None:
@@ -97,8 +95,10 @@ def check_layout(layout: Layout) -> None:
         bad = np.nonzero(d[iu] < 2.0 * (1.0 - OVERLAP_TOLERANCE))[0]
         if len(bad):
             i, j = iu[0][bad[0]], iu[1][bad[0]]
-            raise BuildError(f"modules {i} and {j} overlap: centres {d[i, j]:.3f} R apart, "
-                             f"less than 2 R (tolerance {OVERLAP_TOLERANCE:.0%})")
+            raise BuildError(
+                f"modules {i} and {j} overlap: centres {d[i, j]:.3f} R apart, "
+                f"less than 2 R (tolerance {OVERLAP_TOLERANCE:.0%})"
+            )
     if layout.obstacles_R:
         from shapely.geometry import Point, Polygon
 
@@ -133,8 +133,9 @@ def module_handles(model: mujoco.MjModel, radius_m: float | None = None) -> Hand
         root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"m{i:02d}_donut")
         if root < 0:
             break
-        sites = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"m{i:02d}_sep_{p:02d}")
-                 for p in range(N_CONNECTORS)]
+        sites = [
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"m{i:02d}_sep_{p:02d}") for p in range(N_CONNECTORS)
+        ]
         if min(sites) < 0:
             raise BuildError(f"module {i} lacks SEP sites")
         roots.append(root)
@@ -204,11 +205,17 @@ def world_spec(profile: Profile, floor: bool = True) -> mujoco.MjSpec:
     spec.visual.global_.offheight = 960
     if floor:
         spec.worldbody.add_geom(
-            name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
-            contype=0, conaffinity=BIT_FLOOR, condim=3,
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0.0, 0.0, 0.05],
+            contype=0,
+            conaffinity=BIT_FLOOR,
+            condim=3,
             friction=[profile.friction.table, 0.005, 0.0001],
-            solref=[n.contact_timeconst_s, n.contact_dampratio], solimp=[*n.contact_solimp, 0.5, 2.0],
-            rgba=[0.85, 0.85, 0.8, 1.0])
+            solref=[n.contact_timeconst_s, n.contact_dampratio],
+            solimp=[*n.contact_solimp, 0.5, 2.0],
+            rgba=[0.85, 0.85, 0.8, 1.0],
+        )
     spec.worldbody.add_light(name="top", pos=[0.0, 0.0, 1.0], dir=[0.0, 0.0, -1.0])
     return spec
 
@@ -232,17 +239,30 @@ def add_obstacle(spec: mujoco.MjSpec, k: int, poly_R: np.ndarray, profile: Profi
         centre = 0.5 * (a + b) + inward * OBSTACLE_WALL_M / 2
         angle = math.atan2(u[1], u[0])
         body.add_geom(
-            name=f"obstacle_{k:02d}_edge_{e:02d}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            name=f"obstacle_{k:02d}_edge_{e:02d}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[length / 2 + OBSTACLE_WALL_M / 2, OBSTACLE_WALL_M / 2, H / 2],
-            pos=[centre[0], centre[1], H / 2], quat=list(quat_z(angle)),
-            contype=0, conaffinity=BIT_RING, condim=3, priority=1,
+            pos=[centre[0], centre[1], H / 2],
+            quat=list(quat_z(angle)),
+            contype=0,
+            conaffinity=BIT_RING,
+            condim=3,
+            priority=1,
             friction=[profile.friction.obstacle, 0.005, 0.0001],
-            solref=[n.contact_timeconst_s, n.contact_dampratio], solimp=[*n.contact_solimp, 0.5, 2.0],
-            rgba=[0.45, 0.35, 0.3, 1.0])
+            solref=[n.contact_timeconst_s, n.contact_dampratio],
+            solimp=[*n.contact_solimp, 0.5, 2.0],
+            rgba=[0.45, 0.35, 0.3, 1.0],
+        )
 
 
-def collective_spec(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
-                    frozen: Sequence[int] = (), check: bool = True) -> mujoco.MjSpec:
+def collective_spec(
+    layout: Layout | Any,
+    profile: Profile | None = None,
+    *,
+    floor: bool = True,
+    frozen: Sequence[int] = (),
+    check: bool = True,
+) -> mujoco.MjSpec:
     """The MjSpec of a layout: module i at its centre (R units) and orientation (rad) with the prefix
     ``m{i:02d}_`` (those in ``frozen`` built jointless in their rest shape, ``static_module_spec``),
     the obstacles and the goal. ``check``: refuse overlapping modules and modules in obstacles."""
@@ -264,16 +284,27 @@ def collective_spec(layout: Layout | Any, profile: Profile | None = None, *, flo
         add_obstacle(spec, k, poly, profile)
     if layout.goal_R is not None:
         gx, gy = layout.goal_R * R
-        spec.worldbody.add_site(name="goal", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.2 * R, 0, 0],
-                                pos=[gx, gy, profile.geometry.board_height_m], rgba=[1.0, 0.85, 0.1, 0.8])
-        spec.worldbody.add_light(name="goal_light", pos=[gx, gy, 0.3], dir=[0.0, 0.0, -1.0],
-                                 diffuse=[1.0, 0.9, 0.5])
+        spec.worldbody.add_site(
+            name="goal",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.2 * R, 0, 0],
+            pos=[gx, gy, profile.geometry.board_height_m],
+            rgba=[1.0, 0.85, 0.1, 0.8],
+        )
+        spec.worldbody.add_light(name="goal_light", pos=[gx, gy, 0.3], dir=[0.0, 0.0, -1.0], diffuse=[1.0, 0.9, 0.5])
     return spec
 
 
-def build_collective(layout: Layout | Any, profile: Profile | None = None, *, floor: bool = True,
-                     frozen: Sequence[int] = (), check: bool = True, sep_backend: str | None = None,
-                     sep_groups: Sequence[int] | np.ndarray | None = None) -> CompiledCollective:
+def build_collective(
+    layout: Layout | Any,
+    profile: Profile | None = None,
+    *,
+    floor: bool = True,
+    frozen: Sequence[int] = (),
+    check: bool = True,
+    sep_backend: str | None = None,
+    sep_groups: Sequence[int] | np.ndarray | None = None,
+) -> CompiledCollective:
     """The compiled MuJoCo model of a layout (:func:`collective_spec`, then :func:`compile_collective`)."""
     profile = profile or load_profile("nominal")
     if not isinstance(layout, Layout):
@@ -282,8 +313,14 @@ def build_collective(layout: Layout | Any, profile: Profile | None = None, *, fl
     return compile_collective(spec, layout, profile, sep_backend=sep_backend, sep_groups=sep_groups)
 
 
-def compile_collective(spec: mujoco.MjSpec, layout: Layout, profile: Profile, *, sep_backend: str | None = None,
-                       sep_groups: Sequence[int] | np.ndarray | None = None) -> CompiledCollective:
+def compile_collective(
+    spec: mujoco.MjSpec,
+    layout: Layout,
+    profile: Profile,
+    *,
+    sep_backend: str | None = None,
+    sep_groups: Sequence[int] | np.ndarray | None = None,
+) -> CompiledCollective:
     """Compile a collective's spec (possibly edited: welds, loads) with its module handles.
 
     ``sep_backend``: "native" adds the SEP plugin (``donuts_mj.native.add_sep_plugin``: the magnets
@@ -297,8 +334,9 @@ def compile_collective(spec: mujoco.MjSpec, layout: Layout, profile: Profile, *,
     if native.resolve_backend(sep_backend) == "native":
         native.add_sep_plugin(spec, profile.sep_params(), n_modules=len(layout.centres_R), groups=sep_groups)
     model = spec.compile()
-    return CompiledCollective(spec=spec, model=model, handles=module_handles(model, profile.geometry.radius_m),
-                              layout=layout, profile=profile)
+    return CompiledCollective(
+        spec=spec, model=model, handles=module_handles(model, profile.geometry.radius_m), layout=layout, profile=profile
+    )
 
 
 def save_xml(spec_or_collective: mujoco.MjSpec | CompiledCollective, path: str | Path) -> Path:
@@ -308,5 +346,3 @@ def save_xml(spec_or_collective: mujoco.MjSpec | CompiledCollective, path: str |
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(spec.to_xml(), encoding="utf-8")
     return path
-
-

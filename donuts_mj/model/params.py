@@ -143,8 +143,9 @@ class Profile:
         known = _sep_defaults()
         unknown = sorted(set(self.sep) - set(known))
         if unknown:
-            raise ProfileError(f"profile {self.name!r}: unknown parameter sep.{unknown[0]}; sep has: "
-                               f"{', '.join(sorted(known))}")
+            raise ProfileError(
+                f"profile {self.name!r}: unknown parameter sep.{unknown[0]}; sep has: {', '.join(sorted(known))}"
+            )
         try:
             return SEPParams(**dict(self.sep))  # validates itself
         except DonutsError as exc:  # name the field as a profile or --set does
@@ -164,8 +165,9 @@ class Profile:
                 sep[name] = _coerce(key, sep.get(name, sep_defaults[name]), value)
                 continue
             if section not in _SECTIONS or not name:
-                raise ProfileError(f"unknown parameter {key!r} (expected section.field, sections: "
-                                   f"{', '.join([*_SECTIONS, 'sep'])})")
+                raise ProfileError(
+                    f"unknown parameter {key!r} (expected section.field, sections: {', '.join([*_SECTIONS, 'sep'])})"
+                )
             cls = _SECTIONS[section]
             names = {f.name for f in dataclasses.fields(cls)}
             if name not in names:
@@ -220,10 +222,13 @@ class Profile:
         # The battery stands upright at the centre (donuts_mj.model.module): its cross-section
         # (width x thickness) must fit inside the ring, its length stand within the module's reach.
         _, width, thick = m.battery_size_m
-        _require("mass.battery_size_m", list(m.battery_size_m), math.hypot(width, thick) / 2.0 < g.radius_m
-                 and m.battery_size_m[0] <= 4.0 * g.radius_m,
-                 "must be [length, width, thickness] with the cross-section inside the ring "
-                 "(half-diagonal < geometry.radius_m) and the length <= 4 x geometry.radius_m")
+        _require(
+            "mass.battery_size_m",
+            list(m.battery_size_m),
+            math.hypot(width, thick) / 2.0 < g.radius_m and m.battery_size_m[0] <= 4.0 * g.radius_m,
+            "must be [length, width, thickness] with the cross-section inside the ring "
+            "(half-diagonal < geometry.radius_m) and the length <= 4 x geometry.radius_m",
+        )
         nonneg = {
             "stiffness.hinge_damping_Nms_per_rad": s.hinge_damping_Nms_per_rad,
             "friction.table": f.table,
@@ -232,36 +237,69 @@ class Profile:
         }
         for key, value in nonneg.items():
             _require(key, value, value >= 0.0, "must be >= 0")
-        for key, value in {"friction.table": f.table, "friction.module": f.module,
-                           "friction.obstacle": f.obstacle}.items():
+        for key, value in {
+            "friction.table": f.table,
+            "friction.module": f.module,
+            "friction.obstacle": f.obstacle,
+        }.items():
             _require(key, value, value <= 3.0, "must be <= 3 (no real surface pair has mu > 3)")
-        _require("mass.module_without_battery_kg", m.module_without_battery_kg, m.board_kg > 0.0,
-                 f"must exceed {N_CONNECTORS} x mass.sep_kg = {N_CONNECTORS * m.sep_kg:g} kg")
-        _require("geometry.sep_length_m", g.sep_length_m, g.sep_length_m < g.radius_m,
-                 "must be shorter than geometry.radius_m (SEPs are mounted radially)")
-        _require("geometry.rim_radius_m", g.rim_radius_m, g.rim_radius_m < 0.25 * g.radius_m,
-                 "must be < R/4")
-        _require("geometry.end_cap_width_m", g.end_cap_width_m, g.end_cap_width_m < g.pitch_m,
-                 "must be narrower than one rigid zone (the pitch)")
-        _require("geometry.feet", g.feet, g.feet in FEET_CHOICES,
-                 f"must be one of {FEET_CHOICES} (feet on every 12/feet-th rigid zone, evenly spaced)")
+        _require(
+            "mass.module_without_battery_kg",
+            m.module_without_battery_kg,
+            m.board_kg > 0.0,
+            f"must exceed {N_CONNECTORS} x mass.sep_kg = {N_CONNECTORS * m.sep_kg:g} kg",
+        )
+        _require(
+            "geometry.sep_length_m",
+            g.sep_length_m,
+            g.sep_length_m < g.radius_m,
+            "must be shorter than geometry.radius_m (SEPs are mounted radially)",
+        )
+        _require("geometry.rim_radius_m", g.rim_radius_m, g.rim_radius_m < 0.25 * g.radius_m, "must be < R/4")
+        _require(
+            "geometry.end_cap_width_m",
+            g.end_cap_width_m,
+            g.end_cap_width_m < g.pitch_m,
+            "must be narrower than one rigid zone (the pitch)",
+        )
+        _require(
+            "geometry.feet",
+            g.feet,
+            g.feet in FEET_CHOICES,
+            f"must be one of {FEET_CHOICES} (feet on every 12/feet-th rigid zone, evenly spaced)",
+        )
         _require("stiffness.stop_dmin", s.stop_dmin, 0.0 < s.stop_dmin < 0.95, "must be in (0, 0.95)")
         _require("numerics.iterations", n.iterations, n.iterations >= 1, "must be >= 1")
         _require("numerics.ls_iterations", n.ls_iterations, n.ls_iterations >= 1, "must be >= 1")
-        _require("numerics.integrator", n.integrator, n.integrator in _INTEGRATORS,
-                 f"must be one of {_INTEGRATORS}")
+        _require("numerics.integrator", n.integrator, n.integrator in _INTEGRATORS, f"must be one of {_INTEGRATORS}")
         _require("numerics.solver", n.solver, n.solver in _SOLVERS, f"must be one of {_SOLVERS}")
         _require("numerics.cone", n.cone, n.cone in _CONES, f"must be one of {_CONES}")
         # Soft contacts need their time constant to span at least two steps (MuJoCo's own rule).
-        _require("numerics.contact_timeconst_s", n.contact_timeconst_s,
-                 n.contact_timeconst_s >= 2.0 * n.timestep_s, "must be >= 2 x numerics.timestep_s")
-        _require("stiffness.stop_timeconst_s", s.stop_timeconst_s,
-                 s.stop_timeconst_s >= 2.0 * n.timestep_s, "must be >= 2 x numerics.timestep_s")
+        _require(
+            "numerics.contact_timeconst_s",
+            n.contact_timeconst_s,
+            n.contact_timeconst_s >= 2.0 * n.timestep_s,
+            "must be >= 2 x numerics.timestep_s",
+        )
+        _require(
+            "stiffness.stop_timeconst_s",
+            s.stop_timeconst_s,
+            s.stop_timeconst_s >= 2.0 * n.timestep_s,
+            "must be >= 2 x numerics.timestep_s",
+        )
         d0, d1, width = n.contact_solimp
-        _require("numerics.contact_solimp", n.contact_solimp, 0.0 < d0 <= d1 < 1.0 and width > 0.0,
-                 "must be [dmin, dmax, width] with 0 < dmin <= dmax < 1, width > 0")
-        _require("numerics.timestep_s", n.timestep_s, n.timestep_s <= 0.01,
-                 "must be <= 0.01 s (a 75 ms pulse needs several steps)")
+        _require(
+            "numerics.contact_solimp",
+            n.contact_solimp,
+            0.0 < d0 <= d1 < 1.0 and width > 0.0,
+            "must be [dmin, dmax, width] with 0 < dmin <= dmax < 1, width > 0",
+        )
+        _require(
+            "numerics.timestep_s",
+            n.timestep_s,
+            n.timestep_s <= 0.01,
+            "must be <= 0.01 s (a 75 ms pulse needs several steps)",
+        )
         self.sep_params()  # the [sep] table: known names, finite values, SEPParams' own ranges
 
 
@@ -331,7 +369,7 @@ def profile_from_mapping(raw: Mapping[str, Any], name: str = "custom") -> Profil
         for key, entry in table.items():
             dotted = f"{section}.{key}"
             if not (isinstance(entry, Mapping) and "value" in entry and "source" in entry):
-                raise ProfileError(f"profile {name!r}: {dotted} must be {{ value = ..., source = \"...\" }}")
+                raise ProfileError(f'profile {name!r}: {dotted} must be {{ value = ..., source = "..." }}')
             if not str(entry["source"]).strip():
                 raise ProfileError(f"profile {name!r}: {dotted} has an empty source")
             values[key] = entry["value"]
@@ -354,10 +392,12 @@ def profile_from_mapping(raw: Mapping[str, Any], name: str = "custom") -> Profil
     # A profile states every table: an empty or partial file is not silently the built-in defaults.
     missing = [sec for sec in (*_SECTIONS, "sep") if not sections.get(sec)]
     if missing:
-        raise ProfileError(f"profile {name!r} is empty: it defines no parameters (copy "
-                           "models/profiles/nominal.toml and edit it)" if len(missing) == len(_SECTIONS) + 1 else
-                           f"profile {name!r} lacks the table(s) {', '.join(f'[{m}]' for m in missing)}; a profile "
-                           "states every table (copy models/profiles/nominal.toml and edit it)")
+        raise ProfileError(
+            f"profile {name!r} is empty: it defines no parameters (copy models/profiles/nominal.toml and edit it)"
+            if len(missing) == len(_SECTIONS) + 1
+            else f"profile {name!r} lacks the table(s) {', '.join(f'[{m}]' for m in missing)}; a profile "
+            "states every table (copy models/profiles/nominal.toml and edit it)"
+        )
     return profile
 
 
@@ -373,8 +413,11 @@ def load_profile(name_or_path: str | Path = "nominal") -> Profile:
         name = str(name_or_path)
         res = resources.files("donuts_mj.models").joinpath("profiles", f"{name}.toml")
         if not res.is_file():
-            available = sorted(p.name[:-5] for p in resources.files("donuts_mj.models").joinpath("profiles").iterdir()
-                               if p.name.endswith(".toml"))
+            available = sorted(
+                p.name[:-5]
+                for p in resources.files("donuts_mj.models").joinpath("profiles").iterdir()
+                if p.name.endswith(".toml")
+            )
             raise ProfileError(f"unknown profile {name!r}; available: {', '.join(available)}")
         data = res.read_bytes()
     try:
@@ -409,7 +452,13 @@ def render_profile(base: str, values: Mapping[str, Any], source: Callable[[str, 
         if kv and f"{section}.{kv.group(1)}" in pending:
             key = f"{section}.{kv.group(1)}"
             value = pending.pop(key)
-            text_value = f'"{value}"' if isinstance(value, str) else repr(value).lower() if isinstance(value, bool) else repr(value)
+            text_value = (
+                f'"{value}"'
+                if isinstance(value, str)
+                else repr(value).lower()
+                if isinstance(value, bool)
+                else repr(value)
+            )
             src = source(key, kv.group(2)).replace('"', "'")
             line = f'{kv.group(1)} = {{ value = {text_value}, source = "{src}" }}'
         lines.append(line)

@@ -45,8 +45,9 @@ def module_orientations_rad(data: mujoco.MjData, handles: Handles) -> np.ndarray
     return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))
 
 
-def touching_connectors(data: mujoco.MjData, handles: Handles,
-                        tolerance_R: float = TOUCH_TOLERANCE_R) -> list[tuple[int, int, int, int]]:
+def touching_connectors(
+    data: mujoco.MjData, handles: Handles, tolerance_R: float = TOUCH_TOLERANCE_R
+) -> list[tuple[int, int, int, int]]:
     """(i, k, j, l) with i < j for every connector k of module i within tolerance of connector l of j."""
     sep = sep_positions_m(data, handles).reshape(-1, 2)
     owner = np.repeat(np.arange(handles.n_modules), N_CONNECTORS)
@@ -118,13 +119,13 @@ class ContactProbe:
             mujoco.mj_contactForce(self.model, data, c, f6)
             on_g2 = con.frame.reshape(3, 3).T @ f6[:3]
             pair_force += on_g2 if m2 == pair[1] else -on_g2
-        lift = np.array([
-            (data.geom_xpos[f, 2] - self.model.geom_size[f, 0]).max() if f else np.nan for f in self.feet])
+        lift = np.array([(data.geom_xpos[f, 2] - self.model.geom_size[f, 0]).max() if f else np.nan for f in self.feet])
         return ContactReadout(table, self.weight_N, lift, pair_force)
 
 
-def split_pair_force(data: mujoco.MjData, handles: Handles, pivot: int, mover: int,
-                     force_on_mover: np.ndarray) -> tuple[float, float, float]:
+def split_pair_force(
+    data: mujoco.MjData, handles: Handles, pivot: int, mover: int, force_on_mover: np.ndarray
+) -> tuple[float, float, float]:
     """(normal, tangential, vertical) N of a force on ``mover``: normal along the line from the
     pivot's centre to the mover's (+ pushes the mover away), tangential perpendicular to it in the
     plane (+ counter-clockwise about the pivot), vertical (+ up)."""

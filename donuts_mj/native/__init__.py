@@ -57,10 +57,33 @@ LAWS = ("dipole", "table")  # force laws the plugin knows (sep_plugin.c, kLaws)
 TABLE_NUMERIC = "sep_table"
 #: Layout of that field: these header numbers, then c_nodes, t_h, t_psi, self_V, self_D, cross_V,
 #: cross_D (C order). sep_plugin.c's law_table_setup reads it; format 1.
-TABLE_HEADER = ("format", "plate_pull_N", "J_full_T", "q_Am", "pole_spacing_mm", "centre_depth_mm", "moment_axis",
-                "soft_mm", "face_width_mm", "alpha_n_m3", "alpha_t_m3", "alpha_z_m3", "sref_a_mm", "sref_b_mm",
-                "k_h", "k_psi", "n_c", "n_t_h", "n_t_psi", "c_lo_mm", "c_hi_mm", "h_lo_mm", "h_hi_mm", "psi_lo_rad",
-                "psi_hi_rad")
+TABLE_HEADER = (
+    "format",
+    "plate_pull_N",
+    "J_full_T",
+    "q_Am",
+    "pole_spacing_mm",
+    "centre_depth_mm",
+    "moment_axis",
+    "soft_mm",
+    "face_width_mm",
+    "alpha_n_m3",
+    "alpha_t_m3",
+    "alpha_z_m3",
+    "sref_a_mm",
+    "sref_b_mm",
+    "k_h",
+    "k_psi",
+    "n_c",
+    "n_t_h",
+    "n_t_psi",
+    "c_lo_mm",
+    "c_hi_mm",
+    "h_lo_mm",
+    "h_hi_mm",
+    "psi_lo_rad",
+    "psi_hi_rad",
+)
 
 
 _notice_given = False  # the fallback notice is printed once per process
@@ -78,9 +101,19 @@ def _library() -> ctypes.CDLL:
         _lib = ctypes.CDLL(status.path)
         fn = _lib.donuts_step_guarded
         fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_int,
-                       ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p,
-                       ctypes.POINTER(ctypes.c_double)]
+        fn.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_int,
+            ctypes.c_void_p,
+            ctypes.c_int,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_int,
+            ctypes.c_void_p,
+            ctypes.POINTER(ctypes.c_double),
+        ]
     return _lib
 
 
@@ -95,8 +128,15 @@ class GuardedStepper:
     instead of raising, as it would in a C program.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, act: np.ndarray, qvel_max: np.ndarray,
-                 fatal: np.ndarray, seen: np.ndarray) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        act: np.ndarray,
+        qvel_max: np.ndarray,
+        fatal: np.ndarray,
+        seen: np.ndarray,
+    ) -> None:
         self._fn = _library().donuts_step_guarded
         self._model, self._data = model, data  # kept alive while the addresses are used
         self._m, self._d = model._address, data._address
@@ -123,8 +163,19 @@ class GuardedStepper:
             if lv.shape != (nstep, len(self.act)):
                 raise DonutsError(f"GuardedStepper: levels must be ({nstep}, {len(self.act)})")
         act, qvel_max, fatal, seen = self._ptr
-        done = self._fn(self._m, self._d, int(nstep), act, len(self.act), None if lv is None else lv.ctypes.data,
-                        qvel_max, fatal, len(self.fatal), seen, self._t0_ref)
+        done = self._fn(
+            self._m,
+            self._d,
+            int(nstep),
+            act,
+            len(self.act),
+            None if lv is None else lv.ctypes.data,
+            qvel_max,
+            fatal,
+            len(self.fatal),
+            seen,
+            self._t0_ref,
+        )
         return int(done), float(self._t0.value)
 
 
@@ -134,7 +185,7 @@ def available() -> bool:
 
 
 def resolve_backend(requested: str | None = None) -> str:
-    """"native" or "python" for a requested backend ("auto", "native", "python" or None: the env).
+    """ "native" or "python" for a requested backend ("auto", "native", "python" or None: the env).
 
     "auto" falls back to python with one notice line on stderr (once per process) when the plugin
     cannot load; an explicit "native" that cannot load raises :class:`DonutsError`.
@@ -142,8 +193,9 @@ def resolve_backend(requested: str | None = None) -> str:
     global _notice_given
     req = (requested if requested is not None else os.environ.get(BACKEND_ENV, "auto")).strip().lower() or "auto"
     if req not in BACKENDS:
-        raise DonutsError(f"unknown SEP backend {req!r} (from {BACKEND_ENV} or the caller); "
-                          f"choose one of {', '.join(BACKENDS)}")
+        raise DonutsError(
+            f"unknown SEP backend {req!r} (from {BACKEND_ENV} or the caller); choose one of {', '.join(BACKENDS)}"
+        )
     if req == "python":
         return "python"
     status = load()
@@ -153,8 +205,10 @@ def resolve_backend(requested: str | None = None) -> str:
         raise DonutsError(f"the native SEP plugin is not available: {status.reason}")
     if not _notice_given:
         _notice_given = True
-        print(f"donuts: native SEP plugin unavailable ({status.reason}); using the numba/numpy magnet path",
-              file=sys.stderr)
+        print(
+            f"donuts: native SEP plugin unavailable ({status.reason}); using the numba/numpy magnet path",
+            file=sys.stderr,
+        )
     return "python"
 
 
@@ -174,18 +228,42 @@ def table_numeric(tab: Any) -> np.ndarray:
     from donuts_mj.magnetics.geometry import SREF_A_MM, SREF_B_MM
     from donuts_mj.magnetics.law import PLATE_PULL_N
 
-    header = [1.0, PLATE_PULL_N, tab.J_full_T, tab.q_Am, tab.pole_spacing_mm, tab.centre_depth_mm, tab.moment_axis,
-              tab.soft_mm, tab.face_width_mm, *tab.alpha_m3, SREF_A_MM, SREF_B_MM, tab.k_h, tab.k_psi,
-              len(tab.c_nodes), len(tab.t_h), len(tab.t_psi), *tab.blend]
+    header = [
+        1.0,
+        PLATE_PULL_N,
+        tab.J_full_T,
+        tab.q_Am,
+        tab.pole_spacing_mm,
+        tab.centre_depth_mm,
+        tab.moment_axis,
+        tab.soft_mm,
+        tab.face_width_mm,
+        *tab.alpha_m3,
+        SREF_A_MM,
+        SREF_B_MM,
+        tab.k_h,
+        tab.k_psi,
+        len(tab.c_nodes),
+        len(tab.t_h),
+        len(tab.t_psi),
+        *tab.blend,
+    ]
     assert len(header) == len(TABLE_HEADER)
-    parts = [np.asarray(header, dtype=float)] + [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in
-                                                 (tab.c_nodes, tab.t_h, tab.t_psi, tab.self_V, tab.self_D,
-                                                  tab.cross_V, tab.cross_D)]
+    parts = [np.asarray(header, dtype=float)] + [
+        np.ascontiguousarray(a, dtype=float).reshape(-1)
+        for a in (tab.c_nodes, tab.t_h, tab.t_psi, tab.self_V, tab.self_D, tab.cross_V, tab.cross_D)
+    ]
     return np.concatenate(parts)
 
 
-def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = None,
-                   groups: Sequence[int] | np.ndarray | None = None, law: str | None = None) -> None:
+def add_sep_plugin(
+    spec: mujoco.MjSpec,
+    params: Any,
+    *,
+    n_modules: int | None = None,
+    groups: Sequence[int] | np.ndarray | None = None,
+    law: str | None = None,
+) -> None:
     """Add the SEP plugin instance and one level actuator per SEP to ``spec`` (before compiling).
 
     Args:
@@ -262,10 +340,17 @@ def add_sep_plugin(spec: mujoco.MjSpec, params: Any, *, n_modules: int | None = 
     for i, target in enumerate(targets):  # everything checked: now change the spec
         for k in range(N_CONNECTORS):
             # zero gain and bias: the actuator holds the level in ctrl and exerts nothing
-            spec.add_actuator(name=f"m{i:02d}_sep_{k:02d}", target=target, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                              gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[0.0] * 10,
-                              biastype=mujoco.mjtBias.mjBIAS_NONE, ctrlrange=[-1.0, 1.0],
-                              ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE, group=5)
+            spec.add_actuator(
+                name=f"m{i:02d}_sep_{k:02d}",
+                target=target,
+                trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+                gainprm=[0.0] * 10,
+                biastype=mujoco.mjtBias.mjBIAS_NONE,
+                ctrlrange=[-1.0, 1.0],
+                ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                group=5,
+            )
     if table is not None:
         spec.add_numeric(name=TABLE_NUMERIC, data=table.tolist())
     spec.activate_plugin(PLUGIN_NAME)  # as <extension><plugin plugin="donuts.sep"/> in MJCF
@@ -297,8 +382,16 @@ class SEPControls:
         if inst < 0:
             raise DonutsError(f"the model has no SEP plugin instance {INSTANCE_NAME!r}")
         n = model.plugin_statenum[inst] // N_CONNECTORS
-        act = np.array([[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"m{i:02d}_sep_{k:02d}")
-                         for k in range(N_CONNECTORS)] for i in range(n)], dtype=int)
+        act = np.array(
+            [
+                [
+                    mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"m{i:02d}_sep_{k:02d}")
+                    for k in range(N_CONNECTORS)
+                ]
+                for i in range(n)
+            ],
+            dtype=int,
+        )
         if (act < 0).any():
             raise DonutsError("the model's SEP plugin lacks level actuators")
         groups = np.repeat(np.arange(n), N_CONNECTORS)
@@ -336,15 +429,27 @@ class SEPControls:
 
 def _plugin_config(model: mujoco.MjModel, instance: int) -> dict[str, str]:
     """The config attributes of a plugin instance, by name (from mjModel.plugin_attr)."""
-    names = ("modules", "law", "pull_at_contact_N", "falloff_m", "ferrous_fraction", "cap_soft_fraction",
-             "cutoff_m", "clamp_fraction", "groups", "skin_m", "table")
+    names = (
+        "modules",
+        "law",
+        "pull_at_contact_N",
+        "falloff_m",
+        "ferrous_fraction",
+        "cap_soft_fraction",
+        "cutoff_m",
+        "clamp_fraction",
+        "groups",
+        "skin_m",
+        "table",
+    )
     start = int(model.plugin_attradr[instance])
     raw = bytes(np.asarray(model.plugin_attr, dtype=np.uint8)[start:]).split(b"\0")
     return {k: raw[i].decode() for i, k in enumerate(names) if i < len(raw)}
 
 
-def level_controls(bank: Any, t0_s: float, dt_s: float, nstep: int, act: np.ndarray,
-                   ctrl0: np.ndarray) -> tuple[np.ndarray, float]:
+def level_controls(
+    bank: Any, t0_s: float, dt_s: float, nstep: int, act: np.ndarray, ctrl0: np.ndarray
+) -> tuple[np.ndarray, float]:
     """The ctrl sequence that drives ``bank``'s levels over ``nstep`` steps from time ``t0_s``.
 
     Row k is the ctrl before step k, whose start time is t0 + dt + ... + dt (k additions, as

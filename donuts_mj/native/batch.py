@@ -218,8 +218,14 @@ class _Recorder:
             self.fields[name][i].append(np.array(v))
 
     def sample(self, i: int) -> Sample:
-        return Sample(i, len(self.time[i]) - 1, self.time[i][-1], self.qpos[i][-1], self.qvel[i][-1],
-                      {n: v[i][-1] for n, v in self.fields.items()})
+        return Sample(
+            i,
+            len(self.time[i]) - 1,
+            self.time[i][-1],
+            self.qpos[i][-1],
+            self.qvel[i][-1],
+            {n: v[i][-1] for n, v in self.fields.items()},
+        )
 
     def result(self, steps, error, error_t, stopped, warning) -> BatchResult:
         k = len(self.time)
@@ -230,16 +236,24 @@ class _Recorder:
             out = np.full((k, s, *template.shape), np.nan)
             for i, r in enumerate(rows):
                 if r:
-                    out[i, :len(r)] = np.stack(r)
+                    out[i, : len(r)] = np.stack(r)
             return out
 
         time_s = np.full((k, s), np.nan)
         for i, t in enumerate(self.time):
-            time_s[i, :len(t)] = t
-        return BatchResult(time_s, stack(self.qpos, self.qpos[0][0]), stack(self.qvel, self.qvel[0][0]),
-                           {n: stack(v, v[0][0]) for n, v in self.fields.items()}, ns,
-                           np.asarray(steps, dtype=int), list(error), np.asarray(error_t, dtype=float),
-                           np.asarray(stopped, dtype=bool), np.asarray(warning))
+            time_s[i, : len(t)] = t
+        return BatchResult(
+            time_s,
+            stack(self.qpos, self.qpos[0][0]),
+            stack(self.qvel, self.qvel[0][0]),
+            {n: stack(v, v[0][0]) for n, v in self.fields.items()},
+            ns,
+            np.asarray(steps, dtype=int),
+            list(error),
+            np.asarray(error_t, dtype=float),
+            np.asarray(stopped, dtype=bool),
+            np.asarray(warning),
+        )
 
 
 def _bad_steps(qvel: np.ndarray, qpos: np.ndarray, limits: VelocityLimits | None) -> np.ndarray:
@@ -266,11 +280,18 @@ def _warning_text(before: np.ndarray, after: np.ndarray) -> str:
     return f"MuJoCo warning {', '.join(names)} ({kind})"
 
 
-def run_trials(model: mujoco.MjModel | Sequence[mujoco.MjModel], trials: Sequence[BatchTrial], nstep: int, *,
-               sample_steps: int = 10,
-               record: Sequence[str] = (), controller: Controller | None = None,
-               limits: VelocityLimits | None = None, nthread: int | None = None,
-               mode: str = "batch") -> BatchResult:
+def run_trials(
+    model: mujoco.MjModel | Sequence[mujoco.MjModel],
+    trials: Sequence[BatchTrial],
+    nstep: int,
+    *,
+    sample_steps: int = 10,
+    record: Sequence[str] = (),
+    controller: Controller | None = None,
+    limits: VelocityLimits | None = None,
+    nthread: int | None = None,
+    mode: str = "batch",
+) -> BatchResult:
     """Run K trials of one compiled model with the SEP plugin; see the module docstring.
 
     Args:
@@ -315,17 +336,35 @@ def run_trials(model: mujoco.MjModel | Sequence[mujoco.MjModel], trials: Sequenc
     starts = [_start_data(m, ctl, t) for m, t in zip(models, trials)]
     if mode == "loop":
         return _run_loop(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits)
-    return _run_batch(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits,
-                      nthread, shared=isinstance(model, mujoco.MjModel))
+    return _run_batch(
+        models,
+        ctl,
+        trials,
+        starts,
+        budget,
+        int(sample_steps),
+        tuple(record),
+        controller,
+        limits,
+        nthread,
+        shared=isinstance(model, mujoco.MjModel),
+    )
 
 
 def _sizes(m: mujoco.MjModel) -> tuple[int, ...]:
-    return (m.nq, m.nv, m.nu, m.na, m.nbody, m.nsite, m.njnt, m.ngeom, m.nplugin,
-            mujoco.mj_stateSize(m, _INTEGRATION))
+    return (m.nq, m.nv, m.nu, m.na, m.nbody, m.nsite, m.njnt, m.ngeom, m.nplugin, mujoco.mj_stateSize(m, _INTEGRATION))
 
 
-def _control_rows(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial, done: int, t0: float, n: int,
-                  ctrl0: np.ndarray, xfrc: np.ndarray) -> np.ndarray:
+def _control_rows(
+    model: mujoco.MjModel,
+    ctl: SEPControls,
+    trial: BatchTrial,
+    done: int,
+    t0: float,
+    n: int,
+    ctrl0: np.ndarray,
+    xfrc: np.ndarray,
+) -> np.ndarray:
     """(n, nu + 6 nbody) controls of one chunk (steps done .. done + n of the trial): the level
     ctrl of every step, then xfrc_applied."""
     if trial.bank is not None:
@@ -336,7 +375,7 @@ def _control_rows(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial, do
             raise DonutsError(f"BatchTrial.levels has {len(lv)} steps, the trial runs {done + n}")
         ctrl = np.empty((n, len(ctrl0)))
         ctrl[:] = ctrl0
-        ctrl[:, ctl.act.reshape(-1)] = lv[done:done + n]
+        ctrl[:, ctl.act.reshape(-1)] = lv[done : done + n]
     return np.concatenate([ctrl, np.broadcast_to(xfrc.reshape(1, -1), (n, xfrc.size))], axis=1)
 
 
@@ -365,8 +404,8 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
             failed = -1
             for j in range(n):
                 t0 = d.time
-                d.ctrl[:] = controls[j, :model.nu]
-                d.xfrc_applied[:] = controls[j, model.nu:].reshape(model.nbody, 6)
+                d.ctrl[:] = controls[j, : model.nu]
+                d.xfrc_applied[:] = controls[j, model.nu :].reshape(model.nbody, 6)
                 mujoco.mj_step(model, d)
                 qv[j], qp[j] = d.qvel, d.qpos
                 now = np.array([w.number for w in d.warning])
@@ -375,7 +414,7 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
                     error_t[i] = t0
                     failed = j
                     break
-                if _guard(qv[j:j + 1], qp[j:j + 1], limits) == 0:
+                if _guard(qv[j : j + 1], qp[j : j + 1], limits) == 0:
                     error[i] = _guard_text(qv[j], limits, t0)
                     error_t[i] = t0
                     failed = j
@@ -392,12 +431,15 @@ def _guard_text(qvel: np.ndarray, limits: VelocityLimits | None, t0: float) -> s
     lim = limits.qvel_max if limits is not None else np.full(len(qvel), np.inf)
     bad = ~(np.abs(qvel) <= lim)
     dof = int(np.argmax(bad)) if bad.any() else 0
-    return (f"unstable at t = {t0:.4f} s: dof {dof} velocity {qvel[dof]:.3g} beyond {lim[dof]:g} "
-            "(m/s or rad/s) or not finite")
+    return (
+        f"unstable at t = {t0:.4f} s: dof {dof} velocity {qvel[dof]:.3g} beyond {lim[dof]:g} "
+        "(m/s or rad/s) or not finite"
+    )
 
 
-def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, limits, nthread,
-               shared: bool) -> BatchResult:
+def _run_batch(
+    models, ctl, trials, starts, budget, chunk, record, controller, limits, nthread, shared: bool
+) -> BatchResult:
     from mujoco import batch as mjbatch
 
     k = len(trials)
@@ -438,8 +480,16 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
             ids = act_ids[lengths == n].astype(np.int32)
             control = np.empty((len(ids), n, ncontrol))
             for r, i in enumerate(ids):
-                control[r] = _control_rows(models[i], ctl, trials[i], int(steps[i]), float(time_rows[i]), n,
-                                           np.array(ctrl_rows[i]), np.array(xfrc_rows[i]))
+                control[r] = _control_rows(
+                    models[i],
+                    ctl,
+                    trials[i],
+                    int(steps[i]),
+                    float(time_rows[i]),
+                    n,
+                    np.array(ctrl_rows[i]),
+                    np.array(xfrc_rows[i]),
+                )
             t_start = np.array(time_rows[ids])
             before = b.warning[ids, :, 1].copy()
             out = b.rollout(n, control=control, control_spec=_CONTROL_SPEC, record=record_items, ids=ids)
@@ -467,8 +517,13 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
                     active[i] = False
                     continue
                 steps[i] += n
-                rec.add(i, times[r, n - 1], out["qpos"][r, n - 1], out["qvel"][r, n - 1],
-                        {nm: out[nm][r, n - 1] for nm in record})
+                rec.add(
+                    i,
+                    times[r, n - 1],
+                    out["qpos"][r, n - 1],
+                    out["qvel"][r, n - 1],
+                    {nm: out[nm][r, n - 1] for nm in record},
+                )
                 if steps[i] >= budget[i]:
                     active[i] = False
     warning = np.array(b.warning[:, :, 1], dtype=int)

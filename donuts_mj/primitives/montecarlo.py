@@ -45,8 +45,14 @@ def summarise(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         counts[r.get("outcome", "other") if r.get("outcome") in counts else "other"] += 1
     k = counts["success"]
     lo, hi = wilson_ci(k, n)
-    out: dict[str, Any] = {"trials": n, "successes": k, "success_rate": (k / n) if n else None,
-                           "ci95": [lo, hi], "counts": counts, "errors": len(errors)}
+    out: dict[str, Any] = {
+        "trials": n,
+        "successes": k,
+        "success_rate": (k / n) if n else None,
+        "ci95": [lo, hi],
+        "counts": counts,
+        "errors": len(errors),
+    }
     if n and all("outcome_strict" in r for r in results):  # the rigid-disc +-7.5 deg window, for comparison
         ks = sum(1 for r in results if r["outcome_strict"] == "success")
         out.update({"successes_strict": ks, "success_rate_strict": ks / n, "ci95_strict": list(wilson_ci(ks, n))})
@@ -73,10 +79,19 @@ class BatchedTrial:
         return run_trial(params, seed, scenes=self.scenes)
 
 
-def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: str | Path, *, name: str = "trials",
-                options: RunnerOptions | None = None, label: str | None = None,
-                ephemeral: bool = False, settings: Mapping[str, Any] | None = None,
-                threads: int | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def monte_carlo(
+    params: Mapping[str, Any],
+    trials: int,
+    seed: int,
+    out_dir: str | Path,
+    *,
+    name: str = "trials",
+    options: RunnerOptions | None = None,
+    label: str | None = None,
+    ephemeral: bool = False,
+    settings: Mapping[str, Any] | None = None,
+    threads: int | None = None,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """``trials`` runs of :func:`run_trial` through ``donuts_core.sweep.Sweep`` (resumable store in out_dir;
     ``ephemeral``: out_dir is a temporary folder the caller removes, not named in messages;
     ``settings``: recorded in the manifest, a ``--resume`` with others is refused).
@@ -91,8 +106,15 @@ def monte_carlo(params: Mapping[str, Any], trials: int, seed: int, out_dir: str 
     if threads is not None:
         options = dataclasses.replace(options or RunnerOptions(), threads=int(threads), scheduler=None)
         fn = BatchedTrial()
-    sweep = Sweep(fn, [dict(params) for _ in range(int(trials))], out_dir, name=name, sweep_seed=int(seed),
-                  ephemeral=ephemeral, settings=settings or {})
+    sweep = Sweep(
+        fn,
+        [dict(params) for _ in range(int(trials))],
+        out_dir,
+        name=name,
+        sweep_seed=int(seed),
+        ephemeral=ephemeral,
+        settings=settings or {},
+    )
     run = sweep.run(options, label=label)
     rows = []
     for r in run.results:

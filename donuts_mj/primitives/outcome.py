@@ -34,8 +34,14 @@ TURN_TOL_DEG = 15.0  # deg
 DETACH_R = 2.25  # R: centres farther apart than this are detached (a 5.75 mm gap: no bond holds)
 
 
-def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, error: bool = False,
-             contacts: Sequence[Sequence[int]] | None = None) -> str:
+def classify(
+    prim: Primitive,
+    orbit_deg: float,
+    turn_deg: float,
+    dist_R: float,
+    error: bool = False,
+    contacts: Sequence[Sequence[int]] | None = None,
+) -> str:
     """The outcome class (tolerances: the module docstring).
 
     ``contacts``: the touching (pivot SEP, mover SEP) pairs at the end. The on-axis rotation
@@ -74,10 +80,12 @@ def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, 
             return "success"
     else:
         pairs = {tuple(int(v) for v in c) for c in contacts}
-        if (abs(orbit_deg - prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
-                and tuple(prim.expected_contact) in pairs and START_CONTACT not in pairs):
+        if (
+            abs(orbit_deg - prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
+            and tuple(prim.expected_contact) in pairs
+            and START_CONTACT not in pairs
+        ):
             return "success"
     if at_start:
         return "spun" if abs(turn_deg) > TURN_TOL_DEG else "other"
     return "slid"
-

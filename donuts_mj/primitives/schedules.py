@@ -77,8 +77,13 @@ class PulseEvent:
     count: int
 
     def to_json(self) -> dict:
-        return {"time_s": self.time_s, "role": self.role, "seps": list(self.seps),
-                "kind": {NORTH: "N", SOUTH: "S", OFF: "O"}[self.kind], "count": self.count}
+        return {
+            "time_s": self.time_s,
+            "role": self.role,
+            "seps": list(self.seps),
+            "kind": {NORTH: "N", SOUTH: "S", OFF: "O"}[self.kind],
+            "count": self.count,
+        }
 
 
 @dataclass(frozen=True)
@@ -158,22 +163,37 @@ class Primitive:
         if time_scale <= 0:
             raise DonutsError(f"time_scale must be > 0, got {time_scale}")
         ev = tuple(dataclasses.replace(e, time_s=e.time_s * time_scale) for e in self.events)
-        return dataclasses.replace(self, events=ev, settle_s=self.settle_s if settle_s is None else settle_s,
-                                   ramp=self.ramp if ramp is None else ramp)
+        return dataclasses.replace(
+            self,
+            events=ev,
+            settle_s=self.settle_s if settle_s is None else settle_s,
+            ramp=self.ramp if ramp is None else ramp,
+        )
 
     def to_json(self) -> dict:
-        return {"name": self.name, "reading": self.reading, "variant": self.variant,
-                "initial": {r: {str(k): v for k, v in m.items()} for r, m in self.initial.items()},
-                "events": [e.to_json() for e in self.events], "charges": self.charges(),
-                "total_charges": self.total_charges, "energy_J": self.energy_J(),
-                "expected_orbit_deg": self.expected_orbit_deg, "expected_turn_deg": self.expected_turn_deg,
-                "expected_contact": list(self.expected_contact), "duration_s": self.duration_s,
-                "ramp": self.ramp, "sequence": list(self.sequence), "description": self.description}
+        return {
+            "name": self.name,
+            "reading": self.reading,
+            "variant": self.variant,
+            "initial": {r: {str(k): v for k, v in m.items()} for r, m in self.initial.items()},
+            "events": [e.to_json() for e in self.events],
+            "charges": self.charges(),
+            "total_charges": self.total_charges,
+            "energy_J": self.energy_J(),
+            "expected_orbit_deg": self.expected_orbit_deg,
+            "expected_turn_deg": self.expected_turn_deg,
+            "expected_contact": list(self.expected_contact),
+            "duration_s": self.duration_s,
+            "ramp": self.ramp,
+            "sequence": list(self.sequence),
+            "description": self.description,
+        }
 
 
 # ------------------------------------------------------------------------------------------------
 # Paper sequences -> events
 # ------------------------------------------------------------------------------------------------
+
 
 def _parse_state(text: str) -> tuple[str, str]:
     """'S-O-N-N; N-S-S-N' -> ('SONN', 'NSSN')."""
@@ -183,9 +203,16 @@ def _parse_state(text: str) -> tuple[str, str]:
     return a, b
 
 
-def _from_sequence(name: str, reading: str, states: tuple[str, ...], expected: tuple[float, float, tuple[int, int]],
-                   description: str, gap_s: float = 0.15, mover_places: tuple[int, ...] | None = None,
-                   variant: str = "paper") -> Primitive:
+def _from_sequence(
+    name: str,
+    reading: str,
+    states: tuple[str, ...],
+    expected: tuple[float, float, tuple[int, int]],
+    description: str,
+    gap_s: float = 0.15,
+    mover_places: tuple[int, ...] | None = None,
+    variant: str = "paper",
+) -> Primitive:
     """Events that take the modules through the paper's place arrays, one state after the other.
 
     Step k's changes start when step k-1's pulses have ended plus ``gap_s``. A place going to N or S
@@ -218,8 +245,9 @@ def _from_sequence(name: str, reading: str, states: tuple[str, ...], expected: t
         t = step_end + gap_s
         prev = cur
     orbit, turn, contact = expected
-    return Primitive(name, reading, variant, initial, tuple(events), orbit, turn, contact,
-                     description=description, sequence=states)
+    return Primitive(
+        name, reading, variant, initial, tuple(events), orbit, turn, contact, description=description, sequence=states
+    )
 
 
 ROTATION_SEQUENCE = ("S-O-N-N; N-S-S-N", "S-O-O-N; N-S-S-N", "S-N-O-N; N-S-S-N", "S-N-S-N; N-S-S-N")
@@ -264,16 +292,27 @@ def rotation(reading: str = "roll", variant: str = "aligned-end") -> Primitive:
     if variant not in ROTATION_VARIANTS:
         raise DonutsError(f"unknown rotation variant {variant!r}; choose one of {', '.join(ROTATION_VARIANTS)}")
     if variant == "aligned-start":
-        return _from_sequence("rotation", reading, ROTATION_SEQUENCE, (0.0, 30.0, (0, 6)),
-                              "on-axis rotation (arrays aligned at the start): the place-2 bond is kept",
-                              variant=variant)
+        return _from_sequence(
+            "rotation",
+            reading,
+            ROTATION_SEQUENCE,
+            (0.0, 30.0, (0, 6)),
+            "on-axis rotation (arrays aligned at the start): the place-2 bond is kept",
+            variant=variant,
+        )
     shifted = rotation_mover_places(reading, variant)
     step = shifted[0] - shifted[1]  # +1 (roll: 8, 7, 6, 5) or -1 (translate: 4, 5, 6, 7)
     turn = -30.0 * step  # the SEP that reaches the pivot's place 2 is the mover's place 2
-    return _from_sequence("rotation", reading, ROTATION_SEQUENCE, (0.0, turn, (0, shifted[1])),
-                          "on-axis rotation (arrays aligned at the end): the mover turns one pitch "
-                          "in place, its place-2 SEP replacing place 3 on the pivot's place 2",
-                          mover_places=shifted, variant=variant)
+    return _from_sequence(
+        "rotation",
+        reading,
+        ROTATION_SEQUENCE,
+        (0.0, turn, (0, shifted[1])),
+        "on-axis rotation (arrays aligned at the end): the mover turns one pitch "
+        "in place, its place-2 SEP replacing place 3 on the pivot's place 2",
+        mover_places=shifted,
+        variant=variant,
+    )
 
 
 def rotation_translation(reading: str = "roll") -> Primitive:
@@ -281,8 +320,13 @@ def rotation_translation(reading: str = "roll") -> Primitive:
     _check_reading(reading, ("roll", "translate"))
     m3 = MOVER_PLACES[reading][2]
     turn = 60.0 if reading == "roll" else 0.0
-    return _from_sequence("rotation-translation", reading, ROT_TRANS_SEQUENCE, (30.0, turn, (1, m3)),
-                          "rotation-translation: contact moves to the adjacent SEP on the pivot (place 3 on both)")
+    return _from_sequence(
+        "rotation-translation",
+        reading,
+        ROT_TRANS_SEQUENCE,
+        (30.0, turn, (1, m3)),
+        "rotation-translation: contact moves to the adjacent SEP on the pivot (place 3 on both)",
+    )
 
 
 def gear(reading: str = "roll", variant: str = "sequential", gap_s: float = 0.15) -> Primitive:
@@ -329,8 +373,17 @@ def gear(reading: str = "roll", variant: str = "sequential", gap_s: float = 0.15
         ev.append(PulseEvent(t_release, PIVOT, (0,), OFF, CHARGES_TO_OFF))
         if sync and target_m != 6:
             ev.append(PulseEvent(t_release, MOVER, (6,), OFF, CHARGES_TO_OFF))
-    return Primitive("gear", reading, variant, initial, tuple(ev), 30.0, turn, (1, target_m),
-                     description=f"gear-like move, reading {reading}, {variant} switching")
+    return Primitive(
+        "gear",
+        reading,
+        variant,
+        initial,
+        tuple(ev),
+        30.0,
+        turn,
+        (1, target_m),
+        description=f"gear-like move, reading {reading}, {variant} switching",
+    )
 
 
 def build(name: str, reading: str | None = None, variant: str | None = None) -> Primitive:

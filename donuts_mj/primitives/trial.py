@@ -133,8 +133,10 @@ def trial_params(primitive: str = "gear", **options: Any) -> dict[str, Any]:
 # Parameters -> profile
 # ------------------------------------------------------------------------------------------------
 
-def trial_profile(params: TrialParams | Mapping[str, Any],
-                  rng: np.random.Generator | None) -> tuple[Profile, dict[str, float]]:
+
+def trial_profile(
+    params: TrialParams | Mapping[str, Any], rng: np.random.Generator | None
+) -> tuple[Profile, dict[str, float]]:
     """The profile of one trial: base profile, --set overrides, mass scale, and (if ``rng``) the spread."""
     p = TrialParams.from_mapping(params)
     base = load_profile(p.profile)
@@ -150,22 +152,31 @@ def trial_profile(params: TrialParams | Mapping[str, Any],
         ft = float(rng.uniform(0.8, 1.2))
         fm = float(rng.uniform(0.8, 1.2))
         ms = float(np.clip(rng.normal(1.0, 0.02), 0.9, 1.1))
-        drawn = {"pull_at_contact_N": fmax, "k_s_N_per_m": ks, "table_friction_x": ft,
-                 "module_friction_x": fm, "mass_x": ms}
+        drawn = {
+            "pull_at_contact_N": fmax,
+            "k_s_N_per_m": ks,
+            "table_friction_x": ft,
+            "module_friction_x": fm,
+            "mass_x": ms,
+        }
         scale *= ms
-        prof = prof.with_overrides({
-            "sep.pull_at_contact_N": fmax,
-            "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * ks / NOMINAL_KS,
-            "friction.table": prof.friction.table * ft,
-            "friction.module": prof.friction.module * fm,
-        })
+        prof = prof.with_overrides(
+            {
+                "sep.pull_at_contact_N": fmax,
+                "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * ks / NOMINAL_KS,
+                "friction.table": prof.friction.table * ft,
+                "friction.module": prof.friction.module * fm,
+            }
+        )
     if scale != 1.0:
         m = prof.mass
-        prof = prof.with_overrides({
-            "mass.module_without_battery_kg": m.module_without_battery_kg * scale,
-            "mass.sep_kg": m.sep_kg * scale,
-            "mass.battery_kg": m.battery_kg * scale,
-        })
+        prof = prof.with_overrides(
+            {
+                "mass.module_without_battery_kg": m.module_without_battery_kg * scale,
+                "mass.sep_kg": m.sep_kg * scale,
+                "mass.battery_kg": m.battery_kg * scale,
+            }
+        )
     return prof, drawn
 
 
@@ -195,14 +206,18 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
     prim = build(p.primitive, reading, variant)
     ts = 1.0 if time_scale is None else float(time_scale)
     if ts != 1.0 or p.ramp is not None or p.settle_s is not None:
-        prim = prim.scaled(ts, settle_s=None if p.settle_s is None else float(p.settle_s),
-                           ramp=None if p.ramp is None else bool(p.ramp))
+        prim = prim.scaled(
+            ts,
+            settle_s=None if p.settle_s is None else float(p.settle_s),
+            ramp=None if p.ramp is None else bool(p.ramp),
+        )
     return prim
 
 
 # ------------------------------------------------------------------------------------------------
 # Scene
 # ------------------------------------------------------------------------------------------------
+
 
 @dataclass
 class Scene:
@@ -232,12 +247,17 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
     if hold in ("fixed", "back"):
         segs = range(N_CONNECTORS) if hold == "fixed" else range(3, 10)
         for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
-            spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                              name1=name, name2="world", solref=[0.002, 1.0],
-                              # MuJoCo's default weld impedance (0.9, 0.95) let the 1.1 N bond pull
-                              # the "fixed" pivot 2-3 mm; the contact solimp of the profile holds it
-                              # to 0.5 mm (docs/primitives.md, verification)
-                              solimp=[0.99, 0.999, 0.0005, 0.5, 2.0])
+            spec.add_equality(
+                type=mujoco.mjtEq.mjEQ_WELD,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                name1=name,
+                name2="world",
+                solref=[0.002, 1.0],
+                # MuJoCo's default weld impedance (0.9, 0.95) let the 1.1 N bond pull
+                # the "fixed" pivot 2-3 mm; the contact solimp of the profile holds it
+                # to 0.5 mm (docs/primitives.md, verification)
+                solimp=[0.99, 0.999, 0.0005, 0.5, 2.0],
+            )
     col = compile_collective(spec, layout, profile)
     return scene_on(col, hold, profile, prim)
 
@@ -266,6 +286,7 @@ def scene_on(col: Any, hold: str, profile: Profile, prim: Primitive) -> Scene:
 # ------------------------------------------------------------------------------------------------
 # One trial
 # ------------------------------------------------------------------------------------------------
+
 
 def _relative(sim: Simulation) -> tuple[np.ndarray, float, float, float]:
     """(mover - pivot) centre vector (m), its polar angle, the mover's and the pivot's orientation (rad)."""
@@ -301,21 +322,37 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
 
     u = (cm - cp) / max(np.linalg.norm(cm - cp), 1e-12)
     ftot = f.sum(axis=0)
-    return {"magnet_radial_N": float(ftot @ u), "magnet_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0]),
-            "magnet_torque_Nm": about(cm), "magnet_torque_contact_Nm": about(contact)}
+    return {
+        "magnet_radial_N": float(ftot @ u),
+        "magnet_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0]),
+        "magnet_torque_Nm": about(cm),
+        "magnet_torque_contact_Nm": about(contact),
+    }
 
 
-def _trace_row(sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float) -> dict[str, float]:
+def _trace_row(
+    sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float
+) -> dict[str, float]:
     """One sample of a traced trial (the columns of ``donuts primitive --trace``)."""
     orbit, turn, pivot_turn = angles
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
     frac = contact.table_normal_frac
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
-    row = {"t_s": sim.time, "orbit_deg": orbit, "turn_deg": turn, "pivot_turn_deg": pivot_turn, "dist_R": dist_R,
-           "mover_table_normal_frac": float(frac[MOVER_ID]), "pivot_table_normal_frac": float(frac[PIVOT_ID]),
-           "max_foot_lift_m": float(np.nanmax(contact.foot_lift_m[[PIVOT_ID, MOVER_ID]])),
-           "contact_normal_N": normal, "contact_tangential_N": tangential, "contact_vertical_N": vertical,
-           **_magnet_on_mover(sim), "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim))}
+    row = {
+        "t_s": sim.time,
+        "orbit_deg": orbit,
+        "turn_deg": turn,
+        "pivot_turn_deg": pivot_turn,
+        "dist_R": dist_R,
+        "mover_table_normal_frac": float(frac[MOVER_ID]),
+        "pivot_table_normal_frac": float(frac[PIVOT_ID]),
+        "max_foot_lift_m": float(np.nanmax(contact.foot_lift_m[[PIVOT_ID, MOVER_ID]])),
+        "contact_normal_N": normal,
+        "contact_tangential_N": tangential,
+        "contact_vertical_N": vertical,
+        **_magnet_on_mover(sim),
+        "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
+    }
     levels = sim.sep_bank.levels
     for role, module in (("pivot", PIVOT_ID), ("mover", MOVER_ID)):
         for k in range(N_CONNECTORS):
@@ -341,8 +378,7 @@ class _Run:
 
     def angles_deg(self) -> tuple[float, float, float]:
         """(orbit, turn, pivot turn) since the start, deg."""
-        return (math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0),
-                math.degrees(self.ps - self.ps0))
+        return (math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0), math.degrees(self.ps - self.ps0))
 
 
 def _at_rest(recent: Sequence[tuple[float, float]], window: int) -> bool:
@@ -454,14 +490,15 @@ class SceneCache:
                 scene = build_scene(setup.params.hold, setup.profile, setup.primitive, setup.start_deg)
                 self.compiled += 1
                 self._models.append((key, scene.collective))
-                del self._models[:-self.maxsize]
+                del self._models[: -self.maxsize]
                 return scene
             self.reused += 1
         return scene_on(col, setup.params.hold, setup.profile, setup.primitive)
 
 
-def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0,
-              scenes: SceneCache | None = None) -> dict[str, Any]:
+def run_trial(
+    params: TrialParams | Mapping[str, Any], seed: int = 0, scenes: SceneCache | None = None
+) -> dict[str, Any]:
     """One physical trial of a primitive; returns the outcome class and the measured end state.
 
     ``params``: a :class:`TrialParams` or its JSON dict (a sweep's trial). ``seed`` draws the
@@ -494,30 +531,58 @@ def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0,
     out: dict[str, Any] = {
         "outcome": classify(prim, orbit, turn, dist_R, contacts=touching),
         "outcome_strict": classify(prim, orbit, turn, dist_R),
-        "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
+        "orbit_deg": round(orbit, 3),
+        "turn_deg": round(turn, 3),
+        "dist_R": round(dist_R, 4),
         "max_gap_R": round(run.max_gap_R, 4),
         "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
-        "contacts": touching, "expected_contact": list(prim.expected_contact),
-        "charges_mover": prim.charges()[MOVER], "charges_pivot": prim.charges()[PIVOT],
-        "pivot_turn_deg": round(pivot_turn, 3), "at_rest": run.at_rest,
+        "contacts": touching,
+        "expected_contact": list(prim.expected_contact),
+        "charges_mover": prim.charges()[MOVER],
+        "charges_pivot": prim.charges()[PIVOT],
+        "pivot_turn_deg": round(pivot_turn, 3),
+        "at_rest": run.at_rest,
         "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
-        "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), **drawn,
+        "sim_s": round(sim.time, 4),
+        "sim_wall_s": round(wall, 3),
+        **drawn,
     }
     if p.trace:
         I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
-        out.update({"trace": run.series, "start_orbit_deg": math.degrees(run.phi0),
-                    "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
-                    "I_o_kgm2": I_o, "mass_kg": m, "I_contact_kgm2": I_o + m * R * R})
+        out.update(
+            {
+                "trace": run.series,
+                "start_orbit_deg": math.degrees(run.phi0),
+                "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
+                "I_o_kgm2": I_o,
+                "mass_kg": m,
+                "I_contact_kgm2": I_o + m * R * R,
+            }
+        )
     return out
 
 
 #: Columns of ``donuts primitive --trace`` before the SEP levels (units in the names; _frac = over
 #: the module's weight; forces on the mover: + normal pushes it away from the pivot, + tangential
 #: is counter-clockwise about the pivot).
-TRACE_COLUMNS = ("t_s", "orbit_deg", "turn_deg", "pivot_turn_deg", "dist_R", "mover_table_normal_frac",
-                 "pivot_table_normal_frac", "max_foot_lift_m", "contact_normal_N", "contact_tangential_N",
-                 "contact_vertical_N", "magnet_radial_N", "magnet_tangential_N", "magnet_torque_Nm",
-                 "magnet_torque_contact_Nm", "mover_yaw_rate_rad_s")
+TRACE_COLUMNS = (
+    "t_s",
+    "orbit_deg",
+    "turn_deg",
+    "pivot_turn_deg",
+    "dist_R",
+    "mover_table_normal_frac",
+    "pivot_table_normal_frac",
+    "max_foot_lift_m",
+    "contact_normal_N",
+    "contact_tangential_N",
+    "contact_vertical_N",
+    "magnet_radial_N",
+    "magnet_tangential_N",
+    "magnet_torque_Nm",
+    "magnet_torque_contact_Nm",
+    "mover_yaw_rate_rad_s",
+)
 
 
 def switched_seps(prim: Primitive) -> list[tuple[str, int]]:
@@ -546,6 +611,3 @@ def write_trace_csv(path: Any, traced: Mapping[str, Any], prim: Primitive) -> No
 def _mover_yaw_rate(sim: Simulation) -> float:
     j = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_JOINT, f"m{MOVER_ID:02d}_root_yaw")
     return float(sim.data.qvel[sim.model.jnt_dofadr[j]]) if j >= 0 else 0.0
-
-
-

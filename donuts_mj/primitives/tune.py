@@ -55,12 +55,22 @@ def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed") -> di
     """A decision vector -> trial parameters (see :data:`SPACE`)."""
     v = {name: float(val) for (name, _, _), val in zip(SPACE, x)}
     variant = GEAR_VARIANTS[int(math.floor(v["variant"]))]
-    return {"primitive": "gear", "reading": reading, "variant": variant,
-            "overrides": {"sep.pull_at_contact_N": round(v["sep.pull_at_contact_N"], 4),
-                          "friction.module": round(v["friction.module"], 4),
-                          "friction.table": round(v["friction.table"], 4)},
-            "mass_scale": round(v["mass_scale"], 4), "time_scale": round(v["time_scale"], 4),
-            "hold": hold, "spread": True, "load_N": 0.0, "profile": "nominal"}
+    return {
+        "primitive": "gear",
+        "reading": reading,
+        "variant": variant,
+        "overrides": {
+            "sep.pull_at_contact_N": round(v["sep.pull_at_contact_N"], 4),
+            "friction.module": round(v["friction.module"], 4),
+            "friction.table": round(v["friction.table"], 4),
+        },
+        "mass_scale": round(v["mass_scale"], 4),
+        "time_scale": round(v["time_scale"], 4),
+        "hold": hold,
+        "spread": True,
+        "load_N": 0.0,
+        "profile": "nominal",
+    }
 
 
 def tune_trial(params: Mapping[str, Any], seed: int) -> dict[str, Any]:
@@ -92,9 +102,18 @@ class TuneResult:
         return next((e["first_error"] for e in self.evaluations if e.get("first_error")), "")
 
 
-def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter: int = 2, seed: int = 0,
-             reading: str = "roll", hold: str = "fixed", options: Any = None,
-             log: Callable[[str], None] | None = None) -> TuneResult:
+def run_tune(
+    out_dir: str | Path,
+    *,
+    trials: int = 6,
+    popsize: int = 1,
+    maxiter: int = 2,
+    seed: int = 0,
+    reading: str = "roll",
+    hold: str = "fixed",
+    options: Any = None,
+    log: Callable[[str], None] | None = None,
+) -> TuneResult:
     """Run the search; every generation is one resumable Sweep in ``out_dir``."""
     from scipy.optimize import differential_evolution
 
@@ -106,8 +125,10 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
     base = options or RunnerOptions()
     existing = sorted(out.glob("gen*.trials.csv"))
     if existing and not base.resume:
-        raise DonutsError(f"{out} already holds {len(existing)} tuning generation(s): pass --resume to continue, "
-                          "or choose another --runs folder")
+        raise DonutsError(
+            f"{out} already holds {len(existing)} tuning generation(s): pass --resume to continue, "
+            "or choose another --runs folder"
+        )
     opts = RunnerOptions(workers=base.workers, scheduler=base.scheduler, resume=True, progress=base.progress)
     seeds = [trial_seed(seed, k) for k in range(trials)]
     # what makes the candidates (a resume with other values is refused, naming them)
@@ -123,7 +144,9 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
             for s in seeds:
                 plist.append({**p, "candidate": c, "mc_seed": s})
         name = f"gen{gen[0]:03d}"
-        run = Sweep(tune_trial, plist, out, name=name, sweep_seed=seed, settings=settings).run(opts, label=f"tune {name}")
+        run = Sweep(tune_trial, plist, out, name=name, sweep_seed=seed, settings=settings).run(
+            opts, label=f"tune {name}"
+        )
         scores = []
         for c, x in enumerate(xs):
             rows = [r for r in run.results if r.params.get("candidate") == c]
@@ -132,15 +155,28 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
             p = decode(x, reading, hold)
             charges = build("gear", reading, p["variant"]).total_charges
             score = -rate + 0.01 * charges / 11.0
-            evaluations.append({"generation": gen[0], "candidate": c, "x": [float(v) for v in x], "params": p,
-                                "success_rate": rate, "successes": ok, "trials": len(rows), "score": score,
-                                "total_charges": charges, **_errors(rows)})
+            evaluations.append(
+                {
+                    "generation": gen[0],
+                    "candidate": c,
+                    "x": [float(v) for v in x],
+                    "params": p,
+                    "success_rate": rate,
+                    "successes": ok,
+                    "trials": len(rows),
+                    "score": score,
+                    "total_charges": charges,
+                    **_errors(rows),
+                }
+            )
             scores.append(score)
         best = min(evaluations, key=lambda e: e["score"])
-        log(f"tune: generation {gen[0]}: best so far {best['success_rate']:.0%} "
+        log(
+            f"tune: generation {gen[0]}: best so far {best['success_rate']:.0%} "
             f"({best['params']['variant']}, F {best['params']['overrides']['sep.pull_at_contact_N']:.2f} N, "
             f"mu_mod {best['params']['overrides']['friction.module']:.2f}, "
-            f"mu_tab {best['params']['overrides']['friction.table']:.2f}, mass x{best['params']['mass_scale']:.2f})")
+            f"mu_tab {best['params']['overrides']['friction.table']:.2f}, mass x{best['params']['mass_scale']:.2f})"
+        )
         gen[0] += 1
         return scores
 
@@ -155,8 +191,18 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
 
     bounds = [(lo, hi) for _, lo, hi in SPACE]
     try:
-        differential_evolution(lambda x: 0.0, bounds, popsize=popsize, maxiter=maxiter, seed=seed, polish=False,
-                               updating="deferred", workers=generation, init="latinhypercube", tol=0.0)
+        differential_evolution(
+            lambda x: 0.0,
+            bounds,
+            popsize=popsize,
+            maxiter=maxiter,
+            seed=seed,
+            polish=False,
+            updating="deferred",
+            workers=generation,
+            init="latinhypercube",
+            tol=0.0,
+        )
     except RuntimeError:
         if refused:
             raise refused[0] from None
@@ -165,9 +211,17 @@ def run_tune(out_dir: str | Path, *, trials: int = 6, popsize: int = 1, maxiter:
     return TuneResult(best["x"], best["params"], best["success_rate"], evaluations, gen[0])
 
 
-def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, Any]], *, top: int = 20,
-                      trials: int = 40, seed: int = 7, hold: str | None = None, options: Any = None,
-                      log: Callable[[str], None] | None = None) -> TuneResult:
+def refine_candidates(
+    out_dir: str | Path,
+    evaluations: Sequence[Mapping[str, Any]],
+    *,
+    top: int = 20,
+    trials: int = 40,
+    seed: int = 7,
+    hold: str | None = None,
+    options: Any = None,
+    log: Callable[[str], None] | None = None,
+) -> TuneResult:
     """Race the ``top`` best candidates of a finished search on ``trials`` FRESH common seeds.
 
     The search's best score is biased upwards (best of many noisy K-trial estimates, the winner's
@@ -182,10 +236,16 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
     if top < 1 or trials < 1:
         raise DonutsError("--top and --trials must be >= 1")
     for i, e in enumerate(evaluations):
-        if not (isinstance(e, Mapping) and isinstance(e.get("params"), Mapping) and "success_rate" in e
-                and isinstance(e.get("score"), (int, float)) and math.isfinite(e["score"])):
-            raise DonutsError(f"evaluation {i} of the search is malformed: it needs params, success_rate and a "
-                              "finite score")
+        if not (
+            isinstance(e, Mapping)
+            and isinstance(e.get("params"), Mapping)
+            and "success_rate" in e
+            and isinstance(e.get("score"), (int, float))
+            and math.isfinite(e["score"])
+        ):
+            raise DonutsError(
+                f"evaluation {i} of the search is malformed: it needs params, success_rate and a finite score"
+            )
     ranked = sorted(evaluations, key=lambda e: e["score"])
     chosen: list[Mapping[str, Any]] = []
     seen: set[str] = set()
@@ -218,19 +278,34 @@ def refine_candidates(out_dir: str | Path, evaluations: Sequence[Mapping[str, An
     seeds = [trial_seed(seed, k) for k in range(trials)]
     plist = [{**e["params"], **extra, "candidate": c, "mc_seed": s} for c, e in enumerate(chosen) for s in seeds]
     settings = {"top": top, "trials": trials, "seed": seed, "hold": hold}
-    run = Sweep(tune_trial, plist, out, name="refine", sweep_seed=seed, settings=settings).run(opts, label="tune refine")
+    run = Sweep(tune_trial, plist, out, name="refine", sweep_seed=seed, settings=settings).run(
+        opts, label="tune refine"
+    )
     evals = []
     for c, e in enumerate(chosen):
         rows = [r for r in run.results if r.params.get("candidate") == c]
         ok = sum(1 for r in rows if r.ok and (r.result or {}).get("outcome") == "success")
         rate = ok / max(1, len(rows))
-        evals.append({"generation": "refine", "candidate": c, "x": e.get("x"), "params": {**e["params"], **extra},
-                      "success_rate": rate, "successes": ok, "trials": len(rows),
-                      "search_success_rate": e["success_rate"], "search_trials": e.get("trials"),
-                      "score": -rate + 0.01 * e.get("total_charges", 11) / 11.0,
-                      "total_charges": e.get("total_charges"), **_errors(rows)})
-        log(f"tune refine: candidate {c}: {ok}/{len(rows)} on the fresh seeds "
-            f"(search {e['success_rate']:.0%} on {e.get('trials')})")
+        evals.append(
+            {
+                "generation": "refine",
+                "candidate": c,
+                "x": e.get("x"),
+                "params": {**e["params"], **extra},
+                "success_rate": rate,
+                "successes": ok,
+                "trials": len(rows),
+                "search_success_rate": e["success_rate"],
+                "search_trials": e.get("trials"),
+                "score": -rate + 0.01 * e.get("total_charges", 11) / 11.0,
+                "total_charges": e.get("total_charges"),
+                **_errors(rows),
+            }
+        )
+        log(
+            f"tune refine: candidate {c}: {ok}/{len(rows)} on the fresh seeds "
+            f"(search {e['success_rate']:.0%} on {e.get('trials')})"
+        )
     order = sorted(range(len(evals)), key=lambda i: (evals[i]["score"], i))
     best = evals[order[0]]
     return TuneResult(best["x"], best["params"], best["success_rate"], evals, 0)
@@ -259,8 +334,9 @@ def profiles_dir() -> Path:
 
     folder = Path(str(resources.files("donuts_mj.models").joinpath("profiles")))
     if not folder.is_dir():  # pragma: no cover - a zipped install
-        raise DonutsError(f"the shipped profiles are not a folder here ({folder}); --install needs a source "
-                          "or editable install")
+        raise DonutsError(
+            f"the shipped profiles are not a folder here ({folder}); --install needs a source or editable install"
+        )
     return folder
 
 
@@ -293,17 +369,29 @@ def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Pat
     ms = float(params.get("mass_scale", 1.0))
     m = nominal.mass
     values = dict(params.get("overrides", {}))
-    values.update({"mass.module_without_battery_kg": round(m.module_without_battery_kg * ms, 6),
-                   "mass.sep_kg": round(m.sep_kg * ms, 7), "mass.battery_kg": round(m.battery_kg * ms, 6)})
+    values.update(
+        {
+            "mass.module_without_battery_kg": round(m.module_without_battery_kg * ms, 6),
+            "mass.sep_kg": round(m.sep_kg * ms, 7),
+            "mass.battery_kg": round(m.battery_kg * ms, 6),
+        }
+    )
     name = Path(path).stem
-    header = (f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for\n"
-              f"# the most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
-              "# The nominal profile (nominal.toml) keeps the paper's numbers.\n")
+    header = (
+        f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for\n"
+        f"# the most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
+        "# The nominal profile (nominal.toml) keeps the paper's numbers.\n"
+    )
     text = render_profile("nominal", values, lambda key, old: f"TUNED by donuts tune ({note}); nominal {old}", header)
     path = Path(path)
     atomic_write_text(path, text)
-    sched = {"primitive": "gear", "reading": params.get("reading", "roll"), "variant": params.get("variant"),
-             "time_scale": params.get("time_scale", 1.0), "note": note}
+    sched = {
+        "primitive": "gear",
+        "reading": params.get("reading", "roll"),
+        "variant": params.get("variant"),
+        "time_scale": params.get("time_scale", 1.0),
+        "note": note,
+    }
     atomic_write_text(path.with_suffix(".schedule.json"), json.dumps(sched, indent=2) + "\n")
     load_profile(path)  # must load
     return path

@@ -80,9 +80,21 @@ E_KINETIC = "scalars/kinetic_energy_J"
 E_LOG = "log"
 
 _LEVELS = {"TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL"}
-_PALETTE = np.array([  # tab10, one colour per module (cycled)
-    [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-    [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+_PALETTE = np.array(
+    [  # tab10, one colour per module (cycled)
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [214, 39, 40],
+        [148, 103, 189],
+        [140, 86, 75],
+        [227, 119, 194],
+        [127, 127, 127],
+        [188, 189, 34],
+        [23, 190, 207],
+    ],
+    dtype=np.uint8,
+)
 _GREY = np.array([150, 150, 150], dtype=float)
 _RED = np.array([230, 30, 30], dtype=float)
 _BLUE = np.array([30, 80, 230], dtype=float)
@@ -128,8 +140,9 @@ class _Path:
 
     SEG = 100
 
-    def __init__(self, rec: rr.RecordingStream, entity: str, step_m: float, z: float, radius: float,
-                 colour: tuple[int, int, int]) -> None:
+    def __init__(
+        self, rec: rr.RecordingStream, entity: str, step_m: float, z: float, radius: float, colour: tuple[int, int, int]
+    ) -> None:
         self.rec, self.entity, self.step, self.z = rec, entity, float(step_m), z
         self.radius, self.colour = radius, colour
         self.pts: list[np.ndarray] = []
@@ -144,9 +157,10 @@ class _Path:
             self.k += 1
         self.pts.append(xy.copy())
         # (a first lone point too: the entity exists from the start)
-        self.rec.log(f"{self.entity}/{self.k:04d}",
-                     rr.LineStrips3D([_xyz(np.array(self.pts), self.z)], radii=self.radius,
-                                     colors=[self.colour]))
+        self.rec.log(
+            f"{self.entity}/{self.k:04d}",
+            rr.LineStrips3D([_xyz(np.array(self.pts), self.z)], radii=self.radius, colors=[self.colour]),
+        )
 
 
 class Recording:
@@ -169,9 +183,19 @@ class Recording:
         flush_every_s: wall-time seconds between explicit flushes of the file sink.
     """
 
-    def __init__(self, rrd_path: Path | None, *, app_id: str = "donuts", video_path: Path | None = None,
-                 render: bool = False, width: int = 480, height: int = 360, fps: float = 10.0,
-                 force_scale_m_per_N: float = FORCE_SCALE_M_PER_N, flush_every_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        rrd_path: Path | None,
+        *,
+        app_id: str = "donuts",
+        video_path: Path | None = None,
+        render: bool = False,
+        width: int = 480,
+        height: int = 360,
+        fps: float = 10.0,
+        force_scale_m_per_N: float = FORCE_SCALE_M_PER_N,
+        flush_every_s: float = 1.0,
+    ) -> None:
         self.rrd_path = Path(rrd_path) if rrd_path is not None else None
         self.video_path = Path(video_path) if video_path is not None else None
         self.render = bool(render or self.video_path is not None)
@@ -249,29 +273,35 @@ class Recording:
             lo, hi = pts.min(axis=0) - 2 * self._radius_m, pts.max(axis=0) + 2 * self._radius_m
             target, dist = 0.5 * (lo + hi), 1.1 * float(np.max(hi - lo)) + 0.05
         world = rrb.Spatial3DView(
-            origin=E_WORLD, name="collective",
-            eye_controls=rrb.EyeControls3D(position=[target[0], target[1] - 0.1 * dist, dist],
-                                           look_target=[target[0], target[1], 0.0], eye_up=[0.0, 0.0, 1.0]))
+            origin=E_WORLD,
+            name="collective",
+            eye_controls=rrb.EyeControls3D(
+                position=[target[0], target[1] - 0.1 * dist, dist],
+                look_target=[target[0], target[1], 0.0],
+                eye_up=[0.0, 0.0, 1.0],
+            ),
+        )
         left: list[Any] = [world]
         if self.render:
             left.append(rrb.Spatial2DView(origin=E_VIDEO, name="MuJoCo render"))
         plots = rrb.Vertical(
             rrb.TimeSeriesView(origin=E_COM_DIST, name="COM distance to goal (R)"),
-            rrb.TimeSeriesView(origin="scalars", contents=[f"{E_CHARGES}/**", f"{E_CHARGES_TOTAL}/**"],
-                               name="bank charges"),
+            rrb.TimeSeriesView(
+                origin="scalars", contents=[f"{E_CHARGES}/**", f"{E_CHARGES_TOTAL}/**"], name="bank charges"
+            ),
             rrb.TimeSeriesView(origin=E_KINETIC, name="kinetic energy (J)"),
             rrb.TextLogView(origin=E_LOG, name="moves and failures"),
         )
         return rrb.Blueprint(
-            rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]), plots,
-                           column_shares=[3, 2]),
+            rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]), plots, column_shares=[3, 2]),
             rrb.TimePanel(timeline="sim_time"),
             collapse_panels=False,
         )
 
     # -- scene ---------------------------------------------------------------------------------
-    def log_scene(self, scenario: Any, planned_centers: Sequence[np.ndarray] | None = None, *,
-                  radius_m: float | None = None) -> None:
+    def log_scene(
+        self, scenario: Any, planned_centers: Sequence[np.ndarray] | None = None, *, radius_m: float | None = None
+    ) -> None:
         """Static things: obstacles (walls and outlines), the light source, the planned paths.
 
         Args:
@@ -300,10 +330,11 @@ class Recording:
             self._grow(len(start))
             self._ideal(np.arange(fresh, len(start)), start[fresh:], np.zeros(len(start) - fresh))
         if planned_centers is not None and len(planned_centers):
-            self._extent_pts_R.append(np.concatenate([np.asarray(p, float).reshape(-1, 2)
-                                                      for p in planned_centers]))
-        obstacles = [np.asarray(getattr(o, "vertices", o), dtype=float).reshape(-1, 2)
-                     for o in (getattr(scenario, "obstacles", None) or [])]
+            self._extent_pts_R.append(np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in planned_centers]))
+        obstacles = [
+            np.asarray(getattr(o, "vertices", o), dtype=float).reshape(-1, 2)
+            for o in (getattr(scenario, "obstacles", None) or [])
+        ]
         if obstacles:
             self._obstacle_pts_R = np.vstack(obstacles)
         rec = self.rec
@@ -326,13 +357,21 @@ class Recording:
                 loop = np.vstack([p, p[:1]])
                 outlines.append(_xyz(loop, H))
                 outlines.append(_xyz(loop, 0.0))
-            rec.log(E_OBST_WALLS, rr.Mesh3D(vertex_positions=np.vstack(verts), triangle_indices=np.array(tris),
-                                            albedo_factor=[115, 90, 75, 200]), static=True)
+            rec.log(
+                E_OBST_WALLS,
+                rr.Mesh3D(
+                    vertex_positions=np.vstack(verts), triangle_indices=np.array(tris), albedo_factor=[115, 90, 75, 200]
+                ),
+                static=True,
+            )
             rec.log(E_OBST_OUTLINE, rr.LineStrips3D(outlines, radii=0.0006, colors=[90, 60, 40]), static=True)
         if self._goal_R is not None:
             g = self._goal_R * R
-            rec.log(E_LIGHT, rr.Points3D(_xyz(g, 2 * H), radii=0.25 * R, colors=[255, 215, 0],
-                                         labels="light", show_labels=True), static=True)
+            rec.log(
+                E_LIGHT,
+                rr.Points3D(_xyz(g, 2 * H), radii=0.25 * R, colors=[255, 215, 0], labels="light", show_labels=True),
+                static=True,
+            )
             beam = np.array([[g[0], g[1], 0.0], [g[0], g[1], 2 * H]])
             rec.log(f"{E_LIGHT}/beam", rr.LineStrips3D([beam], radii=0.0005, colors=[255, 215, 0]), static=True)
         if planned_centers is not None and len(planned_centers):
@@ -340,24 +379,32 @@ class Recording:
             start = None if mods is None else np.asarray(mods, dtype=float).reshape(-1, 2)
             if start is not None and start.shape == targets.shape[1:] and np.allclose(targets[0], start):
                 targets = targets[1:]  # the caller included the start state: keep only the targets
-            states = targets if start is None or start.shape != targets.shape[1:] else \
-                np.concatenate([start[None], targets])  # the paths begin at the start
+            states = (
+                targets if start is None or start.shape != targets.shape[1:] else np.concatenate([start[None], targets])
+            )  # the paths begin at the start
             com = states.mean(axis=1)
-            rec.log(E_PLAN_COM, rr.LineStrips3D([_xyz(com * R, Z_M + 0.002)], radii=0.0008,
-                                                colors=[255, 140, 0], labels="planned COM"), static=True)
+            rec.log(
+                E_PLAN_COM,
+                rr.LineStrips3D([_xyz(com * R, Z_M + 0.002)], radii=0.0008, colors=[255, 140, 0], labels="planned COM"),
+                static=True,
+            )
             n = states.shape[1]
             cols = module_colours(n)
             strips = [_xyz(states[:, i] * R, Z_M + 0.001) for i in range(n)]
-            rec.log(E_PLAN_MODULES, rr.LineStrips3D(strips, radii=0.0003,
-                                                    colors=np.column_stack([cols, np.full(n, 140)])), static=True)
+            rec.log(
+                E_PLAN_MODULES,
+                rr.LineStrips3D(strips, radii=0.0003, colors=np.column_stack([cols, np.full(n, 140)])),
+                static=True,
+            )
             # The planned state after move k (its target) at move = k: discs of radius R.
             S = targets.shape[0]
             if S:
                 rec.send_columns(
                     E_PLAN_STATE,
                     indexes=[rr.TimeColumn("move", sequence=np.arange(S))],
-                    columns=rr.Points3D.columns(positions=np.concatenate([_xyz(t * R, 0.0) for t in targets]))
-                    .partition(np.full(S, n)),
+                    columns=rr.Points3D.columns(
+                        positions=np.concatenate([_xyz(t * R, 0.0) for t in targets])
+                    ).partition(np.full(S, n)),
                 )
             rec.log(E_PLAN_STATE, rr.Points3D.from_fields(radii=[R], colors=[[200, 200, 200, 70]]), static=True)
 
@@ -402,8 +449,9 @@ class Recording:
         self._c[ids] = c
         self._th[ids] = th
 
-    def set_layout(self, centres_R: np.ndarray, thetas_rad: np.ndarray | None = None,
-                   ids: Sequence[int] | None = None) -> None:
+    def set_layout(
+        self, centres_R: np.ndarray, thetas_rad: np.ndarray | None = None, ids: Sequence[int] | None = None
+    ) -> None:
         """Place modules kinematically (undeformed rings), e.g. those no simulation holds now.
 
         ``ids``: their collective ids (default 0..N-1). Shown from the next :meth:`log_sim` on,
@@ -415,8 +463,13 @@ class Recording:
         th = np.zeros(len(c)) if thetas_rad is None else np.asarray(thetas_rad, dtype=float)
         self._ideal(ids, c, th)
 
-    def log_sim(self, sim: Any, move_index: int | None = None, goal_R: np.ndarray | None = None,
-                module_ids: Sequence[int] | None = None) -> None:
+    def log_sim(
+        self,
+        sim: Any,
+        move_index: int | None = None,
+        goal_R: np.ndarray | None = None,
+        module_ids: Sequence[int] | None = None,
+    ) -> None:
         """Log the collective's state at ``sim.time`` (and ``move_index``, kept until changed).
 
         Modules (ring strips through the flexible zones, centres, orientation arrows), SEPs
@@ -503,8 +556,16 @@ class Recording:
         self._com_path.add(com)
         while len(self._mod_paths) < n:
             i = len(self._mod_paths)
-            self._mod_paths.append(_Path(rec, f"{E_ACT_MODULES}/m{i:02d}", PATH_STEP_R * R, Z_M + 0.001,
-                                         0.0003, tuple(int(x) for x in module_colours(i + 1)[i])))
+            self._mod_paths.append(
+                _Path(
+                    rec,
+                    f"{E_ACT_MODULES}/m{i:02d}",
+                    PATH_STEP_R * R,
+                    Z_M + 0.001,
+                    0.0003,
+                    tuple(int(x) for x in module_colours(i + 1)[i]),
+                )
+            )
             self._last_pt = np.vstack([self._last_pt, np.full((1, 2), np.inf)])
         moved = ids[~(np.hypot(*(self._c[ids] - self._last_pt[ids]).T) <= PATH_STEP_R * R)]
         for i in moved:
@@ -527,8 +588,9 @@ class Recording:
         self._styled = n
         self._lv_logged = None
 
-    def log_event(self, text: str, level: str = "INFO", *, time_s: float | None = None,
-                  move_index: int | None = None) -> None:
+    def log_event(
+        self, text: str, level: str = "INFO", *, time_s: float | None = None, move_index: int | None = None
+    ) -> None:
         """A line in the text log ``log`` (flushed to disk at once).
 
         At the current times (those of the last ``log_sim``), or at ``time_s`` / ``move_index``
@@ -580,8 +642,7 @@ class Recording:
         self._renderer_model = m
         self._renderer = mujoco.Renderer(m, self.height, self.width)
         flags = self._renderer.scene.flags
-        for f in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                  mujoco.mjtRndFlag.mjRND_SKYBOX):
+        for f in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
             flags[f] = 0
         self._camera = mujoco.MjvCamera()
         if self.rec is not None:
@@ -589,8 +650,12 @@ class Recording:
         if self.video_path is not None:
             import av
 
-            self._mp4 = av.open(str(self.video_path), "w", format="mp4",
-                                options={"movflags": "frag_keyframe+empty_moov+default_base_moof"})
+            self._mp4 = av.open(
+                str(self.video_path),
+                "w",
+                format="mp4",
+                options={"movflags": "frag_keyframe+empty_moov+default_base_moof"},
+            )
             self._enc_mp4 = H264Encoder(self.width, self.height, self.fps, container=self._mp4)
 
     def render_frame(self, sim: Any) -> np.ndarray:
@@ -725,5 +790,3 @@ class Recording:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
-
-

@@ -33,8 +33,7 @@ def repair_rrd(path: str | os.PathLike, out: str | os.PathLike | None = None) ->
     """
     path = Path(path)
     out = Path(out) if out is not None else path.with_suffix(".repaired.rrd")
-    subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(out)],
-                   check=True, capture_output=True)
+    subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(out)], check=True, capture_output=True)
     return out
 
 

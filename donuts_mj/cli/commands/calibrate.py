@@ -31,15 +31,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--batch", type=positive_int, default=d.batch, help="candidates per generation")
     g.add_argument("--generations", type=positive_int, default=d.generations, help="generations")
     g.add_argument("--confirm", type=positive_int, default=d.confirm, help="best candidates re-run on fresh seeds")
-    g.add_argument("--confirm-trials", type=positive_int, default=d.confirm_trials,
-                   help="trials per confirmed candidate")
+    g.add_argument(
+        "--confirm-trials", type=positive_int, default=d.confirm_trials, help="trials per confirmed candidate"
+    )
     g.add_argument("--seed", type=nonneg_int, default=d.seed, help="seed of the search and its trials")
-    g.add_argument("--profile", default=d.profile, help="profile calibrated on top of (nominal | gear-tuned | FILE.toml)")
-    g.add_argument("--space", default=None, metavar="FILE.toml",
-                   help="search space (default: the shipped models/calibration/bench_space.toml)")
-    g.add_argument("--install", action="store_true",
-                   help="also write DIR/bench.toml as the shipped models/profiles/bench.toml (refused if it "
-                        "exists, unless --force)")
+    g.add_argument(
+        "--profile", default=d.profile, help="profile calibrated on top of (nominal | gear-tuned | FILE.toml)"
+    )
+    g.add_argument(
+        "--space",
+        default=None,
+        metavar="FILE.toml",
+        help="search space (default: the shipped models/calibration/bench_space.toml)",
+    )
+    g.add_argument(
+        "--install",
+        action="store_true",
+        help="also write DIR/bench.toml as the shipped models/profiles/bench.toml (refused if it "
+        "exists, unless --force)",
+    )
     g.add_argument("--force", action="store_true", help="with --install: replace an existing shipped bench.toml")
     add_runner_arguments(parser)
 
@@ -67,8 +77,11 @@ def check_bench(args: argparse.Namespace, out_dir: Path):
     from donuts_mj.model.params import load_profile
 
     d = bench.SearchSettings()
-    given = [f"--{k.replace('_', '-')}" for k in ("trials", "batch", "generations", "confirm", "confirm_trials",
-                                                   "seed", "profile") if getattr(args, k) != getattr(d, k)]
+    given = [
+        f"--{k.replace('_', '-')}"
+        for k in ("trials", "batch", "generations", "confirm", "confirm_trials", "seed", "profile")
+        if getattr(args, k) != getattr(d, k)
+    ]
     given += [f for f, v in (("--space", args.space), ("--install", args.install), ("--force", args.force)) if v]
     if args.name != "bench":
         if given:
@@ -76,9 +89,16 @@ def check_bench(args: argparse.Namespace, out_dir: Path):
         return None, None
     if args.force and not args.install:
         raise DonutsError("--force only applies with --install (replace the shipped bench profile)")
-    settings = bench.SearchSettings(trials=args.trials, batch=args.batch, generations=args.generations,
-                                    confirm=args.confirm, confirm_trials=args.confirm_trials, seed=args.seed,
-                                    profile=args.profile, space=args.space or "")
+    settings = bench.SearchSettings(
+        trials=args.trials,
+        batch=args.batch,
+        generations=args.generations,
+        confirm=args.confirm,
+        confirm_trials=args.confirm_trials,
+        seed=args.seed,
+        profile=args.profile,
+        space=args.space or "",
+    )
     settings.check()
     load_profile(args.profile)  # an unknown or invalid profile: one line, before any trial
     bench.load_space(settings.space or None)
@@ -95,7 +115,9 @@ def _run_bench(args: argparse.Namespace, out_dir: Path, settings, dest: Path | N
     from donuts_core.sweep import RunnerOptions
     from donuts_mj.calibrate import bench
 
-    command = "donuts calibrate bench" + ("" if settings == bench.SearchSettings() else " (settings in calibration.json)")
+    command = "donuts calibrate bench" + (
+        "" if settings == bench.SearchSettings() else " (settings in calibration.json)"
+    )
     summary = bench.run(out_dir, bool(args.quick), settings, RunnerOptions.from_args(args), command=command)
     if dest is not None:
         atomic_write_text(dest, (out_dir / "bench.toml").read_text(encoding="utf-8"))

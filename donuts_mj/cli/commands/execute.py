@@ -34,45 +34,72 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("plan", type=Path, help="plan JSON (schema donuts-plan/1, from donuts plan)")
     add_execution_arguments(p)
     p.add_argument("--out", type=Path, default=Path("execution.json"), help="execution log")
-    p.add_argument("--rrd", type=Path, default=None,
-                   help="write a rerun recording of the execution (default: none)")
-    p.add_argument("--video", type=Path, default=None,
-                   help="render an MP4 of the execution, at real time (slow; default: none). Alone it writes "
-                        "only the MP4; with --rrd the recording also carries the video")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (default: a bar on stderr, ETA from the moves still planned)")
+    p.add_argument("--rrd", type=Path, default=None, help="write a rerun recording of the execution (default: none)")
+    p.add_argument(
+        "--video",
+        type=Path,
+        default=None,
+        help="render an MP4 of the execution, at real time (slow; default: none). Alone it writes "
+        "only the MP4; with --rrd the recording also carries the video",
+    )
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: a bar on stderr, ETA from the moves still planned)",
+    )
     p.add_argument("--progress", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
-    p.add_argument("--force", action="store_true",
-                   help="replace an existing --out execution log (and its report); default: refuse")
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing --out execution log (and its report); default: refuse"
+    )
 
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", default=DEFAULT_PROFILE,
-                   help="physical profile: nominal, gear-tuned or a TOML file")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a profile parameter, e.g. --set sep.pull_at_contact_N=0.05 (repeatable)")
+    p.add_argument("--profile", default=DEFAULT_PROFILE, help="physical profile: nominal, gear-tuned or a TOML file")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a profile parameter, e.g. --set sep.pull_at_contact_N=0.05 (repeatable)",
+    )
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed offset of the re-plans")
-    p.add_argument("--primitive", default="auto", choices=MOVE_PRIMITIVES,
-                   help="the physical move that realises each plan move (auto: the one saved with the "
-                        "profile, else gear)")
-    p.add_argument("--hops", default=str(DEFAULT_HOPS),
-                   help="dynamic neighbourhood: modules within K contacts of the mover are simulated, the "
-                        f"rest near it held static; 'full' simulates the whole collective (default {DEFAULT_HOPS}: "
-                        "the mover, the pivot and their neighbours, the smallest that matched full dynamics)")
+    p.add_argument(
+        "--primitive",
+        default="auto",
+        choices=MOVE_PRIMITIVES,
+        help="the physical move that realises each plan move (auto: the one saved with the profile, else gear)",
+    )
+    p.add_argument(
+        "--hops",
+        default=str(DEFAULT_HOPS),
+        help="dynamic neighbourhood: modules within K contacts of the mover are simulated, the "
+        f"rest near it held static; 'full' simulates the whole collective (default {DEFAULT_HOPS}: "
+        "the mover, the pivot and their neighbours, the smallest that matched full dynamics)",
+    )
     defaults = ExecutorSettings()
-    p.add_argument("--max-retries", type=nonneg_int, default=defaults.max_retries,
-                   help="retries of a move whose mover stayed put")
-    p.add_argument("--max-replans", type=nonneg_int, default=defaults.max_replans,
-                   help="closed-loop re-plans before giving up")
-    p.add_argument("--max-moves", type=positive_int, default=None,
-                   help="cap on executed moves (default 3 x planned + 50)")
-    p.add_argument("--repeat-failed", action="store_true",
-                   help="closed loop: let the re-planner choose a move again in the state it failed from "
-                        "(default: refused there, as a controller that remembers what it tried)")
-    p.add_argument("--open-loop", action="store_true",
-                   help="after a failed move (recorded and resynced as usual) put the mover where the plan "
-                        "says and go on without re-planning: every planned move attempted once from its "
-                        "planned start")
+    p.add_argument(
+        "--max-retries", type=nonneg_int, default=defaults.max_retries, help="retries of a move whose mover stayed put"
+    )
+    p.add_argument(
+        "--max-replans", type=nonneg_int, default=defaults.max_replans, help="closed-loop re-plans before giving up"
+    )
+    p.add_argument(
+        "--max-moves", type=positive_int, default=None, help="cap on executed moves (default 3 x planned + 50)"
+    )
+    p.add_argument(
+        "--repeat-failed",
+        action="store_true",
+        help="closed loop: let the re-planner choose a move again in the state it failed from "
+        "(default: refused there, as a controller that remembers what it tried)",
+    )
+    p.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="after a failed move (recorded and resynced as usual) put the mover where the plan "
+        "says and go on without re-planning: every planned move attempted once from its "
+        "planned start",
+    )
 
 
 def parse_hops(text: str) -> int | None:
@@ -91,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
     overrides = parse_sets(args.overrides)
     hops = parse_hops(args.hops)
     if Path(args.out).exists() and not args.force:
-        raise DonutsError(f"{args.out} exists (an earlier execution log): pass --force to replace it, "
-                          "or choose another --out")
+        raise DonutsError(
+            f"{args.out} exists (an earlier execution log): pass --force to replace it, or choose another --out"
+        )
     from donuts_mj.execution.run import (
         MoveProgress,
         StopFlag,
@@ -102,11 +130,25 @@ def run(args: argparse.Namespace) -> int:
 
     bar = None if args.no_progress else MoveProgress()
     with StopFlag() as stop:
-        doc = execute_plan(args.plan, args.out, profile_name=args.profile, overrides=overrides, rrd=args.rrd,
-                           video=args.video, seed=args.seed, hops=hops, max_retries=args.max_retries,
-                           max_replans=args.max_replans, max_moves=args.max_moves, progress=bar, stop=stop,
-                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
-                           primitive=args.primitive, report_name=f"{Path(args.out).stem}_report")
+        doc = execute_plan(
+            args.plan,
+            args.out,
+            profile_name=args.profile,
+            overrides=overrides,
+            rrd=args.rrd,
+            video=args.video,
+            seed=args.seed,
+            hops=hops,
+            max_retries=args.max_retries,
+            max_replans=args.max_replans,
+            max_moves=args.max_moves,
+            progress=bar,
+            stop=stop,
+            open_loop=args.open_loop,
+            avoid_failed=not args.repeat_failed,
+            primitive=args.primitive,
+            report_name=f"{Path(args.out).stem}_report",
+        )
     if bar is not None:
         bar.close()
     print_summary(doc, args.out)

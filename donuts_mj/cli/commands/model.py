@@ -21,13 +21,22 @@ from donuts_core.errors import DonutsError
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=None, help="ts1, ts2, ts3 or a scenario JSON file (default: none)")
-    p.add_argument("--modules", type=module_count, default=None, metavar="N",
-                   help="number of modules: alone, N modules in a double row; with --scenario ts1|ts2|ts3, "
-                        "its size (default 10)")
+    p.add_argument(
+        "--modules",
+        type=module_count,
+        default=None,
+        metavar="N",
+        help="number of modules: alone, N modules in a double row; with --scenario ts1|ts2|ts3, its size (default 10)",
+    )
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3 generator")
     p.add_argument("--profile", default="nominal", help="nominal | a shipped profile | FILE.toml")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a profile parameter, e.g. friction.table=0.2 (repeatable; default none)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a profile parameter, e.g. friction.table=0.2 (repeatable; default none)",
+    )
     p.add_argument("--out", required=True, type=Path, metavar="model.xml", help="MJCF file to write")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists (default: refuse)")
 
@@ -56,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     collective = build_collective(layout, profile)
     atomic_write_text(args.out, collective.spec.to_xml())
     m = collective.model
-    print(f"wrote {args.out}: {what}, profile {profile.name}; {m.nbody} bodies, {m.njnt} joints, "
-          f"{m.ngeom} geoms; view with: python -m mujoco.viewer --mjcf {args.out}")
+    print(
+        f"wrote {args.out}: {what}, profile {profile.name}; {m.nbody} bodies, {m.njnt} joints, "
+        f"{m.ngeom} geoms; view with: python -m mujoco.viewer --mjcf {args.out}"
+    )
     return 0

@@ -34,23 +34,37 @@ _OPTIONS = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", required=True, help="ts1, ts2, ts3 or a scenario JSON file")
-    p.add_argument("--modules", type=module_count, default=None,
-                   help="number of modules for ts1/ts2/ts3 (default 10)")
+    p.add_argument("--modules", type=module_count, default=None, help="number of modules for ts1/ts2/ts3 (default 10)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")
     p.add_argument("--out", required=True, type=Path, help="plan JSON to write")
     g = p.add_argument_group("planner options (each applies to the planners named; default: the planner's own)")
-    g.add_argument("--state-cap", dest="state_cap", type=positive_int,
-                   help="oracle, astar: evaluated states per search (default 7000)")
+    g.add_argument(
+        "--state-cap",
+        dest="state_cap",
+        type=positive_int,
+        help="oracle, astar: evaluated states per search (default 7000)",
+    )
     g.add_argument("--C", dest="C", type=nonneg_float, help="astar: h2 = C N D_COM scaling (default 0.7)")
     g.add_argument("--alpha", type=nonneg_float, help="oracle, astar: redundancy penalty alpha of Eq. 4-5 (default 0)")
-    g.add_argument("--convergence-radius", dest="convergence_radius", type=positive_float,
-                   help="COM distance to the goal that counts as converged, R units (default 2; the "
-                        "controller's variant: 4)")
-    g.add_argument("--light-noise", dest="light_noise", type=nonneg_float,
-                   help="on-board planners: std of Gaussian noise on light readings, relative (default 0)")
-    g.add_argument("--max-moves", dest="max_moves", type=positive_int,
-                   help="on-board planners: give up after this many moves (default: the planner's budget)")
+    g.add_argument(
+        "--convergence-radius",
+        dest="convergence_radius",
+        type=positive_float,
+        help="COM distance to the goal that counts as converged, R units (default 2; the controller's variant: 4)",
+    )
+    g.add_argument(
+        "--light-noise",
+        dest="light_noise",
+        type=nonneg_float,
+        help="on-board planners: std of Gaussian noise on light readings, relative (default 0)",
+    )
+    g.add_argument(
+        "--max-moves",
+        dest="max_moves",
+        type=positive_int,
+        help="on-board planners: give up after this many moves (default: the planner's budget)",
+    )
 
 
 def _planner_kwargs(args: argparse.Namespace) -> dict:
@@ -77,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
     doc = plan_to_json(scenario, result)
     atomic_write_json(args.out, doc)
     status = "converged" if result.converged else f"did not converge ({result.gave_up})"
-    print(f"{args.planner} on {scenario.name}: {len(result.moves)} moves, {status}, "
-          f"final COM distance {doc['final_com_distance_R']:.2f} R, {wall:.2f} s -> {args.out}", file=sys.stderr)
+    print(
+        f"{args.planner} on {scenario.name}: {len(result.moves)} moves, {status}, "
+        f"final COM distance {doc['final_com_distance_R']:.2f} R, {wall:.2f} s -> {args.out}",
+        file=sys.stderr,
+    )
     return 0

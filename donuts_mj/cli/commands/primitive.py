@@ -32,45 +32,94 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from donuts_core.sweep import add_runner_arguments
 
     parser.add_argument("primitive", choices=PRIMITIVES, help="which motion primitive (paper 3.2)")
-    parser.add_argument("--reading", choices=READINGS, default=None,
-                        help="geometric reading of the move (default roll; see docs/primitives.md)")
-    parser.add_argument("--variant", choices=GEAR_VARIANTS + ROTATION_VARIANTS, default=None,
-                        help="gear: switching schedule (default sequential, or the tuned profile's); rotation: "
-                             "where the place arrays line up (default aligned-end; docs/primitives.md section 0.2)")
+    parser.add_argument(
+        "--reading",
+        choices=READINGS,
+        default=None,
+        help="geometric reading of the move (default roll; see docs/primitives.md)",
+    )
+    parser.add_argument(
+        "--variant",
+        choices=GEAR_VARIANTS + ROTATION_VARIANTS,
+        default=None,
+        help="gear: switching schedule (default sequential, or the tuned profile's); rotation: "
+        "where the place arrays line up (default aligned-end; docs/primitives.md section 0.2)",
+    )
     parser.add_argument("--profile", default="nominal", help="nominal | gear-tuned | FILE.toml")
-    parser.add_argument("--load", type=finite_float, default=0.0, metavar="NEWTONS",
-                        help="compressive load on the mover toward the pivot centre (N)")
+    parser.add_argument(
+        "--load",
+        type=finite_float,
+        default=0.0,
+        metavar="NEWTONS",
+        help="compressive load on the mover toward the pivot centre (N)",
+    )
     parser.add_argument("--mass-scale", type=positive_float, default=1.0, metavar="X", help="scale every module mass")
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="override a profile parameter, e.g. friction.module=1.0 (repeatable; default none)")
-    parser.add_argument("--hold", choices=("fixed", "back", "cluster", "free"), default="fixed",
-                        help="how the pivot is held (fixed: welded rigid; docs/primitives.md)")
-    parser.add_argument("--time-scale", type=time_scale_factor, default=1.0,
-                        help="stretch the schedule's start times (each pulse stays 75 ms)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a profile parameter, e.g. friction.module=1.0 (repeatable; default none)",
+    )
+    parser.add_argument(
+        "--hold",
+        choices=("fixed", "back", "cluster", "free"),
+        default="fixed",
+        help="how the pivot is held (fixed: welded rigid; docs/primitives.md)",
+    )
+    parser.add_argument(
+        "--time-scale",
+        type=time_scale_factor,
+        default=1.0,
+        help="stretch the schedule's start times (each pulse stays 75 ms)",
+    )
     parser.add_argument("--step", action="store_true", help="pulses change the level as steps (default: ramped)")
     parser.add_argument("--no-spread", action="store_true", help="nominal parameters, no manufacturing spread")
     parser.add_argument("--trials", type=positive_int, default=10, metavar="K", help="Monte Carlo trials")
-    parser.add_argument("--seed", type=nonneg_int, default=0, metavar="S",
-                        help="seed of the sweep: trial k draws its spread from trial_seed(S, k)")
-    parser.add_argument("--rrd", default=None, metavar="FILE",
-                        help="rerun recording of trial 0 (default: none)")
-    parser.add_argument("--threads", type=positive_int, default=None, metavar="N",
-                        help="batched: run the trials on N threads of this process (trials whose draws give "
-                             "the same model share it; the same results as worker processes). Default: the "
-                             "cores available, when the native SEP plugin runs and neither --workers nor "
-                             "--scheduler is given")
-    parser.add_argument("--trace", default=None, metavar="FILE.csv",
-                        help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
-                             "magnet force and torque, levels of the switched SEPs (donuts_mj.primitives.trial."
-                             "TRACE_COLUMNS; default: none)")
-    parser.add_argument("--out", default=None, metavar="result.json",
-                        help="write the summary and every trial as JSON (default: print only)")
+    parser.add_argument(
+        "--seed",
+        type=nonneg_int,
+        default=0,
+        metavar="S",
+        help="seed of the sweep: trial k draws its spread from trial_seed(S, k)",
+    )
+    parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0 (default: none)")
+    parser.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="batched: run the trials on N threads of this process (trials whose draws give "
+        "the same model share it; the same results as worker processes). Default: the "
+        "cores available, when the native SEP plugin runs and neither --workers nor "
+        "--scheduler is given",
+    )
+    parser.add_argument(
+        "--trace",
+        default=None,
+        metavar="FILE.csv",
+        help="time series of trial 0, one row per 10 ms: angles, table and contact forces, "
+        "magnet force and torque, levels of the switched SEPs (donuts_mj.primitives.trial."
+        "TRACE_COLUMNS; default: none)",
+    )
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="result.json",
+        help="write the summary and every trial as JSON (default: print only)",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
-    parser.add_argument("--runs", default=None, metavar="DIR",
-                        help="results store folder (default: OUT.runs/ next to --out; without --out a "
-                             "temporary folder)")
-    add_runner_arguments(parser, resume_help="continue the interrupted run of the same command: its results "
-                                             "store is OUT.runs/ (or --runs DIR); refused if the trials differ")
+    parser.add_argument(
+        "--runs",
+        default=None,
+        metavar="DIR",
+        help="results store folder (default: OUT.runs/ next to --out; without --out a temporary folder)",
+    )
+    add_runner_arguments(
+        parser,
+        resume_help="continue the interrupted run of the same command: its results "
+        "store is OUT.runs/ (or --runs DIR); refused if the trials differ",
+    )
 
 
 def store_dir(args: argparse.Namespace) -> Path | None:
@@ -91,9 +140,18 @@ def params_from_args(args: argparse.Namespace) -> dict:
         extra["time_scale"] = args.time_scale
     if args.step:
         extra["ramp"] = False
-    p = trial_params(args.primitive, reading=args.reading, variant=args.variant, profile=args.profile,
-                     overrides=parse_sets(args.set), load_N=args.load, mass_scale=args.mass_scale,
-                     hold=args.hold, spread=not args.no_spread, **extra)
+    p = trial_params(
+        args.primitive,
+        reading=args.reading,
+        variant=args.variant,
+        profile=args.profile,
+        overrides=parse_sets(args.set),
+        load_N=args.load,
+        mass_scale=args.mass_scale,
+        hold=args.hold,
+        spread=not args.no_spread,
+        **extra,
+    )
     trial_profile(p, None)  # validate the profile and overrides before any worker starts
     primitive_of(p)  # and the reading/variant combination
     return p
@@ -103,16 +161,21 @@ def check_outputs(args: argparse.Namespace) -> Path | None:
     """Refuse, before any trial, outputs that cannot be written or would replace a user's file."""
     runs = store_dir(args)
     if args.resume and runs is None:
-        raise DonutsError("--resume needs --out FILE (its results store is FILE.runs/) or --runs DIR: "
-                          "without them a run keeps no store")
+        raise DonutsError(
+            "--resume needs --out FILE (its results store is FILE.runs/) or --runs DIR: "
+            "without them a run keeps no store"
+        )
     check_writable(args.out, "--out", force=bool(args.force or args.resume))
     check_writable(runs, "--runs" if args.runs else "the results store (OUT.runs/)", folder=True)
     check_writable(args.rrd, "--rrd")
     check_writable(args.trace, "--trace")
-    named = [(o, Path(p).resolve()) for o, p in (("--out", args.out), ("--rrd", args.rrd), ("--trace", args.trace))
-             if p is not None]
+    named = [
+        (o, Path(p).resolve())
+        for o, p in (("--out", args.out), ("--rrd", args.rrd), ("--trace", args.trace))
+        if p is not None
+    ]
     for i, (o1, p1) in enumerate(named):
-        for o2, p2 in named[i + 1:]:
+        for o2, p2 in named[i + 1 :]:
             if p1 == p2:
                 raise DonutsError(f"{o1} and {o2} name the same file {p1}")
     return runs
@@ -144,30 +207,53 @@ def run(args: argparse.Namespace) -> int:
     if runs is None:
         tmp = tempfile.mkdtemp(prefix="donuts-primitive-")
     try:
-        rows, summary = monte_carlo(params, args.trials, args.seed, runs or tmp, name=f"{args.primitive}",
-                                    options=RunnerOptions.from_args(args), label=f"primitive {args.primitive}",
-                                    ephemeral=tmp is not None, threads=batch_threads(args))
+        rows, summary = monte_carlo(
+            params,
+            args.trials,
+            args.seed,
+            runs or tmp,
+            name=f"{args.primitive}",
+            options=RunnerOptions.from_args(args),
+            label=f"primitive {args.primitive}",
+            ephemeral=tmp is not None,
+            threads=batch_threads(args),
+        )
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
-    summary.update({"primitive": prim.name, "reading": prim.reading, "variant": prim.variant,
-                    "charges": prim.charges(), "total_charges": prim.total_charges,
-                    "energy_J": prim.energy_J(), "moves_per_battery_mover": prim.moves_per_battery(),
-                    "params": params, "seed": args.seed})
+    summary.update(
+        {
+            "primitive": prim.name,
+            "reading": prim.reading,
+            "variant": prim.variant,
+            "charges": prim.charges(),
+            "total_charges": prim.total_charges,
+            "energy_J": prim.energy_J(),
+            "moves_per_battery_mover": prim.moves_per_battery(),
+            "params": params,
+            "seed": args.seed,
+        }
+    )
     lo, hi = summary["ci95"]
-    print(f"primitive {prim.name} (reading {prim.reading}, {prim.variant}, profile {args.profile}, "
-          f"load {args.load:g} N, mass x{args.mass_scale:g}, pivot {args.hold}): "
-          f"success {summary['successes']}/{summary['trials']} = "
-          f"{'-' if summary['success_rate'] is None else format(summary['success_rate'], '.0%')} "
-          f"(95 % CI {lo:.0%}-{hi:.0%})")
+    print(
+        f"primitive {prim.name} (reading {prim.reading}, {prim.variant}, profile {args.profile}, "
+        f"load {args.load:g} N, mass x{args.mass_scale:g}, pivot {args.hold}): "
+        f"success {summary['successes']}/{summary['trials']} = "
+        f"{'-' if summary['success_rate'] is None else format(summary['success_rate'], '.0%')} "
+        f"(95 % CI {lo:.0%}-{hi:.0%})"
+    )
     print("  outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["counts"].items()))
     if "success_rate_strict" in summary:
         lo, hi = summary["ci95_strict"]
-        print(f"  rigid-disc window (orbit +-7.5 deg, no connector test): {summary['successes_strict']}/"
-              f"{summary['trials']} = {summary['success_rate_strict']:.0%} (95 % CI {lo:.0%}-{hi:.0%}); "
-              f"mean rest orbit {summary.get('mean_orbit_deg', float('nan')):.1f} deg")
-    print(f"  charges: mover {prim.charges()['mover']}, pivot {prim.charges()['pivot']} "
-          f"({prim.energy_J()['mover']:.2f} J / {prim.energy_J()['pivot']:.2f} J)")
+        print(
+            f"  rigid-disc window (orbit +-7.5 deg, no connector test): {summary['successes_strict']}/"
+            f"{summary['trials']} = {summary['success_rate_strict']:.0%} (95 % CI {lo:.0%}-{hi:.0%}); "
+            f"mean rest orbit {summary.get('mean_orbit_deg', float('nan')):.1f} deg"
+        )
+    print(
+        f"  charges: mover {prim.charges()['mover']}, pivot {prim.charges()['pivot']} "
+        f"({prim.energy_J()['mover']:.2f} J / {prim.energy_J()['pivot']:.2f} J)"
+    )
     if args.out:
         from donuts_core.fileio import atomic_write_json
 
@@ -189,8 +275,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"  wrote {args.rrd} (trial 0: {traced['outcome']})")
     if summary["errors"]:
         first = next(r["error"] for r in rows if r.get("error"))
-        raise TrialsFailed(f"{summary['errors']} of {args.trials} trials raised (first: {first}); they are counted "
-                           f"as errors, not outcomes{f', in {args.out}' if args.out else ''}")
+        raise TrialsFailed(
+            f"{summary['errors']} of {args.trials} trials raised (first: {first}); they are counted "
+            f"as errors, not outcomes{f', in {args.out}' if args.out else ''}"
+        )
     return 0
 
 
@@ -199,6 +287,7 @@ def write_rrd(path: str, traced: dict, prim) -> None:
     import math
 
     import numpy as np
+
     try:
         import rerun as rr
     except ImportError:
@@ -219,7 +308,11 @@ def write_rrd(path: str, traced: dict, prim) -> None:
             levels = [row[f"{name}_sep{k:02d}_level"] for k in range(12)]
             pts = centre + R * np.stack([np.cos(ang + theta), np.sin(ang + theta)], axis=1)
             lv = np.asarray(levels)
-            colors = np.stack([np.clip(lv, 0, 1) * 255, np.full(12, 80), np.clip(-lv, 0, 1) * 255], axis=1).astype(np.uint8)
+            colors = np.stack([np.clip(lv, 0, 1) * 255, np.full(12, 80), np.clip(-lv, 0, 1) * 255], axis=1).astype(
+                np.uint8
+            )
             rec.log(f"world/{name}/seps", rr.Points2D(pts, colors=colors, radii=0.08))
-            rec.log(f"world/{name}/heading", rr.Arrows2D(origins=[centre], vectors=[[math.cos(theta), math.sin(theta)]]))
+            rec.log(
+                f"world/{name}/heading", rr.Arrows2D(origins=[centre], vectors=[[math.cos(theta), math.sin(theta)]])
+            )
     rec.save(path)

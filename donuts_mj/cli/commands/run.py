@@ -68,12 +68,16 @@ def run(args: argparse.Namespace) -> int:
     result = get_planner(args.planner)(scenario, seed=args.seed)
     plan_path = folder / "plan.json"
     atomic_write_json(plan_path, plan_to_json(scenario, result))
-    print(f"planned {scenario.name} with {args.planner}: {len(result.moves)} moves "
-          f"({'converged' if result.converged else 'not converged'}) -> {plan_path}", file=sys.stderr)
+    print(
+        f"planned {scenario.name} with {args.planner}: {len(result.moves)} moves "
+        f"({'converged' if result.converged else 'not converged'}) -> {plan_path}",
+        file=sys.stderr,
+    )
     rrd = None
     if not args.no_rrd:
         try:
             import donuts_mj.recording.rerun_log  # noqa: F401
+
             rrd = folder / "run.rrd"
         except ImportError as exc:
             print(f"donuts run: warning: no recording ({exc}); run.rrd not written", file=sys.stderr)
@@ -82,11 +86,25 @@ def run(args: argparse.Namespace) -> int:
 
     bar = None if args.no_progress else MoveProgress()
     with StopFlag() as stop:
-        doc = execute_plan(plan_path, out, profile_name=args.profile, overrides=overrides, rrd=rrd,
-                           seed=args.seed, hops=hops, max_retries=args.max_retries, max_replans=args.max_replans,
-                           max_moves=args.max_moves, progress=bar, stop=stop, meta={"run_dir": str(folder)},
-                           open_loop=args.open_loop, avoid_failed=not args.repeat_failed,
-                           primitive=args.primitive, report_name="report")
+        doc = execute_plan(
+            plan_path,
+            out,
+            profile_name=args.profile,
+            overrides=overrides,
+            rrd=rrd,
+            seed=args.seed,
+            hops=hops,
+            max_retries=args.max_retries,
+            max_replans=args.max_replans,
+            max_moves=args.max_moves,
+            progress=bar,
+            stop=stop,
+            meta={"run_dir": str(folder)},
+            open_loop=args.open_loop,
+            avoid_failed=not args.repeat_failed,
+            primitive=args.primitive,
+            report_name="report",
+        )
     if bar is not None:
         bar.close()
     print_summary(doc, out)

@@ -39,32 +39,60 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from donuts_core.sweep import add_runner_arguments
 
     parser.add_argument("--trials", type=positive_int, default=6, metavar="K", help="Monte Carlo trials per candidate")
-    parser.add_argument("--popsize", type=positive_int, default=1,
-                        help="differential evolution popsize multiplier (x 6 parameters)")
+    parser.add_argument(
+        "--popsize", type=positive_int, default=1, help="differential evolution popsize multiplier (x 6 parameters)"
+    )
     parser.add_argument("--generations", type=nonneg_int, default=2, help="generations after the initial population")
-    parser.add_argument("--seed", type=nonneg_int, default=0,
-                        help="seed of the optimiser and of the common trial seeds")
-    parser.add_argument("--reading", default="roll", choices=("roll", "same-sep", "translate"),
-                        help="geometric reading of the gear-like move (docs/primitives.md)")
-    parser.add_argument("--hold", default=None, choices=("fixed", "back", "cluster", "free"),
-                        help="how the pivot is held in every trial (default fixed; with --refine: the search's)")
-    parser.add_argument("--out", default=None, metavar="DIR",
-                        help="output folder: search.json (refine.json), tuned.toml and tuned.schedule.json, "
-                             "runs/ (default out/tune; with --refine out/tune-refine)")
-    parser.add_argument("--runs", default=None, metavar="DIR",
-                        help="results stores, one per generation (default DIR/runs inside --out)")
-    parser.add_argument("--install", default=None, metavar="NAME",
-                        help="also write the profile as the shipped models/profiles/NAME.toml (default: do not)")
-    parser.add_argument("--force", action="store_true",
-                        help="replace existing outputs: files in --out, and with --install an existing shipped "
-                             "profile (default: refuse)")
-    parser.add_argument("--refine", default=None, metavar="SEARCH.json",
-                        help="race the best candidates of this finished search on fresh seeds instead of searching "
-                             "(default: search)")
-    parser.add_argument("--top", type=positive_int, default=20, metavar="M",
-                        help="with --refine: how many candidates to race")
-    add_runner_arguments(parser, resume_help="continue the interrupted search in --out (its stores in runs/); "
-                                             "refused if the settings differ")
+    parser.add_argument(
+        "--seed", type=nonneg_int, default=0, help="seed of the optimiser and of the common trial seeds"
+    )
+    parser.add_argument(
+        "--reading",
+        default="roll",
+        choices=("roll", "same-sep", "translate"),
+        help="geometric reading of the gear-like move (docs/primitives.md)",
+    )
+    parser.add_argument(
+        "--hold",
+        default=None,
+        choices=("fixed", "back", "cluster", "free"),
+        help="how the pivot is held in every trial (default fixed; with --refine: the search's)",
+    )
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output folder: search.json (refine.json), tuned.toml and tuned.schedule.json, "
+        "runs/ (default out/tune; with --refine out/tune-refine)",
+    )
+    parser.add_argument(
+        "--runs", default=None, metavar="DIR", help="results stores, one per generation (default DIR/runs inside --out)"
+    )
+    parser.add_argument(
+        "--install",
+        default=None,
+        metavar="NAME",
+        help="also write the profile as the shipped models/profiles/NAME.toml (default: do not)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace existing outputs: files in --out, and with --install an existing shipped "
+        "profile (default: refuse)",
+    )
+    parser.add_argument(
+        "--refine",
+        default=None,
+        metavar="SEARCH.json",
+        help="race the best candidates of this finished search on fresh seeds instead of searching (default: search)",
+    )
+    parser.add_argument(
+        "--top", type=positive_int, default=20, metavar="M", help="with --refine: how many candidates to race"
+    )
+    add_runner_arguments(
+        parser,
+        resume_help="continue the interrupted search in --out (its stores in runs/); refused if the settings differ",
+    )
 
 
 def _outputs(args: argparse.Namespace) -> tuple[Path, Path, Path, Path | None]:
@@ -99,8 +127,10 @@ def _write_profiles(best: dict, note: str, profile: Path, dest: Path | None, err
 
 def _check_errors(errors: int, first: str, result: Path, dest: Path | None) -> None:
     if errors:
-        raise TrialsFailed(f"{errors} trials raised (first: {first}); counted as failures of their candidates, "
-                           f"results in {result}" + (f"; {dest} was not installed" if dest is not None else ""))
+        raise TrialsFailed(
+            f"{errors} trials raised (first: {first}); counted as failures of their candidates, "
+            f"results in {result}" + (f"; {dest} was not installed" if dest is not None else "")
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,17 +141,36 @@ def run(args: argparse.Namespace) -> int:
     if args.refine:
         return _refine(args)
     _folder, result, profile, dest = _outputs(args)
-    res = run_tune(args.runs, trials=args.trials, popsize=args.popsize, maxiter=args.generations, seed=args.seed,
-                   reading=args.reading, hold=args.hold or "fixed", options=RunnerOptions.from_args(args))
+    res = run_tune(
+        args.runs,
+        trials=args.trials,
+        popsize=args.popsize,
+        maxiter=args.generations,
+        seed=args.seed,
+        reading=args.reading,
+        hold=args.hold or "fixed",
+        options=RunnerOptions.from_args(args),
+    )
     lo, hi = noise_band(res.best_rate, args.trials)
     rates = sorted({round(e["success_rate"], 3) for e in res.evaluations})
     print(f"tune: {len(res.evaluations)} candidates x {args.trials} trials in {res.generations} generations")
-    print(f"  best: {res.best_rate:.0%} success on {args.trials} common trials (binomial 95 % CI {lo:.0%}-{hi:.0%}: "
-          f"differences between candidates smaller than this band are noise)")
+    print(
+        f"  best: {res.best_rate:.0%} success on {args.trials} common trials (binomial 95 % CI {lo:.0%}-{hi:.0%}: "
+        f"differences between candidates smaller than this band are noise)"
+    )
     print(f"  best parameters: {json.dumps(res.best_params)}")
     print(f"  distinct candidate rates: {rates}")
-    atomic_write_json(result, {"best": res.best_params, "best_rate": res.best_rate, "trials": args.trials,
-                               "ci95_of_best": [lo, hi], "errors": res.errors, "evaluations": res.evaluations})
+    atomic_write_json(
+        result,
+        {
+            "best": res.best_params,
+            "best_rate": res.best_rate,
+            "trials": args.trials,
+            "ci95_of_best": [lo, hi],
+            "errors": res.errors,
+            "evaluations": res.evaluations,
+        },
+    )
     print(f"  wrote {result}")
     note = f"DE seed {args.seed}, {len(res.evaluations)} candidates x {args.trials} trials, best {res.best_rate:.0%}"
     _write_profiles(res.best_params, note, profile, dest, res.errors)
@@ -143,21 +192,44 @@ def _refine(args: argparse.Namespace) -> int:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise DonutsError(f"--refine {args.refine}: not a `donuts tune` search.json file ({exc})") from None
     _folder, result, profile, dest = _outputs(args)
-    res = refine_candidates(args.runs, evaluations, top=args.top, trials=args.trials, seed=args.seed,
-                            hold=args.hold, options=RunnerOptions.from_args(args))
+    res = refine_candidates(
+        args.runs,
+        evaluations,
+        top=args.top,
+        trials=args.trials,
+        seed=args.seed,
+        hold=args.hold,
+        options=RunnerOptions.from_args(args),
+    )
     best = min(res.evaluations, key=lambda e: e["score"])
     lo, hi = wilson_ci(best["successes"], best["trials"])
-    print(f"tune refine: {len(res.evaluations)} candidates of {args.refine} x {args.trials} fresh trials (seed {args.seed})")
+    print(
+        f"tune refine: {len(res.evaluations)} candidates of {args.refine} x {args.trials} fresh trials (seed {args.seed})"
+    )
     for e in sorted(res.evaluations, key=lambda e: e["score"])[:5]:
         print(f"  {e['successes']}/{e['trials']} (search {e['search_success_rate']:.0%}): {json.dumps(e['params'])}")
-    print(f"  chosen: {best['successes']}/{best['trials']} = {best['success_rate']:.0%} (95 % CI {lo:.0%}-{hi:.0%}; "
-          f"best of {len(res.evaluations)}, so optimistic: check it on other seeds)")
-    atomic_write_json(result, {"refine_of": str(args.refine), "seed": args.seed, "trials": args.trials,
-                               "best": best["params"], "best_rate": best["success_rate"], "ci95_of_best": [lo, hi],
-                               "errors": res.errors, "evaluations": res.evaluations})
+    print(
+        f"  chosen: {best['successes']}/{best['trials']} = {best['success_rate']:.0%} (95 % CI {lo:.0%}-{hi:.0%}; "
+        f"best of {len(res.evaluations)}, so optimistic: check it on other seeds)"
+    )
+    atomic_write_json(
+        result,
+        {
+            "refine_of": str(args.refine),
+            "seed": args.seed,
+            "trials": args.trials,
+            "best": best["params"],
+            "best_rate": best["success_rate"],
+            "ci95_of_best": [lo, hi],
+            "errors": res.errors,
+            "evaluations": res.evaluations,
+        },
+    )
     print(f"  wrote {result}")
-    note = (f"refined: top {len(res.evaluations)} of {Path(args.refine).name} raced on {args.trials} fresh trials "
-            f"(seed {args.seed}), chosen {best['successes']}/{best['trials']}")
+    note = (
+        f"refined: top {len(res.evaluations)} of {Path(args.refine).name} raced on {args.trials} fresh trials "
+        f"(seed {args.seed}), chosen {best['successes']}/{best['trials']}"
+    )
     _write_profiles(best["params"], note, profile, dest, res.errors)
     _check_errors(res.errors, res.first_error, result, dest)
     return 0
