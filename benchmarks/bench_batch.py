@@ -33,8 +33,8 @@ import numpy as np
 
 from donuts_mj import native
 from donuts_mj.native.batch import BatchTrial, VelocityLimits, run_trials, schedule_levels
-from donuts_mj.sim import Simulation
 from donuts_mj.primitives.trial import FMAX_SD, build_scene, primitive_of, trial_params, trial_profile
+from donuts_mj.sim import Simulation
 
 SAMPLE_STEPS = 10
 

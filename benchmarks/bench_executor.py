@@ -17,8 +17,8 @@ from pathlib import Path
 
 
 def bench(kind: str, n: int, max_moves: int | None, seed: int = 0, open_loop: bool = False) -> dict:
-    from donuts_mj.execution.run import execute_plan
     from donuts_core.fileio import atomic_write_json
+    from donuts_mj.execution.run import execute_plan
     from planners.plan import plan_to_json
     from planners.registry import get_planner
     from planners.scenarios import make_scenario

@@ -53,12 +53,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import Layout, build_collective
-
-from donuts_mj.model.readback import module_centres_m, module_orientations_rad
-from donuts_mj.model.params import Profile, load_profile
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.magnets.law import NORTH
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import Profile, load_profile
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad
 from donuts_mj.sim import PhysicsInstability, Simulation
 
 

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -26,9 +27,9 @@ def benchmark(
     """Wall-time cost (ms) of one log_sim per module count, and of one log_frame (render + encode)."""
     import tempfile
 
+    from donuts_mj.magnets.bank import SEPBank
     from donuts_mj.model.collective import Layout, build_collective
     from donuts_mj.model.params import load_profile
-    from donuts_mj.magnets.bank import SEPBank
     from donuts_mj.sim import Simulation
 
     prof = load_profile("nominal")

@@ -15,11 +15,10 @@ import platform
 import time
 
 import numpy as np
+
 from donuts_core.constants import N_CONNECTORS
-
 from donuts_mj.magnets.bank import SEPBank
-
-from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH, SEPParams, sep_forces
 
 RING_RADIUS_M = 0.023
 SPACING_M = 2 * RING_RADIUS_M

@@ -26,8 +26,9 @@ import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -38,10 +39,10 @@ from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, synthetic_trial
 
 def physics_trial(params: dict[str, Any], seed: int) -> dict[str, Any]:
     """Two TS1 modules, the second nudged at random, facing SEPs on; simulate and report the gap."""
-    from donuts_mj.model.collective import Layout, build_collective
-    from donuts_mj.model.readback import module_centres_R
-    from donuts_mj.model.params import load_profile
     from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.model.readback import module_centres_R
     from donuts_mj.sim import Simulation
     from planners.scenarios import ts1
 

@@ -28,12 +28,12 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
 from donuts_mj.magnets import _kernels
 from donuts_mj.model.collective import Handles, module_handles
-from donuts_mj.model.readback import module_centres_m, module_orientations_rad, sep_positions_m, touching_connectors
-from donuts_core.constants import N_CONNECTORS
 from donuts_mj.model.params import Profile
-from donuts_core.errors import DonutsError
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad, sep_positions_m, touching_connectors
 
 # MuJoCo warnings that mean the state is garbage (MuJoCo has just reset it).
 _FATAL_WARNINGS = (

@@ -7,16 +7,15 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
-
+from typing import Any
 
 from donuts_core.errors import DonutsError
 from donuts_core.sweep.trials import _one_line
-
 
 #: More local worker processes than this is a typo, not a machine (each is a Python process).
 MAX_WORKERS = 1024
@@ -88,7 +87,7 @@ class RunnerOptions:
     retry_errors: bool = False
 
     @staticmethod
-    def from_args(args: argparse.Namespace, **overrides: Any) -> "RunnerOptions":
+    def from_args(args: argparse.Namespace, **overrides: Any) -> RunnerOptions:
         """Options from a namespace parsed with :func:`add_runner_arguments` (missing ones default)."""
         kw = {
             "workers": getattr(args, "workers", None),

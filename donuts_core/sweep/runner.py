@@ -41,11 +41,12 @@ import json
 import pickle
 import sys
 import time
-from concurrent.futures import Future, wait, FIRST_COMPLETED
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 

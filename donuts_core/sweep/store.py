@@ -10,9 +10,9 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence, TextIO
-
+from typing import Any, TextIO
 
 from donuts_core.errors import DonutsError
 from donuts_core.sweep.trials import TrialResult, _dumps, _now_iso, _one_line
@@ -126,7 +126,7 @@ class SweepLock:
                 pass
             self._held = False
 
-    def __enter__(self) -> "SweepLock":
+    def __enter__(self) -> SweepLock:
         self.acquire()
         return self
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from donuts_mj.calibrate import prepare_out_dir, save_figure, write_csv, write_summary
 from donuts_mj.magnets.bank import SEPBank
-from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces, steel_pull
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH, SEPParams, sep_forces, steel_pull
 
 ORIENT_CHARGES = 11  # paper Fig. 3B: "first orienting all dipoles in one direction (using 11 charges)"
 MAX_OPPOSITE_CHARGES = 11

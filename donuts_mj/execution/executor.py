@@ -46,27 +46,25 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from donuts_core.constants import ENERGY_PER_CHARGE_J
-from donuts_core.constants import N_CONNECTORS
-
+from donuts_core.constants import ENERGY_PER_CHARGE_J, N_CONNECTORS
+from donuts_mj.execution.lattice import _wrap_deg, snap_angle, snap_module
+from donuts_mj.execution.neighbourhood import LocalScene, build_local_scene, choose_modules
+from donuts_mj.execution.pulses import PlannedPulses, facing_sep, initial_bond_levels, move_pulses
+from donuts_mj.execution.settings import ExecutorSettings
 from donuts_mj.model.params import Profile
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
+from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
 from donuts_mj.primitives.schedules import Primitive
 from donuts_mj.sim import PhysicsInstability, Simulation
 from planners.plan import CONVERGENCE_RADIUS
 from planners.scenarios import Scenario
 from planners.world import CW, Collective, Move
-
-from donuts_mj.execution.neighbourhood import LocalScene, build_local_scene, choose_modules
-from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
-from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
-from donuts_mj.execution.lattice import _wrap_deg, snap_angle, snap_module
-from donuts_mj.execution.pulses import PlannedPulses, facing_sep, initial_bond_levels, move_pulses
-from donuts_mj.execution.settings import ExecutorSettings
 
 SCHEMA = "donuts-execution/1"
 SAMPLE_S = 0.01  # s, how often the mover is measured during a move
@@ -189,7 +187,7 @@ class Executor:
         *,
         seed: int = 0,
         recording: Any = None,
-        on_record: Callable[["Executor", dict], None] | None = None,
+        on_record: Callable[[Executor, dict], None] | None = None,
         should_stop: Callable[[], bool] | None = None,
         meta: Mapping[str, Any] | None = None,
     ) -> None:

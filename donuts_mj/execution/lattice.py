@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
 
-from planners.geometry import COLLISION_DIST, R as R_PLAN
+from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
+from planners.geometry import COLLISION_DIST
+from planners.geometry import R as R_PLAN
 from planners.world import Collective
 
 SCHEMA = "donuts-execution/1"

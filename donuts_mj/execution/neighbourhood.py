@@ -28,19 +28,18 @@ then the static ones); ``LocalScene.global_ids`` maps them back.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
-
+from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
 from donuts_mj.execution.settings import DEFAULT_STATIC_REACH_R
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import Profile
-from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import Simulation
-from donuts_core.errors import DonutsError
-from donuts_core.constants import N_CONNECTORS
 
 
 @dataclass

@@ -5,16 +5,15 @@ release the mover's other bonds and make the pivot bond N-S (docs/executor.md, "
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from donuts_core.constants import PULSE_S
-from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
-
-from donuts_mj.primitives.schedules import MOVER, PIVOT, Primitive
+from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS, PULSE_S
 from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_mj.primitives.schedules import MOVER, PIVOT, Primitive
 from planners.world import CCW, Collective, Move
 
 SCHEMA = "donuts-execution/1"

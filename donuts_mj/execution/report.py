@@ -7,8 +7,9 @@ achieved fraction per move type, the failure classes, and where the recording is
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

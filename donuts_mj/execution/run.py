@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json
@@ -129,7 +130,7 @@ class StopFlag:
             raise KeyboardInterrupt
         self.signal = signum
 
-    def __enter__(self) -> "StopFlag":
+    def __enter__(self) -> StopFlag:
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 self._old[sig] = signal.signal(sig, self._handler)

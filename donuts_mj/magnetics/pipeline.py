@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from donuts_mj.magnetics import tables
-from donuts_mj.magnetics.geometry import MOUNTINGS
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json
+from donuts_mj.magnetics import tables
+from donuts_mj.magnetics.geometry import MOUNTINGS
 
 CONTACT_MM = 0.05
 AT_2MM = 2.0

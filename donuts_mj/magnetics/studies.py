@@ -23,7 +23,7 @@ from scipy.optimize import least_squares
 from donuts_mj.magnetics import fem
 from donuts_mj.magnetics.geometry import sep_centre_depth_mm
 from donuts_mj.magnetics.law import PLATE_PULL_N
-from donuts_mj.magnetics.materials import Alnico5, MU0, alnico_major_curve, recoil_origin_H
+from donuts_mj.magnetics.materials import MU0, Alnico5, alnico_major_curve, recoil_origin_H
 
 PULL_AT_CONTACT_N = PLATE_PULL_N  # paper 3.1, Fig. 3A: 100 turns, 40 AWG, against a steel bar
 CONTACT_GAP_MM = 0.05

@@ -244,8 +244,8 @@ def warm_up() -> float:
         np.zeros((2, 6)),
         np.zeros((2, 2)),
     )
-    from donuts_mj.magnets.law import SEPParams
     from donuts_mj.magnets.field import SEPForceField
+    from donuts_mj.magnets.law import SEPParams
 
     table = SEPForceField(np.array([0, 1]), SEPParams(law="table"))  # compiles table_pair_sums
     table(np.array([[0.0, 0.0], [1e-3, 0.0]]), np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.0, -1.0]))

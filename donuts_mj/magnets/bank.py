@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
 from donuts_core.constants import BANK_VOLTAGE_V, CAPACITANCE_F, N_CONNECTORS
 from donuts_core.errors import DonutsError
-
 from donuts_mj.magnets.law import PULSE_KINDS, SEPParams, _response
 
 _TIME_EPS_S = 1e-9  # s, tolerance when comparing pulse end times with the current time

@@ -8,11 +8,10 @@ import math
 
 import numpy as np
 
-from donuts_mj.magnets import _kernels
 from donuts_core.errors import DonutsError
-
 from donuts_mj.magnetics import law as table_law
 from donuts_mj.magnetics.geometry import SREF_A_MM, SREF_B_MM
+from donuts_mj.magnets import _kernels
 from donuts_mj.magnets.law import (
     CLAMP_FRACTION,
     MU0,

@@ -48,7 +48,6 @@ from donuts_mj.magnetics import law as table_law
 from donuts_mj.magnetics.geometry import DEFAULT_MOUNTING, MOUNTINGS
 from donuts_mj.magnetics.law import PLATE_PULL_N
 
-
 NORTH, SOUTH, OFF = +1, -1, 0  # pulse kinds; NORTH drives the level towards +1
 PULSE_KINDS = (NORTH, SOUTH, OFF)
 

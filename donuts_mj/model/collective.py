@@ -12,17 +12,18 @@ To look at a model in MuJoCo's viewer: ``donuts model --scenario ts1 --out ts1.x
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from donuts_mj.model.params import Profile, load_profile
-from donuts_core.errors import DonutsError
 from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
+from donuts_core.errors import DonutsError
 from donuts_mj.model.module import BIT_FLOOR, BIT_RING, quat_z, render_module_xml, static_module_spec
+from donuts_mj.model.params import Profile, load_profile
 
 #: Two module centres closer than 2R (1 - this) overlap; 1 % of 2R is 0.46 mm, beyond contact softness.
 OVERLAP_TOLERANCE = 0.01
@@ -44,7 +45,7 @@ class Layout:
     goal_R: np.ndarray | None = None  # (2,)
 
     @staticmethod
-    def of(centres_R: Any, thetas_rad: Any = None, obstacles_R: Iterable[Any] = (), goal_R: Any = None) -> "Layout":
+    def of(centres_R: Any, thetas_rad: Any = None, obstacles_R: Iterable[Any] = (), goal_R: Any = None) -> Layout:
         c = np.asarray(centres_R, dtype=float).reshape(-1, 2)
         th = np.zeros(len(c)) if thetas_rad is None else np.asarray(thetas_rad, dtype=float).reshape(-1)
         if len(th) != len(c):

@@ -28,8 +28,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from donuts_mj.model.params import Profile, load_profile
 from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
+from donuts_mj.model.params import Profile, load_profile
 
 #: Inward bending beyond which a flexible zone is considered folded (never reached: the caps stop it).
 OPEN_LIMIT_RAD = 1.2

@@ -14,10 +14,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -151,7 +152,7 @@ class Profile:
         except DonutsError as exc:  # name the field as a profile or --set does
             raise ProfileError(f"profile {self.name!r}: {str(exc).replace('SEPParams.', 'parameter sep.')}") from None
 
-    def with_overrides(self, overrides: Mapping[str, Any]) -> "Profile":
+    def with_overrides(self, overrides: Mapping[str, Any]) -> Profile:
         """A copy with dotted keys replaced, e.g. ``{"friction.table": 0.2}``; validated exactly as a
         profile file is (known names only, finite values in their physical ranges)."""
         changes: dict[str, dict[str, Any]] = {}

@@ -44,9 +44,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from donuts_mj._native_loader import LoadStatus, library_path, load
 from donuts_core.constants import N_CONNECTORS
 from donuts_core.errors import DonutsError
+from donuts_mj._native_loader import LoadStatus, library_path, load
 
 PLUGIN_NAME = "donuts.sep"
 INSTANCE_NAME = "sep_magnets"

@@ -48,8 +48,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from donuts_mj.native import SEPControls, level_controls
 from donuts_core.errors import DonutsError
+from donuts_mj.native import SEPControls, level_controls
 
 _FATAL = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 _SPEC = mujoco.mjtState

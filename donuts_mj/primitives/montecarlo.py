@@ -10,8 +10,9 @@ computation as in a worker process, so the rows are identical (except the timing
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

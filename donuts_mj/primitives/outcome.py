@@ -22,7 +22,7 @@ The executor calls a move "achieved" when :func:`classify` says ``success``: the
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from donuts_mj.primitives.schedules import Primitive
 

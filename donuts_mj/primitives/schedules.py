@@ -35,10 +35,9 @@ here = 5 + 5 + 1 = 11 (paper 3.7: 11).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
-from donuts_mj.magnets.law import NORTH, OFF, SOUTH
 from donuts_core.constants import (
     BANK_VOLTAGE_V,
     BATTERY_CHARGES,
@@ -48,6 +47,7 @@ from donuts_core.constants import (
     PULSE_S,
 )
 from donuts_core.errors import DonutsError
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH
 
 MOVER, PIVOT = "mover", "pivot"
 ROLES = (MOVER, PIVOT)
@@ -158,7 +158,7 @@ class Primitive:
                 out[e.role][k] = _LEVEL[e.kind]
         return out
 
-    def scaled(self, time_scale: float = 1.0, settle_s: float | None = None, ramp: bool | None = None) -> "Primitive":
+    def scaled(self, time_scale: float = 1.0, settle_s: float | None = None, ramp: bool | None = None) -> Primitive:
         """The same schedule with every start time multiplied by ``time_scale`` (>= 1 spaces it out)."""
         if time_scale <= 0:
             raise DonutsError(f"time_scale must be > 0, got {time_scale}")

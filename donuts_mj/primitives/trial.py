@@ -30,17 +30,19 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
 
+from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.law import sep_forces
 from donuts_mj.model.collective import Layout, collective_spec, compile_collective
-
 from donuts_mj.model.params import Profile, load_profile
-from donuts_mj.primitives.outcome import classify
-from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
 from donuts_mj.model.readback import (
     ContactProbe,
     module_centres_m,
@@ -49,11 +51,9 @@ from donuts_mj.model.readback import (
     sep_positions_m,
     split_pair_force,
 )
-from donuts_mj.magnets.bank import SEPBank
-from donuts_mj.magnets.law import sep_forces
+from donuts_mj.primitives.outcome import classify
+from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
 from donuts_mj.sim import Simulation
-from donuts_core.errors import DonutsError
-from donuts_core.constants import N_CONNECTORS
 
 HOLDS = ("fixed", "back", "cluster", "free")
 SAMPLE_S = 0.01  # s, trace sampling period
@@ -107,7 +107,7 @@ class TrialParams:
             raise DonutsError(f"trial parameter time_scale must be > 0, got {self.time_scale}")
 
     @classmethod
-    def from_mapping(cls, params: Mapping[str, Any]) -> "TrialParams":
+    def from_mapping(cls, params: Mapping[str, Any]) -> TrialParams:
         """From a parameter dict (a sweep's trial); unknown keys are refused by name."""
         if isinstance(params, TrialParams):
             return params

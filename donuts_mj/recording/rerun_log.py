@@ -28,24 +28,23 @@ yourself to choose another backend (``osmesa``).
 
 from __future__ import annotations
 
-
 import atexit
 import math
 import time as _time
 import weakref
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from donuts_mj.model.params import N_CONNECTORS
 from donuts_mj.model.readback import module_centres_m, module_orientations_rad
 from donuts_mj.recording.rrd import E_VIDEO
 from donuts_mj.recording.video import H264Encoder, ensure_headless_gl
-
-from donuts_mj.model.params import N_CONNECTORS
 
 #: m per R (a DONUT's radius, 23 mm) when no simulation told us its own ``handles.radius_m``.
 R_M = 0.023
@@ -785,7 +784,7 @@ class Recording:
     def closed(self) -> bool:
         return self._closed
 
-    def __enter__(self) -> "Recording":
+    def __enter__(self) -> Recording:
         return self
 
     def __exit__(self, *exc: Any) -> None:

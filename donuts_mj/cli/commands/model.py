@@ -42,10 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from donuts_mj.model.collective import Layout, build_collective, layout_from_state
-    from donuts_mj.cli.common import parse_sets
-    from donuts_mj.model.params import load_profile
     from donuts_core.fileio import atomic_write_text, check_writable
+    from donuts_mj.cli.common import parse_sets
+    from donuts_mj.model.collective import Layout, build_collective, layout_from_state
+    from donuts_mj.model.params import load_profile
     from planners.scenarios import double_row, make_scenario
 
     if args.scenario is None and args.modules is None:

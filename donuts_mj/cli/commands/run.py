@@ -19,7 +19,6 @@ from pathlib import Path
 from donuts_core.args import module_count
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, check_writable
-
 from donuts_mj.cli.commands.execute import add_execution_arguments, parse_hops
 from donuts_mj.cli.common import parse_sets
 from donuts_mj.execution.settings import DEFAULT_PROFILE
