@@ -15,8 +15,9 @@ Each trial runs the primitive's schedule (``Primitive.duration_s``) sampled ever
   with the trials sharing the schedule's precomputed levels (``schedule_levels``).
 
 Prints trials per minute, simulated seconds per wall second and CPU time (all threads) per
-trial-step of each, and checks that every batched trial ends bit-identical to its unbatched run. Classification (``donuts_mj.primitives.trial``) is not
-part of it: this measures the stepping engine.
+trial-step of each, and checks that every batched trial ends bit-identical to its unbatched run.
+Classification (``donuts_mj.primitives.trial``) is not part of it: this measures the stepping
+engine.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Executor wall time (issue section 4 targets): the TS1 faf1 plan executed whole (< 3 min) and a
 100-module faf1 plan (< 5 s of wall time per move).
 
-    python benchmarks/bench_executor.py [--ts1-moves K] [--n100-moves K] [--open-loop] [--out docs/results/bench_executor.json]
+    python benchmarks/bench_executor.py [--ts1-moves K] [--n100-moves K] [--open-loop] \
+        [--out docs/results/bench_executor.json]
 
 Both run the default executor (gear-tuned profile, default neighbourhood hops 2, retries and re-plans on).
 """

@@ -78,7 +78,9 @@ def bond_levels(centres: np.ndarray) -> np.ndarray:
     6-11, so the facing pair (k, k+6) attracts; the other SEPs are off (their caps still attract)."""
     n = len(centres)
     levels = np.zeros((n, 12))
-    for i, j in zip(*np.nonzero(np.abs(np.linalg.norm(centres[:, None] - centres[None], axis=-1) - 2.0) < 1e-6)):
+    for i, j in zip(
+        *np.nonzero(np.abs(np.linalg.norm(centres[:, None] - centres[None], axis=-1) - 2.0) < 1e-6), strict=True
+    ):
         d = centres[j] - centres[i]
         k = int(round(math.degrees(math.atan2(d[1], d[0])) / 30.0)) % 12
         levels[i, k] = 1.0 if k < 6 else -1.0

@@ -132,7 +132,11 @@ def main(argv=None) -> int:
                         )
     finally:
         _set_backend(saved)
-    same = {f"{p} {m}": sum(x == y for x, y in zip(*v.values())) for (p, m), v in outcomes.items() if len(v) == 2}
+    same = {
+        f"{p} {m}": sum(x == y for x, y in zip(*v.values(), strict=True))
+        for (p, m), v in outcomes.items()
+        if len(v) == 2
+    }
     if same:
         print(f"trials with the same outcome on both backends (of {a.trials}): {same}")
     medians = {}

@@ -78,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     for n in (2, 10, 50):
         for all_on in (False, True):
             pos, normal, level, owner = layout(n, rng, all_on)
-            t_force = median_time(lambda: sep_forces(pos, normal, level, owner, params), args.repeats)
+            # median_time calls the closures in this iteration only; the defaults bind this iteration's arrays
+            t_force = median_time(
+                lambda pos=pos, normal=normal, level=level, owner=owner: sep_forces(pos, normal, level, owner, params),
+                args.repeats,
+            )
             from donuts_mj.magnets.law import _candidate_pairs
 
             pairs = _candidate_pairs(pos - params.falloff_m * normal, params.cutoff_m)
@@ -87,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             for m in range(n):
                 bank.schedule(0.0, m, [0, 1], NORTH, count=1000)
             clock = iter(np.arange(1, 10**7) * 1e-3)
-            t_bank = median_time(lambda: bank.advance(next(clock)), args.repeats)
+            t_bank = median_time(lambda bank=bank, clock=clock: bank.advance(next(clock)), args.repeats)
             print(
                 f"| {n} | {len(pos)} | {'all on' if all_on else 'mixed N/S/off'} | {n_pairs} "
                 f"| {t_force * 1e6:.0f} | {t_bank * 1e6:.0f} |"

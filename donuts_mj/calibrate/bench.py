@@ -365,7 +365,7 @@ def calibrate(
         asked = [study.ask(dists) for _ in range(settings.batch)]
         candidates = [{k: float(t.params[k]) for k in dists} for t in asked]
         evals = run_candidates(out, f"gen{g:03d}", candidates, seeds, base, opts, settings.seed, recorded)
-        for t, e in zip(asked, evals):
+        for t, e in zip(asked, evals, strict=True):
             study.tell(t, e.log_likelihood)
         search.extend(evals)
         best = max(search, key=lambda e: e.log_likelihood)

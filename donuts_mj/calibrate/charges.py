@@ -86,12 +86,12 @@ def run(out_dir: Path, quick: bool) -> dict:
 
     write_csv(
         out_dir / "charges_response.csv",
-        zip(n.tolist(), levels, steel, partner, energy),
+        zip(n.tolist(), levels, steel, partner, energy, strict=True),
         ["opposite_charges", "level", "steel_pull_N", "partner_force_N", "energy_J"],
     )
     write_csv(
         out_dir / "charges_timeline.csv",
-        zip(t_step, lv_step, lv_ramp),
+        zip(t_step, lv_step, lv_ramp, strict=True),
         ["time_s", "level_step", "level_ramp"],
     )
     summary = {

@@ -207,7 +207,16 @@ def run(out_dir: Path, quick: bool) -> dict:
 
     write_csv(
         out_dir / "magnet_force_vs_gap.csv",
-        zip(gaps, scaled["pole"], scaled["spacer"], model_pair, model_ferrous, model_steel, ref_steel["pole"]),
+        zip(
+            gaps,
+            scaled["pole"],
+            scaled["spacer"],
+            model_pair,
+            model_ferrous,
+            model_steel,
+            ref_steel["pole"],
+            strict=True,
+        ),
         [
             "face_gap_m",
             "magpylib_pole_pair_N",
@@ -347,7 +356,7 @@ def law_comparison(out_dir: Path, gaps_m: np.ndarray, magpylib_scaled: dict) -> 
         + [f"{law}_{state.replace('-', '')}_N" for (law, state) in curves]
         + [f"magpylib_{m}_NS_N" for m in REFERENCE_MODELS]
     )
-    write_csv(out_dir / "magnet_laws_vs_gap.csv", cols, zip(g, *curves.values(), *mag.values()))
+    write_csv(out_dir / "magnet_laws_vs_gap.csv", cols, zip(g, *curves.values(), *mag.values(), strict=True))
     at = {name: int(np.argmin(np.abs(g - x))) for name, x in (("contact", CONTACT_GAP_M), ("2mm", GAP_2MM_M))}
     out: dict = {"contact_gap_m": CONTACT_GAP_M, "table_mounting": table.mounting}
     for law in ("table", "dipole"):
@@ -372,7 +381,7 @@ def _laws_figure(g, curves, mag, fem):
     fig = Figure(figsize=(12, 5), layout="constrained")
     axes = fig.subplots(1, 2)
     colours = {"N-S": "C0", "N-N": "C3", "N-OFF": "C2"}
-    for ax, log in zip(axes, (False, True)):
+    for ax, log in zip(axes, (False, True), strict=True):
         x = g * 1e3 + (0.05 if log else 0.0)
         for state, c in colours.items():
             for law, style in (("table", "-"), ("dipole", "--")):
@@ -393,8 +402,8 @@ def _laws_figure(g, curves, mag, fem):
             nx = fem["nonlinear_gap_m"] * 1e3 + (0.05 if log else 0.0)
             ny = fem["nonlinear_N"][state]
             ax.plot(nx, np.abs(ny) if log else ny, "x", color=c, ms=8, label=f"{state}: FEM nonlinear steel")
-        for m, style in zip(REFERENCE_MODELS, (":", "-.")):
-            for sign, state in ((1.0, "N-S"), (-1.0, "N-N")):
+        for m, style in zip(REFERENCE_MODELS, (":", "-."), strict=True):
+            for sign, _state in ((1.0, "N-S"), (-1.0, "N-N")):
                 y = sign * mag[m]
                 ax.plot(
                     x,

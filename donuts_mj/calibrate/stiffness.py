@@ -216,7 +216,9 @@ def run(out_dir: Path, quick: bool, profile: Profile | None = None) -> dict:
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["load_N", "deflection_mm", "incremental_N_per_m", "stops_engaged"])
-    for row in zip(curve.loads_N, curve.deflection_m * 1e3, curve.incremental_N_per_m, curve.stops_engaged):
+    for row in zip(
+        curve.loads_N, curve.deflection_m * 1e3, curve.incremental_N_per_m, curve.stops_engaged, strict=True
+    ):
         w.writerow([f"{row[0]:.4f}", f"{row[1]:.4f}", f"{row[2]:.3f}", int(row[3])])
     atomic_write_text(out_dir / "compression.csv", buf.getvalue())
     _plot(

@@ -322,9 +322,9 @@ class Executor:
         kp, km = info["pivot_sep"], info["mover_sep"]
         touching = touching_connectors(sim.data, h)
         pairs = set()
-        for i, k, j, l in touching:
+        for i, ki, j, kj in touching:
             if {i, j} == {lp, lm}:
-                kpv, kmv = (k, l) if i == lp else (l, k)
+                kpv, kmv = (ki, kj) if i == lp else (kj, ki)
                 pairs.add(((sgn * (kpv - kp)) % N_CONNECTORS, (6 + sgn * (kmv - km)) % N_CONNECTORS))
         outcome = classify(self.prim, sgn * orbit, sgn * turn, dist_R, bool(err), contacts=sorted(pairs))
         if interrupted:

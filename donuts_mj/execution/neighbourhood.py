@@ -16,9 +16,9 @@ nothing during a move, so each move gets its own small scene (``build_local_scen
 * **static** modules: every other module whose ring can touch a dynamic module or reach its magnets
   during the move (centre within ``static_reach_R`` of a dynamic module), built as a rigid, jointless
   ring fixed to the world at its rest shape (``builder.static_module_spec``: the same collision
-  geometry and 12 SEP sites as a dynamic module), so contacts and magnet forces on the dynamic modules are unchanged, but no
-  degrees of freedom and no floor contact. Static-static pairs cost nothing (MuJoCo skips bodies
-  welded to the world);
+  geometry and 12 SEP sites as a dynamic module), so contacts and magnet forces on the dynamic
+  modules are unchanged, but no degrees of freedom and no floor contact. Static-static pairs cost
+  nothing (MuJoCo skips bodies welded to the world);
 * every other module is left out (it can neither touch nor pull a dynamic module).
 
 SEP levels of all scene modules go into one ``SEPBank``; static modules keep theirs. Module ids in

@@ -109,7 +109,8 @@ def write_report(
         f"* final COM {s['final_com_distance_R']:.2f} R from the goal (convergence radius"
         f" {s['convergence_radius_R']:g} R): goal {'reached' if s['goal_reached'] else 'not reached'}",
         f"* outcome classes: {outcomes}",
-        f"* {s['total_charges']} capacitor-bank charges, {s['total_energy_J']:.1f} J; {s['sim_time_s']:.1f} s simulated,"
+        f"* {s['total_charges']} capacitor-bank charges, {s['total_energy_J']:.1f} J; "
+        f"{s['sim_time_s']:.1f} s simulated,"
         f" {s['wall_time_s']:.1f} s wall",
         f"* recording: `{rrd}` (open with `rerun {rrd}`)" if rrd else "* recording: none",
         "",

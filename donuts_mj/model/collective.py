@@ -277,7 +277,7 @@ def collective_spec(
     spec = world_spec(profile, floor=floor)
     module_xml = render_module_xml(profile)
     frozen_set = set(frozen)
-    for i, ((cx, cy), th) in enumerate(zip(layout.centres_R, layout.thetas_rad)):
+    for i, ((cx, cy), th) in enumerate(zip(layout.centres_R, layout.thetas_rad, strict=True)):
         child = static_module_spec(profile) if i in frozen_set else mujoco.MjSpec.from_string(module_xml)
         frame = spec.worldbody.add_frame(pos=[cx * R, cy * R, 0.0], quat=list(quat_z(float(th))))
         spec.attach(child, prefix=f"m{i:02d}_", frame=frame)

@@ -252,7 +252,8 @@ def render_module_xml(profile: Profile) -> str:
             f'pos="{_v(-t / 2, half, 0.0)}" mass="{_f(cap_kg)}" material="steel"/>'
         )
         add(
-            f'{i2}<geom name="rod_{p:02d}" class="visual" type="cylinder" size="{_v(g.sep_rod_diameter_m / 2, L / 2 - t)}" '
+            f'{i2}<geom name="rod_{p:02d}" class="visual" type="cylinder" '
+            f'size="{_v(g.sep_rod_diameter_m / 2, L / 2 - t)}" '
             f'pos="{_v(-L / 2, half, 0.0)}" quat="0.707107 0 0.707107 0" mass="{_f(rod_kg)}" material="coil"/>'
         )
         add(
@@ -260,11 +261,12 @@ def render_module_xml(profile: Profile) -> str:
             f'pos="{_v(-L + t / 2, half, 0.0)}" mass="{_f(cap_kg)}" material="steel"/>'
         )
         add(f'{i2}<geom name="cap_{p:02d}" class="cap" pos="{_v(*seg.cap_centre)}"/>')
-        for side, (a, b) in zip("ab", seg.rims):
+        for side, (a, b) in zip("ab", seg.rims, strict=True):
             add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
         if p % (N_CONNECTORS // g.feet) == 0:
             add(
-                f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>'
+                f'{i2}<geom name="foot_{p:02d}" class="foot" '
+                f'pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>'
             )
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
         if p + 1 < N_CONNECTORS:

@@ -54,7 +54,9 @@ def touching_connectors(
     d = np.linalg.norm(sep[:, None, :] - sep[None, :, :], axis=-1)
     close = (d < tolerance_R * handles.radius_m) & (owner[:, None] < owner[None, :])
     a, b = np.nonzero(close)
-    return [(int(owner[x]), int(x % N_CONNECTORS), int(owner[y]), int(y % N_CONNECTORS)) for x, y in zip(a, b)]
+    return [
+        (int(owner[x]), int(x % N_CONNECTORS), int(owner[y]), int(y % N_CONNECTORS)) for x, y in zip(a, b, strict=True)
+    ]
 
 
 @dataclass(frozen=True)

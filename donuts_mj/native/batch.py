@@ -333,7 +333,7 @@ def run_trials(
     budget = np.array([int(nstep if t.nstep is None else t.nstep) for t in trials], dtype=int)
     if np.any(budget < 0):
         raise DonutsError("run_trials: nstep must be >= 0")
-    starts = [_start_data(m, ctl, t) for m, t in zip(models, trials)]
+    starts = [_start_data(m, ctl, t) for m, t in zip(models, trials, strict=True)]
     if mode == "loop":
         return _run_loop(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits)
     return _run_batch(
@@ -386,7 +386,7 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
     error, error_t = [""] * k, np.full(k, np.nan)
     stopped = np.zeros(k, dtype=bool)
     warning = np.zeros((k, len(starts[0].warning)), dtype=int)
-    for i, (trial, d) in enumerate(zip(trials, starts)):
+    for i, (trial, d) in enumerate(zip(trials, starts, strict=True)):
         model = models[i]
         rec.add(i, d.time, d.qpos, d.qvel, {n: getattr(d, n) for n in record})
         seen = np.array([w.number for w in d.warning])

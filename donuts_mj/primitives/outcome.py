@@ -54,8 +54,9 @@ def classify(
     other (orbit within half a pitch of it) and touches the pivot with the expected SEP pair and no
     longer with the start pair (0, 6): the connector state of the kinematic model. Which mover SEP
     faces the pivot fixes the orientation, so no separate turn window applies (bonded flexible
-    rings rest with turns of 44-50 deg for the roll's rigid-disc 60). Without ``contacts`` the rigid-disc window (orbit within
-    +-7.5 deg of the target) is used instead (``strict``; reported beside it).
+    rings rest with turns of 44-50 deg for the roll's rigid-disc 60). Without ``contacts`` the
+    rigid-disc window (orbit within +-7.5 deg of the target) is used instead (``strict``; reported
+    beside it).
     """
     if error or not all(map(math.isfinite, (orbit_deg, turn_deg, dist_R))):
         return "other"

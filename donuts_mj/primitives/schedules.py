@@ -223,7 +223,7 @@ def _from_sequence(
     first_m, first_p = _parse_state(states[0])
     initial: dict[str, dict[int, float]] = {MOVER: {}, PIVOT: {}}
     for places, letters, role in ((mover_places, first_m, MOVER), (PIVOT_PLACES, first_p, PIVOT)):
-        for sep, ch in zip(places, letters):
+        for sep, ch in zip(places, letters, strict=True):
             if ch != "X":
                 initial[role][sep] = _LEVEL[_LETTER[ch]]
     events: list[PulseEvent] = []
@@ -234,7 +234,7 @@ def _from_sequence(
         step_end = t
         for role, places, old, new in ((MOVER, mover_places, prev[0], cur[0]), (PIVOT, PIVOT_PLACES, prev[1], cur[1])):
             start = t
-            for sep, a, b in zip(places, old, new):
+            for sep, a, b in zip(places, old, new, strict=True):
                 if a == b or b == "X":
                     continue
                 kind = _LETTER[b]

@@ -20,8 +20,9 @@ rigid-disc window without it is ``outcome_strict``). A simulation that blows up 
 an error of the trial (recorded by the sweep runner), never an outcome class.
 
 Spread: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
-(seeded by ``donuts_core.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
-2.85) N/m (paper 3.3; the hinge stiffness scales with it), table and module friction x U(0.8, 1.2),
+(seeded by ``donuts_core.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at
++-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01, 2.85) N/m (paper 3.3; the hinge stiffness
+scales with it), table and module friction x U(0.8, 1.2),
 module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). Monte Carlo over many trials:
 ``donuts_mj.primitives.montecarlo``.
 """
@@ -527,7 +528,7 @@ def run_trial(
     # of the mover (recorded as pivot_turn_deg, with pivot_shift_mm).
     orbit, turn, pivot_turn = run.angles_deg()
     state = sim.module_state()
-    touching = [(k, l) for (i, k, j, l) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
+    touching = [(ki, kj) for (i, ki, j, kj) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
     out: dict[str, Any] = {
         "outcome": classify(prim, orbit, turn, dist_R, contacts=touching),
         "outcome_strict": classify(prim, orbit, turn, dist_R),

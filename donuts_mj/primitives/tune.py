@@ -54,7 +54,7 @@ SPACE: tuple[tuple[str, float, float], ...] = (
 
 def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed") -> dict[str, Any]:
     """A decision vector -> trial parameters (see :data:`SPACE`)."""
-    v = {name: float(val) for (name, _, _), val in zip(SPACE, x)}
+    v = {name: float(val) for (name, _, _), val in zip(SPACE, x, strict=True)}
     variant = GEAR_VARIANTS[int(math.floor(v["variant"]))]
     return {
         "primitive": "gear",

@@ -72,7 +72,7 @@ def rrd_video_samples(path: str | os.PathLike, entity: str = E_VIDEO) -> list[tu
         rb = c.to_record_batch()
         col = rb.column("VideoStream:sample").to_pylist()
         times = rb.column("sim_time").cast("int64").to_pylist()
-        for t, sample in zip(times, col):
+        for t, sample in zip(times, col, strict=True):
             if sample:
                 out.append((int(t), bytes(sample[0])))
     out.sort(key=lambda x: x[0])

@@ -13,7 +13,8 @@ simulated second). ``execution.json`` is rewritten atomically after every move, 
 interrupted run (Ctrl-C, SIGTERM: the current move is cut short and recorded, the recording
 closed; SIGKILL: the last write stands) leaves a valid file covering the moves done so far.
 An existing ``--out`` is refused unless ``--force``. A progress bar (moves done of the moves known,
-ETA from the moves still planned) goes to stderr unless ``--no-progress``. Beside it go the run report ``OUT_report.md`` and its figure ``OUT_report_paths.png``.
+ETA from the moves still planned) goes to stderr unless ``--no-progress``. Beside it go the run
+report ``OUT_report.md`` and its figure ``OUT_report_paths.png``.
 Design and file schema: docs/executor.md.
 """
 

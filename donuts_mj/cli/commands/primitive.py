@@ -6,8 +6,9 @@ each outcome class. ``--out`` writes the per-trial outcomes and the summary as J
 through ``donuts_core.sweep`` (``--workers``, ``--scheduler``, ``--resume``); the per-trial results
 store goes next to ``--out`` (``result.json`` -> ``result.runs/``), so that rerunning the same
 command with ``--resume`` continues an interrupted run; ``--runs DIR`` puts it elsewhere. Without
-``--out`` or ``--runs`` the store is temporary (removed at the end, not resumable). Trials are batched on threads of this
-process (``--threads``; the default with the native SEP plugin and no ``--workers``/``--scheduler``).
+``--out`` or ``--runs`` the store is temporary (removed at the end, not resumable). Trials are
+batched on threads of this process (``--threads``; the default with the native SEP plugin and no
+``--workers``/``--scheduler``).
 
 Every value is checked before the first trial runs (a profile override exactly as a profile file,
 the outputs writable). A trial that raises (a simulation that blew up) is an error, not an

@@ -204,7 +204,8 @@ def _refine(args: argparse.Namespace) -> int:
     best = min(res.evaluations, key=lambda e: e["score"])
     lo, hi = wilson_ci(best["successes"], best["trials"])
     print(
-        f"tune refine: {len(res.evaluations)} candidates of {args.refine} x {args.trials} fresh trials (seed {args.seed})"
+        f"tune refine: {len(res.evaluations)} candidates of {args.refine} x {args.trials} fresh trials "
+        f"(seed {args.seed})"
     )
     for e in sorted(res.evaluations, key=lambda e: e["score"])[:5]:
         print(f"  {e['successes']}/{e['trials']} (search {e['search_success_rate']:.0%}): {json.dumps(e['params'])}")
