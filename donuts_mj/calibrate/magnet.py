@@ -71,6 +71,7 @@ def _sep_magnet(model: str, face_xy, normal_xy, j_rod_T: float):
     normal = np.array([normal_xy[0], normal_xy[1], 0.0])
     angle = math.atan2(normal[1], normal[0])
     orientation = Rotation.from_rotvec([0.0, 0.0, angle]) * Rotation.from_rotvec([0.0, math.pi / 2, 0.0])
+    magnet: magpy.magnet.Cuboid | magpy.magnet.Cylinder
     if model == "pole":
         flux_scale = (math.pi / 4 * ROD_DIAMETER_M**2) / CAP_SIDE_M**2  # same flux as the rod
         magnet = magpy.magnet.Cuboid(
@@ -356,7 +357,7 @@ def law_comparison(out_dir: Path, gaps_m: np.ndarray, magpylib_scaled: dict) -> 
         + [f"{law}_{state.replace('-', '')}_N" for (law, state) in curves]
         + [f"magpylib_{m}_NS_N" for m in REFERENCE_MODELS]
     )
-    write_csv(out_dir / "magnet_laws_vs_gap.csv", cols, zip(g, *curves.values(), *mag.values(), strict=True))
+    write_csv(out_dir / "magnet_laws_vs_gap.csv", zip(g, *curves.values(), *mag.values(), strict=True), cols)
     at = {name: int(np.argmin(np.abs(g - x))) for name, x in (("contact", CONTACT_GAP_M), ("2mm", GAP_2MM_M))}
     out: dict = {"contact_gap_m": CONTACT_GAP_M, "table_mounting": table.mounting}
     for law in ("table", "dipole"):

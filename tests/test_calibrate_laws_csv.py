@@ -1,0 +1,29 @@
+"""magnet_laws_vs_gap.csv of ``donuts calibrate magnet``: a header, then one row of numbers per gap.
+
+Regression: ``law_comparison`` passed the header and the rows to ``write_csv(path, rows, fields)``
+the wrong way round, so the file held the rows as one header line of tuples and the column names
+split into letters (the calibration test only checked that the file is not empty).
+"""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+
+from donuts_mj.calibrate.magnet import REFERENCE_MODELS, law_comparison
+
+
+def test_law_comparison_csv_has_header_and_numeric_rows(tmp_path):
+    gaps_m = np.linspace(0.0, 4e-3, 5)
+    law_comparison(tmp_path, gaps_m, {m: np.linspace(1.0, 0.1, 5) for m in REFERENCE_MODELS})
+    with open(tmp_path / "magnet_laws_vs_gap.csv", newline="") as fh:
+        header, *rows = list(csv.reader(fh))
+    assert header[0] == "face_gap_m"
+    assert header[-len(REFERENCE_MODELS) :] == [f"magpylib_{m}_NS_N" for m in REFERENCE_MODELS]
+    # the gaps, plus the contact and 2 mm gaps the summary reads (unique, sorted)
+    assert len(rows) >= len(gaps_m)
+    values = np.array(rows, dtype=float)
+    assert values.shape[1] == len(header)
+    assert np.all(np.diff(values[:, 0]) > 0)
+    assert np.all(np.isfinite(values))
