@@ -8,9 +8,12 @@ import os
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 from donuts_core.errors import DonutsError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _current_umask() -> int:
@@ -158,12 +161,12 @@ def write_csv(
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(list(fields))
     for r in rows:
-        values = [r.get(k, "") for k in fields] if dict_rows else list(r)
+        values = [cast(Mapping[str, Any], r).get(k, "") for k in fields] if dict_rows else list(r)
         w.writerow([cell(v) for v in values])
     return atomic_write_text(path, buf.getvalue())
 
 
-def save_figure(fig: Any, path: str | os.PathLike, dpi: int = 130) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save a matplotlib figure as PNG through a temporary file and a rename."""
     return atomic_write_with(
         path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"), suffix=".png"

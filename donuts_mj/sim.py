@@ -23,7 +23,7 @@ such a model (its plugin then sees every level at 0 and adds nothing).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -34,6 +34,11 @@ from donuts_mj.magnets import _kernels
 from donuts_mj.model.collective import Handles, module_handles
 from donuts_mj.model.params import Profile
 from donuts_mj.model.readback import module_centres_m, module_orientations_rad, sep_positions_m, touching_connectors
+
+if TYPE_CHECKING:
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.magnets.field import SEPForceField
+    from donuts_mj.magnets.law import SEPParams
 
 # MuJoCo warnings that mean the state is garbage (MuJoCo has just reset it).
 _FATAL_WARNINGS = (
@@ -88,7 +93,7 @@ class Simulation:
         model: mujoco.MjModel,
         data: mujoco.MjData,
         profile: Profile,
-        sep_bank: Any = None,
+        sep_bank: SEPBank | None = None,
         handles: Handles | None = None,
         owner: np.ndarray | None = None,
         sep_backend: str | None = None,
@@ -129,11 +134,11 @@ class Simulation:
         self._applied = np.zeros((h.n_modules * N_CONNECTORS, 6))
         # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.sep.SEPForceField);
         # same force law as donuts_mj.sep.sep_forces, which stays the reference.
-        self._field = None
+        self._field: SEPForceField | None = None
         if sep_bank is not None:
             from donuts_mj.magnets.field import SEPForceField  # lazy: only runs with magnets
 
-            self._field = SEPForceField(self._owner, self._sep_params)
+            self._field = SEPForceField(self._owner, self.sep_params)
         self._field_version = -1
         self._bank_key: tuple[Any, Any] = (None, None)  # (bank, bank.version) levels were read at
         self._level = np.zeros(h.n_modules * N_CONNECTORS)
@@ -203,7 +208,7 @@ class Simulation:
             normal,
             ctl.levels(d).reshape(-1),
             self._owner,
-            self._sep_params,
+            self.sep_params,
             pull_factor=None if np.all(f == 1.0) else f,
         )
         return force
@@ -214,6 +219,13 @@ class Simulation:
         return float(self.data.time)
 
     # -- magnets -------------------------------------------------------------------------------
+    @property
+    def sep_params(self) -> SEPParams:
+        """The SEP law the magnets follow (the profile's); only a simulation with a bank has it."""
+        if self._sep_params is None:
+            raise DonutsError("Simulation: no SEP bank, so no SEP parameters")
+        return self._sep_params
+
     def _clear_sep_forces(self) -> None:
         """Take back every magnet wrench written so far, keeping any force the user applied."""
         if len(self._rows):
@@ -255,6 +267,8 @@ class Simulation:
             pos = d.site_xpos.reshape(-1)[self._xy_idx]  # (M, 2) SEP face points
             normal = d.site_xmat.reshape(-1)[self._nrm_idx]  # site x axis = outward SEP normal
         field = self._field
+        if field is None:
+            raise DonutsError("Simulation: give the SEP bank when the simulation is made (sep_bank=), not later")
         rows, force, torque_dip, dip = field.evaluate(pos, normal, level, level_changed=changed)
         # the rows that take part changed (the length test also keeps the kernel's writes in bounds
         # should the field have been replaced by another one)

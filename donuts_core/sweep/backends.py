@@ -5,6 +5,7 @@ cluster."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator
@@ -89,13 +90,12 @@ class RunnerOptions:
     @staticmethod
     def from_args(args: argparse.Namespace, **overrides: Any) -> RunnerOptions:
         """Options from a namespace parsed with :func:`add_runner_arguments` (missing ones default)."""
-        kw = {
-            "workers": getattr(args, "workers", None),
-            "scheduler": getattr(args, "scheduler", None),
-            "resume": bool(getattr(args, "resume", False)),
-        }
-        kw.update(overrides)
-        return RunnerOptions(**kw)
+        base = RunnerOptions(
+            workers=getattr(args, "workers", None),
+            scheduler=getattr(args, "scheduler", None),
+            resume=bool(getattr(args, "resume", False)),
+        )
+        return dataclasses.replace(base, **overrides)
 
 
 # --------------------------------------------------------------------------------------------

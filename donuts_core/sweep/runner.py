@@ -261,7 +261,7 @@ class Sweep:
             )
         return {i: r for i, r in done.items() if i < len(self.trials)}
 
-    def _check_settings(self, old: Any) -> None:
+    def _check_settings(self, old: object) -> None:
         """Refuse to resume a run made with other settings, naming each that differs."""
         old = old if isinstance(old, dict) else {}
 

@@ -73,7 +73,7 @@ class Bound:
 def load_space(path: str | Path | None = None) -> tuple[Bound, ...]:
     """The search space (default: the shipped ``models/calibration/bench_space.toml``)."""
     if path is None:
-        text = resources.files("donuts_mj.models").joinpath("calibration", "bench_space.toml").read_text()
+        text = resources.files("donuts_mj.models").joinpath("calibration").joinpath("bench_space.toml").read_text()
         where = "bench_space.toml"
     else:
         where = str(path)
@@ -207,7 +207,7 @@ def run_candidates(
     in its manifest, so that ``--resume`` with other search settings is refused, naming the setting).
 
     Raises :class:`TrialsFailed` (exit status 1) if a trial raised: an error, never an outcome."""
-    plist = []
+    plist: list[dict[str, Any]] = []
     for c, values in enumerate(candidates):
         p = _trial_params(values, base)
         plist.extend({**p, "candidate": c, "mc_seed": int(s)} for s in seeds)

@@ -172,7 +172,8 @@ class Executor:
         profile: the physical profile; ``primitive``: the gear-like primitive to execute.
         settings: :class:`ExecutorSettings`.
         recording: an object with ``log_scene/log_sim/log_event/log_frame`` or None.
-        on_record: called with (executor, record) after every move record (write execution.json).
+        on_record: called with (executor, record) after every move record (write execution.json);
+            record is None when the run's state changed without a new move record.
         should_stop: polled during physics; True ends the run ("interrupted").
     """
 
@@ -187,7 +188,7 @@ class Executor:
         *,
         seed: int = 0,
         recording: Any = None,
-        on_record: Callable[[Executor, dict], None] | None = None,
+        on_record: Callable[[Executor, dict | None], None] | None = None,
         should_stop: Callable[[], bool] | None = None,
         meta: Mapping[str, Any] | None = None,
     ) -> None:
@@ -635,7 +636,7 @@ class Executor:
         seed = int(self.plan.get("seed", 0)) + 1000 * (len(self.replans) + 1) + self.seed
         t0 = time.perf_counter()
         try:
-            result = get_planner(name)(sc, seed=seed, **params)
+            result = get_planner(str(name))(sc, seed=seed, **params)
         except Exception as exc:  # a planner failing on the snapped state: stop, honestly
             self.status = "gave_up"
             self.error = f"re-plan with {name} failed: {type(exc).__name__}: {exc}"

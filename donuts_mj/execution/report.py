@@ -12,11 +12,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from donuts_core.fileio import atomic_write_text, save_figure
 
 
-def physical_com_path(execution: Mapping[str, Any], start_R: Sequence[Sequence[float]]) -> np.ndarray:
+def physical_com_path(execution: Mapping[str, Any], start_R: ArrayLike) -> np.ndarray:
     """(moves + 1, 2) COM after each executed move: the start layout with each record's mover put
     where the physics left it (``achieved_pose``), or where the resync snapped it."""
     centres = np.array(start_R, dtype=float)

@@ -8,7 +8,7 @@ import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json
@@ -20,7 +20,7 @@ class MoveProgress:
     """The executor's progress callback as a bar on stderr: moves done of the moves known so far
     (done + still planned), achieved fraction, ETA for the moves still planned."""
 
-    def __init__(self, stream: Any = None) -> None:
+    def __init__(self, stream: TextIO | None = None) -> None:
         self.bar = Progress("moves", 0, stream=stream if stream is not None else sys.stderr, ok_word="achieved")
 
     def __call__(self, done: int, total: int, record: dict) -> None:
@@ -87,9 +87,9 @@ def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts")
         ) from None
     # --video alone writes only the MP4 (no .rrd beside it that nobody asked for)
     return Recording(
-        None if rrd is None else str(rrd),
+        rrd,
         app_id=app_id,
-        video_path=None if video is None else str(video),
+        video_path=video,
         render=video is not None,
     )
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from importlib import resources
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,7 @@ TABLE_FIELDS = tuple(SEPTable.__dataclass_fields__)
 
 
 def table_from_npz(data) -> SEPTable:
-    kw = {}
+    kw: dict[str, Any] = {}
     for f in TABLE_FIELDS:
         v = data[f]
         if f == "mounting":

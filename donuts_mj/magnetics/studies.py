@@ -16,6 +16,7 @@ the summaries: force along the line between the faces, attraction positive.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -196,7 +197,7 @@ def contact_states(
     """
     ms = ms or fem.MeshSettings()
     model = fem.Model(_aligned_scene(mounting, gap_mm), ms)
-    out = {}
+    out: dict[str, Any] = {}
     for name, levels in (("ns", (1.0, -1.0)), ("nn", (1.0, 1.0)), ("noff", (1.0, 0.0))):
         J = [J_T * levels[0], J_T * levels[1]]
         gf = model.solve_nonlinear(J)

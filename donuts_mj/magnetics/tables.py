@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -553,7 +554,7 @@ def compare_with_fem(tab, poses: dict) -> dict:
             )
     ref_F = max(abs(r["fem_F"][0]) for r in rows if r["state"] == "ns")
     ref_t = max(abs(r["fem_tau"]) for r in rows)
-    out = {"rows": rows}
+    out: dict[str, Any] = {"rows": rows}
     for key, fn, ref in (
         ("bisector", lambda r: (r["fem_F"][0], r["law_F"][0]), ref_F),
         ("lateral", lambda r: (r["fem_F"][1], r["law_F"][1]), ref_F),

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -65,7 +66,7 @@ def magpylib_cylinder(ms=None, gaps=(1.0, 5.0)) -> dict:
     g = SEPGeometry()
     L, D, t = g.rod_length_mm * 1e-3, g.rod_diameter_mm * 1e-3, g.cap_thickness_mm * 1e-3
     rigid = Alnico5(mu_rec=1.0)
-    out = {"field": [], "force": []}
+    out: dict[str, Any] = {"field": [], "force": []}
     # field of one rod
     scene = fem.Scene("radial", (fem.PlacedSEP(0, 0, 0),), quarter=True, caps=False)
     model = fem.Model(scene, ms, alnico=rigid)
@@ -188,7 +189,7 @@ def run_all(quick: bool = False, log=print) -> dict:
     from donuts_mj.magnetics.pipeline import quick_mesh
 
     ms = quick_mesh() if quick else fem.MeshSettings()
-    res = {"quick": quick}
+    res: dict[str, Any] = {"quick": quick}
     checks = [
         ("magpylib_cylinder", lambda: magpylib_cylinder(ms, gaps=(1.0,) if quick else (1.0, 5.0))),
         (
@@ -228,7 +229,7 @@ def third_law_from_poses(poses_dir) -> dict:
     """
     from pathlib import Path
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for path in sorted(Path(poses_dir).glob("*.npz")):
         with np.load(path) as r:
             d = (r["p_b"] - r["p_a"]) * 1e-3

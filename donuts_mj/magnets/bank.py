@@ -7,6 +7,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -121,7 +122,8 @@ class SEPBank:
         module's bank frees up, whichever is later.
         """
         self._check_module(module)
-        seps = (sep,) if np.isscalar(sep) else tuple(sep)
+        # np.isscalar: a float index is refused below by name, not by tuple()
+        seps = (cast(int, sep),) if np.isscalar(sep) else tuple(cast(Sequence[int], sep))
         if not seps or len(set(seps)) != len(seps):
             raise DonutsError(f"schedule: give one or more distinct SEP indices, got {sep!r}")
         for s in seps:

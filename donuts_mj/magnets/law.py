@@ -379,7 +379,7 @@ def sep_forces(pos, normal, level, owner, params: SEPParams, *, pair_method: str
     if not (len(normal) == len(level) == len(owner) == m_count):
         raise DonutsError("sep_forces: pos, normal, level and owner must describe the same SEPs")
     force = np.zeros((m_count, 2))
-    torque = np.zeros(m_count)
+    torque: np.ndarray = np.zeros(m_count)
     f = None if pull_factor is None else _pull_factor(pull_factor, m_count)
     if m_count < 2 or not np.any(level):
         return force, torque

@@ -18,7 +18,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -27,6 +27,9 @@ else:  # pragma: no cover - Python 3.10
 
 from donuts_core.constants import N_CONNECTORS
 from donuts_core.errors import DonutsError
+
+if TYPE_CHECKING:
+    from donuts_mj.magnets.law import SEPParams
 
 
 class ProfileError(DonutsError):
@@ -137,7 +140,7 @@ class Profile:
     #: dotted key -> where the number comes from (paper section, datasheet, calibrated, assumed).
     sources: Mapping[str, str] = field(default_factory=dict, compare=False)
 
-    def sep_params(self) -> Any:
+    def sep_params(self) -> SEPParams:
         """The SEP force-law parameters as ``donuts_mj.magnets.law.SEPParams`` (imported lazily)."""
         from donuts_mj.magnets.law import SEPParams
 
@@ -412,7 +415,7 @@ def load_profile(name_or_path: str | Path = "nominal") -> Profile:
         name = text_path.stem
     else:
         name = str(name_or_path)
-        res = resources.files("donuts_mj.models").joinpath("profiles", f"{name}.toml")
+        res = resources.files("donuts_mj.models").joinpath("profiles").joinpath(f"{name}.toml")
         if not res.is_file():
             available = sorted(
                 p.name[:-5]
@@ -437,7 +440,7 @@ def render_profile(base: str, values: Mapping[str, Any], source: Callable[[str, 
     """
     import re
 
-    text = resources.files("donuts_mj.models").joinpath("profiles", f"{base}.toml").read_text()
+    text = resources.files("donuts_mj.models").joinpath("profiles").joinpath(f"{base}.toml").read_text()
     pending = dict(values)
     section = None
     lines = []

@@ -39,7 +39,7 @@ import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -47,6 +47,11 @@ import numpy as np
 from donuts_core.constants import N_CONNECTORS
 from donuts_core.errors import DonutsError
 from donuts_mj._native_loader import LoadStatus, library_path, load
+
+if TYPE_CHECKING:
+    from donuts_mj.magnetics.law import SEPTable
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.magnets.law import SEPParams
 
 PLUGIN_NAME = "donuts.sep"
 INSTANCE_NAME = "sep_magnets"
@@ -223,7 +228,7 @@ def _count_modules(spec: mujoco.MjSpec) -> int:
     return n
 
 
-def table_numeric(tab: Any) -> np.ndarray:
+def table_numeric(tab: SEPTable) -> np.ndarray:
     """The table law's data as the plugin reads it (``TABLE_HEADER``, then the arrays), float64."""
     from donuts_mj.magnetics.geometry import SREF_A_MM, SREF_B_MM
     from donuts_mj.magnetics.law import PLATE_PULL_N
@@ -448,7 +453,7 @@ def _plugin_config(model: mujoco.MjModel, instance: int) -> dict[str, str]:
 
 
 def level_controls(
-    bank: Any, t0_s: float, dt_s: float, nstep: int, act: np.ndarray, ctrl0: np.ndarray
+    bank: SEPBank, t0_s: float, dt_s: float, nstep: int, act: np.ndarray, ctrl0: np.ndarray
 ) -> tuple[np.ndarray, float]:
     """The ctrl sequence that drives ``bank``'s levels over ``nstep`` steps from time ``t0_s``.
 
@@ -488,7 +493,7 @@ def level_controls(
     return out, t
 
 
-def strength_to_pull_factor(pull_N: float | np.ndarray, params: Any) -> np.ndarray:
+def strength_to_pull_factor(pull_N: float | np.ndarray, params: SEPParams) -> np.ndarray:
     """Pull factor(s) for SEP pulls ``pull_N`` (N) given the model's configured parameters."""
     f = np.asarray(pull_N, dtype=float) / float(params.pull_at_contact_N)
     if not np.all(np.isfinite(f)) or np.any(f < 0):

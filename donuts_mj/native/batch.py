@@ -43,13 +43,17 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from donuts_core.errors import DonutsError
 from donuts_mj.native import SEPControls, level_controls
+
+if TYPE_CHECKING:
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.model.params import Profile
 
 _FATAL = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 _SPEC = mujoco.mjtState
@@ -75,7 +79,7 @@ class BatchTrial:
         nstep: steps of this trial (default: the ``nstep`` of :func:`run_trials`).
     """
 
-    bank: Any = None
+    bank: SEPBank | None = None
     levels: np.ndarray | None = None
     qpos: np.ndarray | None = None
     qvel: np.ndarray | None = None
@@ -92,7 +96,7 @@ class VelocityLimits:
     qvel_max: np.ndarray
 
     @staticmethod
-    def of(model: mujoco.MjModel, profile: Any) -> VelocityLimits:
+    def of(model: mujoco.MjModel, profile: Profile) -> VelocityLimits:
         """The limits ``Simulation`` uses for ``profile`` (numerics.max_speed/max_spin)."""
         n = profile.numerics
         slide = model.jnt_type[model.dof_jntid] == mujoco.mjtJoint.mjJNT_SLIDE
@@ -183,6 +187,7 @@ def _start_data(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial) -> m
         ctl.set_levels(d, bank.levels)
     else:
         lv = trial.levels
+        assert lv is not None  # checked above: a bank or levels, one of them
         if lv.ndim not in (2, 3) or lv.reshape(len(lv), -1).shape[1] != ctl.act.size or not len(lv):
             raise DonutsError(f"BatchTrial.levels must be (nstep, {ctl.act.size}) or (nstep, {ctl.n_modules}, 12)")
         ctl.set_levels(d, lv[0])
@@ -190,7 +195,7 @@ def _start_data(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial) -> m
     return d
 
 
-def schedule_levels(bank: Any, nstep: int, dt_s: float, t0_s: float = 0.0) -> np.ndarray:
+def schedule_levels(bank: SEPBank, nstep: int, dt_s: float, t0_s: float = 0.0) -> np.ndarray:
     """(nstep, N * 12) levels of every step of ``bank``'s schedule from time ``t0_s`` (a copy of
     the bank is advanced; ``bank`` is left as it is): what a bank-driven trial's controls are."""
     import copy
@@ -205,10 +210,10 @@ class _Recorder:
     """Per-trial sample storage (lists, stacked at the end)."""
 
     def __init__(self, k: int, record: Sequence[str]) -> None:
-        self.time = [[] for _ in range(k)]
-        self.qpos = [[] for _ in range(k)]
-        self.qvel = [[] for _ in range(k)]
-        self.fields = {name: [[] for _ in range(k)] for name in record}
+        self.time: list[list[float]] = [[] for _ in range(k)]
+        self.qpos: list[list[np.ndarray]] = [[] for _ in range(k)]
+        self.qvel: list[list[np.ndarray]] = [[] for _ in range(k)]
+        self.fields: dict[str, list[list[np.ndarray]]] = {name: [[] for _ in range(k)] for name in record}
 
     def add(self, i: int, t: float, qpos: np.ndarray, qvel: np.ndarray, fields: dict[str, np.ndarray]) -> None:
         self.time[i].append(float(t))
@@ -370,6 +375,7 @@ def _control_rows(
     if trial.bank is not None:
         ctrl, _ = level_controls(trial.bank, t0, model.opt.timestep, n, ctl.act, ctrl0)
     else:
+        assert trial.levels is not None  # a trial without a bank has levels (_start_data)
         lv = trial.levels.reshape(len(trial.levels), -1)
         if done + n > len(lv):
             raise DonutsError(f"BatchTrial.levels has {len(lv)} steps, the trial runs {done + n}")
@@ -464,8 +470,8 @@ def _run_batch(
     ncontrol = mujoco.mj_stateSize(model, _CONTROL_SPEC)
     while active.any():
         if controller is not None:
-            for i in np.flatnonzero(active):
-                xf, stop = controller(rec.sample(int(i)))
+            for i in map(int, np.flatnonzero(active)):
+                xf, stop = controller(rec.sample(i))
                 if xf is not None:
                     xfrc_rows[i] = np.asarray(xf, dtype=float).reshape(model.nbody, 6)
                 if stop:

@@ -10,7 +10,7 @@ computation as in a worker process, so the rows are identical (except the timing
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,14 +103,14 @@ def monte_carlo(
     """
     from donuts_core.sweep import Sweep
 
-    fn: Any = run_trial
+    fn: Callable[..., dict[str, Any]] = run_trial
     if threads is not None:
         options = dataclasses.replace(options or RunnerOptions(), threads=int(threads), scheduler=None)
         fn = BatchedTrial()
     sweep = Sweep(
         fn,
         [dict(params) for _ in range(int(trials))],
-        out_dir,
+        Path(out_dir),
         name=name,
         sweep_seed=int(seed),
         ephemeral=ephemeral,

@@ -42,7 +42,7 @@ from donuts_core.constants import N_CONNECTORS
 from donuts_core.errors import DonutsError
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.magnets.law import sep_forces
-from donuts_mj.model.collective import Layout, collective_spec, compile_collective
+from donuts_mj.model.collective import CompiledCollective, Layout, collective_spec, compile_collective
 from donuts_mj.model.params import Profile, load_profile
 from donuts_mj.model.readback import (
     ContactProbe,
@@ -108,7 +108,7 @@ class TrialParams:
             raise DonutsError(f"trial parameter time_scale must be > 0, got {self.time_scale}")
 
     @classmethod
-    def from_mapping(cls, params: Mapping[str, Any]) -> TrialParams:
+    def from_mapping(cls, params: TrialParams | Mapping[str, Any]) -> TrialParams:
         """From a parameter dict (a sweep's trial); unknown keys are refused by name."""
         if isinstance(params, TrialParams):
             return params
@@ -191,7 +191,7 @@ def profile_schedule(profile: str) -> dict[str, Any]:
     if p.suffix == ".toml":
         side = p.with_suffix(".schedule.json")
         return json.loads(side.read_text()) if side.is_file() else {}
-    res = resources.files("donuts_mj.models").joinpath("profiles", f"{profile}.schedule.json")
+    res = resources.files("donuts_mj.models").joinpath("profiles").joinpath(f"{profile}.schedule.json")
     return json.loads(res.read_text()) if res.is_file() else {}
 
 
@@ -222,13 +222,16 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
 
 @dataclass
 class Scene:
+    """One trial's scene: its simulation, the parameters it was built from, the mover's bodies."""
+
     sim: Simulation
     profile: Profile
     primitive: Primitive
     mover_bodies: np.ndarray
     mover_body_mass: np.ndarray
     hold: str
-    collective: Any = None  # the compiled scene (model, handles): another trial on the same model
+    #: the compiled scene (model, handles): another trial on the same model runs on it (scene_on)
+    collective: CompiledCollective
 
 
 def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float = 0.0) -> Scene:
@@ -263,7 +266,7 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
     return scene_on(col, hold, profile, prim)
 
 
-def scene_on(col: Any, hold: str, profile: Profile, prim: Primitive) -> Scene:
+def scene_on(col: CompiledCollective, hold: str, profile: Profile, prim: Primitive) -> Scene:
     """A fresh trial scene on the compiled scene ``col`` of :func:`build_scene` (its own ``MjData``,
     SEP bank and schedule): trials that share a model run on one compiled model."""
     model, handles, data = col.model, col.handles, col.make_data()
@@ -308,9 +311,10 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
     h, d = sim.handles, sim.data
     pos = sep_positions_m(d, h).reshape(-1, 2)
     normal = d.site_xmat[h.sep_site.reshape(-1)][:, [0, 3]]
+    assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     level = np.asarray(sim.sep_bank.levels).reshape(-1)
     owner = np.repeat(np.arange(h.n_modules), N_CONNECTORS)
-    F, tau = sep_forces(pos, normal, level, owner, sim._sep_params)
+    F, tau = sep_forces(pos, normal, level, owner, sim.sep_params)
     rows = slice(MOVER_ID * N_CONNECTORS, (MOVER_ID + 1) * N_CONNECTORS)
     c = pos.reshape(h.n_modules, N_CONNECTORS, 2).mean(axis=1)
     cm, cp = c[MOVER_ID], c[PIVOT_ID]
@@ -354,6 +358,7 @@ def _trace_row(
         **_magnet_on_mover(sim),
         "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
     }
+    assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     levels = sim.sep_bank.levels
     for role, module in (("pivot", PIVOT_ID), ("mover", MOVER_ID)):
         for k in range(N_CONNECTORS):
@@ -477,7 +482,7 @@ class SceneCache:
         import threading
 
         self.maxsize = int(maxsize)
-        self._models: list[tuple[tuple[Any, ...], Any]] = []  # (key, collective); keys compare by ==
+        self._models: list[tuple[tuple[Any, ...], CompiledCollective]] = []  # (key, collective); keys compare by ==
         self._lock = threading.Lock()
         self.compiled = 0  # models compiled (for tests and benchmarks)
         self.reused = 0

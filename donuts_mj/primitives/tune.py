@@ -35,12 +35,15 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from donuts_core.errors import DonutsError
 from donuts_mj.primitives.schedules import GEAR_VARIANTS, build
+
+if TYPE_CHECKING:
+    from donuts_core.sweep import RunnerOptions
 
 SPACE: tuple[tuple[str, float, float], ...] = (
     ("sep.pull_at_contact_N", 0.8, 2.0),
@@ -112,7 +115,7 @@ def run_tune(
     seed: int = 0,
     reading: str = "roll",
     hold: str = "fixed",
-    options: Any = None,
+    options: RunnerOptions | None = None,
     log: Callable[[str], None] | None = None,
 ) -> TuneResult:
     """Run the search; every generation is one resumable Sweep in ``out_dir``."""
@@ -220,7 +223,7 @@ def refine_candidates(
     trials: int = 40,
     seed: int = 7,
     hold: str | None = None,
-    options: Any = None,
+    options: RunnerOptions | None = None,
     log: Callable[[str], None] | None = None,
 ) -> TuneResult:
     """Race the ``top`` best candidates of a finished search on ``trials`` FRESH common seeds.

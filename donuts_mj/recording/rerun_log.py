@@ -34,7 +34,7 @@ import time as _time
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -45,6 +45,10 @@ from donuts_mj.model.params import N_CONNECTORS
 from donuts_mj.model.readback import module_centres_m, module_orientations_rad
 from donuts_mj.recording.rrd import E_VIDEO
 from donuts_mj.recording.video import H264Encoder, ensure_headless_gl
+
+if TYPE_CHECKING:
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.sim import Simulation
 
 #: m per R (a DONUT's radius, 23 mm) when no simulation told us its own ``handles.radius_m``.
 R_M = 0.023
@@ -99,6 +103,12 @@ _RED = np.array([230, 30, 30], dtype=float)
 _BLUE = np.array([30, 80, 230], dtype=float)
 
 
+def _rgb(colour: np.ndarray) -> tuple[int, int, int]:
+    """An (r, g, b) tuple of ints from a colour row."""
+    r, g, b = (int(x) for x in colour[:3])
+    return r, g, b
+
+
 def module_colours(n: int) -> np.ndarray:
     """(n, 3) uint8, the colour of each module (tab10, cycled)."""
     return _PALETTE[np.arange(n) % len(_PALETTE)]
@@ -127,6 +137,13 @@ def kinetic_energy_J(model: mujoco.MjModel, data: mujoco.MjData) -> float:
 def _xyz(xy: np.ndarray, z: float = Z_M) -> np.ndarray:
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     return np.column_stack([xy, np.full(len(xy), z)])
+
+
+def _close_if_alive(ref: weakref.ref[Recording]) -> None:
+    """Close the referenced recording if it still exists (the atexit hook)."""
+    r = ref()
+    if r is not None:
+        r.close()
 
 
 class _Path:
@@ -239,7 +256,7 @@ class Recording:
         self._lv_logged: np.ndarray | None = None
         self._charges_base = np.zeros(0)  # charges of the banks seen before the current one
         self._charges_now = np.zeros(0)
-        self._bank: Any = None
+        self._bank: SEPBank | None = None
         self._bank_ids = np.zeros(0, dtype=int)
         self._bank_last = np.zeros(0)
         self._sep_angle = (2 * math.pi / N_CONNECTORS) * np.arange(N_CONNECTORS)
@@ -260,7 +277,7 @@ class Recording:
             self.video_path.parent.mkdir(parents=True, exist_ok=True)
         # close() at interpreter exit too (weakly: the Recording may be collected before).
         ref = weakref.ref(self)
-        self._atexit = lambda: (r := ref()) is not None and r.close()
+        self._atexit = lambda: _close_if_alive(ref)
         atexit.register(self._atexit)
 
     # -- blueprint -----------------------------------------------------------------------------
@@ -323,11 +340,11 @@ class Recording:
             self._extent_pts_R.append(self._goal_R[None, :])
         mods = getattr(scenario, "modules", None)
         if mods is not None:
-            start = np.asarray(mods, dtype=float).reshape(-1, 2)
-            self._extent_pts_R.append(start)
+            start_R = np.asarray(mods, dtype=float).reshape(-1, 2)
+            self._extent_pts_R.append(start_R)
             fresh = len(self._c)
-            self._grow(len(start))
-            self._ideal(np.arange(fresh, len(start)), start[fresh:], np.zeros(len(start) - fresh))
+            self._grow(len(start_R))
+            self._ideal(np.arange(fresh, len(start_R)), start_R[fresh:], np.zeros(len(start_R) - fresh))
         if planned_centers is not None and len(planned_centers):
             self._extent_pts_R.append(np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in planned_centers]))
         obstacles = [
@@ -343,7 +360,9 @@ class Recording:
             rec.send_blueprint(self.blueprint(), make_active=True, make_default=True)
         H = 2 * Z_M
         if obstacles:
-            verts, tris, outlines = [], [], []
+            verts: list[np.ndarray] = []
+            tris: list[list[int]] = []
+            outlines: list[np.ndarray] = []
             for poly in obstacles:
                 p = poly * R
                 k = len(p)
@@ -408,8 +427,8 @@ class Recording:
             rec.log(E_PLAN_STATE, rr.Points3D.from_fields(radii=[R], colors=[[200, 200, 200, 70]]), static=True)
 
     # -- state ---------------------------------------------------------------------------------
-    def _set_time(self, sim: Any, move_index: int | None) -> None:
-        rec = self.rec
+    def _set_time(self, sim: Simulation, move_index: int | None) -> None:
+        rec = self._stream
         rec.set_time("sim_time", duration=float(sim.data.time))
         if move_index is not None:
             self._move = int(move_index)
@@ -457,14 +476,14 @@ class Recording:
         until a simulation that holds them is logged.
         """
         c = np.asarray(centres_R, dtype=float).reshape(-1, 2)
-        ids = np.arange(len(c)) if ids is None else np.asarray(ids, dtype=int)
-        self._grow(int(ids.max()) + 1 if len(ids) else 0)
+        idx = np.arange(len(c)) if ids is None else np.asarray(ids, dtype=int)
+        self._grow(int(idx.max()) + 1 if len(idx) else 0)
         th = np.zeros(len(c)) if thetas_rad is None else np.asarray(thetas_rad, dtype=float)
-        self._ideal(ids, c, th)
+        self._ideal(idx, c, th)
 
     def log_sim(
         self,
-        sim: Any,
+        sim: Simulation,
         move_index: int | None = None,
         goal_R: np.ndarray | None = None,
         module_ids: Sequence[int] | None = None,
@@ -522,7 +541,8 @@ class Recording:
             self._bank_last = np.asarray(bank.charges_per_module, dtype=float)
             self._charges_now = self._charges_base.copy()
             self._charges_now[ids] += self._bank_last
-        rec.log(E_RINGS, rr.LineStrips3D.from_fields(strips=self._ring))
+        # rerun's annotation has no (N, P, 3) array of strips, which it accepts (one strip per row)
+        rec.log(E_RINGS, rr.LineStrips3D.from_fields(strips=self._ring))  # type: ignore[arg-type]
         c3 = _xyz(self._c)
         rec.log(E_CENTRES, rr.Points3D.from_fields(positions=c3))
         heading = np.column_stack([np.cos(self._th), np.sin(self._th), np.zeros(n)]) * (0.7 * R)
@@ -562,7 +582,7 @@ class Recording:
                     PATH_STEP_R * R,
                     Z_M + 0.001,
                     0.0003,
-                    tuple(int(x) for x in module_colours(i + 1)[i]),
+                    _rgb(module_colours(i + 1)[i]),
                 )
             )
             self._last_pt = np.vstack([self._last_pt, np.full((1, 2), np.inf)])
@@ -574,7 +594,7 @@ class Recording:
 
     def _log_styles(self, n: int) -> None:
         """Static colours, radii and labels of the per-call entities (logged once per module count)."""
-        rec = self.rec
+        rec = self._stream
         cols = module_colours(n)
         self._cols = cols
         names = [f"m{i:02d}" for i in range(n)]
@@ -635,7 +655,7 @@ class Recording:
         cam.azimuth = 90.0  # screen up = +y, screen right = +x
         cam.elevation = -90.0
 
-    def _open_video(self, sim: Any) -> None:
+    def _open_video(self, sim: Simulation) -> None:
         ensure_headless_gl()
         m = sim.model
         self._renderer_model = m
@@ -657,7 +677,7 @@ class Recording:
             )
             self._enc_mp4 = H264Encoder(self.width, self.height, self.fps, container=self._mp4)
 
-    def render_frame(self, sim: Any) -> np.ndarray:
+    def render_frame(self, sim: Simulation) -> np.ndarray:
         """(height, width, 3) uint8 offscreen render of the current state (top-down camera)."""
         if self._renderer is None:
             self._open_video(sim)
@@ -668,7 +688,7 @@ class Recording:
         self._add_sep_markers(sim)
         return self._renderer.render()
 
-    def _add_sep_markers(self, sim: Any) -> None:
+    def _add_sep_markers(self, sim: Simulation) -> None:
         """SEP state in the render: a small sphere per SEP that is on (red N, blue S)."""
         bank = sim.sep_bank
         if bank is None:
@@ -689,7 +709,7 @@ class Recording:
             mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, p, eye, rgba)
             scn.ngeom += 1
 
-    def log_frame(self, sim: Any) -> None:
+    def log_frame(self, sim: Simulation) -> None:
         """Render a frame (if ``render``), into the MP4 and the rerun stream ``video`` at sim_time."""
         if self._closed or not self.render:
             return
@@ -711,7 +731,7 @@ class Recording:
             packets = self._enc_rr.encode(rgb, pts=slot)
             data = b"".join(bytes(p) for p in packets)
             if data:
-                rec = self.rec
+                rec = self._stream
                 rec.set_time("sim_time", duration=float(sim.data.time))
                 if self._move is not None:  # many frames share a move index: keep it off the video
                     rec.disable_timeline("move")
@@ -736,6 +756,13 @@ class Recording:
         if self.rec is not None:
             self.rec.flush(timeout_sec=5.0)
         self._last_flush = _time.monotonic()
+
+    @property
+    def _stream(self) -> rr.RecordingStream:
+        """The open rerun stream (for the methods that run only while there is one)."""
+        if self.rec is None:
+            raise RuntimeError("Recording: no rerun stream is open")
+        return self.rec
 
     def close(self) -> None:
         """Finish the MP4, flush and close the rerun file (with its footer). Idempotent."""

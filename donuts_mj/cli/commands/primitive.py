@@ -204,15 +204,14 @@ def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     prim = primitive_of(params)
     runs = check_outputs(args)
-    tmp = None
-    if runs is None:
-        tmp = tempfile.mkdtemp(prefix="donuts-primitive-")
+    tmp = None if runs is not None else tempfile.mkdtemp(prefix="donuts-primitive-")
+    out_dir: Path | str = runs if runs is not None else str(tmp)
     try:
         rows, summary = monte_carlo(
             params,
             args.trials,
             args.seed,
-            runs or tmp,
+            out_dir,
             name=f"{args.primitive}",
             options=RunnerOptions.from_args(args),
             label=f"primitive {args.primitive}",
@@ -297,10 +296,7 @@ def write_rrd(path: str, traced: dict, prim) -> None:
     R = 1.0
     ang = np.arange(12) * math.pi / 6
     for row in traced["trace"]:
-        if hasattr(rec, "set_time"):
-            rec.set_time("sim_time", duration=row["t_s"])
-        else:  # pragma: no cover - older rerun
-            rec.set_time_seconds("sim_time", row["t_s"])
+        rec.set_time("sim_time", duration=row["t_s"])
         # absolute pose: the trace is relative to the (spread-drawn) start angle and orientation
         phi = math.radians(row["orbit_deg"] + traced.get("start_orbit_deg", 0.0))
         th = math.radians(row["turn_deg"] + traced.get("start_theta_deg", 0.0))
