@@ -41,7 +41,7 @@ import json
 import pickle
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -336,104 +336,100 @@ class Sweep:
         """
         opts = options or RunnerOptions()
         stream = stream if stream is not None else sys.stderr
-        label = label or self.name
         self.out_dir.mkdir(parents=True, exist_ok=True)
         store = ResultStore(self.store_path)
         t_start = time.monotonic()
         with SweepLock(self.out_dir, self.name, stream):
-            recorded = self._prepare_store(opts.resume, store)
-            done = {i: r for i, r in recorded.items() if r.ok} if opts.retry_errors else recorded
-            skipped = len(done)
+            done = self._open_store(opts, store)
             todo = [t for t in self.trials if t.index not in done]
-            store.open(fresh=not recorded)  # a retried error keeps its old record; the new one wins
-            if not recorded:
-                self._write_manifest()
-            results: dict[int, TrialResult] = dict(done)
-            bar = Progress(label, len(self.trials), skipped, stream, enabled=opts.progress)
-            ok = err = 0
-            backend = "none (nothing to run)"
+            state = _RunState(results=dict(done))
+            bar = Progress(label or self.name, len(self.trials), len(done), stream, enabled=opts.progress)
             interrupted: BaseException | None = None
             try:
                 if todo:
-                    with open_executor(opts.workers, opts.scheduler, opts.threads) as handle:
-                        backend = handle.description
-                        submit = self._submitter(handle)
-                        pending: dict[Future, Trial] = {}
-                        queue = iter(todo)
-                        # In flight at once: all of them on Dask (an adaptive cluster scales on the
-                        # backlog), two per process locally, one per thread, one in this process.
-                        window = {"dask": len(todo), "local": 2 * handle.slots, "threads": handle.slots}.get(
-                            handle.kind, 1
-                        )
-
-                        def top_up() -> None:
-                            while len(pending) < window:
-                                t = next(queue, None)
-                                if t is None:
-                                    return
-                                pending[submit(t)] = t
-
-                        try:
-                            top_up()
-                            while pending:
-                                finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                                for fut in sorted(finished, key=lambda f: pending[f].index):
-                                    t = pending.pop(fut)
-                                    r = self._collect(fut, t)
-                                    store.append(r)
-                                    results[t.index] = r
-                                    ok += r.ok
-                                    err += not r.ok
-                                    bar.update(r.ok)
-                                    if on_result is not None:
-                                        on_result(r, results)
-                                top_up()
-                        except BaseException:
-                            for fut in pending:
-                                fut.cancel()
-                            raise
+                    self._run_trials(todo, opts, _Sink(store, state, bar, on_result))
             except KeyboardInterrupt as exc:
                 interrupted = exc
             finally:
                 bar.close()
                 store.close()
-            ordered = tuple(results[i] for i in sorted(results))
-            walls = [r.wall_time_s for r in ordered if r.index not in done]
-            errors = tuple(f"trial {r.index}: {r.error}" for r in ordered if not r.ok and r.index not in done)[:3]
-            summary = SweepSummary(
-                name=self.name,
-                total=len(self.trials),
-                ok=ok,
-                error=err,
-                skipped=skipped,
-                missing=len(self.trials) - len(results),
-                wall_s=round(time.monotonic() - t_start, 3),
-                backend=backend,
-                store=self.where,
-                mean_trial_s=round(float(np.mean(walls)), 4) if walls else None,
-                first_errors=errors,
-            )
+            ordered = tuple(state.results[i] for i in sorted(state.results))
+            summary = self._summary(ordered, done, state, time.monotonic() - t_start)
             if opts.progress:
                 print(summary.table(), file=stream, flush=True)
             if interrupted is not None:
-                if self.ephemeral:
-                    print(
-                        f"sweep {self.name}: interrupted after {len(results)} finished trials (kept in no "
-                        "folder: give an output to make the run resumable)",
-                        file=stream,
-                        flush=True,
-                    )
-                else:
-                    print(
-                        f"sweep {self.name}: interrupted; {len(results)} finished trials are saved in "
-                        f"{self.store_path}; rerun with --resume",
-                        file=stream,
-                        flush=True,
-                    )
+                self._report_interrupted(len(state.results), stream)
                 raise interrupted
             if not summary.missing:
                 write_parquet(ordered, self.parquet_path)
         return SweepRun(ordered, summary)
+
+    def _open_store(self, opts: RunnerOptions, store: ResultStore) -> dict[int, TrialResult]:
+        """Check the folder, open the store for appending; the trials not to run again (by index)."""
+        recorded = self._prepare_store(opts.resume, store)
+        done = {i: r for i, r in recorded.items() if r.ok} if opts.retry_errors else recorded
+        store.open(fresh=not recorded)  # a retried error keeps its old record; the new one wins
+        if not recorded:
+            self._write_manifest()
+        return done
+
+    def _run_trials(self, todo: list[Trial], opts: RunnerOptions, sink: _Sink) -> None:
+        """Run ``todo`` on the options' executor, a window of them in flight, each result to ``sink``."""
+        with open_executor(opts.workers, opts.scheduler, opts.threads) as handle:
+            sink.state.backend = handle.description
+            submit = self._submitter(handle)
+            window = _in_flight(handle, len(todo))
+            pending: dict[Future, Trial] = {}
+            queue = iter(todo)
+            try:
+                _top_up(pending, queue, submit, window)
+                while pending:
+                    finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                    for fut in sorted(finished, key=lambda f: pending[f].index):
+                        t = pending.pop(fut)
+                        sink.add(t, self._collect(fut, t))
+                    _top_up(pending, queue, submit, window)
+            except BaseException:
+                for fut in pending:
+                    fut.cancel()
+                raise
+
+    def _summary(
+        self, ordered: tuple[TrialResult, ...], done: Mapping[int, TrialResult], state: _RunState, wall_s: float
+    ) -> SweepSummary:
+        """The counts and speed of this run (trials in ``done`` finished before it)."""
+        walls = [r.wall_time_s for r in ordered if r.index not in done]
+        errors = tuple(f"trial {r.index}: {r.error}" for r in ordered if not r.ok and r.index not in done)[:3]
+        return SweepSummary(
+            name=self.name,
+            total=len(self.trials),
+            ok=state.ok,
+            error=state.err,
+            skipped=len(done),
+            missing=len(self.trials) - len(state.results),
+            wall_s=round(wall_s, 3),
+            backend=state.backend,
+            store=self.where,
+            mean_trial_s=round(float(np.mean(walls)), 4) if walls else None,
+            first_errors=errors,
+        )
+
+    def _report_interrupted(self, n_finished: int, stream: TextIO) -> None:
+        """Say where the finished trials of an interrupted run are (and how to go on)."""
+        if self.ephemeral:
+            print(
+                f"sweep {self.name}: interrupted after {n_finished} finished trials (kept in no "
+                "folder: give an output to make the run resumable)",
+                file=stream,
+                flush=True,
+            )
+        else:
+            print(
+                f"sweep {self.name}: interrupted; {n_finished} finished trials are saved in "
+                f"{self.store_path}; rerun with --resume",
+                file=stream,
+                flush=True,
+            )
 
     def _collect(self, fut: Future, t: Trial) -> TrialResult:
         """The trial's result; infrastructure failures become errors or stop the sweep."""
@@ -457,6 +453,52 @@ class Sweep:
                 f"trials are saved in {self.where}: fix and rerun"
                 f"{'' if self.ephemeral else ' with --resume'}"
             ) from None
+
+
+@dataclass
+class _RunState:
+    """What one :meth:`Sweep.run` has gathered so far: every result by index, this run's counts."""
+
+    results: dict[int, TrialResult]
+    ok: int = 0
+    err: int = 0
+    backend: str = "none (nothing to run)"
+
+
+@dataclass
+class _Sink:
+    """Where each finished trial goes: the store (at once), the run state, the bar, the callback."""
+
+    store: ResultStore
+    state: _RunState
+    bar: Progress
+    on_result: Callable[[TrialResult, Mapping[int, TrialResult]], None] | None
+
+    def add(self, t: Trial, r: TrialResult) -> None:
+        self.store.append(r)
+        self.state.results[t.index] = r
+        self.state.ok += r.ok
+        self.state.err += not r.ok
+        self.bar.update(r.ok)
+        if self.on_result is not None:
+            self.on_result(r, self.state.results)
+
+
+def _in_flight(handle: ExecutorHandle, n_todo: int) -> int:
+    """Trials in flight at once: all of them on Dask (an adaptive cluster scales on the backlog),
+    two per process locally, one per thread, one in this process."""
+    return {"dask": n_todo, "local": 2 * handle.slots, "threads": handle.slots}.get(handle.kind, 1)
+
+
+def _top_up(
+    pending: dict[Future, Trial], queue: Iterator[Trial], submit: Callable[[Trial], Future], window: int
+) -> None:
+    """Submit trials from ``queue`` until ``window`` are pending or the queue is empty."""
+    while len(pending) < window:
+        t = next(queue, None)
+        if t is None:
+            return
+        pending[submit(t)] = t
 
 
 def _main_importable() -> bool:

@@ -514,11 +514,8 @@ def run_trial(
     is an error of the trial, not an outcome.
     """
     setup = trial_setup(params, seed)
-    p, profile, drawn, prim = setup.params, setup.profile, setup.drawn, setup.primitive
-    if scenes is None:
-        scene = build_scene(p.hold, profile, prim, setup.start_deg)
-    else:
-        scene = scenes.scene(setup)
+    p, prim = setup.params, setup.primitive
+    scene = build_scene(p.hold, setup.profile, prim, setup.start_deg) if scenes is None else scenes.scene(setup)
     sim = scene.sim
     probe = ContactProbe(sim.model, sim.handles) if p.trace else None
     pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
@@ -526,7 +523,23 @@ def run_trial(
     t0 = time.perf_counter()
     run = _step_to_rest(scene, p, t_end, probe)
     wall = time.perf_counter() - t0
-    R = profile.geometry.radius_m
+    R = setup.profile.geometry.radius_m
+    out = _end_state(prim, run, sim, pivot0, R)
+    out.update(
+        {
+            "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
+            "sim_s": round(sim.time, 4),
+            "sim_wall_s": round(wall, 3),
+            **setup.drawn,
+        }
+    )
+    if p.trace:
+        out.update(_trace_fields(sim, run, R))
+    return out
+
+
+def _end_state(prim: Primitive, run: _Run, sim: Simulation, pivot0: np.ndarray, R: float) -> dict[str, Any]:
+    """The outcome class and the measured end state of a finished trial (``R``: module radius, m)."""
     dist_R = float(np.linalg.norm(run.v) / R)
     # In the world frame, about the pivot's actual centre: the kinematic model keeps the pivot
     # where it is, so a pivot (or cluster) that turns under the mover does not count as travel
@@ -534,7 +547,7 @@ def run_trial(
     orbit, turn, pivot_turn = run.angles_deg()
     state = sim.module_state()
     touching = [(ki, kj) for (i, ki, j, kj) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
-    out: dict[str, Any] = {
+    return {
         "outcome": classify(prim, orbit, turn, dist_R, contacts=touching),
         "outcome_strict": classify(prim, orbit, turn, dist_R),
         "orbit_deg": round(orbit, 3),
@@ -548,24 +561,20 @@ def run_trial(
         "charges_pivot": prim.charges()[PIVOT],
         "pivot_turn_deg": round(pivot_turn, 3),
         "at_rest": run.at_rest,
-        "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
-        "sim_s": round(sim.time, 4),
-        "sim_wall_s": round(wall, 3),
-        **drawn,
     }
-    if p.trace:
-        I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
-        out.update(
-            {
-                "trace": run.series,
-                "start_orbit_deg": math.degrees(run.phi0),
-                "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
-                "I_o_kgm2": I_o,
-                "mass_kg": m,
-                "I_contact_kgm2": I_o + m * R * R,
-            }
-        )
-    return out
+
+
+def _trace_fields(sim: Simulation, run: _Run, R: float) -> dict[str, Any]:
+    """A traced trial's series, start angles and the mover's inertia (about its centre and the contact)."""
+    I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
+    return {
+        "trace": run.series,
+        "start_orbit_deg": math.degrees(run.phi0),
+        "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
+        "I_o_kgm2": I_o,
+        "mass_kg": m,
+        "I_contact_kgm2": I_o + m * R * R,
+    }
 
 
 #: Columns of ``donuts primitive --trace`` before the SEP levels (units in the names; _frac = over
