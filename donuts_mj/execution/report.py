@@ -58,7 +58,8 @@ def _figure(execution: Mapping[str, Any], plan: Mapping[str, Any], path: Path) -
 
     scenario = plan["scenario"]
     start = np.asarray(scenario["modules"], dtype=float)
-    planned = np.array([np.asarray(c, dtype=float).mean(axis=0) for c in plan.get("centers", [start])])
+    centers = plan.get("centers")  # a plan may leave them out or null (load_plan replays the moves)
+    planned = np.array([np.asarray(c, dtype=float).mean(axis=0) for c in (centers if centers is not None else [start])])
     actual = physical_com_path(execution, start)
     fig, ax = plt.subplots(figsize=(6, 6))
     for poly in scenario.get("obstacles", []):

@@ -1,6 +1,7 @@
-"""magnet_laws_vs_gap.csv of ``donuts calibrate magnet``: a header, then one row of numbers per gap.
+"""Regressions found while type-checking donuts_core and donuts_mj (issue 12).
 
-Regression: ``law_comparison`` passed the header and the rows to ``write_csv(path, rows, fields)``
+magnet_laws_vs_gap.csv of ``donuts calibrate magnet``: a header, then one row of numbers per gap.
+``law_comparison`` passed the header and the rows to ``write_csv(path, rows, fields)``
 the wrong way round, so the file held the rows as one header line of tuples and the column names
 split into letters (the calibration test only checked that the file is not empty).
 """
@@ -12,6 +13,7 @@ import csv
 import numpy as np
 
 from donuts_mj.calibrate.magnet import REFERENCE_MODELS, law_comparison
+from donuts_mj.execution.report import _figure
 
 
 def test_law_comparison_csv_has_header_and_numeric_rows(tmp_path):
@@ -27,3 +29,16 @@ def test_law_comparison_csv_has_header_and_numeric_rows(tmp_path):
     assert values.shape[1] == len(header)
     assert np.all(np.diff(values[:, 0]) > 0)
     assert np.all(np.isfinite(values))
+
+
+def test_report_figure_of_a_plan_without_stored_centres(tmp_path):
+    """A plan may store ``"centers": null`` (load_plan replays the moves): the run report's figure
+    drew the planned path from it and raised TypeError (hypothesis found it in the CLI contract)."""
+    plan = {"scenario": {"modules": [[0.0, 0.0], [2.0, 0.0]], "goal": [5.0, 0.0]}, "centers": None}
+    execution = {
+        "moves": [],
+        "final": {"centres_R": [[0.0, 0.0], [2.0, 0.0]]},
+        "plan": {"planner": "faf1", "scenario": "two"},
+    }
+    path = _figure(execution, plan, tmp_path / "paths.png")
+    assert path.stat().st_size > 0
