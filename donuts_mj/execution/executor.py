@@ -48,7 +48,7 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -68,6 +68,24 @@ from planners.world import CW, Collective, Move
 
 SCHEMA = "donuts-execution/1"
 SAMPLE_S = 0.01  # s, how often the mover is measured during a move
+
+
+class RunRecorder(Protocol):
+    """What the executor logs a run to (``donuts_mj.recording.rerun_log.Recording`` is one)."""
+
+    def log_scene(self, scenario: Any, planned_centers: Sequence[np.ndarray] | None = None) -> None: ...
+
+    def log_sim(
+        self,
+        sim: Simulation,
+        move_index: int | None = None,
+        goal_R: np.ndarray | None = None,
+        module_ids: Sequence[int] | None = None,
+    ) -> None: ...
+
+    def log_event(self, text: str, level: str = "INFO") -> None: ...
+
+    def log_frame(self, sim: Simulation) -> None: ...
 
 
 @dataclass
@@ -171,7 +189,7 @@ class Executor:
         plan: the plan object (``planner``, ``params``, ``seed`` for re-planning; ``centers``).
         profile: the physical profile; ``primitive``: the gear-like primitive to execute.
         settings: :class:`ExecutorSettings`.
-        recording: an object with ``log_scene/log_sim/log_event/log_frame`` or None.
+        recording: a :class:`RunRecorder` (``log_scene/log_sim/log_event/log_frame``) or None.
         on_record: called with (executor, record) after every move record (write execution.json);
             record is None when the run's state changed without a new move record.
         should_stop: polled during physics; True ends the run ("interrupted").
@@ -187,7 +205,7 @@ class Executor:
         settings: ExecutorSettings | None = None,
         *,
         seed: int = 0,
-        recording: Any = None,
+        recording: RunRecorder | None = None,
         on_record: Callable[[Executor, dict | None], None] | None = None,
         should_stop: Callable[[], bool] | None = None,
         meta: Mapping[str, Any] | None = None,

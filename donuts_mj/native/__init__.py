@@ -39,7 +39,7 @@ import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -263,7 +263,7 @@ def table_numeric(tab: SEPTable) -> np.ndarray:
 
 def add_sep_plugin(
     spec: mujoco.MjSpec,
-    params: Any,
+    params: SEPParams,
     *,
     n_modules: int | None = None,
     groups: Sequence[int] | np.ndarray | None = None,

@@ -30,6 +30,7 @@ module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). Monte Carlo
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -606,7 +607,7 @@ def switched_seps(prim: Primitive) -> list[tuple[str, int]]:
     return sorted(keys, key=lambda rk: (rk[0] != PIVOT, rk[1]))
 
 
-def write_trace_csv(path: Any, traced: Mapping[str, Any], prim: Primitive) -> None:
+def write_trace_csv(path: str | os.PathLike, traced: Mapping[str, Any], prim: Primitive) -> None:
     """Write a traced trial (``run_trial(..., trace=True)``) as CSV: one row per sample (10 ms),
     :data:`TRACE_COLUMNS` then the level of every SEP the schedule switches (``mover_sep07_level``)."""
     import csv
