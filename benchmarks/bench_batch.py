@@ -15,8 +15,9 @@ Each trial runs the primitive's schedule (``Primitive.duration_s``) sampled ever
   with the trials sharing the schedule's precomputed levels (``schedule_levels``).
 
 Prints trials per minute, simulated seconds per wall second and CPU time (all threads) per
-trial-step of each, and checks that every batched trial ends bit-identical to its unbatched run. Classification (``donuts_mj.primitives.trial``) is not
-part of it: this measures the stepping engine.
+trial-step of each, and checks that every batched trial ends bit-identical to its unbatched run.
+Classification (``donuts_mj.primitives.trial``) is not part of it: this measures the stepping
+engine.
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ import numpy as np
 
 from donuts_mj import native
 from donuts_mj.native.batch import BatchTrial, VelocityLimits, run_trials, schedule_levels
-from donuts_mj.sim import Simulation
 from donuts_mj.primitives.trial import FMAX_SD, build_scene, primitive_of, trial_params, trial_profile
+from donuts_mj.sim import Simulation
 
 SAMPLE_STEPS = 10
 
@@ -78,9 +79,16 @@ def main(argv: list[str] | None = None) -> int:
     wall_seq, cpu_seq = time.perf_counter() - t0, time.process_time() - c0
     sim_s = a.trials * nstep * m.opt.timestep
     per_step = 1e6 / (a.trials * nstep)
-    rows = [{"mode": "one by one (Simulation.step)", "threads": 1, "wall_s": round(wall_seq, 3),
-             "trials_per_min": round(a.trials / wall_seq * 60, 1), "x_real_time": round(sim_s / wall_seq, 2),
-             "cpu_us_per_trial_step": round(cpu_seq * per_step, 1)}]
+    rows = [
+        {
+            "mode": "one by one (Simulation.step)",
+            "threads": 1,
+            "wall_s": round(wall_seq, 3),
+            "trials_per_min": round(a.trials / wall_seq * 60, 1),
+            "x_real_time": round(sim_s / wall_seq, 2),
+            "cpu_us_per_trial_step": round(cpu_seq * per_step, 1),
+        }
+    ]
     nrun = nstep // SAMPLE_STEPS * SAMPLE_STEPS
     for nthread, shared in [(t, False) for t in a.threads] + [(t, True) for t in a.threads]:
         if shared:  # the trials share one schedule: its levels computed once, no Python per step
@@ -89,24 +97,44 @@ def main(argv: list[str] | None = None) -> int:
         else:
             trials = [BatchTrial(bank=copy.deepcopy(bank0), pull_factor=f) for f in pulls]
         t0, c0 = time.perf_counter(), time.process_time()
-        res = run_trials(m, trials, nrun, sample_steps=SAMPLE_STEPS,
-                         record=("site_xpos",), limits=limits, nthread=nthread)
+        res = run_trials(
+            m, trials, nrun, sample_steps=SAMPLE_STEPS, record=("site_xpos",), limits=limits, nthread=nthread
+        )
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         same = all(np.array_equal(res.last("qpos")[k], ends[k]) for k in range(a.trials))
         mode = "batched, one shared schedule (levels)" if shared else "batched (run_trials, a bank each)"
-        rows.append({"mode": mode, "threads": nthread, "wall_s": round(wall, 3),
-                     "trials_per_min": round(a.trials / wall * 60, 1), "x_real_time": round(sim_s / wall, 2),
-                     "speedup": round(wall_seq / wall, 2), "bit_identical": bool(same),
-                     "cpu_us_per_trial_step": round(cpu * per_step, 1)})
+        rows.append(
+            {
+                "mode": mode,
+                "threads": nthread,
+                "wall_s": round(wall, 3),
+                "trials_per_min": round(a.trials / wall * 60, 1),
+                "x_real_time": round(sim_s / wall, 2),
+                "speedup": round(wall_seq / wall, 2),
+                "bit_identical": bool(same),
+                "cpu_us_per_trial_step": round(cpu * per_step, 1),
+            }
+        )
     for r in rows:
         print(json.dumps(r), flush=True)
-    print(f"{a.trials} {a.primitive} trials of {nstep} steps; load average {load0:.1f} -> {os.getloadavg()[0]:.1f} "
-          f"on {os.cpu_count()} cores")
+    print(
+        f"{a.trials} {a.primitive} trials of {nstep} steps; load average {load0:.1f} -> {os.getloadavg()[0]:.1f} "
+        f"on {os.cpu_count()} cores"
+    )
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
-            json.dump({"command": "python benchmarks/bench_batch.py " + " ".join(sys.argv[1:] if argv is None else argv),
-                       "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_average": load0,
-                       "load_average_end": os.getloadavg()[0], "nstep": nstep, "rows": rows}, fh, indent=1)
+            json.dump(
+                {
+                    "command": "python benchmarks/bench_batch.py " + " ".join(sys.argv[1:] if argv is None else argv),
+                    "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                    "load_average": load0,
+                    "load_average_end": os.getloadavg()[0],
+                    "nstep": nstep,
+                    "rows": rows,
+                },
+                fh,
+                indent=1,
+            )
     return 0
 
 

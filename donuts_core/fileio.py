@@ -6,10 +6,14 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, cast
 
 from donuts_core.errors import DonutsError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _current_umask() -> int:
@@ -89,8 +93,9 @@ def _can_create_in(folder: Path) -> bool:
     return True
 
 
-def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool = False,
-                   force: bool | None = None) -> None:
+def check_writable(
+    path: str | os.PathLike | None, option: str, *, folder: bool = False, force: bool | None = None
+) -> None:
     """Refuse, before any work, an output that cannot be written; nothing is created.
 
     Args:
@@ -129,8 +134,9 @@ def check_writable(path: str | os.PathLike | None, option: str, *, folder: bool 
         raise DonutsError(f"{option} {p}: cannot create it in {base} (permission denied or read-only)")
 
 
-def write_csv(path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequence[Any]],
-              fields: Sequence[str] | None = None) -> Path:
+def write_csv(
+    path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequence[Any]], fields: Sequence[str] | None = None
+) -> Path:
     """Write a CSV table atomically. ``rows`` are dicts (the header is ``fields``, default the union
     of their keys in first-seen order) or sequences (then ``fields`` is the header). Floats are
     written with full precision (``repr``)."""
@@ -155,12 +161,13 @@ def write_csv(path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequen
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(list(fields))
     for r in rows:
-        values = [r.get(k, "") for k in fields] if dict_rows else list(r)
+        values = [cast(Mapping[str, Any], r).get(k, "") for k in fields] if dict_rows else list(r)
         w.writerow([cell(v) for v in values])
     return atomic_write_text(path, buf.getvalue())
 
 
-def save_figure(fig: Any, path: str | os.PathLike, dpi: int = 130) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 130) -> Path:
     """Save a matplotlib figure as PNG through a temporary file and a rename."""
-    return atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"),
-                             suffix=".png")
+    return atomic_write_with(
+        path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"), suffix=".png"
+    )

@@ -23,17 +23,22 @@ such a model (its plugin then sees every level at 0 and adds nothing).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 
+from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
 from donuts_mj.magnets import _kernels
 from donuts_mj.model.collective import Handles, module_handles
-from donuts_mj.model.readback import module_centres_m, module_orientations_rad, sep_positions_m, touching_connectors
-from donuts_core.constants import N_CONNECTORS
 from donuts_mj.model.params import Profile
-from donuts_core.errors import DonutsError
+from donuts_mj.model.readback import module_centres_m, module_orientations_rad, sep_positions_m, touching_connectors
+
+if TYPE_CHECKING:
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.magnets.field import SEPForceField
+    from donuts_mj.magnets.law import SEPParams
 
 # MuJoCo warnings that mean the state is garbage (MuJoCo has just reset it).
 _FATAL_WARNINGS = (
@@ -83,9 +88,16 @@ class Simulation:
             or None: native when the model carries the plugin, else python.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, profile: Profile,
-                 sep_bank: Any = None, handles: Handles | None = None,
-                 owner: np.ndarray | None = None, sep_backend: str | None = None) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        profile: Profile,
+        sep_bank: SEPBank | None = None,
+        handles: Handles | None = None,
+        owner: np.ndarray | None = None,
+        sep_backend: str | None = None,
+    ) -> None:
         self.model = model
         self.data = data
         self.profile = profile
@@ -98,8 +110,11 @@ class Simulation:
         # Hot-loop index arrays (flattened module-major: row = module * 12 + connector).
         self._site = h.sep_site.reshape(-1)
         self._body = h.sep_body.reshape(-1)
-        self._owner = (np.repeat(np.arange(h.n_modules), N_CONNECTORS) if owner is None
-                       else np.asarray(owner, dtype=int).reshape(-1))
+        self._owner = (
+            np.repeat(np.arange(h.n_modules), N_CONNECTORS)
+            if owner is None
+            else np.asarray(owner, dtype=int).reshape(-1)
+        )
         if len(self._owner) != h.n_modules * N_CONNECTORS:
             raise DonutsError(f"owner must give a group for each of the {h.n_modules * N_CONNECTORS} SEPs")
         self._fatal = np.array([int(w) for w in _FATAL_WARNINGS])
@@ -119,11 +134,11 @@ class Simulation:
         self._applied = np.zeros((h.n_modules * N_CONNECTORS, 6))
         # Fast magnet path: neighbour list + fused pair evaluation (donuts_mj.sep.SEPForceField);
         # same force law as donuts_mj.sep.sep_forces, which stays the reference.
-        self._field = None
+        self._field: SEPForceField | None = None
         if sep_bank is not None:
             from donuts_mj.magnets.field import SEPForceField  # lazy: only runs with magnets
 
-            self._field = SEPForceField(self._owner, self._sep_params)
+            self._field = SEPForceField(self._owner, self.sep_params)
         self._field_version = -1
         self._bank_key: tuple[Any, Any] = (None, None)  # (bank, bank.version) levels were read at
         self._level = np.zeros(h.n_modules * N_CONNECTORS)
@@ -154,21 +169,23 @@ class Simulation:
         if backend == "python" or (backend is None and not native.has_sep_plugin(self.model)):
             return None
         if not native.has_sep_plugin(self.model):
-            raise DonutsError("sep_backend='native' needs a model built with the SEP plugin "
-                              "(donuts_mj.native.add_sep_plugin)")
+            raise DonutsError(
+                "sep_backend='native' needs a model built with the SEP plugin (donuts_mj.native.add_sep_plugin)"
+            )
         ctl = native.SEPControls.of(self.model)
         if ctl.n_modules != self.handles.n_modules:
             raise DonutsError(f"the SEP plugin has {ctl.n_modules} modules, the model {self.handles.n_modules}")
         if not np.array_equal(ctl.groups, self._owner):
             raise DonutsError("owner groups differ from the SEP plugin's: pass them to add_sep_plugin(groups=...)")
         self._native_version: Any = None  # bank version whose levels are in ctrl
-        self._stepper = native.GuardedStepper(self.model, self.data, ctl.act, self._vel_limit, self._fatal,
-                                              self._warn_seen)
+        self._stepper = native.GuardedStepper(
+            self.model, self.data, ctl.act, self._vel_limit, self._fatal, self._warn_seen
+        )
         return ctl
 
     @property
     def backend(self) -> str:
-        """"native" (the model's SEP plugin computes the magnets) or "python"."""
+        """ "native" (the model's SEP plugin computes the magnets) or "python"."""
         return "python" if self._native is None else "native"
 
     @property
@@ -186,8 +203,14 @@ class Simulation:
         f = ctl.pull_factors(d).reshape(-1)
         pos = d.site_xpos[self._site][:, :2]
         normal = d.site_xmat[self._site][:, [0, 3]]
-        force, _ = sep_forces(pos, normal, ctl.levels(d).reshape(-1), self._owner, self._sep_params,
-                              pull_factor=None if np.all(f == 1.0) else f)
+        force, _ = sep_forces(
+            pos,
+            normal,
+            ctl.levels(d).reshape(-1),
+            self._owner,
+            self.sep_params,
+            pull_factor=None if np.all(f == 1.0) else f,
+        )
         return force
 
     @property
@@ -196,6 +219,13 @@ class Simulation:
         return float(self.data.time)
 
     # -- magnets -------------------------------------------------------------------------------
+    @property
+    def sep_params(self) -> SEPParams:
+        """The SEP law the magnets follow (the profile's); only a simulation with a bank has it."""
+        if self._sep_params is None:
+            raise DonutsError("Simulation: no SEP bank, so no SEP parameters")
+        return self._sep_params
+
     def _clear_sep_forces(self) -> None:
         """Take back every magnet wrench written so far, keeping any force the user applied."""
         if len(self._rows):
@@ -237,6 +267,8 @@ class Simulation:
             pos = d.site_xpos.reshape(-1)[self._xy_idx]  # (M, 2) SEP face points
             normal = d.site_xmat.reshape(-1)[self._nrm_idx]  # site x axis = outward SEP normal
         field = self._field
+        if field is None:
+            raise DonutsError("Simulation: give the SEP bank when the simulation is made (sep_bank=), not later")
         rows, force, torque_dip, dip = field.evaluate(pos, normal, level, level_changed=changed)
         # the rows that take part changed (the length test also keeps the kernel's writes in bounds
         # should the field have been replaced by another one)
@@ -250,8 +282,21 @@ class Simulation:
             return
         body = self._rows_body
         if kern is not None:  # the code below, one row at a time, updating self._wrench in place
-            kern.write_wrench(d.xfrc_applied, body, rows, dip, d.xipos, force, torque_dip, self._site,
-                              d.site_xpos, self._planar, self._wrench, self._applied, self._last_force)
+            kern.write_wrench(
+                d.xfrc_applied,
+                body,
+                rows,
+                dip,
+                d.xipos,
+                force,
+                torque_dip,
+                self._site,
+                d.site_xpos,
+                self._planar,
+                self._wrench,
+                self._applied,
+                self._last_force,
+            )
             return
         # xfrc_applied acts at the body's centre of mass: move each force there from the SEP's
         # dipole point (where torque_dip is taken); z arm from the SEP face (in-plane forces).
@@ -305,8 +350,11 @@ class Simulation:
                 apply()
             step2(m, d)
             # fast guard: NaN fails "<=", so one comparison catches non-finite and too fast
-            if not ((np.abs(qvel) <= limit).all() and np.isfinite(qpos.sum())
-                    and not (warning.number[fatal] > self._warn_seen).any()):
+            if not (
+                (np.abs(qvel) <= limit).all()
+                and np.isfinite(qpos.sum())
+                and not (warning.number[fatal] > self._warn_seen).any()
+            ):
                 self._check(t0)
 
     def _step_native(self, n: int) -> None:
@@ -365,7 +413,10 @@ class Simulation:
             self._warn_seen = counts.copy()
             raise PhysicsInstability(
                 f"simulation unstable at t = {t0:.4f} s: MuJoCo {_FATAL_WARNINGS[k].name} "
-                f"(dof {dof}, module {module}); MuJoCo reset the state", t0, module)
+                f"(dof {dof}, module {module}); MuJoCo reset the state",
+                t0,
+                module,
+            )
         qvel = d.qvel
         bad = ~np.isfinite(qvel) | (np.abs(qvel) > self._vel_limit)
         if bad.any() or not np.all(np.isfinite(d.qpos)):
@@ -374,7 +425,9 @@ class Simulation:
             raise PhysicsInstability(
                 f"simulation unstable at t = {d.time:.4f} s: module {module} dof {dof} velocity "
                 f"{qvel[dof]:.3g} beyond {self._vel_limit[dof]:g} (m/s or rad/s) or not finite",
-                float(d.time), module)
+                float(d.time),
+                module,
+            )
 
     def _module_of_dof(self, dof: int) -> int | None:
         if 0 <= dof < len(self.handles.dof_module):

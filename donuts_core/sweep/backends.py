@@ -5,19 +5,18 @@ cluster."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing
 import os
+from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
-
+from typing import Any
 
 from donuts_core.errors import DonutsError
 from donuts_core.sweep.trials import _one_line
-
-
 
 #: More local worker processes than this is a typo, not a machine (each is a Python process).
 MAX_WORKERS = 1024
@@ -47,16 +46,29 @@ def add_runner_arguments(parser: argparse.ArgumentParser, resume_help: str | Non
     """Add ``--workers N``, ``--scheduler ADDRESS`` and ``--resume`` to a command's parser
     (``resume_help``: where this command keeps its results store, for the help text)."""
     g = parser.add_argument_group("sweep runner")
-    g.add_argument("--workers", type=_workers_arg, default=None, metavar="N",
-                   help=f"local worker processes (default: the cores available, here {default_workers()}; "
-                        "0 = run the trials in this process)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the trials on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, or "
-                        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes "
-                        "(default: local processes)")
-    g.add_argument("--resume", action="store_true",
-                   help=resume_help or "continue the sweep whose results store is in the output folder (--out), "
-                                       "skipping finished trials; refused if the settings differ")
+    g.add_argument(
+        "--workers",
+        type=_workers_arg,
+        default=None,
+        metavar="N",
+        help=f"local worker processes (default: the cores available, here {default_workers()}; "
+        "0 = run the trials in this process)",
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT, or "
+        "the JSON file written by 'dask scheduler --scheduler-file') instead of local processes "
+        "(default: local processes)",
+    )
+    g.add_argument(
+        "--resume",
+        action="store_true",
+        help=resume_help
+        or "continue the sweep whose results store is in the output folder (--out), "
+        "skipping finished trials; refused if the settings differ",
+    )
     return parser
 
 
@@ -76,17 +88,20 @@ class RunnerOptions:
     retry_errors: bool = False
 
     @staticmethod
-    def from_args(args: argparse.Namespace, **overrides: Any) -> "RunnerOptions":
+    def from_args(args: argparse.Namespace, **overrides: Any) -> RunnerOptions:
         """Options from a namespace parsed with :func:`add_runner_arguments` (missing ones default)."""
-        kw = {"workers": getattr(args, "workers", None), "scheduler": getattr(args, "scheduler", None),
-              "resume": bool(getattr(args, "resume", False))}
-        kw.update(overrides)
-        return RunnerOptions(**kw)
+        base = RunnerOptions(
+            workers=getattr(args, "workers", None),
+            scheduler=getattr(args, "scheduler", None),
+            resume=bool(getattr(args, "resume", False)),
+        )
+        return dataclasses.replace(base, **overrides)
 
 
 # --------------------------------------------------------------------------------------------
 # Executors: one interface
 # --------------------------------------------------------------------------------------------
+
 
 class InlineExecutor(Executor):
     """A ``concurrent.futures.Executor`` that runs each call at once in this process (``--workers 0``)."""
@@ -119,8 +134,9 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 
 @contextmanager
-def open_executor(workers: int | None = None, scheduler: str | None = None,
-                  threads: int | None = None) -> Iterator[ExecutorHandle]:
+def open_executor(
+    workers: int | None = None, scheduler: str | None = None, threads: int | None = None
+) -> Iterator[ExecutorHandle]:
     """Open the executor the options ask for; close it (and the Dask client) on exit."""
     if threads is not None and not scheduler:
         if int(threads) < 1:
@@ -164,5 +180,3 @@ def open_executor(workers: int | None = None, scheduler: str | None = None,
         yield ExecutorHandle(pool, f"local processes x{n}", "local", n)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-
-

@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
 
-from planners.geometry import COLLISION_DIST, R as R_PLAN
+from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
+from planners.geometry import COLLISION_DIST
+from planners.geometry import R as R_PLAN
 from planners.world import Collective
 
 SCHEMA = "donuts-execution/1"
@@ -63,5 +64,3 @@ def snap_angle(theta_rad: float) -> float:
 
 def _wrap_deg(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
-
-

@@ -16,9 +16,9 @@ nothing during a move, so each move gets its own small scene (``build_local_scen
 * **static** modules: every other module whose ring can touch a dynamic module or reach its magnets
   during the move (centre within ``static_reach_R`` of a dynamic module), built as a rigid, jointless
   ring fixed to the world at its rest shape (``builder.static_module_spec``: the same collision
-  geometry and 12 SEP sites as a dynamic module), so contacts and magnet forces on the dynamic modules are unchanged, but no
-  degrees of freedom and no floor contact. Static-static pairs cost nothing (MuJoCo skips bodies
-  welded to the world);
+  geometry and 12 SEP sites as a dynamic module), so contacts and magnet forces on the dynamic
+  modules are unchanged, but no degrees of freedom and no floor contact. Static-static pairs cost
+  nothing (MuJoCo skips bodies welded to the world);
 * every other module is left out (it can neither touch nor pull a dynamic module).
 
 SEP levels of all scene modules go into one ``SEPBank``; static modules keep theirs. Module ids in
@@ -28,19 +28,19 @@ then the static ones); ``LocalScene.global_ids`` maps them back.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
-
+from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
 from donuts_mj.execution.settings import DEFAULT_STATIC_REACH_R
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import Profile
-from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import Simulation
-from donuts_core.errors import DonutsError
-from donuts_core.constants import N_CONNECTORS
+
 
 @dataclass
 class LocalScene:
@@ -72,8 +72,14 @@ def contact_hops(adjacency: Sequence[Sequence[int]], start: int, hops: int) -> l
     return seen
 
 
-def choose_modules(centres_R: np.ndarray, adjacency: Sequence[Sequence[int]], mover: int, pivot: int,
-                   hops: int | None, static_reach_R: float = DEFAULT_STATIC_REACH_R) -> tuple[list[int], list[int]]:
+def choose_modules(
+    centres_R: np.ndarray,
+    adjacency: Sequence[Sequence[int]],
+    mover: int,
+    pivot: int,
+    hops: int | None,
+    static_reach_R: float = DEFAULT_STATIC_REACH_R,
+) -> tuple[list[int], list[int]]:
     """(dynamic, static) global ids for a move of ``mover`` about ``pivot``.
 
     ``hops=None``: every module dynamic. Otherwise the modules within ``hops`` contacts of the
@@ -95,9 +101,17 @@ def choose_modules(centres_R: np.ndarray, adjacency: Sequence[Sequence[int]], mo
     return dyn, static
 
 
-def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.ndarray, profile: Profile,
-                      dynamic: Sequence[int], static: Sequence[int], obstacles_R: Sequence[np.ndarray] = (),
-                      *, ramp: bool = True) -> LocalScene:
+def build_local_scene(
+    centres_R: np.ndarray,
+    thetas_rad: np.ndarray,
+    levels: np.ndarray,
+    profile: Profile,
+    dynamic: Sequence[int],
+    static: Sequence[int],
+    obstacles_R: Sequence[np.ndarray] = (),
+    *,
+    ramp: bool = True,
+) -> LocalScene:
     """Compile the scene of ``dynamic`` (free) and ``static`` (fixed) modules of a collective.
 
     ``centres_R`` (N, 2) R, ``thetas_rad`` (N,) and ``levels`` (N, 12) are the whole collective's;
@@ -115,9 +129,8 @@ def build_local_scene(centres_R: np.ndarray, thetas_rad: np.ndarray, levels: np.
         # Static-static magnet pairs move nothing: give every static module one shared group so
         # the force field skips them (SEPs of one group do not interact); dynamic-static pairs stay.
         owner = np.repeat(np.arange(len(ids)), N_CONNECTORS)
-        owner[len(dynamic) * N_CONNECTORS:] = len(ids)
-    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids],
-                       obstacles_R)
+        owner[len(dynamic) * N_CONNECTORS :] = len(ids)
+    layout = Layout.of(np.asarray(centres_R, dtype=float)[ids], np.asarray(thetas_rad, dtype=float)[ids], obstacles_R)
     col = build_collective(layout, profile, frozen=range(len(dynamic), len(ids)), check=False, sep_groups=owner)
     model, handles = col.model, col.handles
     data = col.make_data()

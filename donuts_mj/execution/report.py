@@ -7,15 +7,17 @@ achieved fraction per move type, the failure classes, and where the recording is
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from donuts_core.fileio import atomic_write_text, save_figure
 
 
-def physical_com_path(execution: Mapping[str, Any], start_R: Sequence[Sequence[float]]) -> np.ndarray:
+def physical_com_path(execution: Mapping[str, Any], start_R: ArrayLike) -> np.ndarray:
     """(moves + 1, 2) COM after each executed move: the start layout with each record's mover put
     where the physics left it (``achieved_pose``), or where the resync snapped it."""
     centres = np.array(start_R, dtype=float)
@@ -56,7 +58,8 @@ def _figure(execution: Mapping[str, Any], plan: Mapping[str, Any], path: Path) -
 
     scenario = plan["scenario"]
     start = np.asarray(scenario["modules"], dtype=float)
-    planned = np.array([np.asarray(c, dtype=float).mean(axis=0) for c in plan.get("centers", [start])])
+    centers = plan.get("centers")  # a plan may leave them out or null (load_plan replays the moves)
+    planned = np.array([np.asarray(c, dtype=float).mean(axis=0) for c in (centers if centers is not None else [start])])
     actual = physical_com_path(execution, start)
     fig, ax = plt.subplots(figsize=(6, 6))
     for poly in scenario.get("obstacles", []):
@@ -83,8 +86,13 @@ def _figure(execution: Mapping[str, Any], plan: Mapping[str, Any], path: Path) -
     return out
 
 
-def write_report(execution: Mapping[str, Any], plan: Mapping[str, Any], folder: str | Path,
-                 rrd: str | None = None, name: str = "report") -> Path:
+def write_report(
+    execution: Mapping[str, Any],
+    plan: Mapping[str, Any],
+    folder: str | Path,
+    rrd: str | None = None,
+    name: str = "report",
+) -> Path:
     """Write ``folder/NAME.md`` (and ``NAME_paths.png``); returns the markdown's path."""
     folder = Path(folder)
     s = execution["summary"]
@@ -103,7 +111,8 @@ def write_report(execution: Mapping[str, Any], plan: Mapping[str, Any], folder: 
         f"* final COM {s['final_com_distance_R']:.2f} R from the goal (convergence radius"
         f" {s['convergence_radius_R']:g} R): goal {'reached' if s['goal_reached'] else 'not reached'}",
         f"* outcome classes: {outcomes}",
-        f"* {s['total_charges']} capacitor-bank charges, {s['total_energy_J']:.1f} J; {s['sim_time_s']:.1f} s simulated,"
+        f"* {s['total_charges']} capacitor-bank charges, {s['total_energy_J']:.1f} J; "
+        f"{s['sim_time_s']:.1f} s simulated,"
         f" {s['wall_time_s']:.1f} s wall",
         f"* recording: `{rrd}` (open with `rerun {rrd}`)" if rrd else "* recording: none",
         "",

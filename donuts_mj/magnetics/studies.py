@@ -16,6 +16,7 @@ the summaries: force along the line between the faces, attraction positive.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -23,7 +24,7 @@ from scipy.optimize import least_squares
 from donuts_mj.magnetics import fem
 from donuts_mj.magnetics.geometry import sep_centre_depth_mm
 from donuts_mj.magnetics.law import PLATE_PULL_N
-from donuts_mj.magnetics.materials import Alnico5, MU0, alnico_major_curve, recoil_origin_H
+from donuts_mj.magnetics.materials import MU0, Alnico5, alnico_major_curve, recoil_origin_H
 
 PULL_AT_CONTACT_N = PLATE_PULL_N  # paper 3.1, Fig. 3A: 100 turns, 40 AWG, against a steel bar
 CONTACT_GAP_MM = 0.05
@@ -38,8 +39,13 @@ def _aligned_scene(mounting: str, gap_mm: float, n_seps: int = 2, plate: bool = 
     return fem.Scene(mounting, tuple(seps), quarter=True)
 
 
-def plate_pull(mounting: str, J_T: float, gap_mm: float = CONTACT_GAP_MM, nonlinear: bool = True,
-               ms: fem.MeshSettings | None = None) -> float:
+def plate_pull(
+    mounting: str,
+    J_T: float,
+    gap_mm: float = CONTACT_GAP_MM,
+    nonlinear: bool = True,
+    ms: fem.MeshSettings | None = None,
+) -> float:
     """N, pull of one SEP (rod at J) on the steel plate at face gap ``gap_mm`` (attraction > 0)."""
     ms = ms or fem.MeshSettings()
     model = fem.Model(_aligned_scene(mounting, gap_mm, plate=True), ms)
@@ -53,8 +59,9 @@ def plate_pull(mounting: str, J_T: float, gap_mm: float = CONTACT_GAP_MM, nonlin
     return float(-F[0])
 
 
-def calibrate_J(mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.MeshSettings | None = None,
-                nonlinear: bool = True) -> dict:
+def calibrate_J(
+    mounting: str, target_N: float = PULL_AT_CONTACT_N, ms: fem.MeshSettings | None = None, nonlinear: bool = True
+) -> dict:
     """CALIBRATED: J_full (T) with plate_pull(J_full) = target (secant on sqrt(F), 2-3 solves)."""
     ms = ms or fem.MeshSettings()
     J = 1.0
@@ -108,8 +115,16 @@ def single_sep(mounting: str, ms: fem.MeshSettings | None = None) -> dict:
     alpha = []
     for axis in range(3):
         alpha.append(_polarisability(mounting, axis, ms))
-    return {"moment_Am2_at_1T": m_axis, "pole_spacing_mm": l_fit, "pole_fit_max_rel_err": float(np.max(np.abs(rel))),
-            "axis_x_mm": xs, "axis_B_T": Bx, "alpha_m3": np.array(alpha), "moment_vec": m, "moment_all": m_rod}
+    return {
+        "moment_Am2_at_1T": m_axis,
+        "pole_spacing_mm": l_fit,
+        "pole_fit_max_rel_err": float(np.max(np.abs(rel))),
+        "axis_x_mm": xs,
+        "axis_B_T": Bx,
+        "alpha_m3": np.array(alpha),
+        "moment_vec": m,
+        "moment_all": m_rod,
+    }
 
 
 def _polarisability(mounting: str, axis: int, ms: fem.MeshSettings) -> float:
@@ -160,14 +175,21 @@ def aligned_sweep(mounting: str, gaps_mm, ms: fem.MeshSettings | None = None, lo
         out_F.append(row)
         out_Fa.append(row_a)
         out_plate.append(plate_pull(mounting, 1.0, gap_mm=g, nonlinear=False, ms=ms))
-        log(f"[{mounting}] aligned gap {g} mm: F_b(aa, bb, ab) = {np.round(row, 4).tolist()} N, "
-            f"plate {out_plate[-1]:.4f} N (J = 1 T)")
-    return {"gap_mm": np.asarray(gaps_mm, dtype=float), "F_b": np.array(out_F), "F_a": np.array(out_Fa),
-            "plate_N_at_1T": np.array(out_plate)}
+        log(
+            f"[{mounting}] aligned gap {g} mm: F_b(aa, bb, ab) = {np.round(row, 4).tolist()} N, "
+            f"plate {out_plate[-1]:.4f} N (J = 1 T)"
+        )
+    return {
+        "gap_mm": np.asarray(gaps_mm, dtype=float),
+        "F_b": np.array(out_F),
+        "F_a": np.array(out_Fa),
+        "plate_N_at_1T": np.array(out_plate),
+    }
 
 
-def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings | None = None,
-                   plate_N: float | None = None) -> dict:
+def contact_states(
+    mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSettings | None = None, plate_N: float | None = None
+) -> dict:
     """N, nonlinear-steel forces at one aligned gap (attraction positive): N-S, N-N, N-OFF, plate.
 
     Level convention: +1 north out (radial) / north up (axial); N-S = levels (+1, -1), N-N =
@@ -175,7 +197,7 @@ def contact_states(mounting: str, J_T: float, gap_mm: float, ms: fem.MeshSetting
     """
     ms = ms or fem.MeshSettings()
     model = fem.Model(_aligned_scene(mounting, gap_mm), ms)
-    out = {}
+    out: dict[str, Any] = {}
     for name, levels in (("ns", (1.0, -1.0)), ("nn", (1.0, 1.0)), ("noff", (1.0, 0.0))):
         J = [J_T * levels[0], J_T * levels[1]]
         gf = model.solve_nonlinear(J)
@@ -217,9 +239,13 @@ def like_pole_check(J_T: float, H_free, H_nn, alnico: Alnico5 | None = None) -> 
     H_free = np.asarray(H_free, dtype=float)
     H_nn = np.asarray(H_nn, dtype=float)
     H_origin_curve = recoil_origin_H(J_T, alnico)
-    out = {"H_origin_curve_A_per_m": H_origin_curve, "H_free_min_A_per_m": float(H_free.min()),
-           "H_nn_min_A_per_m": float(H_nn.min()), "H_free_mean_A_per_m": float(H_free.mean()),
-           "H_nn_mean_A_per_m": float(H_nn.mean())}
+    out = {
+        "H_origin_curve_A_per_m": H_origin_curve,
+        "H_free_min_A_per_m": float(H_free.min()),
+        "H_nn_min_A_per_m": float(H_nn.min()),
+        "H_free_mean_A_per_m": float(H_free.mean()),
+        "H_nn_mean_A_per_m": float(H_nn.mean()),
+    }
     for name, H0 in (("curve", H_origin_curve), ("free", float(H_free.min()))):
         below = H_nn < H0
         J_new = np.where(below, alnico_major_curve(H_nn, alnico) - MU0 * alnico.mu_rec * H_nn, J_T)

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import cast
 
 import numpy as np
 
 from donuts_core.constants import BANK_VOLTAGE_V, CAPACITANCE_F, N_CONNECTORS
 from donuts_core.errors import DonutsError
-
 from donuts_mj.magnets.law import PULSE_KINDS, SEPParams, _response
 
 _TIME_EPS_S = 1e-9  # s, tolerance when comparing pulse end times with the current time
@@ -115,16 +115,15 @@ class SEPBank:
         return sum(len(q) for q in self._queues.values())
 
     # -- commands ------------------------------------------------------------------------------
-    def schedule(
-        self, t_start: float, module: int, sep: int | Sequence[int], kind: int, count: int = 1
-    ) -> None:
+    def schedule(self, t_start: float, module: int, sep: int | Sequence[int], kind: int, count: int = 1) -> None:
         """Queue ``count`` pulses of ``kind`` into ``sep`` (one index or several) of ``module``.
 
         The pulses run back to back, ``pulse_s`` each, starting at ``t_start`` (s) or when the
         module's bank frees up, whichever is later.
         """
         self._check_module(module)
-        seps = (sep,) if np.isscalar(sep) else tuple(sep)
+        # np.isscalar: a float index is refused below by name, not by tuple()
+        seps = (cast(int, sep),) if np.isscalar(sep) else tuple(cast(Sequence[int], sep))
         if not seps or len(set(seps)) != len(seps):
             raise DonutsError(f"schedule: give one or more distinct SEP indices, got {sep!r}")
         for s in seps:

@@ -43,13 +43,17 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from donuts_mj.native import SEPControls, level_controls
 from donuts_core.errors import DonutsError
+from donuts_mj.native import SEPControls, level_controls
+
+if TYPE_CHECKING:
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.model.params import Profile
 
 _FATAL = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 _SPEC = mujoco.mjtState
@@ -75,7 +79,7 @@ class BatchTrial:
         nstep: steps of this trial (default: the ``nstep`` of :func:`run_trials`).
     """
 
-    bank: Any = None
+    bank: SEPBank | None = None
     levels: np.ndarray | None = None
     qpos: np.ndarray | None = None
     qvel: np.ndarray | None = None
@@ -92,7 +96,7 @@ class VelocityLimits:
     qvel_max: np.ndarray
 
     @staticmethod
-    def of(model: mujoco.MjModel, profile: Any) -> VelocityLimits:
+    def of(model: mujoco.MjModel, profile: Profile) -> VelocityLimits:
         """The limits ``Simulation`` uses for ``profile`` (numerics.max_speed/max_spin)."""
         n = profile.numerics
         slide = model.jnt_type[model.dof_jntid] == mujoco.mjtJoint.mjJNT_SLIDE
@@ -183,6 +187,7 @@ def _start_data(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial) -> m
         ctl.set_levels(d, bank.levels)
     else:
         lv = trial.levels
+        assert lv is not None  # checked above: a bank or levels, one of them
         if lv.ndim not in (2, 3) or lv.reshape(len(lv), -1).shape[1] != ctl.act.size or not len(lv):
             raise DonutsError(f"BatchTrial.levels must be (nstep, {ctl.act.size}) or (nstep, {ctl.n_modules}, 12)")
         ctl.set_levels(d, lv[0])
@@ -190,7 +195,7 @@ def _start_data(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial) -> m
     return d
 
 
-def schedule_levels(bank: Any, nstep: int, dt_s: float, t0_s: float = 0.0) -> np.ndarray:
+def schedule_levels(bank: SEPBank, nstep: int, dt_s: float, t0_s: float = 0.0) -> np.ndarray:
     """(nstep, N * 12) levels of every step of ``bank``'s schedule from time ``t0_s`` (a copy of
     the bank is advanced; ``bank`` is left as it is): what a bank-driven trial's controls are."""
     import copy
@@ -205,10 +210,10 @@ class _Recorder:
     """Per-trial sample storage (lists, stacked at the end)."""
 
     def __init__(self, k: int, record: Sequence[str]) -> None:
-        self.time = [[] for _ in range(k)]
-        self.qpos = [[] for _ in range(k)]
-        self.qvel = [[] for _ in range(k)]
-        self.fields = {name: [[] for _ in range(k)] for name in record}
+        self.time: list[list[float]] = [[] for _ in range(k)]
+        self.qpos: list[list[np.ndarray]] = [[] for _ in range(k)]
+        self.qvel: list[list[np.ndarray]] = [[] for _ in range(k)]
+        self.fields: dict[str, list[list[np.ndarray]]] = {name: [[] for _ in range(k)] for name in record}
 
     def add(self, i: int, t: float, qpos: np.ndarray, qvel: np.ndarray, fields: dict[str, np.ndarray]) -> None:
         self.time[i].append(float(t))
@@ -218,8 +223,14 @@ class _Recorder:
             self.fields[name][i].append(np.array(v))
 
     def sample(self, i: int) -> Sample:
-        return Sample(i, len(self.time[i]) - 1, self.time[i][-1], self.qpos[i][-1], self.qvel[i][-1],
-                      {n: v[i][-1] for n, v in self.fields.items()})
+        return Sample(
+            i,
+            len(self.time[i]) - 1,
+            self.time[i][-1],
+            self.qpos[i][-1],
+            self.qvel[i][-1],
+            {n: v[i][-1] for n, v in self.fields.items()},
+        )
 
     def result(self, steps, error, error_t, stopped, warning) -> BatchResult:
         k = len(self.time)
@@ -230,16 +241,24 @@ class _Recorder:
             out = np.full((k, s, *template.shape), np.nan)
             for i, r in enumerate(rows):
                 if r:
-                    out[i, :len(r)] = np.stack(r)
+                    out[i, : len(r)] = np.stack(r)
             return out
 
         time_s = np.full((k, s), np.nan)
         for i, t in enumerate(self.time):
-            time_s[i, :len(t)] = t
-        return BatchResult(time_s, stack(self.qpos, self.qpos[0][0]), stack(self.qvel, self.qvel[0][0]),
-                           {n: stack(v, v[0][0]) for n, v in self.fields.items()}, ns,
-                           np.asarray(steps, dtype=int), list(error), np.asarray(error_t, dtype=float),
-                           np.asarray(stopped, dtype=bool), np.asarray(warning))
+            time_s[i, : len(t)] = t
+        return BatchResult(
+            time_s,
+            stack(self.qpos, self.qpos[0][0]),
+            stack(self.qvel, self.qvel[0][0]),
+            {n: stack(v, v[0][0]) for n, v in self.fields.items()},
+            ns,
+            np.asarray(steps, dtype=int),
+            list(error),
+            np.asarray(error_t, dtype=float),
+            np.asarray(stopped, dtype=bool),
+            np.asarray(warning),
+        )
 
 
 def _bad_steps(qvel: np.ndarray, qpos: np.ndarray, limits: VelocityLimits | None) -> np.ndarray:
@@ -266,11 +285,18 @@ def _warning_text(before: np.ndarray, after: np.ndarray) -> str:
     return f"MuJoCo warning {', '.join(names)} ({kind})"
 
 
-def run_trials(model: mujoco.MjModel | Sequence[mujoco.MjModel], trials: Sequence[BatchTrial], nstep: int, *,
-               sample_steps: int = 10,
-               record: Sequence[str] = (), controller: Controller | None = None,
-               limits: VelocityLimits | None = None, nthread: int | None = None,
-               mode: str = "batch") -> BatchResult:
+def run_trials(
+    model: mujoco.MjModel | Sequence[mujoco.MjModel],
+    trials: Sequence[BatchTrial],
+    nstep: int,
+    *,
+    sample_steps: int = 10,
+    record: Sequence[str] = (),
+    controller: Controller | None = None,
+    limits: VelocityLimits | None = None,
+    nthread: int | None = None,
+    mode: str = "batch",
+) -> BatchResult:
     """Run K trials of one compiled model with the SEP plugin; see the module docstring.
 
     Args:
@@ -312,31 +338,50 @@ def run_trials(model: mujoco.MjModel | Sequence[mujoco.MjModel], trials: Sequenc
     budget = np.array([int(nstep if t.nstep is None else t.nstep) for t in trials], dtype=int)
     if np.any(budget < 0):
         raise DonutsError("run_trials: nstep must be >= 0")
-    starts = [_start_data(m, ctl, t) for m, t in zip(models, trials)]
+    starts = [_start_data(m, ctl, t) for m, t in zip(models, trials, strict=True)]
     if mode == "loop":
         return _run_loop(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits)
-    return _run_batch(models, ctl, trials, starts, budget, int(sample_steps), tuple(record), controller, limits,
-                      nthread, shared=isinstance(model, mujoco.MjModel))
+    return _run_batch(
+        models,
+        ctl,
+        trials,
+        starts,
+        budget,
+        int(sample_steps),
+        tuple(record),
+        controller,
+        limits,
+        nthread,
+        shared=isinstance(model, mujoco.MjModel),
+    )
 
 
 def _sizes(m: mujoco.MjModel) -> tuple[int, ...]:
-    return (m.nq, m.nv, m.nu, m.na, m.nbody, m.nsite, m.njnt, m.ngeom, m.nplugin,
-            mujoco.mj_stateSize(m, _INTEGRATION))
+    return (m.nq, m.nv, m.nu, m.na, m.nbody, m.nsite, m.njnt, m.ngeom, m.nplugin, mujoco.mj_stateSize(m, _INTEGRATION))
 
 
-def _control_rows(model: mujoco.MjModel, ctl: SEPControls, trial: BatchTrial, done: int, t0: float, n: int,
-                  ctrl0: np.ndarray, xfrc: np.ndarray) -> np.ndarray:
+def _control_rows(
+    model: mujoco.MjModel,
+    ctl: SEPControls,
+    trial: BatchTrial,
+    done: int,
+    t0: float,
+    n: int,
+    ctrl0: np.ndarray,
+    xfrc: np.ndarray,
+) -> np.ndarray:
     """(n, nu + 6 nbody) controls of one chunk (steps done .. done + n of the trial): the level
     ctrl of every step, then xfrc_applied."""
     if trial.bank is not None:
         ctrl, _ = level_controls(trial.bank, t0, model.opt.timestep, n, ctl.act, ctrl0)
     else:
+        assert trial.levels is not None  # a trial without a bank has levels (_start_data)
         lv = trial.levels.reshape(len(trial.levels), -1)
         if done + n > len(lv):
             raise DonutsError(f"BatchTrial.levels has {len(lv)} steps, the trial runs {done + n}")
         ctrl = np.empty((n, len(ctrl0)))
         ctrl[:] = ctrl0
-        ctrl[:, ctl.act.reshape(-1)] = lv[done:done + n]
+        ctrl[:, ctl.act.reshape(-1)] = lv[done : done + n]
     return np.concatenate([ctrl, np.broadcast_to(xfrc.reshape(1, -1), (n, xfrc.size))], axis=1)
 
 
@@ -347,7 +392,7 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
     error, error_t = [""] * k, np.full(k, np.nan)
     stopped = np.zeros(k, dtype=bool)
     warning = np.zeros((k, len(starts[0].warning)), dtype=int)
-    for i, (trial, d) in enumerate(zip(trials, starts)):
+    for i, (trial, d) in enumerate(zip(trials, starts, strict=True)):
         model = models[i]
         rec.add(i, d.time, d.qpos, d.qvel, {n: getattr(d, n) for n in record})
         seen = np.array([w.number for w in d.warning])
@@ -365,8 +410,8 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
             failed = -1
             for j in range(n):
                 t0 = d.time
-                d.ctrl[:] = controls[j, :model.nu]
-                d.xfrc_applied[:] = controls[j, model.nu:].reshape(model.nbody, 6)
+                d.ctrl[:] = controls[j, : model.nu]
+                d.xfrc_applied[:] = controls[j, model.nu :].reshape(model.nbody, 6)
                 mujoco.mj_step(model, d)
                 qv[j], qp[j] = d.qvel, d.qpos
                 now = np.array([w.number for w in d.warning])
@@ -375,7 +420,7 @@ def _run_loop(models, ctl, trials, starts, budget, chunk, record, controller, li
                     error_t[i] = t0
                     failed = j
                     break
-                if _guard(qv[j:j + 1], qp[j:j + 1], limits) == 0:
+                if _guard(qv[j : j + 1], qp[j : j + 1], limits) == 0:
                     error[i] = _guard_text(qv[j], limits, t0)
                     error_t[i] = t0
                     failed = j
@@ -392,12 +437,15 @@ def _guard_text(qvel: np.ndarray, limits: VelocityLimits | None, t0: float) -> s
     lim = limits.qvel_max if limits is not None else np.full(len(qvel), np.inf)
     bad = ~(np.abs(qvel) <= lim)
     dof = int(np.argmax(bad)) if bad.any() else 0
-    return (f"unstable at t = {t0:.4f} s: dof {dof} velocity {qvel[dof]:.3g} beyond {lim[dof]:g} "
-            "(m/s or rad/s) or not finite")
+    return (
+        f"unstable at t = {t0:.4f} s: dof {dof} velocity {qvel[dof]:.3g} beyond {lim[dof]:g} "
+        "(m/s or rad/s) or not finite"
+    )
 
 
-def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, limits, nthread,
-               shared: bool) -> BatchResult:
+def _run_batch(
+    models, ctl, trials, starts, budget, chunk, record, controller, limits, nthread, shared: bool
+) -> BatchResult:
     from mujoco import batch as mjbatch
 
     k = len(trials)
@@ -422,8 +470,8 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
     ncontrol = mujoco.mj_stateSize(model, _CONTROL_SPEC)
     while active.any():
         if controller is not None:
-            for i in np.flatnonzero(active):
-                xf, stop = controller(rec.sample(int(i)))
+            for i in map(int, np.flatnonzero(active)):
+                xf, stop = controller(rec.sample(i))
                 if xf is not None:
                     xfrc_rows[i] = np.asarray(xf, dtype=float).reshape(model.nbody, 6)
                 if stop:
@@ -438,8 +486,16 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
             ids = act_ids[lengths == n].astype(np.int32)
             control = np.empty((len(ids), n, ncontrol))
             for r, i in enumerate(ids):
-                control[r] = _control_rows(models[i], ctl, trials[i], int(steps[i]), float(time_rows[i]), n,
-                                           np.array(ctrl_rows[i]), np.array(xfrc_rows[i]))
+                control[r] = _control_rows(
+                    models[i],
+                    ctl,
+                    trials[i],
+                    int(steps[i]),
+                    float(time_rows[i]),
+                    n,
+                    np.array(ctrl_rows[i]),
+                    np.array(xfrc_rows[i]),
+                )
             t_start = np.array(time_rows[ids])
             before = b.warning[ids, :, 1].copy()
             out = b.rollout(n, control=control, control_spec=_CONTROL_SPEC, record=record_items, ids=ids)
@@ -467,8 +523,13 @@ def _run_batch(models, ctl, trials, starts, budget, chunk, record, controller, l
                     active[i] = False
                     continue
                 steps[i] += n
-                rec.add(i, times[r, n - 1], out["qpos"][r, n - 1], out["qvel"][r, n - 1],
-                        {nm: out[nm][r, n - 1] for nm in record})
+                rec.add(
+                    i,
+                    times[r, n - 1],
+                    out["qpos"][r, n - 1],
+                    out["qvel"][r, n - 1],
+                    {nm: out[nm][r, n - 1] for nm in record},
+                )
                 if steps[i] >= budget[i]:
                     active[i] = False
     warning = np.array(b.warning[:, :, 1], dtype=int)

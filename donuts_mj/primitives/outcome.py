@@ -22,7 +22,7 @@ The executor calls a move "achieved" when :func:`classify` says ``success``: the
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from donuts_mj.primitives.schedules import Primitive
 
@@ -34,8 +34,14 @@ TURN_TOL_DEG = 15.0  # deg
 DETACH_R = 2.25  # R: centres farther apart than this are detached (a 5.75 mm gap: no bond holds)
 
 
-def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, error: bool = False,
-             contacts: Sequence[Sequence[int]] | None = None) -> str:
+def classify(
+    prim: Primitive,
+    orbit_deg: float,
+    turn_deg: float,
+    dist_R: float,
+    error: bool = False,
+    contacts: Sequence[Sequence[int]] | None = None,
+) -> str:
     """The outcome class (tolerances: the module docstring).
 
     ``contacts``: the touching (pivot SEP, mover SEP) pairs at the end. The on-axis rotation
@@ -48,8 +54,9 @@ def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, 
     other (orbit within half a pitch of it) and touches the pivot with the expected SEP pair and no
     longer with the start pair (0, 6): the connector state of the kinematic model. Which mover SEP
     faces the pivot fixes the orientation, so no separate turn window applies (bonded flexible
-    rings rest with turns of 44-50 deg for the roll's rigid-disc 60). Without ``contacts`` the rigid-disc window (orbit within
-    +-7.5 deg of the target) is used instead (``strict``; reported beside it).
+    rings rest with turns of 44-50 deg for the roll's rigid-disc 60). Without ``contacts`` the
+    rigid-disc window (orbit within +-7.5 deg of the target) is used instead (``strict``; reported
+    beside it).
     """
     if error or not all(map(math.isfinite, (orbit_deg, turn_deg, dist_R))):
         return "other"
@@ -74,10 +81,12 @@ def classify(prim: Primitive, orbit_deg: float, turn_deg: float, dist_R: float, 
             return "success"
     else:
         pairs = {tuple(int(v) for v in c) for c in contacts}
-        if (abs(orbit_deg - prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
-                and tuple(prim.expected_contact) in pairs and START_CONTACT not in pairs):
+        if (
+            abs(orbit_deg - prim.expected_orbit_deg) <= ARRIVAL_TOL_DEG
+            and tuple(prim.expected_contact) in pairs
+            and START_CONTACT not in pairs
+        ):
             return "success"
     if at_start:
         return "spun" if abs(turn_deg) > TURN_TOL_DEG else "other"
     return "slid"
-

@@ -20,8 +20,9 @@ rigid-disc window without it is ``outcome_strict``). A simulation that blows up 
 an error of the trial (recorded by the sweep runner), never an outcome class.
 
 Spread: each trial draws its manufacturing spread from its own ``numpy.random.Generator``
-(seeded by ``donuts_core.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at +-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01,
-2.85) N/m (paper 3.3; the hinge stiffness scales with it), table and module friction x U(0.8, 1.2),
+(seeded by ``donuts_core.sweep.trial_seed``): F_max ~ N(profile value, 0.15) N clipped at
++-3.5 SD (paper 3.1; 1.11 N nominal), k_s ~ N(28.01, 2.85) N/m (paper 3.3; the hinge stiffness
+scales with it), table and module friction x U(0.8, 1.2),
 module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). Monte Carlo over many trials:
 ``donuts_mj.primitives.montecarlo``.
 """
@@ -29,18 +30,21 @@ module mass x N(1, 0.02), and the mover's start angle N(0, 0.5 deg). Monte Carlo
 from __future__ import annotations
 
 import math
+import os
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from donuts_mj.model.collective import Layout, collective_spec, compile_collective
-
+from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
+from donuts_mj.magnets.bank import SEPBank
+from donuts_mj.magnets.law import sep_forces
+from donuts_mj.model.collective import CompiledCollective, Layout, collective_spec, compile_collective
 from donuts_mj.model.params import Profile, load_profile
-from donuts_mj.primitives.outcome import classify
-from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
 from donuts_mj.model.readback import (
     ContactProbe,
     module_centres_m,
@@ -49,11 +53,9 @@ from donuts_mj.model.readback import (
     sep_positions_m,
     split_pair_force,
 )
-from donuts_mj.magnets.bank import SEPBank
-from donuts_mj.magnets.law import sep_forces
+from donuts_mj.primitives.outcome import classify
+from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
 from donuts_mj.sim import Simulation
-from donuts_core.errors import DonutsError
-from donuts_core.constants import N_CONNECTORS
 
 HOLDS = ("fixed", "back", "cluster", "free")
 SAMPLE_S = 0.01  # s, trace sampling period
@@ -107,7 +109,7 @@ class TrialParams:
             raise DonutsError(f"trial parameter time_scale must be > 0, got {self.time_scale}")
 
     @classmethod
-    def from_mapping(cls, params: Mapping[str, Any]) -> "TrialParams":
+    def from_mapping(cls, params: TrialParams | Mapping[str, Any]) -> TrialParams:
         """From a parameter dict (a sweep's trial); unknown keys are refused by name."""
         if isinstance(params, TrialParams):
             return params
@@ -133,8 +135,10 @@ def trial_params(primitive: str = "gear", **options: Any) -> dict[str, Any]:
 # Parameters -> profile
 # ------------------------------------------------------------------------------------------------
 
-def trial_profile(params: TrialParams | Mapping[str, Any],
-                  rng: np.random.Generator | None) -> tuple[Profile, dict[str, float]]:
+
+def trial_profile(
+    params: TrialParams | Mapping[str, Any], rng: np.random.Generator | None
+) -> tuple[Profile, dict[str, float]]:
     """The profile of one trial: base profile, --set overrides, mass scale, and (if ``rng``) the spread."""
     p = TrialParams.from_mapping(params)
     base = load_profile(p.profile)
@@ -150,22 +154,31 @@ def trial_profile(params: TrialParams | Mapping[str, Any],
         ft = float(rng.uniform(0.8, 1.2))
         fm = float(rng.uniform(0.8, 1.2))
         ms = float(np.clip(rng.normal(1.0, 0.02), 0.9, 1.1))
-        drawn = {"pull_at_contact_N": fmax, "k_s_N_per_m": ks, "table_friction_x": ft,
-                 "module_friction_x": fm, "mass_x": ms}
+        drawn = {
+            "pull_at_contact_N": fmax,
+            "k_s_N_per_m": ks,
+            "table_friction_x": ft,
+            "module_friction_x": fm,
+            "mass_x": ms,
+        }
         scale *= ms
-        prof = prof.with_overrides({
-            "sep.pull_at_contact_N": fmax,
-            "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * ks / NOMINAL_KS,
-            "friction.table": prof.friction.table * ft,
-            "friction.module": prof.friction.module * fm,
-        })
+        prof = prof.with_overrides(
+            {
+                "sep.pull_at_contact_N": fmax,
+                "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * ks / NOMINAL_KS,
+                "friction.table": prof.friction.table * ft,
+                "friction.module": prof.friction.module * fm,
+            }
+        )
     if scale != 1.0:
         m = prof.mass
-        prof = prof.with_overrides({
-            "mass.module_without_battery_kg": m.module_without_battery_kg * scale,
-            "mass.sep_kg": m.sep_kg * scale,
-            "mass.battery_kg": m.battery_kg * scale,
-        })
+        prof = prof.with_overrides(
+            {
+                "mass.module_without_battery_kg": m.module_without_battery_kg * scale,
+                "mass.sep_kg": m.sep_kg * scale,
+                "mass.battery_kg": m.battery_kg * scale,
+            }
+        )
     return prof, drawn
 
 
@@ -179,7 +192,7 @@ def profile_schedule(profile: str) -> dict[str, Any]:
     if p.suffix == ".toml":
         side = p.with_suffix(".schedule.json")
         return json.loads(side.read_text()) if side.is_file() else {}
-    res = resources.files("donuts_mj.models").joinpath("profiles", f"{profile}.schedule.json")
+    res = resources.files("donuts_mj.models").joinpath("profiles").joinpath(f"{profile}.schedule.json")
     return json.loads(res.read_text()) if res.is_file() else {}
 
 
@@ -195,8 +208,11 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
     prim = build(p.primitive, reading, variant)
     ts = 1.0 if time_scale is None else float(time_scale)
     if ts != 1.0 or p.ramp is not None or p.settle_s is not None:
-        prim = prim.scaled(ts, settle_s=None if p.settle_s is None else float(p.settle_s),
-                           ramp=None if p.ramp is None else bool(p.ramp))
+        prim = prim.scaled(
+            ts,
+            settle_s=None if p.settle_s is None else float(p.settle_s),
+            ramp=None if p.ramp is None else bool(p.ramp),
+        )
     return prim
 
 
@@ -204,15 +220,19 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
 # Scene
 # ------------------------------------------------------------------------------------------------
 
+
 @dataclass
 class Scene:
+    """One trial's scene: its simulation, the parameters it was built from, the mover's bodies."""
+
     sim: Simulation
     profile: Profile
     primitive: Primitive
     mover_bodies: np.ndarray
     mover_body_mass: np.ndarray
     hold: str
-    collective: Any = None  # the compiled scene (model, handles): another trial on the same model
+    #: the compiled scene (model, handles): another trial on the same model runs on it (scene_on)
+    collective: CompiledCollective
 
 
 def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float = 0.0) -> Scene:
@@ -232,17 +252,22 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
     if hold in ("fixed", "back"):
         segs = range(N_CONNECTORS) if hold == "fixed" else range(3, 10)
         for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
-            spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                              name1=name, name2="world", solref=[0.002, 1.0],
-                              # MuJoCo's default weld impedance (0.9, 0.95) let the 1.1 N bond pull
-                              # the "fixed" pivot 2-3 mm; the contact solimp of the profile holds it
-                              # to 0.5 mm (docs/primitives.md, verification)
-                              solimp=[0.99, 0.999, 0.0005, 0.5, 2.0])
+            spec.add_equality(
+                type=mujoco.mjtEq.mjEQ_WELD,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                name1=name,
+                name2="world",
+                solref=[0.002, 1.0],
+                # MuJoCo's default weld impedance (0.9, 0.95) let the 1.1 N bond pull
+                # the "fixed" pivot 2-3 mm; the contact solimp of the profile holds it
+                # to 0.5 mm (docs/primitives.md, verification)
+                solimp=[0.99, 0.999, 0.0005, 0.5, 2.0],
+            )
     col = compile_collective(spec, layout, profile)
     return scene_on(col, hold, profile, prim)
 
 
-def scene_on(col: Any, hold: str, profile: Profile, prim: Primitive) -> Scene:
+def scene_on(col: CompiledCollective, hold: str, profile: Profile, prim: Primitive) -> Scene:
     """A fresh trial scene on the compiled scene ``col`` of :func:`build_scene` (its own ``MjData``,
     SEP bank and schedule): trials that share a model run on one compiled model."""
     model, handles, data = col.model, col.handles, col.make_data()
@@ -267,6 +292,7 @@ def scene_on(col: Any, hold: str, profile: Profile, prim: Primitive) -> Scene:
 # One trial
 # ------------------------------------------------------------------------------------------------
 
+
 def _relative(sim: Simulation) -> tuple[np.ndarray, float, float, float]:
     """(mover - pivot) centre vector (m), its polar angle, the mover's and the pivot's orientation (rad)."""
     c = module_centres_m(sim.data, sim.handles)
@@ -286,9 +312,10 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
     h, d = sim.handles, sim.data
     pos = sep_positions_m(d, h).reshape(-1, 2)
     normal = d.site_xmat[h.sep_site.reshape(-1)][:, [0, 3]]
+    assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     level = np.asarray(sim.sep_bank.levels).reshape(-1)
     owner = np.repeat(np.arange(h.n_modules), N_CONNECTORS)
-    F, tau = sep_forces(pos, normal, level, owner, sim._sep_params)
+    F, tau = sep_forces(pos, normal, level, owner, sim.sep_params)
     rows = slice(MOVER_ID * N_CONNECTORS, (MOVER_ID + 1) * N_CONNECTORS)
     c = pos.reshape(h.n_modules, N_CONNECTORS, 2).mean(axis=1)
     cm, cp = c[MOVER_ID], c[PIVOT_ID]
@@ -301,21 +328,38 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
 
     u = (cm - cp) / max(np.linalg.norm(cm - cp), 1e-12)
     ftot = f.sum(axis=0)
-    return {"magnet_radial_N": float(ftot @ u), "magnet_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0]),
-            "magnet_torque_Nm": about(cm), "magnet_torque_contact_Nm": about(contact)}
+    return {
+        "magnet_radial_N": float(ftot @ u),
+        "magnet_tangential_N": float(ftot[0] * -u[1] + ftot[1] * u[0]),
+        "magnet_torque_Nm": about(cm),
+        "magnet_torque_contact_Nm": about(contact),
+    }
 
 
-def _trace_row(sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float) -> dict[str, float]:
+def _trace_row(
+    sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float
+) -> dict[str, float]:
     """One sample of a traced trial (the columns of ``donuts primitive --trace``)."""
     orbit, turn, pivot_turn = angles
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
     frac = contact.table_normal_frac
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
-    row = {"t_s": sim.time, "orbit_deg": orbit, "turn_deg": turn, "pivot_turn_deg": pivot_turn, "dist_R": dist_R,
-           "mover_table_normal_frac": float(frac[MOVER_ID]), "pivot_table_normal_frac": float(frac[PIVOT_ID]),
-           "max_foot_lift_m": float(np.nanmax(contact.foot_lift_m[[PIVOT_ID, MOVER_ID]])),
-           "contact_normal_N": normal, "contact_tangential_N": tangential, "contact_vertical_N": vertical,
-           **_magnet_on_mover(sim), "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim))}
+    row = {
+        "t_s": sim.time,
+        "orbit_deg": orbit,
+        "turn_deg": turn,
+        "pivot_turn_deg": pivot_turn,
+        "dist_R": dist_R,
+        "mover_table_normal_frac": float(frac[MOVER_ID]),
+        "pivot_table_normal_frac": float(frac[PIVOT_ID]),
+        "max_foot_lift_m": float(np.nanmax(contact.foot_lift_m[[PIVOT_ID, MOVER_ID]])),
+        "contact_normal_N": normal,
+        "contact_tangential_N": tangential,
+        "contact_vertical_N": vertical,
+        **_magnet_on_mover(sim),
+        "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
+    }
+    assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     levels = sim.sep_bank.levels
     for role, module in (("pivot", PIVOT_ID), ("mover", MOVER_ID)):
         for k in range(N_CONNECTORS):
@@ -341,8 +385,7 @@ class _Run:
 
     def angles_deg(self) -> tuple[float, float, float]:
         """(orbit, turn, pivot turn) since the start, deg."""
-        return (math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0),
-                math.degrees(self.ps - self.ps0))
+        return (math.degrees(self.phi - self.phi0), math.degrees(self.th - self.th0), math.degrees(self.ps - self.ps0))
 
 
 def _at_rest(recent: Sequence[tuple[float, float]], window: int) -> bool:
@@ -440,7 +483,7 @@ class SceneCache:
         import threading
 
         self.maxsize = int(maxsize)
-        self._models: list[tuple[tuple[Any, ...], Any]] = []  # (key, collective); keys compare by ==
+        self._models: list[tuple[tuple[Any, ...], CompiledCollective]] = []  # (key, collective); keys compare by ==
         self._lock = threading.Lock()
         self.compiled = 0  # models compiled (for tests and benchmarks)
         self.reused = 0
@@ -454,14 +497,15 @@ class SceneCache:
                 scene = build_scene(setup.params.hold, setup.profile, setup.primitive, setup.start_deg)
                 self.compiled += 1
                 self._models.append((key, scene.collective))
-                del self._models[:-self.maxsize]
+                del self._models[: -self.maxsize]
                 return scene
             self.reused += 1
         return scene_on(col, setup.params.hold, setup.profile, setup.primitive)
 
 
-def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0,
-              scenes: SceneCache | None = None) -> dict[str, Any]:
+def run_trial(
+    params: TrialParams | Mapping[str, Any], seed: int = 0, scenes: SceneCache | None = None
+) -> dict[str, Any]:
     """One physical trial of a primitive; returns the outcome class and the measured end state.
 
     ``params``: a :class:`TrialParams` or its JSON dict (a sweep's trial). ``seed`` draws the
@@ -471,11 +515,8 @@ def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0,
     is an error of the trial, not an outcome.
     """
     setup = trial_setup(params, seed)
-    p, profile, drawn, prim = setup.params, setup.profile, setup.drawn, setup.primitive
-    if scenes is None:
-        scene = build_scene(p.hold, profile, prim, setup.start_deg)
-    else:
-        scene = scenes.scene(setup)
+    p, prim = setup.params, setup.primitive
+    scene = build_scene(p.hold, setup.profile, prim, setup.start_deg) if scenes is None else scenes.scene(setup)
     sim = scene.sim
     probe = ContactProbe(sim.model, sim.handles) if p.trace else None
     pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
@@ -483,41 +524,81 @@ def run_trial(params: TrialParams | Mapping[str, Any], seed: int = 0,
     t0 = time.perf_counter()
     run = _step_to_rest(scene, p, t_end, probe)
     wall = time.perf_counter() - t0
-    R = profile.geometry.radius_m
+    R = setup.profile.geometry.radius_m
+    out = _end_state(prim, run, sim, pivot0, R)
+    out.update(
+        {
+            "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
+            "sim_s": round(sim.time, 4),
+            "sim_wall_s": round(wall, 3),
+            **setup.drawn,
+        }
+    )
+    if p.trace:
+        out.update(_trace_fields(sim, run, R))
+    return out
+
+
+def _end_state(prim: Primitive, run: _Run, sim: Simulation, pivot0: np.ndarray, R: float) -> dict[str, Any]:
+    """The outcome class and the measured end state of a finished trial (``R``: module radius, m)."""
     dist_R = float(np.linalg.norm(run.v) / R)
     # In the world frame, about the pivot's actual centre: the kinematic model keeps the pivot
     # where it is, so a pivot (or cluster) that turns under the mover does not count as travel
     # of the mover (recorded as pivot_turn_deg, with pivot_shift_mm).
     orbit, turn, pivot_turn = run.angles_deg()
     state = sim.module_state()
-    touching = [(k, l) for (i, k, j, l) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
-    out: dict[str, Any] = {
+    touching = [(ki, kj) for (i, ki, j, kj) in state.touching if (i, j) == (PIVOT_ID, MOVER_ID)]
+    return {
         "outcome": classify(prim, orbit, turn, dist_R, contacts=touching),
         "outcome_strict": classify(prim, orbit, turn, dist_R),
-        "orbit_deg": round(orbit, 3), "turn_deg": round(turn, 3), "dist_R": round(dist_R, 4),
+        "orbit_deg": round(orbit, 3),
+        "turn_deg": round(turn, 3),
+        "dist_R": round(dist_R, 4),
         "max_gap_R": round(run.max_gap_R, 4),
         "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
-        "contacts": touching, "expected_contact": list(prim.expected_contact),
-        "charges_mover": prim.charges()[MOVER], "charges_pivot": prim.charges()[PIVOT],
-        "pivot_turn_deg": round(pivot_turn, 3), "at_rest": run.at_rest,
-        "rest_extra_s": round(max(0.0, sim.time - t_end), 4),
-        "sim_s": round(sim.time, 4), "sim_wall_s": round(wall, 3), **drawn,
+        "contacts": touching,
+        "expected_contact": list(prim.expected_contact),
+        "charges_mover": prim.charges()[MOVER],
+        "charges_pivot": prim.charges()[PIVOT],
+        "pivot_turn_deg": round(pivot_turn, 3),
+        "at_rest": run.at_rest,
     }
-    if p.trace:
-        I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
-        out.update({"trace": run.series, "start_orbit_deg": math.degrees(run.phi0),
-                    "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
-                    "I_o_kgm2": I_o, "mass_kg": m, "I_contact_kgm2": I_o + m * R * R})
-    return out
+
+
+def _trace_fields(sim: Simulation, run: _Run, R: float) -> dict[str, Any]:
+    """A traced trial's series, start angles and the mover's inertia (about its centre and the contact)."""
+    I_o, m = module_inertia_z(sim.model, sim.data, sim.handles, MOVER_ID)
+    return {
+        "trace": run.series,
+        "start_orbit_deg": math.degrees(run.phi0),
+        "start_theta_deg": math.degrees(run.th0),  # the trace's angles are relative to these
+        "I_o_kgm2": I_o,
+        "mass_kg": m,
+        "I_contact_kgm2": I_o + m * R * R,
+    }
 
 
 #: Columns of ``donuts primitive --trace`` before the SEP levels (units in the names; _frac = over
 #: the module's weight; forces on the mover: + normal pushes it away from the pivot, + tangential
 #: is counter-clockwise about the pivot).
-TRACE_COLUMNS = ("t_s", "orbit_deg", "turn_deg", "pivot_turn_deg", "dist_R", "mover_table_normal_frac",
-                 "pivot_table_normal_frac", "max_foot_lift_m", "contact_normal_N", "contact_tangential_N",
-                 "contact_vertical_N", "magnet_radial_N", "magnet_tangential_N", "magnet_torque_Nm",
-                 "magnet_torque_contact_Nm", "mover_yaw_rate_rad_s")
+TRACE_COLUMNS = (
+    "t_s",
+    "orbit_deg",
+    "turn_deg",
+    "pivot_turn_deg",
+    "dist_R",
+    "mover_table_normal_frac",
+    "pivot_table_normal_frac",
+    "max_foot_lift_m",
+    "contact_normal_N",
+    "contact_tangential_N",
+    "contact_vertical_N",
+    "magnet_radial_N",
+    "magnet_tangential_N",
+    "magnet_torque_Nm",
+    "magnet_torque_contact_Nm",
+    "mover_yaw_rate_rad_s",
+)
 
 
 def switched_seps(prim: Primitive) -> list[tuple[str, int]]:
@@ -526,7 +607,7 @@ def switched_seps(prim: Primitive) -> list[tuple[str, int]]:
     return sorted(keys, key=lambda rk: (rk[0] != PIVOT, rk[1]))
 
 
-def write_trace_csv(path: Any, traced: Mapping[str, Any], prim: Primitive) -> None:
+def write_trace_csv(path: str | os.PathLike, traced: Mapping[str, Any], prim: Primitive) -> None:
     """Write a traced trial (``run_trial(..., trace=True)``) as CSV: one row per sample (10 ms),
     :data:`TRACE_COLUMNS` then the level of every SEP the schedule switches (``mover_sep07_level``)."""
     import csv
@@ -546,6 +627,3 @@ def write_trace_csv(path: Any, traced: Mapping[str, Any], prim: Primitive) -> No
 def _mover_yaw_rate(sim: Simulation) -> float:
     j = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_JOINT, f"m{MOVER_ID:02d}_root_yaw")
     return float(sim.data.qvel[sim.model.jnt_dofadr[j]]) if j >= 0 else 0.0
-
-
-

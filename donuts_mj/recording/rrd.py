@@ -33,8 +33,7 @@ def repair_rrd(path: str | os.PathLike, out: str | os.PathLike | None = None) ->
     """
     path = Path(path)
     out = Path(out) if out is not None else path.with_suffix(".repaired.rrd")
-    subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(out)],
-                   check=True, capture_output=True)
+    subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(out)], check=True, capture_output=True)
     return out
 
 
@@ -73,7 +72,7 @@ def rrd_video_samples(path: str | os.PathLike, entity: str = E_VIDEO) -> list[tu
         rb = c.to_record_batch()
         col = rb.column("VideoStream:sample").to_pylist()
         times = rb.column("sim_time").cast("int64").to_pylist()
-        for t, sample in zip(times, col):
+        for t, sample in zip(times, col, strict=True):
             if sample:
                 out.append((int(t), bytes(sample[0])))
     out.sort(key=lambda x: x[0])
