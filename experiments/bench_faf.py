@@ -40,8 +40,11 @@ def main(argv: list[str] | None = None) -> int:
                 prof.disable()
             dt = time.perf_counter() - t0
             k = max(len(res.moves), 1)
-            print(f"{args.planner} N={n} seed={seed}: {1e3 * dt / k:.2f} ms/move over {len(res.moves)} moves "
-                  f"({dt:.2f} s; converged={res.converged}; gave_up={res.gave_up})", flush=True)
+            print(
+                f"{args.planner} N={n} seed={seed}: {1e3 * dt / k:.2f} ms/move over {len(res.moves)} moves "
+                f"({dt:.2f} s; converged={res.converged}; gave_up={res.gave_up})",
+                flush=True,
+            )
             if prof:
                 pstats.Stats(prof).sort_stats("tottime").print_stats(18)
     return 0

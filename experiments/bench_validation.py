@@ -29,8 +29,10 @@ def _table(blocks: list[tuple[str, list[dict]]]) -> str:
         for r in rows:
             lo, hi = r["ci95"]
             outcomes = ", ".join(f"{k} {v}" for k, v in r["counts"].items() if v)
-            lines.append(f"| {label} | {r['finding']} | {'works' if r['paper_works'] else 'fails'} | "
-                         f"{r['successes']}/{r['trials']} | {lo:.0%}-{hi:.0%} | {outcomes} | {r['verdict']} |")
+            lines.append(
+                f"| {label} | {r['finding']} | {'works' if r['paper_works'] else 'fails'} | "
+                f"{r['successes']}/{r['trials']} | {lo:.0%}-{hi:.0%} | {outcomes} | {r['verdict']} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -45,8 +47,13 @@ def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "bench_validation")
     p.add_argument("--profile", default="bench", help="profile name or .toml file")
     p.add_argument("--trials", type=positive_int, default=50, help="trials per finding (--quick: 2)")
-    p.add_argument("--plausible", type=Path, default=None, metavar="CALIBRATION.json",
-                   help="also evaluate every plausible candidate of this calibration (default: none)")
+    p.add_argument(
+        "--plausible",
+        type=Path,
+        default=None,
+        metavar="CALIBRATION.json",
+        help="also evaluate every plausible candidate of this calibration (default: none)",
+    )
     args = p.parse_args(argv)
     trials = 2 if args.quick else args.trials
     load_profile(args.profile)  # an unknown or invalid profile: one line, before any trial
@@ -61,10 +68,21 @@ def main(argv: list[str] | None = None) -> int:
     options = RunnerOptions.from_args(args)
     blocks = [(str(args.profile), validate(args.profile, out / "runs" / "chosen", trials, args.seed, options))]
     for i, values in enumerate(candidates[:2] if args.quick else candidates):
-        blocks.append((f"plausible {i}", validate("nominal", out / "runs" / f"plausible{i}", trials, args.seed,
-                                                  options, overrides=values)))
-    write_json(out / "validation.json", {"profile": str(args.profile), "trials": trials, "seed": args.seed,
-                                         "blocks": [{"profile": label, "findings": rows} for label, rows in blocks]})
+        blocks.append(
+            (
+                f"plausible {i}",
+                validate("nominal", out / "runs" / f"plausible{i}", trials, args.seed, options, overrides=values),
+            )
+        )
+    write_json(
+        out / "validation.json",
+        {
+            "profile": str(args.profile),
+            "trials": trials,
+            "seed": args.seed,
+            "blocks": [{"profile": label, "findings": rows} for label, rows in blocks],
+        },
+    )
     atomic_write_text(out / "validation.md", _table(blocks))
     print(_table(blocks), end="")
     print(f"wrote {out / 'validation.md'}")

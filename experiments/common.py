@@ -36,8 +36,9 @@ def base_parser(description: str, name: str, *, runner: bool = True, seed: int |
     (``runner``) the sweep runner's ``--workers``, ``--scheduler`` and ``--resume``. Usage errors
     are one line; ``--help`` shows every default."""
     p = ArgumentParser(prog=f"python -m experiments.{name}", description=description)
-    p.add_argument("--out", type=out_folder, default=Path("out") / name, metavar="DIR",
-                   help="output folder (created if missing)")
+    p.add_argument(
+        "--out", type=out_folder, default=Path("out") / name, metavar="DIR", help="output folder (created if missing)"
+    )
     p.add_argument("--quick", action="store_true", help="a small, fast variant (used by the tests)")
     if seed is not None:
         p.add_argument("--seed", type=nonneg_int, default=seed, help="base seed of the study")
@@ -50,8 +51,11 @@ def study_settings(args: argparse.Namespace | None, **effective: Any) -> dict[st
     """What ``--resume`` must find unchanged: every argument except where/how the study runs
     (:data:`RUN_OPTIONS`), plus the ``effective`` values the study resolved from them (a quick
     variant's move budget)."""
-    out = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(vars(args or argparse.Namespace()).items())
-           if k not in RUN_OPTIONS}
+    out = {
+        k: (str(v) if isinstance(v, Path) else v)
+        for k, v in sorted(vars(args or argparse.Namespace()).items())
+        if k not in RUN_OPTIONS
+    }
     out.update(effective)
     return out
 
@@ -60,10 +64,19 @@ def write_json(path: Path, obj: Any) -> Path:
     return atomic_write_json(path, obj)
 
 
-def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[dict[str, Any]], label: str,
-               partial_path: Path | None = None, *, args: argparse.Namespace | None = None,
-               out_dir: Path | None = None, options: RunnerOptions | None = None, seed: int | None = None,
-               on_error: str = "raise", settings: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+def run_trials(
+    fn: Callable[[dict[str, Any]], dict[str, Any]],
+    trials: Sequence[dict[str, Any]],
+    label: str,
+    partial_path: Path | None = None,
+    *,
+    args: argparse.Namespace | None = None,
+    out_dir: Path | None = None,
+    options: RunnerOptions | None = None,
+    seed: int | None = None,
+    on_error: str = "raise",
+    settings: Mapping[str, Any] | None = None,
+) -> list[dict[str, Any]]:
     """Run independent trials with the sweep runner; one row per trial, in trial order.
 
     Each row merges the trial's parameters and outputs, plus ``wall_time_s``. The trials run on
@@ -111,16 +124,26 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
         write_csv(partial_path, [done[i].row() for i in sorted(done) if done[i].ok])
 
     def go(folder: Path) -> list[TrialResult]:
-        sweep = Sweep(fn, list(trials), Path(folder), name=label, sweep_seed=abs(seed), pass_seed=False,
-                      settings=recorded, ephemeral=out_dir is None)
+        sweep = Sweep(
+            fn,
+            list(trials),
+            Path(folder),
+            name=label,
+            sweep_seed=abs(seed),
+            pass_seed=False,
+            settings=recorded,
+            ephemeral=out_dir is None,
+        )
         run = sweep.run(options, label=label, on_result=write_partial if partial_path is not None else None)
         if run.summary.missing:
             raise DonutsError(f"{label}: {run.summary.missing} trials did not run; rerun with --resume")
         bad = run.errors
         if bad and on_error == "raise":
-            raise TrialsFailed(f"{label}: {len(bad)} of {len(trials)} trials failed (first: trial {bad[0].index}: "
-                               f"{bad[0].error}); the others are saved in {sweep.where}: fix the cause and "
-                               "rerun with --resume to run the failed ones again")
+            raise TrialsFailed(
+                f"{label}: {len(bad)} of {len(trials)} trials failed (first: trial {bad[0].index}: "
+                f"{bad[0].error}); the others are saved in {sweep.where}: fix the cause and "
+                "rerun with --resume to run the failed ones again"
+            )
         return list(run.results)
 
     if out_dir is None:
@@ -134,8 +157,10 @@ def run_trials(fn: Callable[[dict[str, Any]], dict[str, Any]], trials: Sequence[
 def raise_if_errors(label: str, errors: int, total: int, first: str, where: Path) -> None:
     """After a study wrote its results: exit status 1 (:class:`TrialsFailed`) if trials raised."""
     if errors:
-        raise TrialsFailed(f"{label}: {errors} of {total} trials raised (first: {first}); they are counted as "
-                           f"errors, not outcomes, in {where}: fix the cause and rerun with --resume")
+        raise TrialsFailed(
+            f"{label}: {errors} of {total} trials raised (first: {first}); they are counted as "
+            f"errors, not outcomes, in {where}: fix the cause and rerun with --resume"
+        )
 
 
 def load_rows(path: Path) -> list[dict[str, str]]:
@@ -173,7 +198,8 @@ def calibrate_command(name: str, argv: list[str] | None = None) -> int:
     """``python -m experiments.calibrate_NAME [--out DIR] [--quick]``: the same as ``donuts calibrate NAME``."""
     from donuts_mj.cli.main import main as donuts_main
 
-    parser = base_parser(f"the {name} calibration (same as `donuts calibrate {name}`)", f"calibrate_{name}",
-                         runner=False, seed=None)
+    parser = base_parser(
+        f"the {name} calibration (same as `donuts calibrate {name}`)", f"calibrate_{name}", runner=False, seed=None
+    )
     args = parser.parse_args(argv)
     return donuts_main(["calibrate", name, "--out", str(args.out)] + (["--quick"] if args.quick else []))

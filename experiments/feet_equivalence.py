@@ -34,8 +34,15 @@ from typing import Any
 
 from experiments.common import base_parser, run_main, write_json
 
-DEFAULT_CONDITIONS = ("rotation", "rotation_cluster", "rotation_translation", "rotation_translation_load0.3_mu0.1",
-                      "gear_load0.8_sync_repel", "gear_tuned", "gear_tuned_cluster")
+DEFAULT_CONDITIONS = (
+    "rotation",
+    "rotation_cluster",
+    "rotation_translation",
+    "rotation_translation_load0.3_mu0.1",
+    "gear_load0.8_sync_repel",
+    "gear_tuned",
+    "gear_tuned_cluster",
+)
 DEFAULT_FEET = (12, 6, 3)
 REFERENCE_FEET = 12
 ALPHA = 0.05
@@ -55,8 +62,14 @@ def mcnemar_exact(ref_success: Sequence[bool], other_success: Sequence[bool]) ->
     b = sum(1 for r, o in pairs if r and not o)
     c = sum(1 for r, o in pairs if o and not r)
     p = float(binomtest(b, b + c, 0.5).pvalue) if b + c else 1.0
-    return {"pairs": len(pairs), "both_success": sum(1 for r, o in pairs if r and o), "ref_only": b,
-            "other_only": c, "both_failed": sum(1 for r, o in pairs if not r and not o), "p_value": p}
+    return {
+        "pairs": len(pairs),
+        "both_success": sum(1 for r, o in pairs if r and o),
+        "ref_only": b,
+        "other_only": c,
+        "both_failed": sum(1 for r, o in pairs if not r and not o),
+        "p_value": p,
+    }
 
 
 def _load(folder: Path, condition: str) -> dict[str, Any]:
@@ -64,8 +77,9 @@ def _load(folder: Path, condition: str) -> dict[str, Any]:
 
     path = folder / f"{condition}.json"
     if not path.is_file():
-        raise DonutsError(f"{path} is missing: run the study without --compare-only (or choose --only/--feet "
-                          "that were run)")
+        raise DonutsError(
+            f"{path} is missing: run the study without --compare-only (or choose --only/--feet that were run)"
+        )
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
         doc["trials"] = list(doc["trials"])
@@ -84,8 +98,10 @@ def compare_condition(condition: str, ref: Mapping[str, Any], other: Mapping[str
     common = sorted(set(a) & set(b))
     for k in common:
         if a[k].get("seed") != b[k].get("seed"):
-            raise DonutsError(f"{condition}: trial {k} has seed {a[k].get('seed')} with {REFERENCE_FEET} feet and "
-                              f"{b[k].get('seed')} with {feet}: not the same draws, the comparison is not paired")
+            raise DonutsError(
+                f"{condition}: trial {k} has seed {a[k].get('seed')} with {REFERENCE_FEET} feet and "
+                f"{b[k].get('seed')} with {feet}: not the same draws, the comparison is not paired"
+            )
     ok = [k for k in common if not a[k].get("error") and not b[k].get("error")]
     test = mcnemar_exact([a[k].get("outcome") == "success" for k in ok], [b[k].get("outcome") == "success" for k in ok])
 
@@ -96,35 +112,57 @@ def compare_condition(condition: str, ref: Mapping[str, Any], other: Mapping[str
             out[cls if cls in out else "other"] += 1
         return out
 
-    cross = {f"{x}->{y}": sum(1 for k in ok if a[k].get("outcome") == x and b[k].get("outcome") == y)
-             for x in OUTCOMES for y in OUTCOMES}
-    return {"condition": condition, "feet": feet, "reference_feet": REFERENCE_FEET,
-            "unpaired": len(set(a) ^ set(b)), "errors": len(common) - len(ok),
-            "success_ref": test["both_success"] + test["ref_only"],
-            "success_other": test["both_success"] + test["other_only"], **test,
-            "different": test["p_value"] < ALPHA,
-            "counts_ref": counts(a), "counts_other": counts(b),
-            "same_class": sum(1 for k in ok if a[k].get("outcome") == b[k].get("outcome")),
-            "classes_ref_to_other": {k: v for k, v in cross.items() if v}}
+    cross = {
+        f"{x}->{y}": sum(1 for k in ok if a[k].get("outcome") == x and b[k].get("outcome") == y)
+        for x in OUTCOMES
+        for y in OUTCOMES
+    }
+    return {
+        "condition": condition,
+        "feet": feet,
+        "reference_feet": REFERENCE_FEET,
+        "unpaired": len(set(a) ^ set(b)),
+        "errors": len(common) - len(ok),
+        "success_ref": test["both_success"] + test["ref_only"],
+        "success_other": test["both_success"] + test["other_only"],
+        **test,
+        "different": test["p_value"] < ALPHA,
+        "counts_ref": counts(a),
+        "counts_other": counts(b),
+        "same_class": sum(1 for k in ok if a[k].get("outcome") == b[k].get("outcome")),
+        "classes_ref_to_other": {k: v for k, v in cross.items() if v},
+    }
 
 
 def compare(out: Path, conditions: Sequence[str], feet: Sequence[int]) -> dict[str, Any]:
     """Read ``out/feetN/NAME.json`` of every condition and feet count; compare each count with 12."""
     docs = {n: {c: _load(out / f"feet{n}", c) for c in conditions} for n in feet}
-    rows = [compare_condition(c, docs[REFERENCE_FEET][c], docs[n][c], n)
-            for c in conditions for n in feet if n != REFERENCE_FEET]
+    rows = [
+        compare_condition(c, docs[REFERENCE_FEET][c], docs[n][c], n)
+        for c in conditions
+        for n in feet
+        if n != REFERENCE_FEET
+    ]
     verdict = {}
     for n in feet:
         if n == REFERENCE_FEET:
             continue
         mine = [r for r in rows if r["feet"] == n]
-        verdict[str(n)] = {"different_conditions": [r["condition"] for r in mine if r["different"]],
-                           "min_p_value": min(r["p_value"] for r in mine)}
+        verdict[str(n)] = {
+            "different_conditions": [r["condition"] for r in mine if r["different"]],
+            "min_p_value": min(r["p_value"] for r in mine),
+        }
     commands = {str(n): {c: docs[n][c].get("command", "") for c in conditions} for n in feet}
-    return {"reference_feet": REFERENCE_FEET, "feet": list(feet), "conditions": list(conditions),
-            "alpha": ALPHA,
-            "test": "exact McNemar (two-sided binomial test of the discordant pairs, scipy.stats.binomtest)",
-            "rows": rows, "verdict": verdict, "commands": commands}
+    return {
+        "reference_feet": REFERENCE_FEET,
+        "feet": list(feet),
+        "conditions": list(conditions),
+        "alpha": ALPHA,
+        "test": "exact McNemar (two-sided binomial test of the discordant pairs, scipy.stats.binomtest)",
+        "rows": rows,
+        "verdict": verdict,
+        "commands": commands,
+    }
 
 
 def markdown(result: Mapping[str, Any]) -> str:
@@ -132,19 +170,34 @@ def markdown(result: Mapping[str, Any]) -> str:
     from donuts_mj.primitives.outcome import OUTCOMES
 
     ref = result["reference_feet"]
-    lines = [f"# Outcome equivalence of fewer table feet (against {ref} feet, same seeds)", "",
-             (f"Test: {result['test']}; 'differs' at p < {result['alpha']}. b = trials that succeed with {ref} feet "
-             "only, c = with the fewer feet only."), "",
-             (f"| condition | feet | success ({ref} feet) | success (N feet) | both / b / c / neither | McNemar p | "
-             f"differs | same class (of paired) |"), "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Outcome equivalence of fewer table feet (against {ref} feet, same seeds)",
+        "",
+        (
+            f"Test: {result['test']}; 'differs' at p < {result['alpha']}. b = trials that succeed with {ref} feet "
+            "only, c = with the fewer feet only."
+        ),
+        "",
+        (
+            f"| condition | feet | success ({ref} feet) | success (N feet) | both / b / c / neither | McNemar p | "
+            f"differs | same class (of paired) |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in result["rows"]:
-        lines.append(f"| {r['condition']} | {r['feet']} | {r['success_ref']}/{r['pairs']} | "
-                     f"{r['success_other']}/{r['pairs']} | {r['both_success']} / {r['ref_only']} / {r['other_only']} / "
-                     f"{r['both_failed']} | {r['p_value']:.3g} | {'**yes**' if r['different'] else 'no'} | "
-                     f"{r['same_class']}/{r['pairs']} |")
-    lines += ["", "Outcome classes (" + ", ".join(OUTCOMES) + "):", "",
-              "| condition | " + " | ".join(f"{n} feet" for n in result["feet"]) + " |",
-              "|---|" + "---|" * len(result["feet"])]
+        lines.append(
+            f"| {r['condition']} | {r['feet']} | {r['success_ref']}/{r['pairs']} | "
+            f"{r['success_other']}/{r['pairs']} | {r['both_success']} / {r['ref_only']} / {r['other_only']} / "
+            f"{r['both_failed']} | {r['p_value']:.3g} | {'**yes**' if r['different'] else 'no'} | "
+            f"{r['same_class']}/{r['pairs']} |"
+        )
+    lines += [
+        "",
+        "Outcome classes (" + ", ".join(OUTCOMES) + "):",
+        "",
+        "| condition | " + " | ".join(f"{n} feet" for n in result["feet"]) + " |",
+        "|---|" + "---|" * len(result["feet"]),
+    ]
     by = {(r["condition"], r["feet"]): r for r in result["rows"]}
     for c in result["conditions"]:
         cells = []
@@ -174,15 +227,31 @@ def main(argv: list[str] | None = None) -> int:
     from experiments.primitive_targets import check_conditions, run_conditions
 
     p = base_parser(__doc__.splitlines()[0], "feet_equivalence")
-    p.add_argument("--feet", type=int, nargs="+", default=list(DEFAULT_FEET),
-                   help=f"feet counts (default {' '.join(map(str, DEFAULT_FEET))}; {REFERENCE_FEET} is the reference)")
-    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
-                   help="conditions of experiments.primitive_targets (default: "
-                        f"{' '.join(DEFAULT_CONDITIONS)}; --quick: rotation)")
-    p.add_argument("--trials", type=positive_int, default=50,
-                   help="trials per condition and feet count (default 50; --quick: 2)")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="profile override of every condition (repeatable; default none), e.g. sep.law=table")
+    p.add_argument(
+        "--feet",
+        type=int,
+        nargs="+",
+        default=list(DEFAULT_FEET),
+        help=f"feet counts (default {' '.join(map(str, DEFAULT_FEET))}; {REFERENCE_FEET} is the reference)",
+    )
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="conditions of experiments.primitive_targets (default: "
+        f"{' '.join(DEFAULT_CONDITIONS)}; --quick: rotation)",
+    )
+    p.add_argument(
+        "--trials", type=positive_int, default=50, help="trials per condition and feet count (default 50; --quick: 2)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="profile override of every condition (repeatable; default none), e.g. sep.law=table",
+    )
     p.add_argument("--compare-only", action="store_true", help="run nothing: compare the DIR/feetN folders there")
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
@@ -202,14 +271,17 @@ def main(argv: list[str] | None = None) -> int:
         options = RunnerOptions.from_args(args)
         for n in feet:
             print(f"== {n} feet", flush=True)
-            run_conditions(args.out / f"feet{n}", conditions, trials, args.seed, {"geometry.feet": str(n), **extra},
-                           options)
+            run_conditions(
+                args.out / f"feet{n}", conditions, trials, args.seed, {"geometry.feet": str(n), **extra}, options
+            )
     result = compare(args.out, conditions, feet)
     write_json(args.out / "equivalence.json", result)
     atomic_write_text(args.out / "equivalence.md", markdown(result))
     for n, v in result["verdict"].items():
-        print(f"{n} feet vs {REFERENCE_FEET}: differs in {v['different_conditions'] or 'none'} "
-              f"(smallest McNemar p {v['min_p_value']:.3g})")
+        print(
+            f"{n} feet vs {REFERENCE_FEET}: differs in {v['different_conditions'] or 'none'} "
+            f"(smallest McNemar p {v['min_p_value']:.3g})"
+        )
     print(f"wrote {args.out / 'equivalence.md'}")
     return 0
 

@@ -46,15 +46,30 @@ def fidelity_trial(params: dict) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         plan = Path(tmp) / "plan.json"
         atomic_write_json(plan, plan_to_json(sc, res))
-        doc = execute_plan(plan, Path(tmp) / "execution.json", profile_name=params["profile"],
-                           max_moves=params.get("max_moves"), max_replans=params.get("max_replans", 20))
+        doc = execute_plan(
+            plan,
+            Path(tmp) / "execution.json",
+            profile_name=params["profile"],
+            max_moves=params.get("max_moves"),
+            max_replans=params.get("max_replans", 20),
+        )
     s = doc["summary"]
-    return {"plan_moves": len(res.moves), "plan_converged": bool(res.converged),
-            "moves_executed": s["moves_executed"], "moves_achieved": s["moves_achieved"],
-            "fraction_achieved": s["fraction_achieved"], "retries": s["retries"], "recoveries": s["recoveries"],
-            "replans": s["replans"], "goal_reached": s["goal_reached"],
-            "final_com_distance_R": s["final_com_distance_R"], "status": s["status"],
-            "outcomes": s["outcomes"], "exec_wall_s": s["wall_time_s"], "stop_reason": s.get("error") or ""}
+    return {
+        "plan_moves": len(res.moves),
+        "plan_converged": bool(res.converged),
+        "moves_executed": s["moves_executed"],
+        "moves_achieved": s["moves_achieved"],
+        "fraction_achieved": s["fraction_achieved"],
+        "retries": s["retries"],
+        "recoveries": s["recoveries"],
+        "replans": s["replans"],
+        "goal_reached": s["goal_reached"],
+        "final_com_distance_R": s["final_com_distance_R"],
+        "status": s["status"],
+        "outcomes": s["outcomes"],
+        "exec_wall_s": s["wall_time_s"],
+        "stop_reason": s.get("error") or "",
+    }
 
 
 def plot_fidelity(rows: list[dict], plt):
@@ -78,8 +93,13 @@ def plot_fidelity(rows: list[dict], plt):
             axs[1, c].bar(x + off, com, 0.36, color=colours.get(prof, "0.5"), label=prof)
             for xi, r in zip(x, [got.get(p) for p in planners]):
                 if r is not None:
-                    axs[0, c].text(xi + off, float(r["fraction_achieved"]) + 0.02,
-                                   f"{r['moves_achieved']}/{r['moves_executed']}", ha="center", fontsize=5.5)
+                    axs[0, c].text(
+                        xi + off,
+                        float(r["fraction_achieved"]) + 0.02,
+                        f"{r['moves_achieved']}/{r['moves_executed']}",
+                        ha="center",
+                        fontsize=5.5,
+                    )
         for row in (0, 1):
             axs[row, c].set_xticks(x, planners, fontsize=7)
         axs[0, c].set_title(f"{sc}: fraction of executed moves achieved", fontsize=8)
@@ -93,8 +113,12 @@ def plot_fidelity(rows: list[dict], plt):
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "fidelity")
     p.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated planners (--quick: faf1,faf0)")
-    p.add_argument("--max-moves", type=positive_int, default=None,
-                   help="cap on executed moves per run (default: the executor's, 3 x planned + 50; --quick 4)")
+    p.add_argument(
+        "--max-moves",
+        type=positive_int,
+        default=None,
+        help="cap on executed moves per run (default: the executor's, 3 x planned + 50; --quick 4)",
+    )
     p.add_argument("--modules", type=module_count, default=10, help="modules of TS1/TS2 (--quick: 4)")
     args = p.parse_args(argv)
     planners = args.planners.split(",")
@@ -104,27 +128,44 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         from donuts_core.errors import DonutsError
 
-        raise DonutsError(f"--planners: unknown planner(s) {', '.join(unknown)}; choose from {', '.join(PLANNER_NAMES)}")
+        raise DonutsError(
+            f"--planners: unknown planner(s) {', '.join(unknown)}; choose from {', '.join(PLANNER_NAMES)}"
+        )
     scenarios, modules, cap = ("ts1", "ts2"), args.modules, args.max_moves
     if args.quick:
         planners, scenarios, modules, cap = ["faf1", "faf0"], ("ts1",), 4, cap or 4
-    trials = [{"planner": pl, "scenario": sc, "modules": modules, "seed": args.seed, "profile": pr,
-               "max_moves": cap, "max_replans": 20}
-              for sc in scenarios for pl in planners for pr in PROFILES]
+    trials = [
+        {
+            "planner": pl,
+            "scenario": sc,
+            "modules": modules,
+            "seed": args.seed,
+            "profile": pr,
+            "max_moves": cap,
+            "max_replans": 20,
+        }
+        for sc in scenarios
+        for pl in planners
+        for pr in PROFILES
+    ]
     rows = run_trials(fidelity_trial, trials, "fidelity", args=args, on_error="keep")
     out = Path(args.out)
     write_csv(out / "fidelity.csv", rows)
     write_json(out / "fidelity.json", rows)
-    lines = ["| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | re-plans | goal reached | final COM (R) | status | why it stopped |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | re-plans | goal reached | final COM (R) | status | why it stopped |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if r.get("status") == "error" or "moves_executed" not in r:
             lines.append(f"| {r['scenario']} | {r['planner']} | {r['profile']} | error: {r.get('error', '')} |")
             continue
-        lines.append(f"| {r['scenario']} | {r['planner']} | {r['profile']} | {r['plan_moves']} | {r['moves_executed']} | "
-                     f"{r['moves_achieved']} | {r['fraction_achieved']} | {r['retries']} | {r['recoveries']} | "
-                     f"{r['replans']} | {r['goal_reached']} | {r['final_com_distance_R']} | {r['status']} | "
-                     f"{r.get('stop_reason', '')} |")
+        lines.append(
+            f"| {r['scenario']} | {r['planner']} | {r['profile']} | {r['plan_moves']} | {r['moves_executed']} | "
+            f"{r['moves_achieved']} | {r['fraction_achieved']} | {r['retries']} | {r['recoveries']} | "
+            f"{r['replans']} | {r['goal_reached']} | {r['final_com_distance_R']} | {r['status']} | "
+            f"{r.get('stop_reason', '')} |"
+        )
     from donuts_core.fileio import atomic_write_text
 
     atomic_write_text(out / "fidelity.md", "\n".join(lines) + "\n")

@@ -33,9 +33,25 @@ C_VALUES: tuple[float, ...] = (0.6, 0.7, 0.8, 0.9, 1.0)
 N_CONFIGS: int = 10
 N_MODULES: int = 10
 
-CSV_FIELDS = ["C", "config_seed", "converged", "converged_within_cap", "moves", "evaluated_states", "replans",
-              "livelock_moves", "capped_calls", "first_cap_move", "exhausted_calls", "stuck_moves", "moves_to_4R", "moves_to_2R",
-              "final_distance_R", "gave_up", "wall_time_s"]
+CSV_FIELDS = [
+    "C",
+    "config_seed",
+    "converged",
+    "converged_within_cap",
+    "moves",
+    "evaluated_states",
+    "replans",
+    "livelock_moves",
+    "capped_calls",
+    "first_cap_move",
+    "exhausted_calls",
+    "stuck_moves",
+    "moves_to_4R",
+    "moves_to_2R",
+    "final_distance_R",
+    "gave_up",
+    "wall_time_s",
+]
 
 
 def com_distances(scenario: Scenario, result: PlanResult) -> np.ndarray:
@@ -52,8 +68,15 @@ def first_within(distances: np.ndarray, radius: float) -> int | None:
 
 def run_one(params: dict[str, Any], max_moves: int, state_cap: int) -> dict[str, Any]:
     sc = ts2(N_MODULES, params["config_seed"])
-    res = plan_astar_controller(sc, seed=params["config_seed"], C=params["C"], state_cap=state_cap,
-                                convergence_radius=2.0, max_moves=max_moves, **published_kwargs("astar"))
+    res = plan_astar_controller(
+        sc,
+        seed=params["config_seed"],
+        C=params["C"],
+        state_cap=state_cap,
+        convergence_radius=2.0,
+        max_moves=max_moves,
+        **published_kwargs("astar"),
+    )
     dist = com_distances(sc, res)
     st = res.stats
     return {
@@ -85,12 +108,19 @@ def summarise(rows: Sequence[dict[str, Any]], c_values: Sequence[float]) -> list
             vals = [r[key] for r in rs if r[key] is not None]
             return float(np.median(vals)) if vals else None
 
-        out.append({"C": c, "runs": len(rs), "converged": sum(r["converged"] for r in rs),
-                    "converged_within_cap": sum(r["converged_within_cap"] for r in rs),
-                    "median_moves_converged": med("moves") if any(r["converged"] for r in rs) else None,
-                    "median_moves_to_4R": med("moves_to_4R"), "median_moves_to_2R": med("moves_to_2R"),
-                    "reached_4R": sum(r["moves_to_4R"] is not None for r in rs),
-                    "median_evaluated_states": med("evaluated_states")})
+        out.append(
+            {
+                "C": c,
+                "runs": len(rs),
+                "converged": sum(r["converged"] for r in rs),
+                "converged_within_cap": sum(r["converged_within_cap"] for r in rs),
+                "median_moves_converged": med("moves") if any(r["converged"] for r in rs) else None,
+                "median_moves_to_4R": med("moves_to_4R"),
+                "median_moves_to_2R": med("moves_to_2R"),
+                "reached_4R": sum(r["moves_to_4R"] is not None for r in rs),
+                "median_evaluated_states": med("evaluated_states"),
+            }
+        )
     return out
 
 
@@ -116,9 +146,14 @@ def make_figure(rows: Sequence[dict[str, Any]], c_values: Sequence[float], path:
     for i, c in enumerate(c_values):
         for key, off, mk in (("moves_to_4R", -0.12, "o"), ("moves_to_2R", 0.12, "s")):
             vals = [r[key] for r in rows if r["C"] == c and r[key] is not None]
-            ax.scatter(np.full(len(vals), i + off), vals, marker=mk, s=18,
-                       color="tab:blue" if key.endswith("4R") else "tab:red",
-                       label=("to 4R" if key.endswith("4R") else "to 2R") if i == 0 else None)
+            ax.scatter(
+                np.full(len(vals), i + off),
+                vals,
+                marker=mk,
+                s=18,
+                color="tab:blue" if key.endswith("4R") else "tab:red",
+                label=("to 4R" if key.endswith("4R") else "to 2R") if i == 0 else None,
+            )
     ax.set_xticks(x, [f"{c:g}" for c in c_values])
     ax.set_xlabel("C")
     ax.set_ylabel("moves")
@@ -129,8 +164,13 @@ def make_figure(rows: Sequence[dict[str, Any]], c_values: Sequence[float], path:
     cmap = plt.get_cmap("viridis")
     for i, c in enumerate(c_values):
         for j, r in enumerate(r for r in rows if r["C"] == c):
-            ax.plot(r["distances"], color=cmap(i / max(len(c_values) - 1, 1)), lw=0.8, alpha=0.7,
-                    label=f"C = {c:g}" if j == 0 else None)
+            ax.plot(
+                r["distances"],
+                color=cmap(i / max(len(c_values) - 1, 1)),
+                lw=0.8,
+                alpha=0.7,
+                label=f"C = {c:g}" if j == 0 else None,
+            )
     ax.axhline(4.0, color="gray", ls=":", lw=0.8)
     ax.axhline(2.0, color="gray", ls="--", lw=0.8)
     ax.set_xlabel("moves")
@@ -146,13 +186,28 @@ def make_figure(rows: Sequence[dict[str, Any]], c_values: Sequence[float], path:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = base_parser("Fig. 10A: C sweep of the A* search-based controller on TS2.", "fig10a_c_sweep")
-    p.add_argument("--configs", type=positive_int, default=None,
-                   help=f"number of TS2 configurations (default {N_CONFIGS}; --quick 2)")
-    p.add_argument("--C", type=nonneg_float, nargs="+", default=None,
-                   help="values of C (default 0.6 0.7 0.8 0.9 1.0; --quick 0.7 1.0)")
-    p.add_argument("--max-moves", type=positive_int, default=None, help="move budget per run (default 2000; --quick 60)")
-    p.add_argument("--state-cap", type=positive_int, default=None,
-                   help=f"states per A* call (default {DEFAULT_STATE_CAP}; --quick 2000)")
+    p.add_argument(
+        "--configs",
+        type=positive_int,
+        default=None,
+        help=f"number of TS2 configurations (default {N_CONFIGS}; --quick 2)",
+    )
+    p.add_argument(
+        "--C",
+        type=nonneg_float,
+        nargs="+",
+        default=None,
+        help="values of C (default 0.6 0.7 0.8 0.9 1.0; --quick 0.7 1.0)",
+    )
+    p.add_argument(
+        "--max-moves", type=positive_int, default=None, help="move budget per run (default 2000; --quick 60)"
+    )
+    p.add_argument(
+        "--state-cap",
+        type=positive_int,
+        default=None,
+        help=f"states per A* call (default {DEFAULT_STATE_CAP}; --quick 2000)",
+    )
     args = p.parse_args(argv)
     if args.quick:
         n_cfg, c_values, max_moves, cap = 2, [0.7, 1.0], 60, 2000
@@ -166,13 +221,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     trials = [{"C": c, "config_seed": s} for c in c_values for s in config_seeds(args.seed, n_cfg)]
-    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig10a", args=args,
-                      settings={"max_moves": max_moves, "state_cap": cap})
+    rows = run_trials(
+        lambda t: run_one(t, max_moves, cap),
+        trials,
+        "fig10a",
+        args=args,
+        settings={"max_moves": max_moves, "state_cap": cap},
+    )
     write_csv(out / "fig10a_runs.csv", rows, CSV_FIELDS)
-    write_json(out / "fig10a_traces.json", {"params": {"max_moves": max_moves, "state_cap": cap, "seed": args.seed},
-                                            "summary": summarise(rows, c_values),
-                                            "runs": [{"C": r["C"], "config_seed": r["config_seed"],
-                                                      "distances": r["distances"]} for r in rows]})
+    write_json(
+        out / "fig10a_traces.json",
+        {
+            "params": {"max_moves": max_moves, "state_cap": cap, "seed": args.seed},
+            "summary": summarise(rows, c_values),
+            "runs": [{"C": r["C"], "config_seed": r["config_seed"], "distances": r["distances"]} for r in rows],
+        },
+    )
     make_figure(rows, c_values, out / "fig10a_c_sweep.png")
     for s in summarise(rows, c_values):
         print(s, file=sys.stderr)

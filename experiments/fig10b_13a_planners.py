@@ -32,36 +32,62 @@ def trial(params: dict) -> dict:
     res = get_planner(pl)(sc, seed=params["config_seed"], **kwargs, **published_kwargs(pl))
     curve = [float(np.hypot(*(sc.modules.mean(axis=0) - sc.goal)))]
     curve += [float(np.hypot(*(np.asarray(c).mean(axis=0) - sc.goal))) for c in res.centers]
-    return {"converged": res.converged, "moves": len(res.moves), "gave_up": res.gave_up or "",
-            "evaluated_states": res.evaluated_states, "curve": curve}
+    return {
+        "converged": res.converged,
+        "moves": len(res.moves),
+        "gave_up": res.gave_up or "",
+        "evaluated_states": res.evaluated_states,
+        "curve": curve,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "fig10b_13a_planners")
     p.add_argument("--configs", type=positive_int, default=10, help="TS2 configurations (--quick: 2)")
-    p.add_argument("--max-moves", type=positive_int, default=3000,
-                   help="move budget of the on-board planners and the controller (--quick: 300)")
-    p.add_argument("--oracle-cap-on", choices=("evaluated", "expanded"), default="expanded",
-                   help="what the Oracle's 7000-state cap counts (default: expanded states)")
+    p.add_argument(
+        "--max-moves",
+        type=positive_int,
+        default=3000,
+        help="move budget of the on-board planners and the controller (--quick: 300)",
+    )
+    p.add_argument(
+        "--oracle-cap-on",
+        choices=("evaluated", "expanded"),
+        default="expanded",
+        help="what the Oracle's 7000-state cap counts (default: expanded states)",
+    )
     args = p.parse_args(argv)
     configs = 2 if args.quick else args.configs
     max_moves = 300 if args.quick else args.max_moves
-    trials = [{"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves, "oracle_cap_on": args.oracle_cap_on}
-              for i in range(configs) for pl in PLANNERS]
+    trials = [
+        {"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves, "oracle_cap_on": args.oracle_cap_on}
+        for i in range(configs)
+        for pl in PLANNERS
+    ]
     rows = run_trials(trial, trials, "fig10b_13a", args=args)
     curves = {f"{r['planner']}:{r['config_seed']}": r.pop("curve") for r in rows}
     write_csv(args.out / "planners.csv", rows)
     write_json(args.out / "curves.json", curves)
-    summary: dict = {"configs": configs, "paper": "faf1 ~4x fewer moves than faf0 and close to the Oracle; "
-                                                  "A* controller worse than the Oracle"}
+    summary: dict = {
+        "configs": configs,
+        "paper": "faf1 ~4x fewer moves than faf0 and close to the Oracle; A* controller worse than the Oracle",
+    }
     for pl in PLANNERS:
         rs = [r for r in rows if r["planner"] == pl]
         conv = [r["moves"] for r in rs if r["converged"]]
-        summary[pl] = {"converged": len(conv), "runs": len(rs),
-                       "moves_mean": float(np.mean(conv)) if conv else None,
-                       "moves_median": float(np.median(conv)) if conv else None}
-    both = [(a["moves"], b["moves"]) for a in rows if a["planner"] == "faf0" and a["converged"]
-            for b in rows if b["planner"] == "faf1" and b["converged"] and b["config_seed"] == a["config_seed"]]
+        summary[pl] = {
+            "converged": len(conv),
+            "runs": len(rs),
+            "moves_mean": float(np.mean(conv)) if conv else None,
+            "moves_median": float(np.median(conv)) if conv else None,
+        }
+    both = [
+        (a["moves"], b["moves"])
+        for a in rows
+        if a["planner"] == "faf0" and a["converged"]
+        for b in rows
+        if b["planner"] == "faf1" and b["converged"] and b["config_seed"] == a["config_seed"]
+    ]
     summary["faf0_over_faf1_moves_ratio"] = float(np.mean([a / b for a, b in both])) if both else None
     write_json(args.out / "summary.json", summary)
 

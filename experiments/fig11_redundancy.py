@@ -34,8 +34,21 @@ N_CONFIGS: int = 20
 N_MODULES: int = 10
 CONVERGENCE_4R: float = 4.0
 
-CSV_FIELDS = ["alpha", "config_seed", "converged", "moves", "mean_connections", "evaluated_states", "replans",
-              "livelock_moves", "capped_calls", "exhausted_calls", "stuck_moves", "gave_up", "wall_time_s"]
+CSV_FIELDS = [
+    "alpha",
+    "config_seed",
+    "converged",
+    "moves",
+    "mean_connections",
+    "evaluated_states",
+    "replans",
+    "livelock_moves",
+    "capped_calls",
+    "exhausted_calls",
+    "stuck_moves",
+    "gave_up",
+    "wall_time_s",
+]
 
 
 def rm_anova(data: np.ndarray) -> dict[str, float]:
@@ -66,24 +79,53 @@ def rm_anova(data: np.ndarray) -> dict[str, float]:
         p = float(sps.f.sf(f, df1, df2))
     else:  # no residual variance: F undefined (0/0) or infinite
         f, p = (float("inf"), 0.0) if ms_treat > 0 else (float("nan"), float("nan"))
-    return {"F": float(f), "df1": df1, "df2": df2, "p": p, "SS_treatment": ss_treat, "SS_subjects": ss_subj,
-            "SS_error": float(ss_err), "SS_total": ss_total, "n_subjects": n, "n_treatments": k}
+    return {
+        "F": float(f),
+        "df1": df1,
+        "df2": df2,
+        "p": p,
+        "SS_treatment": ss_treat,
+        "SS_subjects": ss_subj,
+        "SS_error": float(ss_err),
+        "SS_total": ss_total,
+        "n_subjects": n,
+        "n_treatments": k,
+    }
 
 
 def run_one(params: dict[str, Any], max_moves: int, state_cap: int) -> dict[str, Any]:
     sc = ts2(N_MODULES, params["config_seed"])
-    res = plan_astar_controller(sc, seed=params["config_seed"], alpha=params["alpha"], state_cap=state_cap,
-                                convergence_radius=CONVERGENCE_4R, max_moves=max_moves, **published_kwargs("astar"))
+    res = plan_astar_controller(
+        sc,
+        seed=params["config_seed"],
+        alpha=params["alpha"],
+        state_cap=state_cap,
+        convergence_radius=CONVERGENCE_4R,
+        max_moves=max_moves,
+        **published_kwargs("astar"),
+    )
     st = res.stats
-    return {"converged": res.converged, "moves": len(res.moves),
-            "mean_connections": round(st["mean_connections"], 5),
-            "evaluated_states": res.evaluated_states, "replans": st["replans"],
-            "livelock_moves": st["livelock_moves"], "capped_calls": st["capped_calls"],
-            "stuck_moves": st["stuck_moves"], "exhausted_calls": st["exhausted_calls"], "gave_up": res.gave_up}
+    return {
+        "converged": res.converged,
+        "moves": len(res.moves),
+        "mean_connections": round(st["mean_connections"], 5),
+        "evaluated_states": res.evaluated_states,
+        "replans": st["replans"],
+        "livelock_moves": st["livelock_moves"],
+        "capped_calls": st["capped_calls"],
+        "stuck_moves": st["stuck_moves"],
+        "exhausted_calls": st["exhausted_calls"],
+        "gave_up": res.gave_up,
+    }
 
 
-def matrix(rows: Sequence[dict[str, Any]], key: str, alphas: Sequence[float], seeds: Sequence[int],
-           converged_only: bool = False) -> np.ndarray:
+def matrix(
+    rows: Sequence[dict[str, Any]],
+    key: str,
+    alphas: Sequence[float],
+    seeds: Sequence[int],
+    converged_only: bool = False,
+) -> np.ndarray:
     """Subjects x treatments array of ``key``; with ``converged_only`` drop configurations with a failed run."""
     table = {(r["config_seed"], r["alpha"]): r for r in rows}
     keep = [s for s in seeds if not converged_only or all(table[(s, a)]["converged"] for a in alphas)]
@@ -100,8 +142,10 @@ def analyse(rows: Sequence[dict[str, Any]], alphas: Sequence[float], seeds: Sequ
     for key in ("mean_connections", "moves"):
         for tag, conv in (("all_runs", False), ("all_converged_configs", True)):
             m = matrix(rows, key, alphas, seeds, conv)
-            entry: dict[str, Any] = {"means": m.mean(axis=0).tolist() if len(m) else [],
-                                     "sds": m.std(axis=0, ddof=1).tolist() if len(m) > 1 else []}
+            entry: dict[str, Any] = {
+                "means": m.mean(axis=0).tolist() if len(m) else [],
+                "sds": m.std(axis=0, ddof=1).tolist() if len(m) > 1 else [],
+            }
             entry["anova"] = _finite(rm_anova(m)) if len(m) >= 2 else None
             out[f"{key}/{tag}"] = entry
     out["converged_per_alpha"] = [sum(r["converged"] for r in rows if r["alpha"] == a) for a in alphas]
@@ -109,29 +153,45 @@ def analyse(rows: Sequence[dict[str, Any]], alphas: Sequence[float], seeds: Sequ
     return out
 
 
-def make_figure(rows: Sequence[dict[str, Any]], alphas: Sequence[float], seeds: Sequence[int],
-                result: dict[str, Any], path: Path) -> Path:
+def make_figure(
+    rows: Sequence[dict[str, Any]], alphas: Sequence[float], seeds: Sequence[int], result: dict[str, Any], path: Path
+) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, key, label, tag in ((axes[0], "moves", "moves to 4R", "A"),
-                                (axes[1], "mean_connections", "mean connections per module", "B")):
+    for ax, key, label, tag in (
+        (axes[0], "moves", "moves to 4R", "A"),
+        (axes[1], "mean_connections", "mean connections per module", "B"),
+    ):
         m = matrix(rows, key, alphas, seeds)
         for row in m:
             ax.plot(alphas, row, color="0.75", lw=0.7, marker=".")
-        ax.errorbar(alphas, m.mean(axis=0), yerr=m.std(axis=0, ddof=1) if len(m) > 1 else None, color="k",
-                    lw=2, marker="o", capsize=4, label="mean +- sd")
+        ax.errorbar(
+            alphas,
+            m.mean(axis=0),
+            yerr=m.std(axis=0, ddof=1) if len(m) > 1 else None,
+            color="k",
+            lw=2,
+            marker="o",
+            capsize=4,
+            label="mean +- sd",
+        )
         a = result[f"{key}/all_runs"]["anova"]
         if a is not None and a["F"] is not None:
             ax.set_title(f"Fig. 11{tag}: F({a['df1']},{a['df2']}) = {a['F']:.3g}, p = {a['p']:.2g}")
         ax.set_xlabel("alpha")
         ax.set_ylabel(label)
         ax.set_xticks(list(alphas))
-    axes[1].axhline(result["double_row_connections"], color="tab:red", ls="--", lw=1,
-                    label=f"double row ({result['double_row_connections']:.1f})")
+    axes[1].axhline(
+        result["double_row_connections"],
+        color="tab:red",
+        ls="--",
+        lw=1,
+        label=f"double row ({result['double_row_connections']:.1f})",
+    )
     for ax in axes:
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -142,13 +202,24 @@ def make_figure(rows: Sequence[dict[str, Any]], alphas: Sequence[float], seeds: 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = base_parser("Figs. 11A/B: redundancy penalty alpha of the A* controller on TS2.", "fig11_redundancy")
-    p.add_argument("--configs", type=positive_int, default=None,
-                   help=f"number of TS2 configurations (default {N_CONFIGS}; --quick 3)")
-    p.add_argument("--alpha", type=nonneg_float, nargs="+", default=None,
-                   help="values of alpha (default 0 2 4 6; --quick 0 4)")
-    p.add_argument("--max-moves", type=positive_int, default=None, help="move budget per run (default 2000; --quick 100)")
-    p.add_argument("--state-cap", type=positive_int, default=None,
-                   help=f"states per A* call (default {DEFAULT_STATE_CAP}; --quick 2000)")
+    p.add_argument(
+        "--configs",
+        type=positive_int,
+        default=None,
+        help=f"number of TS2 configurations (default {N_CONFIGS}; --quick 3)",
+    )
+    p.add_argument(
+        "--alpha", type=nonneg_float, nargs="+", default=None, help="values of alpha (default 0 2 4 6; --quick 0 4)"
+    )
+    p.add_argument(
+        "--max-moves", type=positive_int, default=None, help="move budget per run (default 2000; --quick 100)"
+    )
+    p.add_argument(
+        "--state-cap",
+        type=positive_int,
+        default=None,
+        help=f"states per A* call (default {DEFAULT_STATE_CAP}; --quick 2000)",
+    )
     args = p.parse_args(argv)
     if args.quick:
         n_cfg, alphas, max_moves, cap = 3, [0.0, 4.0], 100, 2000
@@ -163,12 +234,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = config_seeds(args.seed, n_cfg)
 
     trials = [{"alpha": a, "config_seed": s} for a in alphas for s in seeds]
-    rows = run_trials(lambda t: run_one(t, max_moves, cap), trials, "fig11", args=args,
-                      settings={"max_moves": max_moves, "state_cap": cap})
+    rows = run_trials(
+        lambda t: run_one(t, max_moves, cap),
+        trials,
+        "fig11",
+        args=args,
+        settings={"max_moves": max_moves, "state_cap": cap},
+    )
     write_csv(out / "fig11_runs.csv", rows, CSV_FIELDS)
     result = analyse(rows, alphas, seeds)
-    result["params"] = {"max_moves": max_moves, "state_cap": cap, "seed": args.seed, "C": 0.7,
-                        "convergence_radius": CONVERGENCE_4R}
+    result["params"] = {
+        "max_moves": max_moves,
+        "state_cap": cap,
+        "seed": args.seed,
+        "C": 0.7,
+        "convergence_radius": CONVERGENCE_4R,
+    }
     write_json(out / "fig11_anova.json", result)
     make_figure(rows, alphas, seeds, result, out / "fig11_redundancy.png")
     for key in ("mean_connections/all_runs", "moves/all_runs"):

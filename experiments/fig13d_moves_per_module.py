@@ -24,8 +24,9 @@ PLANNERS = ("astar", "faf1")
 
 def trial(params: dict) -> dict:
     sc = ts2(10, params["config_seed"])
-    res = get_planner(params["planner"])(sc, seed=params["config_seed"], max_moves=params["max_moves"],
-                                         **published_kwargs(params["planner"]))
+    res = get_planner(params["planner"])(
+        sc, seed=params["config_seed"], max_moves=params["max_moves"], **published_kwargs(params["planner"])
+    )
     return {"converged": res.converged, "moves": len(res.moves), "per_module": res.moves_per_module(sc.n)}
 
 
@@ -36,23 +37,34 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     configs = 2 if args.quick else args.configs
     max_moves = 300 if args.quick else args.max_moves
-    trials = [{"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves}
-              for i in range(configs) for pl in PLANNERS]
+    trials = [
+        {"planner": pl, "config_seed": args.seed + i, "max_moves": max_moves} for i in range(configs) for pl in PLANNERS
+    ]
     runs = run_trials(trial, trials, "fig13d", args=args)
     rows = []
     for r in runs:
         for m, k in enumerate(r["per_module"]):
-            rows.append({"planner": r["planner"], "config_seed": r["config_seed"], "converged": r["converged"],
-                         "module": m, "moves": k, "share": k / max(r["moves"], 1)})
+            rows.append(
+                {
+                    "planner": r["planner"],
+                    "config_seed": r["config_seed"],
+                    "converged": r["converged"],
+                    "module": m,
+                    "moves": k,
+                    "share": k / max(r["moves"], 1),
+                }
+            )
     write_csv(args.out / "moves_per_module.csv", rows)
     summary: dict = {"configs": configs}
     for pl in PLANNERS:
         per = [np.asarray(r["per_module"], float) for r in runs if r["planner"] == pl and r["moves"] > 0]
         cv = [float(x.std() / x.mean()) for x in per]
         top = [float(x.max() / x.mean()) for x in per]
-        summary[pl] = {"cv_mean": float(np.mean(cv)) if cv else None,
-                       "max_over_mean_mean": float(np.mean(top)) if top else None,
-                       "converged": sum(1 for r in runs if r["planner"] == pl and r["converged"])}
+        summary[pl] = {
+            "cv_mean": float(np.mean(cv)) if cv else None,
+            "max_over_mean_mean": float(np.mean(top)) if top else None,
+            "converged": sum(1 for r in runs if r["planner"] == pl and r["converged"]),
+        }
     write_json(args.out / "summary.json", summary)
 
     import matplotlib
@@ -63,8 +75,13 @@ def main(argv: list[str] | None = None) -> int:
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for pl, color in zip(PLANNERS, ("tab:orange", "tab:blue")):
         shares = [r["share"] for r in rows if r["planner"] == pl]
-        ax.hist(shares, bins=np.linspace(0, 0.6, 25), alpha=0.6, color=color,
-                label=f"{pl} (CV {summary[pl]['cv_mean']:.2f})" if summary[pl]["cv_mean"] is not None else pl)
+        ax.hist(
+            shares,
+            bins=np.linspace(0, 0.6, 25),
+            alpha=0.6,
+            color=color,
+            label=f"{pl} (CV {summary[pl]['cv_mean']:.2f})" if summary[pl]["cv_mean"] is not None else pl,
+        )
     ax.axvline(0.1, color="k", ls=":", lw=0.8)
     ax.set_xlabel("a module's share of the collective's moves (0.1 = even)")
     ax.set_ylabel("modules")

@@ -28,14 +28,23 @@ def trial(params: dict) -> dict:
     goal = mods.mean(axis=0) + params["distance_R"] / math.sqrt(2) * np.array([1.0, 1.0])
     sc = Scenario(mods, goal, [], f"ts1-d{params['distance_R']}")
     res = plan_oracle(sc, heuristic=params["heuristic"], state_cap=params["state_cap"])
-    return {"converged": res.converged, "moves": len(res.moves), "evaluated_states": res.evaluated_states,
-            "effective_branching": res.effective_branching, "max_open": res.stats["max_open"]}
+    return {
+        "converged": res.converged,
+        "moves": len(res.moves),
+        "evaluated_states": res.evaluated_states,
+        "effective_branching": res.effective_branching,
+        "max_open": res.stats["max_open"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "fig9a_heuristics")
-    p.add_argument("--state-cap", type=positive_int, default=20000,
-                   help="evaluated-state cap per run (default 20000: TS1 at 20R needs ~7300 with h1)")
+    p.add_argument(
+        "--state-cap",
+        type=positive_int,
+        default=20000,
+        help="evaluated-state cap per run (default 20000: TS1 at 20R needs ~7300 with h1)",
+    )
     args = p.parse_args(argv)
     distances = QUICK_DISTANCES if args.quick else FULL_DISTANCES
     cap = 3000 if args.quick else args.state_cap
@@ -80,8 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_title(f"Oracle on TS1: h0 vs h1 (x = hit the {cap}-state cap)")
     ax.legend()
     save_figure(fig, args.out / "fig9a.png")
-    print(f"b* (h1) at 20R = {summary['b_star_h1_ts1_20R']}, mean over d >= 10R = "
-          f"{summary['b_star_h1_mean_d_ge_10R']} +- {summary['b_star_h1_std_d_ge_10R']}  -> {args.out}", file=sys.stderr)
+    print(
+        f"b* (h1) at 20R = {summary['b_star_h1_ts1_20R']}, mean over d >= 10R = "
+        f"{summary['b_star_h1_mean_d_ge_10R']} +- {summary['b_star_h1_std_d_ge_10R']}  -> {args.out}",
+        file=sys.stderr,
+    )
     return 0
 
 

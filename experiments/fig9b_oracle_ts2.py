@@ -23,8 +23,13 @@ from planners.scenarios import ts2
 
 def trial(params: dict) -> dict:
     res = plan_oracle(ts2(10, params["config_seed"]), state_cap=params["state_cap"], cap_on=params["cap_on"])
-    return {"converged": res.converged, "moves": len(res.moves), "evaluated_states": res.evaluated_states,
-            "max_open": res.stats["max_open"], "expansions": res.stats["expansions"]}
+    return {
+        "converged": res.converged,
+        "moves": len(res.moves),
+        "evaluated_states": res.evaluated_states,
+        "max_open": res.stats["max_open"],
+        "expansions": res.stats["expansions"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,8 +40,11 @@ def main(argv: list[str] | None = None) -> int:
     runs = 3 if args.quick else args.runs
     cap = 1500 if args.quick else args.state_cap
     # Two readings of the paper's budget: 7000 evaluated (generated) states, or 7000 expanded ones.
-    trials = [{"cap_on": on, "config_seed": args.seed + i, "state_cap": cap}
-              for on in ("evaluated", "expanded") for i in range(runs)]
+    trials = [
+        {"cap_on": on, "config_seed": args.seed + i, "state_cap": cap}
+        for on in ("evaluated", "expanded")
+        for i in range(runs)
+    ]
     rows = run_trials(trial, trials, "fig9b", args=args)
     write_csv(args.out / "fig9b.csv", rows)
     summary: dict = {"runs": runs, "state_cap": cap, "paper_converged": [47, 55]}
@@ -79,8 +87,11 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_xlabel("TS2 configuration (sorted)")
     fig.tight_layout()
     save_figure(fig, args.out / "fig9b.png")
-    print(f"converged: {summary['cap_on_evaluated']['converged']}/{runs} (cap on evaluated), "
-          f"{summary['cap_on_expanded']['converged']}/{runs} (cap on expanded) -> {args.out}", file=sys.stderr)
+    print(
+        f"converged: {summary['cap_on_evaluated']['converged']}/{runs} (cap on evaluated), "
+        f"{summary['cap_on_expanded']['converged']}/{runs} (cap on expanded) -> {args.out}",
+        file=sys.stderr,
+    )
     return 0
 
 

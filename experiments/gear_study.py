@@ -81,7 +81,8 @@ def run_map(name, spec, trials, seed, out, opts, settings=None):
         for j, y in enumerate(ys):
             plist += [{**fn(x, y), "cell": [i, j]}] * trials
     run = Sweep(map_trial, plist, out, name=name, sweep_seed=seed, settings=settings or {}).run(
-        opts, label=f"gear map {name}")
+        opts, label=f"gear map {name}"
+    )
     cells = []
     rate = np.full((len(ys), len(xs)), np.nan)
     for i, x in enumerate(xs):
@@ -92,8 +93,17 @@ def run_map(name, spec, trials, seed, out, opts, settings=None):
             cells.append({xname: x, yname: y, **s})
     errors = [r.error for r in run.results if not r.ok]
     rate_json = [[None if np.isnan(v) else float(v) for v in row] for row in rate]  # None: every trial raised
-    return {"x": xname, "xs": xs, "y": yname, "ys": ys, "rate": rate_json, "cells": cells, "trials": trials,
-            "errors": len(errors), "first_error": errors[0] if errors else ""}
+    return {
+        "x": xname,
+        "xs": xs,
+        "y": yname,
+        "ys": ys,
+        "rate": rate_json,
+        "cells": cells,
+        "trials": trials,
+        "errors": len(errors),
+        "first_error": errors[0] if errors else "",
+    }
 
 
 def plot_map(name, m, path, title=None):
@@ -109,8 +119,15 @@ def plot_map(name, m, path, title=None):
         for i in range(rate.shape[1]):
             c = next(c for c in m["cells"] if c[m["x"]] == m["xs"][i] and c[m["y"]] == m["ys"][j])
             top = max((k for k in c["counts"] if k != "success"), key=lambda k: c["counts"][k])
-            ax.text(i, j, f"{rate[j, i]:.0%}\n{top} {c['counts'][top]}", ha="center", va="center", fontsize=7,
-                    color="w" if rate[j, i] < 0.6 else "k")
+            ax.text(
+                i,
+                j,
+                f"{rate[j, i]:.0%}\n{top} {c['counts'][top]}",
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="w" if rate[j, i] < 0.6 else "k",
+            )
     ax.set_xticks(range(len(m["xs"])), [str(x) for x in m["xs"]])
     ax.set_yticks(range(len(m["ys"])), [str(y) for y in m["ys"]])
     ax.set_xlabel(m["x"])
@@ -123,13 +140,16 @@ def plot_map(name, m, path, title=None):
 
 
 def mechanism(out: Path, figures: Path | None = None) -> dict:
-    conds = {"gear nominal": trial_params("gear", variant=VARIANT, spread=False, trace=True),
-             "gear load 0.3 N": trial_params("gear", variant=VARIANT, spread=False, trace=True, load_N=0.3),
-             "gear half mass": trial_params("gear", variant=VARIANT, spread=False, trace=True, mass_scale=0.5),
-             # the paper's rotation-translation: at mu 0.3 it detaches, at mu 0.1 it spins in place
-             "rot-trans nominal": trial_params("rotation-translation", spread=False, trace=True),
-             "rot-trans table mu 0.1": trial_params("rotation-translation", spread=False, trace=True,
-                                                    overrides={"friction.table": 0.1})}
+    conds = {
+        "gear nominal": trial_params("gear", variant=VARIANT, spread=False, trace=True),
+        "gear load 0.3 N": trial_params("gear", variant=VARIANT, spread=False, trace=True, load_N=0.3),
+        "gear half mass": trial_params("gear", variant=VARIANT, spread=False, trace=True, mass_scale=0.5),
+        # the paper's rotation-translation: at mu 0.3 it detaches, at mu 0.1 it spins in place
+        "rot-trans nominal": trial_params("rotation-translation", spread=False, trace=True),
+        "rot-trans table mu 0.1": trial_params(
+            "rotation-translation", spread=False, trace=True, overrides={"friction.table": 0.1}
+        ),
+    }
     res = {}
     for name, p in conds.items():
         r = run_trial(p, 0)
@@ -139,20 +159,28 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
         con = np.array([row["magnet_torque_contact_Nm"] for row in tr])
         act = t > 0.2
         fr = np.array([row["magnet_radial_N"] for row in tr])
-        res[name] = {"min_net_radial_after_0.2s_N": float(np.min(fr[act])), "max_net_radial_after_0.2s_N": float(np.max(fr[act])),
-                     **{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
-                     "I_o_kgm2": r["I_o_kgm2"], "I_contact_kgm2": r["I_contact_kgm2"], "mass_kg": r["mass_kg"],
-                     "ratio_I": r["I_contact_kgm2"] / r["I_o_kgm2"],
-                     "peak_tau_own_mNm": float(np.max(np.abs(own[act])) * 1e3),
-                     "peak_tau_contact_mNm": float(np.max(np.abs(con[act])) * 1e3),
-                     "impulse_own_mNms": float(np.trapezoid(own[act], t[act]) * 1e3),
-                     "impulse_contact_mNms": float(np.trapezoid(con[act], t[act]) * 1e3),
-                     "series": {"t": t.tolist(), "tau_own_mNm": (own * 1e3).tolist(),
-                                "tau_contact_mNm": (con * 1e3).tolist(),
-                                "orbit_deg": [row["orbit_deg"] for row in tr],
-                                "turn_deg": [row["turn_deg"] for row in tr],
-                                "f_radial_N": [row["magnet_radial_N"] for row in tr],
-                                "f_tangential_N": [row["magnet_tangential_N"] for row in tr]}}
+        res[name] = {
+            "min_net_radial_after_0.2s_N": float(np.min(fr[act])),
+            "max_net_radial_after_0.2s_N": float(np.max(fr[act])),
+            **{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
+            "I_o_kgm2": r["I_o_kgm2"],
+            "I_contact_kgm2": r["I_contact_kgm2"],
+            "mass_kg": r["mass_kg"],
+            "ratio_I": r["I_contact_kgm2"] / r["I_o_kgm2"],
+            "peak_tau_own_mNm": float(np.max(np.abs(own[act])) * 1e3),
+            "peak_tau_contact_mNm": float(np.max(np.abs(con[act])) * 1e3),
+            "impulse_own_mNms": float(np.trapezoid(own[act], t[act]) * 1e3),
+            "impulse_contact_mNms": float(np.trapezoid(con[act], t[act]) * 1e3),
+            "series": {
+                "t": t.tolist(),
+                "tau_own_mNm": (own * 1e3).tolist(),
+                "tau_contact_mNm": (con * 1e3).tolist(),
+                "orbit_deg": [row["orbit_deg"] for row in tr],
+                "turn_deg": [row["turn_deg"] for row in tr],
+                "f_radial_N": [row["magnet_radial_N"] for row in tr],
+                "f_tangential_N": [row["magnet_tangential_N"] for row in tr],
+            },
+        }
     import matplotlib
 
     matplotlib.use("Agg")
@@ -189,11 +217,22 @@ MAP_NAMES = ("friction", "strength_mass", "load", "schedule", "load_fine")
 def main(argv=None) -> int:
     ap = base_parser(__doc__.splitlines()[0], "gear_study", seed=21)
     ap.add_argument("--trials", type=positive_int, default=6, help="trials per map cell (--quick: 2)")
-    ap.add_argument("--maps", nargs="*", default=None, choices=MAP_NAMES, metavar="MAP",
-                    help=f"which maps (default: all of {' '.join(MAP_NAMES)}; --quick: a 2 x 2 friction map)")
+    ap.add_argument(
+        "--maps",
+        nargs="*",
+        default=None,
+        choices=MAP_NAMES,
+        metavar="MAP",
+        help=f"which maps (default: all of {' '.join(MAP_NAMES)}; --quick: a 2 x 2 friction map)",
+    )
     ap.add_argument("--mechanism", action="store_true", help="also the traced mechanism trials")
-    ap.add_argument("--figures", type=out_folder, default=None, metavar="DIR",
-                    help="also put the PNG figures here (e.g. docs/figures; default: only in --out)")
+    ap.add_argument(
+        "--figures",
+        type=out_folder,
+        default=None,
+        metavar="DIR",
+        help="also put the PNG figures here (e.g. docs/figures; default: only in --out)",
+    )
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     opts = RunnerOptions.from_args(a)
@@ -211,8 +250,10 @@ def main(argv=None) -> int:
             a.figures.mkdir(parents=True, exist_ok=True)
             plot_map(name, m, a.figures / f"gear_map_{name}.png")
         summary[name] = m["rate"]
-        print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
-            " ".join(pct(v) for v in row) for row in m["rate"]))
+        print(
+            f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  "
+            + "\n  ".join(" ".join(pct(v) for v in row) for row in m["rate"])
+        )
     if a.mechanism:
         mech = mechanism(a.out, a.figures)
         print(json.dumps(mech, indent=1))

@@ -43,8 +43,13 @@ def trial_mechanism(trace: list[dict], window: tuple[float, float]) -> dict:
     rows = [r for r in trace if window[0] <= r["t_s"] <= window[1]]
     radial = np.array([r["magnet_radial_N"] for r in rows])
     normal = np.array([r["contact_normal_N"] for r in rows])
-    return {"samples": len(rows), "mean_radial_N": float(radial.mean()), "max_radial_N": float(radial.max()),
-            "unloaded_frac": float(np.mean(normal < UNLOADED_N)), "mean_contact_normal_N": float(normal.mean())}
+    return {
+        "samples": len(rows),
+        "mean_radial_N": float(radial.mean()),
+        "max_radial_N": float(radial.max()),
+        "unloaded_frac": float(np.mean(normal < UNLOADED_N)),
+        "mean_contact_normal_N": float(normal.mean()),
+    }
 
 
 def run_case(primitive: str, law: str, trials: int, seed: int) -> dict:
@@ -69,14 +74,19 @@ def summarise(case: dict) -> dict:
 
 
 def table(cases: list[dict]) -> str:
-    lines = ["| primitive | law | trials | outcomes | mean radial magnet force (N) | most repulsive (N) | "
-             "contact unloaded (fraction of window) | mean contact normal (N) |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| primitive | law | trials | outcomes | mean radial magnet force (N) | most repulsive (N) | "
+        "contact unloaded (fraction of window) | mean contact normal (N) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for case in cases:
         s = summarise(case)
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items()))
-        lines.append(f"| {case['primitive']} | {case['law']} | {len(case['trials'])} | {outcomes} | "
-                     f"{s['mean_radial_N']:+.3f} | {s['max_radial_N']:+.3f} | {s['unloaded_frac']:.2f} | "
-                     f"{s['mean_contact_normal_N']:.3f} |")
+        lines.append(
+            f"| {case['primitive']} | {case['law']} | {len(case['trials'])} | {outcomes} | "
+            f"{s['mean_radial_N']:+.3f} | {s['max_radial_N']:+.3f} | {s['unloaded_frac']:.2f} | "
+            f"{s['mean_contact_normal_N']:.3f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -93,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     prims = ("rotation-translation",) if args.quick else PRIMITIVES
     cases_dir = Path(args.out) / "cases"
     if cases_dir.exists() and any(cases_dir.iterdir()) and not args.resume:
-        raise DonutsError(f"{cases_dir} holds results of an earlier run; pass --resume to keep them or choose another --out")
+        raise DonutsError(
+            f"{cases_dir} holds results of an earlier run; pass --resume to keep them or choose another --out"
+        )
     cases_dir.mkdir(parents=True, exist_ok=True)
     cases = []
     for prim in prims:
@@ -102,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
             if path.exists():
                 case = json.loads(path.read_text())
                 if case["seed"] != args.seed or len(case["trials"]) != trials:
-                    raise DonutsError(f"--resume: {path} was run with seed {case['seed']} and "
-                                      f"{len(case['trials'])} trials, not {args.seed} and {trials}")
+                    raise DonutsError(
+                        f"--resume: {path} was run with seed {case['seed']} and "
+                        f"{len(case['trials'])} trials, not {args.seed} and {trials}"
+                    )
             else:
                 case = run_case(prim, law, trials, args.seed)
                 write_json(path, case)

@@ -51,8 +51,16 @@ MODES: dict[str, tuple[int | None, dict[str, float]]] = {
 }
 LOCAL = ("hops0", "hops1", "hops2")
 BASELINE = ("full_perturbed_a", "full_perturbed_b")
-CASES = (("ts1", 4, 0), ("ts1", 5, 0), ("ts1", 6, 0), ("ts1", 8, 0),
-         ("ts2", 5, 0), ("ts2", 5, 1), ("ts2", 6, 0), ("ts2", 6, 1))
+CASES = (
+    ("ts1", 4, 0),
+    ("ts1", 5, 0),
+    ("ts1", 6, 0),
+    ("ts1", 8, 0),
+    ("ts2", 5, 0),
+    ("ts2", 5, 1),
+    ("ts2", 6, 0),
+    ("ts2", 6, 1),
+)
 
 
 def plan_states(kind: str, n: int, seed: int, k: int):
@@ -87,15 +95,28 @@ def one_move(params: dict[str, Any]) -> dict[str, Any]:
         profile = profile.with_overrides({key: values[key] * f for key, f in factors.items()})
     prim = primitive_of({"profile": params["profile"]})
     state = Scenario(centres, sc.goal, sc.obstacles, f"{sc.name}-m{params['move_index']}")
-    ex = Executor(state, [mv], {"planner": "faf1", "params": {}}, profile, prim,
-                  ExecutorSettings(hops=hops, max_retries=0, max_replans=0))
+    ex = Executor(
+        state,
+        [mv],
+        {"planner": "faf1", "params": {}},
+        profile,
+        prim,
+        ExecutorSettings(hops=hops, max_retries=0, max_replans=0),
+    )
     ex.run()
     r = ex.records[0]
     c = r["achieved_pose"]["centre_R"]
-    return {**mv.to_json(), "outcome": r["outcome"], "achieved": bool(r["achieved"]),
-            "orbit_deg": r["achieved_pose"]["orbit_deg"], "turn_deg": r["achieved_pose"]["turn_deg"],
-            "x_R": float(c[0]), "y_R": float(c[1]), "lift_mm": r["attempts"][0].get("max_lift_mm", 0.0),
-            "move_wall_s": r.get("wall_s", 0.0)}
+    return {
+        **mv.to_json(),
+        "outcome": r["outcome"],
+        "achieved": bool(r["achieved"]),
+        "orbit_deg": r["achieved_pose"]["orbit_deg"],
+        "turn_deg": r["achieved_pose"]["turn_deg"],
+        "x_R": float(c[0]),
+        "y_R": float(c[1]),
+        "lift_mm": r["attempts"][0].get("max_lift_mm", 0.0),
+        "move_wall_s": r.get("wall_s", 0.0),
+    }
 
 
 def mcnemar(local: list[bool], ref: list[bool]) -> dict[str, Any]:
@@ -117,13 +138,21 @@ def compare(rows_by_move: list[dict[str, dict[str, Any]]], mode: str, ref: str =
     dpos = [float(np.hypot(m[mode]["x_R"] - m[ref]["x_R"], m[mode]["y_R"] - m[ref]["y_R"])) for m in rows_by_move]
     dorb = [abs(m[mode]["orbit_deg"] - m[ref]["orbit_deg"]) for m in rows_by_move]
     lo, hi = wilson_ci(n - same, n)
-    return {"moves": n, "same_outcome": same, "different_outcome": n - same, "different_outcome_ci95": [lo, hi],
-            "same_achieved": same_a, "achieved": sum(bool(m[mode]["achieved"]) for m in rows_by_move),
-            "mcnemar": mcnemar([m[mode]["achieved"] for m in rows_by_move], [m[ref]["achieved"] for m in rows_by_move]),
-            "median_dpos_R": float(np.median(dpos)), "max_dpos_R": float(np.max(dpos)),
-            "median_orbit_diff_deg": float(np.median(dorb)), "max_orbit_diff_deg": float(np.max(dorb)),
-            "max_lift_mm": max(float(m[mode]["lift_mm"]) for m in rows_by_move),
-            "wall_s_mean": float(np.mean([float(m[mode]["wall_time_s"]) for m in rows_by_move]))}
+    return {
+        "moves": n,
+        "same_outcome": same,
+        "different_outcome": n - same,
+        "different_outcome_ci95": [lo, hi],
+        "same_achieved": same_a,
+        "achieved": sum(bool(m[mode]["achieved"]) for m in rows_by_move),
+        "mcnemar": mcnemar([m[mode]["achieved"] for m in rows_by_move], [m[ref]["achieved"] for m in rows_by_move]),
+        "median_dpos_R": float(np.median(dpos)),
+        "max_dpos_R": float(np.max(dpos)),
+        "median_orbit_diff_deg": float(np.median(dorb)),
+        "max_orbit_diff_deg": float(np.max(dorb)),
+        "max_lift_mm": max(float(m[mode]["lift_mm"]) for m in rows_by_move),
+        "wall_s_mean": float(np.mean([float(m[mode]["wall_time_s"]) for m in rows_by_move])),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,16 +163,24 @@ def main(argv: list[str] | None = None) -> int:
     cases, k, modes = CASES, args.moves, list(MODES)
     if args.quick:
         cases, k, modes = (("ts1", 4, 0),), 2, ["hops0", "hops1", "full"]
-    trials = [{"kind": kind, "n": n, "seed": seed, "move_index": i, "mode": mode, "profile": args.profile}
-              for kind, n, seed in cases for i in range(k) for mode in modes]
+    trials = [
+        {"kind": kind, "n": n, "seed": seed, "move_index": i, "mode": mode, "profile": args.profile}
+        for kind, n, seed in cases
+        for i in range(k)
+        for mode in modes
+    ]
     rows = run_trials(one_move, trials, "neighbourhood", args=args)
     by_move: dict[tuple, dict[str, dict[str, Any]]] = {}
     for r in rows:
         by_move.setdefault((r["kind"], r["n"], r["seed"], r["move_index"]), {})[r["mode"]] = r
     moves = [by_move[key] for key in sorted(by_move)]
-    summary: dict[str, Any] = {"moves": len(moves), "cases": [f"{a} n={b} seed {c}" for a, b, c in cases],
-                               "moves_per_plan": k, "profile": args.profile,
-                               "perturbations": {m: MODES[m][1] for m in modes if MODES[m][1]}}
+    summary: dict[str, Any] = {
+        "moves": len(moves),
+        "cases": [f"{a} n={b} seed {c}" for a, b, c in cases],
+        "moves_per_plan": k,
+        "profile": args.profile,
+        "perturbations": {m: MODES[m][1] for m in modes if MODES[m][1]},
+    }
     for m in modes:
         summary[m] = compare(moves, m)
     base = [m for m in modes if m in BASELINE]
@@ -151,23 +188,36 @@ def main(argv: list[str] | None = None) -> int:
         pooled = sum(summary[m]["different_outcome"] for m in base)
         summary["baseline_different_outcome_rate"] = pooled / (len(base) * len(moves))
     out = Path(args.out)
-    flat = [{"case": f"{key[0]} n={key[1]} seed {key[2]}", "move_index": key[3], **{f"{m}_{f}": r[m][f]
-             for m in modes for f in ("outcome", "achieved", "orbit_deg", "x_R", "y_R", "lift_mm")}}
-            for key, r in sorted(by_move.items())]
+    flat = [
+        {
+            "case": f"{key[0]} n={key[1]} seed {key[2]}",
+            "move_index": key[3],
+            **{
+                f"{m}_{f}": r[m][f]
+                for m in modes
+                for f in ("outcome", "achieved", "orbit_deg", "x_R", "y_R", "lift_mm")
+            },
+        }
+        for key, r in sorted(by_move.items())
+    ]
     write_csv(out / "neighbourhood.csv", flat)
     write_json(out / "neighbourhood.json", {"summary": summary, "moves": flat})
-    lines = ["| mode | different outcome class from full (95 % CI) | same achieved as full | achieved "
-             "| McNemar: achieved only here / only in full (p) | median / max mover centre diff (R) "
-             "| median / max orbit diff (deg) | max lift (mm) | mean wall per move (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| mode | different outcome class from full (95 % CI) | same achieved as full | achieved "
+        "| McNemar: achieved only here / only in full (p) | median / max mover centre diff (R) "
+        "| median / max orbit diff (deg) | max lift (mm) | mean wall per move (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for m in modes:
         s = summary[m]
         lo, hi = s["different_outcome_ci95"]
         mc = s["mcnemar"]
-        lines.append(f"| {m} | {s['different_outcome']}/{s['moves']} ({lo:.0%}-{hi:.0%}) | {s['same_achieved']}/{s['moves']} "
-                     f"| {s['achieved']}/{s['moves']} | {mc['local_only']} / {mc['full_only']} ({mc['p_value']:.2g}) "
-                     f"| {s['median_dpos_R']:.3f} / {s['max_dpos_R']:.3f} | {s['median_orbit_diff_deg']:.1f} / "
-                     f"{s['max_orbit_diff_deg']:.1f} | {s['max_lift_mm']:.2f} | {s['wall_s_mean']:.2f} |")
+        lines.append(
+            f"| {m} | {s['different_outcome']}/{s['moves']} ({lo:.0%}-{hi:.0%}) | {s['same_achieved']}/{s['moves']} "
+            f"| {s['achieved']}/{s['moves']} | {mc['local_only']} / {mc['full_only']} ({mc['p_value']:.2g}) "
+            f"| {s['median_dpos_R']:.3f} / {s['max_dpos_R']:.3f} | {s['median_orbit_diff_deg']:.1f} / "
+            f"{s['max_orbit_diff_deg']:.1f} | {s['max_lift_mm']:.2f} | {s['wall_s_mean']:.2f} |"
+        )
     (out / "neighbourhood.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     if not args.quick:
@@ -181,8 +231,14 @@ def _figure(moves, modes, summary, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colours = {"hops0": "tab:blue", "hops1": "tab:green", "hops2": "tab:olive",
-               "full_perturbed_a": "tab:red", "full_perturbed_b": "tab:pink", "full": "k"}
+    colours = {
+        "hops0": "tab:blue",
+        "hops1": "tab:green",
+        "hops2": "tab:olive",
+        "full_perturbed_a": "tab:red",
+        "full_perturbed_b": "tab:pink",
+        "full": "k",
+    }
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
     lim = 0.0
     for m in modes:
@@ -199,11 +255,16 @@ def _figure(moves, modes, summary, path: Path) -> None:
     a1.set_title("mover orbit per move (kinematic: +-30 deg)", fontsize=8)
     names = [m for m in modes if m != "full"]
     rates = [summary[m]["different_outcome"] / summary[m]["moves"] for m in names]
-    err = np.array([[r - summary[m]["different_outcome_ci95"][0], summary[m]["different_outcome_ci95"][1] - r]
-                    for m, r in zip(names, rates)]).T
+    err = np.array(
+        [
+            [r - summary[m]["different_outcome_ci95"][0], summary[m]["different_outcome_ci95"][1] - r]
+            for m, r in zip(names, rates)
+        ]
+    ).T
     a2.bar(range(len(names)), rates, yerr=err, capsize=3, color=[colours.get(m, "gray") for m in names])
-    a2.set_xticks(range(len(names)), [n.replace("full_perturbed_", "full, perturbed ") for n in names],
-                  fontsize=6, rotation=20)
+    a2.set_xticks(
+        range(len(names)), [n.replace("full_perturbed_", "full, perturbed ") for n in names], fontsize=6, rotation=20
+    )
     a2.set_ylabel("fraction of moves with another outcome class than full")
     a2.set_title("disagreement with full dynamics (95 % CI)", fontsize=8)
     fig.tight_layout()

@@ -44,16 +44,25 @@ def run_planner(sc: Scenario, planner: str, mode: str, seed: int, budget: dict[s
     kind = stop_kind(res.gave_up) if not res.converged else "converged"
     cycles = int(st.get("livelock_cycles", 0) or 0)
     return {
-        "converged": bool(res.converged), "outcome": kind, "moves": len(res.moves),
-        "final_com_distance_R": round(final, 4), "gave_up": res.gave_up or "",
-        "evaluated_states": res.evaluated_states, "cycles": cycles,
-        "first_cycle_move": st.get("first_cycle_move"), "escapes": st.get("livelock_escapes", 0),
+        "converged": bool(res.converged),
+        "outcome": kind,
+        "moves": len(res.moves),
+        "final_com_distance_R": round(final, 4),
+        "gave_up": res.gave_up or "",
+        "evaluated_states": res.evaluated_states,
+        "cycles": cycles,
+        "first_cycle_move": st.get("first_cycle_move"),
+        "escapes": st.get("livelock_escapes", 0),
         "ended_livelocked": (not res.converged) and cycles > 0,
-        "detours": st.get("detours"), "blocked_holds": st.get("blocked_holds"), "engulfed": st.get("engulfed"),
-        "escape_moves": st.get("escape_moves"), "search_escapes": st.get("search_escapes"),
+        "detours": st.get("detours"),
+        "blocked_holds": st.get("blocked_holds"),
+        "engulfed": st.get("engulfed"),
+        "escape_moves": st.get("escape_moves"),
+        "search_escapes": st.get("search_escapes"),
         "lookahead_escapes": st.get("lookahead_escapes"),
         "random_moves": (st.get("random_moves") or 0) + (st.get("forced_random_moves") or 0)
-        if "random_moves" in st else None,
+        if "random_moves" in st
+        else None,
     }
 
 
@@ -66,7 +75,8 @@ def summarise_group(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Convergence, moves, outcomes and live-locks of one planner over its runs."""
     conv = [r["moves"] for r in rows if r["converged"]]
     out: dict[str, Any] = {
-        "runs": len(rows), "converged": len(conv),
+        "runs": len(rows),
+        "converged": len(conv),
         "moves_mean": round(float(np.mean(conv)), 1) if conv else None,
         "moves_median": float(np.median(conv)) if conv else None,
         "outcomes": {k: sum(r["outcome"] == k for r in rows) for k in OUTCOMES if any(r["outcome"] == k for r in rows)},
@@ -84,26 +94,37 @@ def paired(rows: list[dict[str, Any]], key: Callable[[dict[str, Any]], Any], a: 
     b_ok = [s for s in scen if (b, s) in by and by[(b, s)]["converged"]]
     both = [s for s in b_ok if (a, s) in by and by[(a, s)]["converged"]]
     moves = [(by[(a, s)]["moves"], by[(b, s)]["moves"]) for s in both]
-    return {"where": b, "planner": a, "b_converged": len(b_ok), "a_also": len(both),
-            "fraction": round(len(both) / len(b_ok), 4) if b_ok else None,
-            "moves_ratio_of_means": round(float(np.mean([m for m, _ in moves]) / np.mean([n for _, n in moves])), 3)
-            if moves else None}
+    return {
+        "where": b,
+        "planner": a,
+        "b_converged": len(b_ok),
+        "a_also": len(both),
+        "fraction": round(len(both) / len(b_ok), 4) if b_ok else None,
+        "moves_ratio_of_means": round(float(np.mean([m for m, _ in moves]) / np.mean([n for _, n in moves])), 3)
+        if moves
+        else None,
+    }
 
 
 def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
     """The summary as a markdown table (one row per planner label)."""
-    head = ("| planner | converged | mean moves (conv.) | median | cycled | ended live-locked | stops (kind: runs) |\n"
-            "|---|---|---|---|---|---|---|\n")
+    head = (
+        "| planner | converged | mean moves (conv.) | median | cycled | ended live-locked | stops (kind: runs) |\n"
+        "|---|---|---|---|---|---|---|\n"
+    )
     lines = []
     for name, g in groups.items():
         stops = ", ".join(f"{k}: {v}" for k, v in g["outcomes"].items() if k != "converged") or "-"
-        lines.append(f"| {name} | {g['converged']}/{g['runs']} | {g['moves_mean']} | {g['moves_median']} | "
-                     f"{g['cycled']} | {g['ended_livelocked']} | {stops} |")
+        lines.append(
+            f"| {name} | {g['converged']}/{g['runs']} | {g['moves_mean']} | {g['moves_median']} | "
+            f"{g['cycled']} | {g['ended_livelocked']} | {stops} |"
+        )
     return head + "\n".join(lines) + "\n"
 
 
-def plot_outcomes(groups_by_panel: dict[str, dict[str, dict[str, Any]]], rows_by_panel: dict[str, list[dict]],
-                  path, title: str) -> None:
+def plot_outcomes(
+    groups_by_panel: dict[str, dict[str, dict[str, Any]]], rows_by_panel: dict[str, list[dict]], path, title: str
+) -> None:
     """Per panel (e.g. a density): outcome bars per planner, and moves of converged runs."""
     import matplotlib
 
@@ -114,8 +135,16 @@ def plot_outcomes(groups_by_panel: dict[str, dict[str, dict[str, Any]]], rows_by
 
     panels = list(groups_by_panel)
     fig, axes = plt.subplots(2, len(panels), figsize=(4.6 * len(panels), 7.5), squeeze=False)
-    colours = {"converged": "tab:green", "live-lock": "tab:red", "no progress": "tab:orange", "stuck": "tab:grey",
-               "move cap": "tab:purple", "state cap": "tab:brown", "search exhausted": "tab:pink", "other": "k"}
+    colours = {
+        "converged": "tab:green",
+        "live-lock": "tab:red",
+        "no progress": "tab:orange",
+        "stuck": "tab:grey",
+        "move cap": "tab:purple",
+        "state cap": "tab:brown",
+        "search exhausted": "tab:pink",
+        "other": "k",
+    }
     for j, panel in enumerate(panels):
         groups = groups_by_panel[panel]
         names = list(groups)

@@ -20,8 +20,13 @@ from donuts_mj.primitives.outcome import OUTCOMES
 from donuts_mj.primitives.trial import trial_params
 from donuts_core.fileio import atomic_write_json
 
-PRIMS = (("rotation", "aligned-end"), ("rotation", "aligned-start"), ("rotation-translation", None),
-         ("gear", "sequential"), ("gear", "repel"))
+PRIMS = (
+    ("rotation", "aligned-end"),
+    ("rotation", "aligned-start"),
+    ("rotation-translation", None),
+    ("gear", "sequential"),
+    ("gear", "repel"),
+)
 
 
 def cells(falloffs_mm):
@@ -56,15 +61,21 @@ def diagram(path) -> None:
             ax.plot(*p, "o", ms=7 if on else 3, c=hl.get(k, col) if on else col)
             q = c + 0.78 * np.array([math.cos(ang[k] + th), math.sin(ang[k] + th)])
             ax.text(*q, str(k), fontsize=6, ha="center", va="center", color=col)
-        ax.annotate("", xy=c + 0.55 * np.array([math.cos(th), math.sin(th)]), xytext=c,
-                    arrowprops=dict(arrowstyle="->", color=col))
+        ax.annotate(
+            "",
+            xy=c + 0.55 * np.array([math.cos(th), math.sin(th)]),
+            xytext=c,
+            arrowprops=dict(arrowstyle="->", color=col),
+        )
         ax.text(c[0], c[1] - 0.2, name, ha="center", fontsize=7, color=col)
 
-    cases = [("start (all readings)", 0.0, 0.0, 6, "bond: pivot 0 - mover 6"),
-             ("A roll: orbit 30, turn 60", 30.0, 60.0, 5, "pivot 1 - mover 5 (contact advances on both)"),
-             ("B same SEP: orbit 30, turn 30", 30.0, 30.0, 6, "pivot 1 - mover 6 (SPEC 1.4 magnet-ID map)"),
-             ("C translate: orbit 30, turn 0", 30.0, 0.0, 7, "pivot 1 - mover 7"),
-             ("spun in place: orbit 0, turn 30", 0.0, 30.0, 5, "pivot 0 - mover 5 (the failure)")]
+    cases = [
+        ("start (all readings)", 0.0, 0.0, 6, "bond: pivot 0 - mover 6"),
+        ("A roll: orbit 30, turn 60", 30.0, 60.0, 5, "pivot 1 - mover 5 (contact advances on both)"),
+        ("B same SEP: orbit 30, turn 30", 30.0, 30.0, 6, "pivot 1 - mover 6 (SPEC 1.4 magnet-ID map)"),
+        ("C translate: orbit 30, turn 0", 30.0, 0.0, 7, "pivot 1 - mover 7"),
+        ("spun in place: orbit 0, turn 30", 0.0, 30.0, 5, "pivot 0 - mover 5 (the failure)"),
+    ]
     fig, axs = plt.subplots(1, len(cases), figsize=(3.3 * len(cases), 3.6))
     for ax, (title, orb, turn, msep, note) in zip(axs, cases):
         c = 2.0 * np.array([math.cos(math.radians(orb)), math.sin(math.radians(orb))])
@@ -80,9 +91,18 @@ def diagram(path) -> None:
         ax.set_xlim(-1.3, 3.3)
         ax.set_ylim(-1.6, 2.9)
         ax.axis("off")
-    axs[0].text(1.0, 2.5, "paper places 1-4: pivot SEPs " + ",".join(map(str, PIVOT_PLACES)) +
-                "\nmover (A, facing) " + ",".join(map(str, MOVER_PLACES["roll"])) +
-                "; (C, own CCW order) " + ",".join(map(str, MOVER_PLACES["translate"])), fontsize=6, ha="center")
+    axs[0].text(
+        1.0,
+        2.5,
+        "paper places 1-4: pivot SEPs "
+        + ",".join(map(str, PIVOT_PLACES))
+        + "\nmover (A, facing) "
+        + ",".join(map(str, MOVER_PLACES["roll"]))
+        + "; (C, own CCW order) "
+        + ",".join(map(str, MOVER_PLACES["translate"])),
+        fontsize=6,
+        ha="center",
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -137,8 +157,11 @@ def rotation_diagram(path) -> None:
             draw(ax, np.zeros(2), 0.0, lv["pivot"], list(PIVOT_PLACES), "pivot", "0.3")
             draw(ax, np.array([2.0, 0.0]), th, lv["mover"], mover_places, "mover", "tab:blue")
             state = ROTATION_SEQUENCE[-1 if final else 0]
-            where = (f"mover SEP {prim.expected_contact[1]} on pivot SEP 0, turn {prim.expected_turn_deg:+.0f} deg"
-                     if final and var == "aligned-end" else "mover SEP 6 on pivot SEP 0")
+            where = (
+                f"mover SEP {prim.expected_contact[1]} on pivot SEP 0, turn {prim.expected_turn_deg:+.0f} deg"
+                if final and var == "aligned-end"
+                else "mover SEP 6 on pivot SEP 0"
+            )
             ax.set_title(f"{var}: {'end (4)' if final else 'start (1)'}  [{state}]", fontsize=7.5)
             ax.text(1.0, -1.45, where, fontsize=6.5, ha="center")
             ax.set_aspect("equal")
@@ -154,11 +177,21 @@ def rotation_diagram(path) -> None:
 def main(argv=None) -> int:
     ap = base_parser(__doc__.splitlines()[0], "primitive_readings", seed=11)
     ap.add_argument("--trials", type=positive_int, default=6, help="trials per cell (--quick: 2)")
-    ap.add_argument("--falloffs", type=positive_float, nargs="+", default=[2.0, 3.0, 4.0, 6.0],
-                    help="SEP falloff depths, mm (--quick: 3 6)")
-    ap.add_argument("--figures", type=out_folder, default=None, metavar="DIR",
-                    help="where the two diagrams go (primitive_readings_diagram.png, rotation_alignment_diagram.png; "
-                         "default: --out)")
+    ap.add_argument(
+        "--falloffs",
+        type=positive_float,
+        nargs="+",
+        default=[2.0, 3.0, 4.0, 6.0],
+        help="SEP falloff depths, mm (--quick: 3 6)",
+    )
+    ap.add_argument(
+        "--figures",
+        type=out_folder,
+        default=None,
+        metavar="DIR",
+        help="where the two diagrams go (primitive_readings_diagram.png, rotation_alignment_diagram.png; "
+        "default: --out)",
+    )
     ap.add_argument("--diagram-only", action="store_true", help="draw the diagrams and stop")
     a = ap.parse_args(argv)
     figures = a.out if a.figures is None else a.figures
@@ -171,11 +204,18 @@ def main(argv=None) -> int:
     cs = cells(falloffs)
     plist = []
     for i, c in enumerate(cs):
-        p = trial_params(c["prim"], reading=c["reading"], variant=c["variant"],
-                         overrides={"sep.falloff_m": c["falloff_mm"] * 1e-3})
+        p = trial_params(
+            c["prim"], reading=c["reading"], variant=c["variant"], overrides={"sep.falloff_m": c["falloff_mm"] * 1e-3}
+        )
         plist += [{**p, "cell": i}] * trials
-    run = Sweep(map_trial, plist, a.out, name="readings", sweep_seed=a.seed,
-                settings=study_settings(a, trials=trials, falloffs=falloffs)).run(RunnerOptions.from_args(a))
+    run = Sweep(
+        map_trial,
+        plist,
+        a.out,
+        name="readings",
+        sweep_seed=a.seed,
+        settings=study_settings(a, trials=trials, falloffs=falloffs),
+    ).run(RunnerOptions.from_args(a))
     table = []
     for i, c in enumerate(cs):
         rows = [r.result if r.ok else {"error": r.error} for r in run.results if r.params["cell"] == i]
@@ -183,11 +223,14 @@ def main(argv=None) -> int:
     atomic_write_json(a.out / "primitive_readings.json", {"trials_per_cell": trials, "cells": table})
     plot(table, a.out / "primitive_readings.png")
     for t in table:
-        print(f"{t['prim']:22s} {str(t['variant']):10s} {t['reading']:9s} falloff {t['falloff_mm']:.0f} mm: "
-              f"success {t['successes']}/{t['trials']}  " + " ".join(f"{k}={v}" for k, v in t["counts"].items()))
+        print(
+            f"{t['prim']:22s} {str(t['variant']):10s} {t['reading']:9s} falloff {t['falloff_mm']:.0f} mm: "
+            f"success {t['successes']}/{t['trials']}  " + " ".join(f"{k}={v}" for k, v in t["counts"].items())
+        )
     bad = [r for r in run.results if not r.ok]
-    raise_if_errors("primitive_readings", len(bad), len(run.results), bad[0].error if bad else "",
-                    a.out / "primitive_readings.json")
+    raise_if_errors(
+        "primitive_readings", len(bad), len(run.results), bad[0].error if bad else "", a.out / "primitive_readings.json"
+    )
     return 0
 
 
@@ -203,7 +246,9 @@ def plot(table, path):
     fig, ax = plt.subplots(figsize=(1.6 * len(fs) + 4, 0.45 * len(rows) + 1.5))
     for yi, r in enumerate(rows):
         for xi, f in enumerate(fs):
-            t = next((t for t in table if (t["prim"], str(t["variant"]), t["reading"]) == r and t["falloff_mm"] == f), None)
+            t = next(
+                (t for t in table if (t["prim"], str(t["variant"]), t["reading"]) == r and t["falloff_mm"] == f), None
+            )
             if t is None:
                 continue
             left = xi

@@ -40,27 +40,63 @@ def _p(prim, **over):
 def grids() -> dict:
     g = {}
     for tag, prim in (("rt", "rotation-translation"), ("rot", "rotation")):
-        g[f"{tag}_falloff"] = ("friction.table", TABLE, "sep.falloff_m", [0.002, 0.003, 0.004, 0.006],
-                               lambda t, f, prim=prim: _p(prim, **{"friction.table": t, "sep.falloff_m": f}))
-        g[f"{tag}_ferrous"] = ("friction.table", TABLE, "sep.ferrous_fraction", [0.1, 0.3, 0.5, 0.8],
-                               lambda t, f, prim=prim: _p(prim, **{"friction.table": t, "sep.ferrous_fraction": f}))
-    g["rt_module"] = ("friction.table", TABLE, "friction.module", [0.1, 0.3, 1.0],
-                      lambda t, m: _p("rotation-translation", **{"friction.table": t, "friction.module": m}))
-    g["rt_hold"] = ("friction.table", TABLE, "hold", ["fixed", "cluster"],
-                    lambda t, h: _p("rotation-translation", **{"friction.table": t, "hold": h}))
+        g[f"{tag}_falloff"] = (
+            "friction.table",
+            TABLE,
+            "sep.falloff_m",
+            [0.002, 0.003, 0.004, 0.006],
+            lambda t, f, prim=prim: _p(prim, **{"friction.table": t, "sep.falloff_m": f}),
+        )
+        g[f"{tag}_ferrous"] = (
+            "friction.table",
+            TABLE,
+            "sep.ferrous_fraction",
+            [0.1, 0.3, 0.5, 0.8],
+            lambda t, f, prim=prim: _p(prim, **{"friction.table": t, "sep.ferrous_fraction": f}),
+        )
+    g["rt_module"] = (
+        "friction.table",
+        TABLE,
+        "friction.module",
+        [0.1, 0.3, 1.0],
+        lambda t, m: _p("rotation-translation", **{"friction.table": t, "friction.module": m}),
+    )
+    g["rt_hold"] = (
+        "friction.table",
+        TABLE,
+        "hold",
+        ["fixed", "cluster"],
+        lambda t, h: _p("rotation-translation", **{"friction.table": t, "hold": h}),
+    )
     # mechanism probe, not an uncertain constant: keep the contact compressed during the flip
-    g["rt_load"] = ("friction.table", TABLE, "load_N", [0.0, 0.1, 0.2, 0.3],
-                    lambda t, l: _p("rotation-translation", **{"friction.table": t, "load_N": l}))
+    g["rt_load"] = (
+        "friction.table",
+        TABLE,
+        "load_N",
+        [0.0, 0.1, 0.2, 0.3],
+        lambda t, l: _p("rotation-translation", **{"friction.table": t, "load_N": l}),
+    )
     return g
 
 
 def main(argv=None) -> int:
     ap = base_parser(__doc__.splitlines()[0], "primitive_sensitivity", seed=31)
     ap.add_argument("--trials", type=positive_int, default=6, help="trials per map cell (--quick: 2)")
-    ap.add_argument("--maps", nargs="*", default=None, choices=list(grids()), metavar="MAP",
-                    help=f"which maps (default: all of {' '.join(grids())}; --quick: rt_hold)")
-    ap.add_argument("--figures", type=out_folder, default=None, metavar="DIR",
-                    help="also put the PNG maps here (e.g. docs/figures; default: only in --out)")
+    ap.add_argument(
+        "--maps",
+        nargs="*",
+        default=None,
+        choices=list(grids()),
+        metavar="MAP",
+        help=f"which maps (default: all of {' '.join(grids())}; --quick: rt_hold)",
+    )
+    ap.add_argument(
+        "--figures",
+        type=out_folder,
+        default=None,
+        metavar="DIR",
+        help="also put the PNG maps here (e.g. docs/figures; default: only in --out)",
+    )
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     opts = RunnerOptions.from_args(a)
@@ -78,8 +114,11 @@ def main(argv=None) -> int:
         for folder in [a.out] + ([] if a.figures is None else [a.figures]):
             folder.mkdir(parents=True, exist_ok=True)
             plot_map(name, m, folder / f"sensitivity_{name}.png", title=title)
-        print(f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  " + "\n  ".join(
-            " ".join(pct(v) for v in row) for row in m["rate"]), flush=True)
+        print(
+            f"map {name}: x {m['x']} {m['xs']}, y {m['y']} {m['ys']}\n  "
+            + "\n  ".join(" ".join(pct(v) for v in row) for row in m["rate"]),
+            flush=True,
+        )
     raise_if_errors("primitive_sensitivity", errors, total, first, a.out)
     return 0
 

@@ -40,8 +40,13 @@ class Condition:
 
     def command(self, trials: int, seed: int, extra: dict[str, Any] | None = None) -> str:
         """The equivalent ``donuts primitive`` command line (``extra``: overrides of every condition)."""
-        flags = {"variant": "--variant", "profile": "--profile", "load_N": "--load",
-                 "mass_scale": "--mass-scale", "hold": "--hold"}
+        flags = {
+            "variant": "--variant",
+            "profile": "--profile",
+            "load_N": "--load",
+            "mass_scale": "--mass-scale",
+            "hold": "--hold",
+        }
         parts = [f"donuts primitive {self.primitive}"]
         for key, flag in flags.items():
             if key in self.options:
@@ -54,47 +59,88 @@ class Condition:
 
 CONDITIONS: tuple[Condition, ...] = (
     Condition("rotation", "paper: works (4-step sequence)", "rotation"),
-    Condition("rotation_aligned_start", "the arrays read aligned at the start (docs/primitives.md 0.2)", "rotation",
-              {"variant": "aligned-start"}),
+    Condition(
+        "rotation_aligned_start",
+        "the arrays read aligned at the start (docs/primitives.md 0.2)",
+        "rotation",
+        {"variant": "aligned-start"},
+    ),
     Condition("rotation_cluster", "pivot held by 3 free modules", "rotation", {"hold": "cluster"}),
     Condition("rotation_translation", "paper: 48/50 = 96 %", "rotation-translation"),
-    Condition("rotation_translation_cluster", "pivot held by 3 free modules", "rotation-translation",
-              {"hold": "cluster"}),
-    Condition("rotation_translation_mu0.1", "mechanism check: slippery table", "rotation-translation",
-              {"overrides": {"friction.table": 0.1}}),
-    Condition("rotation_translation_load0.3_mu0.1", "mechanism check: contact kept compressed",
-              "rotation-translation", {"overrides": {"friction.table": 0.1}, "load_N": 0.3}),
+    Condition(
+        "rotation_translation_cluster", "pivot held by 3 free modules", "rotation-translation", {"hold": "cluster"}
+    ),
+    Condition(
+        "rotation_translation_mu0.1",
+        "mechanism check: slippery table",
+        "rotation-translation",
+        {"overrides": {"friction.table": 0.1}},
+    ),
+    Condition(
+        "rotation_translation_load0.3_mu0.1",
+        "mechanism check: contact kept compressed",
+        "rotation-translation",
+        {"overrides": {"friction.table": 0.1}, "load_N": 0.3},
+    ),
     Condition("gear_nominal", "paper: fails, spins in place", "gear"),
-    Condition("gear_load0.3_sync", "paper: works under a compressive load (none stated)", "gear",
-              {"variant": "sync", "load_N": 0.3}),
-    Condition("gear_load0.5_sync_repel", "compressive load, repelling old bond", "gear",
-              {"variant": "sync-repel", "load_N": 0.5}),
-    Condition("gear_load0.8_sync_repel", "compressive load, repelling old bond", "gear",
-              {"variant": "sync-repel", "load_N": 0.8}),
+    Condition(
+        "gear_load0.3_sync",
+        "paper: works under a compressive load (none stated)",
+        "gear",
+        {"variant": "sync", "load_N": 0.3},
+    ),
+    Condition(
+        "gear_load0.5_sync_repel",
+        "compressive load, repelling old bond",
+        "gear",
+        {"variant": "sync-repel", "load_N": 0.5},
+    ),
+    Condition(
+        "gear_load0.8_sync_repel",
+        "compressive load, repelling old bond",
+        "gear",
+        {"variant": "sync-repel", "load_N": 0.8},
+    ),
     Condition("gear_half_mass", "paper: works at about half weight", "gear", {"mass_scale": 0.5}),
-    Condition("gear_half_mass_sync", "half weight, synchronised switching", "gear",
-              {"variant": "sync", "mass_scale": 0.5}),
-    Condition("gear_sync_cluster", "synchronised, pivot held by 3 free modules", "gear",
-              {"variant": "sync", "hold": "cluster"}),
+    Condition(
+        "gear_half_mass_sync", "half weight, synchronised switching", "gear", {"variant": "sync", "mass_scale": 0.5}
+    ),
+    Condition(
+        "gear_sync_cluster",
+        "synchronised, pivot held by 3 free modules",
+        "gear",
+        {"variant": "sync", "hold": "cluster"},
+    ),
     Condition("gear_tuned", "profile gear-tuned, pivot welded", "gear", {"profile": "gear-tuned"}),
-    Condition("gear_tuned_back", "gear-tuned, back half of the pivot welded", "gear",
-              {"profile": "gear-tuned", "hold": "back"}),
-    Condition("gear_tuned_cluster", "gear-tuned, pivot held by 3 free modules", "gear",
-              {"profile": "gear-tuned", "hold": "cluster"}),
+    Condition(
+        "gear_tuned_back",
+        "gear-tuned, back half of the pivot welded",
+        "gear",
+        {"profile": "gear-tuned", "hold": "back"},
+    ),
+    Condition(
+        "gear_tuned_cluster",
+        "gear-tuned, pivot held by 3 free modules",
+        "gear",
+        {"profile": "gear-tuned", "hold": "cluster"},
+    ),
     Condition("gear_tuned_free", "gear-tuned, pivot free", "gear", {"profile": "gear-tuned", "hold": "free"}),
 )
 QUICK = ("rotation", "rotation_translation", "gear_nominal")
 
 
-def _row(cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int,
-         extra: dict[str, Any]) -> str:
+def _row(
+    cond: Condition, summary: dict[str, Any], rows: list[dict[str, Any]], trials: int, seed: int, extra: dict[str, Any]
+) -> str:
     lo, hi = summary["ci95"]
     counts = ", ".join(f"{k} {v}" for k, v in summary["counts"].items() if v and k != "success") or "-"
     turn = [float(r.get("pivot_turn_deg", 0.0)) for r in rows if "pivot_turn_deg" in r]
     pivot = sum(turn) / len(turn) if turn else float("nan")
-    return (f"| {cond.name} | {cond.target} | `{cond.command(trials, seed, extra)}` | "
-            f"**{summary['successes']}/{summary['trials']}** | {lo:.0%}-{hi:.0%} | {counts} | "
-            f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |")
+    return (
+        f"| {cond.name} | {cond.target} | `{cond.command(trials, seed, extra)}` | "
+        f"**{summary['successes']}/{summary['trials']}** | {lo:.0%}-{hi:.0%} | {counts} | "
+        f"{summary.get('mean_orbit_deg', float('nan')):.1f} / {pivot:.1f} |"
+    )
 
 
 def condition_params(chosen: Sequence[str], extra: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -112,8 +158,15 @@ def condition_params(chosen: Sequence[str], extra: dict[str, Any]) -> dict[str, 
     return out
 
 
-def run_conditions(out: Path, chosen: Sequence[str], trials: int, seed: int, extra: dict[str, Any],
-                   options: Any, settings: dict[str, Any] | None = None) -> list[str]:
+def run_conditions(
+    out: Path,
+    chosen: Sequence[str],
+    trials: int,
+    seed: int,
+    extra: dict[str, Any],
+    options: Any,
+    settings: dict[str, Any] | None = None,
+) -> list[str]:
     """Run the ``chosen`` conditions (in :data:`CONDITIONS` order) with ``extra`` profile overrides
     on every one: ``out/NAME.json`` per condition (summary and every trial; the resumable store in
     ``out/runs``, ``settings`` in its manifests), ``out/targets.md``; returns the table's rows.
@@ -124,17 +177,37 @@ def run_conditions(out: Path, chosen: Sequence[str], trials: int, seed: int, ext
     params = condition_params(chosen, extra)
     out.mkdir(parents=True, exist_ok=True)
     errors, first = 0, ""
-    lines = [("| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
-              "mean rest orbit / pivot turn (deg) |"), "|---|---|---|---|---|---|---|"]
+    lines = [
+        (
+            "| condition | target / what it checks | command | success | 95 % CI | other outcomes | "
+            "mean rest orbit / pivot turn (deg) |"
+        ),
+        "|---|---|---|---|---|---|---|",
+    ]
     for cond in CONDITIONS:
         if cond.name not in chosen:
             continue
-        rows, summary = monte_carlo(params[cond.name], trials, seed, out / "runs", name=cond.name,
-                                    options=options, label=cond.name, settings=settings)
+        rows, summary = monte_carlo(
+            params[cond.name],
+            trials,
+            seed,
+            out / "runs",
+            name=cond.name,
+            options=options,
+            label=cond.name,
+            settings=settings,
+        )
         errors, first = errors + summary["errors"], first or next((r["error"] for r in rows if r.get("error")), "")
-        write_json(out / f"{cond.name}.json", {"condition": cond.name, "target": cond.target,
-                                                "command": cond.command(trials, seed, extra),
-                                                "summary": summary, "trials": rows})
+        write_json(
+            out / f"{cond.name}.json",
+            {
+                "condition": cond.name,
+                "target": cond.target,
+                "command": cond.command(trials, seed, extra),
+                "summary": summary,
+                "trials": rows,
+            },
+        )
         lines.append(_row(cond, summary, rows, trials, seed, extra))
         print(lines[-1], flush=True)
     atomic_write_text(out / "targets.md", "\n".join(lines) + "\n")
@@ -159,9 +232,20 @@ def main(argv: list[str] | None = None) -> int:
 
     p = base_parser(__doc__.splitlines()[0], "primitive_targets")
     p.add_argument("--trials", type=positive_int, default=50, help="trials per condition (--quick: 2)")
-    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these conditions (default: all; --quick: a few)")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="profile override applied to every condition (repeatable; default none), e.g. geometry.feet=3")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="run only these conditions (default: all; --quick: a few)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="profile override applied to every condition (repeatable; default none), e.g. geometry.feet=3",
+    )
     p.set_defaults(seed=1)
     args = p.parse_args(argv)
     chosen = list(QUICK) if args.quick else (args.only or [c.name for c in CONDITIONS])
@@ -169,8 +253,15 @@ def main(argv: list[str] | None = None) -> int:
     trials = 2 if args.quick else args.trials
     extra = parse_sets(args.set)
     condition_params(chosen, extra)  # every profile checked before the output folder is made
-    rows = run_conditions(args.out, chosen, trials, args.seed, extra, RunnerOptions.from_args(args),
-                          settings=study_settings(args, trials=trials))
+    rows = run_conditions(
+        args.out,
+        chosen,
+        trials,
+        args.seed,
+        extra,
+        RunnerOptions.from_args(args),
+        settings=study_settings(args, trials=trials),
+    )
     print(json.dumps({"conditions": len(rows), "trials_each": trials}))
     return 0
 

@@ -41,8 +41,13 @@ from planners.scenarios import ts2
 
 FAF = ("faf0", "faf1", "faf1-i", "faf1-ii")
 SWEEPS = ("faf", "astar")
-QUICK_BUDGET = {"astar": {"state_cap": 300, "max_moves": 40}, "faf0": {"max_moves": 80},
-                "faf1": {"max_moves": 150}, "faf1-i": {"max_moves": 150}, "faf1-ii": {"max_moves": 150}}
+QUICK_BUDGET = {
+    "astar": {"state_cap": 300, "max_moves": 40},
+    "faf0": {"max_moves": 80},
+    "faf1": {"max_moves": 150},
+    "faf1-i": {"max_moves": 150},
+    "faf1-ii": {"max_moves": 150},
+}
 
 
 def trial(params: dict) -> dict:
@@ -59,9 +64,19 @@ def oracle_rows(folder: Path, seeds: list[int]) -> list[dict]:
     for r in load_rows(path):
         if r["cap_on"] == "expanded" and int(r["config_seed"]) in seeds:
             conv = r["converged"] == "True"
-            out.append({"planner": "oracle", "mode": "ours", "config_seed": int(r["config_seed"]), "converged": conv,
-                        "outcome": "converged" if conv else "state cap", "moves": int(r["moves"]),
-                        "final_com_distance_R": float("nan"), "cycles": 0, "ended_livelocked": False})
+            out.append(
+                {
+                    "planner": "oracle",
+                    "mode": "ours",
+                    "config_seed": int(r["config_seed"]),
+                    "converged": conv,
+                    "outcome": "converged" if conv else "state cap",
+                    "moves": int(r["moves"]),
+                    "final_com_distance_R": float("nan"),
+                    "cycles": 0,
+                    "ended_livelocked": False,
+                }
+            )
     return out
 
 
@@ -69,17 +84,28 @@ def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "ts2_livelock")
     p.add_argument("--configs", type=positive_int, default=50, help="TS2 configurations (--quick: 2)")
     p.add_argument("--first-seed", type=nonneg_int, default=0, help="seed of the first configuration")
-    p.add_argument("--fig9b", type=Path, default=None, help="folder of a fig9b_oracle_ts2 run (adds the Oracle; default: none)")
-    p.add_argument("--sweeps", nargs="+", choices=SWEEPS, default=list(SWEEPS),
-                   help="run only these sweeps (the summary covers the rows present); default all")
+    p.add_argument(
+        "--fig9b", type=Path, default=None, help="folder of a fig9b_oracle_ts2 run (adds the Oracle; default: none)"
+    )
+    p.add_argument(
+        "--sweeps",
+        nargs="+",
+        choices=SWEEPS,
+        default=list(SWEEPS),
+        help="run only these sweeps (the summary covers the rows present); default all",
+    )
     args = p.parse_args(argv)
     n = 2 if args.quick else args.configs
     budget = QUICK_BUDGET if args.quick else {}
     seeds = [args.first_seed + k for k in range(n)]
 
     def trials(planners):
-        return [{"planner": pl, "mode": mode, "config_seed": s, "budget": budget.get(pl, {})}
-                for s in seeds for pl in planners for mode in MODES]
+        return [
+            {"planner": pl, "mode": mode, "config_seed": s, "budget": budget.get(pl, {})}
+            for s in seeds
+            for pl in planners
+            for mode in MODES
+        ]
 
     rows = run_trials(trial, trials(FAF), "ts2_faf", args=args) if "faf" in args.sweeps else []
     rows += run_trials(trial, trials(("astar",)), "ts2_astar", args=args) if "astar" in args.sweeps else []
@@ -92,15 +118,24 @@ def main(argv: list[str] | None = None) -> int:
     order = [x for x in ("oracle", "astar", "astar (published)") if x in labels]
     labels = order + [x for x in labels if x not in order]
     groups = {name: summarise_group([r for r in rows if label(r) == name]) for name in labels}
-    summary = {"configs": n, "seeds": [seeds[0], seeds[-1]], "planners": groups,
-               "note": "cycled: a configuration recurred 3 times at least once; ended live-locked: did not "
-                       "converge and cycled",
-               "where_astar_converges": {a: paired(rows, lambda r: r["config_seed"], a, "astar")
-                                         for a in labels if a != "astar"}}
+    summary = {
+        "configs": n,
+        "seeds": [seeds[0], seeds[-1]],
+        "planners": groups,
+        "note": "cycled: a configuration recurred 3 times at least once; ended live-locked: did not "
+        "converge and cycled",
+        "where_astar_converges": {
+            a: paired(rows, lambda r: r["config_seed"], a, "astar") for a in labels if a != "astar"
+        },
+    }
     write_json(args.out / "summary.json", summary)
     atomic_write_text(args.out / "summary.md", f"### TS2, {n} configurations\n\n" + markdown_table(groups))
-    plot_outcomes({f"TS2, {n} configurations": groups}, {f"TS2, {n} configurations": rows},
-                  args.out / "ts2_livelock.png", "live-locks")
+    plot_outcomes(
+        {f"TS2, {n} configurations": groups},
+        {f"TS2, {n} configurations": rows},
+        args.out / "ts2_livelock.png",
+        "live-locks",
+    )
     print(f"summary -> {args.out / 'summary.json'}", file=sys.stderr)
     return 0
 

@@ -42,8 +42,15 @@ from experiments.planner_study import (
 )
 from planners.scenarios import ts4_seeded
 
-FAF = (("faf0", "ours"), ("faf1", "ours"), ("faf1-i", "ours"), ("faf1-ii", "ours"),
-       ("faf1", "published"), ("faf1-i", "published"), ("faf1-ii", "published"))
+FAF = (
+    ("faf0", "ours"),
+    ("faf1", "ours"),
+    ("faf1-i", "ours"),
+    ("faf1-ii", "ours"),
+    ("faf1", "published"),
+    ("faf1-i", "published"),
+    ("faf1-ii", "published"),
+)
 ASTAR = (("astar", "ours"),)
 ORACLE = (("oracle", "ours"),)
 DENSITIES = (0.02, 0.04, 0.06)
@@ -51,9 +58,14 @@ SWEEPS = ("faf", "astar", "oracle")
 FULL_BUDGET: dict[str, dict] = {name: {"max_moves": 3000} for name in ("faf0", "faf1", "faf1-i", "faf1-ii")}
 """The faf family stops at 3000 moves (Fig. 13B's cap; converging runs need far fewer); the Oracle
 and the A* controller run with their defaults."""
-QUICK_BUDGET = {"oracle": {"state_cap": 60}, "astar": {"state_cap": 150, "max_moves": 25, "run_state_budget": 3000},
-                "faf0": {"max_moves": 60}, "faf1": {"max_moves": 120}, "faf1-i": {"max_moves": 120},
-                "faf1-ii": {"max_moves": 120}}
+QUICK_BUDGET = {
+    "oracle": {"state_cap": 60},
+    "astar": {"state_cap": 150, "max_moves": 25, "run_state_budget": 3000},
+    "faf0": {"max_moves": 60},
+    "faf1": {"max_moves": 120},
+    "faf1-i": {"max_moves": 120},
+    "faf1-ii": {"max_moves": 120},
+}
 
 
 def trial(params: dict) -> dict:
@@ -87,12 +99,22 @@ def plot_scenarios(densities, seed: int, path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "ts4_clutter")
-    p.add_argument("--densities", type=positive_float, nargs="+", default=list(DENSITIES),
-                   help="obstacle densities (covered fraction of the corridor; --quick: the first)")
+    p.add_argument(
+        "--densities",
+        type=positive_float,
+        nargs="+",
+        default=list(DENSITIES),
+        help="obstacle densities (covered fraction of the corridor; --quick: the first)",
+    )
     p.add_argument("--scenarios", type=positive_int, default=17, help="scenarios per density (--quick: 2)")
     p.add_argument("--first-seed", type=nonneg_int, default=10000, help="seed of the first scenario")
-    p.add_argument("--sweeps", nargs="+", choices=SWEEPS, default=list(SWEEPS),
-                   help="run only these sweeps (the summary covers the rows present); default all")
+    p.add_argument(
+        "--sweeps",
+        nargs="+",
+        choices=SWEEPS,
+        default=list(SWEEPS),
+        help="run only these sweeps (the summary covers the rows present); default all",
+    )
     args = p.parse_args(argv)
     densities = [args.densities[0]] if args.quick else args.densities
     n = 2 if args.quick else args.scenarios
@@ -100,8 +122,12 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [args.first_seed + k for k in range(n)]
 
     def trials(planners):
-        return [{"planner": pl, "mode": mode, "density": d, "scenario_seed": s, "budget": budget.get(pl, {})}
-                for d in densities for s in seeds for pl, mode in planners]
+        return [
+            {"planner": pl, "mode": mode, "density": d, "scenario_seed": s, "budget": budget.get(pl, {})}
+            for d in densities
+            for s in seeds
+            for pl, mode in planners
+        ]
 
     rows = run_trials(trial, trials(FAF), "ts4_faf", args=args) if "faf" in args.sweeps else []
     rows += run_trials(trial, trials(ASTAR), "ts4_astar", args=args) if "astar" in args.sweeps else []
@@ -115,8 +141,12 @@ def main(argv: list[str] | None = None) -> int:
     def scenario_key(r):
         return (r["density"], r["scenario_seed"])
 
-    summary: dict = {"densities": densities, "scenarios_per_density": n, "seeds": [seeds[0], seeds[-1]],
-                     "note": "TS4 is not in the paper; see docs/results_kinematic.md"}
+    summary: dict = {
+        "densities": densities,
+        "scenarios_per_density": n,
+        "seeds": [seeds[0], seeds[-1]],
+        "note": "TS4 is not in the paper; see docs/results_kinematic.md",
+    }
     groups_by_density = {}
     rows_by_density = {}
     md = []
@@ -131,8 +161,10 @@ def main(argv: list[str] | None = None) -> int:
     summary["all"] = overall
     md.append(f"### all densities ({n * len(densities)} scenarios)\n\n" + markdown_table(overall))
     summary["where_astar_converges"] = {a: paired(rows, scenario_key, a, "astar") for a in labels if a != "astar"}
-    lines = ["| planner | converged where astar converged | fraction | moves / astar moves (both converged) |",
-             "|---|---|---|---|"]
+    lines = [
+        "| planner | converged where astar converged | fraction | moves / astar moves (both converged) |",
+        "|---|---|---|---|",
+    ]
     for a, pr in summary["where_astar_converges"].items():
         lines.append(f"| {a} | {pr['a_also']}/{pr['b_converged']} | {pr['fraction']} | {pr['moves_ratio_of_means']} |")
     md.append("### where the A*-based controller converges\n\n" + "\n".join(lines) + "\n")
@@ -141,8 +173,10 @@ def main(argv: list[str] | None = None) -> int:
     plot_outcomes(groups_by_density, rows_by_density, args.out / "ts4_clutter.png", "TS4")
     plot_scenarios(densities, seeds[0], args.out / "ts4_scenarios.png")
     pr = summary["where_astar_converges"].get("faf1", {})
-    print(f"faf1 converged on {pr.get('a_also')}/{pr.get('b_converged')} of the scenarios where astar did "
-          f"-> {args.out}", file=sys.stderr)
+    print(
+        f"faf1 converged on {pr.get('a_also')}/{pr.get('b_converged')} of the scenarios where astar did -> {args.out}",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -10,7 +10,24 @@ from .scenarios import Scenario, load_scenario, make_scenario, ts1, ts2, ts3
 from .world import CCW, CW, Collective, Move
 
 __all__ = [
-    "CCW", "CW", "Collective", "DonutsError", "Move", "PLANNER_NAMES", "PlanError", "PlanResult", "SCHEMA",
-    "Scenario", "ScenarioError", "get_planner", "load_plan", "load_scenario", "make_scenario", "plan",
-    "plan_to_json", "ts1", "ts2", "ts3",
+    "CCW",
+    "CW",
+    "Collective",
+    "DonutsError",
+    "Move",
+    "PLANNER_NAMES",
+    "PlanError",
+    "PlanResult",
+    "SCHEMA",
+    "Scenario",
+    "ScenarioError",
+    "get_planner",
+    "load_plan",
+    "load_scenario",
+    "make_scenario",
+    "plan",
+    "plan_to_json",
+    "ts1",
+    "ts2",
+    "ts3",
 ]

@@ -214,8 +214,9 @@ def astar(
             idx = len(nodes) - 1
             if is_goal(child_centers):
                 final = materialise(idx)
-                return SearchResult(path_to(idx), True, evaluated, expansions, max(max_open, len(open_heap)),
-                                    final, open_sizes)
+                return SearchResult(
+                    path_to(idx), True, evaluated, expansions, max(max_open, len(open_heap)), final, open_sizes
+                )
             close = closeness(child_centers)
             if close < best_close:
                 best_seen, best_close = idx, close
@@ -229,11 +230,13 @@ def astar(
         max_open = max(max_open, len(open_heap))
         open_sizes.append(len(open_heap))
         if over_cap():
-            reason = stop_reason("state cap", f"{state_cap} {cap_on} states used up ({evaluated} evaluated, "
-                                              f"{expansions} expanded)")
+            reason = stop_reason(
+                "state cap", f"{state_cap} {cap_on} states used up ({evaluated} evaluated, {expansions} expanded)"
+            )
             break
     else:
-        reason = stop_reason("search exhausted", f"no reachable configuration passes the goal test ({evaluated} "
-                                                 "evaluated)")
+        reason = stop_reason(
+            "search exhausted", f"no reachable configuration passes the goal test ({evaluated} evaluated)"
+        )
     final = materialise(best_seen)
     return SearchResult(path_to(best_seen), False, evaluated, expansions, max_open, final, open_sizes, reason)

@@ -180,15 +180,31 @@ def intermediate_goal(col: Collective, lead: int, goal: np.ndarray, lookahead: i
     return centre + lookahead * LOOKAHEAD_STEP * UNIT[k]
 
 
-def plan_step(col: Collective, target: np.ndarray, frozen: int | None, C: float, alpha: float, state_cap: int,
-              inner_radius: float = INNER_RADIUS, cap_on: str = "evaluated") -> SearchResult:
+def plan_step(
+    col: Collective,
+    target: np.ndarray,
+    frozen: int | None,
+    C: float,
+    alpha: float,
+    state_cap: int,
+    inner_radius: float = INNER_RADIUS,
+    cap_on: str = "evaluated",
+) -> SearchResult:
     """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still (None: none)."""
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - target))) <= inner_radius
 
-    return astar(col.copy(), target, partial(h_com, scale=C), is_goal, alpha=alpha, state_cap=state_cap,
-                 frozen=frozenset() if frozen is None else frozenset({frozen}), cap_on=cap_on)
+    return astar(
+        col.copy(),
+        target,
+        partial(h_com, scale=C),
+        is_goal,
+        alpha=alpha,
+        state_cap=state_cap,
+        frozen=frozenset() if frozen is None else frozenset({frozen}),
+        cap_on=cap_on,
+    )
 
 
 def plan_astar_controller(
@@ -254,9 +270,12 @@ def plan_astar_controller(
             gave_up = cap_reason(max_moves, monitor, com_distance(col, goal))
             break
         if run_state_budget is not None and total_evaluated >= run_state_budget:
-            gave_up = stop_reason("state cap", f"{total_evaluated} states evaluated in {log.replans} planning "
-                                               f"calls (budget {run_state_budget}), "
-                                               f"{com_distance(col, goal):.2f} R from the goal")
+            gave_up = stop_reason(
+                "state cap",
+                f"{total_evaluated} states evaluated in {log.replans} planning "
+                f"calls (budget {run_state_budget}), "
+                f"{com_distance(col, goal):.2f} R from the goal",
+            )
             break
         if monitor.stalled(n_moves):
             gave_up = monitor.stall_reason(n_moves)
@@ -283,7 +302,8 @@ def plan_astar_controller(
         log.found_per_call.append(res.found)
         log.target_per_call.append(lead)
         log.b_star_per_call.append(
-            effective_branching_factor(res.evaluated_states, len(res.moves)) if res.found else None)
+            effective_branching_factor(res.evaluated_states, len(res.moves)) if res.found else None
+        )
         capped = not res.found and res.reason is not None and "cap" in res.reason
         if not res.found and not capped:
             log.exhausted_calls += 1
@@ -315,9 +335,18 @@ def plan_astar_controller(
 
     return PlanResult(
         planner="astar",
-        params={"C": C, "alpha": alpha, "state_cap": state_cap, "cap_on": cap_on,
-                "convergence_radius": convergence_radius, "light_noise": light_noise, "max_moves": max_moves,
-                "inner_radius": inner_radius, "run_state_budget": run_state_budget, "watch": asdict(watch)},
+        params={
+            "C": C,
+            "alpha": alpha,
+            "state_cap": state_cap,
+            "cap_on": cap_on,
+            "convergence_radius": convergence_radius,
+            "light_noise": light_noise,
+            "max_moves": max_moves,
+            "inner_radius": inner_radius,
+            "run_state_budget": run_state_budget,
+            "watch": asdict(watch),
+        },
         seed=seed,
         converged=done,
         moves=trace.moves,

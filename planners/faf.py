@@ -84,8 +84,9 @@ ARRIVAL_FACTOR: float = 0.75
 
 
 # ----------------------------------------------------------------- step 1
-def target_connector(col: Collective, module: int, goal: np.ndarray, mover: int,
-                     obstacle_aware: bool = False) -> int | None:
+def target_connector(
+    col: Collective, module: int, goal: np.ndarray, mover: int, obstacle_aware: bool = False
+) -> int | None:
     """``module``'s connector closest to the goal that is free (or held by the mover); None if all are taken.
 
     With ``obstacle_aware`` a connector also counts as taken when a module docked there (its
@@ -95,15 +96,19 @@ def target_connector(col: Collective, module: int, goal: np.ndarray, mover: int,
     for k in np.argsort(np.hypot(*(pts - goal).T), kind="stable"):
         if col.nb[module, k] not in (FREE, mover):
             continue
-        if obstacle_aware and len(col.obstacles) and \
-                col.obstacles.overlapping_disc(col.centers[module] + 2 * R * UNIT[k]) is not None:
+        if (
+            obstacle_aware
+            and len(col.obstacles)
+            and col.obstacles.overlapping_disc(col.centers[module] + 2 * R * UNIT[k]) is not None
+        ):
             continue
         return int(k)
     return None
 
 
-def choose_target(col: Collective, lum: np.ndarray, mover: int, goal: np.ndarray,
-                  obstacle_aware: bool = False) -> tuple[int, int] | None:
+def choose_target(
+    col: Collective, lum: np.ndarray, mover: int, goal: np.ndarray, obstacle_aware: bool = False
+) -> tuple[int, int] | None:
     """The intermediate goal (brightest module other than the mover) and its connector c_G."""
     for t in np.argsort(-lum, kind="stable"):
         t = int(t)
@@ -131,8 +136,9 @@ def darkest_movable(col: Collective, order: np.ndarray, skip: set[int]) -> tuple
 
 
 # ------------------------------------------------------------- steps 2, 3
-def plan_sequences(col: Collective, mover: int, moves: list[Move], target: int, tc: int,
-                   detect_obstacles: bool = False) -> dict[int, Projection | None]:
+def plan_sequences(
+    col: Collective, mover: int, moves: list[Move], target: int, tc: int, detect_obstacles: bool = False
+) -> dict[int, Projection | None]:
     """Steps 2-3 for both directions: trace, then project (in lock step; the loser may be truncated).
 
     A direction with no legal first move has no sequence (None).
@@ -168,8 +174,9 @@ class Choice:
     """True when both sequences are untenable and the mover only goes as close as the better one gets."""
 
 
-def shorter(projs: dict[int, Projection | None], rng: np.random.Generator,
-            prefer: int | None = None) -> Projection | None:
+def shorter(
+    projs: dict[int, Projection | None], rng: np.random.Generator, prefer: int | None = None
+) -> Projection | None:
     """The better tenable sequence (step 4); exact ties go to ``prefer`` or a fair coin.
 
     Sequences projected with obstacle detection rank an intercepted one after a free one.
@@ -273,7 +280,7 @@ class _Run:
 
     def cycle_movers(self, cyc: Cycle) -> set[int]:
         """The modules that moved while the run went round ``cyc`` (since its state's first visit)."""
-        return {mv.module for mv in self.trace.moves[cyc.since:]}
+        return {mv.module for mv in self.trace.moves[cyc.since :]}
 
     def stop_check(self) -> str | None:
         """The reason to stop before the next leg (budget used up, no progress), or None."""
@@ -308,9 +315,16 @@ def random_cw_move(col: Collective, rng: np.random.Generator, exclude: int | set
 
 def _result(name: str, params: dict, seed: int, run: _Run, gave_up: str | None) -> PlanResult:
     done = run.done()
-    return PlanResult(planner=name, params=params, seed=seed, converged=done, moves=run.trace.moves,
-                      centers=run.trace.centers, gave_up=None if done else gave_up,
-                      stats=run.stats.as_dict() | run.monitor.stats())
+    return PlanResult(
+        planner=name,
+        params=params,
+        seed=seed,
+        converged=done,
+        moves=run.trace.moves,
+        centers=run.trace.centers,
+        gave_up=None if done else gave_up,
+        stats=run.stats.as_dict() | run.monitor.stats(),
+    )
 
 
 @dataclass
@@ -406,9 +420,15 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
 
 
 # --------------------------------------------------------------------- faf0
-def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_moves: int = 5000,
-              convergence_radius: float = CONVERGENCE_RADIUS, recover: bool = True,
-              watch: WatchParams | Mapping[str, Any] | None = None) -> PlanResult:
+def plan_faf0(
+    scenario: Scenario,
+    seed: int = 0,
+    light_noise: float = 0.0,
+    max_moves: int = 5000,
+    convergence_radius: float = CONVERGENCE_RADIUS,
+    recover: bool = True,
+    watch: WatchParams | Mapping[str, Any] | None = None,
+) -> PlanResult:
     """faf0 (paper 5.3): re-plan steps 1-4 before every single move.
 
     Exact ties between the two sequences keep the previous direction while the same module stays
@@ -489,16 +509,29 @@ def plan_faf0(scenario: Scenario, seed: int = 0, light_noise: float = 0.0, max_m
         run.record(mv)
         holds.moved(mover, run)
         prev = (mover, p.direction)
-    params = {"light_noise": light_noise, "max_moves": max_moves, "convergence_radius": convergence_radius,
-              "recover": recover, "watch": asdict(watch)}
+    params = {
+        "light_noise": light_noise,
+        "max_moves": max_moves,
+        "convergence_radius": convergence_radius,
+        "recover": recover,
+        "watch": asdict(watch),
+    }
     return _result("faf0", params, seed, run, gave_up)
 
 
 # --------------------------------------------------------------------- faf1
-def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", light_noise: float = 0.0,
-              max_moves: int = 5000, convergence_radius: float = CONVERGENCE_RADIUS,
-              random_move_prob: float = 0.2, toggle_prob: float = 0.5, recover: bool = True,
-              watch: WatchParams | Mapping[str, Any] | None = None) -> PlanResult:
+def plan_faf1(
+    scenario: Scenario,
+    seed: int = 0,
+    variant: str = "stochastic",
+    light_noise: float = 0.0,
+    max_moves: int = 5000,
+    convergence_radius: float = CONVERGENCE_RADIUS,
+    random_move_prob: float = 0.2,
+    toggle_prob: float = 0.5,
+    recover: bool = True,
+    watch: WatchParams | Mapping[str, Any] | None = None,
+) -> PlanResult:
     """faf1 (paper 5.3) and its obstacle variants faf1_i (``"i"``), faf1_ii (``"ii"``), stochastic faf1.
 
     Plans a leg (steps 1-4) for the darkest movable module and executes it until the mover
@@ -552,8 +585,9 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
                 continue
         if pick is None:
             tried = f", {run.monitor.escapes} escapes tried" if recover and run.monitor.escapes else ""
-            gave_up = stop_reason("stuck", "no module can move (every module is immobile or has no useful "
-                                           f"path{tried})")
+            gave_up = stop_reason(
+                "stuck", f"no module can move (every module is immobile or has no useful path{tried})"
+            )
             break
         mover, moves = pick
         if stochastic and rng.random() < random_move_prob:
@@ -580,8 +614,9 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
             stats.skips += 1
             continue
         stats.partial += choice.partial
-        made, obstacle = _execute_leg(run, mover, choice, target, tc, touch_point, one_reach, arrival_radius,
-                                      variant, rng, toggle_prob)
+        made, obstacle = _execute_leg(
+            run, mover, choice, target, tc, touch_point, one_reach, arrival_radius, variant, rng, toggle_prob
+        )
         if made:
             holds.moved(mover, run)
         else:
@@ -597,16 +632,34 @@ def plan_faf1(scenario: Scenario, seed: int = 0, variant: str = "stochastic", li
             if detour is not None:
                 stats.detours += 1
                 dt, dk = detour.projection.target, detour.projection.target_connector
-                made, obstacle = _execute_leg(run, mover, detour, dt, dk, col.centers[dt] + R * UNIT[dk], one_reach,
-                                              arrival_radius, variant, rng, toggle_prob)
+                made, obstacle = _execute_leg(
+                    run,
+                    mover,
+                    detour,
+                    dt,
+                    dk,
+                    col.centers[dt] + R * UNIT[dk],
+                    one_reach,
+                    arrival_radius,
+                    variant,
+                    rng,
+                    toggle_prob,
+                )
                 if made:
                     holds.moved(mover, run)
             if obstacle is not None or detour is None:
                 holds.blocked.add(mover)
                 stats.blocked_holds += 1
-    params = {"variant": variant, "light_noise": light_noise, "max_moves": max_moves,
-              "convergence_radius": convergence_radius, "random_move_prob": random_move_prob,
-              "toggle_prob": toggle_prob, "recover": recover, "watch": asdict(watch)}
+    params = {
+        "variant": variant,
+        "light_noise": light_noise,
+        "max_moves": max_moves,
+        "convergence_radius": convergence_radius,
+        "random_move_prob": random_move_prob,
+        "toggle_prob": toggle_prob,
+        "recover": recover,
+        "watch": asdict(watch),
+    }
     return _result("faf1", params, seed, run, gave_up)
 
 
@@ -660,9 +713,19 @@ def _blocking_obstacle(col: Collective, mv: Move) -> int | None:
     return col.obstacles.blocks_sweep(col.centers[mv.pivot], a0, a1)
 
 
-def _execute_leg(run: _Run, mover: int, choice: Choice, target: int, tc: int, touch_point: np.ndarray,
-                 one_reach: bool, arrival_radius: float, variant: str, rng: np.random.Generator,
-                 toggle_prob: float) -> tuple[int, int | None]:
+def _execute_leg(
+    run: _Run,
+    mover: int,
+    choice: Choice,
+    target: int,
+    tc: int,
+    touch_point: np.ndarray,
+    one_reach: bool,
+    arrival_radius: float,
+    variant: str,
+    rng: np.random.Generator,
+    toggle_prob: float,
+) -> tuple[int, int | None]:
     """Move ``mover`` along the chosen projection until it arrives or stops.
 
     Returns the moves made and the obstacle that stopped the leg for good (None: not stopped by
@@ -715,5 +778,14 @@ def _replan_direction(col: Collective, mover: int, direction: int, target: int, 
     return p
 
 
-__all__ = ["VARIANTS", "choose", "choose_target", "darkest_movable", "plan_faf0", "plan_faf1", "plan_sequences",
-           "random_cw_move", "target_connector"]
+__all__ = [
+    "VARIANTS",
+    "choose",
+    "choose_target",
+    "darkest_movable",
+    "plan_faf0",
+    "plan_faf1",
+    "plan_sequences",
+    "random_cw_move",
+    "target_connector",
+]

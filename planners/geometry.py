@@ -88,14 +88,21 @@ def distance_to_arc(points: np.ndarray, center: np.ndarray, radius: float, a0: f
     return np.where(on_arc, radial, ends)
 
 
-
 def _on_arc(x: float, y: float, lo: float, span: float) -> bool:
     """Whether the direction (x, y) lies within the arc's angles [lo, lo + span] (mod 2 pi)."""
     return (math.atan2(y, x) - lo) % (2.0 * math.pi) <= span
 
 
-def _point_arc(px: float, py: float, cx: float, cy: float, radius: float, lo: float, span: float,
-               e: tuple[float, float, float, float]) -> float:
+def _point_arc(
+    px: float,
+    py: float,
+    cx: float,
+    cy: float,
+    radius: float,
+    lo: float,
+    span: float,
+    e: tuple[float, float, float, float],
+) -> float:
     """Distance of point (px, py) to the arc (centre c, ``radius``, angles lo..lo+span, end points e)."""
     rx, ry = px - cx, py - cy
     if _on_arc(rx, ry, lo, span):
@@ -109,9 +116,15 @@ def _point_segment(px: float, py: float, ax: float, ay: float, dx: float, dy: fl
     return math.hypot(px - ax - t * dx, py - ay - t * dy)
 
 
-def arc_segment_distance(center: Sequence[float], radius: float, a0: float, a1: float,
-                         segments: Sequence[Sequence[float]], stop_below: float = -1.0,
-                         upper: float = math.inf) -> float:
+def arc_segment_distance(
+    center: Sequence[float],
+    radius: float,
+    a0: float,
+    a1: float,
+    segments: Sequence[Sequence[float]],
+    stop_below: float = -1.0,
+    upper: float = math.inf,
+) -> float:
     """Exact Euclidean distance between a circular arc and the nearest of ``segments``.
 
     The arc is the short way from angle ``a0`` to ``a1`` about ``center`` (|a1 - a0| < pi);
@@ -127,8 +140,7 @@ def arc_segment_distance(center: Sequence[float], radius: float, a0: float, a1: 
     """
     cx, cy = float(center[0]), float(center[1])
     lo, span = (a0, a1 - a0) if a1 >= a0 else (a1, a0 - a1)
-    e = (cx + radius * math.cos(a0), cy + radius * math.sin(a0), cx + radius * math.cos(a1),
-         cy + radius * math.sin(a1))
+    e = (cx + radius * math.cos(a0), cy + radius * math.sin(a0), cx + radius * math.cos(a1), cy + radius * math.sin(a1))
     r2 = radius * radius
     best = upper
     for ax, ay, bx, by in segments:
@@ -140,8 +152,12 @@ def arc_segment_distance(center: Sequence[float], radius: float, a0: float, a1: 
         if near_c >= radius + best or max(math.hypot(ax - cx, ay - cy), math.hypot(bx - cx, by - cy)) <= radius - best:
             continue
         # (i) segment end points to the arc, (ii) arc end points to the segment
-        d = min(_point_arc(ax, ay, cx, cy, radius, lo, span, e), _point_arc(bx, by, cx, cy, radius, lo, span, e),
-                _point_segment(e[0], e[1], ax, ay, dx, dy, len2), _point_segment(e[2], e[3], ax, ay, dx, dy, len2))
+        d = min(
+            _point_arc(ax, ay, cx, cy, radius, lo, span, e),
+            _point_arc(bx, by, cx, cy, radius, lo, span, e),
+            _point_segment(e[0], e[1], ax, ay, dx, dy, len2),
+            _point_segment(e[2], e[3], ax, ay, dx, dy, len2),
+        )
         if len2 > 0 and d > 0:
             rx, ry = ax - cx, ay - cy
             qb = rx * dx + ry * dy

@@ -102,9 +102,16 @@ class ObstacleField:
                 return int(i)
         return None
 
-    def sweep_distance(self, pivot_center: np.ndarray, a0: float, a1: float, orbit: float = 2 * R,
-                       reach: float = R, stop_below: float = -1.0, upper: float = math.inf
-                       ) -> tuple[float, int | None]:
+    def sweep_distance(
+        self,
+        pivot_center: np.ndarray,
+        a0: float,
+        a1: float,
+        orbit: float = 2 * R,
+        reach: float = R,
+        stop_below: float = -1.0,
+        upper: float = math.inf,
+    ) -> tuple[float, int | None]:
         """Distance from a mover's centre arc to the nearest obstacle, and that obstacle's index.
 
         The arc has radius ``orbit`` about ``pivot_center``, from polar angle ``a0`` to ``a1``. The
@@ -129,8 +136,9 @@ class ObstacleField:
                     break
         return best, which
 
-    def blocks_sweep(self, pivot_center: np.ndarray, a0: float, a1: float, orbit: float = 2 * R,
-                     radius: float = R) -> int | None:
+    def blocks_sweep(
+        self, pivot_center: np.ndarray, a0: float, a1: float, orbit: float = 2 * R, radius: float = R
+    ) -> int | None:
         """Index of an obstacle hit by a module disc (``radius``) swept along an orbit arc, or None.
 
         Exact: hit when the distance from the centre's arc to the obstacle is below ``radius`` (by

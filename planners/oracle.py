@@ -48,8 +48,13 @@ def plan_oracle(
     b_star = effective_branching_factor(res.evaluated_states, len(res.moves)) if res.found else None
     return PlanResult(
         planner="oracle" if heuristic == "h1" else "oracle-h0",
-        params={"heuristic": heuristic, "state_cap": state_cap, "cap_on": cap_on,
-                "convergence_radius": convergence_radius, "alpha": alpha},
+        params={
+            "heuristic": heuristic,
+            "state_cap": state_cap,
+            "cap_on": cap_on,
+            "convergence_radius": convergence_radius,
+            "alpha": alpha,
+        },
         seed=seed,
         converged=res.found,
         moves=trace.moves,

@@ -63,8 +63,15 @@ class PerimeterTrace:
         return self.ranks
 
 
-def perimeter_trace(nb: np.ndarray | list[list[int]], mover: int, pivot: int, direction: int, target: int,
-                    target_connector: int, max_steps: int | None = None) -> PerimeterTrace:
+def perimeter_trace(
+    nb: np.ndarray | list[list[int]],
+    mover: int,
+    pivot: int,
+    direction: int,
+    target: int,
+    target_connector: int,
+    max_steps: int | None = None,
+) -> PerimeterTrace:
     """Walk the boundary from ``pivot``'s connector facing ``mover`` to ``target``'s ``target_connector``.
 
     Paper 5.3 step 2; SPEC 6.5 trace. ``direction`` CW (+1) steps connector indices down, CCW (-1)
@@ -157,8 +164,11 @@ class FrozenRest:
             k0 = round(math.atan2(-dy, -dx) / STEP_RAD)
             for k in sorted({(k0 + t) % N_CONNECTORS for t in (-1, 0, 1)}):
                 ux, uy = _UX[k], _UY[k]
-                qmatch = [q for q in sorted({(k + t) % N_CONNECTORS for t in (5, 6, 7)})
-                          if abs(dx + ux - _UX[q]) <= tol and abs(dy + uy - _UY[q]) <= tol]
+                qmatch = [
+                    q
+                    for q in sorted({(k + t) % N_CONNECTORS for t in (5, 6, 7)})
+                    if abs(dx + ux - _UX[q]) <= tol and abs(dy + uy - _UY[q]) <= tol
+                ]
                 if not qmatch:
                     continue
                 if row[k] == FREE:
@@ -186,8 +196,10 @@ class FrozenRest:
             a0 = q * STEP_RAD
             a1 = a0 - direction * STEP_RAD
             px, py = self.xs[pivot], self.ys[pivot]
-            hit = any(_dist_to_arc(self.xs[o], self.ys[o], px, py, 2 * R, a0, a1) < COLLISION_DIST
-                      for o in self.near(px, py, _SWEEP_RADIUS, exclude=pivot))
+            hit = any(
+                _dist_to_arc(self.xs[o], self.ys[o], px, py, 2 * R, a0, a1) < COLLISION_DIST
+                for o in self.near(px, py, _SWEEP_RADIUS, exclude=pivot)
+            )
             self._sweep_cache[key] = hit
         return hit
 
@@ -233,10 +245,18 @@ class Projection:
             disc hits an obstacle (None: none before the end of the projection).
     """
 
-    def __init__(self, rest: FrozenRest, direction: int, trace: PerimeterTrace | Callable[[], PerimeterTrace],
-                 target: int, target_connector: int,
-                 start_row: list[int], start_qs: dict[int, list[int]], start_pos: np.ndarray,
-                 detect_obstacles: bool = False):
+    def __init__(
+        self,
+        rest: FrozenRest,
+        direction: int,
+        trace: PerimeterTrace | Callable[[], PerimeterTrace],
+        target: int,
+        target_connector: int,
+        start_row: list[int],
+        start_qs: dict[int, list[int]],
+        start_pos: np.ndarray,
+        detect_obstacles: bool = False,
+    ):
         self.rest = rest
         self.detect_obstacles = detect_obstacles and len(rest.col.obstacles) > 0
         self.obstacle_step: int | None = None
@@ -270,8 +290,10 @@ class Projection:
         return len(self.trace.entries) + 2 * N_CONNECTORS
 
     def _touches_target(self) -> bool:
-        return self.target_connector in self.qs.get(self.target, ()) or \
-            math.hypot(self.x - self.gx, self.y - self.gy) < _REACHED_TOL
+        return (
+            self.target_connector in self.qs.get(self.target, ())
+            or math.hypot(self.x - self.gx, self.y - self.gy) < _REACHED_TOL
+        )
 
     @property
     def cost(self) -> float:
@@ -329,7 +351,6 @@ class Projection:
         while not self.done and (max_steps is None or len(self.pivots) < max_steps):
             self.advance()
         return self
-
 
     @property
     def obstructed(self) -> bool:

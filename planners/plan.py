@@ -156,11 +156,13 @@ def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tupl
             raise PlanError(f"{source}: move {i} is malformed ({exc})") from None
         for role, k in (("module", mv.module), ("pivot", mv.pivot)):
             if not 0 <= k < scenario.n:
-                raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: {role} {k} is not a module id "
-                                f"(0..{scenario.n - 1})")
+                raise PlanError(
+                    f"{source}: move {i} {mv.to_json()} is illegal: {role} {k} is not a module id (0..{scenario.n - 1})"
+                )
         if mv.module == mv.pivot:
-            raise PlanError(f"{source}: move {i} {mv.to_json()} is illegal: module {mv.module} cannot pivot "
-                            "about itself")
+            raise PlanError(
+                f"{source}: move {i} {mv.to_json()} is illegal: module {mv.module} cannot pivot about itself"
+            )
         moves.append(mv)
     stored = obj.get("centers") is not None
     replayed = []
@@ -178,8 +180,10 @@ def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tupl
         for i, state in enumerate(replayed):
             err = float(np.max(np.abs(state - centers[i])))
             if not err <= CENTERS_TOLERANCE_R:
-                raise PlanError(f"{source}: 'centers' after move {i} contradict the moves (off by {err:.3g} R): "
-                                "the file was edited or is corrupt")
+                raise PlanError(
+                    f"{source}: 'centers' after move {i} contradict the moves (off by {err:.3g} R): "
+                    "the file was edited or is corrupt"
+                )
     return scenario, moves, obj
 
 
@@ -221,6 +225,8 @@ def _stored_centers(obj: dict[str, Any], n_moves: int, n_modules: int, source: s
     if len(raw) == 0 and n_moves == 0:
         return None
     if arr.shape != (n_moves, n_modules, 2):
-        raise PlanError(f"{source}: 'centers' must hold {n_modules} [x, y] centres after each of the {n_moves} "
-                        f"moves, got shape {list(arr.shape)}")
+        raise PlanError(
+            f"{source}: 'centers' must hold {n_modules} [x, y] centres after each of the {n_moves} "
+            f"moves, got shape {list(arr.shape)}"
+        )
     return arr

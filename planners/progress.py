@@ -154,20 +154,29 @@ class RunMonitor:
         return True
 
     def stall_reason(self, move_index: int) -> str:
-        return stop_reason("no progress", f"the COM came no more than {self.params.min_gain_R:g} R closer to the "
-                                          f"goal in the last {move_index - self.best_at} moves (best "
-                                          f"{self.best_dist:.2f} R)")
+        return stop_reason(
+            "no progress",
+            f"the COM came no more than {self.params.min_gain_R:g} R closer to the "
+            f"goal in the last {move_index - self.best_at} moves (best "
+            f"{self.best_dist:.2f} R)",
+        )
 
     def livelock_reason(self) -> str:
         last = self.cycles[-1]
-        return stop_reason("live-lock", f"configurations keep recurring (cycle of {last.period} moves at move "
-                                        f"{last.at_move}, {len(self.cycles)} cycles, {self.escapes} escapes tried)")
+        return stop_reason(
+            "live-lock",
+            f"configurations keep recurring (cycle of {last.period} moves at move "
+            f"{last.at_move}, {len(self.cycles)} cycles, {self.escapes} escapes tried)",
+        )
 
     def stats(self) -> dict:
-        return {"livelock_cycles": len(self.cycles), "livelock_escapes": self.escapes,
-                "first_cycle_move": self.cycles[0].at_move if self.cycles else None,
-                "cycle_periods": [c.period for c in self.cycles],
-                "best_com_distance_R": round(float(self.best_dist), 4) if np.isfinite(self.best_dist) else None}
+        return {
+            "livelock_cycles": len(self.cycles),
+            "livelock_escapes": self.escapes,
+            "first_cycle_move": self.cycles[0].at_move if self.cycles else None,
+            "cycle_periods": [c.period for c in self.cycles],
+            "best_com_distance_R": round(float(self.best_dist), 4) if np.isfinite(self.best_dist) else None,
+        }
 
 
 def cap_reason(max_moves: int, monitor: RunMonitor | None, final_dist: float) -> str:
@@ -176,5 +185,14 @@ def cap_reason(max_moves: int, monitor: RunMonitor | None, final_dist: float) ->
     return stop_reason("move cap", f"{max_moves} moves used up {final_dist:.2f} R from the goal{best}")
 
 
-__all__ = ["PUBLISHED", "STOP_KINDS", "Cycle", "RunMonitor", "WatchParams", "as_watch", "cap_reason", "stop_kind",
-           "stop_reason"]
+__all__ = [
+    "PUBLISHED",
+    "STOP_KINDS",
+    "Cycle",
+    "RunMonitor",
+    "WatchParams",
+    "as_watch",
+    "cap_reason",
+    "stop_kind",
+    "stop_reason",
+]

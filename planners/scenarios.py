@@ -386,8 +386,9 @@ def random_convex_polygon(center: np.ndarray, radius: float, k: int, rng: np.ran
     return center + radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
-def clutter_obstacles(modules: np.ndarray, goal: np.ndarray, params: ClutterParams,
-                      rng: np.random.Generator) -> list[np.ndarray]:
+def clutter_obstacles(
+    modules: np.ndarray, goal: np.ndarray, params: ClutterParams, rng: np.random.Generator
+) -> list[np.ndarray]:
     """Obstacles of the TS4 family (see :class:`ClutterParams`), drawn with the explicit ``rng``.
 
     Obstacles are placed one by one, centre uniform in the corridor, radius and vertex count
@@ -432,8 +433,10 @@ def clutter_obstacles(modules: np.ndarray, goal: np.ndarray, params: ClutterPara
             area += poly.area
             break
         else:
-            raise ScenarioError(f"clutter density {params.density} not reachable: obstacle {len(out)} could not be "
-                                f"placed in {params.max_tries} tries (covered {area / corridor_area:.3f})")
+            raise ScenarioError(
+                f"clutter density {params.density} not reachable: obstacle {len(out)} could not be "
+                f"placed in {params.max_tries} tries (covered {area / corridor_area:.3f})"
+            )
     return out
 
 
@@ -471,8 +474,12 @@ def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0, densit
             raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
         n = 10 if n is None else n
         dens = ClutterParams.density if density is None else density
-        sc = {"ts1": lambda: ts1(n), "ts2": lambda: ts2(n, seed), "ts3": lambda: ts3(n, seed),
-              "ts4": lambda: ts4_seeded(n, dens, seed)}[kind]()
+        sc = {
+            "ts1": lambda: ts1(n),
+            "ts2": lambda: ts2(n, seed),
+            "ts3": lambda: ts3(n, seed),
+            "ts4": lambda: ts4_seeded(n, dens, seed),
+        }[kind]()
         return sc.validate()
     if n is not None:
         raise ScenarioError("--modules applies to ts1|ts2|ts3 only, not to a scenario file")

@@ -58,14 +58,20 @@ class LightModel:
         return out
 
 
-def module_intensities(centers: np.ndarray, goal: np.ndarray, light: LightModel | None = None,
-                       rng: np.random.Generator | None = None) -> np.ndarray:
+def module_intensities(
+    centers: np.ndarray, goal: np.ndarray, light: LightModel | None = None, rng: np.random.Generator | None = None
+) -> np.ndarray:
     light = light or LightModel()
     return light.intensity(np.hypot(*(np.asarray(centers) - goal).T), rng)
 
 
-def brightest(centers: np.ndarray, goal: np.ndarray, light: LightModel | None = None,
-              rng: np.random.Generator | None = None, exclude: set[int] | None = None) -> int:
+def brightest(
+    centers: np.ndarray,
+    goal: np.ndarray,
+    light: LightModel | None = None,
+    rng: np.random.Generator | None = None,
+    exclude: set[int] | None = None,
+) -> int:
     """Id of the brightest module (ties: lowest id), optionally excluding some ids."""
     lum = module_intensities(centers, goal, light, rng)
     if exclude:
@@ -74,8 +80,9 @@ def brightest(centers: np.ndarray, goal: np.ndarray, light: LightModel | None = 
     return int(np.argmax(lum))
 
 
-def darkness_order(centers: np.ndarray, goal: np.ndarray, light: LightModel | None = None,
-                   rng: np.random.Generator | None = None) -> np.ndarray:
+def darkness_order(
+    centers: np.ndarray, goal: np.ndarray, light: LightModel | None = None, rng: np.random.Generator | None = None
+) -> np.ndarray:
     """Module ids from darkest (farthest) to brightest; ties by lowest id (stable sort)."""
     lum = module_intensities(centers, goal, light, rng)
     return np.argsort(lum, kind="stable")
@@ -193,5 +200,14 @@ def cone_points(poly: Polygon) -> np.ndarray:
     return np.asarray(poly.exterior.coords)[:-1]
 
 
-__all__ = ["LightModel", "alpha_boundary", "brightest", "darkness_order", "ir_cone_local", "ir_cones", "sense",
-           "module_intensities", "cone_points", ]
+__all__ = [
+    "LightModel",
+    "alpha_boundary",
+    "brightest",
+    "darkness_order",
+    "ir_cone_local",
+    "ir_cones",
+    "sense",
+    "module_intensities",
+    "cone_points",
+]

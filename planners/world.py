@@ -92,8 +92,13 @@ class Collective:
         obstacles: the static obstacles (shared between copies, never modified).
     """
 
-    def __init__(self, centers: np.ndarray, obstacles: ObstacleField | None = None, id_at: np.ndarray | None = None,
-                 forbidden: Mapping[bytes, frozenset[Move]] | None = None):
+    def __init__(
+        self,
+        centers: np.ndarray,
+        obstacles: ObstacleField | None = None,
+        id_at: np.ndarray | None = None,
+        forbidden: Mapping[bytes, frozenset[Move]] | None = None,
+    ):
         self.centers = np.array(centers, dtype=float).reshape(-1, 2)
         # moves that failed physically from a given state (key: state_key()), refused by
         # block_reason in that state; set by the executor's closed loop, shared between copies
@@ -388,8 +393,10 @@ def _arc_distance(x: float, y: float, radius: float, a0: float, a1: float) -> fl
     ang = (math.atan2(y, x) - lo) % (2.0 * math.pi)
     if ang <= span:
         return abs(math.hypot(x, y) - radius)
-    return min(math.hypot(x - radius * math.cos(a0), y - radius * math.sin(a0)),
-               math.hypot(x - radius * math.cos(a1), y - radius * math.sin(a1)))
+    return min(
+        math.hypot(x - radius * math.cos(a0), y - radius * math.sin(a0)),
+        math.hypot(x - radius * math.cos(a1), y - radius * math.sin(a1)),
+    )
 
 
 def _separates(nb: np.ndarray, v: int) -> bool:
@@ -437,7 +444,7 @@ def _separates(nb: np.ndarray, v: int) -> bool:
                 if a != b:
                     parent[a] = b
                     # move a's pending frontier into b
-                    queues[b].extend(queues[a][heads[a]:])
+                    queues[b].extend(queues[a][heads[a] :])
                     del queues[a], heads[a]
                     groups -= 1
                     if groups == 1:

@@ -22,13 +22,16 @@ def _loaded_after(statement: str) -> set[str]:
     return set(out.stdout.split())
 
 
-@pytest.mark.parametrize("statement", [
-    "import planners, planners.world, planners.faf, planners.astar_controller, planners.oracle, planners.scenarios",
-    "import donuts_core, donuts_core.sweep, donuts_core.fileio, donuts_core.progress",
-    "import donuts_mj",
-    "import donuts_mj.magnets.law, donuts_mj.magnets.bank, donuts_mj.execution.settings",
-    "from donuts_mj.cli.main import main",
-])
+@pytest.mark.parametrize(
+    "statement",
+    [
+        "import planners, planners.world, planners.faf, planners.astar_controller, planners.oracle, planners.scenarios",
+        "import donuts_core, donuts_core.sweep, donuts_core.fileio, donuts_core.progress",
+        "import donuts_mj",
+        "import donuts_mj.magnets.law, donuts_mj.magnets.bank, donuts_mj.execution.settings",
+        "from donuts_mj.cli.main import main",
+    ],
+)
 def test_the_mujoco_free_layers_load_no_mujoco(statement):
     assert "mujoco" not in _loaded_after(statement)
 

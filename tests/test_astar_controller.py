@@ -60,7 +60,7 @@ def test_brightest_module_is_frozen_in_plans(ts1_run):
     st = res.stats
     pos = 0
     for target, n_moves in zip(st["target_per_call"], st["moves_per_call"]):
-        planned = res.moves[pos:pos + n_moves]
+        planned = res.moves[pos : pos + n_moves]
         assert all(mv.module != target for mv in planned)
         pos += n_moves
         pos += sum(1 for i in st["livelock_at"] if i == pos)

@@ -20,8 +20,12 @@ R = 0.023
 @pytest.fixture(scope="module")
 def trio():
     # module 1 to the right of 0, module 2 above-right (60 deg), orientations arbitrary multiples of 30 deg
-    layout = Layout.of([[0, 0], [2, 0], [1, math.sqrt(3)]], [0.0, math.radians(30), math.radians(-60)],
-                       obstacles_R=[[[4, -1], [6, -1], [6, 1], [4, 1]]], goal_R=[8, 0])
+    layout = Layout.of(
+        [[0, 0], [2, 0], [1, math.sqrt(3)]],
+        [0.0, math.radians(30), math.radians(-60)],
+        obstacles_R=[[[4, -1], [6, -1], [6, 1], [4, 1]]],
+        goal_R=[8, 0],
+    )
     col = build_collective(layout, load_profile("nominal"))
     return col, col.make_data()
 

@@ -20,13 +20,19 @@ def test_the_shipped_space_has_a_source_and_a_physical_range_for_every_constant(
         load_profile("nominal").with_overrides({b.key: b.low})
 
 
-@pytest.mark.parametrize("text, match", [
-    ("[friction]\ntable = { low = 0.5, high = 0.2, source = 'x' }\n", "low < high"),
-    ("[friction]\ntable = { low = 0.1, high = 0.2 }\n", "source"),
-    ("[friction]\nnope = { low = 0.1, high = 0.2, source = 'x' }\n", "nope"),
-    ("[stiffness]\nhinge_damping_Nms_per_rad = { low = 0.0, high = 1e-4, log = true, source = 'x' }\n", "> 0 when log"),
-    ("", "names no constant"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[friction]\ntable = { low = 0.5, high = 0.2, source = 'x' }\n", "low < high"),
+        ("[friction]\ntable = { low = 0.1, high = 0.2 }\n", "source"),
+        ("[friction]\nnope = { low = 0.1, high = 0.2, source = 'x' }\n", "nope"),
+        (
+            "[stiffness]\nhinge_damping_Nms_per_rad = { low = 0.0, high = 1e-4, log = true, source = 'x' }\n",
+            "> 0 when log",
+        ),
+        ("", "names no constant"),
+    ],
+)
 def test_a_bad_space_file_is_refused_with_one_line(tmp_path, text, match):
     path = tmp_path / "space.toml"
     path.write_text(text)

@@ -31,8 +31,11 @@ NOT_EXPERIMENTS = ("__init__", "common", "planner_study")
 """Modules of experiments/ that are no study: shared code (planner_study: ts2_livelock, ts4_clutter)."""
 EXPERIMENTS = sorted(p.stem for p in (REPO / "experiments").glob("*.py") if p.stem not in NOT_EXPERIMENTS)
 #: Examples per property test (DONUTS_PROPERTY_EXAMPLES=500 for a longer hunt).
-PROPERTY = settings(max_examples=int(os.environ.get("DONUTS_PROPERTY_EXAMPLES", "25")), deadline=None,
-                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+PROPERTY = settings(
+    max_examples=int(os.environ.get("DONUTS_PROPERTY_EXAMPLES", "25")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 # ------------------------------------------------------------------------------------------ fixtures
@@ -54,9 +57,17 @@ def plan_doc() -> dict:
 def files(tmp_path, plan_doc):
     """A valid plan, a plan whose centres contradict its moves, one with a self-pivot, an empty
     profile, a folder and a plain file (as a parent that is not a folder)."""
-    f = {"dir": tmp_path / "adir", "file": tmp_path / "afile", "plan": tmp_path / "plan.json",
-         "empty": tmp_path / "empty.toml", "centers": tmp_path / "centers.json", "self": tmp_path / "self.json",
-         "out": tmp_path / "out.json", "badlaw": tmp_path / "badlaw.toml", "xml": tmp_path / "model.xml"}
+    f = {
+        "dir": tmp_path / "adir",
+        "file": tmp_path / "afile",
+        "plan": tmp_path / "plan.json",
+        "empty": tmp_path / "empty.toml",
+        "centers": tmp_path / "centers.json",
+        "self": tmp_path / "self.json",
+        "out": tmp_path / "out.json",
+        "badlaw": tmp_path / "badlaw.toml",
+        "xml": tmp_path / "model.xml",
+    }
     f["dir"].mkdir()
     f["file"].write_text("not a folder")
     f["plan"].write_text(json.dumps(plan_doc))
@@ -157,6 +168,7 @@ def _experiment_parser(name: str, monkeypatch) -> ArgumentParser:
 
         def entry(argv):
             return calibrate_command(name.removeprefix("calibrate_"), argv)
+
     with pytest.raises(_Stop):
         entry(["--help"])  # a plain argparse parser would print help and exit instead: not captured
     return captured[0]
@@ -198,8 +210,10 @@ BAD = [
     # NaN / inf / out-of-range numbers on the command line
     (["plan", "--scenario", "ts1", "--planner", "astar", "--C", "nan", "--out", "{out}"], "--C"),
     (["plan", "--scenario", "ts1", "--planner", "astar", "--C", "inf", "--out", "{out}"], "--C"),
-    (["plan", "--scenario", "ts1", "--planner", "faf1", "--convergence-radius", "nan", "--out", "{out}"],
-     "--convergence-radius"),
+    (
+        ["plan", "--scenario", "ts1", "--planner", "faf1", "--convergence-radius", "nan", "--out", "{out}"],
+        "--convergence-radius",
+    ),
     (["plan", "--scenario", "ts1", "--planner", "faf1", "--light-noise", "inf", "--out", "{out}"], "--light-noise"),
     (["plan", "--scenario", "ts1", "--planner", "oracle", "--alpha", "-1", "--out", "{out}"], "--alpha"),
     (["primitive", "gear", "--load", "nan", "--out", "{out}"], "--load"),
@@ -428,12 +442,19 @@ def test_primitive_store_sits_next_to_out_and_resumes(tmp_path, monkeypatch, cap
 
 # ------------------------------------------------------------------- part 3: property-based tests
 def _json_values():
-    leaf = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
-                     st.floats(allow_nan=False, allow_infinity=False), st.sampled_from([1e308, -1e308, 1e-300]),
-                     st.text(max_size=6))
-    return st.recursive(leaf, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4),
-                                                                                          inner, max_size=3),
-                        max_leaves=6)
+    leaf = st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-(10**6), 10**6),
+        st.floats(allow_nan=False, allow_infinity=False),
+        st.sampled_from([1e308, -1e308, 1e-300]),
+        st.text(max_size=6),
+    )
+    return st.recursive(
+        leaf,
+        lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
+        max_leaves=6,
+    )
 
 
 def _mutate(data, doc):
@@ -514,7 +535,7 @@ def _toml(raw: dict) -> str:
         lines.append(f"[{section}]")
         for key, entry in table.items():
             if isinstance(entry, dict):
-                lines.append(f"{key} = {{ value = {_toml_value(entry.get('value'))}, source = \"s\" }}")
+                lines.append(f'{key} = {{ value = {_toml_value(entry.get("value"))}, source = "s" }}')
             else:
                 lines.append(f"{key} = {_toml_value(entry)}")
     return "\n".join(lines) + "\n"
@@ -527,8 +548,14 @@ def nominal_raw() -> dict:
     return tomllib.loads((REPO / "models" / "profiles" / "nominal.toml").read_text())
 
 
-PROFILE_VALUES = st.one_of(st.floats(), st.integers(-10**9, 10**9), st.booleans(), st.text(max_size=5),
-                           st.lists(st.floats(), max_size=4), st.sampled_from([0.0, -1.0, 1e308, 3, "3,3,3"]))
+PROFILE_VALUES = st.one_of(
+    st.floats(),
+    st.integers(-(10**9), 10**9),
+    st.booleans(),
+    st.text(max_size=5),
+    st.lists(st.floats(), max_size=4),
+    st.sampled_from([0.0, -1.0, 1e308, 3, "3,3,3"]),
+)
 
 
 @PROPERTY
@@ -570,32 +597,68 @@ def test_malformed_profiles_are_refused_in_one_line(data, tmp_path, nominal_raw,
 NUMBERS = st.one_of(
     st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e308", "-1", "0", "1", "2.5", "", "x", "1,2", "0x10"]),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
-    st.integers(-10**12, 10**12).map(str),
+    st.integers(-(10**12), 10**12).map(str),
 )
 #: (command prefix, option): the value of the option is drawn
-OPTIONS = [
-    (["plan", "--scenario", "ts1", "--modules", "4", "--planner", "astar", "--state-cap", "100", "--max-moves", "10"],
-     o) for o in ("--C", "--alpha", "--convergence-radius", "--light-noise", "--seed")
-] + [
-    (["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1"], o) for o in ("--max-moves", "--light-noise")
-] + [
-    (["primitive", "gear"], o) for o in ("--load", "--mass-scale", "--time-scale", "--trials", "--seed", "--workers")
-] + [
-    (["primitive", "gear", "--set"], None), (["execute", "{plan}", "--set"], None),
-] + [
-    (["execute", "{plan}"], o) for o in ("--seed", "--hops", "--max-retries", "--max-replans", "--max-moves")
-] + [
-    (["tune"], o) for o in ("--trials", "--popsize", "--generations", "--seed", "--top")
-] + [
-    (["calibrate", "bench"], o) for o in ("--trials", "--batch", "--generations", "--confirm", "--confirm-trials",
-                                          "--seed")
-] + [
-    (["execute", "{plan}", "--primitive"], ""),
+OPTIONS = (
+    [
+        (
+            [
+                "plan",
+                "--scenario",
+                "ts1",
+                "--modules",
+                "4",
+                "--planner",
+                "astar",
+                "--state-cap",
+                "100",
+                "--max-moves",
+                "10",
+            ],
+            o,
+        )
+        for o in ("--C", "--alpha", "--convergence-radius", "--light-noise", "--seed")
+    ]
+    + [
+        (["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1"], o)
+        for o in ("--max-moves", "--light-noise")
+    ]
+    + [
+        (["primitive", "gear"], o)
+        for o in ("--load", "--mass-scale", "--time-scale", "--trials", "--seed", "--workers")
+    ]
+    + [
+        (["primitive", "gear", "--set"], None),
+        (["execute", "{plan}", "--set"], None),
+    ]
+    + [(["execute", "{plan}"], o) for o in ("--seed", "--hops", "--max-retries", "--max-replans", "--max-moves")]
+    + [(["tune"], o) for o in ("--trials", "--popsize", "--generations", "--seed", "--top")]
+    + [
+        (["calibrate", "bench"], o)
+        for o in ("--trials", "--batch", "--generations", "--confirm", "--confirm-trials", "--seed")
+    ]
+    + [
+        (["execute", "{plan}", "--primitive"], ""),
+    ]
+)
+SET_NAMES = [
+    "sep.pull_at_contact_N",
+    "sep.falloff_m",
+    "sep.pulses_to_saturation",
+    "friction.table",
+    "mass.battery_size_m",
+    "mass.sep_kg",
+    "numerics.timestep_s",
+    "numerics.iterations",
+    "sep.nope",
+    "geometry.radius_m",
+    "stiffness.stop_dmin",
+    "mass.with_battery",
+    "sep.law",
+    "sep.mounting",
+    "geometry.feet",
 ]
-SET_NAMES = ["sep.pull_at_contact_N", "sep.falloff_m", "sep.pulses_to_saturation", "friction.table",
-             "mass.battery_size_m", "mass.sep_kg", "numerics.timestep_s", "numerics.iterations", "sep.nope",
-             "geometry.radius_m", "stiffness.stop_dmin", "mass.with_battery", "sep.law", "sep.mounting",
-             "geometry.feet"]
 
 
 @PROPERTY

@@ -11,8 +11,19 @@ import pytest
 from donuts_mj.cli.main import main
 from planners.plan import SCHEMA, load_plan
 
-KEYS = {"schema", "scenario", "planner", "params", "seed", "converged", "moves", "centers",
-        "evaluated_states", "effective_branching", "moves_per_module"}
+KEYS = {
+    "schema",
+    "scenario",
+    "planner",
+    "params",
+    "seed",
+    "converged",
+    "moves",
+    "centers",
+    "evaluated_states",
+    "effective_branching",
+    "moves_per_module",
+}
 
 
 def test_plan_file_schema(tmp_path):
@@ -29,12 +40,15 @@ def test_plan_file_schema(tmp_path):
     assert len(moves) == len(doc["moves"]) and scenario.n == 10
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["--scenario", "ts1", "--modules", "1"], "at least 2 modules"),
-    (["--scenario", "nope.json"], "cannot read scenario"),
-    (["--scenario", "ts1", "--state-cap", "0"], "state-cap"),
-    (["--scenario", "ts1", "--C", "0.7"], "does not apply"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--scenario", "ts1", "--modules", "1"], "at least 2 modules"),
+        (["--scenario", "nope.json"], "cannot read scenario"),
+        (["--scenario", "ts1", "--state-cap", "0"], "state-cap"),
+        (["--scenario", "ts1", "--C", "0.7"], "does not apply"),
+    ],
+)
 def test_bad_arguments_exit_nonzero_without_output(tmp_path, capsys, argv, words):
     out = tmp_path / "plan.json"
     rc = main(["plan", *argv, "--planner", "oracle", "--out", str(out)])
@@ -48,8 +62,22 @@ def test_console_script_runs(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"modules": [[0, 0], [0.3, 0]], "goal": [5, 5]}))
     out = tmp_path / "plan.json"
-    proc = subprocess.run([sys.executable, "-m", "donuts_mj.cli.main", "plan", "--scenario", str(bad), "--planner",
-                           "oracle", "--out", str(out)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "donuts_mj.cli.main",
+            "plan",
+            "--scenario",
+            str(bad),
+            "--planner",
+            "oracle",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "overlap" in proc.stderr and not out.exists()
 
 

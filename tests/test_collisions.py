@@ -35,8 +35,9 @@ def arc_samples(center, radius, a0, a1, n=SAMPLES) -> np.ndarray:
 
 @pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")  # shapely, on a near-degenerate segment
 @settings(max_examples=200, deadline=None)
-@given(cx=coord, cy=coord, a0=st.floats(-7, 7), sense=st.sampled_from([CW, CCW]),
-       ax=coord, ay=coord, bx=coord, by=coord)
+@given(
+    cx=coord, cy=coord, a0=st.floats(-7, 7), sense=st.sampled_from([CW, CCW]), ax=coord, ay=coord, bx=coord, by=coord
+)
 def test_arc_segment_distance_matches_a_dense_reference(cx, cy, a0, sense, ax, ay, bx, by):
     a1 = a0 - sense * STEP_RAD
     exact = arc_segment_distance((cx, cy), 2 * R, a0, a1, [(ax, ay, bx, by)])
@@ -111,8 +112,11 @@ def _plan_clearances(sc, result) -> tuple[float, float]:
     return sweep_min, rest_min
 
 
-SMALL = {"oracle": {"state_cap": 40}, "oracle-h0": {"state_cap": 40},
-         "astar": {"state_cap": 150, "max_moves": 30, "run_state_budget": 3000}}
+SMALL = {
+    "oracle": {"state_cap": 40},
+    "oracle-h0": {"state_cap": 40},
+    "astar": {"state_cap": 150, "max_moves": 30, "run_state_budget": 3000},
+}
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -85,6 +85,7 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
     args = [str(plan), "--out", str(out), "--profile", "gear-tuned"]
     try:
         import donuts_mj.recording.rerun_log  # noqa: F401
+
         args += ["--rrd", str(rrd)]
     except ImportError:
         rrd = None
@@ -92,20 +93,39 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     assert doc["schema"] == "donuts-execution/1"
     s = doc["summary"]
-    for key in ("moves_planned", "moves_achieved", "fraction_achieved", "final_com_distance_R", "goal_reached",
-                "wall_time_s"):
+    for key in (
+        "moves_planned",
+        "moves_achieved",
+        "fraction_achieved",
+        "final_com_distance_R",
+        "goal_reached",
+        "wall_time_s",
+    ):
         assert key in s
     assert s["moves_planned"] == 2 and s["moves_executed"] >= 1
     r = doc["moves"][0]
-    for key in ("planned_pose", "achieved_pose", "outcome", "retries", "charges", "energy_J", "centre_error_R",
-                "orientation_error_deg", "connections_match"):
+    for key in (
+        "planned_pose",
+        "achieved_pose",
+        "outcome",
+        "retries",
+        "charges",
+        "energy_J",
+        "centre_error_R",
+        "orientation_error_deg",
+        "connections_match",
+    ):
         assert key in r
     assert r["outcome"] in ("success", "spun", "slid", "detached", "other")
     assert sum(r["charges"].values()) > 0 and s["total_charges"] > 0
     report = (tmp_path / "execution_report.md").read_text()  # the short report beside the log
     assert f"{s['moves_achieved']} achieved" in report and "| move type |" in report
     assert (tmp_path / "execution_report_paths.png").stat().st_size > 1000
-    if rrd is not None and shutil.which("rerun") or (rrd is not None and (Path(sys.executable).parent / "rerun").exists()):
+    if (
+        rrd is not None
+        and shutil.which("rerun")
+        or (rrd is not None and (Path(sys.executable).parent / "rerun").exists())
+    ):
         exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
         v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
         assert v.returncode == 0, v.stderr
@@ -115,8 +135,20 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
 def test_forced_failure_retries_resyncs_and_replans(tmp_path: Path) -> None:
     plan = _ts1_4_plan(tmp_path, 3)
     out = tmp_path / "execution.json"
-    rc = main(["execute", str(plan), "--out", str(out), "--set", "sep.pull_at_contact_N=0.05",
-               "--max-replans", "1", "--max-retries", "2"])
+    rc = main(
+        [
+            "execute",
+            str(plan),
+            "--out",
+            str(out),
+            "--set",
+            "sep.pull_at_contact_N=0.05",
+            "--max-replans",
+            "1",
+            "--max-retries",
+            "2",
+        ]
+    )
     assert rc == 0
     doc = json.loads(out.read_text())
     first = doc["moves"][0]
@@ -131,8 +163,19 @@ def test_forced_failure_retries_resyncs_and_replans(tmp_path: Path) -> None:
 def test_open_loop_attempts_every_planned_move_once(tmp_path: Path) -> None:
     plan = _ts1_4_plan(tmp_path, 3)
     out = tmp_path / "execution.json"
-    rc = main(["execute", str(plan), "--out", str(out), "--set", "sep.pull_at_contact_N=0.05",
-               "--max-retries", "0", "--open-loop"])
+    rc = main(
+        [
+            "execute",
+            str(plan),
+            "--out",
+            str(out),
+            "--set",
+            "sep.pull_at_contact_N=0.05",
+            "--max-retries",
+            "0",
+            "--open-loop",
+        ]
+    )
     assert rc == 0
     doc = json.loads(out.read_text())
     s = doc["summary"]
@@ -170,11 +213,14 @@ def test_failed_moves_are_not_repeated_from_the_same_state(tmp_path: Path) -> No
 
 
 # ---------------------------------------------------------------------------------------- bad input
-@pytest.mark.parametrize("content, message", [
-    ("{not json", "not valid JSON"),
-    (json.dumps({"schema": "donuts-plan/9", "scenario": {}, "moves": []}), "unknown plan schema"),
-    (None, "illegal"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("{not json", "not valid JSON"),
+        (json.dumps({"schema": "donuts-plan/9", "scenario": {}, "moves": []}), "unknown plan schema"),
+        (None, "illegal"),
+    ],
+)
 def test_bad_plans_are_refused_before_physics(tmp_path: Path, capsys, content, message) -> None:
     path = tmp_path / "bad.json"
     if content is None:
@@ -220,7 +266,9 @@ def _wait_moves(out: Path, proc: subprocess.Popen, k: int, timeout: float = 90.0
         if proc.poll() is not None:
             break
         time.sleep(0.2)
-    raise AssertionError(f"no {k} moves recorded (rc {proc.poll()}): {proc.stderr.read() if proc.poll() is not None else ''}")
+    raise AssertionError(
+        f"no {k} moves recorded (rc {proc.poll()}): {proc.stderr.read() if proc.poll() is not None else ''}"
+    )
 
 
 @pytest.mark.slow
@@ -230,6 +278,7 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
     out = tmp_path / "execution.json"
     try:
         import donuts_mj.recording.rerun_log  # noqa: F401
+
         rrd = tmp_path / "run.rrd"
     except ImportError:
         rrd = None
@@ -305,8 +354,9 @@ def test_fidelity_experiment_quick(tmp_path: Path) -> None:
 
     assert main(["--quick", "--workers", "0", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "fidelity.json").read_text())
-    assert {(r["planner"], r["profile"]) for r in rows} == {(p, q) for p in ("faf1", "faf0")
-                                                           for q in ("nominal", "gear-tuned")}
+    assert {(r["planner"], r["profile"]) for r in rows} == {
+        (p, q) for p in ("faf1", "faf0") for q in ("nominal", "gear-tuned")
+    }
     for r in rows:
         assert r["moves_executed"] <= 4 and 0 <= r["moves_achieved"] <= r["moves_executed"]
         assert r["status"] in ("complete", "gave_up") and isinstance(r["stop_reason"], str)
@@ -343,13 +393,25 @@ def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
     back = Move(move.module, move.pivot, -move.direction)
     assert col.after(move).is_legal(back)
     plan = {"planner": "faf1", "params": {"max_moves": 30}, "seed": 0}
-    ex = Executor(sc, [move, back] * 20, plan, load_profile("nominal"), primitive_of({"primitive": "gear"}),
-                  ExecutorSettings(max_state_visits=3, max_replans=2))
+    ex = Executor(
+        sc,
+        [move, back] * 20,
+        plan,
+        load_profile("nominal"),
+        primitive_of({"primitive": "gear"}),
+        ExecutorSettings(max_state_visits=3, max_replans=2),
+    )
 
     def achieved(mv, version, pos):  # the kinematic effect of an achieved move, no physics
         ex.col.apply(mv, check=False)
-        return {"index": len(ex.records), "move": mv.to_json(), "outcome": "success", "achieved": True,
-                "retries": 0, "resync": None}
+        return {
+            "index": len(ex.records),
+            "move": mv.to_json(),
+            "outcome": "success",
+            "achieved": True,
+            "retries": 0,
+            "resync": None,
+        }
 
     ex._execute_one = achieved
     doc = ex.run()
@@ -364,8 +426,25 @@ def test_plan_moves_can_be_rolled_with_the_rotation_translation(tmp_path: Path) 
     gets the bond pulses the primitive starts from, mapped onto the SEPs that face each other."""
     plan = _plan(tmp_path, _pair(), [Move(1, 0, CCW)])
     out = tmp_path / "execution.json"
-    assert main(["execute", str(plan), "--out", str(out), "--profile", "nominal",
-                 "--primitive", "rotation-translation", "--max-retries", "0", "--max-replans", "0"]) == 0
+    assert (
+        main(
+            [
+                "execute",
+                str(plan),
+                "--out",
+                str(out),
+                "--profile",
+                "nominal",
+                "--primitive",
+                "rotation-translation",
+                "--max-retries",
+                "0",
+                "--max-replans",
+                "0",
+            ]
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
     assert doc["primitive"]["name"] == "rotation-translation"
     pulses = doc["moves"][0]["schedule"]["pulses"]
@@ -395,15 +474,22 @@ def test_a_plan_done_kinematically_is_finished_until_the_physical_com_is_in():
     away = sc.collective().com() - np.asarray(sc.goal, float)
     shift = 0.3 * away / np.linalg.norm(away)
     plan = {"planner": "faf1", "params": {"max_moves": 400}, "seed": 0}
-    ex = Executor(sc, [], plan, load_profile("nominal"), primitive_of({"primitive": "gear"}),
-                  ExecutorSettings(max_replans=3))
+    ex = Executor(
+        sc, [], plan, load_profile("nominal"), primitive_of({"primitive": "gear"}), ExecutorSettings(max_replans=3)
+    )
     ex.phys_centres = ex.col.centers + shift
 
     def achieved(mv, version, pos):  # the kinematic effect of an achieved move, the physical offset kept
         ex.col.apply(mv, check=False)
         ex.phys_centres = ex.col.centers + shift
-        return {"index": len(ex.records), "move": mv.to_json(), "outcome": "success", "achieved": True,
-                "retries": 0, "resync": None}
+        return {
+            "index": len(ex.records),
+            "move": mv.to_json(),
+            "outcome": "success",
+            "achieved": True,
+            "retries": 0,
+            "resync": None,
+        }
 
     ex._execute_one = achieved
     doc = ex.run()

@@ -33,8 +33,9 @@ def test_primitive_readings_quick(tmp_path: Path) -> None:
     from donuts_mj.primitives.schedules import readings_for
     from experiments.primitive_readings import PRIMS
 
-    assert _run("primitive_readings", "--quick", "--workers", "0", "--out", str(tmp_path),
-                "--figures", str(tmp_path)) == 0
+    assert (
+        _run("primitive_readings", "--quick", "--workers", "0", "--out", str(tmp_path), "--figures", str(tmp_path)) == 0
+    )
     doc = json.loads((tmp_path / "primitive_readings.json").read_text())
     expected = {(p, str(v), r, f) for p, v in PRIMS for r in readings_for(p) for f in (3.0, 6.0)}
     assert {(c["prim"], str(c["variant"]), c["reading"], c["falloff_mm"]) for c in doc["cells"]} == expected
@@ -45,19 +46,36 @@ def test_primitive_readings_quick(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_primitive_sensitivity_one_map(tmp_path: Path) -> None:
-    assert _run("primitive_sensitivity", "--trials", "1", "--maps", "rt_hold", "--workers", "0",
-                "--out", str(tmp_path), "--figures", str(tmp_path)) == 0
+    assert (
+        _run(
+            "primitive_sensitivity",
+            "--trials",
+            "1",
+            "--maps",
+            "rt_hold",
+            "--workers",
+            "0",
+            "--out",
+            str(tmp_path),
+            "--figures",
+            str(tmp_path),
+        )
+        == 0
+    )
     m = json.loads((tmp_path / "map_rt_hold.json").read_text())
     assert m["ys"] == ["fixed", "cluster"] and len(m["cells"]) == 10
     _png(tmp_path / "sensitivity_rt_hold.png")
 
 
-@pytest.mark.parametrize("module, figure, keys", [
-    ("fig9a_heuristics", "fig9a.png", ("b_star_h1_runs", "paper_b_star_h1")),
-    ("fig9b_oracle_ts2", "fig9b.png", ("runs", "paper_converged")),
-    ("fig10b_13a_planners", "fig10b_13a.png", ("oracle", "faf1", "paper")),
-    ("fig13d_moves_per_module", "fig13d.png", ("astar", "faf1")),
-])
+@pytest.mark.parametrize(
+    "module, figure, keys",
+    [
+        ("fig9a_heuristics", "fig9a.png", ("b_star_h1_runs", "paper_b_star_h1")),
+        ("fig9b_oracle_ts2", "fig9b.png", ("runs", "paper_converged")),
+        ("fig10b_13a_planners", "fig10b_13a.png", ("oracle", "faf1", "paper")),
+        ("fig13d_moves_per_module", "fig13d.png", ("astar", "faf1")),
+    ],
+)
 def test_paper_figure_scripts_quick(tmp_path: Path, module: str, figure: str, keys: tuple[str, ...]) -> None:
     assert _run(module, "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -65,10 +83,13 @@ def test_paper_figure_scripts_quick(tmp_path: Path, module: str, figure: str, ke
     _png(tmp_path / figure)
 
 
-@pytest.mark.parametrize("module, figure, keys", [
-    ("ts4_clutter", "ts4_clutter.png", ("all", "where_astar_converges", "density_0.02")),
-    ("ts2_livelock", "ts2_livelock.png", ("planners", "where_astar_converges")),
-])
+@pytest.mark.parametrize(
+    "module, figure, keys",
+    [
+        ("ts4_clutter", "ts4_clutter.png", ("all", "where_astar_converges", "density_0.02")),
+        ("ts2_livelock", "ts2_livelock.png", ("planners", "where_astar_converges")),
+    ],
+)
 def test_robustness_studies_quick(tmp_path: Path, module: str, figure: str, keys: tuple[str, ...]) -> None:
     """Issue 16's studies end to end: every planner (and the published variants) has a summary row
     with its convergence, outcomes and live-lock counts."""

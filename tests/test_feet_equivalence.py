@@ -15,7 +15,7 @@ def test_mcnemar_exact_counts_and_p() -> None:
     other = [True] * 24 + [False] * 18 + [False] * 8  # 18 succeed with the reference only
     t = fe.mcnemar_exact(ref, other)
     assert (t["both_success"], t["ref_only"], t["other_only"], t["both_failed"]) == (24, 18, 0, 8)
-    assert t["p_value"] == pytest.approx(2 * 0.5 ** 18, rel=1e-12)
+    assert t["p_value"] == pytest.approx(2 * 0.5**18, rel=1e-12)
     same = fe.mcnemar_exact(ref, ref)
     assert same["p_value"] == 1.0 and same["ref_only"] == same["other_only"] == 0
     balanced = fe.mcnemar_exact([True, False] * 5, [False, True] * 5)  # 5 and 5 discordant: no difference
@@ -36,7 +36,7 @@ def test_compare_only_reads_folders_and_pairs_by_seed(tmp_path: Path, capsys) ->
     doc = json.loads((tmp_path / "equivalence.json").read_text())
     (row,) = doc["rows"]
     assert (row["success_ref"], row["success_other"], row["ref_only"], row["other_only"]) == (18, 6, 12, 0)
-    assert row["p_value"] == pytest.approx(2 * 0.5 ** 12) and row["different"]
+    assert row["p_value"] == pytest.approx(2 * 0.5**12) and row["different"]
     assert row["counts_other"]["slid"] == 13 and row["counts_other"]["detached"] == 1
     assert row["same_class"] == 6 + 1  # the successes kept, and trial 19 slid both times
     assert doc["verdict"]["3"]["different_conditions"] == ["rotation"]
@@ -46,12 +46,16 @@ def test_compare_only_reads_folders_and_pairs_by_seed(tmp_path: Path, capsys) ->
     _write(tmp_path / "feet3", "rotation", ["success"] * 20, [s + 1 for s in seeds])
     from experiments.common import run_main
 
-    assert run_main(lambda: fe.main(["--compare-only", "--out", str(tmp_path), "--feet", "12", "3",
-                                     "--only", "rotation"])) == 2
+    assert (
+        run_main(lambda: fe.main(["--compare-only", "--out", str(tmp_path), "--feet", "12", "3", "--only", "rotation"]))
+        == 2
+    )
     assert "not the same draws" in capsys.readouterr().err
     # a feet count that was not run
-    assert run_main(lambda: fe.main(["--compare-only", "--out", str(tmp_path), "--feet", "12", "6",
-                                     "--only", "rotation"])) == 2
+    assert (
+        run_main(lambda: fe.main(["--compare-only", "--out", str(tmp_path), "--feet", "12", "6", "--only", "rotation"]))
+        == 2
+    )
     assert "feet6/rotation.json is missing" in capsys.readouterr().err
 
 

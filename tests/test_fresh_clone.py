@@ -48,7 +48,12 @@ def test_reference_data_tests_pass_in_a_copy_without_shared(tmp_path):
         shutil.copy2(path, dest)
     assert not (tmp_path / "shared").exists()
     tests = ["tests/test_world.py", "tests/test_scenarios.py", "tests/test_sensing.py"]
-    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *tests],
-                         cwd=copy, capture_output=True, text=True, timeout=600)
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *tests],
+        cwd=copy,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
     assert " passed" in run.stdout

@@ -27,8 +27,11 @@ def test_cli_refuses_a_non_empty_out_dir_without_resume(tmp_path, capsys):
 
 
 def test_cli_rejects_an_unknown_mounting():
-    r = subprocess.run([sys.executable, "-m", "donuts_mj.cli.main", "magnetics", "--mounting", "sideways", "--out", "x"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "donuts_mj.cli.main", "magnetics", "--mounting", "sideways", "--out", "x"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "invalid choice" in r.stderr
 
 

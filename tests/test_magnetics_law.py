@@ -95,8 +95,9 @@ def test_forces_are_minus_the_energy_gradient(tab):
     ea = 1e-7
     thb = np.arctan2(nb[:, 1], nb[:, 0])
     rot = lambda th: np.c_[np.cos(th), np.sin(th)]  # noqa: E731
-    dU = (law.pair_energy(tab, pa, na, la, pb, rot(thb + ea), lb)
-          - law.pair_energy(tab, pa, na, la, pb, rot(thb - ea), lb))
+    dU = law.pair_energy(tab, pa, na, la, pb, rot(thb + ea), lb) - law.pair_energy(
+        tab, pa, na, la, pb, rot(thb - ea), lb
+    )
     np.testing.assert_allclose(-dU / (2 * ea), tb, atol=1e-5 * np.abs(tb).max())
 
 
@@ -108,8 +109,20 @@ def test_scalar_kernel_equals_vectorised(tab):
     arrays.pop("mounting")
     out = np.zeros(6)
     for i in range(len(pa)):
-        Ui = law.pair_forces_scalar(**arrays, pax=pa[i, 0], pay=pa[i, 1], nax=na[i, 0], nay=na[i, 1], la=la[i],
-                                    pbx=pb[i, 0], pby=pb[i, 1], nbx=nb[i, 0], nby=nb[i, 1], lb=lb[i], out=out)
+        Ui = law.pair_forces_scalar(
+            **arrays,
+            pax=pa[i, 0],
+            pay=pa[i, 1],
+            nax=na[i, 0],
+            nay=na[i, 1],
+            la=la[i],
+            pbx=pb[i, 0],
+            pby=pb[i, 1],
+            nbx=nb[i, 0],
+            nby=nb[i, 1],
+            lb=lb[i],
+            out=out,
+        )
         ref = np.r_[Fa[i], Fb[i], ta[i], tb[i]]
         np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-12)
         assert Ui == pytest.approx(U[i], rel=1e-9, abs=1e-15)

@@ -86,7 +86,11 @@ def test_inertia_about_axis_matches_hand_computation(nominal):
     # Hand budget (point masses; the small extents add < 10 %):
     cap = 0.30 / 0.95 * m.sep_kg / 2
     rod = m.sep_kg - 2 * cap
-    r_out, r_in, r_rod = g.radius_m - 0.5 * g.end_cap_thickness_m, g.radius_m - g.sep_length_m + 0.5 * g.end_cap_thickness_m, g.radius_m - 0.5 * g.sep_length_m
+    r_out, r_in, r_rod = (
+        g.radius_m - 0.5 * g.end_cap_thickness_m,
+        g.radius_m - g.sep_length_m + 0.5 * g.end_cap_thickness_m,
+        g.radius_m - 0.5 * g.sep_length_m,
+    )
     I_hand = N_CONNECTORS * (cap * r_out**2 + cap * r_in**2 + rod * r_rod**2) + m.board_kg * g.radius_m**2
     assert I == pytest.approx(I_hand, rel=0.10)
     # and far below a thin hoop of the full mass (the SEPs reach in to 10.5 mm)
@@ -120,11 +124,18 @@ def test_end_caps_stiffen_the_curve(nominal):
     assert without.incremental_N_per_m[-1] < without.incremental_N_per_m[1]  # a bare ring softens
 
 
-@pytest.mark.parametrize("key, value", [
-    ("mass.sep_kg", -0.001), ("friction.table", -0.1), ("stiffness.hinge_Nm_per_rad", 0.0),
-    ("geometry.radius_m", -1.0), ("numerics.timestep_s", 0.01), ("friction.module", 5.0),
-    ("mass.module_without_battery_kg", 0.01),
-])
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("mass.sep_kg", -0.001),
+        ("friction.table", -0.1),
+        ("stiffness.hinge_Nm_per_rad", 0.0),
+        ("geometry.radius_m", -1.0),
+        ("numerics.timestep_s", 0.01),
+        ("friction.module", 5.0),
+        ("mass.module_without_battery_kg", 0.01),
+    ],
+)
 def test_out_of_range_parameter_is_refused(nominal, key, value):
     with pytest.raises(DonutsError, match=key.replace(".", r"\.")):
         nominal.with_overrides({key: value})

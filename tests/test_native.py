@@ -33,6 +33,7 @@ from donuts_core.errors import DonutsError
 TRIANGLE = [[0.0, 0.0], [2.0, 0.0], [1.0, 1.7320508]]
 REL_TOL = 1e-12
 
+
 def test_plugin_is_built_and_loads():
     """The package install builds the plugin library and it registers with MuJoCo."""
     status = native.load()
@@ -51,14 +52,16 @@ def _python_qfrc(model, data, sim_data_prep, profile, levels, owner=None):
     """Generalized force of the Python path's wrench at the state in ``data`` (copied)."""
     d = copy.copy(data)
     sim_data_prep(d)
-    sim = Simulation(model, d, profile, SEPBank(len(levels), profile.sep_params(), levels),
-                     owner=owner, sep_backend="python")
+    sim = Simulation(
+        model, d, profile, SEPBank(len(levels), profile.sep_params(), levels), owner=owner, sep_backend="python"
+    )
     sim.step(1)  # mj_step1 at the start state, the wrench into xfrc_applied, mj_step2
     q = np.zeros(model.nv)
     for b in range(model.nbody):  # J^T xfrc at the start state's kinematics (step2 keeps them)
         if d.xfrc_applied[b].any():
-            mujoco.mj_applyFT(model, d, d.xfrc_applied[b, :3].copy(), d.xfrc_applied[b, 3:].copy(),
-                              d.xipos[b].copy(), b, q)
+            mujoco.mj_applyFT(
+                model, d, d.xfrc_applied[b, :3].copy(), d.xfrc_applied[b, 3:].copy(), d.xipos[b].copy(), b, q
+            )
     return q
 
 
@@ -85,11 +88,22 @@ def _perturbed(model, data, seed, scale=2e-4):
 
 CASES = {
     "triangle": {"centres": TRIANGLE, "thetas": [0.0, 0.3, -0.2], "levels": [-1.0, 0.0, 1.0, 0.4]},
-    "pressed pair (clamp)": {"centres": [[0.0, 0.0], [1.995, 0.02]], "thetas": [0.0, math.pi], "levels": [-1.0, 1.0, 0.7]},
-    "soft caps": {"centres": TRIANGLE, "thetas": [0.1, 0.0, 0.5], "levels": [-1.0, 0.0, 1.0, -0.3],
-                  "overrides": {"sep.cap_soft_fraction": 0.3, "sep.ferrous_fraction": 0.8}},
-    "five apart": {"centres": [[0, 0], [2.1, 0], [1.0, 1.8], [-1.1, 1.9], [3.3, 1.7]], "thetas": [0, 1, 2, 3, 4],
-                   "levels": [-1.0, 0.0, 0.0, 1.0, 0.25]},
+    "pressed pair (clamp)": {
+        "centres": [[0.0, 0.0], [1.995, 0.02]],
+        "thetas": [0.0, math.pi],
+        "levels": [-1.0, 1.0, 0.7],
+    },
+    "soft caps": {
+        "centres": TRIANGLE,
+        "thetas": [0.1, 0.0, 0.5],
+        "levels": [-1.0, 0.0, 1.0, -0.3],
+        "overrides": {"sep.cap_soft_fraction": 0.3, "sep.ferrous_fraction": 0.8},
+    },
+    "five apart": {
+        "centres": [[0, 0], [2.1, 0], [1.0, 1.8], [-1.1, 1.9], [3.3, 1.7]],
+        "thetas": [0, 1, 2, 3, 4],
+        "levels": [-1.0, 0.0, 0.0, 1.0, 0.25],
+    },
 }
 
 
@@ -235,8 +249,13 @@ def test_native_simulation_steps_like_the_python_one():
     py = Simulation(col.model, col.make_data(), prof, None, col.handles, sep_backend="python")
     assert py.backend == "python"
     with pytest.raises(DonutsError):
-        Simulation(build_collective(Layout.of([[0, 0]]), prof, sep_backend="python").model,
-                   mujoco.MjData(col.model), prof, None, sep_backend="native")
+        Simulation(
+            build_collective(Layout.of([[0, 0]]), prof, sep_backend="python").model,
+            mujoco.MjData(col.model),
+            prof,
+            None,
+            sep_backend="native",
+        )
 
 
 def test_backend_choice_and_fallback(monkeypatch, capsys):
@@ -350,8 +369,12 @@ def _controller(col):
 
 def test_batched_trials_equal_the_loop_bit_for_bit():
     col, prof = _native_collective([[0, 0], [2.0, 0]])
-    kw = {"sample_steps": 10, "record": ("site_xpos",), "controller": _controller(col),
-              "limits": VelocityLimits.of(col.model, prof)}
+    kw = {
+        "sample_steps": 10,
+        "record": ("site_xpos",),
+        "controller": _controller(col),
+        "limits": VelocityLimits.of(col.model, prof),
+    }
     a = run_trials(col.model, _trials(col, prof, kick=2), 150, mode="loop", **kw)
     b = run_trials(col.model, _trials(col, prof, kick=2), 150, mode="batch", nthread=2, **kw)
     assert list(a.steps[:3]) == [150, 157, 1] and 100 <= a.steps[3] <= 110 and list(a.steps) == list(b.steps)
@@ -386,8 +409,12 @@ def test_a_batched_trial_equals_the_unbatched_simulation():
     assert np.array_equal(np.array(sites), res.fields["site_xpos"][0])
     # an integration state taken from an MjData starts the same trial
     start = integration_state(m, col.make_data())
-    again = run_trials(m, [BatchTrial(bank=_trials(col, prof)[1].bank, state=start, qpos=trial.qpos,
-                                      pull_factor=trial.pull_factor)], 200, sample_steps=10)
+    again = run_trials(
+        m,
+        [BatchTrial(bank=_trials(col, prof)[1].bank, state=start, qpos=trial.qpos, pull_factor=trial.pull_factor)],
+        200,
+        sample_steps=10,
+    )
     assert np.array_equal(again.qpos[0], res.qpos[0])
 
 
@@ -397,8 +424,10 @@ def test_a_shared_schedule_equals_the_banks():
     m = col.model
     banked = [dataclasses.replace(t, nstep=None) for t in _trials(col, prof)[:2]]
     a = run_trials(m, banked, 150, sample_steps=10)
-    shared = [dataclasses.replace(t, bank=None, levels=schedule_levels(t.bank, 150, m.opt.timestep))
-              for t in [dataclasses.replace(t, nstep=None) for t in _trials(col, prof)[:2]]]
+    shared = [
+        dataclasses.replace(t, bank=None, levels=schedule_levels(t.bank, 150, m.opt.timestep))
+        for t in [dataclasses.replace(t, nstep=None) for t in _trials(col, prof)[:2]]
+    ]
     b = run_trials(m, shared, 150, sample_steps=10)
     assert np.array_equal(a.qpos, b.qpos)
     with pytest.raises(DonutsError, match="steps"):
@@ -440,8 +469,12 @@ def test_batched_trials_on_models_of_their_own():
     prof = load_profile("nominal")
     models = []
     for k in range(3):
-        p = prof.with_overrides({"friction.table": 0.2 + 0.1 * k,
-                                 "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * (0.9 + 0.1 * k)})
+        p = prof.with_overrides(
+            {
+                "friction.table": 0.2 + 0.1 * k,
+                "stiffness.hinge_Nm_per_rad": prof.stiffness.hinge_Nm_per_rad * (0.9 + 0.1 * k),
+            }
+        )
         models.append(build_collective(Layout.of([[0, 0], [2.0, 0]]), p, sep_backend="native").model)
     col, _ = _native_collective([[0, 0], [2.0, 0]])
 
@@ -456,5 +489,6 @@ def test_batched_trials_on_models_of_their_own():
     assert np.array_equal(one.qpos[0], b.qpos[2])  # trial 2 ran on models[2] ...
     assert not np.array_equal(run_trials(models[0], trials()[2:], 120, **kw).qpos[0], one.qpos[0])  # not [0]
     with pytest.raises(DonutsError, match="same sizes"):
-        run_trials([models[0], build_collective(Layout.of(TRIANGLE), prof, sep_backend="native").model],
-                   trials()[:2], 10)
+        run_trials(
+            [models[0], build_collective(Layout.of(TRIANGLE), prof, sep_backend="native").model], trials()[:2], 10
+        )

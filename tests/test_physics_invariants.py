@@ -56,6 +56,7 @@ def _single(profile, theta: float = 0.0):
 
 # -------------------------------------------------------------------------------- root joints
 
+
 def test_root_joints_have_no_spring_and_no_damping(nominal):
     # with the manufacturing spread (which scales the hinge spring with k_s) as well
     from donuts_mj.primitives.trial import trial_profile
@@ -90,12 +91,14 @@ def test_a_free_module_keeps_the_orientation_it_is_given(nominal):
 
 # -------------------------------------------------------------------------------- bonded pair
 
+
 def _bonded_pair(profile, polar_deg: float, turn_deg: float):
     """Pivot at the origin, mover at 2R: pivot SEP 0 north against mover SEP 6 south, the mover
     slightly off its lattice site (as the manufacturing spread places it)."""
     a = math.radians(polar_deg)
-    col = build_collective(Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]],
-                                     [0.0, math.radians(turn_deg)]), profile)
+    col = build_collective(
+        Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]], [0.0, math.radians(turn_deg)]), profile
+    )
     data = col.make_data()
     levels = np.zeros((2, N_CONNECTORS))
     levels[0, 0], levels[1, 6] = 1.0, -1.0
@@ -127,6 +130,7 @@ def test_a_bonded_pair_rests_on_the_table_face_to_face(nominal, polar_deg, turn_
 
 
 # -------------------------------------------------------------------------------- table friction
+
 
 def _slide_speed(profile, direction_rad: float, push_N: float, t_s: float = 0.3) -> float:
     col, data = _single(profile)
@@ -162,8 +166,11 @@ def test_a_spinning_module_stops_as_coulomb_friction_predicts(nominal):
     dof = _joint_dof(m, "m00_root_yaw")
     data.qvel[dof] = 20.0  # rad/s: about 0.1 s of sliding at mu 0.3
     inertia, mass = module_inertia_z(m, data, col.handles, 0)
-    feet = [g for g in (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}")
-                        for p in range(N_CONNECTORS)) if g >= 0]
+    feet = [
+        g
+        for g in (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}") for p in range(N_CONNECTORS))
+        if g >= 0
+    ]
     assert len(feet) == nominal.geometry.feet
     centre = data.subtree_com[1, :2]
     r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
@@ -181,6 +188,7 @@ def test_a_spinning_module_stops_as_coulomb_friction_predicts(nominal):
 
 # -------------------------------------------------------------------------------- determinism
 
+
 def test_the_same_seed_gives_the_same_trial_bit_for_bit():
     params = trial_params("rotation-translation", spread=True, t_end_s=0.4, trace=True)
     a, b = run_trial(params, 11), run_trial(params, 11)
@@ -194,12 +202,12 @@ def test_the_same_seed_gives_the_same_trial_bit_for_bit():
 
 # -------------------------------------------------------------------------------- export and trace
 
+
 def test_donuts_model_exports_a_collective_that_mujoco_loads(tmp_path, capsys):
     from donuts_mj.cli.main import main
 
     out = tmp_path / "ts1.xml"
-    assert main(["model", "--scenario", "ts1", "--modules", "4", "--set", "friction.table=0.2",
-                 "--out", str(out)]) == 0
+    assert main(["model", "--scenario", "ts1", "--modules", "4", "--set", "friction.table=0.2", "--out", str(out)]) == 0
     m = mujoco.MjModel.from_xml_path(str(out))
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "m03_donut") > 0
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "m04_donut") < 0
@@ -224,13 +232,12 @@ def test_primitive_trace_csv_has_the_columns_a_user_needs(tmp_path):
     from donuts_mj.primitives.trial import TRACE_COLUMNS
 
     out = tmp_path / "trace.csv"
-    assert main(["primitive", "rotation-translation", "--trials", "1", "--workers", "0",
-                 "--trace", str(out)]) == 0
+    assert main(["primitive", "rotation-translation", "--trials", "1", "--workers", "0", "--trace", str(out)]) == 0
     rows = list(csv.DictReader(out.read_text().splitlines()))
     cols = list(rows[0])
-    assert cols[:len(TRACE_COLUMNS)] == list(TRACE_COLUMNS)
+    assert cols[: len(TRACE_COLUMNS)] == list(TRACE_COLUMNS)
     # the roll switches mover places 2 and 3 = SEPs 6 and 5 (paper 3.2: [X-N-S-X] -> [X-S-N-X])
-    assert cols[len(TRACE_COLUMNS):] == ["mover_sep05_level", "mover_sep06_level"]
+    assert cols[len(TRACE_COLUMNS) :] == ["mover_sep05_level", "mover_sep06_level"]
     t = np.array([float(r["t_s"]) for r in rows])
     assert np.allclose(np.diff(t), 0.01)
     assert t[-1] > 1.0

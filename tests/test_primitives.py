@@ -91,7 +91,9 @@ def test_spread_is_centred_on_the_profile_value():
     """Regression: the F_max draw was clipped to [0.6, 1.6] N whatever the profile's value."""
     from donuts_mj.primitives.trial import trial_profile
 
-    fs = [trial_profile({"profile": "gear-tuned"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)]
+    fs = [
+        trial_profile({"profile": "gear-tuned"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)
+    ]
     assert 1.70 < float(np.mean(fs)) < 1.88 and max(fs) > 1.9
     fs = [trial_profile({"profile": "nominal"}, np.random.default_rng(s))[1]["pull_at_contact_N"] for s in range(200)]
     assert 1.06 < float(np.mean(fs)) < 1.16

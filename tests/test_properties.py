@@ -11,7 +11,11 @@ from planners.geometry import COLLISION_DIST
 from planners.registry import PLANNER_NAMES, get_planner
 from planners.scenarios import ts2, ts3
 
-SMALL_BUDGET = {"oracle": {"state_cap": 300}, "oracle-h0": {"state_cap": 300}, "astar": {"state_cap": 200, "max_moves": 40}}
+SMALL_BUDGET = {
+    "oracle": {"state_cap": 300},
+    "oracle-h0": {"state_cap": 300},
+    "astar": {"state_cap": 200, "max_moves": 40},
+}
 
 
 def _check_plan(sc, result):

@@ -31,16 +31,31 @@ from planners.scenarios import Scenario  # noqa: E402
 W, H = 128, 96
 OBSTACLE = np.array([[4.0, -3.0], [6.0, -3.0], [6.0, -1.5], [4.0, -1.5]])
 GOAL = np.array([6.0, 3.0])
-PLAN = [np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0]]),
-        np.array([[0.0, 0.0], [2.0, 0.0], [3.732, 1.0]]),
-        np.array([[0.0, 0.0], [2.0, 0.0], [3.0, 1.732]])]
+PLAN = [
+    np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0]]),
+    np.array([[0.0, 0.0], [2.0, 0.0], [3.732, 1.0]]),
+    np.array([[0.0, 0.0], [2.0, 0.0], [3.0, 1.732]]),
+]
 
 EXPECTED = [
-    "/world/modules/rings", "/world/modules/centres", "/world/modules/orientation", "/world/seps",
-    "/world/forces", "/world/obstacles/walls", "/world/obstacles/outlines", "/world/light",
-    "/world/paths/planned/com", "/world/paths/planned/modules", "/world/paths/planned/state",
-    "/world/paths/actual/com", "/scalars/com_distance_R", "/scalars/charges",
-    "/scalars/charges_total", "/scalars/kinetic_energy_J", "/log", "/video",
+    "/world/modules/rings",
+    "/world/modules/centres",
+    "/world/modules/orientation",
+    "/world/seps",
+    "/world/forces",
+    "/world/obstacles/walls",
+    "/world/obstacles/outlines",
+    "/world/light",
+    "/world/paths/planned/com",
+    "/world/paths/planned/modules",
+    "/world/paths/planned/state",
+    "/world/paths/actual/com",
+    "/scalars/com_distance_R",
+    "/scalars/charges",
+    "/scalars/charges_total",
+    "/scalars/kinetic_energy_J",
+    "/log",
+    "/video",
 ]
 
 
@@ -203,11 +218,11 @@ _LOOP = textwrap.dedent("""
 def _start_loop(tmp_path: Path, render: bool) -> tuple[subprocess.Popen, Path, Path]:
     rrd, mp4 = tmp_path / "loop.rrd", tmp_path / "loop.mp4"
     script = tmp_path / "loop.py"
-    script.write_text(_LOOP.format(tests=str(Path(__file__).parent), rrd=str(rrd), mp4=str(mp4),
-                                   render=render))
+    script.write_text(_LOOP.format(tests=str(Path(__file__).parent), rrd=str(rrd), mp4=str(mp4), render=render))
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     return proc, rrd, mp4
 
 

@@ -58,14 +58,18 @@ def test_configuration_1_loads(tmp_path):
 BAD = {
     "overlap": ({"modules": [[0, 0], [0.5, 0]], "goal": [9, 9]}, "overlap"),
     "disconnected": ({"modules": [[0, 0], [5, 0]], "goal": [9, 9]}, "not connected"),
-    "goal_in_obstacle": ({"modules": [[0, 0], [2, 0]], "goal": [5, 5],
-                          "obstacles": [[[4, 4], [6, 4], [6, 6], [4, 6]]]}, "inside obstacle"),
+    "goal_in_obstacle": (
+        {"modules": [[0, 0], [2, 0]], "goal": [5, 5], "obstacles": [[[4, 4], [6, 4], [6, 6], [4, 6]]]},
+        "inside obstacle",
+    ),
     "one_module": ({"modules": [[0, 0]], "goal": [9, 9]}, "at least 2 modules"),
     "nan": ({"modules": [[0, 0], [2, float("nan")]], "goal": [9, 9]}, "non-finite"),
     "no_modules_key": ({"goal": [9, 9]}, "missing 'modules'"),
     "bad_obstacle": ({"modules": [[0, 0], [2, 0]], "goal": [9, 9], "obstacles": [[[1, 1], [2, 2]]]}, "obstacle 0"),
-    "module_in_obstacle": ({"modules": [[0, 0], [2, 0]], "goal": [9, 9],
-                            "obstacles": [[[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5]]]}, "overlaps obstacle"),
+    "module_in_obstacle": (
+        {"modules": [[0, 0], [2, 0]], "goal": [9, 9], "obstacles": [[[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5]]]},
+        "overlaps obstacle",
+    ),
 }
 
 
@@ -112,7 +116,7 @@ def test_ts4_clutter_density_and_clearances():
             assert s.is_valid and s.convex_hull.area == pytest.approx(s.area)
             assert s.distance(Point(*sc.goal)) >= params.goal_clearance_R
             assert min(s.distance(Point(*m)) for m in sc.modules) >= R + params.start_gap_R
-            assert all(s.distance(t) >= params.obstacle_gap_R for t in shapes[i + 1:])
+            assert all(s.distance(t) >= params.obstacle_gap_R for t in shapes[i + 1 :])
     more = ts4(10, 0.05, np.random.default_rng(7))
     assert len(more.obstacles) > len(ts4(10, 0.02, np.random.default_rng(7)).obstacles)
 

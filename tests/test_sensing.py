@@ -34,8 +34,10 @@ def test_cones_rotate_with_orientation():
 
 
 def test_sense_sees_obstacle_in_cone_only():
-    col = Collective(np.array([[0.0, 0.0], [2.0, 0.0]]),
-                     ObstacleField([np.array([[-2.5, 1.5], [-1.5, 1.5], [-1.5, 2.5], [-2.5, 2.5]])]))
+    col = Collective(
+        np.array([[0.0, 0.0], [2.0, 0.0]]),
+        ObstacleField([np.array([[-2.5, 1.5], [-1.5, 1.5], [-1.5, 2.5], [-2.5, 2.5]])]),
+    )
     assert sense(col, 0)["obstacles"] == [0]  # up-left of module 0, on sensor axis 135 degrees
     far = Collective(np.array([[0.0, 0.0], [2.0, 0.0]]), ObstacleField([np.array([[20, 20], [21, 20], [21, 21]])]))
     assert sense(far, 0)["obstacles"] == []

@@ -14,7 +14,17 @@ from hypothesis import strategies as st
 from donuts_mj.cli.main import main as donuts_main
 from donuts_mj.magnets.bank import SEPBank
 from donuts_core.constants import N_CONNECTORS, PULSE_S
-from donuts_mj.magnets.law import MU0, NORTH, OFF, SEPParams, SOUTH, _candidate_pairs, charge_response, sep_forces, steel_pull
+from donuts_mj.magnets.law import (
+    MU0,
+    NORTH,
+    OFF,
+    SEPParams,
+    SOUTH,
+    _candidate_pairs,
+    charge_response,
+    sep_forces,
+    steel_pull,
+)
 from donuts_core.errors import DonutsError
 
 P = SEPParams()
@@ -227,8 +237,9 @@ def test_force_and_torque_are_derivatives_of_the_energy(levels, cap):
         def energy(pb_, ta_, tb_):
             return pair_energy(pa, rot(ta_), la, pb_, rot(tb_), lb, params)
 
-        force, torque = sep_forces(np.stack([pa, pb]), np.stack([rot(ta), rot(tb)]), np.array(levels), np.array([0, 1]),
-                                   params)
+        force, torque = sep_forces(
+            np.stack([pa, pb]), np.stack([rot(ta), rot(tb)]), np.array(levels), np.array([0, 1]), params
+        )
         h, hr = 1e-7, 1e-6
         grad = np.array([(energy(pb + h * e, ta, tb) - energy(pb - h * e, ta, tb)) / (2 * h) for e in np.eye(2)])
         # turning SEP b rigidly about its face point (its dipole point moves with it)
@@ -395,8 +406,13 @@ def test_calibrate_magnet_cli_and_falloff_is_the_derived_one(tmp_path):
     estimates = [s["falloff_fit_pole_m"], s["falloff_neighbour_pole_m"], s["falloff_from_moment_m"]]
     assert min(estimates) * 0.95 <= P.falloff_m <= max(estimates) * 1.05
     assert P.falloff_m < s["falloff_max_saturated_rod_m"]
-    for name in ("magnet_force_vs_gap.csv", "magnet_falloff_sensitivity.csv", "calibrate_magnet.png",
-                 "magnet_laws_vs_gap.csv", "calibrate_magnet_laws.png"):
+    for name in (
+        "magnet_force_vs_gap.csv",
+        "magnet_falloff_sensitivity.csv",
+        "calibrate_magnet.png",
+        "magnet_laws_vs_gap.csv",
+        "calibrate_magnet_laws.png",
+    ):
         assert (tmp_path / name).stat().st_size > 0
     assert not list(tmp_path.glob(".*.tmp"))
     # the two laws beside the FEM: the table law reproduces the FEM at contact and 2 mm, the

@@ -70,8 +70,7 @@ def test_fast_path_follows_motion_and_level_changes(seed):
 def test_simulation_writes_the_reference_wrench():
     """After mj_step1 the wrench Simulation writes equals the reference law moved to each COM."""
     p = load_profile("nominal")
-    col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508]], [0.0, 0.3, -0.2]), p,
-                          sep_backend="python")
+    col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508]], [0.0, 0.3, -0.2]), p, sep_backend="python")
     rng = np.random.default_rng(5)
     levels = rng.choice([-1.0, 0.0, 1.0, 0.4], (3, 12))
     sim = Simulation(col.model, col.make_data(), p, SEPBank(3, p.sep_params(), levels), handles=col.handles)

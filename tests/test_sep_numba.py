@@ -26,8 +26,7 @@ P = SEPParams()
 # kernel vs numpy: the same formulas in the same order; only rounding of a few terms may differ
 REL_TOL = 1e-13
 
-needs_kernels = pytest.mark.skipif(not _kernels.enabled(),
-                                   reason=f"numba kernels off: {_kernels.why_disabled()}")
+needs_kernels = pytest.mark.skipif(not _kernels.enabled(), reason=f"numba kernels off: {_kernels.why_disabled()}")
 
 
 def _numpy_field(owner) -> SEPForceField:
@@ -90,11 +89,15 @@ def test_kernel_equals_numpy_and_reference_with_soft_caps(seed):
 
 
 def _sim(profile, seed):
-    col = build_collective(Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508], [3.0, 1.7320508]],
-                                     [0.0, 0.3, -0.2, 0.1]), profile, sep_backend="python")
+    col = build_collective(
+        Layout.of([[0, 0], [2.0, 0], [1.0, 1.7320508], [3.0, 1.7320508]], [0.0, 0.3, -0.2, 0.1]),
+        profile,
+        sep_backend="python",
+    )
     levels = np.random.default_rng(seed).choice([-1.0, 0.0, 1.0, 0.4], (4, 12))
-    return Simulation(col.model, col.make_data(), profile, SEPBank(4, profile.sep_params(), levels),
-                      handles=col.handles)
+    return Simulation(
+        col.model, col.make_data(), profile, SEPBank(4, profile.sep_params(), levels), handles=col.handles
+    )
 
 
 @needs_kernels
@@ -220,8 +223,7 @@ _FALLBACK_SCRIPT = textwrap.dedent("""
 
 def test_numpy_fallback_with_DONUTS_NO_NUMBA():
     env = dict(os.environ, DONUTS_NO_NUMBA="1")
-    out = subprocess.run([sys.executable, "-c", _FALLBACK_SCRIPT], env=env, capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run([sys.executable, "-c", _FALLBACK_SCRIPT], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "fallback ok" in out.stdout
 

@@ -132,18 +132,22 @@ def test_the_dipole_law_is_one_parameter_away():
     nominal = load_profile("nominal")
     assert nominal.sep_params().law == "dipole"  # docs/sep_model.md 7.1: why not yet the table law
     assert nominal.with_overrides({"sep.law": "table"}).sep_params() == SEPParams(
-        **{**dict(nominal.sep), "law": "table"})
+        **{**dict(nominal.sep), "law": "table"}
+    )
     for name in ("gear-tuned", "gear-cluster", "soft-caps"):
         assert load_profile(name).sep_params().law == "dipole"
 
 
-@pytest.mark.parametrize("over, words", [
-    ({"law": "fem"}, "SEPParams.law must be one of 'table', 'dipole'"),
-    ({"law": "table", "mounting": "sideways"}, "SEPParams.mounting must be one of"),
-    ({"law": "table", "mounting": "axial"}, "no shipped SEP table for mounting 'axial'"),
-    ({"law": "table", "cutoff_m": 0.01}, "SEPParams.cutoff_m must exceed the reach"),
-    ({"law": 3}, "SEPParams.law must be one of"),
-])
+@pytest.mark.parametrize(
+    "over, words",
+    [
+        ({"law": "fem"}, "SEPParams.law must be one of 'table', 'dipole'"),
+        ({"law": "table", "mounting": "sideways"}, "SEPParams.mounting must be one of"),
+        ({"law": "table", "mounting": "axial"}, "no shipped SEP table for mounting 'axial'"),
+        ({"law": "table", "cutoff_m": 0.01}, "SEPParams.cutoff_m must exceed the reach"),
+        ({"law": 3}, "SEPParams.law must be one of"),
+    ],
+)
 def test_bad_law_parameters_are_one_line_errors(over, words):
     with pytest.raises(DonutsError, match=words) as err:
         SEPParams(**over)

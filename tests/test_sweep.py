@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from donuts_core.sweep import (
-
     ResultStore,
     RunnerOptions,
     Sweep,
@@ -48,8 +47,9 @@ def store_records(path: Path) -> list[dict]:
 @pytest.fixture(scope="module")
 def dask_address():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  protocol="tcp", dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", protocol="tcp", dashboard_address=None
+    ) as cluster:
         yield cluster.scheduler_address
 
 
@@ -65,9 +65,11 @@ def test_trial_seed_is_the_spawned_child():
 def test_local_pool_and_dask_give_identical_results(tmp_path, dask_address):
     params = params_grid(16, fail=(5,))
     runs, backends = {}, {}
-    for tag, opts in (("inline", RunnerOptions(workers=0, **QUIET)),
-                      ("local", RunnerOptions(workers=2, **QUIET)),
-                      ("dask", RunnerOptions(scheduler=dask_address, **QUIET))):
+    for tag, opts in (
+        ("inline", RunnerOptions(workers=0, **QUIET)),
+        ("local", RunnerOptions(workers=2, **QUIET)),
+        ("dask", RunnerOptions(scheduler=dask_address, **QUIET)),
+    ):
         run = Sweep(synthetic_trial, params, tmp_path / tag, name="same", sweep_seed=7).run(opts)
         assert run.summary.ok == 15 and run.summary.error == 1
         runs[tag] = [r.outcome() for r in run.results]
@@ -86,8 +88,13 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
         f"p = [{{'x': float(i), 'sleep_s': 0.1}} for i in range({n})]\n"
         f"Sweep(synthetic_trial, p, {str(out)!r}, name='k', sweep_seed=3).run(RunnerOptions(workers=2))\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script], cwd=REPO, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        cwd=REPO,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     store = out / "k.trials.csv"
     deadline = time.monotonic() + 40
     try:
@@ -108,7 +115,8 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     err = io.StringIO()
     params = [{"x": float(i), "sleep_s": 0.1} for i in range(n)]
     run = Sweep(synthetic_trial, params, out, name="k", sweep_seed=3).run(
-        RunnerOptions(workers=2, resume=True), stream=err)
+        RunnerOptions(workers=2, resume=True), stream=err
+    )
     assert "stale lock" in err.getvalue()
     assert run.summary.skipped == len(before) and run.summary.ok == n - len(before)
     recs = store_records(store)
@@ -125,7 +133,8 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
 def test_error_trials_are_recorded_and_the_sweep_goes_on(tmp_path):
     err = io.StringIO()
     run = Sweep(synthetic_trial, params_grid(8, fail=(2, 5)), tmp_path, name="e").run(
-        RunnerOptions(workers=0), stream=err)
+        RunnerOptions(workers=0), stream=err
+    )
     s = run.summary
     assert (s.ok, s.error, s.skipped, s.missing) == (6, 2, 0, 0)
     assert "error" in s.table() and "trial 2: ValueError" in err.getvalue()
@@ -159,8 +168,9 @@ def test_second_sweep_in_the_same_folder_is_refused(tmp_path):
     # a live process on this host holds the lock: refused
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
-        (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": sleeper.pid, "host": socket.gethostname(),
-                                                      "sweep": "other"}))
+        (tmp_path / LOCK_NAME).write_text(
+            json.dumps({"pid": sleeper.pid, "host": socket.gethostname(), "sweep": "other"})
+        )
         with pytest.raises(DonutsError, match="another sweep"):
             Sweep(synthetic_trial, params_grid(2), tmp_path, name="x").run(RunnerOptions(workers=0, **QUIET))
         # another host: refused, naming it
@@ -171,8 +181,7 @@ def test_second_sweep_in_the_same_folder_is_refused(tmp_path):
         sleeper.kill()
         sleeper.wait()
     # the same pid, now dead: taken over
-    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": sleeper.pid, "host": socket.gethostname(),
-                                                  "sweep": "other"}))
+    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": sleeper.pid, "host": socket.gethostname(), "sweep": "other"}))
     err = io.StringIO()
     Sweep(synthetic_trial, params_grid(2), tmp_path, name="x").run(RunnerOptions(workers=0, **QUIET), stream=err)
     assert "stale lock" in err.getvalue() and not (tmp_path / LOCK_NAME).exists()
@@ -182,12 +191,15 @@ def test_resume_rules(tmp_path):
     Sweep(synthetic_trial, params_grid(5), tmp_path, name="m", sweep_seed=1).run(RunnerOptions(workers=0, **QUIET))
     with pytest.raises(DonutsError, match="--resume"):
         Sweep(synthetic_trial, params_grid(5), tmp_path, name="m", sweep_seed=1).run(RunnerOptions(workers=0, **QUIET))
-    for other in (Sweep(synthetic_trial, params_grid(6), tmp_path, name="m", sweep_seed=1),
-                  Sweep(synthetic_trial, params_grid(5), tmp_path, name="m", sweep_seed=2)):
+    for other in (
+        Sweep(synthetic_trial, params_grid(6), tmp_path, name="m", sweep_seed=1),
+        Sweep(synthetic_trial, params_grid(5), tmp_path, name="m", sweep_seed=2),
+    ):
         with pytest.raises(DonutsError, match="trial list differs"):
             other.run(RunnerOptions(workers=0, resume=True, **QUIET))
     run = Sweep(synthetic_trial, params_grid(5), tmp_path, name="m", sweep_seed=1).run(
-        RunnerOptions(workers=0, resume=True, **QUIET))
+        RunnerOptions(workers=0, resume=True, **QUIET)
+    )
     assert run.summary.skipped == 5 and run.summary.ran == 0
 
 
@@ -242,12 +254,14 @@ def test_run_trials_seam(tmp_path):
     assert (tmp_path / "sq.trials.csv").exists()
     args = base_parser("t", "sq").parse_args(["--out", str(tmp_path), "--resume", "--workers", "0"])
     again = run_trials(_square, trials, "sq", args=args)
-    assert [{k: v for k, v in r.items() if k != "wall_time_s"} for r in again] == \
-           [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
+    assert [{k: v for k, v in r.items() if k != "wall_time_s"} for r in again] == [
+        {k: v for k, v in r.items() if k != "wall_time_s"} for r in rows
+    ]
     # a failing trial: the others are kept, and the study stops with a one-line DonutsError
     with pytest.raises(DonutsError, match="1 of 2 trials failed"):
-        run_trials(_square, [{"x": 1}, {"x": "a"}], "bad", out_dir=tmp_path / "b",
-                   options=RunnerOptions(workers=0, **QUIET))
+        run_trials(
+            _square, [{"x": 1}, {"x": "a"}], "bad", out_dir=tmp_path / "b", options=RunnerOptions(workers=0, **QUIET)
+        )
     assert len(load_results(tmp_path / "b", "bad")) == 2
 
 
@@ -255,9 +269,11 @@ def test_threads_give_the_inline_results(tmp_path):
     """RunnerOptions(threads=N): the trials on threads of this process, the same outcomes as inline."""
     params = params_grid(8, fail=(3,))
     inline = Sweep(synthetic_trial, params, tmp_path / "inline", name="t", sweep_seed=3).run(
-        RunnerOptions(workers=0, **QUIET))
+        RunnerOptions(workers=0, **QUIET)
+    )
     threaded = Sweep(synthetic_trial, params, tmp_path / "threads", name="t", sweep_seed=3).run(
-        RunnerOptions(threads=2, **QUIET))
+        RunnerOptions(threads=2, **QUIET)
+    )
     assert [r.outcome() for r in threaded.results] == [r.outcome() for r in inline.results]
     assert threaded.summary.ok == 7 and threaded.summary.error == 1
     assert threaded.summary.backend == "threads x2 in this process"

@@ -48,22 +48,34 @@ def test_search_scores_candidates_on_common_seeds_and_resumes(tmp_path, fake):
     n_calls = len(fake)
     with pytest.raises(DonutsError, match="--resume"):
         tune.run_tune(tmp_path, trials=4, popsize=1, maxiter=1, seed=3, options=opts)
-    again = tune.run_tune(tmp_path, trials=4, popsize=1, maxiter=1, seed=3,
-                          options=RunnerOptions(workers=0, progress=False, resume=True))
+    again = tune.run_tune(
+        tmp_path, trials=4, popsize=1, maxiter=1, seed=3, options=RunnerOptions(workers=0, progress=False, resume=True)
+    )
     assert len(fake) == n_calls, "a resumed search must not run finished trials again"
     assert [e["success_rate"] for e in again.evaluations] == [e["success_rate"] for e in res.evaluations]
 
 
 def test_refine_races_the_top_candidates_on_fresh_seeds(tmp_path, fake):
     def ev(f, rate, score):
-        return {"params": {"overrides": {"sep.pull_at_contact_N": f, "friction.module": 0.3, "friction.table": 0.3},
-                           "variant": "sync", "mass_scale": 1.0, "time_scale": 1.0},
-                "success_rate": rate, "score": score, "trials": 10, "total_charges": 12, "x": [f]}
+        return {
+            "params": {
+                "overrides": {"sep.pull_at_contact_N": f, "friction.module": 0.3, "friction.table": 0.3},
+                "variant": "sync",
+                "mass_scale": 1.0,
+                "time_scale": 1.0,
+            },
+            "success_rate": rate,
+            "score": score,
+            "trials": 10,
+            "total_charges": 12,
+            "x": [f],
+        }
 
     # the search's leader (F 1.2, lucky 10/10) is weak on fresh seeds; the runner-up (F 1.8) is not
     evaluations = [ev(1.2, 1.0, -1.0), ev(1.8, 0.9, -0.9), ev(1.8, 0.9, -0.9), ev(0.9, 0.0, 0.0)]
-    res = tune.refine_candidates(tmp_path, evaluations, top=2, trials=6, seed=11,
-                                 options=RunnerOptions(workers=0, progress=False))
+    res = tune.refine_candidates(
+        tmp_path, evaluations, top=2, trials=6, seed=11, options=RunnerOptions(workers=0, progress=False)
+    )
     assert len(res.evaluations) == 2  # duplicates skipped, top 2 distinct
     assert {s for _, s in fake} == {trial_seed(11, k) for k in range(6)}
     assert res.best_params["overrides"]["sep.pull_at_contact_N"] == 1.8
@@ -76,12 +88,32 @@ def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
     from donuts_mj.cli.main import main
 
     search = tmp_path / "search.json"
-    p = {"overrides": {"sep.pull_at_contact_N": 1.7, "friction.module": 0.5, "friction.table": 0.2},
-         "variant": "sync", "mass_scale": 0.6, "time_scale": 1.1, "reading": "roll"}
+    p = {
+        "overrides": {"sep.pull_at_contact_N": 1.7, "friction.module": 0.5, "friction.table": 0.2},
+        "variant": "sync",
+        "mass_scale": 0.6,
+        "time_scale": 1.1,
+        "reading": "roll",
+    }
     search.write_text(json.dumps({"evaluations": [{"params": p, "success_rate": 0.9, "score": -0.9, "trials": 10}]}))
     out = tmp_path / "refined"
-    rc = main(["tune", "--refine", str(search), "--top", "1", "--trials", "4", "--seed", "5", "--workers", "0",
-               "--out", str(out)])
+    rc = main(
+        [
+            "tune",
+            "--refine",
+            str(search),
+            "--top",
+            "1",
+            "--trials",
+            "4",
+            "--seed",
+            "5",
+            "--workers",
+            "0",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     loaded = load_profile(out / "tuned.toml")
     assert loaded.friction.table == pytest.approx(0.2) and loaded.friction.module == pytest.approx(0.5)
@@ -93,8 +125,9 @@ def test_refine_command_writes_a_loadable_profile(tmp_path, fake, capsys):
     bad.write_text("[1, 2]")
     assert main(["tune", "--refine", str(bad), "--workers", "0", "--out", str(tmp_path / "r2")]) == 2
     assert "not a `donuts tune` search.json file" in capsys.readouterr().err
-    bad.write_text(json.dumps({"evaluations": [{"params": {"overrides": {"sep.nope": 1}}, "success_rate": 1,
-                                                "score": -1}]}))
+    bad.write_text(
+        json.dumps({"evaluations": [{"params": {"overrides": {"sep.nope": 1}}, "success_rate": 1, "score": -1}]})
+    )
     assert main(["tune", "--refine", str(bad), "--workers", "0", "--out", str(tmp_path / "r3")]) == 2
     assert "sep.nope" in capsys.readouterr().err and not (tmp_path / "r3" / "runs").exists()
 
@@ -163,8 +196,14 @@ def test_resume_with_other_settings_names_them(tmp_path, fake):
     opts = RunnerOptions(workers=0, progress=False)
     tune.run_tune(tmp_path, trials=2, popsize=1, maxiter=0, seed=3, options=opts)
     with pytest.raises(DonutsError, match="trials 2 -> 3"):
-        tune.run_tune(tmp_path, trials=3, popsize=1, maxiter=0, seed=3,
-                      options=RunnerOptions(workers=0, progress=False, resume=True))
+        tune.run_tune(
+            tmp_path,
+            trials=3,
+            popsize=1,
+            maxiter=0,
+            seed=3,
+            options=RunnerOptions(workers=0, progress=False, resume=True),
+        )
 
 
 def test_tune_trial_runs_a_real_gear_trial():
