@@ -1,4 +1,7 @@
-"""python -m experiments.calibrate_charges [--out DIR] [--quick]: the charges calibration (same as `donuts calibrate charges`)."""
+"""python -m experiments.calibrate_charges [--out DIR] [--quick]: the charges calibration.
+
+The same as `donuts calibrate charges`.
+"""
 
 from __future__ import annotations
 

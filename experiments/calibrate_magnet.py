@@ -1,4 +1,7 @@
-"""python -m experiments.calibrate_magnet [--out DIR] [--quick]: the magnet calibration (same as `donuts calibrate magnet`)."""
+"""python -m experiments.calibrate_magnet [--out DIR] [--quick]: the magnet calibration.
+
+The same as `donuts calibrate magnet`.
+"""
 
 from __future__ import annotations
 

@@ -8,8 +8,9 @@ import dataclasses
 import json
 import sys
 import tempfile
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from donuts_core.args import ArgumentParser, nonneg_int
 from donuts_core.errors import DonutsError, TrialsFailed

@@ -58,7 +58,7 @@ def mcnemar_exact(ref_success: Sequence[bool], other_success: Sequence[bool]) ->
 
     if len(ref_success) != len(other_success):
         raise ValueError("mcnemar_exact: the two sequences must pair the same trials")
-    pairs = list(zip(map(bool, ref_success), map(bool, other_success)))
+    pairs = list(zip(map(bool, ref_success), map(bool, other_success), strict=False))
     b = sum(1 for r, o in pairs if r and not o)
     c = sum(1 for r, o in pairs if o and not r)
     p = float(binomtest(b, b + c, 0.5).pvalue) if b + c else 1.0
@@ -218,9 +218,9 @@ def markdown(result: Mapping[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from donuts_core.args import positive_int
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
-    from donuts_core.args import positive_int
     from donuts_core.sweep import RunnerOptions
     from donuts_mj.cli.common import parse_sets
     from donuts_mj.model.params import FEET_CHOICES

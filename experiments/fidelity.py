@@ -91,7 +91,7 @@ def plot_fidelity(rows: list[dict], plt):
             off = (k - 0.5) * 0.38
             axs[0, c].bar(x + off, frac, 0.36, color=colours.get(prof, "0.5"), label=prof)
             axs[1, c].bar(x + off, com, 0.36, color=colours.get(prof, "0.5"), label=prof)
-            for xi, r in zip(x, [got.get(p) for p in planners]):
+            for xi, r in zip(x, [got.get(p) for p in planners], strict=False):
                 if r is not None:
                     axs[0, c].text(
                         xi + off,
@@ -153,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     write_csv(out / "fidelity.csv", rows)
     write_json(out / "fidelity.json", rows)
     lines = [
-        "| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | re-plans | goal reached | final COM (R) | status | why it stopped |",
+        "| scenario | planner | profile | plan moves | executed | achieved | fraction | retries | recoveries | "
+        "re-plans | goal reached | final COM (R) | status | why it stopped |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:

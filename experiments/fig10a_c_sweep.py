@@ -16,8 +16,9 @@ after every move) and ``fig10a_c_sweep.png``.
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,7 @@ def summarise(rows: Sequence[dict[str, Any]], c_values: Sequence[float]) -> list
     for c in c_values:
         rs = [r for r in rows if r["C"] == c]
 
-        def med(key: str) -> float | None:
+        def med(key: str, rs: list[dict[str, Any]] = rs) -> float | None:
             vals = [r[key] for r in rs if r[key] is not None]
             return float(np.median(vals)) if vals else None
 

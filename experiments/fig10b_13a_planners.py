@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from donuts_core.args import positive_int
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 from planners.registry import get_planner, published_kwargs
 from planners.scenarios import ts2
 
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
-    colors = dict(zip(PLANNERS, ("k", "tab:orange", "tab:red", "tab:blue")))
+    colors = dict(zip(PLANNERS, ("k", "tab:orange", "tab:red", "tab:blue"), strict=False))
     for key, curve in curves.items():
         pl = key.split(":")[0]
         a1.plot(np.arange(len(curve)), np.asarray(curve) / 2.0, color=colors[pl], lw=0.8, alpha=0.7)

@@ -16,8 +16,9 @@ Outputs (in --out): ``fig11_runs.csv``, ``fig11_anova.json`` and ``fig11_redunda
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats as sps

@@ -130,7 +130,7 @@ def plot(rows: list[dict], summary: dict, path) -> None:
     colors = ("tab:green", "tab:red", "tab:orange", "tab:grey")
     x = np.arange(len(VARIANTS))
     bottom = np.zeros(len(VARIANTS))
-    for kind, col in zip(kinds, colors):
+    for kind, col in zip(kinds, colors, strict=False):
         vals = np.array([summary[v][kind] for v in VARIANTS], dtype=float)
         a2.bar(x, vals, bottom=bottom, color=col, label=kind)
         bottom += vals

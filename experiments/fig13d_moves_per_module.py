@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from donuts_core.args import positive_int
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 from planners.registry import get_planner, published_kwargs
 from planners.scenarios import ts2
 
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    for pl, color in zip(PLANNERS, ("tab:orange", "tab:blue")):
+    for pl, color in zip(PLANNERS, ("tab:orange", "tab:blue"), strict=False):
         shares = [r["share"] for r in rows if r["planner"] == pl]
         ax.hist(
             shares,

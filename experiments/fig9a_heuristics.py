@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from donuts_core.args import positive_int
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 from planners.oracle import plan_oracle
 from planners.scenarios import Scenario, double_row
 

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from donuts_core.args import positive_int
-from experiments.common import base_parser, run_trials, save_figure, write_csv, write_json, run_main
+from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 from planners.oracle import plan_oracle
 from planners.scenarios import ts2
 
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5))
-    for row_axes, on in zip(axes, ("evaluated", "expanded")):
+    for row_axes, on in zip(axes, ("evaluated", "expanded"), strict=False):
         rs = [r for r in rows if r["cap_on"] == on]
         key = "evaluated_states" if on == "evaluated" else "expansions"
         order = sorted(rs, key=lambda r: r[key])

@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from donuts_core.args import positive_int
+from donuts_core.fileio import atomic_write_json
 from donuts_core.sweep import RunnerOptions, Sweep
-from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
 from donuts_mj.primitives.montecarlo import summarise
 from donuts_mj.primitives.trial import run_trial, trial_params
-from donuts_core.fileio import atomic_write_json
+from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
 
 VARIANT = "sync"  # the schedule the maps use (see docs/primitives.md)
 
@@ -43,8 +43,8 @@ def grids(quick: bool) -> dict[str, tuple[str, list, str, list, callable]]:
     def sm(f, s):
         return trial_params("gear", variant=VARIANT, overrides={"sep.pull_at_contact_N": f}, mass_scale=s)
 
-    def ld(l, v):
-        return trial_params("gear", variant=v, load_N=l)
+    def ld(load, v):
+        return trial_params("gear", variant=v, load_N=load)
 
     def sc(v, ramp):
         return trial_params("gear", variant=v, ramp=bool(ramp))

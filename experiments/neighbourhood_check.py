@@ -123,8 +123,8 @@ def mcnemar(local: list[bool], ref: list[bool]) -> dict[str, Any]:
     """Exact McNemar test: b = achieved locally only, c = achieved in full dynamics only."""
     from scipy.stats import binomtest
 
-    b = sum(1 for x, y in zip(local, ref) if x and not y)
-    c = sum(1 for x, y in zip(local, ref) if y and not x)
+    b = sum(1 for x, y in zip(local, ref, strict=False) if x and not y)
+    c = sum(1 for x, y in zip(local, ref, strict=False) if y and not x)
     p = 1.0 if b + c == 0 else float(binomtest(b, b + c, 0.5).pvalue)
     return {"local_only": b, "full_only": c, "p_value": p}
 
@@ -258,7 +258,7 @@ def _figure(moves, modes, summary, path: Path) -> None:
     err = np.array(
         [
             [r - summary[m]["different_outcome_ci95"][0], summary[m]["different_outcome_ci95"][1] - r]
-            for m, r in zip(names, rates)
+            for m, r in zip(names, rates, strict=False)
         ]
     ).T
     a2.bar(range(len(names)), rates, yerr=err, capsize=3, color=[colours.get(m, "gray") for m in names])

@@ -10,15 +10,15 @@ through donuts_core.sweep (resumable, one store: DIR/readings.trials.csv).
 
 from __future__ import annotations
 
-from donuts_mj.primitives.schedules import readings_for
 from donuts_core.args import positive_float, positive_int
+from donuts_core.fileio import atomic_write_json
 from donuts_core.sweep import RunnerOptions, Sweep
-from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
-from experiments.gear_study import map_trial
 from donuts_mj.primitives.montecarlo import summarise
 from donuts_mj.primitives.outcome import OUTCOMES
+from donuts_mj.primitives.schedules import readings_for
 from donuts_mj.primitives.trial import trial_params
-from donuts_core.fileio import atomic_write_json
+from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
+from experiments.gear_study import map_trial
 
 PRIMS = (
     ("rotation", "aligned-end"),
@@ -77,7 +77,7 @@ def diagram(path) -> None:
         ("spun in place: orbit 0, turn 30", 0.0, 30.0, 5, "pivot 0 - mover 5 (the failure)"),
     ]
     fig, axs = plt.subplots(1, len(cases), figsize=(3.3 * len(cases), 3.6))
-    for ax, (title, orb, turn, msep, note) in zip(axs, cases):
+    for ax, (title, orb, turn, msep, note) in zip(axs, cases, strict=False):
         c = 2.0 * np.array([math.cos(math.radians(orb)), math.sin(math.radians(orb))])
         psep = 0 if orb == 0 else 1
         module(ax, np.zeros(2), 0.0, {psep: "r"}, "pivot", "0.3")
@@ -147,7 +147,7 @@ def rotation_diagram(path) -> None:
 
     variants = ("aligned-end", "aligned-start")
     fig, axs = plt.subplots(len(variants), 2, figsize=(7.0, 3.4 * len(variants)))
-    for row, var in zip(axs, variants):
+    for row, var in zip(axs, variants, strict=False):
         prim = rotation("roll", var)
         mover_places = list(rotation_mover_places("roll", var))
         for col_i, final in enumerate((False, True)):

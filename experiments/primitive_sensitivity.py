@@ -74,7 +74,7 @@ def grids() -> dict:
         TABLE,
         "load_N",
         [0.0, 0.1, 0.2, 0.3],
-        lambda t, l: _p("rotation-translation", **{"friction.table": t, "load_N": l}),
+        lambda t, load: _p("rotation-translation", **{"friction.table": t, "load_N": load}),
     )
     return g
 

@@ -82,7 +82,7 @@ def plot_scenarios(densities, seed: int, path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(densities), figsize=(4.2 * len(densities), 4.2), squeeze=False)
-    for ax, d in zip(axes[0], densities):
+    for ax, d in zip(axes[0], densities, strict=False):
         sc = ts4_seeded(10, d, seed)
         for poly in sc.obstacles:
             ax.fill(*np.asarray(poly).T, color="grey")

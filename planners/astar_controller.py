@@ -322,8 +322,8 @@ def plan_astar_controller(
         one_move_plan = res.found and len(res.moves) == 1
         if one_move_plan or not res.moves:
             last = trace.moves[-1].module if trace.moves else None
-            mv = random_step(col, rng, exclude=last)
-            if mv is None:
+            step = random_step(col, rng, exclude=last)
+            if step is None:
                 gave_up = stop_reason("stuck", "no module can move")
                 break
             if one_move_plan:
@@ -331,7 +331,7 @@ def plan_astar_controller(
                 log.livelock_at.append(len(trace.moves))
             else:
                 log.stuck_moves += 1
-            done = execute(mv)
+            done = execute(step)
 
     return PlanResult(
         planner="astar",

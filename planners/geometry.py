@@ -16,7 +16,7 @@ Conventions (see docs/kinematics.md):
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -117,7 +117,7 @@ def _point_segment(px: float, py: float, ax: float, ay: float, dx: float, dy: fl
 
 
 def arc_segment_distance(
-    center: Sequence[float],
+    center: Sequence[float] | np.ndarray,
     radius: float,
     a0: float,
     a1: float,

@@ -11,8 +11,8 @@ is kept for validity, point-in-polygon and the distance of a point (a module at 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import shapely
@@ -79,7 +79,7 @@ class ObstacleField:
     def __len__(self) -> int:
         return len(self.shapes)
 
-    def contains_point(self, xy: Sequence[float]) -> int | None:
+    def contains_point(self, xy: Sequence[float] | np.ndarray) -> int | None:
         """Index of an obstacle containing the point (boundary included), or None."""
         if self._tree is None:
             return None

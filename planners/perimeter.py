@@ -27,12 +27,12 @@ approach to ``c_G`` (the mover touching ``c_G`` when it can fit there).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from .geometry import COLLISION_DIST, CONNECT_TOL, N_CONNECTORS, R, STEP_RAD, UNIT
+from .geometry import COLLISION_DIST, CONNECT_TOL, N_CONNECTORS, STEP_RAD, UNIT, R
 from .world import FREE, Collective
 
 _CONTACT_RADIUS = 2 * R + 1.5 * CONNECT_TOL + 0.001
@@ -127,7 +127,7 @@ class FrozenRest:
         self.ys: list[float] = self.centers[:, 1].tolist()
         self.grid: dict[tuple[int, int], list[int]] = {}
         c = self._CELL
-        for i, (x, y) in enumerate(zip(self.xs, self.ys)):
+        for i, (x, y) in enumerate(zip(self.xs, self.ys, strict=False)):
             if i != mover:
                 self.grid.setdefault((math.floor(x / c), math.floor(y / c)), []).append(i)
         self._sweep_cache: dict[tuple[int, int, int], bool] = {}
@@ -343,7 +343,7 @@ class Projection:
         elif len(self.pivots) >= N_CONNECTORS and len(self.pivots) >= self.cap:
             self.done = True
 
-    def run(self, max_steps: int | None = None) -> "Projection":
+    def run(self, max_steps: int | None = None) -> Projection:
         """Advance until done (or until ``max_steps`` moves are projected); resumes a truncated one."""
         if self.truncated:
             self.truncated = False

@@ -76,7 +76,7 @@ class WatchParams:
             raise ValueError("max_escapes, stall_moves and min_gain_R must be non-negative")
 
 
-def as_watch(watch: "WatchParams | Mapping[str, Any] | None") -> WatchParams:
+def as_watch(watch: WatchParams | Mapping[str, Any] | None) -> WatchParams:
     """``watch`` as WatchParams: None gives the defaults, a mapping (a plan file's ``params``) is read."""
     if watch is None:
         return WatchParams()

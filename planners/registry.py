@@ -7,7 +7,8 @@ are imported lazily so that a missing or broken one does not break the others.
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from .plan import PlanResult
 from .scenarios import Scenario

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
-from .geometry import BOT_DIAM, OVERLAP_REFUSE_DIST, R, UNIT
+from .geometry import BOT_DIAM, OVERLAP_REFUSE_DIST, UNIT, R
 from .obstacles import ObstacleField
 from .world import Collective
 
@@ -54,7 +54,7 @@ class Scenario:
     def collective(self) -> Collective:
         return Collective(self.modules, self.field(), forbidden=self.forbidden)
 
-    def validate(self) -> "Scenario":
+    def validate(self) -> Scenario:
         """Refuse bad input with one clear line (raises ScenarioError); returns self."""
         validate_scenario(self)
         return self
@@ -68,7 +68,7 @@ class Scenario:
         }
 
     @staticmethod
-    def from_json(obj: object, source: str = "scenario") -> "Scenario":
+    def from_json(obj: object, source: str = "scenario") -> Scenario:
         return scenario_from_json(obj, source)
 
 
@@ -189,7 +189,7 @@ def double_row(n: int) -> np.ndarray:
     if n < 2:
         raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
     nx = math.ceil(n / 2)
-    pts = []
+    pts: list[tuple[float, float]] = []
     for j in range(2):
         for i in range(nx):
             if len(pts) < n:
@@ -243,7 +243,7 @@ def random_configuration(n: int, rng: np.random.Generator, faithful_window: bool
             if o == idx:
                 continue
             close = np.all(np.abs(pts[:, None, :] - (centers[o] + UNIT)[None, :, :]) <= 0.05, axis=2)
-            for k, q in zip(*np.nonzero(close)):
+            for k, q in zip(*np.nonzero(close), strict=False):
                 occ[idx][int(k)] = True
                 occ[o][int(q)] = True
 
@@ -366,7 +366,7 @@ class ClutterParams:
     obstacle_gap_R: float = 2.0
     max_tries: int = 5000
 
-    def validate(self) -> "ClutterParams":
+    def validate(self) -> ClutterParams:
         if not 0.0 <= self.density < 1.0:
             raise ScenarioError(f"clutter density must be in [0, 1), got {self.density}")
         lo, hi = self.radius_R

@@ -24,8 +24,8 @@ that iterative planners scale to thousands of modules.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -34,9 +34,9 @@ from .geometry import (
     COLLISION_DIST,
     CONNECT_TOL,
     N_CONNECTORS,
-    R,
     STEP_RAD,
     UNIT,
+    R,
 )
 from .obstacles import ObstacleField
 
@@ -64,7 +64,7 @@ class Move:
         return {"module": int(self.module), "pivot": int(self.pivot), "direction": direction_name(self.direction)}
 
     @staticmethod
-    def from_json(obj: dict) -> "Move":
+    def from_json(obj: dict) -> Move:
         return Move(int(obj["module"]), int(obj["pivot"]), parse_direction(obj["direction"]))
 
 
@@ -118,7 +118,7 @@ class Collective:
     def n(self) -> int:
         return len(self.centers)
 
-    def copy(self) -> "Collective":
+    def copy(self) -> Collective:
         new = Collective.__new__(Collective)
         new.centers = self.centers.copy()
         new.id_at = self.id_at.copy()
@@ -374,7 +374,7 @@ class Collective:
         self._cut = {}
         self._detect(m, self._near(m, _SEARCH_RADIUS))
 
-    def after(self, move: Move, check: bool = True) -> "Collective":
+    def after(self, move: Move, check: bool = True) -> Collective:
         """A copy with ``move`` applied."""
         new = self.copy()
         new.apply(move, check=check)

@@ -59,7 +59,7 @@ def test_brightest_module_is_frozen_in_plans(ts1_run):
     sc, res = ts1_run
     st = res.stats
     pos = 0
-    for target, n_moves in zip(st["target_per_call"], st["moves_per_call"]):
+    for target, n_moves in zip(st["target_per_call"], st["moves_per_call"], strict=False):
         planned = res.moves[pos : pos + n_moves]
         assert all(mv.module != target for mv in planned)
         pos += n_moves

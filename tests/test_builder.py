@@ -8,11 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.model.collective import BuildError, Layout, build_collective, layout_from_state, save_xml
-
-from donuts_mj.model.readback import module_centres_R, module_orientations_rad, sep_positions_m, touching_connectors
-from donuts_mj.model.params import load_profile
 from donuts_core.errors import DonutsError
+from donuts_mj.model.collective import BuildError, Layout, build_collective, layout_from_state, save_xml
+from donuts_mj.model.params import load_profile
+from donuts_mj.model.readback import module_centres_R, module_orientations_rad, sep_positions_m, touching_connectors
 
 R = 0.023
 
@@ -41,7 +40,7 @@ def test_readback_matches_layout(trio):
 def test_connector_k_sits_at_theta_plus_k_30deg(trio):
     col, data = trio
     sep = sep_positions_m(data, col.handles)
-    for i, ((cx, cy), th) in enumerate(zip(col.layout.centres_R, col.layout.thetas_rad)):
+    for i, ((cx, cy), th) in enumerate(zip(col.layout.centres_R, col.layout.thetas_rad, strict=False)):
         for k in range(12):
             a = th + k * math.pi / 6
             assert np.allclose(sep[i, k], [R * (cx + math.cos(a)), R * (cy + math.sin(a))], atol=1e-6)

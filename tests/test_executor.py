@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from donuts_core.fileio import atomic_write_json
 from donuts_mj.cli.main import main
 from donuts_mj.execution.lattice import snap_module
 from donuts_mj.execution.pulses import facing_sep, move_pulses
-from donuts_mj.primitives.schedules import gear
 from donuts_mj.magnets.law import NORTH, OFF, SOUTH
-from donuts_core.fileio import atomic_write_json
+from donuts_mj.primitives.schedules import gear
 from planners.plan import PlanResult, plan_to_json
 from planners.scenarios import Scenario, ts1
 from planners.world import CCW, CW, Move
@@ -309,8 +309,8 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     """Regression: bonded rings pressed together by the magnets once popped out of the plane
     (horizontal capsule shells wedged; the mover rose 20-30 mm and landed on its neighbours). With
     flat end-cap faces and isotropic friction no root rises, with nothing capping it."""
-    from donuts_mj.execution.pulses import initial_bond_levels
     from donuts_mj.execution.neighbourhood import build_local_scene, choose_modules
+    from donuts_mj.execution.pulses import initial_bond_levels
     from donuts_mj.model.params import load_profile
 
     profile = load_profile("gear-tuned")

@@ -24,7 +24,7 @@ def test_mcnemar_exact_counts_and_p() -> None:
 
 def _write(folder: Path, condition: str, outcomes: list[str], seeds: list[int]) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    rows = [{"trial": k, "seed": s, "outcome": o} for k, (o, s) in enumerate(zip(outcomes, seeds))]
+    rows = [{"trial": k, "seed": s, "outcome": o} for k, (o, s) in enumerate(zip(outcomes, seeds, strict=False))]
     (folder / f"{condition}.json").write_text(json.dumps({"condition": condition, "command": "x", "trials": rows}))
 
 

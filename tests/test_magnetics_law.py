@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
+from donuts_core.errors import DonutsError
 from donuts_mj.magnetics import law
 from donuts_mj.magnetics.geometry import MOUNTINGS, pair_placement
-from donuts_core.errors import DonutsError
 
 SHIPPED = [m for m in MOUNTINGS if law.table_path(m).is_file()]
 

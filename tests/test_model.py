@@ -9,11 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from donuts_mj.model.module import render_module_xml, stop_angle_rad, template_path
-from donuts_mj.calibrate import stiffness
-from donuts_mj.model.params import load_profile
-from donuts_core.errors import DonutsError
 from donuts_core.constants import N_CONNECTORS
+from donuts_core.errors import DonutsError
+from donuts_mj.calibrate import stiffness
+from donuts_mj.model.module import render_module_xml, stop_angle_rad, template_path
+from donuts_mj.model.params import load_profile
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 # Paper 3.1 gives masses to 0.1 g; the MJCF writes numbers with 6 significant digits.
@@ -77,12 +77,12 @@ def test_inertia_about_axis_matches_hand_computation(nominal):
     model = mujoco.MjModel.from_xml_string(render_module_xml(nominal))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    I = 0.0
+    I_z = 0.0
     for b in range(1, model.nbody):
         r = data.xipos[b, :2]
         Rb = data.ximat[b].reshape(3, 3)
         Iw = Rb @ np.diag(model.body_inertia[b]) @ Rb.T  # principal inertia rotated to world
-        I += Iw[2, 2] + model.body_mass[b] * float(r @ r)
+        I_z += Iw[2, 2] + model.body_mass[b] * float(r @ r)
     # Hand budget (point masses; the small extents add < 10 %):
     cap = 0.30 / 0.95 * m.sep_kg / 2
     rod = m.sep_kg - 2 * cap
@@ -92,9 +92,9 @@ def test_inertia_about_axis_matches_hand_computation(nominal):
         g.radius_m - 0.5 * g.sep_length_m,
     )
     I_hand = N_CONNECTORS * (cap * r_out**2 + cap * r_in**2 + rod * r_rod**2) + m.board_kg * g.radius_m**2
-    assert I == pytest.approx(I_hand, rel=0.10)
+    assert I_z == pytest.approx(I_hand, rel=0.10)
     # and far below a thin hoop of the full mass (the SEPs reach in to 10.5 mm)
-    assert I < m.total_kg * g.radius_m**2
+    assert I_z < m.total_kg * g.radius_m**2
 
 
 def test_end_cap_stop_angle_from_geometry(nominal):

@@ -8,27 +8,26 @@ Batched trials (donuts_mj.native.batch) must equal the same trials stepped one b
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import copy
 import dataclasses
 import math
 import subprocess
 import sys
 import textwrap
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import pytest
 
+from donuts_core.errors import DonutsError
 from donuts_mj import native
-from donuts_mj.model.collective import collective_spec, Layout, build_collective, module_handles
-from donuts_mj.native.batch import BatchTrial, VelocityLimits, integration_state, run_trials, schedule_levels
-from donuts_mj.model.params import load_profile
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.magnets.law import NORTH, OFF, SOUTH
+from donuts_mj.model.collective import Layout, build_collective, collective_spec, module_handles
+from donuts_mj.model.params import load_profile
+from donuts_mj.native.batch import BatchTrial, VelocityLimits, integration_state, run_trials, schedule_levels
 from donuts_mj.sim import Simulation
-from donuts_core.errors import DonutsError
 
 TRIANGLE = [[0.0, 0.0], [2.0, 0.0], [1.0, 1.7320508]]
 REL_TOL = 1e-12
@@ -242,7 +241,7 @@ def test_native_simulation_steps_like_the_python_one():
     assert ctl.levels(sim.data)[0, 0] == 0.0 and not sim.last_sep_force_N.any()
     # the bank sees the same clock on both backends (advanced to every step's start)
     banks = [SEPBank(2, prof.sep_params(), levels, ramp=True) for _ in range(2)]
-    for b, backend in zip(banks, ("native", "python")):
+    for b, backend in zip(banks, ("native", "python"), strict=False):
         b.schedule(0.01, 1, 6, NORTH, count=1)
         Simulation(col.model, col.make_data(), prof, b, col.handles, sep_backend=backend).step(157)
     assert banks[0].time_s == banks[1].time_s and np.array_equal(banks[0].levels, banks[1].levels)

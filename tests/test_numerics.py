@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from donuts_core.errors import DonutsError
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import load_profile
 from donuts_mj.model.readback import face_penetration_m
-from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import PhysicsInstability, Simulation
-from donuts_core.errors import DonutsError
 
 
 def _pair(profile, levels=None, gap_R=0.05):

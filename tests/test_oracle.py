@@ -14,7 +14,7 @@ from planners.world import Collective
 
 def _replay_legal(sc, result):
     col = sc.collective()
-    for mv, centers in zip(result.moves, result.centers):
+    for mv, centers in zip(result.moves, result.centers, strict=False):
         assert col.block_reason(mv) is None, mv
         col.apply(mv)
         assert np.allclose(col.centers, centers)

@@ -14,19 +14,15 @@ import math
 
 import mujoco
 import numpy as np
-from donuts_core.constants import N_CONNECTORS
 import pytest
 
-from donuts_core.constants import GRAVITY_M_PER_S2
-
-from donuts_mj.model.collective import Layout, build_collective
-
-from donuts_mj.model.readback import module_orientations_rad
-from donuts_mj.model.params import load_profile
-from donuts_mj.model.readback import ContactProbe, face_penetration_m, module_inertia_z
+from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
 from donuts_mj.magnets.bank import SEPBank
-from donuts_mj.sim import Simulation
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
+from donuts_mj.model.readback import ContactProbe, face_penetration_m, module_inertia_z, module_orientations_rad
 from donuts_mj.primitives.trial import run_trial, trial_params
+from donuts_mj.sim import Simulation
 
 SAMPLE_STEPS = 10  # 10 ms between samples at dt = 1 ms
 #: Bounds of the issue: table >= 95 % of the weight, feet within 10 um, faces within 0.1 mm,

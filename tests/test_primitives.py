@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from donuts_mj.primitives.schedules import MOVER, PIVOT, build, gear, rotation, rotation_translation
+from donuts_core.errors import DonutsError
 from donuts_mj.primitives.montecarlo import summarise, wilson_ci
 from donuts_mj.primitives.outcome import OUTCOMES, classify
+from donuts_mj.primitives.schedules import MOVER, PIVOT, build, gear, rotation, rotation_translation
 from donuts_mj.primitives.trial import run_trial, trial_params
-from donuts_core.errors import DonutsError
 
 
 def test_charge_counts_match_the_paper():

@@ -21,7 +21,7 @@ SMALL_BUDGET = {
 def _check_plan(sc, result):
     col = sc.collective()
     assert len(result.centers) == len(result.moves)
-    for mv, centers in zip(result.moves, result.centers):
+    for mv, centers in zip(result.moves, result.centers, strict=False):
         assert col.block_reason(mv) is None, (mv, col.block_reason(mv))
         col.apply(mv)
         assert np.allclose(col.centers, centers, atol=1e-6)

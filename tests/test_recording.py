@@ -19,12 +19,12 @@ import pytest
 
 av = pytest.importorskip("av")
 
+from donuts_mj.magnets.bank import SEPBank  # noqa: E402 (after the importorskip of av)
+from donuts_mj.model.collective import Layout, build_collective  # noqa: E402
+from donuts_mj.model.params import load_profile  # noqa: E402
 from donuts_mj.recording import rerun_log as recmod  # noqa: E402
 from donuts_mj.recording.rerun_log import Recording  # noqa: E402
 from donuts_mj.recording.rrd import repair_rrd, rerun_executable, rrd_summary, rrd_video_samples  # noqa: E402
-from donuts_mj.model.collective import Layout, build_collective
-from donuts_mj.model.params import load_profile  # noqa: E402
-from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.sim import Simulation  # noqa: E402
 from planners.scenarios import Scenario  # noqa: E402
 
@@ -290,7 +290,8 @@ def _last_scalars(rrd: Path, entity: str) -> list[float]:
         if c.entity_path != entity or c.is_static:
             continue
         rb = c.to_record_batch()
-        for t, v in zip(rb.column("sim_time").cast("int64").to_pylist(), rb.column("Scalars:scalars").to_pylist()):
+        times = rb.column("sim_time").cast("int64").to_pylist()
+        for t, v in zip(times, rb.column("Scalars:scalars").to_pylist(), strict=False):
             if t >= best:
                 best, val = t, v
     return val

@@ -125,8 +125,9 @@ def test_ts4_is_seeded_by_an_explicit_generator():
     from planners.scenarios import ts4, ts4_seeded
 
     a, b = ts4(10, 0.03, np.random.default_rng(3)), ts4_seeded(10, 0.03, 3)
-    assert len(a.obstacles) == len(b.obstacles) and all(np.array_equal(p, q) for p, q in zip(a.obstacles, b.obstacles))
-    assert not all(np.array_equal(p, q) for p, q in zip(a.obstacles, ts4_seeded(10, 0.03, 4).obstacles))
+    assert len(a.obstacles) == len(b.obstacles)
+    assert all(np.array_equal(p, q) for p, q in zip(a.obstacles, b.obstacles, strict=True))
+    assert not all(np.array_equal(p, q) for p, q in zip(a.obstacles, ts4_seeded(10, 0.03, 4).obstacles, strict=False))
     with pytest.raises(TypeError, match="Generator"):
         ts4(10, 0.03, 3)
     assert make_scenario("ts4", seed=3, density=0.03).name == "ts4-n10-d0.03-s3"

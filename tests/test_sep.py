@@ -11,21 +11,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from donuts_core.constants import N_CONNECTORS, PULSE_S
+from donuts_core.errors import DonutsError
 from donuts_mj.cli.main import main as donuts_main
 from donuts_mj.magnets.bank import SEPBank
-from donuts_core.constants import N_CONNECTORS, PULSE_S
 from donuts_mj.magnets.law import (
     MU0,
     NORTH,
     OFF,
-    SEPParams,
     SOUTH,
+    SEPParams,
     _candidate_pairs,
     charge_response,
     sep_forces,
     steel_pull,
 )
-from donuts_core.errors import DonutsError
 
 P = SEPParams()
 # Sums of forces are compared with the contact pull (~1 N): rounding of a few dozen terms.
@@ -234,7 +234,7 @@ def test_force_and_torque_are_derivatives_of_the_energy(levels, cap):
         rot = lambda t: np.array([np.cos(t), np.sin(t)])  # noqa: E731
         la, lb = levels
 
-        def energy(pb_, ta_, tb_):
+        def energy(pb_, ta_, tb_, pa=pa, la=la, lb=lb, rot=rot):
             return pair_energy(pa, rot(ta_), la, pb_, rot(tb_), lb, params)
 
         force, torque = sep_forces(

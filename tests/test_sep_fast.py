@@ -5,14 +5,14 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from test_sep import random_collective
 
-from donuts_mj.model.collective import Layout, build_collective
-from donuts_mj.model.params import load_profile
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.magnets.field import SEPForceField
 from donuts_mj.magnets.law import SEPParams, sep_forces
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
 from donuts_mj.sim import Simulation
-from test_sep import random_collective
 
 P = SEPParams()
 # Relative agreement with the reference: rounding of a few dozen terms in another order.

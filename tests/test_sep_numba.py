@@ -12,15 +12,15 @@ import textwrap
 
 import numpy as np
 import pytest
+from test_sep import random_collective
 
 from donuts_mj.magnets import _kernels
-from donuts_mj.model.collective import Layout, build_collective
-from donuts_mj.model.params import load_profile
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.magnets.field import SEPForceField
-from donuts_mj.magnets.law import NORTH, OFF, SEPParams, SOUTH, sep_forces
+from donuts_mj.magnets.law import NORTH, OFF, SOUTH, SEPParams, sep_forces
+from donuts_mj.model.collective import Layout, build_collective
+from donuts_mj.model.params import load_profile
 from donuts_mj.sim import Simulation
-from test_sep import random_collective
 
 P = SEPParams()
 # kernel vs numpy: the same formulas in the same order; only rounding of a few terms may differ

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from donuts_core.errors import DonutsError
 from donuts_core.sweep import (
     ResultStore,
     RunnerOptions,
@@ -28,7 +29,6 @@ from donuts_core.sweep import (
     synthetic_trial,
     trial_seed,
 )
-from donuts_core.errors import DonutsError
 from donuts_core.sweep.store import LOCK_NAME
 
 REPO = Path(__file__).resolve().parents[1]

@@ -12,9 +12,9 @@ import json
 import pytest
 
 import donuts_mj.primitives.tune as tune
-from donuts_mj.model.params import load_profile
-from donuts_core.sweep import RunnerOptions, trial_seed
 from donuts_core.errors import DonutsError
+from donuts_core.sweep import RunnerOptions, trial_seed
+from donuts_mj.model.params import load_profile
 
 CALLS: list[tuple] = []
 
