@@ -21,8 +21,11 @@ def _mujoco_paths() -> tuple[str, str]:
     import mujoco
 
     root = os.path.dirname(mujoco.__file__)
-    libs = sorted(glob.glob(os.path.join(root, "libmujoco.so*")) + glob.glob(os.path.join(root, "libmujoco*.dylib"))
-                  + glob.glob(os.path.join(root, "mujoco.lib")))
+    libs = sorted(
+        glob.glob(os.path.join(root, "libmujoco.so*"))
+        + glob.glob(os.path.join(root, "libmujoco*.dylib"))
+        + glob.glob(os.path.join(root, "mujoco.lib"))
+    )
     if not libs:
         raise RuntimeError(f"no libmujoco next to {mujoco.__file__}")
     return os.path.join(root, "include"), libs[0]
