@@ -49,6 +49,26 @@ def _ts1_4_plan(tmp: Path, k: int) -> Path:
     return _plan(tmp, sc, res.moves[:k], "ts1-4.json")
 
 
+def _achieve_kinematically(ex, shift: np.ndarray | None = None) -> None:
+    """Replace the executor's physics: every move is achieved with its kinematic effect, the
+    physical centres ``shift`` off the lattice sites (none: left as they are)."""
+
+    def achieved(mv, version, pos):
+        ex.col.apply(mv, check=False)
+        if shift is not None:
+            ex.phys_centres = ex.col.centers + shift
+        return {
+            "index": len(ex.records),
+            "move": mv.to_json(),
+            "outcome": "success",
+            "achieved": True,
+            "retries": 0,
+            "resync": None,
+        }
+
+    ex._execute_one = achieved
+
+
 # ---------------------------------------------------------------------------------------- unit
 def test_move_pulses_map_the_primitive_onto_facing_seps() -> None:
     prim = gear("roll", "sync")
@@ -402,18 +422,7 @@ def test_a_live_locked_plan_is_broken_by_refusing_the_repeating_move() -> None:
         ExecutorSettings(max_state_visits=3, max_replans=2),
     )
 
-    def achieved(mv, version, pos):  # the kinematic effect of an achieved move, no physics
-        ex.col.apply(mv, check=False)
-        return {
-            "index": len(ex.records),
-            "move": mv.to_json(),
-            "outcome": "success",
-            "achieved": True,
-            "retries": 0,
-            "resync": None,
-        }
-
-    ex._execute_one = achieved
+    _achieve_kinematically(ex)
     doc = ex.run()
     assert any(r["why"].startswith("live-lock") for r in doc["replans"])
     first = next(i for i, r in enumerate(doc["replans"]) if r["why"].startswith("live-lock"))
@@ -478,20 +487,7 @@ def test_a_plan_done_kinematically_is_finished_until_the_physical_com_is_in():
         sc, [], plan, load_profile("nominal"), primitive_of({"primitive": "gear"}), ExecutorSettings(max_replans=3)
     )
     ex.phys_centres = ex.col.centers + shift
-
-    def achieved(mv, version, pos):  # the kinematic effect of an achieved move, the physical offset kept
-        ex.col.apply(mv, check=False)
-        ex.phys_centres = ex.col.centers + shift
-        return {
-            "index": len(ex.records),
-            "move": mv.to_json(),
-            "outcome": "success",
-            "achieved": True,
-            "retries": 0,
-            "resync": None,
-        }
-
-    ex._execute_one = achieved
+    _achieve_kinematically(ex, shift)
     doc = ex.run()
     first = doc["replans"][0]
     assert first["why"].startswith("plan done") and first["convergence_radius"] == pytest.approx(2.0 - 0.3)
