@@ -197,8 +197,9 @@ def _trajectories(col, prof, backend, steps, chunk, levels, constraints=True):
     return np.array(out)
 
 
-def test_short_trajectories_equal_python_path():
-    """Stepped from one state with a ramped pulse: the two paths agree to 1e-12.
+@pytest.mark.parametrize("law", ["dipole", "table"])
+def test_short_trajectories_equal_python_path(law):
+    """Stepped from one state with a ramped pulse, for both SEP force laws: the two paths agree to 1e-12.
 
     Without constraints (modules 7 mm apart, contacts, ring closure and stops off: the magnets,
     springs and integrator alone), 40 steps; with the bonded cluster's contacts, 2 steps: MuJoCo's Newton
@@ -206,7 +207,7 @@ def test_short_trajectories_equal_python_path():
     1e-12 at the third step (where its iterations differ), bounded after that (checked at 1e-9
     over 200 steps).
     """
-    prof = load_profile("nominal")
+    prof = load_profile("nominal").with_overrides({"sep.law": law})
     levels = np.random.default_rng(5).choice([-1.0, 0.0, 1.0, 0.4], (3, 12))
     apart, _ = _native_collective([[0.0, 0.0], [2.3, 0.0], [1.1, 2.0]], [0.0, 0.3, -0.2], prof)
     a = _trajectories(apart, prof, "native", 40, 1, levels, constraints=False)

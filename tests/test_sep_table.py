@@ -21,7 +21,6 @@ from test_native import (
     _native_qfrc,
     _perturbed,
     _python_qfrc,
-    _trajectories,
 )
 from test_sep import random_collective, ring
 
@@ -343,25 +342,6 @@ def test_plugin_table_data_errors_are_one_message():
     spec.numeric(native.TABLE_NUMERIC).data = [2.0] + good[1:]
     with pytest.raises(ValueError, match="not an SEP table of format 1"):
         spec.compile()
-
-
-def test_short_trajectories_equal_python_path():
-    """As test_native's dipole check: 40 steps without constraints, 2 with the cluster's contacts
-    to 1e-12, 200 steps bounded at 1e-9."""
-    prof = _table_profile()
-    levels = np.random.default_rng(5).choice([-1.0, 0.0, 1.0, 0.4], (3, 12))
-    apart, _ = _native_collective([[0.0, 0.0], [2.3, 0.0], [1.1, 2.0]], [0.0, 0.3, -0.2], prof)
-    a = _trajectories(apart, prof, "native", 40, 1, levels, constraints=False)
-    b = _trajectories(apart, prof, "python", 40, 1, levels, constraints=False)
-    assert np.abs(b).max() > 1e-6
-    assert np.abs(a - b).max() <= REL_TOL * np.abs(b).max()
-    bonded, _ = _native_collective(TRIANGLE, [0.0, 0.3, -0.2], prof)
-    a = _trajectories(bonded, prof, "native", 2, 1, levels)
-    b = _trajectories(bonded, prof, "python", 2, 1, levels)
-    assert np.abs(a - b).max() <= REL_TOL * np.abs(b).max()
-    a = _trajectories(bonded, prof, "native", 200, 20, levels)
-    b = _trajectories(bonded, prof, "python", 200, 20, levels)
-    assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max()
 
 
 def test_copies_keep_the_table():
