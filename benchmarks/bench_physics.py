@@ -48,6 +48,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import mujoco
@@ -165,6 +166,36 @@ def _profile(m, d, run, steps: int) -> dict[str, float]:
     return out
 
 
+def _interleaved(
+    runs: dict[Any, tuple[mujoco.MjData, Callable[[int], Any]]],
+    steps: int,
+    observe: Callable[[Any, mujoco.MjData], Sequence[float]] | None = None,
+    chunk: int = 10,
+) -> tuple[dict[Any, np.ndarray], int]:
+    """Step every path of ``runs`` (its MjData, its stepping function) ``steps`` steps in interleaved
+    chunks, the order rotating, so that a load burst on the shared machine hits all paths alike.
+
+    Returns per path ``[wall s, CPU s, *observe sums]`` (``observe(path, data)`` after each chunk)
+    and the number of chunks.
+    """
+    names = list(runs)
+    width = 2 + (len(observe(names[0], runs[names[0]][0])) if observe else 0)
+    acc = {name: np.zeros(width) for name in names}
+    nchunk = -(-steps // chunk)
+    for c in range(nchunk):
+        k = min(chunk, steps - c * chunk)
+        for name in names[c % len(names) :] + names[: c % len(names)]:
+            dd, run = runs[name]
+            t0, c0 = time.perf_counter(), time.thread_time()
+            run(k)
+            a = acc[name]
+            a[0] += time.perf_counter() - t0
+            a[1] += time.thread_time() - c0
+            if observe:
+                a[2:] += observe(name, dd)
+    return acc, nchunk
+
+
 def bench_speed(
     sizes: list[int], profile: Profile, seconds: float, magnets: bool = True, repeats: int = 3
 ) -> list[dict]:
@@ -220,21 +251,10 @@ def _speed_row(n: int, profile: Profile, seconds: float, magnets: bool, repeats:
     for backend in paths.values():  # warm up (numba kernels loaded, first-call costs paid)
         start(backend)[1](10)
     runs = {name: start(backend) for name, backend in paths.items()}
-    acc = {name: np.zeros(7) for name in paths}  # wall, cpu, ncon, feet, ring, nefc, iterations
-    chunk = 10
-    names = list(paths)
-    for c in range(-(-steps // chunk)):
-        k = min(chunk, steps - c * chunk)
-        for name in names[c % len(names) :] + names[: c % len(names)]:
-            dd, run = runs[name]
-            t0, c0 = time.perf_counter(), time.thread_time()
-            run(k)
-            a = acc[name]
-            a[0] += time.perf_counter() - t0
-            a[1] += time.thread_time() - c0
-            feet, ring = _contacts(m, dd, floor)
-            a[2:] += (dd.ncon, feet, ring, dd.nefc, dd.solver_niter[0])
-    nchunk = -(-steps // chunk)
+    # wall, cpu, then ncon, feet, ring, nefc, iterations summed over chunks
+    acc, nchunk = _interleaved(
+        runs, steps, lambda _, dd: (dd.ncon, *_contacts(m, dd, floor), dd.nefc, dd.solver_niter[0])
+    )
     rate = {k: steps / v[0] for k, v in acc.items()}
     cpu = {k: v[1] / steps for k, v in acc.items()}  # CPU s per step
     ours = "native" if "native" in rate else ("python" if "python" in rate else "bare")
@@ -373,18 +393,9 @@ def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats:
     paths = [(law, b) for law in laws for b in backends]
     for path in paths:  # warm up (numba kernels loaded, first-call costs paid)
         start(*path)[1](10)
-    runs = {path: start(*path) for path in paths}
-    wall = dict.fromkeys(paths, 0.0)
-    cpu = dict.fromkeys(paths, 0.0)
-    chunk = 10
-    for c in range(-(-steps // chunk)):
-        k = min(chunk, steps - c * chunk)
-        for path in paths[c % len(paths) :] + paths[: c % len(paths)]:
-            _, run = runs[path]
-            t0, c0 = time.perf_counter(), time.thread_time()
-            run(k)
-            wall[path] += time.perf_counter() - t0
-            cpu[path] += time.thread_time() - c0
+    acc, _ = _interleaved({path: start(*path) for path in paths}, steps)
+    wall = {path: a[0] for path, a in acc.items()}
+    cpu = {path: a[1] for path, a in acc.items()}
     row: dict[str, Any] = {"modules": n, "laws": laws, "steps": steps}
     for law in laws:
         entry: dict[str, Any] = {}
@@ -431,28 +442,22 @@ def _feet_row(n: int, profile: Profile, feet: list[int], seconds: float) -> dict
     centres = hex_cluster(n)
     levels = bond_levels(centres)
     steps = max(20, int(round(seconds / dt)))
-    runs = {}
+    runs: dict[int, tuple[mujoco.MjData, Callable[[int], Any]]] = {}
+    floors: dict[int, tuple[mujoco.MjModel, int]] = {}
     for f in feet:
         prof = profile.with_overrides({"geometry.feet": f})
         col = build_collective(Layout.of(centres), prof)
         d = col.make_data()
         sim = Simulation(col.model, d, prof, SEPBank(n, prof.sep_params(), levels), col.handles)
         sim.step(int(round(0.2 / dt)))
-        runs[f] = (col.model, d, sim.step, mujoco.mj_name2id(col.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"))
-    acc = {f: np.zeros(7) for f in feet}  # wall, cpu, ncon, feet, ring, nefc, iterations
-    chunk = 10
-    nchunk = -(-steps // chunk)
-    for c in range(nchunk):
-        k = min(chunk, steps - c * chunk)
-        for f in feet[c % len(feet) :] + feet[: c % len(feet)]:
-            m, d, run, floor = runs[f]
-            t0, c0 = time.perf_counter(), time.thread_time()
-            run(k)
-            a = acc[f]
-            a[0] += time.perf_counter() - t0
-            a[1] += time.thread_time() - c0
-            table, ring = _contacts(m, d, floor)
-            a[2:] += (d.ncon, table, ring, d.nefc, d.solver_niter[0])
+        runs[f] = (d, sim.step)
+        floors[f] = (col.model, mujoco.mj_name2id(col.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"))
+
+    def observe(f: int, d: mujoco.MjData) -> tuple[float, ...]:
+        return (d.ncon, *_contacts(*floors[f][:1], d, floors[f][1]), d.nefc, d.solver_niter[0])
+
+    # wall, cpu, then ncon, table feet, ring, nefc, iterations summed over chunks
+    acc, nchunk = _interleaved(runs, steps, observe)
     row: dict[str, Any] = {"modules": n, "feet": feet, "steps": steps}
     for f in feet:
         a = acc[f]
