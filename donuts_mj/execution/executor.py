@@ -240,6 +240,8 @@ class Executor:
         self.charges = np.zeros(n, dtype=np.int64)
         self.records: list[dict] = []
         self.replans: list[dict] = []
+        self.repairs: list[dict] = []  # plan repairs (the mover alone back onto the plan), see _repair
+        self._repair_streak = 0  # repairs since the last achieved move
         self.failed: dict[bytes, set[Move]] = {}  # state_key -> moves that failed from that state
         self.status = "pending"
         self.error = ""
@@ -450,6 +452,7 @@ class Executor:
                     if record["achieved"]:
                         reached = self.col.state_key()
                         visits[reached] = visits.get(reached, 0) + 1
+                        self._repair_streak = 0
                     pos_in_plan += 1
                     self._emit(record)
                     if progress is not None:
@@ -463,6 +466,10 @@ class Executor:
                         continue
                     if s.avoid_failed and not record.get("error"):
                         self.failed.setdefault(state_before, set()).add(move)
+                    repair = self._repair(move, record)
+                    if repair is not None:
+                        queue = repair + queue
+                        continue
                     if self._replan(queue, "move failed"):
                         queue = self._queue
                         version += 1
@@ -674,6 +681,37 @@ class Executor:
         self.status, self.error = "complete", error  # the plan was completed; the finishing re-plan added nothing
         return False
 
+    def _repair(self, move: Move, record: dict) -> list[Move] | None:
+        """After ``move`` failed: the mover's own moves back to where it should be (None: re-plan).
+
+        The rest of the collective is where the plan expects it, so once the mover stands at the
+        failed move's planned centre the plan's remaining moves apply again
+        (:func:`planners.repair.mover_path`, moves that failed from a state refused there).
+        """
+        from planners.repair import mover_path
+
+        s = self.settings
+        if s.repair_moves <= 0 or self._repair_streak >= s.max_repairs_in_a_row:
+            return None
+        target = np.asarray(record["planned_pose"]["centre_R"], dtype=float)
+        t0 = time.perf_counter()
+        path = mover_path(self.col, move.module, target, s.repair_moves, refused=self.failed)
+        if not path:
+            return None
+        self._repair_streak += 1
+        self.repairs.append(
+            {
+                "after_record": len(self.records) - 1,
+                "module": move.module,
+                "moves": [mv.to_json() for mv in path],
+                "wall_s": round(time.perf_counter() - t0, 4),
+            }
+        )
+        record["repaired"] = len(path)
+        self._log_event(f"repair: module {move.module} back onto the plan in {len(path)} moves")
+        self._emit(None)
+        return path
+
     def _replan(self, queue: list[Move], why: str, radius: float | None = None) -> bool:
         from planners.registry import get_planner
 
@@ -769,6 +807,7 @@ class Executor:
             "retries": sum(r["retries"] for r in self.records),
             "recoveries": sum(1 for r in self.records if r["resync"] is not None),
             "replans": len(self.replans),
+            "repairs": len(self.repairs),
             "final_com_distance_R": round(d_phys, 4),
             "final_com_distance_kinematic_R": round(float(np.hypot(*(com_kin - goal))), 4),
             "convergence_radius_R": self.radius,
@@ -811,6 +850,7 @@ class Executor:
             "summary": self.summary(),
             "moves": self.records,
             "replans": self.replans,
+            "repairs": self.repairs,
             "final": {
                 "centres_R": _r(self.phys_centres),
                 "kinematic_centres_R": _r(self.col.centers),

@@ -156,6 +156,7 @@ def execute_plan(
     max_retries: int = 2,
     max_replans: int = 50,
     max_moves: int | None = None,
+    repair_moves: int = 0,
     progress: Callable | None = None,
     stop: Callable[[], bool] | None = None,
     meta: dict | None = None,
@@ -178,6 +179,7 @@ def execute_plan(
         max_retries=max_retries,
         max_replans=max_replans,
         max_moves=max_moves,
+        repair_moves=repair_moves,
         open_loop=open_loop,
         avoid_failed=avoid_failed,
     )

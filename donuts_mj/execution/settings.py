@@ -42,11 +42,17 @@ class ExecutorSettings:
     # closed loop: a kinematic state that achieved moves led to more than this many times is a
     # live-lock (the plans cycle through it); the move planned from it is then refused there
     max_state_visits: int = 3
+    # closed loop: after a failed move, first look for at most this many moves of the mover alone
+    # that bring it to where the failed move should have put it (planners.repair.mover_path), and
+    # go on with the plan; a full re-plan only when there is none (or after ``max_repairs_in_a_row``
+    # repairs with no achieved move between them). 0: always re-plan (the behaviour before)
+    repair_moves: int = 0
+    max_repairs_in_a_row: int = 2
 
     def __post_init__(self) -> None:
         from donuts_core.errors import DonutsError
 
-        for name in ("max_retries", "max_replans"):
+        for name in ("max_retries", "max_replans", "repair_moves", "max_repairs_in_a_row"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise DonutsError(f"{name} must be an integer >= 0, got {value!r}")

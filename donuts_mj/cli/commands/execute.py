@@ -89,6 +89,13 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
         "--max-moves", type=positive_int, default=None, help="cap on executed moves (default 3 x planned + 50)"
     )
     p.add_argument(
+        "--repair-moves",
+        type=nonneg_int,
+        default=defaults.repair_moves,
+        help="after a failed move, first look for up to K moves of the mover alone back onto the plan "
+        "before re-planning (planners.repair; default %(default)s: always re-plan)",
+    )
+    p.add_argument(
         "--repeat-failed",
         action="store_true",
         help="closed loop: let the re-planner choose a move again in the state it failed from "
@@ -143,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
             max_retries=args.max_retries,
             max_replans=args.max_replans,
             max_moves=args.max_moves,
+            repair_moves=args.repair_moves,
             progress=bar,
             stop=stop,
             open_loop=args.open_loop,

@@ -96,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
             max_retries=args.max_retries,
             max_replans=args.max_replans,
             max_moves=args.max_moves,
+            repair_moves=args.repair_moves,
             progress=bar,
             stop=stop,
             meta={"run_dir": str(folder)},
