@@ -115,6 +115,13 @@ def main(argv: list[str] | None = None) -> int:
         default=list(SWEEPS),
         help="run only these sweeps (the summary covers the rows present); default all",
     )
+    p.add_argument(
+        "--rules",
+        nargs="+",
+        choices=("ours", "published"),
+        default=["ours", "published"],
+        help="faf sweep: our rules, the paper's as published, or both (default)",
+    )
     args = p.parse_args(argv)
     densities = [args.densities[0]] if args.quick else args.densities
     n = 2 if args.quick else args.scenarios
@@ -127,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             for d in densities
             for s in seeds
             for pl, mode in planners
+            if mode in args.rules or pl in ("astar", "oracle")
         ]
 
     rows = run_trials(trial, trials(FAF), "ts4_faf", args=args) if "faf" in args.sweeps else []

@@ -257,6 +257,10 @@ class _Run:
     stats: _Stats = field(default_factory=_Stats)
     cycle: Cycle | None = None
     """Set when the last recorded move closed a live-lock cycle (cleared by the main loop)."""
+    escape_level: int = 0
+    """Recovery: how many search escapes in a row have been made without progress since (0: none)."""
+    escape_mark: int = -1
+    """Recovery: the move index at which the last search escape started."""
 
     @property
     def col(self) -> Collective:
@@ -363,6 +367,12 @@ ESCAPE_STATE_CAP: int = 2000
 """Recovery: evaluated states of the one A* planning step that a faf run uses to leave a
 live-lock cycle or a jam (the A*-based controller's call, paper 5.2, with a small budget)."""
 
+ESCAPE_MAX_LEVEL: int = 3
+"""Recovery: escalation of search escapes made in a row without progress. Escape ``k`` (0-based,
+at most this) plans toward a goal ``1 + k`` look-ahead steps beyond the brightest module with
+``ESCAPE_STATE_CAP * 2**k`` states, as the A*-based controller moves its look-ahead goal further
+out at each cycle (paper 5.2's controller with our live-lock escape)."""
+
 
 def _search_escape(run: _Run, lead: int) -> int:
     """Recovery: leave a cycle or a jam with one planning step of the A*-based controller (5.2).
@@ -370,7 +380,10 @@ def _search_escape(run: _Run, lead: int) -> int:
     The step plans toward a point 2R beyond the brightest module ``lead`` along its connector
     closest to the light (the controller's look-ahead goal), ``lead`` frozen, with at most
     ``ESCAPE_STATE_CAP`` evaluated states; the moves of its plan (or of its partial path to the
-    best state it found) are made. When only ``lead`` can move (the search finds no move with it
+    best state it found) are made. Escapes in a row with no progress in between escalate
+    (:data:`ESCAPE_MAX_LEVEL`): each goes one look-ahead step further out with twice the states,
+    since a repeated cycle means the last escape's goal was too close to move the jam.
+    When only ``lead`` can move (the search finds no move with it
     frozen) the step is planned again with every module free. Unlike the perimeter rule it may
     move any module, in any order, which is what a chain jammed between obstacles needs. Returns
     the moves made.
@@ -382,10 +395,17 @@ def _search_escape(run: _Run, lead: int) -> int:
     )
 
     col = run.col
-    target = intermediate_goal(col, lead, run.goal, 1)
-    res = plan_step(col, target, lead, DEFAULT_C, 0.0, ESCAPE_STATE_CAP)
+    if run.escape_mark < 0 or run.monitor.progressed_since(run.escape_mark):
+        run.escape_level = 0
+    else:
+        run.escape_level = min(run.escape_level + 1, ESCAPE_MAX_LEVEL)
+    run.escape_mark = len(run.trace.moves)
+    level = run.escape_level
+    target = intermediate_goal(col, lead, run.goal, 1 + level)
+    cap = ESCAPE_STATE_CAP * 2**level
+    res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap)
     if not res.moves:
-        res = plan_step(col, target, None, DEFAULT_C, 0.0, ESCAPE_STATE_CAP)
+        res = plan_step(col, target, None, DEFAULT_C, 0.0, cap)
     made = 0
     for mv in res.moves:
         if run.out_of_moves() or run.done() or col.block_reason(mv) is not None:

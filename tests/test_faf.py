@@ -251,6 +251,40 @@ def test_search_escape_leaves_a_jam():
     replay(sc, ours)
 
 
+def test_search_escapes_escalate_until_progress(monkeypatch):
+    """Escapes made in a row without progress plan further out with more states (ESCAPE_MAX_LEVEL
+    levels); progress since the last escape starts again at level 0."""
+    import planners.astar_controller as ac
+    from planners import faf
+    from planners.plan import Trace
+    from planners.progress import RunMonitor
+
+    calls: list[tuple[np.ndarray, int]] = []
+    real = ac.plan_step
+
+    def spy(col, target, frozen, C, alpha, cap, *a, **k):
+        calls.append((np.asarray(target).copy(), cap))
+        return real(col, target, frozen, C, alpha, 50)
+
+    monkeypatch.setattr(ac, "plan_step", spy)
+    sc = ts1(6)
+    goal = np.asarray(sc.goal, dtype=float)
+    run = faf._Run(Trace(sc.collective()), goal, 2.0, 1000, RunMonitor(WatchParams(), goal))
+    levels = []
+    for _ in range(faf.ESCAPE_MAX_LEVEL + 2):
+        run.monitor.best_at = max(run.escape_mark, 0)  # no progress since the last escape
+        calls.clear()
+        centre = run.col.centers[0].copy()
+        faf._search_escape(run, 0)
+        levels.append(run.escape_level)
+        assert calls[0][1] == faf.ESCAPE_STATE_CAP * 2**run.escape_level
+        assert np.hypot(*(calls[0][0] - centre)) == pytest.approx((1 + run.escape_level) * ac.LOOKAHEAD_STEP)
+    assert levels == [*range(faf.ESCAPE_MAX_LEVEL + 1), faf.ESCAPE_MAX_LEVEL]
+    run.monitor.best_at = run.escape_mark + 1  # progress after the last escape
+    faf._search_escape(run, 0)
+    assert run.escape_level == 0
+
+
 def test_obstacle_aware_docking_and_engulfment():
     from planners.faf import target_connector
     from planners.obstacles import ObstacleField
