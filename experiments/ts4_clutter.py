@@ -1,7 +1,9 @@
 """TS4 clutter study (not in the paper): every planner on seeded clutter scenarios at several densities.
 
     python -m experiments.ts4_clutter [--out out/ts4_clutter] [--quick] [--densities 0.02 0.04 0.06]
-        [--scenarios 17] [--first-seed 10000] [--sweeps faf astar oracle] [--workers 1] [--resume]
+        [--scenarios 17] [--first-seed 10000] [--sweeps faf astar oracle] [--rules ours published]
+        [--workers 1] [--resume]
+    python -m experiments.ts4_clutter --combine A/ts4_faf.trials.csv B/ts4_astar.trials.csv ... --out DIR
 
 Scenarios ``ts4_seeded(10, density, seed)`` (planners.scenarios.ClutterParams: convex obstacles
 0.6-1.2 R in circumradius, gaps >= 2R, in a 12 R wide corridor from the TS1 cluster to its goal
@@ -14,11 +16,16 @@ it does not converge beyond 2.5 R even on TS1 (Fig. 9A).
 Three sweeps, each resumable: ``ts4_faf`` (the faf family, seconds per run), ``ts4_astar`` and
 ``ts4_oracle`` (up to minutes per run). Writes ``runs.csv``, ``summary.json``,
 ``summary.md``, ``ts4_clutter.png`` (outcomes and moves per density) and ``ts4_scenarios.png``.
+``--combine`` runs nothing: it summarises the finished trials of results stores written by
+earlier runs (sweeps run at different times, or re-run for one set of rules); where two stores
+hold the same planner, rules, density and scenario, the later store on the command line wins.
 """
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -75,6 +82,28 @@ def trial(params: dict) -> dict:
     return out
 
 
+def combine_stores(paths: list[Path]) -> list[dict]:
+    """The finished trials of results stores, as run_trials rows (params, result, wall time).
+
+    A later store replaces an earlier one's row for the same planner, rules, density and scenario.
+    """
+    from donuts_core.errors import DonutsError
+    from experiments.common import load_rows
+
+    rows: dict[tuple, dict] = {}
+    for path in paths:
+        if not path.is_file():
+            raise DonutsError(f"--combine: no results store {path}")
+        for r in load_rows(path):
+            if r.get("status") != "ok":
+                continue
+            row = json.loads(r["params"]) | json.loads(r["result"]) | {"wall_time_s": float(r["wall_time_s"])}
+            rows[(row["planner"], row["mode"], row["density"], row["scenario_seed"])] = row
+    if not rows:
+        raise DonutsError("--combine: the stores hold no finished trials")
+    return sorted(rows.values(), key=lambda r: (r["density"], r["scenario_seed"], r["planner"], r["mode"]))
+
+
 def plot_scenarios(densities, seed: int, path) -> None:
     import matplotlib
 
@@ -122,6 +151,13 @@ def main(argv: list[str] | None = None) -> int:
         default=["ours", "published"],
         help="faf sweep: our rules, the paper's as published, or both (default)",
     )
+    p.add_argument(
+        "--combine",
+        type=Path,
+        nargs="+",
+        metavar="STORE",
+        help="summarise the finished trials of these results stores (*.trials.csv) instead of running",
+    )
     args = p.parse_args(argv)
     densities = [args.densities[0]] if args.quick else args.densities
     n = 2 if args.quick else args.scenarios
@@ -137,9 +173,15 @@ def main(argv: list[str] | None = None) -> int:
             if mode in args.rules or pl in ("astar", "oracle")
         ]
 
-    rows = run_trials(trial, trials(FAF), "ts4_faf", args=args) if "faf" in args.sweeps else []
-    rows += run_trials(trial, trials(ASTAR), "ts4_astar", args=args) if "astar" in args.sweeps else []
-    rows += run_trials(trial, trials(ORACLE), "ts4_oracle", args=args) if "oracle" in args.sweeps else []
+    if args.combine:
+        rows = combine_stores(args.combine)
+        densities = sorted({r["density"] for r in rows})
+        seeds = sorted({r["scenario_seed"] for r in rows})
+        n = len(seeds)
+    else:
+        rows = run_trials(trial, trials(FAF), "ts4_faf", args=args) if "faf" in args.sweeps else []
+        rows += run_trials(trial, trials(ASTAR), "ts4_astar", args=args) if "astar" in args.sweeps else []
+        rows += run_trials(trial, trials(ORACLE), "ts4_oracle", args=args) if "oracle" in args.sweeps else []
     for r in rows:
         r["label"] = label(r)
     write_csv(args.out / "runs.csv", rows)
