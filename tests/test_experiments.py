@@ -103,6 +103,13 @@ def test_robustness_studies_quick(tmp_path: Path, module: str, figure: str, keys
         assert g["runs"] == 2 and sum(g["outcomes"].values()) == 2 and 0 <= g["ended_livelocked"] <= g["cycled"] + 2
     _png(tmp_path / figure)
     assert (tmp_path / "summary.md").read_text().count("| faf1 |") >= 1
+    if module == "ts4_clutter":
+        # --combine summarises the stores just written to the same numbers, running nothing
+        stores = [str(tmp_path / f"ts4_{k}.trials.csv") for k in ("faf", "astar", "oracle")]
+        assert _run(module, "--combine", *stores, "--out", str(tmp_path / "combined")) == 0
+        again = json.loads((tmp_path / "combined" / "summary.json").read_text())
+        assert again["all"] == summary["all"]
+        assert again["where_astar_converges"] == summary["where_astar_converges"]
 
 
 def test_law_mechanism_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
