@@ -1,7 +1,7 @@
 """TS4 clutter study (not in the paper): every planner on seeded clutter scenarios at several densities.
 
     python -m experiments.ts4_clutter [--out out/ts4_clutter] [--quick] [--densities 0.02 0.04 0.06]
-        [--scenarios 17] [--first-seed 10000] [--sweeps faf astar oracle] [--rules ours published]
+        [--scenarios 17] [--first-seed 10000] [--sweeps faf astar oracle] [--rules ours published] [--planners faf1 ...]
         [--workers 1] [--resume]
     python -m experiments.ts4_clutter --combine A/ts4_faf.trials.csv B/ts4_astar.trials.csv ... --out DIR
 
@@ -152,6 +152,13 @@ def main(argv: list[str] | None = None) -> int:
         help="faf sweep: our rules, the paper's as published, or both (default)",
     )
     p.add_argument(
+        "--planners",
+        nargs="+",
+        choices=sorted({pl for pl, _ in FAF}),
+        default=None,
+        help="faf sweep: only these planners (default all)",
+    )
+    p.add_argument(
         "--combine",
         type=Path,
         nargs="+",
@@ -170,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
             for d in densities
             for s in seeds
             for pl, mode in planners
-            if mode in args.rules or pl in ("astar", "oracle")
+            if (mode in args.rules and (args.planners is None or pl in args.planners)) or pl in ("astar", "oracle")
         ]
 
     if args.combine:

@@ -73,7 +73,8 @@ def test_executor_repairs_a_failed_move_instead_of_re_planning():
 
         def fake(mv: Move, version, pos):
             col = ex.col
-            planned = col.projected_center(mv)
+            ex._planned_centre = col.projected_center(mv)  # as _execute_one keeps it
+            planned = np.round(ex._planned_centre, 5)  # the record's copy is rounded
             if not failed_once and version == 0 and col.after(mv).is_legal(mv):  # the first that can overshoot
                 failed_once.append(mv)
                 col.apply(mv, check=False)

@@ -242,6 +242,7 @@ class Executor:
         self.replans: list[dict] = []
         self.repairs: list[dict] = []  # plan repairs (the mover alone back onto the plan), see _repair
         self._repair_streak = 0  # repairs since the last achieved move
+        self._planned_centre: np.ndarray | None = None  # of the move executed last
         self.failed: dict[bytes, set[Move]] = {}  # state_key -> moves that failed from that state
         self.status = "pending"
         self.error = ""
@@ -500,6 +501,7 @@ class Executor:
         col = self.col
         m = move.module
         planned_centre = col.projected_center(move)
+        self._planned_centre = planned_centre  # exact (the record's copy is rounded), for _repair
         after = col.after(move, check=False)
         planned_nb = sorted(after.neighbours(m))
         start_centre = col.centers[m].copy()
@@ -693,7 +695,9 @@ class Executor:
         s = self.settings
         if s.repair_moves <= 0 or self._repair_streak >= s.max_repairs_in_a_row:
             return None
-        target = np.asarray(record["planned_pose"]["centre_R"], dtype=float)
+        target = (
+            self._planned_centre if self._planned_centre is not None else np.asarray(record["planned_pose"]["centre_R"])
+        )
         t0 = time.perf_counter()
         path = mover_path(self.col, move.module, target, s.repair_moves, refused=self.failed)
         if not path:
