@@ -71,6 +71,12 @@ def label(row: dict[str, Any]) -> str:
     return row["planner"] if row.get("mode", "ours") == "ours" else f"{row['planner']} (published)"
 
 
+def _median_or_none(values: list[float | None]) -> float | None:
+    """The median of the known values (None where a planner does not report one, e.g. the Oracle)."""
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
+
+
 def summarise_group(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Convergence, moves, outcomes and live-locks of one planner over its runs."""
     conv = [r["moves"] for r in rows if r["converged"]]
@@ -82,7 +88,7 @@ def summarise_group(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "outcomes": {k: sum(r["outcome"] == k for r in rows) for k in OUTCOMES if any(r["outcome"] == k for r in rows)},
         "cycled": sum(int(r["cycles"]) > 0 for r in rows),
         "ended_livelocked": sum(bool(r["ended_livelocked"]) for r in rows),
-        "final_distance_median_R": float(np.median([r["final_com_distance_R"] for r in rows])) if rows else None,
+        "final_distance_median_R": _median_or_none([r.get("final_com_distance_R") for r in rows]),
     }
     return out
 

@@ -14,6 +14,7 @@ summary. Writes ``runs.csv``, ``summary.json``, ``summary.md`` and ``ts2_liveloc
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -72,7 +73,7 @@ def oracle_rows(folder: Path, seeds: list[int]) -> list[dict]:
                     "converged": conv,
                     "outcome": "converged" if conv else "state cap",
                     "moves": int(r["moves"]),
-                    "final_com_distance_R": float("nan"),
+                    "final_com_distance_R": None,  # fig9b.csv does not record it
                     "cycles": 0,
                     "ended_livelocked": False,
                 }
@@ -107,8 +108,10 @@ def main(argv: list[str] | None = None) -> int:
             for mode in MODES
         ]
 
-    rows = run_trials(trial, trials(FAF), "ts2_faf", args=args) if "faf" in args.sweeps else []
-    rows += run_trials(trial, trials(("astar",)), "ts2_astar", args=args) if "astar" in args.sweeps else []
+    # --fig9b only adds finished rows to the summary: not a setting the trials depend on
+    run_args = argparse.Namespace(**{k: v for k, v in vars(args).items() if k != "fig9b"})
+    rows = run_trials(trial, trials(FAF), "ts2_faf", args=run_args) if "faf" in args.sweeps else []
+    rows += run_trials(trial, trials(("astar",)), "ts2_astar", args=run_args) if "astar" in args.sweeps else []
     if args.fig9b is not None:
         rows += oracle_rows(args.fig9b, seeds)
     for r in rows:

@@ -103,6 +103,14 @@ def test_robustness_studies_quick(tmp_path: Path, module: str, figure: str, keys
         assert g["runs"] == 2 and sum(g["outcomes"].values()) == 2 and 0 <= g["ended_livelocked"] <= g["cycled"] + 2
     _png(tmp_path / figure)
     assert (tmp_path / "summary.md").read_text().count("| faf1 |") >= 1
+    if module == "ts2_livelock":
+        # --fig9b adds the Oracle's rows from a Fig. 9B run to the summary, running no new trial
+        assert _run("fig9b_oracle_ts2", "--quick", "--workers", "0", "--out", str(tmp_path / "f9b")) == 0
+        args = ("--quick", "--workers", "0", "--resume", "--fig9b", str(tmp_path / "f9b"), "--out", str(tmp_path))
+        assert _run(module, *args) == 0
+        with_oracle = json.loads((tmp_path / "summary.json").read_text())
+        assert with_oracle["planners"]["oracle"]["runs"] == 2
+        assert with_oracle["planners"]["faf1"] == groups["faf1"]
     if module == "ts4_clutter":
         # --combine summarises the stores just written to the same numbers, running nothing
         stores = [str(tmp_path / f"ts4_{k}.trials.csv") for k in ("faf", "astar", "oracle")]
