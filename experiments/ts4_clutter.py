@@ -163,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         nargs="+",
         metavar="STORE",
-        help="summarise the finished trials of these results stores (*.trials.csv) instead of running",
+        help="summarise the finished trials of these results stores (*.trials.csv) instead of running "
+        "(default: run the sweeps)",
     )
     args = p.parse_args(argv)
     densities = [args.densities[0]] if args.quick else args.densities
