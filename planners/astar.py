@@ -98,7 +98,7 @@ def redundancy_penalty(degrees: np.ndarray, alpha: float) -> float:
 class _Entry:
     f: float
     tie: int
-    g: int = field(compare=False)
+    g: float = field(compare=False)  # an int when every move costs 1
     node: int = field(compare=False)
 
 
@@ -126,6 +126,7 @@ def astar(
     state_cap: int = DEFAULT_STATE_CAP,
     frozen: frozenset[int] = frozenset(),
     cap_on: str = "evaluated",
+    step_cost: Callable[[Collective, Move], float] | None = None,
 ) -> SearchResult:
     """A* from ``root`` until a generated child satisfies ``is_goal(centers)``.
 
@@ -140,6 +141,9 @@ def astar(
         cap_on: what the state cap counts: ``"evaluated"`` (generated states, the reading of
             SPEC 6.1) or ``"expanded"`` (states taken off the open list; the paper's "converged
             within the allotted number of expanded states", section 5.1).
+        step_cost: cost of a move from a state (not in the paper: physics-aware planning,
+            ``planners.move_success.SuccessTable.step_cost``, the expected physical attempts);
+            None: every move costs 1 (the paper's edges).
 
     Returns the move sequence to the first goal child, or, if the search gives up, to the
     evaluated state closest to the goal (smallest COM distance + farthest-module distance, as the
@@ -147,7 +151,7 @@ def astar(
     """
     nodes: list[tuple[Collective | None, int, Move | None, np.ndarray]] = []  # (state, parent, move, centers)
     nodes.append((root, -1, None, root.centers))
-    best_g: dict[bytes, int] = {config_key(root.centers): 0}
+    best_g: dict[bytes, float] = {config_key(root.centers): 0}
     tie = itertools.count()
     open_heap: list[_Entry] = []
 
@@ -203,7 +207,7 @@ def astar(
             evaluated += 1
             child_centers = state.centers.copy()
             child_centers[mv.module] = state.projected_center(mv)
-            g = entry.g + 1
+            g = entry.g + 1 if step_cost is None else entry.g + step_cost(state, mv)
             ck = config_key(child_centers)
             if best_g.get(ck, g + 1) <= g:
                 if over_cap():

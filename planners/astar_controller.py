@@ -58,7 +58,7 @@ Every random choice draws from ``np.random.default_rng(seed)``: the run is deter
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from typing import Any
@@ -67,6 +67,7 @@ import numpy as np
 
 from .astar import CONTROLLER_CAP_ON, CONTROLLER_STATE_CAP, SearchResult, astar, h_com
 from .geometry import UNIT, R
+from .move_success import SuccessTable, as_table
 from .plan import (
     CONVERGENCE_RADIUS,
     PlanResult,
@@ -189,8 +190,10 @@ def plan_step(
     state_cap: int,
     inner_radius: float = INNER_RADIUS,
     cap_on: str = "evaluated",
+    step_cost: Callable[[Collective, Move], float] | None = None,
 ) -> SearchResult:
-    """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still (None: none)."""
+    """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still (None: none);
+    ``step_cost``: the cost of a move (None: 1, the paper's)."""
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - target))) <= inner_radius
@@ -204,6 +207,7 @@ def plan_step(
         state_cap=state_cap,
         frozen=frozenset() if frozen is None else frozenset({frozen}),
         cap_on=cap_on,
+        step_cost=step_cost,
     )
 
 
@@ -220,6 +224,7 @@ def plan_astar_controller(
     inner_radius: float = INNER_RADIUS,
     run_state_budget: int | None = RUN_STATE_BUDGET,
     watch: WatchParams | Mapping[str, Any] | None = None,
+    physics: str | SuccessTable | None = None,
 ) -> PlanResult:
     """Run the A* search-based controller of paper section 5.2 on ``scenario``.
 
@@ -236,7 +241,12 @@ def plan_astar_controller(
             (None: no such budget).
         watch: live-lock and stall watch (:class:`planners.progress.WatchParams`);
             ``WatchParams(break_cycles=False, stall_moves=0)`` is the paper's controller as published.
+        physics: not in the paper: a profile name or :class:`planners.move_success.SuccessTable`;
+            each move's A* step cost is then its expected physical attempts 1/p
+            (:mod:`planners.move_success` says why 1/p); None: cost 1 per move, the paper's.
     """
+    table = as_table(physics)
+    step_cost = None if table is None else table.step_cost()
     watch = as_watch(watch)
     rng = np.random.default_rng(seed)
     light = LightModel(noise_std=light_noise)
@@ -293,7 +303,7 @@ def plan_astar_controller(
         target = intermediate_goal(col, lead, goal, lookahead)
         key = (col.centers.tobytes(), lead, lookahead)
         if key not in memo:
-            memo[key] = plan_step(col, target, lead, C, alpha, state_cap, inner_radius, cap_on)
+            memo[key] = plan_step(col, target, lead, C, alpha, state_cap, inner_radius, cap_on, step_cost)
         res = memo[key]
         log.replans += 1
         total_evaluated += res.evaluated_states
@@ -333,20 +343,23 @@ def plan_astar_controller(
                 log.stuck_moves += 1
             done = execute(step)
 
+    params: dict[str, Any] = {
+        "C": C,
+        "alpha": alpha,
+        "state_cap": state_cap,
+        "cap_on": cap_on,
+        "convergence_radius": convergence_radius,
+        "light_noise": light_noise,
+        "max_moves": max_moves,
+        "inner_radius": inner_radius,
+        "run_state_budget": run_state_budget,
+        "watch": asdict(watch),
+    }
+    if table is not None:
+        params["physics"] = table.profile  # only when given: default plans are unchanged
     return PlanResult(
         planner="astar",
-        params={
-            "C": C,
-            "alpha": alpha,
-            "state_cap": state_cap,
-            "cap_on": cap_on,
-            "convergence_radius": convergence_radius,
-            "light_noise": light_noise,
-            "max_moves": max_moves,
-            "inner_radius": inner_radius,
-            "run_state_budget": run_state_budget,
-            "watch": asdict(watch),
-        },
+        params=params,
         seed=seed,
         converged=done,
         moves=trace.moves,

@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 
 from .geometry import BOT_DIAM, UNIT, R
+from .move_success import LegWeigher, SuccessTable, as_table
 from .perimeter import FrozenRest, Projection, perimeter_trace, project_pair
 from .plan import CONVERGENCE_RADIUS, PlanResult, Trace, com_distance, converged
 from .progress import Cycle, RunMonitor, WatchParams, as_watch, cap_reason, stop_reason
@@ -175,11 +176,16 @@ class Choice:
 
 
 def shorter(
-    projs: dict[int, Projection | None], rng: np.random.Generator, prefer: int | None = None
+    projs: dict[int, Projection | None],
+    rng: np.random.Generator,
+    prefer: int | None = None,
+    weigh: LegWeigher | None = None,
 ) -> Projection | None:
     """The better tenable sequence (step 4); exact ties go to ``prefer`` or a fair coin.
 
     Sequences projected with obstacle detection rank an intercepted one after a free one.
+    ``weigh`` (physics-aware planning, :class:`planners.move_success.LegWeigher`): fewer expected
+    physical attempts replaces fewer moves; None is the paper's rule.
     """
     cands = [p for p in (projs[CW], projs[CCW]) if p is not None and not p.untenable]
     if not cands:
@@ -188,6 +194,8 @@ def shorter(
         return cands[0]
     a, b = cands
     ka, kb = (a.obstructed, *a.key()), (b.obstructed, *b.key())
+    if weigh is not None:
+        ka, kb = weigh.rank_key(a, ka), weigh.rank_key(b, kb)
     if ka == kb:
         if prefer in (CW, CCW):
             return projs[prefer]
@@ -195,15 +203,23 @@ def shorter(
     return a if ka < kb else b
 
 
-def choose(projs: dict[int, Projection | None], rng: np.random.Generator, prefer: int | None = None) -> Choice | None:
+def choose(
+    projs: dict[int, Projection | None],
+    rng: np.random.Generator,
+    prefer: int | None = None,
+    weigh: LegWeigher | None = None,
+) -> Choice | None:
     """Step 4: the shorter tenable sequence; None means: move another module.
 
     If both sequences are untenable (the projection wedges between modules, frequent in the
     chain-like TS2 configurations), the mover goes as close to ``c_G`` as the better projection
     gets, when that is closer than where it is (the paper leaves this case open; skipping the
-    module instead stalls many collectives).
+    module instead stalls many collectives). ``weigh``: see :func:`shorter`; a winner whose first
+    move is predicted to fail often gives way to the other direction (``LegWeigher.avoid_bad_first``).
     """
-    win = shorter(projs, rng, prefer)
+    win = shorter(projs, rng, prefer, weigh)
+    if weigh is not None and win is not None:
+        win = weigh.avoid_bad_first(win, projs[-win.direction])
     if win is None:
         part = [p for p in (projs[CW], projs[CCW]) if p is not None and p.best_step > 0]
         if not part:
@@ -531,6 +547,7 @@ def plan_faf1(
     toggle_prob: float = 0.5,
     recover: bool = True,
     watch: WatchParams | Mapping[str, Any] | None = None,
+    physics: str | SuccessTable | None = None,
 ) -> PlanResult:
     """faf1 (paper 5.3) and its obstacle variants faf1_i (``"i"``), faf1_ii (``"ii"``), stochastic faf1.
 
@@ -539,9 +556,13 @@ def plan_faf1(
     See the module docstring for the variant rules, and for what ``recover`` adds in clutter
     (obstacle-aware docking, holding a blocked module, escapes from jams); ``recover=False`` with
     ``watch=WatchParams(break_cycles=False, stall_moves=0)`` is the paper's controller as published.
+    ``physics`` (not in the paper): a profile name or :class:`planners.move_success.SuccessTable`;
+    step 4 then weighs the two sequences by predicted physical success (:func:`choose`); None is
+    the paper's step 4.
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown faf1 variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    table = as_table(physics)
     watch = as_watch(watch)
     rng = np.random.default_rng(seed)
     goal = np.asarray(scenario.goal, dtype=float)
@@ -608,7 +629,8 @@ def plan_faf1(
             one_reach = True
             stats.one_bot_reach_at = len(run.trace.moves)
         stats.legs += 1
-        choice = choose(plan_sequences(col, mover, moves, target, tc), rng)
+        weigh = None if table is None else LegWeigher(table, col, mover)
+        choice = choose(plan_sequences(col, mover, moves, target, tc), rng, weigh=weigh)
         if choice is None:
             holds.skip.add(mover)
             stats.skips += 1
@@ -660,6 +682,8 @@ def plan_faf1(
         "recover": recover,
         "watch": asdict(watch),
     }
+    if table is not None:
+        params["physics"] = table.profile  # only when given: default plans are unchanged
     return _result("faf1", params, seed, run, gave_up)
 
 

@@ -36,6 +36,7 @@ _OPTIONS = {
     "convergence_radius": (set(PLANNER_NAMES), "convergence_radius"),
     "light_noise": ({"astar", "faf0", "faf1", "faf1-i", "faf1-ii"}, "light_noise"),
     "max_moves": ({"astar", "faf0", "faf1", "faf1-i", "faf1-ii"}, "max_moves"),
+    "physics": ({"astar", "faf1", "faf1-i", "faf1-ii"}, "physics"),
 }
 
 
@@ -80,6 +81,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=positive_int,
         help="on-board planners: give up after this many moves (default: the planner's budget)",
     )
+    g.add_argument(
+        "--physics",
+        metavar="PROFILE",
+        help="astar, faf1*: weigh moves by their predicted physical success under PROFILE (its "
+        "move-success table, planners/data/move_success_PROFILE.csv; docs/executor.md); default: "
+        "every move alike, the paper's planners",
+    )
 
 
 def _planner_kwargs(args: argparse.Namespace) -> dict:
@@ -94,8 +102,20 @@ def _planner_kwargs(args: argparse.Namespace) -> dict:
     return kwargs
 
 
+def physics_table(profile: str):
+    """The move-success table of ``--physics PROFILE``: an unknown profile or one without a table
+    is one line (DonutsError)."""
+    from donuts_mj.model.params import load_profile
+    from planners.move_success import load_table
+
+    load_profile(profile)  # unknown profile: "unknown profile ...; available: ..."
+    return load_table(profile)  # no table for it: one line naming the tables there are
+
+
 def run(args: argparse.Namespace) -> int:
     kwargs = _planner_kwargs(args)
+    if "physics" in kwargs:
+        kwargs["physics"] = physics_table(kwargs["physics"])
     check_writable(args.out, "--out")
     scenario = make_scenario(args.scenario, args.modules, args.seed)
     planner = get_planner(args.planner)
