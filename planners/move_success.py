@@ -31,11 +31,11 @@ import io
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 
 from .errors import PlanError
-from .world import CW, Collective, Move, direction_name
+from .world import Collective, Move, direction_name
 
 MOVER_CAP: int = 3
 """Mover bond counts of 3 or more are one class (property 2 leaves at most 3 trailing neighbours)."""
@@ -45,7 +45,8 @@ ARRIVAL_CAP: int = 3
 """Arrival contact counts of 3 or more are one class."""
 
 MIN_TRIALS: int = 20
-"""A class with fewer trials than this is predicted by the table's pooled rate (all trials)."""
+"""A class with fewer trials than this is predicted together with its mirror class, or by the
+table's pooled rate (:meth:`SuccessTable.class_success`)."""
 
 P_FLOOR: float = 0.05
 """Predicted success probabilities are clipped to at least this, so that no move costs more than
@@ -156,8 +157,8 @@ class ClassRate:
 class SuccessTable:
     """Measured per-class success of one profile's moves (one attempt, the executor's test).
 
-    ``rates``: class -> :class:`ClassRate`; ``pooled``: every trial together. :meth:`success` of a
-    class with fewer than ``min_trials`` trials (or none) is the pooled rate.
+    ``rates``: class -> :class:`ClassRate`; ``pooled``: every trial together. :meth:`class_success`
+    says what a class with fewer than ``min_trials`` trials (or none) is predicted by.
     """
 
     profile: str
@@ -166,10 +167,18 @@ class SuccessTable:
     min_trials: int = MIN_TRIALS
 
     def class_success(self, cls: MoveClass) -> float:
-        """Predicted success probability of a move of class ``cls`` (not clipped)."""
+        """Predicted success probability of a move of class ``cls`` (not clipped): the class's rate
+        when it has ``min_trials`` trials; else the rate of the class and its mirror (the other
+        direction) together when they have (the physics is mirror-symmetric, docs/executor.md);
+        else the pooled rate of every trial."""
         r = self.rates.get(cls)
         if r is not None and r.trials >= self.min_trials:
             return r.rate
+        mirror = self.rates.get(replace(cls, direction="ccw" if cls.direction == "cw" else "cw"))
+        both = [x for x in (r, mirror) if x is not None]
+        n = sum(x.trials for x in both)
+        if n >= self.min_trials:
+            return sum(x.successes for x in both) / n
         return self.pooled.rate
 
     def success(self, col: Collective, move: Move) -> float:
@@ -298,7 +307,6 @@ class LegWeigher:
 
 
 __all__ = [
-    "CW",
     "ClassRate",
     "LegWeigher",
     "MoveClass",

@@ -1,7 +1,8 @@
 """donuts plan: plan a scenario with one of the paper's planners and write a plan JSON.
 
     donuts plan --scenario ts1|ts2|ts3|ts4|FILE.json [--modules N] [--seed S] \
-        --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] --out plan.json
+        --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] \
+        [--physics PROFILE] --out plan.json
 
 The plan file is the contract with the physics executor (schema in docs/plan_schema.md). Nothing is
 written when the input is bad or the run is interrupted.
@@ -110,6 +111,13 @@ def physics_table(profile: str):
 
     load_profile(profile)  # unknown profile: "unknown profile ...; available: ..."
     return load_table(profile)  # no table for it: one line naming the tables there are
+
+
+def physics_kwargs(planner: str, profile: str) -> dict:
+    """``--physics PROFILE`` for ``planner`` as planner keyword arguments (``donuts run`` too)."""
+    if planner not in _OPTIONS["physics"][0]:
+        raise DonutsError(f"--physics does not apply to planner {planner}")
+    return {"physics": physics_table(profile)}
 
 
 def run(args: argparse.Namespace) -> int:

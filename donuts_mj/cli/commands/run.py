@@ -1,7 +1,7 @@
 """donuts run: the main job. Plan TS1 with faf1 and execute the plan physically (tuned profile).
 
     donuts run [--scenario ts1] [--modules 10] [--planner faf1] [--profile gear-tuned]
-        [--runs runs] [--seed S] [--no-rrd] [--hops K|full] [--max-moves N]
+        [--runs runs] [--seed S] [--no-rrd] [--hops K|full] [--max-moves N] [--physics PROFILE]
 
 Writes a fresh folder ``runs/<YYYYmmdd-HHMMSS>-<scenario>-<planner>/`` with ``plan.json`` (schema
 donuts-plan/1), ``execution.json`` (donuts-execution/1, rewritten after every move) and
@@ -31,6 +31,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders")
     p.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--physics",
+        metavar="PROFILE",
+        help="astar, faf1*: plan (and re-plan) weighing moves by their predicted success under PROFILE "
+        "(as donuts plan --physics); default: every move alike",
+    )
     add_execution_arguments(p)
     p.set_defaults(profile=DEFAULT_PROFILE)
 
@@ -60,11 +66,16 @@ def run(args: argparse.Namespace) -> int:
     prof = load_profile(args.profile)  # refuse a bad profile before planning
     if overrides:
         prof.with_overrides(overrides)
+    planner_kwargs = {}
+    if args.physics is not None:
+        from donuts_mj.cli.commands.plan import physics_kwargs
+
+        planner_kwargs = physics_kwargs(args.planner, args.physics)
     scenario = make_scenario(args.scenario, args.modules, args.seed)
     check_writable(args.runs, "--runs", folder=True)
     label = f"{Path(args.scenario).stem if args.scenario.endswith('.json') else args.scenario}-{args.planner}"
     folder = fresh_run_dir(args.runs, label)
-    result = get_planner(args.planner)(scenario, seed=args.seed)
+    result = get_planner(args.planner)(scenario, seed=args.seed, **planner_kwargs)
     plan_path = folder / "plan.json"
     atomic_write_json(plan_path, plan_to_json(scenario, result))
     print(
