@@ -253,15 +253,24 @@ def direction_test(rows: Sequence[dict]) -> dict[str, Any]:
 
 
 def mirror_report(rows: Sequence[dict]) -> dict[str, Any]:
-    by_src = {r["source"]: r for r in rows}
+    """Each mirrored trial against its original (same state, same module and pivot; a state gives
+    several pool moves, so the source alone does not name the original)."""
+
+    def key(r: dict, flip: bool) -> tuple:
+        mv = r["move"]
+        d = {"cw": "ccw", "ccw": "cw"}[mv["direction"]] if flip else mv["direction"]
+        return (r["source"], mv["module"], mv["pivot"], d)
+
+    originals = {key(r, False): r for r in rows if not r.get("mirror_of")}
     pairs = []
     for r in rows:
         src = r.get("mirror_of")
-        if src and src in by_src:
-            o = by_src[src]
+        o = originals.get((src, *key(r, True)[1:])) if src else None
+        if o is not None:
             pairs.append(
                 {
                     "source": src,
+                    "move": o["move"],
                     "class": o["class"],
                     "outcome": o["outcome"],
                     "mirror_outcome": r["outcome"],

@@ -1,8 +1,8 @@
 #!/bin/bash
 # Physically executed faf1 plans with and without `--physics gear-tuned` (issue 15, section 2).
 # Each case: `donuts plan` (timed) then `donuts execute` (gear-tuned, the executor's defaults), one
-# at a time under nice; the load is written next to every run. TS1=1 adds TS1 (10 modules, ~11 min
-# wall each). A case whose execution.json says "complete"/"gave_up" is kept (delete it to redo).
+# at a time under nice; the load is written next to every run. TS2 6 modules seeds 0-2 with faf1,
+# seed 0 with the A* controller; TS1=1 adds TS1 (10 modules, faf1, ~11 min wall each). A case whose execution.json says "complete"/"gave_up" is kept (delete it to redo).
 cd "$(dirname "$0")/../../.."  # the repository root
 R=runs/physics_planning
 mkdir -p $R
@@ -23,6 +23,8 @@ for s in 0 1 2; do
   one ts2_n6_s${s}_faf1 --scenario ts2 --modules 6 --seed $s --planner faf1
   one ts2_n6_s${s}_faf1_physics --scenario ts2 --modules 6 --seed $s --planner faf1 --physics gear-tuned
 done
+one ts2_n6_s0_astar --scenario ts2 --modules 6 --seed 0 --planner astar
+one ts2_n6_s0_astar_physics --scenario ts2 --modules 6 --seed 0 --planner astar --physics gear-tuned
 if [ "${TS1:-0}" = 1 ]; then
   one ts1_faf1 --scenario ts1 --seed 0 --planner faf1
   one ts1_faf1_physics --scenario ts1 --seed 0 --planner faf1 --physics gear-tuned
