@@ -229,8 +229,8 @@ def class_table(rows: Sequence[dict]) -> list[dict]:
 
 
 def direction_test(rows: Sequence[dict]) -> dict[str, Any]:
-    """CW against CCW: pooled rates, and a Cochran-Mantel-Haenszel-free check: per class pair
-    (same counts, both directions), Fisher's exact test on the pooled 2x2 table of matched classes."""
+    """CW against CCW: the rate of each direction, and Fisher's exact test on the 2x2 table
+    (direction x achieved) of the classes measured in both directions."""
     from scipy.stats import fisher_exact
 
     ok = [r for r in rows if not r.get("error")]

@@ -7,7 +7,8 @@ This module is the planners' side of that knowledge, kinematic only (no MuJoCo):
 
 * :func:`move_class`: the *neighbourhood class* of a move in a :class:`~planners.world.Collective`
   (:class:`MoveClass`: bonds of the mover, bonds of the pivot, contacts at the arrival site,
-  direction), small enough that every class that occurs gets ~20 physical trials;
+  direction), small enough that the classes plans meet get 25-30 physical trials each (44 occur;
+  11 rare ones have fewer moves in the pool and are predicted with their mirror or the pool);
 * :class:`SuccessTable`: per class, the trials, successes and 95 % Wilson interval measured by
   ``python -m experiments.move_success`` through the executor's own single-move physics, shipped
   as ``planners/data/move_success_<profile>.csv`` (:func:`load_table`; README there);
