@@ -1,7 +1,8 @@
 """donuts plan: plan a scenario with one of the paper's planners and write a plan JSON.
 
     donuts plan --scenario ts1|ts2|ts3|ts4|FILE.json [--modules N] [--seed S] \
-        --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] --out plan.json
+        --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] \
+        [--physics PROFILE] --out plan.json
 
 The plan file is the contract with the physics executor (schema in docs/plan_schema.md). Nothing is
 written when the input is bad or the run is interrupted.
@@ -36,6 +37,7 @@ _OPTIONS = {
     "convergence_radius": (set(PLANNER_NAMES), "convergence_radius"),
     "light_noise": ({"astar", "faf0", "faf1", "faf1-i", "faf1-ii"}, "light_noise"),
     "max_moves": ({"astar", "faf0", "faf1", "faf1-i", "faf1-ii"}, "max_moves"),
+    "physics": ({"astar", "faf1", "faf1-i", "faf1-ii"}, "physics"),
 }
 
 
@@ -80,6 +82,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=positive_int,
         help="on-board planners: give up after this many moves (default: the planner's budget)",
     )
+    g.add_argument(
+        "--physics",
+        metavar="PROFILE",
+        help="astar, faf1*: weigh moves by their predicted physical success under PROFILE (its "
+        "move-success table, planners/data/move_success_PROFILE.csv; docs/executor.md); default: "
+        "every move alike, the paper's planners",
+    )
 
 
 def _planner_kwargs(args: argparse.Namespace) -> dict:
@@ -94,8 +103,27 @@ def _planner_kwargs(args: argparse.Namespace) -> dict:
     return kwargs
 
 
+def physics_table(profile: str):
+    """The move-success table of ``--physics PROFILE``: an unknown profile or one without a table
+    is one line (DonutsError)."""
+    from donuts_mj.model.params import load_profile
+    from planners.move_success import load_table
+
+    load_profile(profile)  # unknown profile: "unknown profile ...; available: ..."
+    return load_table(profile)  # no table for it: one line naming the tables there are
+
+
+def physics_kwargs(planner: str, profile: str) -> dict:
+    """``--physics PROFILE`` for ``planner`` as planner keyword arguments (``donuts run`` too)."""
+    if planner not in _OPTIONS["physics"][0]:
+        raise DonutsError(f"--physics does not apply to planner {planner}")
+    return {"physics": physics_table(profile)}
+
+
 def run(args: argparse.Namespace) -> int:
     kwargs = _planner_kwargs(args)
+    if "physics" in kwargs:
+        kwargs["physics"] = physics_table(kwargs["physics"])
     check_writable(args.out, "--out")
     scenario = make_scenario(args.scenario, args.modules, args.seed)
     planner = get_planner(args.planner)
