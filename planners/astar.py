@@ -155,7 +155,7 @@ def astar(
     tie = itertools.count()
     open_heap: list[_Entry] = []
 
-    def f_of(centers: np.ndarray, g: int, degrees: np.ndarray) -> float:
+    def f_of(centers: np.ndarray, g: float, degrees: np.ndarray) -> float:
         return g + heuristic(centers, goal) + redundancy_penalty(degrees, alpha)
 
     heapq.heappush(open_heap, _Entry(f_of(root.centers, 0, root.degrees()), next(tie), 0, 0))

@@ -31,7 +31,7 @@ import csv
 import io
 import math
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 
@@ -196,7 +196,7 @@ def expected_attempts(p: float) -> float:
     return 1.0 / max(float(p), P_FLOOR)
 
 
-def table_from_rows(profile: str, rows: list[Mapping[str, str]], min_trials: int = MIN_TRIALS) -> SuccessTable:
+def table_from_rows(profile: str, rows: Sequence[Mapping[str, str]], min_trials: int = MIN_TRIALS) -> SuccessTable:
     """A table from CSV rows (:data:`TABLE_COLUMNS`; one row ``class = all``)."""
     rates: dict[MoveClass, ClassRate] = {}
     pooled = None
