@@ -75,28 +75,19 @@ def test_executor_repairs_a_failed_move_instead_of_re_planning():
             col = ex.col
             ex._planned_centre = col.projected_center(mv)  # as _execute_one keeps it
             planned = np.round(ex._planned_centre, 5)  # the record's copy is rounded
-            if not failed_once and version == 0 and col.after(mv).is_legal(mv):  # the first that can overshoot
+            overshoot = not failed_once and version == 0 and col.after(mv).is_legal(mv)
+            if overshoot:  # the first move that can overshoot rolls one site too far, once
                 failed_once.append(mv)
                 col.apply(mv, check=False)
-                col.apply(mv, check=False)
-                return {
-                    "index": len(ex.records),
-                    "move": mv.to_json(),
-                    "planned_pose": {"centre_R": planned.tolist()},
-                    "outcome": "slid",
-                    "achieved": False,
-                    "retries": 0,
-                    "resync": {"snapped_to": "other", "matches_plan": False},
-                }
             col.apply(mv, check=False)
             return {
                 "index": len(ex.records),
                 "move": mv.to_json(),
                 "planned_pose": {"centre_R": planned.tolist()},
-                "outcome": "success",
-                "achieved": True,
+                "outcome": "slid" if overshoot else "success",
+                "achieved": not overshoot,
                 "retries": 0,
-                "resync": None,
+                "resync": {"snapped_to": "other", "matches_plan": False} if overshoot else None,
             }
 
         ex._execute_one = fake
