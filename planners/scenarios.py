@@ -73,6 +73,17 @@ class Scenario:
 
 
 # ----------------------------------------------------------------- validation
+MAX_COORD_R: float = 1e6
+"""Coordinates beyond this (R units, about 23 km) are refused: distances and light intensities
+computed from them overflow, and no table holds such a collective."""
+
+
+def _check_range(values: np.ndarray, what: str) -> None:
+    big = np.abs(values) > MAX_COORD_R
+    if np.any(big):
+        raise ScenarioError(f"{what} has a coordinate {float(values[big].flat[0]):g} R beyond +-{MAX_COORD_R:g} R")
+
+
 def validate_scenario(sc: Scenario) -> None:
     mods = sc.modules
     if mods.ndim != 2 or mods.shape[1] != 2:
@@ -84,6 +95,11 @@ def validate_scenario(sc: Scenario) -> None:
         raise ScenarioError(f"module {bad} has a non-finite coordinate")
     if sc.goal.shape != (2,) or not np.all(np.isfinite(sc.goal)):
         raise ScenarioError("'goal' must be a finite [x, y] pair")
+    for i, c in enumerate(mods):
+        _check_range(c, f"module {i}")
+    _check_range(sc.goal, "the goal")
+    for i, poly in enumerate(sc.obstacles):
+        _check_range(np.asarray(poly, dtype=float), f"obstacle {i}")
     from scipy.spatial import cKDTree
 
     pairs = sorted(cKDTree(mods).query_pairs(OVERLAP_REFUSE_DIST))

@@ -142,3 +142,16 @@ def test_ts4_unreachable_density_is_refused():
         ts4(10, 0.5, np.random.default_rng(0), ClutterParams(max_tries=30))
     with pytest.raises(ScenarioError, match="density"):
         ts4(10, 1.5, np.random.default_rng(0))
+
+
+def test_coordinates_beyond_the_range_are_refused():
+    """A goal or module 1e302 R away is finite but overflows distances and the plan file: refused."""
+    from planners.scenarios import MAX_COORD_R, validate_scenario
+
+    sc = ts1(4)
+    validate_scenario(Scenario(sc.modules, np.array([MAX_COORD_R / 2, 0.0]), [], "far"))
+    with pytest.raises(ScenarioError, match="the goal has a coordinate 1.8e\\+302 R beyond"):
+        validate_scenario(Scenario(sc.modules, np.array([1.8e302, 0.0]), [], "too far"))
+    box = np.array([[3e6, 0.0], [3e6 + 1, 0.0], [3e6, 1.0]])
+    with pytest.raises(ScenarioError, match="obstacle 0 has a coordinate"):
+        validate_scenario(Scenario(sc.modules, sc.goal, [box], "far box"))
