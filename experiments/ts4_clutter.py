@@ -23,7 +23,6 @@ hold the same planner, rules, density and scenario, the later store on the comma
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -88,17 +87,16 @@ def combine_stores(paths: list[Path]) -> list[dict]:
     A later store replaces an earlier one's row for the same planner, rules, density and scenario.
     """
     from donuts_core.errors import DonutsError
-    from experiments.common import load_rows
+    from donuts_core.sweep import ResultStore
 
     rows: dict[tuple, dict] = {}
     for path in paths:
         if not path.is_file():
             raise DonutsError(f"--combine: no results store {path}")
-        for r in load_rows(path):
-            if r.get("status") != "ok":
-                continue
-            row = json.loads(r["params"]) | json.loads(r["result"]) | {"wall_time_s": float(r["wall_time_s"])}
-            rows[(row["planner"], row["mode"], row["density"], row["scenario_seed"])] = row
+        for trial in ResultStore(path).load().values():  # trial order; a torn last line is dropped
+            if trial.ok:
+                row = trial.row()
+                rows[(row["planner"], row["mode"], row["density"], row["scenario_seed"])] = row
     if not rows:
         raise DonutsError("--combine: the stores hold no finished trials")
     return sorted(rows.values(), key=lambda r: (r["density"], r["scenario_seed"], r["planner"], r["mode"]))
