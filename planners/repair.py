@@ -23,10 +23,6 @@ REPAIR_TOL_R: float = 1e-6
 """The mover is back on the plan when its centre is this close to the planned one (R units)."""
 
 
-def _key(c: np.ndarray) -> tuple[float, float]:
-    return (round(float(c[0]), 6) + 0.0, round(float(c[1]), 6) + 0.0)
-
-
 def mover_path(
     col: Collective,
     mover: int,
@@ -52,7 +48,7 @@ def mover_path(
         return []
     refused = refused or {}
     start = col.copy()
-    seen = {_key(start.centers[mover])}
+    seen = {start.state_key()}  # only the mover moves: the state is its position
     frontier: deque[tuple[Collective, list[Move]]] = deque([(start, [])])
     while frontier:
         state, path = frontier.popleft()
@@ -66,7 +62,7 @@ def mover_path(
             here = nxt.centers[mover]
             if float(np.hypot(*(here - target))) <= REPAIR_TOL_R:
                 return [*path, mv]
-            k = _key(here)
+            k = nxt.state_key()
             if k not in seen:
                 seen.add(k)
                 frontier.append((nxt, [*path, mv]))
