@@ -693,11 +693,9 @@ class Executor:
         from planners.repair import mover_path
 
         s = self.settings
-        if s.repair_moves <= 0 or self._repair_streak >= s.max_repairs_in_a_row:
+        target = self._planned_centre  # exact, set by _execute_one (the record's copy is rounded)
+        if s.repair_moves <= 0 or self._repair_streak >= s.max_repairs_in_a_row or target is None:
             return None
-        target = (
-            self._planned_centre if self._planned_centre is not None else np.asarray(record["planned_pose"]["centre_R"])
-        )
         t0 = time.perf_counter()
         path = mover_path(self.col, move.module, target, s.repair_moves, refused=self.failed)
         if not path:
