@@ -17,7 +17,7 @@
         <geom group="2" contype="0" conaffinity="0"/>
       </default>
       <default class="collision">
-        <geom group="3" density="0" condim="3" friction="0.3 0.005 0.0001" solref="0.005 1" solimp="0.99 0.999 0.0005"/>
+        <geom group="3" density="0" condim="3" friction="0.3 0.005 0.0001" solref="0.0025 1" solimp="0.99 0.999 0.0005"/>
         <default class="cap">
           <geom type="box" size="0.00075 0.002 0.002" contype="1" conaffinity="1" rgba="0.6 0.6 0.65 0.5"/>
         </default>

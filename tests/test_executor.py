@@ -494,3 +494,18 @@ def test_a_plan_done_kinematically_is_finished_until_the_physical_com_is_in():
     s = doc["summary"]
     assert s["status"] == "complete" and s["goal_reached"], s
     assert s["final_com_distance_kinematic_R"] <= 1.7 + 1e-9 < s["final_com_distance_R"] <= 2.0
+
+
+def test_contact_stiffness_quick(tmp_path: Path, capsys) -> None:
+    """The contact-stiffness study runs end to end; softer contacts let faces sink deeper."""
+    from experiments.contact_stiffness import main
+
+    assert main(["--quick", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "contact_stiffness.json").read_text())["rows"]
+    by_tc = {r["contact_timeconst_ms"]: r for r in rows}
+    assert set(by_tc) == {5.0, 2.5}
+    assert 0.0 < by_tc[2.5]["max_penetration_mm"] < by_tc[5.0]["max_penetration_mm"]
+    assert "| 2.5 | 1 | 1 |" in (tmp_path / "contact_stiffness.md").read_text()
+    with pytest.raises(SystemExit):
+        main(["--numerics", "1:1", "--out", str(tmp_path)])
+    assert "TC >= 2 DT" in capsys.readouterr().err

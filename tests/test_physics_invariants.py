@@ -241,3 +241,58 @@ def test_primitive_trace_csv_has_the_columns_a_user_needs(tmp_path):
     assert float(last["mover_table_normal_frac"]) == pytest.approx(1.0, abs=0.05)
     assert float(last["mover_sep05_level"]) > 0.9 and float(last["mover_sep06_level"]) < -0.9
     assert 0.0 <= max(float(r["max_foot_lift_m"]) for r in rows) < 1e-3
+
+
+# -------------------------------------------------------------------------------- a whole collective
+
+
+class _RootHeights:
+    """A RunRecorder that keeps the highest rise of every dynamic module's root over a run."""
+
+    def __init__(self) -> None:
+        self.max_rise_m = 0.0
+
+    def log_scene(self, scenario, planned_centers=None) -> None:
+        pass
+
+    def log_event(self, text: str, level: str = "INFO") -> None:
+        pass
+
+    def log_frame(self, sim) -> None:
+        pass
+
+    def log_sim(self, sim, move_index=None, goal_R=None, module_ids=None) -> None:
+        m = sim.model
+        qz = [m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.endswith("root_z")]
+        self.max_rise_m = max(self.max_rise_m, float(np.max(sim.data.qpos[qz])))
+
+
+def test_no_module_of_a_dynamic_collective_climbs_onto_another():
+    """TS1, 6 modules, the faf1 plan's move 5 in full dynamics (every module free, gear-tuned
+    profile): with soft (5 ms) contacts the docking faces sank 2-3 mm into each other when they
+    re-closed, two rim capsules crossed axes, their contact normal turned vertical and the mover
+    climbed 8.5 mm onto its neighbours' caps. Every module must stay on the table."""
+    from donuts_mj.execution.executor import Executor, ExecutorSettings
+    from donuts_mj.primitives.trial import primitive_of
+    from planners.registry import get_planner
+    from planners.scenarios import Scenario, make_scenario
+
+    sc = make_scenario("ts1", 6, 0)
+    plan = get_planner("faf1")(sc, seed=0)
+    col = sc.collective()
+    for mv in plan.moves[:5]:
+        col.apply(mv)
+    heights = _RootHeights()
+    ex = Executor(
+        Scenario(col.centers.copy(), sc.goal, sc.obstacles, "ts1-6-m5"),
+        [plan.moves[5]],
+        {"planner": "faf1", "params": {}},
+        load_profile("gear-tuned"),
+        primitive_of({"profile": "gear-tuned"}),
+        ExecutorSettings(hops=None, max_retries=0, max_replans=0),
+        recording=heights,
+    )
+    ex.run()
+    attempt = ex.records[0]["attempts"][0]
+    assert attempt["max_lift_mm"] < 0.5, attempt  # the mover, sampled every 10 ms
+    assert heights.max_rise_m < 0.5e-3, heights.max_rise_m  # every module, every 50 ms

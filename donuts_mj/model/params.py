@@ -103,7 +103,7 @@ class Numerics:
     iterations: int = 50
     ls_iterations: int = 20
     tolerance: float = 1e-8
-    contact_timeconst_s: float = 0.005
+    contact_timeconst_s: float = 0.0025
     contact_dampratio: float = 1.0
     contact_solimp: tuple[float, float, float] = (0.99, 0.999, 0.0005)
     max_speed_m_per_s: float = 2.0
