@@ -222,3 +222,21 @@ def test_far_field_is_the_point_dipole_law(tab):
             else:  # vertical moments (+m, -m) side by side: U = mu0 ma mb / (4 pi r^3)
                 ref = -3 * law.MU0 * m * m / (4 * math.pi * dist[:, None] ** 4) * (r / dist[:, None])
             np.testing.assert_allclose(Fb, ref, rtol=0.01, atol=1e-3 * np.abs(ref).max())
+
+
+def test_torque_is_smooth_across_alignment(tab):
+    """Tilting one face of a touching pair about fixed face points: the torque grows from 0 in
+    proportion to the tilt and changes sign with it. (With a table coordinate whose reference
+    distance had a corner at alignment it jumped to 0.56 mN m within 0.1 deg, and a bonded pair
+    rested on one cap edge: docs/sep_model.md 7.1.)"""
+    pa, na, pb, nb = pair_placement(0.0, 0.0, 0.0, tab.mounting)
+    tilts = np.radians([-1.0, -0.1, 0.1, 1.0])
+    cos, sin = np.cos(tilts), np.sin(tilts)
+    nbs = np.c_[nb[0] * cos - nb[1] * sin, nb[0] * sin + nb[1] * cos]
+    P = len(tilts)
+    _, _, _, tb = law.pair_forces(
+        tab, np.tile(pa * 1e-3, (P, 1)), np.tile(na, (P, 1)), np.ones(P), np.tile(pb * 1e-3, (P, 1)), nbs, -np.ones(P)
+    )
+    assert tb[0] == pytest.approx(-tb[3], rel=1e-6) and tb[1] == pytest.approx(-tb[2], rel=1e-6)
+    assert abs(tb[2]) < 1e-4  # N m at 0.1 deg
+    assert abs(tb[2]) < 0.2 * abs(tb[3])  # about proportional to the tilt

@@ -102,9 +102,10 @@ def _bonded_pair(profile, polar_deg: float, turn_deg: float):
     return col, sim
 
 
+@pytest.mark.parametrize("law", ["table", "dipole"])
 @pytest.mark.parametrize("polar_deg, turn_deg", [(0.5, 0.5), (1.0, -3.0)])
-def test_a_bonded_pair_rests_on_the_table_face_to_face(nominal, polar_deg, turn_deg):
-    col, sim = _bonded_pair(nominal, polar_deg, turn_deg)
+def test_a_bonded_pair_rests_on_the_table_face_to_face(nominal, polar_deg, turn_deg, law):
+    col, sim = _bonded_pair(nominal.with_overrides({"sep.law": law}), polar_deg, turn_deg)
     m, d = col.model, sim.data
     probe = ContactProbe(m, col.handles)
     yaw = [_joint_dof(m, f"m{i:02d}_root_yaw") for i in range(2)]

@@ -335,7 +335,9 @@ def test_plugin_table_data_errors_are_one_message():
     spec = collective_spec(Layout.of(TRIANGLE), prof)
     native.add_sep_plugin(spec, prof.sep_params())
     good = list(spec.numeric(native.TABLE_NUMERIC).data)
-    assert len(good) == len(native.TABLE_HEADER) + 7 + 9 + 11 + 4 * 7 * 5 * 7
+    tab = sep_table(prof.sep_params().mounting)
+    nc, nh, npsi = tab.self_V.shape
+    assert len(good) == len(native.TABLE_HEADER) + nc + len(tab.t_h) + len(tab.t_psi) + 4 * nc * nh * npsi
     spec.numeric(native.TABLE_NUMERIC).data = good[:-1]
     with pytest.raises(ValueError, match="inconsistent SEP table"):
         spec.compile()

@@ -129,20 +129,21 @@ def pair_placement(
     return -p_b, n_a, p_b, n_b
 
 
-def s_ref_mm(psi_rad, geom: SEPGeometry | None = None):
+def s_ref_mm(psi_rad, geom: SEPGeometry | None = None, width_mm: float | None = None):
     """mm, smooth reference gap along the bisector: sqrt((w sin(psi/2))^2 + a^2) + b.
 
     a = 0.01 mm, b = 0.04 mm (a + b = the 0.05 mm contact gap at psi = 0). For two faces of width
     w turned by +-psi/2 and centred on each other (h = 0) the corners touch at s = w |sin(psi/2)|;
     s_ref lies at least b = 0.04 mm above that, so c = s - s_ref >= 0 keeps the faces apart for
-    |h| <= w, and c = 0 is the 0.05 mm contact gap of aligned faces.
+    |h| <= w, and c = 0 is the 0.05 mm contact gap of aligned faces. This is where the FEM poses
+    are placed; the law's own table coordinate uses ``width_mm`` = 0 (``tables.TABLE_SREF_WIDTH_MM``).
     """
-    w = (geom or SEPGeometry()).cap_width_mm
+    w = (geom or SEPGeometry()).cap_width_mm if width_mm is None else width_mm
     return np.sqrt((w * np.sin(np.asarray(psi_rad) / 2)) ** 2 + SREF_A_MM**2) + SREF_B_MM
 
 
-def s_ref_derivative(psi_rad, geom: SEPGeometry | None = None):
+def s_ref_derivative(psi_rad, geom: SEPGeometry | None = None, width_mm: float | None = None):
     """1/rad x mm, d s_ref / d psi."""
-    w = (geom or SEPGeometry()).cap_width_mm
+    w = (geom or SEPGeometry()).cap_width_mm if width_mm is None else width_mm
     ws = w * np.sin(np.asarray(psi_rad) / 2)
     return ws * w * np.cos(np.asarray(psi_rad) / 2) / (2 * np.sqrt(ws**2 + SREF_A_MM**2))

@@ -355,11 +355,13 @@ def _model_gradient(base, comp, c, h, psi_deg, geom):
 
 
 #: weight of the value rows against the derivative rows in :func:`_fit_hpsi`: the values must stay
-#: nearly interpolated (the Hermite in c pairs them with the nodal forces D)
-VALUE_WEIGHT = 10.0
+#: interpolated to rounding (the Hermite in c pairs them with the nodal forces D, and turns a value
+#: error into a force error divided by the node interval, down to 0.01 mm); the lateral-force and
+#: torque rows then only steer the spline between the FEM nodes
+VALUE_WEIGHT = 1000.0
 
 
-def _fit_hpsi(values, grads_h, grads_p, hs, ps_rad, data_h, data_p, knots, kh, kp):
+def _fit_hpsi(values, grads_h, grads_p, hs, ps_rad, data_h, data_p, knots, kh, kp, valid=None):
     """B-spline coefficients in (h, psi) per c node: least squares on the residual values (all
     nodes, zero at the padded ones) and on its h and psi derivatives (FEM nodes), the derivative
     rows scaled by the node spacing."""
@@ -383,25 +385,101 @@ def _fit_hpsi(values, grads_h, grads_p, hs, ps_rad, data_h, data_p, knots, kh, k
         return A
 
     A_v = rows(pts_h, pts_p, 0, 0)
-    dh_m = np.isin(pts_h, data_h) & np.isin(np.round(pts_p, 9), np.round(data_p, 9))
-    A_h = rows(pts_h[dh_m], pts_p[dh_m], 1, 0)
-    A_p = rows(pts_h[dh_m], pts_p[dh_m], 0, 1)
+    A_h = rows(pts_h, pts_p, 1, 0)
+    A_p = rows(pts_h, pts_p, 0, 1)
+    data = np.isin(pts_h, data_h) & np.isin(np.round(pts_p, 9), np.round(data_p, 9))
     sh_scale = float(np.min(np.diff(data_h))) if len(data_h) > 1 else 1.0
     sp_scale = float(np.min(np.diff(data_p))) if len(data_p) > 1 else 1.0
     wv = VALUE_WEIGHT
-    A = np.vstack([wv * A_v, sh_scale * A_h, sp_scale * A_p])
     out = np.zeros((values.shape[0], nbh, nbp))
     for i in range(values.shape[0]):
-        b = np.r_[wv * values[i].ravel(), sh_scale * grads_h[i].ravel()[dh_m], sp_scale * grads_p[i].ravel()[dh_m]]
+        # derivative rows only where the node carries FEM data (not the continuation below a
+        # turned pair's first pose)
+        m = data if valid is None else data & valid[i].ravel()
+        A = np.vstack([wv * A_v, sh_scale * A_h[m], sp_scale * A_p[m]])
+        b = np.r_[wv * values[i].ravel(), sh_scale * grads_h[i].ravel()[m], sp_scale * grads_p[i].ravel()[m]]
         coef, *_ = np.linalg.lstsq(A, b, rcond=None)
         out[i] = coef.reshape(nbh, nbp)
     return out
 
 
+#: mm, width of the corner term of the law's table coordinate c' = s - s_ref(psi) (stored in the
+#: table as ``face_width_mm``). 0: c' is the clearance of the face centres, smooth in psi. With the
+#: cap width (4 mm, the FEM placement's) and its a = 0.01 mm, s_ref has a corner at psi = 0: at
+#: fixed face points the torque jumped by 0.56 mN m within 0.1 deg of alignment and flipped sign
+#: with the tilt, and a bonded pair rested on one cap edge (docs/sep_model.md 7.1).
+TABLE_SREF_WIDTH_MM = 0.0
+
+
+def _table_shift_mm(psi_deg: float, geom: SEPGeometry, width_mm: float) -> float:
+    """c' - c of a pose placed at clearance c (corner-keeping s_ref) in the table coordinate."""
+    from donuts_mj.magnetics.geometry import s_ref_mm
+
+    psi = math.radians(psi_deg)
+    return float(s_ref_mm(psi, geom)) - float(s_ref_mm(psi, geom, width_mm))
+
+
+def _table_dpsi_mm(psi_deg: float, geom: SEPGeometry, width_mm: float) -> float:
+    """d(s_ref_table - s_ref_placement)/dpsi: U_psi|c' = U_psi|c + U_s times this."""
+    from donuts_mj.magnetics.geometry import s_ref_derivative
+
+    psi = math.radians(psi_deg)
+    return float(s_ref_derivative(psi, geom, width_mm)) - float(s_ref_derivative(psi, geom))
+
+
+def table_c_nodes(grid: Grid, geom: SEPGeometry, width_mm: float) -> np.ndarray:
+    """mm, the table's clearance nodes: every solved pose's clearance in the table coordinate
+    (the aligned poses' c, and c + shift(psi) for the turned ones), so that the Hermite in c
+    reproduces the FEM force at every pose. Nodes of different angles can lie 0.01 mm apart
+    (2.0 at 0 deg, 1.99 at 60 deg): that is harmless only because the values are fitted nearly
+    exactly (VALUE_WEIGHT), since the Hermite's force amplifies a value error by 1 / interval."""
+    cs = np.array(grid.c_mm, dtype=float)
+    near = cs[cs < cs[-2]]
+    turned = [near + _table_shift_mm(p, geom, width_mm) for p in grid.psi_deg if p > 0]
+    return np.unique(np.round(np.concatenate([cs, *turned]), 6))
+
+
+def _resample_line(c_pts, grads, c_nodes, c_lo):
+    """One (h, psi) line of residual gradients (U_c, U_h, U_psi in J/mm, J/mm, J/rad) at the
+    clearances ``c_pts`` -> (force N, U_h, U_psi, energy J) at ``c_nodes``.
+
+    Beyond c_lo the law is the pole + induced model alone: the residual is 0 there (the FEM's
+    small far values only fix the pole spacing). Between, PCHIP through the points and a zero at
+    c_lo (no overshoot); below the first point, the values are continued as constants, so the
+    energy (the integral of the force from c_lo) continues linearly.
+    """
+    from scipy.interpolate import PchipInterpolator
+
+    x = np.r_[c_pts, c_lo]
+    out = []
+    for col in range(3):
+        f = PchipInterpolator(x, np.r_[grads[:, col], 0.0])
+        xc = np.clip(c_nodes, x[0], c_lo)
+        out.append(np.where(c_nodes >= c_lo, 0.0, f(xc)))
+        if col == 0:
+            A = f.antiderivative()
+            energy = A(xc) - A(c_lo) + (c_nodes - xc) * f(x[0]) * (c_nodes < x[0])
+            energy = np.where(c_nodes >= c_lo, 0.0, energy)
+    return out[0] * 1e3, out[1], out[2], energy
+
+
 def assemble_table(
-    mounting: str, poses: dict, grid: Grid, single: dict, J_full_T: float, soft_mm: float = 1.0
+    mounting: str,
+    poses: dict,
+    grid: Grid,
+    single: dict,
+    J_full_T: float,
+    soft_mm: float = 1.0,
+    sref_width_mm: float = TABLE_SREF_WIDTH_MM,
 ) -> tuple[dict, dict]:
     """Residual energies on the full grid and the B-spline coefficients; returns (table, diagnostics).
+
+    Table coordinate: c' = s - s_ref(psi) with s_ref of width ``sref_width_mm``
+    (:data:`TABLE_SREF_WIDTH_MM`, 0: the clearance of the face centres, smooth across alignment).
+    The FEM poses were placed with the corner-keeping s_ref of the cap width, so the poses of a
+    turned pair lie at c' = c + s_ref_cap(psi) - s_ref(psi); each (h, psi) line is resampled onto
+    the grid's clearances (PCHIP; below the line's first pose, where the corners would overlap,
+    the residual force is continued as a constant).
 
     Energies come from integrating the FEM force along the bisector (c) from c_lo (the
     second-largest clearance), beyond which the residual to the pole + induced model is 0. The
@@ -409,7 +487,7 @@ def assemble_table(
     one energy; :func:`compare_with_fem` measures how well they match the FEM's own (a check
     that the FEM forces derive from one potential, and of the interpolation).
     """
-    from scipy.interpolate import PchipInterpolator, make_interp_spline
+    from scipy.interpolate import make_interp_spline
 
     geom = SEPGeometry()
     alpha = np.asarray(single["alpha_m3"], dtype=float)
@@ -417,34 +495,34 @@ def assemble_table(
     l_mm = fit_pole_spacing(mounting, poses, grid, m1, alpha, soft_mm, geom, float(single["pole_spacing_mm"]))
     base = _base_table(mounting, m1, l_mm, alpha, soft_mm, geom)
     cs, hs, ps = np.array(grid.c_mm), np.array(grid.h_mm), np.array(grid.psi_deg)
-    nc, nh, npsi = len(cs), len(hs), len(ps)
+    nodes = table_c_nodes(grid, geom, sref_width_mm)
+    nc, nh, npsi = len(nodes), len(hs), len(ps)
     dS = np.zeros((nc, nh, npsi))
     dX = np.zeros((nc, nh, npsi))
     gS = np.zeros((2, nc, nh, npsi))  # residual h and psi derivatives of S and X
     gX = np.zeros((2, nc, nh, npsi))
-    for i, c in enumerate(cs):
-        if c >= cs[-2]:
-            continue  # residual 0 beyond c_lo (set below)
-        for j, h in enumerate(hs):
-            for k, psi in enumerate(ps):
-                rS = _fem_gradient(poses, "aa", c, h, psi, geom) - _model_gradient(base, "aa", c, h, psi, geom)
-                rX = _fem_gradient(poses, "ab", c, h, psi, geom) - _model_gradient(base, "ab", c, h, psi, geom)
-                dS[i, j, k], gS[0, i, j, k], gS[1, i, j, k] = rS[0] * 1e3, rS[1], rS[2]
-                dX[i, j, k], gX[0, i, j, k], gX[1, i, j, k] = rX[0] * 1e3, rX[1], rX[2]
-    # Beyond c_lo (the second-largest clearance) the law is the pole + induced model alone: the FEM
-    # residual there is set to 0 (the FEM's small far forces are only used to fit l). Below c_lo
-    # the residual energy is the integral of the residual force from c_lo (PCHIP: no overshoot).
     c_lo = cs[-2]
-    far = cs >= c_lo
-    dS[far] = 0.0
-    dX[far] = 0.0
+    near = cs < c_lo  # beyond c_lo the residual is 0
+    valid = np.ones((nc, nh, npsi), dtype=bool)  # node at or above its line's first FEM pose
     RS = np.zeros_like(dS)
     RX = np.zeros_like(dX)
-    for j in range(nh):
-        for k in range(npsi):
-            for src, dst in ((dS, RS), (dX, RX)):
-                A = PchipInterpolator(cs, src[:, j, k] * 1e-3).antiderivative()  # N -> J/mm
-                dst[:, j, k] = A(cs) - A(c_lo)
+    for k, psi in enumerate(ps):
+        # the solved poses of this psi lie at c' = c + shift in the table coordinate
+        shift = _table_shift_mm(psi, geom, sref_width_mm)
+        dpsi = _table_dpsi_mm(psi, geom, sref_width_mm)
+        valid[:, :, k] = (nodes >= shift - 1e-9)[:, None]
+        for j, h in enumerate(hs):
+            for comp, d_arr, g_arr, r_arr in (("aa", dS, gS, RS), ("ab", dX, gX, RX)):
+                pts = np.array(
+                    [
+                        (_fem_gradient(poses, comp, c, h, psi, geom) - _model_gradient(base, comp, c, h, psi, geom))
+                        for c in cs[near]
+                    ]
+                )
+                pts[:, 2] += pts[:, 0] * dpsi  # U_psi at fixed c' from U_psi at fixed c
+                d_arr[:, j, k], g_arr[0, :, j, k], g_arr[1, :, j, k], r_arr[:, j, k] = _resample_line(
+                    cs[near] + shift, pts, nodes, c_lo
+                )
     # zero-residual nodes beyond the FEM grid in h and psi (the residual is assumed to decay there;
     # docs/sep_model.md 6.7): the law then joins the model smoothly inside the spline
     h_pad = 2.0 * hs.max()
@@ -476,8 +554,9 @@ def assemble_table(
     xD, _ = hpsi_coef(dX * 1e-3)
     # values: least squares on values and the FEM's lateral-force and torque derivatives, so that
     # the law's lateral force and torque follow the FEM's, not only its force along the bisector
-    sV = _fit_hpsi(RS, gS[0], gS[1], hs, psi_rad, data_h, data_p, knots, kh, kp)
-    xV = _fit_hpsi(RX, gX[0], gX[1], hs, psi_rad, data_h, data_p, knots, kh, kp)
+    valid = np.pad(valid, ((0, 0), (1, 1), (1, 1)))
+    sV = _fit_hpsi(RS, gS[0], gS[1], hs, psi_rad, data_h, data_p, knots, kh, kp, valid)
+    xV = _fit_hpsi(RX, gX[0], gX[1], hs, psi_rad, data_h, data_p, knots, kh, kp, valid)
     # w falls from 1 at the last FEM node to 0 at the padded zero node (C2 in value and slope there)
     blend = np.array([cs[-2], cs[-1], float(data_h.max()), h_pad, float(data_p.max()), math.radians(p_pad)])
     table = dict(
@@ -489,8 +568,8 @@ def assemble_table(
         moment_axis=base.moment_axis,
         alpha_m3=alpha,
         soft_mm=soft_mm,
-        face_width_mm=geom.cap_width_mm,
-        c_nodes=cs.astype(float),
+        face_width_mm=sref_width_mm,
+        c_nodes=nodes,
         t_h=knots[0],
         t_psi=knots[1],
         k_h=kh,
@@ -501,7 +580,7 @@ def assemble_table(
         cross_D=xD,
         blend=blend,
     )
-    diag = {"grid_c_mm": cs, "grid_h_mm": hs, "grid_psi_deg": ps, "residual_self_J": RS, "residual_cross_J": RX}
+    diag = {"grid_c_mm": nodes, "grid_h_mm": hs, "grid_psi_deg": ps, "residual_self_J": RS, "residual_cross_J": RX}
     return table, diag
 
 
