@@ -119,7 +119,8 @@ def test_gear_nominal_fails_and_repulsion_moves_with_long_falloff():
     """Physics: at the paper's numbers the gear-like move fails; the schedule does move the mover."""
     r = run_trial(trial_params("gear", spread=False), 0)
     assert "error" not in r and r["outcome"] != "success"
-    r = run_trial(trial_params("gear", variant="repel", spread=False, overrides={"sep.falloff_m": 0.006}), 0)
+    overrides = {"sep.law": "dipole", "sep.falloff_m": 0.006}  # falloff is a constant of the dipole law
+    r = run_trial(trial_params("gear", variant="repel", spread=False, overrides=overrides), 0)
     assert "error" not in r and r["orbit_deg"] > 7.5  # travelled along the pivot
 
 

@@ -129,11 +129,11 @@ def test_the_dipole_law_is_one_parameter_away():
     np.testing.assert_array_equal(dipole[0], sep_forces(pos, normal, level, owner, SEPParams())[0])
     assert np.abs(dipole[0] - sep_forces(pos, normal, level, owner, TABLE)[0]).max() > 0.05
     nominal = load_profile("nominal")
-    assert nominal.sep_params().law == "dipole"  # docs/sep_model.md 7.1: why not yet the table law
-    assert nominal.with_overrides({"sep.law": "table"}).sep_params() == SEPParams(
-        **{**dict(nominal.sep), "law": "table"}
+    assert nominal.sep_params().law == "table"  # the computed law is the default (docs/sep_model.md 7)
+    assert nominal.with_overrides({"sep.law": "dipole"}).sep_params() == SEPParams(
+        **{**dict(nominal.sep), "law": "dipole"}
     )
-    for name in ("gear-tuned", "gear-cluster", "soft-caps"):
+    for name in ("gear-tuned", "gear-cluster", "soft-caps", "bench"):
         assert load_profile(name).sep_params().law == "dipole"
 
 
