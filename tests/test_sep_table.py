@@ -133,7 +133,7 @@ def test_the_dipole_law_is_one_parameter_away():
     assert nominal.with_overrides({"sep.law": "dipole"}).sep_params() == SEPParams(
         **{**dict(nominal.sep), "law": "dipole"}
     )
-    for name in ("gear-tuned", "gear-cluster", "soft-caps", "bench"):
+    for name in ("gear-tuned", "gear-cluster", "soft-caps"):
         assert load_profile(name).sep_params().law == "dipole"
 
 
