@@ -478,8 +478,8 @@ def assemble_table(
     (:data:`TABLE_SREF_WIDTH_MM`, 0: the clearance of the face centres, smooth across alignment).
     The FEM poses were placed with the corner-keeping s_ref of the cap width, so the poses of a
     turned pair lie at c' = c + s_ref_cap(psi) - s_ref(psi); each (h, psi) line is resampled onto
-    the grid's clearances (PCHIP; below the line's first pose, where the corners would overlap,
-    the residual force is continued as a constant).
+    :func:`table_c_nodes` (PCHIP; below the line's first pose, where the corners would overlap,
+    the residual force is continued as a constant, and its h and psi derivatives are not fitted).
 
     Energies come from integrating the FEM force along the bisector (c) from c_lo (the
     second-largest clearance), beyond which the residual to the pole + induced model is 0. The
