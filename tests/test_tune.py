@@ -210,3 +210,29 @@ def test_tune_trial_runs_a_real_gear_trial():
     p = tune.decode([1.11, 0.3, 0.3, 1.0, 1.0, 1.0])
     out = tune.tune_trial({**p, "candidate": 0, "mc_seed": 1}, 0)
     assert out["outcome"] in ("success", "spun", "slid", "detached", "other") and "error" not in out
+
+
+def test_tune_searches_from_the_bench_profile_by_default(tmp_path, fake, capsys):
+    from donuts_mj.cli.main import main
+
+    seen: list[str] = []
+    orig = tune.tune_trial
+
+    def spy(params, seed):
+        seen.append(params["profile"])
+        return orig(params, seed)
+
+    tune.tune_trial = spy
+    try:
+        assert _tune(tmp_path, "--out", str(tmp_path / "s")) == 0
+    finally:
+        tune.tune_trial = orig
+    assert set(seen) == {"bench"}
+    text = (tmp_path / "s" / "tuned.toml").read_text()
+    assert "Searched from the bench profile" in text and "; bench " in text
+    assert load_profile(tmp_path / "s" / "tuned.toml").sep_params().law == load_profile("bench").sep_params().law
+    capsys.readouterr()
+    assert main(["tune", "--profile", "nosuch", "--out", str(tmp_path / "x"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "not a shipped profile" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()

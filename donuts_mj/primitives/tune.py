@@ -55,8 +55,8 @@ SPACE: tuple[tuple[str, float, float], ...] = (
 )
 
 
-def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed") -> dict[str, Any]:
-    """A decision vector -> trial parameters (see :data:`SPACE`)."""
+def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed", profile: str = "nominal") -> dict[str, Any]:
+    """A decision vector -> trial parameters (see :data:`SPACE`) on top of ``profile``."""
     v = {name: float(val) for (name, _, _), val in zip(SPACE, x, strict=True)}
     variant = GEAR_VARIANTS[int(math.floor(v["variant"]))]
     return {
@@ -73,7 +73,7 @@ def decode(x: Sequence[float], reading: str = "roll", hold: str = "fixed") -> di
         "hold": hold,
         "spread": True,
         "load_N": 0.0,
-        "profile": "nominal",
+        "profile": profile,
     }
 
 
@@ -115,10 +115,12 @@ def run_tune(
     seed: int = 0,
     reading: str = "roll",
     hold: str = "fixed",
+    profile: str = "nominal",
     options: RunnerOptions | None = None,
     log: Callable[[str], None] | None = None,
 ) -> TuneResult:
-    """Run the search; every generation is one resumable Sweep in ``out_dir``."""
+    """Run the search from ``profile`` (a shipped profile's name); every generation is one
+    resumable Sweep in ``out_dir``."""
     from scipy.optimize import differential_evolution
 
     from donuts_core.sweep import RunnerOptions, Sweep, trial_seed
@@ -137,6 +139,8 @@ def run_tune(
     seeds = [trial_seed(seed, k) for k in range(trials)]
     # what makes the candidates (a resume with other values is refused, naming them)
     settings = {"trials": trials, "popsize": popsize, "seed": seed, "reading": reading, "hold": hold}
+    if profile != "nominal":  # (searches from nominal stay resumable as they were stored)
+        settings["profile"] = profile
     evaluations: list[dict[str, Any]] = []
     gen = [0]
 
@@ -144,7 +148,7 @@ def run_tune(
         xs = [np.asarray(x, dtype=float) for x in xs]
         plist = []
         for c, x in enumerate(xs):
-            p = decode(x, reading, hold)
+            p = decode(x, reading, hold, profile)
             for s in seeds:
                 plist.append({**p, "candidate": c, "mc_seed": s})
         name = f"gen{gen[0]:03d}"
@@ -156,7 +160,7 @@ def run_tune(
             rows = [r for r in run.results if r.params.get("candidate") == c]
             ok = sum(1 for r in rows if r.ok and (r.result or {}).get("outcome") == "success")
             rate = ok / max(1, len(rows))
-            p = decode(x, reading, hold)
+            p = decode(x, reading, hold, profile)
             charges = build("gear", reading, p["variant"]).total_charges
             score = -rate + 0.01 * charges / 11.0
             evaluations.append(
@@ -365,13 +369,15 @@ def install_target(name: str, force: bool, *, option: str | None = None, schedul
 
 
 def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Path:
-    """Write a profile TOML: nominal.toml with the tuned values substituted (sources say TUNED)."""
+    """Write a profile TOML: the searched profile (``params['profile']``, a shipped one) with the
+    tuned values substituted (sources say TUNED)."""
     from donuts_core.fileio import atomic_write_text
     from donuts_mj.model.params import load_profile, render_profile
 
-    nominal = load_profile("nominal")
+    base_name = str(params.get("profile", "nominal"))
+    base = load_profile(base_name)
     ms = float(params.get("mass_scale", 1.0))
-    m = nominal.mass
+    m = base.mass
     values = dict(params.get("overrides", {}))
     values.update(
         {
@@ -384,9 +390,13 @@ def write_profile(path: str | Path, params: Mapping[str, Any], note: str) -> Pat
     header = (
         f"# {name}: written by `donuts tune` (donuts_mj/primitives/tune.py). The physical values found for\n"
         f"# the most reliable gear-like move; the schedule (variant, time_scale) is in {name}.schedule.json.\n"
-        "# The nominal profile (nominal.toml) keeps the paper's numbers.\n"
+        f"# Searched from the {base_name} profile; the nominal profile (nominal.toml) keeps the paper's numbers.\n"
     )
-    text = render_profile("nominal", values, lambda key, old: f"TUNED by donuts tune ({note}); nominal {old}", header)
+
+    def source(key: str, old: str) -> str:
+        return f"TUNED by donuts tune ({note}); {base_name} {old}"
+
+    text = render_profile(base_name, values, source, header)
     path = Path(path)
     atomic_write_text(path, text)
     sched = {

@@ -53,6 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="geometric reading of the gear-like move (docs/primitives.md)",
     )
     parser.add_argument(
+        "--profile",
+        default="bench",
+        metavar="NAME",
+        help="shipped profile the search starts from (bench: the bench calibration, docs/calibration.md)",
+    )
+    parser.add_argument(
         "--hold",
         default=None,
         choices=("fixed", "back", "cluster", "free"),
@@ -107,6 +113,12 @@ def _outputs(args: argparse.Namespace) -> tuple[Path, Path, Path, Path | None]:
     runs = Path(args.runs) if args.runs else folder / "runs"
     check_writable(runs, "--runs", folder=True)
     args.runs = str(runs)
+    if not args.refine:
+        from donuts_mj.primitives.tune import profiles_dir
+
+        if not (profiles_dir() / f"{args.profile}.toml").is_file():
+            shipped = ", ".join(sorted(p.stem for p in profiles_dir().glob("*.toml")))
+            raise DonutsError(f"--profile {args.profile!r}: not a shipped profile (one of {shipped})")
     dest = None
     if args.install is not None:
         from donuts_mj.primitives.tune import install_target
@@ -149,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         reading=args.reading,
         hold=args.hold or "fixed",
+        profile=args.profile,
         options=RunnerOptions.from_args(args),
     )
     lo, hi = noise_band(res.best_rate, args.trials)
