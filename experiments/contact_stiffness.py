@@ -16,7 +16,15 @@ force during the step in which it flies, so it arrives deep inside its partner; 
 on how fast the contact pushes back (its time constant) and on the step. Deep enough and two rim
 capsules cross axes, their normal turns vertical and a module climbs onto its neighbours.
 
-Writes OUT/contact_stiffness.json and .md. ``--quick``: 1 move, settings 5:1 and 2.5:1.
+``--probes TC ...`` (ms, dt 1 ms) also measures what limits the stiffness, on single modules
+and a bonded pair (the scenes of ``tests/test_physics_invariants.py``): how high a module rises
+while pushed across the table at twice its friction limit for 0.3 s (MuJoCo's convex contact
+lifts sliding feet); how a module spun to 20 rad/s decelerates against Coulomb's mu m g r_foot / I;
+and, for a magnet-bonded pair started 1 deg off its site and turned -3 deg, the lowest table load
+fraction and the largest yaw rate over 2 s after a 0.2 s settle, under both SEP laws.
+
+Writes OUT/contact_stiffness.json and .md. ``--quick``: 1 move, settings 5:1 and 2.5:1, probes at
+2.5 ms.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from donuts_core.args import positive_int
+from donuts_core.args import positive_float, positive_int
 from experiments.common import base_parser, run_main, write_json
 
 DEFAULT_NUMERICS = ((5.0, 1.0), (3.0, 1.0), (2.5, 1.0), (2.0, 1.0), (1.0, 0.5))
@@ -123,6 +131,122 @@ def one_move(move_index: int, tc_ms: float, dt_ms: float) -> dict[str, Any]:
     }
 
 
+def _profile_at(tc_ms: float, law: str = "dipole"):
+    from donuts_mj.model.params import load_profile
+
+    return load_profile("nominal").with_overrides({"numerics.contact_timeconst_s": tc_ms * 1e-3, "sep.law": law})
+
+
+def slide_rise(tc_ms: float) -> dict[str, float]:
+    """A module pushed at its centre of mass with twice its friction limit for 0.3 s."""
+    import mujoco
+
+    from donuts_core.constants import GRAVITY_M_PER_S2
+    from donuts_mj.model.collective import Layout, build_collective
+
+    prof = _profile_at(tc_ms)
+    col = build_collective(Layout.of([[0.0, 0.0]]), prof)
+    m, d = col.model, col.make_data()
+    qz = m.jnt_qposadr[m.joint("m00_root_z").id]
+    bodies = np.nonzero(col.handles.body_module == 0)[0]
+    mass = m.body_mass[bodies].sum()
+    for _ in range(50):
+        mujoco.mj_step(m, d)
+    d.xfrc_applied[bodies, 0] = 2.0 * prof.friction.table * mass * GRAVITY_M_PER_S2 * m.body_mass[bodies] / mass
+    rise = 0.0
+    for _ in range(int(round(0.3 / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+        rise = max(rise, float(d.qpos[qz]))
+    speed = float(d.qvel[m.jnt_dofadr[m.joint("m00_root_x").id]])
+    return {"slide_rise_mm": round(rise * 1e3, 3), "slide_speed_m_per_s": round(speed, 3)}
+
+
+def spin_decel(tc_ms: float) -> dict[str, float]:
+    """A module given 20 rad/s about its axis: measured deceleration / Coulomb's over 60 ms."""
+    import mujoco
+
+    from donuts_core.constants import GRAVITY_M_PER_S2
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.readback import module_inertia_z
+
+    prof = _profile_at(tc_ms)
+    col = build_collective(Layout.of([[0.0, 0.0]]), prof)
+    m, d = col.model, col.make_data()
+    for _ in range(50):
+        mujoco.mj_step(m, d)
+    dof = m.jnt_dofadr[m.joint("m00_root_yaw").id]
+    d.qvel[dof] = 20.0
+    inertia, mass = module_inertia_z(m, d, col.handles, 0)
+    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
+    r_foot = float(np.mean(np.linalg.norm(d.geom_xpos[feet, :2] - d.subtree_com[1, :2], axis=1)))
+    predicted = prof.friction.table * mass * GRAVITY_M_PER_S2 * r_foot / inertia
+    t, w = [], []
+    for _ in range(60):
+        mujoco.mj_step(m, d)
+        t.append(d.time)
+        w.append(d.qvel[dof])
+    return {"spin_decel_over_coulomb": round(float(-np.polyfit(t, w, 1)[0] / predicted), 3)}
+
+
+def bonded_pair(tc_ms: float, law: str) -> dict[str, float]:
+    """Pivot SEP 0 north against mover SEP 6 south, the mover 1 deg off its site, turned -3 deg."""
+    import math
+
+    from donuts_core.constants import N_CONNECTORS
+    from donuts_mj.magnets.bank import SEPBank
+    from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.readback import ContactProbe
+    from donuts_mj.sim import Simulation
+
+    prof = _profile_at(tc_ms, law)
+    a = math.radians(1.0)
+    col = build_collective(
+        Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]], [0.0, math.radians(-3.0)]), prof
+    )
+    levels = np.zeros((2, N_CONNECTORS))
+    levels[0, 0], levels[1, 6] = 1.0, -1.0
+    sim = Simulation(col.model, col.make_data(), prof, SEPBank(2, prof.sep_params(), levels), col.handles)
+    m, d = col.model, sim.data
+    probe = ContactProbe(m, col.handles)
+    yaw = [m.jnt_dofadr[m.joint(f"m{i:02d}_root_yaw").id] for i in range(2)]
+    sim.run_until(0.2)
+    table, spin = np.inf, 0.0
+    for _ in range(200):
+        sim.step(10)
+        table = min(table, float(probe.read(d, pair=(0, 1)).table_normal_frac.min()))
+        spin = max(spin, float(np.abs(d.qvel[yaw]).max()))
+    return {f"pair_{law}_min_table_frac": round(table, 3), f"pair_{law}_max_yaw_rad_per_s": round(spin, 4)}
+
+
+def probe_row(tc_ms: float) -> dict[str, Any]:
+    return {
+        "contact_timeconst_ms": tc_ms,
+        **slide_rise(tc_ms),
+        **spin_decel(tc_ms),
+        **bonded_pair(tc_ms, "dipole"),
+        **bonded_pair(tc_ms, "table"),
+    }
+
+
+def probes_md(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "",
+        "## What limits the stiffness (single module, bonded pair; dt 1 ms)",
+        "",
+        "| contact tc ms | rise while sliding mm (speed m/s) | spin deceleration / Coulomb | bonded pair, dipole law:"
+        " min table fraction / max yaw rad/s | bonded pair, table law |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['contact_timeconst_ms']:g} | {r['slide_rise_mm']:.2f} ({r['slide_speed_m_per_s']:.2f}) | "
+            f"{r['spin_decel_over_coulomb']:.3f} | {r['pair_dipole_min_table_frac']:.3f} / "
+            f"{r['pair_dipole_max_yaw_rad_per_s']:.4f} | {r['pair_table_min_table_frac']:.3f} / "
+            f"{r['pair_table_max_yaw_rad_per_s']:.4f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def summary_md(rows: list[dict[str, Any]], cmd: str) -> str:
     lines = [
         "# Contact stiffness against the SEP pull (TS1, 6 modules, full dynamics)",
@@ -155,8 +279,17 @@ def main(argv: list[str] | None = None) -> int:
         metavar="TC:DT",
         help="contact time constant and timestep (ms), e.g. 2:1",
     )
+    p.add_argument(
+        "--probes",
+        type=positive_float,
+        nargs="*",
+        default=[],
+        metavar="TC",
+        help="contact time constants (ms) for the table and bonded-pair probes (--quick: 2.5)",
+    )
     args = p.parse_args(argv)
     settings = QUICK_NUMERICS if args.quick else args.numerics
+    probe_tcs = [2.5] if args.quick else list(args.probes)
     moves = 1 if args.quick else args.moves
     out = Path(args.out)
     rows = []
@@ -164,10 +297,14 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(moves):
             rows.append(one_move(k, tc, dt))
             print(f"  tc {tc:g} ms dt {dt:g} ms move {k}: {rows[-1]}", flush=True)
+    probe_rows = []
+    for tc in probe_tcs:
+        probe_rows.append(probe_row(tc))
+        print(f"  probes tc {tc:g} ms: {probe_rows[-1]}", flush=True)
     cmd = "python -m experiments.contact_stiffness " + " ".join(sys.argv[1:] if argv is None else argv)
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "contact_stiffness.json", {"command": cmd, "rows": rows})
-    (out / "contact_stiffness.md").write_text(summary_md(rows, cmd))
+    write_json(out / "contact_stiffness.json", {"command": cmd, "rows": rows, "probes": probe_rows})
+    (out / "contact_stiffness.md").write_text(summary_md(rows, cmd) + (probes_md(probe_rows) if probe_rows else ""))
     print(f"  wrote {out}/contact_stiffness.json, .md")
     return 0
 

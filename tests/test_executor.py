@@ -506,6 +506,10 @@ def test_contact_stiffness_quick(tmp_path: Path, capsys) -> None:
     assert set(by_tc) == {5.0, 2.5}
     assert 0.0 < by_tc[2.5]["max_penetration_mm"] < by_tc[5.0]["max_penetration_mm"]
     assert "| 2.5 | 1 | 1 |" in (tmp_path / "contact_stiffness.md").read_text()
+    (probe,) = json.loads((tmp_path / "contact_stiffness.json").read_text())["probes"]
+    assert probe["contact_timeconst_ms"] == 2.5 and 0.0 < probe["slide_rise_mm"] < 5.0
+    assert 0.9 < probe["spin_decel_over_coulomb"] < 1.1  # the invariant test's 10 %
+    assert probe["pair_table_min_table_frac"] >= 0.95 and probe["pair_dipole_min_table_frac"] >= 0.95
     with pytest.raises(SystemExit):
         main(["--numerics", "1:1", "--out", str(tmp_path)])
     assert "TC >= 2 DT" in capsys.readouterr().err
