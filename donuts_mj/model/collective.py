@@ -275,10 +275,16 @@ def collective_spec(
         check_layout(layout)
     R = profile.geometry.radius_m
     spec = world_spec(profile, floor=floor)
-    module_xml = render_module_xml(profile)
+    # One template of each kind, copied per module: parsing (and, for a frozen module, deleting
+    # its joints) costs ~30 ms a module, a copy ~0.5 ms; the executor rebuilds a scene every move.
     frozen_set = set(frozen)
+    dynamic_template = mujoco.MjSpec.from_string(render_module_xml(profile))
+    static_template = static_module_spec(profile) if frozen_set else None
     for i, ((cx, cy), th) in enumerate(zip(layout.centres_R, layout.thetas_rad, strict=True)):
-        child = static_module_spec(profile) if i in frozen_set else mujoco.MjSpec.from_string(module_xml)
+        if i in frozen_set and static_template is not None:
+            child = static_template.copy()
+        else:
+            child = dynamic_template.copy()
         frame = spec.worldbody.add_frame(pos=[cx * R, cy * R, 0.0], quat=list(quat_z(float(th))))
         spec.attach(child, prefix=f"m{i:02d}_", frame=frame)
     for k, poly in enumerate(layout.obstacles_R):
