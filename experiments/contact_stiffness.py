@@ -91,7 +91,7 @@ def one_move(move_index: int, tc_ms: float, dt_ms: float) -> dict[str, Any]:
     monitor = _Monitor()
 
     class MonitoredExecutor(Executor):  # an experiment-only hook: read the contacts after every step
-        def _simulate(self, scene, tracker, t_max, t_min, log_index):  # type: ignore[no-untyped-def]
+        def _simulate(self, scene, tracker, t_max, t_min, log_index, **kw):  # type: ignore[no-untyped-def]
             sim = scene.sim
             m = sim.model
             qz = np.array([m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.endswith("root_z")])
@@ -104,7 +104,7 @@ def one_move(move_index: int, tc_ms: float, dt_ms: float) -> dict[str, Any]:
 
             sim.step = monitored  # type: ignore[method-assign]
             try:
-                return super()._simulate(scene, tracker, t_max, t_min, log_index)
+                return super()._simulate(scene, tracker, t_max, t_min, log_index, **kw)
             finally:
                 sim.step = step  # type: ignore[method-assign]
 

@@ -513,3 +513,77 @@ def test_contact_stiffness_quick(tmp_path: Path, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["--numerics", "1:1", "--out", str(tmp_path)])
     assert "TC >= 2 DT" in capsys.readouterr().err
+
+
+class _FrameLog:
+    """A recorder that keeps what the executor shows it: (timeline s, move index, centres)."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[float, int | None, list[float]]] = []
+
+    def log_scene(self, scenario, planned_centers=None) -> None:  # noqa: ARG002
+        pass
+
+    def log_sim(self, sim, move_index=None, goal_R=None, module_ids=None) -> None:  # noqa: ARG002
+        from donuts_mj.model.readback import module_centres_m
+
+        c = module_centres_m(sim.data, sim.handles)
+        self.frames.append((round(float(sim.data.time), 9), move_index, np.round(c, 9).ravel().tolist()))
+
+    def log_event(self, text, level="INFO") -> None:  # noqa: ARG002
+        pass
+
+    def log_frame(self, sim) -> None:  # noqa: ARG002
+        pass
+
+
+def _execute_with_lookahead(plan: Path, lookahead: int, **overrides):
+    from donuts_mj.execution.executor import Executor, ExecutorSettings
+    from donuts_mj.execution.run import load_inputs
+
+    scenario, moves, plan_doc, profile, prim = load_inputs(plan, "gear-tuned", overrides, "auto")
+    rec = _FrameLog()
+    settings = ExecutorSettings(max_replans=0, max_retries=1, lookahead=lookahead)
+    ex = Executor(scenario, moves, plan_doc, profile, prim, settings, recording=rec)
+    doc = ex.run()
+    for r in doc["moves"]:
+        r.pop("wall_s")
+        for a in r["attempts"]:
+            a.pop("wall_s")
+    return doc, rec.frames
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pull", [None, "0.05"], ids=["achieved", "failing"])
+def test_lookahead_executes_exactly_as_in_line(tmp_path: Path, pull) -> None:
+    """Moves run on worker threads ahead of time give the same execution, move records and recorded
+    frames as one move after the other: when the moves are achieved (the speculation is used) and
+    when the first one fails (the speculation, made on its success, is discarded)."""
+    plan = _ts1_4_plan(tmp_path, 3)
+    overrides = {} if pull is None else {"sep.pull_at_contact_N": pull}
+    seq, seq_frames = _execute_with_lookahead(plan, 1, **overrides)
+    par, par_frames = _execute_with_lookahead(plan, 2, **overrides)
+    assert seq["settings"]["lookahead"] == 1 and par["settings"]["lookahead"] == 2
+    assert par["moves"] == seq["moves"]
+    assert {k: v for k, v in par["summary"].items() if "wall" not in k} == {
+        k: v for k, v in seq["summary"].items() if "wall" not in k
+    }
+    assert par_frames == seq_frames and len(seq_frames) > 10
+    times = [t for t, _, _ in seq_frames]
+    assert times == sorted(times)  # one timeline over the moves, in order
+    achieved = [r["achieved"] for r in seq["moves"]]
+    assert achieved == ([True] * 3 if pull is None else [False])
+    # moves 2 and 3 ran ahead and were used; after the failed first move the one ahead is dropped
+    assert par["speculations"] == ({"used": 2, "discarded": 0} if pull is None else {"used": 0, "discarded": 1})
+    assert seq["speculations"] == {"used": 0, "discarded": 0}
+
+
+def test_lookahead_setting_is_checked() -> None:
+    from donuts_core.errors import DonutsError
+    from donuts_mj.execution.executor import resolve_lookahead
+    from donuts_mj.execution.settings import ExecutorSettings
+
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(DonutsError, match="lookahead"):
+            ExecutorSettings(lookahead=bad)
+    assert resolve_lookahead(3) == 3 and resolve_lookahead(None) in (1, 2)

@@ -45,10 +45,14 @@ module); :meth:`Executor.document` is the ``execution.json`` object (schema in d
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Protocol, cast
 
 import numpy as np
 
@@ -57,6 +61,7 @@ from donuts_mj.execution.lattice import _wrap_deg, snap_angle, snap_module
 from donuts_mj.execution.neighbourhood import LocalScene, build_local_scene, choose_modules
 from donuts_mj.execution.pulses import PlannedPulses, facing_sep, initial_bond_levels, move_pulses
 from donuts_mj.execution.settings import ExecutorSettings
+from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.params import Profile
 from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
 from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
@@ -68,6 +73,7 @@ from planners.world import CW, Collective, Move
 
 SCHEMA = "donuts-execution/1"
 SAMPLE_S = 0.01  # s, how often the mover is measured during a move
+RECORD_EVERY = 5  # samples between two recorded frames (50 ms of simulated time)
 
 
 class RunRecorder(Protocol):
@@ -184,6 +190,101 @@ class Attempt:
     charges: np.ndarray
     scene: LocalScene
     reference: tuple[float, float, float, float]
+    levels_after: np.ndarray  # (N, 12) the collective's SEP levels after the attempt
+    frames: list[_Frame] = field(default_factory=list)  # for the recording, replayed in order
+
+
+@dataclass(frozen=True)
+class _State:
+    """What a move's scene is built from: kinematic centres (R), orientations (rad), SEP levels."""
+
+    centres_R: np.ndarray
+    thetas_rad: np.ndarray
+    levels: np.ndarray
+
+    def same(self, other: _State) -> bool:
+        return (
+            np.array_equal(self.centres_R, other.centres_R)
+            and np.array_equal(self.thetas_rad, other.thetas_rad)
+            and np.array_equal(self.levels, other.levels)
+        )
+
+
+class _BankView:
+    """The recorder's view of a scene's SEP bank while its frames are replayed (one per scene, so
+    the recorder sees one bank per scene, as when it logged live)."""
+
+    def __init__(self) -> None:
+        self.levels = np.zeros(0)
+        self.charges_per_module = np.zeros(0)
+
+
+@dataclass
+class _Frame:
+    """One recorded instant of a scene: enough to restore its MuJoCo state and what the recorder
+    reads from a :class:`Simulation` (``model``, ``data``, ``handles``, ``sep_bank``,
+    ``last_sep_force_N``)."""
+
+    scene: LocalScene
+    time_s: float  # scene time
+    qpos: np.ndarray
+    qvel: np.ndarray
+    levels: np.ndarray
+    charges: np.ndarray
+    force_N: np.ndarray
+
+    @staticmethod
+    def capture(scene: LocalScene) -> _Frame:
+        sim = scene.sim
+        return _Frame(
+            scene,
+            float(sim.data.time),
+            sim.data.qpos.copy(),
+            sim.data.qvel.copy(),
+            np.array(scene.bank.levels, dtype=float),
+            np.array(scene.bank.charges_per_module, dtype=float),
+            np.array(sim.last_sep_force_N, dtype=float),
+        )
+
+
+class _Replay:
+    """A scene restored to a recorded frame, shaped like the :class:`Simulation` the recorder reads."""
+
+    def __init__(self, scene: LocalScene) -> None:
+        import mujoco
+
+        self.model = scene.sim.model
+        self.data = mujoco.MjData(self.model)
+        self.handles = scene.sim.handles
+        self.sep_bank = _BankView()
+        self.last_sep_force_N = np.zeros((0, 2))
+
+    def show(self, frame: _Frame, timeline_s: float) -> None:
+        import mujoco
+
+        d = self.data
+        d.qpos[:] = frame.qpos
+        d.qvel[:] = frame.qvel
+        mujoco.mj_forward(self.model, d)
+        d.time = timeline_s
+        self.sep_bank.levels = frame.levels
+        self.sep_bank.charges_per_module = frame.charges
+        self.last_sep_force_N = frame.force_N
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+
+@dataclass
+class _Speculation:
+    """A move's first attempt running on a worker thread from a given (possibly predicted) state."""
+
+    move: Move
+    start: _State
+    after: _State | None  # the state it leaves when achieved as planned (None: not predictable)
+    cancel: threading.Event
+    future: Future
 
 
 class Interrupted(Exception):
@@ -252,45 +353,63 @@ class Executor:
         self.radius = float(self.plan.get("params", {}).get("convergence_radius", CONVERGENCE_RADIUS))
         self._plan_converged = bool(self.plan.get("converged", True))  # of the plan executed now (re-plans update it)
         self.sample_every = 1
+        self.lookahead = resolve_lookahead(self.settings.lookahead)
+        self._pool: ThreadPoolExecutor | None = None
+        self._specs: deque[_Speculation] = deque()
+        self._replays: dict[int, tuple[LocalScene, _Replay]] = {}
+        self._upcoming: Sequence[Move] = ()
+        self.speculations = {"used": 0, "discarded": 0}  # first attempts run ahead (lookahead > 1)
 
     # -- one physical attempt --------------------------------------------------------------------
+    def _state(self) -> _State:
+        return _State(self.col.centers.copy(), self.thetas.copy(), self.levels.copy())
+
+    def _pulses(self, move: Move, state: _State) -> tuple[list[PlannedPulses], dict[str, Any]]:
+        col = Collective(state.centres_R, self.col.obstacles)
+        return move_pulses(
+            self.prim,
+            move,
+            state.centres_R,
+            state.thetas_rad,
+            state.levels,
+            col.neighbours(move.module),
+            lead_s=self.settings.lead_s,
+            pulse_s=self.profile.sep_params().pulse_s,
+        )
+
     def _attempt(
         self,
         move: Move,
         log_index: int,
         scene: LocalScene | None = None,
         ref: tuple[float, float, float, float] | None = None,
+        *,
+        state: _State | None = None,
+        cancel: threading.Event | None = None,
     ) -> Attempt:
-        """One physical try of ``move``: a new local scene, or (a retry) the previous one, continued."""
+        """One physical try of ``move`` from ``state`` (default: the executor's): a new local scene,
+        whose simulated time starts at 0, or (a retry) the previous one, continued. A pure function
+        of the state, the move and the settings (it changes nothing of the executor), so that it can
+        run on a worker thread (:meth:`_speculate`) with the same result as in line."""
         s = self.settings
-        col = self.col
+        state = state or self._state()
         m, p = move.module, move.pivot
-        adjacency = [col.neighbours(i) for i in range(col.n)]
-        pulses, info = move_pulses(
-            self.prim,
-            move,
-            col.centers,
-            self.thetas,
-            self.levels,
-            adjacency[m],
-            lead_s=s.lead_s,
-            pulse_s=self.profile.sep_params().pulse_s,
-        )
+        pulses, info = self._pulses(move, state)
         compile_s = 0.0
         if scene is None:
-            dyn, static = choose_modules(col.centers, adjacency, m, p, s.hops, s.static_reach_R)
+            col = Collective(state.centres_R, self.col.obstacles)
+            adjacency = [col.neighbours(i) for i in range(col.n)]
+            dyn, static = choose_modules(state.centres_R, adjacency, m, p, s.hops, s.static_reach_R)
             scene = build_local_scene(
-                col.centers,
-                self.thetas,
-                self.levels,
+                state.centres_R,
+                state.thetas_rad,
+                state.levels,
                 self.profile,
                 dyn,
                 static,
                 self.scenario.obstacles,
                 ramp=self.prim.ramp,
             )
-            scene.sim.data.time = self.sim_s  # one continuous simulated timeline over the execution
-            scene.bank.advance(self.sim_s)
             compile_s = scene.compile_s
         sim, bank, local = scene.sim, scene.bank, scene.local_of
         t_off = float(sim.time)
@@ -299,33 +418,49 @@ class Executor:
             bank.schedule(t_off + q.t_s, local[q.module], q.seps, q.kind, q.count)
         tracker = _MoveTracker.start(sim, local[m], local[p], ref)
         t_sched = t_off + info["schedule_end_s"]
+        frames: list[_Frame] = []
         err, interrupted, wall = self._simulate(
-            scene, tracker, t_sched + self.prim.settle_s, t_sched + s.settle_min_s, log_index
+            scene,
+            tracker,
+            t_sched + self.prim.settle_s,
+            t_sched + s.settle_min_s,
+            log_index,
+            cancel=cancel,
+            frames=frames if self.recording is not None else None,
         )
         res = self._move_result(scene, tracker, info, err, interrupted, wall, compile_s, t_off)
-        dq = self._take_back_levels(scene, charges0)
-        return Attempt(res, pulses, info, dq, scene, tracker.reference())
+        levels_after, dq = self._take_back_levels(scene, charges0, state.levels)
+        return Attempt(res, pulses, info, dq, scene, tracker.reference(), levels_after, frames)
 
     def _simulate(
-        self, scene: LocalScene, tracker: _MoveTracker, t_max: float, t_min: float, log_index: int
+        self,
+        scene: LocalScene,
+        tracker: _MoveTracker,
+        t_max: float,
+        t_min: float,
+        log_index: int,
+        *,
+        cancel: threading.Event | None = None,
+        frames: list[_Frame] | None = None,
     ) -> tuple[str, bool, float]:
         """Step the scene until ``t_max`` (or, after ``t_min``, until the mover rests); returns
-        (physics error or "", interrupted, wall seconds)."""
-        s, sim, rec = self.settings, scene.sim, self.recording
+        (physics error or "", interrupted, wall seconds). ``frames``: collect the instants the
+        recording shows (replayed by :meth:`_replay` once the attempt is taken); ``cancel``: a
+        discarded speculation stops (as interrupted)."""
+        s, sim = self.settings, scene.sim
         chunk = max(1, int(round(SAMPLE_S / sim.model.opt.timestep)))
         dt = chunk * sim.model.opt.timestep
         t_wall = time.perf_counter()
         k = 0
         try:
             while sim.time < t_max - 1e-9:
-                if self.should_stop():
+                if self.should_stop() or (cancel is not None and cancel.is_set()):
                     return "", True, time.perf_counter() - t_wall
                 sim.step(chunk)
                 k += 1
                 speed, spin = tracker.update(sim, dt)
-                if rec is not None and k % 5 == 0:
-                    rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal, module_ids=scene.global_ids)
-                    rec.log_frame(sim)
+                if frames is not None and k % RECORD_EVERY == 0:
+                    frames.append(_Frame.capture(scene))
                 if s.early_stop and sim.time >= t_min and speed < s.rest_speed_m_per_s and spin < s.rest_spin_rad_per_s:
                     break
         except PhysicsInstability as exc:
@@ -370,7 +505,6 @@ class Executor:
         thetas = {g: float(th_all[local[g]]) for g in scene.dynamic}
         touch = sorted({scene.global_ids[j if i == lm else i] for (i, _, j, _) in touching if lm in (i, j)})
         dt_sim = float(sim.time) - t_off
-        self.sim_s += dt_sim
         return MoveResult(
             outcome,
             bool(achieved),
@@ -390,17 +524,99 @@ class Executor:
             tracker.lift_m * 1000.0,
         )
 
-    def _take_back_levels(self, scene: LocalScene, charges0: np.ndarray) -> np.ndarray:
-        """The scene's SEP levels into the collective's; returns the charges per collective module."""
+    @staticmethod
+    def _take_back_levels(
+        scene: LocalScene, charges0: np.ndarray, levels: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The collective's ``levels`` with the scene's SEP levels put back, and the charges per
+        collective module the attempt used."""
         bank = scene.bank
         lv = bank.levels
-        for li, g in enumerate(scene.global_ids):
-            self.levels[g] = lv[li]
-        dq = np.zeros(self.col.n, dtype=np.int64)
+        out = np.array(levels, dtype=float, copy=True)
+        dq = np.zeros(len(out), dtype=np.int64)
         ch = bank.charges_per_module - charges0
         for li, g in enumerate(scene.global_ids):
+            out[g] = lv[li]
             dq[g] += int(ch[li])
-        return dq
+        return out, dq
+
+    # -- recording -------------------------------------------------------------------------------
+    def _replay(self, att: Attempt, timeline0_s: float, log_index: int) -> None:
+        """Log an attempt's frames to the recording, its scene time shifted onto the execution's
+        timeline (``timeline0_s`` = the timeline at scene time 0)."""
+        rec = self.recording
+        if rec is None or not att.frames:
+            return
+        view = self._replays.get(id(att.scene))
+        if view is None or view[0] is not att.scene:
+            view = (att.scene, _Replay(att.scene))
+            self._replays = {id(att.scene): view}  # one scene at a time: a retry continues it
+        replay = view[1]
+        for fr in att.frames:
+            replay.show(fr, timeline0_s + fr.time_s)
+            sim = cast(Simulation, replay)  # duck-typed: what the recorder reads of a Simulation
+            rec.log_sim(sim, move_index=log_index, goal_R=self.scenario.goal, module_ids=att.scene.global_ids)
+            rec.log_frame(sim)
+        att.frames.clear()
+
+    # -- speculation: the next moves' first attempts on worker threads ---------------------------
+    def _predict(self, move: Move, state: _State) -> _State | None:
+        """The state ``move`` leaves when it is achieved as planned: the kinematic move applied,
+        the mover turned by the primitive's expected turn (snapped, as :meth:`_execute_one` does),
+        the SEP levels after its pulses (the bank is deterministic bookkeeping: it needs no
+        physics) and the new contacts bonded. None when the move is not legal from ``state``."""
+        col = Collective(state.centres_R, self.col.obstacles)
+        if col.block_reason(move) is not None:
+            return None
+        pulses, info = self._pulses(move, state)
+        bank = SEPBank(col.n, self.profile.sep_params(), state.levels, ramp=self.prim.ramp)
+        for q in pulses:
+            bank.schedule(q.t_s, q.module, q.seps, q.kind, q.count)
+        bank.advance(info["schedule_end_s"] + self.settings.settle_min_s)
+        levels = np.array(bank.levels, dtype=float)
+        after = col.after(move, check=False)
+        thetas = state.thetas_rad.copy()
+        m = move.module
+        thetas[m] = snap_angle(thetas[m] + math.radians(info["expected_turn_deg"]))
+        if self.settings.bond_new_contacts:
+            levels, _ = bonded_levels(after, thetas, levels, m, move.pivot)
+        return _State(after.centers.copy(), thetas, levels)
+
+    def _launch(self, move: Move, state: _State) -> _Speculation:
+        assert self._pool is not None
+        cancel = threading.Event()
+        future = self._pool.submit(self._attempt, move, -1, state=state, cancel=cancel)
+        return _Speculation(move, state, self._predict(move, state), cancel, future)
+
+    def _cancel_speculations(self) -> None:
+        for spec in self._specs:
+            spec.cancel.set()
+        self.speculations["discarded"] += len(self._specs)
+        self._specs.clear()
+
+    def _claim(self, move: Move, queue: Sequence[Move]) -> Attempt | None:
+        """The first attempt of ``move`` from the current state, run on a worker thread while the
+        next ``lookahead - 1`` moves of ``queue`` start from the states they would find if the
+        moves before them are achieved as planned. A speculation is used only when it started from
+        exactly the current state (so the result is the one an in-line attempt gives); the others
+        are cancelled. None with ``lookahead`` 1 (the attempt runs in line)."""
+        if self._pool is None:
+            return None
+        cur = self._state()
+        if self._specs and self._specs[0].move == move and self._specs[0].start.same(cur):
+            spec = self._specs.popleft()
+            self.speculations["used"] += 1
+        else:
+            self._cancel_speculations()
+            spec = self._launch(move, cur)
+        state = self._specs[-1].after if self._specs else spec.after
+        i = len(self._specs)
+        while len(self._specs) < self.lookahead - 1 and i < len(queue) and state is not None:
+            nxt = self._launch(queue[i], state)
+            self._specs.append(nxt)
+            state = nxt.after
+            i += 1
+        return cast(Attempt, spec.future.result())
 
     # -- the loop --------------------------------------------------------------------------------
     def run(self, progress: Callable[[int, int, dict], None] | None = None) -> dict:
@@ -413,6 +629,8 @@ class Executor:
         pos_in_plan = 0
         visits: dict[bytes, int] = {}  # kinematic state -> times an achieved move led to it
         self.status = "running"
+        if self.lookahead > 1:
+            self._pool = ThreadPoolExecutor(self.lookahead, thread_name_prefix="donuts-move")
         if self.recording is not None:
             try:
                 self.recording.log_scene(self.scenario, planned_centers=self.plan.get("centers"))
@@ -449,6 +667,7 @@ class Executor:
                         version += 1
                         pos_in_plan = 0
                         continue
+                    self._upcoming = queue  # the moves after this one, for the lookahead
                     record = self._execute_one(move, version, pos_in_plan)
                     if record["achieved"]:
                         reached = self.col.state_key()
@@ -492,11 +711,18 @@ class Executor:
             self.error = f"{type(exc).__name__}: {exc}"
             raise
         finally:
+            self._cancel_speculations()
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+                self._pool = None
             self.wall_s = time.perf_counter() - self.wall_start
             self._emit(None)
         return self.document()
 
     def _execute_one(self, move: Move, version: int, pos_in_plan: int) -> dict:
+        """Execute ``move`` with its retries (its first attempt on a worker thread when the
+        lookahead is on, :meth:`_claim`) and leave its record; the state (kinematic, levels,
+        orientations) is updated."""
         s = self.settings
         col = self.col
         m = move.module
@@ -517,9 +743,19 @@ class Executor:
                 f"move {rec_index}: module {m} about {move.pivot} {'cw' if move.direction == CW else 'ccw'}"
             )
         scene = ref = None
+        timeline0 = self.sim_s  # the execution's simulated timeline at the scene's time 0
+        first = self._claim(move, self._upcoming)
         while True:
-            att = self._attempt(move, rec_index, scene, ref)
+            if first is not None:
+                att, first = first, None
+            else:
+                att = self._attempt(move, rec_index, scene, ref)
             res, pulses, info, dq, scene, ref = att.result, att.pulses, att.info, att.charges, att.scene, att.reference
+            self.levels = att.levels_after
+            self.sim_s += res.sim_s
+            self._replay(att, timeline0, rec_index)
+            if not res.achieved:
+                self._cancel_speculations()  # they assumed this move achieved
             charges += dq
             wall += res.wall_s + res.compile_s
             sim_s += res.sim_s
@@ -640,18 +876,7 @@ class Executor:
 
     def _bond_contacts(self, m: int, pivot: int, record: dict) -> None:
         """Bond the mover's new kinematic contacts N-S (bookkeeping: 5 charges per SEP set)."""
-        extra = np.zeros(self.col.n, dtype=np.int64)
-        for q in self.col.neighbours(m):
-            if q == pivot:
-                continue
-            v = self.col.centers[q] - self.col.centers[m]
-            a = math.atan2(v[1], v[0])
-            km, kq = facing_sep(self.thetas[m], a), facing_sep(self.thetas[q], a + math.pi)
-            lo, hi = (m, q) if m < q else (q, m)
-            for mod, k, want in ((lo, km if lo == m else kq, 1.0), (hi, kq if hi == q else km, -1.0)):
-                if abs(self.levels[mod, k] - want) > 0.1:
-                    self.levels[mod, k] = want * 0.98
-                    extra[mod] += 5
+        self.levels, extra = bonded_levels(self.col, self.thetas, self.levels, m, pivot)
         if extra.any():
             self.charges += extra
             for i in np.flatnonzero(extra):
@@ -848,7 +1073,8 @@ class Executor:
                 "charges": self.prim.charges(),
                 "duration_s": round(self.prim.duration_s, 4),
             },
-            "settings": self.settings.to_json(),
+            "settings": {**self.settings.to_json(), "lookahead": self.lookahead},
+            "speculations": dict(self.speculations),
             "summary": self.summary(),
             "moves": self.records,
             "replans": self.replans,
@@ -859,6 +1085,39 @@ class Executor:
                 "thetas_deg": [round(math.degrees(t), 3) for t in self.thetas],
             },
         }
+
+
+def resolve_lookahead(value: int | None) -> int:
+    """Moves whose first attempts run at once (:meth:`Executor._claim`): ``value``, or by default
+    2 when the C SEP plugin steps the physics (it releases the GIL, so two scenes step on two
+    cores) and two cores are available, else 1 (in line)."""
+    if value is not None:
+        return int(value)
+    from donuts_mj import native
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 2 if cores >= 2 and native.available() else 1
+
+
+def bonded_levels(
+    col: Collective, thetas_rad: np.ndarray, levels: np.ndarray, m: int, pivot: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``levels`` with the mover's kinematic contacts other than the pivot bonded N-S (the lower
+    module id north), and the charges that costs per module (5 per SEP set)."""
+    out = np.array(levels, dtype=float, copy=True)
+    extra = np.zeros(col.n, dtype=np.int64)
+    for q in col.neighbours(m):
+        if q == pivot:
+            continue
+        v = col.centers[q] - col.centers[m]
+        a = math.atan2(v[1], v[0])
+        km, kq = facing_sep(thetas_rad[m], a), facing_sep(thetas_rad[q], a + math.pi)
+        lo, hi = (m, q) if m < q else (q, m)
+        for mod, k, want in ((lo, km if lo == m else kq, 1.0), (hi, kq if hi == q else km, -1.0)):
+            if abs(out[mod, k] - want) > 0.1:
+                out[mod, k] = want * 0.98
+                extra[mod] += 5
+    return out, extra
 
 
 def _r(a: Any) -> Any:

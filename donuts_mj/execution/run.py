@@ -157,6 +157,7 @@ def execute_plan(
     max_replans: int = 50,
     max_moves: int | None = None,
     repair_moves: int = 0,
+    lookahead: int | None = None,
     progress: Callable | None = None,
     stop: Callable[[], bool] | None = None,
     meta: dict | None = None,
@@ -180,6 +181,7 @@ def execute_plan(
         max_replans=max_replans,
         max_moves=max_moves,
         repair_moves=repair_moves,
+        lookahead=lookahead,
         open_loop=open_loop,
         avoid_failed=avoid_failed,
     )

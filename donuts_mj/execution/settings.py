@@ -48,6 +48,11 @@ class ExecutorSettings:
     # repairs with no achieved move between them). 0: always re-plan (the behaviour before)
     repair_moves: int = 0
     max_repairs_in_a_row: int = 2
+    # moves whose first attempts run at the same time on worker threads (the next ones from the
+    # state they find if the moves before them are achieved as planned; a result is used only when
+    # it started from exactly the state in line execution reaches, so the execution is the same
+    # as with 1). None: 2 when the C SEP plugin runs and two cores are available, else 1
+    lookahead: int | None = None
 
     def __post_init__(self) -> None:
         from donuts_core.errors import DonutsError
@@ -62,6 +67,10 @@ class ExecutorSettings:
             raise DonutsError(f"max_moves must be an integer >= 1 or None, got {self.max_moves!r}")
         if self.hops is not None and (isinstance(self.hops, bool) or not isinstance(self.hops, int) or self.hops < 0):
             raise DonutsError(f"hops must be an integer >= 0 or None (full), got {self.hops!r}")
+        if self.lookahead is not None and (
+            isinstance(self.lookahead, bool) or not isinstance(self.lookahead, int) or self.lookahead < 1
+        ):
+            raise DonutsError(f"lookahead must be an integer >= 1 or None (auto), got {self.lookahead!r}")
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}

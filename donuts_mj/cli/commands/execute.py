@@ -3,7 +3,7 @@
     donuts execute plan.json [--profile nominal|gear-tuned|FILE.toml] [--set name=value ...]
         [--primitive auto|gear|rotation-translation] [--rrd out.rrd] [--video out.mp4]
         [--out execution.json [--force]] [--seed S] [--no-progress]
-        [--hops K|full] [--max-retries N] [--max-replans N] [--max-moves N]
+        [--hops K|full] [--max-retries N] [--max-replans N] [--max-moves N] [--lookahead K]
 
 Bad input (a malformed plan, an unknown schema, an illegal move, an unknown profile or ``--set``
 parameter, an out-of-range value, an output that cannot be written) is refused before any physics
@@ -96,6 +96,14 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
         "before re-planning (planners.repair; default %(default)s: always re-plan)",
     )
     p.add_argument(
+        "--lookahead",
+        type=positive_int,
+        default=None,
+        help="moves whose first attempts run at once on worker threads (the next one from the state "
+        "it finds if the one before is achieved as planned; used only when that state is exactly "
+        "reached, so results do not change). Default: 2 with the C SEP plugin and two cores, else 1",
+    )
+    p.add_argument(
         "--repeat-failed",
         action="store_true",
         help="closed loop: let the re-planner choose a move again in the state it failed from "
@@ -151,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
             max_replans=args.max_replans,
             max_moves=args.max_moves,
             repair_moves=args.repair_moves,
+            lookahead=args.lookahead,
             progress=bar,
             stop=stop,
             open_loop=args.open_loop,

@@ -108,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
             max_replans=args.max_replans,
             max_moves=args.max_moves,
             repair_moves=args.repair_moves,
+            lookahead=args.lookahead,
             progress=bar,
             stop=stop,
             meta={"run_dir": str(folder)},
