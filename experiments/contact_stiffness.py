@@ -17,7 +17,7 @@ on how fast the contact pushes back (its time constant) and on the step. Deep en
 capsules cross axes, their normal turns vertical and a module climbs onto its neighbours.
 
 ``--probes TC ...`` (ms, dt 1 ms) also measures what limits the stiffness, on single modules
-and a bonded pair (the scenes of ``tests/test_physics_invariants.py``): how high a module rises
+and a bonded pair (the scenes of ``donuts_mj.model.probes``, which the invariant tests use): how high a module rises
 while pushed across the table at twice its friction limit for 0.3 s (MuJoCo's convex contact
 lifts sliding feet); how a module spun to 20 rad/s decelerates against Coulomb's mu m g r_foot / I;
 and, for a magnet-bonded pair started 1 deg off its site and turned -3 deg, the lowest table load
@@ -138,84 +138,37 @@ def _profile_at(tc_ms: float, law: str = "dipole"):
 
 
 def slide_rise(tc_ms: float) -> dict[str, float]:
-    """A module pushed at its centre of mass with twice its friction limit for 0.3 s."""
-    import mujoco
-
+    """A module pushed at its centre of mass with twice its friction limit for 0.3 s
+    (``donuts_mj.model.probes.slide``)."""
     from donuts_core.constants import GRAVITY_M_PER_S2
     from donuts_mj.model.collective import Layout, build_collective
+    from donuts_mj.model.probes import slide
 
     prof = _profile_at(tc_ms)
-    col = build_collective(Layout.of([[0.0, 0.0]]), prof)
-    m, d = col.model, col.make_data()
-    qz = m.jnt_qposadr[m.joint("m00_root_z").id]
-    bodies = np.nonzero(col.handles.body_module == 0)[0]
-    mass = m.body_mass[bodies].sum()
-    for _ in range(50):
-        mujoco.mj_step(m, d)
-    d.xfrc_applied[bodies, 0] = 2.0 * prof.friction.table * mass * GRAVITY_M_PER_S2 * m.body_mass[bodies] / mass
-    rise = 0.0
-    for _ in range(int(round(0.3 / m.opt.timestep))):
-        mujoco.mj_step(m, d)
-        rise = max(rise, float(d.qpos[qz]))
-    speed = float(d.qvel[m.jnt_dofadr[m.joint("m00_root_x").id]])
-    return {"slide_rise_mm": round(rise * 1e3, 3), "slide_speed_m_per_s": round(speed, 3)}
+    mass = build_collective(Layout.of([[0.0, 0.0]]), prof).model.body_mass[1:].sum()
+    r = slide(prof, 0.0, 2.0 * prof.friction.table * mass * GRAVITY_M_PER_S2)
+    return {"slide_rise_mm": round(r.max_rise_m * 1e3, 3), "slide_speed_m_per_s": round(r.speed_m_per_s, 3)}
 
 
 def spin_decel(tc_ms: float) -> dict[str, float]:
-    """A module given 20 rad/s about its axis: measured deceleration / Coulomb's over 60 ms."""
-    import mujoco
+    """A module given 20 rad/s about its axis: measured deceleration / Coulomb's over 60 ms
+    (``donuts_mj.model.probes.spin_down``)."""
+    from donuts_mj.model.probes import spin_down
 
-    from donuts_core.constants import GRAVITY_M_PER_S2
-    from donuts_mj.model.collective import Layout, build_collective
-    from donuts_mj.model.readback import module_inertia_z
-
-    prof = _profile_at(tc_ms)
-    col = build_collective(Layout.of([[0.0, 0.0]]), prof)
-    m, d = col.model, col.make_data()
-    for _ in range(50):
-        mujoco.mj_step(m, d)
-    dof = m.jnt_dofadr[m.joint("m00_root_yaw").id]
-    d.qvel[dof] = 20.0
-    inertia, mass = module_inertia_z(m, d, col.handles, 0)
-    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
-    r_foot = float(np.mean(np.linalg.norm(d.geom_xpos[feet, :2] - d.subtree_com[1, :2], axis=1)))
-    predicted = prof.friction.table * mass * GRAVITY_M_PER_S2 * r_foot / inertia
-    t, w = [], []
-    for _ in range(60):
-        mujoco.mj_step(m, d)
-        t.append(d.time)
-        w.append(d.qvel[dof])
-    return {"spin_decel_over_coulomb": round(float(-np.polyfit(t, w, 1)[0] / predicted), 3)}
+    r = spin_down(_profile_at(tc_ms))
+    return {"spin_decel_over_coulomb": round(r.measured_rad_per_s2 / r.predicted_rad_per_s2, 3)}
 
 
 def bonded_pair(tc_ms: float, law: str) -> dict[str, float]:
-    """Pivot SEP 0 north against mover SEP 6 south, the mover 1 deg off its site, turned -3 deg."""
-    import math
+    """Pivot SEP 0 north against mover SEP 6 south, the mover 1 deg off its site, turned -3 deg
+    (``donuts_mj.model.probes.bonded_pair_at_rest``)."""
+    from donuts_mj.model.probes import bonded_pair_at_rest
 
-    from donuts_core.constants import N_CONNECTORS
-    from donuts_mj.magnets.bank import SEPBank
-    from donuts_mj.model.collective import Layout, build_collective
-    from donuts_mj.model.readback import ContactProbe
-    from donuts_mj.sim import Simulation
-
-    prof = _profile_at(tc_ms, law)
-    a = math.radians(1.0)
-    col = build_collective(
-        Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]], [0.0, math.radians(-3.0)]), prof
-    )
-    levels = np.zeros((2, N_CONNECTORS))
-    levels[0, 0], levels[1, 6] = 1.0, -1.0
-    sim = Simulation(col.model, col.make_data(), prof, SEPBank(2, prof.sep_params(), levels), col.handles)
-    m, d = col.model, sim.data
-    probe = ContactProbe(m, col.handles)
-    yaw = [m.jnt_dofadr[m.joint(f"m{i:02d}_root_yaw").id] for i in range(2)]
-    sim.run_until(0.2)
-    table, spin = np.inf, 0.0
-    for _ in range(200):
-        sim.step(10)
-        table = min(table, float(probe.read(d, pair=(0, 1)).table_normal_frac.min()))
-        spin = max(spin, float(np.abs(d.qvel[yaw]).max()))
-    return {f"pair_{law}_min_table_frac": round(table, 3), f"pair_{law}_max_yaw_rad_per_s": round(spin, 4)}
+    r = bonded_pair_at_rest(_profile_at(tc_ms, law), 1.0, -3.0)
+    return {
+        f"pair_{law}_min_table_frac": round(r.min_table_frac, 3),
+        f"pair_{law}_max_yaw_rad_per_s": round(r.max_yaw_rad_per_s, 4),
+    }
 
 
 def probe_row(tc_ms: float) -> dict[str, Any]:

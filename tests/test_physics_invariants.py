@@ -17,12 +17,11 @@ import numpy as np
 import pytest
 
 from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
-from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.collective import Layout, build_collective
 from donuts_mj.model.params import load_profile
-from donuts_mj.model.readback import ContactProbe, face_penetration_m, module_inertia_z, module_orientations_rad
+from donuts_mj.model.probes import bonded_pair_at_rest, joint_qpos, single_module, slide, spin_down
+from donuts_mj.model.readback import module_orientations_rad
 from donuts_mj.primitives.trial import run_trial, trial_params
-from donuts_mj.sim import Simulation
 
 SAMPLE_STEPS = 10  # 10 ms between samples at dt = 1 ms
 #: Bounds of the issue: table >= 95 % of the weight, feet within 10 um, faces within 0.1 mm,
@@ -34,20 +33,6 @@ SETTLE_S, REST_S = 0.2, 2.0
 @pytest.fixture(scope="module")
 def nominal():
     return load_profile("nominal")
-
-
-def _joint_dof(model: mujoco.MjModel, name: str) -> int:
-    return int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
-
-
-def _joint_qpos(model: mujoco.MjModel, name: str) -> int:
-    return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
-
-
-def _single(profile, theta: float = 0.0):
-    col = build_collective(Layout.of([[0.0, 0.0]], [theta]), profile)
-    data = col.make_data()
-    return col, data
 
 
 # -------------------------------------------------------------------------------- root joints
@@ -73,9 +58,9 @@ def test_root_joints_have_no_spring_and_no_damping(nominal):
 
 
 def test_a_free_module_keeps_the_orientation_it_is_given(nominal):
-    col, data = _single(nominal)
+    col, data = single_module(nominal)
     m = col.model
-    data.qpos[_joint_qpos(m, "m00_root_yaw")] = math.radians(60.0)
+    data.qpos[joint_qpos(m, "m00_root_yaw")] = math.radians(60.0)
     mujoco.mj_forward(m, data)
     before = float(module_orientations_rad(data, col.handles)[0])
     for _ in range(1000):
@@ -88,66 +73,26 @@ def test_a_free_module_keeps_the_orientation_it_is_given(nominal):
 # -------------------------------------------------------------------------------- bonded pair
 
 
-def _bonded_pair(profile, polar_deg: float, turn_deg: float):
-    """Pivot at the origin, mover at 2R: pivot SEP 0 north against mover SEP 6 south, the mover
-    slightly off its lattice site (as the manufacturing spread places it)."""
-    a = math.radians(polar_deg)
-    col = build_collective(
-        Layout.of([[0.0, 0.0], [2.0 * math.cos(a), 2.0 * math.sin(a)]], [0.0, math.radians(turn_deg)]), profile
-    )
-    data = col.make_data()
-    levels = np.zeros((2, N_CONNECTORS))
-    levels[0, 0], levels[1, 6] = 1.0, -1.0
-    sim = Simulation(col.model, data, profile, SEPBank(2, profile.sep_params(), levels), col.handles)
-    return col, sim
-
-
 @pytest.mark.parametrize("law", ["table", "dipole"])
 @pytest.mark.parametrize("polar_deg, turn_deg", [(0.5, 0.5), (1.0, -3.0)])
 def test_a_bonded_pair_rests_on_the_table_face_to_face(nominal, polar_deg, turn_deg, law):
-    col, sim = _bonded_pair(nominal.with_overrides({"sep.law": law}), polar_deg, turn_deg)
-    m, d = col.model, sim.data
-    probe = ContactProbe(m, col.handles)
-    yaw = [_joint_dof(m, f"m{i:02d}_root_yaw") for i in range(2)]
-    sim.run_until(SETTLE_S)
-    worst = {"table": np.inf, "lift": -np.inf, "pen": -np.inf, "yaw": 0.0}
-    for _ in range(int(round(REST_S / (SAMPLE_STEPS * m.opt.timestep)))):
-        sim.step(SAMPLE_STEPS)
-        r = probe.read(d, pair=(0, 1))
-        worst["table"] = min(worst["table"], float(r.table_normal_frac.min()))
-        worst["lift"] = max(worst["lift"], float(r.foot_lift_m.max()))
-        worst["pen"] = max(worst["pen"], face_penetration_m(d, col.handles, (0, 0), (1, 6)))
-        worst["yaw"] = max(worst["yaw"], float(np.abs(d.qvel[yaw]).max()))
-    assert worst["table"] >= MIN_TABLE_FRAC, worst
-    assert worst["lift"] <= MAX_LIFT_M, worst
-    assert worst["pen"] <= MAX_PENETRATION_M, worst
-    assert worst["yaw"] < MAX_YAW_RATE, worst
+    profile = nominal.with_overrides({"sep.law": law})
+    worst = bonded_pair_at_rest(profile, polar_deg, turn_deg, SETTLE_S, REST_S, SAMPLE_STEPS)
+    assert worst.min_table_frac >= MIN_TABLE_FRAC, worst
+    assert worst.max_foot_lift_m <= MAX_LIFT_M, worst
+    assert worst.max_face_penetration_m <= MAX_PENETRATION_M, worst
+    assert worst.max_yaw_rad_per_s < MAX_YAW_RATE, worst
     # and the bond is real: the faces touch (within a tenth of a millimetre of each other)
-    assert face_penetration_m(d, col.handles, (0, 0), (1, 6)) > -1e-4
+    assert worst.final_face_penetration_m > -1e-4
 
 
 # -------------------------------------------------------------------------------- table friction
 
 
-def _slide_speed(profile, direction_rad: float, push_N: float, t_s: float = 0.3) -> float:
-    col, data = _single(profile)
-    m = col.model
-    bodies = np.nonzero(col.handles.body_module == 0)[0]
-    share = m.body_mass[bodies] / m.body_mass[bodies].sum()  # the push at the centre of mass: no torque
-    u = np.array([math.cos(direction_rad), math.sin(direction_rad)])
-    for _ in range(50):  # seat on the table first
-        mujoco.mj_step(m, data)
-    data.xfrc_applied[bodies, :2] = push_N * share[:, None] * u
-    x0 = data.subtree_com[bodies[0], :2].copy()
-    for _ in range(int(round(t_s / m.opt.timestep))):
-        mujoco.mj_step(m, data)
-    return float((data.subtree_com[bodies[0], :2] - x0) @ u)
-
-
 def test_sliding_friction_is_the_same_in_every_direction(nominal):
     mass = build_collective(Layout.of([[0.0, 0.0]]), nominal).model.body_mass[1:].sum()
     push = 2.0 * nominal.friction.table * mass * GRAVITY_M_PER_S2  # twice the friction limit
-    travel = np.array([_slide_speed(nominal, k * math.pi / 4, push) for k in range(8)])
+    travel = np.array([slide(nominal, k * math.pi / 4, push).travel_m for k in range(8)])
     assert travel.min() > 0.0
     assert travel.max() / travel.min() - 1.0 < 0.05, travel
     # and the friction limit itself is mu m g: the push minus Coulomb friction accelerates the mass
@@ -156,31 +101,11 @@ def test_sliding_friction_is_the_same_in_every_direction(nominal):
 
 
 def test_a_spinning_module_stops_as_coulomb_friction_predicts(nominal):
-    col, data = _single(nominal)
-    m = col.model
-    for _ in range(50):
-        mujoco.mj_step(m, data)
-    dof = _joint_dof(m, "m00_root_yaw")
-    data.qvel[dof] = 20.0  # rad/s: about 0.1 s of sliding at mu 0.3
-    inertia, mass = module_inertia_z(m, data, col.handles, 0)
-    feet = [
-        g
-        for g in (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"m00_foot_{p:02d}") for p in range(N_CONNECTORS))
-        if g >= 0
-    ]
-    assert len(feet) == nominal.geometry.feet
-    centre = data.subtree_com[1, :2]
-    r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
     # every foot slides tangentially, so the table's torque is mu (m g) r_foot
-    predicted = nominal.friction.table * mass * GRAVITY_M_PER_S2 * r_foot / inertia
-    t, w = [], []
-    for _ in range(60):
-        mujoco.mj_step(m, data)
-        t.append(data.time)
-        w.append(data.qvel[dof])
-    measured = -np.polyfit(t, w, 1)[0]
-    assert w[-1] > 2.0, w[-1]  # still spinning: the fit saw sliding friction only
-    assert measured == pytest.approx(predicted, rel=0.10)
+    r = spin_down(nominal, 20.0, 60)  # rad/s: about 0.1 s of sliding at mu 0.3
+    assert r.feet == nominal.geometry.feet
+    assert r.final_rad_per_s > 2.0, r  # still spinning: the fit saw sliding friction only
+    assert r.measured_rad_per_s2 == pytest.approx(r.predicted_rad_per_s2, rel=0.10)
 
 
 # -------------------------------------------------------------------------------- determinism

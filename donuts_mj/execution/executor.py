@@ -525,9 +525,7 @@ class Executor:
         )
 
     @staticmethod
-    def _take_back_levels(
-        scene: LocalScene, charges0: np.ndarray, levels: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _take_back_levels(scene: LocalScene, charges0: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The collective's ``levels`` with the scene's SEP levels put back, and the charges per
         collective module the attempt used."""
         bank = scene.bank
