@@ -587,3 +587,18 @@ def test_lookahead_setting_is_checked() -> None:
         with pytest.raises(DonutsError, match="lookahead"):
             ExecutorSettings(lookahead=bad)
     assert resolve_lookahead(3) == 3 and resolve_lookahead(None) in (1, 2)
+
+
+def test_snap_angle_is_one_float_per_site() -> None:
+    """Orientations a turn apart, or either side of +-180 deg, snap to the same float: the
+    lookahead compares the state it predicted with the one reached bit for bit."""
+    from donuts_mj.execution.lattice import snap_angle
+
+    rng = np.random.default_rng(3)
+    for theta in rng.uniform(-np.pi, np.pi, 200):
+        s = snap_angle(float(theta))
+        assert -np.pi < s <= np.pi
+        assert abs(s - round(theta / (np.pi / 6)) * np.pi / 6) < 1e-12 or abs(abs(s) - np.pi) < 1e-12
+        for k in (-2, -1, 1, 3):
+            assert snap_angle(float(theta) + 2 * np.pi * k) == s
+    assert snap_angle(np.pi) == snap_angle(-np.pi) == np.pi

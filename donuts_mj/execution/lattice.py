@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
@@ -57,9 +55,10 @@ def _in_obstacle(col: Collective, c: np.ndarray) -> bool:
 
 
 def snap_angle(theta_rad: float) -> float:
-    """Nearest multiple of 30 deg, wrapped to (-pi, pi]."""
-    t = round(theta_rad / CONNECTOR_PITCH_RAD) * CONNECTOR_PITCH_RAD
-    return math.atan2(math.sin(t), math.cos(t))
+    """Nearest multiple of 30 deg, wrapped to (-pi, pi]: k * 30 deg with k in -5..6, so that
+    angles a turn apart snap to the same float (the executor's lookahead compares states exactly)."""
+    k = round(theta_rad / CONNECTOR_PITCH_RAD) % N_CONNECTORS
+    return (k - N_CONNECTORS if k > N_CONNECTORS // 2 else k) * CONNECTOR_PITCH_RAD
 
 
 def _wrap_deg(a: float) -> float:
