@@ -48,6 +48,26 @@ def base_parser(description: str, name: str, *, runner: bool = True, seed: int |
     return p
 
 
+def add_profile_argument(parser: argparse.ArgumentParser) -> None:
+    """``--profile NAME|FILE.toml`` (default ``nominal``): the physical profile every trial runs on,
+    named as for ``donuts primitive --profile``; checked by :func:`check_profile`."""
+    parser.add_argument(
+        "--profile",
+        default="nominal",
+        metavar="NAME|FILE.toml",
+        help="physical profile: a shipped one (nominal, bench, ...) or a TOML file, as for donuts primitive",
+    )
+
+
+def check_profile(name: str) -> Any:
+    """The :class:`donuts_mj.model.params.Profile` that ``--profile`` names, resolved by
+    :func:`~donuts_mj.model.params.load_profile` as ``donuts primitive --profile`` resolves it; an
+    unknown name or a missing file is one :class:`DonutsError` line (call it before writing anything)."""
+    from donuts_mj.model.params import load_profile
+
+    return load_profile(name)
+
+
 def study_settings(args: argparse.Namespace | None, **effective: Any) -> dict[str, Any]:
     """What ``--resume`` must find unchanged: every argument except where/how the study runs
     (:data:`RUN_OPTIONS`), plus the ``effective`` values the study resolved from them (a quick

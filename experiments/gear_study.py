@@ -1,7 +1,11 @@
 """Why the gear-like move fails: success-rate maps and the measured mechanism.
 
-    python -m experiments.gear_study [--trials K] [--quick] [--out DIR] [--workers N] [--resume]
-        [--maps friction strength_mass load schedule] [--mechanism]
+    python -m experiments.gear_study [--profile NAME|FILE.toml] [--trials K] [--quick] [--out DIR]
+        [--workers N] [--resume] [--maps friction strength_mass load schedule] [--mechanism]
+
+Every trial runs on ``--profile`` (default ``nominal``; ``bench``: the profile of ``donuts calibrate
+bench``), with the map's constants overriding it; the profile is recorded in every sweep's settings,
+so ``--resume`` with another profile is refused.
 
 Maps (each cell K Monte Carlo trials over the manufacturing spread, donuts_core.sweep stores
 DIR/<map>.trials.csv, resumable):
@@ -31,23 +35,37 @@ from donuts_core.fileio import atomic_write_json
 from donuts_core.sweep import RunnerOptions, Sweep
 from donuts_mj.primitives.montecarlo import summarise
 from donuts_mj.primitives.trial import run_trial, trial_params
-from experiments.common import base_parser, out_folder, raise_if_errors, run_main, study_settings
+from experiments.common import (
+    add_profile_argument,
+    base_parser,
+    check_profile,
+    out_folder,
+    raise_if_errors,
+    run_main,
+    study_settings,
+)
 
 VARIANT = "sync"  # the schedule the maps use (see docs/primitives.md)
 
 
-def grids(quick: bool) -> dict[str, tuple[str, list, str, list, callable]]:
+def grids(quick: bool, profile: str = "nominal") -> dict[str, tuple[str, list, str, list, callable]]:
+    """The maps (x name, xs, y name, ys, cell -> trial parameters), every cell on ``profile``."""
+
     def fr(t, m):
-        return trial_params("gear", variant=VARIANT, overrides={"friction.table": t, "friction.module": m})
+        return trial_params(
+            "gear", variant=VARIANT, profile=profile, overrides={"friction.table": t, "friction.module": m}
+        )
 
     def sm(f, s):
-        return trial_params("gear", variant=VARIANT, overrides={"sep.pull_at_contact_N": f}, mass_scale=s)
+        return trial_params(
+            "gear", variant=VARIANT, profile=profile, overrides={"sep.pull_at_contact_N": f}, mass_scale=s
+        )
 
     def ld(load, v):
-        return trial_params("gear", variant=v, load_N=load)
+        return trial_params("gear", variant=v, profile=profile, load_N=load)
 
     def sc(v, ramp):
-        return trial_params("gear", variant=v, ramp=bool(ramp))
+        return trial_params("gear", variant=v, profile=profile, ramp=bool(ramp))
 
     if quick:
         return {"friction": ("friction.table", [0.1, 0.3], "friction.module", [0.3, 1.0], fr)}
@@ -71,10 +89,11 @@ def map_trial(params, seed):
     return run_trial({k: v for k, v in params.items() if k != "cell"}, seed)
 
 
-def run_map(name, spec, trials, seed, out, opts, settings=None):
+def run_map(name, spec, trials, seed, out, opts, settings=None, profile="nominal"):
     """One map: K trials per cell through one resumable Sweep (``settings``: recorded in its
-    manifest, so that ``--resume`` with other settings is refused). A trial that raised is an
-    error of its cell (``errors``; left out of its rate), never an outcome."""
+    manifest, so that ``--resume`` with other settings is refused; ``profile``: the profile the
+    cells ran on, recorded in the map). A trial that raised is an error of its cell (``errors``;
+    left out of its rate), never an outcome."""
     xname, xs, yname, ys, fn = spec
     plist = []
     for i, x in enumerate(xs):
@@ -94,6 +113,7 @@ def run_map(name, spec, trials, seed, out, opts, settings=None):
     errors = [r.error for r in run.results if not r.ok]
     rate_json = [[None if np.isnan(v) else float(v) for v in row] for row in rate]  # None: every trial raised
     return {
+        "profile": profile,
         "x": xname,
         "xs": xs,
         "y": yname,
@@ -132,23 +152,27 @@ def plot_map(name, m, path, title=None):
     ax.set_yticks(range(len(m["ys"])), [str(y) for y in m["ys"]])
     ax.set_xlabel(m["x"])
     ax.set_ylabel(m["y"])
-    ax.set_title(title or f"gear-like success rate ({m['trials']} trials/cell): {name}", fontsize=9)
+    ax.set_title(
+        title or f"gear-like success rate ({m['trials']} trials/cell, profile {m.get('profile', 'nominal')}): {name}",
+        fontsize=9,
+    )
     fig.colorbar(im, ax=ax, label="success rate")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def mechanism(out: Path, figures: Path | None = None) -> dict:
+def mechanism(out: Path, figures: Path | None = None, profile: str = "nominal") -> dict:
+    """One traced trial without spread per condition, on ``profile`` ("nominal" in the names below
+    means the profile's own values: no load, full mass, its table friction)."""
+    tp = {"spread": False, "trace": True, "profile": profile}
     conds = {
-        "gear nominal": trial_params("gear", variant=VARIANT, spread=False, trace=True),
-        "gear load 0.3 N": trial_params("gear", variant=VARIANT, spread=False, trace=True, load_N=0.3),
-        "gear half mass": trial_params("gear", variant=VARIANT, spread=False, trace=True, mass_scale=0.5),
-        # the paper's rotation-translation: at mu 0.3 it detaches, at mu 0.1 it spins in place
-        "rot-trans nominal": trial_params("rotation-translation", spread=False, trace=True),
-        "rot-trans table mu 0.1": trial_params(
-            "rotation-translation", spread=False, trace=True, overrides={"friction.table": 0.1}
-        ),
+        "gear nominal": trial_params("gear", variant=VARIANT, **tp),
+        "gear load 0.3 N": trial_params("gear", variant=VARIANT, load_N=0.3, **tp),
+        "gear half mass": trial_params("gear", variant=VARIANT, mass_scale=0.5, **tp),
+        # the paper's rotation-translation at the profile's table friction and on a slippery table
+        "rot-trans nominal": trial_params("rotation-translation", **tp),
+        "rot-trans table mu 0.1": trial_params("rotation-translation", overrides={"friction.table": 0.1}, **tp),
     }
     res = {}
     for name, p in conds.items():
@@ -160,6 +184,7 @@ def mechanism(out: Path, figures: Path | None = None) -> dict:
         act = t > 0.2
         fr = np.array([row["magnet_radial_N"] for row in tr])
         res[name] = {
+            "profile": profile,
             "min_net_radial_after_0.2s_N": float(np.min(fr[act])),
             "max_net_radial_after_0.2s_N": float(np.max(fr[act])),
             **{k: r[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")},
@@ -226,6 +251,7 @@ def main(argv=None) -> int:
         help=f"which maps (default: all of {' '.join(MAP_NAMES)}; --quick: a 2 x 2 friction map)",
     )
     ap.add_argument("--mechanism", action="store_true", help="also the traced mechanism trials")
+    add_profile_argument(ap)
     ap.add_argument(
         "--figures",
         type=out_folder,
@@ -234,15 +260,18 @@ def main(argv=None) -> int:
         help="also put the PNG figures here (e.g. docs/figures; default: only in --out)",
     )
     a = ap.parse_args(argv)
+    check_profile(a.profile)  # an unknown profile: one line, before anything is written
     a.out.mkdir(parents=True, exist_ok=True)
     opts = RunnerOptions.from_args(a)
     trials = 2 if a.quick else a.trials
     summary = {}
     errors, first, total = 0, "", 0
-    for name, spec in grids(a.quick).items():
+    for name, spec in grids(a.quick, a.profile).items():
         if a.maps is not None and name not in a.maps:
             continue
-        m = run_map(name, spec, trials, a.seed, a.out, opts, settings=study_settings(a, trials=trials))
+        # the settings hold every argument but where/how it runs, --profile included
+        settings = study_settings(a, trials=trials)
+        m = run_map(name, spec, trials, a.seed, a.out, opts, settings=settings, profile=a.profile)
         errors, first, total = errors + m["errors"], first or m["first_error"], total + len(m["cells"]) * trials
         atomic_write_json(a.out / f"map_{name}.json", m)
         plot_map(name, m, a.out / f"map_{name}.png")
@@ -255,7 +284,7 @@ def main(argv=None) -> int:
             + "\n  ".join(" ".join(pct(v) for v in row) for row in m["rate"])
         )
     if a.mechanism:
-        mech = mechanism(a.out, a.figures)
+        mech = mechanism(a.out, a.figures, a.profile)
         print(json.dumps(mech, indent=1))
     raise_if_errors("gear_study", errors, total, first, a.out)
     return 0

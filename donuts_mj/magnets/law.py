@@ -48,6 +48,10 @@ from donuts_mj.magnetics import law as table_law
 from donuts_mj.magnetics.geometry import DEFAULT_MOUNTING, MOUNTINGS
 from donuts_mj.magnetics.law import PLATE_PULL_N
 
+#: SEPParams fields that only the point-dipole law reads: the table law's FEM forces come from the
+#: geometry and materials alone (docs/sep_model.md section 7), scaled by ``pull_at_contact_N``.
+DIPOLE_LAW_ONLY = ("falloff_m", "ferrous_fraction", "cap_soft_fraction")
+
 NORTH, SOUTH, OFF = +1, -1, 0  # pulse kinds; NORTH drives the level towards +1
 PULSE_KINDS = (NORTH, SOUTH, OFF)
 
@@ -123,7 +127,8 @@ class SEPParams:
             well below table friction of a 25 g module (~70 mN).
         law: "table" (the FEM law, ``donuts_mj.magnetics.law``; docs/sep_model.md section 7) or
             "dipole" (the point-dipole law of this module). ``falloff_m``, ``ferrous_fraction``
-            and ``cap_soft_fraction`` belong to the dipole law; the table law ignores them.
+            and ``cap_soft_fraction`` belong to the dipole law; the table law ignores them
+            (:data:`DIPOLE_LAW_ONLY`, :attr:`ignored_fields`).
             The class default is "dipole"; the nominal profile selects "table".
         mounting: table law: which shipped table ("radial"; ``donuts_mj.magnetics.geometry``).
             For the table law ``pull_at_contact_N`` scales the pair energy by
@@ -186,6 +191,11 @@ class SEPParams:
                 f"SEPParams.cutoff_m must exceed the contact distance 2*falloff_m = {2 * self.falloff_m} m,"
                 f" got {self.cutoff_m}"
             )
+
+    @property
+    def ignored_fields(self) -> tuple[str, ...]:
+        """The fields this law does not read (table law: :data:`DIPOLE_LAW_ONLY`; dipole law: none)."""
+        return DIPOLE_LAW_ONLY if self.law == "table" else ()
 
     @property
     def table_strength(self) -> float:
