@@ -18,13 +18,47 @@ def _png(path: Path) -> None:
     assert path.stat().st_size > 1000 and path.read_bytes()[:4] == b"\x89PNG"
 
 
+def _trial_profiles(store: Path) -> set[str]:
+    """The ``profile`` of every trial in a sweep's results store."""
+    import csv
+
+    with open(store, newline="", encoding="utf-8") as fh:
+        return {json.loads(row["params"])["profile"] for row in csv.DictReader(fh)}
+
+
 @pytest.mark.slow
 def test_gear_study_quick(tmp_path: Path) -> None:
-    assert _run("gear_study", "--quick", "--workers", "0", "--out", str(tmp_path), "--figures", str(tmp_path)) == 0
+    """--profile bench reaches every trial and the sweep settings; resuming with another profile is refused."""
+    from donuts_core.errors import DonutsError
+
+    args = ("--quick", "--workers", "0", "--out", str(tmp_path))
+    assert _run("gear_study", *args, "--profile", "bench", "--figures", str(tmp_path)) == 0
     m = json.loads((tmp_path / "map_friction.json").read_text())
+    assert m["profile"] == "bench"
     assert len(m["rate"]) == len(m["ys"]) and all(len(row) == len(m["xs"]) for row in m["rate"])
     assert all(0.0 <= v <= 1.0 for row in m["rate"] for v in row)
+    assert sum(sum(c["counts"].values()) for c in m["cells"]) == 8
     _png(tmp_path / "gear_map_friction.png")
+    assert _trial_profiles(tmp_path / "friction.trials.csv") == {"bench"}
+    assert json.loads((tmp_path / "friction.manifest.json").read_text())["settings"]["profile"] == "bench"
+    with pytest.raises(DonutsError, match='profile "bench" -> "nominal"'):
+        _run("gear_study", *args, "--resume")  # the default profile is nominal
+
+
+@pytest.mark.parametrize("module", ["gear_study", "primitive_sensitivity"])
+def test_unknown_profile_is_one_line_and_writes_nothing(
+    tmp_path: Path, module: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from experiments.common import run_main
+
+    main = importlib.import_module(f"experiments.{module}").main
+    out = tmp_path / "out"
+    assert run_main(lambda: main(["--quick", "--profile", "no-such", "--out", str(out)])) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "unknown profile 'no-such'; available: " in err and "bench" in err
+    assert run_main(lambda: main(["--quick", "--profile", str(tmp_path / "none.toml"), "--out", str(out)])) == 2
+    assert "not found" in capsys.readouterr().err
+    assert not out.exists()
 
 
 @pytest.mark.slow
@@ -45,26 +79,33 @@ def test_primitive_readings_quick(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_primitive_sensitivity_one_map(tmp_path: Path) -> None:
-    assert (
-        _run(
-            "primitive_sensitivity",
-            "--trials",
-            "1",
-            "--maps",
-            "rt_hold",
-            "--workers",
-            "0",
-            "--out",
-            str(tmp_path),
-            "--figures",
-            str(tmp_path),
-        )
-        == 0
-    )
+def test_primitive_sensitivity_quick(tmp_path: Path) -> None:
+    """--profile bench --quick: the rt_hold map, every trial on bench, the profile in the settings."""
+    args = ("--quick", "--profile", "bench", "--workers", "0", "--out", str(tmp_path))
+    assert _run("primitive_sensitivity", *args, "--figures", str(tmp_path)) == 0
     m = json.loads((tmp_path / "map_rt_hold.json").read_text())
-    assert m["ys"] == ["fixed", "cluster"] and len(m["cells"]) == 10
+    assert m["profile"] == "bench" and m["ys"] == ["fixed", "cluster"] and len(m["cells"]) == 10
+    assert all(sum(c["counts"].values()) == 2 for c in m["cells"])
     _png(tmp_path / "sensitivity_rt_hold.png")
+    assert _trial_profiles(tmp_path / "rt_hold.trials.csv") == {"bench"}
+    assert json.loads((tmp_path / "rt_hold.manifest.json").read_text())["settings"]["profile"] == "bench"
+
+
+def test_primitive_sensitivity_refuses_a_map_the_profiles_law_ignores(tmp_path: Path) -> None:
+    """bench has the table SEP law, which does not read the falloff: the map is refused, nothing written;
+    on a dipole-law profile the same map is built, its rows differing in the falloff."""
+    from donuts_core.errors import DonutsError
+    from donuts_mj.model.params import load_profile
+    from experiments.primitive_sensitivity import grids, inert_maps
+
+    out = tmp_path / "out"
+    with pytest.raises(DonutsError, match="map rt_falloff varies sep.falloff_m, which the table SEP law"):
+        _run("primitive_sensitivity", "--profile", "bench", "--maps", "rt_falloff", "--out", str(out))
+    assert not out.exists()
+    assert set(inert_maps(load_profile("bench"))) == {"rt_falloff", "rt_ferrous", "rot_falloff", "rot_ferrous"}
+    assert inert_maps(load_profile("bench").with_overrides({"sep.law": "dipole"})) == {}
+    spec = grids("bench")["rt_pull"]
+    assert spec[2] == "sep.pull_at_contact_N" and spec[4](0.1, 1.26)["overrides"]["sep.pull_at_contact_N"] == 1.26
 
 
 @pytest.mark.parametrize(

@@ -137,6 +137,26 @@ def test_the_dipole_law_is_one_parameter_away():
         assert load_profile(name).sep_params().law == "dipole"
 
 
+def test_the_table_law_ignores_exactly_the_dipole_only_fields():
+    """DIPOLE_LAW_ONLY (what SEPParams.ignored_fields reports for the table law, and what
+    experiments.primitive_sensitivity refuses to map there) changes no table-law force, but every
+    one of them changes the dipole law's."""
+    from donuts_mj.magnets.law import DIPOLE_LAW_ONLY
+
+    pos, normal, level, owner = touching_collective(np.random.default_rng(5), 3)
+    other = {"falloff_m": 4.0e-3, "ferrous_fraction": 0.2, "cap_soft_fraction": 0.7}
+    assert set(other) == set(DIPOLE_LAW_ONLY) and TABLE.ignored_fields == DIPOLE_LAW_ONLY
+    assert SEPParams(law="dipole").ignored_fields == ()
+    base = sep_forces(pos, normal, level, owner, TABLE)
+    dip = sep_forces(pos, normal, level, owner, SEPParams(law="dipole"))
+    for name, value in other.items():
+        moved = sep_forces(pos, normal, level, owner, SEPParams(law="table", **{name: value}))
+        np.testing.assert_array_equal(moved[0], base[0])
+        np.testing.assert_array_equal(moved[1], base[1])
+        changed = sep_forces(pos, normal, level, owner, SEPParams(law="dipole", **{name: value}))
+        assert np.abs(changed[0] - dip[0]).max() > 1e-6, name
+
+
 @pytest.mark.parametrize(
     "over, words",
     [
