@@ -12,6 +12,8 @@ DIR/<map>.trials.csv, resumable):
 
 * ``friction``: table friction x module-module friction (friction tape);
 * ``strength_mass``: SEP pull at contact (F_max) x module mass scale;
+* ``friction_mass``: table friction x module mass scale (the table's friction force and torque on
+  the mover go as mu m g: does their product decide whether the move starts?);
 * ``load``: compressive load on the mover toward the pivot, for the sync and sequential schedules;
 * ``schedule``: switching variant x ramped / step pulses;
 * ``load_fine``: compressive load 0.3-1.0 N for the sync and sync-repel schedules (the region where
@@ -61,6 +63,9 @@ def grids(quick: bool, profile: str = "nominal") -> dict[str, tuple[str, list, s
             "gear", variant=VARIANT, profile=profile, overrides={"sep.pull_at_contact_N": f}, mass_scale=s
         )
 
+    def fm(t, s):
+        return trial_params("gear", variant=VARIANT, profile=profile, overrides={"friction.table": t}, mass_scale=s)
+
     def ld(load, v):
         return trial_params("gear", variant=v, profile=profile, load_N=load)
 
@@ -72,6 +77,7 @@ def grids(quick: bool, profile: str = "nominal") -> dict[str, tuple[str, list, s
     return {
         "friction": ("friction.table", [0.1, 0.2, 0.3, 0.5], "friction.module", [0.1, 0.3, 0.6, 1.0], fr),
         "strength_mass": ("sep.pull_at_contact_N", [0.8, 1.11, 1.5, 2.0], "mass_scale", [0.5, 0.75, 1.0], sm),
+        "friction_mass": ("friction.table", [0.05, 0.1, 0.15, 0.2, 0.3], "mass_scale", [0.5, 0.75, 1.0], fm),
         "load": ("load_N", [0.0, 0.1, 0.2, 0.3, 0.5], "variant", ["sequential", "sync", "sync-repel"], ld),
         "schedule": ("variant", ["sequential", "sync", "repel", "sync-repel"], "ramp", [1, 0], sc),
         # the load curve above 0.3 N, where the coarse map first shows successes (run with more trials)
@@ -236,7 +242,7 @@ def mechanism(out: Path, figures: Path | None = None, profile: str = "nominal") 
     return slim
 
 
-MAP_NAMES = ("friction", "strength_mass", "load", "schedule", "load_fine")
+MAP_NAMES = ("friction", "strength_mass", "friction_mass", "load", "schedule", "load_fine")
 
 
 def main(argv=None) -> int:
