@@ -145,10 +145,11 @@ def plot_map(name, m, path, title=None):
         for i in range(rate.shape[1]):
             c = next(c for c in m["cells"] if c[m["x"]] == m["xs"][i] and c[m["y"]] == m["ys"][j])
             top = max((k for k in c["counts"] if k != "success"), key=lambda k: c["counts"][k])
+            worst = f"\n{top} {c['counts'][top]}" if c["counts"][top] else ""  # (none when all succeeded)
             ax.text(
                 i,
                 j,
-                f"{rate[j, i]:.0%}\n{top} {c['counts'][top]}",
+                f"{rate[j, i]:.0%}{worst}",
                 ha="center",
                 va="center",
                 fontsize=7,
