@@ -65,3 +65,42 @@ def test_pair_obeys_newtons_third_law_and_attracts(coarse):
     # the soft response makes like poles repel less than unlike poles attract
     assert abs(nn[0]) < abs(ns[0])
     assert math.isfinite(r["tau_b"].sum())
+
+
+def test_near_air_zones_only_where_the_bodies_are_apart():
+    """The mesh rule of docs/sep_model.md 6.3 (pure geometry: no NGSolve needed)."""
+    from donuts_mj.magnetics import fem, tables
+
+    ms = fem.MeshSettings()
+    # faces aligned at contact and at 0.55 mm: no zones (the near-contact mesh is unchanged)
+    for c in (0.0, 0.5):
+        assert fem.near_margin_mm(tables.pose_scene("radial", c, 0.0, 0.0), ms) is None
+    # turned corners 0.04 mm apart: no zone either
+    assert fem.near_margin_mm(tables.pose_scene("radial", 0.0, 0.0, 60.0), ms) is None
+    # 1.05 mm apart: a quarter of the gap; far apart: the cap of 2 mm
+    scene = tables.pose_scene("radial", 1.0, 0.0, 0.0)
+    assert fem.body_gap_mm(scene) == pytest.approx(1.05)
+    assert fem.near_margin_mm(scene, ms) == pytest.approx(0.2625)
+    assert fem.near_margin_mm(tables.pose_scene("radial", 15.0, 0.0, 0.0), ms) == pytest.approx(2.0)
+    # offset and turned faces: the distance of the footprints, not the clearance c
+    assert fem.body_gap_mm(tables.pose_scene("radial", 0.0, 3.0, 60.0)) > 1.0
+    # a single SEP, a plate scene, or the rule switched off: none
+    one = fem.Scene("radial", (fem.PlacedSEP(0.0, 0.0, 0.0),))
+    plate = fem.Scene("radial", (fem.PlacedSEP(0.0, 0.0, 0.0),), plate_gap_mm=5.0)
+    assert fem.near_margin_mm(one, ms) is None and fem.near_margin_mm(plate, ms) is None
+    assert fem.near_margin_mm(scene, fem.MeshSettings(h_near_mm=None)) is None
+
+
+def test_near_air_zone_removes_the_self_force_noise_of_a_separated_rod(coarse):
+    """Bare rods (mu = 1) 5 mm apart on the coarse mesh: without the zones the magnetised rod's
+    own egg-shell integral (true value 0) is mN-sized noise; with them the pair force matches
+    magpylib."""
+    from dataclasses import replace
+
+    from donuts_mj.magnetics import verify
+
+    with_zones = verify.magpylib_cylinder(coarse, gaps=(5.0,))["force"][0]
+    without = verify.magpylib_cylinder(replace(coarse, h_near_mm=None), gaps=(5.0,))["force"][0]
+    assert with_zones["near_margin_mm"] == pytest.approx(1.25) and without["near_margin_mm"] is None
+    assert with_zones["rel_err"] < 0.02
+    assert without["rel_err"] > 2 * with_zones["rel_err"]

@@ -27,7 +27,7 @@ h = psi = 0 only).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -61,16 +61,25 @@ class MeshSettings:
     air_half_mm: float = 60.0
     grading: float = 0.3
     order: int = 2
+    #: near-air zones of separated SEPs (docs/sep_model.md 6.3): in a scene of two or more SEPs
+    #: (no plate) whose bodies are ``gap`` apart, each SEP gets a box of air around it, its parts'
+    #: box grown by ``min(near_margin_mm, near_gap_fraction * gap)``, meshed at ``h_near_mm``, and
+    #: its egg-shell (the force integral's layer) moves to that box's surface, away from the
+    #: body's edges; no zones where that margin is below ``near_min_margin_mm`` (near contact) or
+    #: where ``h_near_mm`` is None
+    h_near_mm: float | None = 0.8
+    near_margin_mm: float = 2.0
+    near_gap_fraction: float = 0.25
+    near_min_margin_mm: float = 0.25
 
     def refined(self, factor: float = 0.5) -> MeshSettings:
-        return MeshSettings(
-            self.h_cap_mm * factor,
-            self.h_rod_mm * factor,
-            self.h_plate_mm * factor,
-            self.h_air_mm * factor,
-            self.air_half_mm,
-            self.grading,
-            self.order,
+        return replace(
+            self,
+            h_cap_mm=self.h_cap_mm * factor,
+            h_rod_mm=self.h_rod_mm * factor,
+            h_plate_mm=self.h_plate_mm * factor,
+            h_air_mm=self.h_air_mm * factor,
+            h_near_mm=None if self.h_near_mm is None else self.h_near_mm * factor,
         )
 
 
@@ -105,6 +114,63 @@ def _occ_part(part, sep: PlacedSEP):
     return shape.Move((sep.x_mm, sep.y_mm, 0.0))
 
 
+def _footprint(scene: Scene, sep: PlacedSEP):
+    """shapely polygon: the SEP's meshed parts projected on the plane, placed like the SEP (mm)."""
+    from shapely import affinity, geometry, ops
+
+    parts, _ = sep_parts(scene.mounting, scene.geom)
+    polys = []
+    for part in parts:
+        if part.role == "cap" and not scene.caps:
+            continue
+        if part.kind == "box":
+            polys.append(geometry.box(part.lo[0], part.lo[1], part.hi[0], part.hi[1]))
+        elif abs(part.axis[2]) > 0.5:  # cylinder along z: a disc in the plane
+            polys.append(geometry.Point(part.lo[0], part.lo[1]).buffer(part.radius, 64))
+        else:  # cylinder in the plane (along x in the SEP frame)
+            x0, x1 = part.lo[0], part.lo[0] + part.height * part.axis[0]
+            polys.append(geometry.box(min(x0, x1), part.lo[1] - part.radius, max(x0, x1), part.lo[1] + part.radius))
+    shape = affinity.rotate(ops.unary_union(polys), sep.theta_rad, origin=(0, 0), use_radians=True)
+    return affinity.translate(shape, sep.x_mm, sep.y_mm)
+
+
+def body_gap_mm(scene: Scene) -> float:
+    """mm, the smallest distance between the convex hulls of two SEPs of the scene (inf with fewer).
+
+    The SEPs of a scene share their extent along z, so this is the distance of their footprints.
+    """
+    feet = [_footprint(scene, sep).convex_hull for sep in scene.seps]
+    return min((a.distance(b) for i, a in enumerate(feet) for b in feet[i + 1 :]), default=math.inf)
+
+
+def near_margin_mm(scene: Scene, mesh_settings: MeshSettings) -> float | None:
+    """mm, the margin of the near-air zones of this scene, or None where it gets none (MeshSettings)."""
+    if mesh_settings.h_near_mm is None or len(scene.seps) < 2 or scene.plate_gap_mm is not None:
+        return None
+    margin = min(mesh_settings.near_margin_mm, mesh_settings.near_gap_fraction * body_gap_mm(scene))
+    return margin if margin >= mesh_settings.near_min_margin_mm else None
+
+
+def _near_box(scene: Scene, sep: PlacedSEP, margin_mm: float):
+    """The bounding box of one SEP's meshed parts grown by ``margin_mm``, placed like the SEP."""
+    parts, _ = sep_parts(scene.mounting, scene.geom)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for part in parts:
+        if part.role == "cap" and not scene.caps:
+            continue
+        if part.kind == "box":
+            plo, phi = np.array(part.lo), np.array(part.hi)
+        else:
+            a = np.array(part.axis)
+            ends = np.array([part.lo, np.array(part.lo) + part.height * a])
+            pad = part.radius * np.sqrt(np.clip(1.0 - a * a, 0.0, 1.0))
+            plo, phi = ends.min(axis=0) - pad, ends.max(axis=0) + pad
+        lo, hi = np.minimum(lo, plo), np.maximum(hi, phi)
+    box = occ.Box(occ.Pnt(*(lo - margin_mm)), occ.Pnt(*(hi + margin_mm)))
+    box = box.Rotate(occ.Axis(occ.Pnt(0, 0, 0), occ.Z), math.degrees(sep.theta_rad))
+    return box.Move((sep.x_mm, sep.y_mm, 0.0))
+
+
 def build_mesh(scene: Scene, mesh_settings: MeshSettings | None = None):
     """Mesh the scene (half or quarter model); materials ``cap<k>_<i>``, ``rod<k>``, ``plate``, ``air``."""
     mesh_settings = mesh_settings or MeshSettings()
@@ -137,9 +203,25 @@ def build_mesh(scene: Scene, mesh_settings: MeshSettings | None = None):
         plate.mat("plate")
         plate.maxh = mesh_settings.h_plate_mm
         solids.append(plate)
-    air = window - occ.Glue(solids)
-    air.mat("air")
-    shape = occ.Glue([air] + solids)
+    bodies = occ.Glue(solids)
+    air_parts = []
+    margin = near_margin_mm(scene, mesh_settings)
+    if margin is not None:
+        # air near each SEP at its own size; it also carries that SEP's egg-shell (docs/sep_model.md 6.3)
+        zones = [_near_box(scene, sep, margin) * window for sep in scene.seps]
+        for k, zone in enumerate(zones[1:], start=1):
+            if any((zone * z).mass > 0 for z in zones[:k]):
+                raise ValueError(f"near-air zones overlap at margin {margin} mm")
+        for k, zone in enumerate(zones):
+            near = zone - bodies
+            near.mat(f"near{k}")
+            near.maxh = mesh_settings.h_near_mm
+            air_parts.append(near)
+        far = window - occ.Glue(zones) - bodies
+    else:
+        far = window - bodies
+    far.mat("air")
+    shape = occ.Glue([far] + air_parts + solids)
     for face in shape.faces:
         c = face.center
         if abs(c.z) < 1e-9:
@@ -301,9 +383,15 @@ class Model:
     def body_pattern(self, k) -> str:
         return "plate" if k == "plate" else f"cap{k}_.*|rod{k}"
 
+    def eggshell_pattern(self, k) -> str:
+        """The regions where body k's egg-shell function is 1: the body and its near-air zone."""
+        if k != "plate" and f"near{k}" in self.mats:
+            return f"{self.body_pattern(k)}|near{k}"
+        return self.body_pattern(k)
+
     def eggshell(self, k):
         g = ngs.GridFunction(ngs.H1(self.mesh, order=1))
-        g.Set(1.0, definedon=self.region(self.body_pattern(k)))
+        g.Set(1.0, definedon=self.region(self.eggshell_pattern(k)))
         return g
 
     def force_torque(self, B1, B2, k, origin_mm=(0.0, 0.0)):
@@ -317,7 +405,7 @@ class Model:
         T = (ngs.OuterProduct(B1, B2) + ngs.OuterProduct(B2, B1)) / (2 * MU0) - (B1 * B2) / (2 * MU0) * I3
         Tg = T * ngs.grad(g)
         x, y = ngs.x - origin_mm[0], ngs.y - origin_mm[1]
-        air = self.region("air")
+        air = self.region("air|near.*")
         vec = ngs.CoefficientFunction((Tg[0], Tg[1], x * Tg[1] - y * Tg[0]))
         fx, fy, tz = ngs.Integrate(vec, self.mesh, definedon=air)
         sf = symmetry_factor(self.scene)

@@ -35,7 +35,7 @@ AT_2MM = 2.0
 def quick_mesh():
     from donuts_mj.magnetics.fem import MeshSettings
 
-    return MeshSettings(h_cap_mm=0.8, h_rod_mm=1.6, h_plate_mm=3.0, h_air_mm=15.0, air_half_mm=40.0)
+    return MeshSettings(h_cap_mm=0.8, h_rod_mm=1.6, h_plate_mm=3.0, h_air_mm=15.0, air_half_mm=40.0, h_near_mm=1.6)
 
 
 QUICK_POSE_GRID = tables.Grid(c_mm=(0.0, 2.0, 15.0), h_mm=(-3.0, 0.0, 3.0), psi_deg=(-30.0, 0.0, 30.0))

@@ -88,23 +88,33 @@ def atomic_savez(path: Path, **arrays) -> None:
     atomic_write_with(path, write, suffix=".npz")
 
 
+def pose_scene(mounting: str, c: float, h: float, psi_deg: float, geom: SEPGeometry | None = None):
+    """The FEM scene (full model, two SEPs) of one table pose."""
+    from donuts_mj.magnetics import fem
+
+    geom = geom or SEPGeometry()
+    p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi_deg), mounting, geom)
+    th_a, th_b = math.atan2(n_a[1], n_a[0]), math.atan2(n_b[1], n_b[0])
+    return fem.Scene(
+        mounting, (fem.PlacedSEP(p_a[0], p_a[1], th_a), fem.PlacedSEP(p_b[0], p_b[1], th_b)), quarter=False, geom=geom
+    )
+
+
 def solve_pose(
     mounting: str, c: float, h: float, psi_deg: float, mesh_settings=None, geom: SEPGeometry | None = None
 ) -> dict:
     """Forces (N) and torques (N m) of the three level components at one pose (J = 1 T).
 
     Returns arrays: F_b (3, 2) force on b for components (aa, bb, ab), tau_b (3,) about p_b,
-    F_a (3, 2), tau_a (3,) about p_a; plus p_a, p_b, n_a, n_b (mm) and the mesh size.
+    F_a (3, 2), tau_a (3,) about p_a; plus p_a, p_b, n_a, n_b (mm), the mesh size and the margin
+    of the near-air zones (mm, NaN where the pose has none; :func:`fem.near_margin_mm`).
     """
     from donuts_mj.magnetics import fem
 
     ms = mesh_settings or fem.MeshSettings()
     geom = geom or SEPGeometry()
     p_a, n_a, p_b, n_b = pair_placement(c, h, math.radians(psi_deg), mounting, geom)
-    th_a, th_b = math.atan2(n_a[1], n_a[0]), math.atan2(n_b[1], n_b[0])
-    scene = fem.Scene(
-        mounting, (fem.PlacedSEP(p_a[0], p_a[1], th_a), fem.PlacedSEP(p_b[0], p_b[1], th_b)), quarter=False, geom=geom
-    )
+    scene = pose_scene(mounting, c, h, psi_deg, geom)
     model = fem.Model(scene, ms)
     Ja, Jb = [1.0, 0.0], [0.0, 1.0]
     gfa, gfb = model.solve_linear([Ja, Jb])
@@ -115,6 +125,7 @@ def solve_pose(
         F_b[i], t_b[i] = w * f, w * t
         f, t = model.force_torque(B1, B2, 0, origin_mm=tuple(p_a))
         F_a[i], t_a[i] = w * f, w * t
+    margin = fem.near_margin_mm(scene, ms)
     return dict(
         F_b=F_b,
         tau_b=t_b,
@@ -126,6 +137,7 @@ def solve_pose(
         n_b=n_b,
         n_elements=np.array(model.mesh.ne),
         ndof=np.array(model.fes.ndof),
+        near_margin_mm=np.array(np.nan if margin is None else margin),
     )
 
 
@@ -146,17 +158,6 @@ def _claim(lock: Path) -> bool:
     with os.fdopen(fd, "w") as fh:
         fh.write(str(os.getpid()))
     return True
-
-
-def mesh_for_clearance(ms, c_mm: float):
-    """Mesh of a pose: the default near contact, 1.5 x coarser caps/rods from c >= 4 mm."""
-    from donuts_mj.magnetics import fem
-
-    if c_mm < 4.0:
-        return ms
-    return fem.MeshSettings(
-        ms.h_cap_mm * 1.5, ms.h_rod_mm * 1.5, ms.h_plate_mm, ms.h_air_mm, ms.air_half_mm, ms.grading, ms.order
-    )
 
 
 def run_pose_table(
@@ -187,7 +188,7 @@ def run_pose_table(
             continue
         try:
             t1 = time.time()
-            res = solve_pose(mounting, c, h, psi, mesh_for_clearance(ms, c))
+            res = solve_pose(mounting, c, h, psi, ms)
             atomic_savez(path, c=c, h=h, psi_deg=psi, **res)
         finally:
             lock.unlink(missing_ok=True)

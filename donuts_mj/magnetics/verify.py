@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
@@ -56,8 +57,18 @@ def mesh_refinement(mounting="radial", ms=None, gap=0.05) -> dict:
     return out
 
 
-def magpylib_cylinder(ms=None, gaps=(1.0, 5.0)) -> dict:
-    """Bare rods (radial geometry without caps, mu = 1): field on the axis and pair force."""
+#: mm, face gaps of the magpylib force check (pass/fail) and the ones only reported
+MAGPYLIB_GAPS_MM = (1.0, 5.0)
+MAGPYLIB_REPORTED_GAPS_MM = (8.0, 15.0)
+
+
+def magpylib_cylinder(ms=None, gaps=MAGPYLIB_GAPS_MM, reported_gaps=()) -> dict:
+    """Bare rods (radial geometry without caps, mu = 1): field on the axis and pair force.
+
+    The pair is meshed by the same rule as every table pose (:func:`fem.build_mesh`: near-air
+    zones and their egg-shells wherever the bodies are apart); pass/fail on ``gaps``, the forces
+    at ``reported_gaps`` are reported only.
+    """
     ms = ms or fem.MeshSettings()
     import magpylib as magpy
 
@@ -97,18 +108,26 @@ def magpylib_cylinder(ms=None, gaps=(1.0, 5.0)) -> dict:
                     "rel_err": float(np.linalg.norm(b_fem - b_ref) / np.linalg.norm(b_ref)),
                 }
             )
-    for gap in gaps:
-        comps, _ = _aligned_components("radial", gap, ms, caps=False, alnico=rigid)
+    for gap in tuple(gaps) + tuple(reported_gaps):
+        comps, pair = _aligned_components("radial", gap, ms, caps=False, alnico=rigid)
         a = rod(-gap / 2 * 1e-3 - t - L / 2, 1.0)
         b = rod(gap / 2 * 1e-3 + t + L / 2, 1.0)  # N-S: moments parallel (+x), attract
         F, _ = magpy.getFT(a, b, meshing=4000)
         ref = -float(np.asarray(F)[0])
         out["force"].append(
-            {"gap_mm": gap, "fem_ns_N": comps["ns"], "magpylib_N": ref, "rel_err": abs(comps["ns"] / ref - 1)}
+            {
+                "gap_mm": gap,
+                "fem_ns_N": comps["ns"],
+                "magpylib_N": ref,
+                "rel_err": abs(comps["ns"] / ref - 1),
+                "checked": gap in gaps,
+                "near_margin_mm": fem.near_margin_mm(pair.scene, ms),
+                "ndof": pair.fes.ndof,
+            }
         )
-    # pass/fail on the forces (Maxwell stress in the fine layer around the body, what the tables
-    # use); point values of B in the coarse far air are reported only (piecewise-linear B there)
-    worst = max([f["rel_err"] for f in out["force"]], default=0.0)
+    # pass/fail on the forces (Maxwell stress, what the tables use); point values of B in the
+    # coarse far air are reported only (piecewise-linear B there)
+    worst = max([f["rel_err"] for f in out["force"] if f["checked"]], default=0.0)
     out["max_force_rel_err"] = worst
     out["max_field_point_rel_err"] = max(f["rel_err"] for f in out["field"])
     out["passed"] = bool(worst < 0.02)
@@ -176,7 +195,7 @@ def air_box(mounting="radial", ms=None, gap=0.05):
     ms = ms or fem.MeshSettings()
     out = {}
     for A in (ms.air_half_mm, 100.0):
-        s = fem.MeshSettings(ms.h_cap_mm, ms.h_rod_mm, ms.h_plate_mm, ms.h_air_mm, A, ms.grading, ms.order)
+        s = replace(ms, air_half_mm=A)
         comps, _ = _aligned_components(mounting, gap, s)
         out[f"A{A:g}"] = comps
     a, b = out[f"A{ms.air_half_mm:g}"], out["A100"]
@@ -185,28 +204,44 @@ def air_box(mounting="radial", ms=None, gap=0.05):
     return out
 
 
-def run_all(quick: bool = False, log=print) -> dict:
+def run_all(quick: bool = False, log=print, poses_dir=None) -> dict:
+    """Every check; with ``poses_dir`` (a ``donuts magnetics`` run's ``poses/``) Newton's third law
+    is checked over that table's poses, and each pose's mesh against the one the current mesh rule
+    builds (:func:`table_mesh_check`), instead of solving three poses here."""
     from donuts_mj.magnetics.pipeline import quick_mesh
 
     ms = quick_mesh() if quick else fem.MeshSettings()
-    res: dict[str, Any] = {"quick": quick}
+    res: dict[str, Any] = {"quick": quick, "mesh_settings": asdict(ms)}
     checks = [
-        ("magpylib_cylinder", lambda: magpylib_cylinder(ms, gaps=(1.0,) if quick else (1.0, 5.0))),
+        (
+            "magpylib_cylinder",
+            lambda: magpylib_cylinder(
+                ms, gaps=(1.0,) if quick else MAGPYLIB_GAPS_MM, reported_gaps=() if quick else MAGPYLIB_REPORTED_GAPS_MM
+            ),
+        ),
         (
             "maxwell_vs_virtual_work",
             lambda: maxwell_vs_virtual_work(
                 "radial", ms, gaps=(0.5,) if quick else (0.05, 0.5, 2.0), nonlinear_gap=0.05
             ),
         ),
-        (
-            "third_law",
-            lambda: third_law(
-                "radial",
-                ms,
-                poses=((0.5, 3.0, 30.0),) if quick else ((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0)),
-            ),
-        ),
     ]
+    if poses_dir is None:
+        checks.append(
+            (
+                "third_law",
+                lambda: third_law(
+                    "radial",
+                    ms,
+                    poses=((0.5, 3.0, 30.0),) if quick else ((0.0, 0.0, 30.0), (0.5, 3.0, 30.0), (2.0, -3.0, 60.0)),
+                ),
+            )
+        )
+    else:
+        checks += [
+            ("third_law", lambda: third_law_from_poses(poses_dir)),
+            ("table_mesh", lambda: table_mesh_check(poses_dir, "radial", ms)),
+        ]
     if not quick:
         checks += [
             ("mesh_refinement", lambda: mesh_refinement("radial", ms)),
@@ -219,6 +254,39 @@ def run_all(quick: bool = False, log=print) -> dict:
         res[name]["seconds"] = round(time.time() - t0, 1)
         log(f"{name}: passed={res[name]['passed']} ({res[name]['seconds']} s)")
     return res
+
+
+def table_mesh_check(poses_dir, mounting="radial", ms=None) -> dict:
+    """Were the table's poses solved on the mesh the current rule builds? Re-meshes each pose's
+    scene with ``ms`` (no solve) and compares the element count with the one the pose file holds
+    (netgen meshes a given geometry deterministically)."""
+    from pathlib import Path
+
+    from donuts_mj.magnetics.tables import pose_scene
+
+    ms = ms or fem.MeshSettings()
+    rows = []
+    for path in sorted(Path(poses_dir).glob("*.npz")):
+        with np.load(path) as r:
+            c, h, psi, ne = float(r["c"]), float(r["h"]), float(r["psi_deg"]), int(r["n_elements"])
+        scene = pose_scene(mounting, c, h, psi)
+        mesh = fem.build_mesh(scene, ms)
+        rows.append(
+            {
+                "pose": [c, h, psi],
+                "stored_elements": ne,
+                "rule_elements": int(mesh.ne),
+                "near_margin_mm": fem.near_margin_mm(scene, ms),
+            }
+        )
+    mismatched = [r["pose"] for r in rows if r["stored_elements"] != r["rule_elements"]]
+    return {
+        "n_poses": len(rows),
+        "n_with_near_zones": sum(r["near_margin_mm"] is not None for r in rows),
+        "mismatched": mismatched,
+        "rows": rows,
+        "passed": bool(rows) and not mismatched,
+    }
 
 
 def third_law_from_poses(poses_dir) -> dict:
