@@ -39,14 +39,27 @@ def main(argv: list[str] | None = None) -> int:
             raise DonutsError(f"{str(args.table_run)!r} holds no solved poses (expected {str(poses_dir)!r}/*.npz)")
     load = os.getloadavg()[0]
     t0 = time.time()
-    res = verify.run_all(quick=args.quick, log=lambda s: print(s, flush=True), poses_dir=poses_dir)
-    res["table_run"] = None if args.table_run is None else str(args.table_run)
-    res["wall_s"] = round(time.time() - t0, 1)
-    res["load_at_start"] = round(load, 2)
-    res["load_at_end"] = round(os.getloadavg()[0], 2)
-    res["all_passed"] = all(v["passed"] for v in res.values() if isinstance(v, dict) and "passed" in v)
-    atomic_write_json(args.out / "verify.json", json.loads(json.dumps(res, default=float)))
-    print(f"magnetics_verify: wrote {args.out}/verify.json, all passed: {res['all_passed']}")
+    meta = {
+        "table_run": None if args.table_run is None else str(args.table_run),
+        "started_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "load_at_start": round(load, 2),
+    }
+
+    def write(res: dict, complete: bool) -> bool:
+        out = dict(res, **meta, complete=complete, wall_s=round(time.time() - t0, 1))
+        out["load_now"] = round(os.getloadavg()[0], 2)
+        out["all_passed"] = all(v["passed"] for v in res.values() if isinstance(v, dict) and "passed" in v)
+        atomic_write_json(args.out / "verify.json", json.loads(json.dumps(out, default=float)))
+        return out["all_passed"]
+
+    res = verify.run_all(
+        quick=args.quick,
+        log=lambda s: print(s, flush=True),
+        poses_dir=poses_dir,
+        on_result=lambda r: write(r, complete=False),
+    )
+    all_passed = write(res, complete=True)
+    print(f"magnetics_verify: wrote {args.out}/verify.json, all passed: {all_passed}")
     return 0
 
 

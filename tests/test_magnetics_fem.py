@@ -91,16 +91,33 @@ def test_near_air_zones_only_where_the_bodies_are_apart():
     assert fem.near_margin_mm(scene, fem.MeshSettings(h_near_mm=None)) is None
 
 
+def test_corner_lines_only_for_turned_pairs_near_contact():
+    """Turned faces closer than 1 mm get a fine line through their closest corners; faces
+    parallel (aligned or offset) and separated pairs do not (pure geometry)."""
+    from donuts_mj.magnetics import fem, tables
+
+    ms = fem.MeshSettings()
+    lines = fem.corner_lines(tables.pose_scene("radial", 0.0, 0.0, 60.0), ms)
+    assert len(lines) == 2
+    for (x0, y0, z0), (x1, y1, z1), h in lines:
+        assert (x0, y0) == (x1, y1) and z0 == 0.0 and z1 == pytest.approx(2.0)
+        assert h == pytest.approx(0.3 * 0.04, rel=1e-3)  # the corners are 0.04 mm apart
+    assert abs(lines[0][0][0] - lines[1][0][0]) == pytest.approx(0.04, rel=1e-3)
+    for pose in ((0.0, 0.0, 0.0), (0.0, 3.0, 0.0), (1.0, 0.0, 60.0), (4.0, 3.0, 30.0)):
+        assert fem.corner_lines(tables.pose_scene("radial", *pose), ms) == []
+    assert (
+        fem.corner_lines(tables.pose_scene("radial", 0.0, 0.0, 60.0), fem.MeshSettings(corner_gap_fraction=None)) == []
+    )
+
+
 def test_near_air_zone_removes_the_self_force_noise_of_a_separated_rod(coarse):
     """Bare rods (mu = 1) 5 mm apart on the coarse mesh: without the zones the magnetised rod's
     own egg-shell integral (true value 0) is mN-sized noise; with them the pair force matches
     magpylib."""
-    from dataclasses import replace
-
     from donuts_mj.magnetics import verify
 
-    with_zones = verify.magpylib_cylinder(coarse, gaps=(5.0,))["force"][0]
-    without = verify.magpylib_cylinder(replace(coarse, h_near_mm=None), gaps=(5.0,))["force"][0]
-    assert with_zones["near_margin_mm"] == pytest.approx(1.25) and without["near_margin_mm"] is None
-    assert with_zones["rel_err"] < 0.02
-    assert without["rel_err"] > 2 * with_zones["rel_err"]
+    row = verify.magpylib_cylinder(coarse, gaps=(5.0,))["force"][0]
+    assert row["near_margin_mm"] == pytest.approx(2.0)  # the rods are 8 mm apart (caps' room)
+    assert row["rel_err"] < 0.02
+    assert abs(row["self_N"]) < 0.5 * abs(row["no_zones_self_N"])  # the self-force noise
+    assert row["no_zones_rel_err"] > 2 * row["rel_err"]

@@ -71,6 +71,11 @@ class MeshSettings:
     near_margin_mm: float = 2.0
     near_gap_fraction: float = 0.25
     near_min_margin_mm: float = 0.25
+    #: turned corners near contact (docs/sep_model.md 6.3): where two SEPs whose faces are not
+    #: parallel are closer than the near-zone threshold, the mesh size along the vertical line
+    #: through each one's point of closest approach is ``corner_gap_fraction * gap`` (where that
+    #: is below the cap size); None: off
+    corner_gap_fraction: float | None = 0.3
 
     def refined(self, factor: float = 0.5) -> MeshSettings:
         return replace(
@@ -80,6 +85,7 @@ class MeshSettings:
             h_plate_mm=self.h_plate_mm * factor,
             h_air_mm=self.h_air_mm * factor,
             h_near_mm=None if self.h_near_mm is None else self.h_near_mm * factor,
+            corner_gap_fraction=None if self.corner_gap_fraction is None else self.corner_gap_fraction * factor,
         )
 
 
@@ -149,6 +155,39 @@ def near_margin_mm(scene: Scene, mesh_settings: MeshSettings) -> float | None:
         return None
     margin = min(mesh_settings.near_margin_mm, mesh_settings.near_gap_fraction * body_gap_mm(scene))
     return margin if margin >= mesh_settings.near_min_margin_mm else None
+
+
+def corner_lines(scene: Scene, mesh_settings: MeshSettings) -> list:
+    """Local mesh sizes ((x, y, z0), (x, y, z1), h) mm along the closest corners of turned SEPs.
+
+    For each pair of SEPs whose faces are not parallel (their points of closest approach are
+    unique: a corner against a corner or a face) and that get no near-air zones, the vertical line
+    through each of the two points, over the SEPs' z extent, is meshed at
+    ``corner_gap_fraction * gap`` where that is below ``h_cap_mm``.
+    """
+    from shapely import ops
+
+    frac = mesh_settings.corner_gap_fraction
+    if frac is None or len(scene.seps) < 2 or scene.plate_gap_mm is not None:
+        return []
+    if near_margin_mm(scene, mesh_settings) is not None:
+        return []
+    parts, _ = sep_parts(scene.mounting, scene.geom)
+    z0 = max(0.0, min(min(p.lo[2], p.hi[2]) if p.kind == "box" else p.lo[2] - p.radius for p in parts))
+    z1 = max(max(p.lo[2], p.hi[2]) if p.kind == "box" else p.lo[2] + p.radius for p in parts)
+    lines = []
+    feet = [_footprint(scene, sep).convex_hull for sep in scene.seps]
+    for i in range(len(scene.seps)):
+        for j in range(i + 1, len(scene.seps)):
+            if abs(math.sin(scene.seps[i].theta_rad - scene.seps[j].theta_rad)) < 1e-9:
+                continue  # parallel faces: the closest approach is a face, not a corner
+            gap = feet[i].distance(feet[j])
+            h = frac * gap
+            if h >= mesh_settings.h_cap_mm:
+                continue
+            for p in ops.nearest_points(feet[i], feet[j]):
+                lines.append(((p.x, p.y, z0), (p.x, p.y, z1), h))
+    return lines
 
 
 def _near_box(scene: Scene, sep: PlacedSEP, margin_mm: float):
@@ -231,7 +270,12 @@ def build_mesh(scene: Scene, mesh_settings: MeshSettings | None = None):
         elif abs(abs(c.x) - A) < 1e-9 or abs(c.y - A) < 1e-9 or abs(c.y + A) < 1e-9 or abs(c.z - A) < 1e-9:
             face.name = "outer"
     geo = occ.OCCGeometry(shape)
-    mesh = ngs.Mesh(geo.GenerateMesh(maxh=mesh_settings.h_air_mm, grading=mesh_settings.grading))
+    from netgen.meshing import MeshingParameters, Pnt
+
+    mp = MeshingParameters(maxh=mesh_settings.h_air_mm, grading=mesh_settings.grading)
+    for p1, p2, h in corner_lines(scene, mesh_settings):
+        mp.RestrictHLine(Pnt(*p1), Pnt(*p2), h)
+    mesh = ngs.Mesh(geo.GenerateMesh(mp=mp))
     mesh.Curve(mesh_settings.order)
     return mesh
 

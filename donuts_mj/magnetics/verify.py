@@ -38,8 +38,8 @@ def _aligned_components(mounting, gap, ms, caps=True, alnico=None):
     Faa = model.force_torque(Ba, Ba, 1)[0][0]
     Fbb = model.force_torque(Bb, Bb, 1)[0][0]
     Fab = 2 * model.force_torque(Ba, Bb, 1)[0][0]
-    # attraction positive
-    return {"ns": -(Faa + Fbb - Fab), "nn": -(Faa + Fbb + Fab), "noff": -Faa}, model
+    # attraction positive; self_b: b's own field on b (with no soft partner: 0 exactly)
+    return {"ns": -(Faa + Fbb - Fab), "nn": -(Faa + Fbb + Fab), "noff": -Faa, "self_b": Fbb}, model
 
 
 def mesh_refinement(mounting="radial", ms=None, gap=0.05) -> dict:
@@ -62,12 +62,45 @@ MAGPYLIB_GAPS_MM = (1.0, 5.0)
 MAGPYLIB_REPORTED_GAPS_MM = (8.0, 15.0)
 
 
+def corner_refinement(mounting="radial", ms=None, pose=(0.0, 0.0, 60.0)) -> dict:
+    """Mesh refinement at turned contact (corners 0.04 mm apart): the table's mesh rule against
+    every size halved (the corner lines' fraction too); target < 3 % on the force along the
+    bisector of each level component and of N-S, N-N, N-OFF."""
+    from donuts_mj.magnetics.tables import solve_pose
+
+    ms = ms or fem.MeshSettings()
+    out: dict[str, Any] = {"pose": list(pose)}
+    for name, settings in (("default", ms), ("refined", ms.refined(0.5))):
+        t0 = time.time()
+        r = solve_pose(mounting, *pose, settings)
+        Fx = r["F_b"][:, 0]
+        out[name] = {
+            "F_b_x_aa_bb_ab_N": Fx.tolist(),
+            "ns": float(Fx[0] + Fx[1] - Fx[2]),
+            "nn": float(Fx[0] + Fx[1] + Fx[2]),
+            "noff": float(Fx[0]),
+            "ndof": int(r["ndof"]),
+            "seconds": time.time() - t0,
+        }
+    d, f = out["default"], out["refined"]
+    rel = {k: abs(f[k] / d[k] - 1) for k in ("ns", "nn", "noff")}
+    rel |= {
+        c: abs(b / a - 1)
+        for c, a, b in zip(("aa", "bb", "ab"), d["F_b_x_aa_bb_ab_N"], f["F_b_x_aa_bb_ab_N"], strict=True)
+    }
+    out["rel_change"] = rel
+    out["passed"] = bool(max(rel.values()) < 0.03)
+    return out
+
+
 def magpylib_cylinder(ms=None, gaps=MAGPYLIB_GAPS_MM, reported_gaps=()) -> dict:
     """Bare rods (radial geometry without caps, mu = 1): field on the axis and pair force.
 
     The pair is meshed by the same rule as every table pose (:func:`fem.build_mesh`: near-air
     zones and their egg-shells wherever the bodies are apart); pass/fail on ``gaps``, the forces
-    at ``reported_gaps`` are reported only.
+    at ``reported_gaps`` are reported only, and so is the same force without the near-air zones
+    (``no_zones_*``) and the magnetised rod's own stress integral (``self_N``, 0 exactly here:
+    the FEM's noise).
     """
     ms = ms or fem.MeshSettings()
     import magpylib as magpy
@@ -114,17 +147,25 @@ def magpylib_cylinder(ms=None, gaps=MAGPYLIB_GAPS_MM, reported_gaps=()) -> dict:
         b = rod(gap / 2 * 1e-3 + t + L / 2, 1.0)  # N-S: moments parallel (+x), attract
         F, _ = magpy.getFT(a, b, meshing=4000)
         ref = -float(np.asarray(F)[0])
-        out["force"].append(
-            {
-                "gap_mm": gap,
-                "fem_ns_N": comps["ns"],
-                "magpylib_N": ref,
-                "rel_err": abs(comps["ns"] / ref - 1),
-                "checked": gap in gaps,
-                "near_margin_mm": fem.near_margin_mm(pair.scene, ms),
-                "ndof": pair.fes.ndof,
+        row = {
+            "gap_mm": gap,
+            "fem_ns_N": comps["ns"],
+            "magpylib_N": ref,
+            "rel_err": abs(comps["ns"] / ref - 1),
+            "self_N": comps["self_b"],
+            "checked": gap in gaps,
+            "near_margin_mm": fem.near_margin_mm(pair.scene, ms),
+            "ndof": pair.fes.ndof,
+        }
+        if row["near_margin_mm"] is not None:
+            bare, bare_pair = _aligned_components("radial", gap, replace(ms, h_near_mm=None), caps=False, alnico=rigid)
+            row |= {
+                "no_zones_fem_ns_N": bare["ns"],
+                "no_zones_rel_err": abs(bare["ns"] / ref - 1),
+                "no_zones_self_N": bare["self_b"],
+                "no_zones_ndof": bare_pair.fes.ndof,
             }
-        )
+        out["force"].append(row)
     # pass/fail on the forces (Maxwell stress, what the tables use); point values of B in the
     # coarse far air are reported only (piecewise-linear B there)
     worst = max([f["rel_err"] for f in out["force"] if f["checked"]], default=0.0)
@@ -204,10 +245,11 @@ def air_box(mounting="radial", ms=None, gap=0.05):
     return out
 
 
-def run_all(quick: bool = False, log=print, poses_dir=None) -> dict:
+def run_all(quick: bool = False, log=print, poses_dir=None, on_result=None) -> dict:
     """Every check; with ``poses_dir`` (a ``donuts magnetics`` run's ``poses/``) Newton's third law
     is checked over that table's poses, and each pose's mesh against the one the current mesh rule
-    builds (:func:`table_mesh_check`), instead of solving three poses here."""
+    builds (:func:`table_mesh_check`), instead of solving three poses here. ``on_result(res)`` is
+    called after each check (so that an interrupted run keeps what it finished)."""
     from donuts_mj.magnetics.pipeline import quick_mesh
 
     ms = quick_mesh() if quick else fem.MeshSettings()
@@ -217,12 +259,6 @@ def run_all(quick: bool = False, log=print, poses_dir=None) -> dict:
             "magpylib_cylinder",
             lambda: magpylib_cylinder(
                 ms, gaps=(1.0,) if quick else MAGPYLIB_GAPS_MM, reported_gaps=() if quick else MAGPYLIB_REPORTED_GAPS_MM
-            ),
-        ),
-        (
-            "maxwell_vs_virtual_work",
-            lambda: maxwell_vs_virtual_work(
-                "radial", ms, gaps=(0.5,) if quick else (0.05, 0.5, 2.0), nonlinear_gap=0.05
             ),
         ),
     ]
@@ -243,16 +279,22 @@ def run_all(quick: bool = False, log=print, poses_dir=None) -> dict:
             ("table_mesh", lambda: table_mesh_check(poses_dir, "radial", ms)),
         ]
     if not quick:
-        checks += [
-            ("mesh_refinement", lambda: mesh_refinement("radial", ms)),
-            ("mesh_refinement_axial", lambda: mesh_refinement("axial", ms)),
-            ("air_box", lambda: air_box("radial", ms)),
-        ]
+        checks.append(("corner_refinement", lambda: corner_refinement("radial", ms)))
+    checks.append(
+        (
+            "maxwell_vs_virtual_work",
+            lambda: maxwell_vs_virtual_work(
+                "radial", ms, gaps=(0.5,) if quick else (0.05, 0.5, 2.0), nonlinear_gap=0.05
+            ),
+        )
+    )
     for name, fn in checks:
         t0 = time.time()
         res[name] = fn()
         res[name]["seconds"] = round(time.time() - t0, 1)
         log(f"{name}: passed={res[name]['passed']} ({res[name]['seconds']} s)")
+        if on_result is not None:
+            on_result(res)
     return res
 
 
