@@ -26,7 +26,8 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         default=None,
         metavar="RUN",
-        help="folder of a `donuts magnetics` run: check the third law over its poses and their meshes",
+        help="folder of a `donuts magnetics` run: check the third law over its poses and their meshes"
+        " (default: none, solve three poses for the third law instead)",
     )
     args = p.parse_args(argv)
     from donuts_mj.magnetics import fem, verify

@@ -69,10 +69,11 @@ def corner_refinement(mounting="radial", ms=None, pose=(0.0, 0.0, 60.0)) -> dict
     from donuts_mj.magnetics.tables import solve_pose
 
     ms = ms or fem.MeshSettings()
+    c, h, psi = pose
     out: dict[str, Any] = {"pose": list(pose)}
     for name, settings in (("default", ms), ("refined", ms.refined(0.5))):
         t0 = time.time()
-        r = solve_pose(mounting, *pose, settings)
+        r = solve_pose(mounting, c, h, psi, settings)
         Fx = r["F_b"][:, 0]
         out[name] = {
             "F_b_x_aa_bb_ab_N": Fx.tolist(),
