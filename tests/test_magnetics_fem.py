@@ -121,3 +121,25 @@ def test_near_air_zone_removes_the_self_force_noise_of_a_separated_rod(coarse):
     assert row["rel_err"] < 0.02
     assert abs(row["self_N"]) < 0.5 * abs(row["no_zones_self_N"])  # the self-force noise
     assert row["no_zones_rel_err"] > 2 * row["rel_err"]
+
+
+def test_the_full_verification_runs_every_check_of_the_issue():
+    """The list of checks (none run here): the issue's four kinds, with the table's own poses."""
+    from donuts_mj.magnetics import fem, verify
+
+    names = [n for n, _ in verify.checks(False, fem.MeshSettings(), poses_dir="poses")]
+    assert names == [
+        "magpylib_cylinder",
+        "third_law",
+        "table_mesh",
+        "corner_refinement",
+        "maxwell_vs_virtual_work",
+        "mesh_refinement",
+        "mesh_refinement_axial",
+        "air_box",
+    ]
+    assert [n for n, _ in verify.checks(True, fem.MeshSettings())] == [
+        "magpylib_cylinder",
+        "third_law",
+        "maxwell_vs_virtual_work",
+    ]

@@ -246,16 +246,9 @@ def air_box(mounting="radial", ms=None, gap=0.05):
     return out
 
 
-def run_all(quick: bool = False, log=print, poses_dir=None, on_result=None) -> dict:
-    """Every check; with ``poses_dir`` (a ``donuts magnetics`` run's ``poses/``) Newton's third law
-    is checked over that table's poses, and each pose's mesh against the one the current mesh rule
-    builds (:func:`table_mesh_check`), instead of solving three poses here. ``on_result(res)`` is
-    called after each check (so that an interrupted run keeps what it finished)."""
-    from donuts_mj.magnetics.pipeline import quick_mesh
-
-    ms = quick_mesh() if quick else fem.MeshSettings()
-    res: dict[str, Any] = {"quick": quick, "mesh_settings": asdict(ms)}
-    checks = [
+def checks(quick: bool, ms, poses_dir=None) -> list:
+    """(name, thunk) of every check, in the order run (the ones the mesh rules touch first)."""
+    out = [
         (
             "magpylib_cylinder",
             lambda: magpylib_cylinder(
@@ -264,7 +257,7 @@ def run_all(quick: bool = False, log=print, poses_dir=None, on_result=None) -> d
         ),
     ]
     if poses_dir is None:
-        checks.append(
+        out.append(
             (
                 "third_law",
                 lambda: third_law(
@@ -275,13 +268,13 @@ def run_all(quick: bool = False, log=print, poses_dir=None, on_result=None) -> d
             )
         )
     else:
-        checks += [
+        out += [
             ("third_law", lambda: third_law_from_poses(poses_dir)),
             ("table_mesh", lambda: table_mesh_check(poses_dir, "radial", ms)),
         ]
     if not quick:
-        checks.append(("corner_refinement", lambda: corner_refinement("radial", ms)))
-    checks.append(
+        out.append(("corner_refinement", lambda: corner_refinement("radial", ms)))
+    out.append(
         (
             "maxwell_vs_virtual_work",
             lambda: maxwell_vs_virtual_work(
@@ -289,7 +282,26 @@ def run_all(quick: bool = False, log=print, poses_dir=None, on_result=None) -> d
             ),
         )
     )
-    for name, fn in checks:
+    if not quick:
+        out += [
+            ("mesh_refinement", lambda: mesh_refinement("radial", ms)),
+            ("mesh_refinement_axial", lambda: mesh_refinement("axial", ms)),
+            ("air_box", lambda: air_box("radial", ms)),
+        ]
+    return out
+
+
+def run_all(quick: bool = False, log=print, poses_dir=None, on_result=None) -> dict:
+    """Every check (:func:`checks`); with ``poses_dir`` (a ``donuts magnetics`` run's ``poses/``)
+    Newton's third law is checked over that table's poses, and each pose's mesh against the one
+    the current mesh rule builds (:func:`table_mesh_check`), instead of solving three poses here.
+    ``on_result(res)`` is called after each check (so that an interrupted run keeps what it
+    finished)."""
+    from donuts_mj.magnetics.pipeline import quick_mesh
+
+    ms = quick_mesh() if quick else fem.MeshSettings()
+    res: dict[str, Any] = {"quick": quick, "mesh_settings": asdict(ms)}
+    for name, fn in checks(quick, ms, poses_dir):
         t0 = time.time()
         res[name] = fn()
         res[name]["seconds"] = round(time.time() - t0, 1)
