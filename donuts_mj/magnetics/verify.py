@@ -1,16 +1,20 @@
 """Verification of the FEM model (issue 13 part 1); needs the ``magnetics`` extra.
 
-``python -m experiments.magnetics_verify --out DIR [--quick]`` runs every check and writes
-DIR/verify.json; the full run's output is committed (docs/results/magnetics/verify.json).
+``python -m experiments.magnetics_verify --out DIR [--quick] [--table-run RUN]`` runs every check
+(:func:`checks`) and writes DIR/verify.json; the full run's output is committed
+(docs/results/magnetics/verify.json). Every check meshes with the rule the tables use
+(``fem.MeshSettings()``, docs/sep_model.md 6.3).
 
-1. Mesh refinement: contact forces (N-S, N-N, N-OFF, plate; 0.05 mm) with the default mesh and
-   with every size halved; target change < 3 %.
+1. Mesh refinement: aligned contact forces (N-S, N-N, N-OFF, plate; 0.05 mm) with the default mesh
+   and with every size halved, and the turned corner contact (c = 0, psi = 60 deg); target < 3 %.
 2. A uniformly magnetised bare cylinder (no steel, mu_rec = 1) against magpylib: the force between
-   two coaxial rods (``magpylib.getFT``) within 2 %; B at points in the air reported (there the
-   coarse far mesh, not the force, limits it).
+   two coaxial rods (``magpylib.getFT``) within 2 % at 1 and 5 mm (8 and 15 mm and the plain mesh
+   without near-air zones reported); B at points in the air reported (there the coarse far mesh,
+   not the force, limits it).
 3. Maxwell stress (egg-shell) against virtual work (central difference of Pi_min under a mesh
    deformation), linear and nonlinear steel: target within 5 %.
-4. Newton's third law at general poses: |F_a + F_b| / |F_b| and the torque balance.
+4. Newton's third law: over every pose of a table run (``RUN/poses``; with a check that each pose
+   was solved on the current rule's mesh), or at three poses solved here.
 5. Air box: 60 mm against 100 mm half-width.
 """
 
