@@ -356,7 +356,7 @@ class Executor:
         self.lookahead = resolve_lookahead(self.settings.lookahead)
         self._pool: ThreadPoolExecutor | None = None
         self._specs: deque[_Speculation] = deque()
-        self._replays: dict[int, tuple[LocalScene, _Replay]] = {}
+        self._replay_view: tuple[LocalScene, _Replay] | None = None  # the scene replayed last
         self._upcoming: Sequence[Move] = ()
         self.speculations = {"used": 0, "discarded": 0}  # first attempts run ahead (lookahead > 1)
 
@@ -545,11 +545,9 @@ class Executor:
         rec = self.recording
         if rec is None or not att.frames:
             return
-        view = self._replays.get(id(att.scene))
-        if view is None or view[0] is not att.scene:
-            view = (att.scene, _Replay(att.scene))
-            self._replays = {id(att.scene): view}  # one scene at a time: a retry continues it
-        replay = view[1]
+        if self._replay_view is None or self._replay_view[0] is not att.scene:
+            self._replay_view = (att.scene, _Replay(att.scene))  # a retry continues the same scene
+        replay = self._replay_view[1]
         for fr in att.frames:
             replay.show(fr, timeline0_s + fr.time_s)
             sim = cast(Simulation, replay)  # duck-typed: what the recorder reads of a Simulation
