@@ -586,7 +586,7 @@ def test_lookahead_setting_is_checked() -> None:
     for bad in (0, -1, 1.5, True):
         with pytest.raises(DonutsError, match="lookahead"):
             ExecutorSettings(lookahead=bad)
-    assert resolve_lookahead(3) == 3 and resolve_lookahead(None) in (1, 2)
+    assert resolve_lookahead(2) == 2 and resolve_lookahead(None) in (1, 3)
 
 
 def test_snap_angle_is_one_float_per_site() -> None:

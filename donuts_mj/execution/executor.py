@@ -144,17 +144,18 @@ class _MoveTracker:
 
     def update(self, sim: Simulation, dt: float) -> tuple[float, float]:
         """Read the new state; returns the mover's speed (m/s) and spin (rad/s) over ``dt``."""
-        c = module_centres_m(sim.data, sim.handles)
-        th_new = float(module_orientations_rad(sim.data, sim.handles)[self.mover])
+        pair = (self.mover, self.pivot)  # read every 10 ms: only the two modules it needs
+        c_mover, c_pivot = module_centres_m(sim.data, sim.handles, pair)
+        th_new = float(module_orientations_rad(sim.data, sim.handles, pair[:1])[0])
         if self._qz >= 0:
             self.lift_m = max(self.lift_m, float(sim.data.qpos[self._qz]))
-        v = c[self.mover] - c[self.pivot]
+        v = c_mover - c_pivot
         self.dist_m = float(np.linalg.norm(v))
         self.phi = _unwrap(self.phi, math.atan2(v[1], v[0]))
         self.th = _unwrap(self.th, th_new)
-        speed = float(np.linalg.norm(c[self.mover] - self.prev_c)) / dt
+        speed = float(np.linalg.norm(c_mover - self.prev_c)) / dt
         spin = abs(self.th - self.prev_th) / dt
-        self.prev_c, self.prev_th = c[self.mover].copy(), self.th
+        self.prev_c, self.prev_th = c_mover.copy(), self.th
         return speed, spin
 
     def orbit_turn_deg(self) -> tuple[float, float]:
@@ -1085,14 +1086,20 @@ class Executor:
 
 def resolve_lookahead(value: int | None) -> int:
     """Moves whose first attempts run at once (:meth:`Executor._claim`): ``value``, or by default
-    2 when the C SEP plugin steps the physics (it releases the GIL, so two scenes step on two
-    cores) and two cores are available, else 1 (in line)."""
+    :data:`DEFAULT_LOOKAHEAD` when the C SEP plugin steps the physics (it releases the GIL, so
+    scenes step on several cores) and two cores are available, else 1 (in line)."""
     if value is not None:
         return int(value)
     from donuts_mj import native
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return 2 if cores >= 2 and native.available() else 1
+    return DEFAULT_LOOKAHEAD if cores >= 2 and native.available() else 1
+
+
+#: One move more in flight than two cores: while the main thread replays a finished move into the
+#: recording and writes the log, two scenes still step (``donuts run`` on 2 cores, back to back:
+#: 198 s with 2, 183 s with 3; docs/executor.md "Timing with the lookahead").
+DEFAULT_LOOKAHEAD = 3
 
 
 def bonded_levels(

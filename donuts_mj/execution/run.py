@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
@@ -143,6 +144,31 @@ class StopFlag:
             signal.signal(sig, old)
 
 
+#: execution.json is rewritten after a move only once this many times the last write's duration
+#: has passed since it: after every move while the file is small, and at most 2 % of the run's time
+#: once hundreds of records make each write slow (one write grows with the records, so writing
+#: after every move costs the square of their number).
+WRITE_INTERVAL_FACTOR = 50.0
+
+
+class _ThrottledWriter:
+    """The executor's ``on_record``: writes ``execution.json`` atomically after a move, unless the
+    last write was less than :data:`WRITE_INTERVAL_FACTOR` write durations ago (the final write,
+    after the run, is unconditional)."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.next_s = 0.0
+
+    def __call__(self, ex: Any, record: dict | None) -> None:  # noqa: ARG002
+        t0 = time.monotonic()
+        if t0 < self.next_s:
+            return
+        atomic_write_json(self.out, ex.document())
+        t1 = time.monotonic()
+        self.next_s = t1 + WRITE_INTERVAL_FACTOR * (t1 - t0)
+
+
 def execute_plan(
     plan_path: Path,
     out: Path,
@@ -192,8 +218,7 @@ def execute_plan(
     if video is not None:
         info["video"] = str(video)
 
-    def write(ex: Executor, record: dict | None) -> None:  # noqa: ARG001
-        atomic_write_json(out, ex.document())
+    write = _ThrottledWriter(Path(out))
 
     try:
         ex = Executor(

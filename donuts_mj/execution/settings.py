@@ -51,7 +51,7 @@ class ExecutorSettings:
     # moves whose first attempts run at the same time on worker threads (the next ones from the
     # state they find if the moves before them are achieved as planned; a result is used only when
     # it started from exactly the state in line execution reaches, so the execution is the same
-    # as with 1). None: 2 when the C SEP plugin runs and two cores are available, else 1
+    # as with 1). None: 3 when the C SEP plugin runs and two cores are available, else 1
     lookahead: int | None = None
 
     def __post_init__(self) -> None:

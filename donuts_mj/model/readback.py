@@ -10,6 +10,7 @@ step (or ``mj_forward``); nothing is changed.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -23,23 +24,28 @@ from donuts_mj.model.collective import Handles
 TOUCH_TOLERANCE_R = 0.1
 
 
-def sep_positions_m(data: mujoco.MjData, handles: Handles) -> np.ndarray:
-    """World xy of every SEP face, (N, 12, 2) in metres, indexed [module, connector]."""
-    return data.site_xpos[handles.sep_site][..., :2]
+def sep_positions_m(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> np.ndarray:
+    """World xy of every SEP face, (N, 12, 2) in metres, indexed [module, connector].
+
+    ``modules``: only these modules' rows (in that order); each row is the same as in the full
+    array, so a per-step reader that needs two modules need not read them all.
+    """
+    sites = handles.sep_site if modules is None else handles.sep_site[np.asarray(modules, dtype=int)]
+    return data.site_xpos[sites][..., :2]
 
 
-def module_centres_m(data: mujoco.MjData, handles: Handles) -> np.ndarray:
+def module_centres_m(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> np.ndarray:
     """Module centres (N, 2) m: the mean of the 12 SEP faces (robust to ring deformation)."""
-    return sep_positions_m(data, handles).mean(axis=1)
+    return sep_positions_m(data, handles, modules).mean(axis=1)
 
 
 def module_centres_R(data: mujoco.MjData, handles: Handles) -> np.ndarray:
     return module_centres_m(data, handles) / handles.radius_m
 
 
-def module_orientations_rad(data: mujoco.MjData, handles: Handles) -> np.ndarray:
+def module_orientations_rad(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> np.ndarray:
     """Orientation theta (N,) in (-pi, pi]: circular mean of (angle of SEP p) - p * 30 deg."""
-    sep = sep_positions_m(data, handles)
+    sep = sep_positions_m(data, handles, modules)
     rel = sep - sep.mean(axis=1, keepdims=True)
     ang = np.arctan2(rel[..., 1], rel[..., 0]) - CONNECTOR_PITCH_RAD * np.arange(N_CONNECTORS)
     return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))

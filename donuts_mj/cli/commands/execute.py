@@ -101,7 +101,7 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="moves whose first attempts run at once on worker threads (the next one from the state "
         "it finds if the one before is achieved as planned; used only when that state is exactly "
-        "reached, so results do not change). Default: 2 with the C SEP plugin and two cores, else 1",
+        "reached, so results do not change). Default: 3 with the C SEP plugin and two cores or more, else 1",
     )
     p.add_argument(
         "--repeat-failed",
