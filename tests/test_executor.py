@@ -602,3 +602,39 @@ def test_snap_angle_is_one_float_per_site() -> None:
         for k in (-2, -1, 1, 3):
             assert snap_angle(float(theta) + 2 * np.pi * k) == s
     assert snap_angle(np.pi) == snap_angle(-np.pi) == np.pi
+
+
+def test_execution_log_writes_are_throttled_not_lost(tmp_path: Path, monkeypatch) -> None:
+    """execution.json is rewritten after a move unless the last write ended less than
+    WRITE_INTERVAL_FACTOR of its durations ago: the first write always happens, a move right after
+    a slow write is skipped, and the next one after the interval is written with every record."""
+    from donuts_mj.execution import run as run_mod
+
+    clock = [100.0]
+    monkeypatch.setattr(run_mod.time, "monotonic", lambda: clock[0])
+    written: list[int] = []
+
+    def slow_write(path, obj):  # each write takes 0.1 s of the fake clock
+        clock[0] += 0.1
+        written.append(len(obj["moves"]))
+        return path
+
+    monkeypatch.setattr(run_mod, "atomic_write_json", slow_write)
+
+    class _Ex:
+        def __init__(self) -> None:
+            self.records: list[dict] = []
+
+        def document(self) -> dict:
+            return {"moves": list(self.records)}
+
+    ex, write = _Ex(), run_mod._ThrottledWriter(tmp_path / "execution.json")
+    for k in range(3):
+        ex.records.append({"index": k})
+        write(ex, ex.records[-1])
+        clock[0] += 1.0  # a move takes 1 s
+    assert written == [1]  # the next write is due 50 x 0.1 s = 5 s after the first
+    clock[0] += 5.0
+    ex.records.append({"index": 3})
+    write(ex, ex.records[-1])
+    assert written == [1, 4]
