@@ -182,3 +182,33 @@ def test_law_mechanism_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str])
         main(["--quick", "--out", str(tmp_path)])
     assert main(["--quick", "--resume", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "cases" / "rotation-translation_table.json").stat().st_mtime_ns == before
+
+
+def test_roll_energy_quick(tmp_path: Path) -> None:
+    """The rotation-translation's energy budget: the files, and three checks of the integrals.
+
+    * At step 2 (both pairs N-S) the roll's end pose mirrors its start (the new pair bonded, the
+      old one a pitch apart), so the magnets' work along it vanishes; a wrong torque arm or sign
+      breaks that symmetry.
+    * A spin in place moves every foot along an arc: the friction work per unit mu is exactly
+      m g / n x sum(r_foot) x 30 deg.
+    * Flipping the old bond (step 3) is what pays for the roll: positive work, more than at step 2.
+    """
+    import math
+
+    from donuts_core.constants import GRAVITY_M_PER_S2
+    from donuts_mj.model.params import load_profile
+    from experiments import roll_energy as re
+
+    assert _run("roll_energy", "--quick", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "roll_energy.json").read_text())
+    assert "| table | roll |" in (tmp_path / "roll_energy.md").read_text()
+    table = next(b for b in doc["budgets"] if b["law"] == "table")
+    roll, spin = table["paths"]["roll"], table["paths"]["spin"]
+    assert abs(roll["W_mag_step2_mJ"]) < 0.01 * roll["W_mag_step3_mJ"]
+    assert roll["W_mag_step3_mJ"] > 0.5 and roll["W_mag_max_mJ"] >= roll["W_mag_step3_mJ"] - 1e-9
+    feet, mass = re.module_feet_and_mass(load_profile("bench"))
+    arc = float(sum(math.hypot(*f) for f in feet)) * math.pi / 6
+    expected = 1e3 * mass * GRAVITY_M_PER_S2 / len(feet) * arc
+    assert spin["table_friction_mJ_per_mu"] == pytest.approx(expected, rel=2e-3)
+    assert roll["mu_star_step3"] == pytest.approx(roll["W_mag_step3_mJ"] / roll["table_friction_mJ_per_mu"])
