@@ -1,16 +1,20 @@
-"""The energy budget of the rotation-translation: can the magnets pay for the roll the bench saw?
+"""The energy budget of the primitives' roll: can the magnets pay for the roll the bench saw?
 
     python -m experiments.roll_energy [--profile bench] [--out DIR] [--quick]
 
 The mover starts bonded to the pivot (pivot at the origin, orientation 0; mover at 2R on +x,
-orientation 0: pivot SEP 0 faces mover SEP 6, docs/primitives.md) with the SEP levels of the
-paper's rotation-translation (3.2; places read as ``roll``: mover places 1..4 = SEPs 7, 6, 5, 4,
-pivot places 11, 0, 1, 2). Two rigid-body paths, each at fixed SEP levels:
+orientation 0: pivot SEP 0 faces mover SEP 6, docs/primitives.md) with the SEP levels around the
+last switch of a primitive (:data:`CASES`, roll reading): the paper's rotation-translation (3.2;
+mover places 1..4 = SEPs 7, 6, 5, 4, pivot places 11, 0, 1, 2), whose step 3 flips mover SEP 6
+from N to S, and the gear-like move, whose last charge releases the old bond (``sequential``:
+pivot SEP 0 off; ``sync``: both). Two rigid-body paths, each at fixed SEP levels:
 
-* the **roll** the bench found (48/50): the mover rolls on the pivot's rim, its centre orbiting
-  alpha = 0..30 deg at 2R while it turns 2 alpha, so that mover SEP 5 lands on pivot SEP 1;
-* the **spin** the model shows instead: the mover turns beta = 0..30 deg in place, so that mover
-  SEP 5 lands on pivot SEP 0.
+* the **roll** the bench found for the rotation-translation (48/50) and the planners assume for
+  the gear-like move: the mover rolls on the pivot's rim, its centre orbiting alpha = 0..30 deg at
+  2R while it turns 2 alpha, so that mover SEP 5 lands on pivot SEP 1;
+* the **spin** about the mover's own axis (the model's rotation-translation failures, the paper's
+  gear-like failure): the mover turns beta = 0..30 deg in place, so that mover SEP 5 lands on pivot
+  SEP 0.
 
 Along each path, with undeformed rings (SEP faces on the circle of radius R):
 
@@ -26,18 +30,18 @@ Along each path, with undeformed rings (SEP faces on the circle of radius R):
 
 Energy conservation with the mover at rest at both ends: the path can be completed only if the
 magnets' work exceeds the friction's, whatever the dynamics (inertia and kicks redistribute energy
-in time, they do not add to it). The levels change while the old bond flips; the upper bound
+in time, they do not add to it). The levels change while the old bond switches; the upper bound
 ``W_mag_max`` integrates, at every point of the path, the largest generalised force over the levels
-the flip passes through (the charge response of docs/sep_model.md 3), whatever their timing.
+the switch passes through (the charge response of docs/sep_model.md 3), whatever their timing.
 
-Three table frictions per path and law (step 3 levels): **mu*** = W_mag / (friction work per unit
+Three table frictions per path, case and law (levels after the last switch): **mu*** = W_mag / (friction work per unit
 mu), the largest at which the magnets could pay for the path at all; **mu_start**, the largest at
 which the magnets' generalised force at the start of the path exceeds the table's (below it the
 mover can begin the path from rest); **mu_pass**, the largest at which it does so all along the path
 (a quasi-static passage).
 
 Writes OUT/roll_energy.json and OUT/roll_energy.md: per law (the profile's and the other one) and
-level set, W_mag of the roll and of the spin, the friction work per unit mu, mu*, mu_start and
+case, W_mag of the roll and of the spin, the friction work per unit mu, mu*, mu_start and
 mu_pass, and the generalised forces along the path. ``--quick``: 31 points per path
 instead of 301.
 """
@@ -59,10 +63,40 @@ from experiments.common import add_profile_argument, base_parser, check_profile,
 #: Mover SEP 6's level after each of the five charges that flip it from N to S (the first-order
 #: charge response, gain 0.602 per charge, docs/sep_model.md 3): what the flip passes through.
 FLIP_LEVELS = (1.0, -0.204, -0.683, -0.874, -0.950, -0.980)
-#: SEP levels of the rotation-translation's states (paper 3.2) in the roll reading, as
-#: {(module, SEP): level}; module 0 = mover, 1 = pivot. Unnamed SEPs are off ("X": left alone, off).
-LEVELS_STEP2 = {(0, 6): 1.0, (0, 5): 1.0, (1, 0): -1.0, (1, 1): -1.0}  # [X-N-N-X; X-S-S-X]
-LEVELS_STEP3 = {**LEVELS_STEP2, (0, 6): FLIP_LEVELS[-1]}  # [X-S-N-X; X-S-S-X], after its 5 charges
+
+Levels = dict[tuple[int, int], float]  # {(module, SEP): level}; module 0 = mover, 1 = pivot
+
+
+@dataclass(frozen=True)
+class Case:
+    """A primitive's last switch: the levels before it, after it, and every state it passes through
+    (unnamed SEPs are off: the paper's "X", left alone, starts off)."""
+
+    name: str
+    before: Levels
+    after: Levels
+    passes: tuple[Levels, ...]
+
+
+def rotation_translation_case() -> Case:
+    """Paper 3.2, roll reading: step 2 [X-N-N-X; X-S-S-X], then step 3 flips mover SEP 6 (place 2)
+    to S with five charges: [X-S-N-X; X-S-S-X]."""
+    step2 = {(0, 6): 1.0, (0, 5): 1.0, (1, 0): -1.0, (1, 1): -1.0}
+    passes = tuple({**step2, (0, 6): lv} for lv in FLIP_LEVELS)
+    return Case("rotation-translation", step2, passes[-1], passes)
+
+
+def gear_case(variant: str) -> Case:
+    """The gear-like move (docs/primitives.md, ``donuts_mj.primitives.schedules.gear``, roll
+    reading): the new pair (pivot SEP 1 N, mover SEP 5 S) is on, then the old bond (pivot SEP 0 N -
+    mover SEP 6 S) is released with one OFF charge: pivot SEP 0 (``sequential``) or both (``sync``)."""
+    before = {(1, 0): 1.0, (0, 6): -1.0, (1, 1): 1.0, (0, 5): -1.0}
+    released = [(1, 0)] if variant == "sequential" else [(1, 0), (0, 6)]
+    after = {k: (0.0 if k in released else v) for k, v in before.items()}
+    return Case(f"gear ({variant})", before, after, (after,))
+
+
+CASES = (rotation_translation_case(), gear_case("sequential"), gear_case("sync"))
 
 Pose = tuple[np.ndarray, float]  # mover centre (m, (2,)) and orientation (rad)
 
@@ -181,39 +215,37 @@ def module_feet_and_mass(profile: Any) -> tuple[np.ndarray, float]:
     return data.geom_xpos[ids, :2] - centre, mass
 
 
-def budget(profile: Any, law: str, points: int) -> dict[str, Any]:
-    """Both paths' energy budget under ``law`` ("table" or "dipole") on ``profile``'s other values."""
+def budget(profile: Any, law: str, case: Case, points: int) -> dict[str, Any]:
+    """Both paths' energy budget for ``case`` under ``law`` ("table" or "dipole") on ``profile``."""
     params = dataclasses.replace(profile.sep_params(), law=law)
     radius = profile.geometry.radius_m
     feet, mass = module_feet_and_mass(profile)
     weight = mass * GRAVITY_M_PER_S2
-    flip_sets = [level_vector({**LEVELS_STEP3, (0, 6): lv}) for lv in FLIP_LEVELS]
-    sets = [level_vector(LEVELS_STEP2), level_vector(LEVELS_STEP3), *flip_sets]
-    out: dict[str, Any] = {"law": law, "mass_kg": mass, "paths": {}}
+    sets = [level_vector(case.before), level_vector(case.after), *(level_vector(p) for p in case.passes)]
+    out: dict[str, Any] = {"law": law, "case": case.name, "mass_kg": mass, "paths": {}}
     for path in (roll_path(radius), spin_path(radius)):
         s, q, press = generalised_forces(path, sets, params, radius, points)
         ds = 1.0 / (points - 1)
-        w_step2, w_step3 = (float(np.sum(q[i]) * ds) for i in (0, 1))
+        w_before, w_after = (float(np.sum(q[i]) * ds) for i in (0, 1))
         w_max = float(np.sum(q[2:].max(axis=0)) * ds)
         feet_steps = feet_path_m(path, feet, points)
-        feet_m = float(feet_steps.sum())
-        table_per_mu = weight / len(feet) * feet_m  # J per unit mu
+        table_per_mu = weight / len(feet) * float(feet_steps.sum())  # J per unit mu
         # the table's generalised friction force per unit mu, step by step (J per unit s)
         q_fric = weight / len(feet) * feet_steps / ds
         contact_per_mu = float(np.mean(press[1])) * path.slip_m  # J per unit module mu (spin only)
         out["paths"][path.name] = {
-            "W_mag_step2_mJ": 1e3 * w_step2,
-            "W_mag_step3_mJ": 1e3 * w_step3,
+            "W_mag_before_mJ": 1e3 * w_before,
+            "W_mag_after_mJ": 1e3 * w_after,
             "W_mag_max_mJ": 1e3 * w_max,
-            "feet_path_mm": 1e3 * feet_m,
+            "feet_path_mm": 1e3 * float(feet_steps.sum()),
             "table_friction_mJ_per_mu": 1e3 * table_per_mu,
             "contact_friction_mJ_per_mu": 1e3 * contact_per_mu,
-            "mean_press_N_step3": float(np.mean(press[1])),
-            "mu_star_step3": max(0.0, w_step3) / table_per_mu,
+            "mean_press_N_after": float(np.mean(press[1])),
+            "mu_star_after": max(0.0, w_after) / table_per_mu,
             "mu_star_max": max(0.0, w_max) / table_per_mu,
-            "mu_start_step3": max(0.0, float(q[1, 0])) / float(q_fric[0]),
-            "mu_pass_step3": max(0.0, float(np.min(q[1] / q_fric))),
-            "Q_step3_mJ": [round(1e3 * float(x), 5) for x in q[1]],
+            "mu_start_after": max(0.0, float(q[1, 0])) / float(q_fric[0]),
+            "mu_pass_after": max(0.0, float(np.min(q[1] / q_fric))),
+            "Q_after_mJ": [round(1e3 * float(x), 5) for x in q[1]],
             "Q_table_friction_mJ_per_mu": [round(1e3 * float(x), 5) for x in q_fric],
             "s": [round(float(x), 5) for x in s],
         }
@@ -223,24 +255,24 @@ def budget(profile: Any, law: str, points: int) -> dict[str, Any]:
 def report(doc: dict[str, Any]) -> str:
     mu_t, mu_m = doc["mu_table"], doc["mu_module"]
     lines = [
-        f"# Energy budget of the rotation-translation (profile `{doc['profile']}`)",
+        f"# Energy budget of the last switch of each primitive (profile `{doc['profile']}`)",
         "",
         f"Table friction of the profile mu = {mu_t:g}, module friction {mu_m:g}; "
-        "W_mag: the magnets' work along the path (step 2 levels: nothing flipped yet; step 3: the "
-        "old bond flipped; max: the most favourable level of the flip at every point).",
+        "W_mag: the magnets' work along the path (before: the levels before the primitive's last "
+        "switch; after: after it; max: the most favourable level it passes through, at every point).",
         "",
-        "| law | path | W_mag step 2 (mJ) | W_mag step 3 (mJ) | W_mag max (mJ) | table friction per mu (mJ) "
-        "| friction at the profile's mu (mJ) | mu* step 3 | mu* max | mu_start step 3 | mu_pass step 3 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | law | path | W_mag before (mJ) | W_mag after (mJ) | W_mag max (mJ) | table friction per mu (mJ) "
+        "| friction at the profile's mu (mJ) | mu* after | mu* max | mu_start after | mu_pass after |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for b in doc["budgets"]:
         for name, p in b["paths"].items():
             fr = mu_t * p["table_friction_mJ_per_mu"] + mu_m * p["contact_friction_mJ_per_mu"]
             lines.append(
-                f"| {b['law']} | {name} | {p['W_mag_step2_mJ']:.3f} | {p['W_mag_step3_mJ']:.3f} | "
+                f"| {b['case']} | {b['law']} | {name} | {p['W_mag_before_mJ']:.3f} | {p['W_mag_after_mJ']:.3f} | "
                 f"{p['W_mag_max_mJ']:.3f} | {p['table_friction_mJ_per_mu']:.3f} | {fr:.3f} | "
-                f"{p['mu_star_step3']:.3f} | {p['mu_star_max']:.3f} | {p['mu_start_step3']:.3f} | "
-                f"{p['mu_pass_step3']:.3f} |"
+                f"{p['mu_star_after']:.3f} | {p['mu_star_max']:.3f} | {p['mu_start_after']:.3f} | "
+                f"{p['mu_pass_after']:.3f} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -261,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         "points": points,
         "mu_table": profile.friction.table,
         "mu_module": profile.friction.module,
-        "budgets": [budget(profile, law, points) for law in laws],
+        "budgets": [budget(profile, law, case, points) for case in CASES for law in laws],
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -203,12 +203,13 @@ def test_roll_energy_quick(tmp_path: Path) -> None:
     assert _run("roll_energy", "--quick", "--out", str(tmp_path)) == 0
     doc = json.loads((tmp_path / "roll_energy.json").read_text())
     assert "| table | roll |" in (tmp_path / "roll_energy.md").read_text()
-    table = next(b for b in doc["budgets"] if b["law"] == "table")
+    table = next(b for b in doc["budgets"] if b["law"] == "table" and b["case"] == "rotation-translation")
     roll, spin = table["paths"]["roll"], table["paths"]["spin"]
-    assert abs(roll["W_mag_step2_mJ"]) < 0.01 * roll["W_mag_step3_mJ"]
-    assert roll["W_mag_step3_mJ"] > 0.5 and roll["W_mag_max_mJ"] >= roll["W_mag_step3_mJ"] - 1e-9
+    assert abs(roll["W_mag_before_mJ"]) < 0.01 * roll["W_mag_after_mJ"]
+    assert roll["W_mag_after_mJ"] > 0.5 and roll["W_mag_max_mJ"] >= roll["W_mag_after_mJ"] - 1e-9
     feet, mass = re.module_feet_and_mass(load_profile("bench"))
     arc = float(sum(math.hypot(*f) for f in feet)) * math.pi / 6
     expected = 1e3 * mass * GRAVITY_M_PER_S2 / len(feet) * arc
     assert spin["table_friction_mJ_per_mu"] == pytest.approx(expected, rel=2e-3)
-    assert roll["mu_star_step3"] == pytest.approx(roll["W_mag_step3_mJ"] / roll["table_friction_mJ_per_mu"])
+    assert roll["mu_star_after"] == pytest.approx(roll["W_mag_after_mJ"] / roll["table_friction_mJ_per_mu"])
+    assert {b["case"] for b in doc["budgets"]} == {"rotation-translation", "gear (sequential)", "gear (sync)"}
