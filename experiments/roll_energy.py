@@ -31,8 +31,9 @@ Along each path, with undeformed rings (SEP faces on the circle of radius R):
 Energy conservation with the mover at rest at both ends: the path can be completed only if the
 magnets' work exceeds the friction's, whatever the dynamics (inertia and kicks redistribute energy
 in time, they do not add to it). The levels change while the old bond switches; the upper bound
-``W_mag_max`` integrates, at every point of the path, the largest generalised force over the levels
-the switch passes through (the charge response of docs/sep_model.md 3), whatever their timing.
+``W_mag_max`` is the magnets' work for the most favourable timing of the switch: the levels it
+passes through (the charge response of docs/sep_model.md 3) follow one another in their order,
+each held over a stretch of the path chosen to maximise the work.
 
 Three table frictions per path, case and law (levels after the last switch): **mu*** = W_mag / (friction work per unit
 mu), the largest at which the magnets could pay for the path at all; **mu_start**, the largest at
@@ -89,14 +90,18 @@ def rotation_translation_case() -> Case:
 def gear_case(variant: str) -> Case:
     """The gear-like move (docs/primitives.md, ``donuts_mj.primitives.schedules.gear``, roll
     reading): the new pair (pivot SEP 1 N, mover SEP 5 S) is on, then the old bond (pivot SEP 0 N -
-    mover SEP 6 S) is released with one OFF charge: pivot SEP 0 (``sequential``) or both (``sync``)."""
+    mover SEP 6 S) is released: one OFF charge into pivot SEP 0 (``sequential``) or into both
+    (``sync``), or five charges that flip pivot SEP 0 to S (``repel``; ``sync-repel`` ends the same)."""
     before = {(1, 0): 1.0, (0, 6): -1.0, (1, 1): 1.0, (0, 5): -1.0}
+    if variant == "repel":
+        passes = tuple({**before, (1, 0): lv} for lv in FLIP_LEVELS)
+        return Case("gear (repel, sync-repel)", before, passes[-1], passes)
     released = [(1, 0)] if variant == "sequential" else [(1, 0), (0, 6)]
     after = {k: (0.0 if k in released else v) for k, v in before.items()}
     return Case(f"gear ({variant})", before, after, (after,))
 
 
-CASES = (rotation_translation_case(), gear_case("sequential"), gear_case("sync"))
+CASES = (rotation_translation_case(), gear_case("sequential"), gear_case("sync"), gear_case("repel"))
 
 Pose = tuple[np.ndarray, float]  # mover centre (m, (2,)) and orientation (rad)
 
@@ -182,6 +187,16 @@ def generalised_forces(
     return mid, q, press
 
 
+def best_ordered_work(q: np.ndarray) -> float:
+    """The largest sum over the path's steps of ``q[k(i), i]`` with ``k`` never decreasing along
+    the path: the magnets' work (per unit step) for the most favourable timing of a switch whose
+    levels (rows of ``q``, in the order the charges reach them) come one after the other."""
+    best = q[:, 0].copy()
+    for i in range(1, q.shape[1]):
+        best = np.maximum.accumulate(best) + q[:, i]
+    return float(best.max())
+
+
 def feet_path_m(path: Path2D, feet_local: np.ndarray, points: int) -> np.ndarray:
     """Summed path length (m) of the feet (``feet_local``: (n, 2) m in the mover's frame) over each
     of the ``points - 1`` equal steps of the path."""
@@ -227,7 +242,7 @@ def budget(profile: Any, law: str, case: Case, points: int) -> dict[str, Any]:
         s, q, press = generalised_forces(path, sets, params, radius, points)
         ds = 1.0 / (points - 1)
         w_before, w_after = (float(np.sum(q[i]) * ds) for i in (0, 1))
-        w_max = float(np.sum(q[2:].max(axis=0)) * ds)
+        w_max = best_ordered_work(q[2:]) * ds
         feet_steps = feet_path_m(path, feet, points)
         table_per_mu = weight / len(feet) * float(feet_steps.sum())  # J per unit mu
         # the table's generalised friction force per unit mu, step by step (J per unit s)
@@ -259,7 +274,8 @@ def report(doc: dict[str, Any]) -> str:
         "",
         f"Table friction of the profile mu = {mu_t:g}, module friction {mu_m:g}; "
         "W_mag: the magnets' work along the path (before: the levels before the primitive's last "
-        "switch; after: after it; max: the most favourable level it passes through, at every point).",
+        "switch; after: after it; max: its levels in their order, each over the stretch of the path that "
+        "gives the most work).",
         "",
         "| case | law | path | W_mag before (mJ) | W_mag after (mJ) | W_mag max (mJ) | table friction per mu (mJ) "
         "| friction at the profile's mu (mJ) | mu* after | mu* max | mu_start after | mu_pass after |",

@@ -212,4 +212,22 @@ def test_roll_energy_quick(tmp_path: Path) -> None:
     expected = 1e3 * mass * GRAVITY_M_PER_S2 / len(feet) * arc
     assert spin["table_friction_mJ_per_mu"] == pytest.approx(expected, rel=2e-3)
     assert roll["mu_star_after"] == pytest.approx(roll["W_mag_after_mJ"] / roll["table_friction_mJ_per_mu"])
-    assert {b["case"] for b in doc["budgets"]} == {"rotation-translation", "gear (sequential)", "gear (sync)"}
+    assert {b["case"] for b in doc["budgets"]} == {
+        "rotation-translation",
+        "gear (sequential)",
+        "gear (sync)",
+        "gear (repel, sync-repel)",
+    }
+
+
+def test_roll_energy_switch_timing_keeps_the_levels_in_order() -> None:
+    """The best timing of a switch takes its levels in the order the charges reach them: a later
+    level cannot come back to an earlier one (here the unordered best would be 2 + 2 = 4)."""
+    import numpy as np
+
+    from experiments.roll_energy import best_ordered_work
+
+    q = np.array([[0.0, 2.0], [2.0, 0.0]])  # level 0 pays on step 1, level 1 on step 0
+    assert best_ordered_work(q) == 2.0
+    assert best_ordered_work(q[::-1]) == 4.0  # the same levels in the other order
+    assert best_ordered_work(np.array([[1.0, 1.0, -5.0], [0.0, 0.0, 3.0]])) == 5.0
