@@ -107,7 +107,7 @@ Pose = tuple[np.ndarray, float]  # mover centre (m, (2,)) and orientation (rad)
 
 
 @dataclass(frozen=True)
-class Path2D:
+class MoverPath:
     """A rigid path of the mover: ``pose(s)`` for s in [0, 1], and the contact slip per unit s (m)."""
 
     name: str
@@ -115,23 +115,23 @@ class Path2D:
     slip_m: float  # contact sliding length over the whole path (0 for a roll)
 
 
-def roll_path(radius_m: float) -> Path2D:
+def roll_path(radius_m: float) -> MoverPath:
     """Rolling on the pivot's rim: centre 2R at orbit alpha, orientation 2 alpha, alpha 0..30 deg."""
 
     def pose(s: float) -> Pose:
         a = s * CONNECTOR_PITCH_RAD
         return np.array([2 * radius_m * math.cos(a), 2 * radius_m * math.sin(a)]), 2 * a
 
-    return Path2D("roll", pose, 0.0)
+    return MoverPath("roll", pose, 0.0)
 
 
-def spin_path(radius_m: float) -> Path2D:
+def spin_path(radius_m: float) -> MoverPath:
     """Turning in place by one pitch (mover SEP 5 onto pivot SEP 0), sliding R x 30 deg of rim."""
 
     def pose(s: float) -> Pose:
         return np.array([2 * radius_m, 0.0]), s * CONNECTOR_PITCH_RAD
 
-    return Path2D("spin", pose, radius_m * CONNECTOR_PITCH_RAD)
+    return MoverPath("spin", pose, radius_m * CONNECTOR_PITCH_RAD)
 
 
 def ring_seps(centre: np.ndarray, theta: float, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +165,7 @@ def mover_wrench(pose: Pose, levels: np.ndarray, params: Any, radius_m: float) -
 
 
 def generalised_forces(
-    path: Path2D, level_sets: Sequence[np.ndarray], params: Any, radius_m: float, points: int
+    path: MoverPath, level_sets: Sequence[np.ndarray], params: Any, radius_m: float, points: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(s, Q, press): the magnets' generalised force dW/ds (J) along the path for each level set
     (rows), at the midpoints of ``points - 1`` equal steps, and the pull of the mover onto the
@@ -197,7 +197,7 @@ def best_ordered_work(q: np.ndarray) -> float:
     return float(best.max())
 
 
-def feet_path_m(path: Path2D, feet_local: np.ndarray, points: int) -> np.ndarray:
+def feet_path_m(path: MoverPath, feet_local: np.ndarray, points: int) -> np.ndarray:
     """Summed path length (m) of the feet (``feet_local``: (n, 2) m in the mover's frame) over each
     of the ``points - 1`` equal steps of the path."""
     steps = []

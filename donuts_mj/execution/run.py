@@ -9,12 +9,15 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json
 from donuts_core.progress import Progress
 from donuts_mj.execution.settings import DEFAULT_HOPS, DEFAULT_PROFILE
+
+if TYPE_CHECKING:
+    from donuts_mj.execution.executor import Executor
 
 
 class MoveProgress:
@@ -160,7 +163,7 @@ class _ThrottledWriter:
         self.out = out
         self.next_s = 0.0
 
-    def __call__(self, ex: Any, record: dict | None) -> None:  # noqa: ARG002
+    def __call__(self, ex: Executor, record: dict | None) -> None:  # noqa: ARG002
         t0 = time.monotonic()
         if t0 < self.next_s:
             return
