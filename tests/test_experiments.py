@@ -231,3 +231,14 @@ def test_roll_energy_switch_timing_keeps_the_levels_in_order() -> None:
     assert best_ordered_work(q) == 2.0
     assert best_ordered_work(q[::-1]) == 4.0  # the same levels in the other order
     assert best_ordered_work(np.array([[1.0, 1.0, -5.0], [0.0, 0.0, 3.0]])) == 5.0
+
+
+def test_flip_cap_quick(tmp_path: Path) -> None:
+    """The rotation-translation with its last flip stopped after 1 or 5 charges: every cell ran its
+    trials, and one charge really changes the move (the levels differ, so do the outcomes' angles)."""
+    assert _run("flip_cap", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "flip_cap.json").read_text())
+    cells = {c["last_charges"]: c for c in doc["cells"]}
+    assert set(cells) == {1, 5} and all(c["trials"] == 2 for c in cells.values())
+    assert "| 1 | 0.15 | 2 |" in (tmp_path / "flip_cap.md").read_text()
+    assert abs(cells[1]["mean_turn_deg"] - cells[5]["mean_turn_deg"]) > 1.0

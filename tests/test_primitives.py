@@ -24,6 +24,23 @@ def test_charge_counts_match_the_paper():
     assert gear().charges()[PIVOT] > 0
 
 
+def test_last_switch_stopped_part_way():
+    """``with_last_charges`` (the trial parameter ``last_charges``) stops only the latest pulse
+    event, and only within its own count; a bad count is one DonutsError line."""
+    from donuts_mj.primitives.trial import primitive_of
+
+    rt = rotation_translation()
+    cut = rt.with_last_charges(2)
+    assert cut.events[:-1] == rt.events[:-1] and cut.events[-1].count == 2
+    assert cut.events[-1].seps == (6,) and cut.charges()[MOVER] == 7
+    assert primitive_of(trial_params("rotation-translation", last_charges=2)).events == cut.events
+    for bad in (0, 6, 1.5, True):
+        with pytest.raises(DonutsError):
+            rt.with_last_charges(bad)  # type: ignore[arg-type]
+    with pytest.raises(DonutsError, match="last_charges"):
+        trial_params("rotation-translation", last_charges=0)
+
+
 def test_energy_and_battery():
     e = rotation_translation().energy_J()
     assert e[MOVER] == pytest.approx(10 * 0.5 * 1e-3 * 26.0**2)

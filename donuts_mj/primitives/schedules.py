@@ -170,6 +170,21 @@ class Primitive:
             ramp=self.ramp if ramp is None else ramp,
         )
 
+    def with_last_charges(self, count: int) -> Primitive:
+        """The same schedule with its last pulse event (the latest start) stopped after ``count``
+        charges (1 to its own count): a switch left part-way."""
+        if not self.events:
+            raise DonutsError(f"{self.name} has no pulse event to stop")
+        last = max(range(len(self.events)), key=lambda i: (self.events[i].time_s, i))
+        ev = self.events[last]
+        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= ev.count:
+            raise DonutsError(
+                f"the last pulse event of {self.name} has {ev.count} charges; cannot stop it after {count!r}"
+            )
+        events = list(self.events)
+        events[last] = dataclasses.replace(ev, count=count)
+        return dataclasses.replace(self, events=tuple(events))
+
     def to_json(self) -> dict:
         return {
             "name": self.name,

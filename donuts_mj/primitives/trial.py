@@ -93,6 +93,9 @@ class TrialParams:
     t_end_s: float | None = None
     to_rest: bool = True
     trace: bool = False
+    # the primitive's last pulse event stops after this many charges: a switch left part-way (the
+    # rotation-translation's flip held back, docs/calibration.md 3.1); None: as scheduled
+    last_charges: int | None = None
 
     def __post_init__(self) -> None:
         if self.primitive not in PRIMITIVES:
@@ -107,6 +110,9 @@ class TrialParams:
             raise DonutsError(f"trial parameter mass_scale must be > 0, got {self.mass_scale}")
         if self.time_scale is not None and self.time_scale <= 0:
             raise DonutsError(f"trial parameter time_scale must be > 0, got {self.time_scale}")
+        lc = self.last_charges
+        if lc is not None and (isinstance(lc, bool) or not isinstance(lc, int) or lc < 1):
+            raise DonutsError(f"trial parameter last_charges must be an integer >= 1, got {lc!r}")
 
     @classmethod
     def from_mapping(cls, params: TrialParams | Mapping[str, Any]) -> TrialParams:
@@ -206,6 +212,8 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
         variant = variant if variant is not None else sched.get("variant")
         time_scale = time_scale if time_scale is not None else sched.get("time_scale")
     prim = build(p.primitive, reading, variant)
+    if p.last_charges is not None:
+        prim = prim.with_last_charges(int(p.last_charges))
     ts = 1.0 if time_scale is None else float(time_scale)
     if ts != 1.0 or p.ramp is not None or p.settle_s is not None:
         prim = prim.scaled(

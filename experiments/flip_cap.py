@@ -1,0 +1,109 @@
+"""The rotation-translation with its last flip stopped part-way: would a flip held back help?
+
+    python -m experiments.flip_cap [--profile bench] [--trials 6] [--seed 1000] [--out DIR] [--quick] [--resume]
+
+Step 3 of the paper's rotation-translation (3.2) flips the mover's bonded SEP from N to S with five
+charges, against the pivot's S pole. A flip that the partner's field held back (the knee of
+docs/sep_model.md 6.6) would leave it part-way; this study runs the move with that last switch
+stopped after 1, 2 or all 5 charges (``TrialParams.last_charges``; levels -0.20, -0.68, -0.98 by
+the charge response of docs/sep_model.md 3) at two table frictions, ``--trials`` trials each on the
+seeds ``seed + k`` (every cell the same seeds), pivot fixed, manufacturing spread on.
+
+Writes OUT/flip_cap.json (every trial) and OUT/flip_cap.md (outcome counts, mean orbit and turn per
+cell); the trials go through the sweep runner (``--resume`` continues). ``--quick``: 1 and 5
+charges at table friction 0.15, 2 trials each. The energy budget that explains the outcome is
+``experiments.roll_energy`` (docs/calibration.md 3.1).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from donuts_core.args import positive_int
+from experiments.common import add_profile_argument, base_parser, check_profile, run_main, run_trials, write_json
+
+CHARGES = (1, 2, 5)
+TABLE_FRICTIONS = (0.15, 0.4)
+
+
+def flip_cap_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One rotation-translation with its last switch stopped after ``params["last_charges"]``."""
+    from donuts_mj.primitives.trial import run_trial, trial_params
+
+    p = dict(params)
+    seed = int(p.pop("mc_seed"))
+    tp = trial_params(
+        "rotation-translation",
+        profile=p["profile"],
+        overrides={"friction.table": float(p["mu_table"])},
+        last_charges=int(p["last_charges"]),
+    )
+    out = run_trial(tp, seed)
+    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    cells = []
+    for n in sorted({int(r["last_charges"]) for r in rows}):
+        for mu in sorted({float(r["mu_table"]) for r in rows}):
+            sel = [r for r in rows if int(r["last_charges"]) == n and float(r["mu_table"]) == mu]
+            cells.append(
+                {
+                    "last_charges": n,
+                    "mu_table": mu,
+                    "trials": len(sel),
+                    "counts": dict(Counter(str(r["outcome"]) for r in sel)),
+                    "mean_orbit_deg": float(np.mean([float(r["orbit_deg"]) for r in sel])),
+                    "mean_turn_deg": float(np.mean([float(r["turn_deg"]) for r in sel])),
+                }
+            )
+    return cells
+
+
+def report(profile: str, cells: list[dict[str, Any]]) -> str:
+    lines = [
+        f"# Rotation-translation with its last flip stopped part-way (profile `{profile}`)",
+        "",
+        "| charges of the last flip | table mu | trials | outcomes | mean orbit (deg) | mean turn (deg) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(c["counts"].items()))
+        lines.append(
+            f"| {c['last_charges']} | {c['mu_table']:g} | {c['trials']} | {counts} | "
+            f"{c['mean_orbit_deg']:.1f} | {c['mean_turn_deg']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = base_parser("rotation-translation with its last flip stopped part-way", "flip_cap", seed=1000)
+    add_profile_argument(parser)
+    parser.set_defaults(profile="bench")
+    parser.add_argument("--trials", type=positive_int, default=6, help="trials per cell")
+    args = parser.parse_args(argv)
+    check_profile(args.profile)
+    charges, frictions, trials = ((1, 5), (0.15,), 2) if args.quick else (CHARGES, TABLE_FRICTIONS, args.trials)
+    plist = [
+        {"profile": args.profile, "last_charges": n, "mu_table": mu, "mc_seed": args.seed + k}
+        for n in charges
+        for mu in frictions
+        for k in range(trials)
+    ]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_trials(flip_cap_trial, plist, "flip_cap", args=args, settings={"quick": args.quick})
+    cells = summarise(rows)
+    write_json(out / "flip_cap.json", {"profile": args.profile, "cells": cells, "trials": rows})
+    text = report(args.profile, cells)
+    (out / "flip_cap.md").write_text(text, encoding="utf-8")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_main(main))
