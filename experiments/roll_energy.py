@@ -4,7 +4,7 @@
 
 The mover starts bonded to the pivot (pivot at the origin, orientation 0; mover at 2R on +x,
 orientation 0: pivot SEP 0 faces mover SEP 6, docs/primitives.md) with the SEP levels around the
-last switch of a primitive (:data:`CASES`, roll reading): the paper's rotation-translation (3.2;
+last switch of a primitive (:func:`cases`, roll reading): the paper's rotation-translation (3.2;
 mover places 1..4 = SEPs 7, 6, 5, 4, pivot places 11, 0, 1, 2), whose step 3 flips mover SEP 6
 from N to S, and the gear-like move, whose last charge releases the old bond (``sequential``:
 pivot SEP 0 off; ``sync``: both). Two rigid-body paths, each at fixed SEP levels:
@@ -61,47 +61,63 @@ import numpy as np
 from donuts_core.constants import CONNECTOR_PITCH_RAD, GRAVITY_M_PER_S2, N_CONNECTORS
 from experiments.common import add_profile_argument, base_parser, check_profile, run_main, write_json
 
-#: Mover SEP 6's level after each of the five charges that flip it from N to S (the first-order
-#: charge response, gain 0.602 per charge, docs/sep_model.md 3): what the flip passes through.
-FLIP_LEVELS = (1.0, -0.204, -0.683, -0.874, -0.950, -0.980)
-
 Levels = dict[tuple[int, int], float]  # {(module, SEP): level}; module 0 = mover, 1 = pivot
+
+
+def flip_levels(params: Any) -> tuple[float, ...]:
+    """The levels a fully north SEP passes through while five charges flip it to south (+1 first,
+    then after each charge): the charge response of docs/sep_model.md 3, as the bank applies it
+    (``donuts_mj.calibrate.charges.level_after``, by symmetry of north and south)."""
+    from donuts_core.constants import CHARGES_TO_FLIP
+    from donuts_mj.calibrate.charges import level_after
+
+    return tuple(-level_after(n, params)[0] for n in range(CHARGES_TO_FLIP + 1))
 
 
 @dataclass(frozen=True)
 class Case:
-    """A primitive's last switch: the levels before it, after it, and every state it passes through
-    (unnamed SEPs are off: the paper's "X", left alone, starts off)."""
+    """A primitive's last switch: the levels before it and every state it passes through, the last
+    of them the levels after it (unnamed SEPs are off: the paper's "X", left alone, starts off)."""
 
     name: str
     before: Levels
-    after: Levels
     passes: tuple[Levels, ...]
 
+    @property
+    def after(self) -> Levels:
+        return self.passes[-1]
 
-def rotation_translation_case() -> Case:
+
+def rotation_translation_case(flip: Sequence[float]) -> Case:
     """Paper 3.2, roll reading: step 2 [X-N-N-X; X-S-S-X], then step 3 flips mover SEP 6 (place 2)
-    to S with five charges: [X-S-N-X; X-S-S-X]."""
+    to S through the levels ``flip``: [X-S-N-X; X-S-S-X]."""
     step2 = {(0, 6): 1.0, (0, 5): 1.0, (1, 0): -1.0, (1, 1): -1.0}
-    passes = tuple({**step2, (0, 6): lv} for lv in FLIP_LEVELS)
-    return Case("rotation-translation", step2, passes[-1], passes)
+    return Case("rotation-translation", step2, tuple({**step2, (0, 6): lv} for lv in flip))
 
 
-def gear_case(variant: str) -> Case:
+def gear_case(variant: str, flip: Sequence[float]) -> Case:
     """The gear-like move (docs/primitives.md, ``donuts_mj.primitives.schedules.gear``, roll
     reading): the new pair (pivot SEP 1 N, mover SEP 5 S) is on, then the old bond (pivot SEP 0 N -
     mover SEP 6 S) is released: one OFF charge into pivot SEP 0 (``sequential``) or into both
-    (``sync``), or five charges that flip pivot SEP 0 to S (``repel``; ``sync-repel`` ends the same)."""
+    (``sync``), or the charges that flip pivot SEP 0 to S through the levels ``flip`` (``repel``;
+    ``sync-repel`` ends the same)."""
     before = {(1, 0): 1.0, (0, 6): -1.0, (1, 1): 1.0, (0, 5): -1.0}
     if variant == "repel":
-        passes = tuple({**before, (1, 0): lv} for lv in FLIP_LEVELS)
-        return Case("gear (repel, sync-repel)", before, passes[-1], passes)
+        return Case("gear (repel, sync-repel)", before, tuple({**before, (1, 0): lv} for lv in flip))
     released = [(1, 0)] if variant == "sequential" else [(1, 0), (0, 6)]
-    after = {k: (0.0 if k in released else v) for k, v in before.items()}
-    return Case(f"gear ({variant})", before, after, (after,))
+    return Case(f"gear ({variant})", before, ({k: (0.0 if k in released else v) for k, v in before.items()},))
 
 
-CASES = (rotation_translation_case(), gear_case("sequential"), gear_case("sync"), gear_case("repel"))
+def cases(params: Any) -> tuple[Case, ...]:
+    """The last switches the study budgets, with the flip levels of ``params``'s charge response."""
+    flip = flip_levels(params)
+    return (
+        rotation_translation_case(flip),
+        gear_case("sequential", flip),
+        gear_case("sync", flip),
+        gear_case("repel", flip),
+    )
+
 
 Pose = tuple[np.ndarray, float]  # mover centre (m, (2,)) and orientation (rad)
 
@@ -230,24 +246,24 @@ def module_feet_and_mass(profile: Any) -> tuple[np.ndarray, float]:
     return data.geom_xpos[ids, :2] - centre, mass
 
 
-def budget(profile: Any, law: str, case: Case, points: int) -> dict[str, Any]:
-    """Both paths' energy budget for ``case`` under ``law`` ("table" or "dipole") on ``profile``."""
+def budget(profile: Any, law: str, case: Case, points: int, feet: np.ndarray, mass: float) -> dict[str, Any]:
+    """Both paths' energy budget for ``case`` under ``law`` ("table" or "dipole") on ``profile``,
+    the mover standing on ``feet`` ((n, 2) m about its centre) with ``mass`` (kg)."""
     params = dataclasses.replace(profile.sep_params(), law=law)
     radius = profile.geometry.radius_m
-    feet, mass = module_feet_and_mass(profile)
     weight = mass * GRAVITY_M_PER_S2
-    sets = [level_vector(case.before), level_vector(case.after), *(level_vector(p) for p in case.passes)]
+    sets = [level_vector(case.before), *(level_vector(p) for p in case.passes)]  # the last: after
     out: dict[str, Any] = {"law": law, "case": case.name, "mass_kg": mass, "paths": {}}
     for path in (roll_path(radius), spin_path(radius)):
         s, q, press = generalised_forces(path, sets, params, radius, points)
         ds = 1.0 / (points - 1)
-        w_before, w_after = (float(np.sum(q[i]) * ds) for i in (0, 1))
-        w_max = best_ordered_work(q[2:]) * ds
+        w_before, w_after = (float(np.sum(q[i]) * ds) for i in (0, -1))
+        w_max = best_ordered_work(q[1:]) * ds
         feet_steps = feet_path_m(path, feet, points)
         table_per_mu = weight / len(feet) * float(feet_steps.sum())  # J per unit mu
         # the table's generalised friction force per unit mu, step by step (J per unit s)
         q_fric = weight / len(feet) * feet_steps / ds
-        contact_per_mu = float(np.mean(press[1])) * path.slip_m  # J per unit module mu (spin only)
+        contact_per_mu = float(np.mean(press[-1])) * path.slip_m  # J per unit module mu (spin only)
         out["paths"][path.name] = {
             "W_mag_before_mJ": 1e3 * w_before,
             "W_mag_after_mJ": 1e3 * w_after,
@@ -255,12 +271,12 @@ def budget(profile: Any, law: str, case: Case, points: int) -> dict[str, Any]:
             "feet_path_mm": 1e3 * float(feet_steps.sum()),
             "table_friction_mJ_per_mu": 1e3 * table_per_mu,
             "contact_friction_mJ_per_mu": 1e3 * contact_per_mu,
-            "mean_press_N_after": float(np.mean(press[1])),
+            "mean_press_N_after": float(np.mean(press[-1])),
             "mu_star_after": max(0.0, w_after) / table_per_mu,
             "mu_star_max": max(0.0, w_max) / table_per_mu,
-            "mu_start_after": max(0.0, float(q[1, 0])) / float(q_fric[0]),
-            "mu_pass_after": max(0.0, float(np.min(q[1] / q_fric))),
-            "Q_after_mJ": [round(1e3 * float(x), 5) for x in q[1]],
+            "mu_start_after": max(0.0, float(q[-1, 0])) / float(q_fric[0]),
+            "mu_pass_after": max(0.0, float(np.min(q[-1] / q_fric))),
+            "Q_after_mJ": [round(1e3 * float(x), 5) for x in q[-1]],
             "Q_table_friction_mJ_per_mu": [round(1e3 * float(x), 5) for x in q_fric],
             "s": [round(float(x), 5) for x in s],
         }
@@ -302,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     profile = check_profile(args.profile)
     points = 31 if args.quick else 301
+    feet, mass = module_feet_and_mass(profile)  # one compiled module serves every budget
     own = profile.sep_params().law
     laws = [own] + [x for x in ("table", "dipole") if x != own]
     doc = {
@@ -309,7 +326,9 @@ def main(argv: list[str] | None = None) -> int:
         "points": points,
         "mu_table": profile.friction.table,
         "mu_module": profile.friction.module,
-        "budgets": [budget(profile, law, case, points) for case in CASES for law in laws],
+        "budgets": [
+            budget(profile, law, case, points, feet, mass) for case in cases(profile.sep_params()) for law in laws
+        ],
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
