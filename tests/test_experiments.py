@@ -233,6 +233,21 @@ def test_roll_energy_switch_timing_keeps_the_levels_in_order() -> None:
     assert best_ordered_work(np.array([[1.0, 1.0, -5.0], [0.0, 0.0, 3.0]])) == 5.0
 
 
+def test_free_places_quick(tmp_path: Path) -> None:
+    """The rotation-translation with its free places set: both states ran, the split by place
+    counts each trial once per place, and the pivot's place 1 really enters the scene (S there
+    repels the mover's flipped SEP 6 as it spins, so the two states end differently)."""
+    assert _run("free_places", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "free_places.json").read_text())
+    (cell,) = doc["cells"]
+    assert cell["states"] == 2 and cell["trials"] == 2
+    for split in cell["by_place"].values():
+        assert sum(sum(c.values()) for c in split.values()) == 2
+    rows = {r["free_places"]: r for r in doc["trials"]}
+    assert abs(rows["OOOO"]["turn_deg"] - rows["OOSO"]["turn_deg"]) > 5.0
+    assert "| 0.2 | 2 | 2 |" in (tmp_path / "free_places.md").read_text()
+
+
 def test_flip_cap_quick(tmp_path: Path) -> None:
     """The rotation-translation with its last flip stopped after 1 or 5 charges: every cell ran its
     trials, and one charge really changes the move (the levels differ, so do the outcomes' angles)."""

@@ -41,6 +41,32 @@ def test_last_switch_stopped_part_way():
         trial_params("rotation-translation", last_charges=0)
 
 
+def test_free_places_start_in_the_chosen_states():
+    """The rotation-translation leaves four places free (X); ``with_free_places`` (the trial
+    parameter ``free_places``) starts them in the given states and never switches them, the rest of
+    the schedule unchanged; a wrong count or letter is one DonutsError line."""
+    from donuts_mj.primitives.trial import primitive_of
+
+    rt = rotation_translation()
+    # mover places 1 and 4 = SEPs 7 and 4, pivot places 1 and 4 = SEPs 11 and 2 (reading roll)
+    assert rt.free_places == ((MOVER, 7), (MOVER, 4), (PIVOT, 11), (PIVOT, 2))
+    assert all(rt.initial_levels()[r][k] == 0.0 for r, k in rt.free_places)
+    chosen = rt.with_free_places("nOsS")
+    lv = chosen.initial_levels()
+    assert (lv[MOVER][7], lv[MOVER][4], lv[PIVOT][11], lv[PIVOT][2]) == (1.0, 0.0, -1.0, -1.0)
+    assert lv[MOVER][6] == 1.0 and lv[PIVOT][0] == -1.0  # the bond of place 2 is the paper's
+    assert chosen.events == rt.events
+    assert chosen.final_levels()[PIVOT][11] == -1.0
+    assert primitive_of(trial_params("rotation-translation", free_places="NOSS")).initial == chosen.initial
+    for bad in ("NOS", "NOSSO", "NOSX", "1234"):
+        with pytest.raises(DonutsError, match="free places"):
+            rt.with_free_places(bad)
+    with pytest.raises(DonutsError, match="leaves no place free"):
+        gear().with_free_places("N")
+    with pytest.raises(DonutsError, match="free_places"):
+        trial_params("rotation-translation", free_places=3)
+
+
 def test_energy_and_battery():
     e = rotation_translation().energy_J()
     assert e[MOVER] == pytest.approx(10 * 0.5 * 1e-3 * 26.0**2)

@@ -107,6 +107,9 @@ class Primitive:
     ramp: bool = True
     description: str = ""
     sequence: tuple[str, ...] = field(default=())  # the paper-style states, for the docs
+    #: (role, SEP) of every place the paper leaves free ("X", any state) in the first state, in the
+    #: arrays' order (the mover's places left to right, then the pivot's); they start off
+    free_places: tuple[tuple[str, int], ...] = field(default=())
 
     @property
     def schedule_end_s(self) -> float:
@@ -185,6 +188,24 @@ class Primitive:
         events[last] = dataclasses.replace(ev, count=count)
         return dataclasses.replace(self, events=tuple(events))
 
+    def with_free_places(self, letters: str) -> Primitive:
+        """The same schedule with the places the paper leaves free ("X corresponds to any state",
+        3.2) started in the states ``letters`` (N, S or O, one per place in :attr:`free_places`'
+        order, e.g. "OOSO" for the rotation-translation's mover places 1, 4 and pivot places 1, 4).
+        The schedule never switches them."""
+        if not self.free_places:
+            raise DonutsError(f"{self.name} leaves no place free (its sequence has no X)")
+        text = str(letters).strip().upper()
+        if len(text) != len(self.free_places) or any(ch not in _LETTER for ch in text):
+            raise DonutsError(
+                f"free places of {self.name}: give {len(self.free_places)} letters of N, S, O "
+                f"(mover places first, then the pivot's), got {letters!r}"
+            )
+        initial = {role: dict(levels) for role, levels in self.initial.items()}
+        for (role, sep), ch in zip(self.free_places, text, strict=True):
+            initial.setdefault(role, {})[sep] = _LEVEL[_LETTER[ch]]
+        return dataclasses.replace(self, initial=initial)
+
     def to_json(self) -> dict:
         return {
             "name": self.name,
@@ -201,6 +222,7 @@ class Primitive:
             "duration_s": self.duration_s,
             "ramp": self.ramp,
             "sequence": list(self.sequence),
+            "free_places": [[role, sep] for role, sep in self.free_places],
             "description": self.description,
         }
 
@@ -232,14 +254,18 @@ def _from_sequence(
 
     Step k's changes start when step k-1's pulses have ended plus ``gap_s``. A place going to N or S
     gets :data:`CHARGES_TO_FLIP` charges, to O one charge; X means "any state" and is left alone
-    (initially off). ``mover_places``: the mover SEP of each place (default: the reading's map).
+    (initially off; :meth:`Primitive.with_free_places` chooses their states). ``mover_places``:
+    the mover SEP of each place (default: the reading's map).
     """
     mover_places = MOVER_PLACES[reading] if mover_places is None else tuple(mover_places)
     first_m, first_p = _parse_state(states[0])
     initial: dict[str, dict[int, float]] = {MOVER: {}, PIVOT: {}}
+    free: list[tuple[str, int]] = []
     for places, letters, role in ((mover_places, first_m, MOVER), (PIVOT_PLACES, first_p, PIVOT)):
         for sep, ch in zip(places, letters, strict=True):
-            if ch != "X":
+            if ch == "X":
+                free.append((role, sep))
+            else:
                 initial[role][sep] = _LEVEL[_LETTER[ch]]
     events: list[PulseEvent] = []
     t = 0.2  # s: let the bonded pair settle first
@@ -261,7 +287,17 @@ def _from_sequence(
         prev = cur
     orbit, turn, contact = expected
     return Primitive(
-        name, reading, variant, initial, tuple(events), orbit, turn, contact, description=description, sequence=states
+        name,
+        reading,
+        variant,
+        initial,
+        tuple(events),
+        orbit,
+        turn,
+        contact,
+        description=description,
+        sequence=states,
+        free_places=tuple(free),
     )
 
 

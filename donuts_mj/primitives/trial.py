@@ -96,6 +96,9 @@ class TrialParams:
     # the primitive's last pulse event stops after this many charges: a switch left part-way (the
     # rotation-translation's flip held back, docs/calibration.md 3.1); None: as scheduled
     last_charges: int | None = None
+    # the states of the places the paper leaves free ("X"), one letter N/S/O per place
+    # (Primitive.with_free_places); None: off
+    free_places: str | None = None
 
     def __post_init__(self) -> None:
         if self.primitive not in PRIMITIVES:
@@ -113,6 +116,8 @@ class TrialParams:
         lc = self.last_charges
         if lc is not None and (isinstance(lc, bool) or not isinstance(lc, int) or lc < 1):
             raise DonutsError(f"trial parameter last_charges must be an integer >= 1, got {lc!r}")
+        if self.free_places is not None and not isinstance(self.free_places, str):
+            raise DonutsError(f"trial parameter free_places must be letters N, S, O, got {self.free_places!r}")
 
     @classmethod
     def from_mapping(cls, params: TrialParams | Mapping[str, Any]) -> TrialParams:
@@ -212,6 +217,8 @@ def primitive_of(params: TrialParams | Mapping[str, Any]) -> Primitive:
         variant = variant if variant is not None else sched.get("variant")
         time_scale = time_scale if time_scale is not None else sched.get("time_scale")
     prim = build(p.primitive, reading, variant)
+    if p.free_places is not None:
+        prim = prim.with_free_places(p.free_places)
     if p.last_charges is not None:
         prim = prim.with_last_charges(int(p.last_charges))
     ts = 1.0 if time_scale is None else float(time_scale)

@@ -75,6 +75,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stretch the schedule's start times (each pulse stays 75 ms)",
     )
     parser.add_argument("--step", action="store_true", help="pulses change the level as steps (default: ramped)")
+    parser.add_argument(
+        "--free-places",
+        default=None,
+        metavar="LETTERS",
+        help="states of the places the paper's sequence leaves free (X, 'any state'): one of N, S, O "
+        "per X place, the mover's array first, e.g. OOSO for the rotation-translation's mover "
+        "places 1, 4 and pivot places 1, 4 (default: all off)",
+    )
     parser.add_argument("--no-spread", action="store_true", help="nominal parameters, no manufacturing spread")
     parser.add_argument("--trials", type=positive_int, default=10, metavar="K", help="Monte Carlo trials")
     parser.add_argument(
@@ -141,6 +149,8 @@ def params_from_args(args: argparse.Namespace) -> dict:
         extra["time_scale"] = args.time_scale
     if args.step:
         extra["ramp"] = False
+    if args.free_places is not None:
+        extra["free_places"] = args.free_places
     p = trial_params(
         args.primitive,
         reading=args.reading,
