@@ -18,32 +18,21 @@ charges at table friction 0.15, 2 trials each. The energy budget that explains t
 from __future__ import annotations
 
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from donuts_core.args import positive_int
-from experiments.common import add_profile_argument, base_parser, check_profile, run_main, run_trials, write_json
+from experiments.common import (
+    add_profile_argument,
+    base_parser,
+    check_profile,
+    run_main,
+    run_rotation_translation_study,
+)
 
 CHARGES = (1, 2, 5)
 TABLE_FRICTIONS = (0.15, 0.4)
-
-
-def flip_cap_trial(params: dict[str, Any]) -> dict[str, Any]:
-    """One rotation-translation with its last switch stopped after ``params["last_charges"]``."""
-    from donuts_mj.primitives.trial import run_trial, trial_params
-
-    p = dict(params)
-    seed = int(p.pop("mc_seed"))
-    tp = trial_params(
-        "rotation-translation",
-        profile=p["profile"],
-        overrides={"friction.table": float(p["mu_table"])},
-        last_charges=int(p["last_charges"]),
-    )
-    out = run_trial(tp, seed)
-    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -94,14 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         for mu in frictions
         for k in range(trials)
     ]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = run_trials(flip_cap_trial, plist, "flip_cap", args=args, settings={"quick": args.quick})
-    cells = summarise(rows)
-    write_json(out / "flip_cap.json", {"profile": args.profile, "cells": cells, "trials": rows})
-    text = report(args.profile, cells)
-    (out / "flip_cap.md").write_text(text, encoding="utf-8")
-    print(text)
+    run_rotation_translation_study(args, "flip_cap", plist, summarise, report)
     return 0
 
 

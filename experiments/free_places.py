@@ -20,32 +20,21 @@ from __future__ import annotations
 
 import itertools
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
 from donuts_core.args import positive_int
-from experiments.common import add_profile_argument, base_parser, check_profile, run_main, run_trials, write_json
+from experiments.common import (
+    add_profile_argument,
+    base_parser,
+    check_profile,
+    run_main,
+    run_rotation_translation_study,
+)
 
 TABLE_FRICTIONS = (0.06, 0.1, 0.2, 0.4)
 STATES = tuple("".join(s) for s in itertools.product("ONS", repeat=4))
 #: the free places in the order of ``TrialParams.free_places`` (reading roll)
 PLACE_NAMES = ("mover place 1 (SEP 7)", "mover place 4 (SEP 4)", "pivot place 1 (SEP 11)", "pivot place 4 (SEP 2)")
-
-
-def free_places_trial(params: dict[str, Any]) -> dict[str, Any]:
-    """One rotation-translation with its free places in ``params["free_places"]``."""
-    from donuts_mj.primitives.trial import run_trial, trial_params
-
-    p = dict(params)
-    seed = int(p.pop("mc_seed"))
-    tp = trial_params(
-        "rotation-translation",
-        profile=p["profile"],
-        overrides={"friction.table": float(p["mu_table"])},
-        free_places=str(p["free_places"]),
-    )
-    out = run_trial(tp, seed)
-    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -111,14 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         for s in states
         for k in range(trials)
     ]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = run_trials(free_places_trial, plist, "free_places", args=args, settings={"quick": args.quick})
-    cells = summarise(rows)
-    write_json(out / "free_places.json", {"profile": args.profile, "cells": cells, "trials": rows})
-    text = report(args.profile, cells)
-    (out / "free_places.md").write_text(text, encoding="utf-8")
-    print(text)
+    run_rotation_translation_study(args, "free_places", plist, summarise, report)
     return 0
 
 
