@@ -87,14 +87,18 @@ def write_json(path: Path, obj: Any) -> Path:
 
 def rotation_translation_trial(params: dict[str, Any]) -> dict[str, Any]:
     """One rotation-translation of a study: ``params`` holds ``mc_seed`` (the trial's seed),
-    ``mu_table`` (the table friction) and any other :class:`~donuts_mj.primitives.trial.TrialParams`
-    fields (``profile``, ``last_charges``, ``free_places``, ...). Returns the outcome and end state."""
+    ``mu_table`` (the table friction), profile overrides as ``set.NAME`` keys (``set.friction.module``:
+    ``--set friction.module=...``; flat, so that the results store keeps them as columns) and any
+    other :class:`~donuts_mj.primitives.trial.TrialParams` fields (``profile``, ``last_charges``,
+    ``free_places``, ``mass_scale``, ...). Returns the outcome and end state."""
     from donuts_mj.primitives.trial import run_trial, trial_params
 
     p = dict(params)
     seed = int(p.pop("mc_seed"))
-    mu = float(p.pop("mu_table"))
-    out = run_trial(trial_params("rotation-translation", overrides={"friction.table": mu}, **p), seed)
+    overrides = {"friction.table": float(p.pop("mu_table"))}
+    for key in [k for k in p if k.startswith("set.")]:
+        overrides[key[len("set.") :]] = p.pop(key)
+    out = run_trial(trial_params("rotation-translation", overrides=overrides, **p), seed)
     return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
 
 
@@ -104,13 +108,14 @@ def run_rotation_translation_study(
     plist: Sequence[dict[str, Any]],
     summarise: Callable[[list[dict[str, Any]]], list[dict[str, Any]]],
     report: Callable[[str, list[dict[str, Any]]], str],
+    trial: Callable[[dict[str, Any]], dict[str, Any]] = rotation_translation_trial,
 ) -> None:
-    """Run a study's rotation-translations (:func:`rotation_translation_trial`, one per entry of
-    ``plist``) through the sweep runner, then write OUT/NAME.json (profile, ``summarise``'s cells,
+    """Run a study's rotation-translations (``trial``, by default :func:`rotation_translation_trial`,
+    one per entry of ``plist``) through the sweep runner, then write OUT/NAME.json (profile, ``summarise``'s cells,
     every trial) and OUT/NAME.md (``report``), and print the report."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = run_trials(rotation_translation_trial, plist, name, args=args, settings={"quick": args.quick})
+    rows = run_trials(trial, plist, name, args=args, settings={"quick": args.quick})
     cells = summarise(rows)
     write_json(out / f"{name}.json", {"profile": args.profile, "cells": cells, "trials": rows})
     text = report(args.profile, cells)

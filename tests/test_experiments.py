@@ -248,6 +248,30 @@ def test_free_places_quick(tmp_path: Path) -> None:
     assert "| 0.2 | 2 | 2 |" in (tmp_path / "free_places.md").read_text()
 
 
+def test_rt_wide_box_quick(tmp_path: Path) -> None:
+    """The rotation-translation over the wide box: the Sobol points lie in the box and are seeded,
+    the bench profile has softness 1, every trial lands in exactly one (drive, softness) bin, the
+    profile overrides reach the trial (two points end differently), and the report lists each
+    success with its constants."""
+    from experiments.rt_wide_box import BENCH_HINGE_NM_PER_RAD, BENCH_PULL_N, BOX, drive_N, points, softness
+
+    pts = points(8, 6000)
+    assert pts == points(8, 6000) and pts != points(8, 6001)
+    bench = {"set.sep.pull_at_contact_N": BENCH_PULL_N, "set.stiffness.hinge_Nm_per_rad": BENCH_HINGE_NM_PER_RAD}
+    assert softness(bench) == pytest.approx(1.0)
+    for key, lo, hi, _ in BOX:
+        assert all(lo <= p[key] <= hi for p in pts)
+    assert _run("rt_wide_box", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "rt_wide_box.json").read_text())
+    *bins, total = doc["cells"]
+    assert sum(c["trials"] for c in bins) == total["trials"] == 2
+    a, b = doc["trials"]
+    assert drive_N(a) != drive_N(b) and (a["outcome"], a["turn_deg"]) != (b["outcome"], b["turn_deg"])
+    won = total["successes"]
+    text = (tmp_path / "rt_wide_box.md").read_text()
+    assert f"Successes: {sum(w['successes'] for w in won)}, at {len(won)} points" in text
+
+
 def test_flip_cap_quick(tmp_path: Path) -> None:
     """The rotation-translation with its last flip stopped after 1 or 5 charges: every cell ran its
     trials, and one charge really changes the move (the levels differ, so do the outcomes' angles)."""
