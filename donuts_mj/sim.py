@@ -413,7 +413,7 @@ class Simulation:
             self._warn_seen = counts.copy()
             raise PhysicsInstability(
                 f"simulation unstable at t = {t0:.4f} s: MuJoCo {_FATAL_WARNINGS[k].name} "
-                f"(dof {dof}, module {module}); MuJoCo reset the state",
+                f"(dof {dof}, module {module}); MuJoCo reset the state{self._timestep_hint()}",
                 t0,
                 module,
             )
@@ -424,10 +424,21 @@ class Simulation:
             module = self._module_of_dof(dof)
             raise PhysicsInstability(
                 f"simulation unstable at t = {d.time:.4f} s: module {module} dof {dof} velocity "
-                f"{qvel[dof]:.3g} beyond {self._vel_limit[dof]:g} (m/s or rad/s) or not finite",
+                f"{qvel[dof]:.3g} beyond {self._vel_limit[dof]:g} (m/s or rad/s) or not finite"
+                f"{self._timestep_hint()}",
                 float(d.time),
                 module,
             )
+
+    def _timestep_hint(self) -> str:
+        """What to try: the SEP pull near contact is applied once per step, so strong pulls, light
+        modules and soft rings need a finer step (measured: docs/calibration.md 3.2, the wide box)."""
+        dt = float(self.model.opt.timestep)
+        half = f"{dt / 2:g}"
+        return (
+            f"; a finer timestep may help: numerics.timestep_s = {half} "
+            f"(now {dt:g} s; --set numerics.timestep_s={half})"
+        )
 
     def _module_of_dof(self, dof: int) -> int | None:
         if 0 <= dof < len(self.handles.dof_module):

@@ -15,10 +15,11 @@ scrambled Sobol points (``scipy.stats.qmc``, seeded) over:
   k_s = 28 N/m: 4.356e-3; k_s scales with it).
 
 Each point gets ``--trials`` trials on the seeds ``seed + k`` (every point the same seeds), with
-the pivot fixed and the manufacturing spread on. The timestep is 0.5 ms (:data:`TIMESTEP_S`): the
-profiles' 1 ms let 53 of 384 trials of a first run blow up, all at bar pull / mass scale >= 3.8 N,
-where the explicit near-contact pull is stiffest. A trial that still blows up is run again at half
-that (its ``timestep_s`` says which). The contacts keep their 2.5 ms.
+the pivot fixed and the manufacturing spread on. The timestep is 0.5 ms (:data:`TIMESTEP_S`): at
+the profiles' 1 ms, a first run of 384 trials (the box without the hinge stiffness) had 53 blow
+up, all at bar pull / mass scale >= 3.8 N, where the explicit near-contact pull is stiffest. A
+trial that still blows up is run again at half that (its ``timestep_s`` says which). The contacts
+keep their 2.5 ms.
 
 The report crosses two ratios:
 

@@ -49,6 +49,7 @@ def test_instability_raises_with_time_and_module():
         sim.step(5)
     assert info.value.module == 1 and info.value.time_s > 0.0
     assert "module 1" in str(info.value) and isinstance(info.value, DonutsError)
+    assert "numerics.timestep_s = 0.0005 (now 0.001 s; --set numerics.timestep_s=0.0005)" in str(info.value)
 
 
 def test_nan_reset_is_caught():
