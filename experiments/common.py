@@ -85,33 +85,35 @@ def write_json(path: Path, obj: Any) -> Path:
     return atomic_write_json(path, obj)
 
 
-def rotation_translation_trial(params: dict[str, Any]) -> dict[str, Any]:
-    """One rotation-translation of a study: ``params`` holds ``mc_seed`` (the trial's seed),
-    ``mu_table`` (the table friction), profile overrides as ``set.NAME`` keys (``set.friction.module``:
-    ``--set friction.module=...``; flat, so that the results store keeps them as columns) and any
-    other :class:`~donuts_mj.primitives.trial.TrialParams` fields (``profile``, ``last_charges``,
-    ``free_places``, ``mass_scale``, ...). Returns the outcome and end state."""
+def primitive_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One primitive trial of a study: ``params`` holds ``mc_seed`` (the trial's seed), ``mu_table``
+    (the table friction), ``primitive`` (default the rotation-translation), profile overrides as
+    ``set.NAME`` keys (``set.friction.module``: ``--set friction.module=...``; flat, so that the
+    results store keeps them as columns) and any other
+    :class:`~donuts_mj.primitives.trial.TrialParams` fields (``profile``, ``variant``,
+    ``last_charges``, ``free_places``, ``mass_scale``, ...). Returns the outcome and end state."""
     from donuts_mj.primitives.trial import run_trial, trial_params
 
     p = dict(params)
     seed = int(p.pop("mc_seed"))
+    primitive = str(p.pop("primitive", "rotation-translation"))
     overrides = {"friction.table": float(p.pop("mu_table"))}
     for key in [k for k in p if k.startswith("set.")]:
         overrides[key[len("set.") :]] = p.pop(key)
-    out = run_trial(trial_params("rotation-translation", overrides=overrides, **p), seed)
+    out = run_trial(trial_params(primitive, overrides=overrides, **p), seed)
     return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
 
 
-def run_rotation_translation_study(
+def run_primitive_study(
     args: argparse.Namespace,
     name: str,
     plist: Sequence[dict[str, Any]],
     summarise: Callable[[list[dict[str, Any]]], list[dict[str, Any]]],
     report: Callable[[str, list[dict[str, Any]]], str],
-    trial: Callable[[dict[str, Any]], dict[str, Any]] = rotation_translation_trial,
+    trial: Callable[[dict[str, Any]], dict[str, Any]] = primitive_trial,
 ) -> None:
-    """Run a study's rotation-translations (``trial``, by default :func:`rotation_translation_trial`,
-    one per entry of ``plist``) through the sweep runner, then write OUT/NAME.json (profile, ``summarise``'s cells,
+    """Run a study's trials (``trial``, by default :func:`primitive_trial`, one per entry of
+    ``plist``) through the sweep runner, then write OUT/NAME.json (profile, ``summarise``'s cells,
     every trial) and OUT/NAME.md (``report``), and print the report."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -28,7 +28,7 @@ from experiments.common import (
     base_parser,
     check_profile,
     run_main,
-    run_rotation_translation_study,
+    run_primitive_study,
 )
 
 CHARGES = (1, 2, 5)
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         for mu in frictions
         for k in range(trials)
     ]
-    run_rotation_translation_study(args, "flip_cap", plist, summarise, report)
+    run_primitive_study(args, "flip_cap", plist, summarise, report)
     return 0
 
 

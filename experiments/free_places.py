@@ -28,7 +28,7 @@ from experiments.common import (
     base_parser,
     check_profile,
     run_main,
-    run_rotation_translation_study,
+    run_primitive_study,
 )
 
 TABLE_FRICTIONS = (0.06, 0.1, 0.2, 0.4)
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         for s in states
         for k in range(trials)
     ]
-    run_rotation_translation_study(args, "free_places", plist, summarise, report)
+    run_primitive_study(args, "free_places", plist, summarise, report)
     return 0
 
 

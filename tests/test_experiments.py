@@ -248,12 +248,12 @@ def test_free_places_quick(tmp_path: Path) -> None:
     assert "| 0.2 | 2 | 2 |" in (tmp_path / "free_places.md").read_text()
 
 
-def test_rt_wide_box_quick(tmp_path: Path) -> None:
+def test_wide_box_quick(tmp_path: Path) -> None:
     """The rotation-translation over the wide box: the Sobol points lie in the box and are seeded,
     the bench profile has softness 1, every trial lands in exactly one (drive, softness) bin, the
     profile overrides reach the trial (two points end differently), and the report lists each
     success with its constants."""
-    from experiments.rt_wide_box import BENCH_HINGE_NM_PER_RAD, BENCH_PULL_N, BOX, drive_N, points, softness
+    from experiments.wide_box import BENCH_HINGE_NM_PER_RAD, BENCH_PULL_N, BOX, drive_N, points, softness
 
     pts = points(8, 6000)
     assert pts == points(8, 6000) and pts != points(8, 6001)
@@ -261,14 +261,24 @@ def test_rt_wide_box_quick(tmp_path: Path) -> None:
     assert softness(bench) == pytest.approx(1.0)
     for key, lo, hi, _ in BOX:
         assert all(lo <= p[key] <= hi for p in pts)
-    assert _run("rt_wide_box", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
-    doc = json.loads((tmp_path / "rt_wide_box.json").read_text())
+    assert _run("wide_box", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "wide_box.json").read_text())
     *bins, total = doc["cells"]
     assert sum(c["trials"] for c in bins) == total["trials"] == 2
     a, b = doc["trials"]
     assert drive_N(a) != drive_N(b) and (a["outcome"], a["turn_deg"]) != (b["outcome"], b["turn_deg"])
     won = total["successes"]
-    text = (tmp_path / "rt_wide_box.md").read_text()
+    text = (tmp_path / "wide_box.md").read_text()
+    assert text.startswith("# rotation-translation (paper) over a wide box")
+    # the gear-like move through the same study: its variant reaches the trials; a variant without
+    # the gear-like move is refused before any trial
+    assert _run("wide_box", "--quick", "--primitive", "gear", "--workers", "0", "--out", str(tmp_path / "g")) == 0
+    gear = json.loads((tmp_path / "g" / "wide_box.json").read_text())
+    assert {(r["primitive"], r["variant"]) for r in gear["trials"]} == {("gear", "sequential")}
+    assert (tmp_path / "g" / "wide_box.md").read_text().startswith("# gear (sequential) over a wide box")
+    with pytest.raises(SystemExit) as refused:
+        _run("wide_box", "--quick", "--variant", "sync", "--out", str(tmp_path / "bad"))
+    assert refused.value.code == 2 and not (tmp_path / "bad").exists()
     assert f"Successes: {sum(w['successes'] for w in won)}, at {len(won)} points" in text
 
 

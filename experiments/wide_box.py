@@ -1,11 +1,12 @@
-"""The rotation-translation over a box far wider than the physical one: does the model roll at all?
+"""A primitive over a box far wider than the physical one: where does the model roll, where spin?
 
-    python -m experiments.rt_wide_box [--profile bench] [--points 256] [--trials 3] [--seed 6000]
-        [--out DIR] [--quick] [--resume]
+    python -m experiments.wide_box [--primitive rotation-translation|gear] [--variant V]
+        [--profile bench] [--points 256] [--trials 3] [--seed 6000] [--out DIR] [--quick] [--resume]
 
 The calibration box (models/calibration/bench_space.toml) holds no rotation-translation success
-(docs/calibration.md 3). This study asks whether any constants do, physical or not. It runs
-scrambled Sobol points (``scipy.stats.qmc``, seeded) over:
+(docs/calibration.md 3), and at the bench profile the gear-like move neither rolls nor spins (4).
+This study asks where, for any constants, physical or not, the model rolls and where it spins. It
+runs scrambled Sobol points (``scipy.stats.qmc``, seeded) over:
 
 * table friction 0.02-0.6 (the physical box: 0.15-0.6);
 * module friction 0.1-1.5 (0.15-0.6; 1.0-1.5 stands for friction tape);
@@ -14,26 +15,29 @@ scrambled Sobol points (``scipy.stats.qmc``, seeded) over:
 * the flexible zones' hinge stiffness 0.5e-3 to 8.7e-3 N m/rad, log-uniform (calibrated to
   k_s = 28 N/m: 4.356e-3; k_s scales with it).
 
-Each point gets ``--trials`` trials on the seeds ``seed + k`` (every point the same seeds), with
-the pivot fixed and the manufacturing spread on. The timestep is 0.5 ms (:data:`TIMESTEP_S`): at
-the profiles' 1 ms, a first run of 384 trials (the box without the hinge stiffness) had 53 blow
-up, all at bar pull / mass scale >= 3.8 N, where the explicit near-contact pull is stiffest. A
-trial that still blows up is run again at half that (its ``timestep_s`` says which). The contacts
-keep their 2.5 ms.
+``--primitive`` is the rotation-translation (default, the paper's sequence) or the gear-like move
+(``--variant``, default sequential: the paper's designed switching). Each point gets ``--trials``
+trials on the seeds ``seed + k`` (every point the same seeds), with the pivot fixed and the
+manufacturing spread on. The timestep is 0.5 ms (:data:`TIMESTEP_S`): at the profiles' 1 ms, a
+first rotation-translation run of 384 trials (the box without the hinge stiffness) had 53 blow up,
+all at bar pull / mass scale >= 3.8 N, where the explicit near-contact pull is stiffest. A trial
+that still blows up is run again at half that (its ``timestep_s`` says which). The contacts keep
+their 2.5 ms.
 
 The report crosses two ratios:
 
 * **drive** = pull / (table mu x mass scale) (N). Every SEP force scales with the bar pull and the
   table friction with mu x mass, so the drive decides whether a path of the energy budget
   (``experiments.roll_energy``, docs/calibration.md 3.1) can start. At the bench profile
-  (pull 1.12 N) the roll can start below table mu 0.073, a drive of 15 N; the spin below 0.228, a
-  drive of 5 N.
+  (pull 1.12 N) the rotation-translation's roll can start below table mu 0.073, a drive of 15 N;
+  its spin below 0.228, a drive of 5 N. The gear-like roll starts below 0.068-0.073; its spin never
+  pays (the magnets do negative work along it).
 * **softness** = (pull / 1.12 N) / (hinge stiffness / 4.356e-3 N m/rad): the magnets against the
   ring's bending, 1 at the bench profile. The budget assumes rigid rings; a softer ring (or
   stronger magnets) lets the next pair pull the rings closer before the switch.
 
-Writes OUT/rt_wide_box.json (every trial, the cells) and OUT/rt_wide_box.md. The trials go through
-the sweep runner (``--resume`` continues). ``--quick``: 2 points, 1 trial each.
+Writes OUT/wide_box.json (every trial, the cells) and OUT/wide_box.md. The trials go through the
+sweep runner (``--resume`` continues). ``--quick``: 2 points, 1 trial each.
 """
 
 from __future__ import annotations
@@ -44,13 +48,14 @@ from typing import Any
 from scipy.stats import qmc
 
 from donuts_core.args import positive_int
+from donuts_mj.primitives.schedules import GEAR_VARIANTS
 from experiments.common import (
     add_profile_argument,
     base_parser,
     check_profile,
-    rotation_translation_trial,
+    primitive_trial,
     run_main,
-    run_rotation_translation_study,
+    run_primitive_study,
 )
 
 #: (trial key, low, high, log-uniform): the box of the Sobol points
@@ -73,15 +78,15 @@ SOFTNESS_EDGES = (2.0, 4.0)
 
 
 def wide_box_trial(params: dict[str, Any]) -> dict[str, Any]:
-    """One rotation-translation of the study; run again at half the timestep if it blows up."""
+    """One trial of the study; run again at half the timestep if it blows up."""
     from donuts_mj.sim import PhysicsInstability
 
     p = dict(params)
     try:
-        out = rotation_translation_trial(p)
+        out = primitive_trial(p)
     except PhysicsInstability:
         p["set.numerics.timestep_s"] = float(p["set.numerics.timestep_s"]) / 2.0
-        out = rotation_translation_trial(p)
+        out = primitive_trial(p)
     return out | {"timestep_s": float(p["set.numerics.timestep_s"])}
 
 
@@ -140,6 +145,8 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         {
             "drive_N": "all",
             "softness": "all",
+            "primitive": str(rows[0].get("primitive", "rotation-translation")) if rows else "",
+            "variant": str(rows[0].get("variant", "paper")) if rows else "",
             "trials": len(rows),
             "counts": dict(Counter(str(r["outcome"]) for r in rows)),
             "halved_timestep": sum(1 for r in rows if float(r["timestep_s"]) < TIMESTEP_S),
@@ -155,7 +162,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def report(profile: str, cells: list[dict[str, Any]]) -> str:
     lines = [
-        f"# Rotation-translation over a wide box (profile `{profile}`)",
+        f"# {cells[-1]['primitive']} ({cells[-1]['variant']}) over a wide box (profile `{profile}`)",
         "",
         "| drive = pull / (table mu x mass scale) (N) | softness | trials | outcomes |",
         "|---|---|---|---|",
@@ -180,21 +187,30 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    what = "the rotation-translation over a box far wider than the physical one"
-    parser = base_parser(what, "rt_wide_box", seed=6000)
+    what = "a primitive over a box far wider than the physical one"
+    parser = base_parser(what, "wide_box", seed=6000)
     add_profile_argument(parser)
     parser.set_defaults(profile="bench")
+    parser.add_argument(
+        "--primitive", choices=("rotation-translation", "gear"), default="rotation-translation", help="which move"
+    )
+    parser.add_argument("--variant", choices=GEAR_VARIANTS, default=None, help="gear: switching (default sequential)")
     parser.add_argument("--points", type=positive_int, default=256, help="Sobol points (a power of 2 is balanced)")
     parser.add_argument("--trials", type=positive_int, default=3, help="trials per point")
     args = parser.parse_args(argv)
     check_profile(args.profile)
+    if args.variant is not None and args.primitive != "gear":
+        parser.error("--variant is for --primitive gear (the rotation-translation has the paper's sequence only)")
+    move = {"primitive": args.primitive}
+    if args.primitive == "gear":
+        move["variant"] = args.variant or "sequential"
     n, trials = (2, 1) if args.quick else (args.points, args.trials)
     plist = [
-        {"profile": args.profile, **pt, "set.numerics.timestep_s": TIMESTEP_S, "mc_seed": args.seed + k}
+        {"profile": args.profile, **move, **pt, "set.numerics.timestep_s": TIMESTEP_S, "mc_seed": args.seed + k}
         for pt in points(n, args.seed)
         for k in range(trials)
     ]
-    run_rotation_translation_study(args, "rt_wide_box", plist, summarise, report, trial=wide_box_trial)
+    run_primitive_study(args, "wide_box", plist, summarise, report, trial=wide_box_trial)
     return 0
 
 
