@@ -85,6 +85,11 @@ def write_json(path: Path, obj: Any) -> Path:
     return atomic_write_json(path, obj)
 
 
+def format_counts(counts: Mapping[str, int]) -> str:
+    """Outcome counts as "other 3, spun 2" (sorted by class; "-" for none): one table cell."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "-"
+
+
 def primitive_trial(params: dict[str, Any]) -> dict[str, Any]:
     """One primitive trial of a study: ``params`` holds ``mc_seed`` (the trial's seed), ``mu_table``
     (the table friction), ``primitive`` (default the rotation-translation), profile overrides as

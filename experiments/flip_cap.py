@@ -27,6 +27,7 @@ from experiments.common import (
     add_profile_argument,
     base_parser,
     check_profile,
+    format_counts,
     run_main,
     run_primitive_study,
 )
@@ -61,7 +62,7 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
         "|---|---|---|---|---|---|",
     ]
     for c in cells:
-        counts = ", ".join(f"{k} {v}" for k, v in sorted(c["counts"].items()))
+        counts = format_counts(c["counts"])
         lines.append(
             f"| {c['last_charges']} | {c['mu_table']:g} | {c['trials']} | {counts} | "
             f"{c['mean_orbit_deg']:.1f} | {c['mean_turn_deg']:.1f} |"

@@ -27,6 +27,7 @@ from experiments.common import (
     add_profile_argument,
     base_parser,
     check_profile,
+    format_counts,
     run_main,
     run_primitive_study,
 )
@@ -59,10 +60,6 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return cells
 
 
-def _counts(c: dict[str, int]) -> str:
-    return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "-"
-
-
 def report(profile: str, cells: list[dict[str, Any]]) -> str:
     lines = [
         f"# Rotation-translation with the free places (X) in every state (profile `{profile}`)",
@@ -72,7 +69,7 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
     ]
     for c in cells:
         ok = ", ".join(c["successes"]) or "none"
-        lines.append(f"| {c['mu_table']:g} | {c['states']} | {c['trials']} | {_counts(c['counts'])} | {ok} |")
+        lines.append(f"| {c['mu_table']:g} | {c['states']} | {c['trials']} | {format_counts(c['counts'])} | {ok} |")
     for c in cells:
         lines += [
             "",
@@ -82,7 +79,7 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
             "|---|---|---|---|",
         ]
         for name, split in c["by_place"].items():
-            lines.append(f"| {name} | {_counts(split['O'])} | {_counts(split['N'])} | {_counts(split['S'])} |")
+            lines.append(f"| {name} | " + " | ".join(format_counts(split[ch]) for ch in "ONS") + " |")
     return "\n".join(lines) + "\n"
 
 

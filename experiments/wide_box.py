@@ -53,6 +53,7 @@ from experiments.common import (
     add_profile_argument,
     base_parser,
     check_profile,
+    format_counts,
     primitive_trial,
     run_main,
     run_primitive_study,
@@ -168,7 +169,7 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
         "|---|---|---|---|",
     ]
     for c in cells:
-        counts = ", ".join(f"{k} {v}" for k, v in sorted(c["counts"].items())) or "-"
+        counts = format_counts(c["counts"])
         lines.append(f"| {c['drive_N']} | {c['softness']} | {c['trials']} | {counts} |")
     won = sorted(cells[-1]["successes"], key=lambda w: (-w["successes"], -w["drive_N"]))
     n = sum(w["successes"] for w in won)
