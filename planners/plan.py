@@ -218,10 +218,13 @@ def _stored_centers(obj: dict[str, Any], n_moves: int, n_modules: int, source: s
     raw = obj.get("centers")
     if raw is None:
         return None
+    bad = PlanError(f"{source}: 'centers' must be a list of [x, y] lists per move")
+    if not isinstance(raw, list):  # numpy would take true, 3 or 2.5 as a 0-d array
+        raise bad
     try:
         arr = np.asarray(raw, dtype=float)
     except (TypeError, ValueError, OverflowError):
-        raise PlanError(f"{source}: 'centers' must be a list of [x, y] lists per move") from None
+        raise bad from None
     if len(raw) == 0 and n_moves == 0:
         return None
     if arr.shape != (n_moves, n_modules, 2):

@@ -9,8 +9,10 @@ split into letters (the calibration test only checked that the file is not empty
 from __future__ import annotations
 
 import csv
+import json
 
 import numpy as np
+import pytest
 
 from donuts_mj.calibrate.magnet import REFERENCE_MODELS, law_comparison
 from donuts_mj.execution.report import _figure
@@ -42,3 +44,23 @@ def test_report_figure_of_a_plan_without_stored_centres(tmp_path):
     }
     path = _figure(execution, plan, tmp_path / "paths.png")
     assert path.stat().st_size > 0
+
+
+def test_plan_with_centers_not_a_list_is_refused_in_one_line(tmp_path):
+    """``"centers": false`` (or a number) reached ``len()`` and raised TypeError instead of the plan
+    error (hypothesis found it in the CLI contract, tests/test_cli_contract.py)."""
+    from donuts_core.errors import DonutsError
+    from planners.plan import load_plan, plan_to_json
+    from planners.registry import get_planner
+    from planners.scenarios import make_scenario
+
+    sc = make_scenario("ts1", 4, 0)
+    doc = plan_to_json(sc, get_planner("faf1")(sc, seed=0, max_moves=2))
+    load_plan_ok = tmp_path / "ok.json"
+    load_plan_ok.write_text(json.dumps(doc))
+    load_plan(load_plan_ok)  # the plan itself is valid
+    for value in (False, True, 3, 2.5, "centres", {"x": 1}):
+        path = tmp_path / "plan.json"
+        path.write_text(json.dumps(doc | {"centers": value}))
+        with pytest.raises(DonutsError, match="'centers' must be a list"):
+            load_plan(path)
