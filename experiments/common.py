@@ -12,7 +12,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from donuts_core.args import ArgumentParser, nonneg_int
+from donuts_core.args import ArgumentParser, nonneg_int, positive_int
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import atomic_write_json, check_writable, save_figure, write_csv  # noqa: F401
 from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
@@ -57,6 +57,25 @@ def add_profile_argument(parser: argparse.ArgumentParser) -> None:
         metavar="NAME|FILE.toml",
         help="physical profile: a shipped one (nominal, bench, ...) or a TOML file, as for donuts primitive",
     )
+
+
+def bench_study_parser(
+    description: str, name: str, *, seed: int, trials: int, trials_help: str
+) -> argparse.ArgumentParser:
+    """The parser of a primitive study on the bench profile: :func:`base_parser`, ``--profile``
+    (default ``bench``) and ``--trials``; parse it with :func:`parse_study_args`."""
+    parser = base_parser(description, name, seed=seed)
+    add_profile_argument(parser)
+    parser.set_defaults(profile="bench")
+    parser.add_argument("--trials", type=positive_int, default=trials, help=trials_help)
+    return parser
+
+
+def parse_study_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """The parsed arguments, the profile checked before anything runs or is written."""
+    args = parser.parse_args(argv)
+    check_profile(args.profile)
+    return args
 
 
 def check_profile(name: str) -> Any:

@@ -22,12 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from donuts_core.args import positive_int
 from experiments.common import (
-    add_profile_argument,
-    base_parser,
-    check_profile,
+    bench_study_parser,
     format_counts,
+    parse_study_args,
     run_main,
     run_primitive_study,
 )
@@ -71,12 +69,9 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = base_parser("rotation-translation with its last flip stopped part-way", "flip_cap", seed=1000)
-    add_profile_argument(parser)
-    parser.set_defaults(profile="bench")
-    parser.add_argument("--trials", type=positive_int, default=6, help="trials per cell")
-    args = parser.parse_args(argv)
-    check_profile(args.profile)
+    what = "rotation-translation with its last flip stopped part-way"
+    parser = bench_study_parser(what, "flip_cap", seed=1000, trials=6, trials_help="trials per cell")
+    args = parse_study_args(parser, argv)
     charges, frictions, trials = ((1, 5), (0.15,), 2) if args.quick else (CHARGES, TABLE_FRICTIONS, args.trials)
     plist = [
         {"profile": args.profile, "last_charges": n, "mu_table": mu, "mc_seed": args.seed + k}

@@ -22,12 +22,10 @@ import itertools
 from collections import Counter
 from typing import Any
 
-from donuts_core.args import positive_int
 from experiments.common import (
-    add_profile_argument,
-    base_parser,
-    check_profile,
+    bench_study_parser,
     format_counts,
+    parse_study_args,
     run_main,
     run_primitive_study,
 )
@@ -84,12 +82,9 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = base_parser("rotation-translation with the paper's free places in every state", "free_places", seed=5000)
-    add_profile_argument(parser)
-    parser.set_defaults(profile="bench")
-    parser.add_argument("--trials", type=positive_int, default=3, help="trials per state and friction")
-    args = parser.parse_args(argv)
-    check_profile(args.profile)
+    what = "rotation-translation with the paper's free places in every state"
+    parser = bench_study_parser(what, "free_places", seed=5000, trials=3, trials_help="trials per state and friction")
+    args = parse_study_args(parser, argv)
     states, frictions, trials = (("OOOO", "OOSO"), (0.2,), 1) if args.quick else (STATES, TABLE_FRICTIONS, args.trials)
     plist = [
         {"profile": args.profile, "free_places": s, "mu_table": mu, "mc_seed": args.seed + k}

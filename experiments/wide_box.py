@@ -50,10 +50,9 @@ from scipy.stats import qmc
 from donuts_core.args import positive_int
 from donuts_mj.primitives.schedules import GEAR_VARIANTS
 from experiments.common import (
-    add_profile_argument,
-    base_parser,
-    check_profile,
+    bench_study_parser,
     format_counts,
+    parse_study_args,
     primitive_trial,
     run_main,
     run_primitive_study,
@@ -189,17 +188,13 @@ def report(profile: str, cells: list[dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     what = "a primitive over a box far wider than the physical one"
-    parser = base_parser(what, "wide_box", seed=6000)
-    add_profile_argument(parser)
-    parser.set_defaults(profile="bench")
+    parser = bench_study_parser(what, "wide_box", seed=6000, trials=3, trials_help="trials per point")
     parser.add_argument(
         "--primitive", choices=("rotation-translation", "gear"), default="rotation-translation", help="which move"
     )
     parser.add_argument("--variant", choices=GEAR_VARIANTS, default=None, help="gear: switching (default sequential)")
     parser.add_argument("--points", type=positive_int, default=256, help="Sobol points (a power of 2 is balanced)")
-    parser.add_argument("--trials", type=positive_int, default=3, help="trials per point")
-    args = parser.parse_args(argv)
-    check_profile(args.profile)
+    args = parse_study_args(parser, argv)
     if args.variant is not None and args.primitive != "gear":
         parser.error("--variant is for --primitive gear (the rotation-translation has the paper's sequence only)")
     move = {"primitive": args.primitive}
