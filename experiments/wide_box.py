@@ -32,9 +32,10 @@ The report crosses two ratios:
   (pull 1.12 N) the rotation-translation's roll can start below table mu 0.073, a drive of 15 N;
   its spin below 0.228, a drive of 5 N. The gear-like roll starts below 0.068-0.073; its spin never
   pays (the magnets do negative work along it).
-* **softness** = (pull / 1.12 N) / (hinge stiffness / 4.356e-3 N m/rad): the magnets against the
-  ring's bending, 1 at the bench profile. The budget assumes rigid rings; a softer ring (or
-  stronger magnets) lets the next pair pull the rings closer before the switch.
+* **softness** = (pull / the profile's pull) / (hinge stiffness / the profile's): the magnets
+  against the ring's bending, 1 at the profile (bench: 1.12 N and 4.356e-3 N m/rad). The budget
+  assumes rigid rings; a softer ring (or stronger magnets) lets the next pair pull the rings
+  closer before the switch.
 
 Writes OUT/wide_box.json (every trial, the cells) and OUT/wide_box.md. The trials go through the
 sweep runner (``--resume`` continues). ``--quick``: 2 points, 1 trial each.
@@ -66,9 +67,6 @@ BOX = (
     ("mass_scale", 0.3, 1.2, False),
     ("set.stiffness.hinge_Nm_per_rad", 0.0005, 0.0087, True),
 )
-#: the bench profile's bar pull (N) and hinge stiffness (N m/rad): softness 1
-BENCH_PULL_N = 1.123
-BENCH_HINGE_NM_PER_RAD = 0.004356
 #: s, the study's timestep (module docstring)
 TIMESTEP_S = 0.0005
 #: drive bins (N): edges from the energy budget at the bench profile (spin and roll start)
@@ -95,10 +93,18 @@ def drive_N(row: dict[str, Any]) -> float:
     return float(row["set.sep.pull_at_contact_N"]) / (float(row["mu_table"]) * float(row["mass_scale"]))
 
 
-def softness(row: dict[str, Any]) -> float:
-    """(pull / bench pull) / (hinge stiffness / bench hinge stiffness): 1 at the bench profile."""
-    pull = float(row["set.sep.pull_at_contact_N"]) / BENCH_PULL_N
-    return pull / (float(row["set.stiffness.hinge_Nm_per_rad"]) / BENCH_HINGE_NM_PER_RAD)
+def reference(profile: str) -> tuple[float, float]:
+    """The profile's own bar pull (N) and hinge stiffness (N m/rad): where the softness is 1."""
+    from donuts_mj.model.params import load_profile
+
+    prof = load_profile(profile)
+    return float(prof.sep_params().pull_at_contact_N), float(prof.stiffness.hinge_Nm_per_rad)
+
+
+def softness(row: dict[str, Any], ref: tuple[float, float]) -> float:
+    """(pull / the profile's pull) / (hinge stiffness / the profile's): 1 at the profile (:func:`reference`)."""
+    pull = float(row["set.sep.pull_at_contact_N"]) / ref[0]
+    return pull / (float(row["set.stiffness.hinge_Nm_per_rad"]) / ref[1])
 
 
 def points(n: int, seed: int) -> list[dict[str, float]]:
@@ -124,12 +130,14 @@ def _bins(edges: tuple[float, float]) -> list[str]:
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Outcome counts per (drive, softness) bin; the last cell: all trials, every success, and the
-    points where every trial succeeded."""
+    """Outcome counts per (drive, softness) bin; the last cell: all trials, and every point with a
+    success (its successes out of its trials)."""
+    ref = reference(str(rows[0]["profile"])) if rows else (1.0, 1.0)
     cells = []
+    where = [(_bin(drive_N(r), DRIVE_EDGES), _bin(softness(r, ref), SOFTNESS_EDGES)) for r in rows]
     for d in _bins(DRIVE_EDGES):
         for sft in _bins(SOFTNESS_EDGES):
-            sel = [r for r in rows if _bin(drive_N(r), DRIVE_EDGES) == d and _bin(softness(r), SOFTNESS_EDGES) == sft]
+            sel = [r for r, w in zip(rows, where, strict=True) if w == (d, sft)]
             counts = dict(Counter(str(r["outcome"]) for r in sel))
             cells.append({"drive_N": d, "softness": sft, "trials": len(sel), "counts": counts})
     keys = [b[0] for b in BOX]
@@ -139,7 +147,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
     def described(pt: tuple[float, ...]) -> dict[str, float]:
         row = dict(zip(keys, pt, strict=True))
-        return row | {"drive_N": round(drive_N(row), 1), "softness": round(softness(row), 2)}
+        return row | {"drive_N": round(drive_N(row), 1), "softness": round(softness(row, ref), 2)}
 
     cells.append(
         {

@@ -253,12 +253,14 @@ def test_wide_box_quick(tmp_path: Path) -> None:
     the bench profile has softness 1, every trial lands in exactly one (drive, softness) bin, the
     profile overrides reach the trial (two points end differently), and the report lists each
     success with its constants."""
-    from experiments.wide_box import BENCH_HINGE_NM_PER_RAD, BENCH_PULL_N, BOX, drive_N, points, softness
+    from experiments.wide_box import BOX, drive_N, points, reference, softness
 
     pts = points(8, 6000)
     assert pts == points(8, 6000) and pts != points(8, 6001)
-    bench = {"set.sep.pull_at_contact_N": BENCH_PULL_N, "set.stiffness.hinge_Nm_per_rad": BENCH_HINGE_NM_PER_RAD}
-    assert softness(bench) == pytest.approx(1.0)
+    ref = reference("bench")
+    bench = {"set.sep.pull_at_contact_N": ref[0], "set.stiffness.hinge_Nm_per_rad": ref[1]}
+    assert softness(bench, ref) == pytest.approx(1.0) and ref == pytest.approx((1.1235, 4.356e-3), rel=1e-3)
+    assert softness(bench | {"set.stiffness.hinge_Nm_per_rad": ref[1] / 4}, ref) == pytest.approx(4.0)
     for key, lo, hi, _ in BOX:
         assert all(lo <= p[key] <= hi for p in pts)
     assert _run("wide_box", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
