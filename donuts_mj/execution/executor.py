@@ -63,7 +63,13 @@ from donuts_mj.execution.pulses import PlannedPulses, facing_sep, initial_bond_l
 from donuts_mj.execution.settings import ExecutorSettings
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.params import Profile
-from donuts_mj.model.readback import module_centres_m, module_orientations_rad, touching_connectors
+from donuts_mj.model.readback import (
+    module_centres_m,
+    module_orientations_rad,
+    orientations_of,
+    sep_positions_m,
+    touching_connectors,
+)
 from donuts_mj.primitives.outcome import DETACH_R, ORBIT_TOL_DEG, classify
 from donuts_mj.primitives.schedules import Primitive
 from donuts_mj.sim import PhysicsInstability, Simulation
@@ -144,9 +150,10 @@ class _MoveTracker:
 
     def update(self, sim: Simulation, dt: float) -> tuple[float, float]:
         """Read the new state; returns the mover's speed (m/s) and spin (rad/s) over ``dt``."""
-        pair = (self.mover, self.pivot)  # read every 10 ms: only the two modules it needs
-        c_mover, c_pivot = module_centres_m(sim.data, sim.handles, pair)
-        th_new = float(module_orientations_rad(sim.data, sim.handles, pair[:1])[0])
+        # read every 10 ms: only the two modules it needs, their sites gathered once
+        sep = sep_positions_m(sim.data, sim.handles, (self.mover, self.pivot))
+        c_mover, c_pivot = sep.mean(axis=1)
+        th_new = float(orientations_of(sep[:1])[0])
         if self._qz >= 0:
             self.lift_m = max(self.lift_m, float(sim.data.qpos[self._qz]))
         v = c_mover - c_pivot

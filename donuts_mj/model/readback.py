@@ -45,7 +45,13 @@ def module_centres_R(data: mujoco.MjData, handles: Handles) -> np.ndarray:
 
 def module_orientations_rad(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> np.ndarray:
     """Orientation theta (N,) in (-pi, pi]: circular mean of (angle of SEP p) - p * 30 deg."""
-    sep = sep_positions_m(data, handles, modules)
+    return orientations_of(sep_positions_m(data, handles, modules))
+
+
+def orientations_of(sep: np.ndarray) -> np.ndarray:
+    """:func:`module_orientations_rad` of SEP positions already read (``sep``: (N, 12, 2), as
+    :func:`sep_positions_m` returns them), so that a reader that also needs the centres
+    (``sep.mean(axis=1)``) gathers the sites once."""
     rel = sep - sep.mean(axis=1, keepdims=True)
     ang = np.arctan2(rel[..., 1], rel[..., 0]) - CONNECTOR_PITCH_RAD * np.arange(N_CONNECTORS)
     return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))

@@ -47,9 +47,8 @@ from donuts_mj.model.collective import CompiledCollective, Layout, collective_sp
 from donuts_mj.model.params import Profile, load_profile
 from donuts_mj.model.readback import (
     ContactProbe,
-    module_centres_m,
     module_inertia_z,
-    module_orientations_rad,
+    orientations_of,
     sep_positions_m,
     split_pair_force,
 )
@@ -310,8 +309,8 @@ def scene_on(col: CompiledCollective, hold: str, profile: Profile, prim: Primiti
 
 def _relative(sim: Simulation) -> tuple[np.ndarray, float, float, float]:
     """(mover - pivot) centre vector (m), its polar angle, the mover's and the pivot's orientation (rad)."""
-    c = module_centres_m(sim.data, sim.handles)
-    th = module_orientations_rad(sim.data, sim.handles)
+    sep = sep_positions_m(sim.data, sim.handles)  # every 10 ms: the sites gathered once
+    c, th = sep.mean(axis=1), orientations_of(sep)
     v = c[MOVER_ID] - c[PIVOT_ID]
     return v, math.atan2(v[1], v[0]), float(th[MOVER_ID]), float(th[PIVOT_ID])
 
