@@ -47,10 +47,12 @@ class Condition:
             "mass_scale": "--mass-scale",
             "hold": "--hold",
         }
+        # the profile always: the command line's default (bench) is not the library's (nominal)
+        options = {"profile": "nominal", **self.options}
         parts = [f"donuts primitive {self.primitive}"]
         for key, flag in flags.items():
-            if key in self.options:
-                parts.append(f"{flag} {self.options[key]}")
+            if key in options:
+                parts.append(f"{flag} {options[key]}")
         for k, v in {**(extra or {}), **self.options.get("overrides", {})}.items():
             parts.append(f"--set {k}={v}")
         parts.append(f"--trials {trials} --seed {seed}")

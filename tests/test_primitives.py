@@ -186,6 +186,23 @@ def test_cli_writes_summary(tmp_path):
     assert main(["primitive", "gear", "--set", "friction.table=-1", "--trials", "1"]) == 2
 
 
+def test_cli_default_profile_is_bench_and_the_library_default_nominal():
+    """Issue 14: ``donuts primitive`` runs the bench calibration's profile unless told otherwise;
+    library calls keep ``nominal``, so the targets table names the profile in every command."""
+    import argparse
+
+    from donuts_mj.cli.commands.primitive import add_arguments
+    from experiments.primitive_targets import CONDITIONS
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert parser.parse_args(["rotation-translation"]).profile == "bench"
+    assert trial_params("rotation-translation")["profile"] == "nominal"
+    commands = {c.name: c.command(50, 1) for c in CONDITIONS}
+    assert "--profile nominal " in commands["rotation_translation"]
+    assert "--profile gear-tuned " in commands["gear_tuned"] and "nominal" not in commands["gear_tuned"]
+
+
 def test_rotation_end_state_keeps_the_place2_bond():
     """Verification (docs/primitives.md 0.1): the paper's on-axis rotation sequence, read with facing
     arrays, ends with mover SEP 6 (N) bonded to pivot SEP 0 (S), and both mover SEPs that a one-pitch

@@ -66,6 +66,11 @@ NOMINAL_KS = 28.01  # N/m, paper 3.3
 KS_SD = 2.85
 FMAX_SD = 0.15  # N, paper 3.1
 PIVOT_ID, MOVER_ID = 0, 1
+# The profile ``donuts primitive`` runs unless told otherwise: the bench calibration's output
+# (issue 14). Its calibration found no plausible point (docs/calibration.md 3), so its four
+# CALIBRATED constants are a point inside their physical ranges, not a fit. Library calls
+# (:class:`TrialParams`) default to ``nominal``, the paper-only profile, which the studies name.
+CLI_DEFAULT_PROFILE = "bench"
 
 
 @dataclass(frozen=True)

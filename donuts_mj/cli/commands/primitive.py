@@ -27,6 +27,7 @@ from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import check_writable
 from donuts_mj.cli.common import parse_sets
 from donuts_mj.primitives.schedules import GEAR_VARIANTS, PRIMITIVES, READINGS, ROTATION_VARIANTS
+from donuts_mj.primitives.trial import CLI_DEFAULT_PROFILE
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,7 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="gear: switching schedule (default sequential, or the tuned profile's); rotation: "
         "where the place arrays line up (default aligned-end; docs/primitives.md section 0.2)",
     )
-    parser.add_argument("--profile", default="nominal", help="nominal | gear-tuned | FILE.toml")
+    parser.add_argument(
+        "--profile",
+        default=CLI_DEFAULT_PROFILE,
+        help=f"a shipped profile (default {CLI_DEFAULT_PROFILE}, the bench calibration's output; nominal: "
+        "the paper's constants only) or FILE.toml",
+    )
     parser.add_argument(
         "--load",
         type=finite_float,
