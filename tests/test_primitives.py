@@ -174,11 +174,14 @@ def test_paper_primitives_run(name):
     assert r["charges_mover"] + r["charges_pivot"] == build(name).total_charges
 
 
-def test_cli_writes_summary(tmp_path):
+def test_cli_writes_summary(tmp_path, capsys):
     from donuts_mj.cli.main import main
 
     out = tmp_path / "r.json"
     assert main(["primitive", "gear", "--trials", "2", "--seed", "4", "--workers", "0", "--out", str(out)]) == 0
+    # the default profile's calibrated constants are not a fit, and the summary says so
+    note = [line for line in capsys.readouterr().out.splitlines() if "note: profile bench" in line]
+    assert len(note) == 1 and "friction.table" in note[0] and "not a fit" in note[0]
     data = json.loads(out.read_text())
     s = data["summary"]
     assert s["trials"] == 2 and len(s["ci95"]) == 2 and sum(s["counts"].values()) == 2
@@ -198,6 +201,9 @@ def test_cli_default_profile_is_bench_and_the_library_default_nominal():
     add_arguments(parser)
     assert parser.parse_args(["rotation-translation"]).profile == "bench"
     assert trial_params("rotation-translation")["profile"] == "nominal"
+    from donuts_mj.model.params import load_profile
+
+    assert len(load_profile("bench").not_plausible()) == 4 and load_profile("nominal").not_plausible() == ()
     commands = {c.name: c.command(50, 1) for c in CONDITIONS}
     assert "--profile nominal " in commands["rotation_translation"]
     assert "--profile gear-tuned " in commands["gear_tuned"] and "nominal" not in commands["gear_tuned"]

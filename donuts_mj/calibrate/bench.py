@@ -408,13 +408,13 @@ def calibrate(
 
 def bench_profile_text(cal: Calibration, command: str) -> str:
     """``bench.toml``: the nominal profile with the chosen values, marked CALIBRATED with bounds."""
-    from donuts_mj.model.params import render_profile
+    from donuts_mj.model.params import NOT_PLAUSIBLE, render_profile
 
     chosen = cal.chosen or cal.best_confirmed
     status = (
         "plausible (Fisher p > 0.05 against 48/50)"
         if cal.chosen is not None
-        else "NOT plausible: no candidate was consistent with 48/50; this is the best found"
+        else f"{NOT_PLAUSIBLE}: no candidate was consistent with 48/50; this is the best found"
     )
     by_key = {b.key: b for b in cal.space}
 

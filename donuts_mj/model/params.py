@@ -125,6 +125,11 @@ _SOLVERS = ("PGS", "CG", "Newton")
 _CONES = ("pyramidal", "elliptic")
 
 
+#: Written into the source of a CALIBRATED constant whose calibration found no point consistent
+#: with its data (``donuts calibrate bench``): the value is the best found, not a fit.
+NOT_PLAUSIBLE = "NOT plausible"
+
+
 @dataclass(frozen=True)
 class Profile:
     """All physical constants of one module type and of the simulation (SI units)."""
@@ -139,6 +144,10 @@ class Profile:
     sep: Mapping[str, Any] = field(default_factory=dict)
     #: dotted key -> where the number comes from (paper section, datasheet, calibrated, assumed).
     sources: Mapping[str, str] = field(default_factory=dict, compare=False)
+
+    def not_plausible(self) -> tuple[str, ...]:
+        """The dotted keys whose source marks them :data:`NOT_PLAUSIBLE`, sorted."""
+        return tuple(sorted(k for k, src in self.sources.items() if NOT_PLAUSIBLE in src))
 
     def sep_params(self) -> SEPParams:
         """The SEP force-law parameters as ``donuts_mj.magnets.law.SEPParams`` (imported lazily)."""

@@ -174,6 +174,18 @@ def params_from_args(args: argparse.Namespace) -> dict:
     return p
 
 
+def print_calibration_caveat(params: dict) -> None:
+    """One line when the profile's calibrated constants are not a fit (their sources say so)."""
+    from donuts_mj.model.params import load_profile
+
+    keys = load_profile(params["profile"]).not_plausible()
+    if keys:
+        print(
+            f"  note: profile {params['profile']}: {', '.join(keys)} are the best point its calibration "
+            "found, not a fit (no point reproduced the bench; docs/calibration.md 3)"
+        )
+
+
 def check_outputs(args: argparse.Namespace) -> Path | None:
     """Refuse, before any trial, outputs that cannot be written or would replace a user's file."""
     runs = store_dir(args)
@@ -259,6 +271,7 @@ def run(args: argparse.Namespace) -> int:
         f"(95 % CI {lo:.0%}-{hi:.0%})"
     )
     print("  outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["counts"].items()))
+    print_calibration_caveat(params)
     if "success_rate_strict" in summary:
         lo, hi = summary["ci95_strict"]
         print(
