@@ -252,3 +252,15 @@ def test_rotation_connector_classification():
 def test_trace_carries_the_start_pose():
     r = run_trial(trial_params("gear", spread=True, t_end_s=0.05, trace=True), 2)
     assert "start_orbit_deg" in r and abs(r["start_orbit_deg"]) < 3.0 and len(r["trace"]) >= 4
+
+
+def test_trace_gives_the_gap_of_the_pair_the_move_ends_on():
+    """The rotation-translation's next pair (pivot 1 - mover 5) starts 2R (1 - cos 30 deg) = 6.16 mm
+    apart between undeformed rings; its distance is a trace column (docs/calibration.md 5)."""
+    from donuts_mj.primitives.trial import TRACE_COLUMNS
+
+    r = run_trial(trial_params("rotation-translation", spread=False, t_end_s=0.05, trace=True), 0)
+    gaps = [row["target_pair_face_distance_mm"] for row in r["trace"]]
+    undeformed = 2 * 23.0 * (1 - math.cos(math.radians(30)))
+    assert "target_pair_face_distance_mm" in TRACE_COLUMNS
+    assert abs(gaps[0] - undeformed) < 0.1 and all(5.0 < g < 7.0 for g in gaps)

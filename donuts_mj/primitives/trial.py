@@ -356,10 +356,13 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
 
 
 def _trace_row(
-    sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float
+    sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float, target: tuple[int, int]
 ) -> dict[str, float]:
-    """One sample of a traced trial (the columns of ``donuts primitive --trace``)."""
+    """One sample of a traced trial (the columns of ``donuts primitive --trace``); ``target``: the
+    (pivot SEP, mover SEP) pair the move should end on (``Primitive.expected_contact``)."""
     orbit, turn, pivot_turn = angles
+    faces = sep_positions_m(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
+    target_mm = 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]]))
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
     frac = contact.table_normal_frac
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
@@ -377,6 +380,7 @@ def _trace_row(
         "contact_vertical_N": vertical,
         **_magnet_on_mover(sim),
         "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
+        "target_pair_face_distance_mm": target_mm,
     }
     assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     levels = sim.sep_bank.levels
@@ -454,7 +458,8 @@ def _step_to_rest(scene: Scene, p: TrialParams, t_end: float, probe: ContactProb
             break
         load.update(sim.data.xfrc_applied, run.v)
         if probe is not None:
-            run.series.append(_trace_row(sim, probe, run.angles_deg(), float(np.linalg.norm(run.v) / R)))
+            dist_R = float(np.linalg.norm(run.v) / R)
+            run.series.append(_trace_row(sim, probe, run.angles_deg(), dist_R, scene.primitive.expected_contact))
         sim.step(chunk)
         run.v, p_new, t_new, s_new = _relative(sim)
         run.phi, run.th, run.ps = _unwrap(run.phi, p_new), _unwrap(run.th, t_new), _unwrap(run.ps, s_new)
@@ -617,6 +622,9 @@ TRACE_COLUMNS = (
     "magnet_torque_Nm",
     "magnet_torque_contact_Nm",
     "mover_yaw_rate_rad_s",
+    # distance between the face points of the pair the move should end on (expected_contact):
+    # the next pair's gap, 6.16 mm between undeformed rings at the start of a one-pitch move
+    "target_pair_face_distance_mm",
 )
 
 
