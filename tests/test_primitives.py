@@ -264,3 +264,13 @@ def test_trace_gives_the_gap_of_the_pair_the_move_ends_on():
     undeformed = 2 * 23.0 * (1 - math.cos(math.radians(30)))
     assert "target_pair_face_distance_mm" in TRACE_COLUMNS
     assert abs(gaps[0] - undeformed) < 0.1 and all(5.0 < g < 7.0 for g in gaps)
+
+
+def test_calibration_note_leaves_out_what_the_run_overrides(capsys):
+    from donuts_mj.cli.commands.primitive import print_calibration_caveat
+
+    print_calibration_caveat(trial_params("gear", profile="bench", overrides={"friction.table": 0.2}))
+    note = capsys.readouterr().out
+    assert "friction.module" in note and "friction.table" not in note
+    print_calibration_caveat(trial_params("gear", profile="nominal"))
+    assert capsys.readouterr().out == ""

@@ -175,10 +175,12 @@ def params_from_args(args: argparse.Namespace) -> dict:
 
 
 def print_calibration_caveat(params: dict) -> None:
-    """One line when the profile's calibrated constants are not a fit (their sources say so)."""
+    """One line when the profile's calibrated constants are not a fit (their sources say so); a
+    constant the run overrides (``--set``) is not the profile's any more and is not named."""
     from donuts_mj.model.params import load_profile
 
-    keys = load_profile(params["profile"]).not_plausible()
+    overridden = set(params.get("overrides", {}))
+    keys = [k for k in load_profile(params["profile"]).not_plausible() if k not in overridden]
     if keys:
         print(
             f"  note: profile {params['profile']}: {', '.join(keys)} are the best point its calibration "
