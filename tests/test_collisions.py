@@ -33,7 +33,10 @@ def arc_samples(center, radius, a0, a1, n=SAMPLES) -> np.ndarray:
     return np.asarray(center) + radius * np.stack([np.cos(t), np.sin(t)], axis=1)
 
 
-@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")  # shapely, on a near-degenerate segment
+# shapely warns on a near-degenerate segment (its reference distances stay finite: a NaN would reach
+# the minimum and fail both assertions)
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:invalid value encountered in distance:RuntimeWarning")
 @settings(max_examples=200, deadline=None)
 @given(
     cx=coord, cy=coord, a0=st.floats(-7, 7), sense=st.sampled_from([CW, CCW]), ax=coord, ay=coord, bx=coord, by=coord
