@@ -128,6 +128,20 @@ def primitive_trial(params: dict[str, Any]) -> dict[str, Any]:
     return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
 
 
+def trial_grid(profile: str, seed: int, trials: int, axes: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
+    """One trial per point of the grid ``axes`` (the first axis outermost) and per Monte Carlo seed
+    ``seed + k`` (k < ``trials``, innermost), each a :func:`primitive_trial` parameter dict on
+    ``profile``; the same seeds in every cell (common random numbers)."""
+    import itertools
+
+    names = list(axes)
+    return [
+        {"profile": profile, **dict(zip(names, values, strict=True)), "mc_seed": seed + k}
+        for values in itertools.product(*(axes[n] for n in names))
+        for k in range(trials)
+    ]
+
+
 def run_primitive_study(
     args: argparse.Namespace,
     name: str,

@@ -28,6 +28,7 @@ from experiments.common import (
     parse_study_args,
     run_main,
     run_primitive_study,
+    trial_grid,
 )
 
 CHARGES = (1, 2, 5)
@@ -73,12 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = bench_study_parser(what, "flip_cap", seed=1000, trials=6, trials_help="trials per cell")
     args = parse_study_args(parser, argv)
     charges, frictions, trials = ((1, 5), (0.15,), 2) if args.quick else (CHARGES, TABLE_FRICTIONS, args.trials)
-    plist = [
-        {"profile": args.profile, "last_charges": n, "mu_table": mu, "mc_seed": args.seed + k}
-        for n in charges
-        for mu in frictions
-        for k in range(trials)
-    ]
+    plist = trial_grid(args.profile, args.seed, trials, {"last_charges": charges, "mu_table": frictions})
     run_primitive_study(args, "flip_cap", plist, summarise, report)
     return 0
 

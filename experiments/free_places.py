@@ -28,6 +28,7 @@ from experiments.common import (
     parse_study_args,
     run_main,
     run_primitive_study,
+    trial_grid,
 )
 
 TABLE_FRICTIONS = (0.06, 0.1, 0.2, 0.4)
@@ -86,12 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = bench_study_parser(what, "free_places", seed=5000, trials=3, trials_help="trials per state and friction")
     args = parse_study_args(parser, argv)
     states, frictions, trials = (("OOOO", "OOSO"), (0.2,), 1) if args.quick else (STATES, TABLE_FRICTIONS, args.trials)
-    plist = [
-        {"profile": args.profile, "free_places": s, "mu_table": mu, "mc_seed": args.seed + k}
-        for mu in frictions
-        for s in states
-        for k in range(trials)
-    ]
+    plist = trial_grid(args.profile, args.seed, trials, {"mu_table": frictions, "free_places": states})
     run_primitive_study(args, "free_places", plist, summarise, report)
     return 0
 
