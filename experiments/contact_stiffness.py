@@ -70,7 +70,7 @@ class _Monitor:
             if r1 != r2 and r1 != 0 and r2 != 0 and c.dist < 0.0:
                 self.penetration_m = max(self.penetration_m, -float(c.dist))
                 self.normal_z = max(self.normal_z, abs(float(c.frame[2])))
-        self.rise_m = max(self.rise_m, float(np.max(data.qpos[qz])))
+        self.rise_m = max(self.rise_m, float(np.max(data.qpos[qz], initial=0.0)))
 
 
 def one_move(move_index: int, tc_ms: float, dt_ms: float) -> dict[str, Any]:
@@ -94,7 +94,7 @@ def one_move(move_index: int, tc_ms: float, dt_ms: float) -> dict[str, Any]:
         def _simulate(self, scene, tracker, t_max, t_min, log_index, **kw):  # type: ignore[no-untyped-def]
             sim = scene.sim
             m = sim.model
-            qz = np.array([m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.endswith("root_z")])
+            qz = np.array([m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.endswith("root_z")], dtype=int)
             step = sim.step
 
             def monitored(n: int = 1) -> None:

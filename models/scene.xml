@@ -18,10 +18,12 @@
 
   <worldbody>
     <light pos="0 0 0.5" dir="0 0 -1" directional="true"/>
-    <!-- Floor: touches only the feet (conaffinity bit 2); friction 0.3 = profile friction.table,
+    <!-- Floor: touches only the feet (conaffinity bit 2); friction 0.003 = profile friction.table (0.3)
+         / numerics.foot_load_factor (100): each foot presses with 100 x its share of the weight, so
+         mu x load is the physical Coulomb limit (models/README.md, table contact);
          solref = profile numerics.contact_timeconst_s (2.5 ms). -->
     <geom name="floor" type="plane" size="0 0 0.05" material="groundplane" contype="0" conaffinity="2"
-          condim="3" friction="0.3 0.005 0.0001" solref="0.0025 1" solimp="0.99 0.999 0.0005"/>
+          condim="3" friction="0.003 0.005 0.0001" solref="0.0025 1" solimp="0.99 0.999 0.0005"/>
     <camera name="top" pos="0 -0.09 0.11" xyaxes="1 0 0 0 0.77 0.64"/>
   </worldbody>
 </mujoco>

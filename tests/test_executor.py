@@ -341,12 +341,17 @@ def test_bonded_dynamic_rings_stay_on_the_table() -> None:
     dyn, static = choose_modules(col.centers, adjacency, 0, 2, None)  # every module dynamic
     scene = build_local_scene(col.centers, th, initial_bond_levels(col, th), profile, dyn, static)
     sim = scene.sim
-    qz = [int(sim.model.joint(f"m{i:02d}_root_z").qposadr[0]) for i in range(len(dyn))]
-    rise = 0.0
-    for _ in range(50):  # 0.5 s of bonds only (the capsule model had the mover 3 mm up at 0.3 s)
-        sim.step(10)
-        rise = max(rise, float(sim.data.qpos[qz].max()))
-    assert rise < 10e-6  # m: the physics-invariant bound on a foot's lift
+    from donuts_mj.model.module import table_load
+    from donuts_mj.model.readback import TableMeter
+
+    # no module has a vertical joint (the loaded feet): the table carries each one's weight every step
+    meter = TableMeter(sim.model, sim.handles, table_load(profile).normal_scale)
+    for _ in range(500):  # 0.5 s of bonds only (the capsule model had the mover 3 mm up at 0.3 s)
+        sim.step(1)
+        meter.accumulate(sim.data)
+    table = meter.take()
+    assert not table.steps_off.any()
+    np.testing.assert_allclose(table.normal_frac, 1.0, atol=0.02)
     # in-plane: no module ends on top of another (the pop-up moved the mover > 1 R)
     centres = sim.module_state().centres_R
     assert np.all(np.linalg.norm(centres - col.centers[scene.global_ids], axis=1) < 0.3)
@@ -507,7 +512,9 @@ def test_contact_stiffness_quick(tmp_path: Path, capsys) -> None:
     assert 0.0 < by_tc[2.5]["max_penetration_mm"] < by_tc[5.0]["max_penetration_mm"]
     assert "| 2.5 | 1 | 1 |" in (tmp_path / "contact_stiffness.md").read_text()
     (probe,) = json.loads((tmp_path / "contact_stiffness.json").read_text())["probes"]
-    assert probe["contact_timeconst_ms"] == 2.5 and 0.0 < probe["slide_rise_mm"] < 5.0
+    assert (
+        probe["contact_timeconst_ms"] == 2.5 and probe["slide_rise_mm"] <= 0.0
+    )  # the loaded feet stay pressed into the table
     assert 0.9 < probe["spin_decel_over_coulomb"] < 1.1  # the invariant test's 10 %
     assert probe["pair_table_min_table_frac"] >= 0.95 and probe["pair_dipole_min_table_frac"] >= 0.95
     with pytest.raises(SystemExit):

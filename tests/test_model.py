@@ -66,7 +66,9 @@ def test_mass_budget_matches_paper(nominal, with_battery, total_g):
     # 12 SEPs of 0.95 g: rod + two caps per segment
     # 12 segments carry board share + one SEP each
     segs = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"seg_{k:02d}") for k in range(N_CONNECTORS)]
-    seg_mass = model.body_mass[segs]
+    # each segment's foot (a small body of its own, the loaded feet) belongs to the rigid zone
+    feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"foot_body_{k:02d}") for k in range(N_CONNECTORS)]
+    seg_mass = model.body_mass[segs] + np.array([model.body_mass[f] if f >= 0 else 0.0 for f in feet])
     assert np.allclose(seg_mass, 0.95e-3 + p.mass.board_kg / N_CONNECTORS, atol=MASS_TOL_KG)
     assert model.body_mass[root] == pytest.approx(4.5e-3 if with_battery else 1e-7, abs=MASS_TOL_KG)
 

@@ -47,7 +47,7 @@ def test_root_joints_have_no_spring_and_no_damping(nominal):
         col = build_collective(Layout.of([[0.0, 0.0], [2.0, 0.0]]), profile)
         m = col.model
         roots = [j for j in range(m.njnt) if "root_" in m.joint(j).name]
-        assert len(roots) == 8
+        assert len(roots) == 6  # x, y, yaw per module: no vertical joint (the loaded feet carry the weight)
         for j in roots:
             assert m.jnt_stiffness[j] == 0.0, m.joint(j).name
             assert m.dof_damping[m.jnt_dofadr[j]] == 0.0, m.joint(j).name
@@ -134,7 +134,7 @@ def test_donuts_model_exports_a_collective_that_mujoco_loads(tmp_path, capsys):
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "m03_donut") > 0
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "m04_donut") < 0
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "goal") >= 0
-    assert m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "m00_foot_00"), 0] == pytest.approx(0.2)
+    assert m.geom_friction[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "m00_foot_00"), 0] == pytest.approx(0.2 / 100)
     d = mujoco.MjData(m)
     mujoco.mj_step(m, d, 100)
     assert not d.warning.number.any()
@@ -166,7 +166,9 @@ def test_primitive_trace_csv_has_the_columns_a_user_needs(tmp_path):
     last = rows[-1]
     assert float(last["mover_table_normal_frac"]) == pytest.approx(1.0, abs=0.05)
     assert float(last["mover_sep05_level"]) > 0.9 and float(last["mover_sep06_level"]) < -0.9
-    assert 0.0 <= max(float(r["max_foot_lift_m"]) for r in rows) < 1e-3
+    assert max(float(r["max_foot_lift_m"]) for r in rows) < 1e-3
+    # the table is read after every step: no foot of either module ever left it
+    assert all(float(r[f"{role}_steps_off_table"]) == 0 for r in rows for role in ("mover", "pivot"))
 
 
 # -------------------------------------------------------------------------------- a whole collective
@@ -190,7 +192,8 @@ class _RootHeights:
     def log_sim(self, sim, move_index=None, goal_R=None, module_ids=None) -> None:
         m = sim.model
         qz = [m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.endswith("root_z")]
-        self.max_rise_m = max(self.max_rise_m, float(np.max(sim.data.qpos[qz])))
+        # no root_z with the loaded feet (numerics.table_contact): no module can rise at all
+        self.max_rise_m = max(self.max_rise_m, float(np.max(sim.data.qpos[qz], initial=0.0)))
 
 
 def test_no_module_of_a_dynamic_collective_climbs_onto_another():

@@ -87,12 +87,12 @@ def _test_model(profile: Profile) -> tuple[mujoco.MjModel, int, int]:
 
 def _stops_engaged(model: mujoco.MjModel, data: mujoco.MjData) -> int:
     """Flexible zones whose end-cap limit constraint is active (joint or closing tendon)."""
-    types = data.efc_type[: data.nefc]
-    return int(
-        np.sum(
-            (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT) | (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
-        )
-    )
+    types, ids = data.efc_type[: data.nefc], data.efc_id[: data.nefc]
+    hinge = np.array(["hinge_" in model.joint(j).name for j in range(model.njnt)], dtype=bool)  # not the feet
+    joint_stop = (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT) & hinge[
+        np.where(types == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT, ids, 0)
+    ]
+    return int(np.sum(joint_stop | (types == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)))
 
 
 def compression_curve(profile: Profile, loads_N: tuple[float, ...] = FULL_LOADS_N) -> CompressionCurve:

@@ -22,7 +22,7 @@ import numpy as np
 
 from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
 from donuts_core.errors import DonutsError
-from donuts_mj.model.module import BIT_FLOOR, BIT_RING, quat_z, render_module_xml, static_module_spec
+from donuts_mj.model.module import BIT_FLOOR, BIT_RING, quat_z, render_module_xml, static_module_spec, table_load
 from donuts_mj.model.params import Profile, load_profile
 
 #: Two module centres closer than 2R (1 - this) overlap; 1 % of 2R is 0.46 mm, beyond contact softness.
@@ -201,6 +201,7 @@ def world_spec(profile: Profile, floor: bool = True) -> mujoco.MjSpec:
     spec.option.iterations = n.iterations
     spec.option.ls_iterations = n.ls_iterations
     spec.option.tolerance = n.tolerance
+    spec.option.impratio = n.impratio
     spec.option.gravity = [0.0, 0.0, -GRAVITY_M_PER_S2]
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
@@ -212,7 +213,7 @@ def world_spec(profile: Profile, floor: bool = True) -> mujoco.MjSpec:
             contype=0,
             conaffinity=BIT_FLOOR,
             condim=3,
-            friction=[profile.friction.table, 0.005, 0.0001],
+            friction=[table_load(profile).contact_friction, 0.005, 0.0001],
             solref=[n.contact_timeconst_s, n.contact_dampratio],
             solimp=[*n.contact_solimp, 0.5, 2.0],
             rgba=[0.85, 0.85, 0.8, 1.0],

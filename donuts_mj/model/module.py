@@ -28,7 +28,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from donuts_core.constants import CONNECTOR_PITCH_RAD, N_CONNECTORS
+from donuts_core.constants import CONNECTOR_PITCH_RAD, GRAVITY_M_PER_S2, N_CONNECTORS
 from donuts_mj.model.params import Profile, load_profile
 
 #: Inward bending beyond which a flexible zone is considered folded (never reached: the caps stop it).
@@ -37,8 +37,49 @@ OPEN_LIMIT_RAD = 1.2
 #: (0.9 um under a module's weight): a foot exactly at the surface has no contact yet, so the
 #: module would fall freely for its first step and bounce.
 FOOT_SEAT_M = 1e-6
+#: A loaded foot's preload spring is stretched this far (m), so its force varies by 1e-6 over the
+#: foot's micrometre travel: a constant load in effect.
+PRELOAD_STRETCH_M = 1.0
+#: A loaded foot can slide this far (m) up or down from its seat (a stop if the table is taken away).
+FOOT_TRAVEL_M = 0.001
 # Collision bits (contype/conaffinity): ring geoms touch ring geoms and obstacles; feet touch the floor only.
 BIT_RING, BIT_FLOOR = 1, 2
+
+
+@dataclass(frozen=True)
+class TableLoad:
+    """How a module stands on the table (``numerics.table_contact``; docs/physics_model.md, table).
+
+    ``loaded_feet`` (the default): the module has no vertical degree of freedom. Each foot rides on
+    a vertical slide of its own and is pressed onto the table by a preload spring, so every foot
+    carries exactly ``weight / feet``: a load split uniform along the band, which is what statics
+    gives for a module whose centre of mass is at its centre. MuJoCo's convex contact lifts a
+    sliding contact in proportion to its friction coefficient, so the contact is written with the
+    load ``foot_load_factor`` times larger and the coefficient as many times smaller: the Coulomb
+    limit mu x load is the physical one and the lift is negligible (no foot leaves the table).
+    ``shared``: the previous model, all feet on the module's one z joint (the solver splits the load).
+    """
+
+    loaded: bool
+    feet: int
+    foot_kg: float  # each foot's own mass (taken out of the board's)
+    foot_weight_N: float  # the physical load on each foot: module weight / feet
+    normal_scale: float  # contact normal force / physical load (foot_load_factor, or 1)
+    contact_friction: float  # the coefficient written into the foot-table contacts: mu / normal_scale
+    preload_spring_N_per_m: float  # stiffness of the preload spring, stretched PRELOAD_STRETCH_M
+
+
+def table_load(profile: Profile) -> TableLoad:
+    """The table contact of ``profile``'s module (one definition, used by the module, the floor and
+    the readback)."""
+    g, m, n = profile.geometry, profile.mass, profile.numerics
+    loaded = n.table_contact == "loaded_feet"
+    weight = m.total_kg * GRAVITY_M_PER_S2 / g.feet
+    scale = n.foot_load_factor if loaded else 1.0
+    foot_kg = m.total_kg * n.foot_mass_fraction / g.feet if loaded else 0.0
+    # The spring supplies the contact load less the foot's own weight.
+    spring = (scale * weight - foot_kg * GRAVITY_M_PER_S2) / PRELOAD_STRETCH_M if loaded else 0.0
+    return TableLoad(loaded, g.feet, foot_kg, weight, scale, profile.friction.table / scale, spring)
 
 
 @dataclass(frozen=True)
@@ -127,7 +168,7 @@ def _option_xml(profile: Profile) -> str:
     return (
         f'  <option timestep="{_f(n.timestep_s)}" integrator="{n.integrator}" solver="{n.solver}" '
         f'cone="{n.cone}"\n          iterations="{n.iterations}" ls_iterations="{n.ls_iterations}" '
-        f'tolerance="{_f(n.tolerance)}"/>'
+        f'tolerance="{_f(n.tolerance)}" impratio="{_f(n.impratio)}"/>'
     )
 
 
@@ -146,6 +187,9 @@ def render_module_xml(profile: Profile) -> str:
     board_t = 0.001  # board + components depth behind the face (m), visual and mass carrier
     contact = f'solref="{_v(n.contact_timeconst_s, n.contact_dampratio)}" solimp="{_v(*n.contact_solimp)}"'
     stop = seg.stop_rad if s.stop_enabled else OPEN_LIMIT_RAD
+    table = table_load(profile)
+    loaded = table.loaded
+    board_kg -= table.feet * table.foot_kg / N_CONNECTORS  # the feet's own mass comes out of the board's
     limit = (
         f'limited="true" range="{_v(-OPEN_LIMIT_RAD, stop)}" '
         f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" '
@@ -163,6 +207,7 @@ def render_module_xml(profile: Profile) -> str:
             ("z", "slide", "0 0 1"),
             ("yaw", "hinge", "0 0 1"),
         )
+        if not (loaded and name == "z")
     ]
 
     lines: list[str] = []
@@ -201,7 +246,7 @@ def render_module_xml(profile: Profile) -> str:
     add('        <default class="foot">')
     add(
         f'          <geom type="sphere" size="{_f(g.foot_radius_m)}" contype="{BIT_FLOOR}" conaffinity="0" '
-        f'friction="{_v(f.table, 0.005, 0.0001)}"/>'
+        f'friction="{_v(table.contact_friction, 0.005, 0.0001)}"/>'
     )
     add("        </default>")
     add("      </default>")
@@ -263,11 +308,19 @@ def render_module_xml(profile: Profile) -> str:
         add(f'{i2}<geom name="cap_{p:02d}" class="cap" pos="{_v(*seg.cap_centre)}"/>')
         for side, (a, b) in zip("ab", seg.rims, strict=True):
             add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
-        if p % (N_CONNECTORS // g.feet) == 0:
+        foot_pos = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)
+        if p % (N_CONNECTORS // g.feet) == 0 and loaded:
+            # The foot rides on its own vertical slide, pressed down by a preload spring (see table_load).
+            add(f'{i2}<body name="foot_body_{p:02d}" pos="{foot_pos}">')
             add(
-                f'{i2}<geom name="foot_{p:02d}" class="foot" '
-                f'pos="{_v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)}"/>'
+                f'{i2}  <joint name="foot_z_{p:02d}" type="slide" axis="0 0 1" '
+                f'range="{_v(-FOOT_TRAVEL_M, FOOT_TRAVEL_M)}" '
+                f'stiffness="{table.preload_spring_N_per_m:.9g}" springref="{-PRELOAD_STRETCH_M:.9g}"/>'
             )
+            add(f'{i2}  <geom name="foot_{p:02d}" class="foot" mass="{table.foot_kg:.9g}"/>')
+            add(f"{i2}</body>")
+        elif p % (N_CONNECTORS // g.feet) == 0:
+            add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{foot_pos}"/>')
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
         if p + 1 < N_CONNECTORS:
             segment(p + 1, i2)
@@ -307,7 +360,7 @@ def render_module_xml(profile: Profile) -> str:
     add("  </tendon>")
     add("")
     add("  <keyframe>")
-    nq = 4 + N_CONNECTORS - 1
+    nq = (3 + table.feet if loaded else 4) + N_CONNECTORS - 1
     add(f'    <key name="home" qpos="{" ".join(["0"] * nq)}"/>')
     add("  </keyframe>")
     add("</mujoco>")
@@ -332,6 +385,7 @@ def static_module_spec(profile: Profile) -> mujoco.MjSpec:
         *spec.tendons,
         *spec.keys,
         *[g for g in spec.geoms if g.name.startswith("foot_")],
+        *[b for b in spec.bodies if b.name.startswith("foot_body_")],
     ]:
         spec.delete(element)
     return spec

@@ -108,6 +108,10 @@ class Numerics:
     contact_solimp: tuple[float, float, float] = (0.99, 0.999, 0.0005)
     max_speed_m_per_s: float = 2.0
     max_spin_rad_per_s: float = 200.0
+    table_contact: str = "loaded_feet"
+    foot_load_factor: float = 100.0
+    impratio: float = 10.0
+    foot_mass_fraction: float = 0.01
 
 
 _SECTIONS: dict[str, type] = {
@@ -123,6 +127,8 @@ FEET_CHOICES = (3, 4, 6, 12)
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
 _SOLVERS = ("PGS", "CG", "Newton")
 _CONES = ("pyramidal", "elliptic")
+#: numerics.table_contact (donuts_mj.model.module.TableLoad)
+TABLE_CONTACTS = ("loaded_feet", "shared")
 
 
 #: Written into the source of a CALIBRATED constant whose calibration found no point consistent
@@ -287,6 +293,24 @@ class Profile:
         _require("numerics.integrator", n.integrator, n.integrator in _INTEGRATORS, f"must be one of {_INTEGRATORS}")
         _require("numerics.solver", n.solver, n.solver in _SOLVERS, f"must be one of {_SOLVERS}")
         _require("numerics.cone", n.cone, n.cone in _CONES, f"must be one of {_CONES}")
+        _require(
+            "numerics.table_contact",
+            n.table_contact,
+            n.table_contact in TABLE_CONTACTS,
+            f"must be one of {TABLE_CONTACTS}",
+        )
+        # Below ~100 a foot sliding at 1.5 mu m g or spinning at 20 rad/s leaves the table (the
+        # lift of MuJoCo's convex contact scales with the written coefficient mu / factor).
+        _require(
+            "numerics.foot_load_factor", n.foot_load_factor, 1.0 <= n.foot_load_factor <= 1e4, "must be in [1, 1e4]"
+        )
+        _require(
+            "numerics.foot_mass_fraction",
+            n.foot_mass_fraction,
+            0.0 < n.foot_mass_fraction <= 0.1,
+            "must be in (0, 0.1] (the feet's share of the module mass, taken out of the board's)",
+        )
+        _require("numerics.impratio", n.impratio, 1.0 <= n.impratio <= 1e3, "must be in [1, 1000]")
         # Soft contacts need their time constant to span at least two steps (MuJoCo's own rule).
         _require(
             "numerics.contact_timeconst_s",

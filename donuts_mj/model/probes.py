@@ -23,8 +23,9 @@ import numpy as np
 from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.collective import CompiledCollective, Layout, build_collective
+from donuts_mj.model.module import table_load
 from donuts_mj.model.params import Profile
-from donuts_mj.model.readback import ContactProbe, face_penetration_m, module_inertia_z
+from donuts_mj.model.readback import ContactProbe, TableMeter, face_penetration_m, module_inertia_z
 from donuts_mj.sim import Simulation
 
 SEAT_STEPS = 50  # steps a single module is left on the table before it is pushed or spun
@@ -48,29 +49,53 @@ def single_module(profile: Profile, theta_rad: float = 0.0) -> tuple[CompiledCol
 class Slide:
     travel_m: float  # of the centre of mass along the push
     speed_m_per_s: float  # of the root along the push, at the end
-    max_rise_m: float  # highest rise of the root off its seated height
+    max_rise_m: float  # highest rise of a foot's bottom above the table (negative: pressed in)
+    steps_off: int  # steps in which no foot touched the table (read after every step)
+    normal_frac: tuple[float, float]  # lowest and highest table normal force over the weight, per step
 
 
-def slide(profile: Profile, direction_rad: float, push_N: float, t_s: float = 0.3) -> Slide:
+def _meter(col: CompiledCollective, profile: Profile) -> TableMeter:
+    return TableMeter(col.model, col.handles, table_load(profile).normal_scale)
+
+
+def _seat(col: CompiledCollective, data: mujoco.MjData) -> np.ndarray:
+    """Leave the module on the table for SEAT_STEPS; its bodies."""
+    for _ in range(SEAT_STEPS):
+        mujoco.mj_step(col.model, data)
+    return np.nonzero(col.handles.body_module == 0)[0]
+
+
+def _foot_lift(col: CompiledCollective, data: mujoco.MjData) -> float:
+    m = col.model
+    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
+    return float(np.max(data.geom_xpos[feet, 2] - m.geom_size[feet, 0]))
+
+
+def slide(
+    profile: Profile, direction_rad: float, push_N: float, t_s: float = 0.3, speed0_m_per_s: float = 0.0
+) -> Slide:
     """A module pushed with ``push_N`` at its centre of mass (no torque) along ``direction_rad``
-    for ``t_s`` after it is seated."""
+    for ``t_s`` after it is seated, starting at ``speed0_m_per_s`` along the push (a coast when
+    ``push_N`` is 0). Every step is metered."""
     col, data = single_module(profile)
     m = col.model
-    bodies = np.nonzero(col.handles.body_module == 0)[0]
+    bodies = _seat(col, data)
     share = m.body_mass[bodies] / m.body_mass[bodies].sum()
     u = np.array([math.cos(direction_rad), math.sin(direction_rad)])
-    qz = joint_qpos(m, "m00_root_z")
     vxy = [joint_dof(m, "m00_root_x"), joint_dof(m, "m00_root_y")]
-    for _ in range(SEAT_STEPS):
-        mujoco.mj_step(m, data)
+    data.qvel[vxy] += speed0_m_per_s * u
     data.xfrc_applied[bodies, :2] = push_N * share[:, None] * u
     x0 = data.subtree_com[bodies[0], :2].copy()
-    rise = 0.0
+    meter = _meter(col, profile)
+    rise, lo, hi = -np.inf, np.inf, -np.inf
     for _ in range(int(round(t_s / m.opt.timestep))):
         mujoco.mj_step(m, data)
-        rise = max(rise, float(data.qpos[qz]))
+        meter.accumulate(data)
+        frac = float(meter.normals_N(data)[0] / meter.weight_N[0])
+        lo, hi = min(lo, frac), max(hi, frac)
+        rise = max(rise, _foot_lift(col, data))
     travel = float((data.subtree_com[bodies[0], :2] - x0) @ u)
-    return Slide(travel, float(data.qvel[vxy] @ u), rise)
+    return Slide(travel, float(data.qvel[vxy] @ u), rise, int(meter.take().steps_off[0]), (lo, hi))
 
 
 @dataclass(frozen=True)
@@ -79,6 +104,10 @@ class Spin:
     predicted_rad_per_s2: float  # Coulomb: mu (m g) r_foot / I_z, every foot sliding tangentially
     final_rad_per_s: float
     feet: int
+    steps_off: int = 0  # steps in which no foot touched the table
+    turn_rad: float = 0.0  # turned over the samples
+    r_foot_m: float = 0.0  # mean distance of the feet from the centre of mass
+    inertia_kgm2: float = 0.0  # I_z about the centre of mass
 
 
 def spin_down(profile: Profile, omega0_rad_per_s: float = 20.0, steps: int = 60) -> Spin:
@@ -86,8 +115,7 @@ def spin_down(profile: Profile, omega0_rad_per_s: float = 20.0, steps: int = 60)
     (20 rad/s and 60 steps: about half of its sliding time at mu 0.3)."""
     col, data = single_module(profile)
     m = col.model
-    for _ in range(SEAT_STEPS):
-        mujoco.mj_step(m, data)
+    _seat(col, data)
     dof = joint_dof(m, "m00_root_yaw")
     data.qvel[dof] = omega0_rad_per_s
     inertia, mass = module_inertia_z(m, data, col.handles, 0)
@@ -96,12 +124,100 @@ def spin_down(profile: Profile, omega0_rad_per_s: float = 20.0, steps: int = 60)
     centre = data.subtree_com[1, :2]
     r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
     predicted = profile.friction.table * mass * GRAVITY_M_PER_S2 * r_foot / inertia
+    meter = _meter(col, profile)
+    q0 = float(data.qpos[joint_qpos(m, "m00_root_yaw")])
     t, w = [], []
     for _ in range(steps):
         mujoco.mj_step(m, data)
+        meter.accumulate(data)
         t.append(data.time)
         w.append(data.qvel[dof])
-    return Spin(float(-np.polyfit(t, w, 1)[0]), float(predicted), float(w[-1]), len(feet))
+    turn = float(data.qpos[joint_qpos(m, "m00_root_yaw")]) - q0
+    off = int(meter.take().steps_off[0])
+    return Spin(float(-np.polyfit(t, w, 1)[0]), float(predicted), float(w[-1]), len(feet), off, turn, r_foot, inertia)
+
+
+def ring_limit_wrench(
+    feet_xy: np.ndarray, loads_N: np.ndarray, mu: float, twist: tuple[float, float, float]
+) -> np.ndarray:
+    """The friction wrench (Fx, Fy, Mz about the origin) of point feet at ``feet_xy`` (m) carrying
+    ``loads_N`` when the body slips with the planar twist (vx, vy, omega): each foot's Coulomb force
+    mu N opposes its own slip velocity (Goyal, Ruina and Papadopoulos 1991, the limit surface of a
+    rigid body on point supports). Scaled by s in (0, 1), the wrench lies inside the limit surface."""
+    vx, vy, om = twist
+    v = np.stack([vx - om * feet_xy[:, 1], vy + om * feet_xy[:, 0]], axis=1)
+    u = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-15)
+    f = -mu * loads_N[:, None] * u
+    torque = np.sum(feet_xy[:, 0] * f[:, 1] - feet_xy[:, 1] * f[:, 0])
+    return np.array([f[:, 0].sum(), f[:, 1].sum(), torque])
+
+
+def rigid_body_forces(mass_kg: np.ndarray, r_m: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Forces (n, 2) on bodies of ``mass_kg`` at ``r_m`` from the centre of mass that add up to
+    ``wrench`` (Fx, Fy, Mz) and accelerate a rigid body uniformly: f_i = m_i (a + alpha z x r_i)."""
+    a = wrench[:2] / mass_kg.sum()
+    alpha = wrench[2] / float(np.sum(mass_kg * np.sum(r_m * r_m, axis=1)))
+    perp = np.stack([-r_m[:, 1], r_m[:, 0]], axis=1)
+    return mass_kg[:, None] * (a[None, :] + alpha * perp)
+
+
+@dataclass(frozen=True)
+class Hold:
+    shift_m: float  # largest slip of a foot over the table
+    turn_rad: float  # mean turn of the feet about the start's centre of mass
+    wrench: tuple[float, float, float]  # applied (Fx, Fy, Mz about the centre of mass)
+
+
+def push_and_twist(profile: Profile, twist: tuple[float, float, float], scale: float, t_s: float = 0.3) -> Hold:
+    """A seated module loaded with ``scale`` times the limit wrench of ``twist`` (the wrench friction
+    opposes that slip with, sign flipped): below 1 a uniformly loaded ring holds still, above it
+    slides. The wrench is spread over the bodies as a rigid body's acceleration would need it
+    (:func:`rigid_body_forces`), so it loads the table, not the ring's flexible zones."""
+    col, data = single_module(profile)
+    m = col.model
+    bodies = _seat(col, data)
+    tl = table_load(profile)
+    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
+    com = data.subtree_com[bodies[0], :2].copy()
+    xy = data.geom_xpos[feet, :2] - com
+    wrench = -scale * ring_limit_wrench(xy, np.full(len(feet), tl.foot_weight_N), profile.friction.table, twist)
+    data.xfrc_applied[bodies, :2] = rigid_body_forces(m.body_mass[bodies], data.xipos[bodies, :2] - com, wrench)
+    for _ in range(int(round(t_s / m.opt.timestep))):
+        mujoco.mj_step(m, data)
+    moved = data.geom_xpos[feet, :2] - com - xy
+    # the feet's own slip over the table (the ring between them may bend elastically)
+    cross = xy[:, 0] * moved[:, 1] - xy[:, 1] * moved[:, 0]
+    turn = float(np.mean(cross / np.sum(xy * xy, axis=1)))
+    return Hold(
+        float(np.linalg.norm(moved, axis=1).max()), turn, (float(wrench[0]), float(wrench[1]), float(wrench[2]))
+    )
+
+
+def foot_loads(profile: Profile, push_N: float = 0.0, torque_Nm: float = 0.0, steps: int = 100) -> np.ndarray:
+    """Each foot's table load (N, the physical load) after ``steps`` steps under a push along x at
+    the centre of mass and a torque on the root, averaged over the last half of the steps."""
+    col, data = single_module(profile)
+    m = col.model
+    bodies = _seat(col, data)
+    share = m.body_mass[bodies] / m.body_mass[bodies].sum()
+    data.xfrc_applied[bodies, 0] = push_N * share
+    data.xfrc_applied[bodies[0], 5] = torque_Nm
+    scale = table_load(profile).normal_scale
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
+    total = np.zeros(len(feet))
+    f6 = np.zeros(6)
+    for k in range(steps):
+        mujoco.mj_step(m, data)
+        if k < steps // 2:
+            continue
+        for c in range(data.ncon):
+            g1, g2 = (int(g) for g in data.contact[c].geom)
+            other = g2 if g1 == floor else g1 if g2 == floor else -1
+            if other in feet:
+                mujoco.mj_contactForce(m, data, c, f6)
+                total[feet.index(other)] += f6[0] / scale
+    return total / (steps - steps // 2)
 
 
 def bonded_pair(profile: Profile, polar_deg: float, turn_deg: float) -> tuple[CompiledCollective, Simulation]:
@@ -138,7 +254,7 @@ def bonded_pair_at_rest(
     """:func:`bonded_pair` left alone: after ``settle_s``, the worst of every sample over ``rest_s``."""
     col, sim = bonded_pair(profile, polar_deg, turn_deg)
     m, d = col.model, sim.data
-    probe = ContactProbe(m, col.handles)
+    probe = ContactProbe(m, col.handles, normal_scale=table_load(profile).normal_scale)
     yaw = [joint_dof(m, f"m{i:02d}_root_yaw") for i in range(2)]
     faces = ((0, 0), (1, 6))
     sim.run_until(settle_s)

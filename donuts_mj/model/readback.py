@@ -86,6 +86,61 @@ class ContactReadout:
         return self.table_normal_N / self.weight_N
 
 
+@dataclass(frozen=True)
+class TableSample:
+    """The table's load on each module over a run of steps (:class:`TableMeter`)."""
+
+    normal_frac: np.ndarray  # (N,) mean table normal force over the steps / weight
+    steps_off: np.ndarray  # (N,) steps in which no foot of the module touched the table
+    steps: int
+
+
+class TableMeter:
+    """The table's normal force on every module, read after every step and averaged (a reading
+    every few steps can miss or catch a single step's hop; docs/physics_model.md, table).
+
+    Call :meth:`accumulate` after each step and :meth:`take` once per sample."""
+
+    def __init__(
+        self, model: mujoco.MjModel, handles: Handles, normal_scale: float = 1.0, floor: str = "floor"
+    ) -> None:
+        self.model = model
+        self.floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor)
+        self.geom_module = handles.body_module[model.geom_bodyid]
+        self.normal_scale = float(normal_scale)
+        n = handles.n_modules
+        mass = np.array([model.body_mass[handles.body_module == i].sum() for i in range(n)])
+        self.weight_N = mass * GRAVITY_M_PER_S2
+        self._sum, self._off, self._steps = np.zeros(n), np.zeros(n, dtype=int), 0
+        self._f6 = np.zeros(6)
+
+    def normals_N(self, data: mujoco.MjData) -> np.ndarray:
+        """The table's normal force (the physical load, N) on each module now."""
+        table = np.zeros(len(self.weight_N))
+        for c in range(data.ncon):
+            g1, g2 = (int(g) for g in data.contact[c].geom)
+            if self.floor in (g1, g2):
+                mod = self.geom_module[g2 if g1 == self.floor else g1]
+                if mod >= 0:
+                    mujoco.mj_contactForce(self.model, data, c, self._f6)
+                    table[mod] += self._f6[0]
+        return table / self.normal_scale
+
+    def accumulate(self, data: mujoco.MjData) -> None:
+        f = self.normals_N(data)
+        self._sum += f
+        self._off += f <= 0.0
+        self._steps += 1
+
+    def take(self) -> TableSample:
+        """The sample since the last take (normal_frac NaN if no step was accumulated), and reset."""
+        steps = self._steps
+        frac = self._sum / (self.weight_N * steps) if steps else np.full(len(self._sum), np.nan)
+        sample = TableSample(frac, self._off.copy(), steps)
+        self._sum[:], self._off[:], self._steps = 0.0, 0, 0
+        return sample
+
+
 class ContactProbe:
     """Reads table and module-module contact forces of a compiled collective.
 
@@ -93,48 +148,45 @@ class ContactProbe:
         model: the compiled collective (``donuts_mj.model.collective``; feet named ``m{i:02d}_foot_{p:02d}``).
         handles: its module handles.
         floor: name of the table geom.
+        normal_scale: contact normal force per newton of load (``module.table_load(profile).normal_scale``:
+            the loaded feet's contacts carry their load that many times over, at a coefficient as
+            many times smaller); the readout is the physical load.
     """
 
-    def __init__(self, model: mujoco.MjModel, handles: Handles, floor: str = "floor") -> None:
+    def __init__(
+        self, model: mujoco.MjModel, handles: Handles, floor: str = "floor", normal_scale: float = 1.0
+    ) -> None:
         self.model = model
         self.handles = handles
-        self.floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor)
-        self.geom_module = handles.body_module[model.geom_bodyid]
+        self.table = TableMeter(model, handles, normal_scale, floor)
+        self.geom_module = self.table.geom_module
+        self.floor = self.table.floor
         feet = []
         for i in range(handles.n_modules):
             ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"m{i:02d}_foot_{p:02d}") for p in range(12)]
             feet.append([g for g in ids if g >= 0])
         self.feet = feet
-        self.weight_N = np.array([model.body_mass[handles.body_module == i].sum() for i in range(handles.n_modules)])
-        self.weight_N = self.weight_N * GRAVITY_M_PER_S2
+        self.weight_N = self.table.weight_N
         self._f6 = np.zeros(6)
 
     def read(self, data: mujoco.MjData, pair: tuple[int, int] | None = None) -> ContactReadout:
         """Table normal force per module, foot lift per module, and the contact force on ``pair[1]``
         from ``pair[0]`` (world frame; zeros when ``pair`` is None or they do not touch)."""
-        n = self.handles.n_modules
-        table = np.zeros(n)
         pair_force = np.zeros(3)
         f6, gm = self._f6, self.geom_module
+        lift = np.array([(data.geom_xpos[f, 2] - self.model.geom_size[f, 0]).max() if f else np.nan for f in self.feet])
+        if pair is None:
+            return ContactReadout(self.table.normals_N(data), self.weight_N, lift, pair_force)
         for c in range(data.ncon):
             con = data.contact[c]
             g1, g2 = int(con.geom[0]), int(con.geom[1])
-            if self.floor in (g1, g2):
-                mod = gm[g2 if g1 == self.floor else g1]
-                if mod >= 0:
-                    mujoco.mj_contactForce(self.model, data, c, f6)
-                    table[mod] += f6[0]
-                continue
-            if pair is None:
-                continue
             m1, m2 = gm[g1], gm[g2]
-            if {m1, m2} != set(pair) or m1 == m2:
+            if self.floor in (g1, g2) or {m1, m2} != set(pair) or m1 == m2:
                 continue
             mujoco.mj_contactForce(self.model, data, c, f6)
             on_g2 = con.frame.reshape(3, 3).T @ f6[:3]
             pair_force += on_g2 if m2 == pair[1] else -on_g2
-        lift = np.array([(data.geom_xpos[f, 2] - self.model.geom_size[f, 0]).max() if f else np.nan for f in self.feet])
-        return ContactReadout(table, self.weight_N, lift, pair_force)
+        return ContactReadout(self.table.normals_N(data), self.weight_N, lift, pair_force)
 
 
 def split_pair_force(

@@ -44,6 +44,7 @@ from donuts_core.errors import DonutsError
 from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.magnets.law import sep_forces
 from donuts_mj.model.collective import CompiledCollective, Layout, collective_spec, compile_collective
+from donuts_mj.model.module import table_load
 from donuts_mj.model.params import Profile, load_profile
 from donuts_mj.model.readback import (
     ContactProbe,
@@ -364,7 +365,6 @@ def _trace_row(
     faces = sep_positions_m(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
     target_mm = 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]]))
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
-    frac = contact.table_normal_frac
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
     row = {
         "t_s": sim.time,
@@ -372,8 +372,6 @@ def _trace_row(
         "turn_deg": turn,
         "pivot_turn_deg": pivot_turn,
         "dist_R": dist_R,
-        "mover_table_normal_frac": float(frac[MOVER_ID]),
-        "pivot_table_normal_frac": float(frac[PIVOT_ID]),
         "max_foot_lift_m": float(np.nanmax(contact.foot_lift_m[[PIVOT_ID, MOVER_ID]])),
         "contact_normal_N": normal,
         "contact_tangential_N": tangential,
@@ -457,10 +455,19 @@ def _step_to_rest(scene: Scene, p: TrialParams, t_end: float, probe: ContactProb
             run.at_rest = to_rest
             break
         load.update(sim.data.xfrc_applied, run.v)
-        if probe is not None:
+        if probe is None:
+            sim.step(chunk)
+        else:  # traced: the table is read after every step of the sample and averaged
             dist_R = float(np.linalg.norm(run.v) / R)
-            run.series.append(_trace_row(sim, probe, run.angles_deg(), dist_R, scene.primitive.expected_contact))
-        sim.step(chunk)
+            row = _trace_row(sim, probe, run.angles_deg(), dist_R, scene.primitive.expected_contact)
+            for _ in range(chunk):
+                sim.step(1)
+                probe.table.accumulate(sim.data)
+            table = probe.table.take()
+            for role, module in (("mover", MOVER_ID), ("pivot", PIVOT_ID)):
+                row[f"{role}_table_normal_frac"] = float(table.normal_frac[module])
+                row[f"{role}_steps_off_table"] = float(table.steps_off[module])
+            run.series.append(row)
         run.v, p_new, t_new, s_new = _relative(sim)
         run.phi, run.th, run.ps = _unwrap(run.phi, p_new), _unwrap(run.th, t_new), _unwrap(run.ps, s_new)
         run.recent.append((math.degrees(run.phi), math.degrees(run.th)))
@@ -542,7 +549,8 @@ def run_trial(
     p, prim = setup.params, setup.primitive
     scene = build_scene(p.hold, setup.profile, prim, setup.start_deg) if scenes is None else scenes.scene(setup)
     sim = scene.sim
-    probe = ContactProbe(sim.model, sim.handles) if p.trace else None
+    scale = table_load(setup.profile).normal_scale
+    probe = ContactProbe(sim.model, sim.handles, normal_scale=scale) if p.trace else None
     pivot0 = sim.module_state().centres_m[PIVOT_ID].copy()
     t_end = min(prim.duration_s, math.inf if p.t_end_s is None else float(p.t_end_s))
     t0 = time.perf_counter()
@@ -611,8 +619,12 @@ TRACE_COLUMNS = (
     "turn_deg",
     "pivot_turn_deg",
     "dist_R",
+    # the table's normal force over the module's weight, averaged over every step of the sample
+    # (the 10 ms after t_s), and the steps of the sample in which no foot of the module touched it
     "mover_table_normal_frac",
     "pivot_table_normal_frac",
+    "mover_steps_off_table",
+    "pivot_steps_off_table",
     "max_foot_lift_m",
     "contact_normal_N",
     "contact_tangential_N",
