@@ -420,49 +420,66 @@ def _law_row(n: int, profile: Profile, laws: list[str], seconds: float, repeats:
 
 
 def bench_feet(sizes: list[int], profile: Profile, feet: list[int], seconds: float) -> list[dict]:
-    """Per-step cost of table-feet counts (``geometry.feet``) side by side, in one run.
+    """Per-step cost of table-feet counts (``geometry.feet``) side by side, in one run
+    (:func:`bench_variants` with one variant per count)."""
+    return bench_variants(sizes, profile, {str(f): {"geometry.feet": f} for f in feet}, seconds)
 
-    For each size: one compiled collective per feet count (the same layout and levels as
-    bench_speed), each settled for 0.2 s with the magnets on, then every count's ``Simulation.step``
+
+#: ``--table``: the table contacts of docs/physics_model.md side by side (the previous one first).
+TABLE_VARIANTS: dict[str, dict[str, Any]] = {
+    "shared": {"numerics.table_contact": "shared", "numerics.impratio": 1.0},
+    "loaded_12": {},
+    "loaded_6": {"geometry.feet": 6},
+}
+
+
+def bench_variants(
+    sizes: list[int], profile: Profile, variants: dict[str, dict[str, Any]], seconds: float
+) -> list[dict]:
+    """Per-step cost of profile variants (label -> overrides) side by side, in one run.
+
+    For each size: one compiled collective per variant (the same layout and levels as
+    bench_speed), each settled for 0.2 s with the magnets on, then every variant's ``Simulation.step``
     (the default backend) on its own MjData in interleaved chunks of 10 steps (rotating order), as
-    bench_speed does. Reported per count: steps per second, CPU microseconds per step, the mean
-    contacts (table feet, ring-ring), constraint rows and solver iterations; then each count's CPU
-    per step over the first count's (< 1 = cheaper).
+    bench_speed does. Reported per variant: steps per second, CPU microseconds per step, the mean
+    contacts (table feet, ring-ring), constraint rows and solver iterations; then each variant's CPU
+    per step over the first one's (< 1 = cheaper).
     """
     rows = []
     for n in sizes:
-        rows.append(_feet_row(n, profile, feet, seconds))
+        rows.append(_variants_row(n, profile, variants, seconds))
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
-def _feet_row(n: int, profile: Profile, feet: list[int], seconds: float) -> dict:
-    """One size of bench_feet."""
+def _variants_row(n: int, profile: Profile, variants: dict[str, dict[str, Any]], seconds: float) -> dict:
+    """One size of bench_variants."""
     dt = profile.numerics.timestep_s
     centres = hex_cluster(n)
     levels = bond_levels(centres)
     steps = max(20, int(round(seconds / dt)))
-    runs: dict[int, tuple[mujoco.MjData, Callable[[int], Any]]] = {}
-    floors: dict[int, tuple[mujoco.MjModel, int]] = {}
-    for f in feet:
-        prof = profile.with_overrides({"geometry.feet": f})
+    runs: dict[str, tuple[mujoco.MjData, Callable[[int], Any]]] = {}
+    floors: dict[str, tuple[mujoco.MjModel, int]] = {}
+    for label, overrides in variants.items():
+        prof = profile.with_overrides(overrides)
         col = build_collective(Layout.of(centres), prof)
         d = col.make_data()
         sim = Simulation(col.model, d, prof, SEPBank(n, prof.sep_params(), levels), col.handles)
         sim.step(int(round(0.2 / dt)))
-        runs[f] = (d, sim.step)
-        floors[f] = (col.model, mujoco.mj_name2id(col.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"))
+        runs[label] = (d, sim.step)
+        floors[label] = (col.model, mujoco.mj_name2id(col.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"))
 
-    def observe(f: int, d: mujoco.MjData) -> tuple[float, ...]:
-        return (d.ncon, *_contacts(*floors[f][:1], d, floors[f][1]), d.nefc, d.solver_niter[0])
+    def observe(label: str, d: mujoco.MjData) -> tuple[float, ...]:
+        return (d.ncon, *_contacts(*floors[label][:1], d, floors[label][1]), d.nefc, d.solver_niter[0])
 
     # wall, cpu, then ncon, table feet, ring, nefc, iterations summed over chunks
     acc, nchunk = _interleaved(runs, steps, observe)
-    row: dict[str, Any] = {"modules": n, "feet": feet, "steps": steps}
-    for f in feet:
-        a = acc[f]
+    labels = list(variants)
+    row: dict[str, Any] = {"modules": n, "variants": labels, "steps": steps}
+    for label in labels:
+        a = acc[label]
         st = a[2:] / nchunk
-        row[str(f)] = {
+        row[label] = {
             "steps_per_s": round(steps / a[0], 1),
             "cpu_us_per_step": round(a[1] / steps * 1e6, 1),
             "ncon": round(st[0], 1),
@@ -471,10 +488,10 @@ def _feet_row(n: int, profile: Profile, feet: list[int], seconds: float) -> dict
             "nefc": round(st[3], 1),
             "solver_iter": round(st[4], 2),
         }
-    for f in feet[1:]:
-        mine, ref = row[str(f)], row[str(feet[0])]
-        row[f"cpu_ratio_{f}_to_{feet[0]}"] = round(mine["cpu_us_per_step"] / ref["cpu_us_per_step"], 3)
-        row[f"wall_ratio_{f}_to_{feet[0]}"] = round(ref["steps_per_s"] / mine["steps_per_s"], 3)
+    for label in labels[1:]:
+        mine, ref = row[label], row[labels[0]]
+        row[f"cpu_ratio_{label}_to_{labels[0]}"] = round(mine["cpu_us_per_step"] / ref["cpu_us_per_step"], 3)
+        row[f"wall_ratio_{label}_to_{labels[0]}"] = round(ref["steps_per_s"] / mine["steps_per_s"], 3)
     return row
 
 
@@ -629,6 +646,11 @@ def main(argv: list[str] | None = None) -> int:
         help="table-feet counts side by side in one run (bench_feet), e.g. --feet 12 6",
     )
     parser.add_argument(
+        "--table",
+        action="store_true",
+        help="the table contacts side by side in one run (previous shared z, loaded feet 12 and 6)",
+    )
+    parser.add_argument(
         "--law",
         nargs="+",
         choices=("dipole", "table"),
@@ -641,7 +663,9 @@ def main(argv: list[str] | None = None) -> int:
         profile = profile.with_overrides(dict(s.split("=", 1) for s in args.set))
     if args.law and len(args.law) == 1:
         profile = profile.with_overrides({"sep.law": args.law[0]})
-    if args.feet:
+    if args.table:
+        rows = bench_variants(args.sizes, profile, TABLE_VARIANTS, args.seconds)
+    elif args.feet:
         rows = bench_feet(args.sizes, profile, list(dict.fromkeys(args.feet)), args.seconds)
     elif args.law and len(args.law) > 1 and not args.numerics:
         rows = bench_laws(args.sizes, profile, list(dict.fromkeys(args.law)), args.seconds, repeats=args.repeats)

@@ -112,8 +112,8 @@ def table_md(rows: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> int:
-    args = base_parser(__doc__.splitlines()[0], "table_contact", runner=False, seed=None).parse_args()
+def main(argv: list[str] | None = None) -> int:
+    args = base_parser(__doc__.splitlines()[0], "table_contact", runner=False, seed=None).parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     names = QUICK if args.quick else tuple(OPTIONS)
     rows: dict[str, dict[str, Any]] = {}

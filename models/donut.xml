@@ -54,9 +54,9 @@
         <geom name="cap_00" class="cap" pos="-0.00075 0.00616283 0"/>
         <geom name="rim_00a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
         <geom name="rim_00b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-        <body name="foot_body_00" pos="-0.001 0.00616283 -0.005">
+        <body name="foot_body_00" pos="-0.001 0.00616283 -0.00438739">
           <joint name="foot_z_00" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-          <geom name="foot_00" class="foot" mass="2.11666667e-05"/>
+          <geom name="foot_00" class="foot" mass="2.11666667e-05" margin="0.001"/>
         </body>
         <site name="sep_00" pos="0 0.00616283 0"/>
         <body name="seg_01" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -68,9 +68,9 @@
           <geom name="cap_01" class="cap" pos="-0.00075 0.00616283 0"/>
           <geom name="rim_01a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
           <geom name="rim_01b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-          <body name="foot_body_01" pos="-0.001 0.00616283 -0.005">
+          <body name="foot_body_01" pos="-0.001 0.00616283 -0.00438739">
             <joint name="foot_z_01" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-            <geom name="foot_01" class="foot" mass="2.11666667e-05"/>
+            <geom name="foot_01" class="foot" mass="2.11666667e-05" margin="0.001"/>
           </body>
           <site name="sep_01" pos="0 0.00616283 0"/>
           <body name="seg_02" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -82,9 +82,9 @@
             <geom name="cap_02" class="cap" pos="-0.00075 0.00616283 0"/>
             <geom name="rim_02a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
             <geom name="rim_02b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-            <body name="foot_body_02" pos="-0.001 0.00616283 -0.005">
+            <body name="foot_body_02" pos="-0.001 0.00616283 -0.00438739">
               <joint name="foot_z_02" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-              <geom name="foot_02" class="foot" mass="2.11666667e-05"/>
+              <geom name="foot_02" class="foot" mass="2.11666667e-05" margin="0.001"/>
             </body>
             <site name="sep_02" pos="0 0.00616283 0"/>
             <body name="seg_03" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -96,9 +96,9 @@
               <geom name="cap_03" class="cap" pos="-0.00075 0.00616283 0"/>
               <geom name="rim_03a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
               <geom name="rim_03b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-              <body name="foot_body_03" pos="-0.001 0.00616283 -0.005">
+              <body name="foot_body_03" pos="-0.001 0.00616283 -0.00438739">
                 <joint name="foot_z_03" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                <geom name="foot_03" class="foot" mass="2.11666667e-05"/>
+                <geom name="foot_03" class="foot" mass="2.11666667e-05" margin="0.001"/>
               </body>
               <site name="sep_03" pos="0 0.00616283 0"/>
               <body name="seg_04" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -110,9 +110,9 @@
                 <geom name="cap_04" class="cap" pos="-0.00075 0.00616283 0"/>
                 <geom name="rim_04a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                 <geom name="rim_04b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                <body name="foot_body_04" pos="-0.001 0.00616283 -0.005">
+                <body name="foot_body_04" pos="-0.001 0.00616283 -0.00438739">
                   <joint name="foot_z_04" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                  <geom name="foot_04" class="foot" mass="2.11666667e-05"/>
+                  <geom name="foot_04" class="foot" mass="2.11666667e-05" margin="0.001"/>
                 </body>
                 <site name="sep_04" pos="0 0.00616283 0"/>
                 <body name="seg_05" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -124,9 +124,9 @@
                   <geom name="cap_05" class="cap" pos="-0.00075 0.00616283 0"/>
                   <geom name="rim_05a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                   <geom name="rim_05b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                  <body name="foot_body_05" pos="-0.001 0.00616283 -0.005">
+                  <body name="foot_body_05" pos="-0.001 0.00616283 -0.00438739">
                     <joint name="foot_z_05" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                    <geom name="foot_05" class="foot" mass="2.11666667e-05"/>
+                    <geom name="foot_05" class="foot" mass="2.11666667e-05" margin="0.001"/>
                   </body>
                   <site name="sep_05" pos="0 0.00616283 0"/>
                   <body name="seg_06" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -138,9 +138,9 @@
                     <geom name="cap_06" class="cap" pos="-0.00075 0.00616283 0"/>
                     <geom name="rim_06a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                     <geom name="rim_06b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                    <body name="foot_body_06" pos="-0.001 0.00616283 -0.005">
+                    <body name="foot_body_06" pos="-0.001 0.00616283 -0.00438739">
                       <joint name="foot_z_06" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                      <geom name="foot_06" class="foot" mass="2.11666667e-05"/>
+                      <geom name="foot_06" class="foot" mass="2.11666667e-05" margin="0.001"/>
                     </body>
                     <site name="sep_06" pos="0 0.00616283 0"/>
                     <body name="seg_07" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -152,9 +152,9 @@
                       <geom name="cap_07" class="cap" pos="-0.00075 0.00616283 0"/>
                       <geom name="rim_07a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                       <geom name="rim_07b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                      <body name="foot_body_07" pos="-0.001 0.00616283 -0.005">
+                      <body name="foot_body_07" pos="-0.001 0.00616283 -0.00438739">
                         <joint name="foot_z_07" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                        <geom name="foot_07" class="foot" mass="2.11666667e-05"/>
+                        <geom name="foot_07" class="foot" mass="2.11666667e-05" margin="0.001"/>
                       </body>
                       <site name="sep_07" pos="0 0.00616283 0"/>
                       <body name="seg_08" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -166,9 +166,9 @@
                         <geom name="cap_08" class="cap" pos="-0.00075 0.00616283 0"/>
                         <geom name="rim_08a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                         <geom name="rim_08b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                        <body name="foot_body_08" pos="-0.001 0.00616283 -0.005">
+                        <body name="foot_body_08" pos="-0.001 0.00616283 -0.00438739">
                           <joint name="foot_z_08" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                          <geom name="foot_08" class="foot" mass="2.11666667e-05"/>
+                          <geom name="foot_08" class="foot" mass="2.11666667e-05" margin="0.001"/>
                         </body>
                         <site name="sep_08" pos="0 0.00616283 0"/>
                         <body name="seg_09" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -180,9 +180,9 @@
                           <geom name="cap_09" class="cap" pos="-0.00075 0.00616283 0"/>
                           <geom name="rim_09a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                           <geom name="rim_09b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                          <body name="foot_body_09" pos="-0.001 0.00616283 -0.005">
+                          <body name="foot_body_09" pos="-0.001 0.00616283 -0.00438739">
                             <joint name="foot_z_09" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                            <geom name="foot_09" class="foot" mass="2.11666667e-05"/>
+                            <geom name="foot_09" class="foot" mass="2.11666667e-05" margin="0.001"/>
                           </body>
                           <site name="sep_09" pos="0 0.00616283 0"/>
                           <body name="seg_10" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -194,9 +194,9 @@
                             <geom name="cap_10" class="cap" pos="-0.00075 0.00616283 0"/>
                             <geom name="rim_10a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                             <geom name="rim_10b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                            <body name="foot_body_10" pos="-0.001 0.00616283 -0.005">
+                            <body name="foot_body_10" pos="-0.001 0.00616283 -0.00438739">
                               <joint name="foot_z_10" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                              <geom name="foot_10" class="foot" mass="2.11666667e-05"/>
+                              <geom name="foot_10" class="foot" mass="2.11666667e-05" margin="0.001"/>
                             </body>
                             <site name="sep_10" pos="0 0.00616283 0"/>
                             <body name="seg_11" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
@@ -208,9 +208,9 @@
                               <geom name="cap_11" class="cap" pos="-0.00075 0.00616283 0"/>
                               <geom name="rim_11a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                               <geom name="rim_11b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                              <body name="foot_body_11" pos="-0.001 0.00616283 -0.005">
+                              <body name="foot_body_11" pos="-0.001 0.00616283 -0.00438739">
                                 <joint name="foot_z_11" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                                <geom name="foot_11" class="foot" mass="2.11666667e-05"/>
+                                <geom name="foot_11" class="foot" mass="2.11666667e-05" margin="0.001"/>
                               </body>
                               <site name="sep_11" pos="0 0.00616283 0"/>
                             </body>

@@ -77,10 +77,14 @@ def _native_qfrc(model, data, levels):
 
 
 def _perturbed(model, data, seed, scale=2e-4):
-    """A general configuration: every coordinate moved a little from the built one."""
+    """A general configuration: every in-plane coordinate moved a little from the built one (the
+    loaded feet's vertical slides stay seated: a foot lifted off the table has nothing under it)."""
     rng = np.random.default_rng(seed)
     d = copy.copy(data)
-    d.qpos[:] = d.qpos + rng.normal(0.0, scale, model.nq)
+    feet = [model.jnt_qposadr[j] for j in range(model.njnt) if "foot_z_" in model.joint(j).name]
+    step = rng.normal(0.0, scale, model.nq)
+    step[feet] = 0.0
+    d.qpos[:] = d.qpos + step
     mujoco.mj_forward(model, d)
     return d
 
@@ -209,9 +213,12 @@ def test_short_trajectories_equal_python_path(law):
     """
     prof = load_profile("nominal").with_overrides({"sep.law": law})
     levels = np.random.default_rng(5).choice([-1.0, 0.0, 1.0, 0.4], (3, 12))
-    apart, _ = _native_collective([[0.0, 0.0], [2.3, 0.0], [1.1, 2.0]], [0.0, 0.3, -0.2], prof)
-    a = _trajectories(apart, prof, "native", 40, 1, levels, constraints=False)
-    b = _trajectories(apart, prof, "python", 40, 1, levels, constraints=False)
+    # without constraints nothing holds up a loaded foot (its preload would throw it down at
+    # 1e5 m/s^2): the shared table, whose module just falls at g, keeps the check to the magnets
+    free = prof.with_overrides({"numerics.table_contact": "shared"})
+    apart, _ = _native_collective([[0.0, 0.0], [2.3, 0.0], [1.1, 2.0]], [0.0, 0.3, -0.2], free)
+    a = _trajectories(apart, free, "native", 40, 1, levels, constraints=False)
+    b = _trajectories(apart, free, "python", 40, 1, levels, constraints=False)
     assert np.abs(b).max() > 1e-6
     assert np.abs(a - b).max() <= REL_TOL * np.abs(b).max()
     bonded, _ = _native_collective(TRIANGLE, [0.0, 0.3, -0.2], prof)

@@ -155,3 +155,25 @@ def test_table_contact_study_quick(tmp_path) -> None:  # type: ignore[no-untyped
     chosen = rows["loaded feet, factor 100 (chosen)"]
     assert chosen["off_1.05"] == chosen["off_1.5"] == chosen["off_spin"] == 0
     assert (out / "table_contact.md").is_file()
+
+
+def test_a_lifted_foot_is_pulled_back_not_thrown() -> None:
+    """A foot lifted 0.5 mm (a user's qpos, a snap) is still inside its contact's margin: it is
+    pulled back at once, carrying its load again within a few steps, and the module stays put."""
+    import mujoco
+
+    col, data = probes.single_module(NOMINAL)
+    m = col.model
+    for _ in range(probes.SEAT_STEPS):
+        mujoco.mj_step(m, data)
+    foot = probes.joint_qpos(m, "m00_foot_z_00")
+    data.qpos[foot] += 0.5e-3
+    x0 = data.subtree_com[1, :2].copy()
+    meter = probes.TableMeter(m, col.handles, table_load(NOMINAL).normal_scale)
+    for _ in range(20):
+        mujoco.mj_step(m, data)
+        meter.accumulate(data)
+    assert np.all(np.abs(data.qvel) < 1.0)
+    assert meter.take().steps_off[0] == 0
+    assert meter.normals_N(data)[0] == pytest.approx(WEIGHT, rel=0.01)
+    assert np.linalg.norm(data.subtree_com[1, :2] - x0) < 1e-6

@@ -56,6 +56,7 @@ def _test_model(profile: Profile) -> tuple[mujoco.MjModel, int, int]:
     spec.option.iterations = n.iterations
     spec.option.ls_iterations = n.ls_iterations
     spec.option.tolerance = n.tolerance
+    spec.option.impratio = n.impratio
     spec.option.gravity = [0.0, 0.0, 0.0]
     mu = profile.friction.obstacle
     contact = dict(

@@ -117,7 +117,9 @@ class MoveResult:
     compile_s: float
     error: str = ""
     interrupted: bool = False
-    max_lift_mm: float = 0.0  # highest rise of the mover's root above its seated height
+    max_lift_mm: float = (
+        0.0  # highest rise of the mover's root above its seated height (0: the loaded feet have no root z)
+    )
 
 
 class _MoveTracker:

@@ -40,6 +40,9 @@ FOOT_SEAT_M = 1e-6
 #: A loaded foot's preload spring is stretched this far (m), so its force varies by 1e-6 over the
 #: foot's micrometre travel: a constant load in effect.
 PRELOAD_STRETCH_M = 1.0
+#: The loaded feet's contact reaches this far (m) above the table (the foot geom's margin): a foot
+#: lifted a little is pulled back at once instead of falling free for a step under its preload.
+FOOT_MARGIN_M = 0.001
 #: A loaded foot can slide this far (m) up or down from its seat (a stop if the table is taken away).
 FOOT_TRAVEL_M = 0.001
 # Collision bits (contype/conaffinity): ring geoms touch ring geoms and obstacles; feet touch the floor only.
@@ -67,6 +70,7 @@ class TableLoad:
     normal_scale: float  # contact normal force / physical load (foot_load_factor, or 1)
     contact_friction: float  # the coefficient written into the foot-table contacts: mu / normal_scale
     preload_spring_N_per_m: float  # stiffness of the preload spring, stretched PRELOAD_STRETCH_M
+    seat_depth_m: float  # how far the contact sinks under its load at rest (the foot is built there)
 
 
 def table_load(profile: Profile) -> TableLoad:
@@ -79,7 +83,35 @@ def table_load(profile: Profile) -> TableLoad:
     foot_kg = m.total_kg * n.foot_mass_fraction / g.feet if loaded else 0.0
     # The spring supplies the contact load less the foot's own weight.
     spring = (scale * weight - foot_kg * GRAVITY_M_PER_S2) / PRELOAD_STRETCH_M if loaded else 0.0
-    return TableLoad(loaded, g.feet, foot_kg, weight, scale, profile.friction.table / scale, spring)
+    seat = seat_depth_m(scale * weight, 1.0 / (3.0 * foot_kg), profile) if loaded else 0.0
+    return TableLoad(loaded, g.feet, foot_kg, weight, scale, profile.friction.table / scale, spring, seat)
+
+
+def _impedance(depth_m: float, solimp: tuple[float, float, float]) -> float:
+    """MuJoCo's constraint impedance at ``depth_m`` (solimp d0, dwidth, width; midpoint 0.5, power 2)."""
+    d0, dw, width = solimp
+    x = min(depth_m / width, 1.0)
+    y = 2.0 * x * x if x <= 0.5 else 1.0 - 2.0 * (1.0 - x) ** 2
+    return d0 + y * (dw - d0)
+
+
+def seat_depth_m(load_N: float, inv_mass: float, profile: Profile) -> float:
+    """Depth at which MuJoCo's soft contact carries ``load_N`` at rest: load = k d^2 r / ((1 - d) A)
+    (the reference acceleration k d r over the regulariser (1 - d) / d A; k = 1 / (dwidth tc
+    dampratio)^2, d the impedance at r, A the contact's inverse mass, MuJoCo's computation chapter);
+    the carried load grows with r, so it is solved by bisection."""
+    n = profile.numerics
+    k = 1.0 / (n.contact_solimp[1] * n.contact_timeconst_s * n.contact_dampratio) ** 2
+
+    def carried(r: float) -> float:
+        d = _impedance(r, n.contact_solimp)
+        return k * d * d * r / ((1.0 - d) * inv_mass)
+
+    lo, hi = 0.0, 0.1
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if carried(mid) < load_N else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 @dataclass(frozen=True)
@@ -309,15 +341,20 @@ def render_module_xml(profile: Profile) -> str:
         for side, (a, b) in zip("ab", seg.rims, strict=True):
             add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
         foot_pos = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)
+        # a loaded foot is built where its contact (margin FOOT_MARGIN_M) carries its load at rest
+        seated = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m + FOOT_SEAT_M + FOOT_MARGIN_M - table.seat_depth_m)
         if p % (N_CONNECTORS // g.feet) == 0 and loaded:
             # The foot rides on its own vertical slide, pressed down by a preload spring (see table_load).
-            add(f'{i2}<body name="foot_body_{p:02d}" pos="{foot_pos}">')
+            add(f'{i2}<body name="foot_body_{p:02d}" pos="{seated}">')
             add(
                 f'{i2}  <joint name="foot_z_{p:02d}" type="slide" axis="0 0 1" '
                 f'range="{_v(-FOOT_TRAVEL_M, FOOT_TRAVEL_M)}" '
                 f'stiffness="{table.preload_spring_N_per_m:.9g}" springref="{-PRELOAD_STRETCH_M:.9g}"/>'
             )
-            add(f'{i2}  <geom name="foot_{p:02d}" class="foot" mass="{table.foot_kg:.9g}"/>')
+            add(
+                f'{i2}  <geom name="foot_{p:02d}" class="foot" mass="{table.foot_kg:.9g}" '
+                f'margin="{_f(FOOT_MARGIN_M)}"/>'
+            )
             add(f"{i2}</body>")
         elif p % (N_CONNECTORS // g.feet) == 0:
             add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{foot_pos}"/>')

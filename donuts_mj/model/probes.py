@@ -49,7 +49,7 @@ def single_module(profile: Profile, theta_rad: float = 0.0) -> tuple[CompiledCol
 class Slide:
     travel_m: float  # of the centre of mass along the push
     speed_m_per_s: float  # of the root along the push, at the end
-    max_rise_m: float  # highest rise of a foot's bottom above the table (negative: pressed in)
+    max_rise_m: float  # highest rise of a foot's bottom above where its contact starts (negative: pressed in)
     steps_off: int  # steps in which no foot touched the table (read after every step)
     normal_frac: tuple[float, float]  # lowest and highest table normal force over the weight, per step
 
@@ -68,7 +68,7 @@ def _seat(col: CompiledCollective, data: mujoco.MjData) -> np.ndarray:
 def _foot_lift(col: CompiledCollective, data: mujoco.MjData) -> float:
     m = col.model
     feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
-    return float(np.max(data.geom_xpos[feet, 2] - m.geom_size[feet, 0]))
+    return float(np.max(data.geom_xpos[feet, 2] - m.geom_size[feet, 0] - m.geom_margin[feet]))
 
 
 def slide(

@@ -77,7 +77,8 @@ class ContactReadout:
 
     table_normal_N: np.ndarray  # (N,) normal force of the table on each module's feet
     weight_N: np.ndarray  # (N,) each module's weight
-    foot_lift_m: np.ndarray  # (N,) highest foot bottom above the table (negative: pressed in)
+    foot_lift_m: np.ndarray  # (N,) highest foot bottom above where its contact starts (the table, plus the
+    # loaded feet's margin; negative: pressed in)
     pair_force_N: np.ndarray  # (3,) world force on module b from module a (contacts only)
 
     @property
@@ -174,7 +175,10 @@ class ContactProbe:
         from ``pair[0]`` (world frame; zeros when ``pair`` is None or they do not touch)."""
         pair_force = np.zeros(3)
         f6, gm = self._f6, self.geom_module
-        lift = np.array([(data.geom_xpos[f, 2] - self.model.geom_size[f, 0]).max() if f else np.nan for f in self.feet])
+        g = self.model
+        lift = np.array(
+            [(data.geom_xpos[f, 2] - g.geom_size[f, 0] - g.geom_margin[f]).max() if f else np.nan for f in self.feet]
+        )
         if pair is None:
             return ContactReadout(self.table.normals_N(data), self.weight_N, lift, pair_force)
         for c in range(data.ncon):
