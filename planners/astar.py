@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import time
 from collections.abc import Callable
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -127,6 +129,8 @@ def astar(
     frozen: frozenset[int] = frozenset(),
     cap_on: str = "evaluated",
     step_cost: Callable[[Collective, Move], float] | None = None,
+    avoid: AbstractSet[bytes] = frozenset(),
+    deadline: float | None = None,
 ) -> SearchResult:
     """A* from ``root`` until a generated child satisfies ``is_goal(centers)``.
 
@@ -144,6 +148,10 @@ def astar(
         step_cost: cost of a move from a state (not in the paper: physics-aware planning,
             ``planners.move_success.SuccessTable.step_cost``, the expected physical attempts);
             None: every move costs 1 (the paper's edges).
+        avoid: configuration keys (:func:`config_key`) never entered (not in the paper: the tabu
+            states of a live-locked run, issue 33); the root may be one of them.
+        deadline: ``time.monotonic()`` after which the search stops as at its state cap (None:
+            no wall-time bound).
 
     Returns the move sequence to the first goal child, or, if the search gives up, to the
     evaluated state closest to the goal (smallest COM distance + farthest-module distance, as the
@@ -191,7 +199,11 @@ def astar(
     by_expansions = cap_on == "expanded"
 
     def over_cap() -> bool:
-        return (expansions if by_expansions else evaluated) > state_cap
+        if deadline is not None and time.monotonic() > deadline:
+            timed_out[0] = True
+        return timed_out[0] or (expansions if by_expansions else evaluated) > state_cap
+
+    timed_out = [False]
 
     reason = None
     while open_heap:
@@ -209,6 +221,8 @@ def astar(
             child_centers[mv.module] = state.projected_center(mv)
             g = entry.g + 1 if step_cost is None else entry.g + step_cost(state, mv)
             ck = config_key(child_centers)
+            if ck in avoid:
+                continue
             if best_g.get(ck, g + 1) <= g:
                 if over_cap():
                     break
@@ -234,9 +248,8 @@ def astar(
         max_open = max(max_open, len(open_heap))
         open_sizes.append(len(open_heap))
         if over_cap():
-            reason = stop_reason(
-                "state cap", f"{state_cap} {cap_on} states used up ({evaluated} evaluated, {expansions} expanded)"
-            )
+            used = "the wall-time bound reached" if timed_out[0] else f"{state_cap} {cap_on} states used up"
+            reason = stop_reason("state cap", f"{used} ({evaluated} evaluated, {expansions} expanded)")
             break
     else:
         reason = stop_reason(

@@ -59,6 +59,7 @@ Every random choice draws from ``np.random.default_rng(seed)``: the run is deter
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from typing import Any
@@ -151,20 +152,31 @@ def mean_connections(scenario: Scenario, moves: list[Move]) -> float:
     return float(np.mean(values))
 
 
-def random_step(col: Collective, rng: np.random.Generator, exclude: int | None) -> Move | None:
+def random_step(
+    col: Collective,
+    rng: np.random.Generator,
+    exclude: int | None,
+    ok: Callable[[Move], bool] | None = None,
+) -> Move | None:
     """The live-lock escape of section 5.2: one random legal step of a random module != ``exclude``.
 
     The module is drawn uniformly among those with at least one legal move, then the move
     uniformly among its legal moves. Falls back to ``exclude`` itself if it is the only movable
-    module; None if nothing can move.
+    module; None if nothing can move. ``ok`` (tabu mode, issue 33): only the moves it accepts
+    count (None: every legal move).
     """
-    movable = [i for i in range(col.n) if i != exclude and col.moves_of(i)]
+
+    def moves(i: int) -> list[Move]:
+        out = col.moves_of(i)
+        return out if ok is None else [mv for mv in out if ok(mv)]
+
+    movable = [i for i in range(col.n) if i != exclude and moves(i)]
     if not movable:
-        movable = [i for i in range(col.n) if col.moves_of(i)]
+        movable = [i for i in range(col.n) if moves(i)]
         if not movable:
             return None
     module = movable[int(rng.integers(len(movable)))]
-    options = col.moves_of(module)
+    options = moves(module)
     return options[int(rng.integers(len(options)))]
 
 
@@ -191,9 +203,12 @@ def plan_step(
     inner_radius: float = INNER_RADIUS,
     cap_on: str = "evaluated",
     step_cost: Callable[[Collective, Move], float] | None = None,
+    avoid: AbstractSet[bytes] = frozenset(),
+    deadline: float | None = None,
 ) -> SearchResult:
     """One planning call: A* with h2 = C h1 toward ``target``, module ``frozen`` held still (None: none);
-    ``step_cost``: the cost of a move (None: 1, the paper's)."""
+    ``step_cost``: the cost of a move (None: 1, the paper's); ``avoid``: tabu configurations never
+    entered and ``deadline``: a wall-time bound (issue 33, :func:`planners.astar.astar`)."""
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - target))) <= inner_radius
@@ -208,6 +223,8 @@ def plan_step(
         frozen=frozenset() if frozen is None else frozenset({frozen}),
         cap_on=cap_on,
         step_cost=step_cost,
+        avoid=avoid,
+        deadline=deadline,
     )
 
 
@@ -259,7 +276,7 @@ def plan_astar_controller(
     # state (live lock, exhausted searches) are answered from this per-run memo. It only saves
     # simulation time; the collective itself has no memory, so evaluated states are counted as if
     # recomputed.
-    memo: dict[tuple[bytes, int, int], SearchResult] = {}
+    memo: dict[tuple[bytes, int, int, int], SearchResult] = {}
     gave_up: str | None = None
     total_evaluated = 0
     lookahead, lookahead_lead = 0, -1
@@ -272,6 +289,14 @@ def plan_astar_controller(
         log.connections.append(connections_per_module(col))
         cycle = monitor.observe(col.state_key(), col.centers, len(trace.moves)) or cycle
         return com_distance(col, goal) <= convergence_radius
+
+    def enters_tabu(mv: Move) -> bool:
+        """Tabu mode (issue 33): whether ``mv`` would enter a tabu configuration."""
+        if not monitor.tabu:
+            return False
+        child = col.centers.copy()
+        child[mv.module] = col.projected_center(mv)
+        return monitor.is_tabu(child)
 
     done = com_distance(col, goal) <= convergence_radius
     while not done:
@@ -290,6 +315,12 @@ def plan_astar_controller(
         if monitor.stalled(n_moves):
             gave_up = monitor.stall_reason(n_moves)
             break
+        if monitor.out_of_time():
+            gave_up = monitor.time_reason(n_moves, com_distance(col, goal))
+            break
+        if monitor.tabu_full():
+            gave_up = monitor.tabu_reason()
+            break
         lead = brightest(col.centers, goal, light, rng)
         if lead != lookahead_lead:
             lookahead, lookahead_lead = 0, lead
@@ -301,9 +332,21 @@ def plan_astar_controller(
             log.lookahead_escapes += 1
         cycle = None
         target = intermediate_goal(col, lead, goal, lookahead)
-        key = (col.centers.tobytes(), lead, lookahead)
+        key = (col.centers.tobytes(), lead, lookahead, len(monitor.tabu))
         if key not in memo:
-            memo[key] = plan_step(col, target, lead, C, alpha, state_cap, inner_radius, cap_on, step_cost)
+            memo[key] = plan_step(
+                col,
+                target,
+                lead,
+                C,
+                alpha,
+                state_cap,
+                inner_radius,
+                cap_on,
+                step_cost,
+                avoid=monitor.tabu,
+                deadline=monitor.deadline(),
+            )
         res = memo[key]
         log.replans += 1
         total_evaluated += res.evaluated_states
@@ -322,7 +365,7 @@ def plan_astar_controller(
             if log.first_cap_move is None:
                 log.first_cap_move = len(trace.moves)
         for mv in res.moves:
-            if len(trace.moves) >= max_moves:
+            if len(trace.moves) >= max_moves or enters_tabu(mv):
                 break
             done = execute(mv)
             if done:
@@ -332,7 +375,7 @@ def plan_astar_controller(
         one_move_plan = res.found and len(res.moves) == 1
         if one_move_plan or not res.moves:
             last = trace.moves[-1].module if trace.moves else None
-            step = random_step(col, rng, exclude=last)
+            step = random_step(col, rng, exclude=last, ok=None if not monitor.tabu else lambda m: not enters_tabu(m))
             if step is None:
                 gave_up = stop_reason("stuck", "no module can move")
                 break
@@ -368,4 +411,5 @@ def plan_astar_controller(
         effective_branching=None,
         gave_up=None if done else gave_up,
         stats=log.stats() | monitor.stats(),
+        timing={"wall_s": monitor.elapsed()},
     )

@@ -50,6 +50,19 @@ Not in the paper (issue 16; docs/results_faf.md says what each rule is for):
   of giving up; (4) an obstacle lying in a hole of the collective when it blocks a leg is counted
   as engulfed (``stats["engulfed"]``).
 
+* *Tabu states* (issue 33; the default ``watch.livelock="tabu"``): when a configuration recurs
+  ``watch.revisits`` times, the configurations of the cycle just gone round become tabu for the
+  rest of the run (:attr:`planners.progress.RunMonitor.tabu`). No move of a leg, random move or
+  escape ever enters a tabu configuration (a leg stops before one, :meth:`_Run.tabu_hit`), so the
+  cycle cannot be gone round again and no configuration is visited more than ``watch.revisits``
+  times. The escape is a local search (:func:`_tabu_escape`): A* over every module's moves,
+  avoiding the tabu configurations, for a configuration whose COM is ``watch.min_gain_R`` closer
+  to the goal than the cycle's best, bounded by ``watch.escape_states`` evaluated states and
+  ``watch.escape_s`` seconds. A search that exhausts every configuration reachable outside the
+  tabu set without finding one ends the run ("live-lock", a proof that none exists within the
+  moves' reach); so do ``watch.max_tabu`` tabu states and the run's ``watch.time_limit_s``
+  ("time limit"). ``watch.livelock="escapes"`` is issue 16's rule above.
+
 ``recover=False`` and ``watch=planners.progress.PUBLISHED`` give the paper's rules exactly
 (:func:`planners.registry.published_kwargs`).
 
@@ -60,6 +73,7 @@ Every random choice (ties, toggles, random moves, light noise) comes from
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import partial
@@ -67,6 +81,7 @@ from typing import Any
 
 import numpy as np
 
+from .astar import h_com
 from .geometry import BOT_DIAM, UNIT, R
 from .move_success import LegWeigher, SuccessTable, as_table
 from .perimeter import FrozenRest, Projection, perimeter_trace, project_pair
@@ -251,6 +266,10 @@ class _Stats:
     """Recovery: A* planning steps made to leave a live-lock cycle or a jam."""
     detours: int = 0
     """Recovery: blocked movers re-targeted to a docking point they can reach around the obstacle."""
+    tabu_escapes: int = 0
+    """Tabu mode: local searches made to leave a live-lock cycle (:func:`_tabu_escape`)."""
+    tabu_stops: int = 0
+    """Tabu mode: legs stopped because their next move would enter a tabu configuration."""
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -277,6 +296,8 @@ class _Run:
     """Recovery: how many search escapes in a row have been made without progress since (0: none)."""
     escape_mark: int = -1
     """Recovery: the move index at which the last search escape started."""
+    escape_times: list[float] = field(default_factory=list)
+    """Wall time of each escape (tabu or search escape), seconds: ``PlanResult.timing``, not stats."""
 
     @property
     def col(self) -> Collective:
@@ -298,6 +319,17 @@ class _Run:
         if cyc is not None:
             self.cycle = cyc
 
+    def tabu_hit(self, move: Move) -> bool:
+        """Whether the legal ``move`` would enter a tabu configuration (tabu mode, issue 33)."""
+        if not self.monitor.tabu:
+            return False
+        child = self.col.centers.copy()
+        child[move.module] = self.col.projected_center(move)
+        return self.monitor.is_tabu(child)
+
+    def allowed(self, move: Move) -> bool:
+        return not self.tabu_hit(move)
+
     def cycle_movers(self, cyc: Cycle) -> set[int]:
         """The modules that moved while the run went round ``cyc`` (since its state's first visit)."""
         return {mv.module for mv in self.trace.moves[cyc.since :]}
@@ -309,14 +341,24 @@ class _Run:
             return cap_reason(self.max_moves, self.monitor, com_distance(self.col, self.goal))
         if self.monitor.stalled(n):
             return self.monitor.stall_reason(n)
+        if self.monitor.out_of_time():
+            return self.monitor.time_reason(n, com_distance(self.col, self.goal))
+        if self.monitor.tabu_full():
+            return self.monitor.tabu_reason()
         return None
 
 
-def random_cw_move(col: Collective, rng: np.random.Generator, exclude: int | set[int]) -> Move | None:
+def random_cw_move(
+    col: Collective,
+    rng: np.random.Generator,
+    exclude: int | set[int],
+    ok: Callable[[Move], bool] | None = None,
+) -> Move | None:
     """A uniformly random module (not in ``exclude``) that can move CW, and its first CW move.
 
     The first module of a random permutation with a legal CW move is uniform over those modules;
-    if no module can move CW, the first movable one makes its first legal move.
+    if no module can move CW, the first movable one makes its first legal move. ``ok`` (tabu
+    mode): only moves it accepts count (None: every legal move).
     """
     excluded = {exclude} if isinstance(exclude, int) else exclude
     fallback: Move | None = None
@@ -325,6 +367,8 @@ def random_cw_move(col: Collective, rng: np.random.Generator, exclude: int | set
         if i in excluded:
             continue
         moves = col.moves_of(i)
+        if ok is not None:
+            moves = [mv for mv in moves if ok(mv)]
         for mv in moves:
             if mv.direction == CW:
                 return mv
@@ -344,6 +388,11 @@ def _result(name: str, params: dict, seed: int, run: _Run, gave_up: str | None) 
         centers=run.trace.centers,
         gave_up=None if done else gave_up,
         stats=run.stats.as_dict() | run.monitor.stats(),
+        timing={
+            "wall_s": run.monitor.elapsed(),
+            "escapes": len(run.escape_times),
+            "escape_max_s": max(run.escape_times, default=0.0),
+        },
     )
 
 
@@ -419,18 +468,92 @@ def _search_escape(run: _Run, lead: int) -> int:
     level = run.escape_level
     target = intermediate_goal(col, lead, run.goal, 1 + level)
     cap = ESCAPE_STATE_CAP * 2**level
-    res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap)
+    t0 = time.monotonic()
+    mon = run.monitor
+    avoid = mon.tabu if mon.params.tabu else frozenset()
+    deadline = mon.deadline(mon.params.escape_s if mon.params.tabu else None)
+    res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap, avoid=avoid, deadline=deadline)
     if not res.moves:
-        res = plan_step(col, target, None, DEFAULT_C, 0.0, cap)
+        res = plan_step(
+            col,
+            target,
+            None,
+            DEFAULT_C,
+            0.0,
+            cap,
+            avoid=avoid,
+            deadline=mon.deadline(mon.params.escape_s if mon.params.tabu else None),
+        )
+    made = _follow(run, res.moves)
+    run.stats.search_escapes += 1
+    run.stats.escape_moves += made
+    run.escape_times.append(time.monotonic() - t0)
+    return made
+
+
+def _follow(run: _Run, moves: list[Move]) -> int:
+    """Make ``moves`` while each is legal and enters no tabu configuration; the number made."""
     made = 0
-    for mv in res.moves:
-        if run.out_of_moves() or run.done() or col.block_reason(mv) is not None:
+    for mv in moves:
+        if run.out_of_moves() or run.done() or run.col.block_reason(mv) is not None or run.tabu_hit(mv):
             break
         run.record(mv)
         made += 1
-    run.stats.search_escapes += 1
-    run.stats.escape_moves += made
     return made
+
+
+def _tabu_escape(run: _Run, cycle_best: float) -> str | None:
+    """Tabu mode (issue 33): leave a live-lock cycle by a bounded local search outside the tabu set.
+
+    A* from the current configuration over every module's legal moves (the search of paper 5.1,
+    with h = C h1 toward the goal, C = 0.7 as the controller of 5.2), never entering a tabu
+    configuration, for one whose COM is ``watch.min_gain_R`` closer to the goal than ``cycle_best``
+    (the cycle's closest) or within the convergence radius; bounded by ``watch.escape_states``
+    evaluated states and ``watch.escape_s`` seconds. Its moves (or those toward the best
+    configuration it found) are made; if it found none, the one non-tabu move that brings the COM
+    closest is. Returns the ``gave_up`` text when the search exhausted every configuration
+    reachable outside the tabu set (none passes, so the cycle cannot be left for the better) or
+    no module has a non-tabu move; else None.
+    """
+    from .astar import astar
+    from .astar_controller import DEFAULT_C
+
+    t0 = time.monotonic()
+    col, mon, goal = run.col, run.monitor, run.goal
+    p = mon.params
+    want = max(cycle_best - p.min_gain_R, run.radius)
+
+    def is_goal(centers: np.ndarray) -> bool:
+        return float(np.hypot(*(centers.mean(axis=0) - goal))) <= want
+
+    res = astar(
+        col.copy(),
+        goal,
+        partial(h_com, scale=DEFAULT_C),
+        is_goal,
+        state_cap=p.escape_states,
+        avoid=mon.tabu,
+        deadline=mon.deadline(p.escape_s),
+    )
+    moves = res.moves
+    if not moves:
+        options = [mv for mv in col.legal_moves() if not run.tabu_hit(mv)]
+        if options:
+            moves = [min(options, key=lambda mv: com_distance(col.after(mv, check=False), goal))]
+    run.stats.tabu_escapes += 1
+    made = _follow(run, moves)
+    run.stats.escape_moves += made
+    run.escape_times.append(time.monotonic() - t0)
+    if not res.found and res.reason is not None and res.reason.startswith("search exhausted"):
+        return stop_reason(
+            "live-lock",
+            f"a complete local search of the {res.evaluated_states} configurations reachable outside "
+            f"{len(mon.tabu)} tabu ones finds none {p.min_gain_R:g} R closer than the cycle's best "
+            f"({cycle_best:.2f} R)",
+        )
+    if made == 0:
+        return stop_reason("live-lock", f"no module has a move outside the {len(mon.tabu)} tabu configurations")
+    return None
 
 
 def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[], int] | None) -> str | None:
@@ -445,6 +568,17 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
     cyc, run.cycle = run.cycle, None
     if cyc is None or not watch.break_cycles:
         return None
+    if watch.tabu:
+        run.monitor.escape_allowed()  # counted; tabu mode has no budget
+        lo = max(cyc.at_move - cyc.period, 1)
+        states = [*run.trace.centers[lo - 1 : cyc.at_move], run.col.centers.copy()]
+        run.monitor.add_tabu(states)
+        holds.cycling |= {mv.module for mv in run.trace.moves[lo - 1 : cyc.at_move]}
+        holds.cycling_since = len(run.trace.moves)
+        if lead is not None and _search_escape(run, lead()):
+            return None  # recovery's escalating search escape, now outside the tabu set
+        best = min(float(np.hypot(*(c.mean(axis=0) - run.goal))) for c in states)
+        return _tabu_escape(run, best)
     if not run.monitor.escape_allowed():
         return run.monitor.livelock_reason()
     holds.cycling |= run.cycle_movers(cyc)
@@ -507,7 +641,7 @@ def plan_faf0(
             if _search_escape(run, int(np.argmax(lum))):
                 holds.skip.clear()
                 continue
-            rmv = random_cw_move(col, rng, exclude=-1)
+            rmv = random_cw_move(col, rng, exclude=-1, ok=run.allowed)
             if rmv is not None:
                 run.record(rmv)
                 stats.escape_moves += 1
@@ -538,6 +672,9 @@ def plan_faf0(
                     if col.block_reason(alt) is None:
                         mv, p = alt, other
                         stats.reversals += 1
+        if mv is not None and run.tabu_hit(mv):
+            mv = None
+            stats.tabu_stops += 1
         if mv is None:
             holds.skip.add(mover)
             stats.skips += 1
@@ -615,7 +752,7 @@ def plan_faf1(
             # Every module is immobile or has no useful path. The stochastic variant's random move
             # is the only way on (the paper's deterministic variants give up here); with recovery
             # every variant makes one when the search escape found nothing (the same jam escape).
-            rmv = random_cw_move(col, rng, exclude=-1)
+            rmv = random_cw_move(col, rng, exclude=-1, ok=run.allowed)
             if rmv is not None and (stochastic or jam_escape):
                 run.record(rmv)
                 if stochastic:
@@ -632,7 +769,7 @@ def plan_faf1(
             break
         mover, moves = pick
         if stochastic and rng.random() < random_move_prob:
-            rmv = random_cw_move(col, rng, exclude=mover)
+            rmv = random_cw_move(col, rng, exclude=mover, ok=run.allowed)
             if rmv is not None:
                 run.record(rmv)
                 stats.random_moves += 1
@@ -800,6 +937,9 @@ def _execute_leg(
                 return made, obstacle
             proj, steps, idx = nxt, nxt.best_step, 0
             continue
+        if run.tabu_hit(mv):
+            stats.tabu_stops += 1
+            return made, None
         run.record(mv)
         made += 1
         idx += 1

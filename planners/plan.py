@@ -54,6 +54,9 @@ class PlanResult:
     effective_branching: float | None = None
     gave_up: str | None = None
     stats: dict[str, Any] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)
+    """Wall times of the run (``wall_s``, ``escape_max_s``, ...): machine-dependent, so kept out of
+    ``stats`` and of the plan file, which stay deterministic per seed."""
 
     def moves_per_module(self, n: int) -> list[int]:
         counts = np.zeros(n, dtype=int)

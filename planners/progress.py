@@ -11,26 +11,35 @@ and stop with a reason rather than run silently into its move cap:
   live lock); the monitor reports it once, with the cycle's period, and starts counting afresh so
   that the planner's escape can be judged. It also tracks the best COM distance to the goal and
   reports a stall when it has not improved by ``min_gain_R`` in ``stall_moves`` moves.
+* In the default ``livelock="tabu"`` mode (issue 33) the monitor also keeps the run's *tabu
+  states*: the configurations of every cycle it reported (anonymous keys,
+  :func:`planners.astar.config_key`). A planner never moves into a tabu state again, and the visit
+  counts are never reset, so no configuration is visited more than ``revisits`` times in a run
+  and no reported cycle can be gone round again; the run needs no budget of escapes. It stops
+  when the tabu set reaches ``max_tabu`` states or the run's wall time ``time_limit_s`` is used
+  up ("time limit"). ``livelock="escapes"`` is issue 16's rule (a budget of ``max_escapes``).
 * :func:`stop_reason` formats the one-line ``gave_up`` text, with a leading category (see
   :data:`STOP_KINDS`) so that studies can count outcomes without parsing prose.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-STOP_KINDS = ("live-lock", "no progress", "stuck", "move cap", "state cap", "search exhausted")
+STOP_KINDS = ("live-lock", "no progress", "stuck", "move cap", "state cap", "search exhausted", "time limit")
 """Categories of ``PlanResult.gave_up``: the text before the first ':'.
 
 * ``live-lock``: the run kept returning to the same configurations and its escapes did not help;
 * ``no progress``: the COM came no closer to the goal for a long stretch of moves;
 * ``stuck``: no module can make a useful move;
 * ``move cap`` / ``state cap``: the budget was used up while the run was still progressing;
-* ``search exhausted``: the Oracle's search space holds no goal state.
+* ``search exhausted``: the Oracle's search space holds no goal state;
+* ``time limit``: the run's wall-time bound (``WatchParams.time_limit_s``) was used up.
 """
 
 
@@ -61,6 +70,14 @@ class WatchParams:
         min_gain_R: the improvement that counts as progress.
         break_cycles: False watches only (counts cycles, never escapes or stops for them): the
             paper's planners as published, for comparison.
+        livelock: ``"tabu"`` (default, issue 33): a cycle's states become tabu and the planner
+            escapes by a bounded local search that avoids them (see the module docstring);
+            ``"escapes"``: issue 16's rule, at most ``max_escapes`` escapes (counts reset per cycle).
+        escape_states: evaluated states of one tabu escape search (its bound in states).
+        escape_s: wall time of one tabu escape search (seconds).
+        max_tabu: tabu states after which a run stops as "live-lock" (tabu mode).
+        time_limit_s: wall time after which a run stops as "time limit" (0 = none; the published
+            rules have none, so that the paper's figures do not depend on the machine).
     """
 
     revisits: int = 3
@@ -68,12 +85,28 @@ class WatchParams:
     stall_moves: int = 2000
     min_gain_R: float = 0.25
     break_cycles: bool = True
+    livelock: str = "tabu"
+    escape_states: int = 3000
+    escape_s: float = 2.0
+    max_tabu: int = 20000
+    time_limit_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.revisits < 2:
             raise ValueError("revisits must be at least 2 (a first visit is no cycle)")
         if self.max_escapes < 0 or self.stall_moves < 0 or self.min_gain_R < 0:
             raise ValueError("max_escapes, stall_moves and min_gain_R must be non-negative")
+        if self.livelock not in LIVELOCK_MODES:
+            raise ValueError(f"livelock must be one of {', '.join(LIVELOCK_MODES)}, not {self.livelock!r}")
+        if self.escape_states < 1 or self.max_tabu < 1:
+            raise ValueError("escape_states and max_tabu must be positive")
+        if not (self.escape_s > 0 and self.time_limit_s >= 0):
+            raise ValueError("escape_s must be positive and time_limit_s non-negative")
+
+    @property
+    def tabu(self) -> bool:
+        """Whether cycles are broken by tabu states (issue 33) rather than by a budget of escapes."""
+        return self.break_cycles and self.livelock == "tabu"
 
 
 def as_watch(watch: WatchParams | Mapping[str, Any] | None) -> WatchParams:
@@ -87,7 +120,11 @@ def as_watch(watch: WatchParams | Mapping[str, Any] | None) -> WatchParams:
     raise TypeError(f"watch must be WatchParams or a mapping, not {type(watch).__name__}")
 
 
-PUBLISHED = WatchParams(break_cycles=False, stall_moves=0)
+LIVELOCK_MODES = ("tabu", "escapes")
+"""How a run that breaks cycles does it: tabu states and a bounded local search (issue 33), or
+issue 16's budget of escapes."""
+
+PUBLISHED = WatchParams(break_cycles=False, stall_moves=0, time_limit_s=0.0)
 """Watch only: the planners as the paper publishes them (cycles are counted, never acted on)."""
 
 
@@ -117,6 +154,10 @@ class RunMonitor:
     best_at: int = 0
     """Move index of the last progress (an improvement of ``min_gain_R`` on ``anchor_dist``)."""
     escapes: int = 0
+    tabu: set[bytes] = field(default_factory=set)
+    """Tabu mode: anonymous keys (:func:`planners.astar.config_key`) of the reported cycles' states."""
+    started: float = field(default_factory=time.monotonic)
+    """When the run started (``time.monotonic``), for ``time_limit_s``."""
 
     def observe(self, key: bytes, centers: np.ndarray, move_index: int) -> Cycle | None:
         """Record the configuration reached after ``move_index`` moves; a :class:`Cycle` if one closed."""
@@ -132,6 +173,9 @@ class RunMonitor:
         if count >= self.params.revisits:
             cyc = Cycle(move_index, period, since)
             self.cycles.append(cyc)
+            if self.params.tabu:
+                self.add_tabu([centers])  # counts are kept: this state is never entered again
+                return cyc
             self.visits.clear()  # count afresh: the next report means the escape did not help
             self.first_seen.clear()
             self.last_seen.clear()
@@ -147,11 +191,64 @@ class RunMonitor:
         return self.params.stall_moves > 0 and move_index - self.best_at >= self.params.stall_moves
 
     def escape_allowed(self) -> bool:
-        """Whether the planner may try one more escape (it counts it); False: give up as live-locked."""
+        """Whether the planner may try one more escape (it counts it); False: give up as live-locked.
+
+        Tabu mode has no budget of escapes: every escape is allowed (the tabu bound and the wall
+        time end a run that cannot converge)."""
+        if self.params.tabu:
+            self.escapes += 1
+            return True
         if self.escapes >= self.params.max_escapes:
             return False
         self.escapes += 1
         return True
+
+    def add_tabu(self, states: list[np.ndarray]) -> None:
+        """Make the configurations ``states`` (centre arrays) tabu."""
+        from .astar import config_key
+
+        self.tabu.update(config_key(c) for c in states)
+
+    def is_tabu(self, centers: np.ndarray) -> bool:
+        """Whether the configuration ``centers`` is tabu."""
+        if not self.tabu:
+            return False
+        from .astar import config_key
+
+        return config_key(centers) in self.tabu
+
+    def tabu_full(self) -> bool:
+        return self.params.tabu and len(self.tabu) >= self.params.max_tabu
+
+    def tabu_reason(self) -> str:
+        return stop_reason(
+            "live-lock",
+            f"{len(self.tabu)} tabu configurations (bound {self.params.max_tabu}) after "
+            f"{len(self.cycles)} cycles and {self.escapes} escapes; best {self.best_dist:.2f} R",
+        )
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.started
+
+    def out_of_time(self) -> bool:
+        return self.params.time_limit_s > 0 and self.elapsed() >= self.params.time_limit_s
+
+    def deadline(self, seconds: float | None = None) -> float | None:
+        """``time.monotonic()`` by which a search must end: in ``seconds`` (None: the run's limit),
+        never later than the run's own limit; None if there is no limit at all."""
+        ends = []
+        if self.params.time_limit_s > 0:
+            ends.append(self.started + self.params.time_limit_s)
+        if seconds is not None:
+            ends.append(time.monotonic() + seconds)
+        return min(ends) if ends else None
+
+    def time_reason(self, move_index: int, final_dist: float) -> str:
+        return stop_reason(
+            "time limit",
+            f"{self.params.time_limit_s:g} s of wall time used up after {move_index} moves, "
+            f"{final_dist:.2f} R from the goal (best {self.best_dist:.2f} R)",
+        )
 
     def stall_reason(self, move_index: int) -> str:
         return stop_reason(
@@ -173,6 +270,7 @@ class RunMonitor:
         return {
             "livelock_cycles": len(self.cycles),
             "livelock_escapes": self.escapes,
+            "tabu_states": len(self.tabu),
             "first_cycle_move": self.cycles[0].at_move if self.cycles else None,
             "cycle_periods": [c.period for c in self.cycles],
             "best_com_distance_R": round(float(self.best_dist), 4) if np.isfinite(self.best_dist) else None,
@@ -186,6 +284,7 @@ def cap_reason(max_moves: int, monitor: RunMonitor | None, final_dist: float) ->
 
 
 __all__ = [
+    "LIVELOCK_MODES",
     "PUBLISHED",
     "STOP_KINDS",
     "Cycle",

@@ -182,7 +182,9 @@ def test_run_stops_with_a_reason_when_escapes_or_budget_run_out():
     from planners.progress import WatchParams
 
     sc = ts1(3)
-    res = plan_astar_controller(sc, seed=0, max_moves=300, state_cap=2000, watch=WatchParams(max_escapes=0))
+    res = plan_astar_controller(
+        sc, seed=0, max_moves=300, state_cap=2000, watch=WatchParams(livelock="escapes", max_escapes=0)
+    )
     assert not res.converged and res.gave_up.startswith("live-lock:") and len(res.moves) < 300
     res = plan_astar_controller(ts1(10), seed=0, state_cap=500, run_state_budget=1500)
     assert not res.converged and res.gave_up.startswith("state cap:") and res.evaluated_states >= 1500

@@ -231,9 +231,30 @@ def test_cycles_are_broken_and_runs_stop_with_a_reason():
     sc = ts4_seeded(10, 0.04, 4)
     res = plan_faf1(sc, seed=4, variant="i", max_moves=700)
     assert res.converged and res.stats["livelock_cycles"] > 0
-    stuck = plan_faf1(sc, seed=4, variant="i", max_moves=700, watch=WatchParams(max_escapes=0))
+    assert res.stats["tabu_states"] > 0  # the default (tabu) mode made the cycles' states tabu
+    stuck = plan_faf1(sc, seed=4, variant="i", max_moves=700, watch=WatchParams(livelock="escapes", max_escapes=0))
     assert not stuck.converged and stuck.gave_up.startswith(("live-lock:", "stuck:"))
     assert len(stuck.moves) < 700
+
+
+def test_tabu_states_are_never_revisited_and_bound_the_visits():
+    """Tabu mode (issue 33): once a configuration has been visited ``revisits`` times it is never
+    entered again, so no configuration of the run is visited more often, and a run stops within its
+    wall-time bound with the reason."""
+    from collections import Counter
+
+    from planners.astar import config_key
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 4)
+    res = plan_faf1(sc, seed=4, variant="i", max_moves=700)
+    replay(sc, res)
+    visits = Counter(config_key(c) for c in res.centers)
+    assert res.stats["livelock_cycles"] > 0 and max(visits.values()) <= WatchParams().revisits
+    # the escape budget no longer ends the run; the wall-time bound does, with its reason
+    quick = plan_faf1(sc, seed=4, variant="i", max_moves=100000, watch=WatchParams(time_limit_s=0.3))
+    assert quick.converged or quick.gave_up.startswith("time limit:")
+    assert quick.timing["wall_s"] < 3.0
 
 
 def test_search_escape_leaves_a_jam():

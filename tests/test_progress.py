@@ -13,7 +13,7 @@ def _centres(x: float) -> np.ndarray:
 
 
 def test_a_state_seen_three_times_closes_a_cycle_with_its_period():
-    mon = RunMonitor(WatchParams(revisits=3), goal=np.array([100.0, 0.0]))
+    mon = RunMonitor(WatchParams(revisits=3, livelock="escapes"), goal=np.array([100.0, 0.0]))
     states = [b"a", b"b", b"c", b"a", b"b", b"c", b"a"]
     events = [mon.observe(k, _centres(0.0), i + 1) for i, k in enumerate(states)]
     assert all(e is None for e in events[:-1])
@@ -39,7 +39,7 @@ def test_stall_needs_a_real_gain_and_restarts_on_progress():
 
 
 def test_escapes_are_limited_and_published_never_acts():
-    mon = RunMonitor(WatchParams(max_escapes=2), goal=np.zeros(2))
+    mon = RunMonitor(WatchParams(max_escapes=2, livelock="escapes"), goal=np.zeros(2))
     assert mon.escape_allowed() and mon.escape_allowed() and not mon.escape_allowed()
     assert not PUBLISHED.break_cycles and PUBLISHED.stall_moves == 0
     assert not RunMonitor(PUBLISHED, goal=np.zeros(2)).stalled(10**6)
@@ -54,3 +54,18 @@ def test_stop_reasons_are_one_line_with_a_kind():
     assert stop_kind(None) == "converged" and stop_kind("something else") == "other"
     with pytest.raises(ValueError):
         stop_reason("tired", "x")
+
+
+def test_tabu_mode_keeps_counts_makes_the_state_tabu_and_has_no_escape_budget():
+    mon = RunMonitor(WatchParams(revisits=3, max_escapes=0), goal=np.array([100.0, 0.0]))
+    states = [b"a", b"b", b"a", b"b", b"a"]
+    xs = [0.0, 1.0, 0.0, 1.0, 0.0]
+    events = [mon.observe(k, _centres(x), i + 1) for i, (k, x) in enumerate(zip(states, xs, strict=True))]
+    assert events[-1] is not None and all(e is None for e in events[:-1])
+    assert mon.is_tabu(_centres(0.0)) and not mon.is_tabu(_centres(1.0))
+    assert mon.visits[b"a"] == 3  # not reset: the bound on visits holds for the whole run
+    assert mon.escape_allowed() and mon.escape_allowed()  # no budget of escapes
+    assert stop_kind(mon.time_reason(5, 1.0)) == "time limit"
+    assert not RunMonitor(PUBLISHED, goal=np.zeros(2)).out_of_time()
+    with pytest.raises(ValueError):
+        WatchParams(livelock="hope")
