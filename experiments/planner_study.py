@@ -38,6 +38,11 @@ def run_planner(sc: Scenario, planner: str, mode: str, seed: int, budget: dict[s
     if mode == "published":
         kwargs.update(published_kwargs(planner))
     res: PlanResult = get_planner(planner)(sc, seed=seed, **kwargs)
+    return planner_metrics(sc, res)
+
+
+def planner_metrics(sc: Scenario, res: PlanResult) -> dict[str, Any]:
+    """The study's metrics (JSON-able) of a finished plan ``res`` of ``sc``."""
     st = res.stats
     start = float(np.hypot(*(sc.modules.mean(axis=0) - sc.goal)))
     final = float(np.hypot(*(res.centers[-1].mean(axis=0) - sc.goal))) if res.centers else start

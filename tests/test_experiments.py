@@ -293,3 +293,25 @@ def test_flip_cap_quick(tmp_path: Path) -> None:
     assert set(cells) == {1, 5} and all(c["trials"] == 2 for c in cells.values())
     assert "| 1 | 0.15 | 2 |" in (tmp_path / "flip_cap.md").read_text()
     assert abs(cells[1]["mean_turn_deg"] - cells[5]["mean_turn_deg"]) > 1.0
+
+
+def test_seed_robustness_quick(tmp_path: Path) -> None:
+    """Issue 33's study, quick: faf1 and the A* controller on TS1 and TS4, two planner seeds each."""
+    import csv
+
+    assert _run("seed_robustness", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["table"]) == {"ts1", "ts4"}
+    for cells in summary["table"].values():
+        assert set(cells) == {"faf1", "astar"} and all(c["runs"] == 2 for c in cells.values())
+    rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
+    assert len(rows) == 8 and all(float(r["wall_s"]) < 35 for r in rows)
+    assert all(r["outcome"] == "converged" or r["gave_up"] for r in rows)
+    assert "| ts1 |" in (tmp_path / "summary.md").read_text()
+
+
+def test_seed_robustness_bad_input_is_one_line(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        _run("seed_robustness", "--seeds", "0", "--out", str(tmp_path))
+    assert exc.value.code == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -325,3 +325,39 @@ def test_obstacle_aware_docking_and_engulfment():
     assert box.enclosed_by(touching) == [0]
     assert box.enclosed_by(unit_ring * 1.25 / np.sin(np.pi / 8)) == [0]
     assert box.enclosed_by(np.delete(touching, 3, axis=0)) == []
+
+
+_BUDGETS = {
+    "oracle": {"state_cap": 200},
+    "oracle-h0": {"state_cap": 200},
+    "astar": {"state_cap": 200, "max_moves": 40},
+}
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    n=st.integers(3, 10),
+    density=st.floats(0.0, 0.06),
+    seed=st.integers(0, 10_000),
+    name=st.sampled_from(("oracle", "oracle-h0", "astar", "faf0", "faf1", "faf1-i", "faf1-ii")),
+    plan_seed=st.integers(0, 99),
+)
+def test_property_every_planner_legal_with_a_reason_and_bounded_visits(n, density, seed, name, plan_seed):
+    """Issue 33: random connected layouts among random obstacles, every planner with a move cap.
+    The plan passes the project's own rule checker (planners.plan.parse_plan replays every move
+    through Collective.block_reason), a run that does not converge names its stop kind, and no
+    configuration is visited more often than the watch's bound (tabu mode, the default)."""
+    from collections import Counter
+
+    from planners.astar import config_key
+    from planners.plan import parse_plan, plan_to_json
+    from planners.progress import STOP_KINDS, stop_kind
+    from planners.scenarios import ts4
+
+    sc = ts4(n, density, np.random.default_rng(seed))
+    res = get_planner(name)(sc, seed=plan_seed, **_BUDGETS.get(name, {"max_moves": 80}))
+    parse_plan(plan_to_json(sc, res))  # raises PlanError on an illegal move
+    assert res.converged or stop_kind(res.gave_up) in STOP_KINDS, res.gave_up
+    if not name.startswith("oracle"):
+        visits = Counter(config_key(c) for c in res.centers)
+        assert not visits or max(visits.values()) <= WatchParams().revisits
