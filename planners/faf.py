@@ -439,7 +439,7 @@ at most this) plans toward a goal ``1 + k`` look-ahead steps beyond the brightes
 out at each cycle (paper 5.2's controller with our live-lock escape)."""
 
 
-def _search_escape(run: _Run, lead: int) -> int:
+def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     """Recovery: leave a cycle or a jam with one planning step of the A*-based controller (5.2).
 
     The step plans toward a point 2R beyond the brightest module ``lead`` along its connector
@@ -471,7 +471,8 @@ def _search_escape(run: _Run, lead: int) -> int:
     t0 = time.monotonic()
     mon = run.monitor
     avoid = mon.tabu if mon.params.tabu else frozenset()
-    deadline = mon.deadline(mon.params.escape_s if mon.params.tabu else None)
+    if deadline is None:
+        deadline = mon.deadline(mon.params.escape_s if mon.params.tabu else None)
     res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap, avoid=avoid, deadline=deadline)
     if not res.moves:
         res = plan_step(
@@ -482,7 +483,7 @@ def _search_escape(run: _Run, lead: int) -> int:
             0.0,
             cap,
             avoid=avoid,
-            deadline=mon.deadline(mon.params.escape_s if mon.params.tabu else None),
+            deadline=deadline,
         )
     made = _follow(run, res.moves)
     run.stats.search_escapes += 1
@@ -502,7 +503,7 @@ def _follow(run: _Run, moves: list[Move]) -> int:
     return made
 
 
-def _tabu_escape(run: _Run, cycle_best: float) -> str | None:
+def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) -> str | None:
     """Tabu mode (issue 33): leave a live-lock cycle by a bounded local search outside the tabu set.
 
     A* from the current configuration over every module's legal moves (the search of paper 5.1,
@@ -533,7 +534,7 @@ def _tabu_escape(run: _Run, cycle_best: float) -> str | None:
         is_goal,
         state_cap=p.escape_states,
         avoid=mon.tabu,
-        deadline=mon.deadline(p.escape_s),
+        deadline=mon.deadline(p.escape_s) if deadline is None else deadline,
     )
     moves = res.moves
     if not moves:
@@ -575,10 +576,11 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
         run.monitor.add_tabu(states)
         holds.cycling |= {mv.module for mv in run.trace.moves[lo - 1 : cyc.at_move]}
         holds.cycling_since = len(run.trace.moves)
-        if lead is not None and _search_escape(run, lead()):
+        end = run.monitor.deadline(watch.escape_s)  # one bound for both searches of this escape
+        if lead is not None and _search_escape(run, lead(), end):
             return None  # recovery's escalating search escape, now outside the tabu set
         best = min(float(np.hypot(*(c.mean(axis=0) - run.goal))) for c in states)
-        return _tabu_escape(run, best)
+        return _tabu_escape(run, best, end)
     if not run.monitor.escape_allowed():
         return run.monitor.livelock_reason()
     holds.cycling |= run.cycle_movers(cyc)
