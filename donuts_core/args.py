@@ -109,21 +109,40 @@ def positive_int(text: str) -> int:
 
 def int_at_most(limit: int) -> Callable[[str], int]:
     """An integer in [1, limit] (a size that would exhaust memory beyond ``limit``)."""
+    return int_between(1, limit)
+
+
+def int_between(low: int, high: int, why_low: str = "") -> Callable[[str], int]:
+    """An integer in [low, high]; ``why_low`` is said after a value below ``low``."""
 
     def parse(text: str) -> int:
-        value = positive_int(text)
-        if value > limit:
-            raise argparse.ArgumentTypeError(f"must be <= {limit}, got {text!r}")
+        value = _number(text, int, "an integer")
+        if value < low:
+            reason = f" ({why_low})" if why_low else ""
+            raise argparse.ArgumentTypeError(f"must be >= {low}{reason}, got {text!r}")
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high}, got {text!r}")
         return value
 
-    parse.__name__ = f"int_at_most_{limit}"
+    parse.__name__ = f"int_at_most_{high}" if low == 1 else f"int_between_{low}_{high}"
     return parse
 
 
-#: Collectives up to this size can be planned (the paper's scaling study stops at 1000 modules).
-MAX_MODULES = 100_000
-#: ``--modules``: 1 .. MAX_MODULES (a scenario then needs at least 2).
-module_count = int_at_most(MAX_MODULES)
+#: The largest collective a command plans (``donuts plan``, ``donuts run``, a scenario file):
+#: ten times the paper's scaling study (1000 modules). Measured on one core: generating TS2 takes
+#: 0.5 ms a module (4 s at 10 000) and validating any scenario 0.1 ms a module; beyond this the
+#: planners' searches, not the set-up, run for hours (``planners.scenarios.validate_scenario``
+#: refuses a larger scenario file the same way).
+MAX_MODULES = 10_000
+#: ``--modules``: 2 .. MAX_MODULES (a collective needs two modules to move at all).
+module_count = int_between(2, MAX_MODULES, "a collective needs at least 2 modules")
+#: The largest collective ``donuts model`` compiles into one MuJoCo model (every module dynamic):
+#: its compile time and memory grow faster than linearly (100 modules: 3 s, 0.24 GB; 200: 14 s,
+#: 0.49 GB; 400: 60 s, 1.3 GB on one core); the executor simulates only a mover's neighbourhood,
+#: so plans are not bound by it.
+MAX_MODEL_MODULES = 200
+#: ``donuts model --modules``: 2 .. MAX_MODEL_MODULES.
+model_module_count = int_between(2, MAX_MODEL_MODULES, "a collective needs at least 2 modules")
 
 #: ``donuts primitive --time-scale``: the schedule stretched at most 100 x (the tuner searches 0.5-3).
 time_scale_factor = float_at_most(100.0)
@@ -131,4 +150,4 @@ time_scale_factor = float_at_most(100.0)
 #: The float types: a float option of a command or experiment uses one of these.
 FLOAT_TYPES = (finite_float, nonneg_float, positive_float, time_scale_factor)
 #: The integer types (``int`` itself is allowed where any integer makes sense).
-INT_TYPES = (nonneg_int, positive_int, module_count)
+INT_TYPES = (nonneg_int, positive_int, module_count, model_module_count)

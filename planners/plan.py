@@ -141,9 +141,13 @@ def parse_plan(obj: Any, source: str = "plan", check_moves: bool = True) -> tupl
             raise PlanError(f"{source}: missing {key!r}")
     _check_header(obj, source)
     try:
-        scenario = scenario_from_json(obj["scenario"], f"{source}: scenario").validate()
-    except ScenarioError as exc:
+        scenario = scenario_from_json(obj["scenario"], f"{source}: scenario")
+    except ScenarioError as exc:  # names the source already
         raise PlanError(str(exc)) from None
+    try:
+        scenario.validate()
+    except ScenarioError as exc:  # a NaN, an overlap, a split collective: name the file too
+        raise PlanError(f"{source}: scenario: {exc}") from None
     if not isinstance(obj["moves"], list):
         raise PlanError(f"{source}: 'moves' must be a list")
     moves: list[Move] = []

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from donuts_core.args import MAX_MODULES
+
 from .errors import ScenarioError
 from .geometry import BOT_DIAM, OVERLAP_REFUSE_DIST, UNIT, R
 from .obstacles import ObstacleField
@@ -90,6 +92,8 @@ def validate_scenario(sc: Scenario) -> None:
         raise ScenarioError("'modules' must be a list of [x, y] pairs")
     if len(mods) < 2:
         raise ScenarioError(f"a collective needs at least 2 modules, got {len(mods)}")
+    if len(mods) > MAX_MODULES:  # before any work that grows with N
+        raise ScenarioError(f"{len(mods)} modules is more than the {MAX_MODULES} a scenario may have")
     if not np.all(np.isfinite(mods)):
         bad = int(np.flatnonzero(~np.isfinite(mods).all(axis=1))[0])
         raise ScenarioError(f"module {bad} has a non-finite coordinate")
@@ -174,7 +178,11 @@ def load_scenario(path: str | Path) -> Scenario:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ScenarioError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return scenario_from_json(obj, str(path)).validate()
+    sc = scenario_from_json(obj, str(path))
+    try:
+        return sc.validate()
+    except ScenarioError as exc:  # a NaN, an overlap, a split collective: name the file too
+        raise ScenarioError(f"{path}: {exc}") from None
 
 
 def save_scenario(sc: Scenario, path: str | Path) -> None:
@@ -488,6 +496,8 @@ def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0, densit
     if kind in SCENARIO_KINDS:
         if n is not None and n < 2:
             raise ScenarioError(f"a collective needs at least 2 modules, got {n}")
+        if n is not None and n > MAX_MODULES:  # before generating it
+            raise ScenarioError(f"{n} modules is more than the {MAX_MODULES} a scenario may have")
         n = 10 if n is None else n
         dens = ClutterParams.density if density is None else density
         sc = {

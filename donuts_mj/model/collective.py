@@ -91,13 +91,19 @@ def check_layout(layout: Layout) -> None:
     if n == 0:
         raise BuildError("a collective needs at least one module")
     if n > 1:
-        d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
-        iu = np.triu_indices(n, 1)
-        bad = np.nonzero(d[iu] < 2.0 * (1.0 - OVERLAP_TOLERANCE))[0]
-        if len(bad):
-            i, j = iu[0][bad[0]], iu[1][bad[0]]
+        # A KD-tree finds the close pairs in O(N log N) time and O(N) memory (all pairs: N^2 floats).
+        from scipy.spatial import cKDTree
+
+        limit = 2.0 * (1.0 - OVERLAP_TOLERANCE)
+        pairs = cKDTree(c).query_pairs(limit, output_type="ndarray")
+        if len(pairs):
+            d = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=-1)
+            pairs = pairs[d < limit]  # query_pairs includes the distance itself
+        if len(pairs):
+            i, j = sorted(map(tuple, pairs.tolist()))[0]
+            dist = float(np.linalg.norm(c[i] - c[j]))
             raise BuildError(
-                f"modules {i} and {j} overlap: centres {d[i, j]:.3f} R apart, "
+                f"modules {i} and {j} overlap: centres {dist:.3f} R apart, "
                 f"less than 2 R (tolerance {OVERLAP_TOLERANCE:.0%})"
             )
     if layout.obstacles_R:

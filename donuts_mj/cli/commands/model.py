@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from donuts_core.args import module_count, nonneg_int
+from donuts_core.args import MAX_MODEL_MODULES, model_module_count, nonneg_int
 from donuts_core.errors import DonutsError
 
 
@@ -23,10 +23,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=None, help="ts1, ts2, ts3 or a scenario JSON file (default: none)")
     p.add_argument(
         "--modules",
-        type=module_count,
+        type=model_module_count,
         default=None,
         metavar="N",
-        help="number of modules: alone, N modules in a double row; with --scenario ts1|ts2|ts3, its size (default 10)",
+        help=f"number of modules (2-{MAX_MODEL_MODULES}, more compiles for minutes): alone, "
+        "N modules in a double row; with --scenario ts1|ts2|ts3, its size (default 10)",
     )
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3 generator")
     p.add_argument("--profile", default="nominal", help="nominal | a shipped profile | FILE.toml")
@@ -60,6 +61,11 @@ def run(args: argparse.Namespace) -> int:
         what = f"{args.modules} modules in a double row"
     else:
         scenario = make_scenario(args.scenario, args.modules, seed=args.seed)
+        if scenario.n > MAX_MODEL_MODULES:
+            raise DonutsError(
+                f"scenario {args.scenario}: {scenario.n} modules is more than the {MAX_MODEL_MODULES} "
+                "one MuJoCo model may have"
+            )
         layout = layout_from_state(scenario)
         what = f"scenario {scenario.name} ({scenario.n} modules, {len(scenario.obstacles)} obstacles)"
     collective = build_collective(layout, profile)

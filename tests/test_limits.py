@@ -1,0 +1,141 @@
+"""Issue 34: every size checked against a stated bound, checks that scale, files named in errors."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from donuts_core.args import MAX_MODEL_MODULES, MAX_MODULES
+from donuts_mj.cli.main import main
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "error" in lines[0], err
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------------------ sizes
+@pytest.mark.parametrize("scenario", ["ts1", "ts2"])
+def test_plan_refuses_a_collective_beyond_its_bound_at_once(scenario, tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    t0 = time.monotonic()
+    rc = main(["plan", "--scenario", scenario, "--modules", "100000", "--planner", "faf1", "--out", str(out)])
+    assert rc == 2 and time.monotonic() - t0 < 5.0
+    line = _one_line(capsys)
+    assert "--modules" in line and str(MAX_MODULES) in line
+    assert not out.exists()
+
+
+def test_model_refuses_a_collective_beyond_its_bound_at_once(tmp_path, capsys):
+    out = tmp_path / "model.xml"
+    t0 = time.monotonic()
+    assert main(["model", "--modules", "100000", "--out", str(out)]) == 2
+    assert time.monotonic() - t0 < 5.0
+    line = _one_line(capsys)
+    assert "--modules" in line and str(MAX_MODEL_MODULES) in line
+    assert not out.exists()
+
+
+def test_model_refuses_a_scenario_beyond_its_bound(tmp_path, capsys):
+    out = tmp_path / "model.xml"
+    n = MAX_MODEL_MODULES + 2
+    path = tmp_path / "row.json"
+    path.write_text(json.dumps({"modules": [[2.0 * i, 0.0] for i in range(n)], "goal": [0.0, 50.0]}))
+    assert main(["model", "--scenario", str(path), "--out", str(out)]) == 2
+    line = _one_line(capsys)
+    assert f"{n} modules" in line and str(MAX_MODEL_MODULES) in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["plan", "model"])
+def test_one_module_is_refused_by_the_option_not_later(command, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["--scenario", "ts1", "--planner", "faf1"] if command == "plan" else []
+    assert main([command, *argv, "--modules", "1", "--out", str(out)]) == 2
+    line = _one_line(capsys)
+    assert "argument --modules" in line and "at least 2 modules" in line
+
+
+def test_a_scenario_file_beyond_the_bound_is_refused_naming_the_file(tmp_path, capsys):
+    path = tmp_path / "huge.json"
+    n = MAX_MODULES + 1
+    path.write_text(json.dumps({"modules": [[2.0 * i, 0.0] for i in range(n)], "goal": [0.0, 50.0]}))
+    out = tmp_path / "plan.json"
+    t0 = time.monotonic()
+    assert main(["plan", "--scenario", str(path), "--planner", "faf1", "--out", str(out)]) == 2
+    assert time.monotonic() - t0 < 5.0
+    line = _one_line(capsys)
+    assert str(path) in line and str(MAX_MODULES) in line
+
+
+def test_largest_plannable_scenario_validates_within_seconds():
+    from planners.scenarios import ts1
+
+    sc = ts1(MAX_MODULES)
+    t0 = time.monotonic()
+    sc.validate()
+    assert time.monotonic() - t0 < 10.0
+
+
+def test_check_layout_scales_to_large_layouts():
+    """All pairs of 100 000 centres would need 150 GiB (the old check died with MemoryError)."""
+    from donuts_mj.model.collective import BuildError, Layout, check_layout
+
+    side = 316
+    xs, ys = np.meshgrid(np.arange(side) * 2.0, np.arange(side) * 2.0)
+    centres = np.stack([xs.ravel(), ys.ravel()], axis=1)[:100_000]
+    t0 = time.monotonic()
+    check_layout(Layout.of(centres))  # touching, not overlapping
+    assert time.monotonic() - t0 < 10.0
+    bad = centres.copy()
+    bad[-1] = bad[-2] + [1.5, 0.0]  # overlaps its neighbour
+    with pytest.raises(BuildError, match=f"modules {len(bad) - 2} and {len(bad) - 1} overlap"):
+        check_layout(Layout.of(bad))
+
+
+# ------------------------------------------------------------------ errors about a file name it
+def _scenario(**change) -> dict:
+    from planners.scenarios import ts1
+
+    doc = ts1(4).to_json()
+    doc.update(change)
+    return doc
+
+
+BAD_SCENARIOS = {
+    "nan": lambda d: d["modules"][1].__setitem__(0, float("nan")),
+    "overlap": lambda d: d["modules"][1].__setitem__(0, d["modules"][0][0] + 0.5),
+    "disconnected": lambda d: d["modules"][3].__setitem__(0, 40.0),
+    "inf goal": lambda d: d.__setitem__("goal", [float("inf"), 0.0]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
+def test_scenario_file_errors_name_the_file(case, tmp_path, capsys):
+    doc = _scenario()
+    BAD_SCENARIOS[case](doc)
+    path = tmp_path / "bad_scenario.json"
+    path.write_text(json.dumps(doc))  # NaN and Infinity as Python's json writes them
+    assert main(["plan", "--scenario", str(path), "--planner", "faf1", "--out", str(tmp_path / "p.json")]) == 2
+    assert str(path) in _one_line(capsys)
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENARIOS))
+def test_plan_file_errors_name_the_file(case, tmp_path, capsys):
+    from planners.plan import plan_to_json
+    from planners.registry import get_planner
+    from planners.scenarios import make_scenario
+
+    sc = make_scenario("ts1", 4, 0)
+    doc = plan_to_json(sc, get_planner("faf1")(sc, seed=0, max_moves=2))
+    BAD_SCENARIOS[case](doc["scenario"])
+    path = tmp_path / "bad_plan.json"
+    path.write_text(json.dumps(doc))
+    assert main(["execute", str(path), "--out", str(tmp_path / "e.json")]) == 2
+    assert str(path) in _one_line(capsys)
