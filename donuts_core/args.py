@@ -128,6 +128,14 @@ def int_between(low: int, high: int, why_low: str = "") -> Callable[[str], int]:
     return parse
 
 
+def profile_name(text: str) -> str:
+    """A ``--profile``: a shipped profile's name or a TOML file; empty text is refused (it would
+    otherwise be read as the current folder, ``.``)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a profile name or FILE.toml, got {text!r}")
+    return text
+
+
 #: The largest collective a command plans (``donuts plan``, ``donuts run``, a scenario file):
 #: ten times the paper's scaling study (1000 modules). Measured on one core: generating TS2 takes
 #: 0.5 ms a module (4 s at 10 000) and validating any scenario 0.1 ms a module; beyond this the

@@ -94,7 +94,12 @@ def _can_create_in(folder: Path) -> bool:
 
 
 def check_writable(
-    path: str | os.PathLike | None, option: str, *, folder: bool = False, force: bool | None = None
+    path: str | os.PathLike | None,
+    option: str,
+    *,
+    folder: bool = False,
+    force: bool | None = None,
+    parents: bool = False,
 ) -> None:
     """Refuse, before any work, an output that cannot be written; nothing is created.
 
@@ -104,6 +109,9 @@ def check_writable(
         folder: the output is a folder (an experiment's ``--out``), not a file.
         force: None: an existing file may be replaced; False: an existing file is refused
             ("pass --force"); True: it is replaced.
+        parents: a file whose folder does not exist yet is allowed (a file inside an output
+            folder the command creates); otherwise it is refused, since a mistyped path is likelier
+            than a wish for a new folder. A folder output is always created with its parents.
 
     Raises:
         DonutsError: one line naming the option and the user's path.
@@ -127,6 +135,9 @@ def check_writable(
             if not os.access(p, os.W_OK) or not _can_create_in(p.parent):
                 raise DonutsError(f"{option} {p}: cannot replace this file (permission denied or read-only)")
             return
+        parent = p.parent
+        if not parents and not parent.exists():
+            raise DonutsError(f"{option} {p}: the folder {parent} does not exist (create it first)")
     base = _nearest_existing(p.parent if not folder else p)
     if not base.is_dir():
         raise DonutsError(f"{option} {p}: cannot create it, {base} is a file, not a folder")

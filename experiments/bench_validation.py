@@ -37,7 +37,7 @@ def _table(blocks: list[tuple[str, list[dict]]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from donuts_core.args import positive_int
+    from donuts_core.args import positive_int, profile_name
     from donuts_core.errors import DonutsError
     from donuts_core.fileio import atomic_write_text
     from donuts_core.sweep import RunnerOptions
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     from donuts_mj.model.params import load_profile
 
     p = base_parser(__doc__.splitlines()[0], "bench_validation")
-    p.add_argument("--profile", default="bench", help="profile name or .toml file")
+    p.add_argument("--profile", type=profile_name, default="bench", help="profile name or .toml file")
     p.add_argument("--trials", type=positive_int, default=50, help="trials per finding (--quick: 2)")
     p.add_argument(
         "--plausible",

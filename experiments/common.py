@@ -12,7 +12,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from donuts_core.args import ArgumentParser, nonneg_int, positive_int
+from donuts_core.args import ArgumentParser, nonneg_int, positive_int, profile_name
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import atomic_write_json, check_writable, save_figure, write_csv  # noqa: F401
 from donuts_core.sweep import RunnerOptions, Sweep, TrialResult, add_runner_arguments
@@ -53,6 +53,7 @@ def add_profile_argument(parser: argparse.ArgumentParser) -> None:
     named as for ``donuts primitive --profile``; checked by :func:`check_profile`."""
     parser.add_argument(
         "--profile",
+        type=profile_name,
         default="nominal",
         metavar="NAME|FILE.toml",
         help="physical profile: a shipped one (nominal, bench, ...) or a TOML file, as for donuts primitive",

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from donuts_core.args import positive_int
+from donuts_core.args import positive_int, profile_name
 from donuts_core.fileio import atomic_write_text
 from experiments.common import base_parser, run_main, run_trials, write_csv, write_json
 from planners.move_success import POOLED, TABLE_COLUMNS, MoveClass, move_class
@@ -313,7 +313,9 @@ def markdown(table: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "move_success")
-    p.add_argument("--profile", default="gear-tuned", help="physical profile of every move (default gear-tuned)")
+    p.add_argument(
+        "--profile", type=profile_name, default="gear-tuned", help="physical profile of every move (default gear-tuned)"
+    )
     p.add_argument("--per-class", dest="per_class", type=positive_int, default=PER_CLASS, help="trials per class")
     args = p.parse_args(argv)
     from donuts_mj.execution.run import move_primitive

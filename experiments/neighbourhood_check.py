@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from donuts_core.args import positive_int
+from donuts_core.args import positive_int, profile_name
 from experiments.common import base_parser, run_main, run_trials, save_figure, write_csv, write_json
 
 #: mode -> (hops, profile overrides as factors of the profile's values)
@@ -157,7 +157,7 @@ def compare(rows_by_move: list[dict[str, dict[str, Any]]], mode: str, ref: str =
 
 def main(argv: list[str] | None = None) -> int:
     p = base_parser(__doc__.splitlines()[0], "neighbourhood_check")
-    p.add_argument("--profile", default="gear-tuned", help="physical profile of every move")
+    p.add_argument("--profile", type=profile_name, default="gear-tuned", help="physical profile of every move")
     p.add_argument("--moves", type=positive_int, default=6, metavar="K", help="moves per plan (--quick: 2)")
     args = p.parse_args(argv)
     cases, k, modes = CASES, args.moves, list(MODES)

@@ -285,6 +285,22 @@ BAD = [
     (["calibrate", "bench", "--out", "{file}"], "--out"),
     (["calibrate", "magnet", "--trials", "3", "--out", "{dir}/c"], "calibrate bench"),
     (["magnetics", "--out", "{file}"], "--out"),
+    # issue 34: no silent overwrite, no silent new folder, messages that do not mislead
+    (["plan", "--scenario", "ts1", "--planner", "faf1", "--out", "{xml}"], "--force"),
+    (["plan", "--scenario", "ts1", "--planner", "faf1", "--out", "{dir}/nope/plan.json"], "does not exist"),
+    (["primitive", "gear", "--out", "{dir}/nope/r.json"], "does not exist"),
+    (["primitive", "gear", "--rrd", "{dir}/nope/r.rrd", "--out", "{out}"], "does not exist"),
+    (["primitive", "gear", "--trace", "{dir}/nope/t.csv", "--out", "{out}"], "does not exist"),
+    (["execute", "{plan}", "--rrd", "{dir}/nope/x.rrd", "--out", "{out}"], "does not exist"),
+    (["execute", "{plan}", "--out", "{dir}/nope/x.json"], "does not exist"),
+    (["execute", "{plan}", "--out", "{dir}", "--force"], "is a directory"),
+    (["model", "--modules", "4", "--out", "{dir}/nope/m.xml"], "does not exist"),
+    (["model", "--modules", "4", "--profile", "", "--out", "{out}"], "--profile"),
+    (["primitive", "gear", "--profile", " ", "--out", "{out}"], "--profile"),
+    (["execute", "{plan}", "--profile", "", "--out", "{out}"], "--profile"),
+    (["model", "--modules", "1", "--out", "{out}"], "at least 2 modules"),
+    (["plan", "--scenario", "ts2", "--modules", "100000", "--planner", "faf1", "--out", "{out}"], "--modules"),
+    (["model", "--modules", "100000", "--out", "{out}"], "--modules"),
 ]
 
 

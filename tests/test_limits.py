@@ -139,3 +139,29 @@ def test_plan_file_errors_name_the_file(case, tmp_path, capsys):
     path.write_text(json.dumps(doc))
     assert main(["execute", str(path), "--out", str(tmp_path / "e.json")]) == 2
     assert str(path) in _one_line(capsys)
+
+
+# ------------------------------------------------------------------------------------------ outputs
+def test_plan_keeps_an_existing_out_unless_forced(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    out.write_text("mine")
+    argv = ["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1", "--max-moves", "2", "--out", str(out)]
+    assert main(argv) == 2
+    assert "--force" in _one_line(capsys) and out.read_text() == "mine"
+    assert main([*argv, "--force"]) == 0
+    assert json.loads(out.read_text())["schema"].startswith("donuts-plan")
+    captured = capsys.readouterr()
+    assert "moves" in captured.out and captured.err == ""  # the summary on stdout, as every command's
+
+
+def test_tune_still_creates_its_out_folder(tmp_path):
+    import argparse
+
+    from donuts_mj.cli.commands.tune import _outputs
+
+    folder = tmp_path / "new" / "tune"
+    ns = argparse.Namespace(
+        out=str(folder), refine=None, force=False, resume=False, runs=None, install=None, profile="bench"
+    )
+    _outputs(ns)
+    assert not folder.exists()  # checked, not created

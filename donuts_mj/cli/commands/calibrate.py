@@ -13,7 +13,7 @@ import argparse
 import importlib
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int
+from donuts_core.args import nonneg_int, positive_int, profile_name
 from donuts_core.errors import DonutsError
 from donuts_mj.calibrate import NAMES
 
@@ -36,7 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--seed", type=nonneg_int, default=d.seed, help="seed of the search and its trials")
     g.add_argument(
-        "--profile", default=d.profile, help="profile calibrated on top of (nominal | gear-tuned | FILE.toml)"
+        "--profile",
+        type=profile_name,
+        default=d.profile,
+        help="profile calibrated on top of (nominal | gear-tuned | FILE.toml)",
     )
     g.add_argument(
         "--space",

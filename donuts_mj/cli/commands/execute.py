@@ -24,7 +24,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int
+from donuts_core.args import nonneg_int, positive_int, profile_name
 from donuts_core.errors import DonutsError
 from donuts_mj.cli.common import parse_sets
 from donuts_mj.execution.run import MOVE_PRIMITIVES
@@ -55,7 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", default=DEFAULT_PROFILE, help="physical profile: nominal, gear-tuned or a TOML file")
+    p.add_argument(
+        "--profile",
+        type=profile_name,
+        default=DEFAULT_PROFILE,
+        help="physical profile: nominal, gear-tuned or a TOML file",
+    )
     p.add_argument(
         "--set",
         dest="overrides",
@@ -133,6 +138,8 @@ def parse_hops(text: str) -> int | None:
 def run(args: argparse.Namespace) -> int:
     overrides = parse_sets(args.overrides)
     hops = parse_hops(args.hops)
+    if Path(args.out).is_dir():  # --force cannot help: say so first
+        raise DonutsError(f"--out {args.out} is a directory; --out names the execution log file")
     if Path(args.out).exists() and not args.force:
         raise DonutsError(
             f"{args.out} exists (an earlier execution log): pass --force to replace it, or choose another --out"

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from donuts_core.args import MAX_MODEL_MODULES, model_module_count, nonneg_int
+from donuts_core.args import MAX_MODEL_MODULES, model_module_count, nonneg_int, profile_name
 from donuts_core.errors import DonutsError
 
 
@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "N modules in a double row; with --scenario ts1|ts2|ts3, its size (default 10)",
     )
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3 generator")
-    p.add_argument("--profile", default="nominal", help="nominal | a shipped profile | FILE.toml")
+    p.add_argument("--profile", type=profile_name, default="nominal", help="nominal | a shipped profile | FILE.toml")
     p.add_argument(
         "--set",
         action="append",

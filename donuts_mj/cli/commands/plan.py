@@ -2,7 +2,7 @@
 
     donuts plan --scenario ts1|ts2|ts3|ts4|FILE.json [--modules N] [--seed S] \
         --planner oracle|oracle-h0|astar|faf0|faf1|faf1-i|faf1-ii [planner options] \
-        [--physics PROFILE] --out plan.json
+        [--physics PROFILE] --out plan.json [--force]
 
 The plan file is the contract with the physics executor (schema in docs/plan_schema.md). Nothing is
 written when the input is bad or the run is interrupted.
@@ -11,7 +11,6 @@ written when the input is bad or the run is interrupted.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -49,6 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")
     p.add_argument("--out", required=True, type=Path, help="plan JSON to write")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists (default: refuse)")
     g = p.add_argument_group("planner options (each applies to the planners named; default: the planner's own)")
     g.add_argument(
         "--state-cap",
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     kwargs = _planner_kwargs(args)
     if "physics" in kwargs:
         kwargs["physics"] = physics_table(kwargs["physics"])
-    check_writable(args.out, "--out")
+    check_writable(args.out, "--out", force=bool(args.force))
     scenario = make_scenario(args.scenario, args.modules, args.seed)
     planner = get_planner(args.planner)
     t0 = time.monotonic()
@@ -136,7 +136,6 @@ def run(args: argparse.Namespace) -> int:
     status = "converged" if result.converged else f"did not converge ({result.gave_up})"
     print(
         f"{args.planner} on {scenario.name}: {len(result.moves)} moves, {status}, "
-        f"final COM distance {doc['final_com_distance_R']:.2f} R, {wall:.2f} s -> {args.out}",
-        file=sys.stderr,
-    )
+        f"final COM distance {doc['final_com_distance_R']:.2f} R, {wall:.2f} s -> {args.out}"
+    )  # on stdout, as every command's summary
     return 0

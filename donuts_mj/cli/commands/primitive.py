@@ -22,7 +22,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from donuts_core.args import finite_float, nonneg_int, positive_float, positive_int, time_scale_factor
+from donuts_core.args import finite_float, nonneg_int, positive_float, positive_int, profile_name, time_scale_factor
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import check_writable
 from donuts_mj.cli.common import parse_sets
@@ -49,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--profile",
+        type=profile_name,
         default=CLI_DEFAULT_PROFILE,
         help=f"a shipped profile (default {CLI_DEFAULT_PROFILE}, the bench calibration's output; nominal: "
         "the paper's constants only) or FILE.toml",

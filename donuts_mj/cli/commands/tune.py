@@ -28,7 +28,7 @@ import argparse
 import json
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int
+from donuts_core.args import nonneg_int, positive_int, profile_name
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import check_writable
 
@@ -54,6 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--profile",
+        type=profile_name,
         default="bench",
         metavar="NAME",
         help="shipped profile the search starts from (bench: the bench calibration, docs/calibration.md)",
@@ -109,7 +110,7 @@ def _outputs(args: argparse.Namespace) -> tuple[Path, Path, Path, Path | None]:
     profile = folder / f"{PROFILE_STEM}.toml"
     replace = bool(args.force or args.resume)
     for path in (result, profile, profile.with_suffix(".schedule.json")):
-        check_writable(path, "--out", force=replace)
+        check_writable(path, "--out", force=replace, parents=True)  # in the folder, created
     runs = Path(args.runs) if args.runs else folder / "runs"
     check_writable(runs, "--runs", folder=True)
     args.runs = str(runs)
