@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import numpy as np
@@ -165,3 +166,46 @@ def test_tune_still_creates_its_out_folder(tmp_path):
     )
     _outputs(ns)
     assert not folder.exists()  # checked, not created
+
+
+# ------------------------------------------------------------------- constants: stated bounds
+def _numeric_constants() -> list[str]:
+    import dataclasses
+
+    from donuts_mj.model.params import _SECTIONS, _sep_defaults
+
+    keys = []
+    for section, cls in _SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            default = getattr(cls(), f.name)
+            if not isinstance(default, (bool, str)):
+                keys.append(f"{section}.{f.name}")
+    keys += [f"sep.{k}" for k, v in _sep_defaults().items() if not isinstance(v, (bool, str))]
+    return keys
+
+
+@pytest.mark.parametrize("key", _numeric_constants())
+def test_every_constant_refuses_an_absurd_value_by_name(key):
+    from donuts_mj.model.params import ProfileError, load_profile
+
+    nominal = load_profile("nominal")
+    current = nominal.sep.get(key[4:]) if key.startswith("sep.") else None
+    value = ",".join(["1e308"] * 3) if key in ("mass.battery_size_m", "numerics.contact_solimp") else "1e308"
+    with pytest.raises(ProfileError, match=re.escape(key)):
+        nominal.with_overrides({key: value})
+    assert current is None or nominal.sep[key[4:]] == current
+
+
+def test_absurd_mass_is_refused_by_donuts_model_with_its_bound(tmp_path, capsys):
+    out = tmp_path / "m.xml"
+    assert main(["model", "--modules", "2", "--set", "mass.module_without_battery_kg=1e308", "--out", str(out)]) == 2
+    line = _one_line(capsys)
+    assert "mass.module_without_battery_kg" in line and "<= 10" in line and not out.exists()
+
+
+def test_a_huge_timestep_is_blamed_on_the_timestep():
+    from donuts_mj.model.params import ProfileError, load_profile
+
+    with pytest.raises(ProfileError) as info:
+        load_profile("nominal").with_overrides({"numerics.timestep_s": 1e6})
+    assert "numerics.timestep_s" in str(info.value) and "contact_timeconst" not in str(info.value)

@@ -69,6 +69,12 @@ CLAMP_FRACTION = 1.0
 # 4 x 4 mm end cap at the saturation of steel (2 T) is 25 N, 23 x the paper's measured 1.11 N.
 # A larger value is a typo (or 1e308), not a magnet: refused by SEPParams.validate.
 MAX_PULL_AT_CONTACT_N = 25.0
+#: m, the deepest point dipole behind an SEP face: the module's radius (SEPParams.validate).
+MAX_FALLOFF_M = 0.023
+#: m, the largest pair cutoff: 25 x the 40 mm default (the neighbour lists grow as its square).
+MAX_CUTOFF_M = 1.0
+#: s, the longest pulse: the 75 ms bank pulse stretched 100 x (``--time-scale`` allows at most 100).
+MAX_PULSE_S = 7.5
 # Below this many SEPs all pairs are tested directly; above, a KD-tree finds the pairs in range.
 BRUTE_FORCE_MAX_SEPS = 64
 #: The force laws (``SEPParams.law``): the point-dipole law of this module, the FEM table law.
@@ -167,8 +173,22 @@ class SEPParams:
             raise DonutsError(
                 f"SEPParams.pull_at_contact_N must be in (0, {MAX_PULL_AT_CONTACT_N:g}] N, got {self.pull_at_contact_N}"
             )
-        if self.falloff_m <= 0:
-            raise DonutsError(f"SEPParams.falloff_m must be > 0 m, got {self.falloff_m}")
+        # Upper bounds far beyond any SEP, so that only a typo meets them (each says why): a
+        # dipole deeper behind the face than the module's 23 mm radius lies outside the module;
+        # the cutoff sets the neighbour lists (their size grows as its square), 25 x the 40 mm
+        # default; a pulse of the 75 ms bank stretched at most 100 x is 7.5 s.
+        if not 0 < self.falloff_m <= MAX_FALLOFF_M:
+            raise DonutsError(
+                f"SEPParams.falloff_m must be in (0, {MAX_FALLOFF_M:g}] m (the module radius), got {self.falloff_m}"
+            )
+        if self.cutoff_m > MAX_CUTOFF_M:
+            raise DonutsError(
+                f"SEPParams.cutoff_m must be <= {MAX_CUTOFF_M:g} m (25 x the 40 mm default), got {self.cutoff_m}"
+            )
+        if self.pulse_s > MAX_PULSE_S:
+            raise DonutsError(
+                f"SEPParams.pulse_s must be <= {MAX_PULSE_S:g} s (the 75 ms pulse stretched 100 x), got {self.pulse_s}"
+            )
         if not 0.0 <= self.ferrous_fraction <= 1.0:
             raise DonutsError(f"SEPParams.ferrous_fraction must be in [0, 1], got {self.ferrous_fraction}")
         if not 0.0 <= self.cap_soft_fraction <= 1.0:

@@ -230,6 +230,44 @@ class Profile:
         }
         for key, value in positive.items():
             _require(key, value, value > 0.0, "must be > 0")
+        # Upper bounds: each is far beyond any module or simulation this model describes, so that
+        # only a typo (or 1e308) meets it, and each says why (one line naming the constant, its
+        # bound and the reason). Checked before the relations below, which would blame another
+        # constant for a value that is absurd on its own (timestep_s = 1e6 against the contact's
+        # time constant). The lengths' relations to the radius bound the other geometry.
+        at_most = [
+            # 20 x the hardware's 23 mm: the SEP law (tables and dipole) is made for mm gaps
+            ("geometry.radius_m", g.radius_m, 0.5, "20 x the hardware's 23 mm; the SEP law is for mm gaps"),
+            ("geometry.board_height_m", g.board_height_m, 0.25, "20 x the hardware's 12 mm board"),
+            # parts of one module are smaller than the module
+            ("geometry.sep_rod_diameter_m", g.sep_rod_diameter_m, g.radius_m, "geometry.radius_m (part of the ring)"),
+            ("geometry.end_cap_thickness_m", g.end_cap_thickness_m, g.radius_m, "geometry.radius_m (part of the ring)"),
+            ("geometry.foot_radius_m", g.foot_radius_m, g.radius_m, "geometry.radius_m (a foot under the ring)"),
+            # 500 x the paper's 20.9 g and 4.5 g: SEPs of at most 25 N could not move it (law.py bound)
+            ("mass.module_without_battery_kg", m.module_without_battery_kg, 10.0, "500 x the paper's 20.9 g"),
+            ("mass.battery_kg", m.battery_kg, 10.0, "2000 x the paper's 4.5 g battery"),
+            # 2000 x the measured k_s (4.4 mN m/rad); a stiffer hinge is a rigid ring
+            ("stiffness.hinge_Nm_per_rad", s.hinge_Nm_per_rad, 10.0, "2000 x the measured 4.4 mN m/rad"),
+            ("stiffness.hinge_damping_Nms_per_rad", s.hinge_damping_Nms_per_rad, 1.0, "25 000 x the assumed 40 uN m s"),
+            # a joint limit softer than 1 s holds nothing within a 75 ms pulse
+            ("stiffness.stop_timeconst_s", s.stop_timeconst_s, 1.0, "1 s (13 x a 75 ms pulse)"),
+            # one flexible zone bends at most a zone's 30 degrees
+            ("stiffness.stop_width_rad", s.stop_width_rad, math.pi / 6, "pi/6, one zone's 30 degrees"),
+            # a 75 ms pulse needs several steps
+            ("numerics.timestep_s", n.timestep_s, 0.01, "0.01 s (a 75 ms pulse needs several steps)"),
+            ("numerics.tolerance", n.tolerance, 0.01, "0.01 (the solver would stop before it starts)"),
+            # softer than 1 s, a contact lets a module sink through the table within a pulse
+            ("numerics.contact_timeconst_s", n.contact_timeconst_s, 1.0, "1 s (13 x a 75 ms pulse)"),
+            ("numerics.contact_dampratio", n.contact_dampratio, 100.0, "100 (MuJoCo: 1 is critical damping)"),
+            # the blow-up guard: modules move at mm/s to cm/s
+            ("numerics.max_speed_m_per_s", n.max_speed_m_per_s, 1000.0, "1000 m/s (a blow-up guard that never fires)"),
+            ("numerics.max_spin_rad_per_s", n.max_spin_rad_per_s, 1e5, "1e5 rad/s (a blow-up guard that never fires)"),
+            # the solver's work per step grows with these; the defaults are 50 and 20
+            ("numerics.iterations", n.iterations, 10_000, "10 000 (200 x the default 50)"),
+            ("numerics.ls_iterations", n.ls_iterations, 1_000, "1000 (50 x the default 20)"),
+        ]
+        for key, value, high, why in at_most:
+            _require(key, value, value <= high, f"must be <= {high:g}: {why}")
         for i, size in enumerate(m.battery_size_m):
             _require(f"mass.battery_size_m[{i}]", size, size > 0.0, "must be > 0")
         # The battery stands upright at the centre (donuts_mj.model.module): its cross-section
@@ -306,12 +344,6 @@ class Profile:
             n.contact_solimp,
             0.0 < d0 <= d1 < 1.0 and width > 0.0,
             "must be [dmin, dmax, width] with 0 < dmin <= dmax < 1, width > 0",
-        )
-        _require(
-            "numerics.timestep_s",
-            n.timestep_s,
-            n.timestep_s <= 0.01,
-            "must be <= 0.01 s (a 75 ms pulse needs several steps)",
         )
         self.sep_params()  # the [sep] table: known names, finite values, SEPParams' own ranges
 
