@@ -209,3 +209,25 @@ def test_a_huge_timestep_is_blamed_on_the_timestep():
     with pytest.raises(ProfileError) as info:
         load_profile("nominal").with_overrides({"numerics.timestep_s": 1e6})
     assert "numerics.timestep_s" in str(info.value) and "contact_timeconst" not in str(info.value)
+
+
+# ------------------------------------------------------------------------------------ side effects
+def test_mujoco_warnings_never_write_a_log_into_the_working_directory(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import mujoco, donuts_mj.model.collective\n"
+        "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size=\\'0.1\\'/>"
+        "</body></worldbody></mujoco>')\n"
+        "d = mujoco.MjData(m); d.qvel[:] = 1e300; mujoco.mj_step(m, d)\n"
+    )
+    log = tmp_path / "elsewhere" / "mj.txt"
+    env = {**__import__("os").environ, "DONUTS_MUJOCO_LOG": str(log)}
+    work = tmp_path / "work"
+    work.mkdir()
+    r = subprocess.run([sys.executable, "-c", code], cwd=work, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "Nan, Inf or huge value" in r.stdout + r.stderr  # the warning was raised ...
+    assert not (work / "MUJOCO_LOG.TXT").exists()  # ... and not written where the user stands
+    assert "Nan, Inf or huge value" in log.read_text()

@@ -22,8 +22,11 @@ import numpy as np
 
 from donuts_core.constants import GRAVITY_M_PER_S2, N_CONNECTORS
 from donuts_core.errors import DonutsError
+from donuts_mj.mjlog import route_mujoco_log
 from donuts_mj.model.module import BIT_FLOOR, BIT_RING, quat_z, render_module_xml, static_module_spec
 from donuts_mj.model.params import Profile, load_profile
+
+route_mujoco_log()  # MuJoCo's warnings never land in MUJOCO_LOG.TXT of the working directory
 
 #: Two module centres closer than 2R (1 - this) overlap; 1 % of 2R is 0.46 mm, beyond contact softness.
 OVERLAP_TOLERANCE = 0.01
