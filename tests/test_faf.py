@@ -349,12 +349,18 @@ def test_property_every_planner_legal_with_a_reason_and_bounded_visits(n, densit
     configuration is visited more often than the watch's bound (tabu mode, the default)."""
     from collections import Counter
 
+    from hypothesis import assume
+
     from planners.astar import config_key
+    from planners.errors import ScenarioError
     from planners.plan import parse_plan, plan_to_json
     from planners.progress import STOP_KINDS, stop_kind
     from planners.scenarios import ts4
 
-    sc = ts4(n, density, np.random.default_rng(seed))
+    try:
+        sc = ts4(n, density, np.random.default_rng(seed))
+    except ScenarioError:  # a density the generator cannot place for this draw: not a layout
+        assume(False)
     res = get_planner(name)(sc, seed=plan_seed, **_BUDGETS.get(name, {"max_moves": 80}))
     parse_plan(plan_to_json(sc, res))  # raises PlanError on an illegal move
     assert res.converged or stop_kind(res.gave_up) in STOP_KINDS, res.gave_up

@@ -148,7 +148,9 @@ def test_switching_the_same_seps_off_and_on_again(kernels):
     bank.schedule(sim.time, 0, 0, OFF)
     bank.schedule(sim.time, 1, 6, OFF)
     sim.step(100)
-    assert not sim.last_sep_force_N.any() and not sim.data.xfrc_applied.any()
+    # the wrench is updated as a difference to the last one written (a user's force survives), so
+    # taking it back leaves rounding (1e-20 N was seen), not exact zeros
+    assert not sim.last_sep_force_N.any() and np.abs(sim.data.xfrc_applied).max() < 1e-12 * on_force
     bank.schedule(sim.time, 0, 0, NORTH, count=5)
     bank.schedule(sim.time, 1, 6, SOUTH, count=5)
     sim.step(400)
