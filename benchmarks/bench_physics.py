@@ -427,8 +427,8 @@ def bench_feet(sizes: list[int], profile: Profile, feet: list[int], seconds: flo
 
 #: ``--table``: the table contacts of docs/physics_model.md side by side (the previous one first).
 TABLE_VARIANTS: dict[str, dict[str, Any]] = {
-    "shared": {"numerics.table_contact": "shared", "numerics.impratio": 1.0},
-    "loaded_12": {},
+    "shared": {"numerics.table_contact": "shared", "numerics.impratio": 1.0, "geometry.feet": 12},
+    "loaded_12": {"geometry.feet": 12},
     "loaded_6": {"geometry.feet": 6},
 }
 

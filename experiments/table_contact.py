@@ -23,15 +23,15 @@ import numpy as np
 from experiments.common import base_parser, run_main, write_json
 
 OPTIONS: dict[str, dict[str, Any]] = {
-    "shared z (previous)": {"numerics.table_contact": "shared", "numerics.impratio": 1.0},
+    "shared z (previous)": {"numerics.table_contact": "shared", "numerics.impratio": 1.0, "geometry.feet": 12},
     "loaded feet, factor 1": {"numerics.foot_load_factor": 1.0},
     "loaded feet, factor 30": {"numerics.foot_load_factor": 30.0},
-    "loaded feet, factor 100 (chosen)": {},
-    "loaded feet, factor 100, impratio 1": {"numerics.impratio": 1.0},
-    "loaded feet, factor 100, 6 feet": {"geometry.feet": 6},
+    "loaded feet, factor 100, 12 feet": {"geometry.feet": 12},
+    "loaded feet, factor 100, 6 feet (chosen)": {},
+    "loaded feet, factor 100, 6 feet, impratio 1": {"numerics.impratio": 1.0},
     "loaded feet, factor 100, 3 feet": {"geometry.feet": 3},
 }
-QUICK = ("shared z (previous)", "loaded feet, factor 100 (chosen)")
+QUICK = ("shared z (previous)", "loaded feet, factor 100, 6 feet (chosen)")
 
 
 def measure(overrides: dict[str, Any]) -> dict[str, Any]:
@@ -71,7 +71,7 @@ def gravity_scaled() -> dict[str, Any]:
     from donuts_mj.model.params import load_profile
     from donuts_mj.model.probes import SEAT_STEPS, single_module
 
-    prof = load_profile("nominal").with_overrides({"numerics.table_contact": "shared", "numerics.impratio": 1.0})
+    prof = load_profile("nominal").with_overrides(OPTIONS["shared z (previous)"])
     out: dict[str, Any] = {"overrides": "shared z, gravity x100, table friction / 100 (on the compiled model)"}
     for k in (1.05, 1.5):
         col, d = single_module(prof)

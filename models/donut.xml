@@ -47,7 +47,7 @@
       <geom name="battery" class="visual" type="box" size="0.006 0.004 0.0225" pos="0 0 0.0165" mass="0.0045" material="battery"/>
       <site name="centre" pos="0 0 0"/>
       <body name="seg_00" pos="0.023 -0.00616283 0">
-        <geom name="board_00" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+        <geom name="board_00" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000749333" material="pcb"/>
         <geom name="cap_out_00" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
         <geom name="rod_00" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
         <geom name="cap_in_00" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
@@ -55,27 +55,23 @@
         <geom name="rim_00a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
         <geom name="rim_00b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
         <body name="foot_body_00" pos="-0.001 0.00616283 -0.00438739">
-          <joint name="foot_z_00" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-          <geom name="foot_00" class="foot" mass="2.11666667e-05" margin="0.001"/>
+          <joint name="foot_z_00" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="4.15248471" springref="-1"/>
+          <geom name="foot_00" class="foot" mass="4.23333333e-05" margin="0.001"/>
         </body>
         <site name="sep_00" pos="0 0.00616283 0"/>
         <body name="seg_01" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
           <joint name="hinge_01" class="flex"/>
-          <geom name="board_01" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+          <geom name="board_01" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
           <geom name="cap_out_01" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
           <geom name="rod_01" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
           <geom name="cap_in_01" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
           <geom name="cap_01" class="cap" pos="-0.00075 0.00616283 0"/>
           <geom name="rim_01a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
           <geom name="rim_01b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-          <body name="foot_body_01" pos="-0.001 0.00616283 -0.00438739">
-            <joint name="foot_z_01" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-            <geom name="foot_01" class="foot" mass="2.11666667e-05" margin="0.001"/>
-          </body>
           <site name="sep_01" pos="0 0.00616283 0"/>
           <body name="seg_02" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
             <joint name="hinge_02" class="flex"/>
-            <geom name="board_02" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+            <geom name="board_02" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000749333" material="pcb"/>
             <geom name="cap_out_02" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
             <geom name="rod_02" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
             <geom name="cap_in_02" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
@@ -83,27 +79,23 @@
             <geom name="rim_02a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
             <geom name="rim_02b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
             <body name="foot_body_02" pos="-0.001 0.00616283 -0.00438739">
-              <joint name="foot_z_02" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-              <geom name="foot_02" class="foot" mass="2.11666667e-05" margin="0.001"/>
+              <joint name="foot_z_02" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="4.15248471" springref="-1"/>
+              <geom name="foot_02" class="foot" mass="4.23333333e-05" margin="0.001"/>
             </body>
             <site name="sep_02" pos="0 0.00616283 0"/>
             <body name="seg_03" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
               <joint name="hinge_03" class="flex"/>
-              <geom name="board_03" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+              <geom name="board_03" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
               <geom name="cap_out_03" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
               <geom name="rod_03" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
               <geom name="cap_in_03" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
               <geom name="cap_03" class="cap" pos="-0.00075 0.00616283 0"/>
               <geom name="rim_03a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
               <geom name="rim_03b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-              <body name="foot_body_03" pos="-0.001 0.00616283 -0.00438739">
-                <joint name="foot_z_03" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                <geom name="foot_03" class="foot" mass="2.11666667e-05" margin="0.001"/>
-              </body>
               <site name="sep_03" pos="0 0.00616283 0"/>
               <body name="seg_04" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                 <joint name="hinge_04" class="flex"/>
-                <geom name="board_04" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                <geom name="board_04" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000749333" material="pcb"/>
                 <geom name="cap_out_04" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                 <geom name="rod_04" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                 <geom name="cap_in_04" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
@@ -111,27 +103,23 @@
                 <geom name="rim_04a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                 <geom name="rim_04b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                 <body name="foot_body_04" pos="-0.001 0.00616283 -0.00438739">
-                  <joint name="foot_z_04" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                  <geom name="foot_04" class="foot" mass="2.11666667e-05" margin="0.001"/>
+                  <joint name="foot_z_04" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="4.15248471" springref="-1"/>
+                  <geom name="foot_04" class="foot" mass="4.23333333e-05" margin="0.001"/>
                 </body>
                 <site name="sep_04" pos="0 0.00616283 0"/>
                 <body name="seg_05" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                   <joint name="hinge_05" class="flex"/>
-                  <geom name="board_05" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                  <geom name="board_05" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                   <geom name="cap_out_05" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                   <geom name="rod_05" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                   <geom name="cap_in_05" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
                   <geom name="cap_05" class="cap" pos="-0.00075 0.00616283 0"/>
                   <geom name="rim_05a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                   <geom name="rim_05b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                  <body name="foot_body_05" pos="-0.001 0.00616283 -0.00438739">
-                    <joint name="foot_z_05" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                    <geom name="foot_05" class="foot" mass="2.11666667e-05" margin="0.001"/>
-                  </body>
                   <site name="sep_05" pos="0 0.00616283 0"/>
                   <body name="seg_06" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                     <joint name="hinge_06" class="flex"/>
-                    <geom name="board_06" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                    <geom name="board_06" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000749333" material="pcb"/>
                     <geom name="cap_out_06" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                     <geom name="rod_06" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                     <geom name="cap_in_06" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
@@ -139,27 +127,23 @@
                     <geom name="rim_06a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                     <geom name="rim_06b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                     <body name="foot_body_06" pos="-0.001 0.00616283 -0.00438739">
-                      <joint name="foot_z_06" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                      <geom name="foot_06" class="foot" mass="2.11666667e-05" margin="0.001"/>
+                      <joint name="foot_z_06" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="4.15248471" springref="-1"/>
+                      <geom name="foot_06" class="foot" mass="4.23333333e-05" margin="0.001"/>
                     </body>
                     <site name="sep_06" pos="0 0.00616283 0"/>
                     <body name="seg_07" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                       <joint name="hinge_07" class="flex"/>
-                      <geom name="board_07" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                      <geom name="board_07" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                       <geom name="cap_out_07" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                       <geom name="rod_07" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                       <geom name="cap_in_07" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
                       <geom name="cap_07" class="cap" pos="-0.00075 0.00616283 0"/>
                       <geom name="rim_07a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                       <geom name="rim_07b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                      <body name="foot_body_07" pos="-0.001 0.00616283 -0.00438739">
-                        <joint name="foot_z_07" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                        <geom name="foot_07" class="foot" mass="2.11666667e-05" margin="0.001"/>
-                      </body>
                       <site name="sep_07" pos="0 0.00616283 0"/>
                       <body name="seg_08" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                         <joint name="hinge_08" class="flex"/>
-                        <geom name="board_08" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                        <geom name="board_08" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000749333" material="pcb"/>
                         <geom name="cap_out_08" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                         <geom name="rod_08" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                         <geom name="cap_in_08" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
@@ -167,27 +151,23 @@
                         <geom name="rim_08a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                         <geom name="rim_08b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                         <body name="foot_body_08" pos="-0.001 0.00616283 -0.00438739">
-                          <joint name="foot_z_08" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                          <geom name="foot_08" class="foot" mass="2.11666667e-05" margin="0.001"/>
+                          <joint name="foot_z_08" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="4.15248471" springref="-1"/>
+                          <geom name="foot_08" class="foot" mass="4.23333333e-05" margin="0.001"/>
                         </body>
                         <site name="sep_08" pos="0 0.00616283 0"/>
                         <body name="seg_09" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                           <joint name="hinge_09" class="flex"/>
-                          <geom name="board_09" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                          <geom name="board_09" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                           <geom name="cap_out_09" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                           <geom name="rod_09" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                           <geom name="cap_in_09" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
                           <geom name="cap_09" class="cap" pos="-0.00075 0.00616283 0"/>
                           <geom name="rim_09a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                           <geom name="rim_09b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                          <body name="foot_body_09" pos="-0.001 0.00616283 -0.00438739">
-                            <joint name="foot_z_09" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                            <geom name="foot_09" class="foot" mass="2.11666667e-05" margin="0.001"/>
-                          </body>
                           <site name="sep_09" pos="0 0.00616283 0"/>
                           <body name="seg_10" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                             <joint name="hinge_10" class="flex"/>
-                            <geom name="board_10" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                            <geom name="board_10" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000749333" material="pcb"/>
                             <geom name="cap_out_10" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                             <geom name="rod_10" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                             <geom name="cap_in_10" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
@@ -195,23 +175,19 @@
                             <geom name="rim_10a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                             <geom name="rim_10b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
                             <body name="foot_body_10" pos="-0.001 0.00616283 -0.00438739">
-                              <joint name="foot_z_10" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                              <geom name="foot_10" class="foot" mass="2.11666667e-05" margin="0.001"/>
+                              <joint name="foot_z_10" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="4.15248471" springref="-1"/>
+                              <geom name="foot_10" class="foot" mass="4.23333333e-05" margin="0.001"/>
                             </body>
                             <site name="sep_10" pos="0 0.00616283 0"/>
                             <body name="seg_11" pos="0 0.0123257 0" quat="0.965926 0 0 0.258819">
                               <joint name="hinge_11" class="flex"/>
-                              <geom name="board_11" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.0007705" material="pcb"/>
+                              <geom name="board_11" class="visual" type="box" size="0.0005 0.00616283 0.006" pos="-0.0005 0.00616283 0" mass="0.000791667" material="pcb"/>
                               <geom name="cap_out_11" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.00075 0.00616283 0" mass="0.00015" material="steel"/>
                               <geom name="rod_11" class="visual" type="cylinder" size="0.0015875 0.00475" pos="-0.00625 0.00616283 0" quat="0.707107 0 0.707107 0" mass="0.00065" material="coil"/>
                               <geom name="cap_in_11" class="visual" type="box" size="0.00075 0.002 0.002" pos="-0.01175 0.00616283 0" mass="0.00015" material="steel"/>
                               <geom name="cap_11" class="cap" pos="-0.00075 0.00616283 0"/>
                               <geom name="rim_11a" class="rim" fromto="-0.00158083 0.00430029 0 -0.00223259 0.000598222 0"/>
                               <geom name="rim_11b" class="rim" fromto="-0.00158083 0.00802537 0 -0.00223259 0.0117274 0"/>
-                              <body name="foot_body_11" pos="-0.001 0.00616283 -0.00438739">
-                                <joint name="foot_z_11" type="slide" axis="0 0 1" range="-0.001 0.001" stiffness="2.07624236" springref="-1"/>
-                                <geom name="foot_11" class="foot" mass="2.11666667e-05" margin="0.001"/>
-                              </body>
                               <site name="sep_11" pos="0 0.00616283 0"/>
                             </body>
                           </body>
@@ -258,6 +234,6 @@
   </tendon>
 
   <keyframe>
-    <key name="home" qpos="0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0"/>
+    <key name="home" qpos="0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0 0"/>
   </keyframe>
 </mujoco>

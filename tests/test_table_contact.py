@@ -52,7 +52,7 @@ def test_fast_slide_travels_as_coulomb() -> None:
 def test_slow_slide_of_a_uniform_ring_travels_as_coulomb() -> None:
     # Without its battery the module's mass lies along the ring, so the push reaches each foot
     # directly. (With the battery, 18 % of the mass is pushed at the centre and reaches the
-    # table through seg_00 and the bending ring: at 1.05 mu m g it slides 16 % further in 0.3 s,
+    # table through seg_00 and the bending ring: at 1.05 mu m g it slides 15 % further in 0.3 s,
     # a property of the ring, documented in docs/physics_model.md.)
     prof = NOMINAL.with_overrides({"mass.with_battery": False})
     weight = prof.mass.total_kg * GRAVITY_M_PER_S2
@@ -78,7 +78,7 @@ def test_spin_down_turns_as_coulomb() -> None:
 def test_ring_holds_inside_its_limit_surface_and_slides_outside(twist: tuple[float, float, float]) -> None:
     """Push and twist at 0.8 of the limit wrench of a uniformly loaded ring of feet: the feet stay
     put; at 1.05 they slide. (Between 0.9 and 1 the bending ring lets some feet reach their own
-    limit first: a partial slip of 0.07-0.4 mm in 0.3 s, docs/physics_model.md.)"""
+    limit first: a partial slip of 0.07-0.47 mm in 0.3 s, docs/physics_model.md.)"""
     held = probes.push_and_twist(NOMINAL, twist, 0.8)
     slid = probes.push_and_twist(NOMINAL, twist, 1.05)
     assert held.shift_m < 0.1e-3 and abs(held.turn_rad) < math.radians(0.05), held
@@ -138,7 +138,7 @@ def test_exported_model_is_coulomb_in_plain_mujoco(tmp_path) -> None:  # type: i
 def test_shared_table_contact_still_hops() -> None:
     """The previous model, kept for comparison (numerics.table_contact = "shared"): the test of
     the first group fails on it."""
-    shared = NOMINAL.with_overrides({"numerics.table_contact": "shared"})
+    shared = NOMINAL.with_overrides({"numerics.table_contact": "shared", "geometry.feet": 12})
     assert probes.slide(shared, 0.0, 1.05 * MU * WEIGHT).steps_off > 0
 
 
@@ -152,7 +152,7 @@ def test_table_contact_study_quick(tmp_path) -> None:  # type: ignore[no-untyped
     subprocess.run([sys.executable, "-m", "experiments.table_contact", "--quick", "--out", str(out)], check=True)
     rows = json.loads((out / "table_contact.json").read_text())
     assert rows["shared z (previous)"]["off_1.05"] > 0
-    chosen = rows["loaded feet, factor 100 (chosen)"]
+    chosen = rows["loaded feet, factor 100, 6 feet (chosen)"]
     assert chosen["off_1.05"] == chosen["off_1.5"] == chosen["off_spin"] == 0
     assert (out / "table_contact.md").is_file()
 

@@ -221,7 +221,6 @@ def render_module_xml(profile: Profile) -> str:
     stop = seg.stop_rad if s.stop_enabled else OPEN_LIMIT_RAD
     table = table_load(profile)
     loaded = table.loaded
-    board_kg -= table.feet * table.foot_kg / N_CONNECTORS  # the feet's own mass comes out of the board's
     limit = (
         f'limited="true" range="{_v(-OPEN_LIMIT_RAD, stop)}" '
         f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" '
@@ -320,9 +319,11 @@ def render_module_xml(profile: Profile) -> str:
             add(f'{indent}<body name="seg_{p:02d}" pos="{_v(0.0, 2 * half, 0.0)}" quat="{_v(*q)}">')
             add(f'{indent}  <joint name="hinge_{p:02d}" class="flex"/>')
         i2 = indent + "  "
+        has_foot = p % (N_CONNECTORS // g.feet) == 0
+        foot_here = table.foot_kg if has_foot and loaded else 0.0  # a foot's mass comes out of its zone's board
         add(
             f'{i2}<geom name="board_{p:02d}" class="visual" type="box" size="{_v(board_t / 2, half, H / 2)}" '
-            f'pos="{_v(-board_t / 2, half, 0.0)}" mass="{_f(board_kg)}" material="pcb"/>'
+            f'pos="{_v(-board_t / 2, half, 0.0)}" mass="{_f(board_kg - foot_here)}" material="pcb"/>'
         )
         add(
             f'{i2}<geom name="cap_out_{p:02d}" class="visual" type="box" size="{_v(t / 2, w / 2, w / 2)}" '
@@ -343,7 +344,7 @@ def render_module_xml(profile: Profile) -> str:
         foot_pos = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)
         # a loaded foot is built where its contact (margin FOOT_MARGIN_M) carries its load at rest
         seated = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m + FOOT_SEAT_M + FOOT_MARGIN_M - table.seat_depth_m)
-        if p % (N_CONNECTORS // g.feet) == 0 and loaded:
+        if has_foot and loaded:
             # The foot rides on its own vertical slide, pressed down by a preload spring (see table_load).
             add(f'{i2}<body name="foot_body_{p:02d}" pos="{seated}">')
             add(
@@ -356,7 +357,7 @@ def render_module_xml(profile: Profile) -> str:
                 f'margin="{_f(FOOT_MARGIN_M)}"/>'
             )
             add(f"{i2}</body>")
-        elif p % (N_CONNECTORS // g.feet) == 0:
+        elif has_foot:
             add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{foot_pos}"/>')
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
         if p + 1 < N_CONNECTORS:

@@ -46,7 +46,7 @@ class Geometry:
     end_cap_width_m: float = 0.004
     end_cap_thickness_m: float = 0.0015
     foot_radius_m: float = 0.001
-    feet: int = 12
+    feet: int = 6
 
     @property
     def hinge_radius_m(self) -> float:
