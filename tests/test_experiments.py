@@ -315,3 +315,35 @@ def test_seed_robustness_bad_input_is_one_line(tmp_path: Path, capsys) -> None:
         _run("seed_robustness", "--seeds", "0", "--out", str(tmp_path))
     assert exc.value.code == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_bench_joint_quick(tmp_path: Path) -> None:
+    """The joint check (issue 29 section 1): every finding at every point on the same seeds, the
+    half weight and the load reach the trials, the thresholds decide, and a confirmation stage runs
+    on fresh seeds."""
+    from experiments.bench_joint import CONFIRM_SEED_OFFSET, GEAR_VARIANT, LOAD_N, meets, reproduces, trial_list
+
+    pt = {
+        "mu_table": 0.1,
+        "set.friction.module": 0.3,
+        "set.sep.pull_at_contact_N": 1.1,
+        "mass_scale": 0.8,
+        "set.stiffness.hinge_Nm_per_rad": 4e-3,
+    }
+    plist = trial_list("bench", [("p", pt)], 2, 7)
+    by = {(t["finding"], t["mc_seed"]): t for t in plist}
+    assert {s for _, s in by} == {7, 8}
+    assert by[("d_half", 7)]["mass_scale"] == pytest.approx(0.4) and by[("c", 7)]["mass_scale"] == 0.8
+    assert by[("d_load", 7)]["load_N"] == LOAD_N and by[("c", 7)]["variant"] == GEAR_VARIANT
+    assert by[("c@sync", 7)]["variant"] == "sync" and by[("a", 7)]["primitive"] == "rotation-translation"
+    good = {
+        "findings": {k: {"rate": r} for k, r in {"a": 0.9, "b": 0.8, "c": 0.2, "d_load": 0.6, "d_half": 0.6}.items()}
+    }
+    assert reproduces(good)
+    assert not meets({"findings": {"c": {"rate": 0.22}}}, "c") and not meets({"findings": {}}, "a")
+    assert _run("bench_joint", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "bench_joint.json").read_text())
+    assert len(doc["screen"]) == 2 and len(doc["confirm"]) == 1
+    confirm = [t for t in doc["trials"] if t.get("stage") == "confirm"]
+    assert confirm and min(t["mc_seed"] for t in confirm) >= 6000 + CONFIRM_SEED_OFFSET
+    assert "Points that reproduce the bench" in (tmp_path / "bench_joint.md").read_text()
