@@ -25,7 +25,9 @@ and module friction, SEP pull, mass scale and hinge stiffness, same seed), each 
 ``--trials`` trials (the screen). Around every point where (a) succeeded in the screen, ``--fine``
 points of a finer box (each constant within x/÷ :data:`FINE_FACTOR` of the point, log-uniform)
 get the same screen. Every screened point that meets the thresholds below on its screen trials
-is then **confirmed** on ``--confirm`` fresh seeds per finding. A point **reproduces the bench**
+is then **confirmed** on ``--confirm`` fresh seeds per finding; if none does, the :data:`CLOSEST`
+closest points (most findings met, then the smallest shortfall) are confirmed as the closest
+candidates. A point **reproduces the bench**
 when, on its confirmation trials, (a) >= 90 % (45 of 50), (b) >= 80 %, (c) <= 20 % and both parts
 of (d) >= 60 %. Spinning is reported as a failure mode of (c), not required.
 
@@ -61,6 +63,9 @@ CONFIRM_SEED_OFFSET = 100_000
 #: finding -> (threshold on the success rate, True: at least / False: at most)
 THRESHOLDS = {"a": (0.9, True), "b": (0.8, True), "c": (0.2, False), "d_load": (0.6, True), "d_half": (0.6, True)}
 POINT_KEYS = tuple(b[0] for b in BOX)
+#: when no screened point meets every threshold, this many closest points (:func:`closeness`) are
+#: confirmed on fresh seeds instead: the closest candidate and the findings it misses
+CLOSEST = 2
 
 
 def findings(variant: str = GEAR_VARIANT) -> dict[str, dict[str, Any]]:
@@ -153,6 +158,19 @@ def reproduces(point: dict[str, Any]) -> bool:
     return all(meets(point, k) for k in THRESHOLDS)
 
 
+def closeness(point: dict[str, Any]) -> tuple[int, float]:
+    """(findings met, minus the summed shortfall of the others below their thresholds): larger is closer."""
+    short = 0.0
+    for finding, (level, at_least) in THRESHOLDS.items():
+        rate = point["findings"].get(finding, {}).get("rate", 0.0 if at_least else 1.0)
+        short += max(0.0, level - rate) if at_least else max(0.0, rate - level)
+    return sum(meets(point, f) for f in THRESHOLDS), -short
+
+
+def misses(point: dict[str, Any]) -> list[str]:
+    return [f for f in THRESHOLDS if not meets(point, f)]
+
+
 def regions(pts: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """For every finding: how many points meet it and the range of each constant over them."""
     out = {}
@@ -194,9 +212,14 @@ def report(profile: str, screen: dict[str, Any], confirm: dict[str, Any], reg: d
         lines.append("")
         for name, p in sorted(confirm.items()):
             c = p["findings"].get("c", {}).get("counts", {})
-            lines.append(f"* {name}: {'REPRODUCES the bench' if reproduces(p) else 'does not'}; (c) {format_counts(c)}")
-    else:
-        lines.append("No screened point met all thresholds on its screen trials: nothing to confirm.")
+            verdict = "REPRODUCES the bench" if reproduces(p) else f"misses {', '.join(misses(p))}"
+            lines.append(f"* {name}: {verdict}; (c) {format_counts(c)}")
+        if not any(reproduces(p) for p in screen.values()):
+            lines.append("")
+            lines.append(
+                f"No screened point met every threshold on its screen trials; the {len(confirm)} closest "
+                "(most findings met, then the smallest shortfall) were confirmed instead."
+            )
     won = [n for n, p in confirm.items() if reproduces(p)]
     lines += [
         "",
@@ -251,10 +274,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         rows += rows_f
         screen |= rates(rows_f)
-    # the quick variant confirms its first point whatever it showed (so the stage is exercised)
     chosen = [(name, p["point"]) for name, p in sorted(screen.items()) if reproduces(p)]
-    if args.quick and not chosen:
-        chosen = [pts[0]]
+    if not chosen:  # the closest candidates, confirmed as such (the quick variant: its first point)
+        ranked = sorted(screen.items(), key=lambda kv: closeness(kv[1]), reverse=True)
+        chosen = [pts[0]] if args.quick else [(name, p["point"]) for name, p in ranked[:CLOSEST]]
     confirm: dict[str, Any] = {}
     if chosen:
         seed = args.seed + CONFIRM_SEED_OFFSET
