@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -20,6 +18,7 @@ from donuts_mj.execution.lattice import snap_module
 from donuts_mj.execution.pulses import facing_sep, move_pulses
 from donuts_mj.magnets.law import NORTH, OFF, SOUTH
 from donuts_mj.primitives.schedules import gear
+from donuts_mj.recording.rrd import run_rerun
 from planners.plan import PlanResult, plan_to_json
 from planners.scenarios import Scenario, ts1
 from planners.world import CCW, CW, Move
@@ -141,13 +140,8 @@ def test_execute_short_plan_end_to_end(tmp_path: Path) -> None:
     report = (tmp_path / "execution_report.md").read_text()  # the short report beside the log
     assert f"{s['moves_achieved']} achieved" in report and "| move type |" in report
     assert (tmp_path / "execution_report_paths.png").stat().st_size > 1000
-    if (
-        rrd is not None
-        and shutil.which("rerun")
-        or (rrd is not None and (Path(sys.executable).parent / "rerun").exists())
-    ):
-        exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
-        v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+    if rrd is not None:
+        v = run_rerun("rrd", "verify", str(rrd), capture_output=True, text=True, timeout=60)
         assert v.returncode == 0, v.stderr
 
 
@@ -316,10 +310,8 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig) -> None:
         assert rc == 130
         assert doc["summary"]["status"] == "interrupted"
         if rrd is not None:
-            exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
-            if os.path.exists(exe):
-                v = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
-                assert v.returncode == 0, v.stderr
+            v = run_rerun("rrd", "verify", str(rrd), capture_output=True, text=True, timeout=60)
+            assert v.returncode == 0, v.stderr
     else:
         assert rc == -signal.SIGKILL
         assert doc["summary"]["status"] == "running"

@@ -24,7 +24,7 @@ from donuts_mj.model.collective import Layout, build_collective  # noqa: E402
 from donuts_mj.model.params import load_profile  # noqa: E402
 from donuts_mj.recording import rerun_log as recmod  # noqa: E402
 from donuts_mj.recording.rerun_log import Recording  # noqa: E402
-from donuts_mj.recording.rrd import repair_rrd, rerun_executable, rrd_summary, rrd_video_samples  # noqa: E402
+from donuts_mj.recording.rrd import repair_rrd, rrd_summary, rrd_video_samples, run_rerun  # noqa: E402
 from donuts_mj.sim import Simulation  # noqa: E402
 from planners.scenarios import Scenario  # noqa: E402
 
@@ -86,7 +86,7 @@ def _mp4_frames(path: Path) -> int:
 
 
 def _rerun(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([rerun_executable(), *args], capture_output=True, text=True, timeout=60)
+    return run_rerun(*args, capture_output=True, text=True, timeout=60)  # analytics off, not in HOME
 
 
 def test_recording_round_trip(tmp_path: Path) -> None:
@@ -317,3 +317,79 @@ def test_partial_simulations_map_onto_the_collective(tmp_path: Path) -> None:
     rows = rrd_summary(rrd)
     assert rows["/world/modules/rings"] == 2
     assert any(e.startswith("/world/paths/actual/modules/m02") for e in rows)
+
+
+# ------------------------------------------------------------------- issue 34: compaction, analytics
+def _record(rrd: Path, calls: int = 100, compact: bool = True) -> Recording:
+    """A recording with a text event (an explicit flush: many small chunks) every 4 states."""
+    sim = _make_sim()
+    with Recording(rrd, compact=compact) as rec:
+        rec.log_scene(_scenario(), PLAN)
+        for k in range(calls):
+            sim.step(5)
+            rec.log_sim(sim, move_index=k // 4)
+            if k % 4 == 0:
+                rec.log_event(f"move {k // 4} started")
+    return rec
+
+
+def test_close_compacts_the_rrd(tmp_path: Path) -> None:
+    raw = _record(tmp_path / "raw.rrd", compact=False)
+    assert raw.compaction is None
+    stats = _rerun("rrd", "stats", str(tmp_path / "raw.rrd"))
+    assert stats.returncode == 0 and "unoptimized" in stats.stdout + stats.stderr  # the file sink's own
+
+    rec = _record(tmp_path / "run.rrd")
+    c = rec.compaction
+    assert c is not None and c["chunks_after"] * 4 <= c["chunks_before"], c
+    assert c["bytes_after"] < c["bytes_before"], c
+    assert c["bytes_after"] == (tmp_path / "run.rrd").stat().st_size
+    stats = _rerun("rrd", "stats", str(tmp_path / "run.rrd"))
+    assert stats.returncode == 0 and "unoptimized" not in stats.stdout + stats.stderr
+    assert _rerun("rrd", "verify", str(tmp_path / "run.rrd")).returncode == 0
+    assert rrd_summary(tmp_path / "run.rrd") == rrd_summary(tmp_path / "raw.rrd")  # the same rows
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+_NO_HOME = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, {tests!r})
+    from test_recording import _record
+    from donuts_mj.recording.rrd import repair_rrd, run_rerun
+
+    rrd = Path({rrd!r})
+    assert _record(rrd, calls=8).compaction is not None  # the close ran rerun's CLI
+    repair_rrd(rrd)
+    assert run_rerun("rrd", "verify", str(rrd), capture_output=True).returncode == 0
+""")
+
+
+def test_recording_writes_no_analytics_into_home(tmp_path: Path) -> None:
+    """rerun's CLI (compaction, repair, verify) keeps its analytics files out of the user's home."""
+    import json
+
+    home, tmp = tmp_path / "home", tmp_path / "tmp"
+    home.mkdir()
+    tmp.mkdir()
+    script = tmp_path / "no_home.py"
+    script.write_text(_NO_HOME.format(tests=str(Path(__file__).parent), rrd=str(tmp_path / "r.rrd")))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("XDG_") and k != "DONUTS_RERUN_ANALYTICS"}
+    env.update(HOME=str(home), TMPDIR=str(tmp))
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert [str(p.relative_to(home)) for p in home.rglob("*")] == []
+    config = list(tmp.glob("donuts-rerun-*/config/rerun/analytics.json"))  # rerun's, in our own folder
+    assert len(config) == 1 and json.loads(config[0].read_text())["analytics_enabled"] is False
+
+
+def test_analytics_opt_in_gives_rerun_the_users_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    from donuts_mj.recording import rrd as rrdmod
+
+    monkeypatch.setenv("HOME", "/home/someone")
+    monkeypatch.setenv("DONUTS_RERUN_ANALYTICS", "1")
+    assert rrdmod.analytics_opted_in() and rrdmod.rerun_env()["HOME"] == "/home/someone"
+    monkeypatch.setenv("DONUTS_RERUN_ANALYTICS", "0")
+    env = rrdmod.rerun_env()
+    assert not rrdmod.analytics_opted_in() and env["HOME"] == str(rrdmod.rerun_private_home())
+    assert env["XDG_CONFIG_HOME"].startswith(env["HOME"]) and env["XDG_DATA_HOME"].startswith(env["HOME"])

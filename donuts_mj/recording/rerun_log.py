@@ -21,6 +21,12 @@ at most ``flush_every_s`` of wall time apart). A run killed with SIGKILL therefo
 is fragmented (``movflags=frag_keyframe+empty_moov``), so even a killed run leaves a playable MP4
 up to its last keyframe (one every ``2 * fps`` frames).
 
+Compaction: the file sink writes many small chunks; :meth:`Recording.close` then compacts the
+file in place with ``rerun rrd optimize`` (:func:`~donuts_mj.recording.rrd.compact_rrd`, written
+beside it and renamed over it) and keeps the chunk counts and sizes in :attr:`Recording.compaction`.
+rerun's CLI runs with its analytics off and its files in a private folder, never the user's home
+(see :mod:`donuts_mj.recording.rrd`).
+
 Rendering: without a display the renderer uses EGL (``donuts_mj.recording.video.ensure_headless_gl``,
 called when the first frame is rendered), which works with or without a GPU; set ``MUJOCO_GL``
 yourself to choose another backend (``osmesa``).
@@ -30,6 +36,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import sys
 import time as _time
 import weakref
 from collections.abc import Sequence
@@ -43,7 +50,7 @@ import rerun.blueprint as rrb
 
 from donuts_mj.model.params import N_CONNECTORS
 from donuts_mj.model.readback import module_centres_m, module_orientations_rad
-from donuts_mj.recording.rrd import E_VIDEO
+from donuts_mj.recording.rrd import E_VIDEO, compact_rrd
 from donuts_mj.recording.video import H264Encoder, ensure_headless_gl
 
 if TYPE_CHECKING:
@@ -197,6 +204,9 @@ class Recording:
             rerun video stream uses ``sim_time`` as its timestamps.
         force_scale_m_per_N: length of the magnet force arrows (m per N).
         flush_every_s: wall-time seconds between explicit flushes of the file sink.
+        compact: compact the ``.rrd`` when it is closed (:func:`~donuts_mj.recording.rrd.compact_rrd`,
+            ``rerun rrd optimize``); :attr:`compaction` then holds the chunk counts and sizes before
+            and after. A compaction that fails leaves the file as written, with a warning.
     """
 
     def __init__(
@@ -211,6 +221,7 @@ class Recording:
         fps: float = 10.0,
         force_scale_m_per_N: float = FORCE_SCALE_M_PER_N,
         flush_every_s: float = 1.0,
+        compact: bool = True,
     ) -> None:
         self.rrd_path = Path(rrd_path) if rrd_path is not None else None
         self.video_path = Path(video_path) if video_path is not None else None
@@ -222,6 +233,8 @@ class Recording:
         self.width, self.height, self.fps = int(width), int(height), float(fps)
         self.force_scale = float(force_scale_m_per_N)
         self.flush_every_s = float(flush_every_s)
+        self.compact = bool(compact)
+        self.compaction: dict[str, int] | None = None  # set by close() when the .rrd was compacted
         self.frames = 0  # frames rendered (= video samples logged = MP4 frames)
         self.calls = 0  # log_sim calls
         self._closed = False
@@ -796,6 +809,13 @@ class Recording:
                     self.rec.disconnect()  # finishes the file sink: writes the footer
                 except Exception as e:  # noqa: BLE001
                     errors.append(e)
+                if self.compact and not errors and self.rrd_path is not None:
+                    try:
+                        self.compaction = compact_rrd(self.rrd_path)
+                    except Exception as e:  # noqa: BLE001 - the file as written is still a recording
+                        why = getattr(e, "stderr", None) or e
+                        why = " ".join(str(why.decode() if isinstance(why, bytes) else why).split())[-300:]
+                        print(f"warning: {self.rrd_path} was not compacted ({why})", file=sys.stderr)
             self._closed = True
             try:
                 atexit.unregister(self._atexit)
