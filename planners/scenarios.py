@@ -508,7 +508,7 @@ def make_scenario(kind_or_path: str, n: int | None = None, seed: int = 0, densit
         }[kind]()
         return sc.validate()
     if n is not None:
-        raise ScenarioError("--modules applies to ts1|ts2|ts3 only, not to a scenario file")
+        raise ScenarioError("--modules applies to ts1|ts2|ts3|ts4 only, not to a scenario file")
     return load_scenario(kind_or_path)
 
 

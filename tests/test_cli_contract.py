@@ -205,6 +205,33 @@ def test_every_experiment_option_is_typed_and_shows_its_default(name, monkeypatc
         assert out[0].default == Path("out") / name
 
 
+def test_calibrates_one_line_help_names_every_calibration():
+    from donuts_mj.calibrate import NAMES
+
+    assert [n for n in NAMES if n not in COMMANDS["calibrate"][1]] == []  # issue 34: bench was missing
+
+
+_KINDS_LISTED = re.compile(r"ts1\W{1,2}ts2\W{1,2}ts3(\W{1,2}ts4)?")
+
+
+def _scenario_lists_without_ts4(text: str) -> list[str]:
+    return [m.group(0) for m in _KINDS_LISTED.finditer(text) if not m.group(1)]
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_scenario_list_in_the_help_names_ts4(name):
+    """A list of the generated scenarios names all of them (SCENARIO_KINDS; issue 34)."""
+    from planners.scenarios import SCENARIO_KINDS
+
+    assert SCENARIO_KINDS == ("ts1", "ts2", "ts3", "ts4")
+    helps = " ".join(a.help or "" for a in command_parser(name)._actions)
+    assert _scenario_lists_without_ts4(helps) == []
+
+
+def test_every_scenario_list_in_the_readme_names_ts4():
+    assert _scenario_lists_without_ts4((REPO / "README.md").read_text()) == []
+
+
 # --------------------------------------------------------------------------- part 3: one clear line
 BAD = [
     # NaN / inf / out-of-range numbers on the command line

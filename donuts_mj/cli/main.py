@@ -22,7 +22,10 @@ from donuts_core.errors import DonutsError
 # command name -> (module under donuts_mj.cli.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("plan", "plan a scenario with one of the paper's planners and write a plan JSON"),
-    "calibrate": ("calibrate", "run a calibration experiment (stiffness, magnet, charges)"),
+    "calibrate": (
+        "calibrate",
+        "run a calibration experiment (stiffness, magnet, charges) or the fit to the bench (bench)",
+    ),
     "model": ("model", "export the compiled MJCF of a collective (modules, table, obstacles) for MuJoCo's viewer"),
     "primitive": ("primitive", "run a motion primitive physically (Monte Carlo) and classify the outcomes"),
     "tune": ("tune", "search SEP, friction and schedule parameters for reliable gear-like motion"),

@@ -1,11 +1,11 @@
 """donuts model: export the compiled MJCF of a collective, to open in MuJoCo's viewer or other tools.
 
-    donuts model (--modules N | --scenario ts1|ts2|ts3|FILE.json) [--modules N] [--seed S] \
+    donuts model (--modules N | --scenario ts1|ts2|ts3|ts4|FILE.json) [--modules N] [--seed S] \
         [--profile P] [--set NAME=VALUE ...] --out model.xml [--force]
 
 ``--modules N`` alone builds N modules in the paper's double row (TS1's start layout, no goal);
 with ``--scenario`` the scenario's modules, obstacles and goal (``--modules`` then sets N for
-ts1/ts2/ts3). The file is the model the simulator steps (every module, the table, obstacles),
+ts1/ts2/ts3/ts4). The file is the model the simulator steps (every module, the table, obstacles),
 written by ``MjSpec.to_xml`` after a successful compile; view it with
 ``python -m mujoco.viewer --mjcf model.xml``.
 """
@@ -20,16 +20,16 @@ from donuts_core.errors import DonutsError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default=None, help="ts1, ts2, ts3 or a scenario JSON file (default: none)")
+    p.add_argument("--scenario", default=None, help="ts1, ts2, ts3, ts4 or a scenario JSON file (default: none)")
     p.add_argument(
         "--modules",
         type=model_module_count,
         default=None,
         metavar="N",
         help=f"number of modules (2-{MAX_MODEL_MODULES}, more compiles for minutes): alone, "
-        "N modules in a double row; with --scenario ts1|ts2|ts3, its size (default 10)",
+        "N modules in a double row; with --scenario ts1|ts2|ts3|ts4, its size (default 10)",
     )
-    p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3 generator")
+    p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="seed of the ts2/ts3/ts4 generator")
     p.add_argument("--profile", type=profile_name, default="nominal", help="nominal | a shipped profile | FILE.toml")
     p.add_argument(
         "--set",
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from planners.scenarios import double_row, make_scenario
 
     if args.scenario is None and args.modules is None:
-        raise DonutsError("give --modules N or --scenario ts1|ts2|ts3|FILE.json")
+        raise DonutsError("give --modules N or --scenario ts1|ts2|ts3|ts4|FILE.json")
     check_writable(args.out, "--out", force=bool(args.force))
     profile = load_profile(args.profile)
     sets = parse_sets(args.set)

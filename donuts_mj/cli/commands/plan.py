@@ -44,7 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--scenario", required=True, help="ts1, ts2, ts3, ts4 (clutter, density 0.05) or a scenario JSON file"
     )
-    p.add_argument("--modules", type=module_count, default=None, help="number of modules for ts1/ts2/ts3 (default 10)")
+    p.add_argument(
+        "--modules", type=module_count, default=None, help="number of modules for ts1/ts2/ts3/ts4 (default 10)"
+    )
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")
     p.add_argument("--out", required=True, type=Path, help="plan JSON to write")
