@@ -231,3 +231,75 @@ def test_mujoco_warnings_never_write_a_log_into_the_working_directory(tmp_path):
     assert "Nan, Inf or huge value" in r.stdout + r.stderr  # the warning was raised ...
     assert not (work / "MUJOCO_LOG.TXT").exists()  # ... and not written where the user stands
     assert "Nan, Inf or huge value" in log.read_text()
+
+
+# ------------------------------------------------------------------ the run report and its summary
+def _plan_file(tmp_path):
+    from planners.plan import plan_to_json
+    from planners.registry import get_planner
+    from planners.scenarios import make_scenario
+
+    sc = make_scenario("ts1", 4, 0)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan_to_json(sc, get_planner("faf1")(sc, seed=0, max_moves=3))))
+    return path
+
+
+def test_an_execution_stopped_before_its_first_move_counts_its_wall_time(tmp_path, monkeypatch):
+    """An interrupted execution's summary said "0.0 s wall": the wall time began after the set-up."""
+    import donuts_mj.execution.run as runmod
+
+    load = runmod.load_inputs
+
+    def slow_load(*a, **kw):
+        time.sleep(0.3)  # as loading and validating a large plan takes time
+        return load(*a, **kw)
+
+    monkeypatch.setattr(runmod, "load_inputs", slow_load)
+    out = tmp_path / "x.json"
+    doc = runmod.execute_plan(_plan_file(tmp_path), out, stop=lambda: True, report_name="x_report")
+    s = doc["summary"]
+    assert s["status"] == "interrupted" and s["moves_executed"] == 0
+    assert s["wall_time_s"] >= 0.3
+    assert json.loads(out.read_text())["summary"]["wall_time_s"] == s["wall_time_s"]
+    report = (tmp_path / "x_report.md").read_text()
+    assert " 0.0 s wall" not in report and re.search(r"\d+\.\d s wall", report)
+    assert "status **interrupted**." in report and "(-)" not in report
+
+
+def test_the_report_explains_a_stop_and_shows_no_placeholder(tmp_path):
+    """The run report showed "status complete (-)": the parenthesis is the reason a run stopped."""
+    from donuts_mj.execution.report import write_report
+
+    plan = json.loads(_plan_file(tmp_path).read_text())
+    summary = {
+        "status": "complete",
+        "moves_planned": 3,
+        "moves_executed": 3,
+        "moves_achieved": 3,
+        "fraction_achieved": 1.0,
+        "outcomes": {"success": 3},
+        "retries": 0,
+        "recoveries": 0,
+        "replans": 0,
+        "final_com_distance_R": 7.0,
+        "convergence_radius_R": 2.0,
+        "goal_reached": False,
+        "total_charges": 10,
+        "total_energy_J": 3.4,
+        "sim_time_s": 3.0,
+        "wall_time_s": 2.0,
+        "error": None,
+    }
+    doc = {
+        "plan": {"planner": "faf1", "scenario": "ts1-n4"},
+        "profile": "gear-tuned",
+        "primitive": {"name": "gear"},
+        "summary": summary,
+        "moves": [],
+        "final": {"centres_R": plan["centers"][-1]},
+    }
+    text = write_report(doc, plan, tmp_path).read_text()
+    assert "status **complete**." in text and "(-)" not in text
+    summary.update(status="gave_up", error="move cap 50 reached")
+    assert "status **gave_up** (move cap 50 reached)." in write_report(doc, plan, tmp_path).read_text()

@@ -314,6 +314,9 @@ class Executor:
         on_record: called with (executor, record) after every move record (write execution.json);
             record is None when the run's state changed without a new move record.
         should_stop: polled during physics; True ends the run ("interrupted").
+        wall_start: the ``time.perf_counter()`` the run's wall time counts from (default: now);
+            :func:`~donuts_mj.execution.run.execute_plan` passes its own start, so that the
+            summary's ``wall_time_s`` covers loading the inputs and the set-up too.
     """
 
     def __init__(
@@ -330,6 +333,7 @@ class Executor:
         on_record: Callable[[Executor, dict | None], None] | None = None,
         should_stop: Callable[[], bool] | None = None,
         meta: Mapping[str, Any] | None = None,
+        wall_start: float | None = None,
     ) -> None:
         self.scenario = scenario
         self.plan_moves = list(moves)
@@ -357,8 +361,8 @@ class Executor:
         self.failed: dict[bytes, set[Move]] = {}  # state_key -> moves that failed from that state
         self.status = "pending"
         self.error = ""
-        self.wall_start = time.perf_counter()
-        self.wall_s = 0.0
+        self.wall_start = time.perf_counter() if wall_start is None else float(wall_start)
+        self.wall_s = time.perf_counter() - self.wall_start
         self.sim_s = 0.0
         self.radius = float(self.plan.get("params", {}).get("convergence_radius", CONVERGENCE_RADIUS))
         self._plan_converged = bool(self.plan.get("converged", True))  # of the plan executed now (re-plans update it)

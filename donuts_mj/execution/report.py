@@ -98,12 +98,12 @@ def write_report(
     s = execution["summary"]
     figure = _figure(execution, plan, folder / f"{name}_paths.png")
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(s["outcomes"].items(), key=lambda kv: -kv[1])) or "-"
-    stop = s.get("error") or "-"
+    stop = f" ({s['error']})" if s.get("error") else ""  # why the run stopped, when it says
     lines = [
         f"# Execution of {execution['plan']['planner']} on {execution['plan']['scenario']}",
         "",
-        f"Profile `{execution['profile']}`, primitive `{execution['primitive']['name']}`; status **{s['status']}**"
-        f" ({stop}).",
+        f"Profile `{execution['profile']}`, primitive `{execution['primitive']['name']}`;"
+        f" status **{s['status']}**{stop}.",
         "",
         f"* moves: {s['moves_executed']} executed of {s['moves_planned']} planned, **{s['moves_achieved']} achieved"
         f" ({0 if s['fraction_achieved'] is None else 100 * s['fraction_achieved']:.0f} %)**; {s['retries']} retries,"

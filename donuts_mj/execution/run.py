@@ -201,6 +201,7 @@ def execute_plan(
     (``donuts_mj.execution.report``)."""
     from donuts_mj.execution.executor import Executor, ExecutorSettings
 
+    t0 = time.perf_counter()  # the summary's wall time counts from here (an early stop is not 0 s)
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides, primitive)
     check_outputs(Path(out), rrd, video, report_name)
@@ -236,6 +237,7 @@ def execute_plan(
             on_record=write,
             should_stop=stop,
             meta=info,
+            wall_start=t0,
         )
         atomic_write_json(out, ex.document())  # valid from the start
         try:
