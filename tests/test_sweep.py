@@ -279,3 +279,23 @@ def test_threads_give_the_inline_results(tmp_path):
     assert threaded.summary.backend == "threads x2 in this process"
     with pytest.raises(DonutsError, match="threads must be >= 1"):
         Sweep(synthetic_trial, params, tmp_path / "zero", name="t", sweep_seed=3).run(RunnerOptions(threads=0, **QUIET))
+
+
+def test_the_manifest_names_the_trial_function_never_an_object_address(tmp_path):
+    """Issue 34: a callable object (the batched Monte Carlo's trial) was recorded as
+    ``<... object at 0x...>``; a partial likewise."""
+    import functools
+    import re as _re
+
+    from donuts_core.sweep.runner import function_name
+    from donuts_mj.primitives.montecarlo import BatchedTrial
+
+    assert function_name(synthetic_trial) == "donuts_core.sweep.runner.synthetic_trial"
+    assert function_name(BatchedTrial()) == "donuts_mj.primitives.montecarlo.BatchedTrial"
+    assert function_name(functools.partial(synthetic_trial)) == (
+        "functools.partial(donuts_core.sweep.runner.synthetic_trial)"
+    )
+    Sweep(BatchedTrial(), [], tmp_path, name="b").run(RunnerOptions(workers=0, **QUIET))
+    recorded = json.loads((tmp_path / "b.manifest.json").read_text())["function"]
+    assert recorded == "donuts_mj.primitives.montecarlo.BatchedTrial"
+    assert not _re.search(r"0x[0-9a-f]+|object at", recorded)

@@ -137,6 +137,26 @@ class SweepRun:
         return [r for r in self.results if not r.ok]
 
 
+def function_name(fn: Any) -> str:
+    """The importable name of a trial function, for the manifest: ``module.qualname``.
+
+    A callable object is named by its class, a ``functools.partial`` by the function it wraps, and
+    a function of the script run as ``__main__`` (``python -m experiments.NAME``) by that module's
+    real name; never an object's address (the field held ``<... object at 0x...>`` for a callable
+    object before).
+    """
+    import functools
+
+    if isinstance(fn, functools.partial):
+        return f"functools.partial({function_name(fn.func)})"
+    target = fn if hasattr(fn, "__qualname__") else type(fn)
+    module = getattr(target, "__module__", None) or "?"
+    if module == "__main__":
+        spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+        module = getattr(spec, "name", None) or module
+    return f"{module}.{getattr(target, '__qualname__', type(fn).__name__)}"
+
+
 def _check_name(name: str) -> str:
     if not name or any(c in name for c in "/\\\0") or name.startswith("."):
         raise DonutsError(f"sweep name {name!r} must be a plain file-name stem")
@@ -215,7 +235,6 @@ class Sweep:
         return h.hexdigest()
 
     def manifest(self) -> dict[str, Any]:
-        fn = self.fn
         return {
             "format_version": FORMAT_VERSION,
             "name": self.name,
@@ -223,7 +242,7 @@ class Sweep:
             "sweep_seed": self.sweep_seed,
             "settings": self.settings,
             "trials_hash": self.trials_hash(),
-            "function": f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}",
+            "function": function_name(self.fn),
             "store": self.store_path.name,
             "created": _now_iso(),
         }
