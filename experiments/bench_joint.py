@@ -35,7 +35,9 @@ Timestep 0.5 ms (as the wide box, which saw blow-ups at strong pulls at 1 ms); a
 still blows up is run again at half that. Writes OUT/bench_joint.json (every trial, every
 point's rates) and OUT/bench_joint.md (the table of points by finding, the points that reproduce
 the bench, the region where each finding holds). ``--quick``: 2 points, 1 trial, no fine box, 2
-confirmation trials.
+confirmation trials. ``--step``: the structural candidate "pulse-by-pulse actuation" (issue 29
+section 2): each capacitor discharge changes the level as a step at its end (the bank's RC time,
+a few ms, is shorter than a step of the study), not as a ramp over the 75 ms.
 """
 
 from __future__ import annotations
@@ -89,9 +91,13 @@ def conditions() -> dict[str, dict[str, Any]]:
     return out
 
 
-def trial_list(profile: str, pts: list[tuple[str, dict[str, float]]], trials: int, seed: int) -> list[dict[str, Any]]:
-    """One trial per (named) point, condition and seed ``seed + k`` (the same seeds at every point)."""
+def trial_list(
+    profile: str, pts: list[tuple[str, dict[str, float]]], trials: int, seed: int, step: bool = False
+) -> list[dict[str, Any]]:
+    """One trial per (named) point, condition and seed ``seed + k`` (the same seeds at every point);
+    ``step``: every pulse changes the level as a step (pulse-by-pulse actuation), not a ramp."""
     plist = []
+    shape = {"ramp": False} if step else {}
     for label, pt in pts:
         for name, cond in conditions().items():
             c = dict(cond)
@@ -106,6 +112,7 @@ def trial_list(profile: str, pts: list[tuple[str, dict[str, float]]], trials: in
                         "point": label,
                         "finding": name,
                         "set.numerics.timestep_s": TIMESTEP_S,
+                        **shape,
                         "mc_seed": seed + k,
                     }
                 )
@@ -184,10 +191,13 @@ def regions(pts: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def report(profile: str, screen: dict[str, Any], confirm: dict[str, Any], reg: dict[str, Any]) -> str:
+def report(
+    profile: str, screen: dict[str, Any], confirm: dict[str, Any], reg: dict[str, Any], step: bool = False
+) -> str:
     names = list(conditions())
+    pulses = ", pulses as steps" if step else ""
     lines = [
-        f"# The joint check (profile `{profile}`; gear-like variant `{GEAR_VARIANT}`, beside it "
+        f"# The joint check (profile `{profile}`{pulses}; gear-like variant `{GEAR_VARIANT}`, beside it "
         f"{', '.join(BESIDE) or '-'}; load {LOAD_N:g} N)",
         "",
         "## Screened points: successes / trials per finding",
@@ -256,11 +266,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--confirm", type=positive_int, default=50, help="fresh-seed trials per finding at a confirmed point"
     )
+    parser.add_argument(
+        "--step",
+        action="store_true",
+        help="pulse-by-pulse actuation: each discharge changes the level as a step (default: ramped over 75 ms)",
+    )
     args = parse_study_args(parser, argv)
     n, trials, fine, confirm_n = (2, 1, 0, 2) if args.quick else (args.points, args.trials, args.fine, args.confirm)
     args.out.mkdir(parents=True, exist_ok=True)
     pts = [(f"w{i:03d}", pt) for i, pt in enumerate(points(n, args.seed))]
-    rows = run_trials(joint_trial, trial_list(args.profile, pts, trials, args.seed), "bench_joint_screen", args=args)
+    rows = run_trials(
+        joint_trial, trial_list(args.profile, pts, trials, args.seed, args.step), "bench_joint_screen", args=args
+    )
     screen = rates(rows)
     centres = [p["point"] for p in screen.values() if p["findings"]["a"]["successes"] > 0]
     if fine and centres:
@@ -270,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
             for j, q in enumerate(fine_points(c, fine, args.seed + i))
         ]
         rows_f = run_trials(
-            joint_trial, trial_list(args.profile, extra, trials, args.seed), "bench_joint_fine", args=args
+            joint_trial, trial_list(args.profile, extra, trials, args.seed, args.step), "bench_joint_fine", args=args
         )
         rows += rows_f
         screen |= rates(rows_f)
@@ -282,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     if chosen:
         seed = args.seed + CONFIRM_SEED_OFFSET
         rows_c = run_trials(
-            joint_trial, trial_list(args.profile, chosen, confirm_n, seed), "bench_joint_confirm", args=args
+            joint_trial, trial_list(args.profile, chosen, confirm_n, seed, args.step), "bench_joint_confirm", args=args
         )
         rows += [r | {"stage": "confirm"} for r in rows_c]
         confirm = rates(rows_c)
@@ -294,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
             "gear_variant": GEAR_VARIANT,
             "beside": list(BESIDE),
             "load_N": LOAD_N,
+            "pulses": "steps" if args.step else "ramps",
             "thresholds": THRESHOLDS,
             "screen": screen,
             "confirm": confirm,
@@ -302,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
             "trials": rows,
         },
     )
-    text = report(args.profile, screen, confirm, reg)
+    text = report(args.profile, screen, confirm, reg, args.step)
     (args.out / "bench_joint.md").write_text(text, encoding="utf-8")
     print(text)
     return 0 if all(math.isfinite(p["findings"]["a"]["rate"]) for p in screen.values()) else 1

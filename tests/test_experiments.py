@@ -347,3 +347,5 @@ def test_bench_joint_quick(tmp_path: Path) -> None:
     confirm = [t for t in doc["trials"] if t.get("stage") == "confirm"]
     assert confirm and min(t["mc_seed"] for t in confirm) >= 6000 + CONFIRM_SEED_OFFSET
     assert "Points that reproduce the bench" in (tmp_path / "bench_joint.md").read_text()
+    stepped = trial_list("bench", [("p", pt)], 1, 7, step=True)
+    assert all(t["ramp"] is False for t in stepped) and all("ramp" not in t for t in plist)
