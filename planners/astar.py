@@ -131,6 +131,8 @@ def astar(
     step_cost: Callable[[Collective, Move], float] | None = None,
     avoid: AbstractSet[bytes] = frozenset(),
     deadline: float | None = None,
+    penalise: AbstractSet[bytes] = frozenset(),
+    penalty: float = 0.0,
 ) -> SearchResult:
     """A* from ``root`` until a generated child satisfies ``is_goal(centers)``.
 
@@ -151,7 +153,11 @@ def astar(
         avoid: configuration keys (:func:`config_key`) never entered (not in the paper: the tabu
             states of a live-locked run, issue 33); the root may be one of them.
         deadline: ``time.monotonic()`` after which the search stops as at its state cap (None:
-            no wall-time bound).
+            no wall-time bound). The clock is read after every generated child (avoided ones
+            too) and every expansion, so a search ends within one child's work of its deadline.
+        penalise: configuration keys that may be entered at ``penalty`` extra cost each (not in
+            the paper: tabu states as a penalty rather than a wall, the aspiration escape of a
+            live-locked run boxed in by its tabu states, issue 33).
 
     Returns the move sequence to the first goal child, or, if the search gives up, to the
     evaluated state closest to the goal (smallest COM distance + farthest-module distance, as the
@@ -198,10 +204,13 @@ def astar(
         raise ValueError(f"cap_on must be 'evaluated' or 'expanded', not {cap_on!r}")
     by_expansions = cap_on == "expanded"
 
-    def over_cap() -> bool:
+    def late() -> bool:
         if deadline is not None and time.monotonic() > deadline:
             timed_out[0] = True
-        return timed_out[0] or (expansions if by_expansions else evaluated) > state_cap
+        return timed_out[0]
+
+    def over_cap() -> bool:
+        return late() or (expansions if by_expansions else evaluated) > state_cap
 
     timed_out = [False]
 
@@ -222,7 +231,11 @@ def astar(
             g = entry.g + 1 if step_cost is None else entry.g + step_cost(state, mv)
             ck = config_key(child_centers)
             if ck in avoid:
+                if late():
+                    break
                 continue
+            if penalty and ck in penalise:
+                g += penalty
             if best_g.get(ck, g + 1) <= g:
                 if over_cap():
                     break
