@@ -270,6 +270,8 @@ class _Stats:
     """Tabu mode: local searches made to leave a live-lock cycle (:func:`_tabu_escape`)."""
     tabu_stops: int = 0
     """Tabu mode: legs stopped because their next move would enter a tabu configuration."""
+    aspiration_escapes: int = 0
+    """Tabu mode: aspiration searches (through tabu states, :func:`_tabu_escape`) made."""
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -297,7 +299,11 @@ class _Run:
     escape_mark: int = -1
     """Recovery: the move index at which the last search escape started."""
     escape_times: list[float] = field(default_factory=list)
-    """Wall time of each escape (tabu or search escape), seconds: ``PlanResult.timing``, not stats."""
+    """Wall time of each escape (a live-lock escape with all its searches, or a jam's search
+    escape), seconds: ``PlanResult.timing``, not stats."""
+    aspiration_misses: int = 0
+    """Tabu mode: aspiration searches of this run that found nothing (each doubles the next one's
+    state bound, :func:`_tabu_escape`)."""
 
     @property
     def col(self) -> Collective:
@@ -439,6 +445,17 @@ at most this) plans toward a goal ``1 + k`` look-ahead steps beyond the brightes
 out at each cycle (paper 5.2's controller with our live-lock escape)."""
 
 
+ESCAPE_MARGIN_S: float = 0.1
+"""Tabu mode: the searches of one live-lock escape end this long before ``watch.escape_s`` is up,
+leaving the time to make the found moves and finish the expansion in flight (measured overshoot
+of a 1.95 s bound: up to 63 ms on the loaded 2-core machine, issue 33)."""
+
+
+def _escape_bound(watch: WatchParams) -> float:
+    """Seconds the searches of one escape may take: ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S`."""
+    return max(watch.escape_s - ESCAPE_MARGIN_S, 0.5 * watch.escape_s)
+
+
 def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     """Recovery: leave a cycle or a jam with one planning step of the A*-based controller (5.2).
 
@@ -472,7 +489,7 @@ def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     mon = run.monitor
     avoid = mon.tabu if mon.params.tabu else frozenset()
     if deadline is None:
-        deadline = mon.deadline(mon.params.escape_s if mon.params.tabu else None)
+        deadline = mon.deadline(_escape_bound(mon.params) if mon.params.tabu else None)
     res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap, avoid=avoid, deadline=deadline)
     if not res.moves:
         res = plan_step(
@@ -492,11 +509,24 @@ def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     return made
 
 
-def _follow(run: _Run, moves: list[Move]) -> int:
-    """Make ``moves`` while each is legal and enters no tabu configuration; the number made."""
+def _follow(run: _Run, moves: list[Move], through_tabu: bool = False) -> int:
+    """Make ``moves`` while each is legal and enters no tabu configuration; the number made.
+
+    ``through_tabu`` (an aspiration escape, :func:`_tabu_escape`): tabu configurations may be
+    entered, but none visited ``watch.visit_bound`` times."""
     made = 0
+    worn = run.monitor.worn_out() if through_tabu else set()
     for mv in moves:
-        if run.out_of_moves() or run.done() or run.col.block_reason(mv) is not None or run.tabu_hit(mv):
+        if run.out_of_moves() or run.done() or run.col.block_reason(mv) is not None:
+            break
+        if through_tabu:
+            from .astar import config_key
+
+            child = run.col.centers.copy()
+            child[mv.module] = run.col.projected_center(mv)
+            if config_key(child) in worn:
+                break
+        elif run.tabu_hit(mv):
             break
         run.record(mv)
         made += 1
@@ -510,46 +540,73 @@ def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) ->
     with h = C h1 toward the goal, C = 0.7 as the controller of 5.2), never entering a tabu
     configuration, for one whose COM is ``watch.min_gain_R`` closer to the goal than ``cycle_best``
     (the cycle's closest) or within the convergence radius; bounded by ``watch.escape_states``
-    evaluated states and ``watch.escape_s`` seconds. Its moves (or those toward the best
-    configuration it found) are made; if it found none, the one non-tabu move that brings the COM
-    closest is. Returns the ``gave_up`` text when the search exhausted every configuration
-    reachable outside the tabu set (none passes, so the cycle cannot be left for the better) or
-    no module has a non-tabu move; else None.
+    evaluated states and the escape's deadline. When that search finds none (the tabu states box
+    the run in), an *aspiration* search follows (not in the paper; tabu search's aspiration
+    criterion): the same A*, but tabu configurations may be passed at ``watch.tabu_penalty`` extra
+    moves each (a penalty, not a wall), none visited ``watch.visit_bound`` times, to a non-tabu
+    configuration passing the same test; its state bound doubles with each aspiration search of
+    the run that found nothing, up to 8 times ``watch.escape_states``. The moves of the search that
+    found one (or those toward the best configuration the first search found) are made; if there
+    are none, the one non-tabu move that brings the COM closest is. Returns the ``gave_up`` text
+    when both searches exhausted every configuration within their reach (none passes, so the cycle
+    cannot be left for the better) or no module has a move; else None.
     """
-    from .astar import astar
+    from .astar import astar, config_key
     from .astar_controller import DEFAULT_C
 
-    t0 = time.monotonic()
     col, mon, goal = run.col, run.monitor, run.goal
     p = mon.params
     want = max(cycle_best - p.min_gain_R, run.radius)
+    end = mon.deadline(_escape_bound(p)) if deadline is None else deadline
+    heuristic = partial(h_com, scale=DEFAULT_C)
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - goal))) <= want
 
-    res = astar(
-        col.copy(),
-        goal,
-        partial(h_com, scale=DEFAULT_C),
-        is_goal,
-        state_cap=p.escape_states,
-        avoid=mon.tabu,
-        deadline=mon.deadline(p.escape_s) if deadline is None else deadline,
-    )
+    res = astar(col.copy(), goal, heuristic, is_goal, state_cap=p.escape_states, avoid=mon.tabu, deadline=end)
+    through = False
+    asp = None
+    if not res.found and p.aspiration > 0 and mon.tabu:
+        worn = mon.worn_out()
+
+        def aspires(centers: np.ndarray) -> bool:
+            return is_goal(centers) and config_key(centers) not in mon.tabu
+
+        cap = p.escape_states * 2 ** min(run.aspiration_misses, 3)
+        asp = astar(
+            col.copy(),
+            goal,
+            heuristic,
+            aspires,
+            state_cap=cap,
+            avoid=worn,
+            penalise=mon.tabu,
+            penalty=p.tabu_penalty,
+            deadline=end,
+        )
+        run.stats.aspiration_escapes += 1
+        if asp.found:
+            res, through = asp, True
+        else:
+            run.aspiration_misses += 1
     moves = res.moves
     if not moves:
         options = [mv for mv in col.legal_moves() if not run.tabu_hit(mv)]
         if options:
             moves = [min(options, key=lambda mv: com_distance(col.after(mv, check=False), goal))]
     run.stats.tabu_escapes += 1
-    made = _follow(run, moves)
+    made = _follow(run, moves, through_tabu=through)
     run.stats.escape_moves += made
-    run.escape_times.append(time.monotonic() - t0)
-    if not res.found and res.reason is not None and res.reason.startswith("search exhausted"):
+
+    def exhausted(r: Any) -> bool:
+        return r is not None and not r.found and r.reason is not None and r.reason.startswith("search exhausted")
+
+    if exhausted(res) and (asp is None or exhausted(asp)):
+        within = "" if asp is None else f" or through them (each at most {p.visit_bound} times)"
         return stop_reason(
             "live-lock",
             f"a complete local search of the {res.evaluated_states} configurations reachable outside "
-            f"{len(mon.tabu)} tabu ones finds none {p.min_gain_R:g} R closer than the cycle's best "
+            f"{len(mon.tabu)} tabu ones{within} finds none {p.min_gain_R:g} R closer than the cycle's best "
             f"({cycle_best:.2f} R)",
         )
     if made == 0:
@@ -576,11 +633,19 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
         run.monitor.add_tabu(states)
         holds.cycling |= {mv.module for mv in run.trace.moves[lo - 1 : cyc.at_move]}
         holds.cycling_since = len(run.trace.moves)
-        end = run.monitor.deadline(watch.escape_s)  # one bound for both searches of this escape
-        if lead is not None and _search_escape(run, lead(), end):
-            return None  # recovery's escalating search escape, now outside the tabu set
+        # One wall-time bound for every search of this escape, ending ESCAPE_MARGIN_S early so
+        # that the escape, moves made and bookkeeping included, keeps within watch.escape_s.
+        t0, first = time.monotonic(), len(run.escape_times)
+        end = run.monitor.deadline(_escape_bound(watch))
         best = min(float(np.hypot(*(c.mean(axis=0) - run.goal))) for c in states)
-        return _tabu_escape(run, best, end)
+        # The tabu escape (its aspiration search included) first: it seeks a configuration closer
+        # than the cycle's best; recovery's escalating search escape only if that finds none.
+        out = _tabu_escape(run, best, end)
+        if out is not None and lead is not None and _search_escape(run, lead(), end):
+            out = None
+        del run.escape_times[first:]  # the searches' own times: this escape counts as one
+        run.escape_times.append(time.monotonic() - t0)
+        return out
     if not run.monitor.escape_allowed():
         return run.monitor.livelock_reason()
     holds.cycling |= run.cycle_movers(cyc)
@@ -763,6 +828,16 @@ def plan_faf1(
                     stats.escape_moves += 1
                 holds.skip.clear()
                 continue
+        if pick is None and recover and watch.tabu and run.monitor.tabu:
+            # Boxed in by tabu states (no move outside them helps): the tabu escape's aspiration
+            # search may pass through them (issue 33); its gave_up text if even that finds nothing.
+            t0 = time.monotonic()
+            gave_up = _tabu_escape(run, com_distance(col, goal) + watch.min_gain_R)
+            run.escape_times.append(time.monotonic() - t0)
+            holds.skip.clear()
+            if gave_up is None:
+                continue
+            break
         if pick is None:
             tried = f", {run.monitor.escapes} escapes tried" if recover and run.monitor.escapes else ""
             gave_up = stop_reason(

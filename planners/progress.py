@@ -17,7 +17,13 @@ and stop with a reason rather than run silently into its move cap:
   counts are never reset, so no configuration is visited more than ``revisits`` times in a run
   and no reported cycle can be gone round again; the run needs no budget of escapes. It stops
   when the tabu set reaches ``max_tabu`` states or the run's wall time ``time_limit_s`` is used
-  up ("time limit"). ``livelock="escapes"`` is issue 16's rule (a budget of ``max_escapes``).
+  up ("time limit"). When the tabu states box the run in (the local search outside them is
+  exhausted or finds nothing), the escape may pass *through* tabu states at a cost
+  (``tabu_penalty`` moves each: tabu as a penalty, not a wall) to a non-tabu configuration that is
+  better than the cycle's best (the aspiration criterion of tabu search). Such passes are the only
+  way into a tabu state, and a state visited ``visit_bound`` = ``revisits + aspiration`` times is
+  never entered again, so that bound holds for every configuration of the run.
+  ``livelock="escapes"`` is issue 16's rule (a budget of ``max_escapes``).
 * :func:`stop_reason` formats the one-line ``gave_up`` text, with a leading category (see
   :data:`STOP_KINDS`) so that studies can count outcomes without parsing prose.
 """
@@ -76,6 +82,9 @@ class WatchParams:
         escape_states: evaluated states of one tabu escape search (its bound in states).
         escape_s: wall time of one tabu escape search (seconds).
         max_tabu: tabu states after which a run stops as "live-lock" (tabu mode).
+        aspiration: visits beyond ``revisits`` that aspiration escapes may make into a tabu state
+            (tabu mode; 0: tabu states are a wall). ``visit_bound`` is the sum.
+        tabu_penalty: extra cost, in moves, of each tabu state an aspiration escape passes.
         time_limit_s: wall time after which a run stops as "time limit" (0 = none; the published
             rules have none, so that the paper's figures do not depend on the machine).
     """
@@ -90,6 +99,8 @@ class WatchParams:
     escape_s: float = 2.0
     max_tabu: int = 20000
     time_limit_s: float = 30.0
+    aspiration: int = 2
+    tabu_penalty: float = 4.0
 
     def __post_init__(self) -> None:
         if self.revisits < 2:
@@ -102,6 +113,13 @@ class WatchParams:
             raise ValueError("escape_states and max_tabu must be positive")
         if not (self.escape_s > 0 and self.time_limit_s >= 0):
             raise ValueError("escape_s must be positive and time_limit_s non-negative")
+        if self.aspiration < 0 or not self.tabu_penalty >= 0:
+            raise ValueError("aspiration and tabu_penalty must be non-negative")
+
+    @property
+    def visit_bound(self) -> int:
+        """Tabu mode: the most visits any configuration of a run gets (``revisits + aspiration``)."""
+        return self.revisits + (self.aspiration if self.tabu else 0)
 
     @property
     def tabu(self) -> bool:
@@ -156,6 +174,8 @@ class RunMonitor:
     escapes: int = 0
     tabu: set[bytes] = field(default_factory=set)
     """Tabu mode: anonymous keys (:func:`planners.astar.config_key`) of the reported cycles' states."""
+    anon_visits: dict[bytes, int] = field(default_factory=dict)
+    """Tabu mode: visits per anonymous key (:func:`planners.astar.config_key`), for ``visit_bound``."""
     started: float = field(default_factory=time.monotonic)
     """When the run started (``time.monotonic``), for ``time_limit_s``."""
 
@@ -165,12 +185,20 @@ class RunMonitor:
         self.best_dist = min(self.best_dist, dist)
         if dist < self.anchor_dist - self.params.min_gain_R or not np.isfinite(self.anchor_dist):
             self.anchor_dist, self.best_at = dist, move_index  # progress: restart the stall clock
+        anon = None
+        if self.params.tabu:
+            from .astar import config_key
+
+            anon = config_key(centers)
+            self.anon_visits[anon] = self.anon_visits.get(anon, 0) + 1
         count = self.visits.get(key, 0) + 1
         period = move_index - self.last_seen.get(key, move_index)
         self.visits[key] = count
         self.last_seen[key] = move_index
         since = self.first_seen.setdefault(key, move_index)
         if count >= self.params.revisits:
+            if anon is not None and anon in self.tabu:
+                return None  # an aspiration escape passing a tabu state: that cycle was reported
             cyc = Cycle(move_index, period, since)
             self.cycles.append(cyc)
             if self.params.tabu:
@@ -208,6 +236,12 @@ class RunMonitor:
         from .astar import config_key
 
         self.tabu.update(config_key(c) for c in states)
+
+    def worn_out(self) -> set[bytes]:
+        """Tabu mode: configurations visited ``visit_bound`` times (never entered again, even by an
+        aspiration escape)."""
+        bound = self.params.visit_bound
+        return {k for k, v in self.anon_visits.items() if v >= bound}
 
     def is_tabu(self, centers: np.ndarray) -> bool:
         """Whether the configuration ``centers`` is tabu."""

@@ -366,4 +366,66 @@ def test_property_every_planner_legal_with_a_reason_and_bounded_visits(n, densit
     assert res.converged or stop_kind(res.gave_up) in STOP_KINDS, res.gave_up
     if not name.startswith("oracle"):
         visits = Counter(config_key(c) for c in res.centers)
-        assert not visits or max(visits.values()) <= WatchParams().revisits
+        assert not visits or max(visits.values()) <= WatchParams().visit_bound
+
+
+def test_astar_passes_penalised_states_it_may_not_avoid():
+    """planners.astar.astar (issue 33): configurations in ``avoid`` are a wall (the search is
+    exhausted when every child is one), those in ``penalise`` are entered at ``penalty`` extra."""
+    from functools import partial
+
+    from planners.astar import astar, config_key, h_com
+
+    col = ts1(4).collective()
+    goal = np.array([40.0, 0.0])
+    d0 = float(np.hypot(*(col.centers.mean(axis=0) - goal)))
+    kids = set()
+    for mv in col.legal_moves():
+        c = col.centers.copy()
+        c[mv.module] = col.projected_center(mv)
+        kids.add(config_key(c))
+
+    def is_goal(centers):
+        return float(np.hypot(*(centers.mean(axis=0) - goal))) <= d0 - 0.5 and config_key(centers) not in kids
+
+    walled = astar(col.copy(), goal, partial(h_com, scale=0.7), is_goal, state_cap=5000, avoid=kids)
+    assert not walled.found and walled.reason.startswith("search exhausted")
+    through = astar(col.copy(), goal, partial(h_com, scale=0.7), is_goal, state_cap=5000, penalise=kids, penalty=4.0)
+    assert through.found and len(through.moves) >= 2
+
+
+def test_tabu_escape_boxed_in_passes_through_tabu_states():
+    """Issue 33: when every move of the current configuration enters a tabu one, the search
+    outside the tabu set is exhausted; the aspiration search passes through tabu states (each at
+    most ``visit_bound`` times) to a better non-tabu configuration. With ``aspiration=0`` the run
+    stops as live-locked, as before."""
+    from planners import faf
+    from planners.plan import Trace
+    from planners.progress import RunMonitor, stop_kind
+
+    sc = ts1(6)
+    goal = np.asarray(sc.goal, dtype=float)
+    for aspiration in (2, 0):
+        run = faf._Run(Trace(sc.collective()), goal, 2.0, 1000, RunMonitor(WatchParams(aspiration=aspiration), goal))
+        col = run.col
+        run.monitor.add_tabu([col.after(mv, check=False).centers for mv in col.legal_moves()])
+        assert all(run.tabu_hit(mv) for mv in col.legal_moves())
+        d0 = float(np.hypot(*(col.centers.mean(axis=0) - goal)))
+        out = faf._tabu_escape(run, d0 + run.monitor.params.min_gain_R)
+        if aspiration:
+            assert out is None and run.stats.aspiration_escapes == 1 and len(run.trace.moves) >= 2
+            assert float(np.hypot(*(col.centers.mean(axis=0) - goal))) <= d0
+            assert not run.monitor.is_tabu(col.centers)
+        else:
+            assert stop_kind(out) == "live-lock" and not run.trace.moves
+
+
+def test_escapes_keep_within_their_wall_time_bound():
+    """Issue 33: the escape's searches end ESCAPE_MARGIN_S before ``watch.escape_s`` so that the
+    whole escape (moves made included) keeps within it."""
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 10000)
+    res = plan_faf1(sc, seed=16, max_moves=600, watch=WatchParams(escape_s=0.25))
+    assert res.timing["escapes"] > 0
+    assert res.timing["escape_max_s"] <= 0.25

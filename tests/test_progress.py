@@ -69,3 +69,20 @@ def test_tabu_mode_keeps_counts_makes_the_state_tabu_and_has_no_escape_budget():
     assert not RunMonitor(PUBLISHED, goal=np.zeros(2)).out_of_time()
     with pytest.raises(ValueError):
         WatchParams(livelock="hope")
+
+
+def test_aspiration_passes_of_a_tabu_state_report_no_new_cycle_and_wear_it_out():
+    """Issue 33: a tabu state entered again (by an aspiration escape) closes no new cycle; once
+    visited ``visit_bound`` = revisits + aspiration times it is worn out (never entered again)."""
+    watch = WatchParams(revisits=3, aspiration=2)
+    assert watch.visit_bound == 5 and WatchParams(livelock="escapes").visit_bound == 3
+    mon = RunMonitor(watch, goal=np.array([100.0, 0.0]))
+    for i, (k, x) in enumerate(zip([b"a", b"b", b"a", b"b", b"a"], [0.0, 1.0, 0.0, 1.0, 0.0], strict=True)):
+        mon.observe(k, _centres(x), i + 1)
+    assert len(mon.cycles) == 1 and not mon.worn_out()
+    assert mon.observe(b"a", _centres(0.0), 6) is None  # a pass through the tabu state: no cycle
+    assert not mon.worn_out()
+    assert mon.observe(b"a", _centres(0.0), 7) is None
+    assert len(mon.cycles) == 1 and len(mon.worn_out()) == 1
+    with pytest.raises(ValueError):
+        WatchParams(aspiration=-1)
