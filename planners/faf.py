@@ -52,16 +52,23 @@ Not in the paper (issue 16; docs/results_faf.md says what each rule is for):
 
 * *Tabu states* (issue 33; the default ``watch.livelock="tabu"``): when a configuration recurs
   ``watch.revisits`` times, the configurations of the cycle just gone round become tabu for the
-  rest of the run (:attr:`planners.progress.RunMonitor.tabu`). No move of a leg, random move or
-  escape ever enters a tabu configuration (a leg stops before one, :meth:`_Run.tabu_hit`), so the
-  cycle cannot be gone round again and no configuration is visited more than ``watch.revisits``
-  times. The escape is a local search (:func:`_tabu_escape`): A* over every module's moves,
-  avoiding the tabu configurations, for a configuration whose COM is ``watch.min_gain_R`` closer
-  to the goal than the cycle's best, bounded by ``watch.escape_states`` evaluated states and
-  ``watch.escape_s`` seconds. A search that exhausts every configuration reachable outside the
-  tabu set without finding one ends the run ("live-lock", a proof that none exists within the
-  moves' reach); so do ``watch.max_tabu`` tabu states and the run's ``watch.time_limit_s``
-  ("time limit"). ``watch.livelock="escapes"`` is issue 16's rule above.
+  rest of the run (:attr:`planners.progress.RunMonitor.tabu`). No move of a leg or random move
+  ever enters a tabu configuration (a leg stops before one, :meth:`_Run.tabu_hit`), so the cycle
+  cannot be gone round again. With recovery the escape is first the search escape below (outside
+  the tabu set); when it makes no move, or without recovery, a local search (:func:`_tabu_escape`):
+  A* over every module's moves, avoiding the tabu configurations, for a configuration whose COM is
+  ``watch.min_gain_R`` closer to the goal than the cycle's best, bounded by
+  ``watch.escape_states`` evaluated states. When the tabu set boxes the run in (that search finds
+  none), an *aspiration* search may pass through tabu states at ``watch.tabu_penalty`` moves each
+  (tabu as a penalty, not a wall) to a better non-tabu configuration; it is the only way into a
+  tabu state, and none is entered once visited ``watch.visit_bound`` (``revisits + aspiration``)
+  times, which bounds every configuration's visits. The same escape is made when every module is
+  held or skipped in a boxed-in configuration. All searches of one escape share one wall-time
+  bound, ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S` for making the moves. Both searches
+  exhausted without finding one end the run ("live-lock", a proof that none exists within the
+  moves' reach and the visit bound); so do ``watch.max_tabu`` tabu states and the run's
+  ``watch.time_limit_s`` ("time limit"). ``watch.livelock="escapes"`` is issue 16's rule above.
+  Plans that hit an escape's wall-time bound depend on the machine's speed (not in the paper).
 
 ``recover=False`` and ``watch=planners.progress.PUBLISHED`` give the paper's rules exactly
 (:func:`planners.registry.published_kwargs`).
@@ -638,11 +645,13 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
         t0, first = time.monotonic(), len(run.escape_times)
         end = run.monitor.deadline(_escape_bound(watch))
         best = min(float(np.hypot(*(c.mean(axis=0) - run.goal))) for c in states)
-        # The tabu escape (its aspiration search included) first: it seeks a configuration closer
-        # than the cycle's best; recovery's escalating search escape only if that finds none.
-        out = _tabu_escape(run, best, end)
-        if out is not None and lead is not None and _search_escape(run, lead(), end):
+        # Recovery's escalating search escape first (outside the tabu set); the tabu escape, with
+        # its aspiration search through tabu states, when that makes no move (issue 33: tried
+        # first, it converged on fewer TS4 seeds, 18/20 against 19/20).
+        if lead is not None and _search_escape(run, lead(), end):
             out = None
+        else:
+            out = _tabu_escape(run, best, end)
         del run.escape_times[first:]  # the searches' own times: this escape counts as one
         run.escape_times.append(time.monotonic() - t0)
         return out
