@@ -52,16 +52,23 @@ Not in the paper (issue 16; docs/results_faf.md says what each rule is for):
 
 * *Tabu states* (issue 33; the default ``watch.livelock="tabu"``): when a configuration recurs
   ``watch.revisits`` times, the configurations of the cycle just gone round become tabu for the
-  rest of the run (:attr:`planners.progress.RunMonitor.tabu`). No move of a leg, random move or
-  escape ever enters a tabu configuration (a leg stops before one, :meth:`_Run.tabu_hit`), so the
-  cycle cannot be gone round again and no configuration is visited more than ``watch.revisits``
-  times. The escape is a local search (:func:`_tabu_escape`): A* over every module's moves,
-  avoiding the tabu configurations, for a configuration whose COM is ``watch.min_gain_R`` closer
-  to the goal than the cycle's best, bounded by ``watch.escape_states`` evaluated states and
-  ``watch.escape_s`` seconds. A search that exhausts every configuration reachable outside the
-  tabu set without finding one ends the run ("live-lock", a proof that none exists within the
-  moves' reach); so do ``watch.max_tabu`` tabu states and the run's ``watch.time_limit_s``
-  ("time limit"). ``watch.livelock="escapes"`` is issue 16's rule above.
+  rest of the run (:attr:`planners.progress.RunMonitor.tabu`). No move of a leg or random move
+  ever enters a tabu configuration (a leg stops before one, :meth:`_Run.tabu_hit`), so the cycle
+  cannot be gone round again. With recovery the escape is first the search escape below (outside
+  the tabu set); when it makes no move, or without recovery, a local search (:func:`_tabu_escape`):
+  A* over every module's moves, avoiding the tabu configurations, for a configuration whose COM is
+  ``watch.min_gain_R`` closer to the goal than the cycle's best, bounded by
+  ``watch.escape_states`` evaluated states. When the tabu set boxes the run in (that search finds
+  none), an *aspiration* search may pass through tabu states at ``watch.tabu_penalty`` moves each
+  (tabu as a penalty, not a wall) to a better non-tabu configuration; it is the only way into a
+  tabu state, and none is entered once visited ``watch.visit_bound`` (``revisits + aspiration``)
+  times, which bounds every configuration's visits. The same escape is made when every module is
+  held or skipped in a boxed-in configuration. All searches of one escape share one wall-time
+  bound, ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S` for making the moves. Both searches
+  exhausted without finding one end the run ("live-lock", a proof that none exists within the
+  moves' reach and the visit bound); so do ``watch.max_tabu`` tabu states and the run's
+  ``watch.time_limit_s`` ("time limit"). ``watch.livelock="escapes"`` is issue 16's rule above.
+  Plans that hit an escape's wall-time bound depend on the machine's speed (not in the paper).
 
 ``recover=False`` and ``watch=planners.progress.PUBLISHED`` give the paper's rules exactly
 (:func:`planners.registry.published_kwargs`).
@@ -270,6 +277,8 @@ class _Stats:
     """Tabu mode: local searches made to leave a live-lock cycle (:func:`_tabu_escape`)."""
     tabu_stops: int = 0
     """Tabu mode: legs stopped because their next move would enter a tabu configuration."""
+    aspiration_escapes: int = 0
+    """Tabu mode: aspiration searches (through tabu states, :func:`_tabu_escape`) made."""
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -297,7 +306,11 @@ class _Run:
     escape_mark: int = -1
     """Recovery: the move index at which the last search escape started."""
     escape_times: list[float] = field(default_factory=list)
-    """Wall time of each escape (tabu or search escape), seconds: ``PlanResult.timing``, not stats."""
+    """Wall time of each escape (a live-lock escape with all its searches, or a jam's search
+    escape), seconds: ``PlanResult.timing``, not stats."""
+    aspiration_misses: int = 0
+    """Tabu mode: aspiration searches of this run that found nothing (each doubles the next one's
+    state bound, :func:`_tabu_escape`)."""
 
     @property
     def col(self) -> Collective:
@@ -439,6 +452,17 @@ at most this) plans toward a goal ``1 + k`` look-ahead steps beyond the brightes
 out at each cycle (paper 5.2's controller with our live-lock escape)."""
 
 
+ESCAPE_MARGIN_S: float = 0.1
+"""Tabu mode: the searches of one live-lock escape end this long before ``watch.escape_s`` is up,
+leaving the time to make the found moves and finish the expansion in flight (measured overshoot
+of a 1.95 s bound: up to 63 ms on the loaded 2-core machine, issue 33)."""
+
+
+def _escape_bound(watch: WatchParams) -> float:
+    """Seconds the searches of one escape may take: ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S`."""
+    return max(watch.escape_s - ESCAPE_MARGIN_S, 0.5 * watch.escape_s)
+
+
 def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     """Recovery: leave a cycle or a jam with one planning step of the A*-based controller (5.2).
 
@@ -472,7 +496,7 @@ def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     mon = run.monitor
     avoid = mon.tabu if mon.params.tabu else frozenset()
     if deadline is None:
-        deadline = mon.deadline(mon.params.escape_s if mon.params.tabu else None)
+        deadline = mon.deadline(_escape_bound(mon.params) if mon.params.tabu else None)
     res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap, avoid=avoid, deadline=deadline)
     if not res.moves:
         res = plan_step(
@@ -492,11 +516,24 @@ def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     return made
 
 
-def _follow(run: _Run, moves: list[Move]) -> int:
-    """Make ``moves`` while each is legal and enters no tabu configuration; the number made."""
+def _follow(run: _Run, moves: list[Move], through_tabu: bool = False) -> int:
+    """Make ``moves`` while each is legal and enters no tabu configuration; the number made.
+
+    ``through_tabu`` (an aspiration escape, :func:`_tabu_escape`): tabu configurations may be
+    entered, but none visited ``watch.visit_bound`` times."""
     made = 0
+    worn = run.monitor.worn_out() if through_tabu else set()
     for mv in moves:
-        if run.out_of_moves() or run.done() or run.col.block_reason(mv) is not None or run.tabu_hit(mv):
+        if run.out_of_moves() or run.done() or run.col.block_reason(mv) is not None:
+            break
+        if through_tabu:
+            from .astar import config_key
+
+            child = run.col.centers.copy()
+            child[mv.module] = run.col.projected_center(mv)
+            if config_key(child) in worn:
+                break
+        elif run.tabu_hit(mv):
             break
         run.record(mv)
         made += 1
@@ -510,46 +547,73 @@ def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) ->
     with h = C h1 toward the goal, C = 0.7 as the controller of 5.2), never entering a tabu
     configuration, for one whose COM is ``watch.min_gain_R`` closer to the goal than ``cycle_best``
     (the cycle's closest) or within the convergence radius; bounded by ``watch.escape_states``
-    evaluated states and ``watch.escape_s`` seconds. Its moves (or those toward the best
-    configuration it found) are made; if it found none, the one non-tabu move that brings the COM
-    closest is. Returns the ``gave_up`` text when the search exhausted every configuration
-    reachable outside the tabu set (none passes, so the cycle cannot be left for the better) or
-    no module has a non-tabu move; else None.
+    evaluated states and the escape's deadline. When that search finds none (the tabu states box
+    the run in), an *aspiration* search follows (not in the paper; tabu search's aspiration
+    criterion): the same A*, but tabu configurations may be passed at ``watch.tabu_penalty`` extra
+    moves each (a penalty, not a wall), none visited ``watch.visit_bound`` times, to a non-tabu
+    configuration passing the same test; its state bound doubles with each aspiration search of
+    the run that found nothing, up to 8 times ``watch.escape_states``. The moves of the search that
+    found one (or those toward the best configuration the first search found) are made; if there
+    are none, the one non-tabu move that brings the COM closest is. Returns the ``gave_up`` text
+    when both searches exhausted every configuration within their reach (none passes, so the cycle
+    cannot be left for the better) or no module has a move; else None.
     """
-    from .astar import astar
+    from .astar import astar, config_key
     from .astar_controller import DEFAULT_C
 
-    t0 = time.monotonic()
     col, mon, goal = run.col, run.monitor, run.goal
     p = mon.params
     want = max(cycle_best - p.min_gain_R, run.radius)
+    end = mon.deadline(_escape_bound(p)) if deadline is None else deadline
+    heuristic = partial(h_com, scale=DEFAULT_C)
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - goal))) <= want
 
-    res = astar(
-        col.copy(),
-        goal,
-        partial(h_com, scale=DEFAULT_C),
-        is_goal,
-        state_cap=p.escape_states,
-        avoid=mon.tabu,
-        deadline=mon.deadline(p.escape_s) if deadline is None else deadline,
-    )
+    res = astar(col.copy(), goal, heuristic, is_goal, state_cap=p.escape_states, avoid=mon.tabu, deadline=end)
+    through = False
+    asp = None
+    if not res.found and p.aspiration > 0 and mon.tabu:
+        worn = mon.worn_out()
+
+        def aspires(centers: np.ndarray) -> bool:
+            return is_goal(centers) and config_key(centers) not in mon.tabu
+
+        cap = p.escape_states * 2 ** min(run.aspiration_misses, 3)
+        asp = astar(
+            col.copy(),
+            goal,
+            heuristic,
+            aspires,
+            state_cap=cap,
+            avoid=worn,
+            penalise=mon.tabu,
+            penalty=p.tabu_penalty,
+            deadline=end,
+        )
+        run.stats.aspiration_escapes += 1
+        if asp.found:
+            res, through = asp, True
+        else:
+            run.aspiration_misses += 1
     moves = res.moves
     if not moves:
         options = [mv for mv in col.legal_moves() if not run.tabu_hit(mv)]
         if options:
             moves = [min(options, key=lambda mv: com_distance(col.after(mv, check=False), goal))]
     run.stats.tabu_escapes += 1
-    made = _follow(run, moves)
+    made = _follow(run, moves, through_tabu=through)
     run.stats.escape_moves += made
-    run.escape_times.append(time.monotonic() - t0)
-    if not res.found and res.reason is not None and res.reason.startswith("search exhausted"):
+
+    def exhausted(r: Any) -> bool:
+        return r is not None and not r.found and r.reason is not None and r.reason.startswith("search exhausted")
+
+    if exhausted(res) and (asp is None or exhausted(asp)):
+        within = "" if asp is None else f" or through them (each at most {p.visit_bound} times)"
         return stop_reason(
             "live-lock",
             f"a complete local search of the {res.evaluated_states} configurations reachable outside "
-            f"{len(mon.tabu)} tabu ones finds none {p.min_gain_R:g} R closer than the cycle's best "
+            f"{len(mon.tabu)} tabu ones{within} finds none {p.min_gain_R:g} R closer than the cycle's best "
             f"({cycle_best:.2f} R)",
         )
     if made == 0:
@@ -576,11 +640,21 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
         run.monitor.add_tabu(states)
         holds.cycling |= {mv.module for mv in run.trace.moves[lo - 1 : cyc.at_move]}
         holds.cycling_since = len(run.trace.moves)
-        end = run.monitor.deadline(watch.escape_s)  # one bound for both searches of this escape
-        if lead is not None and _search_escape(run, lead(), end):
-            return None  # recovery's escalating search escape, now outside the tabu set
+        # One wall-time bound for every search of this escape, ending ESCAPE_MARGIN_S early so
+        # that the escape, moves made and bookkeeping included, keeps within watch.escape_s.
+        t0, first = time.monotonic(), len(run.escape_times)
+        end = run.monitor.deadline(_escape_bound(watch))
         best = min(float(np.hypot(*(c.mean(axis=0) - run.goal))) for c in states)
-        return _tabu_escape(run, best, end)
+        # Recovery's escalating search escape first (outside the tabu set); the tabu escape, with
+        # its aspiration search through tabu states, when that makes no move (issue 33: tried
+        # first, it converged on fewer TS4 seeds, 18/20 against 19/20).
+        if lead is not None and _search_escape(run, lead(), end):
+            out = None
+        else:
+            out = _tabu_escape(run, best, end)
+        del run.escape_times[first:]  # the searches' own times: this escape counts as one
+        run.escape_times.append(time.monotonic() - t0)
+        return out
     if not run.monitor.escape_allowed():
         return run.monitor.livelock_reason()
     holds.cycling |= run.cycle_movers(cyc)
@@ -763,6 +837,16 @@ def plan_faf1(
                     stats.escape_moves += 1
                 holds.skip.clear()
                 continue
+        if pick is None and recover and watch.tabu and run.monitor.tabu:
+            # Boxed in by tabu states (no move outside them helps): the tabu escape's aspiration
+            # search may pass through them (issue 33); its gave_up text if even that finds nothing.
+            t0 = time.monotonic()
+            gave_up = _tabu_escape(run, com_distance(col, goal) + watch.min_gain_R)
+            run.escape_times.append(time.monotonic() - t0)
+            holds.skip.clear()
+            if gave_up is None:
+                continue
+            break
         if pick is None:
             tried = f", {run.monitor.escapes} escapes tried" if recover and run.monitor.escapes else ""
             gave_up = stop_reason(
