@@ -25,7 +25,13 @@ from pathlib import Path
 
 
 def bench(
-    kind: str, n: int, max_moves: int | None, seed: int = 0, open_loop: bool = False, repair_moves: int = 0
+    kind: str,
+    n: int,
+    max_moves: int | None,
+    seed: int = 0,
+    open_loop: bool = False,
+    repair_moves: int = 0,
+    overrides: dict[str, str] | None = None,
 ) -> dict:
     from donuts_core.fileio import atomic_write_json
     from donuts_mj.execution.run import execute_plan
@@ -41,7 +47,12 @@ def bench(
         plan = Path(tmp) / "plan.json"
         atomic_write_json(plan, plan_to_json(sc, res))
         doc = execute_plan(
-            plan, Path(tmp) / "execution.json", max_moves=max_moves, open_loop=open_loop, repair_moves=repair_moves
+            plan,
+            Path(tmp) / "execution.json",
+            max_moves=max_moves,
+            open_loop=open_loop,
+            repair_moves=repair_moves,
+            overrides=overrides,
         )
     s = doc["summary"]
     return {
@@ -123,11 +134,19 @@ def main() -> int:
     p.add_argument("--memory-moves", type=int, default=10, help="memory mode: moves executed per size")
     p.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     p.add_argument("--out", type=Path, default=None, help="JSON to write (default docs/results/bench_executor*.json)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="profile override for every executed plan, e.g. numerics.table_contact=shared (repeatable)",
+    )
     a = p.parse_args()
+    sets = dict(kv.split("=", 1) for kv in a.set) or None
     if a.memory_child is not None:
         print(json.dumps(memory_child(a.memory_child, a.memory_moves)), flush=True)
         return 0
-    out = {"cpus": os.cpu_count(), "load_avg": os.getloadavg()}
+    out = {"cpus": os.cpu_count(), "load_avg": os.getloadavg(), "overrides": sets or {}}
     if a.memory:
         out["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         out["memory"] = bench_memory(a.memory, a.memory_moves)
@@ -139,9 +158,9 @@ def main() -> int:
     for k in a.repair_moves:
         tag = "" if k == 0 else f"_repair{k}"
         if not a.skip_ts1:
-            out["ts1" + tag] = bench("ts1", 10, a.ts1_moves, repair_moves=k)
+            out["ts1" + tag] = bench("ts1", 10, a.ts1_moves, repair_moves=k, overrides=sets)
             print(out["ts1" + tag], flush=True)
-        out["n100" + tag] = bench("ts1", 100, a.n100_moves, repair_moves=k)
+        out["n100" + tag] = bench("ts1", 100, a.n100_moves, repair_moves=k, overrides=sets)
         print(out["n100" + tag], flush=True)
     if a.open_loop:
         out["ts1_open_loop"] = bench("ts1", 10, None, open_loop=True)
