@@ -341,12 +341,12 @@ def render_module_xml(profile: Profile) -> str:
         add(f'{i2}<geom name="cap_{p:02d}" class="cap" pos="{_v(*seg.cap_centre)}"/>')
         for side, (a, b) in zip("ab", seg.rims, strict=True):
             add(f'{i2}<geom name="rim_{p:02d}{side}" class="rim" fromto="{_v(*a, *b)}"/>')
-        foot_pos = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m)
-        # a loaded foot is built where its contact (margin FOOT_MARGIN_M) carries its load at rest
-        seated = _v(-g.foot_radius_m, half, -H / 2 + g.foot_radius_m + FOOT_SEAT_M + FOOT_MARGIN_M - table.seat_depth_m)
+        foot_z = -H / 2 + g.foot_radius_m
         if has_foot and loaded:
-            # The foot rides on its own vertical slide, pressed down by a preload spring (see table_load).
-            add(f'{i2}<body name="foot_body_{p:02d}" pos="{seated}">')
+            # The foot rides on its own vertical slide, pressed down by a preload spring (see table_load),
+            # built where its contact (margin FOOT_MARGIN_M) carries its load at rest.
+            seated = foot_z + FOOT_SEAT_M + FOOT_MARGIN_M - table.seat_depth_m
+            add(f'{i2}<body name="foot_body_{p:02d}" pos="{_v(-g.foot_radius_m, half, seated)}">')
             add(
                 f'{i2}  <joint name="foot_z_{p:02d}" type="slide" axis="0 0 1" '
                 f'range="{_v(-FOOT_TRAVEL_M, FOOT_TRAVEL_M)}" '
@@ -358,7 +358,7 @@ def render_module_xml(profile: Profile) -> str:
             )
             add(f"{i2}</body>")
         elif has_foot:
-            add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{foot_pos}"/>')
+            add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, foot_z)}"/>')
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
         if p + 1 < N_CONNECTORS:
             segment(p + 1, i2)

@@ -25,7 +25,14 @@ from donuts_mj.magnets.bank import SEPBank
 from donuts_mj.model.collective import CompiledCollective, Layout, build_collective
 from donuts_mj.model.module import table_load
 from donuts_mj.model.params import Profile
-from donuts_mj.model.readback import ContactProbe, TableMeter, face_penetration_m, module_inertia_z
+from donuts_mj.model.readback import (
+    ContactProbe,
+    TableMeter,
+    face_penetration_m,
+    foot_geoms,
+    foot_lift_m,
+    module_inertia_z,
+)
 from donuts_mj.sim import Simulation
 
 SEAT_STEPS = 50  # steps a single module is left on the table before it is pushed or spun
@@ -65,12 +72,6 @@ def _seat(col: CompiledCollective, data: mujoco.MjData) -> np.ndarray:
     return np.nonzero(col.handles.body_module == 0)[0]
 
 
-def _foot_lift(col: CompiledCollective, data: mujoco.MjData) -> float:
-    m = col.model
-    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
-    return float(np.max(data.geom_xpos[feet, 2] - m.geom_size[feet, 0] - m.geom_margin[feet]))
-
-
 def slide(
     profile: Profile, direction_rad: float, push_N: float, t_s: float = 0.3, speed0_m_per_s: float = 0.0
 ) -> Slide:
@@ -87,13 +88,13 @@ def slide(
     data.xfrc_applied[bodies, :2] = push_N * share[:, None] * u
     x0 = data.subtree_com[bodies[0], :2].copy()
     meter = _meter(col, profile)
+    feet = foot_geoms(m, 0)
     rise, lo, hi = -np.inf, np.inf, -np.inf
     for _ in range(int(round(t_s / m.opt.timestep))):
         mujoco.mj_step(m, data)
-        meter.accumulate(data)
-        frac = float(meter.normals_N(data)[0] / meter.weight_N[0])
+        frac = float(meter.accumulate(data)[0] / meter.weight_N[0])
         lo, hi = min(lo, frac), max(hi, frac)
-        rise = max(rise, _foot_lift(col, data))
+        rise = max(rise, foot_lift_m(m, data, feet))
     travel = float((data.subtree_com[bodies[0], :2] - x0) @ u)
     return Slide(travel, float(data.qvel[vxy] @ u), rise, int(meter.take().steps_off[0]), (lo, hi))
 
@@ -119,8 +120,7 @@ def spin_down(profile: Profile, omega0_rad_per_s: float = 20.0, steps: int = 60)
     dof = joint_dof(m, "m00_root_yaw")
     data.qvel[dof] = omega0_rad_per_s
     inertia, mass = module_inertia_z(m, data, col.handles, 0)
-    names = (f"m00_foot_{p:02d}" for p in range(N_CONNECTORS))
-    feet = [g for g in (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names) if g >= 0]
+    feet = foot_geoms(m, 0)
     centre = data.subtree_com[1, :2]
     r_foot = float(np.mean(np.linalg.norm(data.geom_xpos[feet, :2] - centre, axis=1)))
     predicted = profile.friction.table * mass * GRAVITY_M_PER_S2 * r_foot / inertia
@@ -177,7 +177,7 @@ def push_and_twist(profile: Profile, twist: tuple[float, float, float], scale: f
     m = col.model
     bodies = _seat(col, data)
     tl = table_load(profile)
-    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
+    feet = foot_geoms(m, 0)
     com = data.subtree_com[bodies[0], :2].copy()
     xy = data.geom_xpos[feet, :2] - com
     wrench = -scale * ring_limit_wrench(xy, np.full(len(feet), tl.foot_weight_N), profile.friction.table, twist)
@@ -202,21 +202,12 @@ def foot_loads(profile: Profile, push_N: float = 0.0, torque_Nm: float = 0.0, st
     share = m.body_mass[bodies] / m.body_mass[bodies].sum()
     data.xfrc_applied[bodies, 0] = push_N * share
     data.xfrc_applied[bodies[0], 5] = torque_Nm
-    scale = table_load(profile).normal_scale
-    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-    feet = [g for g in range(m.ngeom) if m.geom(g).name.startswith("m00_foot_")]
+    meter, feet = _meter(col, profile), foot_geoms(m, 0)
     total = np.zeros(len(feet))
-    f6 = np.zeros(6)
     for k in range(steps):
         mujoco.mj_step(m, data)
-        if k < steps // 2:
-            continue
-        for c in range(data.ncon):
-            g1, g2 = (int(g) for g in data.contact[c].geom)
-            other = g2 if g1 == floor else g1 if g2 == floor else -1
-            if other in feet:
-                mujoco.mj_contactForce(m, data, c, f6)
-                total[feet.index(other)] += f6[0] / scale
+        if k >= steps // 2:
+            total += meter.geom_normals_N(data)[feet]
     return total / (steps - steps // 2)
 
 

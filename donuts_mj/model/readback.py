@@ -87,6 +87,21 @@ class ContactReadout:
         return self.table_normal_N / self.weight_N
 
 
+def foot_geoms(model: mujoco.MjModel, module: int) -> list[int]:
+    """The geom ids of module ``module``'s feet (``m{i:02d}_foot_{p:02d}``, as many as it has)."""
+    ids = (
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"m{module:02d}_foot_{p:02d}") for p in range(N_CONNECTORS)
+    )
+    return [g for g in ids if g >= 0]
+
+
+def foot_lift_m(model: mujoco.MjModel, data: mujoco.MjData, feet: Sequence[int]) -> float:
+    """Highest bottom of the ``feet`` above where their contact starts (the table, plus the loaded
+    feet's margin; negative: pressed in)."""
+    f = list(feet)
+    return float(np.max(data.geom_xpos[f, 2] - model.geom_size[f, 0] - model.geom_margin[f]))
+
+
 @dataclass(frozen=True)
 class TableSample:
     """The table's load on each module over a run of steps (:class:`TableMeter`)."""
@@ -115,23 +130,29 @@ class TableMeter:
         self._sum, self._off, self._steps = np.zeros(n), np.zeros(n, dtype=int), 0
         self._f6 = np.zeros(6)
 
-    def normals_N(self, data: mujoco.MjData) -> np.ndarray:
-        """The table's normal force (the physical load, N) on each module now."""
-        table = np.zeros(len(self.weight_N))
+    def geom_normals_N(self, data: mujoco.MjData) -> np.ndarray:
+        """The table's normal force (the physical load, N) on every geom now (ngeom,; 0 off the table)."""
+        out = np.zeros(self.model.ngeom)
         for c in range(data.ncon):
             g1, g2 = (int(g) for g in data.contact[c].geom)
             if self.floor in (g1, g2):
-                mod = self.geom_module[g2 if g1 == self.floor else g1]
-                if mod >= 0:
-                    mujoco.mj_contactForce(self.model, data, c, self._f6)
-                    table[mod] += self._f6[0]
-        return table / self.normal_scale
+                mujoco.mj_contactForce(self.model, data, c, self._f6)
+                out[g2 if g1 == self.floor else g1] += self._f6[0]
+        return out / self.normal_scale
 
-    def accumulate(self, data: mujoco.MjData) -> None:
+    def normals_N(self, data: mujoco.MjData) -> np.ndarray:
+        """The table's normal force (the physical load, N) on each module now."""
+        f, mod = self.geom_normals_N(data), self.geom_module
+        on = mod >= 0
+        return np.bincount(mod[on], weights=f[on], minlength=len(self.weight_N))
+
+    def accumulate(self, data: mujoco.MjData) -> np.ndarray:
+        """Add this step to the sample; returns this step's :meth:`normals_N`."""
         f = self.normals_N(data)
         self._sum += f
         self._off += f <= 0.0
         self._steps += 1
+        return f
 
     def take(self) -> TableSample:
         """The sample since the last take (normal_frac NaN if no step was accumulated), and reset."""
@@ -162,11 +183,7 @@ class ContactProbe:
         self.table = TableMeter(model, handles, normal_scale, floor)
         self.geom_module = self.table.geom_module
         self.floor = self.table.floor
-        feet = []
-        for i in range(handles.n_modules):
-            ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"m{i:02d}_foot_{p:02d}") for p in range(12)]
-            feet.append([g for g in ids if g >= 0])
-        self.feet = feet
+        self.feet = [foot_geoms(model, i) for i in range(handles.n_modules)]
         self.weight_N = self.table.weight_N
         self._f6 = np.zeros(6)
 
@@ -175,10 +192,7 @@ class ContactProbe:
         from ``pair[0]`` (world frame; zeros when ``pair`` is None or they do not touch)."""
         pair_force = np.zeros(3)
         f6, gm = self._f6, self.geom_module
-        g = self.model
-        lift = np.array(
-            [(data.geom_xpos[f, 2] - g.geom_size[f, 0] - g.geom_margin[f]).max() if f else np.nan for f in self.feet]
-        )
+        lift = np.array([foot_lift_m(self.model, data, f) if f else np.nan for f in self.feet])
         if pair is None:
             return ContactReadout(self.table.normals_N(data), self.weight_N, lift, pair_force)
         for c in range(data.ncon):
