@@ -50,7 +50,7 @@ import numpy as np
 
 from donuts_core.args import nonneg_int, positive_int
 from experiments.common import bench_study_parser, format_counts, parse_study_args, run_main, run_trials, write_json
-from experiments.wide_box import BOX, TIMESTEP_S, points, wide_box_trial
+from experiments.wide_box import BOX, TIMESTEP_S, drive_N, points, wide_box_trial
 
 #: the gear-like move's switching, fixed before the study ran (module docstring)
 GEAR_VARIANT = "sequential"
@@ -191,6 +191,21 @@ def regions(pts: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def drive_ranges(pts: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Drive (``wide_box.drive_N``: pull / (table mu x mass scale), N) of the points meeting (a) and
+    (b): lowest, median, highest; and how many points lie in the band where both ranges overlap."""
+    out: dict[str, Any] = {}
+    for finding in ("a", "b"):
+        d = sorted(drive_N(p["point"]) for p in pts.values() if meets(p, finding))
+        out[finding] = [round(d[0], 1), round(float(np.median(d)), 1), round(d[-1], 1)] if d else []
+    if out["a"] and out["b"]:
+        lo, hi = out["a"][0], out["b"][2]
+        band = [p for p in pts.values() if lo <= drive_N(p["point"]) <= hi]
+        out["band_points"] = len(band)
+        out["band_both"] = sum(meets(p, "a") and meets(p, "b") for p in band)
+    return out
+
+
 def report(
     profile: str, screen: dict[str, Any], confirm: dict[str, Any], reg: dict[str, Any], step: bool = False
 ) -> str:
@@ -247,6 +262,13 @@ def report(
             f"| {finding} | {'>=' if at_least else '<='} {level:.0%} | {r['points']}/{r['of']} | "
             + " | ".join(rng)
             + " |"
+        )
+    dr = drive_ranges(screen)
+    lines += ["", "## Drive (pull / (table mu x mass scale), N) where (a) and (b) hold: lowest, median, highest", ""]
+    lines += [f"* ({f}): {dr[f] or '-'}" for f in ("a", "b")]
+    if "band_points" in dr:
+        lines.append(
+            f"* points between (a)'s lowest and (b)'s highest drive: {dr['band_points']}, both met at {dr['band_both']}"
         )
     return "\n".join(lines) + "\n"
 
@@ -316,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
             "screen": screen,
             "confirm": confirm,
             "regions": reg,
+            "drive": drive_ranges(screen),
             "reproduce": [n for n, p in confirm.items() if reproduces(p)],
             "trials": rows,
         },
