@@ -5,8 +5,10 @@
 For each option (a set of profile overrides on ``nominal``), the single-module probes of
 ``donuts_mj.model.probes``, every step metered: steps with no foot on the table while pushed at
 1.05 and 1.5 mu m g for 0.3 s and while spun down from 20 rad/s; the slide at 1.5 mu m g and the
-spin-down's turn against Coulomb; the creep of a push at 0.9 mu m g; the lowest and highest
-share of a foot's load at rest (1 = weight / feet). The "gravity x100" option of the issue is
+spin-down's turn against Coulomb (and the slide at 1.05 mu m g); the creep of a push at
+0.9 mu m g; the lowest and highest share of a foot's load at rest (1 = weight / feet); the
+largest foot slip in 0.3 s at 0.9 and 0.95 of the ring's limit wrench for two mixed push-twists
+(partial slip). The "gravity x100" option of the issue is
 the shared model with gravity scaled up and the table friction scaled down on the compiled model.
 
 Writes OUT/table_contact.json and .md. ``--quick``: the chosen option and the shared one only.
@@ -31,6 +33,8 @@ OPTIONS: dict[str, dict[str, Any]] = {
     "loaded feet, factor 100, 6 feet, impratio 1": {"numerics.impratio": 1.0},
     "loaded feet, factor 100, 3 feet": {"geometry.feet": 3},
 }
+#: the mixed push-twists of the partial-slip columns (as in tests/test_table_contact.py)
+MIXED = ((1.0, 0.0, 40.0), (0.3, 0.5, -20.0))
 QUICK = ("shared z (previous)", "loaded feet, factor 100, 6 feet (chosen)")
 
 
@@ -48,15 +52,22 @@ def measure(overrides: dict[str, Any]) -> dict[str, Any]:
     creep = probes.slide(prof, 0.0, 0.9 * mu * weight)
     spin = probes.spin_down(prof, 20.0, 200)
     share = probes.foot_loads(prof) / (weight / prof.geometry.feet)
+    # partial slip near the limit: the largest foot slip at 0.9 and 0.95 of two mixed push-twists
+    partial = {
+        f"slip_{k}_mm": round(max(probes.push_and_twist(prof, tw, k).shift_m for tw in MIXED) * 1e3, 3)
+        for k in (0.9, 0.95)
+    }
     return {
         "overrides": overrides,
         "off_1.05": s105.steps_off,
         "off_1.5": s15.steps_off,
         "off_spin": spin.steps_off,
+        "slide_1.05_over_coulomb": round(s105.travel_m / (0.5 * 0.05 * mu * G * 0.09), 4),
         "slide_1.5_over_coulomb": round(s15.travel_m / (0.5 * 0.5 * mu * G * 0.09), 4),
         "spin_turn_over_coulomb": round(spin.turn_rad * 2.0 * spin.predicted_rad_per_s2 / 400.0, 4),
         "creep_0.9_mm": round(creep.travel_m * 1e3, 4),
         "foot_share_at_rest": [round(float(share.min()), 3), round(float(share.max()), 3)],
+        **partial,
         "wall_s": round(time.perf_counter() - t0, 2),
     }
 
@@ -101,10 +112,13 @@ def table_md(rows: dict[str, dict[str, Any]]) -> str:
         "off_1.05",
         "off_1.5",
         "off_spin",
+        "slide_1.05_over_coulomb",
         "slide_1.5_over_coulomb",
         "spin_turn_over_coulomb",
         "creep_0.9_mm",
         "foot_share_at_rest",
+        "slip_0.9_mm",
+        "slip_0.95_mm",
     )
     lines = ["| option | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
     for name, r in rows.items():

@@ -78,7 +78,7 @@ def test_spin_down_turns_as_coulomb() -> None:
 def test_ring_holds_inside_its_limit_surface_and_slides_outside(twist: tuple[float, float, float]) -> None:
     """Push and twist at 0.8 of the limit wrench of a uniformly loaded ring of feet: the feet stay
     put; at 1.05 they slide. (Between 0.9 and 1 the bending ring lets some feet reach their own
-    limit first: a partial slip of 0.07-0.47 mm in 0.3 s, docs/physics_model.md.)"""
+    limit first: a partial slip of up to 0.11-0.47 mm in 0.3 s, docs/physics_model.md.)"""
     held = probes.push_and_twist(NOMINAL, twist, 0.8)
     slid = probes.push_and_twist(NOMINAL, twist, 1.05)
     assert held.shift_m < 0.1e-3 and abs(held.turn_rad) < math.radians(0.05), held
