@@ -1,8 +1,8 @@
 """The joint check: does any one point make all four bench findings emerge together? (issue 29 s. 1)
 
     python -m experiments.bench_joint [--quick] [--points 128] [--trials 2] [--fine 8]
-        [--confirm 50] [--profile bench] [--seed 6000] [--workers N] [--scheduler ADDR]
-        --out DIR [--resume]
+        [--confirm 50] [--profile bench] [--seed 6000] [--step] [--candidate NAME]
+        [--workers N] [--scheduler ADDR] --out DIR [--resume]
 
 The bench (paper 3.2) found four things, each checked here at every candidate point, on the same
 seeds (common random numbers), pivot fixed, manufacturing spread on:
@@ -37,7 +37,9 @@ point's rates) and OUT/bench_joint.md (the table of points by finding, the point
 the bench, the region where each finding holds). ``--quick``: 2 points, 1 trial, no fine box, 2
 confirmation trials. ``--step``: the structural candidate "pulse-by-pulse actuation" (issue 29
 section 2): each capacitor discharge changes the level as a step at its end (the bank's RC time,
-a few ms, is shorter than a step of the study), not as a ramp over the 75 ms.
+a few ms, is shorter than a step of the study), not as a ramp over the 75 ms. ``--candidate``:
+a structural candidate as profile keys (:data:`CANDIDATES`): ``free`` (pitch and roll free, on the
+shared table) and its control ``shared`` (planar, on the same table).
 """
 
 from __future__ import annotations
@@ -65,6 +67,15 @@ CONFIRM_SEED_OFFSET = 100_000
 #: finding -> (threshold on the success rate, True: at least / False: at most)
 THRESHOLDS = {"a": (0.9, True), "b": (0.8, True), "c": (0.2, False), "d_load": (0.6, True), "d_half": (0.6, True)}
 POINT_KEYS = tuple(b[0] for b in BOX)
+#: structural candidates (issue 29 section 2) as the profile keys that switch them on, applied at
+#: every point; "none" is the model as it is (section 1). A module free to pitch and roll stands on
+#: the shared table (the loaded feet carry a planar module), so "shared" is its control: the
+#: planar module on the same table, the same points and seeds.
+CANDIDATES: dict[str, dict[str, str]] = {
+    "none": {},
+    "shared": {"numerics.table_contact": "shared"},
+    "free": {"numerics.table_contact": "shared", "numerics.module_dofs": "free"},
+}
 #: when no screened point meets every threshold, this many closest points (:func:`closeness`) are
 #: confirmed on fresh seeds instead: the closest candidate and the findings it misses
 CLOSEST = 2
@@ -92,12 +103,19 @@ def conditions() -> dict[str, dict[str, Any]]:
 
 
 def trial_list(
-    profile: str, pts: list[tuple[str, dict[str, float]]], trials: int, seed: int, step: bool = False
+    profile: str,
+    pts: list[tuple[str, dict[str, float]]],
+    trials: int,
+    seed: int,
+    step: bool = False,
+    candidate: str = "none",
 ) -> list[dict[str, Any]]:
     """One trial per (named) point, condition and seed ``seed + k`` (the same seeds at every point);
-    ``step``: every pulse changes the level as a step (pulse-by-pulse actuation), not a ramp."""
+    ``step``: every pulse changes the level as a step (pulse-by-pulse actuation), not a ramp;
+    ``candidate``: the structural candidate's profile keys (:data:`CANDIDATES`) at every point."""
     plist = []
-    shape = {"ramp": False} if step else {}
+    shape: dict[str, Any] = {"ramp": False} if step else {}
+    shape |= {f"set.{k}": v for k, v in CANDIDATES[candidate].items()}
     for label, pt in pts:
         for name, cond in conditions().items():
             c = dict(cond)
@@ -206,13 +224,31 @@ def drive_ranges(pts: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def tilt_summary(rows: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per condition: the median and the largest of the trials' largest tilt (deg; 0 for planar
+    modules, trials of results stored before the tilt was recorded left out)."""
+    by: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get("max_tilt_deg") is not None:
+            by.setdefault(str(r["finding"]), []).append(float(r["max_tilt_deg"]))
+    return {k: [round(float(np.median(v)), 4), round(max(v), 4)] for k, v in sorted(by.items())}
+
+
 def report(
-    profile: str, screen: dict[str, Any], confirm: dict[str, Any], reg: dict[str, Any], step: bool = False
+    profile: str,
+    screen: dict[str, Any],
+    confirm: dict[str, Any],
+    reg: dict[str, Any],
+    step: bool = False,
+    candidate: str = "none",
+    tilt: dict[str, list[float]] | None = None,
 ) -> str:
     names = list(conditions())
     pulses = ", pulses as steps" if step else ""
+    keys = ", ".join(f"{k} = {v}" for k, v in CANDIDATES[candidate].items())
+    cand = f", candidate `{candidate}` ({keys})" if keys else ""
     lines = [
-        f"# The joint check (profile `{profile}`{pulses}; gear-like variant `{GEAR_VARIANT}`, beside it "
+        f"# The joint check (profile `{profile}`{pulses}{cand}; gear-like variant `{GEAR_VARIANT}`, beside it "
         f"{', '.join(BESIDE) or '-'}; load {LOAD_N:g} N)",
         "",
         "## Screened points: successes / trials per finding",
@@ -270,6 +306,9 @@ def report(
         lines.append(
             f"* points between (a)'s lowest and (b)'s highest drive: {dr['band_points']}, both met at {dr['band_both']}"
         )
+    if tilt and any(mx > 0.0 for _, mx in tilt.values()):
+        lines += ["", "## Tilt off upright (deg): median and largest of each trial's largest, every stage", ""]
+        lines += [f"* {k}: {med:g} / {mx:g}" for k, (med, mx) in tilt.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -289,6 +328,13 @@ def main(argv: list[str] | None = None) -> int:
         "--confirm", type=positive_int, default=50, help="fresh-seed trials per finding at a confirmed point"
     )
     parser.add_argument(
+        "--candidate",
+        choices=sorted(CANDIDATES),
+        default="none",
+        help="structural candidate (profile keys at every point): free = pitch and roll free on the shared table, "
+        "shared = its planar control; default none, the model as it is",
+    )
+    parser.add_argument(
         "--step",
         action="store_true",
         help="pulse-by-pulse actuation: each discharge changes the level as a step (default: ramped over 75 ms)",
@@ -298,7 +344,10 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     pts = [(f"w{i:03d}", pt) for i, pt in enumerate(points(n, args.seed))]
     rows = run_trials(
-        joint_trial, trial_list(args.profile, pts, trials, args.seed, args.step), "bench_joint_screen", args=args
+        joint_trial,
+        trial_list(args.profile, pts, trials, args.seed, args.step, args.candidate),
+        "bench_joint_screen",
+        args=args,
     )
     screen = rates(rows)
     centres = [p["point"] for p in screen.values() if p["findings"]["a"]["successes"] > 0]
@@ -309,7 +358,10 @@ def main(argv: list[str] | None = None) -> int:
             for j, q in enumerate(fine_points(c, fine, args.seed + i))
         ]
         rows_f = run_trials(
-            joint_trial, trial_list(args.profile, extra, trials, args.seed, args.step), "bench_joint_fine", args=args
+            joint_trial,
+            trial_list(args.profile, extra, trials, args.seed, args.step, args.candidate),
+            "bench_joint_fine",
+            args=args,
         )
         rows += rows_f
         screen |= rates(rows_f)
@@ -321,7 +373,10 @@ def main(argv: list[str] | None = None) -> int:
     if chosen:
         seed = args.seed + CONFIRM_SEED_OFFSET
         rows_c = run_trials(
-            joint_trial, trial_list(args.profile, chosen, confirm_n, seed, args.step), "bench_joint_confirm", args=args
+            joint_trial,
+            trial_list(args.profile, chosen, confirm_n, seed, args.step, args.candidate),
+            "bench_joint_confirm",
+            args=args,
         )
         rows += [r | {"stage": "confirm"} for r in rows_c]
         confirm = rates(rows_c)
@@ -334,6 +389,8 @@ def main(argv: list[str] | None = None) -> int:
             "beside": list(BESIDE),
             "load_N": LOAD_N,
             "pulses": "steps" if args.step else "ramps",
+            "candidate": {"name": args.candidate, "profile_keys": CANDIDATES[args.candidate]},
+            "tilt_deg": tilt_summary(rows),
             "thresholds": THRESHOLDS,
             "screen": screen,
             "confirm": confirm,
@@ -343,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
             "trials": rows,
         },
     )
-    text = report(args.profile, screen, confirm, reg, args.step)
+    text = report(args.profile, screen, confirm, reg, args.step, args.candidate, tilt_summary(rows))
     (args.out / "bench_joint.md").write_text(text, encoding="utf-8")
     print(text)
     return 0 if all(math.isfinite(p["findings"]["a"]["rate"]) for p in screen.values()) else 1

@@ -126,7 +126,7 @@ def primitive_trial(params: dict[str, Any]) -> dict[str, Any]:
     for key in [k for k in p if k.startswith("set.")]:
         overrides[key[len("set.") :]] = p.pop(key)
     out = run_trial(trial_params(primitive, overrides=overrides, **p), seed)
-    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R")}
+    return {k: out[k] for k in ("outcome", "orbit_deg", "turn_deg", "dist_R", "max_tilt_deg")}
 
 
 def trial_grid(profile: str, seed: int, trials: int, axes: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:

@@ -349,3 +349,21 @@ def test_bench_joint_quick(tmp_path: Path) -> None:
     assert "Points that reproduce the bench" in (tmp_path / "bench_joint.md").read_text()
     stepped = trial_list("bench", [("p", pt)], 1, 7, step=True)
     assert all(t["ramp"] is False for t in stepped) and all("ramp" not in t for t in plist)
+
+
+def test_bench_joint_candidate_quick(tmp_path: Path) -> None:
+    """A structural candidate reaches every trial as its profile keys, and the study runs on it:
+    the free modules (pitch and roll) tilt, the planar ones never do."""
+    from experiments.bench_joint import CANDIDATES, trial_list
+
+    pt = {"mu_table": 0.1, "mass_scale": 0.8}
+    free = trial_list("bench", [("p", pt)], 1, 7, candidate="free")
+    assert all(t["set.numerics.module_dofs"] == "free" and t["set.numerics.table_contact"] == "shared" for t in free)
+    plain = trial_list("bench", [("p", pt)], 1, 7)
+    assert all("set.numerics.module_dofs" not in t and "set.numerics.table_contact" not in t for t in plain)
+    assert CANDIDATES["shared"] == {"numerics.table_contact": "shared"}
+    assert _run("bench_joint", "--quick", "--candidate", "free", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "bench_joint.json").read_text())
+    assert doc["candidate"]["name"] == "free"
+    assert max(t["max_tilt_deg"] for t in doc["trials"]) > 0.0
+    assert "Tilt off upright" in (tmp_path / "bench_joint.md").read_text()

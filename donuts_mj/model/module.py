@@ -13,9 +13,10 @@ MjSpec, dynamic or frozen (see ``models/README.md`` for the derivation of every 
   limited at the angle where they touch (:func:`stop_angle_rad`), a joint-limit constraint.
 * Collision shape of a rigid zone: the outer end cap as a flat box (the docking face) and the board
   beside it as two rim capsules on the circle R (:class:`SegmentGeometry`).
-* The root body ``donut`` sits at the module centre with slide x, y, z and a yaw hinge (no
-  tipping, no spring). It carries the battery and stands on the table through one small sphere
-  under each rigid zone; elliptic friction cones make the table's friction isotropic.
+* The root body ``donut`` sits at the module centre with slide x, y and a yaw hinge (:func:`root_dofs`:
+  a slide z on the shared table, pitch and roll too for ``numerics.module_dofs = "free"``; no
+  spring). It carries the battery and stands on the table through small spheres (feet) under its
+  rigid zones (:func:`table_load`); elliptic friction cones make the table's friction isotropic.
 """
 
 from __future__ import annotations
@@ -181,6 +182,24 @@ def segment_geometry(profile: Profile) -> SegmentGeometry:
     )
 
 
+def root_dofs(profile: Profile) -> tuple[tuple[str, str, str], ...]:
+    """The root joints of a module as (name, type, axis), in order (``numerics.module_dofs``).
+
+    Planar: slide x, y and a yaw hinge, plus a slide z on the shared table (where the module
+    rests on the table through its rigid feet, so the table's normal force and every foot's
+    Coulomb friction come out of the contact solve); the loaded feet carry their load on their own
+    slides. Free: also a pitch (y) and a roll (x) hinge after the yaw, so the yaw stays the
+    heading and the module can tip and rock on its feet. No spring and no damping on a root
+    joint (the flexible zones' spring belongs to the hinges, class "flex")."""
+    dofs = [("x", "slide", "1 0 0"), ("y", "slide", "0 1 0")]
+    if not table_load(profile).loaded:
+        dofs.append(("z", "slide", "0 0 1"))
+    dofs.append(("yaw", "hinge", "0 0 1"))
+    if profile.numerics.module_dofs == "free":
+        dofs += [("pitch", "hinge", "0 1 0"), ("roll", "hinge", "1 0 0")]
+    return tuple(dofs)
+
+
 def _f(x: float) -> str:
     """Format a number for MJCF without conversion noise (6 significant digits)."""
     s = f"{x:.6g}"
@@ -226,19 +245,8 @@ def render_module_xml(profile: Profile) -> str:
         f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" '
         f'solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}"'
     )
-    # The root is free in the plane and in height (slide x, y, z and a yaw hinge; no tipping):
-    # it rests on the table through the feet, so the table's normal force and the Coulomb
-    # friction of every foot come out of the contact solve. Root joints carry no spring and no
-    # damping (the flexible zones' spring belongs to the hinges only, class "flex").
     root_joints = [
-        f'      <joint name="root_{name}" type="{kind}" axis="{axis}"/>'
-        for name, kind, axis in (
-            ("x", "slide", "1 0 0"),
-            ("y", "slide", "0 1 0"),
-            ("z", "slide", "0 0 1"),
-            ("yaw", "hinge", "0 0 1"),
-        )
-        if not (loaded and name == "z")
+        f'      <joint name="root_{name}" type="{kind}" axis="{axis}"/>' for name, kind, axis in root_dofs(profile)
     ]
 
     lines: list[str] = []
@@ -398,7 +406,7 @@ def render_module_xml(profile: Profile) -> str:
     add("  </tendon>")
     add("")
     add("  <keyframe>")
-    nq = (3 + table.feet if loaded else 4) + N_CONNECTORS - 1
+    nq = len(root_joints) + (table.feet if loaded else 0) + N_CONNECTORS - 1
     add(f'    <key name="home" qpos="{" ".join(["0"] * nq)}"/>')
     add("  </keyframe>")
     add("</mujoco>")

@@ -112,6 +112,7 @@ class Numerics:
     foot_load_factor: float = 100.0
     impratio: float = 10.0
     foot_mass_fraction: float = 0.01
+    module_dofs: str = "planar"
 
 
 _SECTIONS: dict[str, type] = {
@@ -129,6 +130,10 @@ _SOLVERS = ("PGS", "CG", "Newton")
 _CONES = ("pyramidal", "elliptic")
 #: numerics.table_contact (donuts_mj.model.module.TableLoad)
 TABLE_CONTACTS = ("loaded_feet", "shared")
+#: numerics.module_dofs: the root joints of a module (donuts_mj.model.module.render_module_xml).
+#: "planar": slide x, y and yaw (and z on the shared table); "free": also z, pitch and roll, the
+#: structural candidate "free modules" of docs/bench_inference.md (needs the shared table).
+MODULE_DOFS = ("planar", "free")
 
 
 #: Written into the source of a CALIBRATED constant whose calibration found no point consistent
@@ -336,6 +341,16 @@ class Profile:
             n.table_contact,
             n.table_contact in TABLE_CONTACTS,
             f"must be one of {TABLE_CONTACTS}",
+        )
+        _require("numerics.module_dofs", n.module_dofs, n.module_dofs in MODULE_DOFS, f"must be one of {MODULE_DOFS}")
+        # A loaded foot carries a fixed share of the weight through a module that cannot rise or tip;
+        # a module free to pitch and roll must stand on the table through its own joints.
+        _require(
+            "numerics.module_dofs",
+            n.module_dofs,
+            n.module_dofs == "planar" or n.table_contact == "shared",
+            "needs numerics.table_contact = 'shared' (the loaded feet carry a planar module; "
+            "docs/physics_model.md, table contact)",
         )
         # Below ~100 a foot sliding at 1.5 mu m g or spinning at 20 rad/s leaves the table (the
         # lift of MuJoCo's convex contact scales with the written coefficient mu / factor).

@@ -402,6 +402,7 @@ class _Run:
     series: list[dict[str, float]] = field(default_factory=list)
     recent: list[tuple[float, float]] = field(default_factory=list)  # (orbit, turn) deg, last window
     max_gap_R: float = 0.0
+    max_tilt_deg: float = 0.0  # the pivot's and mover's largest tilt off upright (0: a planar module)
     at_rest: bool = False
 
     def angles_deg(self) -> tuple[float, float, float]:
@@ -473,7 +474,16 @@ def _step_to_rest(scene: Scene, p: TrialParams, t_end: float, probe: ContactProb
         run.recent.append((math.degrees(run.phi), math.degrees(run.th)))
         del run.recent[:-window]
         run.max_gap_R = max(run.max_gap_R, float(np.linalg.norm(run.v)) / R - 2.0)
+        run.max_tilt_deg = max(run.max_tilt_deg, _tilt_deg(sim))
     return run
+
+
+def _tilt_deg(sim: Simulation) -> float:
+    """The larger tilt (deg) of the pivot's and the mover's root off upright: the angle between
+    its z axis and the world's (``numerics.module_dofs = "free"``; 0 for a planar module)."""
+    roots = sim.handles.root_body[[PIVOT_ID, MOVER_ID]]
+    cos = np.clip(sim.data.xmat[roots, 8], -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos.min())))
 
 
 @dataclass(frozen=True)
@@ -587,6 +597,7 @@ def _end_state(prim: Primitive, run: _Run, sim: Simulation, pivot0: np.ndarray, 
         "turn_deg": round(turn, 3),
         "dist_R": round(dist_R, 4),
         "max_gap_R": round(run.max_gap_R, 4),
+        "max_tilt_deg": round(run.max_tilt_deg, 4),
         "pivot_shift_mm": round(float(np.linalg.norm(state.centres_m[PIVOT_ID] - pivot0)) * 1e3, 3),
         "contacts": touching,
         "expected_contact": list(prim.expected_contact),
