@@ -18,6 +18,16 @@ import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
 
+#: type -> (lowest, highest) value it accepts (None: no bound on that side); :func:`bounds_of`.
+_BOUNDS: dict[Callable[[str], Any], tuple[float | None, float | None]] = {}
+
+
+def bounds_of(kind: Any) -> tuple[float | None, float | None] | None:
+    """The range an option type of this module accepts, ``(low, high)`` with None for an open side;
+    None for a type that is not one of them. The contract tests draw values from it, and check that
+    every count has an upper bound."""
+    return _BOUNDS.get(kind)
+
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """``ArgumentDefaultsHelpFormatter`` that leaves alone a help text that already names its
@@ -88,6 +98,7 @@ def float_at_most(limit: float) -> Callable[[str], float]:
         return value
 
     parse.__name__ = f"float_at_most_{limit:g}"
+    _BOUNDS[parse] = (0.0, limit)
     return parse
 
 
@@ -125,7 +136,19 @@ def int_between(low: int, high: int, why_low: str = "") -> Callable[[str], int]:
         return value
 
     parse.__name__ = f"int_at_most_{high}" if low == 1 else f"int_between_{low}_{high}"
+    _BOUNDS[parse] = (low, high)
     return parse
+
+
+_BOUNDS.update(
+    {
+        finite_float: (None, None),
+        nonneg_float: (0.0, None),
+        positive_float: (0.0, None),
+        nonneg_int: (0, None),
+        positive_int: (1, None),
+    }
+)
 
 
 def profile_name(text: str) -> str:
@@ -152,10 +175,50 @@ MAX_MODEL_MODULES = 200
 #: ``donuts model --modules``: 2 .. MAX_MODEL_MODULES.
 model_module_count = int_between(2, MAX_MODEL_MODULES, "a collective needs at least 2 modules")
 
+#: Trials of one Monte Carlo run (``primitive --trials``, ``tune --trials``, ``calibrate bench
+#: --trials`` / ``--confirm-trials``): a trial is 0.3-2 s of one core, so 100 000 is a day or more
+#: of a workstation. Beyond it the run never ends in practice, and setting it up alone fills memory
+#: (10^12 trials: 2.7 GB after 25 s, nothing printed).
+MAX_TRIALS = 100_000
+trial_count = int_between(1, MAX_TRIALS)
+#: Sizes of a search (``tune --popsize / --generations / --top``, ``calibrate bench --batch /
+#: --generations / --confirm``): each unit is at least one trial, so MAX_TRIALS bounds them too.
+search_size = int_between(1, MAX_TRIALS)
+#: ``tune --generations``: 0 (the initial population only) .. MAX_TRIALS.
+generation_count = int_between(0, MAX_TRIALS)
+#: Moves of one plan or execution (``plan --max-moves``, ``execute --max-moves``): the largest
+#: plans of the scaling study (1000 modules) have tens of thousands of moves.
+MAX_MOVES = 1_000_000
+move_count = int_between(1, MAX_MOVES)
+#: ``plan --state-cap``: states of one search; each is kept in memory (tens of bytes a module),
+#: so 10^7 states of a 100-module collective is already several GB.
+MAX_STATE_CAP = 10_000_000
+state_cap = int_between(1, MAX_STATE_CAP)
+#: Retries, re-plans and repair moves of one execution (``execute --max-retries / --max-replans /
+#: --repair-moves``): each retry or re-plan is a simulated move or a planner run, so a run that
+#: needs more than this is a run that does not work.
+MAX_RECOVERIES = 10_000
+recovery_count = int_between(0, MAX_RECOVERIES)
+#: Threads of one process (``primitive --threads``, ``execute --lookahead``): as ``--workers``.
+MAX_THREADS = 1024
+thread_count = int_between(1, MAX_THREADS)
+
 #: ``donuts primitive --time-scale``: the schedule stretched at most 100 x (the tuner searches 0.5-3).
 time_scale_factor = float_at_most(100.0)
 
 #: The float types: a float option of a command or experiment uses one of these.
 FLOAT_TYPES = (finite_float, nonneg_float, positive_float, time_scale_factor)
 #: The integer types (``int`` itself is allowed where any integer makes sense).
-INT_TYPES = (nonneg_int, positive_int, module_count, model_module_count)
+INT_TYPES = (
+    nonneg_int,
+    positive_int,
+    module_count,
+    model_module_count,
+    trial_count,
+    search_size,
+    generation_count,
+    move_count,
+    state_cap,
+    recovery_count,
+    thread_count,
+)

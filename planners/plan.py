@@ -130,6 +130,8 @@ def load_plan(path: str | Path, check_moves: bool = True) -> tuple[Scenario, lis
         raise PlanError(f"cannot read plan {path}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
         raise PlanError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except UnicodeDecodeError as exc:  # a binary file (a recording given as the plan)
+        raise PlanError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
     return parse_plan(obj, str(path), check_moves)
 
 

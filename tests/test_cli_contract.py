@@ -9,6 +9,7 @@ by a stand-in, so that the whole file takes seconds.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import json
 import math
@@ -18,11 +19,11 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import donuts_mj
-from donuts_core.args import FLOAT_TYPES, ArgumentParser, DefaultsHelpFormatter
+from donuts_core.args import FLOAT_TYPES, INT_TYPES, ArgumentParser, DefaultsHelpFormatter
 from donuts_core.errors import DonutsError
 from donuts_mj.cli.main import COMMANDS, command_parser, main
 
@@ -53,20 +54,20 @@ def plan_doc() -> dict:
     return _plan_doc()
 
 
-@pytest.fixture
-def files(tmp_path, plan_doc):
+def _make_files(root: Path, plan_doc: dict) -> dict[str, Path]:
     """A valid plan, a plan whose centres contradict its moves, one with a self-pivot, an empty
-    profile, a folder and a plain file (as a parent that is not a folder)."""
+    profile, a folder, a plain file (as a parent that is not a folder) and a binary file."""
     f = {
-        "dir": tmp_path / "adir",
-        "file": tmp_path / "afile",
-        "plan": tmp_path / "plan.json",
-        "empty": tmp_path / "empty.toml",
-        "centers": tmp_path / "centers.json",
-        "self": tmp_path / "self.json",
-        "out": tmp_path / "out.json",
-        "badlaw": tmp_path / "badlaw.toml",
-        "xml": tmp_path / "model.xml",
+        "dir": root / "adir",
+        "file": root / "afile",
+        "plan": root / "plan.json",
+        "empty": root / "empty.toml",
+        "centers": root / "centers.json",
+        "self": root / "self.json",
+        "out": root / "out.json",
+        "badlaw": root / "badlaw.toml",
+        "xml": root / "model.xml",
+        "binary": root / "binary.json",
     }
     f["dir"].mkdir()
     f["file"].write_text("not a folder")
@@ -76,6 +77,7 @@ def files(tmp_path, plan_doc):
     f["badlaw"].write_text(re.sub(r'^law = \{ value = "\w+"', 'law = { value = "magic"', nominal, flags=re.M))
     assert f["badlaw"].read_text() != nominal
     f["xml"].write_text("<mujoco/>")  # a user's file
+    f["binary"].write_bytes(b"\x83\xba\xff RRF2 not text")  # a recording given as a plan, a profile
     bad = json.loads(json.dumps(plan_doc))
     bad["centers"][1][0] = [bad["centers"][1][0][0] + 0.5, bad["centers"][1][0][1]]
     f["centers"].write_text(json.dumps(bad))
@@ -83,6 +85,11 @@ def files(tmp_path, plan_doc):
     bad["moves"][0]["pivot"] = bad["moves"][0]["module"]
     f["self"].write_text(json.dumps(bad))
     return f
+
+
+@pytest.fixture
+def files(tmp_path, plan_doc):
+    return _make_files(tmp_path, plan_doc)
 
 
 class _Stop(Exception):
@@ -328,6 +335,13 @@ BAD = [
     (["model", "--modules", "1", "--out", "{out}"], "at least 2 modules"),
     (["plan", "--scenario", "ts2", "--modules", "100000", "--planner", "faf1", "--out", "{out}"], "--modules"),
     (["model", "--modules", "100000", "--out", "{out}"], "--modules"),
+    # a binary file where a text input goes (found by the every-option test): one line, not a traceback
+    (["execute", "{binary}", "--out", "{out}"], "binary.json: not a text file"),
+    (["plan", "--scenario", "{binary}", "--planner", "faf1", "--out", "{out}"], "binary.json: not a text file"),
+    (["model", "--modules", "4", "--profile", "{binary}", "--out", "{out}"], "not a text file"),
+    (["primitive", "gear", "--profile", "{binary}", "--out", "{out}"], "not a text file"),
+    (["calibrate", "bench", "--space", "{binary}", "--out", "{dir}/c"], "not a text file"),
+    (["tune", "--refine", "{binary}", "--out", "{dir}/t"], "--refine"),
 ]
 
 
@@ -642,49 +656,6 @@ NUMBERS = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.integers(-(10**12), 10**12).map(str),
 )
-#: (command prefix, option): the value of the option is drawn
-OPTIONS = (
-    [
-        (
-            [
-                "plan",
-                "--scenario",
-                "ts1",
-                "--modules",
-                "4",
-                "--planner",
-                "astar",
-                "--state-cap",
-                "100",
-                "--max-moves",
-                "10",
-            ],
-            o,
-        )
-        for o in ("--C", "--alpha", "--convergence-radius", "--light-noise", "--seed")
-    ]
-    + [
-        (["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1"], o)
-        for o in ("--max-moves", "--light-noise")
-    ]
-    + [
-        (["primitive", "gear"], o)
-        for o in ("--load", "--mass-scale", "--time-scale", "--trials", "--seed", "--workers")
-    ]
-    + [
-        (["primitive", "gear", "--set"], None),
-        (["execute", "{plan}", "--set"], None),
-    ]
-    + [(["execute", "{plan}"], o) for o in ("--seed", "--hops", "--max-retries", "--max-replans", "--max-moves")]
-    + [(["tune"], o) for o in ("--trials", "--popsize", "--generations", "--seed", "--top")]
-    + [
-        (["calibrate", "bench"], o)
-        for o in ("--trials", "--batch", "--generations", "--confirm", "--confirm-trials", "--seed")
-    ]
-    + [
-        (["execute", "{plan}", "--primitive"], ""),
-    ]
-)
 SET_NAMES = [
     "sep.pull_at_contact_N",
     "sep.falloff_m",
@@ -704,19 +675,298 @@ SET_NAMES = [
 ]
 
 
-@PROPERTY
-@given(choice=st.sampled_from(OPTIONS), value=NUMBERS, name=st.sampled_from(SET_NAMES))
-def test_random_argument_values_keep_the_contract(choice, value, name, tmp_path, files, no_work, capsys):
-    prefix, option = choice
-    folder = _fresh(tmp_path)
-    out = folder / ("t" if prefix[0] in ("tune", "calibrate") else "out.json")
-    argv = [a.format(**files) for a in prefix]
-    argv += [f"{name}={value}"] if option is None else [value] if option == "" else [option, value]
-    if prefix[0] == "primitive":
-        argv += ["--workers", "0"] if option != "--workers" else []
+# ---------------------------------------- issue 34: every option of every command, drawn at random
+#: Seconds one drawn command may take (asserted, and enforced by an alarm so that the test cannot
+#: hang): work is bounded by the stand-ins and by drawing only small valid counts.
+EXAMPLE_BOUND_S = 20.0
+#: Examples of the every-option test; with EXAMPLE_BOUND_S its budget in CI (2 cores) is about 60 s
+#: (measured: 120 examples in 35-45 s; DONUTS_OPTION_EXAMPLES=2000 for a longer hunt).
+OPTION_EXAMPLES = int(os.environ.get("DONUTS_OPTION_EXAMPLES", "120"))
+#: Valid counts are drawn from [low, low + SMALL]: a count's upper edge starts work that is
+#: allowed but long (``--modules 10000``); the edge above it is drawn instead.
+SMALL = 10
+EDGES = ["0", "-1", "nan", "inf", "-inf", "1e308", "-1e308", "", " ", "x", "1,2", "0x10", str(10**12), str(10**30)]
+#: Well-formed values of options whose type says nothing (a name, a path); other options, and a new
+#: one, get the generic draws only (EDGES, the fixture paths, text).
+HINTS: dict[str, list[str]] = {
+    "scenario": ["ts1", "ts2", "ts3", "ts4", "ts5", "{scenario}", "{plan}", "{dir}/none.json"],
+    "planner": ["faf1", "faf0", "astar", "oracle", "faf1-ii", "magic"],
+    "physics": ["nominal", "gear-tuned", "bench", "nope"],
+    "profile": ["nominal", "gear-tuned", "bench", "{empty}", "{badlaw}", "{binary}", "{dir}/none.toml"],
+    "hops": ["0", "1", "2", "full", "all", "-1"],
+    "free_places": ["OOSO", "OO", "NSNS", "XYZ"],
+    "install": ["contract-test", "../evil", "nominal", "bench"],
+    "refine": ["{plan}", "{dir}/none.json"],
+    "space": ["{empty}", "{dir}/none.toml"],
+    "scheduler": ["{dir}/none.json"],
+}
+PATHS = [
+    "{new}",
+    "{new}.json",
+    "{new}.rrd",
+    "{new}.csv",
+    "{dir}",
+    "{file}",
+    "{xml}",
+    "{dir}/nope/x.json",
+    "{plan}",
+    "{binary}",
+]
+#: A cheap valid command line per command (positionals, options), that the drawn options replace
+#: or extend.
+BASE: dict[str, tuple[list[str], dict[str, list[str]]]] = {
+    "plan": ([], {"--scenario": ["ts1"], "--modules": ["4"], "--planner": ["faf1"], "--out": ["{new}.json"]}),
+    "calibrate": (["bench"], {"--out": ["{new}"]}),
+    "model": ([], {"--modules": ["4"], "--out": ["{new}.xml"]}),
+    "primitive": (["gear"], {"--workers": ["0"], "--out": ["{new}.json"]}),
+    "tune": ([], {"--out": ["{new}"]}),
+    "execute": (["{plan}"], {"--no-progress": [], "--out": ["{new}.json"]}),
+    "run": ([], {"--modules": ["4"], "--no-rrd": [], "--no-progress": [], "--runs": ["{new}"]}),
+    "magnetics": ([], {"--quick": [], "--out": ["{new}"]}),
+}
+#: The planners' budgets while this test runs (a planner runs to its 30 s time limit otherwise).
+PLANNER_BUDGET = {"max_moves": 6, "state_cap": 150}
+
+
+def _int_values(low, high, wild: bool):
+    """Small valid counts; ``wild``: also the integers just outside the bounds."""
+    start = -SMALL if low is None else int(low)
+    valid = st.integers(start, start + SMALL if high is None else min(int(high), start + SMALL)).map(str)
+    if not wild:
+        return valid
+    edges = [v for v in (low - 1 if low is not None else None, high + 1 if high is not None else None) if v is not None]
+    if high is not None and high <= start + SMALL:
+        edges.append(high)
+    return st.one_of(valid, st.sampled_from(edges or [0]).map(str))
+
+
+def _float_values(low, high, wild: bool):
+    lo = -1e6 if low is None else low
+    hi = 1e6 if high is None else high
+    valid = st.floats(lo, hi, allow_nan=False).map(repr)
+    if not wild:
+        return valid
+    return st.one_of(valid, st.sampled_from([lo, hi, hi * 2 + 1, lo - 1, 1e-300]).map(repr))
+
+
+#: Well-formed --set values (from the help texts); the wild draws combine SET_NAMES with NUMBERS.
+GOOD_SETS = ["friction.table=0.2", "sep.pull_at_contact_N=0.05", "friction.module=1.0"]
+
+
+def _values(action, wild: bool = True):
+    """A strategy of command-line values for ``action``: from its choices, or its type and bounds,
+    or (untyped) its hints and the fixture paths; ``wild``: with the edges and random text too."""
+    from donuts_core.args import bounds_of
+
+    if action.dest in ("set", "overrides"):
+        good = st.sampled_from(GOOD_SETS)
+        wild_sets = st.builds(lambda n, v: f"{n}={v}", st.sampled_from(SET_NAMES), NUMBERS) | st.sampled_from(["x", ""])
+        return good | wild_sets if wild else good
+    drawn = [st.sampled_from(EDGES), st.text(max_size=6)] if wild else []
+    bounds = bounds_of(action.type)
+    if action.choices:
+        drawn.append(st.sampled_from([str(c) for c in action.choices]))
+    elif bounds is not None and action.type in INT_TYPES:
+        drawn.append(_int_values(*bounds, wild))
+    elif bounds is not None:
+        drawn.append(_float_values(*bounds, wild))
+    elif action.type is not None and action.type not in (str, Path):  # e.g. --workers
+        drawn.append(st.integers(-2 if wild else 0, SMALL).map(str))
+    else:
+        drawn.append(st.sampled_from(HINTS.get(action.dest, []) + PATHS))
+    return st.one_of(*drawn)
+
+
+def _draw_argv(data, name: str) -> list[str]:
+    """BASE[name] with up to four of the command's options drawn (each replacing the base's value,
+    a flag set or unset, a required option sometimes left out) and its positionals drawn or not."""
+    parser = command_parser(name)
+    actions = [a for a in parser._actions if a.dest not in ("help", "version")]
+    positionals = [a for a in actions if not a.option_strings]
+    options = [a for a in actions if a.option_strings]
+    pos, base = BASE[name]
+    pos = list(pos)
+    wild = data.draw(st.booleans(), label="wild")  # else only well-formed values, in their bounds
+    given = {opt: [[v] for v in values] if values else [[]] for opt, values in base.items()}
+    for k, a in enumerate(positionals):
+        if data.draw(st.booleans(), label=f"draw {a.dest}"):
+            pos[k] = data.draw(_values(a, wild), label=a.dest)
+    for a in data.draw(st.lists(st.sampled_from(options), max_size=4, unique_by=id), label="options"):
+        opt = a.option_strings[-1]
+        for o in a.option_strings:
+            given.pop(o, None)
+        if wild and data.draw(st.integers(0, 7), label=f"leave out {opt}") == 0:
+            continue  # unset: a flag off, a required option missing
+        if a.nargs == 0:
+            given[opt] = [[]]
+        elif isinstance(a, argparse._AppendAction):
+            given[opt] = [[v] for v in data.draw(st.lists(_values(a, wild), min_size=1, max_size=2), label=opt)]
+        else:
+            given[opt] = [[data.draw(_values(a, wild), label=opt)]]
+    argv = [name, *pos]
+    for opt, uses in given.items():
+        for values in uses:
+            argv += [opt, *values]
+    return argv
+
+
+class _TooLong(BaseException):
+    """Raised by the alarm: a drawn command ran past EXAMPLE_BOUND_S."""
+
+
+@pytest.fixture
+def planners_bounded(monkeypatch, no_work):
+    """The real planners, with PLANNER_BUDGET as their move and state budgets."""
+    import donuts_mj.cli.commands.plan as plan_cmd
+    import planners.registry as registry
+    from donuts_mj.cli.commands.plan import _OPTIONS
+
+    real = registry.get_planner
+
+    def bounded(name):
+        fn = real(name)
+
+        def run(scenario, seed=0, **kw):
+            no_work.append("planner")
+            for key, cap in PLANNER_BUDGET.items():
+                if name in _OPTIONS[key][0]:
+                    kw[key] = min(kw.get(key, cap), cap)
+            return fn(scenario, seed=seed, **kw)
+
+        return run
+
+    monkeypatch.setattr(registry, "get_planner", bounded)
+    monkeypatch.setattr(plan_cmd, "get_planner", bounded)
+
+
+@pytest.fixture
+def no_studies(monkeypatch, no_work, tmp_path):
+    """Stand-ins for the calibrations other than bench and the FEM; ``--install`` writes into a copy
+    of the shipped profiles, never into the repository."""
+    import shutil
+
+    from donuts_mj.calibrate import NAMES
+    from donuts_mj.primitives import tune
+
+    def reached(what):
+        def stop(*a, **kw):
+            no_work.append(what)
+            raise _Stop
+
+        return stop
+
+    for name in NAMES:
+        if name != "bench":
+            module = importlib.import_module(f"donuts_mj.calibrate.{name}")
+            monkeypatch.setattr(module, "run", reached(name))
+    studies = importlib.import_module("donuts_mj.magnetics.studies")
+    monkeypatch.setattr(studies, "calibrate_J", reached("magnetics"))
+    profiles = tmp_path / "shipped-profiles"
+    shutil.copytree(tune.profiles_dir(), profiles)
+    monkeypatch.setattr(tune, "profiles_dir", lambda: profiles)
+
+
+def _fill(text: str, names: dict[str, str]) -> str:
+    """``text`` with ``{name}`` replaced by the fixture path ``names[name]`` (other braces kept)."""
+    for key, value in names.items():
+        text = text.replace(f"{{{key}}}", value)
+    return text
+
+
+def _snapshot(root: Path) -> dict[str, tuple[int, int] | None]:
+    """Every path under ``root``: a file's size and time, a folder's existence."""
+    return {str(p): None if p.is_dir() else (p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*")}
+
+
+@settings(
+    max_examples=OPTION_EXAMPLES,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(data=st.data(), name=st.sampled_from(sorted(COMMANDS)))
+def test_every_option_of_every_command_keeps_the_contract(
+    data, name, tmp_path, plan_doc, no_work, planners_bounded, no_studies, capsys
+):
+    """Any command with any of its options (introspected from its parser, so a new option is drawn
+    too), each from its type and bounds or the edges: exit 0, 1 or 2; on 2 one line and nothing
+    written; no traceback; done within EXAMPLE_BOUND_S."""
+    import signal
+    import time
+
+    root = _fresh(tmp_path)  # fresh inputs each example: an accepted --force may replace them
+    files = _make_files(root, plan_doc)
+    folder = root / "cwd"
+    folder.mkdir()
+    scenario = root / "scenario.json"
+    scenario.write_text(json.dumps(plan_doc["scenario"]))
+    names = {k: str(v) for k, v in files.items()} | {"new": str(folder / "o"), "scenario": str(scenario)}
+    argv = [_fill(a, names) for a in _draw_argv(data, name)]
+    no_work.clear()  # one list for all the examples of this test
+    before = _snapshot(root)
+    repo_profiles = _snapshot(REPO / "models" / "profiles")
+    capsys.readouterr()
+
+    def alarm(signum, frame):
+        raise _TooLong
+
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, EXAMPLE_BOUND_S)
+    cwd = os.getcwd()
+    t0 = time.monotonic()
     try:
-        rc = main([*argv, "--out", str(out)])
-    except _Stop:  # calibrate bench reached its (stand-in) search: the arguments were accepted
-        assert no_work[-1] == "bench"
+        os.chdir(folder)  # defaults such as execution.json and runs/ land here
+        rc = main(argv)
+    except _Stop:  # the work was reached (a stand-in): the arguments were accepted
         rc = 0
-    _contract(capsys, rc, [out])
+    except _TooLong:
+        pytest.fail(f"{argv} did not end within {EXAMPLE_BOUND_S:g} s")
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+        os.chdir(cwd)
+    elapsed = time.monotonic() - t0
+    event(f"{name} exit {rc}")
+    event(f"{name} exit {rc} {'work' if no_work else 'no work'}")
+    assert elapsed < EXAMPLE_BOUND_S, (argv, elapsed)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err, (argv, err)
+    assert rc in (0, 1, 2), (argv, rc, err)
+    if rc == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "error" in lines[0], (argv, err)
+        assert _snapshot(root) == before, f"{argv} wrote files although refused: {lines[0]}"
+    assert _snapshot(REPO / "models" / "profiles") == repo_profiles, argv
+
+
+def test_every_count_option_has_an_upper_bound():
+    """A count without an upper bound accepts 10^12 (primitive --trials 10^12 filled 2.7 GB in 25 s
+    before its first line; issue 34): every integer option but a seed names its bound."""
+    from donuts_core.args import bounds_of
+
+    unbounded = []
+    for name in COMMANDS:
+        for a in command_parser(name)._actions:
+            b = bounds_of(a.type)
+            if b is not None and a.type in INT_TYPES and b[1] is None and a.dest != "seed":
+                unbounded.append(f"donuts {name} {'/'.join(a.option_strings)}")
+    assert unbounded == []
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["primitive", "gear", "--trials", str(10**12)],
+        ["tune", "--trials", str(10**12)],
+        ["tune", "--popsize", str(10**12)],
+        ["calibrate", "bench", "--confirm-trials", str(10**12), "--out", "{dir}/c"],
+        ["plan", "--scenario", "ts1", "--planner", "astar", "--state-cap", str(10**12), "--out", "{out}"],
+        ["execute", "{plan}", "--max-replans", str(10**12)],
+        ["execute", "{plan}", "--lookahead", str(10**12)],
+    ],
+    ids=lambda a: " ".join(a[:2] + a[-4:-2]),
+)
+def test_huge_counts_are_refused_with_their_bound(argv, files, no_work, capsys):
+    rc = main([a.format(**files) for a in argv])
+    err = _contract(capsys, rc, [files["out"]], "must be <=")
+    assert rc == 2 and no_work == []
+    assert err.count("\n") == 1

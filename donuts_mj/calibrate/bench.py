@@ -81,6 +81,8 @@ def load_space(path: str | Path | None = None) -> tuple[Bound, ...]:
             text = Path(path).read_text(encoding="utf-8")
         except OSError as exc:
             raise DonutsError(f"cannot read the search space {where}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise DonutsError(f"search space {where} is not a text file (byte {exc.start} is not UTF-8)") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -508,6 +508,8 @@ def load_profile(name_or_path: str | Path = "nominal") -> Profile:
         raw = tomllib.loads(data.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"profile {name!r} is not valid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f"profile {name!r} is not a text file (byte {exc.start} is not UTF-8)") from None
     return profile_from_mapping(raw, name=name)
 
 

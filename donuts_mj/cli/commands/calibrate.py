@@ -13,7 +13,7 @@ import argparse
 import importlib
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int, profile_name
+from donuts_core.args import nonneg_int, profile_name, search_size, trial_count
 from donuts_core.errors import DonutsError
 from donuts_mj.calibrate import NAMES
 
@@ -27,12 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     d = SearchSettings()
     g = parser.add_argument_group("bench (the calibration against the paper's bench)")
-    g.add_argument("--trials", type=positive_int, default=d.trials, help="trials per candidate in the search")
-    g.add_argument("--batch", type=positive_int, default=d.batch, help="candidates per generation")
-    g.add_argument("--generations", type=positive_int, default=d.generations, help="generations")
-    g.add_argument("--confirm", type=positive_int, default=d.confirm, help="best candidates re-run on fresh seeds")
+    g.add_argument("--trials", type=trial_count, default=d.trials, help="trials per candidate in the search")
+    g.add_argument("--batch", type=search_size, default=d.batch, help="candidates per generation")
+    g.add_argument("--generations", type=search_size, default=d.generations, help="generations")
+    g.add_argument("--confirm", type=search_size, default=d.confirm, help="best candidates re-run on fresh seeds")
     g.add_argument(
-        "--confirm-trials", type=positive_int, default=d.confirm_trials, help="trials per confirmed candidate"
+        "--confirm-trials", type=trial_count, default=d.confirm_trials, help="trials per confirmed candidate"
     )
     g.add_argument("--seed", type=nonneg_int, default=d.seed, help="seed of the search and its trials")
     g.add_argument(

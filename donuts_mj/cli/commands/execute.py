@@ -24,7 +24,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int, profile_name
+from donuts_core.args import move_count, nonneg_int, profile_name, recovery_count, thread_count
 from donuts_core.errors import DonutsError
 from donuts_mj.cli.common import parse_sets
 from donuts_mj.execution.run import MOVE_PRIMITIVES
@@ -85,24 +85,27 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     )
     defaults = ExecutorSettings()
     p.add_argument(
-        "--max-retries", type=nonneg_int, default=defaults.max_retries, help="retries of a move whose mover stayed put"
+        "--max-retries",
+        type=recovery_count,
+        default=defaults.max_retries,
+        help="retries of a move whose mover stayed put",
     )
     p.add_argument(
-        "--max-replans", type=nonneg_int, default=defaults.max_replans, help="closed-loop re-plans before giving up"
+        "--max-replans", type=recovery_count, default=defaults.max_replans, help="closed-loop re-plans before giving up"
     )
     p.add_argument(
-        "--max-moves", type=positive_int, default=None, help="cap on executed moves (default 3 x planned + 50)"
+        "--max-moves", type=move_count, default=None, help="cap on executed moves (default 3 x planned + 50)"
     )
     p.add_argument(
         "--repair-moves",
-        type=nonneg_int,
+        type=recovery_count,
         default=defaults.repair_moves,
         help="after a failed move, first look for up to K moves of the mover alone back onto the plan "
         "before re-planning (planners.repair; default %(default)s: always re-plan)",
     )
     p.add_argument(
         "--lookahead",
-        type=positive_int,
+        type=thread_count,
         default=None,
         help="moves whose first attempts run at once on worker threads (the next one from the state "
         "it finds if the one before is achieved as planned; used only when that state is exactly "

@@ -16,10 +16,11 @@ from pathlib import Path
 
 from donuts_core.args import (
     module_count,
+    move_count,
     nonneg_float,
     nonneg_int,
     positive_float,
-    positive_int,
+    state_cap,
 )
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, check_writable
@@ -55,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--state-cap",
         dest="state_cap",
-        type=positive_int,
+        type=state_cap,
         help="oracle, astar: state budget of one search, in --cap-on units (default 7000)",
     )
     g.add_argument(
@@ -81,7 +82,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--max-moves",
         dest="max_moves",
-        type=positive_int,
+        type=move_count,
         help="on-board planners: give up after this many moves (default: the planner's budget)",
     )
     g.add_argument(

@@ -22,7 +22,15 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from donuts_core.args import finite_float, nonneg_int, positive_float, positive_int, profile_name, time_scale_factor
+from donuts_core.args import (
+    finite_float,
+    nonneg_int,
+    positive_float,
+    profile_name,
+    thread_count,
+    time_scale_factor,
+    trial_count,
+)
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import check_writable
 from donuts_mj.cli.common import parse_sets
@@ -91,7 +99,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "places 1, 4 and pivot places 1, 4 (default: all off)",
     )
     parser.add_argument("--no-spread", action="store_true", help="nominal parameters, no manufacturing spread")
-    parser.add_argument("--trials", type=positive_int, default=10, metavar="K", help="Monte Carlo trials")
+    parser.add_argument("--trials", type=trial_count, default=10, metavar="K", help="Monte Carlo trials")
     parser.add_argument(
         "--seed",
         type=nonneg_int,
@@ -102,7 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rrd", default=None, metavar="FILE", help="rerun recording of trial 0 (default: none)")
     parser.add_argument(
         "--threads",
-        type=positive_int,
+        type=thread_count,
         default=None,
         metavar="N",
         help="batched: run the trials on N threads of this process (trials whose draws give "

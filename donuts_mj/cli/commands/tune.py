@@ -28,7 +28,7 @@ import argparse
 import json
 from pathlib import Path
 
-from donuts_core.args import nonneg_int, positive_int, profile_name
+from donuts_core.args import generation_count, nonneg_int, profile_name, search_size, trial_count
 from donuts_core.errors import DonutsError, TrialsFailed
 from donuts_core.fileio import check_writable
 
@@ -38,11 +38,13 @@ PROFILE_STEM = "tuned"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from donuts_core.sweep import add_runner_arguments
 
-    parser.add_argument("--trials", type=positive_int, default=6, metavar="K", help="Monte Carlo trials per candidate")
+    parser.add_argument("--trials", type=trial_count, default=6, metavar="K", help="Monte Carlo trials per candidate")
     parser.add_argument(
-        "--popsize", type=positive_int, default=1, help="differential evolution popsize multiplier (x 6 parameters)"
+        "--popsize", type=search_size, default=1, help="differential evolution popsize multiplier (x 6 parameters)"
     )
-    parser.add_argument("--generations", type=nonneg_int, default=2, help="generations after the initial population")
+    parser.add_argument(
+        "--generations", type=generation_count, default=2, help="generations after the initial population"
+    )
     parser.add_argument(
         "--seed", type=nonneg_int, default=0, help="seed of the optimiser and of the common trial seeds"
     )
@@ -94,7 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="race the best candidates of this finished search on fresh seeds instead of searching (default: search)",
     )
     parser.add_argument(
-        "--top", type=positive_int, default=20, metavar="M", help="with --refine: how many candidates to race"
+        "--top", type=search_size, default=20, metavar="M", help="with --refine: how many candidates to race"
     )
     add_runner_arguments(
         parser,
@@ -199,7 +201,7 @@ def _refine(args: argparse.Namespace) -> int:
     from donuts_mj.primitives.tune import refine_candidates
 
     try:
-        search = json.loads(Path(args.refine).read_text())
+        search = json.loads(Path(args.refine).read_text(encoding="utf-8"))  # not UTF-8: a ValueError
         evaluations = search["evaluations"]
         if not isinstance(evaluations, list):
             raise TypeError("'evaluations' is not a list")
