@@ -1,8 +1,10 @@
-"""Progress shown to the user on stderr: a redrawn bar on a terminal, a line every 10 s in a log."""
+"""Progress shown to the user on stderr: a redrawn bar on a terminal, a line every 10 s in a log;
+a long step without a count of its own (:class:`Stage`) a line every few seconds."""
 
 from __future__ import annotations
 
 import math
+import re
 import sys
 import time
 from typing import TextIO
@@ -92,3 +94,89 @@ class Progress:
 
     def close(self) -> None:
         self._draw(final=True)
+
+
+#: A :class:`Stage` shows itself once it has run this long (s), then every STAGE_EVERY_S.
+STAGE_AFTER_S = 2.0
+STAGE_EVERY_S = 3.0
+
+
+class Stage:
+    """A step that may take a while (a scenario's generation and validation, a planner run, a model
+    compile), shown on stderr so that no command is silent for more than a few seconds.
+
+    Used as ``with Stage("donuts plan", "planning with faf1"):``. A step that ends within
+    ``after_s`` (default STAGE_AFTER_S) shows nothing. A longer one shows ``PROG: LABEL ...`` once
+    ``after_s`` has passed, then the time so far every ``every_s`` (STAGE_EVERY_S), from a
+    background thread, so that a step that cannot report its own progress (a compile, a validation
+    loop) still shows that it runs. On a terminal that is one line redrawn and erased at the end; in
+    a log, a line each time and, when the step succeeds, its duration.
+    """
+
+    def __init__(
+        self,
+        prog: str,
+        label: str,
+        stream: TextIO | None = None,
+        after_s: float | None = None,
+        every_s: float | None = None,
+    ) -> None:
+        import threading
+
+        self.prog, self.label = prog, label
+        self.stream = stream if stream is not None else sys.stderr
+        self.after_s = STAGE_AFTER_S if after_s is None else after_s
+        self.every_s = STAGE_EVERY_S if every_s is None else every_s
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.shown = 0
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._beat, name="donuts-stage", daemon=True)
+        self.t0 = time.monotonic()
+
+    def _say(self, text: str) -> None:
+        with self._lock:
+            if self.tty:
+                print(f"\r{text}\x1b[K", end="", file=self.stream, flush=True)
+            else:
+                print(text, file=self.stream, flush=True)
+            self.shown += 1
+
+    def _beat(self) -> None:
+        wait = self.after_s
+        while not self._stop.wait(wait):
+            elapsed = time.monotonic() - self.t0
+            self._say(f"{self.prog}: {self.label} ..." + (f" {format_hms(elapsed)}" if self.shown else ""))
+            wait = self.every_s
+
+    def __enter__(self) -> Stage:
+        return self.start()
+
+    def __exit__(self, kind: object, exc: object, tb: object) -> None:
+        self.stop(ok=kind is None)
+
+    def start(self) -> Stage:
+        self.t0 = time.monotonic()
+        self._thread.start()
+        return self
+
+    def stop(self, ok: bool = True) -> None:
+        """End the step (once; later calls do nothing): erase its line, or say how long it took."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        if self._thread.ident is not None:  # started
+            self._thread.join()
+        if not self.shown:
+            return
+        with self._lock:
+            if self.tty:  # erase the status line: what follows (a summary, an error) stands alone
+                print("\r\x1b[K", end="", file=self.stream, flush=True)
+            elif ok:
+                elapsed = time.monotonic() - self.t0
+                print(f"{self.prog}: {self.label}: done in {elapsed:.1f} s", file=self.stream, flush=True)
+
+
+#: The lines a :class:`Stage` prints in a log (``donuts plan: planning ... 00:05``, ``...: done in
+#: 7.2 s``): on exit status 2 the error is the one other line, the last.
+STAGE_LINE = re.compile(r"^donuts[\w ]*: .+?( \.\.\.( \d+(:\d\d)+)?|: done in \d+\.\d s)$")

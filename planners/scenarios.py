@@ -437,24 +437,54 @@ def clutter_obstacles(
     target = params.density * corridor_area
     goal_pt = Point(float(goal[0]), float(goal[1]))
     starts = [Point(float(x), float(y)) for x, y in modules]
+    # Only modules and obstacles near a candidate can be too close to it: a candidate lies in the
+    # disc of its radius about its centre, so one farther than that radius plus the gap cannot be
+    # within the gap. The exact test (shapely's distance) runs on those only, which keeps the
+    # obstacles drawn identical and the cost linear in N (all pairs: 15 s at 2000 modules).
+    from scipy.spatial import cKDTree
+
+    start_tree = cKDTree(modules)
+    cell = 2 * params.radius_R[1] + params.obstacle_gap_R  # one cell holds every obstacle in reach
+    grid: dict[tuple[int, int], list[int]] = {}
     placed: list[Polygon] = []
+    placed_at: list[tuple[np.ndarray, float]] = []
     out: list[np.ndarray] = []
     area = 0.0
+
+    def near_placed(centre: np.ndarray, radius: float) -> list[int]:
+        gx, gy = int(math.floor(centre[0] / cell)), int(math.floor(centre[1] / cell))
+        found = []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for j in grid.get((gx + dx, gy + dy), ()):
+                    c_j, r_j = placed_at[j]
+                    if math.hypot(*(c_j - centre)) < radius + r_j + params.obstacle_gap_R + 1e-9:
+                        found.append(j)
+        return found
+
     while area < target:
         for _ in range(params.max_tries):
             s = rng.uniform(0.0, length)
             t = rng.uniform(-params.corridor_width_R / 2, params.corridor_width_R / 2)
             radius = rng.uniform(*params.radius_R)
             k = int(rng.integers(params.vertices[0], params.vertices[1] + 1))
-            verts = random_convex_polygon(com + s * u + t * v, radius, k, rng)
+            centre = com + s * u + t * v
+            verts = random_convex_polygon(centre, radius, k, rng)
             poly = Polygon(verts)
             if poly.distance(goal_pt) < params.goal_clearance_R:
                 continue
-            if any(poly.distance(p) < R + params.start_gap_R for p in starts):
+            reach = radius + R + params.start_gap_R + 1e-9
+            if any(
+                poly.distance(starts[i]) < R + params.start_gap_R for i in start_tree.query_ball_point(centre, reach)
+            ):
                 continue
-            if any(poly.distance(q) < params.obstacle_gap_R for q in placed):
+            if any(poly.distance(placed[j]) < params.obstacle_gap_R for j in near_placed(centre, radius)):
                 continue
+            grid.setdefault((int(math.floor(centre[0] / cell)), int(math.floor(centre[1] / cell))), []).append(
+                len(placed)
+            )
             placed.append(poly)
+            placed_at.append((centre, radius))
             out.append(np.round(verts, 6))
             area += poly.area
             break

@@ -133,13 +133,21 @@ def no_work(monkeypatch):
     return calls
 
 
+def _error_lines(err: str) -> list[str]:
+    """stderr without the lines of a long step (donuts_core.progress.Stage; in a log they may come
+    before the error when a refusal took longer than STAGE_AFTER_S, e.g. on a loaded machine)."""
+    from donuts_core.progress import STAGE_LINE
+
+    return [line for line in err.strip().splitlines() if not STAGE_LINE.match(line)]
+
+
 def _contract(capsys, rc: int, outputs: list[Path], words: str | None = None) -> str:
     """rc 0 or 2; on 2 exactly one line on stderr naming the problem, and no output file."""
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert rc in (0, 2), err
     if rc == 2:
-        lines = err.strip().splitlines()
+        lines = _error_lines(err)
         assert len(lines) == 1 and "error" in lines[0], err
         if words is not None:
             assert words in lines[0], lines[0]
@@ -932,8 +940,9 @@ def test_every_option_of_every_command_keeps_the_contract(
     assert "Traceback" not in err, (argv, err)
     assert rc in (0, 1, 2), (argv, rc, err)
     if rc == 2:
-        lines = err.strip().splitlines()
+        lines = _error_lines(err)
         assert len(lines) == 1 and "error" in lines[0], (argv, err)
+        assert err.strip().splitlines()[-1] == lines[0], (argv, err)  # the error is the last line
         assert _snapshot(root) == before, f"{argv} wrote files although refused: {lines[0]}"
     assert _snapshot(REPO / "models" / "profiles") == repo_profiles, argv
 

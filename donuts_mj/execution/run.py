@@ -22,16 +22,25 @@ if TYPE_CHECKING:
 
 class MoveProgress:
     """The executor's progress callback as a bar on stderr: moves done of the moves known so far
-    (done + still planned), achieved fraction, ETA for the moves still planned."""
+    (done + still planned), achieved fraction, ETA for the moves still planned. Until the first move
+    ends (loading the plan, building the model, JIT compiles, the move itself: 15-25 s) a
+    :class:`~donuts_core.progress.Stage` line says so, started with the bar (``prog``)."""
 
-    def __init__(self, stream: TextIO | None = None) -> None:
-        self.bar = Progress("moves", 0, stream=stream if stream is not None else sys.stderr, ok_word="achieved")
+    def __init__(self, stream: TextIO | None = None, prog: str = "donuts execute") -> None:
+        from donuts_core.progress import Stage
+
+        stream = stream if stream is not None else sys.stderr
+        self.bar = Progress("moves", 0, stream=stream, ok_word="achieved")
+        self.setup = Stage(prog, "loading the plan, building the model and running the first move", stream=stream)
+        self.setup.start()
 
     def __call__(self, done: int, total: int, record: dict) -> None:
+        self.setup.stop()
         self.bar.set_total(max(total, done))
         self.bar.update(bool(record.get("achieved")))
 
-    def close(self) -> None:
+    def close(self, ok: bool = True) -> None:
+        self.setup.stop(ok)
         self.bar.close()
 
 

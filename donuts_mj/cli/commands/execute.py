@@ -21,6 +21,7 @@ Design and file schema: docs/executor.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -126,6 +127,19 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+@contextlib.contextmanager
+def closing_bar(bar):
+    """Close the progress bar (and its set-up line) however the execution ends."""
+    try:
+        yield bar
+    except BaseException:
+        if bar is not None:
+            bar.close(ok=False)
+        raise
+    if bar is not None:
+        bar.close()
+
+
 def parse_hops(text: str) -> int | None:
     if str(text).lower() in ("full", "all", "none"):
         return None
@@ -154,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
         print_summary,
     )
 
-    bar = None if args.no_progress else MoveProgress()
-    with StopFlag() as stop:
+    bar = None if args.no_progress else MoveProgress(prog="donuts execute")
+    with StopFlag() as stop, closing_bar(bar):
         doc = execute_plan(
             args.plan,
             args.out,
@@ -177,8 +191,6 @@ def run(args: argparse.Namespace) -> int:
             primitive=args.primitive,
             report_name=f"{Path(args.out).stem}_report",
         )
-    if bar is not None:
-        bar.close()
     print_summary(doc, args.out)
     if doc["summary"]["status"] == "interrupted":
         print("donuts execute: interrupted; execution log covers the moves done so far", file=sys.stderr)

@@ -44,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from donuts_core.fileio import atomic_write_text, check_writable
+    from donuts_core.progress import Stage
+    from donuts_mj.cli.commands.plan import scenario_label
     from donuts_mj.cli.common import parse_sets
     from donuts_mj.model.collective import Layout, build_collective, layout_from_state
     from donuts_mj.model.params import load_profile
@@ -60,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         layout = Layout.of(double_row(args.modules))
         what = f"{args.modules} modules in a double row"
     else:
-        scenario = make_scenario(args.scenario, args.modules, seed=args.seed)
+        with Stage("donuts model", f"setting up scenario {scenario_label(args.scenario, args.modules)}"):
+            scenario = make_scenario(args.scenario, args.modules, seed=args.seed)
         if scenario.n > MAX_MODEL_MODULES:
             raise DonutsError(
                 f"scenario {args.scenario}: {scenario.n} modules is more than the {MAX_MODEL_MODULES} "
@@ -68,8 +71,10 @@ def run(args: argparse.Namespace) -> int:
             )
         layout = layout_from_state(scenario)
         what = f"scenario {scenario.name} ({scenario.n} modules, {len(scenario.obstacles)} obstacles)"
-    collective = build_collective(layout, profile)
-    atomic_write_text(args.out, collective.spec.to_xml())
+    with Stage("donuts model", f"building and compiling the model of {len(layout.centres_R)} modules"):
+        collective = build_collective(layout, profile)
+        xml = collective.spec.to_xml()
+    atomic_write_text(args.out, xml)
     m = collective.model
     print(
         f"wrote {args.out}: {what}, profile {profile.name}; {m.nbody} bodies, {m.njnt} joints, "

@@ -24,6 +24,7 @@ from donuts_core.args import (
 )
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, check_writable
+from donuts_core.progress import Stage
 from planners.plan import plan_to_json
 from planners.registry import PLANNER_NAMES, get_planner
 from planners.scenarios import make_scenario
@@ -94,6 +95,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def scenario_label(scenario: str, modules: int | None) -> str:
+    """How a stage names the scenario being set up: ``ts2 (10000 modules)`` or the file."""
+    return f"{scenario} ({modules or 10} modules)" if not str(scenario).endswith(".json") else str(scenario)
+
+
 def _planner_kwargs(args: argparse.Namespace) -> dict:
     kwargs = {}
     for name, (allowed, key) in _OPTIONS.items():
@@ -128,14 +134,17 @@ def run(args: argparse.Namespace) -> int:
     if "physics" in kwargs:
         kwargs["physics"] = physics_table(kwargs["physics"])
     check_writable(args.out, "--out", force=bool(args.force))
-    scenario = make_scenario(args.scenario, args.modules, args.seed)
+    with Stage("donuts plan", f"setting up scenario {scenario_label(args.scenario, args.modules)}"):
+        scenario = make_scenario(args.scenario, args.modules, args.seed)
     planner = get_planner(args.planner)
     t0 = time.monotonic()
-    result = planner(scenario, seed=args.seed, **kwargs)
+    with Stage("donuts plan", f"planning {scenario.name} with {args.planner}"):
+        result = planner(scenario, seed=args.seed, **kwargs)
     wall = time.monotonic() - t0
     result.stats["wall_time_s"] = round(wall, 4)
-    doc = plan_to_json(scenario, result)
-    atomic_write_json(args.out, doc)
+    with Stage("donuts plan", f"writing {args.out}"):  # 10000 modules: 8 s
+        doc = plan_to_json(scenario, result)
+        atomic_write_json(args.out, doc)
     status = "converged" if result.converged else f"did not converge ({result.gave_up})"
     print(
         f"{args.planner} on {scenario.name}: {len(result.moves)} moves, {status}, "

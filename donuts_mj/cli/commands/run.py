@@ -71,13 +71,19 @@ def run(args: argparse.Namespace) -> int:
         from donuts_mj.cli.commands.plan import physics_kwargs
 
         planner_kwargs = physics_kwargs(args.planner, args.physics)
-    scenario = make_scenario(args.scenario, args.modules, args.seed)
+    from donuts_core.progress import Stage
+    from donuts_mj.cli.commands.plan import scenario_label
+
+    with Stage("donuts run", f"setting up scenario {scenario_label(args.scenario, args.modules)}"):
+        scenario = make_scenario(args.scenario, args.modules, args.seed)
     check_writable(args.runs, "--runs", folder=True)
     label = f"{Path(args.scenario).stem if args.scenario.endswith('.json') else args.scenario}-{args.planner}"
     folder = fresh_run_dir(args.runs, label)
-    result = get_planner(args.planner)(scenario, seed=args.seed, **planner_kwargs)
+    with Stage("donuts run", f"planning {scenario.name} with {args.planner}"):
+        result = get_planner(args.planner)(scenario, seed=args.seed, **planner_kwargs)
     plan_path = folder / "plan.json"
-    atomic_write_json(plan_path, plan_to_json(scenario, result))
+    with Stage("donuts run", f"writing {plan_path}"):
+        atomic_write_json(plan_path, plan_to_json(scenario, result))
     print(
         f"planned {scenario.name} with {args.planner}: {len(result.moves)} moves "
         f"({'converged' if result.converged else 'not converged'}) -> {plan_path}",
@@ -92,10 +98,11 @@ def run(args: argparse.Namespace) -> int:
         except ImportError as exc:
             print(f"donuts run: warning: no recording ({exc}); run.rrd not written", file=sys.stderr)
     out = folder / "execution.json"
+    from donuts_mj.cli.commands.execute import closing_bar
     from donuts_mj.execution.run import MoveProgress, StopFlag, execute_plan, print_summary
 
-    bar = None if args.no_progress else MoveProgress()
-    with StopFlag() as stop:
+    bar = None if args.no_progress else MoveProgress(prog="donuts run")
+    with StopFlag() as stop, closing_bar(bar):
         doc = execute_plan(
             plan_path,
             out,
@@ -117,8 +124,6 @@ def run(args: argparse.Namespace) -> int:
             primitive=args.primitive,
             report_name="report",
         )
-    if bar is not None:
-        bar.close()
     print_summary(doc, out)
     print(f"run folder: {folder} (report.md)" + (f"  (view: rerun {rrd})" if rrd else ""))
     if doc["summary"]["status"] == "interrupted":

@@ -1,0 +1,210 @@
+"""No command is silent for more than a few seconds (issue 34): a long step without a count of its
+own (a scenario's set-up, a planner run, a model compile, an execution's set-up and first move)
+shows a :class:`donuts_core.progress.Stage` line on stderr, and large scenarios are set up in time
+linear in their size.
+
+The commands run in-process with their slow step replaced by one that sleeps, and the stage delays
+shortened (STAGE_AFTER_S, STAGE_EVERY_S), so that the file takes seconds.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+
+import pytest
+
+import donuts_core.progress as progress
+from donuts_core.progress import STAGE_LINE, Stage
+from donuts_mj.cli.main import main
+
+SLOW_S = 0.6
+
+
+@pytest.fixture
+def quick_stages(monkeypatch):
+    monkeypatch.setattr(progress, "STAGE_AFTER_S", 0.05)
+    monkeypatch.setattr(progress, "STAGE_EVERY_S", 0.1)
+
+
+def _slow(fn):
+    def run(*a, **kw):
+        time.sleep(SLOW_S)
+        return fn(*a, **kw)
+
+    return run
+
+
+# ------------------------------------------------------------------------------------- the Stage
+def test_a_short_step_shows_nothing():
+    out = io.StringIO()
+    with Stage("donuts x", "doing", stream=out, after_s=1.0):
+        pass
+    assert out.getvalue() == ""
+
+
+def test_a_long_step_shows_itself_and_its_time_in_a_log():
+    out = io.StringIO()
+    with Stage("donuts x", "doing it", stream=out, after_s=0.05, every_s=0.1):
+        time.sleep(0.5)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "donuts x: doing it ..."
+    assert len(lines) >= 4 and lines[1].startswith("donuts x: doing it ... 00:0")
+    assert lines[-1].startswith("donuts x: doing it: done in 0.")
+    assert all(STAGE_LINE.match(line) for line in lines), lines
+
+
+def test_a_failed_step_leaves_the_error_as_the_last_line():
+    out = io.StringIO()
+    with pytest.raises(ValueError), Stage("donuts x", "doing", stream=out, after_s=0.05, every_s=0.1):
+        time.sleep(0.2)
+        raise ValueError
+    assert "done in" not in out.getvalue() and out.getvalue().startswith("donuts x: doing ...")
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_on_a_terminal_the_line_is_redrawn_and_erased():
+    out = _Tty()
+    with Stage("donuts x", "doing", stream=out, after_s=0.05, every_s=0.1):
+        time.sleep(0.3)
+    text = out.getvalue()
+    assert "\n" not in text and text.startswith("\rdonuts x: doing ...") and text.endswith("\r\x1b[K")
+
+
+def test_stop_is_idempotent_and_a_stage_never_started_stops():
+    Stage("donuts x", "never started").stop()
+    s = Stage("donuts x", "twice", stream=io.StringIO()).start()
+    s.stop()
+    s.stop()
+
+
+def test_stage_lines_are_told_apart_from_errors():
+    assert STAGE_LINE.match("donuts plan: setting up scenario ts2 (10000 modules) ... 00:05")
+    assert STAGE_LINE.match("donuts plan: planning ts1-n10 with faf1: done in 3.2 s")
+    assert not STAGE_LINE.match("donuts plan: error: --modules: must be <= 10000, got '100000'")
+
+
+# ---------------------------------------------------------------------------- every long step
+def _stages(err: str) -> list[str]:
+    return [line for line in err.splitlines() if STAGE_LINE.match(line)]
+
+
+def test_plan_shows_the_scenario_set_up(tmp_path, monkeypatch, quick_stages, capsys):
+    import donuts_mj.cli.commands.plan as plan_cmd
+
+    monkeypatch.setattr(plan_cmd, "make_scenario", _slow(plan_cmd.make_scenario))
+    out = tmp_path / "p.json"
+    assert main(["plan", "--scenario", "ts2", "--modules", "6", "--planner", "faf1", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "donuts plan: setting up scenario ts2 (6 modules) ..." in _stages(err), err
+
+
+def test_plan_shows_the_planner_run(tmp_path, monkeypatch, quick_stages, capsys):
+    import donuts_mj.cli.commands.plan as plan_cmd
+
+    real = plan_cmd.get_planner
+    monkeypatch.setattr(plan_cmd, "get_planner", lambda name: _slow(real(name)))
+    out = tmp_path / "p.json"
+    assert main(["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1", "--out", str(out)]) == 0
+    stages = _stages(capsys.readouterr().err)
+    assert "donuts plan: planning ts1-n4 with faf1 ..." in stages
+    assert any(s.startswith("donuts plan: planning ts1-n4 with faf1: done in") for s in stages)
+
+
+def test_plan_shows_the_writing_of_a_large_plan(tmp_path, monkeypatch, quick_stages, capsys):
+    import donuts_mj.cli.commands.plan as plan_cmd
+
+    monkeypatch.setattr(plan_cmd, "atomic_write_json", _slow(plan_cmd.atomic_write_json))
+    out = tmp_path / "p.json"
+    assert main(["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1", "--out", str(out)]) == 0
+    assert f"donuts plan: writing {out} ..." in _stages(capsys.readouterr().err)
+
+
+def test_model_shows_the_compile(tmp_path, monkeypatch, quick_stages, capsys):
+    import donuts_mj.model.collective as collective
+
+    monkeypatch.setattr(collective, "build_collective", _slow(collective.build_collective))
+    assert main(["model", "--modules", "3", "--out", str(tmp_path / "m.xml")]) == 0
+    assert "donuts model: building and compiling the model of 3 modules ..." in _stages(capsys.readouterr().err)
+
+
+def test_model_shows_the_scenario_set_up(tmp_path, monkeypatch, quick_stages, capsys):
+    import planners.scenarios as scenarios
+
+    monkeypatch.setattr(scenarios, "make_scenario", _slow(scenarios.make_scenario))
+    assert main(["model", "--scenario", "ts4", "--modules", "3", "--out", str(tmp_path / "m.xml")]) == 0
+    assert "donuts model: setting up scenario ts4 (3 modules) ..." in _stages(capsys.readouterr().err)
+
+
+def _plan_file(tmp_path) -> str:
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "ts1", "--modules", "4", "--planner", "faf1", "--out", str(out)]) == 0
+    return str(out)
+
+
+@pytest.fixture
+def slow_first_move(monkeypatch):
+    """The executor's run: SLOW_S before its first move is reported (the set-up, the move)."""
+    from donuts_mj.execution import executor
+
+    def run(self, progress=None):
+        time.sleep(SLOW_S)
+        if progress is not None:
+            progress(1, 1, {"achieved": True})
+        self.status = "done"
+        return self.document()
+
+    monkeypatch.setattr(executor.Executor, "run", run)
+
+
+def test_execute_shows_its_set_up_until_the_first_move(tmp_path, quick_stages, slow_first_move, capsys):
+    plan = _plan_file(tmp_path)
+    capsys.readouterr()
+    assert main(["execute", plan, "--out", str(tmp_path / "x.json")]) == 0
+    stages = _stages(capsys.readouterr().err)
+    assert "donuts execute: loading the plan, building the model and running the first move ..." in stages
+
+
+def test_execute_without_progress_stays_quiet(tmp_path, quick_stages, slow_first_move, capsys):
+    plan = _plan_file(tmp_path)
+    capsys.readouterr()
+    assert main(["execute", plan, "--no-progress", "--out", str(tmp_path / "x.json")]) == 0
+    assert _stages(capsys.readouterr().err) == []
+
+
+def test_run_shows_its_planner_and_its_execution_set_up(tmp_path, monkeypatch, quick_stages, slow_first_move, capsys):
+    import planners.registry as registry
+
+    real = registry.get_planner
+    monkeypatch.setattr(registry, "get_planner", lambda name: _slow(real(name)))
+    assert main(["run", "--modules", "4", "--no-rrd", "--runs", str(tmp_path / "runs")]) == 0
+    stages = _stages(capsys.readouterr().err)
+    assert "donuts run: planning ts1-n4 with faf1 ..." in stages
+    assert "donuts run: loading the plan, building the model and running the first move ..." in stages
+
+
+# ------------------------------------------------------------------- large scenarios, linear set-up
+def test_ts4_clutter_tests_only_the_modules_and_obstacles_in_reach(monkeypatch):
+    """TS4's clutter measured each candidate obstacle against every module and every obstacle placed
+    (O(N^2): 15 s at 2000 modules, minutes at 10000); now only those near it, with the same result."""
+    import numpy as np
+    from shapely.geometry.base import BaseGeometry
+
+    from planners.scenarios import ts4
+
+    calls = []
+    real = BaseGeometry.distance
+
+    def counted(self, other):
+        calls.append(1)
+        return real(self, other)
+
+    monkeypatch.setattr(BaseGeometry, "distance", counted)
+    n = 400
+    sc = ts4(n, 0.05, np.random.default_rng(0))
+    per_obstacle = len(calls) / len(sc.obstacles)
+    assert per_obstacle < 60, per_obstacle  # all pairs: more than n (400) per obstacle
