@@ -181,6 +181,16 @@ model_module_count = int_between(2, MAX_MODEL_MODULES, "a collective needs at le
 #: (10^12 trials: 2.7 GB after 25 s, nothing printed).
 MAX_TRIALS = 100_000
 trial_count = int_between(1, MAX_TRIALS)
+
+
+def check_sweep_size(what: str, total: int) -> None:
+    """Refuse a product of options (candidates x trials) beyond MAX_TRIALS trials in one sweep, in
+    one line naming the options (``tune --popsize 100000 --trials 100000`` sat silent setting up
+    6 x 10^10 trials)."""
+    if total > MAX_TRIALS:
+        from donuts_core.errors import DonutsError
+
+        raise DonutsError(f"{what} = {total} trials in one sweep; at most {MAX_TRIALS} (donuts_core.args.MAX_TRIALS)")
 #: Sizes of a search (``tune --popsize / --generations / --top``, ``calibrate bench --batch /
 #: --generations / --confirm``): each unit is at least one trial, so MAX_TRIALS bounds them too.
 search_size = int_between(1, MAX_TRIALS)

@@ -178,5 +178,6 @@ class Stage:
 
 
 #: The lines a :class:`Stage` prints in a log (``donuts plan: planning ... 00:05``, ``...: done in
-#: 7.2 s``): on exit status 2 the error is the one other line, the last.
-STAGE_LINE = re.compile(r"^donuts[\w ]*: .+?( \.\.\.( \d+(:\d\d)+)?|: done in \d+\.\d s)$")
+#: 7.2 s``, ``primitive gear: starting the trials ...``): on exit status 2 the error is the one other
+#: line, the last.
+STAGE_LINE = re.compile(r"^[\w .-]+: .+?( \.\.\.( \d+(:\d\d)+)?|: done in \d+\.\d s)$")

@@ -265,6 +265,11 @@ BAD = [
     # profile overrides, validated exactly as a profile file
     (["primitive", "gear", "--set", "sep.pull_at_contact_N=inf", "--out", "{out}"], "sep.pull_at_contact_N"),
     (["primitive", "gear", "--set", "sep.pull_at_contact_N=1e308", "--out", "{out}"], "sep.pull_at_contact_N"),
+    # issue 34: 1e308 kg ran every trial into a blow-up
+    (
+        ["primitive", "gear", "--set", "mass.module_without_battery_kg=1e308", "--out", "{out}"],
+        "mass.module_without_battery_kg",
+    ),
     (["primitive", "gear", "--set", "mass.battery_size_m=3", "--out", "{out}"], "mass.battery_size_m"),
     (["primitive", "gear", "--profile", "{empty}", "--out", "{out}"], "empty"),
     (["execute", "{plan}", "--set", "sep.nope=1", "--out", "{out}"], "sep.nope"),
@@ -343,6 +348,11 @@ BAD = [
     (["model", "--modules", "1", "--out", "{out}"], "at least 2 modules"),
     (["plan", "--scenario", "ts2", "--modules", "100000", "--planner", "faf1", "--out", "{out}"], "--modules"),
     (["model", "--modules", "100000", "--out", "{out}"], "--modules"),
+    # a product of bounded counts beyond one sweep's bound (issue 34: sat silent setting up 6e10 trials)
+    (["tune", "--popsize", "100000", "--trials", "100000", "--out", "{dir}/t"], "--popsize 100000 x 6 parameters"),
+    (["tune", "--refine", "{plan}", "--top", "1000", "--trials", "1000", "--out", "{dir}/t"], "--top 1000 x"),
+    (["calibrate", "bench", "--batch", "1000", "--trials", "1000", "--out", "{dir}/c"], "--batch 1000 x"),
+    (["calibrate", "bench", "--confirm", "1000", "--confirm-trials", "101", "--out", "{dir}/c"], "at most 100000"),
     # a binary file where a text input goes (found by the every-option test): one line, not a traceback
     (["execute", "{binary}", "--out", "{out}"], "binary.json: not a text file"),
     (["plan", "--scenario", "{binary}", "--planner", "faf1", "--out", "{out}"], "binary.json: not a text file"),

@@ -208,3 +208,17 @@ def test_ts4_clutter_tests_only_the_modules_and_obstacles_in_reach(monkeypatch):
     sc = ts4(n, 0.05, np.random.default_rng(0))
     per_obstacle = len(calls) / len(sc.obstacles)
     assert per_obstacle < 60, per_obstacle  # all pairs: more than n (400) per obstacle
+
+
+def test_a_sweep_shows_itself_until_its_first_trial_ends(tmp_path, quick_stages):
+    """A sweep's bar draws when a trial ends; starting the workers and the first trial took 28 s
+    (donuts primitive gear, 2 workers), shown now by a Stage."""
+    from donuts_core.sweep import RunnerOptions, Sweep, synthetic_trial
+
+    out = io.StringIO()
+    Sweep(synthetic_trial, [{"sleep_s": SLOW_S}], tmp_path / "s", name="k", sweep_seed=1).run(
+        RunnerOptions(workers=0), label="slow sweep", stream=out
+    )
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "slow sweep: starting the trials ...", lines
+    assert any(line.startswith("slow sweep: starting the trials: done in") for line in lines)

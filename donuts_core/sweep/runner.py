@@ -51,7 +51,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from donuts_core.errors import DonutsError
-from donuts_core.progress import Progress
+from donuts_core.progress import Progress, Stage
 from donuts_core.sweep.backends import ExecutorHandle, RunnerOptions, open_executor
 from donuts_core.sweep.store import (
     FORMAT_VERSION,
@@ -191,6 +191,7 @@ class Sweep:
     settings: Mapping[str, Any] = field(default_factory=dict)
     ephemeral: bool = False
     trials: list[Trial] = field(init=False)
+    _canon: list[str] = field(init=False, repr=False)  # each trial's parameters, canonical JSON
 
     def __post_init__(self) -> None:
         self.out_dir = Path(self.out_dir)
@@ -198,15 +199,29 @@ class Sweep:
         if not callable(self.fn):
             raise DonutsError("the trial function is not callable")
         trials = []
-        for i, p in enumerate(self.params):
-            if not isinstance(p, Mapping):
-                raise DonutsError(f"trial {i}: parameters must be a dict, got {type(p).__name__}")
-            try:
-                clean = json.loads(_dumps(dict(p)))
-            except (TypeError, ValueError) as exc:
-                raise DonutsError(f"trial {i}: parameters must be JSON-serialisable ({_one_line(exc)})") from None
-            trials.append(Trial(i, clean, trial_seed(self.sweep_seed, i)))
+        canon: list[str] = []
+        last: tuple[Any, dict[str, Any], str] | None = None
+        # 100 000 trials took 22 s here; the same dict for every trial (a Monte Carlo) is checked
+        # and written once, so what remains is the seeds (7 s), shown as a Stage.
+        with Stage(self.name, f"preparing {len(self.params)} trials"):
+            for i, p in enumerate(self.params):
+                if last is not None and p is last[0]:
+                    clean, text = dict(last[1]), last[2]
+                else:
+                    if not isinstance(p, Mapping):
+                        raise DonutsError(f"trial {i}: parameters must be a dict, got {type(p).__name__}")
+                    try:
+                        clean = json.loads(_dumps(dict(p)))
+                    except (TypeError, ValueError) as exc:
+                        raise DonutsError(
+                            f"trial {i}: parameters must be JSON-serialisable ({_one_line(exc)})"
+                        ) from None
+                    text = _dumps(clean, sort_keys=True)
+                    last = (p, clean, text)
+                trials.append(Trial(i, clean, trial_seed(self.sweep_seed, i)))
+                canon.append(text)
         self.trials = trials
+        self._canon = canon
         try:
             self.settings = json.loads(_dumps(dict(self.settings), sort_keys=True))
         except (TypeError, ValueError) as exc:
@@ -229,8 +244,8 @@ class Sweep:
         """SHA-256 of the sweep seed and the canonical JSON of every trial's parameters."""
         h = hashlib.sha256()
         h.update(_dumps({"sweep_seed": self.sweep_seed, "pass_seed": self.pass_seed}, sort_keys=True).encode())
-        for t in self.trials:
-            h.update(_dumps(t.params, sort_keys=True).encode())
+        for text in self._canon:  # _dumps(t.params, sort_keys=True) of each trial
+            h.update(text.encode())
             h.update(b"\n")
         return h.hexdigest()
 
@@ -363,13 +378,18 @@ class Sweep:
             todo = [t for t in self.trials if t.index not in done]
             state = _RunState(results=dict(done))
             bar = Progress(label or self.name, len(self.trials), len(done), stream, enabled=opts.progress)
+            # until the first trial ends (worker start-up, imports, JIT compiles, the trial): 10-30 s
+            first = Stage(label or self.name, "starting the trials", stream=stream)
             interrupted: BaseException | None = None
             try:
                 if todo:
-                    self._run_trials(todo, opts, _Sink(store, state, bar, on_result))
+                    if opts.progress:
+                        first.start()
+                    self._run_trials(todo, opts, _Sink(store, state, bar, on_result, first))
             except KeyboardInterrupt as exc:
                 interrupted = exc
             finally:
+                first.stop(ok=False)
                 bar.close()
                 store.close()
             ordered = tuple(state.results[i] for i in sorted(state.results))
@@ -492,8 +512,11 @@ class _Sink:
     state: _RunState
     bar: Progress
     on_result: Callable[[TrialResult, Mapping[int, TrialResult]], None] | None
+    first: Stage | None = None
 
     def add(self, t: Trial, r: TrialResult) -> None:
+        if self.first is not None:
+            self.first.stop()  # the bar takes over
         self.store.append(r)
         self.state.results[t.index] = r
         self.state.ok += r.ok

@@ -257,6 +257,12 @@ class SearchSettings:
                 raise DonutsError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.seed < 0:
             raise DonutsError(f"--seed must be >= 0, got {self.seed}")
+        from donuts_core.args import check_sweep_size
+
+        check_sweep_size(f"--batch {self.batch} x --trials {self.trials}", self.batch * self.trials)
+        check_sweep_size(
+            f"--confirm {self.confirm} x --confirm-trials {self.confirm_trials}", self.confirm * self.confirm_trials
+        )
 
 
 @dataclass

@@ -109,7 +109,7 @@ def monte_carlo(
         fn = BatchedTrial()
     sweep = Sweep(
         fn,
-        [dict(params) for _ in range(int(trials))],
+        [dict(params)] * int(trials),  # one dict: the sweep checks and hashes it once
         Path(out_dir),
         name=name,
         sweep_seed=int(seed),

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from donuts_core.args import (
+    MAX_MODULES,
     module_count,
     move_count,
     nonneg_float,
@@ -47,7 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--scenario", required=True, help="ts1, ts2, ts3, ts4 (clutter, density 0.05) or a scenario JSON file"
     )
     p.add_argument(
-        "--modules", type=module_count, default=None, help="number of modules for ts1/ts2/ts3/ts4 (default 10)"
+        "--modules",
+        type=module_count,
+        default=None,
+        help=f"number of modules for ts1/ts2/ts3/ts4 (2-{MAX_MODULES}; beyond some thousands the planners run "
+        "to their 30 s time limit, the Oracle for hours; default 10)",
     )
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")

@@ -16,7 +16,7 @@ import datetime as _dt
 import sys
 from pathlib import Path
 
-from donuts_core.args import module_count
+from donuts_core.args import MAX_MODULES, module_count
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, check_writable
 from donuts_mj.cli.commands.execute import add_execution_arguments, parse_hops
@@ -26,7 +26,9 @@ from donuts_mj.execution.settings import DEFAULT_PROFILE
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="ts1", help="ts1, ts2, ts3, ts4 or a scenario JSON file")
-    p.add_argument("--modules", type=module_count, default=None, help="modules for ts1/ts2/ts3/ts4 (default 10)")
+    p.add_argument(
+        "--modules", type=module_count, default=None, help=f"modules for ts1/ts2/ts3/ts4 (2-{MAX_MODULES}; default 10)"
+    )
     p.add_argument("--planner", default="faf1", help="planner (donuts plan --help lists them)")
     p.add_argument("--runs", type=Path, default=Path("runs"), help="parent folder of the run folders")
     p.add_argument("--no-rrd", action="store_true", help="do not write run.rrd")

@@ -149,12 +149,18 @@ def _check_errors(errors: int, first: str, result: Path, dest: Path | None) -> N
 
 
 def run(args: argparse.Namespace) -> int:
+    from donuts_core.args import check_sweep_size
     from donuts_core.fileio import atomic_write_json
     from donuts_core.sweep import RunnerOptions
-    from donuts_mj.primitives.tune import noise_band, run_tune
+    from donuts_mj.primitives.tune import SPACE, noise_band, run_tune
 
     if args.refine:
+        check_sweep_size(f"--top {args.top} x --trials {args.trials}", args.top * args.trials)
         return _refine(args)
+    per_generation = args.popsize * len(SPACE)  # scipy's differential evolution: popsize x parameters
+    check_sweep_size(
+        f"--popsize {args.popsize} x {len(SPACE)} parameters x --trials {args.trials}", per_generation * args.trials
+    )
     _folder, result, profile, dest = _outputs(args)
     res = run_tune(
         args.runs,
