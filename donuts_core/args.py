@@ -191,6 +191,8 @@ def check_sweep_size(what: str, total: int) -> None:
         from donuts_core.errors import DonutsError
 
         raise DonutsError(f"{what} = {total} trials in one sweep; at most {MAX_TRIALS} (donuts_core.args.MAX_TRIALS)")
+
+
 #: Sizes of a search (``tune --popsize / --generations / --top``, ``calibrate bench --batch /
 #: --generations / --confirm``): each unit is at least one trial, so MAX_TRIALS bounds them too.
 search_size = int_between(1, MAX_TRIALS)
