@@ -69,9 +69,10 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     return atomic_write_with(path, write)
 
 
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Serialise ``obj`` as indented JSON and write it atomically (NaN is refused)."""
-    return atomic_write_text(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")
+def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 1) -> Path:
+    """Serialise ``obj`` as indented JSON and write it atomically (NaN is refused). ``indent=None``:
+    on one line, by the C encoder (an indented document goes through Python's, 5-10 x slower)."""
+    return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
 
 
 def _nearest_existing(path: Path) -> Path:

@@ -97,11 +97,25 @@ def effective_branching_factor(n_states: int, depth: int) -> float | None:
     return float(brentq(total, 1.0, upper, xtol=1e-12))
 
 
+#: A plan with more module centres than this (modules x moves) is written on one line
+#: (:func:`plan_indent`): indented, 10 000 modules and 150 moves took minutes to write.
+INDENT_MAX_CENTRES = 200_000
+
+
+def plan_indent(doc: dict[str, Any]) -> int | None:
+    """The JSON indent to write plan ``doc`` with: 1, or None (one line) for a large plan."""
+    n = len(doc.get("scenario", {}).get("modules", []))
+    return 1 if n * (len(doc.get("moves", [])) + 1) <= INDENT_MAX_CENTRES else None
+
+
 def plan_to_json(scenario: Scenario, result: PlanResult) -> dict[str, Any]:
-    col = scenario.collective()
-    for mv in result.moves:
-        col.apply(mv, check=False)
-    final = com_distance(col, scenario.goal) if result.moves else com_distance(scenario.collective(), scenario.goal)
+    if result.moves and len(result.centers) == len(result.moves):  # the planner kept the states
+        final = float(np.hypot(*(np.asarray(result.centers[-1]).mean(axis=0) - scenario.goal)))
+    else:  # replay (10 000 modules: 7 s of rebuilding the collective and its obstacle field)
+        col = scenario.collective()
+        for mv in result.moves:
+            col.apply(mv, check=False)
+        final = com_distance(col, scenario.goal)
     ebf = result.effective_branching
     return {
         "schema": SCHEMA,

@@ -213,8 +213,33 @@ class Collective:
         partners: dict[int, list[int]] = {}
         for a, b in pairs:
             partners.setdefault(min(a, b), []).append(max(a, b))
-        for a, bs in partners.items():
-            self._detect(a, bs)
+        # _detect(a, bs) for every a, vectorised (10 000 modules: 3 s -> 0.3 s): the same writes in
+        # the same order (a as listed, o ascending, connector k ascending; a connector already set
+        # keeps its first module), so that even a layout where several modules claim a connector
+        # gets the same table.
+        order = [(a, o) for a, bs in partners.items() for o in sorted(bs)]
+        if not order:
+            return
+        pa, po = np.array(order, dtype=np.int64).T
+        cells: list[np.ndarray] = []
+        values: list[np.ndarray] = []
+        for lo in range(0, len(pa), 4096):  # (chunk, 12, 12, 2) differences: bounded memory
+            a_, o_ = pa[lo : lo + 4096], po[lo : lo + 4096]
+            pts_a = self.centers[a_][:, None, :] + UNIT[None, :, :]
+            pts_o = self.centers[o_][:, None, :] + UNIT[None, :, :]
+            close = np.all(np.abs(pts_a[:, :, None, :] - pts_o[:, None, :, :]) <= CONNECT_TOL + 1e-9, axis=3)
+            p, k = np.nonzero(close.any(axis=2))  # row-major: pair, then connector k ascending
+            q = np.argmax(close[p, k], axis=1)  # the first connector of o that touches k
+            cell = np.empty(2 * len(p), dtype=np.int64)
+            value = np.empty(2 * len(p), dtype=np.int64)
+            cell[0::2], value[0::2] = a_[p] * N_CONNECTORS + k, o_[p]  # nb[a, k] = o
+            cell[1::2], value[1::2] = o_[p] * N_CONNECTORS + q, a_[p]  # then nb[o, q] = a
+            cells.append(cell)
+            values.append(value)
+        cell = np.concatenate(cells)
+        value = np.concatenate(values)
+        _, first = np.unique(cell, return_index=True)  # the first write of each connector wins
+        np.put(self.nb, cell[first], value[first])
 
     def is_connected(self) -> bool:
         """Whether the connection graph is one component."""

@@ -26,7 +26,7 @@ from donuts_core.args import (
 from donuts_core.errors import DonutsError
 from donuts_core.fileio import atomic_write_json, check_writable
 from donuts_core.progress import Stage
-from planners.plan import plan_to_json
+from planners.plan import plan_indent, plan_to_json
 from planners.registry import PLANNER_NAMES, get_planner
 from planners.scenarios import make_scenario
 
@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
     result.stats["wall_time_s"] = round(wall, 4)
     with Stage("donuts plan", f"writing {args.out}"):  # 10000 modules: 8 s
         doc = plan_to_json(scenario, result)
-        atomic_write_json(args.out, doc)
+        atomic_write_json(args.out, doc, indent=plan_indent(doc))
     status = "converged" if result.converged else f"did not converge ({result.gave_up})"
     print(
         f"{args.planner} on {scenario.name}: {len(result.moves)} moves, {status}, "

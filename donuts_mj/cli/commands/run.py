@@ -55,7 +55,7 @@ def fresh_run_dir(parent: Path, label: str) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from planners.plan import plan_to_json
+    from planners.plan import plan_indent, plan_to_json
     from planners.registry import PLANNER_NAMES, get_planner
     from planners.scenarios import make_scenario
 
@@ -85,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
         result = get_planner(args.planner)(scenario, seed=args.seed, **planner_kwargs)
     plan_path = folder / "plan.json"
     with Stage("donuts run", f"writing {plan_path}"):
-        atomic_write_json(plan_path, plan_to_json(scenario, result))
+        doc = plan_to_json(scenario, result)
+        atomic_write_json(plan_path, doc, indent=plan_indent(doc))
     print(
         f"planned {scenario.name} with {args.planner}: {len(result.moves)} moves "
         f"({'converged' if result.converged else 'not converged'}) -> {plan_path}",
