@@ -222,3 +222,15 @@ def test_a_sweep_shows_itself_until_its_first_trial_ends(tmp_path, quick_stages)
     lines = out.getvalue().splitlines()
     assert lines[0] == "slow sweep: starting the trials ...", lines
     assert any(line.startswith("slow sweep: starting the trials: done in") for line in lines)
+
+
+def test_execute_shows_the_writing_of_its_log_and_report(tmp_path, monkeypatch, quick_stages, slow_first_move, capsys):
+    """After the last move: execution.json and the report with its figure (10 000 modules: 64 s)."""
+    import donuts_mj.execution.report as report
+
+    monkeypatch.setattr(report, "write_report", _slow(report.write_report))
+    plan = _plan_file(tmp_path)
+    capsys.readouterr()
+    out = tmp_path / "x.json"
+    assert main(["execute", plan, "--out", str(out)]) == 0
+    assert f"donuts: writing {out} and the run report ..." in _stages(capsys.readouterr().err)

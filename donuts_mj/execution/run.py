@@ -254,14 +254,20 @@ def execute_plan(
         except KeyboardInterrupt:
             ex.status = "interrupted"
             doc = ex.document()
-        atomic_write_json(out, doc)
-        if report_name:
-            import json
+        import contextlib
 
-            from donuts_mj.execution.report import write_report
+        from donuts_core.progress import Stage
 
-            plan_doc = json.loads(Path(plan_path).read_text(encoding="utf-8"))
-            write_report(doc, plan_doc, Path(out).parent, rrd=None if rrd is None else str(rrd), name=report_name)
+        writing = f"writing {out}" + (" and the run report" if report_name else "")
+        with Stage("donuts", writing) if progress is not None else contextlib.nullcontext():
+            atomic_write_json(out, doc)  # 10 000 modules: a minute with the report's figure
+            if report_name:
+                import json
+
+                from donuts_mj.execution.report import write_report
+
+                plan_doc = json.loads(Path(plan_path).read_text(encoding="utf-8"))
+                write_report(doc, plan_doc, Path(out).parent, rrd=None if rrd is None else str(rrd), name=report_name)
         return doc
     finally:
         if rec is not None:
