@@ -160,9 +160,9 @@ def profile_name(text: str) -> str:
 
 
 #: The largest collective a command plans (``donuts plan``, ``donuts run``, a scenario file):
-#: ten times the paper's scaling study (1000 modules). Measured on one core: generating TS2 takes
-#: 0.5 ms a module (4 s at 10 000) and validating any scenario 0.1 ms a module; beyond this the
-#: planners' searches, not the set-up, run for hours (``planners.scenarios.validate_scenario``
+#: ten times the paper's scaling study (1000 modules). Setting up the largest TS1-TS4 takes 3-7 s
+#: (2026-12-25, 2 cores at load 6-8; every step linear in N), shown as a progress Stage; beyond
+#: this the planners' searches, not the set-up, run for hours (``planners.scenarios.validate_scenario``
 #: refuses a larger scenario file the same way).
 MAX_MODULES = 10_000
 #: ``--modules``: 2 .. MAX_MODULES (a collective needs two modules to move at all).

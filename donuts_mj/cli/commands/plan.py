@@ -52,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=module_count,
         default=None,
         help=f"number of modules for ts1/ts2/ts3/ts4 (2-{MAX_MODULES}; beyond some thousands the planners run "
-        "to their 30 s time limit, the Oracle for hours; default 10)",
+        "to their 30 s time limit, the Oracle for days; default 10)",
     )
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the scenario generator and the planner")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES, help="which planner")
