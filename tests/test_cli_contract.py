@@ -441,6 +441,18 @@ def _flaky_trial(params, seed=0):
     return {"outcome": "success", "orbit_deg": 30.0, "turn_deg": 60.0, "dist_R": 2.0}
 
 
+def test_a_mover_without_charges_writes_its_result(tmp_path, monkeypatch, capsys):
+    """reading same-sep: the mover switches nothing, moves per battery unlimited; --out was a
+    ValueError traceback (infinity in JSON), found by the every-option test (issue 34)."""
+    import donuts_mj.primitives.montecarlo as mc
+
+    monkeypatch.setattr(mc, "run_trial", _flaky_trial)
+    out = tmp_path / "r.json"
+    argv = ["primitive", "gear", "--reading", "same-sep", "--trials", "2", "--workers", "0", "--out", str(out)]
+    assert main(argv) in (0, 1)
+    assert json.loads(out.read_text())["summary"]["moves_per_battery_mover"] is None
+
+
 def test_primitive_exits_1_when_trials_raise(tmp_path, monkeypatch, capsys):
     import donuts_mj.primitives.montecarlo as mc
 

@@ -18,6 +18,7 @@ outcome: the command writes its result, counting the errors, and exits with stat
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import tempfile
 from pathlib import Path
@@ -268,7 +269,9 @@ def run(args: argparse.Namespace) -> int:
             "charges": prim.charges(),
             "total_charges": prim.total_charges,
             "energy_J": prim.energy_J(),
-            "moves_per_battery_mover": prim.moves_per_battery(),
+            # a mover that switches nothing (reading same-sep) spends no charge: no limit, null in
+            # JSON (infinity is not JSON; the result file was not written, with a traceback)
+            "moves_per_battery_mover": None if math.isinf(prim.moves_per_battery()) else prim.moves_per_battery(),
             "params": params,
             "seed": args.seed,
         }
