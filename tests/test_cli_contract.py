@@ -312,6 +312,9 @@ BAD = [
     # execute / run --primitive
     (["execute", "{plan}", "--primitive", "roll", "--out", "{out}"], "--primitive"),
     (["run", "--primitive", "spin", "--runs", "{dir}/runs"], "--primitive"),
+    # an output onto the plan itself (found by the every-option test: the plan was replaced)
+    (["execute", "{plan}", "--rrd", "{plan}", "--out", "{out}"], "--rrd names the plan file"),
+    (["execute", "{plan}", "--video", "{plan}", "--out", "{out}"], "--video names the plan file"),
     # execute's run report beside --out
     (["execute", "{plan}", "--out", "{dir}/x.json", "--rrd", "{dir}/x_report.md"], "same file"),
     # donuts model
@@ -716,6 +719,8 @@ OPTION_EXAMPLES = int(os.environ.get("DONUTS_OPTION_EXAMPLES", "120"))
 #: allowed but long (``--modules 10000``); the edge above it is drawn instead.
 SMALL = 10
 EDGES = ["0", "-1", "nan", "inf", "-inf", "1e308", "-1e308", "", " ", "x", "1,2", "0x10", str(10**12), str(10**30)]
+#: Random text as a command-line word: any character but NUL, which no argv can hold (a C string).
+ARG_TEXT = st.text(st.characters(blacklist_characters="\x00"), max_size=6)
 #: Well-formed values of options whose type says nothing (a name, a path); other options, and a new
 #: one, get the generic draws only (EDGES, the fixture paths, text).
 HINTS: dict[str, list[str]] = {
@@ -792,7 +797,7 @@ def _values(action, wild: bool = True):
         good = st.sampled_from(GOOD_SETS)
         wild_sets = st.builds(lambda n, v: f"{n}={v}", st.sampled_from(SET_NAMES), NUMBERS) | st.sampled_from(["x", ""])
         return good | wild_sets if wild else good
-    drawn = [st.sampled_from(EDGES), st.text(max_size=6)] if wild else []
+    drawn = [st.sampled_from(EDGES), ARG_TEXT] if wild else []
     bounds = bounds_of(action.type)
     if action.choices:
         drawn.append(st.sampled_from([str(c) for c in action.choices]))
@@ -891,6 +896,11 @@ def no_studies(monkeypatch, no_work, tmp_path):
             monkeypatch.setattr(module, "run", reached(name))
     studies = importlib.import_module("donuts_mj.magnetics.studies")
     monkeypatch.setattr(studies, "calibrate_J", reached("magnetics"))
+    # primitive --trace / --rrd re-run trial 0 for real: the stand-in Monte Carlo said it succeeded,
+    # which the real trial need not repeat (a blow-up there would be the stand-in's, not the command's)
+    from donuts_mj.primitives import trial
+
+    monkeypatch.setattr(trial, "run_trial", reached("trace"))
     profiles = tmp_path / "shipped-profiles"
     shutil.copytree(tune.profiles_dir(), profiles)
     monkeypatch.setattr(tune, "profiles_dir", lambda: profiles)

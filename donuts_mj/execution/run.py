@@ -107,9 +107,13 @@ def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts")
     )
 
 
-def check_outputs(out: Path, rrd: Path | None, video: Path | None, report_name: str | None = None) -> None:
+def check_outputs(
+    out: Path, rrd: Path | None, video: Path | None, report_name: str | None = None, plan: Path | None = None
+) -> None:
     """Refuse unwritable or clashing outputs before any physics runs (nothing is created);
-    ``report_name``: the run report ``NAME.md`` and ``NAME_paths.png`` beside ``out``."""
+    ``report_name``: the run report ``NAME.md`` and ``NAME_paths.png`` beside ``out``; ``plan``: the
+    input, which no output may replace (``--rrd plan.json`` overwrote the plan, then the report
+    could not read it: a traceback)."""
     from donuts_core.fileio import check_writable
 
     named = [("--out", out), ("--rrd", rrd), ("--video", video)]
@@ -126,6 +130,10 @@ def check_outputs(out: Path, rrd: Path | None, video: Path | None, report_name: 
         for o2, p2 in given[i + 1 :]:
             if p1 == p2:
                 raise DonutsError(f"{o1} and {o2} name the same file {p1}")
+    if plan is not None:
+        for option, path in given:
+            if path == Path(plan).resolve():
+                raise DonutsError(f"{option} names the plan file {plan}: choose another path")
 
 
 class StopFlag:
@@ -213,7 +221,7 @@ def execute_plan(
     t0 = time.perf_counter()  # the summary's wall time counts from here (an early stop is not 0 s)
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides, primitive)
-    check_outputs(Path(out), rrd, video, report_name)
+    check_outputs(Path(out), rrd, video, report_name, plan=Path(plan_path))
     settings = ExecutorSettings(
         hops=hops,
         max_retries=max_retries,
