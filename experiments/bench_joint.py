@@ -81,6 +81,49 @@ CANDIDATES: dict[str, dict[str, str]] = {
 CLOSEST = 2
 
 
+def tipping_screen(profile: str) -> dict[str, float]:
+    """The statics of a free module (candidate ``free``; the screen before the simulation): its
+    mass, centre-of-mass height, SEP-plane height and the distance from its centre to the nearest
+    tipping edge (the line through two neighbouring feet), all from the compiled model; then
+
+    * ``mu_tip``: the table friction above which an in-plane push at the SEP plane, held by the
+      table's friction, would tip the module before it slides (d / h_sep);
+    * ``force_tip_N``: the unbalanced in-plane SEP force that lifts a sliding module's trailing
+      feet, the table's friction left out (it opposes the tipping): m g d / (h_com - h_sep).
+    """
+    import mujoco
+
+    from donuts_core.constants import GRAVITY_M_PER_S2
+    from donuts_mj.model import probes
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.model.readback import foot_geoms
+
+    prof = load_profile(profile).with_overrides(CANDIDATES["free"])
+    col, data = probes.single_module(prof)
+    m = col.model
+    mujoco.mj_forward(m, data)
+    bodies = np.flatnonzero(col.handles.body_module == 0)
+    mass = float(m.body_mass[bodies].sum())
+    h_com = float((m.body_mass[bodies] * data.xipos[bodies, 2]).sum() / mass)
+    h_sep = float(data.site_xpos[col.handles.sep_site[0], 2].mean())
+    feet = data.geom_xpos[foot_geoms(m, 0), :2]
+    centre = feet.mean(axis=0)
+    order = np.argsort(np.arctan2(*(feet - centre).T[::-1]))
+    ring = feet[order] - centre
+    d = min(
+        abs(float((b - a)[0] * a[1] - (b - a)[1] * a[0])) / float(np.linalg.norm(b - a))
+        for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)
+    )
+    return {
+        "mass_kg": mass,
+        "com_height_m": h_com,
+        "sep_plane_m": h_sep,
+        "tipping_edge_m": d,
+        "mu_tip": d / h_sep,
+        "force_tip_N": mass * GRAVITY_M_PER_S2 * d / (h_com - h_sep) if h_com > h_sep else math.inf,
+    }
+
+
 def findings(variant: str = GEAR_VARIANT) -> dict[str, dict[str, Any]]:
     """The trial parameters of each finding, apart from the point (mass scale applied by :func:`trial_list`)."""
     gear = {"primitive": "gear", "variant": variant}
@@ -381,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
         rows += [r | {"stage": "confirm"} for r in rows_c]
         confirm = rates(rows_c)
     reg = regions(screen)
+    tips = tipping_screen(args.profile) if "numerics.module_dofs" in CANDIDATES[args.candidate] else {}
     write_json(
         args.out / "bench_joint.json",
         {
@@ -391,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
             "pulses": "steps" if args.step else "ramps",
             "candidate": {"name": args.candidate, "profile_keys": CANDIDATES[args.candidate]},
             "tilt_deg": tilt_summary(rows),
+            "tipping_screen": tips,
             "thresholds": THRESHOLDS,
             "screen": screen,
             "confirm": confirm,
@@ -401,6 +446,14 @@ def main(argv: list[str] | None = None) -> int:
         },
     )
     text = report(args.profile, screen, confirm, reg, args.step, args.candidate, tilt_summary(rows))
+    if tips:
+        text += (
+            f"\nTipping statics (the screen; `tipping_screen`): centre of mass {1e3 * tips['com_height_m']:.2f} mm "
+            f"above the table, SEP plane {1e3 * tips['sep_plane_m']:.2f} mm, nearest tipping edge "
+            f"{1e3 * tips['tipping_edge_m']:.2f} mm from the centre: a push held by friction tips the module only "
+            f"above table mu {tips['mu_tip']:.2f}; an unbalanced SEP force lifts a sliding module's trailing feet "
+            f"above {tips['force_tip_N']:.2f} N x the mass scale.\n"
+        )
     (args.out / "bench_joint.md").write_text(text, encoding="utf-8")
     print(text)
     return 0 if all(math.isfinite(p["findings"]["a"]["rate"]) for p in screen.values()) else 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -367,3 +368,6 @@ def test_bench_joint_candidate_quick(tmp_path: Path) -> None:
     assert doc["candidate"]["name"] == "free"
     assert max(t["max_tilt_deg"] for t in doc["trials"]) > 0.0
     assert "Tilt off upright" in (tmp_path / "bench_joint.md").read_text()
+    tips = doc["tipping_screen"]  # 6 feet at 22 mm: the nearest edge is 22 cos 30 deg from the centre
+    assert tips["tipping_edge_m"] == pytest.approx(0.022 * math.cos(math.radians(30.0)), rel=1e-3)
+    assert tips["com_height_m"] > tips["sep_plane_m"] and tips["mu_tip"] > 3.0
