@@ -50,6 +50,7 @@ instead of 301.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -151,10 +152,30 @@ def spin_path(radius_m: float) -> MoverPath:
 
 
 def ring_seps(centre: np.ndarray, theta: float, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Face centres (12, 2) m and outward normals (12, 2) of an undeformed ring; SEP k at theta + k pitch."""
-    ang = theta + CONNECTOR_PITCH_RAD * np.arange(N_CONNECTORS)
-    normal = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    return centre + radius_m * normal, normal
+    """Face centres (12, 2) m and outward normals (12, 2) of an undeformed ring; SEP k at theta + k
+    pitch (``donuts_mj.model.readback.undeformed_faces_m`` for one module)."""
+    from donuts_mj.model.readback import undeformed_faces_m
+
+    faces, normal = undeformed_faces_m(np.asarray(centre)[None, :], np.array([theta]), radius_m)
+    return faces[0], normal[0]
+
+
+def next_pair() -> tuple[int, int]:
+    """(mover SEP, pivot SEP) that the roll bonds: the rotation-translation's expected contact,
+    roll reading (``donuts_mj.primitives.schedules``; mover SEP 5 on pivot SEP 1)."""
+    from donuts_mj.primitives.schedules import build
+
+    pivot_sep, mover_sep = build("rotation-translation", "roll").expected_contact
+    return int(mover_sep), int(pivot_sep)
+
+
+def rigid_gap_m(path: MoverPath, s: float, radius_m: float) -> float:
+    """Distance between the faces of the :func:`next_pair` at ``path.pose(s)``, undeformed rings."""
+    km, kp = next_pair()
+    centre, theta = path.pose(s)
+    pm, _ = ring_seps(centre, theta, radius_m)
+    pp, _ = ring_seps(np.zeros(2), 0.0, radius_m)
+    return float(np.linalg.norm(pm[km] - pp[kp]))
 
 
 def level_vector(levels: dict[tuple[int, int], float]) -> np.ndarray:
@@ -164,13 +185,32 @@ def level_vector(levels: dict[tuple[int, int], float]) -> np.ndarray:
     return out
 
 
-def mover_wrench(pose: Pose, levels: np.ndarray, params: Any, radius_m: float) -> tuple[np.ndarray, float]:
-    """Net magnet force (N, (2,)) on the mover and torque (N m) about its centre, pivot at the origin."""
+def mover_wrench(
+    pose: Pose, levels: np.ndarray, params: Any, radius_m: float, gap_m: float | None = None
+) -> tuple[np.ndarray, float]:
+    """Net magnet force (N, (2,)) on the mover and torque (N m) about its centre, pivot at the origin.
+
+    ``gap_m``: the next pair's faces held that far apart by a deformed band (None: undeformed
+    rings). The mover's face of the :func:`next_pair` moves from its place on the undeformed ring
+    towards the pivot's face along the line between them, to ``gap_m`` from it, and turns from its
+    undeformed direction towards facing the pivot's face in proportion to the gap closed (at
+    contact: facing it; at the undeformed gap: undeformed). Its force reaches the mover's body at
+    that point (a band that transmits the whole pull: the most a band can pass on); the other SEPs
+    stay on the undeformed ring."""
     from donuts_mj.magnets.law import sep_forces
 
     centre, theta = pose
     pm, nm = ring_seps(centre, theta, radius_m)
     pp, npv = ring_seps(np.zeros(2), 0.0, radius_m)
+    if gap_m is not None:
+        km, kp = next_pair()
+        line = pm[km] - pp[kp]
+        g_rigid = float(np.linalg.norm(line))
+        kept = min(1.0, gap_m / g_rigid) if g_rigid > 1e-12 else 0.0  # fraction of the gap left
+        a0 = math.atan2(nm[km, 1], nm[km, 0])
+        a1 = math.atan2(-npv[kp, 1], -npv[kp, 0])
+        a = a0 + (1.0 - kept) * ((a1 - a0 + math.pi) % (2 * math.pi) - math.pi)
+        pm[km], nm[km] = pp[kp] + kept * line, np.array([math.cos(a), math.sin(a)])
     pos, normal = np.vstack([pm, pp]), np.vstack([nm, npv])
     owner = np.repeat([0, 1], N_CONNECTORS)
     force, torque = sep_forces(pos, normal, levels, owner, params)
@@ -181,11 +221,17 @@ def mover_wrench(pose: Pose, levels: np.ndarray, params: Any, radius_m: float) -
 
 
 def generalised_forces(
-    path: MoverPath, level_sets: Sequence[np.ndarray], params: Any, radius_m: float, points: int
+    path: MoverPath,
+    level_sets: Sequence[np.ndarray],
+    params: Any,
+    radius_m: float,
+    points: int,
+    gap: Callable[[float], float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(s, Q, press): the magnets' generalised force dW/ds (J) along the path for each level set
     (rows), at the midpoints of ``points - 1`` equal steps, and the pull of the mover onto the
-    pivot (N, >= 0) for each level set."""
+    pivot (N, >= 0) for each level set. ``gap(s)``: the next pair's gap (m) along the path
+    (:func:`mover_wrench`); None: undeformed rings."""
     s = np.linspace(0.0, 1.0, points)
     mid = 0.5 * (s[1:] + s[:-1])
     q = np.zeros((len(level_sets), len(mid)))
@@ -196,8 +242,9 @@ def generalised_forces(
         cm, tm = path.pose(float(sk))
         ds = float(s[k + 1] - s[k])
         radial = cm / np.linalg.norm(cm)
+        g = None if gap is None else gap(float(sk))
         for row, lv in enumerate(level_sets):
-            f, tau = mover_wrench((cm, tm), lv, params, radius_m)
+            f, tau = mover_wrench((cm, tm), lv, params, radius_m, g)
             q[row, k] = (float(f @ (c1 - c0)) + tau * (t1 - t0)) / ds
             press[row, k] = max(0.0, -float(f @ radial))
     return mid, q, press
@@ -246,6 +293,46 @@ def module_feet_and_mass(profile: Any) -> tuple[np.ndarray, float]:
     return data.geom_xpos[ids, :2] - centre, mass
 
 
+def path_budget(
+    path: MoverPath,
+    sets: Sequence[np.ndarray],
+    params: Any,
+    radius: float,
+    points: int,
+    weight: float,
+    feet: np.ndarray,
+    gap: Callable[[float], float] | None = None,
+) -> dict[str, Any]:
+    """One path's budget: ``sets`` the level sets (before, then every state of the switch, the
+    last: after), the mover of ``weight`` (N) on ``feet``; ``gap``: the next pair's gap along the
+    path (None: undeformed rings; :func:`generalised_forces`)."""
+    s, q, press = generalised_forces(path, sets, params, radius, points, gap)
+    ds = 1.0 / (points - 1)
+    w_before, w_after = (float(np.sum(q[i]) * ds) for i in (0, -1))
+    w_max = best_ordered_work(q[1:]) * ds
+    feet_steps = feet_path_m(path, feet, points)
+    table_per_mu = weight / len(feet) * float(feet_steps.sum())  # J per unit mu
+    # the table's generalised friction force per unit mu, step by step (J per unit s)
+    q_fric = weight / len(feet) * feet_steps / ds
+    contact_per_mu = float(np.mean(press[-1])) * path.slip_m  # J per unit module mu (spin only)
+    return {
+        "W_mag_before_mJ": 1e3 * w_before,
+        "W_mag_after_mJ": 1e3 * w_after,
+        "W_mag_max_mJ": 1e3 * w_max,
+        "feet_path_mm": 1e3 * float(feet_steps.sum()),
+        "table_friction_mJ_per_mu": 1e3 * table_per_mu,
+        "contact_friction_mJ_per_mu": 1e3 * contact_per_mu,
+        "mean_press_N_after": float(np.mean(press[-1])),
+        "mu_star_after": max(0.0, w_after) / table_per_mu,
+        "mu_star_max": max(0.0, w_max) / table_per_mu,
+        "mu_start_after": max(0.0, float(q[-1, 0])) / float(q_fric[0]),
+        "mu_pass_after": max(0.0, float(np.min(q[-1] / q_fric))),
+        "Q_after_mJ": [round(1e3 * float(x), 5) for x in q[-1]],
+        "Q_table_friction_mJ_per_mu": [round(1e3 * float(x), 5) for x in q_fric],
+        "s": [round(float(x), 5) for x in s],
+    }
+
+
 def budget(profile: Any, law: str, case: Case, points: int, feet: np.ndarray, mass: float) -> dict[str, Any]:
     """Both paths' energy budget for ``case`` under ``law`` ("table" or "dipole") on ``profile``,
     the mover standing on ``feet`` ((n, 2) m about its centre) with ``mass`` (kg)."""
@@ -255,38 +342,130 @@ def budget(profile: Any, law: str, case: Case, points: int, feet: np.ndarray, ma
     sets = [level_vector(case.before), *(level_vector(p) for p in case.passes)]  # the last: after
     out: dict[str, Any] = {"law": law, "case": case.name, "mass_kg": mass, "paths": {}}
     for path in (roll_path(radius), spin_path(radius)):
-        s, q, press = generalised_forces(path, sets, params, radius, points)
-        ds = 1.0 / (points - 1)
-        w_before, w_after = (float(np.sum(q[i]) * ds) for i in (0, -1))
-        w_max = best_ordered_work(q[1:]) * ds
-        feet_steps = feet_path_m(path, feet, points)
-        table_per_mu = weight / len(feet) * float(feet_steps.sum())  # J per unit mu
-        # the table's generalised friction force per unit mu, step by step (J per unit s)
-        q_fric = weight / len(feet) * feet_steps / ds
-        contact_per_mu = float(np.mean(press[-1])) * path.slip_m  # J per unit module mu (spin only)
-        out["paths"][path.name] = {
-            "W_mag_before_mJ": 1e3 * w_before,
-            "W_mag_after_mJ": 1e3 * w_after,
-            "W_mag_max_mJ": 1e3 * w_max,
-            "feet_path_mm": 1e3 * float(feet_steps.sum()),
-            "table_friction_mJ_per_mu": 1e3 * table_per_mu,
-            "contact_friction_mJ_per_mu": 1e3 * contact_per_mu,
-            "mean_press_N_after": float(np.mean(press[-1])),
-            "mu_star_after": max(0.0, w_after) / table_per_mu,
-            "mu_star_max": max(0.0, w_max) / table_per_mu,
-            "mu_start_after": max(0.0, float(q[-1, 0])) / float(q_fric[0]),
-            "mu_pass_after": max(0.0, float(np.min(q[-1] / q_fric))),
-            "Q_after_mJ": [round(1e3 * float(x), 5) for x in q[-1]],
-            "Q_table_friction_mJ_per_mu": [round(1e3 * float(x), 5) for x in q_fric],
-            "s": [round(float(x), 5) for x in s],
-        }
+        out["paths"][path.name] = path_budget(path, sets, params, radius, points, weight, feet)
+    return out
+
+
+#: The candidate "a contact that follows the pivot" (issue 29 s. 2): how the next pair's gap goes
+#: along the roll. ``rigid``: undeformed rings (the budget above); ``measured``: the rigid gap less
+#: the closure a deformed ring was measured to add at the same orbit (``experiments.pivot_contact``);
+#: ``wrap``: the pair at contact, facing, along the whole roll (the band wrapped round the pivot).
+CONTACTS = ("rigid", "measured", "wrap")
+
+
+@dataclass(frozen=True)
+class Closure:
+    """A measured closure of the next pair's gap by the rings' deformation, against the orbit:
+    ``closure_mm[i]`` at ``orbit_deg[i]`` (increasing); held at its end values outside them."""
+
+    orbit_deg: tuple[float, ...]
+    closure_mm: tuple[float, ...]
+    source: str = ""
+
+
+def contact_gap(contact: str, radius_m: float, closure: Closure | None = None) -> Callable[[float], float] | None:
+    """The next pair's gap (m) along the roll for a :data:`CONTACTS` entry (None: undeformed rings)."""
+    if contact == "rigid":
+        return None
+    if contact == "wrap":
+        return lambda s: 0.0
+    if contact != "measured" or closure is None:
+        raise ValueError(f"contact {contact!r} needs a measured closure" if contact == "measured" else contact)
+    roll = roll_path(radius_m)
+    orbit, close = np.asarray(closure.orbit_deg), 1e-3 * np.asarray(closure.closure_mm)
+
+    def gap(s: float) -> float:
+        a = math.degrees(s * CONNECTOR_PITCH_RAD)
+        return max(0.0, rigid_gap_m(roll, s, radius_m) - float(np.interp(a, orbit, close)))
+
+    return gap
+
+
+def wrap_band_energy_J(hinge_Nm_per_rad: float) -> float:
+    """Least elastic energy (J) of a mover's band wrapped on the pivot's rim at both pairs: the
+    flexible zone between the mover's bonded SEP and its next one opened by two pitches (their faces
+    then face pivot SEPs 0 and 1, the mirror image of the pivot's rim), and the other eleven zones
+    bent inwards by as much between them (the ring's zone bends sum to zero,
+    ``donuts_mj.model.module``), evenly: the least energy that allows. A lower bound: the loop's
+    closure in position asks more."""
+    theta = 2.0 * CONNECTOR_PITCH_RAD
+    return 0.5 * hinge_Nm_per_rad * theta**2 * (1.0 + 1.0 / (N_CONNECTORS - 1))
+
+
+def pair_closing_work_J(levels: np.ndarray, params: Any, radius_m: float, steps: int = 200) -> float:
+    """The next pair's own work (J) on the mover's face taken from its place on the undeformed ring
+    at the roll's start to contact, facing the pivot's face (position and normal angle varied
+    linearly), ``levels`` (24,) of which only the pair's count: the most a band closing that gap
+    from rest can store."""
+    from donuts_mj.magnets.law import sep_forces
+
+    km, kp = next_pair()
+    c0, th0 = roll_path(radius_m).pose(0.0)
+    pm, nm = ring_seps(c0, th0, radius_m)
+    pp, npv = ring_seps(np.zeros(2), 0.0, radius_m)
+    p0, p1 = pm[km], pp[kp]
+    a0 = math.atan2(nm[km, 1], nm[km, 0])
+    a1 = math.atan2(-npv[kp, 1], -npv[kp, 0])
+    a1 = a0 + (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+    lv = np.array([levels[km], levels[N_CONNECTORS + kp]])
+    work = 0.0
+    for t0, t1 in zip(np.linspace(0, 1, steps)[:-1], np.linspace(0, 1, steps)[1:], strict=True):
+        t = 0.5 * (t0 + t1)
+        a = a0 + t * (a1 - a0)
+        pos = np.array([p0 + t * (p1 - p0), p1])
+        normal = np.array([[math.cos(a), math.sin(a)], npv[kp]])
+        force, torque = sep_forces(pos, normal, lv, np.array([0, 1]), params)
+        work += float(force[0] @ ((t1 - t0) * (p1 - p0))) + float(torque[0]) * (t1 - t0) * (a1 - a0)
+    return work
+
+
+def contact_budget(
+    profile: Any,
+    law: str,
+    case: Case,
+    points: int,
+    feet: np.ndarray,
+    mass: float,
+    rigid_roll: dict[str, Any],
+    closure: Closure | None = None,
+) -> dict[str, Any]:
+    """The roll's budget for each contact of :data:`CONTACTS` (``measured`` only with a
+    ``closure``), ``rigid_roll`` the undeformed roll's (:func:`budget`).
+
+    A deformed band moves the force of the next pair on the mover earlier along the roll (its
+    generalised force, hence mu_start and mu_pass, are those of the pull at the deformed gap), but it
+    cannot add to the work: the band starts and ends undeformed, so its elastic energy is zero at
+    both ends, and at fixed levels the magnets' work from the undeformed start to the end is the
+    potential drop, whatever the ring does between. mu* is therefore the transmitted work capped at
+    the undeformed roll's (``W_transmitted_*`` before the cap)."""
+    params = dataclasses.replace(profile.sep_params(), law=law)
+    radius = profile.geometry.radius_m
+    weight = mass * GRAVITY_M_PER_S2
+    sets = [level_vector(case.before), *(level_vector(p) for p in case.passes)]
+    out: dict[str, Any] = {"law": law, "case": case.name, "contacts": {"rigid": rigid_roll}}
+    for contact in CONTACTS[1:]:
+        if contact == "measured" and closure is None:
+            continue
+        gap = contact_gap(contact, radius, closure)
+        b = path_budget(roll_path(radius), sets, params, radius, points, weight, feet, gap)
+        per_mu = b["table_friction_mJ_per_mu"]
+        for which in ("after", "max"):
+            b[f"W_transmitted_{which}_mJ"] = b[f"W_mag_{which}_mJ"]
+            b[f"W_mag_{which}_mJ"] = min(b[f"W_mag_{which}_mJ"], rigid_roll[f"W_mag_{which}_mJ"])
+            b[f"mu_star_{which}"] = max(0.0, b[f"W_mag_{which}_mJ"]) / per_mu
+        b["gap_mm_start"] = 1e3 * gap(0.0) if gap else None
+        if contact == "wrap":
+            b["wrap_band_energy_mJ"] = 1e3 * wrap_band_energy_J(profile.stiffness.hinge_Nm_per_rad)
+            b["pair_closing_work_mJ"] = 1e3 * pair_closing_work_J(sets[-1], params, radius)
+        out["contacts"][contact] = b
     return out
 
 
 def report(doc: dict[str, Any]) -> str:
     mu_t, mu_m = doc["mu_table"], doc["mu_module"]
+    at = f", point `{doc['point']}`" if doc.get("point") else ""
     lines = [
-        f"# Energy budget of the last switch of each primitive (profile `{doc['profile']}`)",
+        f"# Energy budget of the last switch of each primitive (profile `{doc['profile']}`{at})",
         "",
         f"Table friction of the profile mu = {mu_t:g}, module friction {mu_m:g}; "
         "W_mag: the magnets' work along the path (before: the levels before the primitive's last "
@@ -306,7 +485,60 @@ def report(doc: dict[str, Any]) -> str:
                 f"{p['mu_star_after']:.3f} | {p['mu_star_max']:.3f} | {p['mu_start_after']:.3f} | "
                 f"{p['mu_pass_after']:.3f} |"
             )
+    if doc.get("contacts"):
+        lines += [
+            "",
+            "## A contact that follows the pivot: the roll with the next pair's gap as the band allows",
+            "",
+            "rigid: undeformed rings (the table above); measured: the rigid gap less the closure "
+            f"measured with deformable rings ({doc.get('closure_source') or '-'}); wrap: the next pair "
+            "at contact, facing, along the whole roll. The pull at that gap reaches the mover's body "
+            "whole (the most a band can pass on); W transmitted: its work along the roll; W after: "
+            "capped at the undeformed roll's (the band is undeformed at both ends, so it adds no "
+            "energy); mu* from the capped work, mu_start and mu_pass from the generalised force. Band "
+            "energy of the wrap: the least elastic energy of the mover's band wrapped on the pivot at "
+            "both pairs (the profile's hinge); the pair's closing work: the most its pull stores "
+            "closing the gap from the undeformed start to contact.",
+            "",
+            "| case | law | contact | gap at start (mm) | W transmitted after (mJ) | W after (mJ) | W max (mJ) "
+            "| mu* after | mu* max | mu_start after | mu_pass after "
+            "| band energy of the wrap / pair's closing work (mJ) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for b in doc["contacts"]:
+            for name, p in b["contacts"].items():
+                g = p.get("gap_mm_start")
+                gap = f"{g:.2f}" if g is not None else f"{doc['rigid_gap_mm_start']:.2f}"
+                w_t = p.get("W_transmitted_after_mJ", p["W_mag_after_mJ"])
+                wrap = (
+                    f"{p['wrap_band_energy_mJ']:.3f} / {p['pair_closing_work_mJ']:.3f}"
+                    if "wrap_band_energy_mJ" in p
+                    else "-"
+                )
+                lines.append(
+                    f"| {b['case']} | {b['law']} | {name} | {gap} | {w_t:.3f} | {p['W_mag_after_mJ']:.3f} | "
+                    f"{p['W_mag_max_mJ']:.3f} | {p['mu_star_after']:.3f} | {p['mu_star_max']:.3f} | "
+                    f"{p['mu_start_after']:.3f} | {p['mu_pass_after']:.3f} | {wrap} |"
+                )
     return "\n".join(lines) + "\n"
+
+
+def load_contact(path: Path, point: str | None) -> tuple[dict[str, Any], Closure | None, str]:
+    """From ``experiments.pivot_contact``'s JSON: the point's constants (``overrides``,
+    ``mass_scale``) and its measured closure; a point the file lacks is one error line."""
+    from donuts_core.errors import DonutsError
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise DonutsError(f"--contact {path}: cannot read it ({exc})") from None
+    points = doc.get("points", {})
+    name = point or next(iter(points), None)
+    if name not in points or name not in doc.get("closures", {}):
+        raise DonutsError(f"--contact {path}: no point {name!r}; it has {', '.join(points) or 'none'}")
+    c = doc["closures"][name]
+    closure = Closure(tuple(c["orbit_deg"]), tuple(c["closure_mm"]), f"{path.name}, point {name}")
+    return points[name], closure, str(name)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -315,20 +547,52 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_profile_argument(parser)
     parser.set_defaults(profile="bench")
+    parser.add_argument(
+        "--contact",
+        type=Path,
+        default=None,
+        metavar="FILE.json",
+        help="experiments.pivot_contact's results: budget the roll with the gap measured there (default: none, "
+        "only the rigid and the wrapped contact)",
+    )
+    parser.add_argument(
+        "--point", default=None, metavar="NAME", help="the --contact file's point (its constants and closure)"
+    )
     args = parser.parse_args(argv)
     profile = check_profile(args.profile)
+    closure: Closure | None = None
+    point: str | None = None
+    constants: dict[str, Any] = {}
+    if args.contact is not None:
+        constants, closure, point = load_contact(args.contact, args.point)
+        from donuts_mj.primitives.trial import trial_profile
+
+        spec = {"profile": args.profile, "overrides": constants.get("overrides", {})}
+        profile, _ = trial_profile(spec | {"mass_scale": constants.get("mass_scale", 1.0)}, None)
     points = 31 if args.quick else 301
     feet, mass = module_feet_and_mass(profile)  # one compiled module serves every budget
     own = profile.sep_params().law
     laws = [own] + [x for x in ("table", "dipole") if x != own]
+    budgets = [budget(profile, law, case, points, feet, mass) for case in cases(profile.sep_params()) for law in laws]
+    by_case = {(b["case"], b["law"]): b for b in budgets}
+    contacts = [
+        contact_budget(profile, law, case, points, feet, mass, by_case[(case.name, law)]["paths"]["roll"], closure)
+        for case in cases(profile.sep_params())
+        for law in laws
+    ]
+    radius = profile.geometry.radius_m
     doc = {
         "profile": args.profile,
+        "point": point,
+        "point_constants": constants,
         "points": points,
         "mu_table": profile.friction.table,
         "mu_module": profile.friction.module,
-        "budgets": [
-            budget(profile, law, case, points, feet, mass) for case in cases(profile.sep_params()) for law in laws
-        ],
+        "rigid_gap_mm_start": 1e3 * rigid_gap_m(roll_path(radius), 0.0, radius),
+        "closure_source": closure.source if closure else None,
+        "closure": dataclasses.asdict(closure) if closure else None,
+        "budgets": budgets,
+        "contacts": contacts,
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -233,6 +233,93 @@ def test_roll_energy_switch_timing_keeps_the_levels_in_order() -> None:
     assert best_ordered_work(np.array([[1.0, 1.0, -5.0], [0.0, 0.0, 3.0]])) == 5.0
 
 
+def test_roll_energy_contact_candidates() -> None:
+    """The candidate "a contact that follows the pivot": a measured closure of zero is the rigid
+    roll exactly (the displaced face sits where the undeformed ring has it); the wrap puts the pair
+    at contact from the start, which raises the generalised force at the start but not the work
+    (capped at the rigid roll's); the wrap's band energy is the hinge's 0.5 k theta^2 for two
+    pitches plus the eleven zones that close the loop."""
+    import math
+
+    from donuts_mj.model.params import load_profile
+    from experiments import roll_energy as re
+
+    profile = load_profile("bench")
+    feet, mass = re.module_feet_and_mass(profile)
+    case = re.cases(profile.sep_params())[0]
+    rigid = re.budget(profile, "table", case, 11, feet, mass)["paths"]["roll"]
+    zero = re.Closure((0.0, 30.0), (0.0, 0.0))
+    out = re.contact_budget(profile, "table", case, 11, feet, mass, rigid, zero)["contacts"]
+    assert out["measured"]["Q_after_mJ"] == pytest.approx(rigid["Q_after_mJ"], abs=1e-9)
+    assert out["measured"]["gap_mm_start"] == pytest.approx(6.16, abs=0.01)
+    wrap = out["wrap"]
+    assert wrap["gap_mm_start"] == 0.0
+    assert wrap["mu_start_after"] > 2 * rigid["mu_start_after"]
+    assert wrap["W_mag_after_mJ"] <= rigid["W_mag_after_mJ"] + 1e-12
+    assert wrap["W_transmitted_after_mJ"] > wrap["W_mag_after_mJ"]
+    k = profile.stiffness.hinge_Nm_per_rad
+    assert wrap["wrap_band_energy_mJ"] == pytest.approx(1e3 * 0.5 * k * (math.pi / 3) ** 2 * 12 / 11)
+    # the pair attracts, so closing it releases energy; no more than its contact pull over the gap
+    pull = profile.sep_params().pull_at_contact_N
+    assert 0.0 < wrap["pair_closing_work_mJ"] < pull * wrap_gap_mm(re, profile)
+
+
+def wrap_gap_mm(re: object, profile: object) -> float:
+    radius = profile.geometry.radius_m  # type: ignore[attr-defined]
+    return 1e3 * re.rigid_gap_m(re.roll_path(radius), 0.0, radius)  # type: ignore[attr-defined]
+
+
+def test_ring_shape_and_zone_bends() -> None:
+    """An undeformed module, turned and moved, fits its own ring (no radial offset, no turn); bending
+    one flexible zone inwards shows there and in the closing zone, and moves the faces off the ring."""
+    import math
+
+    import mujoco
+    import numpy as np
+
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.model.probes import joint_qpos, single_module
+    from donuts_mj.model.readback import ring_shape, zone_bends_rad
+
+    col, data = single_module(load_profile("bench"), theta_rad=0.4)
+    mujoco.mj_forward(col.model, data)
+    shape = ring_shape(data, col.handles)
+    assert np.abs(shape.radial_m).max() < 1e-6 and np.abs(shape.turn_rad).max() < 1e-5  # m, rad
+    assert np.allclose(shape.faces_m, shape.rigid_faces_m, atol=1e-6)
+    assert np.allclose(zone_bends_rad(col.model, data, 0), 0.0)
+    data.qpos[joint_qpos(col.model, "m00_hinge_03")] = 0.2
+    mujoco.mj_forward(col.model, data)
+    bends = zone_bends_rad(col.model, data, 0)
+    assert bends[3] == pytest.approx(0.2) and bends[0] == pytest.approx(-0.2)
+    shape = ring_shape(data, col.handles)
+    assert np.abs(shape.radial_m).max() > 1e-3 and math.degrees(np.abs(shape.turn_rad).max()) > 0.5
+
+
+def test_pivot_contact_quick(tmp_path: Path) -> None:
+    """The next pair's gap with deformable rings: at the start of a trial without spread the rings
+    are undeformed, so the measured gap, the gap of the rings fitted to the poses and the rigid
+    roll's are the same 6.16 mm (docs/primitives.md); the static trial with the mover's root held
+    keeps the mover at its site; the closure handed to roll_energy starts at orbit 0; roll_energy
+    reads it back."""
+    from experiments import roll_energy as re
+
+    assert _run("pivot_contact", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "pivot_contact.json").read_text())
+    roll = next(r for r in doc["trials"] if r["kind"] == "roll")
+    static = next(r for r in doc["trials"] if r["kind"] == "static")
+    s = roll["series"]
+    assert s["target_pair_face_distance_mm"][0] == pytest.approx(6.16, abs=0.02)
+    assert s["target_pair_rigid_gap_mm"][0] == pytest.approx(s["target_pair_face_distance_mm"][0], abs=0.01)
+    assert s["rigid_roll_gap_mm"][0] == pytest.approx(6.16, abs=0.02)
+    assert len(s["t_s"]) == len(s["mover_target_face_radial_mm"]) > 50
+    assert static["held"] and abs(static["series"]["dist_R"][-1] - 2.0) < 0.02
+    assert doc["closures"]["bench"]["orbit_deg"][0] == 0.0
+    assert "| bench | fixed |" in (tmp_path / "pivot_contact.md").read_text()
+    constants, closure, name = re.load_contact(tmp_path / "pivot_contact.json", "bench")
+    assert name == "bench" and closure is not None and closure.orbit_deg[0] == 0.0
+    assert constants["mass_scale"] == 1.0
+
+
 def test_free_places_quick(tmp_path: Path) -> None:
     """The rotation-translation with its free places set: both states ran, the split by place
     counts each trial once per place, and the pivot's place 1 really enters the scene (S there

@@ -244,3 +244,49 @@ def module_inertia_z(model: mujoco.MjModel, data: mujoco.MjData, handles: Handle
         inertia += mb * float(np.sum((data.xipos[b][:2] - c) ** 2))
         mass += mb
     return inertia, mass
+
+
+def undeformed_faces_m(centres: np.ndarray, thetas: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Face centres (N, 12, 2) m and outward normals (N, 12, 2) of undeformed rings: SEP k of module
+    i at ``centres[i] + R (cos, sin)(thetas[i] + k pitch)`` (the faces on the circle of radius R)."""
+    c = np.asarray(centres, dtype=float).reshape(-1, 2)
+    th = np.asarray(thetas, dtype=float).reshape(-1)
+    ang = th[:, None] + CONNECTOR_PITCH_RAD * np.arange(N_CONNECTORS)[None, :]
+    normal = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    return c[:, None, :] + radius_m * normal, normal
+
+
+@dataclass(frozen=True)
+class RingShape:
+    """Each module's faces against the undeformed ring fitted to them (its centre the mean of the
+    faces, its orientation their circular mean, :func:`orientations_of`): how the ring is deformed."""
+
+    faces_m: np.ndarray  # (N, 12, 2) measured face centres
+    normals: np.ndarray  # (N, 12, 2) measured outward face normals
+    rigid_faces_m: np.ndarray  # (N, 12, 2) the fitted undeformed ring's faces
+    radial_m: np.ndarray  # (N, 12) face displacement along the undeformed normal (< 0: pulled in, flattened)
+    turn_rad: np.ndarray  # (N, 12) face normal turned from the undeformed one (+ counter-clockwise)
+
+
+def ring_shape(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> RingShape:
+    """The :class:`RingShape` of ``modules`` (default all), from the SEP sites' positions and frames."""
+    sites = handles.sep_site if modules is None else handles.sep_site[np.asarray(modules, dtype=int)]
+    faces = data.site_xpos[sites][..., :2]
+    normals = data.site_xmat[sites][..., [0, 3]]  # the site's x axis: the face's outward normal
+    rigid, rigid_n = undeformed_faces_m(faces.mean(axis=1), orientations_of(faces), handles.radius_m)
+    radial = np.sum((faces - rigid) * rigid_n, axis=-1)
+    cross = rigid_n[..., 0] * normals[..., 1] - rigid_n[..., 1] * normals[..., 0]
+    turn = np.arctan2(cross, np.sum(rigid_n * normals, axis=-1))
+    return RingShape(faces, normals, rigid, radial, turn)
+
+
+def zone_bends_rad(model: mujoco.MjModel, data: mujoco.MjData, module: int) -> np.ndarray:
+    """Bend (12,) rad of each flexible zone of ``module``: zone p lies between SEPs p - 1 and p (the
+    hinge ``hinge_p``; zone 0, the closing zone, bends by minus the sum of the others). Positive:
+    bent inwards (towards the end-cap stop), negative: opened, flattened."""
+    out = np.zeros(N_CONNECTORS)
+    for p in range(1, N_CONNECTORS):
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"m{module:02d}_hinge_{p:02d}")
+        out[p] = float(data.qpos[model.jnt_qposadr[j]]) if j >= 0 else 0.0
+    out[0] = -out[1:].sum()
+    return out

@@ -50,8 +50,10 @@ from donuts_mj.model.readback import (
     ContactProbe,
     module_inertia_z,
     orientations_of,
+    ring_shape,
     sep_positions_m,
     split_pair_force,
+    zone_bends_rad,
 )
 from donuts_mj.primitives.outcome import classify
 from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
@@ -356,14 +358,32 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
     }
 
 
+def pair_gap_readings(sim: Simulation, target: tuple[int, int]) -> dict[str, float]:
+    """The gap of the (pivot SEP, mover SEP) pair ``target`` and the rings' deformation there: the
+    trace's columns from ``target_pair_face_distance_mm`` to ``mover_target_zone_ccw_bend_deg``
+    (:data:`TRACE_COLUMNS` says what each is)."""
+    shape = ring_shape(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
+    faces, rigid = shape.faces_m, shape.rigid_faces_m
+    row = {
+        "target_pair_face_distance_mm": 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]])),
+        "target_pair_rigid_gap_mm": 1e3 * float(np.linalg.norm(rigid[1, target[1]] - rigid[0, target[0]])),
+    }
+    for role, row_k, module in (("pivot", 0, PIVOT_ID), ("mover", 1, MOVER_ID)):
+        k = target[row_k]
+        bends = zone_bends_rad(sim.model, sim.data, module)
+        row[f"{role}_target_face_radial_mm"] = 1e3 * float(shape.radial_m[row_k, k])
+        row[f"{role}_target_face_turn_deg"] = math.degrees(float(shape.turn_rad[row_k, k]))
+        row[f"{role}_target_zone_cw_bend_deg"] = math.degrees(float(bends[k]))
+        row[f"{role}_target_zone_ccw_bend_deg"] = math.degrees(float(bends[(k + 1) % N_CONNECTORS]))
+    return row
+
+
 def _trace_row(
     sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float, target: tuple[int, int]
 ) -> dict[str, float]:
     """One sample of a traced trial (the columns of ``donuts primitive --trace``); ``target``: the
     (pivot SEP, mover SEP) pair the move should end on (``Primitive.expected_contact``)."""
     orbit, turn, pivot_turn = angles
-    faces = sep_positions_m(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
-    target_mm = 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]]))
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
     row = {
@@ -378,7 +398,7 @@ def _trace_row(
         "contact_vertical_N": vertical,
         **_magnet_on_mover(sim),
         "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
-        "target_pair_face_distance_mm": target_mm,
+        **pair_gap_readings(sim, target),
     }
     assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     levels = sim.sep_bank.levels
@@ -637,6 +657,22 @@ TRACE_COLUMNS = (
     # distance between the face points of the pair the move should end on (expected_contact):
     # the next pair's gap, 6.16 mm between undeformed rings at the start of a one-pitch move
     "target_pair_face_distance_mm",
+    # the same pair's gap between undeformed rings at the modules' measured poses (each ring fitted
+    # to its faces: centre their mean, orientation their circular mean; readback.ring_shape): the
+    # measured gap less this is what the rings' deformation closes
+    "target_pair_rigid_gap_mm",
+    # each module's face of that pair against its fitted undeformed ring: displaced along the
+    # undeformed normal (< 0: pulled in, the band flattened) and its normal turned (+ CCW); and the
+    # bend of the flexible zones either side of it (cw: zone between SEPs k - 1 and k, ccw: between
+    # k and k + 1; + bent inwards, - opened; readback.zone_bends_rad)
+    "pivot_target_face_radial_mm",
+    "pivot_target_face_turn_deg",
+    "pivot_target_zone_cw_bend_deg",
+    "pivot_target_zone_ccw_bend_deg",
+    "mover_target_face_radial_mm",
+    "mover_target_face_turn_deg",
+    "mover_target_zone_cw_bend_deg",
+    "mover_target_zone_ccw_bend_deg",
 )
 
 
