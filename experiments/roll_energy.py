@@ -1,6 +1,6 @@
 """The energy budget of the primitives' roll: can the magnets pay for the roll the bench saw?
 
-    python -m experiments.roll_energy [--profile bench] [--out DIR] [--quick]
+    python -m experiments.roll_energy [--profile bench] [--contact FILE.json [--point NAME]] [--out DIR] [--quick]
 
 The mover starts bonded to the pivot (pivot at the origin, orientation 0; mover at 2R on +x,
 orientation 0: pivot SEP 0 faces mover SEP 6, docs/primitives.md) with the SEP levels around the
@@ -41,10 +41,22 @@ which the magnets' generalised force at the start of the path exceeds the table'
 mover can begin the path from rest); **mu_pass**, the largest at which it does so all along the path
 (a quasi-static passage).
 
+The candidate "a contact that follows the pivot" (issue 29 s. 2, :func:`contact_budget`): the roll
+again, with the next pair's gap (:func:`next_pair`: mover SEP 5, pivot SEP 1) as a deformed band
+would hold it: ``rigid`` (the above), ``measured`` (the rigid gap less the closure that
+``experiments.pivot_contact`` measured with deformable rings at the same orbit: ``--contact
+FILE.json --point NAME``, whose constants the budget then takes too) and ``wrap`` (the pair at
+contact, facing, along the whole roll). The pull at that gap reaches the mover's body whole (the
+most a band can pass on), which gives mu_start and mu_pass; the work is capped at the rigid roll's,
+since a band undeformed at both ends adds no energy. For the wrap, the least elastic energy of the
+band wrapped at both pairs (:func:`wrap_band_energy_J`) against the most the pair's pull can store
+closing its gap (:func:`pair_closing_work_J`): the wrap can form from rest only if the second
+exceeds the first.
+
 Writes OUT/roll_energy.json and OUT/roll_energy.md: per law (the profile's and the other one) and
 case, W_mag of the roll and of the spin, the friction work per unit mu, mu*, mu_start and
-mu_pass, and the generalised forces along the path. ``--quick``: 31 points per path
-instead of 301.
+mu_pass, and the generalised forces along the path; then the roll per contact. ``--quick``: 31
+points per path instead of 301.
 """
 
 from __future__ import annotations
