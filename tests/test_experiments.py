@@ -264,6 +264,23 @@ def test_roll_energy_contact_candidates() -> None:
     assert 0.0 < wrap["pair_closing_work_mJ"] < pull * wrap_gap_mm(re, profile)
 
 
+def test_roll_energy_contact_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A --contact file without the named point, or one that is not JSON: one line, exit 2, nothing written."""
+    from experiments.common import run_main
+    from experiments.roll_energy import main
+
+    good = tmp_path / "contact.json"
+    good.write_text(json.dumps({"points": {"bench": {}}, "closures": {"bench": {"orbit_deg": [0], "closure_mm": [0]}}}))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    out = tmp_path / "out"
+    for args in (["--contact", str(good), "--point", "f9999"], ["--contact", str(bad)]):
+        assert run_main(lambda a=args: main(["--quick", *a, "--out", str(out)])) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--contact" in err
+    assert not out.exists()
+
+
 def wrap_gap_mm(re: object, profile: object) -> float:
     radius = profile.geometry.radius_m  # type: ignore[attr-defined]
     return 1e3 * re.rigid_gap_m(re.roll_path(radius), 0.0, radius)  # type: ignore[attr-defined]
