@@ -475,3 +475,67 @@ def test_bench_joint_candidate_quick(tmp_path: Path) -> None:
     tips = doc["tipping_screen"]  # 6 feet at 22 mm: the nearest edge is 22 cos 30 deg from the centre
     assert tips["tipping_edge_m"] == pytest.approx(0.022 * math.cos(math.radians(30.0)), rel=1e-3)
     assert tips["com_height_m"] > tips["sep_plane_m"] and tips["mu_tip"] > 3.0
+
+
+def _store(folder: Path, outcomes: dict[tuple[str, str, int], str], tilt: float) -> None:
+    """A runner store of bench_joint trials with the given outcomes (one row each)."""
+    import csv
+
+    folder.mkdir()
+    with open(folder / "bench_joint_screen.trials.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "seed", "status", "wall_time_s", "worker", "finished_at", "error", "params", "result"])
+        for i, ((point, finding, seed), outcome) in enumerate(outcomes.items()):
+            params = {"point": point, "finding": finding, "mc_seed": seed}
+            w.writerow(
+                [
+                    i,
+                    0,
+                    "ok",
+                    0.1,
+                    "w",
+                    "",
+                    "",
+                    json.dumps(params),
+                    json.dumps({"outcome": outcome, "max_tilt_deg": tilt}),
+                ]
+            )
+
+
+def test_candidate_compare_pairs_trials(tmp_path: Path) -> None:
+    """Trials are paired by point, condition and seed; discordant pairs decide the McNemar test."""
+    ref = {("p", "a", s): "success" for s in range(10)} | {("q", "a", 0): "spun", ("p", "b", 0): "slid"}
+    other = {k: ("spun" if k[1] == "a" else v) for k, v in ref.items()} | {("p", "a", 99): "success"}
+    _store(tmp_path / "ref", ref, 0.0)
+    _store(tmp_path / "other", other, 0.5)
+    assert (
+        _run(
+            "candidate_compare",
+            "--ref",
+            str(tmp_path / "ref"),
+            "--other",
+            str(tmp_path / "other"),
+            "--out",
+            str(tmp_path / "o"),
+        )
+        == 0
+    )
+    doc = json.loads((tmp_path / "o" / "candidate_compare.json").read_text())
+    a = doc["conditions"]["a"]
+    assert a["mcnemar"]["pairs"] == 11 and a["ref_successes"] == 10 and a["other_successes"] == 0
+    assert a["mcnemar"]["ref_only"] == 10 and a["mcnemar"]["p_value"] < 0.01 and a["same_class"] == 1
+    assert a["other_tilt_deg"] == [0.5, 0.5] and doc["conditions"]["b"]["same_class"] == 1
+    from experiments.common import run_main
+
+    rc = run_main(
+        lambda: _run(
+            "candidate_compare",
+            "--ref",
+            str(tmp_path / "none"),
+            "--other",
+            str(tmp_path / "other"),
+            "--out",
+            str(tmp_path / "x"),
+        )
+    )
+    assert rc == 2 and not (tmp_path / "x").exists()
