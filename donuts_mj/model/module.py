@@ -22,6 +22,7 @@ MjSpec, dynamic or frozen (see ``models/README.md`` for the derivation of every 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -46,6 +47,13 @@ PRELOAD_STRETCH_M = 1.0
 FOOT_MARGIN_M = 0.001
 #: A loaded foot can slide this far (m) up or down from its seat (a stop if the table is taken away).
 FOOT_TRAVEL_M = 0.001
+#: Each hinge of a zoned ring (geometry.flex_zone_length_m > 0) carries the rotor inertia
+#: (armature) on which its spring alone would ring at this omega x timestep: a link of board is so
+#: light (0.2 g, 3 mm) that its hinges' own modes lie beyond what MuJoCo's explicit spring can step
+#: (omega dt < 2); without it a zoned ring at rest blew up within 0.2 s at 1 ms and 0.5 ms steps
+#: (docs/bench_inference.md, rigid and flexible zones). The armature is k_hinge dt^2, 1e-8 kg m^2 at
+#: 1 ms, against 6e-8 of a rigid zone about its hinge.
+HINGE_OMEGA_DT = 1.0
 # Collision bits (contype/conaffinity): ring geoms touch ring geoms and obstacles; feet touch the floor only.
 BIT_RING, BIT_FLOOR = 1, 2
 
@@ -158,6 +166,82 @@ def stop_angle_rad(profile: Profile) -> float:
     return best
 
 
+def _u(angle: float) -> np.ndarray:
+    """The unit vector along a frame's y axis (the board's direction) turned by ``angle`` about z."""
+    return np.array([-math.sin(angle), math.cos(angle)])
+
+
+@dataclass(frozen=True)
+class ZonePose:
+    """One flexible zone of length > 0 in the frame of the rigid zone after it (seg_p; origin at
+    the polygon vertex V, x along SEP p), bent by ``bend_rad`` beyond its rest shape, spread evenly
+    over its hinges (:func:`zone_pose`)."""
+
+    hinges: tuple[tuple[float, float], ...]  # hinge j's position; the last one sits on seg_p
+    link_angles: tuple[float, ...]  # frame angle of link j (the board piece carrying hinge j), j < n - 1
+    prev_origin: tuple[float, float]  # seg_(p-1)'s frame origin (its polygon vertex)
+    prev_angle: float  # seg_(p-1)'s frame angle (minus one pitch angle at rest)
+
+
+def zone_pose(profile: Profile, bend_rad: float = 0.0) -> ZonePose:
+    """The flexible zone before a rigid zone (``geometry.flex_zone_length_m`` > 0): n hinges at the
+    midpoints of n equal pieces of board (L / n long; the end half-pieces belong to the rigid
+    zones), each turning (30 deg + ``bend_rad``) / n, so that at rest the zone reaches
+    ``Geometry.flex_zone_reach_m`` along both chords from the vertex and the rigid zones lie on the
+    12-gon whose chord midpoints (the SEP faces) lie at R."""
+    g = profile.geometry
+    n = g.flex_zone_hinges
+    piece = g.flex_zone_length_m / n
+    turn = (CONNECTOR_PITCH_RAD + bend_rad) / n
+    h = [np.array([0.0, g.flex_zone_reach_m - piece / 2])]  # on seg_p's chord, half a piece before Q
+    for j in range(n - 2, -1, -1):
+        h.insert(0, h[0] - piece * _u(-(n - 1 - j) * turn))
+    prev_angle = -n * turn
+    start = h[0] - piece / 2 * _u(prev_angle)  # where seg_(p-1)'s rigid zone ends
+    prev_origin = start - (g.pitch_m - g.flex_zone_reach_m) * _u(prev_angle)
+    return ZonePose(
+        hinges=tuple((float(x), float(y)) for x, y in h),
+        link_angles=tuple(-(n - 1 - j) * turn for j in range(n - 1)),
+        prev_origin=(float(prev_origin[0]), float(prev_origin[1])),
+        prev_angle=prev_angle,
+    )
+
+
+def zone_stop_angle_rad(profile: Profile) -> float:
+    """Inward bend of one flexible zone (rad; its hinges' sum) at which two neighbouring inner end
+    caps touch, for a zone of length > 0 bent evenly over its hinges (:func:`zone_pose`).
+
+    The evenly bent zone is symmetric about the perpendicular bisector of its two SEP faces, so the
+    caps touch when the first inner-cap corner of seg_p reaches that line (as :func:`stop_angle_rad`,
+    which is this for a zone of zero length); found by bisection on the bend.
+    """
+    g = profile.geometry
+    half = g.radius_m * math.tan(CONNECTOR_PITCH_RAD / 2)
+    r_inner = -g.sep_length_m
+    corners = [np.array([x, half - 0.5 * g.end_cap_width_m]) for x in (r_inner, r_inner + g.end_cap_thickness_m)]
+
+    def clearance(bend: float) -> float:
+        z = zone_pose(profile, bend)
+        face = np.array([0.0, half])
+        prev_face = np.array(z.prev_origin) + half * _u(z.prev_angle)
+        normal = (face - prev_face) / np.linalg.norm(face - prev_face)
+        mid = 0.5 * (face + prev_face)
+        return min(float((c - mid) @ normal) for c in corners)
+
+    lo, hi = 0.0, OPEN_LIMIT_RAD
+    if clearance(hi) > 0.0:
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if clearance(mid) > 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def zoned(profile: Profile) -> bool:
+    """The ring of rigid and flexible zones (``geometry.flex_zone_length_m`` > 0), not one hinge per zone."""
+    return profile.geometry.flex_zone_length_m > 0.0
+
+
 def segment_geometry(profile: Profile) -> SegmentGeometry:
     g = profile.geometry
     R, half, r_rim = g.radius_m, g.radius_m * math.tan(CONNECTOR_PITCH_RAD / 2), g.rim_radius_m
@@ -166,20 +250,30 @@ def segment_geometry(profile: Profile) -> SegmentGeometry:
     # surface reaches R at the cap's edge (angle psi_cap from the SEP axis) and at the flexible
     # zone (15 deg), and dips by the sagitta (~0.08 mm) between.
     psi_cap = math.atan2(0.5 * w, R)
-    rho = R - r_rim
 
     def on_circle(psi: float) -> tuple[float, float, float]:
-        return (-R + rho * math.cos(psi), half + rho * math.sin(psi), 0.0)
+        return (*rim_point(profile, psi), 0.0)
 
-    rims = tuple((on_circle(side * psi_cap), on_circle(side * CONNECTOR_PITCH_RAD / 2)) for side in (-1.0, 1.0))
+    # The rim ends where the rigid zone's board does: at the vertex (15 deg), or at the first hinge
+    # of a flexible zone of length > 0 (the zone's links carry the rim on to the next rigid zone).
+    psi_end = math.atan2(half - zone_pose(profile).hinges[-1][1], R) if zoned(profile) else CONNECTOR_PITCH_RAD / 2
+    rims = tuple((on_circle(side * psi_cap), on_circle(side * psi_end)) for side in (-1.0, 1.0))
     return SegmentGeometry(
         half_pitch_m=half,
         cap_centre=(-t / 2, half, 0.0),
         cap_half_size=(t / 2, w / 2, w / 2),
         rim_radius_m=r_rim,
         rims=rims,
-        stop_rad=stop_angle_rad(profile),
+        stop_rad=zone_stop_angle_rad(profile) if zoned(profile) else stop_angle_rad(profile),
     )
+
+
+def rim_point(profile: Profile, psi: float) -> tuple[float, float]:
+    """The point of the rim capsules' axis circle (radius R - rim radius about the module centre) at
+    ``psi`` (rad) from SEP p's axis, in seg_p's frame."""
+    g = profile.geometry
+    half, rho = g.radius_m * math.tan(CONNECTOR_PITCH_RAD / 2), g.radius_m - g.rim_radius_m
+    return (-g.radius_m + rho * math.cos(psi), half + rho * math.sin(psi))
 
 
 def root_dofs(profile: Profile) -> tuple[tuple[str, str, str], ...]:
@@ -198,6 +292,64 @@ def root_dofs(profile: Profile) -> tuple[tuple[str, str, str], ...]:
     if profile.numerics.module_dofs == "free":
         dofs += [("pitch", "hinge", "0 1 0"), ("roll", "hinge", "1 0 0")]
     return tuple(dofs)
+
+
+@dataclass(frozen=True)
+class ZoneLayout:
+    """A flexible zone of length > 0 as bodies (:func:`zone_layout`): n - 1 links (the board between
+    its n hinges) in a chain from seg_(p-1) to seg_p, every position in its parent's frame."""
+
+    hinges: int
+    link_m: float  # length of a link (hinge to hinge) = the zone's length / hinges
+    turn_rad: float  # each hinge's share of the 30 deg at rest (the quat between two bodies)
+    first_link_pos: tuple[float, float]  # link 0's origin (its hinge) in seg_(p-1)'s frame
+    segment_pos: tuple[float, float]  # seg_p's origin (the polygon vertex) in the last link's frame
+    segment_joint_pos: tuple[float, float]  # the zone's last hinge in seg_p's frame
+    link_rims: tuple[tuple[tuple[float, float], tuple[float, float]], ...]  # link j's rim capsule, its frame
+    rigid_board_m: float  # board length on a rigid zone (hinge to hinge)
+
+
+def _local(point: np.ndarray, origin: np.ndarray, angle: float) -> tuple[float, float]:
+    """``point`` in the frame at ``origin`` turned by ``angle`` (rounding noise below 1 fm set to 0)."""
+    c, s = math.cos(angle), math.sin(angle)
+    d = point - origin
+    x, y = float(c * d[0] + s * d[1]), float(-s * d[0] + c * d[1])
+    return (0.0 if abs(x) < 1e-15 else x, 0.0 if abs(y) < 1e-15 else y)
+
+
+def zone_layout(profile: Profile) -> ZoneLayout:
+    """The rest pose of :func:`zone_pose` as nested bodies (``geometry.flex_zone_length_m`` > 0)."""
+    g = profile.geometry
+    z = zone_pose(profile)
+    n = g.flex_zone_hinges
+    h = [np.array(x) for x in z.hinges]
+    psi = [math.atan2(hj[1] - g.radius_m * math.tan(CONNECTOR_PITCH_RAD / 2), hj[0] + g.radius_m) for hj in h]
+    rims = tuple(
+        (
+            _local(np.array(rim_point(profile, psi[j])), h[j], z.link_angles[j]),
+            _local(np.array(rim_point(profile, psi[j + 1])), h[j], z.link_angles[j]),
+        )
+        for j in range(n - 1)
+    )
+    return ZoneLayout(
+        hinges=n,
+        link_m=g.flex_zone_length_m / n,
+        turn_rad=CONNECTOR_PITCH_RAD / n,
+        first_link_pos=_local(h[0], np.array(z.prev_origin), z.prev_angle),
+        segment_pos=_local(np.zeros(2), h[-2], z.link_angles[-1]),
+        segment_joint_pos=z.hinges[-1],
+        link_rims=rims,
+        rigid_board_m=g.rigid_zone_m + g.flex_zone_length_m / n,
+    )
+
+
+def hinge_names(profile: Profile) -> tuple[tuple[str, ...], ...]:
+    """The hinge joints of each flexible zone, zone k first (the zone before rigid zone k; one
+    definition of the names). The closing zone 0 lacks its last hinge: the loop closure stands for it."""
+    n = profile.geometry.flex_zone_hinges
+    if not zoned(profile):
+        return ((),) + tuple((f"hinge_{k:02d}",) for k in range(1, N_CONNECTORS))
+    return tuple(tuple(f"hinge_{k:02d}_{j}" for j in range(n - (k == 0))) for k in range(N_CONNECTORS))
 
 
 def _f(x: float) -> str:
@@ -240,14 +392,23 @@ def render_module_xml(profile: Profile) -> str:
     stop = seg.stop_rad if s.stop_enabled else OPEN_LIMIT_RAD
     table = table_load(profile)
     loaded = table.loaded
-    limit = (
-        f'limited="true" range="{_v(-OPEN_LIMIT_RAD, stop)}" '
-        f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" '
-        f'solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}"'
-    )
+    soft_stop = f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}"'
+    # A zone of n hinges in series: each n times the zone's stiffness and damping, so the zone's
+    # small-bend stiffness is the profile's. Its end-cap stop acts on the zone's bend (the sum of
+    # its hinges, a tendon per zone); a hinge alone is only kept from folding (OPEN_LIMIT_RAD).
+    zl = zone_layout(profile) if zoned(profile) else None
+    k_hinge = s.hinge_Nm_per_rad * g.flex_zone_hinges
+    c_hinge = s.hinge_damping_Nms_per_rad * g.flex_zone_hinges
+    hinge_stop = stop if zl is None else OPEN_LIMIT_RAD
+    limit = f'limited="true" range="{_v(-OPEN_LIMIT_RAD, hinge_stop)}" {soft_stop}'
+    zone_hinges = hinge_names(profile)
     root_joints = [
         f'      <joint name="root_{name}" type="{kind}" axis="{axis}"/>' for name, kind, axis in root_dofs(profile)
     ]
+
+    if zl is not None:
+        rigid_share = zl.rigid_board_m / (g.rigid_zone_m + g.flex_zone_length_m)
+        link_share = zl.link_m / (g.rigid_zone_m + g.flex_zone_length_m)
 
     lines: list[str] = []
     add = lines.append
@@ -263,7 +424,8 @@ def render_module_xml(profile: Profile) -> str:
     add('    <default class="donut">')
     add('      <joint type="hinge" axis="0 0 1"/>')
     add('      <default class="flex">')
-    add(f'        <joint stiffness="{_f(s.hinge_Nm_per_rad)}" damping="{_f(s.hinge_damping_Nms_per_rad)}" {limit}/>')
+    armature = "" if zl is None else f' armature="{_f(k_hinge * (n.timestep_s / HINGE_OMEGA_DT) ** 2)}"'
+    add(f'        <joint stiffness="{_f(k_hinge)}" damping="{_f(c_hinge)}"{armature} {limit}/>')
     add("      </default>")
     add('      <default class="visual">')
     add('        <geom group="2" contype="0" conaffinity="0"/>')
@@ -322,16 +484,22 @@ def render_module_xml(profile: Profile) -> str:
             # Welded to the root: frame at the vertex before SEP 0, x along SEP 0.
             vx, vy = g.hinge_radius_m * math.cos(vertex_angle), g.hinge_radius_m * math.sin(vertex_angle)
             add(f'{indent}<body name="seg_00" pos="{_v(vx, vy, 0.0)}">')
-        else:
+        elif zl is None:
             q = quat_z(CONNECTOR_PITCH_RAD)
             add(f'{indent}<body name="seg_{p:02d}" pos="{_v(0.0, 2 * half, 0.0)}" quat="{_v(*q)}">')
             add(f'{indent}  <joint name="hinge_{p:02d}" class="flex"/>')
+        else:  # after the links of its flexible zone; the zone's last hinge sits on this rigid zone
+            q = quat_z(zl.turn_rad)
+            add(f'{indent}<body name="seg_{p:02d}" pos="{_v(*zl.segment_pos, 0.0)}" quat="{_v(*q)}">')
+            add(f'{indent}  <joint name="{zone_hinges[p][-1]}" class="flex" pos="{_v(*zl.segment_joint_pos, 0.0)}"/>')
         i2 = indent + "  "
         has_foot = p % (N_CONNECTORS // g.feet) == 0
         foot_here = table.foot_kg if has_foot and loaded else 0.0  # a foot's mass comes out of its zone's board
+        # The board's mass per pitch spread along its length: the links of a zoned ring carry theirs.
+        rigid_board, rigid_kg = (half, board_kg) if zl is None else (zl.rigid_board_m / 2, board_kg * rigid_share)
         add(
-            f'{i2}<geom name="board_{p:02d}" class="visual" type="box" size="{_v(board_t / 2, half, H / 2)}" '
-            f'pos="{_v(-board_t / 2, half, 0.0)}" mass="{_f(board_kg - foot_here)}" material="pcb"/>'
+            f'{i2}<geom name="board_{p:02d}" class="visual" type="box" size="{_v(board_t / 2, rigid_board, H / 2)}" '
+            f'pos="{_v(-board_t / 2, half, 0.0)}" mass="{_f(rigid_kg - foot_here)}" material="pcb"/>'
         )
         add(
             f'{i2}<geom name="cap_out_{p:02d}" class="visual" type="box" size="{_v(t / 2, w / 2, w / 2)}" '
@@ -368,49 +536,121 @@ def render_module_xml(profile: Profile) -> str:
         elif has_foot:
             add(f'{i2}<geom name="foot_{p:02d}" class="foot" pos="{_v(-g.foot_radius_m, half, foot_z)}"/>')
         add(f'{i2}<site name="sep_{p:02d}" pos="{_v(0.0, half, 0.0)}"/>')
-        if p + 1 < N_CONNECTORS:
-            segment(p + 1, i2)
+        nxt = p + 1 if p + 1 < N_CONNECTORS else None
+        if zl is not None:  # the next flexible zone's links (after seg_11: the closing zone's)
+            i3 = i2
+            for j in range(zl.hinges - 1):
+                k = (p + 1) % N_CONNECTORS
+                pos = zl.first_link_pos if j == 0 else (0.0, zl.link_m)
+                add(f'{i3}<body name="flex_{k:02d}_{j}" pos="{_v(*pos, 0.0)}" quat="{_v(*quat_z(zl.turn_rad))}">')
+                add(f'{i3}  <joint name="{zone_hinges[k][j]}" class="flex"/>')
+                add(
+                    f'{i3}  <geom name="board_{k:02d}_{j}" class="visual" type="box" '
+                    f'size="{_v(board_t / 2, zl.link_m / 2, H / 2)}" pos="{_v(-board_t / 2, zl.link_m / 2, 0.0)}" '
+                    f'mass="{_f(board_kg * link_share)}" material="pcb"/>'
+                )
+                a, b = zl.link_rims[j]
+                add(f'{i3}  <geom name="rim_{k:02d}_{j}" class="rim" fromto="{_v(*a, 0.0, *b, 0.0)}"/>')
+                i3 += "  "
+            if nxt is not None:
+                segment(nxt, i3)
+            for _ in range(zl.hinges - 1):
+                i3 = i3[:-2]
+                add(f"{i3}</body>")
+        elif nxt is not None:
+            segment(nxt, i2)
         add(f"{indent}</body>")
 
     segment(0, "      ")
     add("    </body>")
     add("  </worldbody>")
     add("")
+    if zl is None:
+        add("  <contact>")
+        add("    <!-- seg_11 and seg_00 meet at the closing flexible zone but are not parent and child. -->")
+        add('    <exclude body1="seg_11" body2="seg_00"/>')
+        add("  </contact>")
+        add("")
+        add("  <equality>")
+        add("    <!-- Close the loop: the far vertex of seg_11 coincides with the origin of seg_00. -->")
+        add(
+            f'    <connect name="closure" body1="seg_11" body2="seg_00" anchor="{_v(0.0, 2 * half, 0.0)}" '
+            f'solref="0.002 1"/>'
+        )
+        add("  </equality>")
+        add("")
+        add("  <tendon>")
+        add("    <!-- The closing flexible zone bends by minus the sum of the eleven hinges: this tendon")
+        add("         gives it the same spring, damping and end-cap stop (range sign flipped). -->")
+        add(
+            f'    <fixed name="closing_zone" stiffness="{_f(s.hinge_Nm_per_rad)}" '
+            f'damping="{_f(s.hinge_damping_Nms_per_rad)}" springlength="0"'
+        )
+        add(f'           limited="true" range="{_v(-stop, OPEN_LIMIT_RAD)}" {soft_stop}>')
+        for p in range(1, N_CONNECTORS):
+            add(f'      <joint joint="hinge_{p:02d}" coef="1"/>')
+        add("    </fixed>")
+        add("  </tendon>")
+    else:
+        _zoned_closure(add, zl, zone_hinges, k_hinge, c_hinge, stop, soft_stop)
+    add("")
+    add("  <keyframe>")
+    nq = len(root_joints) + (table.feet if loaded else 0) + sum(len(z) for z in zone_hinges)
+    add(f'    <key name="home" qpos="{" ".join(["0"] * nq)}"/>')
+    add("  </keyframe>")
+    add("</mujoco>")
+    return "\n".join(lines) + "\n"
+
+
+def _zoned_closure(
+    add: Callable[[str], None],
+    zl: ZoneLayout,
+    zone_hinges: tuple[tuple[str, ...], ...],
+    k_hinge: float,
+    c_hinge: float,
+    stop: float,
+    soft_stop: str,
+) -> None:
+    """The contact exclusions, loop closure and tendons of a zoned ring (:func:`render_module_xml`)."""
+    n = zl.hinges
     add("  <contact>")
-    add("    <!-- seg_11 and seg_00 meet at the closing flexible zone but are not parent and child. -->")
-    add('    <exclude body1="seg_11" body2="seg_00"/>')
+    add("    <!-- The bodies of one flexible zone (rigid zone, links, rigid zone) overlap at their hinges")
+    add("         but are not all parent and child. -->")
+    for k in range(N_CONNECTORS):
+        group = [f"seg_{(k - 1) % N_CONNECTORS:02d}", *(f"flex_{k:02d}_{j}" for j in range(n - 1)), f"seg_{k:02d}"]
+        for i, a in enumerate(group):
+            for b in group[i + 1 :]:
+                parent_child = group.index(b) == i + 1 and not (k == 0 and b == "seg_00")
+                if not parent_child:
+                    add(f'    <exclude body1="{a}" body2="{b}"/>')
     add("  </contact>")
     add("")
     add("  <equality>")
-    add("    <!-- Close the loop: the far vertex of seg_11 coincides with the origin of seg_00. -->")
+    add("    <!-- Close the loop: the far end of the closing zone's last link sits on seg_00's first hinge. -->")
     add(
-        f'    <connect name="closure" body1="seg_11" body2="seg_00" anchor="{_v(0.0, 2 * half, 0.0)}" '
+        f'    <connect name="closure" body1="flex_00_{n - 2}" body2="seg_00" anchor="{_v(0.0, zl.link_m, 0.0)}" '
         f'solref="0.002 1"/>'
     )
     add("  </equality>")
     add("")
     add("  <tendon>")
-    add("    <!-- The closing flexible zone bends by minus the sum of the eleven hinges: this tendon")
-    add("         gives it the same spring, damping and end-cap stop (range sign flipped). -->")
-    add(
-        f'    <fixed name="closing_zone" stiffness="{_f(s.hinge_Nm_per_rad)}" '
-        f'damping="{_f(s.hinge_damping_Nms_per_rad)}" springlength="0"'
-    )
-    add(
-        f'           limited="true" range="{_v(-stop, OPEN_LIMIT_RAD)}" '
-        f'solreflimit="{_v(s.stop_timeconst_s, 1.0)}" solimplimit="{_v(s.stop_dmin, 0.95, s.stop_width_rad)}">'
-    )
-    for p in range(1, N_CONNECTORS):
-        add(f'      <joint joint="hinge_{p:02d}" coef="1"/>')
+    every = [name for zone in zone_hinges for name in zone]
+    add("    <!-- The closing zone's last hinge bends by minus the sum of all the others: this tendon")
+    add("         gives it a hinge's spring and damping. -->")
+    add(f'    <fixed name="closing_hinge" stiffness="{_f(k_hinge)}" damping="{_f(c_hinge)}" springlength="0">')
+    for name in every:
+        add(f'      <joint joint="{name}" coef="1"/>')
     add("    </fixed>")
+    add("    <!-- Each zone's end-cap stop on its bend, the sum of its hinges; the closing zone bends by")
+    add("         minus the sum of every hinge outside it (range sign flipped). -->")
+    for k in range(N_CONNECTORS):
+        members = zone_hinges[k] if k else [name for zone in zone_hinges[1:] for name in zone]
+        lo, hi = (-OPEN_LIMIT_RAD, stop) if k else (-stop, OPEN_LIMIT_RAD)
+        add(f'    <fixed name="zone_{k:02d}" limited="true" range="{_v(lo, hi)}" {soft_stop}>')
+        for name in members:
+            add(f'      <joint joint="{name}" coef="1"/>')
+        add("    </fixed>")
     add("  </tendon>")
-    add("")
-    add("  <keyframe>")
-    nq = len(root_joints) + (table.feet if loaded else 0) + N_CONNECTORS - 1
-    add(f'    <key name="home" qpos="{" ".join(["0"] * nq)}"/>')
-    add("  </keyframe>")
-    add("</mujoco>")
-    return "\n".join(lines) + "\n"
 
 
 def module_spec(profile: Profile | None = None) -> mujoco.MjSpec:

@@ -47,6 +47,11 @@ class Geometry:
     end_cap_thickness_m: float = 0.0015
     foot_radius_m: float = 0.001
     feet: int = 6
+    #: length of each flexible zone along the board, centred on the polygon vertex; 0: one hinge
+    #: at the vertex (a zone of zero length), the default model
+    flex_zone_length_m: float = 0.0
+    #: hinges per flexible zone, evenly spaced along it (1 with a zero length, >= 2 with a length)
+    flex_zone_hinges: int = 1
 
     @property
     def hinge_radius_m(self) -> float:
@@ -57,6 +62,30 @@ class Geometry:
     def pitch_m(self) -> float:
         """Length of one rigid zone's chord between two flexible zones."""
         return 2.0 * self.radius_m * math.tan(math.pi / N_CONNECTORS)
+
+    @property
+    def flex_zone_reach_m(self) -> float:
+        """How far (m) along each chord from the polygon vertex a flexible zone reaches: the rigid
+        zone between two flexible zones is the chord less twice this (0 for the zero-length zone).
+
+        The zone of length L bends by one pitch angle (30 deg) at rest through its n hinges, each
+        turning 30/n deg, at the midpoints of n equal pieces of the board (L/n long; the half
+        pieces at its ends belong to the rigid zones): a polygonal arc symmetric about the vertex's
+        bisector, which cuts the corner, so the reach is a little more than L/2.
+        """
+        n, L = self.flex_zone_hinges, self.flex_zone_length_m
+        if L <= 0.0:
+            return 0.0
+        piece, half_turn = L / n, math.pi / N_CONNECTORS
+        step = 2.0 * half_turn / n
+        # the path's chord along the bisector over 2 cos 15 deg (the chords meet at the vertex)
+        along = piece * math.cos(half_turn) + piece * sum(math.cos((k - n / 2) * step) for k in range(1, n))
+        return along / (2.0 * math.cos(half_turn))
+
+    @property
+    def rigid_zone_m(self) -> float:
+        """Length of a rigid zone along its chord, between the flexible zones on either side."""
+        return self.pitch_m - 2.0 * self.flex_zone_reach_m
 
 
 @dataclass(frozen=True)
@@ -123,6 +152,8 @@ _SECTIONS: dict[str, type] = {
     "numerics": Numerics,
 }
 
+#: The most hinges one flexible zone may be split into (geometry.flex_zone_hinges).
+MAX_FLEX_ZONE_HINGES = 8
 #: Feet a module can stand on, evenly spaced over its 12 rigid zones.
 FEET_CHOICES = (3, 4, 6, 12)
 _INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
@@ -324,6 +355,43 @@ class Profile:
             g.end_cap_width_m < g.pitch_m,
             "must be narrower than one rigid zone (the pitch)",
         )
+        _require(
+            "geometry.flex_zone_length_m",
+            g.flex_zone_length_m,
+            g.flex_zone_length_m >= 0.0,
+            "must be >= 0 (0: one hinge at the polygon vertex)",
+        )
+        _require(
+            "geometry.flex_zone_hinges",
+            g.flex_zone_hinges,
+            1 <= g.flex_zone_hinges <= MAX_FLEX_ZONE_HINGES,
+            f"must be in [1, {MAX_FLEX_ZONE_HINGES}] (the ring's joints grow 12 x with it; "
+            f"{MAX_FLEX_ZONE_HINGES} hinges already bend a zone as a continuous board)",
+        )
+        if g.flex_zone_length_m == 0.0:
+            _require(
+                "geometry.flex_zone_hinges",
+                g.flex_zone_hinges,
+                g.flex_zone_hinges == 1,
+                "must be 1 when geometry.flex_zone_length_m = 0 (a zone of zero length is one hinge at the vertex)",
+            )
+        else:
+            _require(
+                "geometry.flex_zone_hinges",
+                g.flex_zone_hinges,
+                g.flex_zone_hinges >= 2,
+                f"must be >= 2 when geometry.flex_zone_length_m = {g.flex_zone_length_m:g} > 0 "
+                "(one hinge is the zero-length zone at the vertex)",
+            )
+            longest = g.flex_zone_length_m * (g.pitch_m - g.end_cap_width_m) / max(g.pitch_m - g.rigid_zone_m, 1e-300)
+            _require(
+                "geometry.flex_zone_length_m",
+                g.flex_zone_length_m,
+                g.rigid_zone_m >= g.end_cap_width_m,
+                f"must be <= {longest:.6g} m with {g.flex_zone_hinges} hinges: the rigid zone between two "
+                f"flexible zones (pitch {g.pitch_m * 1e3:.2f} mm less the zones' reach) must hold the "
+                f"{g.end_cap_width_m * 1e3:g} mm end cap (geometry.end_cap_width_m)",
+            )
         _require(
             "geometry.feet",
             g.feet,
