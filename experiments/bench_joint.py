@@ -39,7 +39,8 @@ confirmation trials. ``--step``: the structural candidate "pulse-by-pulse actuat
 section 2): each capacitor discharge changes the level as a step at its end (the bank's RC time,
 a few ms, is shorter than a step of the study), not as a ramp over the 75 ms. ``--candidate``:
 a structural candidate as profile keys (:data:`CANDIDATES`): ``free`` (pitch and roll free, on the
-shared table) and its control ``shared`` (planar, on the same table).
+shared table) and its control ``shared`` (planar, on the same table); ``zoned`` (the ring of rigid
+and flexible zones, 6 mm zones of 2 hinges).
 """
 
 from __future__ import annotations
@@ -75,6 +76,10 @@ CANDIDATES: dict[str, dict[str, str]] = {
     "none": {},
     "shared": {"numerics.table_contact": "shared"},
     "free": {"numerics.table_contact": "shared", "numerics.module_dofs": "free"},
+    # the ring of rigid and flexible zones (docs/bench_inference.md 2.3): zones of 6 mm (chosen
+    # from the geometry) of 2 hinges; the point's hinge stiffness is the zone's (its fit to k_s is
+    # 1.8 % above the uniform ring's, experiments.zoned_ring, well inside the box's range)
+    "zoned": {"geometry.flex_zone_length_m": "0.006", "geometry.flex_zone_hinges": "2"},
 }
 #: when no screened point meets every threshold, this many closest points (:func:`closeness`) are
 #: confirmed on fresh seeds instead: the closest candidate and the findings it misses
@@ -332,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
         choices=sorted(CANDIDATES),
         default="none",
         help="structural candidate (profile keys at every point): free = pitch and roll free on the shared table, "
-        "shared = its planar control; default none, the model as it is",
+        "shared = its planar control, zoned = the ring of rigid and flexible zones (6 mm, 2 hinges); "
+        "default none, the model as it is",
     )
     parser.add_argument(
         "--step",

@@ -549,8 +549,8 @@ def render_module_xml(profile: Profile) -> str:
                     f'size="{_v(board_t / 2, zl.link_m / 2, H / 2)}" pos="{_v(-board_t / 2, zl.link_m / 2, 0.0)}" '
                     f'mass="{_f(board_kg * link_share)}" material="pcb"/>'
                 )
-                a, b = zl.link_rims[j]
-                add(f'{i3}  <geom name="rim_{k:02d}_{j}" class="rim" fromto="{_v(*a, 0.0, *b, 0.0)}"/>')
+                r0, r1 = zl.link_rims[j]
+                add(f'{i3}  <geom name="rim_{k:02d}_{j}" class="rim" fromto="{_v(*r0, 0.0, *r1, 0.0)}"/>')
                 i3 += "  "
             if nxt is not None:
                 segment(nxt, i3)

@@ -57,6 +57,18 @@ def orientations_of(sep: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))
 
 
+def zone_bends_rad(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> np.ndarray:
+    """Bend (N, 12) of every flexible zone beyond its rest shape, rad: zone k lies between the rigid
+    zones of SEPs k - 1 and k, and bends by the turn of rigid zone k relative to k - 1 less the
+    pitch angle; positive inwards (towards its end-cap stop). Read from the rigid zones'
+    orientations, so the same for one hinge per zone and for a zone of several hinges."""
+    bodies = handles.sep_body if modules is None else handles.sep_body[list(modules)]
+    xmat = data.xmat[bodies]  # (N, 12, 9)
+    yaw = np.arctan2(xmat[..., 3], xmat[..., 0])
+    turn = yaw - np.roll(yaw, 1, axis=1) - CONNECTOR_PITCH_RAD
+    return np.arctan2(np.sin(turn), np.cos(turn))
+
+
 def touching_connectors(
     data: mujoco.MjData, handles: Handles, tolerance_R: float = TOUCH_TOLERANCE_R
 ) -> list[tuple[int, int, int, int]]:

@@ -52,6 +52,7 @@ from donuts_mj.model.readback import (
     orientations_of,
     sep_positions_m,
     split_pair_force,
+    zone_bends_rad,
 )
 from donuts_mj.primitives.outcome import classify
 from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
@@ -366,6 +367,12 @@ def _trace_row(
     target_mm = 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]]))
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
+    bends = np.degrees(zone_bends_rad(sim.data, sim.handles, (PIVOT_ID, MOVER_ID)))
+    zones = {
+        f"{role}_target_zone_{side}_deg": float(bends[i, (target[i] + (side == "ccw")) % N_CONNECTORS])
+        for i, role in enumerate(("pivot", "mover"))
+        for side in ("cw", "ccw")
+    }
     row = {
         "t_s": sim.time,
         "orbit_deg": orbit,
@@ -379,6 +386,7 @@ def _trace_row(
         **_magnet_on_mover(sim),
         "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
         "target_pair_face_distance_mm": target_mm,
+        **zones,
     }
     assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     levels = sim.sep_bank.levels
@@ -648,6 +656,14 @@ TRACE_COLUMNS = (
     # distance between the face points of the pair the move should end on (expected_contact):
     # the next pair's gap, 6.16 mm between undeformed rings at the start of a one-pitch move
     "target_pair_face_distance_mm",
+    # bend beyond rest (+ inwards) of the flexible zones either side of the target pair's SEPs
+    # (donuts_mj.model.readback.zone_bends_rad): cw is the zone before the SEP (lower index), ccw
+    # the one after it; a CCW roll about the pivot closes the pair over the pivot's cw zone and
+    # the mover's ccw zone
+    "pivot_target_zone_cw_deg",
+    "pivot_target_zone_ccw_deg",
+    "mover_target_zone_cw_deg",
+    "mover_target_zone_ccw_deg",
 )
 
 
