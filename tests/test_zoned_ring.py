@@ -211,3 +211,23 @@ def test_bench_joint_zoned_candidate_reaches_every_trial() -> None:
     assert all(int(t["set.geometry.flex_zone_hinges"]) >= 2 for t in plist)
     zoned_bench = load_profile("bench").with_overrides(CANDIDATES["zoned"])  # a valid zone geometry
     assert zoned_bench.geometry.rigid_zone_m > zoned_bench.geometry.end_cap_width_m
+
+
+def test_a_held_pivot_holds_its_links_with_its_rigid_zones() -> None:
+    """A fixed pivot is rigid: its links are welded with its rigid zones (three hinges and two
+    links between two welded rigid zones would be a free four-bar linkage); a pivot held at its
+    back holds the links between two held rigid zones only."""
+    from donuts_mj.primitives.schedules import build
+    from donuts_mj.primitives.trial import build_scene
+
+    profile = zoned(0.006, 3)
+    prim = build("rotation-translation", None, None)
+    for hold, zones in (("fixed", set(range(N_CONNECTORS))), ("back", set(range(4, 10)))):
+        model = build_scene(hold, profile, prim).sim.model
+        welded = {
+            model.body(model.eq_obj1id[i]).name
+            for i in range(model.neq)
+            if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD
+        }
+        links = {f"m00_flex_{k:02d}_{j}" for k in zones for j in range(2)}
+        assert {w for w in welded if "_flex_" in w} == links

@@ -8,6 +8,12 @@ MjSpec, dynamic or frozen (see ``models/README.md`` for the derivation of every 
   from seg_11's far end back to seg_00's origin. The twelfth flexible zone has no joint of its own:
   its angle is minus the sum of the other eleven, so a fixed tendon over hinge_01..hinge_11 carries
   its spring, damping and end-cap stop.
+* Flexible zones of a length (``geometry.flex_zone_length_m`` > 0, ``flex_zone_hinges`` = n >= 2;
+  off in every shipped profile): each zone is centred on its vertex and split into n hinges
+  joined by n - 1 links of board (:func:`zone_pose`, :func:`zone_layout`), each hinge n x the
+  zone's stiffness; a fixed tendon per zone carries its end-cap stop on the zone's bend
+  (:func:`zone_stop_angle_rad`), the closure ties the closing zone's last link to seg_00 and the
+  tendon ``closing_hinge`` carries that last hinge's spring.
 * End-cap stops: each SEP is mounted radially (outer cap = docking face at R, inner cap 12.5 mm
   further in). Bending a flexible zone inwards brings two inner caps together; the hinge range is
   limited at the angle where they touch (:func:`stop_angle_rad`), a joint-limit constraint.

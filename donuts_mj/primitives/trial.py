@@ -5,10 +5,12 @@ both with orientation 0, on the table. The move goes CCW about the pivot (see
 ``donuts_mj.primitives.schedules``). How the pivot is held (paper 3.2 assumes "connected to many other
 modules keeping it relatively stationary"):
 
-* ``fixed``: every body of the pivot (root and its 12 rigid zones) welded to the world: a rigid,
-  immovable pivot (the paper's assumption taken literally);
-* ``back``: the root and the seven rigid zones facing away from the mover (SEPs 3..9) welded; the
-  half that meets the mover stays flexible (a module held by neighbours behind it);
+* ``fixed``: every body of the pivot (root and its 12 rigid zones, and the links of its flexible
+  zones where they have a length) welded to the world: a rigid, immovable pivot (the paper's
+  assumption taken literally);
+* ``back``: the root and the seven rigid zones facing away from the mover (SEPs 3..9) welded, and
+  the links of the flexible zones between two of them; the half that meets the mover stays
+  flexible (a module held by neighbours behind it);
 * ``cluster``: three more modules bonded behind the pivot (at 120, 180, 240 deg, pivot SEPs 4, 6, 8
   north against their south SEPs), everything free on the table (the paper's picture, physically);
 * ``free``: the pivot alone and free on the table (a control: nothing holds it).
@@ -272,7 +274,11 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
     spec = collective_spec(layout, profile)
     if hold in ("fixed", "back"):
         segs = range(N_CONNECTORS) if hold == "fixed" else range(3, 10)
-        for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
+        # a flexible zone's links (zone k lies between rigid zones k - 1 and k) go with its rigid zones
+        prefix = "m00_flex_"
+        zones = {b.name: int(b.name[len(prefix) :][:2]) for b in spec.bodies if b.name.startswith(prefix)}
+        held = [name for name, k in zones.items() if k in segs and (k - 1) % N_CONNECTORS in segs]
+        for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs], *held]:
             spec.add_equality(
                 type=mujoco.mjtEq.mjEQ_WELD,
                 objtype=mujoco.mjtObj.mjOBJ_BODY,
