@@ -225,9 +225,7 @@ def test_a_held_pivot_holds_its_links_with_its_rigid_zones() -> None:
     for hold, zones in (("fixed", set(range(N_CONNECTORS))), ("back", set(range(4, 10)))):
         model = build_scene(hold, profile, prim).sim.model
         welded = {
-            model.body(model.eq_obj1id[i]).name
-            for i in range(model.neq)
-            if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD
+            model.body(model.eq_obj1id[i]).name for i in range(model.neq) if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD
         }
         links = {f"m00_flex_{k:02d}_{j}" for k in zones for j in range(2)}
         assert {w for w in welded if "_flex_" in w} == links
