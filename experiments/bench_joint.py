@@ -77,8 +77,8 @@ CANDIDATES: dict[str, dict[str, str]] = {
     "shared": {"numerics.table_contact": "shared"},
     "free": {"numerics.table_contact": "shared", "numerics.module_dofs": "free"},
     # the ring of rigid and flexible zones (docs/bench_inference.md 2.3): zones of 6 mm (chosen
-    # from the geometry) of 2 hinges; the point's hinge stiffness is the zone's (its fit to k_s is
-    # 1.8 % above the uniform ring's, experiments.zoned_ring, well inside the box's range)
+    # from the geometry) of 2 hinges; the point's hinge stiffness is the zone's (its fit to k_s on
+    # bench is 1.2 % above the uniform ring's, experiments.zoned_ring, well inside the box's range)
     "zoned": {"geometry.flex_zone_length_m": "0.006", "geometry.flex_zone_hinges": "2"},
 }
 #: when no screened point meets every threshold, this many closest points (:func:`closeness`) are
