@@ -304,11 +304,11 @@ def test_ring_shape_and_zone_bends() -> None:
     shape = ring_shape(data, col.handles)
     assert np.abs(shape.radial_m).max() < 1e-6 and np.abs(shape.turn_rad).max() < 1e-5  # m, rad
     assert np.allclose(shape.faces_m, shape.rigid_faces_m, atol=1e-6)
-    assert np.allclose(zone_bends_rad(col.model, data, 0), 0.0)
+    assert np.allclose(zone_bends_rad(data, col.handles)[0], 0.0, atol=1e-5)  # rad: the MJCF's 6 digits
     data.qpos[joint_qpos(col.model, "m00_hinge_03")] = 0.2
     mujoco.mj_forward(col.model, data)
-    bends = zone_bends_rad(col.model, data, 0)
-    assert bends[3] == pytest.approx(0.2) and bends[0] == pytest.approx(-0.2)
+    bends = zone_bends_rad(data, col.handles)[0]
+    assert bends[3] == pytest.approx(0.2, abs=1e-5) and bends[0] == pytest.approx(-0.2, abs=1e-5)
     shape = ring_shape(data, col.handles)
     assert np.abs(shape.radial_m).max() > 1e-3 and math.degrees(np.abs(shape.turn_rad).max()) > 0.5
 
