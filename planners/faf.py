@@ -63,12 +63,14 @@ Not in the paper (issue 16; docs/results_faf.md says what each rule is for):
   (tabu as a penalty, not a wall) to a better non-tabu configuration; it is the only way into a
   tabu state, and none is entered once visited ``watch.visit_bound`` (``revisits + aspiration``)
   times, which bounds every configuration's visits. The same escape is made when every module is
-  held or skipped in a boxed-in configuration. All searches of one escape share one wall-time
-  bound, ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S` for making the moves. Both searches
+  held or skipped in a boxed-in configuration. All searches of one escape share one budget of
+  ``watch.escape_budget`` evaluated states (:class:`_Budget`), so an escape's work, and the plan,
+  are the same on every machine; ``watch.escape_s`` > 0 adds a wall-time bound (not the default:
+  it makes plans depend on the machine's speed). Both searches
   exhausted without finding one end the run ("live-lock", a proof that none exists within the
-  moves' reach and the visit bound); so do ``watch.max_tabu`` tabu states and the run's
-  ``watch.time_limit_s`` ("time limit"). ``watch.livelock="escapes"`` is issue 16's rule above.
-  Plans that hit an escape's wall-time bound depend on the machine's speed (not in the paper).
+  moves' reach and the visit bound); so do ``watch.max_tabu`` tabu states and, as the last
+  resort, the run's wall time ``watch.time_limit_s`` ("time limit", the only clock a default
+  run reads). ``watch.livelock="escapes"`` is issue 16's rule above.
 
 ``recover=False`` and ``watch=planners.progress.PUBLISHED`` give the paper's rules exactly
 (:func:`planners.registry.published_kwargs`).
@@ -453,17 +455,43 @@ out at each cycle (paper 5.2's controller with our live-lock escape)."""
 
 
 ESCAPE_MARGIN_S: float = 0.1
-"""Tabu mode: the searches of one live-lock escape end this long before ``watch.escape_s`` is up,
-leaving the time to make the found moves and finish the expansion in flight (measured overshoot
-of a 1.95 s bound: up to 63 ms on the loaded 2-core machine, issue 33)."""
+"""Tabu mode with a wall-time bound on escapes (``watch.escape_s`` > 0, not the default): the
+searches of one escape end this long before ``watch.escape_s`` is up, leaving the time to make the
+found moves (measured overshoot of a 1.95 s bound: up to 63 ms on the loaded 2-core machine)."""
 
 
-def _escape_bound(watch: WatchParams) -> float:
-    """Seconds the searches of one escape may take: ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S`."""
+def _escape_bound(watch: WatchParams) -> float | None:
+    """Seconds the searches of one escape may take (None: no wall-time bound, the default):
+    ``watch.escape_s`` less :data:`ESCAPE_MARGIN_S`."""
+    if watch.escape_s <= 0:
+        return None
     return max(watch.escape_s - ESCAPE_MARGIN_S, 0.5 * watch.escape_s)
 
 
-def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
+@dataclass
+class _Budget:
+    """Evaluated states left to the searches of one escape (tabu mode: ``watch.escape_budget``).
+
+    Each search is capped at what is left and its evaluated states are then taken off, so an
+    escape's work is bounded in states, the same on every machine."""
+
+    left: int
+
+    def cap(self, own: int) -> int:
+        """A search's state cap: its own ``own``, at most what is left (0: no search)."""
+        return max(min(own, self.left), 0)
+
+    def spend(self, evaluated: int) -> None:
+        self.left -= evaluated
+
+
+def _escape_budget(run: _Run) -> _Budget | None:
+    """A fresh budget for one escape (tabu mode), None without one (issue 16's rule)."""
+    p = run.monitor.params
+    return _Budget(p.escape_budget) if p.tabu else None
+
+
+def _search_escape(run: _Run, lead: int, deadline: float | None = None, budget: _Budget | None = None) -> int:
     """Recovery: leave a cycle or a jam with one planning step of the A*-based controller (5.2).
 
     The step plans toward a point 2R beyond the brightest module ``lead`` along its connector
@@ -472,7 +500,8 @@ def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     best state it found) are made. Escapes in a row with no progress in between escalate
     (:data:`ESCAPE_MAX_LEVEL`): each goes one look-ahead step further out with twice the states,
     since a repeated cycle means the last escape's goal was too close to move the jam.
-    When only ``lead`` can move (the search finds no move with it
+    In tabu mode the searches' states come out of the escape's ``budget`` (a fresh one of
+    ``watch.escape_budget`` states when None). When only ``lead`` can move (the search finds no move with it
     frozen) the step is planned again with every module free. Unlike the perimeter rule it may
     move any module, in any order, which is what a chain jammed between obstacles needs. Returns
     the moves made.
@@ -497,19 +526,20 @@ def _search_escape(run: _Run, lead: int, deadline: float | None = None) -> int:
     avoid = mon.tabu if mon.params.tabu else frozenset()
     if deadline is None:
         deadline = mon.deadline(_escape_bound(mon.params) if mon.params.tabu else None)
-    res = plan_step(col, target, lead, DEFAULT_C, 0.0, cap, avoid=avoid, deadline=deadline)
-    if not res.moves:
-        res = plan_step(
-            col,
-            target,
-            None,
-            DEFAULT_C,
-            0.0,
-            cap,
-            avoid=avoid,
-            deadline=deadline,
-        )
-    made = _follow(run, res.moves)
+    if budget is None:
+        budget = _escape_budget(run)
+    moves: list[Move] = []
+    for frozen in (lead, None):  # every module free when only the lead can move
+        own = cap if budget is None else budget.cap(cap)
+        if own <= 0:
+            break
+        res = plan_step(col, target, frozen, DEFAULT_C, 0.0, own, avoid=avoid, deadline=deadline)
+        if budget is not None:
+            budget.spend(res.evaluated_states)
+        moves = res.moves
+        if moves:
+            break
+    made = _follow(run, moves)
     run.stats.search_escapes += 1
     run.stats.escape_moves += made
     run.escape_times.append(time.monotonic() - t0)
@@ -540,7 +570,9 @@ def _follow(run: _Run, moves: list[Move], through_tabu: bool = False) -> int:
     return made
 
 
-def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) -> str | None:
+def _tabu_escape(
+    run: _Run, cycle_best: float, deadline: float | None = None, budget: _Budget | None = None
+) -> str | None:
     """Tabu mode (issue 33): leave a live-lock cycle by a bounded local search outside the tabu set.
 
     A* from the current configuration over every module's legal moves (the search of paper 5.1,
@@ -556,7 +588,8 @@ def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) ->
     found one (or those toward the best configuration the first search found) are made; if there
     are none, the one non-tabu move that brings the COM closest is. Returns the ``gave_up`` text
     when both searches exhausted every configuration within their reach (none passes, so the cycle
-    cannot be left for the better) or no module has a move; else None.
+    cannot be left for the better) or no module has a move; else None. Both searches' states come
+    out of the escape's ``budget`` (a fresh one of ``watch.escape_budget`` states when None).
     """
     from .astar import astar, config_key
     from .astar_controller import DEFAULT_C
@@ -565,21 +598,28 @@ def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) ->
     p = mon.params
     want = max(cycle_best - p.min_gain_R, run.radius)
     end = mon.deadline(_escape_bound(p)) if deadline is None else deadline
+    if budget is None:
+        budget = _Budget(p.escape_budget)
     heuristic = partial(h_com, scale=DEFAULT_C)
 
     def is_goal(centers: np.ndarray) -> bool:
         return float(np.hypot(*(centers.mean(axis=0) - goal))) <= want
 
-    res = astar(col.copy(), goal, heuristic, is_goal, state_cap=p.escape_states, avoid=mon.tabu, deadline=end)
+    res: Any = None
+    if budget.cap(p.escape_states) > 0:
+        res = astar(
+            col.copy(), goal, heuristic, is_goal, state_cap=budget.cap(p.escape_states), avoid=mon.tabu, deadline=end
+        )
+        budget.spend(res.evaluated_states)
     through = False
     asp = None
-    if not res.found and p.aspiration > 0 and mon.tabu:
+    if res is not None and not res.found and p.aspiration > 0 and mon.tabu and budget.cap(p.escape_states) > 0:
         worn = mon.worn_out()
 
         def aspires(centers: np.ndarray) -> bool:
             return is_goal(centers) and config_key(centers) not in mon.tabu
 
-        cap = p.escape_states * 2 ** min(run.aspiration_misses, 3)
+        cap = budget.cap(p.escape_states * 2 ** min(run.aspiration_misses, 3))
         asp = astar(
             col.copy(),
             goal,
@@ -591,12 +631,13 @@ def _tabu_escape(run: _Run, cycle_best: float, deadline: float | None = None) ->
             penalty=p.tabu_penalty,
             deadline=end,
         )
+        budget.spend(asp.evaluated_states)
         run.stats.aspiration_escapes += 1
         if asp.found:
             res, through = asp, True
         else:
             run.aspiration_misses += 1
-    moves = res.moves
+    moves = [] if res is None else res.moves
     if not moves:
         options = [mv for mv in col.legal_moves() if not run.tabu_hit(mv)]
         if options:
@@ -640,18 +681,19 @@ def _break_cycle(run: _Run, watch: WatchParams, holds: _Holds, lead: Callable[[]
         run.monitor.add_tabu(states)
         holds.cycling |= {mv.module for mv in run.trace.moves[lo - 1 : cyc.at_move]}
         holds.cycling_since = len(run.trace.moves)
-        # One wall-time bound for every search of this escape, ending ESCAPE_MARGIN_S early so
-        # that the escape, moves made and bookkeeping included, keeps within watch.escape_s.
+        # One budget of watch.escape_budget evaluated states for every search of this escape (and
+        # the run's wall-time limit; watch.escape_s, if set, as a further bound).
         t0, first = time.monotonic(), len(run.escape_times)
         end = run.monitor.deadline(_escape_bound(watch))
+        budget = _escape_budget(run)
         best = min(float(np.hypot(*(c.mean(axis=0) - run.goal))) for c in states)
         # Recovery's escalating search escape first (outside the tabu set); the tabu escape, with
         # its aspiration search through tabu states, when that makes no move (issue 33: tried
         # first, it converged on fewer TS4 seeds, 18/20 against 19/20).
-        if lead is not None and _search_escape(run, lead(), end):
+        if lead is not None and _search_escape(run, lead(), end, budget):
             out = None
         else:
-            out = _tabu_escape(run, best, end)
+            out = _tabu_escape(run, best, end, budget)
         del run.escape_times[first:]  # the searches' own times: this escape counts as one
         run.escape_times.append(time.monotonic() - t0)
         return out

@@ -16,8 +16,10 @@ and stop with a reason rather than run silently into its move cap:
   :func:`planners.astar.config_key`). A planner never moves into a tabu state again, and the visit
   counts are never reset, so no configuration is visited more than ``revisits`` times in a run
   and no reported cycle can be gone round again; the run needs no budget of escapes. It stops
-  when the tabu set reaches ``max_tabu`` states or the run's wall time ``time_limit_s`` is used
-  up ("time limit"). When the tabu states box the run in (the local search outside them is
+  when the tabu set reaches ``max_tabu`` states or, as the last resort, the run's wall time
+  ``time_limit_s`` is used up ("time limit"); escapes themselves are bounded in evaluated states
+  (``escape_budget``), so a run's plan does not depend on the machine's speed unless it hits
+  that limit. When the tabu states box the run in (the local search outside them is
   exhausted or finds nothing), the escape may pass *through* tabu states at a cost
   (``tabu_penalty`` moves each: tabu as a penalty, not a wall) to a non-tabu configuration that is
   better than the cycle's best (the aspiration criterion of tabu search). Such passes are the only
@@ -80,7 +82,12 @@ class WatchParams:
             escapes by a bounded local search that avoids them (see the module docstring);
             ``"escapes"``: issue 16's rule, at most ``max_escapes`` escapes (counts reset per cycle).
         escape_states: evaluated states of one tabu escape search (its bound in states).
-        escape_s: wall time of one tabu escape search (seconds).
+        escape_budget: evaluated states of all the searches of one live-lock escape together (tabu
+            mode): the escape's bound, counted in states so that a plan does not depend on the
+            machine's speed or load.
+        escape_s: an optional wall-time bound on one escape's searches (seconds; 0, the default:
+            none, escapes are bounded in states only). A positive value makes plans depend on the
+            machine's speed.
         max_tabu: tabu states after which a run stops as "live-lock" (tabu mode).
         aspiration: visits beyond ``revisits`` that aspiration escapes may make into a tabu state
             (tabu mode; 0: tabu states are a wall). ``visit_bound`` is the sum.
@@ -96,7 +103,8 @@ class WatchParams:
     break_cycles: bool = True
     livelock: str = "tabu"
     escape_states: int = 3000
-    escape_s: float = 2.0
+    escape_budget: int = 4000
+    escape_s: float = 0.0
     max_tabu: int = 20000
     time_limit_s: float = 30.0
     aspiration: int = 2
@@ -109,10 +117,10 @@ class WatchParams:
             raise ValueError("max_escapes, stall_moves and min_gain_R must be non-negative")
         if self.livelock not in LIVELOCK_MODES:
             raise ValueError(f"livelock must be one of {', '.join(LIVELOCK_MODES)}, not {self.livelock!r}")
-        if self.escape_states < 1 or self.max_tabu < 1:
-            raise ValueError("escape_states and max_tabu must be positive")
-        if not (self.escape_s > 0 and self.time_limit_s >= 0):
-            raise ValueError("escape_s must be positive and time_limit_s non-negative")
+        if self.escape_states < 1 or self.escape_budget < 1 or self.max_tabu < 1:
+            raise ValueError("escape_states, escape_budget and max_tabu must be positive")
+        if not (self.escape_s >= 0 and self.time_limit_s >= 0):
+            raise ValueError("escape_s and time_limit_s must be non-negative")
         if self.aspiration < 0 or not self.tabu_penalty >= 0:
             raise ValueError("aspiration and tabu_penalty must be non-negative")
 
@@ -176,7 +184,7 @@ class RunMonitor:
     """Tabu mode: anonymous keys (:func:`planners.astar.config_key`) of the reported cycles' states."""
     anon_visits: dict[bytes, int] = field(default_factory=dict)
     """Tabu mode: visits per anonymous key (:func:`planners.astar.config_key`), for ``visit_bound``."""
-    started: float = field(default_factory=time.monotonic)
+    started: float = field(default_factory=lambda: time.monotonic())  # this module's clock, read now
     """When the run started (``time.monotonic``), for ``time_limit_s``."""
 
     def observe(self, key: bytes, centers: np.ndarray, move_index: int) -> Cycle | None:

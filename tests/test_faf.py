@@ -421,8 +421,9 @@ def test_tabu_escape_boxed_in_passes_through_tabu_states():
 
 
 def test_escapes_keep_within_their_wall_time_bound():
-    """Issue 33: the escape's searches end ESCAPE_MARGIN_S before ``watch.escape_s`` so that the
-    whole escape (moves made included) keeps within it."""
+    """Issue 33: with the optional wall-time bound ``watch.escape_s`` (not the default), the
+    escape's searches end ESCAPE_MARGIN_S before it so that the whole escape (moves made included)
+    keeps within it."""
     from planners.scenarios import ts4_seeded
 
     sc = ts4_seeded(10, 0.04, 10000)
@@ -431,3 +432,61 @@ def test_escapes_keep_within_their_wall_time_bound():
     # within the bound, with 0.15 s for a loaded CI machine's stalls; a bound per search instead of
     # per escape (the previous code) gives up to twice it
     assert res.timing["escape_max_s"] <= 0.25 + 0.15
+
+
+def test_escapes_do_not_depend_on_the_clock(monkeypatch):
+    """Issue 33: escapes are bounded in states, not seconds, so a plan does not depend on the
+    machine's speed: with a clock that runs a second per reading (a machine thousands of times
+    slower), and no run time limit, the same moves are planned. The run's time limit alone reads
+    the clock (its last-resort stop)."""
+    import types
+
+    import planners.astar as astar_mod
+    import planners.faf as faf
+    import planners.progress as progress
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 10000)
+    watch = WatchParams(time_limit_s=0.0)
+    fast = plan_faf1(sc, seed=0, watch=watch)
+    assert fast.converged and fast.timing["escapes"] > 0  # the plan makes escapes
+    ticks = iter(range(10**9))
+    slow_clock = types.SimpleNamespace(monotonic=lambda: float(next(ticks)))
+    for mod in (astar_mod, faf, progress):
+        monkeypatch.setattr(mod, "time", slow_clock)
+    slow = plan_faf1(sc, seed=0, watch=watch)
+    assert slow.moves == fast.moves
+    # the run's time limit does stop a run on that clock, with its reason
+    limited = plan_faf1(sc, seed=0, watch=WatchParams(time_limit_s=1000.0))
+    assert not limited.converged and limited.gave_up.startswith("time limit:")
+
+
+def test_escape_searches_share_one_budget_in_states(monkeypatch):
+    """Issue 33: all the searches of one escape (recovery's search escape, the tabu escape and its
+    aspiration search) together evaluate at most ``watch.escape_budget`` states (one more per
+    search: a search stops on the state past its cap), and the bound is reached."""
+    import planners.faf as faf
+    from planners.scenarios import ts4_seeded
+
+    spent: dict[int, int] = {}
+    made: list[faf._Budget] = []
+    real_init = faf._Budget.__init__
+    real_spend = faf._Budget.spend
+
+    def init(self, left):
+        real_init(self, left)
+        made.append(self)
+
+    def spend(self, evaluated):
+        spent[id(self)] = spent.get(id(self), 0) + evaluated
+        real_spend(self, evaluated)
+
+    monkeypatch.setattr(faf._Budget, "__init__", init)
+    monkeypatch.setattr(faf._Budget, "spend", spend)
+    budget = 300
+    sc = ts4_seeded(10, 0.04, 10000)
+    res = plan_faf1(sc, seed=16, max_moves=600, watch=WatchParams(escape_budget=budget, time_limit_s=0.0))
+    replay(sc, res)
+    assert made and res.timing["escapes"] > 0
+    assert max(spent.values()) <= budget + 4  # at most four searches per escape
+    assert max(spent.values()) >= budget  # some escape used its whole budget
