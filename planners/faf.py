@@ -915,7 +915,11 @@ def plan_faf1(
             stats.one_bot_reach_at = len(run.trace.moves)
         stats.legs += 1
         weigh = None if table is None else LegWeigher(table, col, mover)
-        choice = choose(plan_sequences(col, mover, moves, target, tc), rng, weigh=weigh)
+        # With recovery in clutter the sequences are projected seeing obstacles, so that one an
+        # obstacle intercepts ranks after a free one (issue 33; faf0's rule): taking the shorter
+        # sequence into an obstacle hooked TS4 chains round it (docs/results_kinematic.md).
+        see = recover and len(col.obstacles) > 0
+        choice = choose(plan_sequences(col, mover, moves, target, tc, detect_obstacles=see), rng, weigh=weigh)
         if choice is None:
             holds.skip.add(mover)
             stats.skips += 1

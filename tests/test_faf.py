@@ -490,3 +490,34 @@ def test_escape_searches_share_one_budget_in_states(monkeypatch):
     assert made and res.timing["escapes"] > 0
     assert max(spent.values()) <= budget + 4  # at most four searches per escape
     assert max(spent.values()) >= budget  # some escape used its whole budget
+
+
+def test_faf1_legs_see_obstacles_in_clutter(monkeypatch):
+    """Issue 33: with recovery, faf1 projects a leg's two sequences seeing obstacles when there are
+    any (one an obstacle intercepts ranks after a free one), which keeps TS4 chains from hooking
+    round an obstacle (layout 10000, seed 12: a time-limit stop before, wedged round the triangle);
+    without obstacles, and by the paper's rules, legs are projected as before."""
+    import sys
+
+    import planners.faf as faf
+    from planners.registry import published_kwargs
+    from planners.scenarios import ts4_seeded
+
+    seen: list[bool] = []
+    real = faf.plan_sequences
+
+    def spy(*args, detect_obstacles=False, **kw):
+        if sys._getframe(1).f_code.co_name == "plan_faf1":  # a leg's projection (step 3)
+            seen.append(detect_obstacles)
+        return real(*args, detect_obstacles=detect_obstacles, **kw)
+
+    monkeypatch.setattr(faf, "plan_sequences", spy)
+    sc = ts4_seeded(10, 0.04, 10000)
+    res = plan_faf1(sc, seed=12)
+    replay(sc, res)
+    assert res.converged, res.gave_up
+    assert seen and all(seen)
+    seen.clear()
+    plan_faf1(ts1(6), seed=0, max_moves=50)
+    plan_faf1(sc, seed=12, max_moves=50, **published_kwargs("faf1"))
+    assert seen and not any(seen)
