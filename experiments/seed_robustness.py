@@ -12,7 +12,9 @@ layout: faf1 and the A*-based controller converge on at least 98 % of the seeds 
 planner converges on some seed; faf1's median wall time per move is under 5 ms and its longest
 escape at most 2 s; no run takes more than 30 s (plus the planning call in flight).
 
-Writes ``runs.csv`` (one row per run, with ``wall_s``, ``ms_per_move`` and ``escape_max_s``),
+Every plan is replayed through the project's rule checker (``illegal``: its complaint, "" when
+legal). Writes ``runs.csv`` (one row per run, with ``wall_s``, ``ms_per_move``, ``escape_max_s``
+and ``illegal``),
 ``summary.json`` and ``summary.md`` (the seed-robustness table). Wall times depend on the machine
 and its load: say which when quoting them.
 """
@@ -72,7 +74,21 @@ def trial(params: dict) -> dict:
     out["wall_s"] = round(wall, 4)
     out["ms_per_move"] = round(1000 * wall / out["moves"], 3) if out["moves"] else None
     out["escape_max_s"] = round(float(res.timing["escape_max_s"]), 4) if "escape_max_s" in res.timing else None
+    out["illegal"] = illegal_move(sc, res)
     return out
+
+
+def illegal_move(sc: Scenario, res: Any) -> str:
+    """The project's rule checker on a plan (:func:`planners.plan.parse_plan` replays every move
+    through ``Collective.block_reason``): its one-line complaint, "" when every move is legal."""
+    from planners.errors import PlanError
+    from planners.plan import parse_plan, plan_to_json
+
+    try:
+        parse_plan(plan_to_json(sc, res))
+    except PlanError as exc:
+        return str(exc)
+    return ""
 
 
 def summarise(rows: list[dict]) -> dict[str, Any]:
@@ -112,6 +128,7 @@ def summarise(rows: list[dict]) -> dict[str, Any]:
                     }
                 )
     slow = [r for r in rows if float(r["wall_s"]) > TARGET_RUN_S + 5]
+    illegal = [r for r in rows if r.get("illegal")]
     faf1 = [r for r in rows if r["planner"] == "faf1"]
     mpm = [r["ms_per_move"] for r in faf1 if r["ms_per_move"] not in (None, "")]
     esc = [float(r["escape_max_s"]) for r in faf1 if r["escape_max_s"] not in (None, "")]
@@ -121,7 +138,9 @@ def summarise(rows: list[dict]) -> dict[str, Any]:
         "faf1_median_ms_per_move": round(float(np.median(mpm)), 3) if mpm else None,
         "faf1_max_escape_s": round(max(esc), 3) if esc else None,
         "runs_over_35_s": len(slow),
+        "illegal_plans": len(illegal),
         "all_targets_met": all(t["met"] for t in targets)
+        and not illegal
         and (not mpm or float(np.median(mpm)) < TARGET_MS_PER_MOVE)
         and (not esc or max(esc) <= TARGET_ESCAPE_S)
         and not slow,
@@ -138,6 +157,7 @@ def markdown(summary: dict[str, Any], seeds: int) -> str:
     foot = (
         f"\nConverged seeds of {seeds} per layout. faf1: median {summary['faf1_median_ms_per_move']} ms per move, "
         f"longest escape {summary['faf1_max_escape_s']} s; runs over 35 s: {summary['runs_over_35_s']}; "
+        f"plans with an illegal move: {summary['illegal_plans']}; "
         f"all targets met: {summary['all_targets_met']}.\n"
     )
     return head + "\n".join(lines) + "\n" + foot

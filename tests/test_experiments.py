@@ -307,6 +307,7 @@ def test_seed_robustness_quick(tmp_path: Path) -> None:
     rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
     assert len(rows) == 8 and all(float(r["wall_s"]) < 35 for r in rows)
     assert all(r["outcome"] == "converged" or r["gave_up"] for r in rows)
+    assert all(r["illegal"] == "" for r in rows) and summary["illegal_plans"] == 0
     assert "| ts1 |" in (tmp_path / "summary.md").read_text()
 
 
@@ -349,3 +350,26 @@ def test_bench_joint_quick(tmp_path: Path) -> None:
     assert "Points that reproduce the bench" in (tmp_path / "bench_joint.md").read_text()
     stepped = trial_list("bench", [("p", pt)], 1, 7, step=True)
     assert all(t["ramp"] is False for t in stepped) and all("ramp" not in t for t in plist)
+
+
+def test_seed_robustness_flags_an_illegal_plan() -> None:
+    """The study's legality column is the rule checker's complaint: "" for a planner's plan, the
+    reason for a plan with a move that breaks a rule (here: a move the collective forbids)."""
+    from experiments.seed_robustness import illegal_move, layout
+    from planners.registry import get_planner
+    from planners.world import CCW, CW, FREE, Move
+
+    sc = layout("ts1", 0)
+    res = get_planner("faf1")(sc, seed=0, max_moves=5)
+    assert illegal_move(sc, res) == ""
+    col = sc.collective()
+    bad = next(
+        Move(i, int(j), d)
+        for i in range(col.n)
+        for j in set(col.nb[i].tolist()) - {FREE}
+        for d in (CW, CCW)
+        if col.block_reason(Move(i, int(j), d)) is not None
+    )
+    res.moves = [bad]
+    res.centers = [col.after(bad, check=False).centers]
+    assert illegal_move(sc, res) != ""
