@@ -451,7 +451,9 @@ ESCAPE_MAX_LEVEL: int = 3
 """Recovery: escalation of search escapes made in a row without progress. Escape ``k`` (0-based,
 at most this) plans toward a goal ``1 + k`` look-ahead steps beyond the brightest module with
 ``ESCAPE_STATE_CAP * 2**k`` states, as the A*-based controller moves its look-ahead goal further
-out at each cycle (paper 5.2's controller with our live-lock escape)."""
+out at each cycle (paper 5.2's controller with our live-lock escape). In tabu mode (the default)
+the states are at most the escape's budget, ``watch.escape_budget`` (4000: levels 2 and 3 keep
+that many and only move the goal further out)."""
 
 
 ESCAPE_MARGIN_S: float = 0.1

@@ -272,9 +272,11 @@ def test_search_escape_leaves_a_jam():
     replay(sc, ours)
 
 
-def test_search_escapes_escalate_until_progress(monkeypatch):
+@pytest.mark.parametrize("livelock", ["escapes", "tabu"])
+def test_search_escapes_escalate_until_progress(monkeypatch, livelock):
     """Escapes made in a row without progress plan further out with more states (ESCAPE_MAX_LEVEL
-    levels); progress since the last escape starts again at level 0."""
+    levels); progress since the last escape starts again at level 0. In tabu mode (the default)
+    the states stay within the escape's budget, ``watch.escape_budget`` (issue 33)."""
     import planners.astar_controller as ac
     from planners import faf
     from planners.plan import Trace
@@ -290,7 +292,8 @@ def test_search_escapes_escalate_until_progress(monkeypatch):
     monkeypatch.setattr(ac, "plan_step", spy)
     sc = ts1(6)
     goal = np.asarray(sc.goal, dtype=float)
-    run = faf._Run(Trace(sc.collective()), goal, 2.0, 1000, RunMonitor(WatchParams(), goal))
+    watch = WatchParams(livelock=livelock)
+    run = faf._Run(Trace(sc.collective()), goal, 2.0, 1000, RunMonitor(watch, goal))
     levels = []
     for _ in range(faf.ESCAPE_MAX_LEVEL + 2):
         run.monitor.best_at = max(run.escape_mark, 0)  # no progress since the last escape
@@ -298,7 +301,8 @@ def test_search_escapes_escalate_until_progress(monkeypatch):
         centre = run.col.centers[0].copy()
         faf._search_escape(run, 0)
         levels.append(run.escape_level)
-        assert calls[0][1] == faf.ESCAPE_STATE_CAP * 2**run.escape_level
+        cap = faf.ESCAPE_STATE_CAP * 2**run.escape_level
+        assert calls[0][1] == (min(cap, watch.escape_budget) if watch.tabu else cap)
         assert np.hypot(*(calls[0][0] - centre)) == pytest.approx((1 + run.escape_level) * ac.LOOKAHEAD_STEP)
     assert levels == [*range(faf.ESCAPE_MAX_LEVEL + 1), faf.ESCAPE_MAX_LEVEL]
     run.monitor.best_at = run.escape_mark + 1  # progress after the last escape
