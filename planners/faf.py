@@ -48,7 +48,11 @@ Not in the paper (issue 16; docs/results_faf.md says what each rule is for):
   until another module has moved (the paper's "move another module", made to stick); (3) when
   every module is skipped or held, every variant makes faf1's random CW move (an escape) instead
   of giving up; (4) an obstacle lying in a hole of the collective when it blocks a leg is counted
-  as engulfed (``stats["engulfed"]``).
+  as engulfed (``stats["engulfed"]``); (5) in clutter a leg's sequences are projected seeing
+  obstacles (a sequence an obstacle intercepts ranks after a free one, faf0's rule), and a leg
+  stops before a move that would put the mover in a *slot* (:func:`in_slot`: obstacles on
+  opposite sides of it, each leaving less than a module's diameter free), so that no leg threads
+  the collective through a gap its other modules cannot pass (issue 33, ``stats["slot_stops"]``).
 
 * *Tabu states* (issue 33; the default ``watch.livelock="tabu"``): when a configuration recurs
   ``watch.revisits`` times, the configurations of the cycle just gone round become tabu for the
@@ -281,6 +285,8 @@ class _Stats:
     """Tabu mode: legs stopped because their next move would enter a tabu configuration."""
     aspiration_escapes: int = 0
     """Tabu mode: aspiration searches (through tabu states, :func:`_tabu_escape`) made."""
+    slot_stops: int = 0
+    """Recovery in clutter: legs stopped before a move into a slot (:func:`in_slot`)."""
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -928,7 +934,7 @@ def plan_faf1(
             continue
         stats.partial += choice.partial
         made, obstacle = _execute_leg(
-            run, mover, choice, target, tc, touch_point, one_reach, arrival_radius, variant, rng, toggle_prob
+            run, mover, choice, target, tc, touch_point, one_reach, arrival_radius, variant, rng, toggle_prob, see
         )
         if made:
             holds.moved(mover, run)
@@ -957,6 +963,7 @@ def plan_faf1(
                     variant,
                     rng,
                     toggle_prob,
+                    see,
                 )
                 if made:
                     holds.moved(mover, run)
@@ -976,6 +983,21 @@ def plan_faf1(
     if table is not None:
         params["physics"] = table.profile  # only when given: default plans are unchanged
     return _result("faf1", params, seed, run, gave_up)
+
+
+SLOT_GAP: float = 2 * R
+"""Recovery in clutter: an obstacle closer than this to a module's disc leaves no room for another
+module to pass between them (a module's diameter, 2R)."""
+
+
+def in_slot(col: Collective, center: np.ndarray) -> bool:
+    """Whether a module at ``center`` would sit in a slot: two obstacles on opposite sides of it
+    (the directions to their nearest points more than 90 degrees apart), each closer than
+    :data:`SLOT_GAP` to its disc. No other module can pass it there on either side, so a chain
+    threaded through it can only be followed through the slot itself (issue 33: the TS4 chains
+    that ended wedged round an obstacle had a module there)."""
+    rel = [q - center for q in col.obstacles.nearest_points(center, R + SLOT_GAP)]
+    return any(float(a @ b) < 0 for i, a in enumerate(rel) for b in rel[i + 1 :])
 
 
 DETOUR_TARGETS: int = 8
@@ -1040,12 +1062,14 @@ def _execute_leg(
     variant: str,
     rng: np.random.Generator,
     toggle_prob: float,
+    slots: bool = False,
 ) -> tuple[int, int | None]:
     """Move ``mover`` along the chosen projection until it arrives or stops.
 
     Returns the moves made and the obstacle that stopped the leg for good (None: not stopped by
     an obstacle). A leg also ends at once when a move closes a live-lock cycle (unless the run
-    only watches cycles, ``WatchParams.break_cycles`` False).
+    only watches cycles, ``WatchParams.break_cycles`` False), and, with ``slots`` (recovery in
+    clutter), before a move that would put the mover in a slot (:func:`in_slot`).
     """
     col, stats = run.col, run.stats
     proj, steps = choice.projection, choice.steps
@@ -1074,6 +1098,9 @@ def _execute_leg(
         if run.tabu_hit(mv):
             stats.tabu_stops += 1
             return made, None
+        if slots and in_slot(col, col.projected_center(mv)):
+            stats.slot_stops += 1
+            return made, None
         run.record(mv)
         made += 1
         idx += 1
@@ -1101,6 +1128,7 @@ __all__ = [
     "choose",
     "choose_target",
     "darkest_movable",
+    "in_slot",
     "plan_faf0",
     "plan_faf1",
     "plan_sequences",

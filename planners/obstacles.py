@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
+import shapely.ops
 from shapely.geometry import Point, Polygon
 from shapely.strtree import STRtree
 
@@ -101,6 +102,18 @@ class ObstacleField:
             if float(shapely.distance(pt, self.shapes[int(i)])) < radius - TOUCH_TOL:
                 return int(i)
         return None
+
+    def nearest_points(self, center: np.ndarray, reach: float) -> list[np.ndarray]:
+        """The nearest point of each obstacle that comes within ``reach`` of the point ``center``."""
+        xy = np.asarray(center, dtype=float)
+        pt = Point(float(xy[0]), float(xy[1]))
+        out = []
+        for i in self._near(xy, reach):
+            shape = self.shapes[int(i)]
+            if float(shapely.distance(pt, shape)) < reach:
+                q = shapely.ops.nearest_points(shape, pt)[0]
+                out.append(np.array([q.x, q.y]))
+        return out
 
     def sweep_distance(
         self,

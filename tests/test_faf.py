@@ -525,3 +525,42 @@ def test_faf1_legs_see_obstacles_in_clutter(monkeypatch):
     plan_faf1(ts1(6), seed=0, max_moves=50)
     plan_faf1(sc, seed=12, max_moves=50, **published_kwargs("faf1"))
     assert seen and not any(seen)
+
+
+def test_in_slot_needs_obstacles_on_opposite_sides_within_a_diameter():
+    """Issue 33: a module's position is a slot when obstacles on opposite sides each leave less
+    than a module's diameter (faf.SLOT_GAP) free next to its disc."""
+    from planners.faf import SLOT_GAP, in_slot
+
+    def box(x0, x1):
+        return [[x0, -1.0], [x1, -1.0], [x1, 1.0], [x0, 1.0]]
+
+    def col_with(obstacles):
+        return Scenario(np.array([[0.0, 5.0], [2 * R * 0.9905, 5.0]]), np.array([0.0, 20.0]), obstacles).collective()
+
+    edge = R + 0.9 * SLOT_GAP  # the obstacle's edge this far from the centre: a gap under SLOT_GAP
+    centre = np.array([0.0, 0.0])
+    assert in_slot(col_with([box(edge, edge + 1), box(-edge - 1, -edge)]), centre)
+    wide = R + 1.1 * SLOT_GAP
+    assert not in_slot(col_with([box(edge, edge + 1), box(-wide - 1, -wide)]), centre)
+    assert not in_slot(col_with([box(edge, edge + 1), box(edge + 2, edge + 3)]), centre)  # one side
+    assert not in_slot(col_with([]), centre)
+
+
+def test_faf1_legs_stop_before_a_slot():
+    """Issue 33: with recovery, no leg of faf1 moves a module into a slot (the TS4 trap: a chain
+    threaded between the obstacles at (7.9, 6.7) and (12.9, 5.6), the rest wound round the latter;
+    fresh seeds 22 and 32 ended there, by the time limit and as a live-lock)."""
+    from planners.faf import in_slot
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 10000)
+    for seed in (22, 32):
+        res = plan_faf1(sc, seed=seed)
+        replay(sc, res)
+        assert res.converged, (seed, res.gave_up)
+        assert res.stats["slot_stops"] > 0
+    # legs only: the plan's moves into a slot are none of a leg's (escapes and random moves may)
+    col = sc.collective()
+    into = sum(in_slot(col, c[mv.module]) for mv, c in zip(res.moves, res.centers, strict=True))
+    assert into <= res.stats["random_moves"] + res.stats["escape_moves"] + res.stats["forced_random_moves"]
