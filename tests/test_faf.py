@@ -431,7 +431,7 @@ def test_escapes_keep_within_their_wall_time_bound():
     from planners.scenarios import ts4_seeded
 
     sc = ts4_seeded(10, 0.04, 10000)
-    res = plan_faf1(sc, seed=16, max_moves=600, watch=WatchParams(escape_s=0.25))
+    res = plan_faf1(sc, seed=6, max_moves=600, watch=WatchParams(escape_s=0.25))
     assert res.timing["escapes"] > 0
     # within the bound, with 0.15 s for a loaded CI machine's stalls; a bound per search instead of
     # per escape (the previous code) gives up to twice it
@@ -489,7 +489,7 @@ def test_escape_searches_share_one_budget_in_states(monkeypatch):
     monkeypatch.setattr(faf._Budget, "spend", spend)
     budget = 300
     sc = ts4_seeded(10, 0.04, 10000)
-    res = plan_faf1(sc, seed=16, max_moves=600, watch=WatchParams(escape_budget=budget, time_limit_s=0.0))
+    res = plan_faf1(sc, seed=6, max_moves=600, watch=WatchParams(escape_budget=budget, time_limit_s=0.0))
     replay(sc, res)
     assert made and res.timing["escapes"] > 0
     assert max(spent.values()) <= budget + 4  # at most four searches per escape
