@@ -154,6 +154,7 @@ def plot_outcomes(
         "move cap": "tab:purple",
         "state cap": "tab:brown",
         "search exhausted": "tab:pink",
+        "time limit": "tab:olive",
         "other": "k",
     }
     for j, panel in enumerate(panels):

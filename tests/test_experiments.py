@@ -373,3 +373,14 @@ def test_seed_robustness_flags_an_illegal_plan() -> None:
     res.moves = [bad]
     res.centers = [col.after(bad, check=False).centers]
     assert illegal_move(sc, res) != ""
+
+
+def test_plot_outcomes_draws_every_stop_kind(tmp_path: Path) -> None:
+    """planner_study.plot_outcomes has a colour for every outcome (a "time limit" stop, issue 33,
+    made ts4_clutter fail after its sweep)."""
+    from experiments.planner_study import OUTCOMES, plot_outcomes
+
+    groups = {"p": {"runs": len(OUTCOMES), "outcomes": dict.fromkeys(OUTCOMES, 1)}}
+    rows = [{"planner": "p", "converged": True, "moves": 10, "outcome": "converged"}]
+    plot_outcomes({"panel": groups}, {"panel": rows}, tmp_path / "out.png", "T")
+    assert (tmp_path / "out.png").exists()
