@@ -272,9 +272,11 @@ def test_search_escape_leaves_a_jam():
     replay(sc, ours)
 
 
-def test_search_escapes_escalate_until_progress(monkeypatch):
+@pytest.mark.parametrize("livelock", ["escapes", "tabu"])
+def test_search_escapes_escalate_until_progress(monkeypatch, livelock):
     """Escapes made in a row without progress plan further out with more states (ESCAPE_MAX_LEVEL
-    levels); progress since the last escape starts again at level 0."""
+    levels); progress since the last escape starts again at level 0. In tabu mode (the default)
+    the states stay within the escape's budget, ``watch.escape_budget`` (issue 33)."""
     import planners.astar_controller as ac
     from planners import faf
     from planners.plan import Trace
@@ -290,7 +292,8 @@ def test_search_escapes_escalate_until_progress(monkeypatch):
     monkeypatch.setattr(ac, "plan_step", spy)
     sc = ts1(6)
     goal = np.asarray(sc.goal, dtype=float)
-    run = faf._Run(Trace(sc.collective()), goal, 2.0, 1000, RunMonitor(WatchParams(), goal))
+    watch = WatchParams(livelock=livelock)
+    run = faf._Run(Trace(sc.collective()), goal, 2.0, 1000, RunMonitor(watch, goal))
     levels = []
     for _ in range(faf.ESCAPE_MAX_LEVEL + 2):
         run.monitor.best_at = max(run.escape_mark, 0)  # no progress since the last escape
@@ -298,7 +301,8 @@ def test_search_escapes_escalate_until_progress(monkeypatch):
         centre = run.col.centers[0].copy()
         faf._search_escape(run, 0)
         levels.append(run.escape_level)
-        assert calls[0][1] == faf.ESCAPE_STATE_CAP * 2**run.escape_level
+        cap = faf.ESCAPE_STATE_CAP * 2**run.escape_level
+        assert calls[0][1] == (min(cap, watch.escape_budget) if watch.tabu else cap)
         assert np.hypot(*(calls[0][0] - centre)) == pytest.approx((1 + run.escape_level) * ac.LOOKAHEAD_STEP)
     assert levels == [*range(faf.ESCAPE_MAX_LEVEL + 1), faf.ESCAPE_MAX_LEVEL]
     run.monitor.best_at = run.escape_mark + 1  # progress after the last escape
@@ -421,13 +425,142 @@ def test_tabu_escape_boxed_in_passes_through_tabu_states():
 
 
 def test_escapes_keep_within_their_wall_time_bound():
-    """Issue 33: the escape's searches end ESCAPE_MARGIN_S before ``watch.escape_s`` so that the
-    whole escape (moves made included) keeps within it."""
+    """Issue 33: with the optional wall-time bound ``watch.escape_s`` (not the default), the
+    escape's searches end ESCAPE_MARGIN_S before it so that the whole escape (moves made included)
+    keeps within it."""
     from planners.scenarios import ts4_seeded
 
     sc = ts4_seeded(10, 0.04, 10000)
-    res = plan_faf1(sc, seed=16, max_moves=600, watch=WatchParams(escape_s=0.25))
+    res = plan_faf1(sc, seed=6, max_moves=600, watch=WatchParams(escape_s=0.25))
     assert res.timing["escapes"] > 0
     # within the bound, with 0.15 s for a loaded CI machine's stalls; a bound per search instead of
     # per escape (the previous code) gives up to twice it
     assert res.timing["escape_max_s"] <= 0.25 + 0.15
+
+
+def test_escapes_do_not_depend_on_the_clock(monkeypatch):
+    """Issue 33: escapes are bounded in states, not seconds, so a plan does not depend on the
+    machine's speed: with a clock that runs a second per reading (a machine thousands of times
+    slower), and no run time limit, the same moves are planned. The run's time limit alone reads
+    the clock (its last-resort stop)."""
+    import types
+
+    import planners.astar as astar_mod
+    import planners.faf as faf
+    import planners.progress as progress
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 10000)
+    watch = WatchParams(time_limit_s=0.0)
+    fast = plan_faf1(sc, seed=0, watch=watch)
+    assert fast.converged and fast.timing["escapes"] > 0  # the plan makes escapes
+    ticks = iter(range(10**9))
+    slow_clock = types.SimpleNamespace(monotonic=lambda: float(next(ticks)))
+    for mod in (astar_mod, faf, progress):
+        monkeypatch.setattr(mod, "time", slow_clock)
+    slow = plan_faf1(sc, seed=0, watch=watch)
+    assert slow.moves == fast.moves
+    # the run's time limit does stop a run on that clock, with its reason
+    limited = plan_faf1(sc, seed=0, watch=WatchParams(time_limit_s=1000.0))
+    assert not limited.converged and limited.gave_up.startswith("time limit:")
+
+
+def test_escape_searches_share_one_budget_in_states(monkeypatch):
+    """Issue 33: all the searches of one escape (recovery's search escape, the tabu escape and its
+    aspiration search) together evaluate at most ``watch.escape_budget`` states (one more per
+    search: a search stops on the state past its cap), and the bound is reached."""
+    import planners.faf as faf
+    from planners.scenarios import ts4_seeded
+
+    spent: dict[int, int] = {}
+    made: list[faf._Budget] = []
+    real_init = faf._Budget.__init__
+    real_spend = faf._Budget.spend
+
+    def init(self, left):
+        real_init(self, left)
+        made.append(self)
+
+    def spend(self, evaluated):
+        spent[id(self)] = spent.get(id(self), 0) + evaluated
+        real_spend(self, evaluated)
+
+    monkeypatch.setattr(faf._Budget, "__init__", init)
+    monkeypatch.setattr(faf._Budget, "spend", spend)
+    budget = 300
+    sc = ts4_seeded(10, 0.04, 10000)
+    res = plan_faf1(sc, seed=6, max_moves=600, watch=WatchParams(escape_budget=budget, time_limit_s=0.0))
+    replay(sc, res)
+    assert made and res.timing["escapes"] > 0
+    assert max(spent.values()) <= budget + 4  # at most four searches per escape
+    assert max(spent.values()) >= budget  # some escape used its whole budget
+
+
+def test_faf1_legs_see_obstacles_in_clutter(monkeypatch):
+    """Issue 33: with recovery, faf1 projects a leg's two sequences seeing obstacles when there are
+    any (one an obstacle intercepts ranks after a free one), which keeps TS4 chains from hooking
+    round an obstacle (layout 10000, seed 12: a time-limit stop before, wedged round the triangle);
+    without obstacles, and by the paper's rules, legs are projected as before."""
+    import sys
+
+    import planners.faf as faf
+    from planners.registry import published_kwargs
+    from planners.scenarios import ts4_seeded
+
+    seen: list[bool] = []
+    real = faf.plan_sequences
+
+    def spy(*args, detect_obstacles=False, **kw):
+        if sys._getframe(1).f_code.co_name == "plan_faf1":  # a leg's projection (step 3)
+            seen.append(detect_obstacles)
+        return real(*args, detect_obstacles=detect_obstacles, **kw)
+
+    monkeypatch.setattr(faf, "plan_sequences", spy)
+    sc = ts4_seeded(10, 0.04, 10000)
+    res = plan_faf1(sc, seed=12)
+    replay(sc, res)
+    assert res.converged, res.gave_up
+    assert seen and all(seen)
+    seen.clear()
+    plan_faf1(ts1(6), seed=0, max_moves=50)
+    plan_faf1(sc, seed=12, max_moves=50, **published_kwargs("faf1"))
+    assert seen and not any(seen)
+
+
+def test_in_slot_needs_obstacles_on_opposite_sides_within_a_diameter():
+    """Issue 33: a module's position is a slot when obstacles on opposite sides each leave less
+    than a module's diameter (faf.SLOT_GAP) free next to its disc."""
+    from planners.faf import SLOT_GAP, in_slot
+
+    def box(x0, x1):
+        return [[x0, -1.0], [x1, -1.0], [x1, 1.0], [x0, 1.0]]
+
+    def col_with(obstacles):
+        return Scenario(np.array([[0.0, 5.0], [2 * R * 0.9905, 5.0]]), np.array([0.0, 20.0]), obstacles).collective()
+
+    edge = R + 0.9 * SLOT_GAP  # the obstacle's edge this far from the centre: a gap under SLOT_GAP
+    centre = np.array([0.0, 0.0])
+    assert in_slot(col_with([box(edge, edge + 1), box(-edge - 1, -edge)]), centre)
+    wide = R + 1.1 * SLOT_GAP
+    assert not in_slot(col_with([box(edge, edge + 1), box(-wide - 1, -wide)]), centre)
+    assert not in_slot(col_with([box(edge, edge + 1), box(edge + 2, edge + 3)]), centre)  # one side
+    assert not in_slot(col_with([]), centre)
+
+
+def test_faf1_legs_stop_before_a_slot():
+    """Issue 33: with recovery, no leg of faf1 moves a module into a slot (the TS4 trap: a chain
+    threaded between the obstacles at (7.9, 6.7) and (12.9, 5.6), the rest wound round the latter;
+    fresh seeds 22 and 32 ended there, by the time limit and as a live-lock)."""
+    from planners.faf import in_slot
+    from planners.scenarios import ts4_seeded
+
+    sc = ts4_seeded(10, 0.04, 10000)
+    for seed in (22, 32):
+        res = plan_faf1(sc, seed=seed)
+        replay(sc, res)
+        assert res.converged, (seed, res.gave_up)
+        assert res.stats["slot_stops"] > 0
+    # legs only: the plan's moves into a slot are none of a leg's (escapes and random moves may)
+    col = sc.collective()
+    into = sum(in_slot(col, c[mv.module]) for mv, c in zip(res.moves, res.centers, strict=True))
+    assert into <= res.stats["random_moves"] + res.stats["escape_moves"] + res.stats["forced_random_moves"]
