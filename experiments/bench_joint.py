@@ -39,7 +39,8 @@ confirmation trials. ``--step``: the structural candidate "pulse-by-pulse actuat
 section 2): each capacitor discharge changes the level as a step at its end (the bank's RC time,
 a few ms, is shorter than a step of the study), not as a ramp over the 75 ms. ``--candidate``:
 a structural candidate as profile keys (:data:`CANDIDATES`): ``free`` (pitch and roll free, on the
-shared table) and its control ``shared`` (planar, on the same table).
+shared table) and its control ``shared`` (planar, on the same table); ``zoned`` (the ring of rigid
+and flexible zones, 6 mm zones of 2 hinges).
 """
 
 from __future__ import annotations
@@ -75,10 +76,57 @@ CANDIDATES: dict[str, dict[str, str]] = {
     "none": {},
     "shared": {"numerics.table_contact": "shared"},
     "free": {"numerics.table_contact": "shared", "numerics.module_dofs": "free"},
+    # the ring of rigid and flexible zones (docs/bench_inference.md 2.3): zones of 6 mm (chosen
+    # from the geometry) of 2 hinges; the point's hinge stiffness is the zone's (its fit to k_s on
+    # bench is 1.2 % above the uniform ring's, experiments.zoned_ring, well inside the box's range)
+    "zoned": {"geometry.flex_zone_length_m": "0.006", "geometry.flex_zone_hinges": "2"},
 }
 #: when no screened point meets every threshold, this many closest points (:func:`closeness`) are
 #: confirmed on fresh seeds instead: the closest candidate and the findings it misses
 CLOSEST = 2
+
+
+def tipping_screen(profile: str) -> dict[str, float]:
+    """The statics of a free module (candidate ``free``; the screen before the simulation): its
+    mass, centre-of-mass height, SEP-plane height and the distance from its centre to the nearest
+    tipping edge (the line through two neighbouring feet), all from the compiled model; then
+
+    * ``mu_tip``: the table friction above which an in-plane push at the SEP plane, held by the
+      table's friction, would tip the module before it slides (d / h_sep);
+    * ``force_tip_N``: the unbalanced in-plane SEP force that lifts a sliding module's trailing
+      feet, the table's friction left out (it opposes the tipping): m g d / (h_com - h_sep).
+    """
+    import mujoco
+
+    from donuts_core.constants import GRAVITY_M_PER_S2
+    from donuts_mj.model import probes
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.model.readback import foot_geoms
+
+    prof = load_profile(profile).with_overrides(CANDIDATES["free"])
+    col, data = probes.single_module(prof)
+    m = col.model
+    mujoco.mj_forward(m, data)
+    bodies = np.flatnonzero(col.handles.body_module == 0)
+    mass = float(m.body_mass[bodies].sum())
+    h_com = float((m.body_mass[bodies] * data.xipos[bodies, 2]).sum() / mass)
+    h_sep = float(data.site_xpos[col.handles.sep_site[0], 2].mean())
+    feet = data.geom_xpos[foot_geoms(m, 0), :2]
+    centre = feet.mean(axis=0)
+    order = np.argsort(np.arctan2(*(feet - centre).T[::-1]))
+    ring = feet[order] - centre
+    d = min(
+        abs(float((b - a)[0] * a[1] - (b - a)[1] * a[0])) / float(np.linalg.norm(b - a))
+        for a, b in zip(ring, np.roll(ring, -1, axis=0), strict=True)
+    )
+    return {
+        "mass_kg": mass,
+        "com_height_m": h_com,
+        "sep_plane_m": h_sep,
+        "tipping_edge_m": d,
+        "mu_tip": d / h_sep,
+        "force_tip_N": mass * GRAVITY_M_PER_S2 * d / (h_com - h_sep) if h_com > h_sep else math.inf,
+    }
 
 
 def findings(variant: str = GEAR_VARIANT) -> dict[str, dict[str, Any]]:
@@ -332,7 +380,8 @@ def main(argv: list[str] | None = None) -> int:
         choices=sorted(CANDIDATES),
         default="none",
         help="structural candidate (profile keys at every point): free = pitch and roll free on the shared table, "
-        "shared = its planar control; default none, the model as it is",
+        "shared = its planar control, zoned = the ring of rigid and flexible zones (6 mm, 2 hinges); "
+        "default none, the model as it is",
     )
     parser.add_argument(
         "--step",
@@ -381,6 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         rows += [r | {"stage": "confirm"} for r in rows_c]
         confirm = rates(rows_c)
     reg = regions(screen)
+    tips = tipping_screen(args.profile) if "numerics.module_dofs" in CANDIDATES[args.candidate] else {}
     write_json(
         args.out / "bench_joint.json",
         {
@@ -391,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
             "pulses": "steps" if args.step else "ramps",
             "candidate": {"name": args.candidate, "profile_keys": CANDIDATES[args.candidate]},
             "tilt_deg": tilt_summary(rows),
+            "tipping_screen": tips,
             "thresholds": THRESHOLDS,
             "screen": screen,
             "confirm": confirm,
@@ -401,6 +452,14 @@ def main(argv: list[str] | None = None) -> int:
         },
     )
     text = report(args.profile, screen, confirm, reg, args.step, args.candidate, tilt_summary(rows))
+    if tips:
+        text += (
+            f"\nTipping statics (the screen; `tipping_screen`): centre of mass {1e3 * tips['com_height_m']:.2f} mm "
+            f"above the table, SEP plane {1e3 * tips['sep_plane_m']:.2f} mm, nearest tipping edge "
+            f"{1e3 * tips['tipping_edge_m']:.2f} mm from the centre: a push held by friction tips the module only "
+            f"above table mu {tips['mu_tip']:.2f}; an unbalanced SEP force lifts a sliding module's trailing feet "
+            f"above {tips['force_tip_N']:.2f} N x the mass scale.\n"
+        )
     (args.out / "bench_joint.md").write_text(text, encoding="utf-8")
     print(text)
     return 0 if all(math.isfinite(p["findings"]["a"]["rate"]) for p in screen.values()) else 1

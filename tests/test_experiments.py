@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -233,6 +234,110 @@ def test_roll_energy_switch_timing_keeps_the_levels_in_order() -> None:
     assert best_ordered_work(np.array([[1.0, 1.0, -5.0], [0.0, 0.0, 3.0]])) == 5.0
 
 
+def test_roll_energy_contact_candidates() -> None:
+    """The candidate "a contact that follows the pivot": a measured closure of zero is the rigid
+    roll exactly (the displaced face sits where the undeformed ring has it); the wrap puts the pair
+    at contact from the start, which raises the generalised force at the start but not the work
+    (capped at the rigid roll's); the wrap's band energy is the hinge's 0.5 k theta^2 for two
+    pitches plus the eleven zones that close the loop."""
+    import math
+
+    from donuts_mj.model.params import load_profile
+    from experiments import roll_energy as re
+
+    profile = load_profile("bench")
+    feet, mass = re.module_feet_and_mass(profile)
+    case = re.cases(profile.sep_params())[0]
+    rigid = re.budget(profile, "table", case, 11, feet, mass)["paths"]["roll"]
+    zero = re.Closure((0.0, 30.0), (0.0, 0.0))
+    out = re.contact_budget(profile, "table", case, 11, feet, mass, rigid, zero)["contacts"]
+    assert out["measured"]["Q_after_mJ"] == pytest.approx(rigid["Q_after_mJ"], abs=1e-9)
+    assert out["measured"]["gap_mm_start"] == pytest.approx(6.16, abs=0.01)
+    wrap = out["wrap"]
+    assert wrap["gap_mm_start"] == 0.0
+    assert wrap["mu_start_after"] > 2 * rigid["mu_start_after"]
+    assert wrap["W_mag_after_mJ"] <= rigid["W_mag_after_mJ"] + 1e-12
+    assert wrap["W_transmitted_after_mJ"] > wrap["W_mag_after_mJ"]
+    k = profile.stiffness.hinge_Nm_per_rad
+    assert wrap["wrap_band_energy_mJ"] == pytest.approx(1e3 * 0.5 * k * (math.pi / 3) ** 2 * 12 / 11)
+    # the pair attracts, so closing it releases energy; no more than its contact pull over the gap
+    pull = profile.sep_params().pull_at_contact_N
+    assert 0.0 < wrap["pair_closing_work_mJ"] < pull * wrap_gap_mm(re, profile)
+
+
+def test_roll_energy_contact_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A --contact file without the named point, or one that is not JSON: one line, exit 2, nothing written."""
+    from experiments.common import run_main
+    from experiments.roll_energy import main
+
+    good = tmp_path / "contact.json"
+    good.write_text(json.dumps({"points": {"bench": {}}, "closures": {"bench": {"orbit_deg": [0], "closure_mm": [0]}}}))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    out = tmp_path / "out"
+    for args in (["--contact", str(good), "--point", "f9999"], ["--contact", str(bad)]):
+        assert run_main(lambda a=args: main(["--quick", *a, "--out", str(out)])) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--contact" in err
+    assert not out.exists()
+
+
+def wrap_gap_mm(re: object, profile: object) -> float:
+    radius = profile.geometry.radius_m  # type: ignore[attr-defined]
+    return 1e3 * re.rigid_gap_m(re.roll_path(radius), 0.0, radius)  # type: ignore[attr-defined]
+
+
+def test_ring_shape_and_zone_bends() -> None:
+    """An undeformed module, turned and moved, fits its own ring (no radial offset, no turn); bending
+    one flexible zone inwards shows there and in the closing zone, and moves the faces off the ring."""
+    import math
+
+    import mujoco
+    import numpy as np
+
+    from donuts_mj.model.params import load_profile
+    from donuts_mj.model.probes import joint_qpos, single_module
+    from donuts_mj.model.readback import ring_shape, zone_bends_rad
+
+    col, data = single_module(load_profile("bench"), theta_rad=0.4)
+    mujoco.mj_forward(col.model, data)
+    shape = ring_shape(data, col.handles)
+    assert np.abs(shape.radial_m).max() < 1e-6 and np.abs(shape.turn_rad).max() < 1e-5  # m, rad
+    assert np.allclose(shape.faces_m, shape.rigid_faces_m, atol=1e-6)
+    assert np.allclose(zone_bends_rad(data, col.handles)[0], 0.0, atol=1e-5)  # rad: the MJCF's 6 digits
+    data.qpos[joint_qpos(col.model, "m00_hinge_03")] = 0.2
+    mujoco.mj_forward(col.model, data)
+    bends = zone_bends_rad(data, col.handles)[0]
+    assert bends[3] == pytest.approx(0.2, abs=1e-5) and bends[0] == pytest.approx(-0.2, abs=1e-5)
+    shape = ring_shape(data, col.handles)
+    assert np.abs(shape.radial_m).max() > 1e-3 and math.degrees(np.abs(shape.turn_rad).max()) > 0.5
+
+
+def test_pivot_contact_quick(tmp_path: Path) -> None:
+    """The next pair's gap with deformable rings: at the start of a trial without spread the rings
+    are undeformed, so the measured gap, the gap of the rings fitted to the poses and the rigid
+    roll's are the same 6.16 mm (docs/primitives.md); the static trial with the mover's root held
+    keeps the mover at its site; the closure handed to roll_energy starts at orbit 0; roll_energy
+    reads it back."""
+    from experiments import roll_energy as re
+
+    assert _run("pivot_contact", "--quick", "--workers", "0", "--out", str(tmp_path)) == 0
+    doc = json.loads((tmp_path / "pivot_contact.json").read_text())
+    roll = next(r for r in doc["trials"] if r["kind"] == "roll")
+    static = next(r for r in doc["trials"] if r["kind"] == "static")
+    s = roll["series"]
+    assert s["target_pair_face_distance_mm"][0] == pytest.approx(6.16, abs=0.02)
+    assert s["target_pair_rigid_gap_mm"][0] == pytest.approx(s["target_pair_face_distance_mm"][0], abs=0.01)
+    assert s["rigid_roll_gap_mm"][0] == pytest.approx(6.16, abs=0.02)
+    assert len(s["t_s"]) == len(s["mover_target_face_radial_mm"]) > 50
+    assert static["held"] and abs(static["series"]["dist_R"][-1] - 2.0) < 0.02
+    assert doc["closures"]["bench"]["orbit_deg"][0] == 0.0
+    assert "| bench | fixed |" in (tmp_path / "pivot_contact.md").read_text()
+    constants, closure, name = re.load_contact(tmp_path / "pivot_contact.json", "bench")
+    assert name == "bench" and closure is not None and closure.orbit_deg[0] == 0.0
+    assert constants["mass_scale"] == 1.0
+
+
 def test_free_places_quick(tmp_path: Path) -> None:
     """The rotation-translation with its free places set: both states ran, the split by place
     counts each trial once per place, and the pivot's place 1 really enters the scene (S there
@@ -307,6 +412,7 @@ def test_seed_robustness_quick(tmp_path: Path) -> None:
     rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
     assert len(rows) == 8 and all(float(r["wall_s"]) < 35 for r in rows)
     assert all(r["outcome"] == "converged" or r["gave_up"] for r in rows)
+    assert all(r["illegal"] == "" for r in rows) and summary["illegal_plans"] == 0
     assert "| ts1 |" in (tmp_path / "summary.md").read_text()
 
 
@@ -367,3 +473,104 @@ def test_bench_joint_candidate_quick(tmp_path: Path) -> None:
     assert doc["candidate"]["name"] == "free"
     assert max(t["max_tilt_deg"] for t in doc["trials"]) > 0.0
     assert "Tilt off upright" in (tmp_path / "bench_joint.md").read_text()
+    tips = doc["tipping_screen"]  # 6 feet at 22 mm: the nearest edge is 22 cos 30 deg from the centre
+    assert tips["tipping_edge_m"] == pytest.approx(0.022 * math.cos(math.radians(30.0)), rel=1e-3)
+    assert tips["com_height_m"] > tips["sep_plane_m"] and tips["mu_tip"] > 3.0
+
+
+def _store(folder: Path, outcomes: dict[tuple[str, str, int], str], tilt: float) -> None:
+    """A runner store of bench_joint trials with the given outcomes (one row each)."""
+    import csv
+
+    folder.mkdir()
+    with open(folder / "bench_joint_screen.trials.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["trial", "seed", "status", "wall_time_s", "worker", "finished_at", "error", "params", "result"])
+        for i, ((point, finding, seed), outcome) in enumerate(outcomes.items()):
+            params = {"point": point, "finding": finding, "mc_seed": seed}
+            w.writerow(
+                [
+                    i,
+                    0,
+                    "ok",
+                    0.1,
+                    "w",
+                    "",
+                    "",
+                    json.dumps(params),
+                    json.dumps({"outcome": outcome, "max_tilt_deg": tilt}),
+                ]
+            )
+
+
+def test_candidate_compare_pairs_trials(tmp_path: Path) -> None:
+    """Trials are paired by point, condition and seed; discordant pairs decide the McNemar test."""
+    ref = {("p", "a", s): "success" for s in range(10)} | {("q", "a", 0): "spun", ("p", "b", 0): "slid"}
+    other = {k: ("spun" if k[1] == "a" else v) for k, v in ref.items()} | {("p", "a", 99): "success"}
+    _store(tmp_path / "ref", ref, 0.0)
+    _store(tmp_path / "other", other, 0.5)
+    assert (
+        _run(
+            "candidate_compare",
+            "--ref",
+            str(tmp_path / "ref"),
+            "--other",
+            str(tmp_path / "other"),
+            "--out",
+            str(tmp_path / "o"),
+        )
+        == 0
+    )
+    doc = json.loads((tmp_path / "o" / "candidate_compare.json").read_text())
+    a = doc["conditions"]["a"]
+    assert a["mcnemar"]["pairs"] == 11 and a["ref_successes"] == 10 and a["other_successes"] == 0
+    assert a["mcnemar"]["ref_only"] == 10 and a["mcnemar"]["p_value"] < 0.01 and a["same_class"] == 1
+    assert a["other_tilt_deg"] == [0.5, 0.5] and doc["conditions"]["b"]["same_class"] == 1
+    from experiments.common import run_main
+
+    rc = run_main(
+        lambda: _run(
+            "candidate_compare",
+            "--ref",
+            str(tmp_path / "none"),
+            "--other",
+            str(tmp_path / "other"),
+            "--out",
+            str(tmp_path / "x"),
+        )
+    )
+    assert rc == 2 and not (tmp_path / "x").exists()
+
+
+def test_seed_robustness_flags_an_illegal_plan() -> None:
+    """The study's legality column is the rule checker's complaint: "" for a planner's plan, the
+    reason for a plan with a move that breaks a rule (here: a move the collective forbids)."""
+    from experiments.seed_robustness import illegal_move, layout
+    from planners.registry import get_planner
+    from planners.world import CCW, CW, FREE, Move
+
+    sc = layout("ts1", 0)
+    res = get_planner("faf1")(sc, seed=0, max_moves=5)
+    assert illegal_move(sc, res) == ""
+    col = sc.collective()
+    bad = next(
+        Move(i, int(j), d)
+        for i in range(col.n)
+        for j in set(col.nb[i].tolist()) - {FREE}
+        for d in (CW, CCW)
+        if col.block_reason(Move(i, int(j), d)) is not None
+    )
+    res.moves = [bad]
+    res.centers = [col.after(bad, check=False).centers]
+    assert illegal_move(sc, res) != ""
+
+
+def test_plot_outcomes_draws_every_stop_kind(tmp_path: Path) -> None:
+    """planner_study.plot_outcomes has a colour for every outcome (a "time limit" stop, issue 33,
+    made ts4_clutter fail after its sweep)."""
+    from experiments.planner_study import OUTCOMES, plot_outcomes
+
+    groups = {"p": {"runs": len(OUTCOMES), "outcomes": dict.fromkeys(OUTCOMES, 1)}}
+    rows = [{"planner": "p", "converged": True, "moves": 10, "outcome": "converged"}]
+    plot_outcomes({"panel": groups}, {"panel": rows}, tmp_path / "out.png", "T")
+    assert (tmp_path / "out.png").exists()

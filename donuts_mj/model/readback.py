@@ -57,6 +57,18 @@ def orientations_of(sep: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(ang).mean(axis=1), np.cos(ang).mean(axis=1))
 
 
+def zone_bends_rad(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> np.ndarray:
+    """Bend (N, 12) of every flexible zone beyond its rest shape, rad: zone k lies between the rigid
+    zones of SEPs k - 1 and k, and bends by the turn of rigid zone k relative to k - 1 less the
+    pitch angle; positive inwards (towards its end-cap stop). Read from the rigid zones'
+    orientations, so the same for one hinge per zone and for a zone of several hinges."""
+    bodies = handles.sep_body if modules is None else handles.sep_body[list(modules)]
+    xmat = data.xmat[bodies]  # (N, 12, 9)
+    yaw = np.arctan2(xmat[..., 3], xmat[..., 0])
+    turn = yaw - np.roll(yaw, 1, axis=1) - CONNECTOR_PITCH_RAD
+    return np.arctan2(np.sin(turn), np.cos(turn))
+
+
 def touching_connectors(
     data: mujoco.MjData, handles: Handles, tolerance_R: float = TOUCH_TOLERANCE_R
 ) -> list[tuple[int, int, int, int]]:
@@ -244,3 +256,37 @@ def module_inertia_z(model: mujoco.MjModel, data: mujoco.MjData, handles: Handle
         inertia += mb * float(np.sum((data.xipos[b][:2] - c) ** 2))
         mass += mb
     return inertia, mass
+
+
+def undeformed_faces_m(centres: np.ndarray, thetas: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Face centres (N, 12, 2) m and outward normals (N, 12, 2) of undeformed rings: SEP k of module
+    i at ``centres[i] + R (cos, sin)(thetas[i] + k pitch)`` (the faces on the circle of radius R)."""
+    c = np.asarray(centres, dtype=float).reshape(-1, 2)
+    th = np.asarray(thetas, dtype=float).reshape(-1)
+    ang = th[:, None] + CONNECTOR_PITCH_RAD * np.arange(N_CONNECTORS)[None, :]
+    normal = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    return c[:, None, :] + radius_m * normal, normal
+
+
+@dataclass(frozen=True)
+class RingShape:
+    """Each module's faces against the undeformed ring fitted to them (its centre the mean of the
+    faces, its orientation their circular mean, :func:`orientations_of`): how the ring is deformed."""
+
+    faces_m: np.ndarray  # (N, 12, 2) measured face centres
+    normals: np.ndarray  # (N, 12, 2) measured outward face normals
+    rigid_faces_m: np.ndarray  # (N, 12, 2) the fitted undeformed ring's faces
+    radial_m: np.ndarray  # (N, 12) face displacement along the undeformed normal (< 0: pulled in, flattened)
+    turn_rad: np.ndarray  # (N, 12) face normal turned from the undeformed one (+ counter-clockwise)
+
+
+def ring_shape(data: mujoco.MjData, handles: Handles, modules: Sequence[int] | None = None) -> RingShape:
+    """The :class:`RingShape` of ``modules`` (default all), from the SEP sites' positions and frames."""
+    sites = handles.sep_site if modules is None else handles.sep_site[np.asarray(modules, dtype=int)]
+    faces = data.site_xpos[sites][..., :2]
+    normals = data.site_xmat[sites][..., [0, 3]]  # the site's x axis: the face's outward normal
+    rigid, rigid_n = undeformed_faces_m(faces.mean(axis=1), orientations_of(faces), handles.radius_m)
+    radial = np.sum((faces - rigid) * rigid_n, axis=-1)
+    cross = rigid_n[..., 0] * normals[..., 1] - rigid_n[..., 1] * normals[..., 0]
+    turn = np.arctan2(cross, np.sum(rigid_n * normals, axis=-1))
+    return RingShape(faces, normals, rigid, radial, turn)

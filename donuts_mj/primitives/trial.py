@@ -5,10 +5,12 @@ both with orientation 0, on the table. The move goes CCW about the pivot (see
 ``donuts_mj.primitives.schedules``). How the pivot is held (paper 3.2 assumes "connected to many other
 modules keeping it relatively stationary"):
 
-* ``fixed``: every body of the pivot (root and its 12 rigid zones) welded to the world: a rigid,
-  immovable pivot (the paper's assumption taken literally);
-* ``back``: the root and the seven rigid zones facing away from the mover (SEPs 3..9) welded; the
-  half that meets the mover stays flexible (a module held by neighbours behind it);
+* ``fixed``: every body of the pivot (root and its 12 rigid zones, and the links of its flexible
+  zones where they have a length) welded to the world: a rigid, immovable pivot (the paper's
+  assumption taken literally);
+* ``back``: the root and the seven rigid zones facing away from the mover (SEPs 3..9) welded, and
+  the links of the flexible zones between two of them; the half that meets the mover stays
+  flexible (a module held by neighbours behind it);
 * ``cluster``: three more modules bonded behind the pivot (at 120, 180, 240 deg, pivot SEPs 4, 6, 8
   north against their south SEPs), everything free on the table (the paper's picture, physically);
 * ``free``: the pivot alone and free on the table (a control: nothing holds it).
@@ -50,8 +52,10 @@ from donuts_mj.model.readback import (
     ContactProbe,
     module_inertia_z,
     orientations_of,
+    ring_shape,
     sep_positions_m,
     split_pair_force,
+    zone_bends_rad,
 )
 from donuts_mj.primitives.outcome import classify
 from donuts_mj.primitives.schedules import MOVER, PIVOT, PRIMITIVES, Primitive, build
@@ -271,7 +275,11 @@ def build_scene(hold: str, profile: Profile, prim: Primitive, start_deg: float =
     spec = collective_spec(layout, profile)
     if hold in ("fixed", "back"):
         segs = range(N_CONNECTORS) if hold == "fixed" else range(3, 10)
-        for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs]]:
+        # a flexible zone's links (zone k lies between rigid zones k - 1 and k) go with its rigid zones
+        prefix = "m00_flex_"
+        zones = {b.name: int(b.name[len(prefix) :][:2]) for b in spec.bodies if b.name.startswith(prefix)}
+        held = [name for name, k in zones.items() if k in segs and (k - 1) % N_CONNECTORS in segs]
+        for name in ["m00_donut", *[f"m00_seg_{p:02d}" for p in segs], *held]:
             spec.add_equality(
                 type=mujoco.mjtEq.mjEQ_WELD,
                 objtype=mujoco.mjtObj.mjOBJ_BODY,
@@ -356,14 +364,32 @@ def _magnet_on_mover(sim: Simulation) -> dict[str, float]:
     }
 
 
+def pair_gap_readings(sim: Simulation, target: tuple[int, int]) -> dict[str, float]:
+    """The gap of the (pivot SEP, mover SEP) pair ``target`` and the rings' deformation there: the
+    trace's columns from ``target_pair_face_distance_mm`` to ``mover_target_zone_ccw_bend_deg``
+    (:data:`TRACE_COLUMNS` says what each is)."""
+    shape = ring_shape(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
+    faces, rigid = shape.faces_m, shape.rigid_faces_m
+    row = {
+        "target_pair_face_distance_mm": 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]])),
+        "target_pair_rigid_gap_mm": 1e3 * float(np.linalg.norm(rigid[1, target[1]] - rigid[0, target[0]])),
+    }
+    bends = zone_bends_rad(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
+    for role, row_k in (("pivot", 0), ("mover", 1)):
+        k = target[row_k]
+        row[f"{role}_target_face_radial_mm"] = 1e3 * float(shape.radial_m[row_k, k])
+        row[f"{role}_target_face_turn_deg"] = math.degrees(float(shape.turn_rad[row_k, k]))
+        row[f"{role}_target_zone_cw_bend_deg"] = math.degrees(float(bends[row_k, k]))
+        row[f"{role}_target_zone_ccw_bend_deg"] = math.degrees(float(bends[row_k, (k + 1) % N_CONNECTORS]))
+    return row
+
+
 def _trace_row(
     sim: Simulation, probe: ContactProbe, angles: tuple[float, float, float], dist_R: float, target: tuple[int, int]
 ) -> dict[str, float]:
     """One sample of a traced trial (the columns of ``donuts primitive --trace``); ``target``: the
     (pivot SEP, mover SEP) pair the move should end on (``Primitive.expected_contact``)."""
     orbit, turn, pivot_turn = angles
-    faces = sep_positions_m(sim.data, sim.handles, (PIVOT_ID, MOVER_ID))
-    target_mm = 1e3 * float(np.linalg.norm(faces[1, target[1]] - faces[0, target[0]]))
     contact = probe.read(sim.data, pair=(PIVOT_ID, MOVER_ID))
     normal, tangential, vertical = split_pair_force(sim.data, sim.handles, PIVOT_ID, MOVER_ID, contact.pair_force_N)
     row = {
@@ -378,7 +404,7 @@ def _trace_row(
         "contact_vertical_N": vertical,
         **_magnet_on_mover(sim),
         "mover_yaw_rate_rad_s": float(_mover_yaw_rate(sim)),
-        "target_pair_face_distance_mm": target_mm,
+        **pair_gap_readings(sim, target),
     }
     assert sim.sep_bank is not None  # a trial's scene always has its bank (scene_on)
     levels = sim.sep_bank.levels
@@ -648,6 +674,22 @@ TRACE_COLUMNS = (
     # distance between the face points of the pair the move should end on (expected_contact):
     # the next pair's gap, 6.16 mm between undeformed rings at the start of a one-pitch move
     "target_pair_face_distance_mm",
+    # the same pair's gap between undeformed rings at the modules' measured poses (each ring fitted
+    # to its faces: centre their mean, orientation their circular mean; readback.ring_shape): the
+    # measured gap less this is what the rings' deformation closes
+    "target_pair_rigid_gap_mm",
+    # each module's face of that pair against its fitted undeformed ring: displaced along the
+    # undeformed normal (< 0: pulled in, the band flattened) and its normal turned (+ CCW); and the
+    # bend of the flexible zones either side of it (cw: zone between SEPs k - 1 and k, ccw: between
+    # k and k + 1; + bent inwards, - opened; readback.zone_bends_rad)
+    "pivot_target_face_radial_mm",
+    "pivot_target_face_turn_deg",
+    "pivot_target_zone_cw_bend_deg",
+    "pivot_target_zone_ccw_bend_deg",
+    "mover_target_face_radial_mm",
+    "mover_target_face_turn_deg",
+    "mover_target_zone_cw_bend_deg",
+    "mover_target_zone_ccw_bend_deg",
 )
 
 
