@@ -568,7 +568,10 @@ def main(argv: list[str] | None = None) -> int:
         "only the rigid and the wrapped contact)",
     )
     parser.add_argument(
-        "--point", default=None, metavar="NAME", help="the --contact file's point (its constants and closure)"
+        "--point",
+        default=None,
+        metavar="NAME",
+        help="the --contact file's point (its constants and closure; default: the file's first point)",
     )
     args = parser.parse_args(argv)
     profile = check_profile(args.profile)
