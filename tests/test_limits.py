@@ -155,6 +155,25 @@ def test_plan_keeps_an_existing_out_unless_forced(tmp_path, capsys):
     assert "moves" in captured.out and captured.err == ""  # the summary on stdout, as every command's
 
 
+@pytest.mark.parametrize("option", ["--rrd", "--video"])
+def test_execute_keeps_an_existing_recording_unless_forced(option, tmp_path, capsys):
+    """--rrd and --video onto an existing file replaced it silently (issue 34); now refused before
+    any physics runs, and nothing is written."""
+    mine = tmp_path / ("mine.rrd" if option == "--rrd" else "mine.mp4")
+    mine.write_text("mine")
+    out = tmp_path / "e.json"
+    assert main(["execute", str(_plan_file(tmp_path)), "--out", str(out), option, str(mine), "--no-progress"]) == 2
+    assert "--force" in _one_line(capsys) and mine.read_text() == "mine" and not out.exists()
+
+
+@pytest.mark.parametrize("option", ["--rrd", "--trace"])
+def test_primitive_keeps_an_existing_output_unless_forced(option, tmp_path, capsys):
+    mine = tmp_path / "mine.out"
+    mine.write_text("mine")
+    assert main(["primitive", "rotation", "--trials", "1", "--workers", "0", option, str(mine)]) == 2
+    assert "--force" in _one_line(capsys) and mine.read_text() == "mine"
+
+
 def test_tune_still_creates_its_out_folder(tmp_path):
     import argparse
 

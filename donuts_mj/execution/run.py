@@ -108,12 +108,18 @@ def open_recording(rrd: Path | None, video: Path | None, app_id: str = "donuts")
 
 
 def check_outputs(
-    out: Path, rrd: Path | None, video: Path | None, report_name: str | None = None, plan: Path | None = None
+    out: Path,
+    rrd: Path | None,
+    video: Path | None,
+    report_name: str | None = None,
+    plan: Path | None = None,
+    force: bool | None = None,
 ) -> None:
     """Refuse unwritable or clashing outputs before any physics runs (nothing is created);
     ``report_name``: the run report ``NAME.md`` and ``NAME_paths.png`` beside ``out``; ``plan``: the
     input, which no output may replace (``--rrd plan.json`` overwrote the plan, then the report
-    could not read it: a traceback)."""
+    could not read it: a traceback); ``force``: as ``donuts_core.fileio.check_writable``'s (False:
+    an existing output is refused, "pass --force"; None: replaced, for callers that own the folder)."""
     from donuts_core.fileio import check_writable
 
     named = [("--out", out), ("--rrd", rrd), ("--video", video)]
@@ -123,17 +129,17 @@ def check_outputs(
             ("the run report", folder / f"{report_name}.md"),
             ("the run report's figure", folder / f"{report_name}_paths.png"),
         ]
-    for option, path in named:
-        check_writable(path, option)
     given = [(o, Path(p).resolve()) for o, p in named if p is not None]
+    if plan is not None:  # before "exists": the plan always does, and --force must not replace it
+        for option, resolved in given:
+            if resolved == Path(plan).resolve():
+                raise DonutsError(f"{option} names the plan file {plan}: choose another path")
+    for option, path in named:
+        check_writable(path, option, force=force)
     for i, (o1, p1) in enumerate(given):
         for o2, p2 in given[i + 1 :]:
             if p1 == p2:
                 raise DonutsError(f"{o1} and {o2} name the same file {p1}")
-    if plan is not None:
-        for option, path in given:
-            if path == Path(plan).resolve():
-                raise DonutsError(f"{option} names the plan file {plan}: choose another path")
 
 
 class StopFlag:
@@ -211,17 +217,19 @@ def execute_plan(
     avoid_failed: bool = True,
     primitive: str = "auto",
     report_name: str | None = None,
+    force: bool | None = None,
 ) -> dict:
     """Validate the inputs, then execute the plan; returns the execution document (also at ``out``).
 
     ``report_name``: also write ``REPORT_NAME.md`` (and its figure) beside ``out``
-    (``donuts_mj.execution.report``)."""
+    (``donuts_mj.execution.report``); ``force``: False refuses an existing output (``--out``,
+    ``--rrd``, ``--video``, the report) in one line, None replaces it (:func:`check_outputs`)."""
     from donuts_mj.execution.executor import Executor, ExecutorSettings
 
     t0 = time.perf_counter()  # the summary's wall time counts from here (an early stop is not 0 s)
     overrides = dict(overrides or {})
     scenario, moves, plan, profile, prim = load_inputs(Path(plan_path), profile_name, overrides, primitive)
-    check_outputs(Path(out), rrd, video, report_name, plan=Path(plan_path))
+    check_outputs(Path(out), rrd, video, report_name, plan=Path(plan_path), force=force)
     settings = ExecutorSettings(
         hops=hops,
         max_retries=max_retries,

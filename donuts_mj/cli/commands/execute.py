@@ -12,9 +12,10 @@ rerun recording carries the video too. The MP4 plays at real time (one second of
 simulated second). ``execution.json`` is rewritten atomically after every move, so an
 interrupted run (Ctrl-C, SIGTERM: the current move is cut short and recorded, the recording
 closed; SIGKILL: the last write stands) leaves a valid file covering the moves done so far.
-An existing ``--out`` is refused unless ``--force``. A progress bar (moves done of the moves known,
-ETA from the moves still planned) goes to stderr unless ``--no-progress``. Beside it go the run
-report ``OUT_report.md`` and its figure ``OUT_report_paths.png``.
+An existing ``--out`` (or its report, ``--rrd``, ``--video``) is refused unless ``--force``. A
+progress bar (moves done of the moves known, ETA from the moves still planned) goes to stderr
+unless ``--no-progress``. Beside it go the run report ``OUT_report.md`` and its figure
+``OUT_report_paths.png``.
 Design and file schema: docs/executor.md.
 """
 
@@ -51,7 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--progress", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
     p.add_argument(
-        "--force", action="store_true", help="replace an existing --out execution log (and its report); default: refuse"
+        "--force",
+        action="store_true",
+        help="replace an existing --out execution log, its report, --rrd and --video; default: refuse",
     )
 
 
@@ -190,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
             avoid_failed=not args.repeat_failed,
             primitive=args.primitive,
             report_name=f"{Path(args.out).stem}_report",
+            force=bool(args.force),
         )
     print_summary(doc, args.out)
     if doc["summary"]["status"] == "interrupted":

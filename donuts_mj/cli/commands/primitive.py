@@ -133,7 +133,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="result.json",
         help="write the summary and every trial as JSON (default: print only)",
     )
-    parser.add_argument("--force", action="store_true", help="replace an existing --out (default: refuse)")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an existing --out, --rrd or --trace (default: refuse)"
+    )
     parser.add_argument(
         "--runs",
         default=None,
@@ -208,8 +210,8 @@ def check_outputs(args: argparse.Namespace) -> Path | None:
         )
     check_writable(args.out, "--out", force=bool(args.force or args.resume))
     check_writable(runs, "--runs" if args.runs else "the results store (OUT.runs/)", folder=True)
-    check_writable(args.rrd, "--rrd")
-    check_writable(args.trace, "--trace")
+    check_writable(args.rrd, "--rrd", force=bool(args.force))
+    check_writable(args.trace, "--trace", force=bool(args.force))
     named = [
         (o, Path(p).resolve())
         for o, p in (("--out", args.out), ("--rrd", args.rrd), ("--trace", args.trace))
