@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -71,8 +71,41 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 1) -> Path:
     """Serialise ``obj`` as indented JSON and write it atomically (NaN is refused). ``indent=None``:
-    on one line, by the C encoder (an indented document goes through Python's, 5-10 x slower)."""
-    return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+    on one line, by the C encoder (an indented document goes through Python's, 5-10 x slower),
+    one top-level value or list item at a time (:func:`_compact_pieces`), so that a progress line
+    (``donuts_core.progress.Stage``, a thread) is not held up for the whole of a large document."""
+    if indent is not None:
+        return atomic_write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            for piece in _compact_pieces(obj):
+                fh.write(piece)
+            fh.write("\n")
+
+    return atomic_write_with(path, write)
+
+
+def _compact_pieces(obj: Any, depth: int = 2) -> Iterator[str]:
+    """``json.dumps(obj, allow_nan=False)`` in pieces: a dict's values and a list's items are
+    encoded one by one (down to ``depth`` levels), each by the C encoder; joined, the pieces are
+    the one-line document ``json.dumps`` gives."""
+    if depth and isinstance(obj, dict):
+        yield "{"
+        for i, (k, v) in enumerate(obj.items()):
+            key = json.dumps({k: None})[1 : -len(": null}")]  # as json.dumps writes a non-str key
+            yield ("" if i == 0 else ", ") + key + ": "
+            yield from _compact_pieces(v, depth - 1)
+        yield "}"
+    elif depth and isinstance(obj, (list, tuple)):
+        yield "["
+        for i, v in enumerate(obj):
+            if i:
+                yield ", "
+            yield from _compact_pieces(v, depth - 1)
+        yield "]"
+    else:
+        yield json.dumps(obj, allow_nan=False)
 
 
 def _nearest_existing(path: Path) -> Path:

@@ -13,6 +13,8 @@ import io
 import time
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import donuts_core.progress as progress
 from donuts_core.progress import STAGE_LINE, Stage
@@ -234,3 +236,35 @@ def test_execute_shows_the_writing_of_its_log_and_report(tmp_path, monkeypatch, 
     out = tmp_path / "x.json"
     assert main(["execute", plan, "--out", str(out)]) == 0
     assert f"donuts: writing {out} and the run report ..." in _stages(capsys.readouterr().err)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
+        lambda inner: (
+            st.lists(inner, max_size=4)
+            | st.dictionaries(st.text() | st.integers() | st.booleans() | st.none(), inner, max_size=4)
+        ),
+        max_leaves=30,
+    )
+)
+def test_a_compact_document_is_written_in_pieces_that_make_json_dumps(obj):
+    """A one-line JSON document is encoded a value at a time (so a progress thread is not held up
+    by one long C call), and the pieces joined are exactly ``json.dumps``'s document."""
+    import json
+
+    from donuts_core.fileio import _compact_pieces
+
+    assert "".join(_compact_pieces(obj)) == json.dumps(obj, allow_nan=False)
+
+
+def test_a_compact_document_on_disk_reads_back(tmp_path):
+    import json
+
+    from donuts_core.fileio import atomic_write_json
+
+    doc = {"moves": [{"centres": [[0.5, 1.0]] * 3}] * 4, "n": 3}
+    atomic_write_json(tmp_path / "p.json", doc, indent=None)
+    text = (tmp_path / "p.json").read_text()
+    assert text == json.dumps(doc) + "\n" and json.loads(text) == doc
