@@ -322,3 +322,13 @@ def test_the_report_explains_a_stop_and_shows_no_placeholder(tmp_path):
     assert "status **complete**." in text and "(-)" not in text
     summary.update(status="gave_up", error="move cap 50 reached")
     assert "status **gave_up** (move cap 50 reached)." in write_report(doc, plan, tmp_path).read_text()
+
+
+def test_calibrate_keeps_an_earlier_calibration(tmp_path, capsys):
+    """`donuts calibrate NAME --out DIR` replaced DIR's earlier results silently (issue 34)."""
+    out = tmp_path / "c"
+    assert main(["calibrate", "stiffness", "--quick", "--out", str(out)]) == 0
+    capsys.readouterr()
+    before = (out / "summary.json").read_text()
+    assert main(["calibrate", "stiffness", "--quick", "--out", str(out)]) == 2
+    assert "earlier calibration" in _one_line(capsys) and (out / "summary.json").read_text() == before
