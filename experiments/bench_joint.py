@@ -272,14 +272,20 @@ def drive_ranges(pts: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def median_and_largest_tilt(rows: list[dict[str, Any]]) -> list[float] | None:
+    """The median and the largest of the trials' largest tilt (``max_tilt_deg``, deg; 0 for planar
+    modules), trials stored before the tilt was recorded left out; None if none has it."""
+    t = [float(r["max_tilt_deg"]) for r in rows if r.get("max_tilt_deg") is not None]
+    return [round(float(np.median(t)), 4), round(max(t), 4)] if t else None
+
+
 def tilt_summary(rows: list[dict[str, Any]]) -> dict[str, list[float]]:
-    """Per condition: the median and the largest of the trials' largest tilt (deg; 0 for planar
-    modules, trials of results stored before the tilt was recorded left out)."""
-    by: dict[str, list[float]] = {}
+    """Per condition: :func:`median_and_largest_tilt` of its trials (conditions without a tilt left out)."""
+    by: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
-        if r.get("max_tilt_deg") is not None:
-            by.setdefault(str(r["finding"]), []).append(float(r["max_tilt_deg"]))
-    return {k: [round(float(np.median(v)), 4), round(max(v), 4)] for k, v in sorted(by.items())}
+        by.setdefault(str(r["finding"]), []).append(r)
+    out = {k: median_and_largest_tilt(v) for k, v in sorted(by.items())}
+    return {k: v for k, v in out.items() if v is not None}
 
 
 def report(
@@ -431,6 +437,7 @@ def main(argv: list[str] | None = None) -> int:
         confirm = rates(rows_c)
     reg = regions(screen)
     tips = tipping_screen(args.profile) if "numerics.module_dofs" in CANDIDATES[args.candidate] else {}
+    tilt = tilt_summary(rows)
     write_json(
         args.out / "bench_joint.json",
         {
@@ -440,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
             "load_N": LOAD_N,
             "pulses": "steps" if args.step else "ramps",
             "candidate": {"name": args.candidate, "profile_keys": CANDIDATES[args.candidate]},
-            "tilt_deg": tilt_summary(rows),
+            "tilt_deg": tilt,
             "tipping_screen": tips,
             "thresholds": THRESHOLDS,
             "screen": screen,
@@ -451,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
             "trials": rows,
         },
     )
-    text = report(args.profile, screen, confirm, reg, args.step, args.candidate, tilt_summary(rows))
+    text = report(args.profile, screen, confirm, reg, args.step, args.candidate, tilt)
     if tips:
         text += (
             f"\nTipping statics (the screen; `tipping_screen`): centre of mass {1e3 * tips['com_height_m']:.2f} mm "

@@ -21,9 +21,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from donuts_core.errors import DonutsError
+from experiments.bench_joint import median_and_largest_tilt
 from experiments.common import base_parser, load_rows, run_main, write_json
 from experiments.feet_equivalence import mcnemar_exact
 
@@ -59,16 +58,10 @@ def compare(ref: dict[Key, dict[str, Any]], other: dict[Key, dict[str, Any]]) ->
             "other_successes": sum(b),
             "mcnemar": mcnemar_exact(a, b),
             "same_class": sum(ref[k]["outcome"] == other[k]["outcome"] for k in ks),
-            "ref_tilt_deg": _tilt(ref, ks),
-            "other_tilt_deg": _tilt(other, ks),
+            "ref_tilt_deg": median_and_largest_tilt([ref[k] for k in ks]),
+            "other_tilt_deg": median_and_largest_tilt([other[k] for k in ks]),
         }
     return out
-
-
-def _tilt(rows: dict[Key, dict[str, Any]], keys: list[Key]) -> list[float] | None:
-    """Median and largest of the trials' largest tilt (deg); None where trials lack it."""
-    t = [float(rows[k]["max_tilt_deg"]) for k in keys if rows[k].get("max_tilt_deg") is not None]
-    return [round(float(np.median(t)), 4), round(max(t), 4)] if t else None
 
 
 def markdown(doc: dict[str, Any]) -> str:

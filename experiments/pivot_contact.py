@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from donuts_core.errors import DonutsError
+from donuts_mj.primitives.trial import PAIR_GAP_COLUMNS
 from experiments.common import bench_study_parser, parse_study_args, run_main, run_trials, write_json
 from experiments.wide_box import TIMESTEP_S
 
@@ -58,23 +59,8 @@ HOLDS = ("fixed", "back")
 STATIC_S = 1.0
 #: deg, width of the orbit bins of the closure handed to the energy budget
 ORBIT_BIN_DEG = 1.0
-#: the series columns kept per sample (``donuts_mj.primitives.trial.TRACE_COLUMNS``)
-SERIES = (
-    "t_s",
-    "orbit_deg",
-    "turn_deg",
-    "dist_R",
-    "target_pair_face_distance_mm",
-    "target_pair_rigid_gap_mm",
-    "pivot_target_face_radial_mm",
-    "pivot_target_face_turn_deg",
-    "pivot_target_zone_cw_bend_deg",
-    "pivot_target_zone_ccw_bend_deg",
-    "mover_target_face_radial_mm",
-    "mover_target_face_turn_deg",
-    "mover_target_zone_cw_bend_deg",
-    "mover_target_zone_ccw_bend_deg",
-)
+#: the series columns kept per sample (of ``donuts_mj.primitives.trial.TRACE_COLUMNS``)
+SERIES = ("t_s", "orbit_deg", "turn_deg", "dist_R", *PAIR_GAP_COLUMNS)
 
 
 def point_constants(name: str, joint: Path) -> dict[str, float]:

@@ -647,6 +647,29 @@ def _trace_fields(sim: Simulation, run: _Run, R: float) -> dict[str, Any]:
     }
 
 
+#: The trace's columns of the pair the move should end on (:func:`pair_gap_readings`).
+PAIR_GAP_COLUMNS = (
+    # distance between the face points of the pair the move should end on (expected_contact):
+    # the next pair's gap, 6.16 mm between undeformed rings at the start of a one-pitch move
+    "target_pair_face_distance_mm",
+    # the same pair's gap between undeformed rings at the modules' measured poses (each ring fitted
+    # to its faces: centre their mean, orientation their circular mean; readback.ring_shape): the
+    # measured gap less this is what the rings' deformation closes
+    "target_pair_rigid_gap_mm",
+    # each module's face of that pair against its fitted undeformed ring: displaced along the
+    # undeformed normal (< 0: pulled in, the band flattened) and its normal turned (+ CCW); and the
+    # bend of the flexible zones either side of it (cw: zone between SEPs k - 1 and k, ccw: between
+    # k and k + 1; + bent inwards, - opened; readback.zone_bends_rad)
+    "pivot_target_face_radial_mm",
+    "pivot_target_face_turn_deg",
+    "pivot_target_zone_cw_bend_deg",
+    "pivot_target_zone_ccw_bend_deg",
+    "mover_target_face_radial_mm",
+    "mover_target_face_turn_deg",
+    "mover_target_zone_cw_bend_deg",
+    "mover_target_zone_ccw_bend_deg",
+)
+
 #: Columns of ``donuts primitive --trace`` before the SEP levels (units in the names; _frac = over
 #: the module's weight; forces on the mover: + normal pushes it away from the pivot, + tangential
 #: is counter-clockwise about the pivot).
@@ -671,25 +694,7 @@ TRACE_COLUMNS = (
     "magnet_torque_Nm",
     "magnet_torque_contact_Nm",
     "mover_yaw_rate_rad_s",
-    # distance between the face points of the pair the move should end on (expected_contact):
-    # the next pair's gap, 6.16 mm between undeformed rings at the start of a one-pitch move
-    "target_pair_face_distance_mm",
-    # the same pair's gap between undeformed rings at the modules' measured poses (each ring fitted
-    # to its faces: centre their mean, orientation their circular mean; readback.ring_shape): the
-    # measured gap less this is what the rings' deformation closes
-    "target_pair_rigid_gap_mm",
-    # each module's face of that pair against its fitted undeformed ring: displaced along the
-    # undeformed normal (< 0: pulled in, the band flattened) and its normal turned (+ CCW); and the
-    # bend of the flexible zones either side of it (cw: zone between SEPs k - 1 and k, ccw: between
-    # k and k + 1; + bent inwards, - opened; readback.zone_bends_rad)
-    "pivot_target_face_radial_mm",
-    "pivot_target_face_turn_deg",
-    "pivot_target_zone_cw_bend_deg",
-    "pivot_target_zone_ccw_bend_deg",
-    "mover_target_face_radial_mm",
-    "mover_target_face_turn_deg",
-    "mover_target_zone_cw_bend_deg",
-    "mover_target_zone_ccw_bend_deg",
+    *PAIR_GAP_COLUMNS,
 )
 
 

@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     check_writable(out_dir, "--out", folder=True)
     settings, dest = check_bench(args, out_dir)
     earlier = out_dir / "summary.json"
-    if earlier.exists() and not getattr(args, "resume", False):  # an earlier calibration is the user's
+    if earlier.exists() and not args.resume:  # an earlier calibration is the user's
         raise DonutsError(
             f"--out {out_dir} holds an earlier calibration ({earlier.name}): choose another --out, or remove it"
             + (" (or --resume to continue it)" if args.name == "bench" else "")
